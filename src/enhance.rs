@@ -1,0 +1,298 @@
+//! Stage 3: contrast enhancement of each query column over the reference axis.
+//!
+//! OpenSeqSLAM `doContrastEnhancement.m`: for reference row i the window is rows
+//! `max(1, i - R/2) ..= min(n, i + R/2)` (up to R + 1 rows, truncated at the ends, not
+//! shifted), and `DD(i, j) = (D(i, j) - mean(D(a:b, j))) / std(D(a:b, j))` with the N-1 standard
+//! deviation. Then `DD = DD - min(DD(:))`, one global shift that the uniqueness ratio of the
+//! search depends on. Garg et al. 2017, Eq. 10-11, replace the window by the HMM segment
+//! `[start(i), end(i)]` that holds row i ([`Window::Segments`]).
+//!
+//! Degenerate windows: a window whose values are all equal (runs of identical frames, e.g. the
+//! black tunnel frames of Nordland) and a one-frame segment have no standard deviation; they give
+//! [`ZeroVariance::Nan`] (OpenSeqSLAM's 0/0) or [`ZeroVariance::Zero`] (the frame is exactly
+//! average). The global minimum ignores NaN, like MATLAB's `min`.
+//!
+//! Arithmetic ([`Arithmetic`]): OpenSeqSLAM's D is `single`, so MATLAB/Octave compute each
+//! window's mean and standard deviation in single precision; where the standard deviation is tiny
+//! next to the mean (flat columns) that changes z by up to 1e-3. The `openseqslam` preset
+//! reproduces this ([`Arithmetic::Single`]); the `paper` preset computes in f64
+//! ([`Arithmetic::Double`]).
+//!
+//! [`enhance`] is O(n m) for [`Arithmetic::Double`] whatever the window (prefix sums per column,
+//! centred on the column mean so that the f64 sums do not cancel), and for segments in either
+//! arithmetic (one mean and deviation per segment and column); a fixed window in single precision
+//! is O(n m R), like OpenSeqSLAM. [`enhance_naive`] is the direct two-pass twin.
+
+use rayon::prelude::*;
+
+use crate::params::{Arithmetic, ZeroVariance};
+use crate::segment::segment_of_frame;
+use crate::types::{Matrix, Segment};
+
+/// The normalisation window of each reference row.
+#[derive(Debug, Clone, Copy)]
+pub enum Window<'a> {
+    /// OpenSeqSLAM's fixed window R (`vanilla`).
+    Fixed(usize),
+    /// The segment that holds the row (`semantic`, paper Eq. 11). Must cover `0..n`.
+    Segments(&'a [Segment]),
+}
+
+/// Inclusive window bounds of every reference row.
+pub fn window_bounds(window: Window, n: usize) -> Vec<(usize, usize)> {
+    match window {
+        Window::Fixed(r) => {
+            let half = r / 2;
+            (0..n).map(|i| (i.saturating_sub(half), (i + half).min(n.saturating_sub(1)))).collect()
+        }
+        Window::Segments(segs) => {
+            let of = segment_of_frame(segs, n);
+            (0..n).map(|i| (segs[of[i]].start, segs[of[i]].end)).collect()
+        }
+    }
+}
+
+fn degenerate(zero: ZeroVariance) -> f64 {
+    match zero {
+        ZeroVariance::Nan => f64::NAN,
+        ZeroVariance::Zero => 0.0,
+    }
+}
+
+/// Scratch space of [`column_z`], reused across columns.
+#[derive(Default)]
+struct Prefix {
+    s1: Vec<f64>,
+    s2: Vec<f64>,
+    changes: Vec<u32>,
+}
+
+/// z-scores of one column: `out[i] = (col[i] - mean(window)) / std(window)`.
+fn column_z(col: &[f32], bounds: &[(usize, usize)], zero: ZeroVariance, p: &mut Prefix, out: &mut [f64]) {
+    let n = col.len();
+    let c = col.iter().map(|&v| v as f64).sum::<f64>() / n.max(1) as f64;
+    p.s1.clear();
+    p.s2.clear();
+    p.changes.clear();
+    p.s1.push(0.0);
+    p.s2.push(0.0);
+    // changes[k] = number of j in 1..=k with col[j] != col[j-1]: exact detection of constant windows.
+    let (mut s1, mut s2, mut ch) = (0.0f64, 0.0f64, 0u32);
+    for (k, &v) in col.iter().enumerate() {
+        let x = v as f64 - c;
+        s1 += x;
+        s2 += x * x;
+        if k > 0 && v != col[k - 1] {
+            ch += 1;
+        }
+        p.s1.push(s1);
+        p.s2.push(s2);
+        p.changes.push(ch);
+    }
+    for (i, &(a, b)) in bounds.iter().enumerate() {
+        let len = (b + 1 - a) as f64;
+        if b == a || p.changes[b] == p.changes[a] {
+            out[i] = degenerate(zero);
+            continue;
+        }
+        let sum = p.s1[b + 1] - p.s1[a];
+        let sq = p.s2[b + 1] - p.s2[a];
+        let var = ((sq - sum * sum / len) / (len - 1.0)).max(0.0);
+        out[i] = if var > 0.0 { (col[i] as f64 - (c + sum / len)) / var.sqrt() } else { degenerate(zero) };
+    }
+}
+
+/// Mean and N-1 standard deviation of a window as MATLAB/Octave compute them on `single` data:
+/// sequential single-precision sums.
+fn single_stats(w: &[f32]) -> (f32, f32) {
+    let k = w.len() as f32;
+    let mean = w.iter().fold(0f32, |a, &v| a + v) / k;
+    let var = w.iter().fold(0f32, |a, &v| a + (v - mean) * (v - mean)) / (k - 1.0);
+    (mean, var.sqrt())
+}
+
+/// z-scores of one column in single precision; rows with the same window share its statistics.
+fn column_z_single(col: &[f32], bounds: &[(usize, usize)], zero: ZeroVariance, out: &mut [f64]) {
+    // (window, its (mean, std) or None when degenerate), reused while consecutive rows share it.
+    type Cached = ((usize, usize), Option<(f32, f32)>);
+    let mut cached: Option<Cached> = None;
+    for (i, &(a, b)) in bounds.iter().enumerate() {
+        let stats = match cached {
+            Some((key, s)) if key == (a, b) => s,
+            _ => {
+                let w = &col[a..=b];
+                let s = if w.len() < 2 || w.iter().all(|&v| v == w[0]) { None } else { Some(single_stats(w)) };
+                cached = Some(((a, b), s));
+                s
+            }
+        };
+        out[i] = match stats {
+            None => degenerate(zero),
+            Some((mean, std)) => ((col[i] - mean) / std) as f64,
+        };
+    }
+}
+
+/// Contrast-enhanced matrix, O(n m), parallel over query columns; results do not depend on the
+/// number of threads (each column is computed alone, and the global minimum is exact).
+pub fn enhance(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> Matrix {
+    let n = d.n_ref;
+    let bounds = window_bounds(window, n);
+    let mut out = Matrix::zeros(n, d.n_query);
+    if n == 0 {
+        return out;
+    }
+    let per_column = |q: usize, p: &mut Prefix, z: &mut Vec<f64>| {
+        z.resize(n, 0.0);
+        match arithmetic {
+            Arithmetic::Double => column_z(d.column(q), &bounds, zero, p, z),
+            Arithmetic::Single => column_z_single(d.column(q), &bounds, zero, z),
+        }
+    };
+    let min = (0..d.n_query)
+        .into_par_iter()
+        .map_init(
+            || (Prefix::default(), Vec::new()),
+            |(p, z), q| {
+                per_column(q, p, z);
+                z.iter().cloned().filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min)
+            },
+        )
+        .reduce(|| f64::INFINITY, f64::min);
+    let shift = if min.is_finite() { min } else { 0.0 };
+    out.data.par_chunks_mut(n).enumerate().for_each_init(
+        || (Prefix::default(), Vec::new()),
+        |(p, z), (q, dst)| {
+            per_column(q, p, z);
+            for (o, v) in dst.iter_mut().zip(z.iter()) {
+                *o = (v - shift) as f32;
+            }
+        },
+    );
+    out
+}
+
+/// The naive twin of [`enhance`]: the window's mean and standard deviation recomputed for every
+/// row in two passes, as `doContrastEnhancement.m` reads.
+pub fn enhance_naive(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> Matrix {
+    let n = d.n_ref;
+    let bounds = window_bounds(window, n);
+    let mut z = vec![0f64; n * d.n_query];
+    for q in 0..d.n_query {
+        let col = d.column(q);
+        for (i, &(a, b)) in bounds.iter().enumerate() {
+            let w: Vec<f64> = col[a..=b].iter().map(|&v| v as f64).collect();
+            let k = w.len() as f64;
+            let constant = w.iter().all(|&v| v == w[0]);
+            z[q * n + i] = if w.len() < 2 || constant {
+                degenerate(zero)
+            } else if arithmetic == Arithmetic::Single {
+                let ws: Vec<f32> = col[a..=b].to_vec();
+                let mut sum = 0f32;
+                for &v in &ws {
+                    sum += v;
+                }
+                let mean = sum / ws.len() as f32;
+                let mut sq = 0f32;
+                for &v in &ws {
+                    sq += (v - mean) * (v - mean);
+                }
+                let std = (sq / (ws.len() as f32 - 1.0)).sqrt();
+                ((col[i] - mean) / std) as f64
+            } else {
+                let mean = w.iter().sum::<f64>() / k;
+                let std = (w.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (k - 1.0)).sqrt();
+                (col[i] as f64 - mean) / std
+            };
+        }
+    }
+    let min = z.iter().cloned().filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min);
+    let shift = if min.is_finite() { min } else { 0.0 };
+    Matrix { n_ref: n, n_query: d.n_query, data: z.iter().map(|v| (v - shift) as f32).collect() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random_matrix(n: usize, m: usize, seed: u64) -> Matrix {
+        let mut s = seed;
+        let mut data = Vec::with_capacity(n * m);
+        for _ in 0..n * m {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            data.push(((s >> 40) % 1000) as f32 / 7.0 + 100.0);
+        }
+        Matrix { n_ref: n, n_query: m, data }
+    }
+
+    fn assert_close(a: &Matrix, b: &Matrix) {
+        assert_eq!((a.n_ref, a.n_query), (b.n_ref, b.n_query));
+        for (x, y) in a.data.iter().zip(&b.data) {
+            assert!((x.is_nan() && y.is_nan()) || (x - y).abs() <= 1e-5 * (1.0 + y.abs()), "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn window_bounds_follow_openseqslam() {
+        // R = 10 -> rows i-5 ..= i+5, truncated.
+        let b = window_bounds(Window::Fixed(10), 20);
+        assert_eq!(b[0], (0, 5));
+        assert_eq!(b[7], (2, 12));
+        assert_eq!(b[19], (14, 19));
+        let segs = crate::segment::segments_from_labels(&[0, 0, 1, 1, 1, 0]);
+        let b = window_bounds(Window::Segments(&segs), 6);
+        assert_eq!(b, vec![(0, 1), (0, 1), (2, 4), (2, 4), (2, 4), (5, 5)]);
+    }
+
+    #[test]
+    fn fast_equals_naive_on_random_inputs() {
+        for (n, m, seed) in [(30, 7, 1), (5, 3, 2), (64, 16, 3)] {
+            let mut d = random_matrix(n, m, seed);
+            // A constant run: zero-variance windows.
+            for r in 0..6 {
+                d.data[r] = 50.0;
+            }
+            let labels: Vec<usize> = (0..n).map(|i| (i * 3 / n) % 2).collect();
+            let mut segs = crate::segment::segments_from_labels(&labels);
+            // and a one-frame segment at the end.
+            if n > 2 {
+                segs.last_mut().unwrap().end = n - 2;
+                segs.push(Segment { id: segs.len(), label: 0, start: n - 1, end: n - 1 });
+            }
+            for window in [Window::Fixed(10), Window::Fixed(2), Window::Fixed(1000), Window::Segments(&segs)] {
+                for zero in [ZeroVariance::Nan, ZeroVariance::Zero] {
+                    assert_close(
+                        &enhance(&d, window, zero, Arithmetic::Double),
+                        &enhance_naive(&d, window, zero, Arithmetic::Double),
+                    );
+                    // Single precision: the fast path does the same operations in the same order.
+                    assert_eq!(
+                        enhance(&d, window, zero, Arithmetic::Single)
+                            .data
+                            .iter()
+                            .map(|v| v.to_bits())
+                            .collect::<Vec<_>>(),
+                        enhance_naive(&d, window, zero, Arithmetic::Single)
+                            .data
+                            .iter()
+                            .map(|v| v.to_bits())
+                            .collect::<Vec<_>>()
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn zero_variance_and_global_shift() {
+        let d = Matrix { n_ref: 4, n_query: 2, data: vec![1.0, 1.0, 1.0, 1.0, 0.0, 2.0, 4.0, 6.0] };
+        let nan = enhance(&d, Window::Fixed(1000), ZeroVariance::Nan, Arithmetic::Double);
+        assert!(nan.column(0).iter().all(|v| v.is_nan()));
+        let zero = enhance(&d, Window::Fixed(1000), ZeroVariance::Zero, Arithmetic::Double);
+        // Column 1: z = (-1.162, -0.387, 0.387, 1.162); the global minimum -1.162 is shifted to 0.
+        let z0 = 3.0 / (20.0f64 / 3.0).sqrt();
+        assert!((zero.get(0, 0) as f64 - z0).abs() < 1e-6);
+        assert_eq!(zero.get(0, 1), 0.0);
+        assert!((zero.get(3, 1) as f64 - 2.0 * z0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,88 @@
+//! The library's typed errors. Messages speak in terms of the user's files and flags; the
+//! binary prints the chain once and maps [`Error::exit_code`] to the process exit status.
+
+use std::path::PathBuf;
+
+/// Result alias used throughout the crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)")]
+    NotMcap { path: PathBuf },
+    #[error("{path}: invalid MCAP: {source}")]
+    Mcap {
+        path: PathBuf,
+        #[source]
+        source: mcap::McapError,
+    },
+    #[error("{path}: no image channel (schemas read: foxglove.CompressedImage, foxglove.RawImage in protobuf or JSON); channels present: {}", list(.available))]
+    NoImageChannel { path: PathBuf, available: Vec<String> },
+    #[error("{path}: {count} image channels, pick one with {flag}: {}", list(.available))]
+    AmbiguousImageChannel { path: PathBuf, count: usize, flag: String, available: Vec<String> },
+    #[error("{path}: topic {topic:?} ({flag}) does not exist; {kind} channels present: {}", list(.available))]
+    TopicNotFound { path: PathBuf, topic: String, flag: String, kind: String, available: Vec<String> },
+    #[error(
+        "{path}: topic {topic:?} has schema {schema:?} (encoding {encoding:?}), which semseq cannot read as {kind}"
+    )]
+    UnsupportedSchema { path: PathBuf, topic: String, schema: String, encoding: String, kind: String },
+    #[error("{path}: image channel {topic:?} has no messages")]
+    NoFrames { path: PathBuf, topic: String },
+    #[error("{path}: frame {index} on {topic:?} (log time {log_time} ns): {reason}")]
+    BadFrame { path: PathBuf, topic: String, index: usize, log_time: u64, reason: String },
+    #[error("{path}: frames differ in size: frame 0 is {first:?}, frame {index} is {other:?} (width, height)")]
+    FrameSizeMismatch { path: PathBuf, index: usize, first: (usize, usize), other: (usize, usize) },
+    #[error("{path}: no attribute channel (schema semseq.SceneAttributes) but --method {method} needs attributes of the reference; give --attribute-topic or use --method vanilla")]
+    NoAttributeChannel { path: PathBuf, method: String },
+    #[error("{path}: attribute message {index} on {topic:?}: {reason}")]
+    BadAttributes { path: PathBuf, topic: String, index: usize, reason: String },
+    #[error("{path}: {missing} of {total} frames have no attribute vector (neither the same log time nor the same header time), e.g. log times {examples:?} ns")]
+    MissingAttributes { path: PathBuf, missing: usize, total: usize, examples: Vec<u64> },
+    #[error("invalid parameter: {0}")]
+    InvalidParameter(String),
+    #[error("ground truth {path}: {reason}")]
+    GroundTruth { path: PathBuf, reason: String },
+    #[error("segmentation failed: {0}")]
+    Hmm(#[from] crate::segment::hmm::HmmError),
+    #[error("output directory {path} already exists (give --force to replace it)")]
+    OutputExists { path: PathBuf },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot write MCAP {path}: {source}")]
+    McapWrite {
+        path: PathBuf,
+        #[source]
+        source: mcap::McapError,
+    },
+    #[error("cannot write the Rerun recording {path}: {reason}")]
+    Rerun { path: PathBuf, reason: String },
+}
+
+fn list(items: &[String]) -> String {
+    if items.is_empty() {
+        "(none)".to_string()
+    } else {
+        items.join(", ")
+    }
+}
+
+impl Error {
+    /// Process exit status for this error (documented in the README): 2 for problems with the
+    /// user's input or options, 1 for a run that failed on valid input (writing, numerics).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Error::Hmm(_) | Error::Write { .. } | Error::McapWrite { .. } | Error::Rerun { .. } => 1,
+            _ => 2,
+        }
+    }
+}

@@ -1,0 +1,341 @@
+//! Stage 0, the input edge: an MCAP recording -> the frames of one traversal.
+//!
+//! Finds the image channel (automatically when there is exactly one) and the
+//! `semseq.SceneAttributes` channel, reads their messages in log-time order, decodes and
+//! preprocesses the frames in parallel, and pairs every attribute vector with the image of the
+//! same log time (else of the same header time). Only this module knows MCAP on the way in.
+
+pub mod image_msg;
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+use crate::params::PreprocessParams;
+use crate::preprocess::preprocess;
+use crate::types::GreyImage;
+use image_msg::ImageSchema;
+
+/// Schema name of the attribute channel.
+pub const ATTRIBUTE_SCHEMA: &str = "semseq.SceneAttributes";
+/// The first bytes of every MCAP file.
+pub const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// Scene-attribute vectors of a traversal, one row per kept frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Attributes {
+    pub topic: String,
+    /// D, the length of every vector.
+    pub dims: usize,
+    /// Names of the D attributes, from the channel metadata `labels` (a JSON array).
+    pub labels: Option<Vec<String>>,
+    /// frames x D, row-major.
+    pub values: Vec<f64>,
+}
+
+/// One traversal, ready for the numeric stages.
+#[derive(Debug, Clone)]
+pub struct Traversal {
+    /// The file as the user named it.
+    pub path: PathBuf,
+    pub image_topic: String,
+    /// Log time of each kept frame (ns).
+    pub log_times: Vec<u64>,
+    /// Header stamp of each kept frame (ns), where the message has one.
+    pub header_times: Vec<Option<u64>>,
+    /// Recorded frame size (width, height).
+    pub source_size: (usize, usize),
+    /// Grey images after resize and crop (for viewing).
+    pub images: Vec<GreyImage>,
+    /// Patch-normalised images (what SeqSLAM compares).
+    pub normalised: Vec<Vec<u8>>,
+    pub attributes: Option<Attributes>,
+}
+
+/// What to read from a recording.
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    /// `--image-topic` (or the per-side flag); `None`: the only image channel.
+    pub image_topic: Option<String>,
+    /// The flag the user sets the topic with, for error messages.
+    pub image_flag: String,
+    /// `--attribute-topic`; `None`: the channel with schema `semseq.SceneAttributes`.
+    pub attribute_topic: Option<String>,
+    /// Whether attributes must be present (semantic method on the reference).
+    pub need_attributes: bool,
+    /// The method needing them, for error messages.
+    pub method_name: String,
+    /// Keep every N-th image.
+    pub every: usize,
+}
+
+/// A memory-mapped recording.
+pub struct Recording {
+    path: PathBuf,
+    mmap: memmap2::Mmap,
+}
+
+impl Recording {
+    pub fn open(path: &Path) -> Result<Self> {
+        let io = |source| Error::Io { path: path.to_path_buf(), source };
+        let file = std::fs::File::open(path).map_err(io)?;
+        // SAFETY: the file is opened read-only; semseq never writes to its inputs. A file
+        // truncated by another process while mapped would fault, as with any mmap reader.
+        let mmap = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+        if !mmap.starts_with(MCAP_MAGIC) {
+            return Err(Error::NotMcap { path: path.to_path_buf() });
+        }
+        Ok(Recording { path: path.to_path_buf(), mmap })
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        &self.mmap
+    }
+
+    fn mcap_err(&self, source: mcap::McapError) -> Error {
+        Error::Mcap { path: self.path.clone(), source }
+    }
+
+    /// Every channel, by id: from the summary, or by streaming the file when it has none.
+    pub fn channels(&self) -> Result<BTreeMap<u16, Arc<mcap::Channel<'_>>>> {
+        if let Some(summary) = mcap::Summary::read(&self.mmap).map_err(|e| self.mcap_err(e))? {
+            return Ok(summary.channels.into_iter().collect());
+        }
+        let mut out = BTreeMap::new();
+        for msg in mcap::MessageStream::new(&self.mmap).map_err(|e| self.mcap_err(e))? {
+            let msg = msg.map_err(|e| self.mcap_err(e))?;
+            out.entry(msg.channel.id).or_insert_with(|| msg.channel.clone());
+        }
+        Ok(out)
+    }
+
+    /// The messages of the given channels, in log-time order (stable for equal times).
+    pub fn messages(&self, channel_ids: &[u16]) -> Result<Vec<(u16, u64, Vec<u8>)>> {
+        let mut out = Vec::new();
+        for msg in mcap::MessageStream::new(&self.mmap).map_err(|e| self.mcap_err(e))? {
+            let msg = msg.map_err(|e| self.mcap_err(e))?;
+            if channel_ids.contains(&msg.channel.id) {
+                out.push((msg.channel.id, msg.log_time, msg.data.into_owned()));
+            }
+        }
+        out.sort_by_key(|m| m.1);
+        Ok(out)
+    }
+}
+
+fn describe(ch: &mcap::Channel) -> String {
+    match &ch.schema {
+        Some(s) => format!("{} ({}, {})", ch.topic, s.name, ch.message_encoding),
+        None => format!("{} (no schema, {})", ch.topic, ch.message_encoding),
+    }
+}
+
+fn image_schema_of(ch: &mcap::Channel) -> Option<ImageSchema> {
+    let s = ch.schema.as_ref()?;
+    ImageSchema::detect(&s.name, &s.encoding, &ch.message_encoding)
+}
+
+/// Pick the image channel: the named topic, or the only one.
+fn pick_image_channel(
+    path: &Path,
+    channels: &BTreeMap<u16, Arc<mcap::Channel<'_>>>,
+    opts: &ReadOptions,
+) -> Result<(u16, String, ImageSchema)> {
+    let images: Vec<_> = channels.values().filter(|c| image_schema_of(c).is_some()).collect();
+    let listed = |v: &[&Arc<mcap::Channel>]| v.iter().map(|c| describe(c)).collect::<Vec<_>>();
+    match &opts.image_topic {
+        Some(topic) => {
+            let Some(ch) = channels.values().find(|c| &c.topic == topic) else {
+                return Err(Error::TopicNotFound {
+                    path: path.to_path_buf(),
+                    topic: topic.clone(),
+                    flag: opts.image_flag.clone(),
+                    kind: "image".into(),
+                    available: listed(&images),
+                });
+            };
+            let schema = image_schema_of(ch).ok_or_else(|| Error::UnsupportedSchema {
+                path: path.to_path_buf(),
+                topic: topic.clone(),
+                schema: ch.schema.as_ref().map_or(String::new(), |s| s.name.clone()),
+                encoding: ch.message_encoding.clone(),
+                kind: "images".into(),
+            })?;
+            Ok((ch.id, ch.topic.clone(), schema))
+        }
+        None => match images.as_slice() {
+            [only] => Ok((only.id, only.topic.clone(), image_schema_of(only).expect("filtered"))),
+            [] => Err(Error::NoImageChannel {
+                path: path.to_path_buf(),
+                available: channels.values().map(|c| describe(c)).collect(),
+            }),
+            many => Err(Error::AmbiguousImageChannel {
+                path: path.to_path_buf(),
+                count: many.len(),
+                flag: opts.image_flag.clone(),
+                available: listed(many),
+            }),
+        },
+    }
+}
+
+#[derive(Deserialize)]
+struct AttributeMsg {
+    timestamp: Option<AttrTime>,
+    probabilities: Vec<serde_json::Value>,
+}
+
+#[derive(Deserialize)]
+struct AttrTime {
+    sec: u64,
+    nsec: u64,
+}
+
+/// Read and preprocess one traversal.
+pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
+    let rec = Recording::open(path)?;
+    let channels = rec.channels()?;
+    let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
+
+    // The attribute channel, if any.
+    let attr_channel = match &opts.attribute_topic {
+        Some(topic) => {
+            Some(channels.values().find(|c| &c.topic == topic).cloned().ok_or_else(|| Error::TopicNotFound {
+                path: path.to_path_buf(),
+                topic: topic.clone(),
+                flag: "--attribute-topic".into(),
+                kind: "".into(),
+                available: channels.values().map(|c| describe(c)).collect(),
+            })?)
+        }
+        None => channels.values().find(|c| c.schema.as_ref().is_some_and(|s| s.name == ATTRIBUTE_SCHEMA)).cloned(),
+    };
+    if opts.need_attributes && attr_channel.is_none() {
+        return Err(Error::NoAttributeChannel { path: path.to_path_buf(), method: opts.method_name.clone() });
+    }
+    let attr_channel = attr_channel.filter(|_| opts.need_attributes);
+
+    let mut ids = vec![image_id];
+    ids.extend(attr_channel.as_ref().map(|c| c.id));
+    let messages = rec.messages(&ids)?;
+    let images: Vec<(u64, &[u8])> =
+        messages.iter().filter(|m| m.0 == image_id).map(|m| (m.1, m.2.as_slice())).step_by(opts.every.max(1)).collect();
+    if images.is_empty() {
+        return Err(Error::NoFrames { path: path.to_path_buf(), topic: image_topic });
+    }
+
+    let progress = crate::output::progress::bar(images.len() as u64, &format!("decoding {}", path.display()));
+    let decoded: Vec<image_msg::DecodedImage> = images
+        .par_iter()
+        .enumerate()
+        .map(|(index, &(log_time, data))| {
+            let r = image_msg::decode(schema, data).map_err(|reason| Error::BadFrame {
+                path: path.to_path_buf(),
+                topic: image_topic.clone(),
+                index,
+                log_time,
+                reason,
+            });
+            progress.inc(1);
+            r
+        })
+        .collect::<Result<_>>()?;
+    progress.finish_and_clear();
+    let first = (decoded[0].image.width, decoded[0].image.height);
+    if let Some((index, d)) = decoded.iter().enumerate().find(|(_, d)| (d.image.width, d.image.height) != first) {
+        return Err(Error::FrameSizeMismatch {
+            path: path.to_path_buf(),
+            index,
+            first,
+            other: (d.image.width, d.image.height),
+        });
+    }
+    let processed: Vec<(GreyImage, Vec<u8>)> = decoded.par_iter().map(|d| preprocess(&d.image, pre)).collect();
+    let log_times: Vec<u64> = images.iter().map(|m| m.0).collect();
+    let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
+
+    let attributes = match attr_channel {
+        None => None,
+        Some(ch) => Some(read_attributes(path, &ch, &messages, &log_times, &header_times)?),
+    };
+    let (images, normalised) = processed.into_iter().unzip();
+    Ok(Traversal {
+        path: path.to_path_buf(),
+        image_topic,
+        log_times,
+        header_times,
+        source_size: first,
+        images,
+        normalised,
+        attributes,
+    })
+}
+
+fn read_attributes(
+    path: &Path,
+    ch: &mcap::Channel,
+    messages: &[(u16, u64, Vec<u8>)],
+    log_times: &[u64],
+    header_times: &[Option<u64>],
+) -> Result<Attributes> {
+    let bad = |index: usize, reason: String| Error::BadAttributes {
+        path: path.to_path_buf(),
+        topic: ch.topic.clone(),
+        index,
+        reason,
+    };
+    let mut by_log: HashMap<u64, usize> = HashMap::new();
+    let mut by_stamp: HashMap<u64, usize> = HashMap::new();
+    let mut vectors: Vec<Vec<f64>> = Vec::new();
+    for (index, (_, log_time, data)) in messages.iter().filter(|m| m.0 == ch.id).enumerate() {
+        let msg: AttributeMsg = serde_json::from_slice(data)
+            .map_err(|e| bad(index, format!("not a semseq.SceneAttributes JSON message: {e}")))?;
+        let v: Vec<f64> = msg
+            .probabilities
+            .iter()
+            .map(|x| x.as_f64().filter(|f| f.is_finite()))
+            .collect::<Option<_>>()
+            .ok_or_else(|| bad(index, "probabilities must be finite numbers".into()))?;
+        if v.is_empty() {
+            return Err(bad(index, "probabilities is empty".into()));
+        }
+        if let Some(first) = vectors.first() {
+            if first.len() != v.len() {
+                return Err(bad(
+                    index,
+                    format!("has {} probabilities, the first message has {}", v.len(), first.len()),
+                ));
+            }
+        }
+        by_log.entry(*log_time).or_insert(vectors.len());
+        if let Some(t) = &msg.timestamp {
+            by_stamp.entry(t.sec * 1_000_000_000 + t.nsec).or_insert(vectors.len());
+        }
+        vectors.push(v);
+    }
+    let dims = vectors.first().map_or(0, |v| v.len());
+    let mut values = Vec::with_capacity(log_times.len() * dims);
+    let mut missing = Vec::new();
+    for (t, h) in log_times.iter().zip(header_times) {
+        let k = by_log.get(t).or_else(|| h.and_then(|h| by_stamp.get(&h)));
+        match k {
+            Some(&k) => values.extend_from_slice(&vectors[k]),
+            None => missing.push(*t),
+        }
+    }
+    if !missing.is_empty() {
+        return Err(Error::MissingAttributes {
+            path: path.to_path_buf(),
+            missing: missing.len(),
+            total: log_times.len(),
+            examples: missing.iter().take(5).cloned().collect(),
+        });
+    }
+    let labels =
+        ch.metadata.get("labels").and_then(|s| serde_json::from_str::<Vec<String>>(s).ok()).filter(|l| l.len() == dims);
+    Ok(Attributes { topic: ch.topic.clone(), dims, labels, values })
+}

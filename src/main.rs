@@ -1,0 +1,37 @@
+//! The `semseq` binary: parse, run, print the one error. Exit codes: 0 success, 1 the run failed
+//! on valid input (writing outputs, numerics), 2 usage or input error (clap's usage errors too).
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use semseq::cli::{Cli, Command};
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let level = match cli.verbose {
+        0 => "warn",
+        1 => "info",
+        _ => "debug",
+    };
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(level)).format_timestamp(None).init();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // semseq's messages already carry their causes ("cannot read X: No such file").
+            eprintln!("semseq: error: {e}");
+            let code = e.downcast_ref::<semseq::Error>().map_or(1, semseq::Error::exit_code);
+            ExitCode::from(code)
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Run(args) => {
+            let cfg = args.into_config()?;
+            let report = semseq::run::execute(&cfg)?;
+            println!("{report}");
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,214 @@
+//! Writing traversal recordings (images and scene attributes) as users log them: used by the
+//! fixture generator in `tools/`, by the tests that pack image folders into MCAP, and by a
+//! future `semseq import`.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use base64::Engine;
+use foxglove::Encode;
+use serde::Serialize;
+
+use super::sidecar::Time;
+use crate::error::{Error, Result};
+use crate::input::ATTRIBUTE_SCHEMA;
+
+/// JSON Schema of `semseq.SceneAttributes`.
+pub const SCENE_ATTRIBUTES_SCHEMA: &str = r##"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "semseq.SceneAttributes",
+  "description": "Scene-attribute probabilities of one image (e.g. the 102 SUN attributes from a places365 CNN). Channel metadata 'labels' may hold a JSON array of the attribute names.",
+  "type": "object",
+  "properties": {
+    "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}, "required": ["sec", "nsec"]},
+    "probabilities": {"type": "array", "items": {"type": "number", "minimum": 0, "maximum": 1}}
+  },
+  "required": ["timestamp", "probabilities"]
+}"##;
+
+/// How images are written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageEncoding {
+    /// `foxglove.CompressedImage`, protobuf.
+    CompressedProtobuf,
+    /// `foxglove.CompressedImage`, JSON (data base64).
+    CompressedJson,
+    /// `foxglove.RawImage` mono8, protobuf.
+    RawProtobuf,
+    /// `foxglove.RawImage` mono8, JSON.
+    RawJson,
+}
+
+#[derive(Serialize)]
+struct AttrMsg<'a> {
+    timestamp: Time,
+    probabilities: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct JsonCompressed<'a> {
+    timestamp: Time,
+    frame_id: &'a str,
+    data: String,
+    format: &'a str,
+}
+
+#[derive(Serialize)]
+struct JsonRaw<'a> {
+    timestamp: Time,
+    frame_id: &'a str,
+    width: u32,
+    height: u32,
+    encoding: &'a str,
+    step: u32,
+    data: String,
+}
+
+/// Writes one traversal: an image channel and optionally an attribute channel.
+pub struct TraversalWriter {
+    path: PathBuf,
+    w: mcap::Writer<BufWriter<File>>,
+    encoding: ImageEncoding,
+    image_channel: u16,
+    attr_channel: Option<u16>,
+    seq: u32,
+}
+
+fn foxglove_time(t: u64) -> foxglove::messages::Timestamp {
+    foxglove::messages::Timestamp::new((t / 1_000_000_000) as u32, (t % 1_000_000_000) as u32)
+}
+
+impl TraversalWriter {
+    /// `attribute_labels`: `Some(names)` adds a `semseq.SceneAttributes` channel on
+    /// `/scene_attributes` (names may be empty: no `labels` metadata).
+    pub fn create(
+        path: &Path,
+        image_topic: &str,
+        encoding: ImageEncoding,
+        attribute_labels: Option<&[String]>,
+    ) -> Result<Self> {
+        let e = |source| Error::McapWrite { path: path.to_path_buf(), source };
+        let file = File::create(path).map_err(|source| Error::Write { path: path.to_path_buf(), source })?;
+        let mut w = mcap::WriteOptions::new()
+            .library(super::sidecar::LIBRARY)
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(1)
+            .create(BufWriter::new(file))
+            .map_err(e)?;
+        let (schema, msg_enc) = match encoding {
+            ImageEncoding::CompressedProtobuf => (foxglove::messages::CompressedImage::get_schema(), "protobuf"),
+            ImageEncoding::RawProtobuf => (foxglove::messages::RawImage::get_schema(), "protobuf"),
+            ImageEncoding::CompressedJson | ImageEncoding::RawJson => (None, "json"),
+        };
+        let sid = match (schema, encoding) {
+            (Some(s), _) => w.add_schema(&s.name, &s.encoding, &s.data).map_err(e)?,
+            (None, ImageEncoding::CompressedJson) => w
+                .add_schema(
+                    "foxglove.CompressedImage",
+                    "jsonschema",
+                    br#"{"type":"object","title":"foxglove.CompressedImage"}"#,
+                )
+                .map_err(e)?,
+            (None, _) => w
+                .add_schema("foxglove.RawImage", "jsonschema", br#"{"type":"object","title":"foxglove.RawImage"}"#)
+                .map_err(e)?,
+        };
+        let image_channel = w.add_channel(sid, image_topic, msg_enc, &BTreeMap::new()).map_err(e)?;
+        let attr_channel = match attribute_labels {
+            None => None,
+            Some(labels) => {
+                let sid =
+                    w.add_schema(ATTRIBUTE_SCHEMA, "jsonschema", SCENE_ATTRIBUTES_SCHEMA.as_bytes()).map_err(e)?;
+                let mut meta = BTreeMap::new();
+                if !labels.is_empty() {
+                    meta.insert("labels".to_string(), serde_json::to_string(labels).expect("strings serialise"));
+                }
+                Some(w.add_channel(sid, "/scene_attributes", "json", &meta).map_err(e)?)
+            }
+        };
+        Ok(TraversalWriter { path: path.to_path_buf(), w, encoding, image_channel, attr_channel, seq: 0 })
+    }
+
+    fn put(&mut self, channel: u16, t: u64, data: &[u8]) -> Result<()> {
+        self.seq += 1;
+        let h = mcap::records::MessageHeader { channel_id: channel, sequence: self.seq, log_time: t, publish_time: t };
+        let path = self.path.clone();
+        self.w.write_to_known_channel(&h, data).map_err(|source| Error::McapWrite { path, source })
+    }
+
+    /// An encoded image (PNG/JPEG/WebP bytes, copied as they are) at log time `t` (ns). Only
+    /// for the compressed encodings.
+    pub fn compressed_image(&mut self, t: u64, bytes: &[u8], format: &str) -> Result<()> {
+        let data = match self.encoding {
+            ImageEncoding::CompressedProtobuf => {
+                let m = foxglove::messages::CompressedImage {
+                    timestamp: Some(foxglove_time(t)),
+                    frame_id: "camera".into(),
+                    data: bytes.to_vec().into(),
+                    format: format.into(),
+                };
+                let mut buf = Vec::new();
+                m.encode(&mut buf).expect("encoding into a Vec cannot fail");
+                buf
+            }
+            ImageEncoding::CompressedJson => serde_json::to_vec(&JsonCompressed {
+                timestamp: Time::from_nanos(t),
+                frame_id: "camera",
+                data: base64::engine::general_purpose::STANDARD.encode(bytes),
+                format,
+            })
+            .expect("serialises"),
+            _ => return Err(Error::InvalidParameter("compressed_image on a raw-image writer".into())),
+        };
+        self.put(self.image_channel, t, &data)
+    }
+
+    /// A raw 8-bit grey image (`mono8`) at log time `t`. Only for the raw encodings.
+    pub fn raw_mono8(&mut self, t: u64, width: usize, height: usize, pixels: &[u8]) -> Result<()> {
+        let data = match self.encoding {
+            ImageEncoding::RawProtobuf => {
+                let m = foxglove::messages::RawImage {
+                    timestamp: Some(foxglove_time(t)),
+                    frame_id: "camera".into(),
+                    width: width as u32,
+                    height: height as u32,
+                    encoding: "mono8".into(),
+                    step: width as u32,
+                    data: pixels.to_vec().into(),
+                };
+                let mut buf = Vec::new();
+                m.encode(&mut buf).expect("encoding into a Vec cannot fail");
+                buf
+            }
+            ImageEncoding::RawJson => serde_json::to_vec(&JsonRaw {
+                timestamp: Time::from_nanos(t),
+                frame_id: "camera",
+                width: width as u32,
+                height: height as u32,
+                encoding: "mono8",
+                step: width as u32,
+                data: base64::engine::general_purpose::STANDARD.encode(pixels),
+            })
+            .expect("serialises"),
+            _ => return Err(Error::InvalidParameter("raw_mono8 on a compressed-image writer".into())),
+        };
+        self.put(self.image_channel, t, &data)
+    }
+
+    /// The scene-attribute vector of the image at log time `t`.
+    pub fn attributes(&mut self, t: u64, probabilities: &[f64]) -> Result<()> {
+        let ch = self
+            .attr_channel
+            .ok_or_else(|| Error::InvalidParameter("writer was created without an attribute channel".into()))?;
+        let data = serde_json::to_vec(&AttrMsg { timestamp: Time::from_nanos(t), probabilities }).expect("serialises");
+        self.put(ch, t, &data)
+    }
+
+    pub fn finish(mut self) -> Result<()> {
+        let path = self.path.clone();
+        self.w.finish().map_err(|source| Error::McapWrite { path, source })?;
+        Ok(())
+    }
+}

@@ -1,0 +1,289 @@
+//! Parameters of every stage, and the two presets.
+//!
+//! `paper` follows Garg et al. 2017, Table I; `openseqslam` reproduces OpenSeqSLAM 2013
+//! (`matlab/defaultParameters.m`) exactly, quirks included. Each field says where its default
+//! comes from. [`Params::validate`] is the one place parameters are checked; the stages trust
+//! what they are given.
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::segment::hmm::HmmParams;
+
+/// Named parameter sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// Garg et al., IROS 2017, Table I (the default).
+    Paper,
+    /// OpenSeqSLAM 2013 (Sünderhauf), `defaultParameters.m`, reproduced exactly.
+    Openseqslam,
+}
+
+impl Preset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Openseqslam => "openseqslam",
+        }
+    }
+}
+
+/// How a patch is normalised (OpenSeqSLAM `patchNormalize.m`, `normalization.mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NormMode {
+    /// mode 1: `127 + round((p - mean(p)) / std(p))`, std with N-1.
+    ZScore,
+    /// mode 0: `round(255 * (p - min) / (max - min))`.
+    MinMax,
+}
+
+/// Stage 1: grey conversion, resize, crop, patch normalisation (`doPreprocessing.m`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PreprocessParams {
+    /// Target width after resizing. 64: paper Table I and OpenSeqSLAM `downsample.size = [32 64]`.
+    pub width: usize,
+    /// Target height after resizing. 32: as above.
+    pub height: usize,
+    /// Optional crop `[x0, y0, x1, y1]`, inclusive pixel indices after resizing (0-based here;
+    /// OpenSeqSLAM's `params.preprocessing.crop` is the same rectangle 1-based). Default none.
+    pub crop: Option<[usize; 4]>,
+    /// Patch side P. Paper Table I: 4. OpenSeqSLAM `normalization.sideLength`: 8.
+    pub patch_size: usize,
+    /// OpenSeqSLAM `normalization.mode` 1 (z-score) in both presets.
+    pub norm_mode: NormMode,
+}
+
+/// What a difference is divided by (OpenSeqSLAM `doDifferenceMatrix.m`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DifferenceScale {
+    /// OpenSeqSLAM 2013: `sum(abs(d)) / n` with n the number of REFERENCE images (a quirk).
+    ReferenceCount,
+    /// Mean absolute difference per pixel (OpenSeqSLAM2). The scale cancels in the z-score of
+    /// the enhancement, so this changes only how D reads.
+    PixelCount,
+}
+
+/// Stage 2: the difference matrix.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DifferenceParams {
+    pub scale: DifferenceScale,
+}
+
+/// What a zero-variance normalisation window gives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ZeroVariance {
+    /// OpenSeqSLAM: 0/0 = NaN; the search then skips trajectories through it (MATLAB's `min`
+    /// ignores NaN).
+    Nan,
+    /// The frame is exactly average in its window: z = 0 (paper preset; see README).
+    Zero,
+}
+
+/// Precision of the window statistics of the contrast enhancement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Arithmetic {
+    /// f64 throughout (paper preset).
+    Double,
+    /// As MATLAB/Octave on OpenSeqSLAM's `single` D: sequential single-precision sums.
+    Single,
+}
+
+/// Stage 3: contrast enhancement (`doContrastEnhancement.m`; paper Eq. 10-11).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EnhanceParams {
+    /// Window R for `vanilla`: rows `i - R/2 ..= i + R/2`, truncated at the ends.
+    /// Paper Table I and OpenSeqSLAM `contrastEnhancement.R`: 10.
+    pub window: usize,
+    /// Value of a zero-variance window, and of a one-frame semantic segment.
+    pub zero_variance: ZeroVariance,
+    /// `single` for the openseqslam preset (MATLAB on `single` data), `double` for paper.
+    pub arithmetic: Arithmetic,
+}
+
+/// Which reference index a match reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReportedIndex {
+    /// OpenSeqSLAM: trajectory start + ds/2, the centre assuming speed 1; may exceed n - 1.
+    OpenSeqSlam,
+    /// The reference frame the best trajectory passes through at the query frame itself:
+    /// start + floor(ds/2 * v_best). `None` when it would lie past the last reference frame.
+    TrajectoryCentre,
+}
+
+/// Stage 5: the sequence search (`doFindMatches.m`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SearchParams {
+    /// Sequence length ds as given. Paper Table I: 15. OpenSeqSLAM `matching.ds`: 10.
+    /// OpenSeqSLAM rounds it up to even (`ds + mod(ds, 2)`) and uses ds + 1 query frames; both
+    /// presets do, since the paper ran OpenSeqSLAM's search (15 -> 16).
+    pub ds: usize,
+    /// Lowest velocity. Paper Table I: 1 - 0.2; OpenSeqSLAM `matching.vmin`: 0.8.
+    pub vmin: f64,
+    /// Highest velocity. Paper Table I: 1 + 0.2; OpenSeqSLAM `matching.vmax`: 1.2.
+    pub vmax: f64,
+    /// Half-width of the window around the best start excluded when looking for the second best
+    /// (`matching.Rwindow / 2`). OpenSeqSLAM: Rwindow 10 -> 5. Paper: "image matching offset
+    /// +-10" read as this radius -> 10.
+    pub exclusion_radius: usize,
+    /// A match is accepted when its uniqueness ratio is at most this. OpenSeqSLAM demo: 0.9
+    /// (both presets).
+    pub threshold: f64,
+    pub reported_index: ReportedIndex,
+}
+
+/// Stage 4: HMM segmentation of the reference attribute vectors.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SegmentParams {
+    /// Number of hidden states N (the paper chose N by hand per data set). Default 4.
+    pub n_states: usize,
+    pub max_iter: usize,
+    pub restarts: usize,
+    pub seed: u64,
+}
+
+/// Everything a run needs, validated by [`Params::validate`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Params {
+    pub preset: Preset,
+    pub preprocess: PreprocessParams,
+    pub difference: DifferenceParams,
+    pub enhance: EnhanceParams,
+    pub search: SearchParams,
+    pub segment: SegmentParams,
+    /// Keep every N-th image of each traversal (the paper used every 10th to 200th video frame).
+    pub every: usize,
+    /// Ground-truth tolerance in reference frames (paper: +-5).
+    pub tolerance: usize,
+}
+
+impl Params {
+    pub fn preset(preset: Preset) -> Self {
+        match preset {
+            Preset::Paper => Params {
+                preset,
+                preprocess: PreprocessParams {
+                    width: 64,
+                    height: 32,
+                    crop: None,
+                    patch_size: 4,
+                    norm_mode: NormMode::ZScore,
+                },
+                difference: DifferenceParams { scale: DifferenceScale::PixelCount },
+                enhance: EnhanceParams {
+                    window: 10,
+                    zero_variance: ZeroVariance::Zero,
+                    arithmetic: Arithmetic::Double,
+                },
+                search: SearchParams {
+                    ds: 15,
+                    vmin: 0.8,
+                    vmax: 1.2,
+                    exclusion_radius: 10,
+                    threshold: 0.9,
+                    reported_index: ReportedIndex::TrajectoryCentre,
+                },
+                segment: SegmentParams::default(),
+                every: 1,
+                tolerance: 5,
+            },
+            Preset::Openseqslam => Params {
+                preset,
+                preprocess: PreprocessParams {
+                    width: 64,
+                    height: 32,
+                    crop: None,
+                    patch_size: 8,
+                    norm_mode: NormMode::ZScore,
+                },
+                difference: DifferenceParams { scale: DifferenceScale::ReferenceCount },
+                enhance: EnhanceParams { window: 10, zero_variance: ZeroVariance::Nan, arithmetic: Arithmetic::Single },
+                search: SearchParams {
+                    ds: 10,
+                    vmin: 0.8,
+                    vmax: 1.2,
+                    exclusion_radius: 5,
+                    threshold: 0.9,
+                    reported_index: ReportedIndex::OpenSeqSlam,
+                },
+                segment: SegmentParams::default(),
+                every: 1,
+                tolerance: 5,
+            },
+        }
+    }
+
+    /// Check every parameter once; the stages rely on this.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |s: String| Err(Error::InvalidParameter(s));
+        let p = &self.preprocess;
+        if p.width == 0 || p.height == 0 {
+            return bad(format!("image size {}x{} must be positive", p.width, p.height));
+        }
+        if let Some([x0, y0, x1, y1]) = p.crop {
+            if x0 > x1 || y0 > y1 || x1 >= p.width || y1 >= p.height {
+                return bad(format!("--crop {x0},{y0},{x1},{y1} must satisfy x0<=x1<{}, y0<=y1<{}", p.width, p.height));
+            }
+        }
+        let (w, h) = self.processed_size();
+        if p.patch_size < 2 || p.patch_size > w.min(h) {
+            return bad(format!(
+                "--patch-size {} must be at least 2 and at most the smaller image side ({})",
+                p.patch_size,
+                w.min(h)
+            ));
+        }
+        if self.enhance.window < 2 {
+            return bad(format!("--window {} must be at least 2", self.enhance.window));
+        }
+        let s = &self.search;
+        if s.ds < 1 {
+            return bad("--ds must be at least 1".into());
+        }
+        if !(s.vmin.is_finite() && s.vmax.is_finite() && s.vmin > 0.0 && s.vmin <= s.vmax) {
+            return bad(format!("velocities --vmin {} --vmax {} need 0 < vmin <= vmax", s.vmin, s.vmax));
+        }
+        if !s.threshold.is_finite() || s.threshold < 0.0 {
+            return bad(format!("--threshold {} must be >= 0", s.threshold));
+        }
+        if self.segment.n_states == 0 {
+            return bad("--states must be at least 1".into());
+        }
+        if self.every == 0 {
+            return bad("--every must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// Image size after resize and crop.
+    pub fn processed_size(&self) -> (usize, usize) {
+        match self.preprocess.crop {
+            Some([x0, y0, x1, y1]) => (x1 - x0 + 1, y1 - y0 + 1),
+            None => (self.preprocess.width, self.preprocess.height),
+        }
+    }
+}
+
+impl Default for SegmentParams {
+    fn default() -> Self {
+        SegmentParams { n_states: 4, max_iter: 100, restarts: 3, seed: 2017 }
+    }
+}
+
+impl SegmentParams {
+    /// The HMM parameters these settings stand for.
+    pub fn hmm(&self) -> HmmParams {
+        HmmParams {
+            n_states: self.n_states,
+            max_iter: self.max_iter,
+            restarts: self.restarts,
+            seed: self.seed,
+            ..HmmParams::default()
+        }
+    }
+}

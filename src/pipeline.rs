@@ -1,0 +1,112 @@
+//! The whole offline run on plain data: preprocess -> difference matrix -> segmentation ->
+//! contrast enhancement -> sequence search. No MCAP or Rerun in here.
+
+use crate::difference::difference_matrix;
+use crate::enhance::{enhance, Window};
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::search::search;
+use crate::segment::{hmm, segments_from_labels};
+use crate::types::{GreyImage, Match, Matrix, Method, Segment};
+
+/// The HMM segmentation of the reference traversal, as the outputs need it.
+#[derive(Debug, Clone)]
+pub struct SegmentationResult {
+    /// Number of HMM states N.
+    pub n_states: usize,
+    /// Posterior-argmax label of every reference frame (paper Eq. 7).
+    pub labels: Vec<usize>,
+    /// The posterior probability of that label, per reference frame.
+    pub posterior: Vec<f64>,
+    /// Maximal runs of one label.
+    pub segments: Vec<Segment>,
+    /// Final log-likelihood of the fitted model.
+    pub log_likelihood: f64,
+    /// Per state, the attribute means (N x D, row-major), to name the segments.
+    pub means: Vec<f64>,
+    pub n_attributes: usize,
+}
+
+/// Enhanced matrix and matches of one method.
+#[derive(Debug, Clone)]
+pub struct MethodResult {
+    pub method: Method,
+    /// The contrast-enhanced difference matrix (after OpenSeqSLAM's global-minimum shift).
+    pub enhanced: Matrix,
+    /// One entry per query frame, in query order.
+    pub matches: Vec<Match>,
+}
+
+/// Everything a run computes.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// Raw difference matrix D (n reference x m query).
+    pub difference: Matrix,
+    /// Present when a method needed it (semantic).
+    pub segmentation: Option<SegmentationResult>,
+    pub methods: Vec<MethodResult>,
+}
+
+/// What the viewers need of one traversal.
+#[derive(Debug, Clone, Copy)]
+pub struct TraversalView<'a> {
+    /// Log time of each kept frame, nanoseconds since the epoch (MCAP log_time).
+    pub log_times: &'a [u64],
+    /// The grey images after resizing and cropping, before patch normalisation.
+    pub images: &'a [GreyImage],
+}
+
+/// Scene-attribute vectors of the reference traversal: frames x dims, row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct AttributeMatrix<'a> {
+    pub values: &'a [f64],
+    pub dims: usize,
+}
+
+/// Segment the reference traversal (paper Section III-B): Baum-Welch, posterior argmax, runs.
+pub fn segment_reference(attributes: AttributeMatrix, params: &Params) -> Result<SegmentationResult> {
+    let t = attributes.values.len() / attributes.dims.max(1);
+    let fit = hmm::fit(attributes.values, t, attributes.dims, &params.segment.hmm())?;
+    let n = fit.model.n_states;
+    let posterior = fit.labels.iter().enumerate().map(|(i, &l)| fit.posteriors[i * n + l]).collect();
+    Ok(SegmentationResult {
+        n_states: n,
+        segments: segments_from_labels(&fit.labels),
+        labels: fit.labels,
+        posterior,
+        log_likelihood: fit.log_likelihood,
+        means: fit.model.means,
+        n_attributes: attributes.dims,
+    })
+}
+
+/// Stages 2-5 on preprocessed frames. `attributes` is needed only by [`Method::Semantic`].
+pub fn run_pipeline(
+    reference: &[Vec<u8>],
+    query: &[Vec<u8>],
+    attributes: Option<AttributeMatrix>,
+    methods: &[Method],
+    params: &Params,
+) -> Result<RunResult> {
+    let difference = difference_matrix(reference, query, params.difference.scale);
+    let segmentation = if methods.contains(&Method::Semantic) {
+        let attrs = attributes
+            .ok_or_else(|| Error::InvalidParameter("the semantic method needs reference attributes".into()))?;
+        Some(segment_reference(attrs, params)?)
+    } else {
+        None
+    };
+    let methods = methods
+        .iter()
+        .map(|&method| {
+            let window = match (method, &segmentation) {
+                (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
+                _ => Window::Fixed(params.enhance.window),
+            };
+            let enhanced = enhance(&difference, window, params.enhance.zero_variance, params.enhance.arithmetic);
+            let matches = search(&enhanced, &params.search);
+            MethodResult { method, enhanced, matches }
+        })
+        .collect();
+    Ok(RunResult { difference, segmentation, methods })
+}

@@ -1,0 +1,159 @@
+//! Stage 1: from a decoded frame to the patch-normalised image SeqSLAM compares.
+//!
+//! OpenSeqSLAM `doPreprocessing.m`: `rgb2gray` -> `imresize(img, [32 64], 'lanczos3')` -> crop
+//! -> `patchNormalize.m`. The result is 8-bit, as OpenSeqSLAM stores it (`uint8`), so the sum
+//! of absolute differences of the next stage is exact integer arithmetic.
+
+use image::{imageops, GrayImage};
+
+use crate::params::{NormMode, PreprocessParams};
+use crate::types::GreyImage;
+
+/// MATLAB `rgb2gray` weights (the first row of the inverse NTSC transform, as in MATLAB's
+/// `rgb2gray.m` and Octave's image package).
+const RGB2GRAY: [f64; 3] = [0.298_936_021_293_775, 0.587_043_074_451_121, 0.114_020_904_255_103];
+
+/// Grey value of one RGB pixel, rounded half away from zero like MATLAB's cast to uint8.
+pub fn rgb_to_grey(r: u8, g: u8, b: u8) -> u8 {
+    let v = RGB2GRAY[0] * r as f64 + RGB2GRAY[1] * g as f64 + RGB2GRAY[2] * b as f64;
+    v.round().clamp(0.0, 255.0) as u8
+}
+
+/// Resize with Lanczos3 to `width` x `height` (no resampling when the size already matches,
+/// as OpenSeqSLAM's Nordland demo runs with `DO_RESIZE = 0` on 64x32 images), then crop.
+pub fn resize_and_crop(img: &GreyImage, params: &PreprocessParams) -> GreyImage {
+    let resized = if img.width == params.width && img.height == params.height {
+        img.clone()
+    } else {
+        let src = GrayImage::from_raw(img.width as u32, img.height as u32, img.pixels.clone())
+            .expect("GreyImage invariant: pixels.len() == width * height");
+        let dst = imageops::resize(&src, params.width as u32, params.height as u32, imageops::FilterType::Lanczos3);
+        GreyImage::new(params.width, params.height, dst.into_raw())
+    };
+    match params.crop {
+        None => resized,
+        Some([x0, y0, x1, y1]) => {
+            let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
+            let mut px = Vec::with_capacity(w * h);
+            for y in y0..=y1 {
+                px.extend_from_slice(&resized.pixels[y * resized.width + x0..=y * resized.width + x1]);
+            }
+            GreyImage::new(w, h, px)
+        }
+    }
+}
+
+/// OpenSeqSLAM `patchNormalize.m`. The image is tiled from the top-left corner into full
+/// `side x side` patches (`ii = 1:s:H+1`); leftover rows and columns at the right and bottom keep
+/// their grey values. Each patch becomes, in mode 1,
+/// `127 + round((p - mean(p)) / std(p))` (std with N-1, MATLAB `round` = half away from zero,
+/// stored as uint8 with saturation). A zero-variance patch gives 0/0 = NaN, which MATLAB's
+/// uint8 cast turns into 0: the whole patch becomes 0. Mode 0 maps min..max to 0..255
+/// (`max == min` -> NaN -> 0 likewise).
+pub fn patch_normalise(img: &GreyImage, side: usize, mode: NormMode) -> Vec<u8> {
+    let (w, h) = (img.width, img.height);
+    let mut out = img.pixels.clone();
+    let n = (side * side) as f64;
+    let mut patch = vec![0f64; side * side];
+    for py in 0..h / side {
+        for px in 0..w / side {
+            for dy in 0..side {
+                let row = (py * side + dy) * w + px * side;
+                for dx in 0..side {
+                    patch[dy * side + dx] = img.pixels[row + dx] as f64;
+                }
+            }
+            let values: Vec<u8> = match mode {
+                NormMode::ZScore => {
+                    let mean = patch.iter().sum::<f64>() / n;
+                    let var = patch.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1.0);
+                    let std = var.sqrt();
+                    patch.iter().map(|v| matlab_u8(127.0 + ((v - mean) / std).round())).collect()
+                }
+                NormMode::MinMax => {
+                    let lo = patch.iter().cloned().fold(f64::INFINITY, f64::min);
+                    let hi = patch.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                    let f = 255.0 / (hi - lo);
+                    patch.iter().map(|v| matlab_u8((f * (v - lo)).round())).collect()
+                }
+            };
+            for dy in 0..side {
+                let row = (py * side + dy) * w + px * side;
+                out[row..row + side].copy_from_slice(&values[dy * side..(dy + 1) * side]);
+            }
+        }
+    }
+    out
+}
+
+/// MATLAB's conversion of a double to uint8: round (already done), saturate, NaN -> 0.
+fn matlab_u8(v: f64) -> u8 {
+    if v.is_nan() {
+        0
+    } else {
+        v.clamp(0.0, 255.0) as u8
+    }
+}
+
+/// The whole stage for one frame: resize/crop then patch normalisation.
+pub fn preprocess(img: &GreyImage, params: &PreprocessParams) -> (GreyImage, Vec<u8>) {
+    let small = resize_and_crop(img, params);
+    let normalised = patch_normalise(&small, params.patch_size, params.norm_mode);
+    (small, normalised)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grey_weights_match_matlab() {
+        assert_eq!(rgb_to_grey(255, 255, 255), 255);
+        assert_eq!(rgb_to_grey(0, 0, 0), 0);
+        // 0.298936*255 = 76.2287 -> 76; MATLAB rgb2gray(uint8([255 0 0])) = 76.
+        assert_eq!(rgb_to_grey(255, 0, 0), 76);
+        assert_eq!(rgb_to_grey(0, 255, 0), 150);
+        assert_eq!(rgb_to_grey(0, 0, 255), 29);
+        for v in 0..=255u8 {
+            assert_eq!(rgb_to_grey(v, v, v), v);
+        }
+    }
+
+    #[test]
+    fn patch_normalisation_by_hand() {
+        // One 2x2 patch [0 2; 4 6] in a 3x3 image: mean 3, std sqrt(20/3) = 2.582;
+        // z = -1.16, -0.39, 0.39, 1.16 -> round -1, 0, 0, 1 -> 126 127 127 128. The third row
+        // and column are leftovers and keep their values.
+        let img = GreyImage::new(3, 3, vec![0, 2, 9, 4, 6, 9, 9, 9, 9]);
+        let out = patch_normalise(&img, 2, NormMode::ZScore);
+        assert_eq!(out, vec![126, 127, 9, 127, 128, 9, 9, 9, 9]);
+    }
+
+    #[test]
+    fn zero_variance_patch_becomes_zero() {
+        let img = GreyImage::new(4, 2, vec![5, 5, 1, 3, 5, 5, 3, 1]);
+        let out = patch_normalise(&img, 2, NormMode::ZScore);
+        assert_eq!(&out[0..2], &[0, 0]);
+        assert_eq!(&out[4..6], &[0, 0]);
+        let mm = patch_normalise(&img, 2, NormMode::MinMax);
+        assert_eq!(mm, vec![0, 0, 0, 255, 0, 0, 255, 0]);
+    }
+
+    #[test]
+    fn no_resampling_at_target_size_and_crop() {
+        let params = PreprocessParams {
+            width: 4,
+            height: 2,
+            crop: Some([1, 0, 2, 1]),
+            patch_size: 2,
+            norm_mode: NormMode::ZScore,
+        };
+        let img = GreyImage::new(4, 2, (0..8).collect());
+        let small = resize_and_crop(&img, &params);
+        assert_eq!(small, GreyImage::new(2, 2, vec![1, 2, 5, 6]));
+        let big = GreyImage::new(8, 4, vec![100; 32]);
+        let r = resize_and_crop(&big, &PreprocessParams { crop: None, ..params });
+        assert_eq!((r.width, r.height), (4, 2));
+        assert!(r.pixels.iter().all(|&p| p == 100));
+    }
+}

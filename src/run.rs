@@ -1,0 +1,301 @@
+//! `semseq run`: the edges around the pipeline. Reads both recordings, runs the stages, writes
+//! the outputs into a temporary directory next to OUT_DIR and renames it into place only when
+//! everything is complete; inputs are never modified.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::evaluate::{evaluate, Evaluation, GroundTruth};
+use crate::input::{read_traversal, ReadOptions, Traversal};
+use crate::output::sidecar;
+use crate::params::Params;
+use crate::pipeline::{run_pipeline, AttributeMatrix, RunResult};
+use crate::types::Method;
+
+/// File names inside OUT_DIR.
+pub const QUERY_SIDECAR: &str = "query.semseq.mcap";
+pub const REFERENCE_SIDECAR: &str = "reference.semseq.mcap";
+pub const RRD_FILE: &str = "semseq.rrd";
+
+/// A validated `semseq run` request.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    pub reference: PathBuf,
+    pub query: PathBuf,
+    pub out: PathBuf,
+    pub methods: Vec<Method>,
+    pub params: Params,
+    pub reference_image_topic: Option<String>,
+    pub query_image_topic: Option<String>,
+    pub attribute_topic: Option<String>,
+    pub ground_truth: Option<PathBuf>,
+    pub embed: bool,
+    pub rrd: bool,
+    pub force: bool,
+}
+
+/// What a run found, for the summary on stdout.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    pub out: PathBuf,
+    pub reference_frames: usize,
+    pub query_frames: usize,
+    pub reference_topic: String,
+    pub query_topic: String,
+    pub result: RunResult,
+    pub evaluations: Vec<(Method, Evaluation)>,
+    pub files: Vec<String>,
+}
+
+/// The file name only (no directories): what metadata may name.
+fn file_name(p: &Path) -> String {
+    p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+/// FNV-1a, for a recording id that depends on the inputs only.
+fn fnv1a(parts: &[&[u8]]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for p in parts {
+        for &b in *p {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x100_0000_01b3);
+        }
+        h ^= 0xff;
+        h = h.wrapping_mul(0x100_0000_01b3);
+    }
+    h
+}
+
+fn run_metadata(
+    cfg: &RunConfig,
+    reference: &Traversal,
+    query: &Traversal,
+    result: &RunResult,
+) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    let mut put = |k: &str, v: String| {
+        m.insert(k.to_string(), v);
+    };
+    put("semseq_version", env!("CARGO_PKG_VERSION").into());
+    put("preset", cfg.params.preset.name().into());
+    put("methods", cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(","));
+    put("parameters", serde_json::to_string(&cfg.params).expect("params serialise"));
+    put("reference_file", file_name(&cfg.reference));
+    put("query_file", file_name(&cfg.query));
+    put("reference_image_topic", reference.image_topic.clone());
+    put("query_image_topic", query.image_topic.clone());
+    put("reference_frames", reference.log_times.len().to_string());
+    put("query_frames", query.log_times.len().to_string());
+    put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
+    if let Some(a) = &reference.attributes {
+        put("attribute_topic", a.topic.clone());
+        put("attribute_dims", a.dims.to_string());
+    }
+    if let Some(s) = &result.segmentation {
+        put("segments", s.segments.len().to_string());
+        put("hmm_states", s.n_states.to_string());
+        put("hmm_log_likelihood", format!("{:.6}", s.log_likelihood));
+    }
+    m
+}
+
+/// A directory next to `out` that is removed again unless it is renamed into place.
+struct Staging {
+    dir: PathBuf,
+    keep: bool,
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+fn sibling(out: &Path, tag: &str) -> PathBuf {
+    let name = file_name(out);
+    out.with_file_name(format!(".{name}.{tag}-{}", std::process::id()))
+}
+
+/// Run everything. Fails before any heavy work when OUT_DIR exists without `force`.
+pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
+    cfg.params.validate()?;
+    if cfg.methods.is_empty() {
+        return Err(Error::InvalidParameter("no method selected".into()));
+    }
+    if cfg.out.exists() && !cfg.force {
+        return Err(Error::OutputExists { path: cfg.out.clone() });
+    }
+    let truth = cfg.ground_truth.as_deref().map(GroundTruth::read).transpose()?;
+    let semantic = cfg.methods.contains(&Method::Semantic);
+    let methods_name = cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(",");
+    let ref_opts = ReadOptions {
+        image_topic: cfg.reference_image_topic.clone(),
+        image_flag: "--reference-image-topic (or --image-topic)".into(),
+        attribute_topic: cfg.attribute_topic.clone(),
+        need_attributes: semantic,
+        method_name: methods_name,
+        every: cfg.params.every,
+    };
+    let query_opts = ReadOptions {
+        image_topic: cfg.query_image_topic.clone(),
+        image_flag: "--query-image-topic (or --image-topic)".into(),
+        attribute_topic: None,
+        need_attributes: false,
+        method_name: String::new(),
+        every: cfg.params.every,
+    };
+    log::info!("reading {}", cfg.reference.display());
+    let reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
+    log::info!("reading {}", cfg.query.display());
+    let query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
+    let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
+    log::info!(
+        "matching {} query frames against {} reference frames",
+        query.log_times.len(),
+        reference.log_times.len()
+    );
+    let result = run_pipeline(&reference.normalised, &query.normalised, attributes, &cfg.methods, &cfg.params)?;
+    let evaluations = match &truth {
+        None => Vec::new(),
+        Some(t) => result
+            .methods
+            .iter()
+            .map(|r| (r.method, evaluate(&r.matches, t, cfg.params.tolerance, cfg.params.search.threshold)))
+            .collect(),
+    };
+
+    // Write into a staging directory, then move it into place.
+    if let Some(parent) = cfg.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
+    }
+    let mut staging = Staging { dir: sibling(&cfg.out, "partial"), keep: false };
+    let _ = std::fs::remove_dir_all(&staging.dir);
+    std::fs::create_dir(&staging.dir).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
+    let meta = run_metadata(cfg, &reference, &query, &result);
+    let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
+    sidecar::write_query(
+        &staging.dir.join(QUERY_SIDECAR),
+        embed(&cfg.query).as_deref(),
+        &query.log_times,
+        &reference.log_times,
+        &result,
+        &meta,
+    )?;
+    sidecar::write_reference(
+        &staging.dir.join(REFERENCE_SIDECAR),
+        embed(&cfg.reference).as_deref(),
+        &reference.log_times,
+        result.segmentation.as_ref(),
+        &meta,
+    )?;
+    let mut files = vec![REFERENCE_SIDECAR.to_string(), QUERY_SIDECAR.to_string()];
+    if cfg.rrd {
+        write_rrd(cfg, &staging.dir.join(RRD_FILE), &reference, &query, &result)?;
+        files.push(RRD_FILE.into());
+    }
+    let werr = |source| Error::Write { path: cfg.out.clone(), source };
+    if cfg.out.exists() {
+        // --force: keep the old directory until the new one is complete, then swap.
+        let old = sibling(&cfg.out, "old");
+        std::fs::rename(&cfg.out, &old).map_err(werr)?;
+        std::fs::rename(&staging.dir, &cfg.out).map_err(werr)?;
+        staging.keep = true;
+        let _ = std::fs::remove_dir_all(&old);
+    } else {
+        std::fs::rename(&staging.dir, &cfg.out).map_err(werr)?;
+        staging.keep = true;
+    }
+    Ok(RunReport {
+        out: cfg.out.clone(),
+        reference_frames: reference.log_times.len(),
+        query_frames: query.log_times.len(),
+        reference_topic: reference.image_topic,
+        query_topic: query.image_topic,
+        result,
+        evaluations,
+        files,
+    })
+}
+
+#[cfg(feature = "rerun")]
+fn write_rrd(cfg: &RunConfig, path: &Path, reference: &Traversal, query: &Traversal, result: &RunResult) -> Result<()> {
+    use crate::output::rrd;
+    use crate::pipeline::TraversalView;
+    let params = serde_json::to_string(&cfg.params).expect("params serialise");
+    let id = fnv1a(&[file_name(&cfg.reference).as_bytes(), file_name(&cfg.query).as_bytes(), params.as_bytes()]);
+    let recording_id = format!("semseq-{id:016x}");
+    let input = rrd::RrdInput {
+        reference: TraversalView { log_times: &reference.log_times, images: &reference.images },
+        query: TraversalView { log_times: &query.log_times, images: &query.images },
+        run: result,
+        attribute_labels: reference.attributes.as_ref().and_then(|a| a.labels.as_deref()),
+        recording_id: &recording_id,
+    };
+    rrd::write_rrd(path, &input).map_err(|e| Error::Rerun { path: path.to_path_buf(), reason: e.to_string() })
+}
+
+#[cfg(not(feature = "rerun"))]
+fn write_rrd(_: &RunConfig, path: &Path, _: &Traversal, _: &Traversal, _: &RunResult) -> Result<()> {
+    let _ = fnv1a;
+    Err(Error::Rerun {
+        path: path.to_path_buf(),
+        reason: "this semseq was built without the `rerun` feature; pass --no-rrd".into(),
+    })
+}
+
+impl fmt::Display for RunReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "reference: {} frames ({})", self.reference_frames, self.reference_topic)?;
+        writeln!(f, "query:     {} frames ({})", self.query_frames, self.query_topic)?;
+        if let Some(s) = &self.result.segmentation {
+            writeln!(
+                f,
+                "segments:  {} (HMM, {} states, log-likelihood {:.1})",
+                s.segments.len(),
+                s.n_states,
+                s.log_likelihood
+            )?;
+            for seg in &s.segments {
+                writeln!(
+                    f,
+                    "  segment {:>3}  label {}  frames {:>5}..={:<5} ({} frames)",
+                    seg.id,
+                    seg.label,
+                    seg.start,
+                    seg.end,
+                    seg.len()
+                )?;
+            }
+        }
+        for r in &self.result.methods {
+            let defined = r.matches.iter().filter(|m| m.score.is_some()).count();
+            let accepted = r.matches.iter().filter(|m| m.accepted).count();
+            writeln!(
+                f,
+                "{:<9} {accepted} of {} queries accepted ({defined} with a defined match)",
+                format!("{}:", r.method.name()),
+                r.matches.len()
+            )?;
+        }
+        for (m, e) in &self.evaluations {
+            writeln!(
+                f,
+                "{:<9} precision {:.3}  recall {:.3}  F1 {:.3} at threshold {}  |  max F1 {:.3}{}  (tolerance +-{}, recall over {} queries with ground truth)",
+                format!("{}:", m.name()),
+                e.precision,
+                e.recall,
+                e.f1,
+                e.threshold,
+                e.max_f1,
+                e.max_f1_threshold.map_or(String::new(), |t| format!(" at {t:.4}")),
+                e.tolerance,
+                e.queries_with_truth
+            )?;
+        }
+        write!(f, "wrote {}: {}", self.out.display(), self.files.join(", "))
+    }
+}

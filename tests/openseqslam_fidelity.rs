@@ -1,0 +1,94 @@
+//! OpenSeqSLAM fidelity: the `openseqslam` preset against OpenSeqSLAM's own outputs (Octave run
+//! of the 2013 MATLAB code) on Nordland frames 10010..20000, summer = reference, winter = query.
+
+mod common;
+
+use semseq::input::{read_traversal, ReadOptions};
+use semseq::params::{Params, Preset};
+use semseq::pipeline::run_pipeline;
+use semseq::types::Method;
+
+#[test]
+fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
+    let (Some(data), Some(reference)) =
+        (common::shared("data/nordland-64x32"), common::shared("reference/openseqslam-nordland"))
+    else {
+        return;
+    };
+    let dir = common::temp_dir("oss-fidelity");
+    let files = |season: &str| -> Vec<_> {
+        (10010..=20000).step_by(10).map(|k| data.join(season).join(format!("images-{k:05}.png"))).collect()
+    };
+    let (ref_mcap, query_mcap) = (dir.join("summer.mcap"), dir.join("winter.mcap"));
+    common::pack_images(&files("summer"), &ref_mcap, 1_000_000_000);
+    common::pack_images(&files("winter"), &query_mcap, 1_000_000_000);
+
+    let params = Params::preset(Preset::Openseqslam);
+    let opts = ReadOptions { every: 1, ..ReadOptions::default() };
+    let r = read_traversal(&ref_mcap, &opts, &params.preprocess).unwrap();
+    let q = read_traversal(&query_mcap, &opts, &params.preprocess).unwrap();
+    assert_eq!((r.normalised.len(), q.normalised.len()), (1000, 1000));
+    let run = run_pipeline(&r.normalised, &q.normalised, None, &[Method::Vanilla], &params).unwrap();
+
+    // D to float precision (OpenSeqSLAM prints 9 significant digits).
+    let d = common::read_csv_gz(&reference.join("D.csv.gz"));
+    let mut worst = 0f64;
+    for (i, row) in d.iter().enumerate() {
+        for (j, &want) in row.iter().enumerate() {
+            let got = run.difference.get(i, j) as f64;
+            worst = worst.max((got - want).abs() / want.abs().max(1e-6));
+        }
+    }
+    println!("D: max relative error {worst:e}");
+    assert!(worst < 1e-6, "D differs from OpenSeqSLAM: max relative error {worst}");
+
+    // The enhanced matrix, after the global-minimum shift.
+    let dd = common::read_csv_gz(&reference.join("DD.csv.gz"));
+    let enhanced = &run.methods[0].enhanced;
+    let mut worst = 0f64;
+    for (i, row) in dd.iter().enumerate() {
+        for (j, &want) in row.iter().enumerate() {
+            let got = enhanced.get(i, j) as f64;
+            assert_eq!(got.is_nan(), want.is_nan(), "NaN pattern differs at ({i}, {j})");
+            if !want.is_nan() {
+                worst = worst.max((got - want).abs() / want.abs().max(1.0));
+            }
+        }
+    }
+    println!("DD: max error {worst:e}");
+    assert!(worst < 1e-6, "enhanced matrix differs from OpenSeqSLAM: max error {worst}");
+
+    // Matches: OpenSeqSLAM's 1-based reported index and ratio, NaN where undefined.
+    let text = std::fs::read_to_string(reference.join("matches.txt")).unwrap();
+    let want: Vec<(f64, f64)> = text
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse::<f64>().unwrap_or(f64::NAN)).collect();
+            (v[0], v[1])
+        })
+        .collect();
+    assert_eq!(want.len(), 1000);
+    let matches = &run.methods[0].matches;
+    let (mut same, mut defined, mut worst_score) = (0, 0, 0f64);
+    for (m, &(idx, ratio)) in matches.iter().zip(&want) {
+        if idx.is_nan() {
+            assert!(m.reference_index.is_none() && m.score.is_none(), "query {} should be undefined", m.query_index);
+            continue;
+        }
+        defined += 1;
+        if m.reference_index.map(|r| r as f64 + 1.0) == Some(idx) {
+            same += 1;
+            worst_score = worst_score.max((m.score.unwrap() - ratio).abs());
+        }
+    }
+    let share = same as f64 / defined as f64;
+    println!("matches: {same} of {defined} identical ({:.2}%), max score error {worst_score:e}", 100.0 * share);
+    assert!(share >= 0.995, "only {same} of {defined} matched indices identical");
+    assert!(worst_score <= 1e-4, "scores differ by up to {worst_score}");
+    // The README of the reference: 523 accepted at ratio <= 0.9.
+    let accepted = matches.iter().filter(|m| m.accepted).count();
+    println!("accepted at 0.9: {accepted}");
+    assert!(accepted.abs_diff(523) <= 3, "{accepted} accepted, OpenSeqSLAM accepted 523");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,49 @@
+//! The paper's claim on the committed fixture (its Fig. 6): the semantic method, normalising over
+//! the HMM segment, does not depend on R, and beats vanilla SeqSLAM once R is large.
+
+use std::path::Path;
+
+use semseq::enhance::{enhance, Window};
+use semseq::evaluate::{evaluate, GroundTruth};
+use semseq::input::{read_traversal, ReadOptions};
+use semseq::params::{Params, Preset};
+use semseq::pipeline::{segment_reference, AttributeMatrix};
+use semseq::search::search;
+
+#[test]
+fn semantic_beats_vanilla_at_large_r_on_the_fixture() {
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let params = Params::preset(Preset::Paper);
+    let need = ReadOptions { need_attributes: true, every: 1, ..ReadOptions::default() };
+    let reference = read_traversal(&fx.join("reference.mcap"), &need, &params.preprocess).unwrap();
+    let query =
+        read_traversal(&fx.join("query.mcap"), &ReadOptions { every: 1, ..ReadOptions::default() }, &params.preprocess)
+            .unwrap();
+    let truth = GroundTruth::read(&fx.join("ground_truth.csv")).unwrap();
+    let attrs = reference.attributes.as_ref().unwrap();
+
+    // The segmentation recovers the seven environment runs of the route (tools/make_fixture.rs).
+    let seg = segment_reference(AttributeMatrix { values: &attrs.values, dims: attrs.dims }, &params).unwrap();
+    let spans: Vec<_> = seg.segments.iter().map(|s| (s.start, s.end)).collect();
+    println!("segments {spans:?}");
+    assert_eq!(seg.segments.len(), 7, "{spans:?}");
+
+    // D depends on P only: compute it once for every R and method.
+    let d = semseq::difference::difference_matrix(&reference.normalised, &query.normalised, params.difference.scale);
+    let max_f1 = |window: Window| {
+        let dd = enhance(&d, window, params.enhance.zero_variance, params.enhance.arithmetic);
+        evaluate(&search(&dd, &params.search), &truth, params.tolerance, params.search.threshold).max_f1
+    };
+    let semantic = max_f1(Window::Segments(&seg.segments));
+    println!("semantic max F1 {semantic:.3}");
+    assert!(semantic > 0.85, "semantic max F1 {semantic}");
+    let n = d.n_ref;
+    for r in [10, 20, 40, 80, 160, n] {
+        let vanilla = max_f1(Window::Fixed(r));
+        println!("R = {r:>3}: vanilla max F1 {vanilla:.3}, semantic {semantic:.3}");
+        assert!(semantic > vanilla, "R = {r}: vanilla {vanilla} >= semantic {semantic}");
+        if (40..=160).contains(&r) {
+            assert!(semantic - vanilla > 0.1, "R = {r}: semantic {semantic} not clearly above vanilla {vanilla}");
+        }
+    }
+}

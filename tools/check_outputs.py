@@ -1,0 +1,121 @@
+#!/usr/bin/env python3
+"""Independent check of a semseq OUT_DIR with the Python `mcap` reader (CRCs validated).
+
+    python3 tools/check_outputs.py OUT_DIR [--ground-truth CSV]
+
+Checks that both sidecars read cleanly, that every derived channel has its schema, the
+expected message counts and well-formed JSON, that the matrices are 32FC1 foxglove.RawImage of
+the right size, and that the run metadata names no absolute path. Exits 1 on the first problem.
+"""
+import json
+import struct
+import sys
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+
+def fail(msg):
+    print(f"check_outputs: FAIL: {msg}")
+    sys.exit(1)
+
+
+def read(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        if summary is None:
+            fail(f"{path}: no summary section")
+        msgs = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            msgs.setdefault(channel.topic, []).append((schema, channel, message))
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    return msgs, meta
+
+
+def decode_raw_image(data):
+    """Minimal protobuf walk of foxglove.RawImage (fields: 1 timestamp, 2 frame_id, 3 width,
+    4 height, 5 encoding, 6 step, 7 data) -- independent of semseq's encoder."""
+    from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+    m = RawImage()
+    m.ParseFromString(data)
+    return m
+
+
+def main():
+    out = Path(sys.argv[1])
+    q, qmeta = read(out / "query.semseq.mcap")
+    r, rmeta = read(out / "reference.semseq.mcap")
+    for meta in (qmeta, rmeta):
+        run = meta.get("semseq.run")
+        if run is None:
+            fail("no semseq.run metadata")
+        for k, v in run.items():
+            if not k.endswith("topic") and (v.startswith("/") or "/work/" in v or "/home/" in v or "/tmp/" in v):
+                fail(f"metadata {k} names an absolute path: {v}")
+        json.loads(run["parameters"])
+    run = qmeta["semseq.run"]
+    n_ref, n_query = int(run["reference_frames"]), int(run["query_frames"])
+    methods = run["methods"].split(",")
+    for method in methods:
+        topic = f"/semseq/{method}/match"
+        rows = q.get(topic) or fail(f"missing {topic}")
+        if len(rows) != n_query:
+            fail(f"{topic}: {len(rows)} messages, expected {n_query}")
+        for k, (schema, channel, message) in enumerate(rows):
+            if schema.name != "semseq.PlaceMatch" or schema.encoding != "jsonschema":
+                fail(f"{topic}: schema {schema.name}/{schema.encoding}")
+            json.loads(schema.data)  # a real JSON Schema document
+            m = json.loads(message.data)
+            if m["query_index"] != k:
+                fail(f"{topic}: query_index {m['query_index']} at position {k}")
+            ts = m["timestamp"]
+            if ts["sec"] * 10**9 + ts["nsec"] != message.log_time:
+                fail(f"{topic}: timestamp differs from log time")
+            if m["reference_index"] is not None and not (0 <= m["reference_index"]):
+                fail(f"{topic}: bad reference_index")
+            if m["accepted"] and m["score"] is None:
+                fail(f"{topic}: accepted without a score")
+        enh = q.get(f"/semseq/{method}/enhanced_row") or fail(f"missing enhanced_row of {method}")
+        if len(enh) != n_query or len(json.loads(enh[0][2].data)["values"]) != n_ref:
+            fail(f"{method}/enhanced_row has the wrong shape")
+    rows = q.get("/semseq/difference_row") or fail("missing /semseq/difference_row")
+    if len(rows) != n_query or any(len(json.loads(m.data)["values"]) != n_ref for _, _, m in rows):
+        fail("difference_row has the wrong shape")
+    for topic in ["/semseq/difference_matrix"] + [f"/semseq/{m}/enhanced_matrix" for m in methods]:
+        items = q.get(topic) or fail(f"missing {topic}")
+        schema, channel, message = items[0]
+        if schema.name != "foxglove.RawImage" or channel.message_encoding != "protobuf":
+            fail(f"{topic}: {schema.name} / {channel.message_encoding}")
+        img = decode_raw_image(message.data)
+        if (img.width, img.height, img.encoding, img.step) != (n_ref, n_query, "32FC1", 4 * n_ref):
+            fail(f"{topic}: {img.width}x{img.height} {img.encoding} step {img.step}")
+        if len(img.data) != 4 * n_ref * n_query:
+            fail(f"{topic}: {len(img.data)} bytes")
+        # the first row of the matrix equals the first difference_row (raw D only)
+        if topic == "/semseq/difference_matrix":
+            first = struct.unpack(f"<{n_ref}f", img.data[: 4 * n_ref])
+            row0 = json.loads(rows[0][2].data)["values"]
+            if any(abs(a - b) > 1e-4 * max(1.0, abs(b)) for a, b in zip(first, row0) if b is not None):
+                fail("difference_matrix row 0 differs from difference_row 0")
+    if "semantic" in methods:
+        seg = r.get("/semseq/segment") or fail("missing /semseq/segment")
+        if len(seg) != n_ref:
+            fail(f"/semseq/segment: {len(seg)} messages, expected {n_ref}")
+        bounds = r.get("/semseq/segment_boundary") or fail("missing /semseq/segment_boundary")
+        starts = [json.loads(m.data)["segment_start"] for _, _, m in bounds]
+        if starts[0] != 0 or starts != sorted(starts):
+            fail(f"segment boundaries out of order: {starts}")
+        for _, _, m in seg:
+            s = json.loads(m.data)
+            if not (s["segment_start"] <= s["reference_index"] <= s["segment_end"]):
+                fail(f"frame {s['reference_index']} outside its segment")
+    print(
+        f"check_outputs: OK: {n_ref} reference, {n_query} query frames, methods {methods}, "
+        f"{sum(len(v) for v in q.values())} + {sum(len(v) for v in r.values())} messages read with CRCs validated"
+    )
+
+
+if __name__ == "__main__":
+    main()
