@@ -152,3 +152,70 @@ fn help_and_usage_errors() {
         Some(2)
     );
 }
+
+#[test]
+fn embed_copies_the_inputs_with_ids_metadata_and_attachments() {
+    let dir = common::temp_dir("cli-embed");
+    let fx = fixtures();
+    // A reference with an extra metadata record, an attachment and a channel without messages.
+    let src = std::fs::read(fx.join("reference.mcap")).unwrap();
+    let reference = dir.join("reference.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&reference).unwrap())).unwrap();
+        let summary = mcap::Summary::read(&src).unwrap().unwrap();
+        for m in mcap::MessageStream::new(&src).unwrap() {
+            w.write(&m.unwrap()).unwrap();
+        }
+        let sid = w.add_schema("notes", "jsonschema", b"{}").unwrap();
+        w.add_channel(sid, "/silent", "json", &Default::default()).unwrap();
+        let meta = std::collections::BTreeMap::from([("driver".to_string(), "ada".to_string())]);
+        w.write_metadata(&mcap::records::Metadata { name: "drive".into(), metadata: meta }).unwrap();
+        w.attach(&mcap::Attachment {
+            log_time: 1,
+            create_time: 2,
+            name: "calib.yaml".into(),
+            media_type: "text/yaml".into(),
+            data: std::borrow::Cow::Borrowed(b"fx: 1"),
+        })
+        .unwrap();
+        w.finish().unwrap();
+        assert!(summary.channels.len() >= 2);
+    }
+    let out = dir.join("out");
+    let q = fx.join("query.mcap");
+    let o = semseq(&["run", "--reference", s(&reference), "--query", s(&q), "--out", s(&out), "--embed", "--no-rrd"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let read_summary = |p: &Path| {
+        let b = std::fs::read(p).unwrap();
+        (mcap::Summary::read(&b).unwrap().unwrap(), b)
+    };
+    let (before, _) = read_summary(&reference);
+    let (after, bytes) = read_summary(&out.join("reference.semseq.mcap"));
+    for (id, ch) in &before.channels {
+        let copy = &after.channels[id];
+        assert_eq!(
+            (&copy.topic, &copy.message_encoding, &copy.metadata),
+            (&ch.topic, &ch.message_encoding, &ch.metadata)
+        );
+        assert_eq!(copy.schema.as_ref().map(|s| (&s.name, s.id)), ch.schema.as_ref().map(|s| (&s.name, s.id)));
+    }
+    let (counts, meta) = read_mcap(&out.join("reference.semseq.mcap"));
+    let (src_counts, _) = read_mcap(&reference);
+    for (topic, n) in &src_counts {
+        assert_eq!(counts[topic], *n, "{topic}");
+    }
+    assert!(counts["/semseq/segment"] > 0);
+    assert!(meta.iter().any(|m| m.name == "drive" && m.metadata["driver"] == "ada"));
+    assert!(meta.iter().any(|m| m.name == "semseq.run"));
+    let att: Vec<_> = after.attachment_indexes.iter().map(|i| mcap::read::attachment(&bytes, i).unwrap()).collect();
+    assert_eq!(att.len(), 1);
+    assert_eq!((att[0].name.as_str(), &att[0].data[..]), ("calib.yaml", &b"fx: 1"[..]));
+    // The query copy holds the query images and the matches.
+    let (qc, _) = read_mcap(&out.join("query.semseq.mcap"));
+    assert!(qc["/camera/image_raw"] > 200 && qc["/semseq/semantic/match"] == qc["/camera/image_raw"]);
+    // The input was not modified.
+    let (again, _) = read_summary(&reference);
+    assert_eq!(again.channels.len(), before.channels.len());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -197,13 +197,20 @@ impl TraversalWriter {
         self.put(self.image_channel, t, &data)
     }
 
-    /// The scene-attribute vector of the image at log time `t`.
+    /// The scene-attribute vector of the image at log time `t` (its `timestamp` is `t` too).
     pub fn attributes(&mut self, t: u64, probabilities: &[f64]) -> Result<()> {
+        self.attributes_stamped(t, t, probabilities)
+    }
+
+    /// An attribute vector logged at `log_time` whose `timestamp` field is `stamp` (the header
+    /// time of its image, when the classifier logged it later).
+    pub fn attributes_stamped(&mut self, log_time: u64, stamp: u64, probabilities: &[f64]) -> Result<()> {
         let ch = self
             .attr_channel
             .ok_or_else(|| Error::InvalidParameter("writer was created without an attribute channel".into()))?;
-        let data = serde_json::to_vec(&AttrMsg { timestamp: Time::from_nanos(t), probabilities }).expect("serialises");
-        self.put(ch, t, &data)
+        let data =
+            serde_json::to_vec(&AttrMsg { timestamp: Time::from_nanos(stamp), probabilities }).expect("serialises");
+        self.put(ch, log_time, &data)
     }
 
     pub fn finish(mut self) -> Result<()> {
