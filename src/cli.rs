@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use crate::error::{Error, Result};
-use crate::params::{DifferenceScale, Params, Preset, ReportedIndex, ZeroVariance};
+use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
 use crate::run::RunConfig;
 use crate::types::Method;
 
@@ -38,6 +38,20 @@ pub enum PresetArg {
     Paper,
     /// OpenSeqSLAM 2013, exactly.
     Openseqslam,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum NormModeArg {
+    /// OpenSeqSLAM mode 1: 127 + round(z).
+    Zscore,
+    /// OpenSeqSLAM mode 0: min..max -> 0..255.
+    Minmax,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ArithmeticArg {
+    Single,
+    Double,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -96,6 +110,12 @@ pub struct RunArgs {
     /// Seed of the HMM's deterministic initialisation.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Baum-Welch iterations at most.
+    #[arg(long, value_name = "N")]
+    pub hmm_max_iter: Option<usize>,
+    /// Restarts of the whole HMM fit (the best log-likelihood is kept).
+    #[arg(long, value_name = "N")]
+    pub hmm_restarts: Option<usize>,
     /// Target image width after resizing.
     #[arg(long)]
     pub width: Option<usize>,
@@ -108,6 +128,12 @@ pub struct RunArgs {
     /// Patch normalisation side P.
     #[arg(long, value_name = "P")]
     pub patch_size: Option<usize>,
+    /// Patch normalisation mode.
+    #[arg(long, value_enum)]
+    pub norm_mode: Option<NormModeArg>,
+    /// Precision of the contrast-enhancement window statistics.
+    #[arg(long, value_enum)]
+    pub arithmetic: Option<ArithmeticArg>,
     /// Contrast-enhancement window R (vanilla).
     #[arg(long, value_name = "R")]
     pub window: Option<usize>,
@@ -178,6 +204,20 @@ impl RunArgs {
         set!(self.every, p.every);
         set!(self.states, p.segment.n_states);
         set!(self.seed, p.segment.seed);
+        set!(self.hmm_max_iter, p.segment.max_iter);
+        set!(self.hmm_restarts, p.segment.restarts);
+        if let Some(m) = self.norm_mode {
+            p.preprocess.norm_mode = match m {
+                NormModeArg::Zscore => NormMode::ZScore,
+                NormModeArg::Minmax => NormMode::MinMax,
+            };
+        }
+        if let Some(a) = self.arithmetic {
+            p.enhance.arithmetic = match a {
+                ArithmeticArg::Single => Arithmetic::Single,
+                ArithmeticArg::Double => Arithmetic::Double,
+            };
+        }
         set!(self.width, p.preprocess.width);
         set!(self.height, p.preprocess.height);
         set!(self.patch_size, p.preprocess.patch_size);

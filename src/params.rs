@@ -142,8 +142,12 @@ pub struct SearchParams {
 pub struct SegmentParams {
     /// Number of hidden states N (the paper chose N by hand per data set). Default 4.
     pub n_states: usize,
+    /// Baum-Welch iterations at most (stops earlier when the gain is below max(1e-3, 1e-8 |L|),
+    /// `../shared/docs/hmm-segmentation.md`). Default 100.
     pub max_iter: usize,
+    /// Restarts of the whole fit from different k-means++ seeds, best log-likelihood kept. Default 3.
     pub restarts: usize,
+    /// Seed of the deterministic initialisation. Default 2017.
     pub seed: u64,
 }
 
@@ -253,6 +257,9 @@ impl Params {
         }
         if self.segment.n_states == 0 {
             return bad("--states must be at least 1".into());
+        }
+        if self.segment.max_iter == 0 || self.segment.restarts == 0 {
+            return bad("--hmm-max-iter and --hmm-restarts must be at least 1".into());
         }
         if self.every == 0 {
             return bad("--every must be at least 1".into());

@@ -88,11 +88,16 @@ pub fn run_pipeline(
     methods: &[Method],
     params: &Params,
 ) -> Result<RunResult> {
+    let clock = std::time::Instant::now();
     let difference = difference_matrix(reference, query, params.difference.scale);
+    log::info!("difference matrix {}x{}: {:.2?}", reference.len(), query.len(), clock.elapsed());
     let segmentation = if methods.contains(&Method::Semantic) {
         let attrs = attributes
             .ok_or_else(|| Error::InvalidParameter("the semantic method needs reference attributes".into()))?;
-        Some(segment_reference(attrs, params)?)
+        let clock = std::time::Instant::now();
+        let s = segment_reference(attrs, params)?;
+        log::info!("HMM segmentation ({} states, {} segments): {:.2?}", s.n_states, s.segments.len(), clock.elapsed());
+        Some(s)
     } else {
         None
     };
@@ -103,8 +108,12 @@ pub fn run_pipeline(
                 (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
                 _ => Window::Fixed(params.enhance.window),
             };
+            let clock = std::time::Instant::now();
             let enhanced = enhance(&difference, window, params.enhance.zero_variance, params.enhance.arithmetic);
+            log::info!("{}: contrast enhancement {:.2?}", method.name(), clock.elapsed());
+            let clock = std::time::Instant::now();
             let matches = search(&enhanced, &params.search);
+            log::info!("{}: sequence search {:.2?}", method.name(), clock.elapsed());
             MethodResult { method, enhanced, matches }
         })
         .collect();

@@ -193,8 +193,11 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         &meta,
     )?;
     let mut files = vec![REFERENCE_SIDECAR.to_string(), QUERY_SIDECAR.to_string()];
+    log::info!("MCAP outputs written");
     if cfg.rrd {
+        let clock = std::time::Instant::now();
         write_rrd(cfg, &staging.dir.join(RRD_FILE), &reference, &query, &result)?;
+        log::info!("Rerun recording written: {:.2?}", clock.elapsed());
         files.push(RRD_FILE.into());
     }
     let werr = |source| Error::Write { path: cfg.out.clone(), source };

@@ -3,9 +3,8 @@
 
 mod common;
 
-use semseq::input::{read_traversal, ReadOptions};
 use semseq::params::{Params, Preset};
-use semseq::pipeline::run_pipeline;
+use semseq::run::{execute, RunConfig};
 use semseq::types::Method;
 
 #[test]
@@ -23,12 +22,36 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
     common::pack_images(&files("summer"), &ref_mcap, 1_000_000_000);
     common::pack_images(&files("winter"), &query_mcap, 1_000_000_000);
 
-    let params = Params::preset(Preset::Openseqslam);
-    let opts = ReadOptions { every: 1, ..ReadOptions::default() };
-    let r = read_traversal(&ref_mcap, &opts, &params.preprocess).unwrap();
-    let q = read_traversal(&query_mcap, &opts, &params.preprocess).unwrap();
-    assert_eq!((r.normalised.len(), q.normalised.len()), (1000, 1000));
-    let run = run_pipeline(&r.normalised, &q.normalised, None, &[Method::Vanilla], &params).unwrap();
+    // What `semseq run --preset openseqslam --method vanilla --no-rrd` does.
+    let cfg = RunConfig {
+        reference: ref_mcap,
+        query: query_mcap,
+        out: dir.join("out"),
+        methods: vec![Method::Vanilla],
+        params: Params::preset(Preset::Openseqslam),
+        reference_image_topic: None,
+        query_image_topic: None,
+        attribute_topic: None,
+        ground_truth: None,
+        embed: false,
+        rrd: false,
+        force: false,
+    };
+    let report = execute(&cfg).unwrap();
+    assert_eq!((report.reference_frames, report.query_frames), (1000, 1000));
+    let run = &report.result;
+
+    // The sidecar holds the same matrix, bit for bit (foxglove.RawImage 32FC1, row = query).
+    let bytes = std::fs::read(dir.join("out").join("query.semseq.mcap")).unwrap();
+    let msg = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .find(|m| m.channel.topic == "/semseq/difference_matrix")
+        .expect("difference matrix in the sidecar");
+    let img = <foxglove::messages::RawImage as foxglove::Decode>::decode(&msg.data[..]).unwrap();
+    assert_eq!((img.width, img.height, img.encoding.as_str()), (1000, 1000, "32FC1"));
+    let written: Vec<f32> = img.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    assert_eq!(written, run.difference.data);
 
     // D to float precision (OpenSeqSLAM prints 9 significant digits).
     let d = common::read_csv_gz(&reference.join("D.csv.gz"));

@@ -47,3 +47,27 @@ fn semantic_beats_vanilla_at_large_r_on_the_fixture() {
         }
     }
 }
+
+#[test]
+fn a_traversal_matched_against_itself_gives_the_diagonal() {
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let params = Params::preset(Preset::Paper);
+    let opts = ReadOptions { need_attributes: true, every: 1, ..ReadOptions::default() };
+    let r = read_traversal(&fx.join("reference.mcap"), &opts, &params.preprocess).unwrap();
+    let a = r.attributes.as_ref().unwrap();
+    let attrs = AttributeMatrix { values: &a.values, dims: a.dims };
+    let methods = [semseq::types::Method::Vanilla, semseq::types::Method::Semantic];
+    let run = semseq::pipeline::run_pipeline(&r.normalised, &r.normalised, Some(attrs), &methods, &params).unwrap();
+    let n = r.normalised.len();
+    for q in 0..n {
+        assert_eq!(run.difference.get(q, q), 0.0);
+    }
+    let h = semseq::search::effective_ds(params.search.ds) / 2;
+    for m in &run.methods {
+        for x in &m.matches[h..n - h] {
+            assert_eq!(x.reference_index, Some(x.query_index), "{:?}: {x:?}", m.method);
+        }
+        let accepted = m.matches.iter().filter(|x| x.accepted).count();
+        assert!(accepted as f64 > 0.9 * (n - 2 * h) as f64, "{:?}: only {accepted} accepted", m.method);
+    }
+}
