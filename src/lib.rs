@@ -25,6 +25,7 @@ pub mod output;
 pub mod params;
 pub mod pipeline;
 pub mod preprocess;
+pub mod rng;
 pub mod run;
 pub mod search;
 pub mod segment;

@@ -219,3 +219,26 @@ fn embed_copies_the_inputs_with_ids_metadata_and_attachments() {
     assert_eq!(again.channels.len(), before.channels.len());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn sidecars_are_byte_identical_whatever_the_thread_count() {
+    let dir = common::temp_dir("cli-determinism");
+    let fx = fixtures();
+    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
+    let mut outputs = Vec::new();
+    for (name, threads) in [("one", Some("1")), ("default", None), ("again", None)] {
+        let out = dir.join(name);
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_semseq"));
+        cmd.args(["run", "--reference", s(&r), "--query", s(&q), "--out", s(&out), "--no-rrd"]);
+        match threads {
+            Some(t) => cmd.env("RAYON_NUM_THREADS", t),
+            None => cmd.env_remove("RAYON_NUM_THREADS"),
+        };
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        outputs.push(["query.semseq.mcap", "reference.semseq.mcap"].map(|f| std::fs::read(out.join(f)).unwrap()));
+    }
+    assert!(outputs[1] == outputs[0], "RAYON_NUM_THREADS=1 and the default give different bytes");
+    assert!(outputs[2] == outputs[1], "two runs give different bytes");
+    let _ = std::fs::remove_dir_all(&dir);
+}

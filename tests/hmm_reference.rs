@@ -2,21 +2,15 @@
 //! `../shared/reference/hmm` (made by its `reference_experiment.py`). Run with `--nocapture` to
 //! see the achieved tolerances.
 
+mod common;
+
 use semseq::segment::hmm::*;
 use serde_json::Value;
 use std::path::PathBuf;
 
 /// The fixture folder, or `None` (with a notice) when it is absent outside CI.
 fn fixtures() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/hmm");
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!("fixtures missing: {}", dir.display());
-    }
-    println!("skipping: ../shared not found ({})", dir.display());
-    None
+    common::shared("reference/hmm")
 }
 
 /// Row-major T x D data from a headerless CSV: (values, T, D).

@@ -19,27 +19,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use semseq::output::recording::{ImageEncoding, TraversalWriter};
-
-/// Deterministic generator (SplitMix64) with a normal variate by Box-Muller.
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn normal(&mut self) -> f64 {
-        let u1 = self.uniform().max(1e-300);
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-}
+use semseq::rng::SplitMix64 as Rng;
 
 const W: usize = 128;
 const H: usize = 64;
@@ -48,11 +28,11 @@ const H: usize = 64;
 fn random_field(rng: &mut Rng, blobs: usize) -> Vec<f64> {
     let mut f = vec![0.0; W * H];
     for _ in 0..blobs {
-        let (cx, cy) = (rng.uniform() * W as f64, rng.uniform() * H as f64);
-        let s = 2.0 + rng.uniform() * 7.0;
+        let (cx, cy) = (rng.next_f64() * W as f64, rng.next_f64() * H as f64);
+        let s = 2.0 + rng.next_f64() * 7.0;
         let a = rng.normal();
-        let bar = rng.uniform() < 0.3;
-        let theta = rng.uniform() * std::f64::consts::PI;
+        let bar = rng.next_f64() < 0.3;
+        let theta = rng.next_f64() * std::f64::consts::PI;
         let (c, sn) = (theta.cos(), theta.sin());
         for y in 0..H {
             for x in 0..W {
@@ -162,7 +142,7 @@ fn main() {
         }
     }
     std::fs::create_dir_all(&out).expect("create output directory");
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
 
     // Environment of every reference position.
     let total: usize = ROUTE.iter().map(|r| r.1).sum();

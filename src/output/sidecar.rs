@@ -170,6 +170,16 @@ impl Out {
         Ok(())
     }
 
+    /// A new output: a copy of `embed_from` when embedding, then the run metadata.
+    fn start(path: &Path, embed_from: Option<&Path>, meta: &BTreeMap<String, String>) -> Result<Self> {
+        let mut out = Out::create(path)?;
+        if let Some(src) = embed_from {
+            out.copy_from(src)?;
+        }
+        out.metadata(meta)?;
+        Ok(out)
+    }
+
     fn finish(mut self) -> Result<()> {
         self.w.finish().map_err(self.err())?;
         Ok(())
@@ -205,11 +215,7 @@ pub fn write_query(
     run: &RunResult,
     meta: &BTreeMap<String, String>,
 ) -> Result<()> {
-    let mut out = Out::create(path)?;
-    if let Some(src) = embed_from {
-        out.copy_from(src)?;
-    }
-    out.metadata(meta)?;
+    let mut out = Out::start(path, embed_from, meta)?;
     let mut match_ch = Vec::new();
     for r in &run.methods {
         match_ch.push(out.json_channel(&format!("/semseq/{}/match", r.method.name()), schemas::PLACE_MATCH)?);
@@ -265,11 +271,7 @@ pub fn write_reference(
     segmentation: Option<&SegmentationResult>,
     meta: &BTreeMap<String, String>,
 ) -> Result<()> {
-    let mut out = Out::create(path)?;
-    if let Some(src) = embed_from {
-        out.copy_from(src)?;
-    }
-    out.metadata(meta)?;
+    let mut out = Out::start(path, embed_from, meta)?;
     if let Some(seg) = segmentation {
         let label_ch = out.json_channel("/semseq/segment", schemas::SEGMENT_LABEL)?;
         let bound_ch = out.json_channel("/semseq/segment_boundary", schemas::SEGMENT_BOUNDARY)?;

@@ -30,6 +30,7 @@
 //!
 //! Everything is single-threaded and seeded: results are bit-identical run to run.
 
+use crate::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
 
 /// `ln(2 pi)`.
@@ -487,10 +488,10 @@ pub fn fit_from(init: &GaussianHmm, x: &[f64], t: usize, params: &HmmParams) -> 
 /// final log p(X) wins (the earliest restart on ties). Fails only if every restart fails.
 pub fn fit(x: &[f64], t: usize, d: usize, params: &HmmParams) -> Result<HmmFit, HmmError> {
     check(x, t, d, params.n_states, params)?;
-    let mut seeds = SplitMix64(params.seed);
+    let mut seeds = SplitMix64::new(params.seed);
     let (mut best, mut first_err): (Option<HmmFit>, _) = (None, None);
     for _ in 0..params.restarts.max(1) {
-        let init = initial_model(x, t, d, params, &mut SplitMix64(seeds.next_u64()));
+        let init = initial_model(x, t, d, params, &mut SplitMix64::new(seeds.next_u64()));
         match fit_from(&init, x, t, params) {
             Ok(f) if best.as_ref().is_none_or(|b| f.log_likelihood > b.log_likelihood) => best = Some(f),
             Ok(_) => {}
@@ -628,34 +629,13 @@ fn lloyd(x: &[f64], d: usize, centres: &mut [f64], tol: f64, ones: &[f64]) -> f6
     }
 }
 
-/// splitmix64 (Steele, Lea & Flood 2014): a tiny seeded generator, identical on every platform.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Uniform in 0..n (n > 0), Lemire's multiply-shift.
-    fn below(&mut self, n: usize) -> usize {
-        ((self.next_u64() as u128 * n as u128) >> 64) as usize
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     /// T x D frames: 0.2 + noise before `switch`, 0.8 + noise after (noise uniform in +-0.1).
     fn two_regimes(t: usize, d: usize, switch: usize) -> Vec<f64> {
-        let mut rng = SplitMix64(7);
+        let mut rng = SplitMix64::new(7);
         let base = |k: usize| if k / d < switch { 0.2 } else { 0.8 };
         (0..t * d).map(|k| base(k) + 0.2 * (rng.next_f64() - 0.5)).collect()
     }
