@@ -137,3 +137,85 @@ fn several_image_channels_need_a_topic() {
     assert!(matches!(read_traversal(&path, &named, &pre), Err(Error::NoFrames { .. })));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A raw mono8 recording with small chunks (about three frames each), frames at the given log
+/// times in the given order.
+fn small_chunk_recording(path: &Path, times: &[u64]) {
+    let file = std::fs::File::create(path).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .chunk_size(Some(4096))
+        .compression(None)
+        .create(std::io::BufWriter::new(file))
+        .unwrap();
+    let schema = <foxglove::messages::RawImage as foxglove::Encode>::get_schema().unwrap();
+    let sid = w.add_schema(&schema.name, &schema.encoding, &schema.data).unwrap();
+    let ch = w.add_channel(sid, "/cam", "protobuf", &BTreeMap::new()).unwrap();
+    let fr = frames(times.len());
+    for (k, (&t, px)) in times.iter().zip(&fr).enumerate() {
+        let m = foxglove::messages::RawImage {
+            timestamp: None,
+            frame_id: String::new(),
+            width: 48,
+            height: 24,
+            encoding: "mono8".into(),
+            step: 48,
+            data: px.clone().into(),
+        };
+        let mut buf = Vec::new();
+        foxglove::Encode::encode(&m, &mut buf).unwrap();
+        let header = mcap::records::MessageHeader { channel_id: ch, sequence: k as u32, log_time: t, publish_time: t };
+        w.write_to_known_channel(&header, &buf).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn a_cut_off_recording_yields_the_frames_of_its_complete_chunks() {
+    let dir = common::temp_dir("truncated");
+    let full = dir.join("full.mcap");
+    let times: Vec<u64> = (0..40).map(|k| T0 + k * 100_000_000).collect();
+    small_chunk_recording(&full, &times);
+    let bytes = std::fs::read(&full).unwrap();
+    let pre = Params::preset(Preset::Paper).preprocess;
+    let opts = ReadOptions { every: 1, ..ReadOptions::default() };
+    let mut recovered = Vec::new();
+    for percent in [30, 50, 75, 90, 99] {
+        let cut = dir.join(format!("cut{percent}.mcap"));
+        std::fs::write(&cut, &bytes[..bytes.len() * percent / 100]).unwrap();
+        let t = read_traversal(&cut, &opts, &pre).unwrap();
+        let k = t.log_times.len();
+        assert!(k > 0 && k < 40 || percent == 99, "{percent}%: {k} frames");
+        assert_eq!(t.log_times, times[..k], "{percent}%: the frames are the first {k}, in order");
+        assert!(t.warnings.iter().any(|w| w.contains("cut off") && w.contains("recovered")), "{:?}", t.warnings);
+        recovered.push(k);
+    }
+    assert!(recovered.windows(2).all(|w| w[0] <= w[1]), "{recovered:?}");
+    // Cut inside the header or the first chunk: a clear error, no panic.
+    for len in [0, 5, 8, 20, 300] {
+        let cut = dir.join(format!("head{len}.mcap"));
+        std::fs::write(&cut, &bytes[..len]).unwrap();
+        let err = read_traversal(&cut, &opts, &pre).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains(&format!("head{len}.mcap")), "{msg}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn out_of_order_and_duplicate_log_times_are_sorted_and_reported() {
+    let dir = common::temp_dir("order");
+    let path = dir.join("order.mcap");
+    let ms = 1_000_000;
+    small_chunk_recording(&path, &[T0, T0 + 200 * ms, T0 + 100 * ms, T0 + 300 * ms, T0 + 300 * ms]);
+    let pre = Params::preset(Preset::Paper).preprocess;
+    let t = read_traversal(&path, &ReadOptions { every: 1, ..ReadOptions::default() }, &pre).unwrap();
+    assert_eq!(t.log_times, vec![T0, T0 + 100 * ms, T0 + 200 * ms, T0 + 300 * ms, T0 + 300 * ms]);
+    // Frame 1 of the file (written second, at +200 ms) is frame 2 after sorting.
+    let fr = frames(5);
+    let expected = semseq::preprocess::preprocess(&semseq::types::GreyImage::new(48, 24, fr[1].clone()), &pre).1;
+    assert_eq!(t.normalised[2], expected);
+    let w = t.warnings.join("\n");
+    assert!(w.contains("1 messages are out of log-time order"), "{w}");
+    assert!(w.contains("1 messages share their log time"), "{w}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -54,6 +54,9 @@ pub struct Traversal {
     /// Patch-normalised images (what SeqSLAM compares).
     pub normalised: Vec<Vec<u8>>,
     pub attributes: Option<Attributes>,
+    /// What was unusual about the recording (also logged as warnings): no summary, messages
+    /// out of order, duplicate log times.
+    pub warnings: Vec<String>,
 }
 
 /// What to read from a recording.
@@ -74,9 +77,17 @@ pub struct ReadOptions {
 }
 
 /// A memory-mapped recording.
+///
+/// A recording cut off by a crash has no end magic and no summary: it is read by streaming,
+/// record by record, and reading stops at the first incomplete record, keeping every message of
+/// the complete chunks before it (with a warning that says how many). In a complete file any
+/// damage (a bad chunk CRC, a bad record) is an error.
 pub struct Recording {
     path: PathBuf,
     mmap: memmap2::Mmap,
+    summary: Option<mcap::Summary>,
+    /// The file does not end with the MCAP magic (cut off).
+    truncated: bool,
 }
 
 impl Recording {
@@ -89,7 +100,47 @@ impl Recording {
         if !mmap.starts_with(MCAP_MAGIC) {
             return Err(Error::NotMcap { path: path.to_path_buf() });
         }
-        Ok(Recording { path: path.to_path_buf(), mmap })
+        let truncated = mmap.len() < 2 * MCAP_MAGIC.len() || !mmap.ends_with(MCAP_MAGIC);
+        let summary = if truncated {
+            None
+        } else {
+            mcap::Summary::read(&mmap).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?
+        };
+        Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated })
+    }
+
+    /// The summary section, when the file has one.
+    pub fn summary(&self) -> Option<&mcap::Summary> {
+        self.summary.as_ref()
+    }
+
+    /// Whether the file is cut off (no end magic).
+    pub fn is_truncated(&self) -> bool {
+        self.truncated
+    }
+
+    /// Every message in file order, chunk CRCs checked. `on_message` sees each one; returns how
+    /// many were read and, for a cut-off or summary-less file, the reason reading stopped early.
+    pub fn for_each_message<'s>(
+        &'s self,
+        mut on_message: impl FnMut(mcap::Message<'s>),
+    ) -> Result<(usize, Option<String>)> {
+        use mcap::read::Options;
+        let options = Options::IgnoreEndMagic | Options::ValidateChunkCrcs;
+        let stream = mcap::MessageStream::new_with_options(&self.mmap, options).map_err(|e| self.mcap_err(e))?;
+        let mut count = 0;
+        for msg in stream {
+            match msg {
+                Ok(m) => {
+                    count += 1;
+                    on_message(m);
+                }
+                // A file without summary may end in the middle of a record: keep what came before.
+                Err(e) if self.summary.is_none() => return Ok((count, Some(e.to_string()))),
+                Err(e) => return Err(self.mcap_err(e)),
+            }
+        }
+        Ok((count, None))
     }
 
     pub fn bytes(&self) -> &[u8] {
@@ -100,30 +151,60 @@ impl Recording {
         Error::Mcap { path: self.path.clone(), source }
     }
 
-    /// Every channel, by id: from the summary, or by streaming the file when it has none.
+    /// Every channel, by id: from the summary, or by streaming the file when it has none
+    /// (then only channels with at least one complete message are known).
     pub fn channels(&self) -> Result<BTreeMap<u16, Arc<mcap::Channel<'_>>>> {
-        if let Some(summary) = mcap::Summary::read(&self.mmap).map_err(|e| self.mcap_err(e))? {
-            return Ok(summary.channels.into_iter().collect());
+        if let Some(summary) = &self.summary {
+            return Ok(summary.channels.iter().map(|(&id, c)| (id, c.clone())).collect());
         }
         let mut out = BTreeMap::new();
-        for msg in mcap::MessageStream::new(&self.mmap).map_err(|e| self.mcap_err(e))? {
-            let msg = msg.map_err(|e| self.mcap_err(e))?;
+        self.for_each_message(|msg| {
             out.entry(msg.channel.id).or_insert_with(|| msg.channel.clone());
-        }
+        })?;
         Ok(out)
     }
 
-    /// The messages of the given channels, in log-time order (stable for equal times).
-    pub fn messages(&self, channel_ids: &[u16]) -> Result<Vec<(u16, u64, Vec<u8>)>> {
+    /// The messages of the given channels, sorted by log time (stable: messages with equal log
+    /// times keep their file order), and what was unusual about them, for warnings: a file
+    /// without summary, messages out of log-time order, duplicate log times.
+    pub fn messages(&self, channel_ids: &[u16]) -> Result<(Vec<(u16, u64, Vec<u8>)>, Vec<String>)> {
         let mut out = Vec::new();
-        for msg in mcap::MessageStream::new(&self.mmap).map_err(|e| self.mcap_err(e))? {
-            let msg = msg.map_err(|e| self.mcap_err(e))?;
+        let (read, stopped) = self.for_each_message(|msg| {
             if channel_ids.contains(&msg.channel.id) {
                 out.push((msg.channel.id, msg.log_time, msg.data.into_owned()));
             }
+        })?;
+        let mut notes = Vec::new();
+        if self.summary.is_none() {
+            let how = if self.truncated { "is cut off (no end magic, no summary)" } else { "has no summary section" };
+            let why = stopped.map_or(String::new(), |e| format!("; reading stopped at an incomplete record: {e}"));
+            notes.push(format!(
+                "{}: the recording {how}: recovered {read} messages by streaming its complete chunks{why}",
+                self.path.display()
+            ));
+        }
+        for &id in channel_ids {
+            let times: Vec<u64> = out.iter().filter(|m| m.0 == id).map(|m| m.1).collect();
+            let late = times.windows(2).filter(|w| w[1] < w[0]).count();
+            if late > 0 {
+                notes.push(format!(
+                    "{}: channel {id}: {late} messages are out of log-time order in the file; sorted by log time",
+                    self.path.display()
+                ));
+            }
         }
         out.sort_by_key(|m| m.1);
-        Ok(out)
+        for &id in channel_ids {
+            let times: Vec<u64> = out.iter().filter(|m| m.0 == id).map(|m| m.1).collect();
+            let dups = times.windows(2).filter(|w| w[1] == w[0]).count();
+            if dups > 0 {
+                notes.push(format!(
+                    "{}: channel {id}: {dups} messages share their log time with the one before; kept in file order",
+                    self.path.display()
+                ));
+            }
+        }
+        Ok((out, notes))
     }
 }
 
@@ -221,7 +302,10 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
 
     let mut ids = vec![image_id];
     ids.extend(attr_channel.as_ref().map(|c| c.id));
-    let messages = rec.messages(&ids)?;
+    let (messages, notes) = rec.messages(&ids)?;
+    for n in &notes {
+        log::warn!("{n}");
+    }
     let images: Vec<(u64, &[u8])> =
         messages.iter().filter(|m| m.0 == image_id).map(|m| (m.1, m.2.as_slice())).step_by(opts.every.max(1)).collect();
     if images.is_empty() {
@@ -272,6 +356,7 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
         images,
         normalised,
         attributes,
+        warnings: notes,
     })
 }
 

@@ -140,10 +140,10 @@ impl Out {
         let rec = Recording::open(src)?;
         let bytes = rec.bytes();
         let rerr = |source| Error::Mcap { path: src.to_path_buf(), source };
-        let summary = mcap::Summary::read(bytes).map_err(rerr)?;
+        let summary = rec.summary();
         let path = self.path.clone();
         let e = |source| Error::McapWrite { path: path.clone(), source };
-        if let Some(s) = &summary {
+        if let Some(s) = summary {
             let schemas: BTreeMap<_, _> = s.schemas.iter().collect();
             for (id, sc) in schemas {
                 self.w.add_schema_with_id(*id, &sc.name, &sc.encoding, &sc.data).map_err(e)?;
@@ -154,10 +154,16 @@ impl Out {
                 self.w.add_channel_with_id(*id, sid, &ch.topic, &ch.message_encoding, &ch.metadata).map_err(e)?;
             }
         }
-        for msg in mcap::MessageStream::new(bytes).map_err(rerr)? {
-            self.w.write(&msg.map_err(rerr)?).map_err(e)?;
+        let mut failed = None;
+        rec.for_each_message(|msg| {
+            if failed.is_none() {
+                failed = self.w.write(&msg).err();
+            }
+        })?;
+        if let Some(source) = failed {
+            return Err(e(source));
         }
-        if let Some(s) = &summary {
+        if let Some(s) = summary {
             for mi in &s.metadata_indexes {
                 let md = mcap::read::metadata(bytes, mi).map_err(rerr)?;
                 self.w.write_metadata(&md).map_err(e)?;
