@@ -76,6 +76,14 @@ pub struct ReadOptions {
     pub every: usize,
 }
 
+/// One message, copied out of the recording.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RawMessage {
+    pub channel: u16,
+    pub log_time: u64,
+    pub data: Vec<u8>,
+}
+
 /// A memory-mapped recording.
 ///
 /// A recording cut off by a crash has no end magic and no summary: it is read by streaming,
@@ -167,11 +175,11 @@ impl Recording {
     /// The messages of the given channels, sorted by log time (stable: messages with equal log
     /// times keep their file order), and what was unusual about them, for warnings: a file
     /// without summary, messages out of log-time order, duplicate log times.
-    pub fn messages(&self, channel_ids: &[u16]) -> Result<(Vec<(u16, u64, Vec<u8>)>, Vec<String>)> {
+    pub fn messages(&self, channel_ids: &[u16]) -> Result<(Vec<RawMessage>, Vec<String>)> {
         let mut out = Vec::new();
         let (read, stopped) = self.for_each_message(|msg| {
             if channel_ids.contains(&msg.channel.id) {
-                out.push((msg.channel.id, msg.log_time, msg.data.into_owned()));
+                out.push(RawMessage { channel: msg.channel.id, log_time: msg.log_time, data: msg.data.into_owned() });
             }
         })?;
         let mut notes = Vec::new();
@@ -184,7 +192,7 @@ impl Recording {
             ));
         }
         for &id in channel_ids {
-            let times: Vec<u64> = out.iter().filter(|m| m.0 == id).map(|m| m.1).collect();
+            let times: Vec<u64> = out.iter().filter(|m| m.channel == id).map(|m| m.log_time).collect();
             let late = times.windows(2).filter(|w| w[1] < w[0]).count();
             if late > 0 {
                 notes.push(format!(
@@ -193,9 +201,9 @@ impl Recording {
                 ));
             }
         }
-        out.sort_by_key(|m| m.1);
+        out.sort_by_key(|m| m.log_time);
         for &id in channel_ids {
-            let times: Vec<u64> = out.iter().filter(|m| m.0 == id).map(|m| m.1).collect();
+            let times: Vec<u64> = out.iter().filter(|m| m.channel == id).map(|m| m.log_time).collect();
             let dups = times.windows(2).filter(|w| w[1] == w[0]).count();
             if dups > 0 {
                 notes.push(format!(
@@ -306,8 +314,12 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
     for n in &notes {
         log::warn!("{n}");
     }
-    let images: Vec<(u64, &[u8])> =
-        messages.iter().filter(|m| m.0 == image_id).map(|m| (m.1, m.2.as_slice())).step_by(opts.every.max(1)).collect();
+    let images: Vec<(u64, &[u8])> = messages
+        .iter()
+        .filter(|m| m.channel == image_id)
+        .map(|m| (m.log_time, m.data.as_slice()))
+        .step_by(opts.every.max(1))
+        .collect();
     if images.is_empty() {
         return Err(Error::NoFrames { path: path.to_path_buf(), topic: image_topic });
     }
@@ -363,7 +375,7 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
 fn read_attributes(
     path: &Path,
     ch: &mcap::Channel,
-    messages: &[(u16, u64, Vec<u8>)],
+    messages: &[RawMessage],
     log_times: &[u64],
     header_times: &[Option<u64>],
 ) -> Result<Attributes> {
@@ -376,7 +388,7 @@ fn read_attributes(
     let mut by_log: HashMap<u64, usize> = HashMap::new();
     let mut by_stamp: HashMap<u64, usize> = HashMap::new();
     let mut vectors: Vec<Vec<f64>> = Vec::new();
-    for (index, (_, log_time, data)) in messages.iter().filter(|m| m.0 == ch.id).enumerate() {
+    for (index, RawMessage { log_time, data, .. }) in messages.iter().filter(|m| m.channel == ch.id).enumerate() {
         let msg: AttributeMsg = serde_json::from_slice(data)
             .map_err(|e| bad(index, format!("not a semseq.SceneAttributes JSON message: {e}")))?;
         let v: Vec<f64> = msg
