@@ -467,6 +467,9 @@ impl Writer<'_> {
                 &LineStrips2D::new(strips)
                     .with_colors(seg.segments.iter().map(|s| label_color(s.label)))
                     .with_class_ids(seg.segments.iter().map(|s| u16::try_from(s.label).unwrap_or(u16::MAX)))
+                    // The class labels of neighbouring boundaries overlap in the viewer (checked in
+                    // the web viewer): the colours, named in the segment view, are enough.
+                    .with_show_labels(false)
                     .with_radii([Radius::new_ui_points(0.75)]),
             )?;
         }
