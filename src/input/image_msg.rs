@@ -127,8 +127,9 @@ type PixelToGrey = fn(&[u8]) -> u8;
 fn raw_layout(encoding: &str) -> Option<(usize, PixelToGrey)> {
     Some(match encoding {
         "mono8" | "8UC1" => (1, |p| p[0]),
-        "rgb8" | "8UC3" => (3, |p| rgb_to_grey(p[0], p[1], p[2])),
-        "bgr8" => (3, |p| rgb_to_grey(p[2], p[1], p[0])),
+        "rgb8" => (3, |p| rgb_to_grey(p[0], p[1], p[2])),
+        // 8UC3 is BGR: the foxglove.RawImage documentation says so, and OpenCV stores it so.
+        "bgr8" | "8UC3" => (3, |p| rgb_to_grey(p[2], p[1], p[0])),
         "rgba8" => (4, |p| rgb_to_grey(p[0], p[1], p[2])),
         "bgra8" => (4, |p| rgb_to_grey(p[2], p[1], p[0])),
         // 16-bit little endian (foxglove.RawImage has no endianness flag): the high byte.
@@ -140,7 +141,7 @@ fn raw_layout(encoding: &str) -> Option<(usize, PixelToGrey)> {
 /// A raw pixel buffer (rows of `step` bytes, possibly padded) to grey.
 pub fn decode_raw(width: usize, height: usize, encoding: &str, step: usize, data: &[u8]) -> Result<GreyImage, String> {
     let (bpp, grey) = raw_layout(encoding).ok_or_else(|| {
-        format!("raw encoding {encoding:?} is not supported (supported: mono8, 8UC1, rgb8, 8UC3, bgr8, rgba8, bgra8, mono16, 16UC1)")
+        format!("raw encoding {encoding:?} is not supported (supported: mono8, 8UC1, rgb8, bgr8, 8UC3, rgba8, bgra8, mono16, 16UC1)")
     })?;
     if width == 0 || height == 0 {
         return Err(format!("raw image has size {width}x{height}"));
@@ -172,6 +173,7 @@ mod tests {
         assert_eq!(decode_raw(2, 1, "rgb8", 0, &rgb).unwrap().pixels, vec![76, 150]);
         let bgr = [0u8, 0, 255, 0, 255, 0];
         assert_eq!(decode_raw(2, 1, "bgr8", 6, &bgr).unwrap().pixels, vec![76, 150]);
+        assert_eq!(decode_raw(2, 1, "8UC3", 6, &bgr).unwrap().pixels, vec![76, 150]);
         // two rows of 2 mono8 pixels, padded to step 4
         let padded = [1u8, 2, 99, 99, 3, 4];
         assert_eq!(decode_raw(2, 2, "mono8", 4, &padded).unwrap().pixels, vec![1, 2, 3, 4]);
