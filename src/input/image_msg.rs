@@ -1,8 +1,55 @@
 //! Decoding one image message into a grey image, whatever schema carries it.
 //!
-//! Each supported schema is one [`ImageSchema`] variant with its decoder; a new message type
-//! (ROS 2 `sensor_msgs/msg/Image`, ...) is one more variant and one more arm in [`decode`].
-//! Compressed data are decoded by their magic bytes, not by the `format` string.
+//! Each supported schema is one [`ImageSchema`] variant with one decoder, dispatched by
+//! [`decode`]. Errors are plain strings describing the message; the caller adds the file, topic
+//! and frame.
+//!
+//! # Schemas
+//!
+//! | schema name | schema / message encoding | read with |
+//! |---|---|---|
+//! | `foxglove.CompressedImage`, `foxglove.RawImage` | `protobuf` / `protobuf` | the `foxglove` crate's prost structs |
+//! | the same two | `jsonschema` / `json` | serde (`data` is base64) |
+//!
+//! The message definitions are at <https://docs.foxglove.dev/docs/visualization/message-schemas/>.
+//! Timestamps become [`DecodedImage::header_time`] in ns.
+//!
+//! # Compressed images
+//!
+//! JPEG, PNG and WebP, recognised by their magic bytes whatever the `format` string says (ROS
+//! publishers write things like `"bgr8; jpeg compressed bgr8"`). Colour becomes grey with
+//! MATLAB's `rgb2gray` weights ([`rgb_to_grey`]).
+//!
+//! # Raw encodings
+//!
+//! The names of `sensor_msgs/image_encodings.hpp` and of the `foxglove.RawImage` documentation.
+//! Rows may be padded (`step` larger than `width` x bytes per pixel; `step` 0 means unpadded).
+//!
+//! - `mono8`, `8UC1`: as they are. `nv12`, `nv21`, `nv24`: the Y plane (the first `height`
+//!   rows of `step` bytes), as it is; the chroma plane is not read.
+//! - `rgb8`, `rgba8`, `bgr8`, `bgra8` and the 16-bit `rgb16`, `rgba16`, `bgr16`, `bgra16`:
+//!   MATLAB `rgb2gray` weights; alpha is ignored. `8UC3` is `bgr8`, as the `foxglove.RawImage`
+//!   documentation defines it and as OpenCV (`cv_bridge`) stores 3-channel images.
+//! - 16-bit samples (`mono16`, `16UC1`, the 16-bit colour and Bayer encodings): the high byte,
+//!   `v >> 8`, i.e. the full 16-bit range mapped linearly onto 8 bits, truncating. Byte order:
+//!   given by the caller ([`decode_raw_endian`]); `foxglove.RawImage` has no endianness field and
+//!   is little endian (its documentation). Conversions happen on these 8-bit samples.
+//! - `32FC1`: the values are intensities in [0, 1] (0 black, 1 white, as `foxglove.RawImage`
+//!   documents it) when the largest finite value of the frame is at most 1: grey =
+//!   `round(255 * clamp(v, 0, 1))`. Otherwise (e.g. depth in metres) each frame is stretched
+//!   from its smallest to its largest finite value: grey = `round(255 * (v - min) / (max - min))`
+//!   (all 0 when max = min). NaN and infinite values (no depth return) become 0. Byte order as
+//!   for 16-bit samples.
+//! - `uyvy` / `yuv422` (`U Y0 V Y1`) and `yuyv` / `yuv422_yuy2` (`Y0 U Y1 V`): grey = Y as
+//!   stored; chroma is dropped and studio-range Y (16..235) is not expanded (SeqSLAM's patch
+//!   normalisation is insensitive to such an affine change).
+//! - `bayer_rggb8`, `bayer_bggr8`, `bayer_gbrg8`, `bayer_grbg8` and their `16` versions: the four
+//!   letters are the filter colours of each 2x2 cell, row by row from the top-left pixel. Each
+//!   cell becomes one grey value, `rgb2gray(R, (G1 + G2 + 1) / 2, B)`, given to its four pixels:
+//!   a half-resolution demosaic, exact on scenes constant over each cell, and enough for SeqSLAM,
+//!   which shrinks frames to 64x32. Width and height must be even.
+//!
+//! Any other encoding is an error that names it and lists these.
 
 use base64::Engine;
 use foxglove::Decode;
@@ -25,12 +72,22 @@ impl ImageSchema {
     pub fn detect(schema_name: &str, schema_encoding: &str, message_encoding: &str) -> Option<Self> {
         let json = schema_encoding == "jsonschema" && message_encoding == "json";
         let proto = schema_encoding == "protobuf" && message_encoding == "protobuf";
-        match (schema_name, proto, json) {
-            ("foxglove.CompressedImage", true, _) => Some(Self::FoxgloveCompressedProtobuf),
-            ("foxglove.CompressedImage", _, true) => Some(Self::FoxgloveCompressedJson),
-            ("foxglove.RawImage", true, _) => Some(Self::FoxgloveRawProtobuf),
-            ("foxglove.RawImage", _, true) => Some(Self::FoxgloveRawJson),
-            _ => None,
+        Some(match schema_name {
+            "foxglove.CompressedImage" if proto => Self::FoxgloveCompressedProtobuf,
+            "foxglove.CompressedImage" if json => Self::FoxgloveCompressedJson,
+            "foxglove.RawImage" if proto => Self::FoxgloveRawProtobuf,
+            "foxglove.RawImage" if json => Self::FoxgloveRawJson,
+            _ => return None,
+        })
+    }
+
+    /// The schema name and encoding, for messages (e.g. `foxglove.RawImage (protobuf)`).
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::FoxgloveCompressedProtobuf => "foxglove.CompressedImage (protobuf)",
+            Self::FoxgloveCompressedJson => "foxglove.CompressedImage (JSON)",
+            Self::FoxgloveRawProtobuf => "foxglove.RawImage (protobuf)",
+            Self::FoxgloveRawJson => "foxglove.RawImage (JSON)",
         }
     }
 }
@@ -42,6 +99,41 @@ pub struct DecodedImage {
     pub image: GreyImage,
 }
 
+/// Decode one message of a recognised schema.
+pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> {
+    let not = |e: &dyn std::fmt::Display| format!("not a {} message: {e}", schema.describe());
+    match schema {
+        ImageSchema::FoxgloveCompressedProtobuf => {
+            let m = foxglove::messages::CompressedImage::decode(data).map_err(|e| not(&e))?;
+            Ok(DecodedImage { header_time: m.timestamp.map(|t| t.total_nanos()), image: decode_compressed(&m.data)? })
+        }
+        ImageSchema::FoxgloveCompressedJson => {
+            let m: JsonCompressed = serde_json::from_slice(data).map_err(|e| not(&e))?;
+            Ok(DecodedImage {
+                header_time: m.timestamp.and_then(|t| t.nanos()),
+                image: decode_compressed(&b64(&m.data)?)?,
+            })
+        }
+        ImageSchema::FoxgloveRawProtobuf => {
+            let m = foxglove::messages::RawImage::decode(data).map_err(|e| not(&e))?;
+            Ok(DecodedImage {
+                header_time: m.timestamp.map(|t| t.total_nanos()),
+                image: decode_raw(m.width as usize, m.height as usize, &m.encoding, m.step as usize, &m.data)?,
+            })
+        }
+        ImageSchema::FoxgloveRawJson => {
+            let m: JsonRaw = serde_json::from_slice(data).map_err(|e| not(&e))?;
+            Ok(DecodedImage {
+                header_time: m.timestamp.and_then(|t| t.nanos()),
+                image: decode_raw(m.width, m.height, &m.encoding, m.step, &b64(&m.data)?)?,
+            })
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Foxglove JSON
+
 #[derive(Deserialize)]
 struct JsonTime {
     sec: u64,
@@ -49,8 +141,9 @@ struct JsonTime {
 }
 
 impl JsonTime {
-    fn nanos(&self) -> u64 {
-        self.sec * 1_000_000_000 + self.nsec
+    /// `None` past the year 2554 (u64 nanoseconds), rather than an overflow.
+    fn nanos(&self) -> Option<u64> {
+        self.sec.checked_mul(1_000_000_000)?.checked_add(self.nsec)
     }
 }
 
@@ -74,37 +167,8 @@ fn b64(s: &str) -> Result<Vec<u8>, String> {
     base64::engine::general_purpose::STANDARD.decode(s).map_err(|e| format!("data is not base64: {e}"))
 }
 
-/// Decode one message of a recognised schema.
-pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> {
-    match schema {
-        ImageSchema::FoxgloveCompressedProtobuf => {
-            let m = foxglove::messages::CompressedImage::decode(data)
-                .map_err(|e| format!("not a foxglove.CompressedImage protobuf message: {e}"))?;
-            Ok(DecodedImage { header_time: m.timestamp.map(|t| t.total_nanos()), image: decode_compressed(&m.data)? })
-        }
-        ImageSchema::FoxgloveCompressedJson => {
-            let m: JsonCompressed = serde_json::from_slice(data)
-                .map_err(|e| format!("not a foxglove.CompressedImage JSON message: {e}"))?;
-            Ok(DecodedImage { header_time: m.timestamp.map(|t| t.nanos()), image: decode_compressed(&b64(&m.data)?)? })
-        }
-        ImageSchema::FoxgloveRawProtobuf => {
-            let m = foxglove::messages::RawImage::decode(data)
-                .map_err(|e| format!("not a foxglove.RawImage protobuf message: {e}"))?;
-            Ok(DecodedImage {
-                header_time: m.timestamp.map(|t| t.total_nanos()),
-                image: decode_raw(m.width as usize, m.height as usize, &m.encoding, m.step as usize, &m.data)?,
-            })
-        }
-        ImageSchema::FoxgloveRawJson => {
-            let m: JsonRaw =
-                serde_json::from_slice(data).map_err(|e| format!("not a foxglove.RawImage JSON message: {e}"))?;
-            Ok(DecodedImage {
-                header_time: m.timestamp.map(|t| t.nanos()),
-                image: decode_raw(m.width, m.height, &m.encoding, m.step, &b64(&m.data)?)?,
-            })
-        }
-    }
-}
+// ---------------------------------------------------------------------------------------------
+// Compressed data
 
 /// JPEG, PNG or WebP bytes to grey (MATLAB `rgb2gray` weights for colour images).
 pub fn decode_compressed(bytes: &[u8]) -> Result<GreyImage, String> {
@@ -120,47 +184,231 @@ pub fn decode_compressed(bytes: &[u8]) -> Result<GreyImage, String> {
     Ok(GreyImage::new(w, h, pixels))
 }
 
-/// Grey value of one pixel's bytes.
-type PixelToGrey = fn(&[u8]) -> u8;
+// ---------------------------------------------------------------------------------------------
+// Raw pixel buffers
 
-/// Bytes per pixel and the grey conversion of one pixel, per raw encoding.
-fn raw_layout(encoding: &str) -> Option<(usize, PixelToGrey)> {
-    Some(match encoding {
-        "mono8" | "8UC1" => (1, |p| p[0]),
-        "rgb8" => (3, |p| rgb_to_grey(p[0], p[1], p[2])),
-        // 8UC3 is BGR: the foxglove.RawImage documentation says so, and OpenCV stores it so.
-        "bgr8" | "8UC3" => (3, |p| rgb_to_grey(p[2], p[1], p[0])),
-        "rgba8" => (4, |p| rgb_to_grey(p[0], p[1], p[2])),
-        "bgra8" => (4, |p| rgb_to_grey(p[2], p[1], p[0])),
-        // 16-bit little endian (foxglove.RawImage has no endianness flag): the high byte.
-        "mono16" | "16UC1" => (2, |p| p[1]),
-        _ => return None,
-    })
+/// Filter colour of one Bayer cell position.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Cfa {
+    R,
+    G,
+    B,
 }
 
-/// A raw pixel buffer (rows of `step` bytes, possibly padded) to grey.
+/// How the (8-bit) samples of a row become grey pixels.
+#[derive(Clone, Copy)]
+enum Pixels {
+    /// `channels` interleaved samples per pixel, reduced to one grey value by `grey`.
+    Packed { channels: usize, grey: fn(&[u8]) -> u8 },
+    /// One 32-bit float per pixel (see the module documentation).
+    Float32,
+    /// One sample per pixel in a Bayer mosaic; the colours of a 2x2 cell, row by row.
+    Bayer([Cfa; 4]),
+}
+
+/// Bytes per sample (1, 2 or 4) and what the samples mean.
+#[derive(Clone, Copy)]
+struct Layout {
+    sample_bytes: usize,
+    pixels: Pixels,
+}
+
+impl Layout {
+    fn bytes_per_pixel(self) -> usize {
+        match self.pixels {
+            Pixels::Packed { channels, .. } => channels * self.sample_bytes,
+            Pixels::Float32 | Pixels::Bayer(_) => self.sample_bytes,
+        }
+    }
+}
+
+fn first(p: &[u8]) -> u8 {
+    p[0]
+}
+fn second(p: &[u8]) -> u8 {
+    p[1]
+}
+fn rgb(p: &[u8]) -> u8 {
+    rgb_to_grey(p[0], p[1], p[2])
+}
+fn bgr(p: &[u8]) -> u8 {
+    rgb_to_grey(p[2], p[1], p[0])
+}
+
+const fn packed(sample_bytes: usize, channels: usize, grey: fn(&[u8]) -> u8) -> Layout {
+    Layout { sample_bytes, pixels: Pixels::Packed { channels, grey } }
+}
+
+const fn bayer(sample_bytes: usize, cells: [Cfa; 4]) -> Layout {
+    Layout { sample_bytes, pixels: Pixels::Bayer(cells) }
+}
+
+/// Every raw encoding semseq reads.
+const RAW_ENCODINGS: &[(&str, Layout)] = {
+    use Cfa::{B, G, R};
+    &[
+        ("mono8", packed(1, 1, first)),
+        ("8UC1", packed(1, 1, first)),
+        ("mono16", packed(2, 1, first)),
+        ("16UC1", packed(2, 1, first)),
+        ("rgb8", packed(1, 3, rgb)),
+        ("rgba8", packed(1, 4, rgb)),
+        ("bgr8", packed(1, 3, bgr)),
+        ("8UC3", packed(1, 3, bgr)),
+        ("bgra8", packed(1, 4, bgr)),
+        ("rgb16", packed(2, 3, rgb)),
+        ("rgba16", packed(2, 4, rgb)),
+        ("bgr16", packed(2, 3, bgr)),
+        ("bgra16", packed(2, 4, bgr)),
+        ("32FC1", Layout { sample_bytes: 4, pixels: Pixels::Float32 }),
+        ("uyvy", packed(1, 2, second)),
+        ("yuv422", packed(1, 2, second)),
+        ("yuyv", packed(1, 2, first)),
+        ("yuv422_yuy2", packed(1, 2, first)),
+        ("nv12", packed(1, 1, first)),
+        ("nv21", packed(1, 1, first)),
+        ("nv24", packed(1, 1, first)),
+        ("bayer_rggb8", bayer(1, [R, G, G, B])),
+        ("bayer_bggr8", bayer(1, [B, G, G, R])),
+        ("bayer_gbrg8", bayer(1, [G, B, R, G])),
+        ("bayer_grbg8", bayer(1, [G, R, B, G])),
+        ("bayer_rggb16", bayer(2, [R, G, G, B])),
+        ("bayer_bggr16", bayer(2, [B, G, G, R])),
+        ("bayer_gbrg16", bayer(2, [G, B, R, G])),
+        ("bayer_grbg16", bayer(2, [G, R, B, G])),
+    ]
+};
+
+/// The names of the raw encodings [`decode_raw`] reads.
+pub fn raw_encodings() -> impl Iterator<Item = &'static str> {
+    RAW_ENCODINGS.iter().map(|(name, _)| *name)
+}
+
+/// A little-endian raw pixel buffer (rows of `step` bytes, possibly padded) to grey: the
+/// `foxglove.RawImage` case. See [`decode_raw_endian`].
 pub fn decode_raw(width: usize, height: usize, encoding: &str, step: usize, data: &[u8]) -> Result<GreyImage, String> {
-    let (bpp, grey) = raw_layout(encoding).ok_or_else(|| {
-        format!("raw encoding {encoding:?} is not supported (supported: mono8, 8UC1, rgb8, bgr8, 8UC3, rgba8, bgra8, mono16, 16UC1)")
+    decode_raw_endian(width, height, encoding, false, step, data)
+}
+
+/// A raw pixel buffer (rows of `step` bytes, possibly padded; `step` 0: unpadded) to grey;
+/// `big_endian` applies to 16- and 32-bit samples. The rules are in the module documentation.
+pub fn decode_raw_endian(
+    width: usize,
+    height: usize,
+    encoding: &str,
+    big_endian: bool,
+    step: usize,
+    data: &[u8],
+) -> Result<GreyImage, String> {
+    let layout = RAW_ENCODINGS.iter().find(|(name, _)| *name == encoding).map(|e| e.1).ok_or_else(|| {
+        format!(
+            "raw encoding {encoding:?} is not supported (supported: {})",
+            raw_encodings().collect::<Vec<_>>().join(", ")
+        )
     })?;
     if width == 0 || height == 0 {
         return Err(format!("raw image has size {width}x{height}"));
     }
-    let row = width * bpp;
+    let bpp = layout.bytes_per_pixel();
+    let too_large = || format!("raw image {width}x{height} {encoding} is too large");
+    let row = width.checked_mul(bpp).ok_or_else(too_large)?;
     let step = if step == 0 { row } else { step };
     if step < row {
-        return Err(format!("step {step} is smaller than width {width} x {bpp} bytes"));
+        return Err(format!("step {step} is smaller than width {width} x {bpp} bytes ({encoding})"));
     }
-    let need = step * (height - 1) + row;
+    let need = step.checked_mul(height - 1).and_then(|n| n.checked_add(row)).ok_or_else(too_large)?;
     if data.len() < need {
         return Err(format!("raw image {width}x{height} {encoding} needs {need} bytes, message has {}", data.len()));
     }
-    let mut pixels = Vec::with_capacity(width * height);
-    for y in 0..height {
-        let r = &data[y * step..y * step + row];
-        pixels.extend(r.chunks_exact(bpp).map(grey));
-    }
+    // From here on width * height <= data.len(), so allocations are bounded by the message.
+    let rows = (0..height).map(|y| &data[y * step..y * step + row]);
+    // Index of the high byte of a 16-bit sample.
+    let high = usize::from(!big_endian);
+    let mut samples = Vec::new();
+    let to_8bit = |r: &[u8], samples: &mut Vec<u8>| {
+        samples.clear();
+        match layout.sample_bytes {
+            2 => samples.extend(r.chunks_exact(2).map(|s| s[high])),
+            _ => samples.extend_from_slice(r),
+        }
+    };
+    let pixels = match layout.pixels {
+        Pixels::Packed { channels, grey } => {
+            let mut pixels = Vec::with_capacity(width * height);
+            for r in rows {
+                to_8bit(r, &mut samples);
+                pixels.extend(samples.chunks_exact(channels).map(grey));
+            }
+            pixels
+        }
+        Pixels::Float32 => float_to_grey(rows, big_endian),
+        Pixels::Bayer(cells) => {
+            if width % 2 != 0 || height % 2 != 0 {
+                return Err(format!("{encoding} image must have an even width and height, not {width}x{height}"));
+            }
+            let mut plane = Vec::with_capacity(width * height);
+            for r in rows {
+                to_8bit(r, &mut samples);
+                plane.extend_from_slice(&samples);
+            }
+            demosaic_grey(width, height, &plane, cells)
+        }
+    };
     Ok(GreyImage::new(width, height, pixels))
+}
+
+/// `32FC1` rows to grey: [0, 1] intensities, or the frame's finite min..max (module doc).
+fn float_to_grey<'a>(rows: impl Iterator<Item = &'a [u8]>, big_endian: bool) -> Vec<u8> {
+    let values: Vec<f32> = rows
+        .flat_map(|r| r.chunks_exact(4))
+        .map(|b| {
+            let b = [b[0], b[1], b[2], b[3]];
+            if big_endian {
+                f32::from_be_bytes(b)
+            } else {
+                f32::from_le_bytes(b)
+            }
+        })
+        .collect();
+    let finite = values.iter().filter(|v| v.is_finite()).map(|&v| f64::from(v));
+    let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let grey = |v: f32| -> u8 {
+        let v = f64::from(v);
+        if !v.is_finite() {
+            0
+        } else if hi <= 1.0 {
+            (255.0 * v.clamp(0.0, 1.0)).round() as u8
+        } else if hi > lo {
+            (255.0 * (v - lo) / (hi - lo)).round().clamp(0.0, 255.0) as u8
+        } else {
+            0
+        }
+    };
+    values.into_iter().map(grey).collect()
+}
+
+/// A Bayer mosaic (even width and height) to grey, one value per 2x2 cell (module doc).
+fn demosaic_grey(width: usize, height: usize, plane: &[u8], cells: [Cfa; 4]) -> Vec<u8> {
+    let mut out = vec![0u8; width * height];
+    for y in (0..height).step_by(2) {
+        for x in (0..width).step_by(2) {
+            let at = [y * width + x, y * width + x + 1, (y + 1) * width + x, (y + 1) * width + x + 1];
+            let (mut r, mut g, mut b) = (0u16, 0u16, 0u16);
+            for (colour, &i) in cells.iter().zip(&at) {
+                let s = u16::from(plane[i]);
+                match colour {
+                    Cfa::R => r = s,
+                    Cfa::G => g += s,
+                    Cfa::B => b = s,
+                }
+            }
+            let v = rgb_to_grey(r as u8, g.div_ceil(2) as u8, b as u8);
+            for i in at {
+                out[i] = v;
+            }
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -178,7 +426,75 @@ mod tests {
         let padded = [1u8, 2, 99, 99, 3, 4];
         assert_eq!(decode_raw(2, 2, "mono8", 4, &padded).unwrap().pixels, vec![1, 2, 3, 4]);
         assert!(decode_raw(2, 2, "mono8", 4, &padded[..5]).is_err());
-        assert!(decode_raw(2, 1, "yuv422_weird", 0, &rgb).unwrap_err().contains("yuv422_weird"));
+        assert!(decode_raw(2, 2, "mono8", 1, &padded).unwrap_err().contains("step 1"));
+        let e = decode_raw(2, 1, "yuv422_weird", 0, &rgb).unwrap_err();
+        assert!(e.contains("\"yuv422_weird\"") && e.contains("bayer_grbg16"), "{e}");
+        assert!(decode_raw(0, 1, "mono8", 0, &rgb).is_err());
+    }
+
+    #[test]
+    fn sixteen_bit_takes_the_high_byte_in_either_byte_order() {
+        let le = [0x34u8, 0x12, 0xff, 0xab];
+        assert_eq!(decode_raw(2, 1, "mono16", 0, &le).unwrap().pixels, vec![0x12, 0xab]);
+        assert_eq!(decode_raw_endian(2, 1, "16UC1", true, 0, &le).unwrap().pixels, vec![0x34, 0xff]);
+        // rgb16 red = 0xff00 -> rgb2gray(255, 0, 0)
+        let rgb16 = [0x00u8, 0xff, 0, 0, 0, 0];
+        assert_eq!(decode_raw(1, 1, "rgb16", 0, &rgb16).unwrap().pixels, vec![76]);
+    }
+
+    #[test]
+    fn float_rule() {
+        let f = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        // [0, 1] intensities; negative values clamp to 0; NaN gives 0
+        let unit = f(&[0.0, 0.5, 1.0, -0.25, f32::NAN]);
+        assert_eq!(decode_raw(5, 1, "32FC1", 0, &unit).unwrap().pixels, vec![0, 128, 255, 0, 0]);
+        // depth in metres: min..max of the frame, ignoring infinity
+        let depth = f(&[2.0, 3.0, 4.0, f32::INFINITY]);
+        assert_eq!(decode_raw(4, 1, "32FC1", 0, &depth).unwrap().pixels, vec![0, 128, 255, 0]);
+        assert_eq!(decode_raw(2, 1, "32FC1", 0, &f(&[5.0, 5.0])).unwrap().pixels, vec![0, 0]);
+        let be: Vec<u8> = [0.5f32, 1.0].iter().flat_map(|x| x.to_be_bytes()).collect();
+        assert_eq!(decode_raw_endian(2, 1, "32FC1", true, 0, &be).unwrap().pixels, vec![128, 255]);
+    }
+
+    #[test]
+    fn yuv_and_nv12_keep_luma() {
+        let uyvy = [9u8, 10, 9, 20, 9, 30, 9, 40];
+        assert_eq!(decode_raw(4, 1, "uyvy", 0, &uyvy).unwrap().pixels, vec![10, 20, 30, 40]);
+        let yuyv = [10u8, 9, 20, 9];
+        assert_eq!(decode_raw(2, 1, "yuv422_yuy2", 0, &yuyv).unwrap().pixels, vec![10, 20]);
+        // 2x2 Y plane then one UV pair
+        let nv12 = [1u8, 2, 3, 4, 128, 128];
+        assert_eq!(decode_raw(2, 2, "nv12", 0, &nv12).unwrap().pixels, vec![1, 2, 3, 4]);
+    }
+
+    #[test]
+    fn bayer_cells() {
+        // one cell R=200, G=100 and 50 (mean 75), B=10
+        let expect = rgb_to_grey(200, 75, 10);
+        for (enc, cell) in [
+            ("bayer_rggb8", [200u8, 100, 50, 10]),
+            ("bayer_bggr8", [10, 100, 50, 200]),
+            ("bayer_gbrg8", [100, 10, 200, 50]),
+            ("bayer_grbg8", [100, 200, 10, 50]),
+        ] {
+            assert_eq!(decode_raw(2, 2, enc, 0, &cell).unwrap().pixels, vec![expect; 4], "{enc}");
+        }
+        assert!(decode_raw(3, 2, "bayer_rggb8", 0, &[0; 6]).unwrap_err().contains("even"));
+        let wide: Vec<u8> = [200u8, 100, 50, 10].iter().flat_map(|&v| [0, v]).collect();
+        assert_eq!(decode_raw(2, 2, "bayer_rggb16", 0, &wide).unwrap().pixels, vec![expect; 4]);
+    }
+
+    #[test]
+    fn huge_dimensions_are_errors() {
+        assert!(decode_raw(usize::MAX, 2, "rgb8", 0, &[0; 8]).is_err());
+        assert!(decode_raw(4, usize::MAX, "mono8", 4, &[0; 8]).is_err());
+    }
+
+    #[test]
+    fn json_stamp_overflow_is_no_stamp() {
+        let m = br#"{"timestamp":{"sec":18446744073709551615,"nsec":0},"width":1,"height":1,"encoding":"mono8","step":1,"data":"Kg=="}"#;
+        let d = decode(ImageSchema::FoxgloveRawJson, m).unwrap();
+        assert_eq!((d.header_time, d.image.pixels), (None, vec![42]));
     }
 
     #[test]
