@@ -4,15 +4,40 @@
 //! [`decode`]. Errors are plain strings describing the message; the caller adds the file, topic
 //! and frame.
 //!
-//! # Schemas
+//! # Schemas and their wire layouts
 //!
 //! | schema name | schema / message encoding | read with |
 //! |---|---|---|
 //! | `foxglove.CompressedImage`, `foxglove.RawImage` | `protobuf` / `protobuf` | the `foxglove` crate's prost structs |
 //! | the same two | `jsonschema` / `json` | serde (`data` is base64) |
+//! | `sensor_msgs/msg/Image`, `sensor_msgs/msg/CompressedImage` (ROS 2) | `ros2msg` or `ros2idl` / `cdr` | the `cdr` crate |
+//! | `sensor_msgs/Image`, `sensor_msgs/CompressedImage` (ROS 1) | `ros1msg` / `ros1` | by hand, below |
 //!
-//! The message definitions are at <https://docs.foxglove.dev/docs/visualization/message-schemas/>.
-//! Timestamps become [`DecodedImage::header_time`] in ns.
+//! The encoding names are those of the MCAP well-known registry (<https://mcap.dev/spec/registry>).
+//! The message definitions are `sensor_msgs/msg/{Image,CompressedImage}.msg`,
+//! `std_msgs/msg/Header.msg` and `builtin_interfaces/msg/Time.msg` of ros2/common_interfaces, and
+//! `sensor_msgs/msg/{Image,CompressedImage}.msg` and `std_msgs/msg/Header.msg` of ros/common_msgs
+//! (ROS 1); the Foxglove ones are at <https://docs.foxglove.dev/docs/visualization/message-schemas/>.
+//!
+//! - ROS 2, CDR (OMG CDR as used by ROS 2's rmw layers): a 4-byte encapsulation header
+//!   (`00 01 00 00` little endian, `00 00 00 00` big endian), then the fields in order, each at
+//!   its natural alignment counted from the end of that header; a string is a `uint32` length
+//!   that counts a trailing NUL, then the bytes; a `sequence<uint8>` is a `uint32` count, then
+//!   the bytes. `Image`: `header {stamp {int32 sec, uint32 nanosec}, string frame_id}, uint32
+//!   height, uint32 width, string encoding, uint8 is_bigendian, uint32 step, sequence<uint8>
+//!   data`. `CompressedImage`: `header, string format, sequence<uint8> data`.
+//! - ROS 1 (wiki.ros.org/msg, "Message serialization"): packed little endian, no alignment, no
+//!   encapsulation header; strings and `uint8[]` are a `uint32` length, then the bytes (no NUL).
+//!   `Header`: `uint32 seq, time stamp {uint32 sec, uint32 nsec}, string frame_id`; `Image` and
+//!   `CompressedImage` then have the same fields as in ROS 2.
+//!
+//! Header stamps become [`DecodedImage::header_time`] in ns (a ROS 2 stamp with negative
+//! seconds gives `None`).
+//!
+//! The `cdr` crate (0.2.4) allocates the length a string or sequence claims before it checks
+//! that the bytes are there, so a corrupted length could allocate up to 4 GiB per frame. A cheap
+//! walk over the message's fields (`check_cdr_layout`) therefore verifies the encapsulation
+//! header and that every length fits in the message before `cdr` decodes it.
 //!
 //! # Compressed images
 //!
@@ -32,8 +57,9 @@
 //!   documentation defines it and as OpenCV (`cv_bridge`) stores 3-channel images.
 //! - 16-bit samples (`mono16`, `16UC1`, the 16-bit colour and Bayer encodings): the high byte,
 //!   `v >> 8`, i.e. the full 16-bit range mapped linearly onto 8 bits, truncating. Byte order:
-//!   given by the caller ([`decode_raw_endian`]); `foxglove.RawImage` has no endianness field and
-//!   is little endian (its documentation). Conversions happen on these 8-bit samples.
+//!   `is_bigendian` of ROS messages (the `big_endian` argument of [`decode_raw_endian`]);
+//!   `foxglove.RawImage` has no such field and is little endian (its documentation).
+//!   Conversions happen on these 8-bit samples.
 //! - `32FC1`: the values are intensities in [0, 1] (0 black, 1 white, as `foxglove.RawImage`
 //!   documents it) when the largest finite value of the frame is at most 1: grey =
 //!   `round(255 * clamp(v, 0, 1))`. Otherwise (e.g. depth in metres) each frame is stretched
@@ -65,6 +91,14 @@ pub enum ImageSchema {
     FoxgloveCompressedJson,
     FoxgloveRawProtobuf,
     FoxgloveRawJson,
+    /// ROS 2 `sensor_msgs/msg/Image`, CDR.
+    Ros2Image,
+    /// ROS 2 `sensor_msgs/msg/CompressedImage`, CDR.
+    Ros2CompressedImage,
+    /// ROS 1 `sensor_msgs/Image`.
+    Ros1Image,
+    /// ROS 1 `sensor_msgs/CompressedImage`.
+    Ros1CompressedImage,
 }
 
 impl ImageSchema {
@@ -72,22 +106,32 @@ impl ImageSchema {
     pub fn detect(schema_name: &str, schema_encoding: &str, message_encoding: &str) -> Option<Self> {
         let json = schema_encoding == "jsonschema" && message_encoding == "json";
         let proto = schema_encoding == "protobuf" && message_encoding == "protobuf";
+        let ros2 = matches!(schema_encoding, "ros2msg" | "ros2idl") && message_encoding == "cdr";
+        let ros1 = schema_encoding == "ros1msg" && message_encoding == "ros1";
         Some(match schema_name {
             "foxglove.CompressedImage" if proto => Self::FoxgloveCompressedProtobuf,
             "foxglove.CompressedImage" if json => Self::FoxgloveCompressedJson,
             "foxglove.RawImage" if proto => Self::FoxgloveRawProtobuf,
             "foxglove.RawImage" if json => Self::FoxgloveRawJson,
+            "sensor_msgs/msg/Image" if ros2 => Self::Ros2Image,
+            "sensor_msgs/msg/CompressedImage" if ros2 => Self::Ros2CompressedImage,
+            "sensor_msgs/Image" if ros1 => Self::Ros1Image,
+            "sensor_msgs/CompressedImage" if ros1 => Self::Ros1CompressedImage,
             _ => return None,
         })
     }
 
-    /// The schema name and encoding, for messages (e.g. `foxglove.RawImage (protobuf)`).
+    /// The schema name and encoding, for messages (e.g. `sensor_msgs/msg/Image (ROS 2, CDR)`).
     pub fn describe(self) -> &'static str {
         match self {
             Self::FoxgloveCompressedProtobuf => "foxglove.CompressedImage (protobuf)",
             Self::FoxgloveCompressedJson => "foxglove.CompressedImage (JSON)",
             Self::FoxgloveRawProtobuf => "foxglove.RawImage (protobuf)",
             Self::FoxgloveRawJson => "foxglove.RawImage (JSON)",
+            Self::Ros2Image => "sensor_msgs/msg/Image (ROS 2, CDR)",
+            Self::Ros2CompressedImage => "sensor_msgs/msg/CompressedImage (ROS 2, CDR)",
+            Self::Ros1Image => "sensor_msgs/Image (ROS 1)",
+            Self::Ros1CompressedImage => "sensor_msgs/CompressedImage (ROS 1)",
         }
     }
 }
@@ -128,6 +172,44 @@ pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> 
                 image: decode_raw(m.width, m.height, &m.encoding, m.step, &b64(&m.data)?)?,
             })
         }
+        ImageSchema::Ros2Image => {
+            check_cdr_layout(data, ROS2_IMAGE_FIELDS).map_err(|e| not(&e))?;
+            let m: Ros2Image = cdr::deserialize(data).map_err(|e| not(&e))?;
+            Ok(DecodedImage {
+                header_time: m.header.stamp.nanos(),
+                image: decode_raw_endian(
+                    m.width as usize,
+                    m.height as usize,
+                    &m.encoding,
+                    m.is_bigendian != 0,
+                    m.step as usize,
+                    &m.data.0,
+                )?,
+            })
+        }
+        ImageSchema::Ros2CompressedImage => {
+            check_cdr_layout(data, ROS2_COMPRESSED_FIELDS).map_err(|e| not(&e))?;
+            let m: Ros2CompressedImage = cdr::deserialize(data).map_err(|e| not(&e))?;
+            Ok(DecodedImage { header_time: m.header.stamp.nanos(), image: decode_compressed(&m.data.0)? })
+        }
+        ImageSchema::Ros1Image => {
+            let m = Ros1Image::parse(data).map_err(|e| not(&e))?;
+            Ok(DecodedImage {
+                header_time: m.header_time,
+                image: decode_raw_endian(
+                    m.width as usize,
+                    m.height as usize,
+                    m.encoding,
+                    m.is_bigendian != 0,
+                    m.step as usize,
+                    m.data,
+                )?,
+            })
+        }
+        ImageSchema::Ros1CompressedImage => {
+            let m = Ros1CompressedImage::parse(data).map_err(|e| not(&e))?;
+            Ok(DecodedImage { header_time: m.header_time, image: decode_compressed(m.data)? })
+        }
     }
 }
 
@@ -165,6 +247,238 @@ struct JsonRaw {
 
 fn b64(s: &str) -> Result<Vec<u8>, String> {
     base64::engine::general_purpose::STANDARD.decode(s).map_err(|e| format!("data is not base64: {e}"))
+}
+
+// ---------------------------------------------------------------------------------------------
+// ROS 2 (CDR)
+
+/// `builtin_interfaces/msg/Time`.
+#[derive(Deserialize)]
+struct Ros2Time {
+    sec: i32,
+    nanosec: u32,
+}
+
+impl Ros2Time {
+    fn nanos(&self) -> Option<u64> {
+        let sec = u64::try_from(self.sec).ok()?;
+        Some(sec * 1_000_000_000 + u64::from(self.nanosec))
+    }
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Deserialize)]
+struct Ros2Header {
+    stamp: Ros2Time,
+    #[allow(dead_code)] // read to move past it
+    frame_id: String,
+}
+
+/// `sensor_msgs/msg/Image`.
+#[derive(Deserialize)]
+struct Ros2Image {
+    header: Ros2Header,
+    height: u32,
+    width: u32,
+    encoding: String,
+    is_bigendian: u8,
+    step: u32,
+    data: CdrBytes,
+}
+
+/// `sensor_msgs/msg/CompressedImage`.
+#[derive(Deserialize)]
+struct Ros2CompressedImage {
+    header: Ros2Header,
+    #[allow(dead_code)] // the codec is read from the data
+    format: String,
+    data: CdrBytes,
+}
+
+/// A `sequence<uint8>` read in one piece (serde's `Vec<u8>` would be visited byte by byte).
+struct CdrBytes(Vec<u8>);
+
+impl<'de> Deserialize<'de> for CdrBytes {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = Vec<u8>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a byte sequence")
+            }
+            fn visit_byte_buf<E>(self, v: Vec<u8>) -> Result<Vec<u8>, E> {
+                Ok(v)
+            }
+            fn visit_bytes<E>(self, v: &[u8]) -> Result<Vec<u8>, E> {
+                Ok(v.to_vec())
+            }
+        }
+        d.deserialize_byte_buf(Visitor).map(CdrBytes)
+    }
+}
+
+/// The CDR primitive kinds a message is made of, for [`check_cdr_layout`].
+#[derive(Clone, Copy)]
+enum CdrField {
+    U8,
+    /// Any 4-byte primitive.
+    U32,
+    /// A string or a `sequence<uint8>`: a `uint32` length, then that many bytes.
+    Bytes,
+}
+
+const ROS2_IMAGE_FIELDS: &[(&str, CdrField)] = {
+    use CdrField::*;
+    &[
+        ("header.stamp.sec", U32),
+        ("header.stamp.nanosec", U32),
+        ("header.frame_id", Bytes),
+        ("height", U32),
+        ("width", U32),
+        ("encoding", Bytes),
+        ("is_bigendian", U8),
+        ("step", U32),
+        ("data", Bytes),
+    ]
+};
+
+const ROS2_COMPRESSED_FIELDS: &[(&str, CdrField)] = {
+    use CdrField::*;
+    &[
+        ("header.stamp.sec", U32),
+        ("header.stamp.nanosec", U32),
+        ("header.frame_id", Bytes),
+        ("format", Bytes),
+        ("data", Bytes),
+    ]
+};
+
+/// Check the encapsulation header and that every field of `fields` lies inside `data`.
+fn check_cdr_layout(data: &[u8], fields: &[(&str, CdrField)]) -> Result<(), String> {
+    let little = match data {
+        [0, 1, _, _, ..] => true,
+        [0, 0, _, _, ..] => false,
+        [a, b, _, _, ..] => {
+            return Err(format!(
+                "CDR encapsulation header {a:02x} {b:02x} is not plain CDR (00 01 little endian, 00 00 big endian)"
+            ))
+        }
+        _ => return Err(format!("{} bytes, shorter than the 4-byte CDR encapsulation header", data.len())),
+    };
+    let body = &data[4..];
+    let mut pos = 0usize;
+    for &(name, field) in fields {
+        let short = || format!("truncated: {name} does not fit in the {} bytes of the message", data.len());
+        match field {
+            CdrField::U8 => pos += 1,
+            CdrField::U32 => pos = pos.next_multiple_of(4) + 4,
+            CdrField::Bytes => {
+                pos = pos.next_multiple_of(4);
+                let b = body.get(pos..pos + 4).ok_or_else(short)?;
+                let b = [b[0], b[1], b[2], b[3]];
+                let len = if little { u32::from_le_bytes(b) } else { u32::from_be_bytes(b) };
+                pos = (pos + 4).saturating_add(len as usize);
+            }
+        }
+        if pos > body.len() {
+            return Err(short());
+        }
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// ROS 1
+
+/// A cursor over a ROS 1 message: packed little endian.
+struct Ros1Reader<'a> {
+    data: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> Ros1Reader<'a> {
+    fn take(&mut self, n: usize, field: &str) -> Result<&'a [u8], String> {
+        let end = self.pos.checked_add(n).filter(|&end| end <= self.data.len()).ok_or_else(|| {
+            format!(
+                "truncated: {field} needs {n} bytes at offset {}, the message has {} bytes",
+                self.pos,
+                self.data.len()
+            )
+        })?;
+        let bytes = &self.data[self.pos..end];
+        self.pos = end;
+        Ok(bytes)
+    }
+
+    fn u8(&mut self, field: &str) -> Result<u8, String> {
+        Ok(self.take(1, field)?[0])
+    }
+
+    fn u32(&mut self, field: &str) -> Result<u32, String> {
+        let b = self.take(4, field)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// A `uint8[]` (or a string's bytes): `uint32` length, then the bytes.
+    fn bytes(&mut self, field: &str) -> Result<&'a [u8], String> {
+        let n = self.u32(field)?;
+        self.take(n as usize, field)
+    }
+
+    fn string(&mut self, field: &str) -> Result<&'a str, String> {
+        std::str::from_utf8(self.bytes(field)?).map_err(|e| format!("{field} is not UTF-8: {e}"))
+    }
+
+    /// `std_msgs/Header`; returns the stamp in ns.
+    fn header(&mut self) -> Result<Option<u64>, String> {
+        self.u32("header.seq")?;
+        let sec = self.u32("header.stamp.sec")?;
+        let nsec = self.u32("header.stamp.nsec")?;
+        self.bytes("header.frame_id")?;
+        Ok(Some(u64::from(sec) * 1_000_000_000 + u64::from(nsec)))
+    }
+}
+
+/// `sensor_msgs/Image` (ROS 1), borrowing from the message.
+struct Ros1Image<'a> {
+    header_time: Option<u64>,
+    height: u32,
+    width: u32,
+    encoding: &'a str,
+    is_bigendian: u8,
+    step: u32,
+    data: &'a [u8],
+}
+
+impl<'a> Ros1Image<'a> {
+    fn parse(data: &'a [u8]) -> Result<Self, String> {
+        let mut r = Ros1Reader { data, pos: 0 };
+        // Struct fields are evaluated in the order written: the wire order.
+        Ok(Ros1Image {
+            header_time: r.header()?,
+            height: r.u32("height")?,
+            width: r.u32("width")?,
+            encoding: r.string("encoding")?,
+            is_bigendian: r.u8("is_bigendian")?,
+            step: r.u32("step")?,
+            data: r.bytes("data")?,
+        })
+    }
+}
+
+/// `sensor_msgs/CompressedImage` (ROS 1); `format` is skipped (the codec is read from the data).
+struct Ros1CompressedImage<'a> {
+    header_time: Option<u64>,
+    data: &'a [u8],
+}
+
+impl<'a> Ros1CompressedImage<'a> {
+    fn parse(data: &'a [u8]) -> Result<Self, String> {
+        let mut r = Ros1Reader { data, pos: 0 };
+        let header_time = r.header()?;
+        r.string("format")?;
+        Ok(Ros1CompressedImage { header_time, data: r.bytes("data")? })
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -488,6 +802,75 @@ mod tests {
     fn huge_dimensions_are_errors() {
         assert!(decode_raw(usize::MAX, 2, "rgb8", 0, &[0; 8]).is_err());
         assert!(decode_raw(4, usize::MAX, "mono8", 4, &[0; 8]).is_err());
+    }
+
+    /// A ROS 2 `Image` by hand: 2x1 mono8, little endian.
+    fn ros2_image() -> Vec<u8> {
+        let mut m = vec![0u8, 1, 0, 0];
+        m.extend(7i32.to_le_bytes());
+        m.extend(5u32.to_le_bytes());
+        m.extend(4u32.to_le_bytes());
+        m.extend(b"cam\0");
+        m.extend(1u32.to_le_bytes()); // height
+        m.extend(2u32.to_le_bytes()); // width
+        m.extend(6u32.to_le_bytes());
+        m.extend(b"mono8\0"); // ends at body offset 34
+        m.push(0); // is_bigendian: a uint8 needs no alignment
+        m.push(0); // padding: step is aligned to 4 (offset 36)
+        m.extend(2u32.to_le_bytes()); // step
+        m.extend(2u32.to_le_bytes());
+        m.extend([11, 22]);
+        m
+    }
+
+    #[test]
+    fn ros2_by_hand_and_every_truncation_is_an_error() {
+        let m = ros2_image();
+        let d = decode(ImageSchema::Ros2Image, &m).unwrap();
+        assert_eq!((d.header_time, d.image.pixels), (Some(7_000_000_005), vec![11, 22]));
+        for n in 0..m.len() {
+            assert!(decode(ImageSchema::Ros2Image, &m[..n]).is_err(), "prefix {n}");
+        }
+        let mut bad = m.clone();
+        bad[1] = 9;
+        assert!(decode(ImageSchema::Ros2Image, &bad).unwrap_err().contains("encapsulation"));
+        // a data length far beyond the message is refused before anything is allocated
+        let mut huge = m.clone();
+        let at = huge.len() - 6;
+        huge[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode(ImageSchema::Ros2Image, &huge).unwrap_err().contains("truncated"));
+    }
+
+    #[test]
+    fn ros1_every_truncation_is_an_error() {
+        let mut m = Vec::new();
+        for v in [1u32, 7, 5, 0, 1, 2] {
+            m.extend(v.to_le_bytes()); // seq, sec, nsec, frame_id "", height, width
+        }
+        m.extend(5u32.to_le_bytes());
+        m.extend(b"mono8");
+        m.push(0);
+        m.extend(2u32.to_le_bytes());
+        m.extend(2u32.to_le_bytes());
+        m.extend([11, 22]);
+        let d = decode(ImageSchema::Ros1Image, &m).unwrap();
+        assert_eq!((d.header_time, d.image.pixels), (Some(7_000_000_005), vec![11, 22]));
+        for n in 0..m.len() {
+            assert!(decode(ImageSchema::Ros1Image, &m[..n]).is_err(), "prefix {n}");
+        }
+    }
+
+    #[test]
+    fn detect_schemas() {
+        use ImageSchema::*;
+        assert_eq!(ImageSchema::detect("sensor_msgs/msg/Image", "ros2msg", "cdr"), Some(Ros2Image));
+        assert_eq!(ImageSchema::detect("sensor_msgs/msg/Image", "ros2idl", "cdr"), Some(Ros2Image));
+        assert_eq!(ImageSchema::detect("sensor_msgs/msg/CompressedImage", "ros2msg", "cdr"), Some(Ros2CompressedImage));
+        assert_eq!(ImageSchema::detect("sensor_msgs/Image", "ros1msg", "ros1"), Some(Ros1Image));
+        assert_eq!(ImageSchema::detect("sensor_msgs/CompressedImage", "ros1msg", "ros1"), Some(Ros1CompressedImage));
+        assert_eq!(ImageSchema::detect("sensor_msgs/Image", "ros2msg", "cdr"), None);
+        assert_eq!(ImageSchema::detect("sensor_msgs/msg/Image", "ros2msg", "json"), None);
+        assert_eq!(ImageSchema::detect("foxglove.RawImage", "protobuf", "protobuf"), Some(FoxgloveRawProtobuf));
     }
 
     #[test]
