@@ -22,7 +22,7 @@ pub enum Error {
         #[source]
         source: mcap::McapError,
     },
-    #[error("{path}: no image channel (schemas read: foxglove.CompressedImage, foxglove.RawImage in protobuf or JSON); channels present: {}", list(.available))]
+    #[error("{path}: no image channel (schemas read: foxglove.CompressedImage and foxglove.RawImage in protobuf or JSON, sensor_msgs Image and CompressedImage of ROS 2 and ROS 1); channels present: {}", list(.available))]
     NoImageChannel { path: PathBuf, available: Vec<String> },
     #[error("{path}: {count} image channels, pick one with {flag}: {}", list(.available))]
     AmbiguousImageChannel { path: PathBuf, count: usize, flag: String, available: Vec<String> },

@@ -1,4 +1,4 @@
-//! The output edge: MCAP sidecars ([`sidecar`]), the Rerun recording ([`rrd`], feature
+//! The output edge: MCAP sidecars ([`sidecar`]), the Rerun recording (`rrd`, feature
 //! `rerun`) and progress display.
 
 pub mod progress;
