@@ -66,6 +66,25 @@ pub enum Error {
     },
     #[error("cannot write the Rerun recording {path}: {reason}")]
     Rerun { path: PathBuf, reason: String },
+    #[error("{path} already exists (give --force to replace it)")]
+    OutputFileExists { path: PathBuf },
+    #[error("--glob {pattern:?}: {reason}")]
+    BadGlob { pattern: String, reason: String },
+    #[error("{folder}: no JPEG, PNG or WebP image to import ({matched} files match --glob {glob:?}{})", skipped_note(.skipped))]
+    NoImages { folder: PathBuf, glob: String, matched: usize, skipped: Vec<String> },
+    #[error("{path}: {reason}")]
+    ImageFile { path: PathBuf, reason: String },
+    #[error("{flag} {path}: {reason}")]
+    ImportCsv { flag: String, path: PathBuf, reason: String },
+}
+
+/// ", e.g. a.txt (not an image), ..." for [`Error::NoImages`].
+fn skipped_note(skipped: &[String]) -> String {
+    if skipped.is_empty() {
+        String::new()
+    } else {
+        format!("; skipped, e.g. {}", skipped.iter().take(3).cloned().collect::<Vec<_>>().join(", "))
+    }
 }
 
 fn list(items: &[String]) -> String {

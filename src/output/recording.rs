@@ -1,6 +1,6 @@
 //! Writing traversal recordings (images and scene attributes) as users log them: used by the
-//! fixture generator in `tools/`, by the tests that pack image folders into MCAP, and by a
-//! future `semseq import`.
+//! fixture generator in `tools/`, by the tests that pack image folders into MCAP, and by
+//! `semseq import` (which also writes a ground-truth channel and an import metadata record).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -28,6 +28,25 @@ pub const SCENE_ATTRIBUTES_SCHEMA: &str = r##"{
   "required": ["timestamp", "probabilities"]
 }"##;
 
+/// Schema name of the ground-truth channel written by `semseq import --ground-truth`.
+pub const GROUND_TRUTH_SCHEMA_NAME: &str = "semseq.GroundTruth";
+/// Topic of the ground-truth channel.
+pub const GROUND_TRUTH_TOPIC: &str = "/semseq/ground_truth";
+
+/// JSON Schema of `semseq.GroundTruth`: the correct reference frames of one query frame.
+pub const GROUND_TRUTH_SCHEMA: &str = r##"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "semseq.GroundTruth",
+  "description": "The reference frames that are a correct match for one query frame (0-based indices of the frames of the two recordings), logged at the query image's log time.",
+  "type": "object",
+  "properties": {
+    "timestamp": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}, "required": ["sec", "nsec"]},
+    "query_index": {"type": "integer", "minimum": 0, "description": "0-based index of the query frame in this recording."},
+    "reference_index": {"type": "array", "items": {"type": "integer", "minimum": 0}, "description": "0-based indices of the correct reference frames."}
+  },
+  "required": ["timestamp", "query_index", "reference_index"]
+}"##;
+
 /// How images are written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ImageEncoding {
@@ -45,6 +64,13 @@ pub enum ImageEncoding {
 struct AttrMsg<'a> {
     timestamp: Time,
     probabilities: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct GroundTruthMsg<'a> {
+    timestamp: Time,
+    query_index: usize,
+    reference_index: &'a [usize],
 }
 
 #[derive(Serialize)]
@@ -73,6 +99,7 @@ pub struct TraversalWriter {
     encoding: ImageEncoding,
     image_channel: u16,
     attr_channel: Option<u16>,
+    truth_channel: Option<u16>,
     seq: u32,
 }
 
@@ -87,6 +114,17 @@ impl TraversalWriter {
         path: &Path,
         image_topic: &str,
         encoding: ImageEncoding,
+        attribute_labels: Option<&[String]>,
+    ) -> Result<Self> {
+        Self::create_with_metadata(path, image_topic, encoding, &BTreeMap::new(), attribute_labels)
+    }
+
+    /// As [`create`](Self::create), with metadata on the image channel (e.g. `semseq.crop`).
+    pub fn create_with_metadata(
+        path: &Path,
+        image_topic: &str,
+        encoding: ImageEncoding,
+        image_metadata: &BTreeMap<String, String>,
         attribute_labels: Option<&[String]>,
     ) -> Result<Self> {
         let e = |source| Error::McapWrite { path: path.to_path_buf(), source };
@@ -115,7 +153,7 @@ impl TraversalWriter {
                 .add_schema("foxglove.RawImage", "jsonschema", br#"{"type":"object","title":"foxglove.RawImage"}"#)
                 .map_err(e)?,
         };
-        let image_channel = w.add_channel(sid, image_topic, msg_enc, &BTreeMap::new()).map_err(e)?;
+        let image_channel = w.add_channel(sid, image_topic, msg_enc, image_metadata).map_err(e)?;
         let attr_channel = match attribute_labels {
             None => None,
             Some(labels) => {
@@ -128,7 +166,42 @@ impl TraversalWriter {
                 Some(w.add_channel(sid, "/scene_attributes", "json", &meta).map_err(e)?)
             }
         };
-        Ok(TraversalWriter { path: path.to_path_buf(), w, encoding, image_channel, attr_channel, seq: 0 })
+        Ok(TraversalWriter {
+            path: path.to_path_buf(),
+            w,
+            encoding,
+            image_channel,
+            attr_channel,
+            truth_channel: None,
+            seq: 0,
+        })
+    }
+
+    /// Add the `/semseq/ground_truth` channel (schema `semseq.GroundTruth`, JSON); call once,
+    /// before [`ground_truth`](Self::ground_truth).
+    pub fn add_ground_truth_channel(&mut self) -> Result<()> {
+        let path = self.path.clone();
+        let e = |source| Error::McapWrite { path: path.clone(), source };
+        let sid =
+            self.w.add_schema(GROUND_TRUTH_SCHEMA_NAME, "jsonschema", GROUND_TRUTH_SCHEMA.as_bytes()).map_err(e)?;
+        self.truth_channel = Some(self.w.add_channel(sid, GROUND_TRUTH_TOPIC, "json", &BTreeMap::new()).map_err(e)?);
+        Ok(())
+    }
+
+    /// The correct reference frames of query frame `query_index`, logged at its image's log time `t`.
+    pub fn ground_truth(&mut self, t: u64, query_index: usize, reference_indices: &[usize]) -> Result<()> {
+        let ch =
+            self.truth_channel.ok_or_else(|| Error::InvalidParameter("writer has no ground-truth channel".into()))?;
+        let msg = GroundTruthMsg { timestamp: Time::from_nanos(t), query_index, reference_index: reference_indices };
+        let data = serde_json::to_vec(&msg).expect("serialises");
+        self.put(ch, t, &data)
+    }
+
+    /// A metadata record (e.g. `semseq.import`).
+    pub fn metadata(&mut self, name: &str, entries: &BTreeMap<String, String>) -> Result<()> {
+        let md = mcap::records::Metadata { name: name.to_string(), metadata: entries.clone() };
+        let path = self.path.clone();
+        self.w.write_metadata(&md).map_err(|source| Error::McapWrite { path, source })
     }
 
     fn put(&mut self, channel: u16, t: u64, data: &[u8]) -> Result<()> {
