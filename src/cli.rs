@@ -1,4 +1,5 @@
-//! Command-line arguments (clap derive) and their translation into a validated [`RunConfig`].
+//! Command-line arguments (clap derive) and their translation into a validated [`RunConfig`]
+//! (`semseq run`); `semseq info` takes a file.
 
 use std::path::PathBuf;
 
@@ -19,10 +20,24 @@ pub struct Cli {
     pub command: Command,
 }
 
+// RunArgs is large, but the enum is built once per process: boxing would only add noise.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Match a query traversal against a reference traversal and write the results.
     Run(RunArgs),
+    /// Describe a recording: channels, counts, duration, images, attributes, semseq outputs.
+    Info(InfoArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// The recording to describe.
+    #[arg(value_name = "FILE.mcap")]
+    pub file: PathBuf,
+    /// Print JSON (keys in a fixed order) instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -283,7 +298,7 @@ mod tests {
 
     fn parse(args: &[&str]) -> Result<RunConfig> {
         let cli = Cli::try_parse_from(args).expect("parses");
-        let Command::Run(r) = cli.command;
+        let Command::Run(r) = cli.command else { panic!("not the run command") };
         r.into_config()
     }
 
@@ -328,5 +343,11 @@ mod tests {
             parse(&["semseq", "run", "--reference", "a", "--query", "b", "--out", "o", "--patch-size", "1"]).is_err()
         );
         assert!(Cli::try_parse_from(["semseq", "run", "--reference", "a"]).is_err());
+    }
+
+    #[test]
+    fn info_arguments() {
+        let cli = Cli::try_parse_from(["semseq", "info", "f.mcap", "--json"]).unwrap();
+        assert!(matches!(cli.command, Command::Info(InfoArgs { json: true, .. })));
     }
 }

@@ -30,8 +30,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => {
             let cfg = args.into_config()?;
             let report = semseq::run::execute(&cfg)?;
-            println!("{report}");
-            Ok(())
+            print_out(&format!("{report}\n"))
         }
+        Command::Info(args) => {
+            let info = semseq::info::describe(&args.file)?;
+            if args.json {
+                print_out(&format!("{}\n", info.to_json()))
+            } else {
+                print_out(&info.to_string())
+            }
+        }
+    }
+}
+
+/// Results to stdout; a closed pipe (`semseq info x.mcap | head`) is not an error.
+fn print_out(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(anyhow::anyhow!("cannot write to stdout: {e}")),
+        _ => Ok(()),
     }
 }

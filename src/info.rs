@@ -1,0 +1,666 @@
+//! `semseq info`: what a user asks first about a recording.
+//!
+//! [`describe`] returns a [`RecordingInfo`]: the header, whether a summary is present, the
+//! messages per channel with schema and encodings, the time range, which channels semseq reads
+//! as images (the first frame decoded with [`crate::input::image_msg::decode`] for its size and
+//! encoding) and as scene attributes (with D), the `/semseq/...` channels of a semseq output or
+//! import, and the run's parameters (metadata record `semseq.run`). Its `Display` is the human
+//! form; it serialises (serde, fields in declaration order, maps sorted) for `--json`.
+//!
+//! With a summary holding statistics, counts and times come from it and only the first message
+//! of each image and attribute channel is read (from the earliest chunks that hold it). Without
+//! one (a recording cut off by a crash, a writer that skips the summary), the whole file is
+//! streamed, up to the last complete record.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::Path;
+
+use base64::Engine;
+use foxglove::Decode;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::input::image_msg::{self, ImageSchema};
+use crate::input::{Recording, ATTRIBUTE_SCHEMA, MCAP_MAGIC};
+use crate::output::sidecar::{Time, RUN_METADATA};
+
+/// Everything `semseq info` prints.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordingInfo {
+    /// The file as the user named it.
+    pub file: String,
+    pub size_bytes: u64,
+    /// Header `profile` (e.g. `ros2`; empty for none) and `library` (the writer).
+    pub profile: String,
+    pub library: String,
+    pub summary: SummaryInfo,
+    pub messages: u64,
+    /// Log time of the first and last message (absent without messages).
+    pub start_time: Option<Time>,
+    pub end_time: Option<Time>,
+    /// end - start, seconds.
+    pub duration_s: f64,
+    /// Every channel, by id.
+    pub channels: Vec<ChannelInfo>,
+    /// The channels semseq reads as images (semseq's own `/semseq/...` matrices excluded).
+    pub images: Vec<ImageInfo>,
+    /// The channels semseq reads as scene attributes (schema `semseq.SceneAttributes`).
+    pub attributes: Vec<AttributeInfo>,
+    /// Topics under `/semseq/`: the derived channels of `semseq run`, the ground truth of `semseq import`.
+    pub semseq_channels: Vec<String>,
+    /// The metadata record `semseq.run` of a semseq output, `parameters` parsed as JSON.
+    pub run: Option<BTreeMap<String, serde_json::Value>>,
+    /// Every metadata record.
+    pub metadata: Vec<MetadataInfo>,
+    pub attachments: usize,
+    /// Problems met while reading (a cut-off file, an undecodable first frame, ...).
+    pub warnings: Vec<String>,
+}
+
+/// The summary section.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct SummaryInfo {
+    pub present: bool,
+    /// Whether it has a statistics record (then counts and times come from it).
+    pub statistics: bool,
+    /// Chunks listed in the chunk index.
+    pub chunks: usize,
+    /// Chunk compressions, e.g. `zstd` (empty string: uncompressed).
+    pub compression: Vec<String>,
+    /// How the counts were obtained: `summary` or `stream`.
+    pub counted_by: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ChannelInfo {
+    pub id: u16,
+    pub topic: String,
+    /// Schema name and encoding (absent for a schema-less channel).
+    pub schema: Option<String>,
+    pub schema_encoding: Option<String>,
+    pub message_encoding: String,
+    pub messages: u64,
+    pub metadata: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ImageInfo {
+    pub topic: String,
+    pub schema: String,
+    pub message_encoding: String,
+    pub frames: u64,
+    /// The first frame (earliest log time), when it decodes.
+    pub first_frame: Option<FrameInfo>,
+    /// Why the first frame does not decode (then `semseq run` cannot read this channel either).
+    pub first_frame_error: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct FrameInfo {
+    pub width: usize,
+    pub height: usize,
+    /// Codec from the bytes (`jpeg`, `png`, `webp`) or the raw pixel encoding (`mono8`, ...),
+    /// where semseq knows how to read it for this schema.
+    pub encoding: Option<String>,
+    /// `CompressedImage.format` as recorded.
+    pub format: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct AttributeInfo {
+    pub topic: String,
+    pub vectors: u64,
+    /// D, the length of the first vector.
+    pub dims: Option<usize>,
+    /// Channel metadata `labels`, when it is a JSON array of names.
+    pub labels: Option<Vec<String>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct MetadataInfo {
+    pub name: String,
+    pub entries: BTreeMap<String, String>,
+}
+
+/// `sec.nnnnnnnnn`, the way semseq prints log times.
+pub fn format_time(ns: u64) -> String {
+    format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)
+}
+
+fn format_size(bytes: u64) -> String {
+    match bytes {
+        b if b >= 1 << 30 => format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64),
+        b if b >= 1 << 20 => format!("{:.1} MiB", b as f64 / (1u64 << 20) as f64),
+        b if b >= 1 << 10 => format!("{:.1} KiB", b as f64 / 1024.0),
+        b => format!("{b} B"),
+    }
+}
+
+/// A channel as read from the file.
+struct ChannelRecord {
+    topic: String,
+    /// Schema name and encoding.
+    schema: Option<(String, String)>,
+    message_encoding: String,
+    metadata: BTreeMap<String, String>,
+}
+
+impl ChannelRecord {
+    /// Whether semseq reads it as images or attributes (then its first message is kept).
+    fn wanted(&self) -> bool {
+        self.schema.as_ref().is_some_and(|(name, enc)| {
+            name == ATTRIBUTE_SCHEMA || ImageSchema::detect(name, enc, &self.message_encoding).is_some()
+        })
+    }
+}
+
+/// What one pass over the file (or its summary) collected.
+#[derive(Default)]
+struct Scan {
+    channels: BTreeMap<u16, ChannelRecord>,
+    counts: BTreeMap<u16, u64>,
+    messages: u64,
+    start: Option<u64>,
+    end: Option<u64>,
+    /// The earliest message of each image and attribute channel: (log time, data).
+    first: BTreeMap<u16, (u64, Vec<u8>)>,
+    metadata: Vec<mcap::records::Metadata>,
+    attachments: usize,
+}
+
+fn keep_first(first: &mut BTreeMap<u16, (u64, Vec<u8>)>, id: u16, t: u64, data: &[u8]) {
+    match first.get(&id) {
+        Some((t0, _)) if *t0 <= t => {}
+        _ => {
+            first.insert(id, (t, data.to_vec()));
+        }
+    }
+}
+
+/// Counts and times from the statistics; the first messages from the chunks that can hold them.
+fn scan_summary(bytes: &[u8], s: &mcap::Summary, path: &Path) -> Result<Scan> {
+    let err = |source| Error::Mcap { path: path.to_path_buf(), source };
+    let stats = s.stats.as_ref().expect("checked by the caller");
+    let mut scan = Scan {
+        counts: stats.channel_message_counts.clone(),
+        messages: stats.message_count,
+        attachments: s.attachment_indexes.len(),
+        ..Scan::default()
+    };
+    if stats.message_count > 0 {
+        scan.start = Some(stats.message_start_time);
+        scan.end = Some(stats.message_end_time);
+    }
+    for (id, ch) in &s.channels {
+        let schema = ch.schema.as_ref().map(|sc| (sc.name.clone(), sc.encoding.clone()));
+        let record = ChannelRecord {
+            topic: ch.topic.clone(),
+            schema,
+            message_encoding: ch.message_encoding.clone(),
+            metadata: ch.metadata.clone(),
+        };
+        scan.channels.insert(*id, record);
+    }
+    for mi in &s.metadata_indexes {
+        scan.metadata.push(mcap::read::metadata(bytes, mi).map_err(err)?);
+    }
+    let ids: Vec<u16> = scan
+        .channels
+        .iter()
+        .filter(|(id, c)| c.wanted() && scan.counts.get(id).copied().unwrap_or(0) > 0)
+        .map(|(id, _)| *id)
+        .collect();
+    if ids.is_empty() {
+        return Ok(scan);
+    }
+    if s.chunk_indexes.is_empty() {
+        // Unchunked: the first message of each channel in file order.
+        for msg in mcap::MessageStream::new(bytes).map_err(err)? {
+            let msg = msg.map_err(err)?;
+            if ids.contains(&msg.channel.id) && !scan.first.contains_key(&msg.channel.id) {
+                scan.first.insert(msg.channel.id, (msg.log_time, msg.data.into_owned()));
+                if ids.iter().all(|id| scan.first.contains_key(id)) {
+                    break;
+                }
+            }
+        }
+        return Ok(scan);
+    }
+    // Chunks in start-time order; a chunk can only hold an earlier message of a channel than
+    // the best so far if it starts before it (and lists the channel, when it has message indexes).
+    let mut chunks: Vec<&mcap::records::ChunkIndex> = s.chunk_indexes.iter().collect();
+    chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
+    for ci in chunks {
+        let may_hold = |id: &u16| {
+            (ci.message_index_offsets.is_empty() || ci.message_index_offsets.contains_key(id))
+                && scan.first.get(id).is_none_or(|(t, _)| ci.message_start_time < *t)
+        };
+        if !ids.iter().any(may_hold) {
+            continue;
+        }
+        for msg in s.stream_chunk(bytes, ci).map_err(err)? {
+            let msg = msg.map_err(err)?;
+            if ids.contains(&msg.channel.id) {
+                keep_first(&mut scan.first, msg.channel.id, msg.log_time, &msg.data);
+            }
+        }
+    }
+    Ok(scan)
+}
+
+/// Every record of the file, up to the last complete one.
+fn scan_stream(bytes: &[u8], warnings: &mut Vec<String>) -> Scan {
+    let mut scan = Scan::default();
+    let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
+    let reader = if bytes.ends_with(MCAP_MAGIC) {
+        mcap::read::ChunkFlattener::new(bytes)
+    } else {
+        mcap::read::ChunkFlattener::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
+    };
+    let reader = match reader {
+        Ok(r) => r,
+        Err(e) => {
+            warnings.push(format!("cannot read the records: {e}"));
+            return scan;
+        }
+    };
+    for record in reader {
+        let record = match record {
+            Ok(r) => r,
+            Err(e) => {
+                warnings.push(format!(
+                    "reading stopped at a damaged or incomplete record ({e}); the counts cover the records before it"
+                ));
+                break;
+            }
+        };
+        match record {
+            mcap::records::Record::Schema { header, .. } => {
+                schemas.insert(header.id, (header.name, header.encoding));
+            }
+            mcap::records::Record::Channel(c) => {
+                let schema = schemas.get(&c.schema_id).cloned();
+                let record = ChannelRecord {
+                    topic: c.topic,
+                    schema,
+                    message_encoding: c.message_encoding,
+                    metadata: c.metadata,
+                };
+                scan.channels.entry(c.id).or_insert(record);
+            }
+            mcap::records::Record::Message { header, data } => {
+                *scan.counts.entry(header.channel_id).or_insert(0) += 1;
+                scan.messages += 1;
+                let t = header.log_time;
+                scan.start = Some(scan.start.map_or(t, |s| s.min(t)));
+                scan.end = Some(scan.end.map_or(t, |e| e.max(t)));
+                if scan.channels.get(&header.channel_id).is_some_and(ChannelRecord::wanted) {
+                    keep_first(&mut scan.first, header.channel_id, t, &data);
+                }
+            }
+            mcap::records::Record::Metadata(m) => scan.metadata.push(m),
+            mcap::records::Record::Attachment { .. } => scan.attachments += 1,
+            _ => {}
+        }
+    }
+    scan
+}
+
+/// The header record (profile, library), right after the magic.
+fn read_header(bytes: &[u8]) -> mcap::McapResult<mcap::records::Header> {
+    let rest = &bytes[MCAP_MAGIC.len()..];
+    if rest.len() < 9 {
+        return Err(mcap::McapError::UnexpectedEof);
+    }
+    let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes")) as usize;
+    let body = rest.get(9..9usize.saturating_add(len)).ok_or(mcap::McapError::UnexpectedEof)?;
+    match mcap::parse_record(rest[0], body)? {
+        mcap::records::Record::Header(h) => Ok(h),
+        _ => Err(mcap::McapError::BadMagic),
+    }
+}
+
+#[derive(Deserialize)]
+struct JsonCompressedFields {
+    #[serde(default)]
+    format: Option<String>,
+    data: String,
+}
+
+#[derive(Deserialize)]
+struct JsonRawFields {
+    encoding: String,
+}
+
+fn codec(bytes: &[u8]) -> Option<String> {
+    Some(match image::guess_format(bytes).ok()? {
+        image::ImageFormat::Jpeg => "jpeg".to_string(),
+        image::ImageFormat::Png => "png".to_string(),
+        image::ImageFormat::WebP => "webp".to_string(),
+        other => format!("{other:?}").to_lowercase(),
+    })
+}
+
+/// (encoding, recorded format) of one image message, for the schemas whose fields semseq knows
+/// here; `(None, None)` for others (the size still comes from the shared decoder).
+fn frame_encoding(schema: &str, message_encoding: &str, data: &[u8]) -> (Option<String>, Option<String>) {
+    match (schema, message_encoding) {
+        ("foxglove.CompressedImage", "protobuf") => match foxglove::messages::CompressedImage::decode(data) {
+            Ok(m) => (codec(&m.data), Some(m.format)),
+            Err(_) => (None, None),
+        },
+        ("foxglove.CompressedImage", "json") => match serde_json::from_slice::<JsonCompressedFields>(data) {
+            Ok(m) => {
+                let bytes = base64::engine::general_purpose::STANDARD.decode(&m.data).ok();
+                (bytes.as_deref().and_then(codec), m.format)
+            }
+            Err(_) => (None, None),
+        },
+        ("foxglove.RawImage", "protobuf") => {
+            (foxglove::messages::RawImage::decode(data).ok().map(|m| m.encoding), None)
+        }
+        ("foxglove.RawImage", "json") => (serde_json::from_slice::<JsonRawFields>(data).ok().map(|m| m.encoding), None),
+        _ => (None, None),
+    }
+}
+
+#[derive(Deserialize)]
+struct AttributeFields {
+    probabilities: Vec<serde_json::Value>,
+}
+
+/// Describe a recording. Errors only when the file cannot be opened or is not MCAP; damage
+/// further in is reported in [`RecordingInfo::warnings`].
+pub fn describe(path: &Path) -> Result<RecordingInfo> {
+    let rec = Recording::open(path)?;
+    let bytes = rec.bytes();
+    let header = read_header(bytes).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?;
+    let mut warnings = Vec::new();
+    let summary = match mcap::Summary::read(bytes) {
+        Ok(s) => s,
+        Err(e) => {
+            let why =
+                if bytes.ends_with(MCAP_MAGIC) { "" } else { " (the file does not end with the MCAP magic: cut off?)" };
+            warnings.push(format!("the summary cannot be read: {e}{why}; the file was streamed instead"));
+            None
+        }
+    };
+    let summary_info = SummaryInfo {
+        present: summary.is_some(),
+        statistics: summary.as_ref().is_some_and(|s| s.stats.is_some()),
+        chunks: summary.as_ref().map_or(0, |s| s.chunk_indexes.len()),
+        compression: summary
+            .as_ref()
+            .map(|s| {
+                let set: std::collections::BTreeSet<String> =
+                    s.chunk_indexes.iter().map(|c| c.compression.clone()).collect();
+                set.into_iter().collect()
+            })
+            .unwrap_or_default(),
+        counted_by: String::new(),
+    };
+    let (scan, counted_by) = match &summary {
+        Some(s) if s.stats.is_some() => (scan_summary(bytes, s, path)?, "summary"),
+        _ => (scan_stream(bytes, &mut warnings), "stream"),
+    };
+    let summary_info = SummaryInfo { counted_by: counted_by.to_string(), ..summary_info };
+
+    let mut channels = Vec::new();
+    let mut images = Vec::new();
+    let mut attributes = Vec::new();
+    let mut semseq_channels = Vec::new();
+    for (&id, ChannelRecord { topic, schema, message_encoding, metadata }) in &scan.channels {
+        let messages = scan.counts.get(&id).copied().unwrap_or(0);
+        channels.push(ChannelInfo {
+            id,
+            topic: topic.clone(),
+            schema: schema.as_ref().map(|s| s.0.clone()),
+            schema_encoding: schema.as_ref().map(|s| s.1.clone()),
+            message_encoding: message_encoding.clone(),
+            messages,
+            metadata: metadata.clone(),
+        });
+        if topic.starts_with("/semseq/") {
+            semseq_channels.push(topic.clone());
+        }
+        let Some((name, encoding)) = schema else { continue };
+        let first = scan.first.get(&id).map(|(_, d)| d.as_slice());
+        let derived = topic.starts_with("/semseq/");
+        if let Some(kind) = ImageSchema::detect(name, encoding, message_encoding).filter(|_| !derived) {
+            let (mut first_frame, mut first_frame_error) = (None, None);
+            if let Some(data) = first {
+                match image_msg::decode(kind, data) {
+                    Ok(d) => {
+                        let (encoding, format) = frame_encoding(name, message_encoding, data);
+                        first_frame =
+                            Some(FrameInfo { width: d.image.width, height: d.image.height, encoding, format });
+                    }
+                    Err(reason) => first_frame_error = Some(reason),
+                }
+            }
+            images.push(ImageInfo {
+                topic: topic.clone(),
+                schema: name.clone(),
+                message_encoding: message_encoding.clone(),
+                frames: messages,
+                first_frame,
+                first_frame_error,
+            });
+        } else if name == ATTRIBUTE_SCHEMA {
+            let dims = first.and_then(|data| match serde_json::from_slice::<AttributeFields>(data) {
+                Ok(m) => Some(m.probabilities.len()),
+                Err(e) => {
+                    warnings.push(format!("{topic}: the first message is not a semseq.SceneAttributes message: {e}"));
+                    None
+                }
+            });
+            let labels = metadata.get("labels").and_then(|s| serde_json::from_str::<Vec<String>>(s).ok());
+            attributes.push(AttributeInfo { topic: topic.clone(), vectors: messages, dims, labels });
+        }
+    }
+
+    let run = scan.metadata.iter().find(|m| m.name == RUN_METADATA).map(|m| {
+        m.metadata
+            .iter()
+            .map(|(k, v)| {
+                let value = match k.as_str() {
+                    "parameters" => serde_json::from_str(v).unwrap_or_else(|_| serde_json::Value::String(v.clone())),
+                    _ => serde_json::Value::String(v.clone()),
+                };
+                (k.clone(), value)
+            })
+            .collect()
+    });
+    let metadata =
+        scan.metadata.iter().map(|m| MetadataInfo { name: m.name.clone(), entries: m.metadata.clone() }).collect();
+    Ok(RecordingInfo {
+        file: path.display().to_string(),
+        size_bytes: bytes.len() as u64,
+        profile: header.profile,
+        library: header.library,
+        summary: summary_info,
+        messages: scan.messages,
+        start_time: scan.start.map(Time::from_nanos),
+        end_time: scan.end.map(Time::from_nanos),
+        duration_s: match (scan.start, scan.end) {
+            (Some(s), Some(e)) => e.saturating_sub(s) as f64 / 1e9,
+            _ => 0.0,
+        },
+        channels,
+        images,
+        attributes,
+        semseq_channels,
+        run,
+        metadata,
+        attachments: scan.attachments,
+        warnings,
+    })
+}
+
+impl RecordingInfo {
+    /// The `--json` form: pretty-printed, keys in a fixed order.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("plain data serialises")
+    }
+}
+
+fn nanos(t: &Time) -> u64 {
+    t.sec * 1_000_000_000 + t.nsec as u64
+}
+
+/// `a.b = v` lines of a JSON value, objects flattened.
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, String)>) {
+    match v {
+        serde_json::Value::Object(map) => {
+            for (k, x) in map {
+                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                flatten(&key, x, out);
+            }
+        }
+        serde_json::Value::String(s) => out.push((prefix.to_string(), s.clone())),
+        other => out.push((prefix.to_string(), other.to_string())),
+    }
+}
+
+fn plural(n: usize, what: &str) -> String {
+    format!("{n} {what}{}", if n == 1 { "" } else { "s" })
+}
+
+fn shorten(s: &str, max: usize) -> String {
+    if s.chars().count() <= max {
+        s.to_string()
+    } else {
+        format!("{}...", s.chars().take(max).collect::<String>())
+    }
+}
+
+impl fmt::Display for RecordingInfo {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let profile = if self.profile.is_empty() { "(none)" } else { self.profile.as_str() };
+        writeln!(
+            f,
+            "file:        {} ({}), library {:?}, profile {profile}",
+            self.file,
+            format_size(self.size_bytes),
+            self.library
+        )?;
+        let s = &self.summary;
+        if s.present {
+            let comp: Vec<&str> =
+                s.compression.iter().map(|c| if c.is_empty() { "uncompressed" } else { c.as_str() }).collect();
+            writeln!(
+                f,
+                "summary:     present ({}, {}{}{})",
+                if s.statistics { "statistics" } else { "no statistics: counted by streaming" },
+                plural(s.chunks, "chunk"),
+                if comp.is_empty() { "" } else { ", " },
+                comp.join(", ")
+            )?;
+        } else {
+            writeln!(f, "summary:     absent (counted by streaming the whole file)")?;
+        }
+        match (&self.start_time, &self.end_time) {
+            (Some(a), Some(b)) => writeln!(
+                f,
+                "messages:    {} on {}, log time {} .. {} s (duration {:.3} s)",
+                self.messages,
+                plural(self.channels.len(), "channel"),
+                format_time(nanos(a)),
+                format_time(nanos(b)),
+                self.duration_s
+            )?,
+            _ => writeln!(f, "messages:    0 on {}", plural(self.channels.len(), "channel"))?,
+        }
+        let tw = self.channels.iter().map(|c| c.topic.len()).max().unwrap_or(0);
+        let sw = self
+            .channels
+            .iter()
+            .map(|c| {
+                c.schema.as_deref().unwrap_or("(no schema)").len() + c.schema_encoding.as_deref().unwrap_or("").len()
+            })
+            .max()
+            .unwrap_or(0)
+            + 3;
+        if !self.channels.is_empty() {
+            writeln!(f, "channels:")?;
+        }
+        for c in &self.channels {
+            let schema = match (&c.schema, &c.schema_encoding) {
+                (Some(n), Some(e)) => format!("{n} ({e})"),
+                _ => "(no schema)".to_string(),
+            };
+            writeln!(
+                f,
+                "  {:>3}  {:<tw$}  {:<sw$}  {:<9}  {:>8} msgs",
+                c.id, c.topic, schema, c.message_encoding, c.messages
+            )?;
+            for (k, v) in &c.metadata {
+                writeln!(f, "       {:<tw$}  metadata {k} = {}", "", shorten(v, 70))?;
+            }
+        }
+        if self.images.is_empty() {
+            writeln!(f, "images:      none that semseq can read")?;
+        } else {
+            writeln!(f, "images:")?;
+        }
+        for i in &self.images {
+            let first = match &i.first_frame {
+                Some(fr) => {
+                    let enc = fr.encoding.as_deref().unwrap_or("encoding unknown");
+                    let format = match &fr.format {
+                        Some(x) if !x.is_empty() && Some(x.as_str()) != fr.encoding.as_deref() => {
+                            format!(", format {x:?}")
+                        }
+                        _ => String::new(),
+                    };
+                    format!("first frame {}x{} {enc}{format}", fr.width, fr.height)
+                }
+                None => match &i.first_frame_error {
+                    Some(e) => format!("the first frame does not decode: {e}"),
+                    None => "no frames".to_string(),
+                },
+            };
+            writeln!(f, "  {:<tw$}  {} frames, {} ({}), {first}", i.topic, i.frames, i.schema, i.message_encoding)?;
+        }
+        if !self.attributes.is_empty() {
+            writeln!(f, "attributes:")?;
+        }
+        for a in &self.attributes {
+            let d = a.dims.map_or("D unknown".to_string(), |d| format!("D = {d}"));
+            let labels =
+                a.labels.as_ref().map_or(String::new(), |l| format!(", labels {}", shorten(&l.join(", "), 70)));
+            writeln!(f, "  {:<tw$}  {} vectors, {d}{labels}", a.topic, a.vectors)?;
+        }
+        if !self.semseq_channels.is_empty() {
+            writeln!(f, "semseq channels: {}", self.semseq_channels.join(", "))?;
+        }
+        if let Some(run) = &self.run {
+            writeln!(f, "run ({RUN_METADATA}):")?;
+            let kw = run.keys().map(String::len).max().unwrap_or(0);
+            for (k, v) in run.iter().filter(|(k, _)| k.as_str() != "parameters") {
+                writeln!(f, "  {k:<kw$}  {}", v.as_str().map_or_else(|| v.to_string(), str::to_string))?;
+            }
+            if let Some(p) = run.get("parameters") {
+                let mut lines = Vec::new();
+                flatten("", p, &mut lines);
+                writeln!(f, "  parameters:")?;
+                let pw = lines.iter().map(|l| l.0.len()).max().unwrap_or(0);
+                for (k, v) in lines {
+                    writeln!(f, "    {k:<pw$}  {v}")?;
+                }
+            }
+        }
+        for m in self.metadata.iter().filter(|m| m.name != RUN_METADATA) {
+            let entries: Vec<String> = m.entries.iter().map(|(k, v)| format!("{k}={}", shorten(v, 40))).collect();
+            writeln!(f, "metadata {}: {}", m.name, entries.join(", "))?;
+        }
+        if self.attachments > 0 {
+            writeln!(f, "attachments: {}", self.attachments)?;
+        }
+        for w in &self.warnings {
+            writeln!(f, "warning: {w}")?;
+        }
+        Ok(())
+    }
+}
