@@ -1,11 +1,12 @@
 //! Command-line arguments (clap derive) and their translation into a validated [`RunConfig`]
-//! (`semseq run`); `semseq info` takes a file.
+//! (`semseq run`) or [`ImportOptions`] (`semseq import`); `semseq info` takes a file.
 
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use crate::error::{Error, Result};
+use crate::import::{ImportOptions, Timing, DEFAULT_TOPIC};
 use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
 use crate::run::RunConfig;
 use crate::types::Method;
@@ -26,8 +27,84 @@ pub struct Cli {
 pub enum Command {
     /// Match a query traversal against a reference traversal and write the results.
     Run(RunArgs),
+    /// Pack an image folder into a traversal recording (foxglove.CompressedImage, bytes copied).
+    Import(ImportArgs),
     /// Describe a recording: channels, counts, duration, images, attributes, semseq outputs.
     Info(InfoArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// The image folder (not searched recursively); files are taken in natural order
+    /// (Image2.jpg before Image10.jpg). Files that are not JPEG, PNG or WebP are skipped.
+    #[arg(value_name = "FOLDER")]
+    pub folder: PathBuf,
+    /// The recording to write (refused if it exists, unless --force).
+    #[arg(short = 'o', long = "out", value_name = "OUT.mcap")]
+    pub out: PathBuf,
+    /// Import only the files whose name matches: * any run, ? one character, [a-z] [!0-9] sets,
+    /// e.g. '*.png' (quote it). Default: every file except hidden ones.
+    #[arg(long, value_name = "PATTERN")]
+    pub glob: Option<String>,
+    /// Frame rate of the folder in Hz: image k is logged at START + k / HZ (with --every the kept
+    /// frames are N / HZ apart). Default 1.
+    #[arg(long, value_name = "HZ", conflicts_with = "times")]
+    pub rate: Option<f64>,
+    /// Log time of the first image, in seconds since the Unix epoch (decimal allowed). Default 0.
+    #[arg(long, value_name = "SECONDS", value_parser = parse_seconds_arg, conflicts_with = "times")]
+    pub start: Option<u64>,
+    /// CSV of log times instead of --rate: one time in seconds per image (first column), in
+    /// natural file order, before --every; a header line is allowed.
+    #[arg(long, value_name = "CSV")]
+    pub times: Option<PathBuf>,
+    /// Keep every N-th image.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub every: usize,
+    /// Image topic.
+    #[arg(long, default_value = DEFAULT_TOPIC)]
+    pub topic: String,
+    /// Scene attributes: one row of D numbers in [0, 1] per image (natural order, before
+    /// --every), optionally a header line of D names; written as semseq.SceneAttributes.
+    #[arg(long, value_name = "CSV")]
+    pub attributes: Option<PathBuf>,
+    /// Ground truth (query_index,reference_index, or query_index then a space-separated list),
+    /// indexing the imported frames; written on /semseq/ground_truth.
+    #[arg(long, value_name = "CSV")]
+    pub ground_truth: Option<PathBuf>,
+    /// Crop x0,y0,x1,y1 (0-based, inclusive, source pixels): checked and recorded as channel
+    /// metadata semseq.crop, NOT applied (the encoded bytes are copied as they are).
+    #[arg(long, value_name = "X0,Y0,X1,Y1", value_parser = parse_crop)]
+    pub crop: Option<[usize; 4]>,
+    /// Replace OUT.mcap if it exists (only once the new one is complete).
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn parse_seconds_arg(s: &str) -> std::result::Result<u64, String> {
+    crate::import::parse_seconds(s)
+        .ok_or_else(|| format!("{s:?}: expected non-negative decimal seconds, e.g. 1700000000.5"))
+}
+
+impl ImportArgs {
+    /// The import request these arguments stand for (checked by [`crate::import::import_folder`]).
+    pub fn into_options(self) -> ImportOptions {
+        let timing = match self.times {
+            Some(p) => Timing::Times(p),
+            None => Timing::Rate { hz: self.rate.unwrap_or(1.0), start_ns: self.start.unwrap_or(0) },
+        };
+        ImportOptions {
+            folder: self.folder,
+            out: self.out,
+            glob: self.glob,
+            timing,
+            every: self.every,
+            topic: self.topic,
+            attributes: self.attributes,
+            ground_truth: self.ground_truth,
+            crop: self.crop,
+            force: self.force,
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -345,8 +422,41 @@ mod tests {
         assert!(Cli::try_parse_from(["semseq", "run", "--reference", "a"]).is_err());
     }
 
+    fn import(args: &[&str]) -> ImportOptions {
+        let cli = Cli::try_parse_from(args).expect("parses");
+        let Command::Import(a) = cli.command else { panic!("not the import command") };
+        a.into_options()
+    }
+
     #[test]
-    fn info_arguments() {
+    fn import_arguments() {
+        let o = import(&["semseq", "import", "imgs", "-o", "t.mcap"]);
+        assert_eq!(o, ImportOptions::new("imgs", "t.mcap"));
+        let o = import(&[
+            "semseq",
+            "import",
+            "imgs",
+            "--out",
+            "t.mcap",
+            "--rate",
+            "10",
+            "--start",
+            "1700000000.25",
+            "--every",
+            "3",
+            "--glob",
+            "*.png",
+            "--crop",
+            "0,0,9,9",
+            "--force",
+        ]);
+        assert_eq!(o.timing, Timing::Rate { hz: 10.0, start_ns: 1_700_000_000_250_000_000 });
+        assert_eq!((o.every, o.glob.as_deref(), o.crop, o.force), (3, Some("*.png"), Some([0, 0, 9, 9]), true));
+        let o = import(&["semseq", "import", "imgs", "-o", "t.mcap", "--times", "t.csv"]);
+        assert_eq!(o.timing, Timing::Times("t.csv".into()));
+        assert!(Cli::try_parse_from(["semseq", "import", "i", "-o", "t", "--times", "t.csv", "--rate", "2"]).is_err());
+        assert!(Cli::try_parse_from(["semseq", "import", "i", "-o", "t", "--start", "-1"]).is_err());
+        assert!(Cli::try_parse_from(["semseq", "import", "i"]).is_err());
         let cli = Cli::try_parse_from(["semseq", "info", "f.mcap", "--json"]).unwrap();
         assert!(matches!(cli.command, Command::Info(InfoArgs { json: true, .. })));
     }

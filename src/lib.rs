@@ -13,14 +13,16 @@
 //! 7. [`evaluate`]: precision, recall and F1 against ground truth.
 //! 8. [`output`]: MCAP sidecars and the Rerun recording (the other edge).
 //!
-//! [`pipeline`] runs stages 2-7 on plain data; [`run`] ties the edges to it. [`info`] describes a
-//! recording.
+//! [`pipeline`] runs stages 2-7 on plain data; [`run`] ties the edges to it. Two helpers sit
+//! beside the run: [`import`] packs an image folder into a traversal recording and [`info`]
+//! describes a recording.
 
 pub mod cli;
 pub mod difference;
 pub mod enhance;
 pub mod error;
 pub mod evaluate;
+pub mod import;
 pub mod info;
 pub mod input;
 pub mod output;

@@ -32,6 +32,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let report = semseq::run::execute(&cfg)?;
             print_out(&format!("{report}\n"))
         }
+        Command::Import(args) => {
+            let report = semseq::import::import_folder(&args.into_options())?;
+            print_out(&format!("{report}\n"))
+        }
         Command::Info(args) => {
             let info = semseq::info::describe(&args.file)?;
             if args.json {
