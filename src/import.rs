@@ -707,8 +707,9 @@ pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruth>> {
         return Ok(None);
     };
     let mut correct: Vec<Vec<usize>> = Vec::new();
-    for (k, (_, _, data)) in rec.messages(&[ch.id])?.iter().enumerate() {
-        let m: GroundTruthMsg = serde_json::from_slice(data).map_err(|e| Error::GroundTruth {
+    let (messages, _) = rec.messages(&[ch.id])?;
+    for (k, msg) in messages.iter().enumerate() {
+        let m: GroundTruthMsg = serde_json::from_slice(&msg.data).map_err(|e| Error::GroundTruth {
             path: path.to_path_buf(),
             reason: format!("message {k} on {GROUND_TRUTH_TOPIC} is not a semseq.GroundTruth message: {e}"),
         })?;

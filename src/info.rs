@@ -16,7 +16,6 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
 
-use base64::Engine;
 use foxglove::Decode;
 use serde::{Deserialize, Serialize};
 
@@ -325,43 +324,18 @@ fn read_header(bytes: &[u8]) -> mcap::McapResult<mcap::records::Header> {
 struct JsonCompressedFields {
     #[serde(default)]
     format: Option<String>,
-    data: String,
 }
 
-#[derive(Deserialize)]
-struct JsonRawFields {
-    encoding: String,
-}
-
-fn codec(bytes: &[u8]) -> Option<String> {
-    Some(match image::guess_format(bytes).ok()? {
-        image::ImageFormat::Jpeg => "jpeg".to_string(),
-        image::ImageFormat::Png => "png".to_string(),
-        image::ImageFormat::WebP => "webp".to_string(),
-        other => format!("{other:?}").to_lowercase(),
-    })
-}
-
-/// (encoding, recorded format) of one image message, for the schemas whose fields semseq knows
-/// here; `(None, None)` for others (the size still comes from the shared decoder).
-fn frame_encoding(schema: &str, message_encoding: &str, data: &[u8]) -> (Option<String>, Option<String>) {
+/// The `format` string a compressed image message records (which may disagree with its bytes).
+fn recorded_format(schema: &str, message_encoding: &str, data: &[u8]) -> Option<String> {
     match (schema, message_encoding) {
-        ("foxglove.CompressedImage", "protobuf") => match foxglove::messages::CompressedImage::decode(data) {
-            Ok(m) => (codec(&m.data), Some(m.format)),
-            Err(_) => (None, None),
-        },
-        ("foxglove.CompressedImage", "json") => match serde_json::from_slice::<JsonCompressedFields>(data) {
-            Ok(m) => {
-                let bytes = base64::engine::general_purpose::STANDARD.decode(&m.data).ok();
-                (bytes.as_deref().and_then(codec), m.format)
-            }
-            Err(_) => (None, None),
-        },
-        ("foxglove.RawImage", "protobuf") => {
-            (foxglove::messages::RawImage::decode(data).ok().map(|m| m.encoding), None)
+        ("foxglove.CompressedImage", "protobuf") => {
+            foxglove::messages::CompressedImage::decode(data).ok().map(|m| m.format)
         }
-        ("foxglove.RawImage", "json") => (serde_json::from_slice::<JsonRawFields>(data).ok().map(|m| m.encoding), None),
-        _ => (None, None),
+        ("foxglove.CompressedImage", "json") => {
+            serde_json::from_slice::<JsonCompressedFields>(data).ok().and_then(|m| m.format)
+        }
+        _ => None,
     }
 }
 
@@ -432,9 +406,13 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
             if let Some(data) = first {
                 match image_msg::decode(kind, data) {
                     Ok(d) => {
-                        let (encoding, format) = frame_encoding(name, message_encoding, data);
-                        first_frame =
-                            Some(FrameInfo { width: d.image.width, height: d.image.height, encoding, format });
+                        let format = recorded_format(name, message_encoding, data);
+                        first_frame = Some(FrameInfo {
+                            width: d.image.width,
+                            height: d.image.height,
+                            encoding: Some(d.encoding),
+                            format,
+                        });
                     }
                     Err(reason) => first_frame_error = Some(reason),
                 }

@@ -129,7 +129,19 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     if cfg.out.exists() && !cfg.force {
         return Err(Error::OutputExists { path: cfg.out.clone() });
     }
-    let truth = cfg.ground_truth.as_deref().map(GroundTruth::read).transpose()?;
+    // Ground truth: the CSV if given, else the `semseq.GroundTruth` channel `semseq import`
+    // writes into the query recording, if there is one.
+    let truth = match cfg.ground_truth.as_deref() {
+        Some(csv) => Some(GroundTruth::read(csv)?),
+        None => crate::import::read_ground_truth_channel(&cfg.query)?,
+    };
+    if truth.is_some() && cfg.ground_truth.is_none() {
+        log::info!(
+            "ground truth from the {} channel of {}",
+            crate::output::recording::GROUND_TRUTH_TOPIC,
+            cfg.query.display()
+        );
+    }
     let semantic = cfg.methods.contains(&Method::Semantic);
     let methods_name = cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(",");
     let ref_opts = ReadOptions {

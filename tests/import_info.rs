@@ -434,22 +434,14 @@ fn corridor_import_then_run() {
     let mut results = Vec::new();
     for (preset, floor) in [("paper", 0.75), ("openseqslam", 0.68)] {
         let out = dir.join(format!("out-{preset}"));
-        let stdout = ok(&[
-            "run",
-            "--reference",
-            s(&reference),
-            "--query",
-            s(&query),
-            "--out",
-            s(&out),
-            "--method",
-            "vanilla",
-            "--preset",
-            preset,
-            "--ground-truth",
-            s(&gt),
-            "--no-rrd",
-        ]);
+        let mut args = vec!["run", "--reference", s(&reference), "--query", s(&query), "--out", s(&out), "--no-rrd"];
+        args.extend(["--method", "vanilla", "--preset", preset]);
+        // The paper run names the CSV; the openseqslam run uses the ground truth that import
+        // carried along in the query recording.
+        if preset == "paper" {
+            args.extend(["--ground-truth", s(&gt)]);
+        }
+        let stdout = ok(&args);
         let max_f1: f64 = stdout
             .split("max F1 ")
             .nth(1)

@@ -141,6 +141,9 @@ impl ImageSchema {
 pub struct DecodedImage {
     pub header_time: Option<u64>,
     pub image: GreyImage,
+    /// How the pixels were stored: the raw encoding (`mono8`, `bgr8`, ...) or, for compressed
+    /// messages, the codec found in the bytes (`jpeg`, `png`, `webp`).
+    pub encoding: String,
 }
 
 /// Decode one message of a recognised schema.
@@ -149,20 +152,18 @@ pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> 
     match schema {
         ImageSchema::FoxgloveCompressedProtobuf => {
             let m = foxglove::messages::CompressedImage::decode(data).map_err(|e| not(&e))?;
-            Ok(DecodedImage { header_time: m.timestamp.map(|t| t.total_nanos()), image: decode_compressed(&m.data)? })
+            compressed(m.timestamp.map(|t| t.total_nanos()), &m.data)
         }
         ImageSchema::FoxgloveCompressedJson => {
             let m: JsonCompressed = serde_json::from_slice(data).map_err(|e| not(&e))?;
-            Ok(DecodedImage {
-                header_time: m.timestamp.and_then(|t| t.nanos()),
-                image: decode_compressed(&b64(&m.data)?)?,
-            })
+            compressed(m.timestamp.and_then(|t| t.nanos()), &b64(&m.data)?)
         }
         ImageSchema::FoxgloveRawProtobuf => {
             let m = foxglove::messages::RawImage::decode(data).map_err(|e| not(&e))?;
             Ok(DecodedImage {
                 header_time: m.timestamp.map(|t| t.total_nanos()),
                 image: decode_raw(m.width as usize, m.height as usize, &m.encoding, m.step as usize, &m.data)?,
+                encoding: m.encoding,
             })
         }
         ImageSchema::FoxgloveRawJson => {
@@ -170,6 +171,7 @@ pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> 
             Ok(DecodedImage {
                 header_time: m.timestamp.and_then(|t| t.nanos()),
                 image: decode_raw(m.width, m.height, &m.encoding, m.step, &b64(&m.data)?)?,
+                encoding: m.encoding,
             })
         }
         ImageSchema::Ros2Image => {
@@ -185,12 +187,13 @@ pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> 
                     m.step as usize,
                     &m.data.0,
                 )?,
+                encoding: m.encoding,
             })
         }
         ImageSchema::Ros2CompressedImage => {
             check_cdr_layout(data, ROS2_COMPRESSED_FIELDS).map_err(|e| not(&e))?;
             let m: Ros2CompressedImage = cdr::deserialize(data).map_err(|e| not(&e))?;
-            Ok(DecodedImage { header_time: m.header.stamp.nanos(), image: decode_compressed(&m.data.0)? })
+            compressed(m.header.stamp.nanos(), &m.data.0)
         }
         ImageSchema::Ros1Image => {
             let m = Ros1Image::parse(data).map_err(|e| not(&e))?;
@@ -204,11 +207,12 @@ pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> 
                     m.step as usize,
                     m.data,
                 )?,
+                encoding: m.encoding.to_string(),
             })
         }
         ImageSchema::Ros1CompressedImage => {
             let m = Ros1CompressedImage::parse(data).map_err(|e| not(&e))?;
-            Ok(DecodedImage { header_time: m.header_time, image: decode_compressed(m.data)? })
+            compressed(m.header_time, m.data)
         }
     }
 }
@@ -483,6 +487,19 @@ impl<'a> Ros1CompressedImage<'a> {
 
 // ---------------------------------------------------------------------------------------------
 // Compressed data
+
+/// A compressed frame: decoded by its magic bytes, the codec named after them.
+fn compressed(header_time: Option<u64>, bytes: &[u8]) -> Result<DecodedImage, String> {
+    let image = decode_compressed(bytes)?;
+    let encoding = match image::guess_format(bytes) {
+        Ok(image::ImageFormat::Jpeg) => "jpeg".to_string(),
+        Ok(image::ImageFormat::Png) => "png".to_string(),
+        Ok(image::ImageFormat::WebP) => "webp".to_string(),
+        Ok(other) => format!("{other:?}").to_lowercase(),
+        Err(_) => "unknown".to_string(),
+    };
+    Ok(DecodedImage { header_time, image, encoding })
+}
 
 /// JPEG, PNG or WebP bytes to grey (MATLAB `rgb2gray` weights for colour images).
 pub fn decode_compressed(bytes: &[u8]) -> Result<GreyImage, String> {
