@@ -5,8 +5,11 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use crate::error::{Error, Result};
+use crate::evaluate::GroundTruthSource;
 use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
+use crate::report::EvalConfig;
 use crate::run::RunConfig;
+use crate::sweep::{RValue, SweepConfig};
 use crate::types::Method;
 
 #[derive(Debug, Parser)]
@@ -23,6 +26,10 @@ pub struct Cli {
 pub enum Command {
     /// Match a query traversal against a reference traversal and write the results.
     Run(RunArgs),
+    /// Precision-recall of a finished OUT_DIR against ground truth: JSON report and PNG plots.
+    Eval(EvalArgs),
+    /// Vanilla and semantic over a grid of window R and patch side P: max F1 against R (Fig. 6).
+    Sweep(SweepArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -73,16 +80,14 @@ pub enum ReportedIndexArg {
 }
 
 #[derive(Debug, Args)]
-pub struct RunArgs {
+/// The inputs and options `semseq run` and `semseq sweep` share.
+pub struct CommonArgs {
     /// The reference (database) traversal: an MCAP recording with images and scene attributes.
     #[arg(long, value_name = "REF.mcap")]
     pub reference: PathBuf,
     /// The query traversal: an MCAP recording with images.
     #[arg(long, value_name = "QUERY.mcap")]
     pub query: PathBuf,
-    /// Output directory (created; refused if it exists, unless --force).
-    #[arg(long, value_name = "OUT_DIR")]
-    pub out: PathBuf,
     /// Which contrast enhancement: the HMM segment (semantic), the fixed window R (vanilla), or both.
     #[arg(long, value_enum, default_value = "both")]
     pub method: MethodArg,
@@ -161,12 +166,23 @@ pub struct RunArgs {
     /// Which reference index a match reports.
     #[arg(long, value_enum)]
     pub reported_index: Option<ReportedIndexArg>,
-    /// Ground truth CSV (query_index,reference_index, or query_index then a space-separated list).
-    #[arg(long, value_name = "CSV")]
-    pub ground_truth: Option<PathBuf>,
+    /// Ground truth: a CSV (query_index,reference_index, or query_index then a space-separated
+    /// list), an MCAP file with a semseq.GroundTruth channel, `query` (that channel in the query
+    /// recording) or `identity` (frame-aligned traversals).
+    #[arg(long, value_name = "CSV|MCAP|query|identity")]
+    pub ground_truth: Option<GroundTruthSource>,
     /// A match is correct within this many reference frames.
     #[arg(long)]
     pub tolerance: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Output directory (created; refused if it exists, unless --force).
+    #[arg(long, value_name = "OUT_DIR")]
+    pub out: PathBuf,
     /// Write full copies of the inputs with the derived channels added, instead of sidecars.
     #[arg(long)]
     pub embed: bool,
@@ -176,6 +192,40 @@ pub struct RunArgs {
     /// Replace OUT_DIR if it exists (only once the new one is complete).
     #[arg(long)]
     pub force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A directory written by `semseq run`.
+    #[arg(value_name = "OUT_DIR")]
+    pub out_dir: PathBuf,
+    /// Ground truth: CSV, an MCAP file with a semseq.GroundTruth channel, `query` or `identity`.
+    #[arg(long, value_name = "CSV|MCAP|query|identity")]
+    pub ground_truth: GroundTruthSource,
+    /// The query recording, for `--ground-truth query` when OUT_DIR holds sidecars (not --embed).
+    #[arg(long, value_name = "QUERY.mcap")]
+    pub query: Option<PathBuf>,
+    /// A match is correct within this many reference frames (default: the run's).
+    #[arg(long)]
+    pub tolerance: Option<usize>,
+    /// Where to write eval.json and the plots (default: OUT_DIR).
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Directory for sweep.json and sweep.png (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Windows R of the vanilla method; `n` is the reference length (default 5,...,640 below n, and n).
+    #[arg(long, value_name = "R,...", value_delimiter = ',')]
+    pub r_values: Option<Vec<RValue>>,
+    /// Patch sides P.
+    #[arg(long, value_name = "P,...", value_delimiter = ',', default_values_t = [2usize, 4, 8, 16])]
+    pub p_values: Vec<usize>,
 }
 
 fn parse_crop(s: &str) -> std::result::Result<[usize; 4], String> {
@@ -190,6 +240,13 @@ fn parse_crop(s: &str) -> std::result::Result<[usize; 4], String> {
 impl RunArgs {
     /// The checked configuration these arguments stand for.
     pub fn into_config(self) -> Result<RunConfig> {
+        self.common.into_config(self.out, self.embed, !self.no_rrd, self.force)
+    }
+}
+
+impl CommonArgs {
+    /// The checked configuration of these options with the given output settings.
+    pub fn into_config(self, out: PathBuf, embed: bool, rrd: bool, force: bool) -> Result<RunConfig> {
         let mut p = Params::preset(match self.preset {
             PresetArg::Paper => Preset::Paper,
             PresetArg::Openseqslam => Preset::Openseqslam,
@@ -263,16 +320,42 @@ impl RunArgs {
         Ok(RunConfig {
             reference: self.reference,
             query: self.query,
-            out: self.out,
+            out,
             methods,
             params: p,
             reference_image_topic: self.reference_image_topic.or(self.image_topic.clone()),
             query_image_topic: self.query_image_topic.or(self.image_topic),
             attribute_topic: self.attribute_topic,
             ground_truth: self.ground_truth,
-            embed: self.embed,
-            rrd: !self.no_rrd,
-            force: self.force,
+            embed,
+            rrd,
+            force,
+        })
+    }
+}
+
+impl EvalArgs {
+    pub fn into_config(self) -> EvalConfig {
+        EvalConfig {
+            out_dir: self.out_dir,
+            ground_truth: self.ground_truth,
+            query: self.query,
+            tolerance: self.tolerance,
+            report: self.report,
+        }
+    }
+}
+
+impl SweepArgs {
+    /// The checked sweep request (the run options with `--out` as the report directory).
+    pub fn into_config(self) -> Result<SweepConfig> {
+        if self.common.ground_truth.is_none() {
+            return Err(Error::InvalidParameter("semseq sweep needs --ground-truth".into()));
+        }
+        Ok(SweepConfig {
+            run: self.common.into_config(self.out, false, false, true)?,
+            r_values: self.r_values,
+            p_values: self.p_values,
         })
     }
 }
@@ -283,8 +366,10 @@ mod tests {
 
     fn parse(args: &[&str]) -> Result<RunConfig> {
         let cli = Cli::try_parse_from(args).expect("parses");
-        let Command::Run(r) = cli.command;
-        r.into_config()
+        match cli.command {
+            Command::Run(r) => r.into_config(),
+            other => panic!("not run: {other:?}"),
+        }
     }
 
     #[test]

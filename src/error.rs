@@ -66,6 +66,10 @@ pub enum Error {
     },
     #[error("cannot write the Rerun recording {path}: {reason}")]
     Rerun { path: PathBuf, reason: String },
+    #[error("cannot draw the plot {path}: {reason}")]
+    Plot { path: PathBuf, reason: String },
+    #[error("{path} is not a finished semseq run directory: {reason}")]
+    NotARun { path: PathBuf, reason: String },
 }
 
 fn list(items: &[String]) -> String {
@@ -81,7 +85,11 @@ impl Error {
     /// user's input or options, 1 for a run that failed on valid input (writing, numerics).
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Hmm(_) | Error::Write { .. } | Error::McapWrite { .. } | Error::Rerun { .. } => 1,
+            Error::Hmm(_)
+            | Error::Write { .. }
+            | Error::McapWrite { .. }
+            | Error::Rerun { .. }
+            | Error::Plot { .. } => 1,
             _ => 2,
         }
     }

@@ -2,15 +2,55 @@
 //!
 //! A match is correct when its reference index lies within `tolerance` frames of a true
 //! reference index (the paper: +-5). Recall is counted over all queries that have ground truth
-//! (OpenSeqSLAM2 `calcPR.m`, VPR-Bench); max F1 sweeps the acceptance threshold over every
-//! distinct uniqueness ratio.
+//! (OpenSeqSLAM2 `calcPR.m`, VPR-Bench), and also as TP / (TP + FN) with FN = rejected but
+//! correct (`oravus/DeltaDescriptors` `getPR`); the precision-recall curve, max F1, its area and
+//! the recall at 100% precision sweep the acceptance threshold over every distinct uniqueness
+//! ratio (accepted: score <= threshold).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::input::Recording;
 use crate::types::Match;
+
+/// Schema name of a ground-truth channel in a query recording.
+pub const GROUND_TRUTH_SCHEMA: &str = "semseq.GroundTruth";
+
+/// Where `--ground-truth` takes the correct matches from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum GroundTruthSource {
+    /// Query frame q is reference frame q (`identity`).
+    Identity,
+    /// The `semseq.GroundTruth` channel of the query recording (`query`).
+    QueryChannel,
+    /// A CSV file, or an MCAP file with a `semseq.GroundTruth` channel.
+    File(PathBuf),
+}
+
+impl std::str::FromStr for GroundTruthSource {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        Ok(match s {
+            "identity" => GroundTruthSource::Identity,
+            "query" => GroundTruthSource::QueryChannel,
+            _ => GroundTruthSource::File(PathBuf::from(s)),
+        })
+    }
+}
+
+impl std::fmt::Display for GroundTruthSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            GroundTruthSource::Identity => write!(f, "identity"),
+            GroundTruthSource::QueryChannel => write!(f, "query"),
+            GroundTruthSource::File(p) => {
+                write!(f, "{}", p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into()))
+            }
+        }
+    }
+}
 
 /// Per query index, the reference indices that count as correct (empty: no ground truth).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -68,6 +108,86 @@ impl GroundTruth {
         Self::parse(&text, path)
     }
 
+    /// Frame-aligned traversals: query `q` is reference `q` (for `q < n_reference`).
+    pub fn identity(n_query: usize, n_reference: usize) -> Self {
+        GroundTruth { correct: (0..n_query).map(|q| if q < n_reference { vec![q] } else { Vec::new() }).collect() }
+    }
+
+    /// Messages of a `semseq.GroundTruth` channel: JSON `{"timestamp": {sec, nsec}, "query_index": i,
+    /// "reference_index": r}` or `"reference_index": [r, ...]`.
+    pub fn from_messages<'a>(messages: impl IntoIterator<Item = &'a [u8]>, path: &Path) -> Result<Self> {
+        #[derive(serde::Deserialize)]
+        #[serde(untagged)]
+        enum Refs {
+            One(usize),
+            Many(Vec<usize>),
+        }
+        #[derive(serde::Deserialize)]
+        struct Msg {
+            query_index: usize,
+            reference_index: Refs,
+        }
+        let mut correct: Vec<Vec<usize>> = Vec::new();
+        for (k, data) in messages.into_iter().enumerate() {
+            let m: Msg = serde_json::from_slice(data).map_err(|e| Error::GroundTruth {
+                path: path.to_path_buf(),
+                reason: format!("{GROUND_TRUTH_SCHEMA} message {k}: {e}"),
+            })?;
+            if correct.len() <= m.query_index {
+                correct.resize(m.query_index + 1, Vec::new());
+            }
+            match m.reference_index {
+                Refs::One(r) => correct[m.query_index].push(r),
+                Refs::Many(rs) => correct[m.query_index].extend(rs),
+            }
+        }
+        if correct.iter().all(|c| c.is_empty()) {
+            return Err(Error::GroundTruth {
+                path: path.to_path_buf(),
+                reason: format!("no {GROUND_TRUTH_SCHEMA} messages with reference indices"),
+            });
+        }
+        Ok(GroundTruth { correct })
+    }
+
+    /// The `semseq.GroundTruth` channel of an MCAP recording (found by schema name, else by topic
+    /// `/semseq/ground_truth` or `/ground_truth`).
+    pub fn read_channel(path: &Path) -> Result<Self> {
+        let rec = Recording::open(path)?;
+        let channels = rec.channels()?;
+        let ch = channels
+            .values()
+            .find(|c| c.schema.as_ref().is_some_and(|s| s.name == GROUND_TRUTH_SCHEMA))
+            .or_else(|| channels.values().find(|c| c.topic == "/semseq/ground_truth" || c.topic == "/ground_truth"))
+            .ok_or_else(|| Error::GroundTruth {
+                path: path.to_path_buf(),
+                reason: format!("no channel with schema {GROUND_TRUTH_SCHEMA}"),
+            })?;
+        let (messages, _) = rec.messages(&[ch.id])?;
+        Self::from_messages(messages.iter().map(|m| m.data.as_slice()), path)
+    }
+
+    /// Load the ground truth `source` names; `query` is the query recording and `n_*` the frame
+    /// counts (for `identity`).
+    pub fn load(source: &GroundTruthSource, query: &Path, n_query: usize, n_reference: usize) -> Result<Self> {
+        match source {
+            GroundTruthSource::Identity => Ok(Self::identity(n_query, n_reference)),
+            GroundTruthSource::QueryChannel => Self::read_channel(query),
+            GroundTruthSource::File(p) => {
+                let bytes = std::fs::read(p).map_err(|source| Error::Io { path: p.clone(), source })?;
+                if bytes.starts_with(crate::input::MCAP_MAGIC) {
+                    Self::read_channel(p)
+                } else {
+                    let text = String::from_utf8(bytes).map_err(|_| Error::GroundTruth {
+                        path: p.clone(),
+                        reason: "neither an MCAP file nor UTF-8 CSV text".into(),
+                    })?;
+                    Self::parse(&text, p)
+                }
+            }
+        }
+    }
+
     fn truth(&self, q: usize) -> &[usize] {
         self.correct.get(q).map_or(&[], |v| v.as_slice())
     }
@@ -78,12 +198,32 @@ impl GroundTruth {
     }
 }
 
+/// One point of the precision-recall curve: everything accepted at `threshold` (score <= it).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct PrPoint {
+    pub threshold: f64,
+    pub accepted: usize,
+    pub true_positives: usize,
+    pub precision: f64,
+    /// TP over all queries with ground truth (OpenSeqSLAM2, VPR-Bench).
+    pub recall: f64,
+    /// TP / (TP + FN), FN = rejected but correct (`oravus/DeltaDescriptors` `getPR`).
+    pub recall_lab: f64,
+}
+
 /// Precision, recall and F1 of one method.
+///
+/// Two recall definitions are kept side by side: `recall` counts over every query that has
+/// ground truth (OpenSeqSLAM2 `calcPR.m`, VPR-Bench); `recall_lab` is TP / (TP + FN) with FN =
+/// the correct matches the threshold rejected (`oravus/DeltaDescriptors` `getPR`), so queries
+/// without a defined match and wrong matches do not count against it.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Evaluation {
     pub tolerance: usize,
     /// Queries that have ground truth (the recall denominator).
     pub queries_with_truth: usize,
+    /// Queries with ground truth and a defined match that is correct: TP + FN of `recall_lab`.
+    pub correct_matches: usize,
     /// At the run's threshold:
     pub threshold: f64,
     pub accepted: usize,
@@ -91,9 +231,29 @@ pub struct Evaluation {
     pub precision: f64,
     pub recall: f64,
     pub f1: f64,
+    pub recall_lab: f64,
+    pub f1_lab: f64,
     /// Best F1 over all thresholds, and the threshold that gives it.
     pub max_f1: f64,
     pub max_f1_threshold: Option<f64>,
+    pub max_f1_lab: f64,
+    pub max_f1_lab_threshold: Option<f64>,
+    /// Area under the precision-recall curve (trapezoids, from (0, P of the first point)).
+    pub auc: f64,
+    pub auc_lab: f64,
+    /// The highest recall among thresholds with precision exactly 1 (0 if there is none).
+    pub recall_at_full_precision: f64,
+    pub recall_lab_at_full_precision: f64,
+    /// One point per distinct score, ascending threshold (empty in the sweep report).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub curve: Vec<PrPoint>,
+}
+
+impl Evaluation {
+    /// The same without the curve (for compact reports).
+    pub fn without_curve(&self) -> Self {
+        Evaluation { curve: Vec::new(), ..self.clone() }
+    }
 }
 
 fn f1(p: f64, r: f64) -> f64 {
@@ -104,8 +264,27 @@ fn f1(p: f64, r: f64) -> f64 {
     }
 }
 
+fn ratio(a: usize, b: usize) -> f64 {
+    if b > 0 {
+        a as f64 / b as f64
+    } else {
+        0.0
+    }
+}
+
+/// Trapezoidal area under precision(recall), starting at recall 0 with the first point's precision.
+fn auc(points: &[(f64, f64)]) -> f64 {
+    let Some(&(_, p0)) = points.first() else { return 0.0 };
+    let (mut area, mut prev) = (0.0, (0.0, p0));
+    for &(r, p) in points {
+        area += (r - prev.0) * (p + prev.1) / 2.0;
+        prev = (r, p);
+    }
+    area
+}
+
 pub fn evaluate(matches: &[Match], truth: &GroundTruth, tolerance: usize, threshold: f64) -> Evaluation {
-    let with_truth = (0..matches.len()).filter(|&q| !truth.truth(q).is_empty()).count();
+    let with_truth = matches.iter().filter(|m| !truth.truth(m.query_index).is_empty()).count();
     // (score, correct) of every query that has ground truth and a defined match.
     let mut scored: Vec<(f64, bool)> = matches
         .iter()
@@ -117,18 +296,21 @@ pub fn evaluate(matches: &[Match], truth: &GroundTruth, tolerance: usize, thresh
         })
         .collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let denom = with_truth.max(1) as f64;
-    let at = |thr: f64| {
-        let acc: Vec<_> = scored.iter().filter(|(s, _)| *s <= thr).collect();
-        let tp = acc.iter().filter(|(_, c)| *c).count();
-        (acc.len(), tp)
+    let correct = scored.iter().filter(|(_, c)| *c).count();
+    let point = |thr: f64, accepted: usize, tp: usize| PrPoint {
+        threshold: thr,
+        accepted,
+        true_positives: tp,
+        precision: ratio(tp, accepted),
+        recall: ratio(tp, with_truth),
+        recall_lab: ratio(tp, correct),
     };
-    let (accepted, tp) = at(threshold);
-    let precision = if accepted > 0 { tp as f64 / accepted as f64 } else { 0.0 };
-    let recall = tp as f64 / denom;
-    let (mut best, mut best_thr) = (0.0, None);
-    let (mut acc, mut tps) = (0usize, 0usize);
-    let mut i = 0;
+    let acc = scored.iter().filter(|(s, _)| *s <= threshold).count();
+    let tp = scored.iter().filter(|(s, c)| *s <= threshold && *c).count();
+    let at = point(threshold, acc, tp);
+
+    let mut curve = Vec::new();
+    let (mut acc, mut tps, mut i) = (0usize, 0usize, 0usize);
     while i < scored.len() {
         let s = scored[i].0;
         while i < scored.len() && scored[i].0 == s {
@@ -136,23 +318,44 @@ pub fn evaluate(matches: &[Match], truth: &GroundTruth, tolerance: usize, thresh
             tps += scored[i].1 as usize;
             i += 1;
         }
-        let f = f1(tps as f64 / acc as f64, tps as f64 / denom);
-        if f > best {
-            best = f;
-            best_thr = Some(s);
-        }
+        curve.push(point(s, acc, tps));
     }
+    let best = |recall: fn(&PrPoint) -> f64| {
+        let mut b = (0.0, None);
+        for p in &curve {
+            let f = f1(p.precision, recall(p));
+            if f > b.0 {
+                b = (f, Some(p.threshold));
+            }
+        }
+        b
+    };
+    let (max_f1, max_f1_threshold) = best(|p| p.recall);
+    let (max_f1_lab, max_f1_lab_threshold) = best(|p| p.recall_lab);
+    let area = |recall: fn(&PrPoint) -> f64| auc(&curve.iter().map(|p| (recall(p), p.precision)).collect::<Vec<_>>());
+    let at_full =
+        |recall: fn(&PrPoint) -> f64| curve.iter().filter(|p| p.precision == 1.0).map(recall).fold(0.0, f64::max);
     Evaluation {
         tolerance,
         queries_with_truth: with_truth,
+        correct_matches: correct,
         threshold,
-        accepted,
-        true_positives: tp,
-        precision,
-        recall,
-        f1: f1(precision, recall),
-        max_f1: best,
-        max_f1_threshold: best_thr,
+        accepted: at.accepted,
+        true_positives: at.true_positives,
+        precision: at.precision,
+        recall: at.recall,
+        f1: f1(at.precision, at.recall),
+        recall_lab: at.recall_lab,
+        f1_lab: f1(at.precision, at.recall_lab),
+        max_f1,
+        max_f1_threshold,
+        max_f1_lab,
+        max_f1_lab_threshold,
+        auc: area(|p| p.recall),
+        auc_lab: area(|p| p.recall_lab),
+        recall_at_full_precision: at_full(|p| p.recall),
+        recall_lab_at_full_precision: at_full(|p| p.recall_lab),
+        curve,
     }
 }
 
@@ -191,5 +394,104 @@ mod tests {
         // thresholds: 0.5 -> P 1, R .25, F .4; 0.6 -> .5/.25 -> .333; 0.95 -> 2/3, .5 -> .571
         assert!((e.max_f1 - 4.0 / 7.0).abs() < 1e-12);
         assert_eq!(e.max_f1_threshold, Some(0.95));
+    }
+
+    fn close(a: f64, b: f64) {
+        assert!((a - b).abs() < 1e-12, "{a} != {b}");
+    }
+
+    #[test]
+    fn ties_and_queries_without_truth_by_hand() {
+        // q0 correct 0.5, q1 wrong 0.5 (a tie), q2 correct 0.7, q3 has no ground truth (perfect
+        // score, wrong): it must not count anywhere.
+        let gt = GroundTruth { correct: vec![vec![0], vec![10], vec![20], vec![]] };
+        let ms = vec![
+            m(0, Some(0), Some(0.5), 0.9),
+            m(1, Some(40), Some(0.5), 0.9),
+            m(2, Some(21), Some(0.7), 0.9),
+            m(3, Some(99), Some(0.1), 0.9),
+        ];
+        let e = evaluate(&ms, &gt, 5, 0.9);
+        assert_eq!((e.queries_with_truth, e.correct_matches), (3, 2));
+        // The tie is one point: 0.5 -> 2 accepted, 1 TP.
+        let pts: Vec<_> = e.curve.iter().map(|p| (p.threshold, p.accepted, p.true_positives)).collect();
+        assert_eq!(pts, vec![(0.5, 2, 1), (0.7, 3, 2)]);
+        close(e.curve[0].recall, 1.0 / 3.0);
+        close(e.curve[0].recall_lab, 0.5);
+        // overall: 0.5 -> F1(.5, 1/3) = .4; 0.7 -> F1(2/3, 2/3) = 2/3
+        close(e.max_f1, 2.0 / 3.0);
+        assert_eq!(e.max_f1_threshold, Some(0.7));
+        // lab: 0.5 -> F1(.5, .5) = .5; 0.7 -> F1(2/3, 1) = .8
+        close(e.max_f1_lab, 0.8);
+        // AUC from (0, .5): 1/3 * .5 + 1/3 * (.5 + 2/3) / 2 = 13/36; lab: .5 * .5 + .5 * (7/6) / 2 = 13/24
+        close(e.auc, 13.0 / 36.0);
+        close(e.auc_lab, 13.0 / 24.0);
+        // never precision 1
+        assert_eq!((e.recall_at_full_precision, e.recall_lab_at_full_precision), (0.0, 0.0));
+        // all accepted at 0.9: the last point
+        assert_eq!((e.accepted, e.true_positives), (3, 2));
+        close(e.precision, 2.0 / 3.0);
+        close(e.recall, 2.0 / 3.0);
+        close(e.recall_lab, 1.0);
+        close(e.f1_lab, 0.8);
+    }
+
+    #[test]
+    fn no_accepted_match() {
+        let gt = GroundTruth { correct: vec![vec![0], vec![10]] };
+        let ms = vec![m(0, Some(0), Some(0.5), 0.1), m(1, Some(10), Some(0.6), 0.1)];
+        let e = evaluate(&ms, &gt, 5, 0.1);
+        assert_eq!((e.accepted, e.true_positives), (0, 0));
+        assert_eq!((e.precision, e.recall, e.f1, e.recall_lab, e.f1_lab), (0.0, 0.0, 0.0, 0.0, 0.0));
+        assert_eq!(e.max_f1, 1.0);
+        assert_eq!(e.max_f1_threshold, Some(0.6));
+        // nothing defined at all: empty curve, zeros
+        let none = evaluate(&[m(0, None, None, 0.9)], &gt, 5, 0.9);
+        assert!(none.curve.is_empty());
+        assert_eq!((none.max_f1, none.auc, none.recall_at_full_precision), (0.0, 0.0, 0.0));
+        assert_eq!(none.max_f1_threshold, None);
+    }
+
+    #[test]
+    fn auc_and_recall_at_full_precision_by_hand() {
+        // 5 queries with truth: .2 correct, .3 correct, .4 wrong, .5 correct, one without a match.
+        let gt = GroundTruth { correct: (0..5).map(|q| vec![q * 100]).collect() };
+        let ms = vec![
+            m(0, Some(0), Some(0.2), 0.9),
+            m(1, Some(100), Some(0.3), 0.9),
+            m(2, Some(250), Some(0.4), 0.9),
+            m(3, Some(300), Some(0.5), 0.9),
+            m(4, None, None, 0.9),
+        ];
+        let e = evaluate(&ms, &gt, 5, 0.9);
+        // points (R, P): (.2, 1) (.4, 1) (.4, 2/3) (.6, 3/4); lab R: 1/3, 2/3, 2/3, 1
+        close(e.recall_at_full_precision, 0.4);
+        close(e.recall_lab_at_full_precision, 2.0 / 3.0);
+        // .2 + .2 + 0 + .2 * (2/3 + 3/4) / 2 = 13/24; lab 1/3 + 1/3 + 1/3 * (17/12) / 2 = 65/72
+        close(e.auc, 13.0 / 24.0);
+        close(e.auc_lab, 65.0 / 72.0);
+        // all accepted: P 3/4, R .6 -> F1 2/3; lab R 1 -> 6/7
+        close(e.f1, 2.0 / 3.0);
+        close(e.f1_lab, 6.0 / 7.0);
+        close(e.max_f1, 2.0 / 3.0);
+        // lab max F1: .2 -> F1(1, 1/3) = .5, .3 -> .8, .5 -> 6/7
+        close(e.max_f1_lab, 6.0 / 7.0);
+    }
+
+    #[test]
+    fn identity_and_channel_messages() {
+        let gt = GroundTruth::identity(3, 2);
+        assert_eq!(gt.correct, vec![vec![0], vec![1], vec![]]);
+        let msgs: Vec<&[u8]> = vec![
+            br#"{"timestamp": {"sec": 1, "nsec": 0}, "query_index": 0, "reference_index": 3}"#,
+            br#"{"timestamp": {"sec": 2, "nsec": 0}, "query_index": 2, "reference_index": [5, 6]}"#,
+        ];
+        let gt = GroundTruth::from_messages(msgs, Path::new("q.mcap")).unwrap();
+        assert_eq!(gt.correct, vec![vec![3], vec![], vec![5, 6]]);
+        let bad: Vec<&[u8]> = vec![br#"{"query_index": 0}"#];
+        assert!(GroundTruth::from_messages(bad, Path::new("q.mcap")).is_err());
+        assert_eq!("identity".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::Identity);
+        assert_eq!("query".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::QueryChannel);
+        assert_eq!("gt.csv".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::File("gt.csv".into()));
     }
 }

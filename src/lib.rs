@@ -13,7 +13,8 @@
 //! 7. [`evaluate`]: precision, recall and F1 against ground truth.
 //! 8. [`output`]: MCAP sidecars and the Rerun recording (the other edge).
 //!
-//! [`pipeline`] runs stages 2-7 on plain data; [`run`] ties the edges to it.
+//! [`pipeline`] runs stages 2-7 on plain data; [`run`] ties the edges to it; [`report`] is
+//! `semseq eval` (precision-recall of a finished run) and [`sweep`] `semseq sweep` (Fig. 6).
 
 pub mod cli;
 pub mod difference;
@@ -25,10 +26,12 @@ pub mod output;
 pub mod params;
 pub mod pipeline;
 pub mod preprocess;
+pub mod report;
 pub mod rng;
 pub mod run;
 pub mod search;
 pub mod segment;
+pub mod sweep;
 pub mod types;
 
 pub use error::{Error, Result};

@@ -33,5 +33,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{report}");
             Ok(())
         }
+        Command::Eval(args) => {
+            let outcome = semseq::report::execute(&args.into_config())?;
+            println!("{outcome}");
+            Ok(())
+        }
+        Command::Sweep(args) => {
+            let outcome = semseq::sweep::execute(&args.into_config()?)?;
+            println!("{outcome}");
+            Ok(())
+        }
     }
 }

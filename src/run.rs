@@ -7,7 +7,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::evaluate::{evaluate, Evaluation, GroundTruth};
+use crate::evaluate::{evaluate, Evaluation, GroundTruth, GroundTruthSource};
 use crate::input::{read_traversal, ReadOptions, Traversal};
 use crate::output::sidecar;
 use crate::params::Params;
@@ -30,7 +30,7 @@ pub struct RunConfig {
     pub reference_image_topic: Option<String>,
     pub query_image_topic: Option<String>,
     pub attribute_topic: Option<String>,
-    pub ground_truth: Option<PathBuf>,
+    pub ground_truth: Option<GroundTruthSource>,
     pub embed: bool,
     pub rrd: bool,
     pub force: bool,
@@ -120,16 +120,8 @@ fn sibling(out: &Path, tag: &str) -> PathBuf {
     out.with_file_name(format!(".{name}.{tag}-{}", std::process::id()))
 }
 
-/// Run everything. Fails before any heavy work when OUT_DIR exists without `force`.
-pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
-    cfg.params.validate()?;
-    if cfg.methods.is_empty() {
-        return Err(Error::InvalidParameter("no method selected".into()));
-    }
-    if cfg.out.exists() && !cfg.force {
-        return Err(Error::OutputExists { path: cfg.out.clone() });
-    }
-    let truth = cfg.ground_truth.as_deref().map(GroundTruth::read).transpose()?;
+/// Read (decode and preprocess) the reference and the query as `cfg` asks.
+pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     let semantic = cfg.methods.contains(&Method::Semantic);
     let methods_name = cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(",");
     let ref_opts = ReadOptions {
@@ -152,6 +144,31 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     let reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
     log::info!("reading {}", cfg.query.display());
     let query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
+    Ok((reference, query))
+}
+
+/// Run everything. Fails before any heavy work when OUT_DIR exists without `force`.
+pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
+    cfg.params.validate()?;
+    if cfg.methods.is_empty() {
+        return Err(Error::InvalidParameter("no method selected".into()));
+    }
+    if cfg.out.exists() && !cfg.force {
+        return Err(Error::OutputExists { path: cfg.out.clone() });
+    }
+    // A ground-truth file is checked before the heavy work; `identity` needs the frame counts.
+    let early_truth = match &cfg.ground_truth {
+        Some(src @ GroundTruthSource::File(_)) => Some(GroundTruth::load(src, &cfg.query, 0, 0)?),
+        _ => None,
+    };
+    let (reference, query) = read_inputs(cfg)?;
+    let truth = match (&cfg.ground_truth, early_truth) {
+        (_, Some(t)) => Some(t),
+        (None, None) => None,
+        (Some(src), None) => {
+            Some(GroundTruth::load(src, &cfg.query, query.log_times.len(), reference.log_times.len())?)
+        }
+    };
     let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
     log::info!(
         "matching {} query frames against {} reference frames",
@@ -287,7 +304,7 @@ impl fmt::Display for RunReport {
         for (m, e) in &self.evaluations {
             writeln!(
                 f,
-                "{:<9} precision {:.3}  recall {:.3}  F1 {:.3} at threshold {}  |  max F1 {:.3}{}  (tolerance +-{}, recall over {} queries with ground truth)",
+                "{:<9} precision {:.3}  recall {:.3}  F1 {:.3} at threshold {}  |  max F1 {:.3}{}  (tolerance +-{}, recall over {} queries with ground truth)  |  lab recall {:.3}, max F1 {:.3}",
                 format!("{}:", m.name()),
                 e.precision,
                 e.recall,
@@ -296,7 +313,9 @@ impl fmt::Display for RunReport {
                 e.max_f1,
                 e.max_f1_threshold.map_or(String::new(), |t| format!(" at {t:.4}")),
                 e.tolerance,
-                e.queries_with_truth
+                e.queries_with_truth,
+                e.recall_lab,
+                e.max_f1_lab
             )?;
         }
         write!(f, "wrote {}: {}", self.out.display(), self.files.join(", "))

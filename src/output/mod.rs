@@ -1,6 +1,7 @@
 //! The output edge: MCAP sidecars ([`sidecar`]), the Rerun recording (`rrd`, feature
-//! `rerun`) and progress display.
+//! `rerun`), PNG plots ([`plot`]) and progress display.
 
+pub mod plot;
 pub mod progress;
 pub mod recording;
 #[cfg(feature = "rerun")]

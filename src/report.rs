@@ -1,0 +1,258 @@
+//! `semseq eval`: precision-recall of a finished OUT_DIR, without rerunning the pipeline.
+//!
+//! Reads the `/semseq/<method>/match` messages of `OUT_DIR/query.semseq.mcap` and the `semseq.run`
+//! metadata record (threshold, tolerance, frame counts), evaluates every method against the ground
+//! truth, and writes `eval.json`, `pr.png` (precision against recall over all queries with ground
+//! truth) and `pr_lab.png` (against the lab's recall TP / (TP + FN)).
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::evaluate::{evaluate, Evaluation, GroundTruth, GroundTruthSource};
+use crate::input::Recording;
+use crate::output::plot::{self, Figure, Series};
+use crate::output::sidecar::RUN_METADATA;
+use crate::run::QUERY_SIDECAR;
+use crate::types::Match;
+
+pub const EVAL_JSON: &str = "eval.json";
+pub const PR_PNG: &str = "pr.png";
+pub const PR_LAB_PNG: &str = "pr_lab.png";
+
+/// A `semseq eval` request.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    pub out_dir: PathBuf,
+    pub ground_truth: GroundTruthSource,
+    /// The query recording, for [`GroundTruthSource::QueryChannel`] (default: the query sidecar,
+    /// which holds the query's channels when the run used `--embed`).
+    pub query: Option<PathBuf>,
+    /// Default: the run's tolerance.
+    pub tolerance: Option<usize>,
+    /// Where to write the report (default: `out_dir`).
+    pub report: Option<PathBuf>,
+}
+
+/// What `semseq run` left in OUT_DIR.
+#[derive(Debug, Clone)]
+pub struct RunRecord {
+    /// The `semseq.run` metadata record.
+    pub metadata: BTreeMap<String, String>,
+    /// Per method (in the run's order), the match of every query frame.
+    pub methods: Vec<(String, Vec<Match>)>,
+    pub query_frames: usize,
+    pub reference_frames: usize,
+    pub threshold: f64,
+    pub tolerance: usize,
+}
+
+#[derive(Deserialize)]
+struct PlaceMatchMsg {
+    query_index: usize,
+    reference_index: Option<usize>,
+    score: Option<f64>,
+    accepted: bool,
+}
+
+/// Read the run metadata and the matches of every method from `out_dir`.
+pub fn read_run(out_dir: &Path) -> Result<RunRecord> {
+    let path = out_dir.join(QUERY_SIDECAR);
+    let not_run = |reason: String| Error::NotARun { path: out_dir.to_path_buf(), reason };
+    if !path.is_file() {
+        return Err(not_run(format!("no {QUERY_SIDECAR}")));
+    }
+    let rec = Recording::open(&path)?;
+    let summary = rec.summary().ok_or_else(|| not_run(format!("{QUERY_SIDECAR} has no summary")))?;
+    let mut metadata = None;
+    for mi in summary.metadata_indexes.iter().filter(|m| m.name == RUN_METADATA) {
+        let md = mcap::read::metadata(rec.bytes(), mi).map_err(|source| Error::Mcap { path: path.clone(), source })?;
+        metadata = Some(md.metadata); // the last one is semseq's own (an embedded copy may carry older ones)
+    }
+    let metadata = metadata.ok_or_else(|| not_run(format!("{QUERY_SIDECAR} has no {RUN_METADATA} metadata")))?;
+    let params: serde_json::Value = metadata
+        .get("parameters")
+        .and_then(|p| serde_json::from_str(p).ok())
+        .ok_or_else(|| not_run("the run metadata has no parameters".into()))?;
+    let threshold = params["search"]["threshold"].as_f64().ok_or_else(|| not_run("no search.threshold".into()))?;
+    let tolerance = params["tolerance"].as_u64().ok_or_else(|| not_run("no tolerance".into()))? as usize;
+    let count =
+        |k: &str| metadata.get(k).and_then(|v| v.parse::<usize>().ok()).ok_or_else(|| not_run(format!("no {k}")));
+    let (query_frames, reference_frames) = (count("query_frames")?, count("reference_frames")?);
+    let names: Vec<String> =
+        metadata.get("methods").map(|m| m.split(',').map(str::to_string).collect()).unwrap_or_default();
+    let channels = rec.channels()?;
+    let mut methods = Vec::new();
+    for name in names {
+        let topic = format!("/semseq/{name}/match");
+        let Some(ch) = channels.values().find(|c| c.topic == topic) else {
+            return Err(not_run(format!("no {topic} channel")));
+        };
+        let (messages, _) = rec.messages(&[ch.id])?;
+        let mut matches = messages
+            .iter()
+            .map(|m| {
+                let msg: PlaceMatchMsg = serde_json::from_slice(&m.data)
+                    .map_err(|e| not_run(format!("{topic}: not a semseq.PlaceMatch message: {e}")))?;
+                Ok(Match {
+                    query_index: msg.query_index,
+                    reference_index: msg.reference_index,
+                    score: msg.score,
+                    accepted: msg.accepted,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        matches.sort_by_key(|m| m.query_index);
+        methods.push((name, matches));
+    }
+    if methods.is_empty() {
+        return Err(not_run("the run metadata names no method".into()));
+    }
+    Ok(RunRecord { metadata, methods, query_frames, reference_frames, threshold, tolerance })
+}
+
+/// The evaluation of one method, as `eval.json` holds it.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodEvaluation {
+    pub method: String,
+    #[serde(flatten)]
+    pub evaluation: Evaluation,
+}
+
+/// `eval.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub semseq_version: String,
+    /// `identity`, `query` or the ground-truth file's name.
+    pub ground_truth: String,
+    pub tolerance: usize,
+    /// The run's acceptance threshold (the `precision` / `recall` / `f1` fields are at it).
+    pub threshold: f64,
+    pub query_frames: usize,
+    pub reference_frames: usize,
+    pub methods: Vec<MethodEvaluation>,
+}
+
+/// What `semseq eval` did.
+#[derive(Debug, Clone)]
+pub struct EvalOutcome {
+    pub report: EvalReport,
+    pub dir: PathBuf,
+    pub files: Vec<String>,
+    /// Whether the plots carry text (a font was found).
+    pub text: bool,
+}
+
+/// The two PR figures (recall over queries with ground truth; the lab's recall) of `methods`.
+pub fn pr_figures(methods: &[MethodEvaluation]) -> [Figure; 2] {
+    let fig = |lab: bool| Figure {
+        title: if lab {
+            "Precision-recall (recall = TP / (TP + FN), FN = rejected but correct)".into()
+        } else {
+            "Precision-recall (recall over all queries with ground truth)".into()
+        },
+        x_label: if lab {
+            "recall (lab: TP / (TP + FN))".into()
+        } else {
+            "recall (over queries with ground truth)".into()
+        },
+        y_label: "precision".into(),
+        x_range: 0.0..1.0,
+        y_range: 0.0..1.02,
+        x_format: |x| format!("{x:.1}"),
+        series: methods
+            .iter()
+            .enumerate()
+            .map(|(k, m)| {
+                let e = &m.evaluation;
+                let pts = e.curve.iter().map(|p| (if lab { p.recall_lab } else { p.recall }, p.precision)).collect();
+                let (f, auc) = if lab { (e.max_f1_lab, e.auc_lab) } else { (e.max_f1, e.auc) };
+                Series {
+                    label: format!("{} (max F1 {f:.3}, AUC {auc:.3})", m.method),
+                    points: pts,
+                    colour: k,
+                    dashed: false,
+                }
+            })
+            .collect(),
+    };
+    [fig(false), fig(true)]
+}
+
+/// Write `value` as pretty JSON.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).expect("reports serialise");
+    std::fs::write(path, text + "\n").map_err(|source| Error::Write { path: path.to_path_buf(), source })
+}
+
+/// Run `semseq eval`.
+pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
+    let run = read_run(&cfg.out_dir)?;
+    let query = cfg.query.clone().unwrap_or_else(|| cfg.out_dir.join(QUERY_SIDECAR));
+    let truth = GroundTruth::load(&cfg.ground_truth, &query, run.query_frames, run.reference_frames)?;
+    let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
+    let methods = run
+        .methods
+        .iter()
+        .map(|(name, matches)| MethodEvaluation {
+            method: name.clone(),
+            evaluation: evaluate(matches, &truth, tolerance, run.threshold),
+        })
+        .collect();
+    let report = EvalReport {
+        semseq_version: env!("CARGO_PKG_VERSION").into(),
+        ground_truth: cfg.ground_truth.to_string(),
+        tolerance,
+        threshold: run.threshold,
+        query_frames: run.query_frames,
+        reference_frames: run.reference_frames,
+        methods,
+    };
+    let dir = cfg.report.clone().unwrap_or_else(|| cfg.out_dir.clone());
+    std::fs::create_dir_all(&dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
+    write_json(&dir.join(EVAL_JSON), &report)?;
+    let [all, lab] = pr_figures(&report.methods);
+    let text = plot::write_png(&dir.join(PR_PNG), &all)?;
+    plot::write_png(&dir.join(PR_LAB_PNG), &lab)?;
+    Ok(EvalOutcome { report, dir, files: vec![EVAL_JSON.into(), PR_PNG.into(), PR_LAB_PNG.into()], text })
+}
+
+impl fmt::Display for EvalOutcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = &self.report;
+        writeln!(f, "ground truth {} (tolerance +-{}), threshold {}", r.ground_truth, r.tolerance, r.threshold)?;
+        writeln!(
+            f,
+            "{:<9} {:>7} {:>7} {:>9} {:>7} {:>10}   {:>7} {:>7} {:>10}",
+            "method", "max F1", "AUC", "R@100%P", "F1", "at thr", "lab F1", "lab AUC", "lab R@100%P"
+        )?;
+        for m in &r.methods {
+            let e = &m.evaluation;
+            writeln!(
+                f,
+                "{:<9} {:>7.3} {:>7.3} {:>9.3} {:>7.3} {:>10}   {:>7.3} {:>7.3} {:>10.3}",
+                m.method,
+                e.max_f1,
+                e.auc,
+                e.recall_at_full_precision,
+                e.f1,
+                r.threshold,
+                e.max_f1_lab,
+                e.auc_lab,
+                e.recall_lab_at_full_precision
+            )?;
+        }
+        writeln!(
+            f,
+            "recall: over the {} queries with ground truth; lab: TP / (TP + FN), FN = rejected but correct",
+            r.methods.first().map_or(0, |m| m.evaluation.queries_with_truth)
+        )?;
+        if !self.text {
+            writeln!(f, "(no TrueType font found: the plots have no text; set SEMSEQ_FONT)")?;
+        }
+        write!(f, "wrote {}: {}", self.dir.display(), self.files.join(", "))
+    }
+}

@@ -1,0 +1,301 @@
+//! `semseq sweep`: vanilla and semantic over a grid of window R and patch side P, the paper's
+//! Fig. 6 (max F1 against R, one line per P and method).
+//!
+//! The work is shared: the frames are decoded, resized and cropped once and only patch-normalised
+//! again per P; the difference matrix is computed once per P (it depends on neither R nor the
+//! method); the reference is segmented once (the HMM sees attributes, not images); the semantic
+//! method is enhanced and searched once per P (its window is the segment, not R); only vanilla's
+//! contrast enhancement and search run per (P, R).
+
+use std::fmt;
+use std::path::PathBuf;
+use std::str::FromStr;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::difference::difference_matrix;
+use crate::enhance::{enhance, Window};
+use crate::error::{Error, Result};
+use crate::evaluate::{evaluate, Evaluation, GroundTruth};
+use crate::output::plot::{self, Figure, Series};
+use crate::pipeline::{segment_reference, AttributeMatrix};
+use crate::preprocess::patch_normalise;
+use crate::report::write_json;
+use crate::run::{read_inputs, RunConfig};
+use crate::search::search;
+use crate::types::{GreyImage, Method};
+
+pub const SWEEP_JSON: &str = "sweep.json";
+pub const SWEEP_PNG: &str = "sweep.png";
+/// The default windows R (those below n are used, then n itself).
+pub const DEFAULT_R: [usize; 8] = [5, 10, 20, 40, 80, 160, 320, 640];
+pub const DEFAULT_P: [usize; 4] = [2, 4, 8, 16];
+
+/// One value of `--r-values`: a number of frames, or `n` (the reference length).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RValue {
+    N,
+    Frames(usize),
+}
+
+impl FromStr for RValue {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.trim() {
+            "n" | "N" => Ok(RValue::N),
+            t => t.parse().map(RValue::Frames).map_err(|_| format!("{s:?}: expected a number of frames or `n`")),
+        }
+    }
+}
+
+/// A `semseq sweep` request: the run's inputs and options (`out` = the report directory).
+#[derive(Debug, Clone)]
+pub struct SweepConfig {
+    pub run: RunConfig,
+    /// `None`: [`DEFAULT_R`] below n, then n.
+    pub r_values: Option<Vec<RValue>>,
+    pub p_values: Vec<usize>,
+}
+
+/// One point of the grid.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SweepPoint {
+    pub method: String,
+    pub p: usize,
+    /// The window (vanilla); `null` for semantic, which does not depend on R.
+    pub r: Option<usize>,
+    #[serde(flatten)]
+    pub evaluation: Evaluation,
+}
+
+/// `sweep.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepReport {
+    pub semseq_version: String,
+    pub preset: String,
+    pub ground_truth: String,
+    pub tolerance: usize,
+    pub threshold: f64,
+    pub reference_frames: usize,
+    pub query_frames: usize,
+    pub methods: Vec<String>,
+    pub r_values: Vec<usize>,
+    pub p_values: Vec<usize>,
+    /// Number of HMM segments (semantic).
+    pub segments: Option<usize>,
+    pub points: Vec<SweepPoint>,
+}
+
+impl SweepReport {
+    /// The point of `method` at (P, R); R is ignored for semantic.
+    pub fn point(&self, method: Method, p: usize, r: usize) -> Option<&SweepPoint> {
+        self.points
+            .iter()
+            .find(|x| x.method == method.name() && x.p == p && (method == Method::Semantic || x.r == Some(r)))
+    }
+}
+
+/// What `semseq sweep` did.
+#[derive(Debug, Clone)]
+pub struct SweepOutcome {
+    pub report: SweepReport,
+    pub dir: PathBuf,
+    pub files: Vec<String>,
+    pub text: bool,
+}
+
+/// The windows R a sweep uses for a reference of `n` frames.
+pub fn resolve_r(values: Option<&[RValue]>, n: usize) -> Result<Vec<usize>> {
+    let mut rs: Vec<usize> = match values {
+        None => DEFAULT_R.iter().copied().filter(|&r| r < n).chain([n]).collect(),
+        Some(v) => v.iter().map(|r| if let RValue::Frames(r) = r { *r } else { n }).collect(),
+    };
+    rs.sort_unstable();
+    rs.dedup();
+    if let Some(bad) = rs.iter().find(|&&r| r < 2) {
+        return Err(Error::InvalidParameter(format!("--r-values: window {bad} must be at least 2")));
+    }
+    if rs.is_empty() {
+        return Err(Error::InvalidParameter("--r-values is empty".into()));
+    }
+    Ok(rs)
+}
+
+fn normalise(images: &[GreyImage], p: usize, cfg: &RunConfig) -> Vec<Vec<u8>> {
+    images.par_iter().map(|img| patch_normalise(img, p, cfg.params.preprocess.norm_mode)).collect()
+}
+
+/// Run the sweep and write `sweep.json` and `sweep.png` into `cfg.run.out`.
+pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
+    let run = &cfg.run;
+    run.params.validate()?;
+    let source = run.ground_truth.as_ref().ok_or_else(|| {
+        Error::InvalidParameter("semseq sweep needs --ground-truth (CSV, MCAP, query or identity)".into())
+    })?;
+    let mut ps = cfg.p_values.clone();
+    ps.sort_unstable();
+    ps.dedup();
+    if ps.is_empty() {
+        return Err(Error::InvalidParameter("--p-values is empty".into()));
+    }
+    for &p in &ps {
+        let mut params = run.params.clone();
+        params.preprocess.patch_size = p;
+        params.validate().map_err(|e| Error::InvalidParameter(format!("--p-values {p}: {e}")))?;
+    }
+    let (reference, query) = read_inputs(run)?;
+    let truth = GroundTruth::load(source, &run.query, query.log_times.len(), reference.log_times.len())?;
+    let n = reference.log_times.len();
+    let rs = resolve_r(cfg.r_values.as_deref(), n)?;
+    let vanilla = run.methods.contains(&Method::Vanilla);
+    let segmentation = if run.methods.contains(&Method::Semantic) {
+        let a = reference
+            .attributes
+            .as_ref()
+            .ok_or_else(|| Error::InvalidParameter("the semantic method needs reference attributes".into()))?;
+        Some(segment_reference(AttributeMatrix { values: &a.values, dims: a.dims }, &run.params)?)
+    } else {
+        None
+    };
+    let steps = ps.len() * (if vanilla { rs.len() } else { 0 } + segmentation.is_some() as usize);
+    let progress = crate::output::progress::bar(steps as u64, "sweep");
+    let (tolerance, threshold) = (run.params.tolerance, run.params.search.threshold);
+    let sp = &run.params.search;
+    let (zero, arith) = (run.params.enhance.zero_variance, run.params.enhance.arithmetic);
+    let mut points = Vec::new();
+    for &p in &ps {
+        let d = difference_matrix(
+            &normalise(&reference.images, p, run),
+            &normalise(&query.images, p, run),
+            run.params.difference.scale,
+        );
+        let eval = |window: Window| {
+            let matches = search(&enhance(&d, window, zero, arith), sp);
+            evaluate(&matches, &truth, tolerance, threshold).without_curve()
+        };
+        if vanilla {
+            for &r in &rs {
+                progress.set_message(format!("sweep: vanilla P = {p}, R = {r}"));
+                points.push(SweepPoint { method: "vanilla".into(), p, r: Some(r), evaluation: eval(Window::Fixed(r)) });
+                progress.inc(1);
+            }
+        }
+        if let Some(s) = &segmentation {
+            progress.set_message(format!("sweep: semantic P = {p}"));
+            points.push(SweepPoint {
+                method: "semantic".into(),
+                p,
+                r: None,
+                evaluation: eval(Window::Segments(&s.segments)),
+            });
+            progress.inc(1);
+        }
+    }
+    progress.finish_and_clear();
+    let report = SweepReport {
+        semseq_version: env!("CARGO_PKG_VERSION").into(),
+        preset: run.params.preset.name().into(),
+        ground_truth: source.to_string(),
+        tolerance,
+        threshold,
+        reference_frames: n,
+        query_frames: query.log_times.len(),
+        methods: run.methods.iter().map(|m| m.name().to_string()).collect(),
+        r_values: rs,
+        p_values: ps,
+        segments: segmentation.as_ref().map(|s| s.segments.len()),
+        points,
+    };
+    let dir = run.out.clone();
+    std::fs::create_dir_all(&dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
+    write_json(&dir.join(SWEEP_JSON), &report)?;
+    let text = plot::write_png(&dir.join(SWEEP_PNG), &figure(&report))?;
+    Ok(SweepOutcome { report, dir, files: vec![SWEEP_JSON.into(), SWEEP_PNG.into()], text })
+}
+
+/// Fig. 6: max F1 against log2 R, a line per P and method (semantic dashed and flat).
+pub fn figure(report: &SweepReport) -> Figure {
+    let lx = |r: usize| (r as f64).log2();
+    let (lo, hi) = (report.r_values.first().map_or(1.0, |&r| lx(r)), report.r_values.last().map_or(2.0, |&r| lx(r)));
+    let (lo, hi) = if hi > lo { (lo - 0.2, hi + 0.2) } else { (lo - 1.0, hi + 1.0) };
+    let mut series = Vec::new();
+    for (k, &p) in report.p_values.iter().enumerate() {
+        for method in &report.methods {
+            let pts: Vec<_> = report.points.iter().filter(|x| &x.method == method && x.p == p).collect();
+            let points = if method == "semantic" {
+                pts.first()
+                    .map_or(Vec::new(), |x| report.r_values.iter().map(|&r| (lx(r), x.evaluation.max_f1)).collect())
+            } else {
+                pts.iter().filter_map(|x| Some((lx(x.r?), x.evaluation.max_f1))).collect()
+            };
+            series.push(Series {
+                label: format!("{method}, P = {p}"),
+                points,
+                colour: k,
+                dashed: method == "semantic",
+            });
+        }
+    }
+    Figure {
+        title: format!("max F1 against the window R ({} reference frames; semantic dashed)", report.reference_frames),
+        x_label: "R (reference frames, log scale)".into(),
+        y_label: "max F1".into(),
+        x_range: lo..hi,
+        y_range: 0.0..1.02,
+        x_format: |x| format!("{:.0}", 2f64.powf(*x)),
+        series,
+    }
+}
+
+impl fmt::Display for SweepOutcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = &self.report;
+        writeln!(
+            f,
+            "max F1 ({} reference, {} query frames; ground truth {}, tolerance +-{}; recall over queries with ground truth)",
+            r.reference_frames, r.query_frames, r.ground_truth, r.tolerance
+        )?;
+        write!(f, "{:<16}", "method")?;
+        for &x in &r.r_values {
+            let label = if x == r.reference_frames { format!("R={x}(n)") } else { format!("R={x}") };
+            write!(f, " {label:>9}")?;
+        }
+        writeln!(f)?;
+        for &p in &r.p_values {
+            for method in &r.methods {
+                write!(f, "{:<16}", format!("{method} P={p}"))?;
+                for &x in &r.r_values {
+                    let m = if method == "semantic" { Method::Semantic } else { Method::Vanilla };
+                    match r.point(m, p, x) {
+                        Some(pt) => write!(f, " {:>9.3}", pt.evaluation.max_f1)?,
+                        None => write!(f, " {:>9}", "-")?,
+                    }
+                }
+                writeln!(f)?;
+            }
+        }
+        if let Some(s) = r.segments {
+            writeln!(f, "semantic: {s} HMM segments (computed once; its value does not depend on R)")?;
+        }
+        if !self.text {
+            writeln!(f, "(no TrueType font found: the plot has no text; set SEMSEQ_FONT)")?;
+        }
+        write!(f, "wrote {}: {}", self.dir.display(), self.files.join(", "))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn r_values() {
+        assert_eq!(resolve_r(None, 280).unwrap(), vec![5, 10, 20, 40, 80, 160, 280]);
+        assert_eq!(resolve_r(None, 3576).unwrap(), vec![5, 10, 20, 40, 80, 160, 320, 640, 3576]);
+        let v: Vec<RValue> = ["n", "10", "10", "4"].iter().map(|s| s.parse().unwrap()).collect();
+        assert_eq!(resolve_r(Some(&v), 50).unwrap(), vec![4, 10, 50]);
+        assert!(resolve_r(Some(&[RValue::Frames(1)]), 50).is_err());
+        assert!("x".parse::<RValue>().is_err());
+    }
+}
