@@ -414,4 +414,43 @@ mod tests {
         );
         assert!(Cli::try_parse_from(["semseq", "run", "--reference", "a"]).is_err());
     }
+
+    #[test]
+    fn sweep_and_eval_share_the_run_options() {
+        let cli = Cli::try_parse_from([
+            "semseq",
+            "sweep",
+            "--reference",
+            "a",
+            "--query",
+            "b",
+            "--out",
+            "o",
+            "--ground-truth",
+            "identity",
+            "--r-values",
+            "5,n",
+            "--p-values",
+            "4,8",
+            "--ds",
+            "10",
+        ])
+        .unwrap();
+        let Command::Sweep(args) = cli.command else { panic!("not sweep") };
+        let c = args.into_config().unwrap();
+        assert_eq!(c.r_values, Some(vec![RValue::Frames(5), RValue::N]));
+        assert_eq!(c.p_values, vec![4, 8]);
+        assert_eq!(c.run.params.search.ds, 10);
+        assert_eq!(c.run.ground_truth, Some(GroundTruthSource::Identity));
+        let cli = Cli::try_parse_from(["semseq", "sweep", "--reference", "a", "--query", "b", "--out", "o"]).unwrap();
+        let Command::Sweep(args) = cli.command else { panic!("not sweep") };
+        assert_eq!(args.p_values, vec![2, 4, 8, 16]);
+        assert!(args.into_config().is_err(), "no ground truth");
+        let cli = Cli::try_parse_from(["semseq", "eval", "out", "--ground-truth", "gt.csv"]).unwrap();
+        let Command::Eval(args) = cli.command else { panic!("not eval") };
+        let c = args.into_config();
+        assert_eq!(c.ground_truth, GroundTruthSource::File("gt.csv".into()));
+        assert_eq!(c.out_dir, PathBuf::from("out"));
+        assert!(Cli::try_parse_from(["semseq", "eval", "out"]).is_err());
+    }
 }

@@ -226,20 +226,19 @@ impl fmt::Display for EvalOutcome {
         writeln!(f, "ground truth {} (tolerance +-{}), threshold {}", r.ground_truth, r.tolerance, r.threshold)?;
         writeln!(
             f,
-            "{:<9} {:>7} {:>7} {:>9} {:>7} {:>10}   {:>7} {:>7} {:>10}",
-            "method", "max F1", "AUC", "R@100%P", "F1", "at thr", "lab F1", "lab AUC", "lab R@100%P"
+            "{:<9} {:>7} {:>7} {:>9} {:>9}   {:>10} {:>7} {:>13}",
+            "method", "max F1", "AUC", "R@100%P", "F1@thr", "lab max F1", "lab AUC", "lab R@100%P"
         )?;
         for m in &r.methods {
             let e = &m.evaluation;
             writeln!(
                 f,
-                "{:<9} {:>7.3} {:>7.3} {:>9.3} {:>7.3} {:>10}   {:>7.3} {:>7.3} {:>10.3}",
+                "{:<9} {:>7.3} {:>7.3} {:>9.3} {:>9.3}   {:>10.3} {:>7.3} {:>13.3}",
                 m.method,
                 e.max_f1,
                 e.auc,
                 e.recall_at_full_precision,
                 e.f1,
-                r.threshold,
                 e.max_f1_lab,
                 e.auc_lab,
                 e.recall_lab_at_full_precision
