@@ -80,6 +80,9 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(23, 190, 207),
 ];
 
+/// Lines with more points (PR curves) get no point markers.
+const MAX_MARKERS: usize = 50;
+
 pub const WIDTH: u32 = 900;
 pub const HEIGHT: u32 = 600;
 
@@ -101,7 +104,7 @@ fn draw(fig: &Figure, buf: &mut [u8], text: bool) -> std::result::Result<(), Str
     mesh.draw().map_err(|e| e.to_string())?;
     for s in &fig.series {
         let colour = PALETTE[s.colour % PALETTE.len()];
-        let style = colour.stroke_width(2);
+        let style = colour.stroke_width(if s.points.len() > MAX_MARKERS { 1 } else { 2 });
         let anno = if s.dashed {
             chart
                 .draw_series(DashedLineSeries::new(s.points.iter().copied(), 8, 5, style))
@@ -112,7 +115,11 @@ fn draw(fig: &Figure, buf: &mut [u8], text: bool) -> std::result::Result<(), Str
         if text {
             anno.label(&s.label).legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2)));
         }
-        chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(|e| e.to_string())?;
+        if s.points.len() <= MAX_MARKERS {
+            chart
+                .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+                .map_err(|e| e.to_string())?;
+        }
     }
     if text && !fig.series.is_empty() {
         chart
