@@ -30,7 +30,6 @@ use std::fmt;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
 
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
@@ -691,34 +690,16 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     })
 }
 
-#[derive(Deserialize)]
-struct GroundTruthMsg {
-    query_index: usize,
-    reference_index: Vec<usize>,
-}
-
 /// The ground truth an import wrote (channel `/semseq/ground_truth`), if the recording has it.
 pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruth>> {
     let rec = Recording::open(path)?;
-    let channels = rec.channels()?;
-    let Some(ch) = channels.values().find(|c| {
+    let has_channel = rec.channels()?.values().any(|c| {
         c.topic == GROUND_TRUTH_TOPIC && c.schema.as_ref().is_some_and(|s| s.name == GROUND_TRUTH_SCHEMA_NAME)
-    }) else {
+    });
+    if !has_channel {
         return Ok(None);
-    };
-    let mut correct: Vec<Vec<usize>> = Vec::new();
-    let (messages, _) = rec.messages(&[ch.id])?;
-    for (k, msg) in messages.iter().enumerate() {
-        let m: GroundTruthMsg = serde_json::from_slice(&msg.data).map_err(|e| Error::GroundTruth {
-            path: path.to_path_buf(),
-            reason: format!("message {k} on {GROUND_TRUTH_TOPIC} is not a semseq.GroundTruth message: {e}"),
-        })?;
-        if correct.len() <= m.query_index {
-            correct.resize(m.query_index + 1, Vec::new());
-        }
-        correct[m.query_index].extend(m.reference_index);
     }
-    Ok(Some(GroundTruth { correct }))
+    GroundTruth::read_channel(path).map(Some)
 }
 
 impl fmt::Display for ImportReport {

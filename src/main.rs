@@ -44,6 +44,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 print_out(&info.to_string())
             }
         }
+        Command::Eval(args) => {
+            let outcome = semseq::report::execute(&args.into_config())?;
+            println!("{outcome}");
+            Ok(())
+        }
+        Command::Sweep(args) => {
+            let outcome = semseq::sweep::execute(&args.into_config()?)?;
+            println!("{outcome}");
+            Ok(())
+        }
     }
 }
 
