@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
+use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
 use crate::run::RunConfig;
@@ -72,6 +73,15 @@ pub enum ReportedIndexArg {
     TrajectoryCentre,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AttributesArg {
+    /// The semseq.SceneAttributes channel of the reference recording.
+    Recorded,
+    /// Intensity histogram, contrast, gradient energy, edge density and brightness of the top and
+    /// bottom halves, computed from the grey frames (a stand-in for CNN scene attributes).
+    ImageStatistics,
+}
+
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// The reference (database) traversal: an MCAP recording with images and scene attributes.
@@ -101,6 +111,10 @@ pub struct RunArgs {
     /// Attribute topic of the reference (default: the channel with schema semseq.SceneAttributes).
     #[arg(long)]
     pub attribute_topic: Option<String>,
+    /// Where the reference's scene attributes come from: the semseq.SceneAttributes channel
+    /// (recorded), or a built-in stand-in computed from the images (image-statistics).
+    #[arg(long, value_enum, default_value = "recorded")]
+    pub attributes: AttributesArg,
     /// Keep every N-th image of each traversal.
     #[arg(long, value_name = "N")]
     pub every: Option<usize>,
@@ -269,6 +283,10 @@ impl RunArgs {
             reference_image_topic: self.reference_image_topic.or(self.image_topic.clone()),
             query_image_topic: self.query_image_topic.or(self.image_topic),
             attribute_topic: self.attribute_topic,
+            attributes: match self.attributes {
+                AttributesArg::Recorded => SourceKind::Recorded,
+                AttributesArg::ImageStatistics => SourceKind::ImageStatistics,
+            },
             ground_truth: self.ground_truth,
             embed: self.embed,
             rrd: !self.no_rrd,

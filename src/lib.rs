@@ -15,6 +15,7 @@
 //!
 //! [`pipeline`] runs stages 2-7 on plain data; [`run`] ties the edges to it.
 
+pub mod attributes;
 pub mod cli;
 pub mod difference;
 pub mod enhance;

@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth};
 use crate::input::{read_traversal, ReadOptions, Traversal};
@@ -30,6 +31,8 @@ pub struct RunConfig {
     pub reference_image_topic: Option<String>,
     pub query_image_topic: Option<String>,
     pub attribute_topic: Option<String>,
+    /// Where the reference's scene attributes come from (`--attributes`).
+    pub attributes: SourceKind,
     pub ground_truth: Option<PathBuf>,
     pub embed: bool,
     pub rrd: bool,
@@ -89,8 +92,11 @@ fn run_metadata(
     put("reference_frames", reference.log_times.len().to_string());
     put("query_frames", query.log_times.len().to_string());
     put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
+    put("attribute_source", cfg.attributes.source().name().into());
     if let Some(a) = &reference.attributes {
-        put("attribute_topic", a.topic.clone());
+        if cfg.attributes.needs_channel() {
+            put("attribute_topic", a.topic.clone());
+        }
         put("attribute_dims", a.dims.to_string());
     }
     if let Some(s) = &result.segmentation {
@@ -136,7 +142,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         image_topic: cfg.reference_image_topic.clone(),
         image_flag: "--reference-image-topic (or --image-topic)".into(),
         attribute_topic: cfg.attribute_topic.clone(),
-        need_attributes: semantic,
+        need_attributes: semantic && cfg.attributes.needs_channel(),
         method_name: methods_name,
         every: cfg.params.every,
     };
@@ -149,7 +155,13 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         every: cfg.params.every,
     };
     log::info!("reading {}", cfg.reference.display());
-    let reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
+    let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
+    if semantic && !cfg.attributes.needs_channel() {
+        let source = cfg.attributes.source();
+        let clock = std::time::Instant::now();
+        reference.attributes = Some(source.compute(&reference)?);
+        log::info!("attributes from {}: {:.2?}", source.name(), clock.elapsed());
+    }
     log::info!("reading {}", cfg.query.display());
     let query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
     let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });

@@ -31,6 +31,7 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         params: Params::preset(Preset::Openseqslam),
         reference_image_topic: None,
         query_image_topic: None,
+        attributes: Default::default(),
         attribute_topic: None,
         ground_truth: None,
         embed: false,

@@ -1,0 +1,218 @@
+//! Where the reference traversal's scene attributes come from (the input of the HMM
+//! segmentation, paper Section III-B).
+//!
+//! [`AttributeSource`] is the one interface: [`Recorded`] reads the `semseq.SceneAttributes`
+//! channel of the recording (a CNN's scene-attribute probabilities, as in the paper);
+//! [`ImageStatistics`] is a built-in stand-in computed from the grey frames, so that the semantic
+//! method runs on recordings without attributes. A CNN source (for example places365 through an
+//! ONNX runtime) would be one more implementation of the trait.
+
+use crate::error::{Error, Result};
+use crate::input::{Attributes, Traversal};
+use crate::types::GreyImage;
+
+/// A per-frame attribute vector for every frame of a traversal.
+pub trait AttributeSource {
+    /// Short name, as on the command line (`--attributes NAME`) and in the run metadata.
+    fn name(&self) -> &'static str;
+    /// Names of the dimensions, when the source knows them before computing (the Rerun view
+    /// names segments by them).
+    fn labels(&self) -> Option<Vec<String>>;
+    /// One vector per frame of `traversal`, frames x D, each value in [0, 1] for built-in sources.
+    fn compute(&self, traversal: &Traversal) -> Result<Attributes>;
+}
+
+/// The `semseq.SceneAttributes` channel of the recording (read by [`crate::input`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Recorded;
+
+impl AttributeSource for Recorded {
+    fn name(&self) -> &'static str {
+        "recorded"
+    }
+    fn labels(&self) -> Option<Vec<String>> {
+        None // from the channel metadata, known only after reading
+    }
+    fn compute(&self, traversal: &Traversal) -> Result<Attributes> {
+        traversal
+            .attributes
+            .clone()
+            .ok_or_else(|| Error::NoAttributeChannel { path: traversal.path.clone(), method: "semantic".into() })
+    }
+}
+
+/// Number of intensity histogram bins of [`ImageStatistics`].
+pub const HISTOGRAM_BINS: usize = 8;
+/// A pixel is an edge pixel when its gradient magnitude `|gx| + |gy|` is at least this.
+pub const EDGE_THRESHOLD: f64 = 32.0;
+
+/// A built-in stand-in for a CNN's scene attributes, computed from the grey frames after resize
+/// and crop (before patch normalisation). It captures lighting and texture regimes (dark / bright,
+/// flat / contrasty, smooth / textured, bright sky above a dark ground), not semantic place
+/// categories. The 14 dimensions, each in [0, 1]:
+///
+/// - 0..8: intensity histogram, the fraction of pixels in each of 8 equal bins of 0..=255;
+/// - 8: mean intensity / 255;
+/// - 9: contrast, the standard deviation of intensity / 127.5 (the largest possible std);
+/// - 10: gradient energy, the mean of `(|gx| + |gy|) / 510` over the pixels (forward differences,
+///   0 at the last column / row);
+/// - 11: edge density, the fraction of pixels with `|gx| + |gy| >= 32`;
+/// - 12, 13: mean intensity / 255 of the top and of the bottom half of the frame.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ImageStatistics;
+
+impl ImageStatistics {
+    /// D, the length of every vector.
+    pub const DIMS: usize = HISTOGRAM_BINS + 6;
+
+    /// The descriptor of one frame.
+    pub fn describe(img: &GreyImage) -> Vec<f64> {
+        let (w, h) = (img.width, img.height);
+        let n = (w * h).max(1) as f64;
+        let px = |x: usize, y: usize| img.pixels[y * w + x] as f64;
+        let mut out = vec![0.0; Self::DIMS];
+        let (mut sum, mut sq) = (0.0, 0.0);
+        for &p in &img.pixels {
+            out[p as usize * HISTOGRAM_BINS / 256] += 1.0;
+            sum += p as f64;
+            sq += (p as f64) * (p as f64);
+        }
+        out[..HISTOGRAM_BINS].iter_mut().for_each(|c| *c /= n);
+        let mean = sum / n;
+        let var = (sq / n - mean * mean).max(0.0);
+        out[HISTOGRAM_BINS] = mean / 255.0;
+        out[HISTOGRAM_BINS + 1] = (var.sqrt() / 127.5).min(1.0);
+        let (mut energy, mut edges) = (0.0, 0.0);
+        for y in 0..h {
+            for x in 0..w {
+                let gx = if x + 1 < w { (px(x + 1, y) - px(x, y)).abs() } else { 0.0 };
+                let gy = if y + 1 < h { (px(x, y + 1) - px(x, y)).abs() } else { 0.0 };
+                energy += gx + gy;
+                if gx + gy >= EDGE_THRESHOLD {
+                    edges += 1.0;
+                }
+            }
+        }
+        out[HISTOGRAM_BINS + 2] = energy / n / 510.0;
+        out[HISTOGRAM_BINS + 3] = edges / n;
+        let half = |rows: std::ops::Range<usize>| {
+            let count = (rows.len() * w).max(1) as f64;
+            rows.flat_map(|y| (0..w).map(move |x| (x, y))).map(|(x, y)| px(x, y)).sum::<f64>() / count / 255.0
+        };
+        let top = h.div_ceil(2);
+        out[HISTOGRAM_BINS + 4] = half(0..top);
+        out[HISTOGRAM_BINS + 5] = if h > 1 { half(top..h) } else { out[HISTOGRAM_BINS + 4] };
+        out
+    }
+
+    /// The names of the 14 dimensions.
+    pub fn dimension_labels() -> Vec<String> {
+        let step = 256 / HISTOGRAM_BINS;
+        let mut l: Vec<String> =
+            (0..HISTOGRAM_BINS).map(|b| format!("intensity {}-{}", b * step, (b + 1) * step - 1)).collect();
+        l.extend(
+            ["mean intensity", "contrast", "gradient energy", "edge density", "top brightness", "bottom brightness"]
+                .map(String::from),
+        );
+        l
+    }
+}
+
+impl AttributeSource for ImageStatistics {
+    fn name(&self) -> &'static str {
+        "image-statistics"
+    }
+    fn labels(&self) -> Option<Vec<String>> {
+        Some(Self::dimension_labels())
+    }
+    fn compute(&self, traversal: &Traversal) -> Result<Attributes> {
+        use rayon::prelude::*;
+        let rows: Vec<Vec<f64>> = traversal.images.par_iter().map(Self::describe).collect();
+        Ok(Attributes {
+            topic: format!("({})", self.name()),
+            dims: Self::DIMS,
+            labels: self.labels(),
+            values: rows.concat(),
+        })
+    }
+}
+
+/// The attribute sources `--attributes` can name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SourceKind {
+    /// The `semseq.SceneAttributes` channel (the default).
+    #[default]
+    Recorded,
+    /// [`ImageStatistics`].
+    ImageStatistics,
+}
+
+impl SourceKind {
+    pub fn source(self) -> Box<dyn AttributeSource> {
+        match self {
+            SourceKind::Recorded => Box::new(Recorded),
+            SourceKind::ImageStatistics => Box::new(ImageStatistics),
+        }
+    }
+    /// Whether the recording must carry an attribute channel.
+    pub fn needs_channel(self) -> bool {
+        self == SourceKind::Recorded
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(f: impl Fn(usize, usize) -> u8) -> GreyImage {
+        let (w, h) = (64, 32);
+        GreyImage::new(w, h, (0..w * h).map(|k| f(k % w, k / w)).collect())
+    }
+
+    fn dist(a: &[f64], b: &[f64]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+    }
+
+    #[test]
+    fn dark_bright_and_textured_frames_land_in_different_regions() {
+        let dark = frame(|x, y| 10 + ((x + y) % 3) as u8);
+        let dark2 = frame(|x, y| 12 + ((x * y) % 4) as u8);
+        let bright = frame(|x, y| 240 - ((x + y) % 3) as u8);
+        let textured = frame(|x, y| if (x / 2 + y / 2) % 2 == 0 { 30 } else { 220 });
+        let [d, d2, b, t] = [&dark, &dark2, &bright, &textured].map(ImageStatistics::describe);
+        for v in [&d, &d2, &b, &t] {
+            assert_eq!(v.len(), ImageStatistics::DIMS);
+            assert!(v.iter().all(|x| (0.0..=1.0).contains(x)), "{v:?}");
+            assert!((v[..HISTOGRAM_BINS].iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        }
+        // Each frame is nearer its own kind than any other kind.
+        let within = dist(&d, &d2);
+        for other in [&b, &t] {
+            assert!(dist(&d, other) > 5.0 * within, "{within} vs {}", dist(&d, other));
+        }
+        assert!(dist(&b, &t) > 0.5);
+        // What each dimension says.
+        assert!(d[HISTOGRAM_BINS] < 0.1 && b[HISTOGRAM_BINS] > 0.9);
+        assert_eq!(d[0], 1.0);
+        assert_eq!(b[HISTOGRAM_BINS - 1], 1.0);
+        assert!(t[HISTOGRAM_BINS + 1] > 0.7 && d[HISTOGRAM_BINS + 1] < 0.02);
+        assert!(t[HISTOGRAM_BINS + 2] > 0.1 && d[HISTOGRAM_BINS + 2] < 0.01);
+        assert!(t[HISTOGRAM_BINS + 3] > 0.4 && b[HISTOGRAM_BINS + 3] == 0.0);
+        let sky = ImageStatistics::describe(&frame(|_, y| if y < 16 { 250 } else { 5 }));
+        assert!(sky[HISTOGRAM_BINS + 4] > 0.95 && sky[HISTOGRAM_BINS + 5] < 0.05);
+    }
+
+    #[test]
+    fn extremes_stay_in_range_and_the_result_is_deterministic() {
+        let checker = frame(|x, y| if (x + y) % 2 == 0 { 0 } else { 255 });
+        let v = ImageStatistics::describe(&checker);
+        assert!(v.iter().all(|x| (0.0..=1.0).contains(x)), "{v:?}");
+        assert!((v[HISTOGRAM_BINS + 1] - 1.0).abs() < 1e-3);
+        assert_eq!(v, ImageStatistics::describe(&checker));
+        let one = GreyImage::new(1, 1, vec![128]);
+        let v = ImageStatistics::describe(&one);
+        assert!(v.iter().all(|x| (0.0..=1.0).contains(x)), "{v:?}");
+        assert_eq!(ImageStatistics::dimension_labels().len(), ImageStatistics::DIMS);
+    }
+}
