@@ -118,9 +118,16 @@ pub struct RunArgs {
     /// Keep every N-th image of each traversal.
     #[arg(long, value_name = "N")]
     pub every: Option<usize>,
-    /// Number of HMM states N.
+    /// Number of HMM states N, or `auto`: BIC over 1..=--max-states capped by --min-segment.
+    #[arg(long, value_name = "N|auto", value_parser = parse_states)]
+    pub states: Option<StatesArg>,
+    /// Largest N tried by --states auto.
     #[arg(long, value_name = "N")]
-    pub states: Option<usize>,
+    pub max_states: Option<usize>,
+    /// Minimum segment length L: shorter runs are merged into the neighbour with more posterior
+    /// mass, and --states auto only takes N whose runs are all at least L (default: effective ds; 0 = off).
+    #[arg(long, value_name = "L")]
+    pub min_segment: Option<usize>,
     /// Seed of the HMM's deterministic initialisation.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -192,6 +199,20 @@ pub struct RunArgs {
     pub force: bool,
 }
 
+/// `--states`: a number of states, or `auto`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StatesArg {
+    Fixed(usize),
+    Auto,
+}
+
+fn parse_states(s: &str) -> std::result::Result<StatesArg, String> {
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(StatesArg::Auto);
+    }
+    s.trim().parse::<usize>().map(StatesArg::Fixed).map_err(|_| format!("{s:?}: expected a number of states or `auto`"))
+}
+
 fn parse_crop(s: &str) -> std::result::Result<[usize; 4], String> {
     let v: Vec<usize> = s
         .split(',')
@@ -216,7 +237,18 @@ impl RunArgs {
             };
         }
         set!(self.every, p.every);
-        set!(self.states, p.segment.n_states);
+        match self.states {
+            Some(StatesArg::Fixed(n)) => {
+                p.segment.n_states = n;
+                p.segment.auto_states = false;
+            }
+            Some(StatesArg::Auto) => p.segment.auto_states = true,
+            None => {}
+        }
+        set!(self.max_states, p.segment.max_states);
+        if self.min_segment.is_some() {
+            p.segment.min_segment = self.min_segment;
+        }
         set!(self.seed, p.segment.seed);
         set!(self.hmm_max_iter, p.segment.max_iter);
         set!(self.hmm_restarts, p.segment.restarts);

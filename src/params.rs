@@ -149,6 +149,16 @@ pub struct SegmentParams {
     pub restarts: usize,
     /// Seed of the deterministic initialisation. Default 2017.
     pub seed: u64,
+    /// `--states auto`: choose N by BIC over 1..=`max_states`, capped at the largest N whose
+    /// fit has no run shorter than the minimum segment length (`../shared/docs/hmm-segmentation.md`).
+    /// `n_states` is then unused. Default false (see README, "Choosing N").
+    pub auto_states: bool,
+    /// Largest N tried by `--states auto`. Default 8.
+    pub max_states: usize,
+    /// Minimum segment length L (`--min-segment`): runs shorter than L frames are merged into a
+    /// neighbour, and `--states auto` is capped by it. `None`: the effective sequence length ds
+    /// (a segment shorter than one SeqSLAM trajectory gives noisy window statistics). 0 = off.
+    pub min_segment: Option<usize>,
 }
 
 /// Everything a run needs, validated by [`Params::validate`].
@@ -258,6 +268,9 @@ impl Params {
         if self.segment.n_states == 0 {
             return bad("--states must be at least 1".into());
         }
+        if self.segment.auto_states && self.segment.max_states == 0 {
+            return bad("--max-states must be at least 1".into());
+        }
         if self.segment.max_iter == 0 || self.segment.restarts == 0 {
             return bad("--hmm-max-iter and --hmm-restarts must be at least 1".into());
         }
@@ -265,6 +278,11 @@ impl Params {
             return bad("--every must be at least 1".into());
         }
         Ok(())
+    }
+
+    /// The minimum segment length L actually used (`min_segment`, else the effective ds).
+    pub fn min_segment(&self) -> usize {
+        self.segment.min_segment.unwrap_or_else(|| crate::search::effective_ds(self.search.ds))
     }
 
     /// Image size after resize and crop.
@@ -278,7 +296,15 @@ impl Params {
 
 impl Default for SegmentParams {
     fn default() -> Self {
-        SegmentParams { n_states: 4, max_iter: 100, restarts: 3, seed: 2017 }
+        SegmentParams {
+            n_states: 4,
+            max_iter: 100,
+            restarts: 3,
+            seed: 2017,
+            auto_states: false,
+            max_states: 8,
+            min_segment: None,
+        }
     }
 }
 

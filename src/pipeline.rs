@@ -6,7 +6,7 @@ use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::search::search;
-use crate::segment::{hmm, segments_from_labels};
+use crate::segment::{hmm, merge_short_runs, segments_from_labels};
 use crate::types::{GreyImage, Match, Matrix, Method, Segment};
 
 /// The HMM segmentation of the reference traversal, as the outputs need it.
@@ -25,6 +25,72 @@ pub struct SegmentationResult {
     /// Per state, the attribute means (N x D, row-major), to name the segments.
     pub means: Vec<f64>,
     pub n_attributes: usize,
+    /// `--states auto`: every N tried, in order (empty for a fixed N).
+    pub model_selection: Vec<StateCandidate>,
+    /// How many frames `--min-segment` relabelled.
+    pub merged_frames: usize,
+}
+
+/// One N tried by `--states auto`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateCandidate {
+    pub n_states: usize,
+    pub bic: f64,
+    pub log_likelihood: f64,
+    /// The shortest run of the posterior-argmax labels (before merging).
+    pub shortest_run: usize,
+}
+
+/// Chooses N for `--states auto`: fits N = 1..=`max_states` (each with the usual restarts) and
+/// takes the lowest BIC among N = 1..=cap, where cap is the largest N whose labels have no run
+/// shorter than `min_len` (N = 1 always qualifies). Stops early when a fit fails for lack of frames.
+pub fn choose_states(
+    x: &[f64],
+    t: usize,
+    d: usize,
+    params: &hmm::HmmParams,
+    max_states: usize,
+    min_len: usize,
+) -> Result<(hmm::HmmFit, Vec<StateCandidate>)> {
+    let mut fits = Vec::new();
+    let mut table = Vec::new();
+    for n in 1..=max_states.max(1) {
+        let fit = match hmm::fit(x, t, d, &hmm::HmmParams { n_states: n, ..params.clone() }) {
+            Ok(f) => f,
+            Err(e) if n == 1 => return Err(e.into()),
+            Err(e) => {
+                log::info!("--states auto: stopping at N = {n}: {e}");
+                break;
+            }
+        };
+        let shortest_run = segments_from_labels(&fit.labels).iter().map(|s| s.len()).min().unwrap_or(0);
+        table.push(StateCandidate {
+            n_states: n,
+            bic: hmm::bic(&fit, t),
+            log_likelihood: fit.log_likelihood,
+            shortest_run,
+        });
+        fits.push(fit);
+    }
+    let cap =
+        table.iter().filter(|c| c.n_states == 1 || c.shortest_run >= min_len).map(|c| c.n_states).max().unwrap_or(1);
+    let best = table[..cap].iter().enumerate().min_by(|a, b| a.1.bic.total_cmp(&b.1.bic)).map_or(0, |(k, _)| k);
+    for c in &table {
+        log::info!(
+            "--states auto: N = {}  BIC {:.1}  shortest run {}{}",
+            c.n_states,
+            c.bic,
+            c.shortest_run,
+            if c.n_states == best + 1 {
+                "  <- chosen"
+            } else if c.n_states > cap {
+                "  (above the cap)"
+            } else {
+                ""
+            }
+        );
+    }
+    Ok((fits.swap_remove(best), table))
 }
 
 /// Enhanced matrix and matches of one method.
@@ -66,13 +132,23 @@ pub struct AttributeMatrix<'a> {
 /// Segment the reference traversal (paper Section III-B): Baum-Welch, posterior argmax, runs.
 pub fn segment_reference(attributes: AttributeMatrix, params: &Params) -> Result<SegmentationResult> {
     let t = attributes.values.len() / attributes.dims.max(1);
-    let fit = hmm::fit(attributes.values, t, attributes.dims, &params.segment.hmm())?;
+    let min_len = params.min_segment();
+    let (fit, model_selection) = if params.segment.auto_states {
+        let hp = params.segment.hmm();
+        choose_states(attributes.values, t, attributes.dims, &hp, params.segment.max_states, min_len)?
+    } else {
+        (hmm::fit(attributes.values, t, attributes.dims, &params.segment.hmm())?, Vec::new())
+    };
     let n = fit.model.n_states;
-    let posterior = fit.labels.iter().enumerate().map(|(i, &l)| fit.posteriors[i * n + l]).collect();
+    let labels = merge_short_runs(&fit.labels, &fit.posteriors, n, min_len);
+    let merged_frames = labels.iter().zip(&fit.labels).filter(|(a, b)| a != b).count();
+    let posterior = labels.iter().enumerate().map(|(i, &l)| fit.posteriors[i * n + l]).collect();
     Ok(SegmentationResult {
         n_states: n,
-        segments: segments_from_labels(&fit.labels),
-        labels: fit.labels,
+        segments: segments_from_labels(&labels),
+        model_selection,
+        merged_frames,
+        labels,
         posterior,
         log_likelihood: fit.log_likelihood,
         means: fit.model.means,

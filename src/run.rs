@@ -102,6 +102,13 @@ fn run_metadata(
     if let Some(s) = &result.segmentation {
         put("segments", s.segments.len().to_string());
         put("hmm_states", s.n_states.to_string());
+        put("min_segment", cfg.params.min_segment().to_string());
+        put("merged_frames", s.merged_frames.to_string());
+        if !s.model_selection.is_empty() {
+            let bic: Vec<String> =
+                s.model_selection.iter().map(|c| format!("{}:{:.3}:{}", c.n_states, c.bic, c.shortest_run)).collect();
+            put("hmm_state_selection", bic.join(","));
+        }
         put("hmm_log_likelihood", format!("{:.6}", s.log_likelihood));
     }
     m
@@ -269,10 +276,20 @@ impl fmt::Display for RunReport {
         if let Some(s) = &self.result.segmentation {
             writeln!(
                 f,
-                "segments:  {} (HMM, {} states, log-likelihood {:.1})",
+                "segments:  {} (HMM, {} states, log-likelihood {:.1}{}{})",
                 s.segments.len(),
                 s.n_states,
-                s.log_likelihood
+                s.log_likelihood,
+                match s.model_selection.last() {
+                    Some(c) =>
+                        format!(", chosen by BIC over N = 1..={} capped by the minimum segment length", c.n_states),
+                    None => String::new(),
+                },
+                if s.merged_frames > 0 {
+                    format!("; {} frames of short runs merged", s.merged_frames)
+                } else {
+                    String::new()
+                }
             )?;
             for seg in &s.segments {
                 writeln!(

@@ -242,3 +242,40 @@ fn sidecars_are_byte_identical_whatever_the_thread_count() {
     assert!(outputs[2] == outputs[1], "two runs give different bytes");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn image_statistics_run_the_semantic_method_on_a_recording_without_attributes() {
+    let dir = common::temp_dir("cli-image-statistics");
+    let q = fixtures().join("query.mcap");
+    for states in ["4", "auto"] {
+        let out = dir.join(format!("out-{states}"));
+        let o = semseq(&[
+            "run",
+            "--reference",
+            s(&q),
+            "--query",
+            s(&q),
+            "--out",
+            s(&out),
+            "--attributes",
+            "image-statistics",
+            "--states",
+            states,
+            "--no-rrd",
+        ]);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            stdout.contains("segments:") && stdout.contains("semantic:") && stdout.contains("vanilla:"),
+            "{stdout}"
+        );
+        let (_, meta) = read_mcap(&out.join("reference.semseq.mcap"));
+        let run = meta.iter().find(|m| m.name == "semseq.run").unwrap();
+        assert_eq!(run.metadata["attribute_source"], "image-statistics");
+        assert!(!run.metadata.contains_key("attribute_topic"));
+    }
+    // Without --attributes the same recording has no attribute channel: a clear error.
+    let o = semseq(&["run", "--reference", s(&q), "--query", s(&q), "--out", s(&dir.join("x")), "--no-rrd"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no attribute channel"));
+}

@@ -59,6 +59,8 @@ fn run() -> RunResult {
             log_likelihood: -12.5,
             means: vec![0.7, 0.2, 0.1, 0.3, 0.3, 0.4, 0.0, 0.1, 0.9],
             n_attributes: 3,
+            model_selection: Vec::new(),
+            merged_frames: 0,
         }),
         methods: vec![
             MethodResult {

@@ -655,6 +655,8 @@ mod tests {
             log_likelihood: 0.0,
             means: vec![0.1, 0.5, f64::NAN, 0.5, 0.9, 0.0, 0.2, 0.3],
             n_attributes: 4,
+            model_selection: Vec::new(),
+            merged_frames: 0,
         };
         let labels: Vec<String> = ["road", "sky", "tree"].map(String::from).to_vec();
         let names = state_names(&seg, Some(&labels));
