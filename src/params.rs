@@ -140,7 +140,8 @@ pub struct SearchParams {
 /// Stage 4: HMM segmentation of the reference attribute vectors.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SegmentParams {
-    /// Number of hidden states N (the paper chose N by hand per data set). Default 4.
+    /// Number of hidden states N when not `auto_states` (the paper chose N by hand per data set).
+    /// Default 4.
     pub n_states: usize,
     /// Baum-Welch iterations at most (stops earlier when the gain is below max(1e-3, 1e-8 |L|),
     /// `../shared/docs/hmm-segmentation.md`). Default 100.
@@ -151,7 +152,8 @@ pub struct SegmentParams {
     pub seed: u64,
     /// `--states auto`: choose N by BIC over 1..=`max_states`, capped at the largest N whose
     /// fit has no run shorter than the minimum segment length (`../shared/docs/hmm-segmentation.md`).
-    /// `n_states` is then unused. Default false (see README, "Choosing N").
+    /// `n_states` is then unused. Default true: on the fixtures, Corridor and Nordland it matched
+    /// or beat every single fixed N (README, "Choosing N").
     pub auto_states: bool,
     /// Largest N tried by `--states auto`. Default 8.
     pub max_states: usize,
@@ -301,7 +303,7 @@ impl Default for SegmentParams {
             max_iter: 100,
             restarts: 3,
             seed: 2017,
-            auto_states: false,
+            auto_states: true,
             max_states: 8,
             min_segment: None,
         }
