@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
+use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruthSource;
 use crate::import::{ImportOptions, Timing, DEFAULT_TOPIC};
@@ -171,6 +172,15 @@ pub enum ReportedIndexArg {
     TrajectoryCentre,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AttributesArg {
+    /// The semseq.SceneAttributes channel of the reference recording.
+    Recorded,
+    /// Intensity histogram, contrast, gradient energy, edge density and brightness of the top and
+    /// bottom halves, computed from the grey frames (a stand-in for CNN scene attributes).
+    ImageStatistics,
+}
+
 #[derive(Debug, Args)]
 /// The inputs and options `semseq run` and `semseq sweep` share.
 pub struct CommonArgs {
@@ -198,12 +208,23 @@ pub struct CommonArgs {
     /// Attribute topic of the reference (default: the channel with schema semseq.SceneAttributes).
     #[arg(long)]
     pub attribute_topic: Option<String>,
+    /// Where the reference's scene attributes come from: the semseq.SceneAttributes channel
+    /// (recorded), or a built-in stand-in computed from the images (image-statistics).
+    #[arg(long, value_enum, default_value = "recorded")]
+    pub attributes: AttributesArg,
     /// Keep every N-th image of each traversal.
     #[arg(long, value_name = "N")]
     pub every: Option<usize>,
-    /// Number of HMM states N.
+    /// Number of HMM states N, or `auto`: BIC over 1..=--max-states capped by --min-segment.
+    #[arg(long, value_name = "N|auto", value_parser = parse_states)]
+    pub states: Option<StatesArg>,
+    /// Largest N tried by --states auto.
     #[arg(long, value_name = "N")]
-    pub states: Option<usize>,
+    pub max_states: Option<usize>,
+    /// Minimum segment length L: shorter runs are merged into the neighbour with more posterior
+    /// mass, and --states auto only takes N whose runs are all at least L (default: effective ds; 0 = off).
+    #[arg(long, value_name = "L")]
+    pub min_segment: Option<usize>,
     /// Seed of the HMM's deterministic initialisation.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -320,6 +341,20 @@ pub struct SweepArgs {
     pub p_values: Vec<usize>,
 }
 
+/// `--states`: a number of states, or `auto`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StatesArg {
+    Fixed(usize),
+    Auto,
+}
+
+fn parse_states(s: &str) -> std::result::Result<StatesArg, String> {
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(StatesArg::Auto);
+    }
+    s.trim().parse::<usize>().map(StatesArg::Fixed).map_err(|_| format!("{s:?}: expected a number of states or `auto`"))
+}
+
 fn parse_crop(s: &str) -> std::result::Result<[usize; 4], String> {
     let v: Vec<usize> = s
         .split(',')
@@ -351,7 +386,18 @@ impl CommonArgs {
             };
         }
         set!(self.every, p.every);
-        set!(self.states, p.segment.n_states);
+        match self.states {
+            Some(StatesArg::Fixed(n)) => {
+                p.segment.n_states = n;
+                p.segment.auto_states = false;
+            }
+            Some(StatesArg::Auto) => p.segment.auto_states = true,
+            None => {}
+        }
+        set!(self.max_states, p.segment.max_states);
+        if self.min_segment.is_some() {
+            p.segment.min_segment = self.min_segment;
+        }
         set!(self.seed, p.segment.seed);
         set!(self.hmm_max_iter, p.segment.max_iter);
         set!(self.hmm_restarts, p.segment.restarts);
@@ -418,6 +464,10 @@ impl CommonArgs {
             reference_image_topic: self.reference_image_topic.or(self.image_topic.clone()),
             query_image_topic: self.query_image_topic.or(self.image_topic),
             attribute_topic: self.attribute_topic,
+            attributes: match self.attributes {
+                AttributesArg::Recorded => SourceKind::Recorded,
+                AttributesArg::ImageStatistics => SourceKind::ImageStatistics,
+            },
             ground_truth: self.ground_truth,
             embed,
             rrd,

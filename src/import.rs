@@ -30,7 +30,6 @@ use std::fmt;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
 use crate::input::Recording;

@@ -18,6 +18,7 @@
 //! Two helpers sit beside the run: [`import`] packs an image folder into a traversal recording
 //! and [`info`] describes a recording.
 
+pub mod attributes;
 pub mod cli;
 pub mod difference;
 pub mod enhance;

@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth, GroundTruthSource};
 use crate::input::{read_traversal, ReadOptions, Traversal};
@@ -30,6 +31,8 @@ pub struct RunConfig {
     pub reference_image_topic: Option<String>,
     pub query_image_topic: Option<String>,
     pub attribute_topic: Option<String>,
+    /// Where the reference's scene attributes come from (`--attributes`).
+    pub attributes: SourceKind,
     pub ground_truth: Option<GroundTruthSource>,
     pub embed: bool,
     pub rrd: bool,
@@ -89,13 +92,23 @@ fn run_metadata(
     put("reference_frames", reference.log_times.len().to_string());
     put("query_frames", query.log_times.len().to_string());
     put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
+    put("attribute_source", cfg.attributes.source().name().into());
     if let Some(a) = &reference.attributes {
-        put("attribute_topic", a.topic.clone());
+        if cfg.attributes.needs_channel() {
+            put("attribute_topic", a.topic.clone());
+        }
         put("attribute_dims", a.dims.to_string());
     }
     if let Some(s) = &result.segmentation {
         put("segments", s.segments.len().to_string());
         put("hmm_states", s.n_states.to_string());
+        put("min_segment", cfg.params.min_segment().to_string());
+        put("merged_frames", s.merged_frames.to_string());
+        if !s.model_selection.is_empty() {
+            let bic: Vec<String> =
+                s.model_selection.iter().map(|c| format!("{}:{:.3}:{}", c.n_states, c.bic, c.shortest_run)).collect();
+            put("hmm_state_selection", bic.join(","));
+        }
         put("hmm_log_likelihood", format!("{:.6}", s.log_likelihood));
     }
     m
@@ -128,7 +141,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         image_topic: cfg.reference_image_topic.clone(),
         image_flag: "--reference-image-topic (or --image-topic)".into(),
         attribute_topic: cfg.attribute_topic.clone(),
-        need_attributes: semantic,
+        need_attributes: semantic && cfg.attributes.needs_channel(),
         method_name: methods_name,
         every: cfg.params.every,
     };
@@ -141,7 +154,13 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         every: cfg.params.every,
     };
     log::info!("reading {}", cfg.reference.display());
-    let reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
+    let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
+    if semantic && !cfg.attributes.needs_channel() {
+        let source = cfg.attributes.source();
+        let clock = std::time::Instant::now();
+        reference.attributes = Some(source.compute(&reference)?);
+        log::info!("attributes from {}: {:.2?}", source.name(), clock.elapsed());
+    }
     log::info!("reading {}", cfg.query.display());
     let query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
     Ok((reference, query))
@@ -275,10 +294,20 @@ impl fmt::Display for RunReport {
         if let Some(s) = &self.result.segmentation {
             writeln!(
                 f,
-                "segments:  {} (HMM, {} states, log-likelihood {:.1})",
+                "segments:  {} (HMM, {} states, log-likelihood {:.1}{}{})",
                 s.segments.len(),
                 s.n_states,
-                s.log_likelihood
+                s.log_likelihood,
+                match s.model_selection.last() {
+                    Some(c) =>
+                        format!(", chosen by BIC over N = 1..={} capped by the minimum segment length", c.n_states),
+                    None => String::new(),
+                },
+                if s.merged_frames > 0 {
+                    format!("; {} frames of short runs merged", s.merged_frames)
+                } else {
+                    String::new()
+                }
             )?;
             for seg in &s.segments {
                 writeln!(

@@ -27,6 +27,7 @@ fn config(out: PathBuf, params: Params) -> RunConfig {
         reference_image_topic: None,
         query_image_topic: None,
         attribute_topic: None,
+        attributes: semseq::attributes::SourceKind::Recorded,
         ground_truth: Some(GroundTruthSource::File(fx.join("ground_truth.csv"))),
         embed: false,
         rrd: false,
