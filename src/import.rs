@@ -34,6 +34,7 @@ use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
 use crate::input::Recording;
 use crate::output::recording::{ImageEncoding, TraversalWriter, GROUND_TRUTH_SCHEMA_NAME, GROUND_TRUTH_TOPIC};
+use crate::output::staging::{file_name, Staging};
 
 /// Default image topic (the one `tools/pack_images.py` writes too).
 pub const DEFAULT_TOPIC: &str = "/camera/image/compressed";
@@ -456,25 +457,6 @@ fn list_folder(folder: &Path, glob: &Glob) -> Result<Vec<(PathBuf, String)>> {
     Ok(files)
 }
 
-/// The file name only (no directories): what metadata may name.
-fn file_name(p: &Path) -> String {
-    p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
-}
-
-/// A file next to the output that is removed again unless it is renamed into place.
-struct Staging {
-    path: PathBuf,
-    keep: bool,
-}
-
-impl Drop for Staging {
-    fn drop(&mut self) {
-        if !self.keep {
-            let _ = std::fs::remove_file(&self.path);
-        }
-    }
-}
-
 fn validate(opts: &ImportOptions) -> Result<()> {
     let invalid = |s: String| Err(Error::InvalidParameter(s));
     if opts.every == 0 {
@@ -565,15 +547,14 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     if let Some(parent) = opts.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
-    let partial = format!(".{}.partial-{}", file_name(&opts.out), std::process::id());
-    let mut staging = Staging { path: opts.out.with_file_name(partial), keep: false };
+    let mut staging = Staging::next_to(&opts.out);
     let mut channel_meta = BTreeMap::new();
     if let Some([x0, y0, x1, y1]) = opts.crop {
         channel_meta.insert(CROP_METADATA.to_string(), format!("{x0},{y0},{x1},{y1}"));
     }
     let labels: Option<Vec<String>> = attributes.as_ref().map(|a| a.labels.clone().unwrap_or_default());
     let mut w = TraversalWriter::create_with_metadata(
-        &staging.path,
+        staging.path(),
         &opts.topic,
         ImageEncoding::CompressedProtobuf,
         &channel_meta,
@@ -665,8 +646,8 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     }
     w.metadata(IMPORT_METADATA, &meta)?;
     w.finish()?;
-    std::fs::rename(&staging.path, &opts.out).map_err(|source| Error::Write { path: opts.out.clone(), source })?;
-    staging.keep = true;
+    std::fs::rename(staging.path(), &opts.out).map_err(|source| Error::Write { path: opts.out.clone(), source })?;
+    staging.keep();
 
     let (fw, fh, _) = frame_size.expect("at least one frame");
     Ok(ImportReport {

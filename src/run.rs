@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth, GroundTruthSource};
 use crate::input::{read_traversal, ReadOptions, Traversal};
 use crate::output::sidecar;
+use crate::output::staging::{file_name, sibling, Staging};
 use crate::params::Params;
 use crate::pipeline::{run_pipeline, AttributeMatrix, RunResult};
 use crate::types::Method;
@@ -50,11 +51,6 @@ pub struct RunReport {
     pub result: RunResult,
     pub evaluations: Vec<(Method, Evaluation)>,
     pub files: Vec<String>,
-}
-
-/// The file name only (no directories): what metadata may name.
-fn file_name(p: &Path) -> String {
-    p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
 }
 
 /// FNV-1a, for a recording id that depends on the inputs only.
@@ -112,25 +108,6 @@ fn run_metadata(
         put("hmm_log_likelihood", format!("{:.6}", s.log_likelihood));
     }
     m
-}
-
-/// A directory next to `out` that is removed again unless it is renamed into place.
-struct Staging {
-    dir: PathBuf,
-    keep: bool,
-}
-
-impl Drop for Staging {
-    fn drop(&mut self) {
-        if !self.keep {
-            let _ = std::fs::remove_dir_all(&self.dir);
-        }
-    }
-}
-
-fn sibling(out: &Path, tag: &str) -> PathBuf {
-    let name = file_name(out);
-    out.with_file_name(format!(".{name}.{tag}-{}", std::process::id()))
 }
 
 /// Read (decode and preprocess) the reference and the query as `cfg` asks.
@@ -209,13 +186,13 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     if let Some(parent) = cfg.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
-    let mut staging = Staging { dir: sibling(&cfg.out, "partial"), keep: false };
-    let _ = std::fs::remove_dir_all(&staging.dir);
-    std::fs::create_dir(&staging.dir).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
+    let mut staging = Staging::next_to(&cfg.out);
+    let _ = std::fs::remove_dir_all(staging.path());
+    std::fs::create_dir(staging.path()).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
     let meta = run_metadata(cfg, &reference, &query, &result);
     let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
     sidecar::write_query(
-        &staging.dir.join(QUERY_SIDECAR),
+        &staging.path().join(QUERY_SIDECAR),
         embed(&cfg.query).as_deref(),
         &query.log_times,
         &reference.log_times,
@@ -223,7 +200,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         &meta,
     )?;
     sidecar::write_reference(
-        &staging.dir.join(REFERENCE_SIDECAR),
+        &staging.path().join(REFERENCE_SIDECAR),
         embed(&cfg.reference).as_deref(),
         &reference.log_times,
         result.segmentation.as_ref(),
@@ -233,7 +210,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     log::info!("MCAP outputs written");
     if cfg.rrd {
         let clock = std::time::Instant::now();
-        write_rrd(cfg, &staging.dir.join(RRD_FILE), &reference, &query, &result)?;
+        write_rrd(cfg, &staging.path().join(RRD_FILE), &reference, &query, &result)?;
         log::info!("Rerun recording written: {:.2?}", clock.elapsed());
         files.push(RRD_FILE.into());
     }
@@ -242,12 +219,12 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         // --force: keep the old directory until the new one is complete, then swap.
         let old = sibling(&cfg.out, "old");
         std::fs::rename(&cfg.out, &old).map_err(werr)?;
-        std::fs::rename(&staging.dir, &cfg.out).map_err(werr)?;
-        staging.keep = true;
+        std::fs::rename(staging.path(), &cfg.out).map_err(werr)?;
+        staging.keep();
         let _ = std::fs::remove_dir_all(&old);
     } else {
-        std::fs::rename(&staging.dir, &cfg.out).map_err(werr)?;
-        staging.keep = true;
+        std::fs::rename(staging.path(), &cfg.out).map_err(werr)?;
+        staging.keep();
     }
     Ok(RunReport {
         out: cfg.out.clone(),

@@ -8,3 +8,4 @@ pub mod recording;
 pub mod rrd;
 pub mod schemas;
 pub mod sidecar;
+pub mod staging;
