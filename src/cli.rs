@@ -39,6 +39,9 @@ pub enum Command {
     Import(ImportArgs),
     /// Describe a recording: channels, counts, duration, images, attributes, semseq outputs.
     Info(InfoArgs),
+    /// Compare two semseq outputs (OUT_DIRs or sidecars) for regression tests: exit 0 equal
+    /// within tolerance, 1 they differ, 2 error.
+    Diff(DiffArgs),
 }
 
 #[derive(Debug, Args)]
@@ -324,6 +327,48 @@ pub struct EvalArgs {
     /// Where to write eval.json and the plots (default: OUT_DIR).
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct DiffArgs {
+    /// The expected output: an OUT_DIR of `semseq run`, or one sidecar MCAP.
+    #[arg(value_name = "GOLDEN")]
+    pub golden: PathBuf,
+    /// The output to check, of the same kind.
+    #[arg(value_name = "ACTUAL")]
+    pub actual: PathBuf,
+    /// Largest accepted absolute difference of a match score (uniqueness ratio) or posterior.
+    #[arg(long, value_name = "ABS", default_value_t = crate::diff::DEFAULT_SCORE_TOLERANCE)]
+    pub score_tolerance: f64,
+    /// Largest accepted relative difference of a matrix element: |a - b| <= TOL * max(1, |a|, |b|).
+    #[arg(long, value_name = "REL", default_value_t = crate::diff::DEFAULT_MATRIX_TOLERANCE)]
+    pub matrix_tolerance: f64,
+    /// Count a different semseq version in the run metadata as a difference.
+    #[arg(long)]
+    pub strict_version: bool,
+    /// A run-metadata entry not to compare (repeatable), e.g. reference_file.
+    #[arg(long, value_name = "KEY")]
+    pub ignore_metadata: Vec<String>,
+    /// How many differences to list per section.
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    pub examples: usize,
+    /// Print the report as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl DiffArgs {
+    pub fn into_config(self) -> crate::diff::DiffConfig {
+        crate::diff::DiffConfig {
+            golden: self.golden,
+            actual: self.actual,
+            score_tolerance: self.score_tolerance,
+            matrix_tolerance: self.matrix_tolerance,
+            strict_version: self.strict_version,
+            ignore_metadata: self.ignore_metadata,
+            examples: self.examples,
+        }
+    }
 }
 
 #[derive(Debug, Args)]

@@ -14,12 +14,14 @@
 //! 8. [`output`]: MCAP sidecars and the Rerun recording (the other edge).
 //!
 //! [`pipeline`] runs stages 2-7 on plain data; [`run`] ties the edges to it; [`report`] is
-//! `semseq eval` (precision-recall of a finished run) and [`sweep`] `semseq sweep` (Fig. 6).
+//! `semseq eval` (precision-recall of a finished run), [`sweep`] `semseq sweep` (Fig. 6) and
+//! [`diff`] `semseq diff` (regression comparison of two outputs).
 //! Two helpers sit beside the run: [`import`] packs an image folder into a traversal recording
 //! and [`info`] describes a recording.
 
 pub mod attributes;
 pub mod cli;
+pub mod diff;
 pub mod difference;
 pub mod enhance;
 pub mod error;

@@ -1,5 +1,6 @@
 //! The `semseq` binary: parse, run, print the one error. Exit codes: 0 success, 1 the run failed
-//! on valid input (writing outputs, numerics), 2 usage or input error (clap's usage errors too).
+//! on valid input (writing outputs, numerics) or `semseq diff` found a difference, 2 usage or
+//! input error (clap's usage errors too).
 
 use std::process::ExitCode;
 
@@ -15,7 +16,8 @@ fn main() -> ExitCode {
     };
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(level)).format_timestamp(None).init();
     match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
         Err(e) => {
             // semseq's messages already carry their causes ("cannot read X: No such file").
             eprintln!("semseq: error: {e}");
@@ -25,36 +27,38 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
+/// Ok(false): `semseq diff` found a difference.
+fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
         Command::Run(args) => {
             let cfg = args.into_config()?;
             let report = semseq::run::execute(&cfg)?;
-            print_out(&format!("{report}\n"))
+            print_out(&format!("{report}\n"))?;
         }
         Command::Import(args) => {
             let report = semseq::import::import_folder(&args.into_options())?;
-            print_out(&format!("{report}\n"))
+            print_out(&format!("{report}\n"))?;
         }
         Command::Info(args) => {
             let info = semseq::info::describe(&args.file)?;
-            if args.json {
-                print_out(&format!("{}\n", info.to_json()))
-            } else {
-                print_out(&info.to_string())
-            }
+            print_out(&if args.json { format!("{}\n", info.to_json()) } else { info.to_string() })?;
         }
         Command::Eval(args) => {
             let outcome = semseq::report::execute(&args.into_config())?;
-            println!("{outcome}");
-            Ok(())
+            print_out(&format!("{outcome}\n"))?;
         }
         Command::Sweep(args) => {
             let outcome = semseq::sweep::execute(&args.into_config()?)?;
-            println!("{outcome}");
-            Ok(())
+            print_out(&format!("{outcome}\n"))?;
+        }
+        Command::Diff(args) => {
+            let json = args.json;
+            let report = semseq::diff::execute(&args.into_config())?;
+            print_out(&if json { format!("{}\n", report.to_json()) } else { report.to_string() })?;
+            return Ok(report.equal);
         }
     }
+    Ok(true)
 }
 
 /// Results to stdout; a closed pipe (`semseq info x.mcap | head`) is not an error.

@@ -1,0 +1,798 @@
+//! `semseq diff GOLDEN ACTUAL`: compare two semseq outputs semantically, for regression tests.
+//!
+//! Either side is an OUT_DIR (its `reference.semseq.mcap` and `query.semseq.mcap`) or a single
+//! sidecar. What is compared, section by section:
+//! - the `semseq.run` metadata: every entry, `parameters` field by field; the semseq version
+//!   is reported but only counted as a difference with `strict_version` (a new version that
+//!   changes nothing else is what a regression test wants to pass);
+//! - per method, the match of every query: reference index and acceptance exactly, the score
+//!   within `score_tolerance` (absolute), the log times exactly;
+//! - the segment label of every reference frame and the segment boundaries exactly (the
+//!   posterior within `score_tolerance`);
+//! - the difference matrix and every enhanced matrix: shape exactly, values within
+//!   `matrix_tolerance`, relative: `|a - b| <= tol * max(1, |a|, |b|)`; NaN equals NaN. The
+//!   matrices are read from the `foxglove.RawImage` channels, or rebuilt from the per-query
+//!   row channels when a file has no matrix image.
+//!
+//! Reading happens at this edge; [`compare`] works on plain [`Output`] values.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use foxglove::Decode;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::input::Recording;
+use crate::output::sidecar::RUN_METADATA;
+use crate::run::{QUERY_SIDECAR, REFERENCE_SIDECAR};
+
+/// A `semseq diff` request.
+#[derive(Debug, Clone)]
+pub struct DiffConfig {
+    pub golden: PathBuf,
+    pub actual: PathBuf,
+    /// Largest accepted absolute difference of a score (uniqueness ratio) or posterior.
+    pub score_tolerance: f64,
+    /// Largest accepted relative difference of a matrix element (see the module docs).
+    pub matrix_tolerance: f64,
+    /// Count a different semseq version as a difference.
+    pub strict_version: bool,
+    /// Metadata entries not to compare (e.g. `reference_file`).
+    pub ignore_metadata: Vec<String>,
+    /// How many differing queries, frames or entries to list per section.
+    pub examples: usize,
+}
+
+impl DiffConfig {
+    pub fn new(golden: PathBuf, actual: PathBuf) -> Self {
+        DiffConfig {
+            golden,
+            actual,
+            score_tolerance: DEFAULT_SCORE_TOLERANCE,
+            matrix_tolerance: DEFAULT_MATRIX_TOLERANCE,
+            strict_version: false,
+            ignore_metadata: Vec::new(),
+            examples: 5,
+        }
+    }
+}
+
+pub const DEFAULT_SCORE_TOLERANCE: f64 = 1e-6;
+pub const DEFAULT_MATRIX_TOLERANCE: f64 = 1e-5;
+
+/// One place match as the sidecar holds it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct MatchRecord {
+    pub timestamp: TimeRecord,
+    pub query_index: usize,
+    pub reference_index: Option<usize>,
+    pub score: Option<f64>,
+    pub accepted: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+pub struct TimeRecord {
+    pub sec: u64,
+    pub nsec: u32,
+}
+
+/// One `/semseq/segment` message.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct SegmentRecord {
+    pub timestamp: TimeRecord,
+    pub reference_index: usize,
+    pub label: usize,
+    pub segment_id: usize,
+    pub segment_start: usize,
+    pub segment_end: usize,
+    pub posterior: Option<f64>,
+}
+
+/// One `/semseq/segment_boundary` message.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+pub struct BoundaryRecord {
+    pub timestamp: TimeRecord,
+    pub segment_id: usize,
+    pub label: usize,
+    pub previous_label: Option<usize>,
+    pub segment_start: usize,
+    pub segment_end: usize,
+    pub end_timestamp: TimeRecord,
+}
+
+/// A matrix read back: `height` query rows of `width` reference values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MatrixRecord {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+/// Everything `semseq diff` compares, read from one side.
+#[derive(Debug, Clone, Default)]
+pub struct Output {
+    pub metadata: Option<BTreeMap<String, String>>,
+    /// Per method name, sorted by query index.
+    pub matches: BTreeMap<String, Vec<MatchRecord>>,
+    pub segments: Option<Vec<SegmentRecord>>,
+    pub boundaries: Option<Vec<BoundaryRecord>>,
+    /// `difference` and `<method>/enhanced`.
+    pub matrices: BTreeMap<String, MatrixRecord>,
+}
+
+#[derive(Deserialize)]
+struct RowRecord {
+    query_index: usize,
+    values: Vec<Option<f32>>,
+}
+
+/// Read one side: an OUT_DIR or a single sidecar file.
+pub fn read_output(path: &Path) -> Result<Output> {
+    let files: Vec<PathBuf> = if path.is_dir() {
+        let found: Vec<PathBuf> =
+            [REFERENCE_SIDECAR, QUERY_SIDECAR].iter().map(|f| path.join(f)).filter(|p| p.is_file()).collect();
+        if found.is_empty() {
+            return Err(Error::NotARun {
+                path: path.to_path_buf(),
+                reason: format!("neither {REFERENCE_SIDECAR} nor {QUERY_SIDECAR} is in it"),
+            });
+        }
+        found
+    } else if path.exists() {
+        vec![path.to_path_buf()]
+    } else {
+        let source = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory");
+        return Err(Error::Io { path: path.to_path_buf(), source });
+    };
+    let mut out = Output::default();
+    for f in &files {
+        read_sidecar(f, &mut out)?;
+    }
+    if out.metadata.is_none() {
+        return Err(Error::NotARun { path: path.to_path_buf(), reason: format!("no {RUN_METADATA} metadata record") });
+    }
+    Ok(out)
+}
+
+fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
+    let rec = Recording::open(path)?;
+    let bad = |reason: String| Error::NotARun { path: path.to_path_buf(), reason };
+    if let Some(summary) = rec.summary() {
+        for mi in summary.metadata_indexes.iter().filter(|m| m.name == RUN_METADATA) {
+            let md =
+                mcap::read::metadata(rec.bytes(), mi).map_err(|source| Error::Mcap { path: path.into(), source })?;
+            // The last record is semseq's own (an embedded copy may carry older ones).
+            out.metadata = Some(md.metadata);
+        }
+    } else {
+        return Err(bad("the file has no summary section (cut off?)".into()));
+    }
+    let channels = rec.channels()?;
+    let wanted: BTreeMap<u16, String> = channels
+        .iter()
+        .filter(|(_, c)| c.topic.starts_with("/semseq/") && c.topic != "/semseq/ground_truth")
+        .map(|(&id, c)| (id, c.topic.clone()))
+        .collect();
+    let ids: Vec<u16> = wanted.keys().copied().collect();
+    let (messages, _) = rec.messages(&ids)?;
+    let mut rows: BTreeMap<String, Vec<RowRecord>> = BTreeMap::new();
+    for m in &messages {
+        let topic = &wanted[&m.channel];
+        let json_err = |e: serde_json::Error| bad(format!("{topic}: unexpected message: {e}"));
+        let name = topic.trim_start_matches("/semseq/");
+        if let Some(method) = name.strip_suffix("/match") {
+            let r: MatchRecord = serde_json::from_slice(&m.data).map_err(json_err)?;
+            out.matches.entry(method.to_string()).or_default().push(r);
+        } else if name == "segment" {
+            out.segments.get_or_insert_with(Vec::new).push(serde_json::from_slice(&m.data).map_err(json_err)?);
+        } else if name == "segment_boundary" {
+            out.boundaries.get_or_insert_with(Vec::new).push(serde_json::from_slice(&m.data).map_err(json_err)?);
+        } else if let Some(key) = matrix_key(name, "_matrix") {
+            let img = foxglove::messages::RawImage::decode(m.data.as_slice())
+                .map_err(|e| bad(format!("{topic}: not a foxglove.RawImage: {e}")))?;
+            if img.encoding != "32FC1" || img.data.len() != img.width as usize * img.height as usize * 4 {
+                return Err(bad(format!(
+                    "{topic}: expected a 32FC1 image of {}x{} ({} bytes), found {} with {} bytes",
+                    img.width,
+                    img.height,
+                    img.width as usize * img.height as usize * 4,
+                    img.encoding,
+                    img.data.len()
+                )));
+            }
+            let data = img.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            out.matrices.insert(key, MatrixRecord { width: img.width as usize, height: img.height as usize, data });
+        } else if let Some(key) = matrix_key(name, "_row") {
+            rows.entry(key).or_default().push(serde_json::from_slice(&m.data).map_err(json_err)?);
+        }
+    }
+    for v in out.matches.values_mut() {
+        v.sort_by_key(|m| m.query_index);
+    }
+    // Rows stand in for a matrix image only where the file has none.
+    for (key, mut rs) in rows {
+        if out.matrices.contains_key(&key) {
+            continue;
+        }
+        rs.sort_by_key(|r| r.query_index);
+        let width = rs.first().map_or(0, |r| r.values.len());
+        if let Some(r) = rs.iter().find(|r| r.values.len() != width) {
+            return Err(bad(format!("{key} row of query {} has {} values, not {width}", r.query_index, r.values.len())));
+        }
+        let data = rs.iter().flat_map(|r| r.values.iter().map(|v| v.unwrap_or(f32::NAN))).collect();
+        out.matrices.insert(key, MatrixRecord { width, height: rs.len(), data });
+    }
+    Ok(())
+}
+
+/// `difference_matrix` -> `difference`, `vanilla/enhanced_row` -> `vanilla/enhanced`.
+fn matrix_key(name: &str, suffix: &str) -> Option<String> {
+    let stem = name.strip_suffix(suffix)?;
+    (stem == "difference" || stem.ends_with("/enhanced")).then(|| stem.to_string())
+}
+
+/// Largest differences found in a matrix.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MatrixStats {
+    pub width: usize,
+    pub height: usize,
+    /// Elements beyond the tolerance.
+    pub differing: usize,
+    pub max_abs_error: f64,
+    pub max_rel_error: f64,
+    /// Where the largest relative error is: (query row, reference column).
+    pub worst: Option<(usize, usize)>,
+}
+
+/// Differences in the matches of one method.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MatchStats {
+    pub queries: usize,
+    pub differing: usize,
+    pub reference_index_differs: usize,
+    pub accepted_differs: usize,
+    pub score_differs: usize,
+    pub max_score_error: f64,
+}
+
+/// One compared item (metadata, a method's matches, the segments, a matrix).
+#[derive(Debug, Clone, Serialize)]
+pub struct Section {
+    pub name: String,
+    pub equal: bool,
+    /// One line: what was compared and what was found.
+    pub summary: String,
+    /// The first differences, one line each.
+    pub examples: Vec<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub matches: Option<MatchStats>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub matrix: Option<MatrixStats>,
+}
+
+impl Section {
+    fn new(name: impl Into<String>, equal: bool, summary: String, examples: Vec<String>) -> Self {
+        Section { name: name.into(), equal, summary, examples, matches: None, matrix: None }
+    }
+}
+
+/// The outcome of `semseq diff`.
+#[derive(Debug, Clone, Serialize)]
+pub struct DiffReport {
+    pub golden: String,
+    pub actual: String,
+    pub equal: bool,
+    /// Sections that differ.
+    pub differences: usize,
+    pub score_tolerance: f64,
+    pub matrix_tolerance: f64,
+    pub golden_version: Option<String>,
+    pub actual_version: Option<String>,
+    pub sections: Vec<Section>,
+}
+
+impl DiffReport {
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("the report serialises")
+    }
+}
+
+/// Read both sides and compare them.
+pub fn execute(cfg: &DiffConfig) -> Result<DiffReport> {
+    for tol in [cfg.score_tolerance, cfg.matrix_tolerance] {
+        if !(tol >= 0.0 && tol.is_finite()) {
+            return Err(Error::InvalidParameter(format!("tolerances must be finite and >= 0, got {tol}")));
+        }
+    }
+    let golden = read_output(&cfg.golden)?;
+    let actual = read_output(&cfg.actual)?;
+    let mut report = compare(&golden, &actual, cfg);
+    report.golden = cfg.golden.display().to_string();
+    report.actual = cfg.actual.display().to_string();
+    Ok(report)
+}
+
+/// Compare two outputs (plain data).
+pub fn compare(golden: &Output, actual: &Output, cfg: &DiffConfig) -> DiffReport {
+    let version = |o: &Output| o.metadata.as_ref().and_then(|m| m.get("semseq_version").cloned());
+    let (gv, av) = (version(golden), version(actual));
+    let mut sections = Vec::new();
+    if cfg.strict_version || gv != av {
+        let equal = gv == av || !cfg.strict_version;
+        let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "(none)".into());
+        let note = if gv == av { String::new() } else { " (not counted: --strict-version counts it)".into() };
+        let summary = if gv == av {
+            format!("semseq {}", show(&gv))
+        } else {
+            format!("semseq {} -> {}{}", show(&gv), show(&av), if cfg.strict_version { "" } else { &note })
+        };
+        sections.push(Section::new("version", equal, summary, Vec::new()));
+    }
+    sections.push(compare_metadata(golden, actual, cfg));
+    let methods: BTreeSet<&String> = golden.matches.keys().chain(actual.matches.keys()).collect();
+    for m in methods {
+        sections.push(compare_matches(m, golden.matches.get(m), actual.matches.get(m), cfg));
+    }
+    if golden.segments.is_some() || actual.segments.is_some() {
+        sections.push(compare_segments(golden.segments.as_deref(), actual.segments.as_deref(), cfg));
+    }
+    if golden.boundaries.is_some() || actual.boundaries.is_some() {
+        sections.push(compare_boundaries(golden.boundaries.as_deref(), actual.boundaries.as_deref(), cfg));
+    }
+    let names: BTreeSet<&String> = golden.matrices.keys().chain(actual.matrices.keys()).collect();
+    for n in names {
+        sections.push(compare_matrix(n, golden.matrices.get(n), actual.matrices.get(n), cfg));
+    }
+    let differences = sections.iter().filter(|s| !s.equal).count();
+    DiffReport {
+        golden: String::new(),
+        actual: String::new(),
+        equal: differences == 0,
+        differences,
+        score_tolerance: cfg.score_tolerance,
+        matrix_tolerance: cfg.matrix_tolerance,
+        golden_version: gv,
+        actual_version: av,
+        sections,
+    }
+}
+
+/// `{"a":{"b":1}}` -> `a.b = 1`, for a field-by-field diff of the parameters.
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {
+    match v {
+        serde_json::Value::Object(map) => {
+            for (k, v) in map {
+                flatten(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, v, out);
+            }
+        }
+        other => {
+            out.insert(prefix.to_string(), other.to_string());
+        }
+    }
+}
+
+fn metadata_entries(o: &Output, ignore: &[String]) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    for (k, v) in o.metadata.iter().flatten() {
+        if k == "semseq_version" || ignore.contains(k) {
+            continue;
+        }
+        match (k.as_str(), serde_json::from_str::<serde_json::Value>(v)) {
+            ("parameters", Ok(json)) => flatten("parameters", &json, &mut out),
+            _ => {
+                out.insert(k.clone(), v.clone());
+            }
+        }
+    }
+    out
+}
+
+fn compare_metadata(golden: &Output, actual: &Output, cfg: &DiffConfig) -> Section {
+    let (g, a) = (metadata_entries(golden, &cfg.ignore_metadata), metadata_entries(actual, &cfg.ignore_metadata));
+    let keys: BTreeSet<&String> = g.keys().chain(a.keys()).collect();
+    let absent = "(absent)".to_string();
+    let differing: Vec<String> = keys
+        .iter()
+        .filter(|k| g.get(**k) != a.get(**k))
+        .map(|k| format!("{k}: {} -> {}", g.get(*k).unwrap_or(&absent), a.get(*k).unwrap_or(&absent)))
+        .collect();
+    let summary = if differing.is_empty() {
+        format!("{} entries equal (parameters field by field)", keys.len())
+    } else {
+        format!("{} of {} entries differ", differing.len(), keys.len())
+    };
+    Section::new("metadata", differing.is_empty(), summary, differing.into_iter().take(cfg.examples.max(1) * 4).collect())
+}
+
+fn show_opt<T: fmt::Display>(v: Option<T>) -> String {
+    v.map_or_else(|| "none".into(), |v| v.to_string())
+}
+
+fn missing_section(name: String, golden: bool) -> Section {
+    let side = if golden { "only in ACTUAL" } else { "only in GOLDEN" };
+    Section::new(name, false, side.to_string(), Vec::new())
+}
+
+fn compare_matches(
+    method: &str,
+    golden: Option<&Vec<MatchRecord>>,
+    actual: Option<&Vec<MatchRecord>>,
+    cfg: &DiffConfig,
+) -> Section {
+    let name = format!("{method} matches");
+    let (g, a) = match (golden, actual) {
+        (Some(g), Some(a)) => (g, a),
+        (g, _) => return missing_section(name, g.is_none()),
+    };
+    let mut stats = MatchStats {
+        queries: g.len().max(a.len()),
+        differing: 0,
+        reference_index_differs: 0,
+        accepted_differs: 0,
+        score_differs: 0,
+        max_score_error: 0.0,
+    };
+    let mut examples = Vec::new();
+    let ga: BTreeMap<usize, &MatchRecord> = g.iter().map(|m| (m.query_index, m)).collect();
+    let aa: BTreeMap<usize, &MatchRecord> = a.iter().map(|m| (m.query_index, m)).collect();
+    let queries: BTreeSet<usize> = ga.keys().chain(aa.keys()).copied().collect();
+    stats.queries = queries.len();
+    for q in queries {
+        let (gm, am) = match (ga.get(&q), aa.get(&q)) {
+            (Some(gm), Some(am)) => (gm, am),
+            (gm, _) => {
+                stats.differing += 1;
+                if examples.len() < cfg.examples {
+                    examples.push(format!("query {q}: only in {}", if gm.is_some() { "GOLDEN" } else { "ACTUAL" }));
+                }
+                continue;
+            }
+        };
+        let mut what = Vec::new();
+        if gm.reference_index != am.reference_index {
+            stats.reference_index_differs += 1;
+            what.push(format!("reference {} -> {}", show_opt(gm.reference_index), show_opt(am.reference_index)));
+        }
+        if gm.accepted != am.accepted {
+            stats.accepted_differs += 1;
+            what.push(format!("accepted {} -> {}", gm.accepted, am.accepted));
+        }
+        let score_ok = match (gm.score, am.score) {
+            (Some(x), Some(y)) => {
+                let e = (x - y).abs();
+                if e.is_finite() {
+                    stats.max_score_error = stats.max_score_error.max(e);
+                }
+                e <= cfg.score_tolerance
+            }
+            (None, None) => true,
+            _ => false,
+        };
+        if !score_ok {
+            stats.score_differs += 1;
+            what.push(format!("score {} -> {}", show_opt(gm.score), show_opt(am.score)));
+        }
+        if gm.timestamp != am.timestamp {
+            what.push(format!(
+                "log time {}.{:09} -> {}.{:09}",
+                gm.timestamp.sec, gm.timestamp.nsec, am.timestamp.sec, am.timestamp.nsec
+            ));
+        }
+        if !what.is_empty() {
+            stats.differing += 1;
+            if examples.len() < cfg.examples {
+                examples.push(format!("query {q}: {}", what.join(", ")));
+            }
+        }
+    }
+    let summary = if stats.differing == 0 {
+        format!(
+            "{} queries equal (max score difference {:.3e}, tolerance {:.1e})",
+            stats.queries, stats.max_score_error, cfg.score_tolerance
+        )
+    } else {
+        format!(
+            "{} of {} queries differ: reference index in {}, accepted in {}, score in {} (beyond {:.1e}; max score difference {:.3e})",
+            stats.differing,
+            stats.queries,
+            stats.reference_index_differs,
+            stats.accepted_differs,
+            stats.score_differs,
+            cfg.score_tolerance,
+            stats.max_score_error
+        )
+    };
+    let mut s = Section::new(name, stats.differing == 0, summary, examples);
+    s.matches = Some(stats);
+    s
+}
+
+fn compare_segments(golden: Option<&[SegmentRecord]>, actual: Option<&[SegmentRecord]>, cfg: &DiffConfig) -> Section {
+    let name = "segment labels".to_string();
+    let (g, a) = match (golden, actual) {
+        (Some(g), Some(a)) => (g, a),
+        (g, _) => return missing_section(name, g.is_none()),
+    };
+    let mut differing = 0;
+    let mut examples = Vec::new();
+    let n = g.len().max(a.len());
+    for i in 0..n {
+        let line = match (g.get(i), a.get(i)) {
+            (Some(x), Some(y)) => {
+                let post_ok = match (x.posterior, y.posterior) {
+                    (Some(p), Some(q)) => (p - q).abs() <= cfg.score_tolerance,
+                    (p, q) => p.is_none() && q.is_none(),
+                };
+                let same = x.timestamp == y.timestamp
+                    && (x.reference_index, x.label, x.segment_id, x.segment_start, x.segment_end)
+                        == (y.reference_index, y.label, y.segment_id, y.segment_start, y.segment_end)
+                    && post_ok;
+                (!same).then(|| {
+                    format!(
+                        "frame {}: label {} (segment {} {}..={}, posterior {}) -> label {} (segment {} {}..={}, posterior {})",
+                        x.reference_index,
+                        x.label,
+                        x.segment_id,
+                        x.segment_start,
+                        x.segment_end,
+                        show_opt(x.posterior),
+                        y.label,
+                        y.segment_id,
+                        y.segment_start,
+                        y.segment_end,
+                        show_opt(y.posterior)
+                    )
+                })
+            }
+            (x, _) => Some(format!("frame {i}: only in {}", if x.is_some() { "GOLDEN" } else { "ACTUAL" })),
+        };
+        if let Some(l) = line {
+            differing += 1;
+            if examples.len() < cfg.examples {
+                examples.push(l);
+            }
+        }
+    }
+    let summary = if differing == 0 {
+        format!("{n} reference frames equal")
+    } else {
+        format!("{differing} of {n} reference frames differ")
+    };
+    Section::new(name, differing == 0, summary, examples)
+}
+
+fn compare_boundaries(
+    golden: Option<&[BoundaryRecord]>,
+    actual: Option<&[BoundaryRecord]>,
+    cfg: &DiffConfig,
+) -> Section {
+    let name = "segment boundaries".to_string();
+    let (g, a) = match (golden, actual) {
+        (Some(g), Some(a)) => (g, a),
+        (g, _) => return missing_section(name, g.is_none()),
+    };
+    let span = |b: &[BoundaryRecord]| {
+        b.iter().map(|b| format!("{}..={} (label {})", b.segment_start, b.segment_end, b.label)).collect::<Vec<_>>()
+    };
+    if g == a {
+        let starts: Vec<String> = g.iter().skip(1).map(|b| b.segment_start.to_string()).collect();
+        return Section::new(
+            name,
+            true,
+            format!("{} segments equal, boundaries at [{}]", g.len(), starts.join(", ")),
+            Vec::new(),
+        );
+    }
+    let (gs, as_) = (span(g), span(a));
+    let mut examples = Vec::new();
+    for i in 0..gs.len().max(as_.len()) {
+        let (x, y) = (gs.get(i), as_.get(i));
+        if x != y || g.get(i) != a.get(i) {
+            examples.push(format!(
+                "segment {i}: {} -> {}",
+                x.map_or("(absent)", String::as_str),
+                y.map_or("(absent)", String::as_str)
+            ));
+            if examples.len() >= cfg.examples {
+                break;
+            }
+        }
+    }
+    Section::new(name, false, format!("{} segments -> {}", g.len(), a.len()), examples)
+}
+
+/// Whether two matrix elements agree within the relative tolerance (NaN equals NaN).
+pub fn element_equal(a: f32, b: f32, tol: f64) -> bool {
+    let (a, b) = (a as f64, b as f64);
+    if a.is_nan() || b.is_nan() {
+        return a.is_nan() && b.is_nan();
+    }
+    if a == b {
+        return true; // also equal infinities
+    }
+    (a - b).abs() <= tol * 1f64.max(a.abs()).max(b.abs())
+}
+
+fn compare_matrix(name: &str, golden: Option<&MatrixRecord>, actual: Option<&MatrixRecord>, cfg: &DiffConfig) -> Section {
+    let title = format!("{name} matrix");
+    let (g, a) = match (golden, actual) {
+        (Some(g), Some(a)) => (g, a),
+        (g, _) => return missing_section(title, g.is_none()),
+    };
+    if (g.width, g.height) != (a.width, a.height) {
+        return Section::new(
+            title,
+            false,
+            format!("shape {}x{} -> {}x{} (reference x query)", g.width, g.height, a.width, a.height),
+            Vec::new(),
+        );
+    }
+    let mut stats =
+        MatrixStats { width: g.width, height: g.height, differing: 0, max_abs_error: 0.0, max_rel_error: 0.0, worst: None };
+    let mut examples = Vec::new();
+    for (k, (&x, &y)) in g.data.iter().zip(&a.data).enumerate() {
+        let (q, r) = (k / g.width.max(1), k % g.width.max(1));
+        if !element_equal(x, y, cfg.matrix_tolerance) {
+            stats.differing += 1;
+            if examples.len() < cfg.examples {
+                examples.push(format!("query {q}, reference {r}: {x} -> {y}"));
+            }
+        }
+        let (xf, yf) = (x as f64, y as f64);
+        let abs = (xf - yf).abs();
+        if abs.is_finite() && abs > 0.0 {
+            let rel = abs / 1f64.max(xf.abs()).max(yf.abs());
+            stats.max_abs_error = stats.max_abs_error.max(abs);
+            if rel > stats.max_rel_error {
+                stats.max_rel_error = rel;
+                stats.worst = Some((q, r));
+            }
+        }
+    }
+    let at = stats.worst.map_or(String::new(), |(q, r)| format!(" at query {q}, reference {r}"));
+    let summary = if stats.differing == 0 {
+        format!(
+            "{}x{} equal within {:.1e} (max abs {:.3e}, max rel {:.3e}{at})",
+            g.width, g.height, cfg.matrix_tolerance, stats.max_abs_error, stats.max_rel_error
+        )
+    } else {
+        format!(
+            "{} of {} elements differ beyond {:.1e} (max abs {:.3e}, max rel {:.3e}{at})",
+            stats.differing,
+            g.data.len(),
+            cfg.matrix_tolerance,
+            stats.max_abs_error,
+            stats.max_rel_error
+        )
+    };
+    let mut s = Section::new(title, stats.differing == 0, summary, examples);
+    s.matrix = Some(stats);
+    s
+}
+
+impl fmt::Display for DiffReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.equal {
+            writeln!(f, "semseq diff: {} and {} are equal within tolerance", self.golden, self.actual)?;
+        } else {
+            let s = if self.differences == 1 { "" } else { "s" };
+            writeln!(f, "semseq diff: {} and {} differ in {} section{s}", self.golden, self.actual, self.differences)?;
+        }
+        for s in &self.sections {
+            writeln!(f, "  {:<4} {:<28} {}", if s.equal { "ok" } else { "DIFF" }, s.name, s.summary)?;
+            for e in &s.examples {
+                writeln!(f, "         {e}")?;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(sec: u64) -> TimeRecord {
+        TimeRecord { sec, nsec: 0 }
+    }
+
+    fn output() -> Output {
+        let mut meta = BTreeMap::new();
+        meta.insert("semseq_version".into(), "0.1.0".into());
+        meta.insert("parameters".into(), r#"{"search":{"ds":10,"threshold":0.9},"tolerance":3}"#.into());
+        meta.insert("reference_frames".into(), "3".into());
+        let matches = (0..4)
+            .map(|q| MatchRecord {
+                timestamp: t(q as u64),
+                query_index: q,
+                reference_index: (q > 0).then_some(q - 1),
+                score: (q > 0).then_some(0.5 + q as f64 / 10.0),
+                accepted: q == 1,
+            })
+            .collect();
+        let mut out = Output { metadata: Some(meta), ..Default::default() };
+        out.matches.insert("vanilla".into(), matches);
+        out.matrices.insert(
+            "difference".into(),
+            MatrixRecord { width: 3, height: 4, data: (0..12).map(|v| v as f32 * 10.0).collect() },
+        );
+        out
+    }
+
+    fn cfg() -> DiffConfig {
+        DiffConfig::new("g".into(), "a".into())
+    }
+
+    #[test]
+    fn an_output_equals_itself() {
+        let r = compare(&output(), &output(), &cfg());
+        assert!(r.equal, "{r}");
+        assert_eq!(r.differences, 0);
+    }
+
+    #[test]
+    fn scores_within_tolerance_are_equal_beyond_are_not() {
+        let mut a = output();
+        a.matches.get_mut("vanilla").unwrap()[2].score = Some(0.7 + 5e-7);
+        assert!(compare(&output(), &a, &cfg()).equal);
+        a.matches.get_mut("vanilla").unwrap()[2].score = Some(0.7 + 5e-6);
+        let r = compare(&output(), &a, &cfg());
+        assert!(!r.equal);
+        let s = r.sections.iter().find(|s| s.name == "vanilla matches").unwrap();
+        assert_eq!(s.matches.as_ref().unwrap().score_differs, 1);
+        assert!(s.examples[0].starts_with("query 2: score"), "{:?}", s.examples);
+    }
+
+    #[test]
+    fn index_and_acceptance_are_exact() {
+        let mut a = output();
+        a.matches.get_mut("vanilla").unwrap()[3].reference_index = Some(0);
+        a.matches.get_mut("vanilla").unwrap()[1].accepted = false;
+        let r = compare(&output(), &a, &cfg());
+        let st = r.sections.iter().find_map(|s| s.matches.clone()).unwrap();
+        assert_eq!((st.differing, st.reference_index_differs, st.accepted_differs), (2, 1, 1));
+    }
+
+    #[test]
+    fn matrix_tolerance_is_relative_and_nan_equals_nan() {
+        assert!(element_equal(f32::NAN, f32::NAN, 0.0));
+        assert!(!element_equal(f32::NAN, 1.0, 1.0));
+        assert!(element_equal(1000.0, 1000.001, 1e-5));
+        assert!(!element_equal(1000.0, 1000.1, 1e-5));
+        assert!(element_equal(0.0, 1e-6, 1e-5), "near zero the tolerance is absolute");
+        let mut a = output();
+        a.matrices.get_mut("difference").unwrap().data[7] = 70.5;
+        let r = compare(&output(), &a, &cfg());
+        let m = r.sections.iter().find_map(|s| s.matrix.clone()).unwrap();
+        assert_eq!((m.differing, m.worst), (1, Some((2, 1))));
+        assert!((m.max_abs_error - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn parameters_are_compared_field_by_field_and_version_only_when_strict() {
+        let mut a = output();
+        let meta = a.metadata.as_mut().unwrap();
+        meta.insert("parameters".into(), r#"{"search":{"ds":10,"threshold":0.8},"tolerance":3}"#.into());
+        meta.insert("semseq_version".into(), "0.2.0".into());
+        let r = compare(&output(), &a, &cfg());
+        let md = r.sections.iter().find(|s| s.name == "metadata").unwrap();
+        assert_eq!(md.examples, vec!["parameters.search.threshold: 0.9 -> 0.8".to_string()]);
+        assert!(r.sections.iter().find(|s| s.name == "version").unwrap().equal);
+        let mut strict = cfg();
+        strict.strict_version = true;
+        let r = compare(&output(), &a, &strict);
+        assert_eq!(r.differences, 2);
+    }
+
+    #[test]
+    fn missing_method_or_matrix_is_a_difference() {
+        let mut a = output();
+        a.matches.insert("semantic".into(), Vec::new());
+        a.matrices.clear();
+        let r = compare(&output(), &a, &cfg());
+        let names: Vec<&str> = r.sections.iter().filter(|s| !s.equal).map(|s| s.name.as_str()).collect();
+        assert_eq!(names, vec!["semantic matches", "difference matrix"]);
+    }
+}
