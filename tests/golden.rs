@@ -1,0 +1,112 @@
+//! Golden regression: the committed fixture run (`fixtures/golden/args`) regenerated and compared
+//! with `fixtures/golden/` by `semseq diff`, as a team's CI would do. Bless deliberate changes
+//! with `tools/bless_goldens.sh`.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn semseq(args: &[String]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_semseq")).current_dir(root()).args(args).output().expect("run semseq")
+}
+
+fn golden_args() -> Vec<String> {
+    let text = std::fs::read_to_string(root().join("fixtures/golden/args")).unwrap();
+    text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(String::from).collect()
+}
+
+fn run_into(out: &Path, extra: &[&str]) {
+    let mut args = golden_args();
+    args.extend(["--out".to_string(), out.display().to_string()]);
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let o = semseq(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn diff(golden: &Path, actual: &Path, extra: &[&str]) -> (Option<i32>, String) {
+    let mut args = vec!["diff".to_string(), golden.display().to_string(), actual.display().to_string()];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let o = semseq(&args);
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    (o.status.code(), text)
+}
+
+#[test]
+fn regenerated_fixture_run_equals_the_goldens() {
+    let dir = common::temp_dir("golden-regenerate");
+    let out = dir.join("out");
+    run_into(&out, &[]);
+    let golden = root().join("fixtures/golden");
+    let (code, text) = diff(&golden, &out, &[]);
+    println!("{text}");
+    assert_eq!(code, Some(0), "the outputs drifted from fixtures/golden (bless with tools/bless_goldens.sh):\n{text}");
+    for section in ["metadata", "vanilla matches", "semantic matches", "segment boundaries", "difference matrix"] {
+        assert!(text.contains(section), "no {section} section in:\n{text}");
+    }
+    let same_bytes = ["query.semseq.mcap", "reference.semseq.mcap"]
+        .iter()
+        .all(|f| std::fs::read(golden.join(f)).unwrap() == std::fs::read(out.join(f)).unwrap());
+    println!("byte-identical to the goldens: {same_bytes}");
+    // JSON form, as a CI step would parse it.
+    let (code, json) = diff(&golden, &out, &["--json"]);
+    assert_eq!(code, Some(0));
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["equal"], true);
+    assert_eq!(v["differences"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_changed_parameter_is_reported_with_the_queries_it_changes() {
+    let dir = common::temp_dir("golden-changed");
+    let out = dir.join("out");
+    run_into(&out, &["--window", "14"]);
+    let golden = root().join("fixtures/golden");
+    let (code, text) = diff(&golden, &out, &[]);
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("parameters.enhance.window: 10 -> 14"), "{text}");
+    assert!(text.contains("DIFF vanilla matches"), "{text}");
+    assert!(text.contains("DIFF vanilla/enhanced matrix"), "{text}");
+    // The semantic method does not use R: its matches are unchanged.
+    assert!(text.contains("ok   semantic matches"), "{text}");
+    // A looser tolerance does not hide exact fields.
+    let (code, _) = diff(&golden, &out, &["--score-tolerance", "10", "--matrix-tolerance", "10"]);
+    assert_eq!(code, Some(1));
+    // Single sidecars compare too.
+    let (code, text) = diff(&golden.join("reference.semseq.mcap"), &out.join("reference.semseq.mcap"), &[]);
+    assert_eq!(code, Some(1), "the metadata differs: {text}");
+    let (code, text) = diff(
+        &golden.join("reference.semseq.mcap"),
+        &out.join("reference.semseq.mcap"),
+        &["--ignore-metadata", "parameters"],
+    );
+    assert_eq!(code, Some(0), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn diff_errors_exit_2() {
+    let dir = common::temp_dir("golden-errors");
+    let golden = root().join("fixtures/golden");
+    let not_mcap = dir.join("x.mcap");
+    std::fs::write(&not_mcap, b"not an mcap").unwrap();
+    for (actual, needle) in [
+        (dir.join("missing"), "missing"),
+        (not_mcap, "not an MCAP file"),
+        (dir.clone(), "neither reference.semseq.mcap nor query.semseq.mcap"),
+        (root().join("fixtures/query.mcap"), "no semseq.run metadata"),
+    ] {
+        let (code, text) = diff(&golden, &actual, &[]);
+        assert_eq!(code, Some(2), "{text}");
+        assert!(text.contains(needle), "{needle:?} not in {text}");
+        assert!(!text.contains("panicked"), "{text}");
+    }
+    let (code, text) = diff(&golden, &golden, &["--score-tolerance", "-1"]);
+    assert_eq!(code, Some(2), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
