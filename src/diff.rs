@@ -219,7 +219,11 @@ fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
         rs.sort_by_key(|r| r.query_index);
         let width = rs.first().map_or(0, |r| r.values.len());
         if let Some(r) = rs.iter().find(|r| r.values.len() != width) {
-            return Err(bad(format!("{key} row of query {} has {} values, not {width}", r.query_index, r.values.len())));
+            return Err(bad(format!(
+                "{key} row of query {} has {} values, not {width}",
+                r.query_index,
+                r.values.len()
+            )));
         }
         let data = rs.iter().flat_map(|r| r.values.iter().map(|v| v.unwrap_or(f32::NAN))).collect();
         out.matrices.insert(key, MatrixRecord { width, height: rs.len(), data });
@@ -403,7 +407,12 @@ fn compare_metadata(golden: &Output, actual: &Output, cfg: &DiffConfig) -> Secti
     } else {
         format!("{} of {} entries differ", differing.len(), keys.len())
     };
-    Section::new("metadata", differing.is_empty(), summary, differing.into_iter().take(cfg.examples.max(1) * 4).collect())
+    Section::new(
+        "metadata",
+        differing.is_empty(),
+        summary,
+        differing.into_iter().take(cfg.examples.max(1) * 4).collect(),
+    )
 }
 
 fn show_opt<T: fmt::Display>(v: Option<T>) -> String {
@@ -615,7 +624,12 @@ pub fn element_equal(a: f32, b: f32, tol: f64) -> bool {
     (a - b).abs() <= tol * 1f64.max(a.abs()).max(b.abs())
 }
 
-fn compare_matrix(name: &str, golden: Option<&MatrixRecord>, actual: Option<&MatrixRecord>, cfg: &DiffConfig) -> Section {
+fn compare_matrix(
+    name: &str,
+    golden: Option<&MatrixRecord>,
+    actual: Option<&MatrixRecord>,
+    cfg: &DiffConfig,
+) -> Section {
     let title = format!("{name} matrix");
     let (g, a) = match (golden, actual) {
         (Some(g), Some(a)) => (g, a),
@@ -629,8 +643,14 @@ fn compare_matrix(name: &str, golden: Option<&MatrixRecord>, actual: Option<&Mat
             Vec::new(),
         );
     }
-    let mut stats =
-        MatrixStats { width: g.width, height: g.height, differing: 0, max_abs_error: 0.0, max_rel_error: 0.0, worst: None };
+    let mut stats = MatrixStats {
+        width: g.width,
+        height: g.height,
+        differing: 0,
+        max_abs_error: 0.0,
+        max_rel_error: 0.0,
+        worst: None,
+    };
     let mut examples = Vec::new();
     for (k, (&x, &y)) in g.data.iter().zip(&a.data).enumerate() {
         let (q, r) = (k / g.width.max(1), k % g.width.max(1));

@@ -50,3 +50,17 @@ pub fn read_csv_gz(path: &Path) -> Vec<Vec<f64>> {
         .map(|l| l.split(',').map(|v| v.trim().parse::<f64>().unwrap_or(f64::NAN)).collect())
         .collect()
 }
+
+/// The `rerun` CLI of the PyPI package `rerun-sdk` (installed by `.ci/run`). Missing: a failure
+/// in CI (`CI` set), else `None` and a printed notice (the caller returns early).
+pub fn rerun_cli() -> Option<std::process::Command> {
+    let found = std::process::Command::new("rerun").arg("--version").output().is_ok_and(|o| o.status.success());
+    if found {
+        return Some(std::process::Command::new("rerun"));
+    }
+    if std::env::var_os("CI").is_some() {
+        panic!("the rerun CLI is missing, and CI is set: .ci/run installs rerun-sdk");
+    }
+    eprintln!("skipping: the rerun CLI is not on PATH (pip install rerun-sdk==0.36.3)");
+    None
+}
