@@ -218,6 +218,10 @@ pub struct CommonArgs {
     /// Keep every N-th image of each traversal.
     #[arg(long, value_name = "N")]
     pub every: Option<usize>,
+    /// Drop frames that cannot be decoded (corrupt JPEG/PNG, broken messages) and report how
+    /// many, instead of failing; ground truth keeps indexing the recorded frames.
+    #[arg(long)]
+    pub skip_bad_frames: bool,
     /// Number of HMM states N, or `auto`: BIC over 1..=--max-states capped by --min-segment.
     #[arg(long, value_name = "N|auto", value_parser = parse_states)]
     pub states: Option<StatesArg>,
@@ -514,6 +518,7 @@ impl CommonArgs {
                 AttributesArg::ImageStatistics => SourceKind::ImageStatistics,
             },
             ground_truth: self.ground_truth,
+            skip_bad_frames: self.skip_bad_frames,
             embed,
             rrd,
             force,

@@ -727,7 +727,7 @@ mod tests {
             .map(|q| MatchRecord {
                 timestamp: t(q as u64),
                 query_index: q,
-                reference_index: (q > 0).then_some(q - 1),
+                reference_index: q.checked_sub(1),
                 score: (q > 0).then_some(0.5 + q as f64 / 10.0),
                 accepted: q == 1,
             })

@@ -16,7 +16,9 @@ pub enum Error {
     },
     #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)")]
     NotMcap { path: PathBuf },
-    #[error("{path}: invalid MCAP: {source}")]
+    #[error("{path} is empty (0 bytes), not an MCAP recording")]
+    EmptyFile { path: PathBuf },
+    #[error("{path}: invalid MCAP: {}", chain(.source))]
     Mcap {
         path: PathBuf,
         #[source]
@@ -44,6 +46,10 @@ pub enum Error {
     BadAttributes { path: PathBuf, topic: String, index: usize, reason: String },
     #[error("{path}: {missing} of {total} frames have no attribute vector (neither the same log time nor the same header time), e.g. log times {examples:?} ns")]
     MissingAttributes { path: PathBuf, missing: usize, total: usize, examples: Vec<u64> },
+    #[error("{path}: {frames} frame{} kept, fewer than the sequence length ds = {ds} (--ds): no sequence fits; lower --ds or use a longer traversal", if *.frames == 1 { "" } else { "s" })]
+    TooFewFrames { path: PathBuf, frames: usize, ds: usize },
+    #[error("{path} is cut off before its first complete chunk (no end magic, no summary): no message to recover")]
+    NothingRecovered { path: PathBuf },
     #[error("invalid parameter: {0}")]
     InvalidParameter(String),
     #[error("ground truth {path}: {reason}")]
@@ -58,7 +64,7 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
-    #[error("cannot write MCAP {path}: {source}")]
+    #[error("cannot write MCAP {path}: {}", chain(.source))]
     McapWrite {
         path: PathBuf,
         #[source]
@@ -89,6 +95,22 @@ fn skipped_note(skipped: &[String]) -> String {
     } else {
         format!("; skipped, e.g. {}", skipped.iter().take(3).cloned().collect::<Vec<_>>().join(", "))
     }
+}
+
+/// An error and its causes, "a: b: c" (the mcap crate's I/O errors hide the cause, e.g. "File
+/// too large", one level down).
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let s = c.to_string();
+        if !out.contains(&s) {
+            out.push_str(": ");
+            out.push_str(&s);
+        }
+        cur = c.source();
+    }
+    out
 }
 
 fn list(items: &[String]) -> String {

@@ -188,6 +188,20 @@ impl GroundTruth {
         }
     }
 
+    /// The ground truth of the frames semseq kept, from ground truth that indexes the recorded
+    /// frames: kept query `q` takes the row of recorded frame `query_recorded[q]`, and recorded
+    /// reference indices become kept ones (those of dropped frames are removed). The identity
+    /// when nothing was dropped.
+    pub fn remap(&self, query_recorded: &[usize], reference_recorded: &[usize]) -> GroundTruth {
+        let new_ref: std::collections::HashMap<usize, usize> =
+            reference_recorded.iter().enumerate().map(|(new, &old)| (old, new)).collect();
+        let correct = query_recorded
+            .iter()
+            .map(|&old_q| self.truth(old_q).iter().filter_map(|r| new_ref.get(r).copied()).collect())
+            .collect();
+        GroundTruth { correct }
+    }
+
     fn truth(&self, q: usize) -> &[usize] {
         self.correct.get(q).map_or(&[], |v| v.as_slice())
     }
@@ -362,6 +376,15 @@ pub fn evaluate(matches: &[Match], truth: &GroundTruth, tolerance: usize, thresh
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn remap_follows_dropped_frames() {
+        // Recorded query 1 and reference 2 were dropped.
+        let gt = GroundTruth { correct: vec![vec![0], vec![1], vec![2], vec![3, 4]] };
+        let kept = gt.remap(&[0, 2, 3], &[0, 1, 3, 4]);
+        assert_eq!(kept.correct, vec![vec![0], vec![], vec![2, 3]]);
+        assert_eq!(gt.remap(&[0, 1, 2, 3], &[0, 1, 2, 3, 4]).correct, gt.correct);
+    }
 
     fn m(q: usize, r: Option<usize>, s: Option<f64>, thr: f64) -> Match {
         Match { query_index: q, reference_index: r, score: s, accepted: s.is_some_and(|s| s <= thr) }

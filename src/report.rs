@@ -192,7 +192,25 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
 pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let run = read_run(&cfg.out_dir)?;
     let query = cfg.query.clone().unwrap_or_else(|| cfg.out_dir.join(QUERY_SIDECAR));
-    let truth = GroundTruth::load(&cfg.ground_truth, &query, run.query_frames, run.reference_frames)?;
+    // Frames the run dropped (--skip-bad-frames): ground truth indexes the recorded frames.
+    let skipped = |side: &str| -> Vec<usize> {
+        run.metadata
+            .get(&format!("{side}_skipped_frames"))
+            .and_then(|v| serde_json::from_str::<Vec<(usize, u64)>>(v).ok())
+            .map(|l| l.into_iter().map(|(i, _)| i).collect())
+            .unwrap_or_default()
+    };
+    let kept = |skipped: &[usize], kept: usize| -> Vec<usize> {
+        (0..kept + skipped.len()).filter(|i| !skipped.contains(i)).collect()
+    };
+    let (q_skip, r_skip) = (skipped("query"), skipped("reference"));
+    let truth = GroundTruth::load(
+        &cfg.ground_truth,
+        &query,
+        run.query_frames + q_skip.len(),
+        run.reference_frames + r_skip.len(),
+    )?
+    .remap(&kept(&q_skip, run.query_frames), &kept(&r_skip, run.reference_frames));
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
     let methods = run
         .methods

@@ -35,6 +35,8 @@ pub struct RunConfig {
     /// Where the reference's scene attributes come from (`--attributes`).
     pub attributes: SourceKind,
     pub ground_truth: Option<GroundTruthSource>,
+    /// `--skip-bad-frames`: drop undecodable frames instead of failing.
+    pub skip_bad_frames: bool,
     pub embed: bool,
     pub rrd: bool,
     pub force: bool,
@@ -48,6 +50,9 @@ pub struct RunReport {
     pub query_frames: usize,
     pub reference_topic: String,
     pub query_topic: String,
+    /// Frames dropped by `--skip-bad-frames`, per side.
+    pub reference_skipped: usize,
+    pub query_skipped: usize,
     pub result: RunResult,
     pub evaluations: Vec<(Method, Evaluation)>,
     pub files: Vec<String>,
@@ -88,6 +93,13 @@ fn run_metadata(
     put("reference_frames", reference.log_times.len().to_string());
     put("query_frames", query.log_times.len().to_string());
     put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
+    for (side, t) in [("reference", reference), ("query", query)] {
+        if !t.skipped.is_empty() {
+            // [[recorded index, log time ns], ...]: indices in the outputs count the kept frames.
+            let list: Vec<(usize, u64)> = t.skipped.iter().map(|s| (s.index, s.log_time)).collect();
+            put(&format!("{side}_skipped_frames"), serde_json::to_string(&list).expect("numbers serialise"));
+        }
+    }
     put("attribute_source", cfg.attributes.source().name().into());
     if let Some(a) = &reference.attributes {
         if cfg.attributes.needs_channel() {
@@ -121,6 +133,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         need_attributes: semantic && cfg.attributes.needs_channel(),
         method_name: methods_name,
         every: cfg.params.every,
+        skip_bad_frames: cfg.skip_bad_frames,
     };
     let query_opts = ReadOptions {
         image_topic: cfg.query_image_topic.clone(),
@@ -129,6 +142,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         need_attributes: false,
         method_name: String::new(),
         every: cfg.params.every,
+        skip_bad_frames: cfg.skip_bad_frames,
     };
     log::info!("reading {}", cfg.reference.display());
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
@@ -140,6 +154,14 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     }
     log::info!("reading {}", cfg.query.display());
     let query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
+    // A sequence of ds frames must fit in both traversals (OpenSeqSLAM's search has no
+    // trajectory otherwise: every match would be undefined).
+    let ds = crate::search::effective_ds(cfg.params.search.ds);
+    for t in [&reference, &query] {
+        if t.log_times.len() < ds {
+            return Err(Error::TooFewFrames { path: t.path.clone(), frames: t.log_times.len(), ds });
+        }
+    }
     Ok((reference, query))
 }
 
@@ -152,6 +174,11 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     if cfg.out.exists() && !cfg.force {
         return Err(Error::OutputExists { path: cfg.out.clone() });
     }
+    // The staging directory first: an OUT_DIR that cannot be written fails before the heavy work.
+    let mut created = CreatedParents::create(&cfg.out)?;
+    let mut staging = Staging::next_to(&cfg.out);
+    let _ = std::fs::remove_dir_all(staging.path());
+    std::fs::create_dir(staging.path()).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
     // A ground-truth file is checked before the heavy work; `identity` needs the frame counts.
     let early_truth = match &cfg.ground_truth {
         Some(src @ GroundTruthSource::File(_)) => Some(GroundTruth::load(src, &cfg.query, 0, 0)?),
@@ -163,9 +190,12 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         // No --ground-truth: the channel `semseq import --ground-truth` carried into the query.
         (None, None) => crate::import::read_ground_truth_channel(&cfg.query)?,
         (Some(src), None) => {
-            Some(GroundTruth::load(src, &cfg.query, query.log_times.len(), reference.log_times.len())?)
+            let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
+            Some(GroundTruth::load(src, &cfg.query, recorded(&query), recorded(&reference))?)
         }
     };
+    // Ground truth indexes the recorded frames; the pipeline sees the kept ones.
+    let truth = truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index));
     let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
     log::info!(
         "matching {} query frames against {} reference frames",
@@ -182,13 +212,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
             .collect(),
     };
 
-    // Write into a staging directory, then move it into place.
-    if let Some(parent) = cfg.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
-    }
-    let mut staging = Staging::next_to(&cfg.out);
-    let _ = std::fs::remove_dir_all(staging.path());
-    std::fs::create_dir(staging.path()).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
+    // Write into the staging directory, then move it into place.
     let meta = run_metadata(cfg, &reference, &query, &result);
     let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
     sidecar::write_query(
@@ -226,16 +250,60 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         std::fs::rename(staging.path(), &cfg.out).map_err(werr)?;
         staging.keep();
     }
+    created.keep();
     Ok(RunReport {
         out: cfg.out.clone(),
         reference_frames: reference.log_times.len(),
         query_frames: query.log_times.len(),
         reference_topic: reference.image_topic,
         query_topic: query.image_topic,
+        reference_skipped: reference.skipped.len(),
+        query_skipped: query.skipped.len(),
         result,
         evaluations,
         files,
     })
+}
+
+/// The directories above OUT_DIR that a run created; removed again (if still empty) when the
+/// run fails, so that a failed run leaves nothing behind.
+struct CreatedParents {
+    top: Option<PathBuf>,
+}
+
+impl CreatedParents {
+    fn create(out: &Path) -> Result<Self> {
+        let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) else {
+            return Ok(CreatedParents { top: None });
+        };
+        let top = parent.ancestors().take_while(|a| !a.as_os_str().is_empty() && !a.exists()).last();
+        let top = top.map(Path::to_path_buf);
+        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
+        Ok(CreatedParents { top })
+    }
+
+    fn keep(&mut self) {
+        self.top = None;
+    }
+}
+
+impl Drop for CreatedParents {
+    fn drop(&mut self) {
+        if let Some(top) = &self.top {
+            // Only empty directories: remove_dir refuses anything else.
+            let mut dirs: Vec<PathBuf> = Vec::new();
+            let mut stack = vec![top.clone()];
+            while let Some(d) = stack.pop() {
+                if let Ok(rd) = std::fs::read_dir(&d) {
+                    stack.extend(rd.flatten().map(|e| e.path()).filter(|p| p.is_dir()));
+                }
+                dirs.push(d);
+            }
+            for d in dirs.iter().rev() {
+                let _ = std::fs::remove_dir(d);
+            }
+        }
+    }
 }
 
 #[cfg(feature = "rerun")]
@@ -266,8 +334,15 @@ fn write_rrd(_: &RunConfig, path: &Path, _: &Traversal, _: &Traversal, _: &RunRe
 
 impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "reference: {} frames ({})", self.reference_frames, self.reference_topic)?;
-        writeln!(f, "query:     {} frames ({})", self.query_frames, self.query_topic)?;
+        let skipped = |n: usize| if n > 0 { format!("; {n} bad frames skipped") } else { String::new() };
+        writeln!(
+            f,
+            "reference: {} frames ({}){}",
+            self.reference_frames,
+            self.reference_topic,
+            skipped(self.reference_skipped)
+        )?;
+        writeln!(f, "query:     {} frames ({}){}", self.query_frames, self.query_topic, skipped(self.query_skipped))?;
         if let Some(s) = &self.result.segmentation {
             writeln!(
                 f,

@@ -29,6 +29,7 @@ fn config(out: PathBuf, params: Params) -> RunConfig {
         attribute_topic: None,
         attributes: semseq::attributes::SourceKind::Recorded,
         ground_truth: Some(GroundTruthSource::File(fx.join("ground_truth.csv"))),
+        skip_bad_frames: false,
         embed: false,
         rrd: false,
         force: false,

@@ -98,7 +98,7 @@ fn attributes_pair_by_header_time_and_missing_ones_are_named() {
         let t = T0 + k as u64 * 100_000_000;
         w.raw_mono8(t, 48, 24, px).unwrap();
         if k < 3 {
-            w.attributes_stamped(t + 50_000_000, t, &[k as f64]).unwrap();
+            w.attributes_stamped(t + 50_000_000, t, &[(k + 1) as f64 / 10.0]).unwrap();
         }
     }
     w.finish().unwrap();
@@ -111,7 +111,7 @@ fn attributes_pair_by_header_time_and_missing_ones_are_named() {
     }
     // With --every 2 only frames 0 and 2 are kept, and both have attributes via header time.
     let t = read_traversal(&path, &ReadOptions { every: 2, ..opts }, &pre).unwrap();
-    assert_eq!(t.attributes.unwrap().values, vec![0.0, 2.0]);
+    assert_eq!(t.attributes.unwrap().values, vec![0.1, 0.3]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

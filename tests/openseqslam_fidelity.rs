@@ -34,6 +34,7 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         attributes: Default::default(),
         attribute_topic: None,
         ground_truth: None,
+        skip_bad_frames: false,
         embed: false,
         rrd: false,
         force: false,

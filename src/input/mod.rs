@@ -55,8 +55,22 @@ pub struct Traversal {
     pub normalised: Vec<Vec<u8>>,
     pub attributes: Option<Attributes>,
     /// What was unusual about the recording (also logged as warnings): no summary, messages
-    /// out of order, duplicate log times.
+    /// out of order, duplicate log times, skipped frames.
     pub warnings: Vec<String>,
+    /// For each kept frame, its index among the channel's frames after `--every` (the index
+    /// ground truth uses); equal to the position unless bad frames were skipped.
+    pub recorded_index: Vec<usize>,
+    /// Frames dropped by `--skip-bad-frames`, in order.
+    pub skipped: Vec<SkippedFrame>,
+}
+
+/// A frame that could not be decoded and was dropped (`--skip-bad-frames`).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct SkippedFrame {
+    /// Index among the channel's frames after `--every`.
+    pub index: usize,
+    pub log_time: u64,
+    pub reason: String,
 }
 
 /// What to read from a recording.
@@ -74,6 +88,8 @@ pub struct ReadOptions {
     pub method_name: String,
     /// Keep every N-th image.
     pub every: usize,
+    /// Drop frames that cannot be decoded (reported) instead of failing.
+    pub skip_bad_frames: bool,
 }
 
 /// One message, copied out of the recording.
@@ -102,6 +118,9 @@ impl Recording {
     pub fn open(path: &Path) -> Result<Self> {
         let io = |source| Error::Io { path: path.to_path_buf(), source };
         let file = std::fs::File::open(path).map_err(io)?;
+        if file.metadata().map_err(io)?.len() == 0 {
+            return Err(Error::EmptyFile { path: path.to_path_buf() });
+        }
         // SAFETY: the file is opened read-only; semseq never writes to its inputs. A file
         // truncated by another process while mapped would fault, as with any mmap reader.
         let mmap = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
@@ -288,6 +307,9 @@ struct AttrTime {
 pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
     let rec = Recording::open(path)?;
     let channels = rec.channels()?;
+    if channels.is_empty() && rec.is_truncated() {
+        return Err(Error::NothingRecovered { path: path.to_path_buf() });
+    }
     let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
 
     // The attribute channel, if any.
@@ -325,22 +347,62 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
     }
 
     let progress = crate::output::progress::bar(images.len() as u64, &format!("decoding {}", path.display()));
-    let decoded: Vec<image_msg::DecodedImage> = images
+    let results: Vec<std::result::Result<image_msg::DecodedImage, String>> = images
         .par_iter()
-        .enumerate()
-        .map(|(index, &(log_time, data))| {
-            let r = image_msg::decode(schema, data).map_err(|reason| Error::BadFrame {
-                path: path.to_path_buf(),
-                topic: image_topic.clone(),
-                index,
-                log_time,
-                reason,
-            });
+        .map(|&(_, data)| {
+            let r = image_msg::decode(schema, data);
             progress.inc(1);
             r
         })
-        .collect::<Result<_>>()?;
+        .collect();
     progress.finish_and_clear();
+    let mut notes = notes;
+    let mut decoded = Vec::with_capacity(images.len());
+    let mut recorded_index = Vec::with_capacity(images.len());
+    let mut skipped = Vec::new();
+    for (index, (r, &(log_time, _))) in results.into_iter().zip(&images).enumerate() {
+        match r {
+            Ok(d) => {
+                decoded.push(d);
+                recorded_index.push(index);
+            }
+            Err(reason) if opts.skip_bad_frames => skipped.push(SkippedFrame { index, log_time, reason }),
+            Err(reason) => {
+                return Err(Error::BadFrame {
+                    path: path.to_path_buf(),
+                    topic: image_topic,
+                    index,
+                    log_time,
+                    reason: format!("{reason} (--skip-bad-frames drops such frames)"),
+                })
+            }
+        }
+    }
+    if !skipped.is_empty() {
+        let first: Vec<String> = skipped
+            .iter()
+            .take(3)
+            .map(|s| format!("frame {} at log time {} ns: {}", s.index, s.log_time, s.reason))
+            .collect();
+        let note = format!(
+            "{}: skipped {} of {} frames that could not be decoded (--skip-bad-frames), e.g. {}",
+            path.display(),
+            skipped.len(),
+            images.len(),
+            first.join("; ")
+        );
+        log::warn!("{note}");
+        notes.push(note);
+    }
+    if decoded.is_empty() {
+        return Err(Error::BadFrame {
+            path: path.to_path_buf(),
+            topic: image_topic,
+            index: 0,
+            log_time: images[0].0,
+            reason: format!("none of the {} frames can be decoded: {}", images.len(), skipped[0].reason),
+        });
+    }
     let first = (decoded[0].image.width, decoded[0].image.height);
     if let Some((index, d)) = decoded.iter().enumerate().find(|(_, d)| (d.image.width, d.image.height) != first) {
         return Err(Error::FrameSizeMismatch {
@@ -351,7 +413,7 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
         });
     }
     let processed: Vec<(GreyImage, Vec<u8>)> = decoded.par_iter().map(|d| preprocess(&d.image, pre)).collect();
-    let log_times: Vec<u64> = images.iter().map(|m| m.0).collect();
+    let log_times: Vec<u64> = recorded_index.iter().map(|&i| images[i].0).collect();
     let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
 
     let attributes = match attr_channel {
@@ -369,6 +431,8 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
         normalised,
         attributes,
         warnings: notes,
+        recorded_index,
+        skipped,
     })
 }
 
@@ -399,6 +463,14 @@ fn read_attributes(
             .ok_or_else(|| bad(index, "probabilities must be finite numbers".into()))?;
         if v.is_empty() {
             return Err(bad(index, "probabilities is empty".into()));
+        }
+        // Scene-attribute probabilities (the paper's CNN outputs) lie in [0, 1], and a vector of
+        // zeros is what a failed inference writes, not a place category.
+        if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !(0.0..=1.0).contains(*x)) {
+            return Err(bad(index, format!("probability {k} is {x}, outside [0, 1]")));
+        }
+        if v.iter().all(|&x| x == 0.0) {
+            return Err(bad(index, format!("all {} probabilities are zero (a failed attribute inference?)", v.len())));
         }
         if let Some(first) = vectors.first() {
             if first.len() != v.len() {
