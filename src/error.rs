@@ -16,6 +16,8 @@ pub enum Error {
     },
     #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)")]
     NotMcap { path: PathBuf },
+    #[error("{path}: damaged MCAP: {reason}")]
+    Damaged { path: PathBuf, reason: String },
     #[error("{path} is empty (0 bytes), not an MCAP recording")]
     EmptyFile { path: PathBuf },
     #[error("{path}: invalid MCAP: {}", chain(.source))]

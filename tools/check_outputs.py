@@ -3,9 +3,12 @@
 
     python3 tools/check_outputs.py OUT_DIR [--ground-truth CSV]
 
-Checks that both sidecars read cleanly, that every derived channel has its schema, the
-expected message counts and well-formed JSON, that the matrices are 32FC1 foxglove.RawImage of
-the right size, and that the run metadata names no absolute path. Exits 1 on the first problem.
+Checks that both sidecars read cleanly; that every message decodes against its channel's
+schema (JSON messages validated with `jsonschema` against the JSON Schema document the file
+carries, protobuf messages decoded with `mcap-protobuf-support` from the file's own descriptor
+set); that every derived channel has the expected message counts; that the matrices are 32FC1
+foxglove.RawImage of the right size; and that the run metadata names no absolute path. Exits 1
+on the first problem.
 """
 import json
 import struct
@@ -33,6 +36,42 @@ def read(path):
     return msgs, meta
 
 
+def validate_every_message(path):
+    """Decode every message of `path` against its schema; returns (json, protobuf) counts."""
+    import jsonschema
+    from mcap_protobuf.decoder import DecoderFactory
+
+    protobuf = DecoderFactory()
+    validators, decoders = {}, {}
+    counts = {"json": 0, "protobuf": 0}
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        for schema, channel, message in reader.iter_messages():
+            if channel.message_encoding == "json":
+                if schema is None or schema.encoding != "jsonschema":
+                    fail(f"{path}: {channel.topic}: JSON channel without a JSON Schema")
+                if schema.id not in validators:
+                    doc = json.loads(schema.data)
+                    cls = jsonschema.validators.validator_for(doc)
+                    cls.check_schema(doc)
+                    validators[schema.id] = cls(doc)
+                try:
+                    validators[schema.id].validate(json.loads(message.data))
+                except jsonschema.ValidationError as e:
+                    fail(f"{path}: {channel.topic} at {message.log_time}: {e.message}")
+                counts["json"] += 1
+            elif channel.message_encoding == "protobuf":
+                if schema.id not in decoders:
+                    decoders[schema.id] = protobuf.decoder_for("protobuf", schema)
+                    if decoders[schema.id] is None:
+                        fail(f"{path}: {channel.topic}: no protobuf decoder for schema {schema.name}")
+                decoders[schema.id](message.data)
+                counts["protobuf"] += 1
+            else:
+                fail(f"{path}: {channel.topic}: unexpected message encoding {channel.message_encoding}")
+    return counts["json"], counts["protobuf"]
+
+
 def decode_raw_image(data):
     """Minimal protobuf walk of foxglove.RawImage (fields: 1 timestamp, 2 frame_id, 3 width,
     4 height, 5 encoding, 6 step, 7 data) -- independent of semseq's encoder."""
@@ -47,6 +86,7 @@ def main():
     out = Path(sys.argv[1])
     q, qmeta = read(out / "query.semseq.mcap")
     r, rmeta = read(out / "reference.semseq.mcap")
+    decoded = [validate_every_message(out / f) for f in ("query.semseq.mcap", "reference.semseq.mcap")]
     for meta in (qmeta, rmeta):
         run = meta.get("semseq.run")
         if run is None:
@@ -113,7 +153,9 @@ def main():
                 fail(f"frame {s['reference_index']} outside its segment")
     print(
         f"check_outputs: OK: {n_ref} reference, {n_query} query frames, methods {methods}, "
-        f"{sum(len(v) for v in q.values())} + {sum(len(v) for v in r.values())} messages read with CRCs validated"
+        f"{sum(len(v) for v in q.values())} + {sum(len(v) for v in r.values())} messages read with CRCs validated, "
+        f"{sum(j for j, _ in decoded)} JSON validated against their JSON Schema, "
+        f"{sum(p for _, p in decoded)} protobuf decoded from the file's descriptors"
     )
 
 

@@ -100,7 +100,7 @@ pub struct RawMessage {
     pub data: Vec<u8>,
 }
 
-/// A memory-mapped recording.
+/// A recording: memory-mapped from its file, or held in memory ([`Recording::from_bytes`]).
 ///
 /// A recording cut off by a crash has no end magic and no summary: it is read by streaming,
 /// record by record, and reading stops at the first incomplete record, keeping every message of
@@ -108,10 +108,84 @@ pub struct RawMessage {
 /// damage (a bad chunk CRC, a bad record) is an error.
 pub struct Recording {
     path: PathBuf,
-    mmap: memmap2::Mmap,
+    mmap: Bytes,
     summary: Option<mcap::Summary>,
     /// The file does not end with the MCAP magic (cut off).
     truncated: bool,
+    /// The longest record the reader accepts (see [`check_chunk_sizes`]).
+    record_limit: usize,
+}
+
+/// Largest chunk the reader decompresses: above both 1 GiB and 1000 times its compressed size,
+/// a declared size is damage (the mcap crate allocates the declared size before decompressing,
+/// so a flipped bit there would abort the process).
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+const MAX_CHUNK_RATIO: u64 = 1000;
+
+/// Walk the top-level records (opcode, length) and check every chunk's declared uncompressed
+/// size against its compressed size (MCAP specification, "Chunk" record: message_start_time,
+/// message_end_time, uncompressed_size, uncompressed_crc, compression, records). Stops quietly at
+/// a record that runs past the end (a cut-off file; the streaming reader reports it). Returns the
+/// largest declared uncompressed size.
+fn check_chunk_sizes(bytes: &[u8]) -> std::result::Result<u64, String> {
+    let mut largest = 0u64;
+    let u64_at = |at: usize| -> Option<u64> { Some(u64::from_le_bytes(bytes.get(at..at + 8)?.try_into().ok()?)) };
+    let u32_at = |at: usize| -> Option<u32> { Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?)) };
+    let mut at = MCAP_MAGIC.len();
+    while at + 9 <= bytes.len() {
+        let op = bytes[at];
+        let Some(len) = u64_at(at + 1) else { break };
+        let body = at + 9;
+        if len > (bytes.len() - body) as u64 {
+            break;
+        }
+        if op == 0x06 {
+            let fields = || -> Option<(u64, String, u64)> {
+                let uncompressed = u64_at(body + 16)?;
+                let name_len = u32_at(body + 28)? as usize;
+                let name = bytes.get(body + 32..body + 32 + name_len)?;
+                let records = u64_at(body + 32 + name_len)?;
+                Some((uncompressed, String::from_utf8_lossy(name).into_owned(), records))
+            };
+            let Some((uncompressed, compression, records)) = fields() else {
+                return Err(format!("the chunk at byte {at} has a malformed header"));
+            };
+            let bad = if compression.is_empty() {
+                uncompressed != records
+            } else {
+                uncompressed > MAX_CHUNK_BYTES.max(records.saturating_mul(MAX_CHUNK_RATIO))
+            };
+            largest = largest.max(uncompressed);
+            if bad {
+                return Err(format!(
+                    "the chunk at byte {at} declares {uncompressed} uncompressed bytes for {records} bytes of {} records",
+                    if compression.is_empty() { "uncompressed".to_string() } else { compression }
+                ));
+            }
+        }
+        if op == 0x02 {
+            break; // the footer
+        }
+        at = body + len as usize;
+    }
+    Ok(largest)
+}
+
+/// The bytes of a recording: mapped from a file, or owned.
+#[derive(Debug)]
+enum Bytes {
+    Mapped(memmap2::Mmap),
+    Owned(Vec<u8>),
+}
+
+impl std::ops::Deref for Bytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Bytes::Mapped(m) => m,
+            Bytes::Owned(v) => v,
+        }
+    }
 }
 
 impl Recording {
@@ -124,16 +198,31 @@ impl Recording {
         // SAFETY: the file is opened read-only; semseq never writes to its inputs. A file
         // truncated by another process while mapped would fault, as with any mmap reader.
         let mmap = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+        Self::parse(path, Bytes::Mapped(mmap))
+    }
+
+    /// A recording held in memory; `name` stands for it in messages (fuzzing, tests).
+    pub fn from_bytes(name: &Path, bytes: Vec<u8>) -> Result<Self> {
+        if bytes.is_empty() {
+            return Err(Error::EmptyFile { path: name.to_path_buf() });
+        }
+        Self::parse(name, Bytes::Owned(bytes))
+    }
+
+    fn parse(path: &Path, mmap: Bytes) -> Result<Self> {
         if !mmap.starts_with(MCAP_MAGIC) {
             return Err(Error::NotMcap { path: path.to_path_buf() });
         }
+        let largest_chunk =
+            check_chunk_sizes(&mmap).map_err(|reason| Error::Damaged { path: path.to_path_buf(), reason })?;
+        let record_limit = usize::try_from(largest_chunk).unwrap_or(usize::MAX).max(mmap.len());
         let truncated = mmap.len() < 2 * MCAP_MAGIC.len() || !mmap.ends_with(MCAP_MAGIC);
         let summary = if truncated {
             None
         } else {
             mcap::Summary::read(&mmap).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?
         };
-        Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated })
+        Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated, record_limit })
     }
 
     /// The summary section, when the file has one.
@@ -152,13 +241,26 @@ impl Recording {
         &'s self,
         mut on_message: impl FnMut(mcap::Message<'s>),
     ) -> Result<(usize, Option<String>)> {
-        use mcap::read::Options;
-        let options = Options::IgnoreEndMagic | Options::ValidateChunkCrcs;
-        let stream = mcap::MessageStream::new_with_options(&self.mmap, options).map_err(|e| self.mcap_err(e))?;
+        // The sans-io reader, for its record length limit: `mcap::MessageStream` sets none, so a
+        // damaged length inside a chunk made it allocate whatever the garbage said (found by
+        // tests/mutation_fuzz.rs). No record is longer than the largest chunk's declared size,
+        // which `check_chunk_sizes` has bounded.
+        let options = mcap::sans_io::LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(self.record_limit);
+        let mut reader = mcap::sans_io::MessageReader::new_with_options(options);
+        let (bytes, mut at) = (&self.mmap[..], 0usize);
         let mut count = 0;
-        for msg in stream {
-            match msg {
-                Ok(m) => {
+        while let Some(event) = reader.next_event() {
+            match event {
+                Ok(mcap::sans_io::MessageReadEvent::ReadRequest(need)) => {
+                    let n = need.min(bytes.len() - at);
+                    reader.insert(n).copy_from_slice(&bytes[at..at + n]);
+                    reader.notify_read(n);
+                    at += n;
+                }
+                Ok(mcap::sans_io::MessageReadEvent::Message(m)) => {
                     count += 1;
                     on_message(m);
                 }
@@ -305,7 +407,12 @@ struct AttrTime {
 
 /// Read and preprocess one traversal.
 pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
-    let rec = Recording::open(path)?;
+    read_recording(&Recording::open(path)?, opts, pre)
+}
+
+/// [`read_traversal`] of a recording already open (or held in memory: [`Recording::from_bytes`]).
+pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
+    let path = rec.path.as_path();
     let channels = rec.channels()?;
     if channels.is_empty() && rec.is_truncated() {
         return Err(Error::NothingRecovered { path: path.to_path_buf() });

@@ -1,0 +1,270 @@
+//! A bounded, deterministic mutation fuzzer on the stable toolchain, in the normal test suite:
+//! seed recordings (every image schema semseq writes, with attributes; compressed and
+//! uncompressed chunks) are mutated with bit flips, interesting values, truncations, deletions,
+//! duplications and splices of the file bytes, and with the same mutations of the message
+//! payloads re-packed into valid MCAP (so that the decoders, not only the container checks,
+//! see the damage). Every input goes through MCAP bytes -> frames -> preprocessed images ->
+//! attributes (recorded and image-statistics); any outcome but a panic is fine.
+//!
+//! `SEMSEQ_FUZZ_ITERATIONS=N` changes the number of inputs per seed (default 300);
+//! `SEMSEQ_FUZZ_TRACE=FILE` writes each input to FILE before trying it, so that an abort (an
+//! allocation failure is not a panic) leaves its input behind. A coverage-guided target for
+//! `cargo fuzz` (nightly) is in `fuzz/`.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::Path;
+
+use semseq::attributes::SourceKind;
+use semseq::input::{read_recording, ReadOptions, Recording};
+use semseq::output::recording::{ImageEncoding, TraversalWriter};
+use semseq::params::{Params, Preset};
+use semseq::rng::SplitMix64;
+
+const W: usize = 24;
+const H: usize = 12;
+const FRAMES: usize = 5;
+
+fn pixels(i: usize) -> Vec<u8> {
+    (0..W * H).map(|p| ((p * 37 + i * 101 + (p / W) * 13) % 251) as u8).collect()
+}
+
+fn encode(px: &[u8], format: image::ImageFormat) -> Vec<u8> {
+    let img = image::GrayImage::from_raw(W as u32, H as u32, px.to_vec()).unwrap();
+    let mut out = std::io::Cursor::new(Vec::new());
+    image::DynamicImage::ImageLuma8(img).write_to(&mut out, format).unwrap();
+    out.into_inner()
+}
+
+/// A seed written by semseq's own writer (zstd chunks, summary).
+fn seed(dir: &Path, name: &str, encoding: ImageEncoding, format: Option<image::ImageFormat>) -> Vec<u8> {
+    let path = dir.join(name);
+    let labels = vec!["a".to_string(), "b".to_string(), "c".to_string()];
+    let mut w = TraversalWriter::create(&path, "/cam", encoding, Some(&labels)).unwrap();
+    for i in 0..FRAMES {
+        let t = 1_000 + i as u64 * 1_000_000;
+        match format {
+            Some(f) => {
+                w.compressed_image(t, &encode(&pixels(i), f), if f == image::ImageFormat::Png { "png" } else { "jpeg" })
+            }
+            None => w.raw_mono8(t, W, H, &pixels(i)),
+        }
+        .unwrap();
+        w.attributes(t, &[0.2, 0.5, 0.1 * i as f64]).unwrap();
+    }
+    w.finish().unwrap();
+    std::fs::read(&path).unwrap()
+}
+
+/// One message of a seed, with its channel's description.
+#[derive(Clone)]
+struct Msg {
+    topic: String,
+    schema: (String, String, Vec<u8>),
+    encoding: String,
+    log_time: u64,
+    data: Vec<u8>,
+}
+
+fn messages(bytes: &[u8]) -> Vec<Msg> {
+    mcap::MessageStream::new(bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            let s = m.channel.schema.as_ref().unwrap();
+            Msg {
+                topic: m.channel.topic.clone(),
+                schema: (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
+                encoding: m.channel.message_encoding.clone(),
+                log_time: m.log_time,
+                data: m.data.to_vec(),
+            }
+        })
+        .collect()
+}
+
+/// Valid MCAP around `msgs`: uncompressed chunks of about `chunk` bytes, CRCs right.
+fn pack(msgs: &[Msg], chunk: u64) -> Vec<u8> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    {
+        let mut w = mcap::WriteOptions::new().compression(None).chunk_size(Some(chunk)).create(&mut out).unwrap();
+        let mut channels: BTreeMap<String, u16> = BTreeMap::new();
+        for (seq, m) in msgs.iter().enumerate() {
+            let id = match channels.get(&m.topic) {
+                Some(&id) => id,
+                None => {
+                    let sid = w.add_schema(&m.schema.0, &m.schema.1, &m.schema.2).unwrap();
+                    let id = w.add_channel(sid, &m.topic, &m.encoding, &BTreeMap::new()).unwrap();
+                    channels.insert(m.topic.clone(), id);
+                    id
+                }
+            };
+            let h = mcap::records::MessageHeader {
+                channel_id: id,
+                sequence: seq as u32,
+                log_time: m.log_time,
+                publish_time: m.log_time,
+            };
+            w.write_to_known_channel(&h, &m.data).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    out.into_inner()
+}
+
+const INTERESTING: [u64; 8] = [0, 1, 0x7f, 0x80, 0xff, 0xffff, 0xffff_ffff, u64::MAX];
+
+/// One random byte-level mutation of `b` (in place); `other` is for splices. Returns its name.
+fn mutate(b: &mut Vec<u8>, other: &[u8], rng: &mut SplitMix64) -> &'static str {
+    if b.is_empty() {
+        b.push(rng.below(256) as u8);
+        return "grow";
+    }
+    let n = b.len();
+    match rng.below(7) {
+        0 => {
+            for _ in 0..1 + rng.below(8) {
+                let i = rng.below(n);
+                b[i] ^= 1 << rng.below(8);
+            }
+            "bit flips"
+        }
+        1 => {
+            let i = rng.below(n);
+            b[i] = INTERESTING[rng.below(5)] as u8;
+            "interesting byte"
+        }
+        2 => {
+            let v = INTERESTING[rng.below(INTERESTING.len())].to_le_bytes();
+            let width = [2usize, 4, 8][rng.below(3)];
+            let i = rng.below(n);
+            for (k, &x) in v.iter().take(width).enumerate() {
+                if i + k < n {
+                    b[i + k] = x;
+                }
+            }
+            "interesting integer"
+        }
+        3 => {
+            b.truncate(rng.below(n));
+            "truncation"
+        }
+        4 => {
+            let i = rng.below(n);
+            let len = 1 + rng.below((n - i).min(64));
+            b.drain(i..i + len);
+            "deletion"
+        }
+        5 => {
+            let i = rng.below(n);
+            let len = 1 + rng.below((n - i).min(64));
+            let copy: Vec<u8> = b[i..i + len].to_vec();
+            let at = rng.below(n);
+            b.splice(at..at, copy);
+            "duplication"
+        }
+        _ => {
+            let cut = rng.below(n);
+            let from = rng.below(other.len().max(1));
+            b.truncate(cut);
+            b.extend_from_slice(&other[from.min(other.len())..]);
+            "splice"
+        }
+    }
+}
+
+/// The whole input path on `bytes`; true when it produced a traversal.
+fn exercise(bytes: Vec<u8>) -> bool {
+    let pre = Params::preset(Preset::Paper).preprocess;
+    let Ok(rec) = Recording::from_bytes(Path::new("fuzz.mcap"), bytes) else { return false };
+    let mut ok = false;
+    for need_attributes in [true, false] {
+        let opts = ReadOptions { need_attributes, every: 1, skip_bad_frames: !need_attributes, ..Default::default() };
+        if let Ok(t) = read_recording(&rec, &opts, &pre) {
+            ok = true;
+            assert_eq!(t.images.len(), t.log_times.len());
+            assert_eq!(t.normalised.len(), t.log_times.len());
+            let _ = SourceKind::ImageStatistics.source().compute(&t);
+        }
+    }
+    ok
+}
+
+#[test]
+fn mutated_recordings_never_panic() {
+    let dir = common::temp_dir("mutation-fuzz");
+    let per_seed: usize = std::env::var("SEMSEQ_FUZZ_ITERATIONS").ok().and_then(|v| v.parse().ok()).unwrap_or(300);
+    let trace = std::env::var_os("SEMSEQ_FUZZ_TRACE").map(std::path::PathBuf::from);
+    let mut seeds = vec![
+        ("raw protobuf", seed(&dir, "raw.mcap", ImageEncoding::RawProtobuf, None)),
+        ("raw json", seed(&dir, "raw-json.mcap", ImageEncoding::RawJson, None)),
+        ("png", seed(&dir, "png.mcap", ImageEncoding::CompressedProtobuf, Some(image::ImageFormat::Png))),
+        ("jpeg", seed(&dir, "jpeg.mcap", ImageEncoding::CompressedProtobuf, Some(image::ImageFormat::Jpeg))),
+        ("jpeg json", seed(&dir, "jpeg-json.mcap", ImageEncoding::CompressedJson, Some(image::ImageFormat::Jpeg))),
+    ];
+    let raw_msgs = messages(&seeds[0].1);
+    seeds.push(("uncompressed chunks", pack(&raw_msgs, 700)));
+    // Every seed is a good recording to begin with.
+    for (name, bytes) in &seeds {
+        assert!(exercise(bytes.clone()), "seed {name} does not read");
+    }
+    let seed_msgs: Vec<Vec<Msg>> = seeds.iter().map(|(_, b)| messages(b)).collect();
+
+    // A fixed seed: the same inputs on every run.
+    let mut rng = SplitMix64::new(0x5e35_e9_2017);
+    let (mut tried, mut read_ok) = (0usize, 0usize);
+    let mut kinds: BTreeMap<&'static str, usize> = BTreeMap::new();
+    let mut panics: Vec<String> = Vec::new();
+    let quiet = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    for (s, (name, bytes)) in seeds.iter().enumerate() {
+        for it in 0..per_seed {
+            let (input, kind) = if it % 3 == 2 {
+                // Payload mutation, re-packed into valid MCAP.
+                let mut msgs = seed_msgs[s].clone();
+                let k = rng.below(msgs.len());
+                let other = seed_msgs[rng.below(seed_msgs.len())][0].data.clone();
+                let kind = mutate(&mut msgs[k].data, &other, &mut rng);
+                (pack(&msgs, 1 << 20), if kind == "splice" { "payload splice" } else { "payload" })
+            } else {
+                let mut b = bytes.clone();
+                let other = &seeds[rng.below(seeds.len())].1;
+                let mut kind = mutate(&mut b, other, &mut rng);
+                if rng.below(4) == 0 {
+                    kind = mutate(&mut b, other, &mut rng);
+                }
+                (b, kind)
+            };
+            *kinds.entry(kind).or_default() += 1;
+            tried += 1;
+            let keep = input.clone();
+            if let Some(trace) = &trace {
+                std::fs::write(trace, &keep).unwrap(); // an abort (not a panic) leaves its input here
+            }
+            match catch_unwind(AssertUnwindSafe(|| exercise(input))) {
+                Ok(ok) => read_ok += ok as usize,
+                Err(p) => {
+                    let msg = p
+                        .downcast_ref::<String>()
+                        .cloned()
+                        .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                        .unwrap_or_default();
+                    let file = dir.join(format!("panic-{name}-{it}.mcap").replace(' ', "-"));
+                    std::fs::write(&file, &keep).unwrap();
+                    panics.push(format!("{name} #{it} ({kind}): {msg} (input kept in {})", file.display()));
+                }
+            }
+        }
+    }
+    std::panic::set_hook(quiet);
+    println!(
+        "mutation fuzz: {tried} inputs from {} seeds, {read_ok} still read as a traversal, {} panics; mutations: {kinds:?}",
+        seeds.len(),
+        panics.len()
+    );
+    assert!(panics.is_empty(), "{} of {tried} inputs panicked:\n{}", panics.len(), panics.join("\n"));
+    assert!(read_ok > 0 && read_ok < tried, "the mutations should both keep and break recordings");
+    let _ = std::fs::remove_dir_all(&dir);
+}
