@@ -213,7 +213,7 @@ fn mutated_recordings_never_panic() {
     let seed_msgs: Vec<Vec<Msg>> = seeds.iter().map(|(_, b)| messages(b)).collect();
 
     // A fixed seed: the same inputs on every run.
-    let mut rng = SplitMix64::new(0x5e35_e9_2017);
+    let mut rng = SplitMix64::new(0x005e_35e9_2017);
     let (mut tried, mut read_ok) = (0usize, 0usize);
     let mut kinds: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut panics: Vec<String> = Vec::new();
