@@ -4,21 +4,31 @@
 //! number of reference images (OpenSeqSLAM 2013) or of pixels (OpenSeqSLAM2), see
 //! [`DifferenceScale`]. The sum of absolute differences is exact in integers; the division is
 //! done in single precision as MATLAB does on its `single` data.
+//!
+//! Both presets store patch-normalised pixels as `u8` (OpenSeqSLAM's `uint8`), so the SAD is an
+//! 8-bit integer sum and the SIMD kernels (`vpsadbw`) are exact: [`difference_matrix`] is
+//! bit-identical to [`difference_matrix_naive`] whatever the kernel or the thread count.
+//!
+//! The fast path packs the images contiguously and works in tiles: a task takes [`QUERY_TILE`]
+//! queries, and walks the references four at a time against two queries at a time, so that
+//! eight SAD accumulators stay in registers and the four reference images in L1. The kernel is
+//! chosen at run time ([`Kernel::detect`]): AVX-512BW (`_mm512_sad_epu8`), AVX2
+//! (`_mm256_sad_epu8`), or portable code the compiler vectorises.
 
 use rayon::prelude::*;
 
 use crate::params::DifferenceScale;
 use crate::types::Matrix;
 
-/// Sum of absolute differences, the plain way: the twin the fast kernel is tested against.
+/// Sum of absolute differences, the plain way: the twin the fast kernels are tested against.
 pub fn sad_naive(a: &[u8], b: &[u8]) -> u32 {
     assert_eq!(a.len(), b.len());
     a.iter().zip(b).map(|(&x, &y)| (x as i32 - y as i32).unsigned_abs()).sum()
 }
 
 /// Sum of absolute differences in blocks of 32 bytes with 16-bit lanes, a shape the compiler
-/// vectorises (`psadbw`-like) without target-specific code. Exact: a block adds at most
-/// 32 * 255 < 2^16 per lane sum.
+/// vectorises (`psadbw`-like) without target-specific code: the portable kernel. Exact: a block
+/// adds at most 32 * 255 < 2^16 per lane sum.
 pub fn sad(a: &[u8], b: &[u8]) -> u32 {
     assert_eq!(a.len(), b.len());
     const BLOCK: usize = 32;
@@ -35,6 +45,156 @@ pub fn sad(a: &[u8], b: &[u8]) -> u32 {
     total + sad_naive(ca.remainder(), cb.remainder())
 }
 
+/// A SAD kernel. Every kernel gives the same integers; they differ only in speed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// [`sad`], vectorised by the compiler for the baseline target.
+    Portable,
+    /// `_mm256_sad_epu8` (`vpsadbw` on 32 bytes), x86-64 with AVX2.
+    Avx2,
+    /// `_mm512_sad_epu8` (`vpsadbw` on 64 bytes), x86-64 with AVX-512BW.
+    Avx512,
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs (runtime CPU detection).
+    pub fn detect() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512bw") {
+                return Kernel::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                return Kernel::Avx2;
+            }
+        }
+        Kernel::Portable
+    }
+
+    /// Every kernel this CPU runs, portable first (for tests and benchmarks).
+    pub fn available() -> Vec<Kernel> {
+        let mut k = vec![Kernel::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                k.push(Kernel::Avx2);
+            }
+            if std::is_x86_feature_detected!("avx512bw") {
+                k.push(Kernel::Avx512);
+            }
+        }
+        k
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            Kernel::Avx2 => "avx2 (vpsadbw ymm)",
+            Kernel::Avx512 => "avx512bw (vpsadbw zmm)",
+        }
+    }
+
+    fn supported(self) -> bool {
+        Kernel::available().contains(&self)
+    }
+
+    /// SAD of four references against two queries: `out[q][r]`.
+    fn block(self, r: [&[u8]; 4], q: [&[u8]; 2]) -> [[u32; 4]; 2] {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Kernel::Avx2` is only used where AVX2 was detected (`supported`).
+            Kernel::Avx2 => unsafe { x86::block_avx2(r, q) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Kernel::Avx512` is only used where AVX-512BW was detected.
+            Kernel::Avx512 => unsafe { x86::block_avx512(r, q) },
+            _ => {
+                let mut out = [[0u32; 4]; 2];
+                for (o, q) in out.iter_mut().zip(q) {
+                    for (v, r) in o.iter_mut().zip(r) {
+                        *v = sad(q, r);
+                    }
+                }
+                out
+            }
+        }
+    }
+
+    /// SAD of one pair.
+    pub fn sad(self, a: &[u8], b: &[u8]) -> u32 {
+        assert!(self.supported(), "{} is not available on this CPU", self.name());
+        self.block([a, a, a, a], [b, b])[0][0]
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::sad_naive;
+
+    /// `out[j][i] = SAD(q[j], r[i])` with `vpsadbw` on 32 bytes; the tail (len % 32) in scalar.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn block_avx2(r: [&[u8]; 4], q: [&[u8]; 2]) -> [[u32; 4]; 2] {
+        let len = q[0].len();
+        assert!(r.iter().chain(&q).all(|x| x.len() == len));
+        let body = len / 32 * 32;
+        let mut acc = [[_mm256_setzero_si256(); 4]; 2];
+        let mut k = 0;
+        while k < body {
+            // SAFETY: k + 32 <= body <= len for every slice (asserted above).
+            let ld = |s: &[u8]| unsafe { _mm256_loadu_si256(s.as_ptr().add(k) as *const __m256i) };
+            let rv = [ld(r[0]), ld(r[1]), ld(r[2]), ld(r[3])];
+            for j in 0..2 {
+                let qv = ld(q[j]);
+                for i in 0..4 {
+                    acc[j][i] = _mm256_add_epi64(acc[j][i], _mm256_sad_epu8(qv, rv[i]));
+                }
+            }
+            k += 32;
+        }
+        let mut out = [[0u32; 4]; 2];
+        for j in 0..2 {
+            for i in 0..4 {
+                let mut lanes = [0u64; 4];
+                // SAFETY: `lanes` is 32 bytes.
+                unsafe { _mm256_storeu_si256(lanes.as_mut_ptr() as *mut __m256i, acc[j][i]) };
+                out[j][i] = lanes.iter().sum::<u64>() as u32 + sad_naive(&q[j][body..], &r[i][body..]);
+            }
+        }
+        out
+    }
+
+    /// As [`block_avx2`] with `vpsadbw` on 64 bytes (AVX-512BW). Not run on the development
+    /// machine (no AVX-512); the property tests exercise it wherever the CPU has it.
+    #[target_feature(enable = "avx512bw")]
+    pub(super) unsafe fn block_avx512(r: [&[u8]; 4], q: [&[u8]; 2]) -> [[u32; 4]; 2] {
+        let len = q[0].len();
+        assert!(r.iter().chain(&q).all(|x| x.len() == len));
+        let body = len / 64 * 64;
+        let mut acc = [[_mm512_setzero_si512(); 4]; 2];
+        let mut k = 0;
+        while k < body {
+            // SAFETY: k + 64 <= body <= len for every slice (asserted above).
+            let ld = |s: &[u8]| unsafe { _mm512_loadu_si512(s.as_ptr().add(k) as *const __m512i) };
+            let rv = [ld(r[0]), ld(r[1]), ld(r[2]), ld(r[3])];
+            for j in 0..2 {
+                let qv = ld(q[j]);
+                for i in 0..4 {
+                    acc[j][i] = _mm512_add_epi64(acc[j][i], _mm512_sad_epu8(qv, rv[i]));
+                }
+            }
+            k += 64;
+        }
+        let mut out = [[0u32; 4]; 2];
+        for j in 0..2 {
+            for i in 0..4 {
+                out[j][i] = _mm512_reduce_add_epi64(acc[j][i]) as u32 + sad_naive(&q[j][body..], &r[i][body..]);
+            }
+        }
+        out
+    }
+}
+
 fn divisor(scale: DifferenceScale, n_ref: usize, pixels: usize) -> f32 {
     match scale {
         DifferenceScale::ReferenceCount => n_ref as f32,
@@ -42,22 +202,113 @@ fn divisor(scale: DifferenceScale, n_ref: usize, pixels: usize) -> f32 {
     }
 }
 
-/// D over all pairs, in parallel over query frames. `reference[i]` and `query[j]` are the
-/// patch-normalised images, all of one length.
-pub fn difference_matrix(reference: &[Vec<u8>], query: &[Vec<u8>], scale: DifferenceScale) -> Matrix {
-    let n = reference.len();
-    let pixels = reference.first().map_or(0, |r| r.len());
-    let div = divisor(scale, n, pixels);
-    let mut m = Matrix::zeros(n, query.len());
+/// Queries per parallel task of the tiled kernel (with 2048-byte images: 64 KiB, L2-resident).
+pub const QUERY_TILE: usize = 32;
+
+/// Images of one length, contiguous: the layout the tiled kernel reads.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Packed {
+    pub len: usize,
+    pub count: usize,
+    pub data: Vec<u8>,
+}
+
+impl Packed {
+    pub fn new(images: &[Vec<u8>]) -> Self {
+        let len = images.first().map_or(0, |i| i.len());
+        assert!(images.iter().all(|i| i.len() == len), "difference matrix: images of different sizes");
+        Packed { len, count: images.len(), data: images.concat() }
+    }
+    pub fn get(&self, i: usize) -> &[u8] {
+        &self.data[i * self.len..(i + 1) * self.len]
+    }
+}
+
+/// SAD of every reference against the queries `q0 .. q0 + out.len() / n`, into `out`
+/// (query-major, `out[j * n + i]`), through `f(sad)`. One task of the tiled kernel.
+pub fn sad_tile<T: Copy>(
+    kernel: Kernel,
+    reference: &Packed,
+    query: &Packed,
+    q0: usize,
+    out: &mut [T],
+    f: impl Fn(u32) -> T,
+) {
+    let n = reference.count;
+    if n == 0 {
+        return;
+    }
+    let nq = out.len() / n;
+    let r4 = n / 4 * 4;
+    let q2 = nq / 2 * 2;
+    for i in (0..r4).step_by(4) {
+        let r = [reference.get(i), reference.get(i + 1), reference.get(i + 2), reference.get(i + 3)];
+        for j in (0..q2).step_by(2) {
+            let b = kernel.block(r, [query.get(q0 + j), query.get(q0 + j + 1)]);
+            for (jj, row) in b.iter().enumerate() {
+                for (ii, &v) in row.iter().enumerate() {
+                    out[(j + jj) * n + i + ii] = f(v);
+                }
+            }
+        }
+        if q2 < nq {
+            let qq = query.get(q0 + q2);
+            let b = kernel.block(r, [qq, qq]);
+            for (ii, &v) in b[0].iter().enumerate() {
+                out[q2 * n + i + ii] = f(v);
+            }
+        }
+    }
+    // The last n % 4 references, one query pair at a time with the reference repeated.
+    for i in r4..n {
+        let rr = reference.get(i);
+        for j in 0..nq {
+            let qq = query.get(q0 + j);
+            out[j * n + i] = f(kernel.block([rr; 4], [qq, qq])[0][0]);
+        }
+    }
+}
+
+/// D over all pairs with the given kernel, in parallel over tiles of [`QUERY_TILE`] queries.
+/// Panics if the kernel is not available on this CPU.
+pub fn difference_matrix_with(
+    kernel: Kernel,
+    reference: &[Vec<u8>],
+    query: &[Vec<u8>],
+    scale: DifferenceScale,
+) -> Matrix {
+    assert!(kernel.supported(), "{} is not available on this CPU", kernel.name());
+    let (r, q) = (Packed::new(reference), Packed::new(query));
+    assert!(r.count == 0 || q.count == 0 || r.len == q.len, "difference matrix: images of different sizes");
+    difference_block(kernel, &r, &q, 0, q.count, scale)
+}
+
+/// The columns `q0 .. q0 + count` of D: a matrix of `count` queries (the streaming mode's
+/// block), computed exactly as [`difference_matrix`] computes them.
+pub fn difference_block(
+    kernel: Kernel,
+    reference: &Packed,
+    query: &Packed,
+    q0: usize,
+    count: usize,
+    scale: DifferenceScale,
+) -> Matrix {
+    let n = reference.count;
+    let div = divisor(scale, n, reference.len);
+    let mut m = Matrix::zeros(n, count);
     if n == 0 {
         return m;
     }
-    m.data.par_chunks_mut(n).zip(query.par_iter()).for_each(|(col, q)| {
-        for (d, r) in col.iter_mut().zip(reference) {
-            *d = sad(q, r) as f32 / div;
-        }
+    m.data.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
+        sad_tile(kernel, reference, query, q0 + t * QUERY_TILE, out, |s| s as f32 / div);
     });
     m
+}
+
+/// D over all pairs, in parallel over query tiles, with the fastest kernel of this CPU.
+/// `reference[i]` and `query[j]` are the patch-normalised images, all of one length.
+pub fn difference_matrix(reference: &[Vec<u8>], query: &[Vec<u8>], scale: DifferenceScale) -> Matrix {
+    difference_matrix_with(Kernel::detect(), reference, query, scale)
 }
 
 /// The naive twin of [`difference_matrix`]: one thread, [`sad_naive`].
@@ -86,14 +337,19 @@ mod tests {
     #[test]
     fn fast_sad_equals_naive() {
         let mut s = 7;
-        for len in [0, 1, 31, 32, 33, 100, 2048] {
+        for len in [0, 1, 31, 32, 33, 63, 64, 65, 100, 2048] {
             let a: Vec<u8> = (0..len).map(|_| lcg(&mut s)).collect();
             let b: Vec<u8> = (0..len).map(|_| lcg(&mut s)).collect();
+            for k in Kernel::available() {
+                assert_eq!(k.sad(&a, &b), sad_naive(&a, &b), "len {len} {}", k.name());
+            }
             assert_eq!(sad(&a, &b), sad_naive(&a, &b), "len {len}");
         }
         let a = vec![255u8; 2048];
         let b = vec![0u8; 2048];
-        assert_eq!(sad(&a, &b), 255 * 2048);
+        for k in Kernel::available() {
+            assert_eq!(k.sad(&a, &b), 255 * 2048);
+        }
     }
 
     #[test]

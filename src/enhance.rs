@@ -111,12 +111,97 @@ fn single_stats(w: &[f32]) -> (f32, f32) {
     (mean, var.sqrt())
 }
 
-/// z-scores of one column in single precision; rows with the same window share its statistics.
-fn column_z_single(col: &[f32], bounds: &[(usize, usize)], zero: ZeroVariance, out: &mut [f64]) {
+/// Rows of one column whose fixed window `i - half ..= i + half` lies inside the column,
+/// eight rows at a time: lane l sums the window of row `i + l` in the same order, with the same
+/// single-precision operations, as [`single_stats`], so the result is bit-identical to it; the
+/// compiler vectorises the lanes. `changes` is the change count prefix of [`Prefix`].
+fn fixed_single_rows(
+    col: &[f32],
+    half: usize,
+    rows: std::ops::Range<usize>,
+    changes: &[u32],
+    zero: ZeroVariance,
+    out: &mut [f32],
+) {
+    const L: usize = 8;
+    let w = 2 * half + 1;
+    let k = w as f32;
+    let mut i = rows.start;
+    while i + L <= rows.end {
+        let base = i - half;
+        let mut sum = [0f32; L];
+        for t in 0..w {
+            let x = &col[base + t..base + t + L];
+            for l in 0..L {
+                sum[l] += x[l];
+            }
+        }
+        let mut mean = [0f32; L];
+        for l in 0..L {
+            mean[l] = sum[l] / k;
+        }
+        let mut sq = [0f32; L];
+        for t in 0..w {
+            let x = &col[base + t..base + t + L];
+            for l in 0..L {
+                sq[l] += (x[l] - mean[l]) * (x[l] - mean[l]);
+            }
+        }
+        for l in 0..L {
+            let row = i + l;
+            out[row] = if changes[row + half] == changes[row - half] {
+                degenerate(zero) as f32
+            } else {
+                (col[row] - mean[l]) / (sq[l] / (k - 1.0)).sqrt()
+            };
+        }
+        i += L;
+    }
+    for row in i..rows.end {
+        let win = &col[row - half..=row + half];
+        out[row] = if changes[row + half] == changes[row - half] {
+            degenerate(zero) as f32
+        } else {
+            let (mean, std) = single_stats(win);
+            (col[row] - mean) / std
+        };
+    }
+}
+
+/// z-scores of one column in single precision (exact in f32); rows with the same window share
+/// its statistics. With a fixed window (`half = Some(R / 2)`), the rows whose window is not
+/// truncated go through [`fixed_single_rows`].
+fn column_z_single(
+    col: &[f32],
+    bounds: &[(usize, usize)],
+    half: Option<usize>,
+    zero: ZeroVariance,
+    p: &mut Prefix,
+    out: &mut [f32],
+) {
+    let n = col.len();
+    let interior = match half {
+        Some(h) if n > 2 * h => h..n - h,
+        _ => 0..0,
+    };
+    if !interior.is_empty() {
+        p.changes.clear();
+        let mut ch = 0u32;
+        for (k, &v) in col.iter().enumerate() {
+            if k > 0 && v != col[k - 1] {
+                ch += 1;
+            }
+            p.changes.push(ch);
+        }
+        fixed_single_rows(col, half.unwrap_or(0), interior.clone(), &p.changes, zero, out);
+    }
     // (window, its (mean, std) or None when degenerate), reused while consecutive rows share it.
     type Cached = ((usize, usize), Option<(f32, f32)>);
     let mut cached: Option<Cached> = None;
     for (i, &(a, b)) in bounds.iter().enumerate() {
+        if interior.contains(&i) {
+            continue;
+        }
         let stats = match cached {
             Some((key, s)) if key == (a, b) => s,
             _ => {
@@ -127,14 +212,21 @@ fn column_z_single(col: &[f32], bounds: &[(usize, usize)], zero: ZeroVariance, o
             }
         };
         out[i] = match stats {
-            None => degenerate(zero),
-            Some((mean, std)) => ((col[i] - mean) / std) as f64,
+            None => degenerate(zero) as f32,
+            Some((mean, std)) => (col[i] - mean) / std,
         };
     }
 }
 
-/// Contrast-enhanced matrix, O(n m), parallel over query columns; results do not depend on the
-/// number of threads (each column is computed alone, and the global minimum is exact).
+/// The smallest non-NaN value (`f64::INFINITY` if none), like MATLAB's `min`.
+fn nan_min(values: impl Iterator<Item = f64>) -> f64 {
+    values.filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min)
+}
+
+/// Contrast-enhanced matrix, parallel over query columns; results do not depend on the number
+/// of threads (each column is computed alone, and the global minimum is exact). O(n m) for
+/// [`Arithmetic::Double`] and for segments; O(n m R) for a fixed window in single precision
+/// (OpenSeqSLAM's own sums, vectorised over rows).
 pub fn enhance(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> Matrix {
     let n = d.n_ref;
     let bounds = window_bounds(window, n);
@@ -142,33 +234,48 @@ pub fn enhance(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arith
     if n == 0 {
         return out;
     }
-    let per_column = |q: usize, p: &mut Prefix, z: &mut Vec<f64>| {
-        z.resize(n, 0.0);
-        match arithmetic {
-            Arithmetic::Double => column_z(d.column(q), &bounds, zero, p, z),
-            Arithmetic::Single => column_z_single(d.column(q), &bounds, zero, z),
-        }
+    let half = match window {
+        Window::Fixed(r) => Some(r / 2),
+        Window::Segments(_) => None,
     };
-    let min = (0..d.n_query)
-        .into_par_iter()
-        .map_init(
-            || (Prefix::default(), Vec::new()),
-            |(p, z), q| {
-                per_column(q, p, z);
-                z.iter().cloned().filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min)
-            },
-        )
-        .reduce(|| f64::INFINITY, f64::min);
-    let shift = if min.is_finite() { min } else { 0.0 };
-    out.data.par_chunks_mut(n).enumerate().for_each_init(
-        || (Prefix::default(), Vec::new()),
-        |(p, z), (q, dst)| {
-            per_column(q, p, z);
-            for (o, v) in dst.iter_mut().zip(z.iter()) {
-                *o = (v - shift) as f32;
-            }
-        },
-    );
+    match arithmetic {
+        Arithmetic::Single => {
+            // z is exact in f32: keep it in `out`, then shift in place.
+            let min = out
+                .data
+                .par_chunks_mut(n)
+                .enumerate()
+                .map_init(Prefix::default, |p, (q, dst)| {
+                    column_z_single(d.column(q), &bounds, half, zero, p, dst);
+                    nan_min(dst.iter().map(|&v| v as f64))
+                })
+                .reduce(|| f64::INFINITY, f64::min);
+            let shift = if min.is_finite() { min } else { 0.0 };
+            out.data.par_iter_mut().for_each(|v| *v = (*v as f64 - shift) as f32);
+        }
+        Arithmetic::Double => {
+            let min = (0..d.n_query)
+                .into_par_iter()
+                .map_init(
+                    || (Prefix::default(), vec![0f64; n]),
+                    |(p, z), q| {
+                        column_z(d.column(q), &bounds, zero, p, z);
+                        nan_min(z.iter().cloned())
+                    },
+                )
+                .reduce(|| f64::INFINITY, f64::min);
+            let shift = if min.is_finite() { min } else { 0.0 };
+            out.data.par_chunks_mut(n).enumerate().for_each_init(
+                || (Prefix::default(), vec![0f64; n]),
+                |(p, z), (q, dst)| {
+                    column_z(d.column(q), &bounds, zero, p, z);
+                    for (o, v) in dst.iter_mut().zip(z.iter()) {
+                        *o = (v - shift) as f32;
+                    }
+                },
+            );
+        }
+    }
     out
 }
 

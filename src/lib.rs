@@ -37,6 +37,7 @@ pub mod run;
 pub mod search;
 pub mod segment;
 pub mod sweep;
+pub mod timing;
 pub mod types;
 
 pub use error::{Error, Result};

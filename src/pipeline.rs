@@ -7,6 +7,7 @@ use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::search::search;
 use crate::segment::{hmm, merge_short_runs, segments_from_labels};
+use crate::timing::StageTimes;
 use crate::types::{GreyImage, Match, Matrix, Method, Segment};
 
 /// The HMM segmentation of the reference traversal, as the outputs need it.
@@ -164,34 +165,48 @@ pub fn run_pipeline(
     methods: &[Method],
     params: &Params,
 ) -> Result<RunResult> {
+    run_pipeline_timed(reference, query, attributes, methods, params, &mut StageTimes::default())
+}
+
+/// [`run_pipeline`], adding the time of each stage (D, HMM, enhancement, search) to `times`.
+pub fn run_pipeline_timed(
+    reference: &[Vec<u8>],
+    query: &[Vec<u8>],
+    attributes: Option<AttributeMatrix>,
+    methods: &[Method],
+    params: &Params,
+    times: &mut StageTimes,
+) -> Result<RunResult> {
     let clock = std::time::Instant::now();
     let difference = difference_matrix(reference, query, params.difference.scale);
+    times.difference += clock.elapsed();
     log::info!("difference matrix {}x{}: {:.2?}", reference.len(), query.len(), clock.elapsed());
     let segmentation = if methods.contains(&Method::Semantic) {
         let attrs = attributes
             .ok_or_else(|| Error::InvalidParameter("the semantic method needs reference attributes".into()))?;
         let clock = std::time::Instant::now();
         let s = segment_reference(attrs, params)?;
+        times.hmm += clock.elapsed();
         log::info!("HMM segmentation ({} states, {} segments): {:.2?}", s.n_states, s.segments.len(), clock.elapsed());
         Some(s)
     } else {
         None
     };
-    let methods = methods
-        .iter()
-        .map(|&method| {
-            let window = match (method, &segmentation) {
-                (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
-                _ => Window::Fixed(params.enhance.window),
-            };
-            let clock = std::time::Instant::now();
-            let enhanced = enhance(&difference, window, params.enhance.zero_variance, params.enhance.arithmetic);
-            log::info!("{}: contrast enhancement {:.2?}", method.name(), clock.elapsed());
-            let clock = std::time::Instant::now();
-            let matches = search(&enhanced, &params.search);
-            log::info!("{}: sequence search {:.2?}", method.name(), clock.elapsed());
-            MethodResult { method, enhanced, matches }
-        })
-        .collect();
-    Ok(RunResult { difference, segmentation, methods })
+    let mut results = Vec::with_capacity(methods.len());
+    for &method in methods {
+        let window = match (method, &segmentation) {
+            (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
+            _ => Window::Fixed(params.enhance.window),
+        };
+        let clock = std::time::Instant::now();
+        let enhanced = enhance(&difference, window, params.enhance.zero_variance, params.enhance.arithmetic);
+        times.enhance += clock.elapsed();
+        log::info!("{}: contrast enhancement {:.2?}", method.name(), clock.elapsed());
+        let clock = std::time::Instant::now();
+        let matches = search(&enhanced, &params.search);
+        times.search += clock.elapsed();
+        log::info!("{}: sequence search {:.2?}", method.name(), clock.elapsed());
+        results.push(MethodResult { method, enhanced, matches });
+    }
+    Ok(RunResult { difference, segmentation, methods: results })
 }

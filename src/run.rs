@@ -13,7 +13,8 @@ use crate::input::{read_traversal, ReadOptions, Traversal};
 use crate::output::sidecar;
 use crate::output::staging::{file_name, sibling, Staging};
 use crate::params::Params;
-use crate::pipeline::{run_pipeline, AttributeMatrix, RunResult};
+use crate::pipeline::{run_pipeline_timed, AttributeMatrix, RunResult};
+use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
 
 /// File names inside OUT_DIR.
@@ -51,6 +52,8 @@ pub struct RunReport {
     pub result: RunResult,
     pub evaluations: Vec<(Method, Evaluation)>,
     pub files: Vec<String>,
+    /// Wall time of each stage (logged at info level, `-v`).
+    pub stages: StageTimes,
 }
 
 /// FNV-1a, for a recording id that depends on the inputs only.
@@ -172,7 +175,19 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         query.log_times.len(),
         reference.log_times.len()
     );
-    let result = run_pipeline(&reference.normalised, &query.normalised, attributes, &cfg.methods, &cfg.params)?;
+    let mut stages = StageTimes {
+        decode: reference.decode_time + query.decode_time,
+        preprocess: reference.preprocess_time + query.preprocess_time,
+        ..StageTimes::default()
+    };
+    let result = run_pipeline_timed(
+        &reference.normalised,
+        &query.normalised,
+        attributes,
+        &cfg.methods,
+        &cfg.params,
+        &mut stages,
+    )?;
     let evaluations = match &truth {
         None => Vec::new(),
         Some(t) => result
@@ -189,6 +204,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     let mut staging = Staging::next_to(&cfg.out);
     let _ = std::fs::remove_dir_all(staging.path());
     std::fs::create_dir(staging.path()).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
+    let write_clock = std::time::Instant::now();
     let meta = run_metadata(cfg, &reference, &query, &result);
     let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
     sidecar::write_query(
@@ -207,12 +223,17 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         &meta,
     )?;
     let mut files = vec![REFERENCE_SIDECAR.to_string(), QUERY_SIDECAR.to_string()];
-    log::info!("MCAP outputs written");
+    stages.write = write_clock.elapsed();
+    log::info!("MCAP outputs written: {:.2?}", stages.write);
     if cfg.rrd {
         let clock = std::time::Instant::now();
         write_rrd(cfg, &staging.path().join(RRD_FILE), &reference, &query, &result)?;
         log::info!("Rerun recording written: {:.2?}", clock.elapsed());
         files.push(RRD_FILE.into());
+    }
+    log::info!("stages: {stages}");
+    if let Some(rss) = peak_rss_bytes() {
+        log::info!("peak RSS: {:.1} MB", rss as f64 / 1e6);
     }
     let werr = |source| Error::Write { path: cfg.out.clone(), source };
     if cfg.out.exists() {
@@ -235,6 +256,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         result,
         evaluations,
         files,
+        stages,
     })
 }
 

@@ -51,27 +51,47 @@ fn argmin(values: impl Iterator<Item = (usize, f64)>) -> Option<(usize, f64)> {
     best
 }
 
+/// Per-thread scratch of [`search`]: allocated once per worker, never per query.
+#[derive(Default)]
+struct Scratch {
+    scores: Vec<f64>,
+    best_v: Vec<usize>,
+    sum: Vec<f64>,
+}
+
 /// Scores of every start row for query `q`: `scores[s]` and the velocity that gave it.
-fn start_scores(dd: &Matrix, q: usize, offsets: &[Vec<usize>], scores: &mut [f64], best_v: &mut [usize]) {
+///
+/// Vectorised over the start row s: for each velocity the `ds + 1` terms are added to all
+/// starts at once, column by column (contiguous in the query-major matrix), in the order
+/// t = 0..=ds of the naive sum, so every f64 sum is bit-identical to [`search_naive`]'s.
+fn start_scores(dd: &Matrix, q: usize, offsets: &[Vec<usize>], b: &mut Scratch) {
     let n = dd.n_ref;
     let ds = offsets[0].len() - 1;
     let first = q - ds / 2;
-    for s in 0..=n {
-        let mut best = f64::NAN;
-        let mut arg = 0;
-        for (k, off) in offsets.iter().enumerate() {
-            let mut sum = 0.0f64;
-            for (t, &o) in off.iter().enumerate() {
-                let row = s + o;
-                sum += if row >= n { f64::INFINITY } else { dd.get(row, first + t) as f64 };
+    b.scores.clear();
+    b.scores.resize(n + 1, f64::NAN);
+    b.best_v.clear();
+    b.best_v.resize(n + 1, 0);
+    b.sum.resize(n + 1, 0.0);
+    for (k, off) in offsets.iter().enumerate() {
+        b.sum.fill(0.0);
+        for (t, &o) in off.iter().enumerate() {
+            let col = dd.column(first + t);
+            // Starts s with s + o < n read D'(s + o); the others hit OpenSeqSLAM's row of inf.
+            let inside = n.saturating_sub(o);
+            for (acc, &v) in b.sum[..inside].iter_mut().zip(&col[o.min(n)..]) {
+                *acc += v as f64;
             }
-            if !sum.is_nan() && (best.is_nan() || sum < best) {
-                best = sum;
-                arg = k;
+            for acc in &mut b.sum[inside..] {
+                *acc += f64::INFINITY;
             }
         }
-        scores[s] = best;
-        best_v[s] = arg;
+        for ((best, arg), &sum) in b.scores.iter_mut().zip(b.best_v.iter_mut()).zip(&b.sum) {
+            if !sum.is_nan() && (best.is_nan() || sum < *best) {
+                *best = sum;
+                *arg = k;
+            }
+        }
     }
 }
 
@@ -109,7 +129,8 @@ fn searchable(m: usize, ds: usize) -> std::ops::Range<usize> {
     }
 }
 
-/// Matches of every query frame, in parallel over queries with per-thread buffers.
+/// Matches of every query frame, in parallel over queries with per-thread buffers (no allocation
+/// per query); the result does not depend on the number of threads.
 pub fn search(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
     let offsets = trajectory_offsets(params);
     let ds = effective_ds(params.ds);
@@ -117,16 +138,13 @@ pub fn search(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
     let range = searchable(dd.n_query, ds);
     (0..dd.n_query)
         .into_par_iter()
-        .map_init(
-            || (vec![0f64; n + 1], vec![0usize; n + 1]),
-            |(scores, best_v), q| {
-                if !range.contains(&q) || n == 0 {
-                    return Match { query_index: q, reference_index: None, score: None, accepted: false };
-                }
-                start_scores(dd, q, &offsets, scores, best_v);
-                match_from_scores(q, scores, best_v, &offsets, n, params)
-            },
-        )
+        .map_init(Scratch::default, |b, q| {
+            if !range.contains(&q) || n == 0 {
+                return Match { query_index: q, reference_index: None, score: None, accepted: false };
+            }
+            start_scores(dd, q, &offsets, b);
+            match_from_scores(q, &b.scores, &b.best_v, &offsets, n, params)
+        })
         .collect()
 }
 

@@ -57,6 +57,9 @@ pub struct Traversal {
     /// What was unusual about the recording (also logged as warnings): no summary, messages
     /// out of order, duplicate log times.
     pub warnings: Vec<String>,
+    /// Wall time of reading and decoding, and of preprocessing.
+    pub decode_time: std::time::Duration,
+    pub preprocess_time: std::time::Duration,
 }
 
 /// What to read from a recording.
@@ -286,6 +289,7 @@ struct AttrTime {
 
 /// Read and preprocess one traversal.
 pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
+    let clock = std::time::Instant::now();
     let rec = Recording::open(path)?;
     let channels = rec.channels()?;
     let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
@@ -350,7 +354,10 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
             other: (d.image.width, d.image.height),
         });
     }
+    let decode_time = clock.elapsed();
+    let clock = std::time::Instant::now();
     let processed: Vec<(GreyImage, Vec<u8>)> = decoded.par_iter().map(|d| preprocess(&d.image, pre)).collect();
+    let preprocess_time = clock.elapsed();
     let log_times: Vec<u64> = images.iter().map(|m| m.0).collect();
     let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
 
@@ -369,6 +376,8 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
         normalised,
         attributes,
         warnings: notes,
+        decode_time,
+        preprocess_time,
     })
 }
 
