@@ -10,8 +10,8 @@
 //! bit-identical to [`difference_matrix_naive`] whatever the kernel or the thread count.
 //!
 //! The fast path packs the images contiguously and works in tiles: a task takes [`QUERY_TILE`]
-//! queries, and walks the references four at a time against two queries at a time, so that
-//! eight SAD accumulators stay in registers and the four reference images in L1. The kernel is
+//! queries, and walks the references four at a time against three queries at a time, so that
+//! twelve SAD accumulators stay in registers and the four reference images in L1. The kernel is
 //! chosen at run time ([`Kernel::detect`]): AVX-512BW (`_mm512_sad_epu8`), AVX2
 //! (`_mm256_sad_epu8`), or portable code the compiler vectorises.
 
@@ -98,100 +98,147 @@ impl Kernel {
         Kernel::available().contains(&self)
     }
 
-    /// SAD of four references against two queries: `out[q][r]`.
-    fn block(self, r: [&[u8]; 4], q: [&[u8]; 2]) -> [[u32; 4]; 2] {
-        match self {
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Kernel::Avx2` is only used where AVX2 was detected (`supported`).
-            Kernel::Avx2 => unsafe { x86::block_avx2(r, q) },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Kernel::Avx512` is only used where AVX-512BW was detected.
-            Kernel::Avx512 => unsafe { x86::block_avx512(r, q) },
-            _ => {
-                let mut out = [[0u32; 4]; 2];
-                for (o, q) in out.iter_mut().zip(q) {
-                    for (v, r) in o.iter_mut().zip(r) {
-                        *v = sad(q, r);
-                    }
-                }
-                out
-            }
-        }
+    /// SAD of one pair through the tile (tests; exact while SAD < 2^24).
+    #[cfg(test)]
+    fn sad(self, a: &[u8], b: &[u8]) -> u32 {
+        assert!(self.supported(), "{} is not available on this CPU", self.name());
+        let (r, q) = (Packed::new(&[a.to_vec()]), Packed::new(&[b.to_vec()]));
+        let mut out = [0f32];
+        self.tile(&r, &q, 0, &mut out, 1.0);
+        out[0] as u32
     }
 
-    /// SAD of one pair.
-    pub fn sad(self, a: &[u8], b: &[u8]) -> u32 {
-        assert!(self.supported(), "{} is not available on this CPU", self.name());
-        self.block([a, a, a, a], [b, b])[0][0]
+    /// One task of the tiled kernel: `out[j * n + i] = SAD(query[q0 + j], reference[i]) / div`
+    /// for the `out.len() / n` queries from `q0`.
+    fn tile(self, reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a `Kernel` other than `Portable` is only used where its CPU feature was
+            // detected (`difference_matrix_with` asserts `supported`).
+            Kernel::Avx2 => unsafe { x86::tile_avx2(reference, query, q0, out, div) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            Kernel::Avx512 => unsafe { x86::tile_avx512(reference, query, q0, out, div) },
+            _ => tile_loop!(block_portable, reference, query, q0, out, div),
+        }
     }
+}
+
+/// References and queries of one register block of the tiled kernel.
+const RB: usize = 4;
+const QB: usize = 3;
+
+/// The tile loop around a `RB x QB` block function: references four at a time (they stay in
+/// L1) against the tile's queries three at a time. A partial block at the end repeats its last
+/// image and stores only the real pairs. A macro, so that each SIMD block function inlines into
+/// a loop compiled with its target feature.
+macro_rules! tile_loop {
+    ($block:ident, $reference:expr, $query:expr, $q0:expr, $out:expr, $div:expr) => {{
+        let (reference, query, q0, out, div): (&Packed, &Packed, usize, &mut [f32], f32) =
+            ($reference, $query, $q0, $out, $div);
+        let n = reference.count;
+        let nq = if n == 0 { 0 } else { out.len() / n };
+        for i in (0..n).step_by(RB) {
+            let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(n - 1)));
+            for j in (0..nq).step_by(QB) {
+                let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j + k).min(nq - 1)));
+                let b = $block(r, q);
+                for (jj, row) in b.iter().enumerate().take(nq - j) {
+                    for (ii, &v) in row.iter().enumerate().take(n - i) {
+                        out[(j + jj) * n + i + ii] = v as f32 / div;
+                    }
+                }
+            }
+        }
+    }};
+}
+use tile_loop;
+
+/// The portable block: [`sad`] per pair.
+#[inline]
+fn block_portable(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
+    q.map(|q| r.map(|r| sad(q, r)))
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use std::arch::x86_64::*;
 
-    use super::sad_naive;
+    use super::{sad_naive, Packed, QB, RB};
 
-    /// `out[j][i] = SAD(q[j], r[i])` with `vpsadbw` on 32 bytes; the tail (len % 32) in scalar.
+    /// `out[j][i] = SAD(q[j], r[i])` with `vpsadbw` on 32 bytes (AVX2); the tail (len % 32) in
+    /// scalar. 12 accumulators and 4 reference vectors: 16 ymm registers.
+    #[inline]
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn block_avx2(r: [&[u8]; 4], q: [&[u8]; 2]) -> [[u32; 4]; 2] {
+    fn block_avx2(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
         let len = q[0].len();
         assert!(r.iter().chain(&q).all(|x| x.len() == len));
         let body = len / 32 * 32;
-        let mut acc = [[_mm256_setzero_si256(); 4]; 2];
+        let mut acc = [[_mm256_setzero_si256(); RB]; QB];
         let mut k = 0;
         while k < body {
             // SAFETY: k + 32 <= body <= len for every slice (asserted above).
             let ld = |s: &[u8]| unsafe { _mm256_loadu_si256(s.as_ptr().add(k) as *const __m256i) };
-            let rv = [ld(r[0]), ld(r[1]), ld(r[2]), ld(r[3])];
-            for j in 0..2 {
+            let rv = r.map(ld);
+            for j in 0..QB {
                 let qv = ld(q[j]);
-                for i in 0..4 {
+                for i in 0..RB {
                     acc[j][i] = _mm256_add_epi64(acc[j][i], _mm256_sad_epu8(qv, rv[i]));
                 }
             }
             k += 32;
         }
-        let mut out = [[0u32; 4]; 2];
-        for j in 0..2 {
-            for i in 0..4 {
-                let mut lanes = [0u64; 4];
-                // SAFETY: `lanes` is 32 bytes.
-                unsafe { _mm256_storeu_si256(lanes.as_mut_ptr() as *mut __m256i, acc[j][i]) };
-                out[j][i] = lanes.iter().sum::<u64>() as u32 + sad_naive(&q[j][body..], &r[i][body..]);
+        let mut out = [[0u32; RB]; QB];
+        for j in 0..QB {
+            for i in 0..RB {
+                let a = acc[j][i];
+                let s = _mm_add_epi64(_mm256_castsi256_si128(a), _mm256_extracti128_si256::<1>(a));
+                let s = _mm_add_epi64(s, _mm_unpackhi_epi64(s, s));
+                out[j][i] = _mm_cvtsi128_si64(s) as u32 + sad_naive(&q[j][body..], &r[i][body..]);
             }
         }
         out
     }
 
     /// As [`block_avx2`] with `vpsadbw` on 64 bytes (AVX-512BW). Not run on the development
-    /// machine (no AVX-512); the property tests exercise it wherever the CPU has it.
+    /// machine (no AVX-512); the tests exercise it wherever the CPU has it.
+    #[inline]
     #[target_feature(enable = "avx512bw")]
-    pub(super) unsafe fn block_avx512(r: [&[u8]; 4], q: [&[u8]; 2]) -> [[u32; 4]; 2] {
+    fn block_avx512(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
         let len = q[0].len();
         assert!(r.iter().chain(&q).all(|x| x.len() == len));
         let body = len / 64 * 64;
-        let mut acc = [[_mm512_setzero_si512(); 4]; 2];
+        let mut acc = [[_mm512_setzero_si512(); RB]; QB];
         let mut k = 0;
         while k < body {
             // SAFETY: k + 64 <= body <= len for every slice (asserted above).
             let ld = |s: &[u8]| unsafe { _mm512_loadu_si512(s.as_ptr().add(k) as *const __m512i) };
-            let rv = [ld(r[0]), ld(r[1]), ld(r[2]), ld(r[3])];
-            for j in 0..2 {
+            let rv = r.map(ld);
+            for j in 0..QB {
                 let qv = ld(q[j]);
-                for i in 0..4 {
+                for i in 0..RB {
                     acc[j][i] = _mm512_add_epi64(acc[j][i], _mm512_sad_epu8(qv, rv[i]));
                 }
             }
             k += 64;
         }
-        let mut out = [[0u32; 4]; 2];
-        for j in 0..2 {
-            for i in 0..4 {
+        let mut out = [[0u32; RB]; QB];
+        for j in 0..QB {
+            for i in 0..RB {
                 out[j][i] = _mm512_reduce_add_epi64(acc[j][i]) as u32 + sad_naive(&q[j][body..], &r[i][body..]);
             }
         }
         out
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn tile_avx2(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+        tile_loop!(block_avx2, reference, query, q0, out, div)
+    }
+
+    #[target_feature(enable = "avx512bw")]
+    pub(super) fn tile_avx512(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+        tile_loop!(block_avx512, reference, query, q0, out, div)
     }
 }
 
@@ -202,8 +249,8 @@ fn divisor(scale: DifferenceScale, n_ref: usize, pixels: usize) -> f32 {
     }
 }
 
-/// Queries per parallel task of the tiled kernel (with 2048-byte images: 64 KiB, L2-resident).
-pub const QUERY_TILE: usize = 32;
+/// Queries per parallel task of the tiled kernel (with 2048-byte images: 96 KiB, L2-resident).
+pub const QUERY_TILE: usize = 48;
 
 /// Images of one length, contiguous: the layout the tiled kernel reads.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -221,51 +268,6 @@ impl Packed {
     }
     pub fn get(&self, i: usize) -> &[u8] {
         &self.data[i * self.len..(i + 1) * self.len]
-    }
-}
-
-/// SAD of every reference against the queries `q0 .. q0 + out.len() / n`, into `out`
-/// (query-major, `out[j * n + i]`), through `f(sad)`. One task of the tiled kernel.
-pub fn sad_tile<T: Copy>(
-    kernel: Kernel,
-    reference: &Packed,
-    query: &Packed,
-    q0: usize,
-    out: &mut [T],
-    f: impl Fn(u32) -> T,
-) {
-    let n = reference.count;
-    if n == 0 {
-        return;
-    }
-    let nq = out.len() / n;
-    let r4 = n / 4 * 4;
-    let q2 = nq / 2 * 2;
-    for i in (0..r4).step_by(4) {
-        let r = [reference.get(i), reference.get(i + 1), reference.get(i + 2), reference.get(i + 3)];
-        for j in (0..q2).step_by(2) {
-            let b = kernel.block(r, [query.get(q0 + j), query.get(q0 + j + 1)]);
-            for (jj, row) in b.iter().enumerate() {
-                for (ii, &v) in row.iter().enumerate() {
-                    out[(j + jj) * n + i + ii] = f(v);
-                }
-            }
-        }
-        if q2 < nq {
-            let qq = query.get(q0 + q2);
-            let b = kernel.block(r, [qq, qq]);
-            for (ii, &v) in b[0].iter().enumerate() {
-                out[q2 * n + i + ii] = f(v);
-            }
-        }
-    }
-    // The last n % 4 references, one query pair at a time with the reference repeated.
-    for i in r4..n {
-        let rr = reference.get(i);
-        for j in 0..nq {
-            let qq = query.get(q0 + j);
-            out[j * n + i] = f(kernel.block([rr; 4], [qq, qq])[0][0]);
-        }
     }
 }
 
@@ -300,7 +302,7 @@ pub fn difference_block(
         return m;
     }
     m.data.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
-        sad_tile(kernel, reference, query, q0 + t * QUERY_TILE, out, |s| s as f32 / div);
+        kernel.tile(reference, query, q0 + t * QUERY_TILE, out, div);
     });
     m
 }
