@@ -193,62 +193,70 @@ impl Out {
 }
 
 /// A matrix as a `foxglove.RawImage` 32FC1: width = n reference, height = m query (row = query).
+///
+/// Encoded in one buffer of the final size: the fields without `data` and `frame_id` as
+/// foxglove encodes them, then `data` (tag 6) written straight from the matrix, then `frame_id`
+/// (tag 7) — the tag order prost writes, so the bytes equal `RawImage::encode` (tested) without
+/// a second copy of the matrix in memory.
 pub fn matrix_image(m: &Matrix, t: u64) -> Vec<u8> {
-    let mut data = Vec::with_capacity(m.data.len() * 4);
-    for v in &m.data {
-        data.extend_from_slice(&v.to_le_bytes());
-    }
-    let msg = foxglove::messages::RawImage {
+    let bytes = m.data.len() * 4;
+    let mut head = foxglove::messages::RawImage {
         timestamp: Some(foxglove::messages::Timestamp::new((t / 1_000_000_000) as u32, (t % 1_000_000_000) as u32)),
-        frame_id: "semseq".into(),
+        frame_id: String::new(),
         width: m.n_ref as u32,
         height: m.n_query as u32,
         encoding: "32FC1".into(),
         step: (m.n_ref * 4) as u32,
-        data: data.into(),
+        data: Vec::new().into(),
     };
-    let mut buf = Vec::new();
-    msg.encode(&mut buf).expect("encoding into a Vec cannot fail");
+    let mut buf = Vec::with_capacity(head.encoded_len().unwrap_or(64) + bytes + 32);
+    head.encode(&mut buf).expect("encoding into a Vec cannot fail");
+    if bytes > 0 {
+        buf.push((6 << 3) | 2);
+        let mut len = bytes as u64;
+        while len >= 0x80 {
+            buf.push((len as u8) | 0x80);
+            len >>= 7;
+        }
+        buf.push(len as u8);
+        for v in &m.data {
+            buf.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    head = foxglove::messages::RawImage { frame_id: "semseq".into(), ..Default::default() };
+    head.encode(&mut buf).expect("encoding into a Vec cannot fail");
     buf
 }
 
-/// The query-side output: matches, difference rows and matrices, at the query log times.
-pub fn write_query(
-    path: &Path,
-    embed_from: Option<&Path>,
-    query_times: &[u64],
+/// The JSON messages of one query frame, serialised, in the order they are written: the match
+/// of each method, the difference row, the enhanced row of each method.
+pub struct QueryMessages {
+    pub log_time: u64,
+    pub matches: Vec<Vec<u8>>,
+    pub difference_row: Vec<u8>,
+    pub enhanced_rows: Vec<Vec<u8>>,
+}
+
+/// Serialise the messages of query `q` (log time `t`): its matches (one per method), its
+/// difference row and its enhanced rows (one per method, in the order of `matches`).
+pub fn query_messages(
+    q: usize,
+    t: u64,
     reference_times: &[u64],
-    run: &RunResult,
-    meta: &BTreeMap<String, String>,
-) -> Result<()> {
-    let mut out = Out::start(path, embed_from, meta)?;
-    let mut match_ch = Vec::new();
-    for r in &run.methods {
-        match_ch.push(out.json_channel(&format!("/semseq/{}/match", r.method.name()), schemas::PLACE_MATCH)?);
+    matches: &[&crate::types::Match],
+    difference_row: &[f32],
+    enhanced_rows: &[&[f32]],
+) -> QueryMessages {
+    let timestamp = Time::from_nanos(t);
+    fn json<T: Serialize>(msg: &T) -> Vec<u8> {
+        serde_json::to_vec(msg).expect("derived messages always serialise")
     }
-    let diff_row = out.json_channel("/semseq/difference_row", schemas::DIFFERENCE_ROW)?;
-    let mut enh_row = Vec::new();
-    for r in &run.methods {
-        enh_row.push(out.json_channel(&format!("/semseq/{}/enhanced_row", r.method.name()), schemas::DIFFERENCE_ROW)?);
-    }
-    let diff_mat = out.raw_image_channel("/semseq/difference_matrix")?;
-    let mut enh_mat = Vec::new();
-    for r in &run.methods {
-        enh_mat.push(out.raw_image_channel(&format!("/semseq/{}/enhanced_matrix", r.method.name()))?);
-    }
-    let t0 = query_times.first().copied().unwrap_or(0);
-    out.write(diff_mat, t0, &matrix_image(&run.difference, t0))?;
-    for (ch, r) in enh_mat.iter().zip(&run.methods) {
-        out.write(*ch, t0, &matrix_image(&r.enhanced, t0))?;
-    }
-    for (q, &t) in query_times.iter().enumerate() {
-        let timestamp = Time::from_nanos(t);
-        for (ch, r) in match_ch.iter().zip(&run.methods) {
-            let m = &r.matches[q];
-            out.json(
-                *ch,
-                t,
-                &PlaceMatchMsg {
+    QueryMessages {
+        log_time: t,
+        matches: matches
+            .iter()
+            .map(|m| {
+                json(&PlaceMatchMsg {
                     timestamp,
                     query_index: q,
                     reference_index: m.reference_index,
@@ -258,15 +266,132 @@ pub fn write_query(
                         .map(|&t| Time::from_nanos(t)),
                     score: m.score,
                     accepted: m.accepted,
-                },
-            )?;
-        }
-        out.json(diff_row, t, &DifferenceRowMsg { timestamp, query_index: q, values: run.difference.column(q) })?;
-        for (ch, r) in enh_row.iter().zip(&run.methods) {
-            out.json(*ch, t, &DifferenceRowMsg { timestamp, query_index: q, values: r.enhanced.column(q) })?;
-        }
+                })
+            })
+            .collect(),
+        difference_row: json(&DifferenceRowMsg { timestamp, query_index: q, values: difference_row }),
+        enhanced_rows: enhanced_rows
+            .iter()
+            .map(|row| json(&DifferenceRowMsg { timestamp, query_index: q, values: row }))
+            .collect(),
     }
-    out.finish()
+}
+
+/// The query-side sidecar, written in order: channels, then (unless streaming) the matrices,
+/// then the messages of every query frame.
+pub struct QueryWriter {
+    out: Out,
+    match_ch: Vec<u16>,
+    diff_row: u16,
+    enh_row: Vec<u16>,
+    diff_mat: Option<u16>,
+    enh_mat: Vec<u16>,
+}
+
+impl QueryWriter {
+    /// Registers the channels of `methods`; the matrix channels only `with_matrices`.
+    pub fn start(
+        path: &Path,
+        embed_from: Option<&Path>,
+        methods: &[crate::types::Method],
+        with_matrices: bool,
+        meta: &BTreeMap<String, String>,
+    ) -> Result<Self> {
+        let mut out = Out::start(path, embed_from, meta)?;
+        let mut match_ch = Vec::new();
+        for m in methods {
+            match_ch.push(out.json_channel(&format!("/semseq/{}/match", m.name()), schemas::PLACE_MATCH)?);
+        }
+        let diff_row = out.json_channel("/semseq/difference_row", schemas::DIFFERENCE_ROW)?;
+        let mut enh_row = Vec::new();
+        for m in methods {
+            enh_row.push(out.json_channel(&format!("/semseq/{}/enhanced_row", m.name()), schemas::DIFFERENCE_ROW)?);
+        }
+        let (mut diff_mat, mut enh_mat) = (None, Vec::new());
+        if with_matrices {
+            diff_mat = Some(out.raw_image_channel("/semseq/difference_matrix")?);
+            for m in methods {
+                enh_mat.push(out.raw_image_channel(&format!("/semseq/{}/enhanced_matrix", m.name()))?);
+            }
+        }
+        Ok(QueryWriter { out, match_ch, diff_row, enh_row, diff_mat, enh_mat })
+    }
+
+    /// The difference matrix and the enhanced matrix of every method, at log time `t0`.
+    pub fn matrices(&mut self, t0: u64, difference: &Matrix, enhanced: &[&Matrix]) -> Result<()> {
+        if let Some(ch) = self.diff_mat {
+            self.out.write(ch, t0, &matrix_image(difference, t0))?;
+        }
+        for (ch, m) in self.enh_mat.clone().into_iter().zip(enhanced) {
+            self.out.write(ch, t0, &matrix_image(m, t0))?;
+        }
+        Ok(())
+    }
+
+    /// The messages of one query frame.
+    pub fn query(&mut self, msgs: &QueryMessages) -> Result<()> {
+        let t = msgs.log_time;
+        for (k, m) in msgs.matches.iter().enumerate() {
+            self.out.write(self.match_ch[k], t, m)?;
+        }
+        self.out.write(self.diff_row, t, &msgs.difference_row)?;
+        for (k, m) in msgs.enhanced_rows.iter().enumerate() {
+            self.out.write(self.enh_row[k], t, m)?;
+        }
+        Ok(())
+    }
+
+    pub fn finish(self) -> Result<()> {
+        self.out.finish()
+    }
+}
+
+/// Queries serialised per parallel batch while the previous batch is compressed and written.
+const BATCH: usize = 128;
+
+/// The query-side output: matches, difference rows and matrices, at the query log times.
+///
+/// The JSON messages are serialised in parallel, a batch of queries at a time, on a producer
+/// thread while this thread writes (and compresses) the batch before; the bytes and their order
+/// are those of a sequential write, whatever the thread count.
+pub fn write_query(
+    path: &Path,
+    embed_from: Option<&Path>,
+    query_times: &[u64],
+    reference_times: &[u64],
+    run: &RunResult,
+    meta: &BTreeMap<String, String>,
+) -> Result<()> {
+    use rayon::prelude::*;
+    let methods: Vec<_> = run.methods.iter().map(|r| r.method).collect();
+    let mut w = QueryWriter::start(path, embed_from, &methods, true, meta)?;
+    let t0 = query_times.first().copied().unwrap_or(0);
+    let enhanced: Vec<&Matrix> = run.methods.iter().map(|r| &r.enhanced).collect();
+    w.matrices(t0, &run.difference, &enhanced)?;
+    let serialise = |q: usize| {
+        let matches: Vec<_> = run.methods.iter().map(|r| &r.matches[q]).collect();
+        let rows: Vec<&[f32]> = run.methods.iter().map(|r| r.enhanced.column(q)).collect();
+        query_messages(q, query_times[q], reference_times, &matches, run.difference.column(q), &rows)
+    };
+    std::thread::scope(|scope| {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<QueryMessages>>(1);
+        scope.spawn(move || {
+            for start in (0..query_times.len()).step_by(BATCH) {
+                let end = (start + BATCH).min(query_times.len());
+                let batch: Vec<_> = (start..end).into_par_iter().map(serialise).collect();
+                if tx.send(batch).is_err() {
+                    return; // the writer failed and stopped listening
+                }
+            }
+        });
+        for batch in rx {
+            for msgs in &batch {
+                w.query(msgs)?;
+            }
+        }
+        Ok::<(), Error>(())
+    })?;
+    w.finish()
 }
 
 /// The reference-side output: segment labels and boundaries, at the reference log times.
@@ -314,4 +439,37 @@ pub fn write_reference(
         }
     }
     out.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matrix_image_bytes_equal_foxglove_encoding() {
+        for (n, m) in [(0, 0), (1, 1), (3, 2), (40, 50)] {
+            let data: Vec<f32> = (0..n * m).map(|k| k as f32 * 0.37 - 3.0).collect();
+            let mat = Matrix { n_ref: n, n_query: m, data };
+            let t = 1_700_000_123_456_789_012;
+            let mut bytes = Vec::new();
+            for v in &mat.data {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+            let msg = foxglove::messages::RawImage {
+                timestamp: Some(foxglove::messages::Timestamp::new(
+                    (t / 1_000_000_000) as u32,
+                    (t % 1_000_000_000) as u32,
+                )),
+                frame_id: "semseq".into(),
+                width: n as u32,
+                height: m as u32,
+                encoding: "32FC1".into(),
+                step: (n * 4) as u32,
+                data: bytes.into(),
+            };
+            let mut want = Vec::new();
+            msg.encode(&mut want).unwrap();
+            assert_eq!(matrix_image(&mat, t), want, "{n} x {m}");
+        }
+    }
 }
