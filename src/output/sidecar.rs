@@ -89,7 +89,7 @@ impl Out {
         let w = mcap::WriteOptions::new()
             .library(LIBRARY)
             .compression(Some(mcap::Compression::Zstd))
-            .compression_level(0)
+            .compression_level(1)
             .compression_threads(1)
             .chunk_size(Some(4 << 20))
             .create(BufWriter::new(file))
