@@ -1,0 +1,296 @@
+//! `cargo bench --bench perf`: semseq against the hardware (issue #6).
+//!
+//! Sections (all by default; choose with `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg`):
+//!
+//! - `kernel`: the difference matrix on random 8-bit 2048-byte images (64x32), ours against a
+//!   *limit kernel* written here: a tiled `vpsadbw` loop (AVX-512BW where the CPU has it, else
+//!   AVX2) on both cores that only sums and stores, no scaling, no layout. Absolute times drift
+//!   on shared machines; the ratio ours / limit, measured in the same run, holds.
+//! - `nordland`: the whole `semseq run` (openseqslam preset, vanilla, `--no-rrd`, sidecars
+//!   written) on Nordland summer -> winter, 3576 x 3576, packed with `semseq import`; the stage
+//!   breakdown, the wall time against 3x the limit kernel on the same matrix, and the peak RSS.
+//!   Data: `SEMSEQ_NORDLAND` or `../shared/data/nordland-64x32` next to the repository.
+//! - `scaling`: whole runs on synthetic drives of n = m frames (`SEMSEQ_BENCH_SIZES`, default
+//!   1000,3576,10000,20000); sizes above `SEMSEQ_BENCH_STREAM_FROM` (default 10000) run in
+//!   streaming mode (`--block-queries 256`).
+//! - `jpeg`: decoding 640x480 JPEGs to 64x32, full decode + resize against DCT-scaled decode.
+//!
+//! Each whole run is a subprocess (`semseq -v run`), so its peak RSS is its own.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+
+const PIXELS: usize = 2048;
+
+fn lcg(s: &mut u64) -> u64 {
+    *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    *s >> 33
+}
+
+fn random_images(count: usize, seed: u64) -> Vec<u8> {
+    let mut s = seed;
+    (0..count * PIXELS).map(|_| lcg(&mut s) as u8).collect()
+}
+
+/// The limit kernel: which ISA it runs.
+fn limit_isa() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx512bw") {
+            return "AVX-512BW (_mm512_sad_epu8)";
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            return "AVX2 (_mm256_sad_epu8)";
+        }
+    }
+    "none (no x86-64 SIMD: the limit kernel is the portable SAD)"
+}
+
+#[cfg(target_arch = "x86_64")]
+mod limit {
+    use std::arch::x86_64::*;
+
+    /// 4 references x 3 queries of 2048 bytes: 12 accumulators in registers.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn tile_avx2(r: *const u8, q: *const u8, out: &mut [[u32; 4]; 3]) {
+        let mut acc = [[_mm256_setzero_si256(); 4]; 3];
+        let mut k = 0;
+        while k < super::PIXELS {
+            unsafe {
+                let rv = [0, 1, 2, 3].map(|i| _mm256_loadu_si256(r.add(i * super::PIXELS + k) as *const __m256i));
+                for (j, a) in acc.iter_mut().enumerate() {
+                    let qv = _mm256_loadu_si256(q.add(j * super::PIXELS + k) as *const __m256i);
+                    for i in 0..4 {
+                        a[i] = _mm256_add_epi64(a[i], _mm256_sad_epu8(qv, rv[i]));
+                    }
+                }
+            }
+            k += 32;
+        }
+        for (o, a) in out.iter_mut().zip(&acc) {
+            for i in 0..4 {
+                let mut l = [0u64; 4];
+                unsafe { _mm256_storeu_si256(l.as_mut_ptr() as *mut __m256i, a[i]) };
+                o[i] = l.iter().sum::<u64>() as u32;
+            }
+        }
+    }
+
+    /// The same with 64-byte `vpsadbw` (AVX-512BW).
+    #[target_feature(enable = "avx512bw")]
+    pub unsafe fn tile_avx512(r: *const u8, q: *const u8, out: &mut [[u32; 4]; 3]) {
+        let mut acc = [[_mm512_setzero_si512(); 4]; 3];
+        let mut k = 0;
+        while k < super::PIXELS {
+            unsafe {
+                let rv = [0, 1, 2, 3].map(|i| _mm512_loadu_si512(r.add(i * super::PIXELS + k) as *const __m512i));
+                for (j, a) in acc.iter_mut().enumerate() {
+                    let qv = _mm512_loadu_si512(q.add(j * super::PIXELS + k) as *const __m512i);
+                    for i in 0..4 {
+                        a[i] = _mm512_add_epi64(a[i], _mm512_sad_epu8(qv, rv[i]));
+                    }
+                }
+            }
+            k += 64;
+        }
+        for (o, a) in out.iter_mut().zip(&acc) {
+            for i in 0..4 {
+                o[i] = _mm512_reduce_add_epi64(a[i]) as u32;
+            }
+        }
+    }
+}
+
+/// All pairs of `n` references x `m` queries (n multiple of 4, m of 3), query tiles of 48 on
+/// the rayon pool; returns the sums, query-major.
+fn limit_kernel(refs: &[u8], queries: &[u8], n: usize, m: usize) -> Vec<u32> {
+    assert!(n % 4 == 0 && m % 3 == 0);
+    let mut out = vec![0u32; n * m];
+    const TILE: usize = 48;
+    #[cfg(target_arch = "x86_64")]
+    let avx512 = std::is_x86_feature_detected!("avx512bw");
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::is_x86_feature_detected!("avx2");
+    out.par_chunks_mut(TILE * n).enumerate().for_each(|(t, dst)| {
+        let q0 = t * TILE;
+        let nq = dst.len() / n;
+        for i in (0..n).step_by(4) {
+            for j in (0..nq).step_by(3) {
+                let mut b = [[0u32; 4]; 3];
+                let r = refs[i * PIXELS..].as_ptr();
+                let q = queries[(q0 + j) * PIXELS..].as_ptr();
+                #[cfg(target_arch = "x86_64")]
+                {
+                    // SAFETY: 4 references and 3 queries of PIXELS bytes lie at r and q; the
+                    // features were detected.
+                    if avx512 {
+                        unsafe { limit::tile_avx512(r, q, &mut b) }
+                    } else if avx2 {
+                        unsafe { limit::tile_avx2(r, q, &mut b) }
+                    } else {
+                        portable_tile(refs, queries, i, q0 + j, &mut b)
+                    }
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                portable_tile(refs, queries, i, q0 + j, &mut b);
+                for (jj, row) in b.iter().enumerate() {
+                    dst[(j + jj) * n + i..(j + jj) * n + i + 4].copy_from_slice(row);
+                }
+            }
+        }
+    });
+    out
+}
+
+fn portable_tile(refs: &[u8], queries: &[u8], i: usize, j: usize, out: &mut [[u32; 4]; 3]) {
+    for (jj, o) in out.iter_mut().enumerate() {
+        for (ii, v) in o.iter_mut().enumerate() {
+            let r = &refs[(i + ii) * PIXELS..(i + ii + 1) * PIXELS];
+            let q = &queries[(j + jj) * PIXELS..(j + jj + 1) * PIXELS];
+            *v = semseq::difference::sad(q, r);
+        }
+    }
+}
+
+/// Best of `reps` wall times.
+fn best_of<T>(reps: usize, mut f: impl FnMut() -> T) -> (Duration, T) {
+    let mut best = Duration::MAX;
+    let mut last = None;
+    for _ in 0..reps {
+        let clock = Instant::now();
+        let v = f();
+        best = best.min(clock.elapsed());
+        last = Some(v);
+    }
+    (best, last.expect("reps >= 1"))
+}
+
+/// Limit-kernel pairs per second on an n x n problem (n rounded down to a multiple of 12).
+fn limit_rate(n: usize) -> f64 {
+    let n = n / 12 * 12;
+    let refs = random_images(n, 1);
+    let queries = random_images(n, 2);
+    let (t, _) = best_of(3, || limit_kernel(&refs, &queries, n, n));
+    (n * n) as f64 / t.as_secs_f64()
+}
+
+fn kernel_section(n: usize) -> f64 {
+    println!("== difference matrix, {n} x {n} random 64x32 images, {} threads", rayon::current_num_threads());
+    let m = n / 12 * 12;
+    let refs = random_images(m, 1);
+    let queries = random_images(m, 2);
+    let (t_limit, sums) = best_of(3, || limit_kernel(&refs, &queries, m, m));
+    let limit = (m * m) as f64 / t_limit.as_secs_f64();
+    let split = |b: &[u8]| b.chunks_exact(PIXELS).map(|c| c.to_vec()).collect::<Vec<_>>();
+    let (r, q) = (split(&refs), split(&queries));
+    let kernel = semseq::difference::Kernel::detect();
+    let scale = semseq::params::DifferenceScale::PixelCount;
+    let (t_ours, d) = best_of(3, || semseq::difference::difference_matrix(&r, &q, scale));
+    // The two agree (a spot check; the tests compare every kernel with the naive one).
+    for k in [0, m * m / 2 + 7, m * m - 1] {
+        assert_eq!(d.data[k], sums[k] as f32 / PIXELS as f32);
+    }
+    let ours = (m * m) as f64 / t_ours.as_secs_f64();
+    println!("limit kernel: {} -> {:.3} s, {:.3e} pairs/s", limit_isa(), t_limit.as_secs_f64(), limit);
+    println!("semseq:       {} -> {:.3} s, {:.3e} pairs/s", kernel.name(), t_ours.as_secs_f64(), ours);
+    println!("ratio ours / limit: {:.2}  (issue target: 2.0e7 pairs/s)", ours / limit);
+    limit
+}
+
+fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn semseq_bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_semseq"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("semseq-bench-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// What one `semseq -v run` reported.
+struct RunFigures {
+    wall: Duration,
+    stages: String,
+    peak_rss_mb: f64,
+}
+
+fn whole_run(reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> RunFigures {
+    let clock = Instant::now();
+    let output = Command::new(semseq_bin())
+        .args(["-v", "run", "--preset", "openseqslam", "--method", "vanilla", "--no-rrd", "--force"])
+        .arg("--reference")
+        .arg(reference)
+        .arg("--query")
+        .arg(query)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .env("RUST_LOG", "info")
+        .output()
+        .expect("run semseq");
+    let wall = clock.elapsed();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "semseq run failed:\n{stderr}");
+    let after = |key: &str| stderr.lines().find_map(|l| l.split_once(key).map(|(_, v)| v.trim().to_string()));
+    let stages = after("stages:").unwrap_or_default();
+    let peak_rss_mb = after("peak RSS:").and_then(|v| v.trim_end_matches(" MB").parse().ok()).unwrap_or(f64::NAN);
+    RunFigures { wall, stages, peak_rss_mb }
+}
+
+fn nordland_section(limit: f64) {
+    let data = std::env::var_os("SEMSEQ_NORDLAND")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_root().join("../shared/data/nordland-64x32"));
+    if !data.join("summer").is_dir() || !data.join("winter").is_dir() {
+        println!("== nordland: skipped, no {}/{{summer,winter}} (set SEMSEQ_NORDLAND)", data.display());
+        return;
+    }
+    let dir = temp_dir("nordland");
+    for season in ["summer", "winter"] {
+        let status = Command::new(semseq_bin())
+            .arg("import")
+            .arg(data.join(season))
+            .arg("-o")
+            .arg(dir.join(format!("{season}.mcap")))
+            .args(["--rate", "1"])
+            .stdout(std::process::Stdio::null())
+            .status()
+            .expect("semseq import");
+        assert!(status.success());
+    }
+    let f = whole_run(&dir.join("summer.mcap"), &dir.join("winter.mcap"), &dir.join("out"), &[]);
+    let n = 3576usize;
+    let t_limit = (n * n) as f64 / limit;
+    println!("== whole run, Nordland summer -> winter {n} x {n}, openseqslam, vanilla, sidecars, no .rrd");
+    println!("stages: {}", f.stages);
+    println!(
+        "wall {:.2} s (process, including start-up); limit kernel on {n} x {n}: {:.3} s; run / limit = {:.1} (target <= 3)",
+        f.wall.as_secs_f64(),
+        t_limit,
+        f.wall.as_secs_f64() / t_limit
+    );
+    println!("peak RSS {:.1} MB (target < 300 MB)", f.peak_rss_mb);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; a filter argument is ignored.
+    let sections = std::env::var("SEMSEQ_BENCH").unwrap_or_else(|_| "kernel,nordland,scaling,jpeg".into());
+    let on = |s: &str| sections.split(',').any(|x| x.trim() == s);
+    let mut limit = None;
+    if on("kernel") {
+        limit = Some(kernel_section(3576));
+    }
+    if on("nordland") {
+        let l = *limit.get_or_insert_with(|| limit_rate(3576));
+        nordland_section(l);
+    }
+}
