@@ -305,6 +305,11 @@ pub struct RunArgs {
     /// Replace OUT_DIR if it exists (only once the new one is complete).
     #[arg(long)]
     pub force: bool,
+    /// Streaming mode for long traversals: compute and write D in blocks of N queries, so that
+    /// memory grows with n x (ds + N) instead of n x m. Same matches and rows; the sidecar has
+    /// no matrix channels; needs --no-rrd.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub block_queries: Option<u64>,
 }
 
 #[derive(Debug, Args)]
@@ -367,7 +372,9 @@ fn parse_crop(s: &str) -> std::result::Result<[usize; 4], String> {
 impl RunArgs {
     /// The checked configuration these arguments stand for.
     pub fn into_config(self) -> Result<RunConfig> {
-        self.common.into_config(self.out, self.embed, !self.no_rrd, self.force)
+        let mut cfg = self.common.into_config(self.out, self.embed, !self.no_rrd, self.force)?;
+        cfg.block_queries = self.block_queries.map(|b| b as usize);
+        Ok(cfg)
     }
 }
 
@@ -472,6 +479,7 @@ impl CommonArgs {
             embed,
             rrd,
             force,
+            block_queries: None,
         })
     }
 }

@@ -279,6 +279,68 @@ pub fn enhance(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arith
     out
 }
 
+/// The z-scores of every column of `d`, through `f(column, z)`: the first pass of [`enhance`]
+/// and of the streaming mode, which sees D one block of queries at a time.
+fn for_each_z(
+    d: &Matrix,
+    window: Window,
+    zero: ZeroVariance,
+    arithmetic: Arithmetic,
+    out: &mut Matrix,
+    f: impl Fn(&[f64], &mut [f32]) -> f64 + Sync,
+) -> f64 {
+    let n = d.n_ref;
+    if n == 0 {
+        return f64::INFINITY;
+    }
+    let bounds = window_bounds(window, n);
+    let half = match window {
+        Window::Fixed(r) => Some(r / 2),
+        Window::Segments(_) => None,
+    };
+    out.data
+        .par_chunks_mut(n)
+        .enumerate()
+        .map_init(
+            || (Prefix::default(), vec![0f64; n], vec![0f32; n]),
+            |(p, z, zs), (q, dst)| {
+                match arithmetic {
+                    Arithmetic::Double => column_z(d.column(q), &bounds, zero, p, z),
+                    Arithmetic::Single => {
+                        column_z_single(d.column(q), &bounds, half, zero, p, zs);
+                        for (a, &b) in z.iter_mut().zip(zs.iter()) {
+                            *a = b as f64;
+                        }
+                    }
+                }
+                f(z, dst)
+            },
+        )
+        .reduce(|| f64::INFINITY, f64::min)
+}
+
+/// The smallest z-score (NaN ignored; infinity if none) over the columns of `d`: OpenSeqSLAM's
+/// `min(DD(:))` restricted to these columns. The global minimum of a matrix is the minimum of
+/// its blocks' minima, exactly.
+pub fn z_minimum(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> f64 {
+    let mut none = Matrix { n_ref: d.n_ref, n_query: d.n_query, data: vec![0.0; d.data.len()] };
+    for_each_z(d, window, zero, arithmetic, &mut none, |z, _| nan_min(z.iter().cloned()))
+}
+
+/// The enhanced columns of `d` after subtracting `shift` (the global minimum of
+/// [`z_minimum`], or 0 where that is not finite): bit for bit the columns [`enhance`] gives for
+/// the whole matrix.
+pub fn enhance_shifted(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic, shift: f64) -> Matrix {
+    let mut out = Matrix::zeros(d.n_ref, d.n_query);
+    for_each_z(d, window, zero, arithmetic, &mut out, |z, dst| {
+        for (o, v) in dst.iter_mut().zip(z) {
+            *o = (v - shift) as f32;
+        }
+        0.0
+    });
+    out
+}
+
 /// The naive twin of [`enhance`]: the window's mean and standard deviation recomputed for every
 /// row in two passes, as `doContrastEnhancement.m` reads.
 pub fn enhance_naive(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> Matrix {

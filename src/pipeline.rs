@@ -210,3 +210,161 @@ pub fn run_pipeline_timed(
     }
     Ok(RunResult { difference, segmentation, methods: results })
 }
+
+/// The rows the streaming mode hands to its sink: for the queries `queries` (global indices),
+/// their difference rows, enhanced rows (one per method) and matches. `difference` and
+/// `enhanced` hold the columns `col0 ..` of the whole matrices.
+pub struct StreamRows<'a> {
+    pub queries: std::ops::Range<usize>,
+    pub col0: usize,
+    pub difference: &'a Matrix,
+    pub enhanced: Vec<&'a Matrix>,
+    /// Per method, the matches of `queries`, in order.
+    pub matches: Vec<&'a [Match]>,
+}
+
+impl StreamRows<'_> {
+    pub fn difference_row(&self, q: usize) -> &[f32] {
+        self.difference.column(q - self.col0)
+    }
+    pub fn enhanced_row(&self, method: usize, q: usize) -> &[f32] {
+        self.enhanced[method].column(q - self.col0)
+    }
+}
+
+/// Columns `col0 .. col0 + n_query` of a query-major matrix, growing at the right and trimmed
+/// at the left: the streaming mode's window over D or an enhanced matrix.
+struct Columns {
+    col0: usize,
+    m: Matrix,
+}
+
+impl Columns {
+    fn new(n: usize) -> Self {
+        Columns { col0: 0, m: Matrix::zeros(n, 0) }
+    }
+    fn push(&mut self, block: &Matrix) {
+        self.m.data.extend_from_slice(&block.data);
+        self.m.n_query += block.n_query;
+    }
+    /// Drop the columns before `keep_from`.
+    fn trim(&mut self, keep_from: usize) {
+        let k = keep_from.saturating_sub(self.col0).min(self.m.n_query);
+        self.m.data.drain(..k * self.m.n_ref);
+        self.m.n_query -= k;
+        self.col0 += k;
+    }
+}
+
+/// Stages 2-5 in streaming mode: D is computed in blocks of `block` queries and never held
+/// whole, so memory grows with n x (ds + block) rather than n x m.
+///
+/// Two passes over D: the first computes each block's enhanced z-scores only for OpenSeqSLAM's
+/// global minimum (`DD - min(DD(:))`, which every match depends on); the second recomputes the
+/// block, enhances it with that shift, keeps the last ds columns for the sequence search and
+/// hands every query whose sequence is complete to `sink`, in query order. Rows and matches are
+/// bit-identical to [`run_pipeline`]'s. The returned [`RunResult`] has the matches and the
+/// segmentation but empty matrices. `segmentation` ([`segment_reference`]) is needed only by
+/// [`Method::Semantic`].
+#[allow(clippy::too_many_arguments)]
+pub fn run_streaming(
+    reference: &[Vec<u8>],
+    query: &[Vec<u8>],
+    segmentation: Option<SegmentationResult>,
+    methods: &[Method],
+    params: &Params,
+    block: usize,
+    times: &mut StageTimes,
+    mut sink: impl FnMut(StreamRows) -> Result<()>,
+) -> Result<RunResult> {
+    use crate::difference::{difference_block, Kernel, Packed};
+    use crate::enhance::{enhance_shifted, z_minimum};
+    use crate::search::{effective_ds, search_columns};
+    if block == 0 {
+        return Err(Error::InvalidParameter("--block-queries must be at least 1".into()));
+    }
+    if methods.contains(&Method::Semantic) && segmentation.is_none() {
+        return Err(Error::InvalidParameter("the semantic method needs the reference segmentation".into()));
+    }
+    let windows: Vec<Window> = methods
+        .iter()
+        .map(|&method| match (method, &segmentation) {
+            (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
+            _ => Window::Fixed(params.enhance.window),
+        })
+        .collect();
+    let (e, scale) = (&params.enhance, params.difference.scale);
+    let kernel = Kernel::detect();
+    let (r, q) = (Packed::new(reference), Packed::new(query));
+    let (n, m) = (r.count, q.count);
+    if n > 0 && m > 0 && r.len != q.len {
+        return Err(Error::InvalidParameter("reference and query images differ in size".into()));
+    }
+    let blocks: Vec<(usize, usize)> = (0..m).step_by(block).map(|q0| (q0, block.min(m - q0))).collect();
+
+    // Pass 1: the global minimum of each method's z-scores.
+    let mut minima = vec![f64::INFINITY; methods.len()];
+    for &(q0, count) in &blocks {
+        let clock = std::time::Instant::now();
+        let d = difference_block(kernel, &r, &q, q0, count, scale);
+        times.difference += clock.elapsed();
+        let clock = std::time::Instant::now();
+        for (min, &w) in minima.iter_mut().zip(&windows) {
+            *min = min.min(z_minimum(&d, w, e.zero_variance, e.arithmetic));
+        }
+        times.enhance += clock.elapsed();
+    }
+    let shifts: Vec<f64> = minima.iter().map(|&v| if v.is_finite() { v } else { 0.0 }).collect();
+
+    // Pass 2: enhance with the shift, search, hand over the finished rows.
+    let h = effective_ds(params.search.ds) / 2;
+    let mut dcols = Columns::new(n);
+    let mut ecols: Vec<Columns> = methods.iter().map(|_| Columns::new(n)).collect();
+    let mut all_matches: Vec<Vec<Match>> = methods.iter().map(|_| Vec::with_capacity(m)).collect();
+    let mut done = 0;
+    for &(q0, count) in &blocks {
+        let clock = std::time::Instant::now();
+        let d = difference_block(kernel, &r, &q, q0, count, scale);
+        times.difference += clock.elapsed();
+        let clock = std::time::Instant::now();
+        for ((cols, &w), &shift) in ecols.iter_mut().zip(&windows).zip(&shifts) {
+            cols.push(&enhance_shifted(&d, w, e.zero_variance, e.arithmetic, shift));
+        }
+        times.enhance += clock.elapsed();
+        dcols.push(&d);
+        let end = q0 + count;
+        // Queries whose columns q - h ..= q + h are all in (or past the end of the traversal).
+        let ready = if end == m { m } else { end.saturating_sub(h) };
+        if ready <= done {
+            continue;
+        }
+        let clock = std::time::Instant::now();
+        let start = all_matches[0].len();
+        for (k, cols) in ecols.iter().enumerate() {
+            let found = search_columns(&cols.m, cols.col0, m, done..ready, &params.search);
+            all_matches[k].extend(found);
+        }
+        times.search += clock.elapsed();
+        let clock = std::time::Instant::now();
+        sink(StreamRows {
+            queries: done..ready,
+            col0: dcols.col0,
+            difference: &dcols.m,
+            enhanced: ecols.iter().map(|c| &c.m).collect(),
+            matches: all_matches.iter().map(|v| &v[start..]).collect(),
+        })?;
+        times.write += clock.elapsed();
+        done = ready;
+        // Keep the columns the next searches read: from done - h on.
+        dcols.trim(done.saturating_sub(h));
+        for c in &mut ecols {
+            c.trim(done.saturating_sub(h));
+        }
+    }
+    let methods = methods
+        .iter()
+        .zip(all_matches)
+        .map(|(&method, matches)| MethodResult { method, enhanced: Matrix::zeros(0, 0), matches })
+        .collect();
+    Ok(RunResult { difference: Matrix::zeros(0, 0), segmentation, methods })
+}

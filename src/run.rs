@@ -13,7 +13,9 @@ use crate::input::{read_traversal, ReadOptions, Traversal};
 use crate::output::sidecar;
 use crate::output::staging::{file_name, sibling, Staging};
 use crate::params::Params;
-use crate::pipeline::{run_pipeline_timed, AttributeMatrix, RunResult};
+use crate::pipeline::{
+    run_pipeline_timed, run_streaming, segment_reference, AttributeMatrix, RunResult, SegmentationResult,
+};
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
 
@@ -39,6 +41,9 @@ pub struct RunConfig {
     pub embed: bool,
     pub rrd: bool,
     pub force: bool,
+    /// Streaming mode (`--block-queries N`): D in blocks of N queries, never held whole; the
+    /// sidecar has no matrix channels and no .rrd is written.
+    pub block_queries: Option<usize>,
 }
 
 /// What a run found, for the summary on stdout.
@@ -74,7 +79,7 @@ fn run_metadata(
     cfg: &RunConfig,
     reference: &Traversal,
     query: &Traversal,
-    result: &RunResult,
+    segmentation: Option<&SegmentationResult>,
 ) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     let mut put = |k: &str, v: String| {
@@ -98,7 +103,10 @@ fn run_metadata(
         }
         put("attribute_dims", a.dims.to_string());
     }
-    if let Some(s) = &result.segmentation {
+    if let Some(b) = cfg.block_queries {
+        put("block_queries", b.to_string());
+    }
+    if let Some(s) = segmentation {
         put("segments", s.segments.len().to_string());
         put("hmm_states", s.n_states.to_string());
         put("min_segment", cfg.params.min_segment().to_string());
@@ -155,6 +163,11 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     if cfg.out.exists() && !cfg.force {
         return Err(Error::OutputExists { path: cfg.out.clone() });
     }
+    if cfg.block_queries.is_some() && cfg.rrd {
+        return Err(Error::InvalidParameter(
+            "--block-queries (streaming) holds no whole matrix and writes no .rrd: add --no-rrd".into(),
+        ));
+    }
     // A ground-truth file is checked before the heavy work; `identity` needs the frame counts.
     let early_truth = match &cfg.ground_truth {
         Some(src @ GroundTruthSource::File(_)) => Some(GroundTruth::load(src, &cfg.query, 0, 0)?),
@@ -180,14 +193,111 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         preprocess: reference.preprocess_time + query.preprocess_time,
         ..StageTimes::default()
     };
-    let result = run_pipeline_timed(
-        &reference.normalised,
-        &query.normalised,
-        attributes,
-        &cfg.methods,
-        &cfg.params,
-        &mut stages,
-    )?;
+    // Write into a staging directory, then move it into place.
+    if let Some(parent) = cfg.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
+    }
+    let mut staging = Staging::next_to(&cfg.out);
+    let _ = std::fs::remove_dir_all(staging.path());
+    std::fs::create_dir(staging.path()).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
+    let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
+    let result = match cfg.block_queries {
+        None => {
+            let result = run_pipeline_timed(
+                &reference.normalised,
+                &query.normalised,
+                attributes,
+                &cfg.methods,
+                &cfg.params,
+                &mut stages,
+            )?;
+            let write_clock = std::time::Instant::now();
+            let meta = run_metadata(cfg, &reference, &query, result.segmentation.as_ref());
+            sidecar::write_query(
+                &staging.path().join(QUERY_SIDECAR),
+                embed(&cfg.query).as_deref(),
+                &query.log_times,
+                &reference.log_times,
+                &result,
+                &meta,
+            )?;
+            sidecar::write_reference(
+                &staging.path().join(REFERENCE_SIDECAR),
+                embed(&cfg.reference).as_deref(),
+                &reference.log_times,
+                result.segmentation.as_ref(),
+                &meta,
+            )?;
+            stages.write = write_clock.elapsed();
+            result
+        }
+        Some(block) => {
+            let segmentation = match (cfg.methods.contains(&Method::Semantic), attributes) {
+                (true, Some(a)) => {
+                    let clock = std::time::Instant::now();
+                    let s = segment_reference(a, &cfg.params)?;
+                    stages.hmm += clock.elapsed();
+                    Some(s)
+                }
+                (true, None) => {
+                    return Err(Error::InvalidParameter("the semantic method needs reference attributes".into()))
+                }
+                (false, _) => None,
+            };
+            let meta = run_metadata(cfg, &reference, &query, segmentation.as_ref());
+            let clock = std::time::Instant::now();
+            let mut w = sidecar::QueryWriter::start(
+                &staging.path().join(QUERY_SIDECAR),
+                embed(&cfg.query).as_deref(),
+                &cfg.methods,
+                false,
+                &meta,
+            )?;
+            stages.write += clock.elapsed();
+            let result = run_streaming(
+                &reference.normalised,
+                &query.normalised,
+                segmentation,
+                &cfg.methods,
+                &cfg.params,
+                block,
+                &mut stages,
+                |rows| {
+                    use rayon::prelude::*;
+                    let msgs: Vec<_> = rows
+                        .queries
+                        .clone()
+                        .into_par_iter()
+                        .map(|q| {
+                            let matches: Vec<_> = rows.matches.iter().map(|m| &m[q - rows.queries.start]).collect();
+                            let enhanced: Vec<&[f32]> =
+                                (0..rows.enhanced.len()).map(|k| rows.enhanced_row(k, q)).collect();
+                            sidecar::query_messages(
+                                q,
+                                query.log_times[q],
+                                &reference.log_times,
+                                &matches,
+                                rows.difference_row(q),
+                                &enhanced,
+                            )
+                        })
+                        .collect();
+                    msgs.iter().try_for_each(|m| w.query(m))
+                },
+            )?;
+            let clock = std::time::Instant::now();
+            w.finish()?;
+            sidecar::write_reference(
+                &staging.path().join(REFERENCE_SIDECAR),
+                embed(&cfg.reference).as_deref(),
+                &reference.log_times,
+                result.segmentation.as_ref(),
+                &meta,
+            )?;
+            stages.write += clock.elapsed();
+            result
+        }
+    };
     let evaluations = match &truth {
         None => Vec::new(),
         Some(t) => result
@@ -196,34 +306,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
             .map(|r| (r.method, evaluate(&r.matches, t, cfg.params.tolerance, cfg.params.search.threshold)))
             .collect(),
     };
-
-    // Write into a staging directory, then move it into place.
-    if let Some(parent) = cfg.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
-    }
-    let mut staging = Staging::next_to(&cfg.out);
-    let _ = std::fs::remove_dir_all(staging.path());
-    std::fs::create_dir(staging.path()).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
-    let write_clock = std::time::Instant::now();
-    let meta = run_metadata(cfg, &reference, &query, &result);
-    let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
-    sidecar::write_query(
-        &staging.path().join(QUERY_SIDECAR),
-        embed(&cfg.query).as_deref(),
-        &query.log_times,
-        &reference.log_times,
-        &result,
-        &meta,
-    )?;
-    sidecar::write_reference(
-        &staging.path().join(REFERENCE_SIDECAR),
-        embed(&cfg.reference).as_deref(),
-        &reference.log_times,
-        result.segmentation.as_ref(),
-        &meta,
-    )?;
     let mut files = vec![REFERENCE_SIDECAR.to_string(), QUERY_SIDECAR.to_string()];
-    stages.write = write_clock.elapsed();
     log::info!("MCAP outputs written: {:.2?}", stages.write);
     if cfg.rrd {
         let clock = std::time::Instant::now();

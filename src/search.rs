@@ -64,10 +64,10 @@ struct Scratch {
 /// Vectorised over the start row s: for each velocity the `ds + 1` terms are added to all
 /// starts at once, column by column (contiguous in the query-major matrix), in the order
 /// t = 0..=ds of the naive sum, so every f64 sum is bit-identical to [`search_naive`]'s.
-fn start_scores(dd: &Matrix, q: usize, offsets: &[Vec<usize>], b: &mut Scratch) {
+fn start_scores(dd: &Matrix, col0: usize, q: usize, offsets: &[Vec<usize>], b: &mut Scratch) {
     let n = dd.n_ref;
     let ds = offsets[0].len() - 1;
-    let first = q - ds / 2;
+    let first = q - ds / 2 - col0;
     b.scores.clear();
     b.scores.resize(n + 1, f64::NAN);
     b.best_v.clear();
@@ -132,17 +132,31 @@ fn searchable(m: usize, ds: usize) -> std::ops::Range<usize> {
 /// Matches of every query frame, in parallel over queries with per-thread buffers (no allocation
 /// per query); the result does not depend on the number of threads.
 pub fn search(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
+    search_columns(dd, 0, dd.n_query, 0..dd.n_query, params)
+}
+
+/// Matches of the queries `queries` of a matrix of `m` query columns of which `dd` holds the
+/// columns `col0 .. col0 + dd.n_query` (the streaming mode's window); `dd` must hold every
+/// column the searchable ones among `queries` read (`q - ds/2 ..= q + ds/2`). Exactly what
+/// [`search`] gives for those queries on the whole matrix.
+pub fn search_columns(
+    dd: &Matrix,
+    col0: usize,
+    m: usize,
+    queries: std::ops::Range<usize>,
+    params: &SearchParams,
+) -> Vec<Match> {
     let offsets = trajectory_offsets(params);
     let ds = effective_ds(params.ds);
     let n = dd.n_ref;
-    let range = searchable(dd.n_query, ds);
-    (0..dd.n_query)
+    let range = searchable(m, ds);
+    queries
         .into_par_iter()
         .map_init(Scratch::default, |b, q| {
             if !range.contains(&q) || n == 0 {
                 return Match { query_index: q, reference_index: None, score: None, accepted: false };
             }
-            start_scores(dd, q, &offsets, b);
+            start_scores(dd, col0, q, &offsets, b);
             match_from_scores(q, &b.scores, &b.best_v, &offsets, n, params)
         })
         .collect()

@@ -32,6 +32,7 @@ fn config(out: PathBuf, params: Params) -> RunConfig {
         embed: false,
         rrd: false,
         force: false,
+        block_queries: None,
     }
 }
 

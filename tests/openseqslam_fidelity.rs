@@ -37,6 +37,7 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         embed: false,
         rrd: false,
         force: false,
+        block_queries: None,
     };
     let report = execute(&cfg).unwrap();
     assert_eq!((report.reference_frames, report.query_frames), (1000, 1000));
