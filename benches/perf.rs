@@ -281,6 +281,86 @@ fn nordland_section(limit: f64) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A synthetic drive of `n` frames in `dir/{reference,query}` (64x32 grey PNG): random
+/// reference frames, and query frames that are the reference frames with noise on a tenth of
+/// the pixels, so that the diagonal matches.
+fn synthetic_drive(dir: &Path, n: usize) {
+    for side in ["reference", "query"] {
+        std::fs::create_dir_all(dir.join(side)).unwrap();
+    }
+    (0..n).into_par_iter().for_each(|k| {
+        let mut s = 0x9e37_79b9_7f4a_7c15 ^ k as u64;
+        let frame: Vec<u8> = (0..PIXELS).map(|_| lcg(&mut s) as u8).collect();
+        let mut noisy = frame.clone();
+        for p in noisy.iter_mut() {
+            if lcg(&mut s) % 10 == 0 {
+                *p = p.wrapping_add((lcg(&mut s) % 41) as u8).wrapping_sub(20);
+            }
+        }
+        for (side, px) in [("reference", &frame), ("query", &noisy)] {
+            let path = dir.join(side).join(format!("{k:06}.png"));
+            image::save_buffer(&path, px, 64, 32, image::ExtendedColorType::L8).unwrap();
+        }
+    });
+}
+
+fn import(folder: &Path, out: &Path) {
+    let status = Command::new(semseq_bin())
+        .arg("import")
+        .arg(folder)
+        .arg("-o")
+        .arg(out)
+        .args(["--rate", "1", "--force"])
+        .stdout(std::process::Stdio::null())
+        .status()
+        .expect("semseq import");
+    assert!(status.success());
+}
+
+fn scaling_section(limit: f64) {
+    let sizes: Vec<usize> = std::env::var("SEMSEQ_BENCH_SIZES")
+        .unwrap_or_else(|_| "1000,3576,10000,20000".into())
+        .split(',')
+        .map(|v| v.trim().parse().expect("SEMSEQ_BENCH_SIZES: numbers"))
+        .collect();
+    let stream_from: usize =
+        std::env::var("SEMSEQ_BENCH_STREAM_FROM").ok().and_then(|v| v.parse().ok()).unwrap_or(10_001);
+    println!("== scaling: synthetic drives, n = m, openseqslam, vanilla, sidecars, no .rrd");
+    println!("| n = m | mode | wall s | D s | enhancement s | search s | write s | peak RSS MB | limit kernel s | wall / limit |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for n in sizes {
+        let dir = temp_dir(&format!("scaling-{n}"));
+        synthetic_drive(&dir, n);
+        import(&dir.join("reference"), &dir.join("reference.mcap"));
+        import(&dir.join("query"), &dir.join("query.mcap"));
+        let _ = std::fs::remove_dir_all(dir.join("reference"));
+        let _ = std::fs::remove_dir_all(dir.join("query"));
+        let streaming = n >= stream_from;
+        let extra: &[&str] = if streaming { &["--block-queries", "256"] } else { &[] };
+        let f = whole_run(&dir.join("reference.mcap"), &dir.join("query.mcap"), &dir.join("out"), extra);
+        let stage = |name: &str| {
+            f.stages
+                .split(", ")
+                .find_map(|p| p.strip_prefix(name).map(|v| v.trim().trim_end_matches(" s").to_string()))
+                .unwrap_or_default()
+        };
+        let t_limit = (n * n) as f64 / limit;
+        println!(
+            "| {n} | {} | {:.2} | {} | {} | {} | {} | {:.0} | {:.3} | {:.1} |",
+            if streaming { "streaming, 256-query blocks" } else { "whole matrix" },
+            f.wall.as_secs_f64(),
+            stage("D "),
+            stage("enhancement "),
+            stage("search "),
+            stage("write "),
+            f.peak_rss_mb,
+            t_limit,
+            f.wall.as_secs_f64() / t_limit
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; a filter argument is ignored.
     let sections = std::env::var("SEMSEQ_BENCH").unwrap_or_else(|_| "kernel,nordland,scaling,jpeg".into());
@@ -292,5 +372,9 @@ fn main() {
     if on("nordland") {
         let l = *limit.get_or_insert_with(|| limit_rate(3576));
         nordland_section(l);
+    }
+    if on("scaling") {
+        let l = *limit.get_or_insert_with(|| limit_rate(3576));
+        scaling_section(l);
     }
 }
