@@ -107,7 +107,7 @@ mod limit {
 /// All pairs of `n` references x `m` queries (n multiple of 4, m of 3), query tiles of 48 on
 /// the rayon pool; returns the sums, query-major.
 fn limit_kernel(refs: &[u8], queries: &[u8], n: usize, m: usize) -> Vec<u32> {
-    assert!(n % 4 == 0 && m % 3 == 0);
+    assert!(n.is_multiple_of(4) && m.is_multiple_of(3));
     let mut out = vec![0u32; n * m];
     const TILE: usize = 48;
     #[cfg(target_arch = "x86_64")]
@@ -293,7 +293,7 @@ fn synthetic_drive(dir: &Path, n: usize) {
         let frame: Vec<u8> = (0..PIXELS).map(|_| lcg(&mut s) as u8).collect();
         let mut noisy = frame.clone();
         for p in noisy.iter_mut() {
-            if lcg(&mut s) % 10 == 0 {
+            if lcg(&mut s).is_multiple_of(10) {
                 *p = p.wrapping_add((lcg(&mut s) % 41) as u8).wrapping_sub(20);
             }
         }

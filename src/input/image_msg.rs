@@ -674,7 +674,7 @@ pub fn decode_raw_endian(
         }
         Pixels::Float32 => float_to_grey(rows, big_endian),
         Pixels::Bayer(cells) => {
-            if width % 2 != 0 || height % 2 != 0 {
+            if !width.is_multiple_of(2) || !height.is_multiple_of(2) {
                 return Err(format!("{encoding} image must have an even width and height, not {width}x{height}"));
             }
             let mut plane = Vec::with_capacity(width * height);
