@@ -21,7 +21,10 @@
 //! [`enhance`] is O(n m) for [`Arithmetic::Double`] whatever the window (prefix sums per column,
 //! centred on the column mean so that the f64 sums do not cancel), and for segments in either
 //! arithmetic (one mean and deviation per segment and column); a fixed window in single precision
-//! is O(n m R), like OpenSeqSLAM. [`enhance_naive`] is the direct two-pass twin.
+//! is O(n m R), like OpenSeqSLAM, because only OpenSeqSLAM's own sequential single-precision sums
+//! reproduce its results; they run eight rows at a time with the same operations per row, so they
+//! stay bit-identical. [`enhance_naive`] is the direct two-pass twin. [`z_minimum`] and
+//! [`enhance_shifted`] split [`enhance`] into its two passes for the streaming mode.
 
 use rayon::prelude::*;
 
