@@ -4,21 +4,31 @@
 //! number of reference images (OpenSeqSLAM 2013) or of pixels (OpenSeqSLAM2), see
 //! [`DifferenceScale`]. The sum of absolute differences is exact in integers; the division is
 //! done in single precision as MATLAB does on its `single` data.
+//!
+//! Both presets store patch-normalised pixels as `u8` (OpenSeqSLAM's `uint8`), so the SAD is an
+//! 8-bit integer sum and the SIMD kernels (`vpsadbw`) are exact: [`difference_matrix`] is
+//! bit-identical to [`difference_matrix_naive`] whatever the kernel or the thread count.
+//!
+//! The fast path packs the images contiguously and works in tiles: a task takes [`QUERY_TILE`]
+//! queries, and walks the references four at a time against three queries at a time, so that
+//! twelve SAD accumulators stay in registers and the four reference images in L1. The kernel is
+//! chosen at run time ([`Kernel::detect`]): AVX-512BW (`_mm512_sad_epu8`), AVX2
+//! (`_mm256_sad_epu8`), or portable code the compiler vectorises.
 
 use rayon::prelude::*;
 
 use crate::params::DifferenceScale;
 use crate::types::Matrix;
 
-/// Sum of absolute differences, the plain way: the twin the fast kernel is tested against.
+/// Sum of absolute differences, the plain way: the twin the fast kernels are tested against.
 pub fn sad_naive(a: &[u8], b: &[u8]) -> u32 {
     assert_eq!(a.len(), b.len());
     a.iter().zip(b).map(|(&x, &y)| (x as i32 - y as i32).unsigned_abs()).sum()
 }
 
 /// Sum of absolute differences in blocks of 32 bytes with 16-bit lanes, a shape the compiler
-/// vectorises (`psadbw`-like) without target-specific code. Exact: a block adds at most
-/// 32 * 255 < 2^16 per lane sum.
+/// vectorises (`psadbw`-like) without target-specific code: the portable kernel. Exact: a block
+/// adds at most 32 * 255 < 2^16 per lane sum.
 pub fn sad(a: &[u8], b: &[u8]) -> u32 {
     assert_eq!(a.len(), b.len());
     const BLOCK: usize = 32;
@@ -35,6 +45,203 @@ pub fn sad(a: &[u8], b: &[u8]) -> u32 {
     total + sad_naive(ca.remainder(), cb.remainder())
 }
 
+/// A SAD kernel. Every kernel gives the same integers; they differ only in speed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// [`sad`], vectorised by the compiler for the baseline target.
+    Portable,
+    /// `_mm256_sad_epu8` (`vpsadbw` on 32 bytes), x86-64 with AVX2.
+    Avx2,
+    /// `_mm512_sad_epu8` (`vpsadbw` on 64 bytes), x86-64 with AVX-512BW.
+    Avx512,
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs (runtime CPU detection).
+    pub fn detect() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512bw") {
+                return Kernel::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                return Kernel::Avx2;
+            }
+        }
+        Kernel::Portable
+    }
+
+    /// Every kernel this CPU runs, portable first (for tests and benchmarks).
+    pub fn available() -> Vec<Kernel> {
+        let mut k = vec![Kernel::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                k.push(Kernel::Avx2);
+            }
+            if std::is_x86_feature_detected!("avx512bw") {
+                k.push(Kernel::Avx512);
+            }
+        }
+        k
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            Kernel::Avx2 => "avx2 (vpsadbw ymm)",
+            Kernel::Avx512 => "avx512bw (vpsadbw zmm)",
+        }
+    }
+
+    fn supported(self) -> bool {
+        Kernel::available().contains(&self)
+    }
+
+    /// SAD of one pair through the tile (tests; exact while SAD < 2^24).
+    #[cfg(test)]
+    fn sad(self, a: &[u8], b: &[u8]) -> u32 {
+        assert!(self.supported(), "{} is not available on this CPU", self.name());
+        let (r, q) = (Packed::new(&[a.to_vec()]), Packed::new(&[b.to_vec()]));
+        let mut out = [0f32];
+        self.tile(&r, &q, 0, &mut out, 1.0);
+        out[0] as u32
+    }
+
+    /// One task of the tiled kernel: `out[j * n + i] = SAD(query[q0 + j], reference[i]) / div`
+    /// for the `out.len() / n` queries from `q0`.
+    fn tile(self, reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a `Kernel` other than `Portable` is only used where its CPU feature was
+            // detected (`difference_matrix_with` asserts `supported`).
+            Kernel::Avx2 => unsafe { x86::tile_avx2(reference, query, q0, out, div) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            Kernel::Avx512 => unsafe { x86::tile_avx512(reference, query, q0, out, div) },
+            _ => tile_loop!(block_portable, reference, query, q0, out, div),
+        }
+    }
+}
+
+/// References and queries of one register block of the tiled kernel.
+const RB: usize = 4;
+const QB: usize = 3;
+
+/// The tile loop around a `RB x QB` block function: references four at a time (they stay in
+/// L1) against the tile's queries three at a time. A partial block at the end repeats its last
+/// image and stores only the real pairs. A macro, so that each SIMD block function inlines into
+/// a loop compiled with its target feature.
+macro_rules! tile_loop {
+    ($block:ident, $reference:expr, $query:expr, $q0:expr, $out:expr, $div:expr) => {{
+        let (reference, query, q0, out, div): (&Packed, &Packed, usize, &mut [f32], f32) =
+            ($reference, $query, $q0, $out, $div);
+        let n = reference.count;
+        let nq = if n == 0 { 0 } else { out.len() / n };
+        for i in (0..n).step_by(RB) {
+            let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(n - 1)));
+            for j in (0..nq).step_by(QB) {
+                let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j + k).min(nq - 1)));
+                let b = $block(r, q);
+                for (jj, row) in b.iter().enumerate().take(nq - j) {
+                    for (ii, &v) in row.iter().enumerate().take(n - i) {
+                        out[(j + jj) * n + i + ii] = v as f32 / div;
+                    }
+                }
+            }
+        }
+    }};
+}
+use tile_loop;
+
+/// The portable block: [`sad`] per pair.
+#[inline]
+fn block_portable(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
+    q.map(|q| r.map(|r| sad(q, r)))
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::{sad_naive, Packed, QB, RB};
+
+    /// `out[j][i] = SAD(q[j], r[i])` with `vpsadbw` on 32 bytes (AVX2); the tail (len % 32) in
+    /// scalar. 12 accumulators and 4 reference vectors: 16 ymm registers.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn block_avx2(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
+        let len = q[0].len();
+        assert!(r.iter().chain(&q).all(|x| x.len() == len));
+        let body = len / 32 * 32;
+        let mut acc = [[_mm256_setzero_si256(); RB]; QB];
+        let mut k = 0;
+        while k < body {
+            // SAFETY: k + 32 <= body <= len for every slice (asserted above).
+            let ld = |s: &[u8]| unsafe { _mm256_loadu_si256(s.as_ptr().add(k) as *const __m256i) };
+            let rv = r.map(ld);
+            for j in 0..QB {
+                let qv = ld(q[j]);
+                for i in 0..RB {
+                    acc[j][i] = _mm256_add_epi64(acc[j][i], _mm256_sad_epu8(qv, rv[i]));
+                }
+            }
+            k += 32;
+        }
+        let mut out = [[0u32; RB]; QB];
+        for j in 0..QB {
+            for i in 0..RB {
+                let a = acc[j][i];
+                let s = _mm_add_epi64(_mm256_castsi256_si128(a), _mm256_extracti128_si256::<1>(a));
+                let s = _mm_add_epi64(s, _mm_unpackhi_epi64(s, s));
+                out[j][i] = _mm_cvtsi128_si64(s) as u32 + sad_naive(&q[j][body..], &r[i][body..]);
+            }
+        }
+        out
+    }
+
+    /// As [`block_avx2`] with `vpsadbw` on 64 bytes (AVX-512BW). Not run on the development
+    /// machine (no AVX-512); the tests exercise it wherever the CPU has it.
+    #[inline]
+    #[target_feature(enable = "avx512bw")]
+    fn block_avx512(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
+        let len = q[0].len();
+        assert!(r.iter().chain(&q).all(|x| x.len() == len));
+        let body = len / 64 * 64;
+        let mut acc = [[_mm512_setzero_si512(); RB]; QB];
+        let mut k = 0;
+        while k < body {
+            // SAFETY: k + 64 <= body <= len for every slice (asserted above).
+            let ld = |s: &[u8]| unsafe { _mm512_loadu_si512(s.as_ptr().add(k) as *const __m512i) };
+            let rv = r.map(ld);
+            for j in 0..QB {
+                let qv = ld(q[j]);
+                for i in 0..RB {
+                    acc[j][i] = _mm512_add_epi64(acc[j][i], _mm512_sad_epu8(qv, rv[i]));
+                }
+            }
+            k += 64;
+        }
+        let mut out = [[0u32; RB]; QB];
+        for j in 0..QB {
+            for i in 0..RB {
+                out[j][i] = _mm512_reduce_add_epi64(acc[j][i]) as u32 + sad_naive(&q[j][body..], &r[i][body..]);
+            }
+        }
+        out
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn tile_avx2(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+        tile_loop!(block_avx2, reference, query, q0, out, div)
+    }
+
+    #[target_feature(enable = "avx512bw")]
+    pub(super) fn tile_avx512(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+        tile_loop!(block_avx512, reference, query, q0, out, div)
+    }
+}
+
 fn divisor(scale: DifferenceScale, n_ref: usize, pixels: usize) -> f32 {
     match scale {
         DifferenceScale::ReferenceCount => n_ref as f32,
@@ -42,22 +249,68 @@ fn divisor(scale: DifferenceScale, n_ref: usize, pixels: usize) -> f32 {
     }
 }
 
-/// D over all pairs, in parallel over query frames. `reference[i]` and `query[j]` are the
-/// patch-normalised images, all of one length.
-pub fn difference_matrix(reference: &[Vec<u8>], query: &[Vec<u8>], scale: DifferenceScale) -> Matrix {
-    let n = reference.len();
-    let pixels = reference.first().map_or(0, |r| r.len());
-    let div = divisor(scale, n, pixels);
-    let mut m = Matrix::zeros(n, query.len());
+/// Queries per parallel task of the tiled kernel (with 2048-byte images: 96 KiB, L2-resident).
+pub const QUERY_TILE: usize = 48;
+
+/// Images of one length, contiguous: the layout the tiled kernel reads.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Packed {
+    pub len: usize,
+    pub count: usize,
+    pub data: Vec<u8>,
+}
+
+impl Packed {
+    pub fn new(images: &[Vec<u8>]) -> Self {
+        let len = images.first().map_or(0, |i| i.len());
+        assert!(images.iter().all(|i| i.len() == len), "difference matrix: images of different sizes");
+        Packed { len, count: images.len(), data: images.concat() }
+    }
+    pub fn get(&self, i: usize) -> &[u8] {
+        &self.data[i * self.len..(i + 1) * self.len]
+    }
+}
+
+/// D over all pairs with the given kernel, in parallel over tiles of [`QUERY_TILE`] queries.
+/// Panics if the kernel is not available on this CPU.
+pub fn difference_matrix_with(
+    kernel: Kernel,
+    reference: &[Vec<u8>],
+    query: &[Vec<u8>],
+    scale: DifferenceScale,
+) -> Matrix {
+    assert!(kernel.supported(), "{} is not available on this CPU", kernel.name());
+    let (r, q) = (Packed::new(reference), Packed::new(query));
+    assert!(r.count == 0 || q.count == 0 || r.len == q.len, "difference matrix: images of different sizes");
+    difference_block(kernel, &r, &q, 0, q.count, scale)
+}
+
+/// The columns `q0 .. q0 + count` of D: a matrix of `count` queries (the streaming mode's
+/// block), computed exactly as [`difference_matrix`] computes them.
+pub fn difference_block(
+    kernel: Kernel,
+    reference: &Packed,
+    query: &Packed,
+    q0: usize,
+    count: usize,
+    scale: DifferenceScale,
+) -> Matrix {
+    let n = reference.count;
+    let div = divisor(scale, n, reference.len);
+    let mut m = Matrix::zeros(n, count);
     if n == 0 {
         return m;
     }
-    m.data.par_chunks_mut(n).zip(query.par_iter()).for_each(|(col, q)| {
-        for (d, r) in col.iter_mut().zip(reference) {
-            *d = sad(q, r) as f32 / div;
-        }
+    m.data.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
+        kernel.tile(reference, query, q0 + t * QUERY_TILE, out, div);
     });
     m
+}
+
+/// D over all pairs, in parallel over query tiles, with the fastest kernel of this CPU.
+/// `reference[i]` and `query[j]` are the patch-normalised images, all of one length.
+pub fn difference_matrix(reference: &[Vec<u8>], query: &[Vec<u8>], scale: DifferenceScale) -> Matrix {
+    difference_matrix_with(Kernel::detect(), reference, query, scale)
 }
 
 /// The naive twin of [`difference_matrix`]: one thread, [`sad_naive`].
@@ -86,14 +339,19 @@ mod tests {
     #[test]
     fn fast_sad_equals_naive() {
         let mut s = 7;
-        for len in [0, 1, 31, 32, 33, 100, 2048] {
+        for len in [0, 1, 31, 32, 33, 63, 64, 65, 100, 2048] {
             let a: Vec<u8> = (0..len).map(|_| lcg(&mut s)).collect();
             let b: Vec<u8> = (0..len).map(|_| lcg(&mut s)).collect();
+            for k in Kernel::available() {
+                assert_eq!(k.sad(&a, &b), sad_naive(&a, &b), "len {len} {}", k.name());
+            }
             assert_eq!(sad(&a, &b), sad_naive(&a, &b), "len {len}");
         }
         let a = vec![255u8; 2048];
         let b = vec![0u8; 2048];
-        assert_eq!(sad(&a, &b), 255 * 2048);
+        for k in Kernel::available() {
+            assert_eq!(k.sad(&a, &b), 255 * 2048);
+        }
     }
 
     #[test]

@@ -57,6 +57,9 @@ pub struct Traversal {
     /// What was unusual about the recording (also logged as warnings): no summary, messages
     /// out of order, duplicate log times, skipped frames.
     pub warnings: Vec<String>,
+    /// Wall time of reading and decoding, and of preprocessing.
+    pub decode_time: std::time::Duration,
+    pub preprocess_time: std::time::Duration,
     /// For each kept frame, its index among the channel's frames after `--every` (the index
     /// ground truth uses); equal to the position unless bad frames were skipped.
     pub recorded_index: Vec<usize>,
@@ -412,6 +415,7 @@ pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -
 
 /// [`read_traversal`] of a recording already open (or held in memory: [`Recording::from_bytes`]).
 pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
+    let clock = std::time::Instant::now();
     let path = rec.path.as_path();
     let channels = rec.channels()?;
     if channels.is_empty() && rec.is_truncated() {
@@ -519,7 +523,10 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
             other: (d.image.width, d.image.height),
         });
     }
+    let decode_time = clock.elapsed();
+    let clock = std::time::Instant::now();
     let processed: Vec<(GreyImage, Vec<u8>)> = decoded.par_iter().map(|d| preprocess(&d.image, pre)).collect();
+    let preprocess_time = clock.elapsed();
     let log_times: Vec<u64> = recorded_index.iter().map(|&i| images[i].0).collect();
     let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
 
@@ -538,6 +545,8 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         normalised,
         attributes,
         warnings: notes,
+        decode_time,
+        preprocess_time,
         recorded_index,
         skipped,
     })
