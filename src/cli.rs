@@ -302,6 +302,10 @@ pub struct RunArgs {
     /// Do not write the Rerun recording.
     #[arg(long)]
     pub no_rrd: bool,
+    /// Largest width or height, in pixels, of a matrix or image in the Rerun recording; larger
+    /// ones are block-averaged down (keeps long traversals viewable).
+    #[arg(long, value_name = "PIXELS", default_value_t = crate::run::DEFAULT_RRD_MAX_SIDE, value_parser = parse_max_side)]
+    pub rrd_max_side: usize,
     /// Replace OUT_DIR if it exists (only once the new one is complete).
     #[arg(long)]
     pub force: bool,
@@ -364,10 +368,20 @@ fn parse_crop(s: &str) -> std::result::Result<[usize; 4], String> {
     <[usize; 4]>::try_from(v).map_err(|_| format!("{s:?}: expected exactly four numbers x0,y0,x1,y1"))
 }
 
+fn parse_max_side(s: &str) -> std::result::Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => Err(format!("{s:?}: expected a positive number of pixels")),
+    }
+}
+
 impl RunArgs {
     /// The checked configuration these arguments stand for.
     pub fn into_config(self) -> Result<RunConfig> {
-        self.common.into_config(self.out, self.embed, !self.no_rrd, self.force)
+        let max_side = self.rrd_max_side;
+        self.common
+            .into_config(self.out, self.embed, !self.no_rrd, self.force)
+            .map(|c| RunConfig { rrd_max_side: max_side, ..c })
     }
 }
 
@@ -471,6 +485,7 @@ impl CommonArgs {
             ground_truth: self.ground_truth,
             embed,
             rrd,
+            rrd_max_side: crate::run::DEFAULT_RRD_MAX_SIDE,
             force,
         })
     }

@@ -156,6 +156,15 @@ pub fn segment_reference(attributes: AttributeMatrix, params: &Params) -> Result
     })
 }
 
+/// The normalisation window a method enhances with: the HMM segment holding each reference frame
+/// for `semantic` (paper Eq. 11, when segmented), else OpenSeqSLAM's fixed window `r`.
+pub fn method_window(method: Method, segmentation: Option<&SegmentationResult>, r: usize) -> Window<'_> {
+    match (method, segmentation) {
+        (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
+        _ => Window::Fixed(r),
+    }
+}
+
 /// Stages 2-5 on preprocessed frames. `attributes` is needed only by [`Method::Semantic`].
 pub fn run_pipeline(
     reference: &[Vec<u8>],
@@ -180,10 +189,7 @@ pub fn run_pipeline(
     let methods = methods
         .iter()
         .map(|&method| {
-            let window = match (method, &segmentation) {
-                (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
-                _ => Window::Fixed(params.enhance.window),
-            };
+            let window = method_window(method, segmentation.as_ref(), params.enhance.window);
             let clock = std::time::Instant::now();
             let enhanced = enhance(&difference, window, params.enhance.zero_variance, params.enhance.arithmetic);
             log::info!("{}: contrast enhancement {:.2?}", method.name(), clock.elapsed());

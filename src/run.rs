@@ -20,6 +20,8 @@ use crate::types::Method;
 pub const QUERY_SIDECAR: &str = "query.semseq.mcap";
 pub const REFERENCE_SIDECAR: &str = "reference.semseq.mcap";
 pub const RRD_FILE: &str = "semseq.rrd";
+/// Default of `--rrd-max-side`.
+pub const DEFAULT_RRD_MAX_SIDE: usize = 2048;
 
 /// A validated `semseq run` request.
 #[derive(Debug, Clone)]
@@ -37,6 +39,8 @@ pub struct RunConfig {
     pub ground_truth: Option<GroundTruthSource>,
     pub embed: bool,
     pub rrd: bool,
+    /// Largest width or height of a matrix or image in the Rerun recording (`--rrd-max-side`).
+    pub rrd_max_side: usize,
     pub force: bool,
 }
 
@@ -210,7 +214,8 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     log::info!("MCAP outputs written");
     if cfg.rrd {
         let clock = std::time::Instant::now();
-        write_rrd(cfg, &staging.path().join(RRD_FILE), &reference, &query, &result)?;
+        let truth = truth.as_ref();
+        write_rrd(cfg, &staging.path().join(RRD_FILE), &reference, &query, &result, truth, &evaluations)?;
         log::info!("Rerun recording written: {:.2?}", clock.elapsed());
         files.push(RRD_FILE.into());
     }
@@ -238,8 +243,19 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     })
 }
 
+/// The run's evaluation: ground truth and one evaluation per method.
+type Truth<'a> = Option<&'a GroundTruth>;
+
 #[cfg(feature = "rerun")]
-fn write_rrd(cfg: &RunConfig, path: &Path, reference: &Traversal, query: &Traversal, result: &RunResult) -> Result<()> {
+fn write_rrd(
+    cfg: &RunConfig,
+    path: &Path,
+    reference: &Traversal,
+    query: &Traversal,
+    result: &RunResult,
+    truth: Truth,
+    evaluations: &[(Method, Evaluation)],
+) -> Result<()> {
     use crate::output::rrd;
     use crate::pipeline::TraversalView;
     let params = serde_json::to_string(&cfg.params).expect("params serialise");
@@ -250,13 +266,26 @@ fn write_rrd(cfg: &RunConfig, path: &Path, reference: &Traversal, query: &Traver
         query: TraversalView { log_times: &query.log_times, images: &query.images },
         run: result,
         attribute_labels: reference.attributes.as_ref().and_then(|a| a.labels.as_deref()),
+        attributes: reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims }),
+        window: cfg.params.enhance.window,
+        ground_truth: truth,
+        evaluations,
+        max_side: cfg.rrd_max_side,
         recording_id: &recording_id,
     };
     rrd::write_rrd(path, &input).map_err(|e| Error::Rerun { path: path.to_path_buf(), reason: e.to_string() })
 }
 
 #[cfg(not(feature = "rerun"))]
-fn write_rrd(_: &RunConfig, path: &Path, _: &Traversal, _: &Traversal, _: &RunResult) -> Result<()> {
+fn write_rrd(
+    _: &RunConfig,
+    path: &Path,
+    _: &Traversal,
+    _: &Traversal,
+    _: &RunResult,
+    _: Truth,
+    _: &[(Method, Evaluation)],
+) -> Result<()> {
     let _ = fnv1a;
     Err(Error::Rerun {
         path: path.to_path_buf(),

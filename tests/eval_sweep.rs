@@ -31,6 +31,7 @@ fn config(out: PathBuf, params: Params) -> RunConfig {
         ground_truth: Some(GroundTruthSource::File(fx.join("ground_truth.csv"))),
         embed: false,
         rrd: false,
+        rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,
         force: false,
     }
 }

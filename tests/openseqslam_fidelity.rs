@@ -36,6 +36,7 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         ground_truth: None,
         embed: false,
         rrd: false,
+        rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,
         force: false,
     };
     let report = execute(&cfg).unwrap();

@@ -96,6 +96,11 @@ fn writes_a_non_empty_rrd() {
         query: TraversalView { log_times: &query_times, images: &query_images },
         run: &run,
         attribute_labels: Some(&attribute_labels),
+        attributes: None,
+        window: 4,
+        ground_truth: None,
+        evaluations: &[],
+        max_side: 2048,
         recording_id: "semseq-smoke-0001",
     };
     let path = out_dir("rrd_smoke").join("semseq.rrd");
@@ -124,6 +129,11 @@ fn inconsistent_input_is_an_error() {
         query: TraversalView { log_times: &query_times, images: &query_images },
         run: &run,
         attribute_labels: None,
+        attributes: None,
+        window: 4,
+        ground_truth: None,
+        evaluations: &[],
+        max_side: 2048,
         recording_id: "semseq-smoke-bad",
     };
     let path = out_dir("rrd_smoke").join("bad.rrd");

@@ -1,29 +1,38 @@
-//! Rerun recording (`.rrd`) of one run, for looking at a place-recognition result in the Rerun
-//! viewer (Rerun 0.36).
+//! Rerun recording (`.rrd`) of one run: the view an engineer opens to understand a run (Rerun 0.36).
 //!
-//! What the file holds:
+//! Entity paths (documented for users in the README, "Rerun view"; `tests/rrd_view.rs` reads a
+//! recording back and checks them):
 //!
-//! * Per query frame, on the sequence timeline [`QUERY_FRAME`] plus the timestamp timeline
-//!   [`MESSAGE_LOG_TIME`] (the query frame's MCAP log time): `query/image`, and per method
-//!   `matches/<method>/reference_image` (the matched reference image; cleared where there is no
-//!   valid match), `matches/<method>/score` (uniqueness ratio, only where defined),
-//!   `matches/<method>/accepted` (0 or 1) and `matches/<method>/reference_index` (only where
-//!   defined; may exceed the last reference frame with the `openseqslam` preset).
-//! * Per reference frame, on [`REFERENCE_FRAME`] plus [`MESSAGE_LOG_TIME`] (the reference frame's
-//!   log time): `reference/image`; at each segment start a `reference/segment` state change (state
-//!   value = the HMM label as a decimal string, styled by a static `StateConfiguration` that names
-//!   and colours every state) and a `reference/segment_name` text naming the segment's state by
-//!   its top attributes.
-//! * Static: `matrix/difference` and `matrix/<method>/enhanced` as grey images (width = reference
-//!   frames, height = query frames; finite values scaled linearly to 0..=255, dark = small;
-//!   non-finite values are 0), block-averaged down to at most [`MAX_MATRIX_SIDE`] pixels a side.
-//!   Under each of them, `<matrix>/boundaries` draws every segment start column as a vertical line
-//!   in the colour of the segment's state (also given by an `AnnotationContext` on `matrix`, class
-//!   id = HMM label), and `matrix/<method>/enhanced/matches` marks each valid match (green =
-//!   accepted, red = rejected).
-//! * A blueprint: query and matched reference images side by side, the matrices, the score /
-//!   index / acceptance plots and the segment state timeline; the time panel starts on
-//!   [`QUERY_FRAME`].
+//! * Static: an `AnnotationContext` on `/` (class id = HMM label, named and coloured like the
+//!   segment states everywhere); `matrix/difference` and `matrix/<method>/enhanced` as grey images
+//!   (width = reference frames, height = query frames, block-averaged down to at most
+//!   [`RrdInput::max_side`] pixels a side, finite values stretched from their 1st to 99th
+//!   percentile to 0..=255, dark = small, non-finite = 0); under each, `<matrix>/boundaries` (one
+//!   vertical line per segment start, in its label's colour; Fig. 5) and, for a method,
+//!   `<matrix>/matches` (green = accepted, red = rejected); `reference/segments` (a table of every
+//!   segment with its top-5 attributes, Fig. 2); with ground truth, `eval/pr/<method>` (the PR
+//!   curve as a line in a 100 x 100 box: x = recall, y = 1 - precision, so "up" is precise),
+//!   `eval/pr/axes` and `eval/summary` (max F1, AUC, ... per method).
+//! * On [`REFERENCE_FRAME`] plus [`MESSAGE_LOG_TIME`] (the reference frame's log time):
+//!   `reference/image`; at each segment start a `reference/segment` state change (value = HMM label,
+//!   styled by a static `StateConfiguration`) and `reference/segment/top_attributes` (the segment's
+//!   top-5 attributes, a markdown document); at each transition (segment start after the first)
+//!   `reference/transitions` (a text log line: a marker in the time panel) and the images just
+//!   before and after it, `reference/transition/before` and `reference/transition/after` (Fig. 1).
+//! * On [`QUERY_FRAME`] plus [`MESSAGE_LOG_TIME`] (the query frame's log time): `query/image`,
+//!   with ground truth `query/true_reference_image` (the first correct reference frame, Fig. 7);
+//!   per method `matches/<method>/reference_image` (cleared where there is no valid match),
+//!   `matches/<method>/decision` (state: accepted / rejected / no match), `matches/<method>/score`
+//!   (uniqueness ratio, where defined), `matches/<method>/accepted` (0 or 1),
+//!   `matches/<method>/reference_index` (where defined; may exceed the last reference frame with
+//!   the `openseqslam` preset), with ground truth `matches/<method>/error` (signed frames from the
+//!   nearest correct reference frame), with a segmentation `matches/<method>/segment` (state: label
+//!   of the matched frame's segment); `matrix/difference/query` and
+//!   `matrix/<method>/enhanced/window`: the current query row and, on the enhanced matrices, the
+//!   normalisation window of the matched reference frame (R frames for vanilla, its segment for
+//!   semantic; Eq. 11, Fig. 5).
+//! * A blueprint with three tabs: matches (query timeline), segments (reference timeline) and,
+//!   with ground truth, evaluation; the time panel starts on [`QUERY_FRAME`].
 //!
 //! Reproducibility: the recording id comes from the caller, no `log_time` (wall-clock) timeline is
 //! written and no recording properties (which would carry a start time) are sent. Rerun still
@@ -33,23 +42,27 @@
 use std::path::{Path, PathBuf};
 
 use rerun::blueprint::{
-    Blueprint, ContainerLike, Horizontal, Spatial2DView, StateTimelineView, TextLogView, TimePanel, TimeSeriesView,
-    Vertical,
+    Blueprint, ContainerLike, Horizontal, Spatial2DView, StateTimelineView, Tabs, TextDocumentView, TextLogView,
+    TimePanel, TimeSeriesView, Vertical,
 };
 use rerun::components::{InterpolationMode, Radius};
 use rerun::{
     AnnotationContext, ClassDescription, Clear, ColorModel, Image, LineStrips2D, Points2D, RecordingStream,
     RecordingStreamBuilder, RecordingStreamError, Rgba32, Scalars, SeriesLines, SeriesPoints, StateChange,
-    StateConfiguration, TextLog, TimeColumn,
+    StateConfiguration, TextDocument, TextLog, TimeColumn,
 };
 
-use crate::pipeline::{MethodResult, RunResult, SegmentationResult, TraversalView};
-use crate::types::{GreyImage, Match, Matrix};
+use crate::enhance::window_bounds;
+use crate::evaluate::{Evaluation, GroundTruth};
+use crate::pipeline::{method_window, AttributeMatrix, MethodResult, RunResult, SegmentationResult, TraversalView};
+use crate::types::{GreyImage, Match, Matrix, Method};
 
-/// Largest width or height of a matrix image; larger matrices are block-averaged down.
-pub const MAX_MATRIX_SIDE: usize = 2048;
-/// Number of attributes named per HMM state.
+/// Default largest width or height of a matrix or image in the recording (`--rrd-max-side`).
+pub const MAX_MATRIX_SIDE: usize = crate::run::DEFAULT_RRD_MAX_SIDE;
+/// Number of attributes in the short name of an HMM state.
 pub const TOP_ATTRIBUTES: usize = 3;
+/// Number of attributes listed per segment (the paper's Fig. 2 shows the top 5).
+pub const TOP_SEGMENT_ATTRIBUTES: usize = 5;
 /// The Rerun application id of every recording this module writes.
 pub const APPLICATION_ID: &str = "semseq";
 /// Sequence timeline of the query traversal (0-based query index).
@@ -59,6 +72,8 @@ pub const REFERENCE_FRAME: &str = "reference_frame";
 /// Timestamp timeline (MCAP log time); the name Rerun's own MCAP importer uses, so the `.rrd`
 /// lines up with the recordings opened next to it.
 pub const MESSAGE_LOG_TIME: &str = "message_log_time";
+/// Percentiles of the finite values mapped to black and white in the matrix images.
+const STRETCH: (f64, f64) = (0.01, 0.99);
 
 /// What [`write_rrd`] draws.
 #[derive(Debug, Clone, Copy)]
@@ -68,6 +83,17 @@ pub struct RrdInput<'a> {
     pub run: &'a RunResult,
     /// Names of the attribute dimensions, used to name the HMM states by their top attributes.
     pub attribute_labels: Option<&'a [String]>,
+    /// The reference's attribute vectors (one per reference frame), for each segment's top-5
+    /// attributes (mean over its frames). Without them the HMM state means are used.
+    pub attributes: Option<AttributeMatrix<'a>>,
+    /// OpenSeqSLAM's fixed window R of the vanilla method (`params.enhance.window`).
+    pub window: usize,
+    /// Correct reference frames per query, when ground truth was given.
+    pub ground_truth: Option<&'a GroundTruth>,
+    /// Evaluation of each method against [`Self::ground_truth`] (empty without it).
+    pub evaluations: &'a [(Method, Evaluation)],
+    /// Largest width or height of a matrix or image; larger ones are block-averaged down.
+    pub max_side: usize,
     /// Deterministic recording id derived from the inputs (no randomness or wall clock).
     pub recording_id: &'a str,
 }
@@ -125,8 +151,9 @@ pub fn write_rrd(path: &Path, input: &RrdInput) -> Result<(), RrdError> {
     rec.set_log_time_enabled(false);
     rec.set_log_tick_enabled(false);
 
-    let w = Writer { rec: &rec };
+    let w = Writer { rec: &rec, max_side: input.max_side.max(1) };
     w.statics(input, names.as_deref())?;
+    w.evaluation(input)?;
     w.reference(input, names.as_deref())?;
     w.rec.reset_time();
     w.query(input)?;
@@ -186,6 +213,19 @@ fn validate(input: &RrdInput) -> Result<(), RrdError> {
                 bad.id, bad.start, bad.end
             )));
         }
+        let covered: usize = seg.segments.iter().map(|s| s.len()).sum();
+        if covered != n_ref || seg.segments.windows(2).any(|w| w[1].start != w[0].end + 1) {
+            return Err(RrdError::Input(format!("the segments do not tile the {n_ref} reference frames")));
+        }
+    }
+    if let Some(a) = input.attributes {
+        if a.dims == 0 || a.values.len() != a.dims * n_ref {
+            return Err(RrdError::Input(format!(
+                "{} attribute values of {} dimensions for {n_ref} reference frames",
+                a.values.len(),
+                a.dims
+            )));
+        }
     }
     Ok(())
 }
@@ -199,25 +239,59 @@ struct StateName {
     long: String,
 }
 
+/// The `k` largest finite values of `row` as (index, value), ties broken by index.
+fn top_k(row: &[f64], k: usize) -> Vec<(usize, f64)> {
+    let mut order: Vec<(usize, f64)> = row.iter().copied().enumerate().filter(|(_, v)| v.is_finite()).collect();
+    order.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    order.truncate(k);
+    order
+}
+
+fn attribute_name(labels: Option<&[String]>, i: usize) -> String {
+    labels.and_then(|l| l.get(i)).cloned().unwrap_or_else(|| format!("attribute {i}"))
+}
+
 /// Names every state by its [`TOP_ATTRIBUTES`] largest finite mean attributes (ties broken by
 /// attribute index). Without labels, the states are just numbered.
 fn state_names(seg: &SegmentationResult, labels: Option<&[String]>) -> Vec<StateName> {
     let d = seg.n_attributes;
     (0..seg.n_states)
         .map(|s| {
-            let Some(labels) = labels else {
+            if labels.is_none() {
                 return StateName { short: format!("S{s}"), long: format!("state {s}") };
-            };
+            }
             let row = seg.means.get(s * d..(s + 1) * d).unwrap_or(&[]);
-            let mut order: Vec<(usize, f64)> = row.iter().copied().enumerate().filter(|(_, v)| v.is_finite()).collect();
-            order.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-            order.truncate(TOP_ATTRIBUTES);
-            let label = |i: usize| labels.get(i).cloned().unwrap_or_else(|| format!("attribute {i}"));
-            let short: Vec<String> = order.iter().map(|&(i, _)| label(i)).collect();
-            let long: Vec<String> = order.iter().map(|&(i, v)| format!("{} {}", label(i), round3(v))).collect();
+            let order = top_k(row, TOP_ATTRIBUTES);
+            let short: Vec<String> = order.iter().map(|&(i, _)| attribute_name(labels, i)).collect();
+            let long: Vec<String> =
+                order.iter().map(|&(i, v)| format!("{} {}", attribute_name(labels, i), round3(v))).collect();
             StateName {
                 short: if short.is_empty() { format!("S{s}") } else { format!("S{s}: {}", short.join(", ")) },
                 long: if long.is_empty() { format!("state {s}") } else { format!("state {s}: {}", long.join(", ")) },
+            }
+        })
+        .collect()
+}
+
+/// Top [`TOP_SEGMENT_ATTRIBUTES`] attributes of every segment (paper Fig. 2): the mean of each
+/// attribute over the segment's frames, or the state's HMM mean without per-frame attributes.
+fn segment_attributes(seg: &SegmentationResult, attributes: Option<AttributeMatrix>) -> Vec<Vec<(usize, f64)>> {
+    seg.segments
+        .iter()
+        .map(|s| match attributes {
+            Some(a) => {
+                let mut mean = vec![0.0; a.dims];
+                for r in s.start..=s.end {
+                    for (m, &v) in mean.iter_mut().zip(&a.values[r * a.dims..(r + 1) * a.dims]) {
+                        *m += v;
+                    }
+                }
+                mean.iter_mut().for_each(|m| *m /= s.len() as f64);
+                top_k(&mean, TOP_SEGMENT_ATTRIBUTES)
+            }
+            None => {
+                let d = seg.n_attributes;
+                top_k(seg.means.get(s.label * d..(s.label + 1) * d).unwrap_or(&[]), TOP_SEGMENT_ATTRIBUTES)
             }
         })
         .collect()
@@ -252,6 +326,18 @@ fn method_color(index: usize) -> Rgba32 {
     Rgba32::from_rgb(r, g, b)
 }
 
+const ACCEPTED: &str = "accepted";
+const REJECTED: &str = "rejected";
+const NO_MATCH: &str = "no match";
+
+fn decision(x: &Match) -> &'static str {
+    match (x.reference_index, x.accepted) {
+        (None, _) => NO_MATCH,
+        (Some(_), true) => ACCEPTED,
+        (Some(_), false) => REJECTED,
+    }
+}
+
 /// A matrix as a downsampled grey image.
 #[derive(Debug, Clone, PartialEq)]
 struct MatrixImage {
@@ -264,9 +350,28 @@ struct MatrixImage {
     step_query: usize,
 }
 
+impl MatrixImage {
+    /// Pixel x of the left edge of reference column `r`.
+    fn x(&self, r: usize) -> f32 {
+        r as f32 / self.step_ref as f32
+    }
+
+    /// Pixel y of the centre of query row `q`.
+    fn y(&self, q: usize) -> f32 {
+        (q as f32 + 0.5) / self.step_query as f32
+    }
+}
+
+/// Value at fraction `p` of the sorted finite values (nearest rank).
+fn percentile(sorted: &[f32], p: f64) -> f32 {
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
 /// Block-average `m` (finite values only; blocks without any become NaN) so that neither side
-/// exceeds `max_side`, then scale finite values linearly to 0..=255 (non-finite -> 0; a constant
-/// matrix -> 0). Row = query, column = reference.
+/// exceeds `max_side`, then stretch the finite values from their [`STRETCH`] percentiles to
+/// 0..=255, clamping outside (non-finite -> 0; a constant matrix -> 0). Row = query, column =
+/// reference.
 fn matrix_image(m: &Matrix, max_side: usize) -> MatrixImage {
     let max_side = max_side.max(1);
     let step_ref = m.n_ref.div_ceil(max_side).max(1);
@@ -298,10 +403,19 @@ fn matrix_image(m: &Matrix, max_side: usize) -> MatrixImage {
             }
         }
     }
-    let (lo, hi) = values
-        .iter()
-        .filter(|v| v.is_finite())
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let mut sorted: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    sorted.sort_by(f32::total_cmp);
+    let (lo, hi) = if sorted.is_empty() {
+        (0.0, 0.0)
+    } else {
+        let (lo, hi) = (percentile(&sorted, STRETCH.0), percentile(&sorted, STRETCH.1));
+        // A matrix dominated by one value: fall back to the full range.
+        if hi > lo {
+            (lo, hi)
+        } else {
+            (sorted[0], sorted[sorted.len() - 1])
+        }
+    };
     let range = f64::from(hi) - f64::from(lo);
     let pixels = values
         .iter()
@@ -316,8 +430,24 @@ fn matrix_image(m: &Matrix, max_side: usize) -> MatrixImage {
     MatrixImage { width, height, pixels, step_ref, step_query }
 }
 
-fn grey_image(img: &GreyImage) -> Image {
-    Image::from_elements(&img.pixels, [dim_u32(img.width), dim_u32(img.height)], ColorModel::L)
+/// `img` block-averaged by the smallest integer factor that brings both sides to `max_side` or less.
+fn downsample(img: &GreyImage, max_side: usize) -> GreyImage {
+    let step = img.width.max(img.height).div_ceil(max_side.max(1)).max(1);
+    if step == 1 {
+        return img.clone();
+    }
+    let (w, h) = (img.width.div_ceil(step), img.height.div_ceil(step));
+    let mut sum = vec![0u32; w * h];
+    let mut count = vec![0u32; w * h];
+    for y in 0..img.height {
+        for x in 0..img.width {
+            let o = (y / step) * w + x / step;
+            sum[o] += u32::from(img.pixels[y * img.width + x]);
+            count[o] += 1;
+        }
+    }
+    let pixels = sum.iter().zip(&count).map(|(&s, &c)| ((s + c / 2) / c.max(1)) as u8).collect();
+    GreyImage { width: w, height: h, pixels }
 }
 
 fn dim_u32(n: usize) -> u32 {
@@ -337,8 +467,18 @@ fn enhanced_path(m: &MethodResult) -> String {
     format!("matrix/{}/enhanced", m.method.name())
 }
 
+/// Signed distance in frames from `r` to the nearest of `truth` (None without truth).
+fn match_error(r: usize, truth: &[usize]) -> Option<i64> {
+    truth.iter().map(|&t| seq(r) - seq(t)).min_by_key(|e| (e.unsigned_abs(), *e))
+}
+
 fn blueprint(input: &RrdInput) -> Blueprint {
     let methods = &input.run.methods;
+    let segmented = input.run.segmentation.is_some();
+    let evaluated = !input.evaluations.is_empty();
+    let series = |leaf: &str| -> Vec<String> { methods.iter().map(|m| format!("/{}", method_path(m, leaf))).collect() };
+
+    // Tab 1, query timeline: images side by side (Fig. 7), the matrices (Fig. 5), the plots.
     let mut images: Vec<ContainerLike> = vec![Spatial2DView::new("query").with_origin("query/image").into()];
     for m in methods {
         images.push(
@@ -347,42 +487,83 @@ fn blueprint(input: &RrdInput) -> Blueprint {
                 .into(),
         );
     }
-    images.push(Spatial2DView::new("reference").with_origin("reference/image").into());
-
+    if input.ground_truth.is_some() {
+        images.push(Spatial2DView::new("true reference").with_origin("query/true_reference_image").into());
+    }
     let mut matrices: Vec<ContainerLike> =
-        vec![Spatial2DView::new("difference matrix").with_origin("matrix/difference").into()];
+        vec![Spatial2DView::new("difference matrix D").with_origin("matrix/difference").into()];
     for m in methods {
-        matrices.push(Spatial2DView::new(format!("{} enhanced", m.method.name())).with_origin(enhanced_path(m)).into());
+        matrices.push(
+            Spatial2DView::new(format!("{} enhanced (window of the match)", m.method.name()))
+                .with_origin(enhanced_path(m))
+                .into(),
+        );
+    }
+    let mut states = series("decision");
+    if segmented {
+        states.extend(series("segment"));
+    }
+    let mut plots: Vec<ContainerLike> = vec![TimeSeriesView::new("uniqueness ratio (accepted below the threshold)")
+        .with_contents(series("score"))
+        .into()];
+    if input.ground_truth.is_some() {
+        plots.push(TimeSeriesView::new("match error (frames)").with_contents(series("error")).into());
+    } else {
+        plots.push(TimeSeriesView::new("matched reference index").with_contents(series("reference_index")).into());
+    }
+    plots.push(StateTimelineView::new("decision / matched segment").with_contents(states).into());
+    let matches_tab = Vertical::new([
+        Horizontal::new(images).into(),
+        Horizontal::new(matrices).into(),
+        Horizontal::new(plots).into(),
+    ])
+    .with_row_shares([3.0, 3.5, 2.5])
+    .with_name("matches (timeline query_frame)");
+    let mut tabs: Vec<ContainerLike> = vec![matches_tab.into()];
+
+    // Tab 2, reference timeline: the traversal, its segments and transitions (Fig. 1, Fig. 2).
+    if segmented {
+        let top = Horizontal::new([
+            Spatial2DView::new("reference").with_origin("reference/image").into(),
+            Spatial2DView::new("before the last transition").with_origin("reference/transition/before").into(),
+            Spatial2DView::new("after the last transition").with_origin("reference/transition/after").into(),
+            TextDocumentView::new("current segment").with_origin("reference/segment/top_attributes").into(),
+        ]);
+        let bottom = Horizontal::new([
+            StateTimelineView::new("segments").with_contents(["/reference/segment"]).into(),
+            TextLogView::new("transitions").with_origin("reference/transitions").into(),
+        ])
+        .with_column_shares([2.0, 1.0]);
+        let tab = Vertical::new([
+            top.into(),
+            bottom.into(),
+            TextDocumentView::new("all segments").with_origin("reference/segments").into(),
+        ])
+        .with_row_shares([3.0, 1.5, 2.0])
+        .with_name("segments (timeline reference_frame)");
+        tabs.push(tab.into());
+    } else {
+        tabs.push(Spatial2DView::new("reference (timeline reference_frame)").with_origin("reference/image").into());
     }
 
-    let series = |leaf: &str| -> Vec<String> { methods.iter().map(|m| format!("/{}", method_path(m, leaf))).collect() };
-    let plots: Vec<ContainerLike> = vec![
-        TimeSeriesView::new("score (uniqueness ratio)").with_contents(series("score")).into(),
-        TimeSeriesView::new("matched reference index").with_contents(series("reference_index")).into(),
-        TimeSeriesView::new("accepted").with_contents(series("accepted")).into(),
-    ];
-
-    let mut rows: Vec<ContainerLike> =
-        vec![Horizontal::new(images).into(), Horizontal::new(matrices).into(), Horizontal::new(plots).into()];
-    let mut shares = vec![3.0, 3.0, 2.0];
-    if input.run.segmentation.is_some() {
-        rows.push(
+    // Tab 3: precision-recall.
+    if evaluated {
+        tabs.push(
             Horizontal::new([
-                StateTimelineView::new("segments").with_origin("reference/segment").into(),
-                TextLogView::new("segment names").with_origin("reference/segment_name").into(),
+                Spatial2DView::new("PR curves (x = recall, y = 1 - precision)").with_origin("eval/pr").into(),
+                TextDocumentView::new("evaluation").with_origin("eval/summary").into(),
             ])
-            .with_column_shares([3.0, 1.0])
+            .with_column_shares([3.0, 2.0])
+            .with_name("evaluation")
             .into(),
         );
-        shares.push(1.5);
     }
-    Blueprint::new(Vertical::new(rows).with_row_shares(shares))
-        .with_auto_views(false)
-        .with_time_panel(TimePanel::new().with_timeline(QUERY_FRAME))
+    Blueprint::new(Tabs::new(tabs)).with_auto_views(false).with_time_panel(TimePanel::new().with_timeline(QUERY_FRAME))
 }
 
 struct Writer<'r> {
     rec: &'r RecordingStream,
+    max_side: usize,
 }
 
 impl Writer<'_> {
@@ -392,6 +573,11 @@ impl Writer<'_> {
 
     fn log_static(&self, entity: &str, data: &impl rerun::AsComponents) -> Result<(), RrdError> {
         self.rec.log_static(entity, data).map_err(|e| log_err(entity, e))
+    }
+
+    fn image(&self, entity: &str, img: &GreyImage) -> Result<(), RrdError> {
+        let img = downsample(img, self.max_side);
+        self.log(entity, &Image::from_elements(&img.pixels, [dim_u32(img.width), dim_u32(img.height)], ColorModel::L))
     }
 
     fn statics(&self, input: &RrdInput, names: Option<&[StateName]>) -> Result<(), RrdError> {
@@ -406,13 +592,19 @@ impl Writer<'_> {
                     Some(ClassDescription::from((id, n.short.as_str(), label_color(s))))
                 })
                 .collect();
-            self.log_static("matrix", &AnnotationContext::new(classes))?;
+            // On the root, so that every view (matrices, PR plot, ...) shares the segment colours.
+            self.log_static("/", &AnnotationContext::new(classes))?;
+            let configuration = StateConfiguration::new()
+                .with_values((0..seg.n_states).map(|s| s.to_string()))
+                .with_labels(names.iter().map(|n| n.short.clone()))
+                .with_colors((0..seg.n_states).map(label_color));
+            self.log_static("reference/segment", &configuration)?;
+            for m in &run.methods {
+                self.log_static(&method_path(m, "segment"), &configuration)?;
+            }
             self.log_static(
-                "reference/segment",
-                &StateConfiguration::new()
-                    .with_values((0..seg.n_states).map(|s| s.to_string()))
-                    .with_labels(names.iter().map(|n| n.short.clone()))
-                    .with_colors((0..seg.n_states).map(label_color)),
+                "reference/segments",
+                &TextDocument::from_markdown(segments_table(seg, names, input.attributes, input.attribute_labels)),
             )?;
         }
 
@@ -421,9 +613,15 @@ impl Writer<'_> {
             self.matrix(&enhanced_path(m), &m.enhanced, segmentation, Some(m))?;
         }
 
+        let decisions = StateConfiguration::new().with_values([ACCEPTED, REJECTED, NO_MATCH]).with_colors([
+            Rgba32::from_rgb(0, 170, 0),
+            Rgba32::from_rgb(210, 40, 40),
+            Rgba32::from_rgb(110, 110, 110),
+        ]);
         for (i, m) in run.methods.iter().enumerate() {
             let name = m.method.name();
             let color = method_color(i);
+            self.log_static(&method_path(m, "decision"), &decisions)?;
             self.log_static(&method_path(m, "score"), &SeriesLines::new().with_names([name]).with_colors([color]))?;
             self.log_static(
                 &method_path(m, "accepted"),
@@ -432,10 +630,11 @@ impl Writer<'_> {
                     .with_colors([color])
                     .with_interpolation_mode(InterpolationMode::StepAfter),
             )?;
-            self.log_static(
-                &method_path(m, "reference_index"),
-                &SeriesPoints::new().with_names([name]).with_colors([color]).with_marker_sizes([2.0]),
-            )?;
+            let points = SeriesPoints::new().with_names([name]).with_colors([color]).with_marker_sizes([2.0]);
+            self.log_static(&method_path(m, "reference_index"), &points)?;
+            if input.ground_truth.is_some() {
+                self.log_static(&method_path(m, "error"), &points)?;
+            }
         }
         Ok(())
     }
@@ -451,17 +650,14 @@ impl Writer<'_> {
         if m.n_ref == 0 || m.n_query == 0 {
             return Ok(());
         }
-        let img = matrix_image(m, MAX_MATRIX_SIDE);
+        let img = matrix_image(m, self.max_side);
         self.log_static(
             entity,
             &Image::from_elements(&img.pixels, [dim_u32(img.width), dim_u32(img.height)], ColorModel::L),
         )?;
         let height = img.height as f32;
         if let Some(seg) = seg.filter(|s| !s.segments.is_empty()) {
-            let strips = seg.segments.iter().map(|s| {
-                let x = s.start as f32 / img.step_ref as f32;
-                [[x, 0.0], [x, height]]
-            });
+            let strips = seg.segments.iter().map(|s| [[img.x(s.start), 0.0], [img.x(s.start), height]]);
             self.log_static(
                 &format!("{entity}/boundaries"),
                 &LineStrips2D::new(strips)
@@ -477,9 +673,8 @@ impl Writer<'_> {
             let valid: Vec<_> =
                 method.matches.iter().filter_map(|x| Some((x, x.reference_index.filter(|&r| r < m.n_ref)?))).collect();
             if !valid.is_empty() {
-                let positions = valid.iter().map(|&(x, r)| {
-                    [(r as f32 + 0.5) / img.step_ref as f32, (x.query_index as f32 + 0.5) / img.step_query as f32]
-                });
+                let positions =
+                    valid.iter().map(|&(x, r)| [img.x(r) + 0.5 / img.step_ref as f32, img.y(x.query_index)]);
                 let colors = valid.iter().map(|(x, _)| {
                     if x.accepted {
                         Rgba32::from_rgb(0, 200, 0)
@@ -496,32 +691,113 @@ impl Writer<'_> {
         Ok(())
     }
 
+    /// PR curves and the summary (static; only with ground truth).
+    fn evaluation(&self, input: &RrdInput) -> Result<(), RrdError> {
+        if input.evaluations.is_empty() {
+            return Ok(());
+        }
+        let grey = Rgba32::from_rgb(150, 150, 150);
+        self.log_static(
+            "eval/pr/axes",
+            &LineStrips2D::new([[[0.0f32, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0], [0.0, 0.0]]])
+                .with_colors([grey])
+                .with_radii([Radius::new_ui_points(0.5)]),
+        )?;
+        self.log_static(
+            "eval/pr/axes/labels",
+            &Points2D::new([[0.0f32, 0.0], [100.0, 0.0], [0.0, 100.0], [100.0, 100.0]])
+                .with_labels(["recall 0, precision 1", "recall 1, precision 1", "recall 0, precision 0", "recall 1"])
+                .with_colors([grey])
+                .with_radii([Radius::new_ui_points(2.0)]),
+        )?;
+        let mut md = String::from(
+            "| method | max F1 | at threshold | AUC | recall at precision 1 | P / R / F1 at the run's threshold |\n\
+             |---|---|---|---|---|---|\n",
+        );
+        for (i, (method, e)) in input.evaluations.iter().enumerate() {
+            let index = input.run.methods.iter().position(|m| m.method == *method).unwrap_or(i);
+            let points: Vec<[f32; 2]> =
+                e.curve.iter().map(|p| [(p.recall * 100.0) as f32, ((1.0 - p.precision) * 100.0) as f32]).collect();
+            if !points.is_empty() {
+                self.log_static(
+                    &format!("eval/pr/{}", method.name()),
+                    &LineStrips2D::new([points])
+                        .with_colors([method_color(index)])
+                        .with_labels([format!("{} (max F1 {:.3})", method.name(), e.max_f1)])
+                        .with_radii([Radius::new_ui_points(1.5)]),
+                )?;
+            }
+            md.push_str(&format!(
+                "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} / {:.3} / {:.3} at {} |\n",
+                method.name(),
+                e.max_f1,
+                e.max_f1_threshold.map_or("-".into(), |t| format!("{t:.4}")),
+                e.auc,
+                e.recall_at_full_precision,
+                e.precision,
+                e.recall,
+                e.f1,
+                e.threshold
+            ));
+        }
+        if let Some((_, e)) = input.evaluations.first() {
+            md.push_str(&format!(
+                "\nA match is correct within {} reference frames; recall is over the {} queries with ground truth.\n",
+                e.tolerance, e.queries_with_truth
+            ));
+        }
+        self.log_static("eval/summary", &TextDocument::from_markdown(md))
+    }
+
     fn reference(&self, input: &RrdInput, names: Option<&[StateName]>) -> Result<(), RrdError> {
         let t = &input.reference;
-        let segments = input.run.segmentation.as_ref().map_or(&[][..], |s| &s.segments[..]);
-        let mut next_segment = segments.iter().peekable();
+        let seg = input.run.segmentation.as_ref();
+        let segments = seg.map_or(&[][..], |s| &s.segments[..]);
+        let tops = seg.map(|s| segment_attributes(s, input.attributes)).unwrap_or_default();
+        let mut next_segment = segments.iter().enumerate().peekable();
+        let state_name =
+            |label: usize| names.and_then(|n| n.get(label)).map_or(format!("S{label}"), |n| n.short.clone());
         for (r, &time) in t.log_times.iter().enumerate() {
             self.rec.set_time_sequence(REFERENCE_FRAME, seq(r));
             self.rec.set_timestamp_nanos_since_epoch(MESSAGE_LOG_TIME, nanos(time));
             if let Some(img) = t.images.get(r) {
-                self.log("reference/image", &grey_image(img))?;
+                self.image("reference/image", img)?;
             }
             // Segments are in traversal order; log every one that starts here.
-            while let Some(s) = next_segment.next_if(|s| s.start <= r) {
+            while let Some((k, s)) = next_segment.next_if(|(_, s)| s.start <= r) {
                 self.log("reference/segment", &StateChange::single(s.label.to_string()))?;
-                let state =
-                    names.and_then(|n| n.get(s.label)).map_or_else(|| format!("state {}", s.label), |n| n.long.clone());
+                let mut md = format!(
+                    "### Segment {} — {}\n\nReference frames {}..={} ({} frames).\n\nTop attributes (mean over the segment):\n\n",
+                    s.id,
+                    state_name(s.label),
+                    s.start,
+                    s.end,
+                    s.len()
+                );
+                for &(i, v) in &tops[k] {
+                    md.push_str(&format!("* {} — {:.3}\n", attribute_name(input.attribute_labels, i), v));
+                }
+                self.log("reference/segment/top_attributes", &TextDocument::from_markdown(md))?;
+                if k == 0 {
+                    continue;
+                }
+                let before = &segments[k - 1];
                 self.log(
-                    "reference/segment_name",
+                    "reference/transitions",
                     &TextLog::new(format!(
-                        "segment {} (reference frames {}..={}, {} frames): {state}",
-                        s.id,
+                        "frame {}: segment {} {} -> segment {} {}",
                         s.start,
-                        s.end,
-                        s.len()
+                        before.id,
+                        state_name(before.label),
+                        s.id,
+                        state_name(s.label)
                     ))
                     .with_color(label_color(s.label)),
                 )?;
+                if let (Some(a), Some(b)) = (t.images.get(s.start - 1), t.images.get(s.start)) {
+                    self.image("reference/transition/before", a)?;
+                    self.image("reference/transition/after", b)?;
+                }
             }
         }
         Ok(())
@@ -530,8 +806,12 @@ impl Writer<'_> {
     fn query(&self, input: &RrdInput) -> Result<(), RrdError> {
         let (q_times, methods) = (input.query.log_times, &input.run.methods);
         let (ref_images, n_ref) = (input.reference.images, input.run.difference.n_ref);
+        let seg = input.run.segmentation.as_ref();
+        let labels = seg.map(|s| &s.labels[..]);
+        let truth = |q: usize| input.ground_truth.and_then(|g| g.correct.get(q)).map_or(&[][..], |c| &c[..]);
 
-        // Per method, the match of each query frame (validated: query_index < n_query).
+        // Per method, the match of each query frame (validated: query_index < n_query), and the
+        // normalisation window of every reference row (as `enhance` computed it).
         let by_query: Vec<Vec<Option<&Match>>> = methods
             .iter()
             .map(|m| {
@@ -542,23 +822,68 @@ impl Writer<'_> {
                 v
             })
             .collect();
+        let bounds: Vec<Vec<(usize, usize)>> =
+            methods.iter().map(|m| window_bounds(method_window(m.method, seg, input.window), n_ref)).collect();
+        let d_img = matrix_image(&input.run.difference, self.max_side);
+        let row_colour = Rgba32::from_unmultiplied_rgba(255, 255, 255, 110);
+        let window_colour = Rgba32::from_rgb(255, 215, 0);
 
         for (q, &time) in q_times.iter().enumerate() {
             self.rec.set_time_sequence(QUERY_FRAME, seq(q));
             self.rec.set_timestamp_nanos_since_epoch(MESSAGE_LOG_TIME, nanos(time));
             if let Some(img) = input.query.images.get(q) {
-                self.log("query/image", &grey_image(img))?;
+                self.image("query/image", img)?;
             }
-            for (m, matches) in methods.iter().zip(&by_query) {
+            if let Some(img) = truth(q).first().and_then(|&r| ref_images.get(r)) {
+                self.image("query/true_reference_image", img)?;
+            }
+            if n_ref > 0 {
+                let y = d_img.y(q);
+                self.log(
+                    "matrix/difference/query",
+                    &LineStrips2D::new([[[0.0, y], [d_img.width as f32, y]]])
+                        .with_colors([row_colour])
+                        .with_radii([Radius::new_ui_points(0.5)]),
+                )?;
+            }
+            for ((m, matches), bounds) in methods.iter().zip(&by_query).zip(&bounds) {
                 let Some(x) = matches[q] else {
                     continue;
                 };
+                let valid = x.reference_index.filter(|&r| r < n_ref);
                 let entity = method_path(m, "reference_image");
-                match x.reference_index.filter(|&r| r < n_ref).and_then(|r| ref_images.get(r)) {
-                    Some(img) => self.log(&entity, &grey_image(img))?,
+                match valid.and_then(|r| ref_images.get(r)) {
+                    Some(img) => self.image(&entity, img)?,
                     // Do not leave the previous match on screen.
                     None => self.log(&entity, &Clear::flat())?,
                 }
+                self.log(&method_path(m, "decision"), &StateChange::single(decision(x)))?;
+                if let (Some(r), Some(labels)) = (valid, labels) {
+                    self.log(&method_path(m, "segment"), &StateChange::single(labels[r].to_string()))?;
+                }
+                if n_ref == 0 {
+                    continue;
+                }
+                // The query row, and the window the matched row was normalised over (Eq. 11).
+                let y = d_img.y(q);
+                let mut strips = vec![vec![[0.0, y], [d_img.width as f32, y]]];
+                let mut colours = vec![row_colour];
+                let mut radii = vec![Radius::new_ui_points(0.5)];
+                if let Some(r) = valid {
+                    let (a, b) = bounds[r];
+                    let (xa, xb) = (d_img.x(a), d_img.x(b + 1));
+                    let tick = 3.0 / d_img.step_query as f32 + 2.0;
+                    strips.push(vec![[xa, y - tick], [xa, y], [xb, y], [xb, y - tick]]);
+                    colours.push(match (m.method, labels) {
+                        (Method::Semantic, Some(l)) => label_color(l[r]),
+                        _ => window_colour,
+                    });
+                    radii.push(Radius::new_ui_points(2.0));
+                }
+                self.log(
+                    &format!("{}/window", enhanced_path(m)),
+                    &LineStrips2D::new(strips).with_colors(colours).with_radii(radii),
+                )?;
             }
         }
 
@@ -572,6 +897,16 @@ impl Writer<'_> {
             let index: Vec<(usize, f64)> =
                 m.matches.iter().filter_map(|x| Some((x.query_index, x.reference_index? as f64))).collect();
             self.scalar_columns(&method_path(m, "reference_index"), q_times, &index)?;
+            if input.ground_truth.is_some() {
+                let error: Vec<(usize, f64)> = m
+                    .matches
+                    .iter()
+                    .filter_map(|x| {
+                        Some((x.query_index, match_error(x.reference_index?, truth(x.query_index))? as f64))
+                    })
+                    .collect();
+                self.scalar_columns(&method_path(m, "error"), q_times, &error)?;
+            }
         }
         Ok(())
     }
@@ -589,6 +924,28 @@ impl Writer<'_> {
             .map_err(|e| RrdError::Serialize { entity: entity.to_owned(), source: Box::new(e) })?;
         self.rec.send_columns(entity, [frames, times], columns).map_err(|e| log_err(entity, e))
     }
+}
+
+/// Markdown table of every segment and its top attributes (paper Fig. 2).
+fn segments_table(
+    seg: &SegmentationResult,
+    names: &[StateName],
+    attributes: Option<AttributeMatrix>,
+    labels: Option<&[String]>,
+) -> String {
+    let mut md = format!(
+        "{} segments, {} HMM states. Top {TOP_SEGMENT_ATTRIBUTES} attributes: {}.\n\n\
+         | segment | state | frames | top attributes |\n|---|---|---|---|\n",
+        seg.segments.len(),
+        seg.n_states,
+        if attributes.is_some() { "mean over the segment's frames" } else { "HMM state means" }
+    );
+    for (s, top) in seg.segments.iter().zip(segment_attributes(seg, attributes)) {
+        let top: Vec<String> = top.iter().map(|&(i, v)| format!("{} {:.2}", attribute_name(labels, i), v)).collect();
+        let state = names.get(s.label).map_or(format!("S{}", s.label), |n| n.short.clone());
+        md.push_str(&format!("| {} | {state} | {}..={} | {} |\n", s.id, s.start, s.end, top.join(", ")));
+    }
+    md
 }
 
 fn seq(i: usize) -> i64 {
@@ -664,6 +1021,63 @@ mod tests {
         assert_eq!(names[0].long, "state 0: sky 0.5, attribute 3 0.5, road 0.1");
         assert_eq!(names[1].short, "S1: road, attribute 3, tree");
         assert_eq!(state_names(&seg, None)[1].short, "S1");
+    }
+
+    #[test]
+    fn outliers_do_not_wash_out_the_stretch() {
+        // 200 values 0..=199 plus one huge outlier: the 99th percentile, not the outlier, is white.
+        let m = matrix(201, 1, |r, _| if r == 200 { 1e6 } else { r as f32 });
+        let img = matrix_image(&m, MAX_MATRIX_SIDE);
+        assert_eq!(img.pixels[0], 0);
+        assert_eq!(img.pixels[200], 255);
+        assert!(img.pixels[100] > 120 && img.pixels[100] < 135, "{}", img.pixels[100]);
+    }
+
+    #[test]
+    fn large_images_are_block_averaged() {
+        let img = GreyImage::new(5, 3, (0..15).map(|i| i as u8 * 10).collect());
+        assert_eq!(downsample(&img, 8), img);
+        let small = downsample(&img, 3);
+        assert_eq!((small.width, small.height), (3, 2));
+        // Top-left block: 0, 10, 50, 60 -> 30.
+        assert_eq!(small.pixels[0], 30);
+        // Bottom-right block: the single pixel 140.
+        assert_eq!(small.pixels[5], 140);
+    }
+
+    #[test]
+    fn match_error_is_signed_distance_to_nearest_truth() {
+        assert_eq!(match_error(10, &[]), None);
+        assert_eq!(match_error(10, &[4, 13]), Some(-3));
+        assert_eq!(match_error(10, &[7, 13]), Some(-3));
+        assert_eq!(match_error(10, &[12, 30]), Some(-2));
+        assert_eq!(match_error(10, &[8]), Some(2));
+    }
+
+    #[test]
+    fn segment_attributes_average_the_segment_frames() {
+        let seg = SegmentationResult {
+            n_states: 2,
+            labels: vec![0, 0, 1],
+            posterior: vec![1.0; 3],
+            segments: vec![
+                Segment { id: 0, label: 0, start: 0, end: 1 },
+                Segment { id: 1, label: 1, start: 2, end: 2 },
+            ],
+            log_likelihood: 0.0,
+            means: vec![0.0, 1.0, 1.0, 0.0],
+            n_attributes: 2,
+            model_selection: Vec::new(),
+            merged_frames: 0,
+        };
+        let values = [0.2, 0.6, 0.4, 0.2, 0.9, 0.1];
+        let tops = segment_attributes(&seg, Some(AttributeMatrix { values: &values, dims: 2 }));
+        assert_eq!(tops[0].len(), 2);
+        assert_eq!(tops[0][0].0, 1);
+        assert!((tops[0][0].1 - 0.4).abs() < 1e-12 && (tops[0][1].1 - 0.3).abs() < 1e-12);
+        assert_eq!(tops[1][0], (0, 0.9));
+        // Without per-frame attributes: the state means.
+        assert_eq!(segment_attributes(&seg, None)[1][0], (0, 1.0));
     }
 
     #[test]
