@@ -6,8 +6,9 @@
 //! * Static: an `AnnotationContext` on `/` (class id = HMM label, named and coloured like the
 //!   segment states everywhere); `matrix/difference` and `matrix/<method>/enhanced` as grey images
 //!   (width = reference frames, height = query frames, block-averaged down to at most
-//!   [`RrdInput::max_side`] pixels a side, finite values stretched from their 1st to 99th
-//!   percentile to 0..=255, dark = small, non-finite = 0); under each, `<matrix>/boundaries` (one
+//!   [`RrdInput::max_side`] pixels a side, dark = small, non-finite = 0; D graded per query row by
+//!   rank, the enhanced matrices stretched from their 1st to 99th percentile, see `Stretch`);
+//!   under each, `<matrix>/boundaries` (one
 //!   vertical line per segment start, in its label's colour; Fig. 5) and, for a method,
 //!   `<matrix>/matches` (green = accepted, red = rejected); `reference/segments` (a table of every
 //!   segment with its top-5 attributes, Fig. 2); with ground truth, `eval/pr/<method>` (the PR
@@ -41,9 +42,10 @@
 
 use std::path::{Path, PathBuf};
 
+use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
-    Blueprint, ContainerLike, Horizontal, Spatial2DView, StateTimelineView, Tabs, TextDocumentView, TextLogView,
-    TimePanel, TimeSeriesView, Vertical,
+    Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial2DView, StateTimelineView, Tabs,
+    TextDocumentView, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 use rerun::components::{InterpolationMode, Radius};
 use rerun::{
@@ -368,11 +370,63 @@ fn percentile(sorted: &[f32], p: f64) -> f32 {
     sorted[i.min(sorted.len() - 1)]
 }
 
+/// How a matrix's values become grey levels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Stretch {
+    /// One range for the whole matrix: its [`STRETCH`] percentiles (the enhanced matrices).
+    Global,
+    /// Each query row by rank: black = the row's smallest finite value, white = its largest, ties
+    /// share a level. For the raw D, whose rows differ in level (day against night) and whose few
+    /// very different frames (a dark room) would take most of any linear range, so that a linear
+    /// stretch hides the match in each row.
+    RowRank,
+}
+
+/// Grey level of every value of `row` by its rank among the finite values (ties: the lowest
+/// rank); non-finite values -> 0.
+fn rank_grey(row: &[f32], out: &mut Vec<u8>) {
+    let mut sorted: Vec<f32> = row.iter().copied().filter(|v| v.is_finite()).collect();
+    sorted.sort_by(f32::total_cmp);
+    let last = sorted.len().saturating_sub(1).max(1) as f64;
+    out.extend(row.iter().map(|&v| {
+        if !v.is_finite() {
+            return 0;
+        }
+        let rank = sorted.partition_point(|&s| s < v);
+        (rank as f64 / last * 255.0).round().clamp(0.0, 255.0) as u8
+    }));
+}
+
+/// The [`STRETCH`] percentile range of the finite values (None: no finite value; the full range
+/// when the percentiles coincide).
+fn stretch_range(values: &[f32]) -> Option<(f32, f32)> {
+    let mut sorted: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    if sorted.is_empty() {
+        return None;
+    }
+    sorted.sort_by(f32::total_cmp);
+    let (lo, hi) = (percentile(&sorted, STRETCH.0), percentile(&sorted, STRETCH.1));
+    // A matrix dominated by one value: fall back to the full range.
+    Some(if hi > lo { (lo, hi) } else { (sorted[0], sorted[sorted.len() - 1]) })
+}
+
+/// Values in `lo..=hi` to 0..=255, clamped; non-finite values and an empty range give 0.
+fn to_grey(values: &[f32], range: Option<(f32, f32)>, out: &mut Vec<u8>) {
+    let (lo, hi) = range.unwrap_or((0.0, 0.0));
+    let span = f64::from(hi) - f64::from(lo);
+    out.extend(values.iter().map(|&v| {
+        if v.is_finite() && span > 0.0 {
+            ((f64::from(v) - f64::from(lo)) / span * 255.0).round().clamp(0.0, 255.0) as u8
+        } else {
+            0
+        }
+    }));
+}
+
 /// Block-average `m` (finite values only; blocks without any become NaN) so that neither side
-/// exceeds `max_side`, then stretch the finite values from their [`STRETCH`] percentiles to
-/// 0..=255, clamping outside (non-finite -> 0; a constant matrix -> 0). Row = query, column =
-/// reference.
-fn matrix_image(m: &Matrix, max_side: usize) -> MatrixImage {
+/// exceeds `max_side`, then map the finite values to 0..=255 as [`Stretch`] says (non-finite -> 0;
+/// a constant matrix -> 0). Row = query, column = reference.
+fn matrix_image(m: &Matrix, max_side: usize, stretch: Stretch) -> MatrixImage {
     let max_side = max_side.max(1);
     let step_ref = m.n_ref.div_ceil(max_side).max(1);
     let step_query = m.n_query.div_ceil(max_side).max(1);
@@ -403,30 +457,15 @@ fn matrix_image(m: &Matrix, max_side: usize) -> MatrixImage {
             }
         }
     }
-    let mut sorted: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    sorted.sort_by(f32::total_cmp);
-    let (lo, hi) = if sorted.is_empty() {
-        (0.0, 0.0)
-    } else {
-        let (lo, hi) = (percentile(&sorted, STRETCH.0), percentile(&sorted, STRETCH.1));
-        // A matrix dominated by one value: fall back to the full range.
-        if hi > lo {
-            (lo, hi)
-        } else {
-            (sorted[0], sorted[sorted.len() - 1])
-        }
-    };
-    let range = f64::from(hi) - f64::from(lo);
-    let pixels = values
-        .iter()
-        .map(|&v| {
-            if v.is_finite() && range > 0.0 {
-                ((f64::from(v) - f64::from(lo)) / range * 255.0).round().clamp(0.0, 255.0) as u8
-            } else {
-                0
+    let mut pixels = Vec::with_capacity(values.len());
+    match stretch {
+        Stretch::Global => to_grey(&values, stretch_range(&values), &mut pixels),
+        Stretch::RowRank => {
+            for row in values.chunks(width.max(1)) {
+                rank_grey(row, &mut pixels);
             }
-        })
-        .collect();
+        }
+    }
     MatrixImage { width, height, pixels, step_ref, step_query }
 }
 
@@ -558,7 +597,12 @@ fn blueprint(input: &RrdInput) -> Blueprint {
             .into(),
         );
     }
-    Blueprint::new(Tabs::new(tabs)).with_auto_views(false).with_time_panel(TimePanel::new().with_timeline(QUERY_FRAME))
+    Blueprint::new(Tabs::new(tabs))
+        .with_auto_views(false)
+        // The views need the room; both panels stay one click away.
+        .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+        .with_time_panel(TimePanel::new().with_timeline(QUERY_FRAME))
 }
 
 struct Writer<'r> {
@@ -650,7 +694,8 @@ impl Writer<'_> {
         if m.n_ref == 0 || m.n_query == 0 {
             return Ok(());
         }
-        let img = matrix_image(m, self.max_side);
+        let stretch = if method.is_some() { Stretch::Global } else { Stretch::RowRank };
+        let img = matrix_image(m, self.max_side, stretch);
         self.log_static(
             entity,
             &Image::from_elements(&img.pixels, [dim_u32(img.width), dim_u32(img.height)], ColorModel::L),
@@ -706,7 +751,12 @@ impl Writer<'_> {
         self.log_static(
             "eval/pr/axes/labels",
             &Points2D::new([[0.0f32, 0.0], [100.0, 0.0], [0.0, 100.0], [100.0, 100.0]])
-                .with_labels(["recall 0, precision 1", "recall 1, precision 1", "recall 0, precision 0", "recall 1"])
+                .with_labels([
+                    "recall 0, precision 1",
+                    "recall 1, precision 1",
+                    "recall 0, precision 0",
+                    "recall 1, precision 0",
+                ])
                 .with_colors([grey])
                 .with_radii([Radius::new_ui_points(2.0)]),
         )?;
@@ -718,15 +768,21 @@ impl Writer<'_> {
             let index = input.run.methods.iter().position(|m| m.method == *method).unwrap_or(i);
             let points: Vec<[f32; 2]> =
                 e.curve.iter().map(|p| [(p.recall * 100.0) as f32, ((1.0 - p.precision) * 100.0) as f32]).collect();
+            let colour = method_color(index);
             if !points.is_empty() {
                 self.log_static(
                     &format!("eval/pr/{}", method.name()),
-                    &LineStrips2D::new([points])
-                        .with_colors([method_color(index)])
-                        .with_labels([format!("{} (max F1 {:.3})", method.name(), e.max_f1)])
-                        .with_radii([Radius::new_ui_points(1.5)]),
+                    &LineStrips2D::new([points]).with_colors([colour]).with_radii([Radius::new_ui_points(1.5)]),
                 )?;
             }
+            // A legend inside the box (labels on the curves overlap where they share a start).
+            self.log_static(
+                &format!("eval/pr/{}/legend", method.name()),
+                &Points2D::new([[6.0f32, 80.0 + 7.0 * i as f32]])
+                    .with_colors([colour])
+                    .with_labels([format!("{} (max F1 {:.3}, AUC {:.3})", method.name(), e.max_f1, e.auc)])
+                    .with_radii([Radius::new_ui_points(4.0)]),
+            )?;
             md.push_str(&format!(
                 "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} / {:.3} / {:.3} at {} |\n",
                 method.name(),
@@ -824,7 +880,7 @@ impl Writer<'_> {
             .collect();
         let bounds: Vec<Vec<(usize, usize)>> =
             methods.iter().map(|m| window_bounds(method_window(m.method, seg, input.window), n_ref)).collect();
-        let d_img = matrix_image(&input.run.difference, self.max_side);
+        let d_img = matrix_image(&input.run.difference, self.max_side, Stretch::RowRank);
         let row_colour = Rgba32::from_unmultiplied_rgba(255, 255, 255, 110);
         let window_colour = Rgba32::from_rgb(255, 215, 0);
 
@@ -974,7 +1030,7 @@ mod tests {
     #[test]
     fn small_matrix_is_scaled_not_resampled() {
         let m = matrix(3, 2, |r, q| (q * 3 + r) as f32);
-        let img = matrix_image(&m, MAX_MATRIX_SIDE);
+        let img = matrix_image(&m, MAX_MATRIX_SIDE, Stretch::Global);
         assert_eq!((img.width, img.height, img.step_ref, img.step_query), (3, 2, 1, 1));
         assert_eq!(img.pixels, vec![0, 51, 102, 153, 204, 255]);
     }
@@ -982,23 +1038,23 @@ mod tests {
     #[test]
     fn non_finite_values_are_zero_and_ignored_in_the_range() {
         let m = matrix(4, 1, |r, _| [f32::NAN, 2.0, f32::INFINITY, 4.0][r]);
-        let img = matrix_image(&m, MAX_MATRIX_SIDE);
+        let img = matrix_image(&m, MAX_MATRIX_SIDE, Stretch::Global);
         assert_eq!(img.pixels, vec![0, 0, 0, 255]);
         let constant = matrix(2, 2, |_, _| 7.0);
-        assert_eq!(matrix_image(&constant, 8).pixels, vec![0; 4]);
+        assert_eq!(matrix_image(&constant, 8, Stretch::Global).pixels, vec![0; 4]);
     }
 
     #[test]
     fn large_matrix_is_block_averaged_over_finite_values() {
         // 5 reference x 3 query, max side 2 -> steps 3 and 2 -> 2 x 2 pixels.
         let m = matrix(5, 3, |r, q| if (r, q) == (0, 0) { f32::NAN } else { (r + 10 * q) as f32 });
-        let img = matrix_image(&m, 2);
+        let img = matrix_image(&m, 2, Stretch::Global);
         assert_eq!((img.width, img.height, img.step_ref, img.step_query), (2, 2, 3, 2));
         // Block means: (1+2+10+11+12)/5 = 7.2, (3+4+13+14)/4 = 8.5, 21, 23.5.
         let expect = |v: f64| ((v - 7.2) / (23.5 - 7.2) * 255.0).round() as u8;
         assert_eq!(img.pixels, vec![expect(7.2), expect(8.5), expect(21.0), expect(23.5)]);
         let big = Matrix::zeros(MAX_MATRIX_SIDE * 2 + 1, 10);
-        let img = matrix_image(&big, MAX_MATRIX_SIDE);
+        let img = matrix_image(&big, MAX_MATRIX_SIDE, Stretch::Global);
         assert!(img.width <= MAX_MATRIX_SIDE && img.height == 10);
     }
 
@@ -1024,10 +1080,20 @@ mod tests {
     }
 
     #[test]
+    fn row_rank_grades_each_query_row_on_its_own() {
+        // Row 1 is row 0 plus 100 with an outlier: by rank it still spreads over 0..=255.
+        let m = matrix(4, 2, |r, q| if (r, q) == (3, 1) { 1e6 } else { (r * 2 + q * 100) as f32 });
+        let img = matrix_image(&m, MAX_MATRIX_SIDE, Stretch::RowRank);
+        assert_eq!(img.pixels, vec![0, 85, 170, 255, 0, 85, 170, 255]);
+        let ties = matrix(3, 1, |r, _| [1.0, 1.0, f32::NAN][r]);
+        assert_eq!(matrix_image(&ties, MAX_MATRIX_SIDE, Stretch::RowRank).pixels, vec![0, 0, 0]);
+    }
+
+    #[test]
     fn outliers_do_not_wash_out_the_stretch() {
         // 200 values 0..=199 plus one huge outlier: the 99th percentile, not the outlier, is white.
         let m = matrix(201, 1, |r, _| if r == 200 { 1e6 } else { r as f32 });
-        let img = matrix_image(&m, MAX_MATRIX_SIDE);
+        let img = matrix_image(&m, MAX_MATRIX_SIDE, Stretch::Global);
         assert_eq!(img.pixels[0], 0);
         assert_eq!(img.pixels[200], 255);
         assert!(img.pixels[100] > 120 && img.pixels[100] < 135, "{}", img.pixels[100]);
