@@ -143,9 +143,16 @@ pub fn write_rrd(path: &Path, input: &RrdInput) -> Result<(), RrdError> {
     validate(input)?;
     let names = input.run.segmentation.as_ref().map(|seg| state_names(seg, input.attribute_labels));
 
+    // Chunks are cut by row and byte counts only, never by the batcher's clock tick, so the same
+    // run gives the same chunks (the default 200 ms tick split them differently run to run).
+    let batching = rerun::log::ChunkBatcherConfig {
+        flush_tick: std::time::Duration::from_secs(365 * 24 * 3600),
+        ..rerun::log::ChunkBatcherConfig::DEFAULT
+    };
     let rec = RecordingStreamBuilder::new(APPLICATION_ID)
         .recording_id(input.recording_id)
         .enabled(true)
+        .batcher_config(batching)
         .with_blueprint(blueprint(input))
         .save(path)
         .map_err(|e| RrdError::Create { path: path.to_path_buf(), source: Box::new(e) })?;

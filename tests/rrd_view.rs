@@ -1,0 +1,218 @@
+//! The Rerun view of a fixture run, read back by Rerun itself (`rerun rrd print` from the PyPI
+//! package `rerun-sdk==0.36.3`): every entity path and timeline the README documents is there,
+//! with the expected number of rows; the file verifies, is reproducible, and `--rrd-max-side`
+//! shrinks it. Without `rerun` on PATH the test is skipped with a notice (it fails under CI).
+#![cfg(feature = "rerun")]
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures");
+const TIMELINES: [&str; 3] = ["query_frame", "reference_frame", "message_log_time"];
+
+/// Rows and timelines of one entity, summed over its chunks.
+#[derive(Debug, Default)]
+struct Entity {
+    /// Rows of chunks without a timeline (static data).
+    static_rows: usize,
+    /// Rows of chunks with timelines, per data column set (e.g. `Image:buffer Image:format`).
+    temporal: BTreeMap<String, usize>,
+    timelines: BTreeSet<String>,
+}
+
+impl Entity {
+    fn rows(&self, column: &str) -> usize {
+        self.temporal.iter().filter(|(k, _)| k.contains(column)).map(|(_, &n)| n).sum()
+    }
+}
+
+fn rerun_available() -> bool {
+    let ok = Command::new("rerun").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(std::env::var_os("CI").is_none(), "`rerun` (pip install rerun-sdk==0.36.3) is needed under CI");
+        eprintln!("NOTICE: `rerun` is not on PATH (pip install rerun-sdk==0.36.3); skipping the Rerun read-back test");
+    }
+    ok
+}
+
+/// `rerun rrd print -vv` prints a header line per chunk (`Chunk(id) with N rows (size) - /path -
+/// data columns: [...]`) followed by its schema, where each timeline column says `index_name: X`
+/// and each data column `component: Archetype:field`.
+fn read_back(rrd: &Path) -> (BTreeMap<String, Entity>, BTreeSet<String>) {
+    let out = Command::new("rerun").args(["rrd", "print", "-vv"]).arg(rrd).output().expect("run rerun rrd print");
+    assert!(out.status.success(), "rerun rrd print failed: {}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut entities: BTreeMap<String, Entity> = BTreeMap::new();
+    let mut all_timelines = BTreeSet::new();
+    // (entity, rows, timelines, data columns) of the chunk being read.
+    let mut current: Option<(String, usize, BTreeSet<String>, Vec<String>)> = None;
+    let mut finish = |c: Option<(String, usize, BTreeSet<String>, Vec<String>)>, all: &mut BTreeSet<String>| {
+        if let Some((path, rows, timelines, columns)) = c {
+            // The blueprint's own chunks (views, containers, panels) are on its `blueprint` and
+            // `log_time` timelines; they are not part of the recording.
+            if timelines.contains("blueprint") {
+                return;
+            }
+            let e = entities.entry(path).or_default();
+            if timelines.is_empty() {
+                e.static_rows += rows;
+            } else {
+                *e.temporal.entry(columns.join(" ")).or_default() += rows;
+            }
+            all.extend(timelines.iter().cloned());
+            e.timelines.extend(timelines);
+        }
+    };
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("Chunk(") {
+            finish(current.take(), &mut all_timelines);
+            let rows: usize = rest
+                .split(" with ")
+                .nth(1)
+                .and_then(|r| r.split(' ').next())
+                .and_then(|n| n.parse().ok())
+                .unwrap_or_else(|| panic!("cannot read the row count of {line:?}"));
+            let path = rest.split(" - ").nth(1).unwrap_or_else(|| panic!("no entity path in {line:?}")).trim();
+            current = Some((path.to_string(), rows, BTreeSet::new(), Vec::new()));
+        } else if let Some((_, _, timelines, columns)) = current.as_mut() {
+            for cell in line.split(['│', '┆']) {
+                let cell = cell.trim();
+                if let Some(t) = cell.strip_prefix("index_name: ") {
+                    timelines.insert(t.to_string());
+                } else if let Some(c) = cell.strip_prefix("component: ") {
+                    columns.push(c.to_string());
+                }
+            }
+        }
+    }
+    finish(current.take(), &mut all_timelines);
+    (entities, all_timelines)
+}
+
+fn run(out: &Path, extra: &[&str]) -> String {
+    let _ = std::fs::remove_dir_all(out);
+    let output = Command::new(env!("CARGO_BIN_EXE_semseq"))
+        .args(["run", "--reference", &format!("{FIXTURES}/reference.mcap")])
+        .args(["--query", &format!("{FIXTURES}/query.mcap")])
+        .args(["--ground-truth", &format!("{FIXTURES}/ground_truth.csv")])
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("run semseq");
+    assert!(output.status.success(), "semseq run failed: {}", String::from_utf8_lossy(&output.stderr));
+    String::from_utf8(output.stdout).unwrap()
+}
+
+/// The number after `key` in the run summary (e.g. `segments:  7 (HMM ...`).
+fn number_after(report: &str, key: &str) -> usize {
+    let at = report.find(key).unwrap_or_else(|| panic!("{key:?} not in the run report:\n{report}")) + key.len();
+    report[at..].split(|c: char| !c.is_ascii_digit()).find(|s| !s.is_empty()).unwrap().parse().unwrap()
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join("rrd_view").join(name)
+}
+
+#[test]
+fn the_fixture_recording_holds_every_documented_entity() {
+    if !rerun_available() {
+        return;
+    }
+    let out = out_dir("a");
+    let report = run(&out, &[]);
+    let rrd = out.join("semseq.rrd");
+    let verify = Command::new("rerun").args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(verify.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
+
+    let (n_ref, n_query) = (number_after(&report, "reference: "), number_after(&report, "query:     "));
+    let segments = number_after(&report, "segments:  ");
+    let with_truth = number_after(&report, "recall over ");
+    assert!(segments > 1, "the fixture has several segments:\n{report}");
+    let (entities, timelines) = read_back(&rrd);
+
+    // No wall clock: the only timelines are ours.
+    assert_eq!(timelines, TIMELINES.iter().map(|t| t.to_string()).collect(), "timelines");
+
+    let get = |path: &str| entities.get(path).unwrap_or_else(|| panic!("{path} missing; have {:?}", entities.keys()));
+    let on = |path: &str, timeline: &str| {
+        let e = get(path);
+        assert!(
+            e.timelines.contains(timeline) && e.timelines.contains("message_log_time"),
+            "{path} on {:?}",
+            e.timelines
+        );
+        e
+    };
+    let statics = [
+        "/",
+        "/matrix/difference",
+        "/matrix/difference/boundaries",
+        "/reference/segments",
+        "/reference/segment",
+        "/eval/summary",
+        "/eval/pr/axes",
+    ];
+    for path in statics {
+        assert_eq!(get(path).static_rows, 1, "{path}");
+    }
+
+    // Reference traversal (Fig. 1, Fig. 2).
+    assert_eq!(on("/reference/image", "reference_frame").rows("Image:buffer"), n_ref);
+    assert_eq!(on("/reference/segment", "reference_frame").rows("StateChange:state"), segments);
+    assert_eq!(on("/reference/segment/top_attributes", "reference_frame").rows("TextDocument:text"), segments);
+    assert_eq!(on("/reference/transitions", "reference_frame").rows("TextLog:text"), segments - 1);
+    assert_eq!(on("/reference/transition/before", "reference_frame").rows("Image:buffer"), segments - 1);
+    assert_eq!(on("/reference/transition/after", "reference_frame").rows("Image:buffer"), segments - 1);
+
+    // Query timeline (Fig. 7) and the window on the matrices (Fig. 5).
+    assert_eq!(on("/query/image", "query_frame").rows("Image:buffer"), n_query);
+    assert_eq!(on("/query/true_reference_image", "query_frame").rows("Image:buffer"), with_truth);
+    assert_eq!(on("/matrix/difference/query", "query_frame").rows("LineStrips2D:strips"), n_query);
+    for method in ["vanilla", "semantic"] {
+        let defined = number_after(&report[report.find(&format!("{method}:")).unwrap()..], "accepted (");
+        let m = |leaf: &str| format!("/matches/{method}/{leaf}");
+        let images = on(&m("reference_image"), "query_frame");
+        assert_eq!(images.rows("Image:buffer") + images.rows("Clear:is_recursive"), n_query, "{method}");
+        assert!(images.rows("Image:buffer") <= defined);
+        assert_eq!(on(&m("decision"), "query_frame").rows("StateChange:state"), n_query, "{method}");
+        assert_eq!(on(&m("segment"), "query_frame").rows("StateChange:state"), images.rows("Image:buffer"));
+        assert_eq!(on(&m("score"), "query_frame").rows("Scalars:scalars"), defined, "{method}");
+        assert_eq!(on(&m("accepted"), "query_frame").rows("Scalars:scalars"), n_query, "{method}");
+        assert_eq!(on(&m("reference_index"), "query_frame").rows("Scalars:scalars"), defined, "{method}");
+        assert_eq!(on(&m("error"), "query_frame").rows("Scalars:scalars"), defined, "{method}");
+        for leaf in ["decision", "segment", "score", "accepted", "reference_index", "error"] {
+            assert_eq!(get(&m(leaf)).static_rows, 1, "{method} {leaf} style");
+        }
+        let matrix = format!("/matrix/{method}/enhanced");
+        for path in [matrix.clone(), format!("{matrix}/boundaries"), format!("{matrix}/matches")] {
+            assert_eq!(get(&path).static_rows, 1, "{path}");
+        }
+        assert_eq!(on(&format!("{matrix}/window"), "query_frame").rows("LineStrips2D:strips"), n_query);
+        assert_eq!(get(&format!("/eval/pr/{method}")).static_rows, 1);
+        assert_eq!(get(&format!("/eval/pr/{method}/legend")).static_rows, 1);
+    }
+
+    // Reproducible: the same inputs give the same content.
+    let again = out_dir("b");
+    run(&again, &[]);
+    let compare = Command::new("rerun")
+        .args(["rrd", "compare", "--unordered"])
+        .arg(&rrd)
+        .arg(again.join("semseq.rrd"))
+        .output()
+        .unwrap();
+    assert!(
+        compare.status.success(),
+        "rerun rrd compare: {}{}",
+        String::from_utf8_lossy(&compare.stdout),
+        String::from_utf8_lossy(&compare.stderr)
+    );
+
+    // --rrd-max-side downsamples the matrices (280 x 276 here) and any larger image.
+    let small = out_dir("small");
+    run(&small, &["--rrd-max-side", "64"]);
+    let size = |p: &Path| std::fs::metadata(p.join("semseq.rrd")).unwrap().len();
+    assert!(size(&small) < size(&out), "{} >= {}", size(&small), size(&out));
+}
