@@ -182,8 +182,12 @@ fn the_fixture_recording_holds_every_documented_entity() {
         assert_eq!(on(&m("accepted"), "query_frame").rows("Scalars:scalars"), n_query, "{method}");
         assert_eq!(on(&m("reference_index"), "query_frame").rows("Scalars:scalars"), defined, "{method}");
         assert_eq!(on(&m("error"), "query_frame").rows("Scalars:scalars"), defined, "{method}");
-        for leaf in ["decision", "segment", "score", "accepted", "reference_index", "error"] {
-            assert_eq!(get(&m(leaf)).static_rows, 1, "{method} {leaf} style");
+        for leaf in ["decision", "segment"] {
+            assert_eq!(get(&m(leaf)).static_rows, 1, "{method} {leaf} state configuration");
+        }
+        // Plot styles are blueprint overrides, not static data (which errs on other timelines).
+        for leaf in ["score", "accepted", "reference_index", "error"] {
+            assert_eq!(get(&m(leaf)).static_rows, 0, "{method} {leaf}");
         }
         let matrix = format!("/matrix/{method}/enhanced");
         for path in [matrix.clone(), format!("{matrix}/boundaries"), format!("{matrix}/matches")] {

@@ -47,7 +47,7 @@ use rerun::blueprint::{
     Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial2DView, StateTimelineView, Tabs,
     TextDocumentView, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
-use rerun::components::{InterpolationMode, Radius};
+use rerun::components::Radius;
 use rerun::{
     AnnotationContext, ClassDescription, Clear, ColorModel, Image, LineStrips2D, Points2D, RecordingStream,
     RecordingStreamBuilder, RecordingStreamError, Rgba32, Scalars, SeriesLines, SeriesPoints, StateChange,
@@ -549,13 +549,29 @@ fn blueprint(input: &RrdInput) -> Blueprint {
     if segmented {
         states.extend(series("segment"));
     }
-    let mut plots: Vec<ContainerLike> = vec![TimeSeriesView::new("uniqueness ratio (accepted below the threshold)")
-        .with_contents(series("score"))
-        .into()];
+    // Series names and colours as view overrides in the blueprint, not as static data: a static
+    // SeriesLines without Scalars on the selected timeline is a visualizer error (a red mark on
+    // the plots when `reference_frame` is selected; seen in the web viewer).
+    let styled = |view: TimeSeriesView, leaf: &str, points: bool| {
+        methods.iter().enumerate().fold(view.with_contents(series(leaf)), |view, (i, m)| {
+            let (name, color) = (m.method.name(), method_color(i));
+            let path = method_path(m, leaf);
+            if points {
+                view.with_override(
+                    path,
+                    &SeriesPoints::new().with_names([name]).with_colors([color]).with_marker_sizes([2.0]),
+                )
+            } else {
+                view.with_override(path, &SeriesLines::new().with_names([name]).with_colors([color]))
+            }
+        })
+    };
+    let mut plots: Vec<ContainerLike> =
+        vec![styled(TimeSeriesView::new("uniqueness ratio (accepted below the threshold)"), "score", false).into()];
     if input.ground_truth.is_some() {
-        plots.push(TimeSeriesView::new("match error (frames)").with_contents(series("error")).into());
+        plots.push(styled(TimeSeriesView::new("match error (frames)"), "error", true).into());
     } else {
-        plots.push(TimeSeriesView::new("matched reference index").with_contents(series("reference_index")).into());
+        plots.push(styled(TimeSeriesView::new("matched reference index"), "reference_index", true).into());
     }
     plots.push(StateTimelineView::new("decision / matched segment").with_contents(states).into());
     let matches_tab = Vertical::new([
@@ -669,23 +685,8 @@ impl Writer<'_> {
             Rgba32::from_rgb(210, 40, 40),
             Rgba32::from_rgb(110, 110, 110),
         ]);
-        for (i, m) in run.methods.iter().enumerate() {
-            let name = m.method.name();
-            let color = method_color(i);
+        for m in &run.methods {
             self.log_static(&method_path(m, "decision"), &decisions)?;
-            self.log_static(&method_path(m, "score"), &SeriesLines::new().with_names([name]).with_colors([color]))?;
-            self.log_static(
-                &method_path(m, "accepted"),
-                &SeriesLines::new()
-                    .with_names([name])
-                    .with_colors([color])
-                    .with_interpolation_mode(InterpolationMode::StepAfter),
-            )?;
-            let points = SeriesPoints::new().with_names([name]).with_colors([color]).with_marker_sizes([2.0]);
-            self.log_static(&method_path(m, "reference_index"), &points)?;
-            if input.ground_truth.is_some() {
-                self.log_static(&method_path(m, "error"), &points)?;
-            }
         }
         Ok(())
     }
