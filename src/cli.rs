@@ -564,6 +564,17 @@ mod tests {
     }
 
     #[test]
+    fn rrd_max_side_option() {
+        let base = ["semseq", "run", "--reference", "a", "--query", "b", "--out", "o"];
+        assert_eq!(parse(&base).unwrap().rrd_max_side, crate::run::DEFAULT_RRD_MAX_SIDE);
+        let c = parse(&[&base[..], &["--rrd-max-side", "300"]].concat()).unwrap();
+        assert_eq!(c.rrd_max_side, 300);
+        for bad in ["0", "-1", "x"] {
+            assert!(Cli::try_parse_from([&base[..], &["--rrd-max-side", bad]].concat()).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
     fn invalid_values_are_errors() {
         assert!(parse(&["semseq", "run", "--reference", "a", "--query", "b", "--out", "o", "--vmin", "2"]).is_err());
         assert!(
