@@ -309,6 +309,10 @@ pub struct RunArgs {
     /// Do not write the Rerun recording.
     #[arg(long)]
     pub no_rrd: bool,
+    /// Largest width or height, in pixels, of a matrix or image in the Rerun recording; larger
+    /// ones are block-averaged down (keeps long traversals viewable).
+    #[arg(long, value_name = "PIXELS", default_value_t = crate::run::DEFAULT_RRD_MAX_SIDE, value_parser = parse_max_side)]
+    pub rrd_max_side: usize,
     /// Replace OUT_DIR if it exists (only once the new one is complete).
     #[arg(long)]
     pub force: bool,
@@ -418,11 +422,19 @@ fn parse_crop(s: &str) -> std::result::Result<[usize; 4], String> {
     <[usize; 4]>::try_from(v).map_err(|_| format!("{s:?}: expected exactly four numbers x0,y0,x1,y1"))
 }
 
+fn parse_max_side(s: &str) -> std::result::Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => Err(format!("{s:?}: expected a positive number of pixels")),
+    }
+}
+
 impl RunArgs {
     /// The checked configuration these arguments stand for.
     pub fn into_config(self) -> Result<RunConfig> {
         let mut cfg = self.common.into_config(self.out, self.embed, !self.no_rrd, self.force)?;
         cfg.block_queries = self.block_queries.map(|b| b as usize);
+        cfg.rrd_max_side = self.rrd_max_side;
         Ok(cfg)
     }
 }
@@ -528,6 +540,7 @@ impl CommonArgs {
             skip_bad_frames: self.skip_bad_frames,
             embed,
             rrd,
+            rrd_max_side: crate::run::DEFAULT_RRD_MAX_SIDE,
             force,
             block_queries: None,
         })
@@ -604,6 +617,17 @@ mod tests {
         assert_eq!(c.params.preprocess.crop, Some([1, 2, 30, 20]));
         assert_eq!(c.reference_image_topic.as_deref(), Some("/cam"));
         assert_eq!(c.query_image_topic.as_deref(), Some("/cam"));
+    }
+
+    #[test]
+    fn rrd_max_side_option() {
+        let base = ["semseq", "run", "--reference", "a", "--query", "b", "--out", "o"];
+        assert_eq!(parse(&base).unwrap().rrd_max_side, crate::run::DEFAULT_RRD_MAX_SIDE);
+        let c = parse(&[&base[..], &["--rrd-max-side", "300"]].concat()).unwrap();
+        assert_eq!(c.rrd_max_side, 300);
+        for bad in ["0", "-1", "x"] {
+            assert!(Cli::try_parse_from([&base[..], &["--rrd-max-side", bad]].concat()).is_err(), "{bad}");
+        }
     }
 
     #[test]

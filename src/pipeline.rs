@@ -157,6 +157,15 @@ pub fn segment_reference(attributes: AttributeMatrix, params: &Params) -> Result
     })
 }
 
+/// The normalisation window a method enhances with: the HMM segment holding each reference frame
+/// for `semantic` (paper Eq. 11, when segmented), else OpenSeqSLAM's fixed window `r`.
+pub fn method_window(method: Method, segmentation: Option<&SegmentationResult>, r: usize) -> Window<'_> {
+    match (method, segmentation) {
+        (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
+        _ => Window::Fixed(r),
+    }
+}
+
 /// Stages 2-5 on preprocessed frames. `attributes` is needed only by [`Method::Semantic`].
 pub fn run_pipeline(
     reference: &[Vec<u8>],
@@ -194,10 +203,7 @@ pub fn run_pipeline_timed(
     };
     let mut results = Vec::with_capacity(methods.len());
     for &method in methods {
-        let window = match (method, &segmentation) {
-            (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
-            _ => Window::Fixed(params.enhance.window),
-        };
+        let window = method_window(method, segmentation.as_ref(), params.enhance.window);
         let clock = std::time::Instant::now();
         let enhanced = enhance(&difference, window, params.enhance.zero_variance, params.enhance.arithmetic);
         times.enhance += clock.elapsed();
@@ -286,13 +292,8 @@ pub fn run_streaming(
     if methods.contains(&Method::Semantic) && segmentation.is_none() {
         return Err(Error::InvalidParameter("the semantic method needs the reference segmentation".into()));
     }
-    let windows: Vec<Window> = methods
-        .iter()
-        .map(|&method| match (method, &segmentation) {
-            (Method::Semantic, Some(s)) => Window::Segments(&s.segments),
-            _ => Window::Fixed(params.enhance.window),
-        })
-        .collect();
+    let windows: Vec<Window> =
+        methods.iter().map(|&method| method_window(method, segmentation.as_ref(), params.enhance.window)).collect();
     let (e, scale) = (&params.enhance, params.difference.scale);
     let kernel = Kernel::detect();
     let (r, q) = (Packed::new(reference), Packed::new(query));

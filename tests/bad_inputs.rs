@@ -37,7 +37,7 @@ fn pixels(i: usize, w: usize, h: usize) -> Vec<u8> {
 }
 
 fn attrs(i: usize) -> Vec<f64> {
-    let indoor = (i / 10) % 2 == 0;
+    let indoor = (i / 10).is_multiple_of(2);
     (0..6).map(|k| if (k < 3) == indoor { 0.8 - 0.01 * k as f64 } else { 0.1 + 0.01 * k as f64 }).collect()
 }
 

@@ -32,6 +32,7 @@ fn config(out: PathBuf, params: Params) -> RunConfig {
         skip_bad_frames: false,
         embed: false,
         rrd: false,
+        rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,
         force: false,
         block_queries: None,
     }

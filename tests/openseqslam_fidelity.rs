@@ -37,6 +37,7 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         skip_bad_frames: false,
         embed: false,
         rrd: false,
+        rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,
         force: false,
         block_queries: None,
     };

@@ -32,6 +32,7 @@ fn config(out: PathBuf, preset: Preset, block_queries: Option<usize>) -> RunConf
         rrd: false,
         force: false,
         block_queries,
+        rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,
     }
 }
 
