@@ -2,7 +2,8 @@
 //! inputs (`--embed`).
 //!
 //! Writing is deterministic: a fixed `library` string, channels registered in a fixed order,
-//! one compression thread, fixed chunk size, messages written from one thread in order, no
+//! zstd level 1 with a fixed two workers (zstd's multi-threaded output depends on its job size,
+//! not on thread timing; it equals the one-worker output on the fixtures), fixed chunk size, messages written from one thread in order, no
 //! wall-clock time, host name or absolute path.
 
 use std::collections::BTreeMap;
@@ -90,7 +91,7 @@ impl Out {
             .library(LIBRARY)
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(1)
-            .compression_threads(1)
+            .compression_threads(2)
             .chunk_size(Some(4 << 20))
             .create(BufWriter::new(file))
             .map_err(|source| Error::McapWrite { path: path.to_path_buf(), source })?;
