@@ -361,6 +361,80 @@ fn scaling_section(limit: f64) {
     }
 }
 
+/// 480 synthetic 640x480 colour JPEGs (smooth scenes with edges and texture, quality 75, as a
+/// camera writes them).
+fn jpeg_frames(count: usize) -> Vec<Vec<u8>> {
+    (0..count)
+        .into_par_iter()
+        .map(|k| {
+            let mut s = 0x9e37_79b9 ^ k as u64;
+            let noise: Vec<u8> = (0..640 * 480).map(|_| (lcg(&mut s) % 24) as u8).collect();
+            let img = image::RgbImage::from_fn(640, 480, |x, y| {
+                let (x, y) = (x as usize, y as usize);
+                let sky = if y < 200 + (x + 7 * k) % 90 { 150 } else { 60 };
+                let bar = if (x + 13 * k) % 160 < 20 { 80 } else { 0 };
+                let v = (sky + bar + noise[y * 640 + x] as usize + (x * 40) / 640) as u8;
+                image::Rgb([v, v.saturating_add(10), v.saturating_sub(20)])
+            });
+            let mut out = Vec::new();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 75).encode_image(&img).unwrap();
+            out
+        })
+        .collect()
+}
+
+/// Decoding 480p JPEGs to the 64x32 patch-normalised frames: full decode + resize against the
+/// DCT-scaled decode (1/8: 80x60) + resize, both on every core, as `semseq run` decodes.
+fn jpeg_section() {
+    use semseq::input::image_msg::{decode_with, ImageSchema};
+    let frames = jpeg_frames(480);
+    let pre = semseq::params::Params::preset(semseq::params::Preset::Paper).preprocess;
+    let schema = ImageSchema::FoxgloveCompressedProtobuf;
+    let messages: Vec<Vec<u8>> = frames
+        .iter()
+        .map(|jpeg| {
+            use foxglove::Encode;
+            let m = foxglove::messages::CompressedImage {
+                data: jpeg.clone().into(),
+                format: "jpeg".into(),
+                ..Default::default()
+            };
+            let mut buf = Vec::new();
+            m.encode(&mut buf).unwrap();
+            buf
+        })
+        .collect();
+    let run = |scaled: bool| {
+        let min = scaled.then_some((pre.width, pre.height));
+        messages
+            .par_iter()
+            .map(|m| semseq::preprocess::preprocess(&decode_with(schema, m, min).unwrap().image, &pre))
+            .collect::<Vec<_>>()
+    };
+    let (full_t, full) = best_of(3, || run(false));
+    let (scaled_t, scaled) = best_of(3, || run(true));
+    let diff: f64 = full
+        .iter()
+        .zip(&scaled)
+        .map(|(a, b)| a.0.pixels.iter().zip(&b.0.pixels).map(|(&x, &y)| (x as f64 - y as f64).abs()).sum::<f64>())
+        .sum::<f64>()
+        / (full.len() * pre.width * pre.height) as f64;
+    let mean_bytes = frames.iter().map(Vec::len).sum::<usize>() / frames.len();
+    println!(
+        "== JPEG decoding, {} frames of 640x480 (mean {} KB) to 64x32, 2 threads",
+        frames.len(),
+        mean_bytes / 1024
+    );
+    let rate = |t: Duration| frames.len() as f64 / t.as_secs_f64();
+    println!("full decode + resize:        {:.3} s, {:.0} frames/s", full_t.as_secs_f64(), rate(full_t));
+    println!("DCT-scaled (1/8) + resize:   {:.3} s, {:.0} frames/s", scaled_t.as_secs_f64(), rate(scaled_t));
+    println!(
+        "gain {:.1}x (--jpeg-scaled-decode); mean |grey difference| of the 64x32 frames {:.2} of 255",
+        full_t.as_secs_f64() / scaled_t.as_secs_f64(),
+        diff
+    );
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; a filter argument is ignored.
     let sections = std::env::var("SEMSEQ_BENCH").unwrap_or_else(|_| "kernel,nordland,scaling,jpeg".into());
@@ -376,5 +450,8 @@ fn main() {
     if on("scaling") {
         let l = *limit.get_or_insert_with(|| limit_rate(3576));
         scaling_section(l);
+    }
+    if on("jpeg") {
+        jpeg_section();
     }
 }

@@ -222,6 +222,10 @@ pub struct CommonArgs {
     /// many, instead of failing; ground truth keeps indexing the recorded frames.
     #[arg(long)]
     pub skip_bad_frames: bool,
+    /// Decode JPEG frames at reduced scale in the inverse DCT (1/2, 1/4 or 1/8, never below the
+    /// resize target): faster on large JPEGs, grey values differ slightly from a full decode.
+    #[arg(long)]
+    pub jpeg_scaled_decode: bool,
     /// Number of HMM states N, or `auto`: BIC over 1..=--max-states capped by --min-segment.
     #[arg(long, value_name = "N|auto", value_parser = parse_states)]
     pub states: Option<StatesArg>,
@@ -538,6 +542,7 @@ impl CommonArgs {
             },
             ground_truth: self.ground_truth,
             skip_bad_frames: self.skip_bad_frames,
+            jpeg_scaled_decode: self.jpeg_scaled_decode,
             embed,
             rrd,
             rrd_max_side: crate::run::DEFAULT_RRD_MAX_SIDE,

@@ -42,6 +42,8 @@ pub struct RunConfig {
     pub ground_truth: Option<GroundTruthSource>,
     /// `--skip-bad-frames`: drop undecodable frames instead of failing.
     pub skip_bad_frames: bool,
+    /// `--jpeg-scaled-decode`: JPEG frames decoded at reduced DCT scale.
+    pub jpeg_scaled_decode: bool,
     pub embed: bool,
     pub rrd: bool,
     /// Largest width or height of a matrix or image in the Rerun recording (`--rrd-max-side`).
@@ -105,6 +107,9 @@ fn run_metadata(
     put("reference_frames", reference.log_times.len().to_string());
     put("query_frames", query.log_times.len().to_string());
     put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
+    if cfg.jpeg_scaled_decode {
+        put("jpeg_scaled_decode", "true".into());
+    }
     for (side, t) in [("reference", reference), ("query", query)] {
         if !t.skipped.is_empty() {
             // [[recorded index, log time ns], ...]: indices in the outputs count the kept frames.
@@ -149,6 +154,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         method_name: methods_name,
         every: cfg.params.every,
         skip_bad_frames: cfg.skip_bad_frames,
+        jpeg_scaled_decode: cfg.jpeg_scaled_decode,
     };
     let query_opts = ReadOptions {
         image_topic: cfg.query_image_topic.clone(),
@@ -158,6 +164,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         method_name: String::new(),
         every: cfg.params.every,
         skip_bad_frames: cfg.skip_bad_frames,
+        jpeg_scaled_decode: cfg.jpeg_scaled_decode,
     };
     log::info!("reading {}", cfg.reference.display());
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;

@@ -30,6 +30,7 @@ fn config(out: PathBuf, params: Params) -> RunConfig {
         attributes: semseq::attributes::SourceKind::Recorded,
         ground_truth: Some(GroundTruthSource::File(fx.join("ground_truth.csv"))),
         skip_bad_frames: false,
+        jpeg_scaled_decode: false,
         embed: false,
         rrd: false,
         rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,

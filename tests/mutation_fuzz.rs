@@ -181,7 +181,14 @@ fn exercise(bytes: Vec<u8>) -> bool {
     let Ok(rec) = Recording::from_bytes(Path::new("fuzz.mcap"), bytes) else { return false };
     let mut ok = false;
     for need_attributes in [true, false] {
-        let opts = ReadOptions { need_attributes, every: 1, skip_bad_frames: !need_attributes, ..Default::default() };
+        // The second pass also takes the other decoding paths: skipping bad frames, DCT-scaled JPEG.
+        let opts = ReadOptions {
+            need_attributes,
+            every: 1,
+            skip_bad_frames: !need_attributes,
+            jpeg_scaled_decode: !need_attributes,
+            ..Default::default()
+        };
         if let Ok(t) = read_recording(&rec, &opts, &pre) {
             ok = true;
             assert_eq!(t.images.len(), t.log_times.len());

@@ -35,6 +35,7 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         attribute_topic: None,
         ground_truth: None,
         skip_bad_frames: false,
+        jpeg_scaled_decode: false,
         embed: false,
         rrd: false,
         rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,

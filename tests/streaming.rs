@@ -28,6 +28,7 @@ fn config(out: PathBuf, preset: Preset, block_queries: Option<usize>) -> RunConf
         attributes: semseq::attributes::SourceKind::Recorded,
         ground_truth: Some(GroundTruthSource::File(fx.join("ground_truth.csv"))),
         skip_bad_frames: false,
+        jpeg_scaled_decode: false,
         embed: false,
         rrd: false,
         force: false,

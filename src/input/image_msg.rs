@@ -148,6 +148,18 @@ pub struct DecodedImage {
 
 /// Decode one message of a recognised schema.
 pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> {
+    decode_with(schema, data, None)
+}
+
+/// [`decode`], with JPEG frames decoded at reduced DCT scale when `jpeg_min_size` is
+/// `Some((w, h))`: the smallest of 1/8, 1/4, 1/2 of the coded size that is at least w x h
+/// (`--jpeg-scaled-decode`, see [`decode_jpeg_scaled`]).
+pub fn decode_with(
+    schema: ImageSchema,
+    data: &[u8],
+    jpeg_min_size: Option<(usize, usize)>,
+) -> Result<DecodedImage, String> {
+    let compressed = |t: Option<u64>, bytes: &[u8]| compressed(t, bytes, jpeg_min_size);
     let not = |e: &dyn std::fmt::Display| format!("not a {} message: {e}", schema.describe());
     match schema {
         ImageSchema::FoxgloveCompressedProtobuf => {
@@ -489,8 +501,16 @@ impl<'a> Ros1CompressedImage<'a> {
 // Compressed data
 
 /// A compressed frame: decoded by its magic bytes, the codec named after them.
-fn compressed(header_time: Option<u64>, bytes: &[u8]) -> Result<DecodedImage, String> {
-    let image = decode_compressed(bytes)?;
+fn compressed(
+    header_time: Option<u64>,
+    bytes: &[u8],
+    jpeg_min_size: Option<(usize, usize)>,
+) -> Result<DecodedImage, String> {
+    let scaled = jpeg_min_size.and_then(|(w, h)| decode_jpeg_scaled(bytes, w, h));
+    let image = match scaled {
+        Some(img) => img,
+        None => decode_compressed(bytes)?,
+    };
     let encoding = match image::guess_format(bytes) {
         Ok(image::ImageFormat::Jpeg) => "jpeg".to_string(),
         Ok(image::ImageFormat::Png) => "png".to_string(),
@@ -499,6 +519,45 @@ fn compressed(header_time: Option<u64>, bytes: &[u8]) -> Result<DecodedImage, St
         Err(_) => "unknown".to_string(),
     };
     Ok(DecodedImage { header_time, image, encoding })
+}
+
+/// A JPEG decoded at reduced scale by the inverse DCT of fewer coefficients (the `jpeg-decoder`
+/// crate's `scale`, which picks the smallest of 1/8, 1/4, 1/2 and 1 of the coded size that is at
+/// least `min_w` x `min_h`), then grey as [`decode_compressed`] makes it. `None` (the caller
+/// decodes at full size, with its error messages) when the bytes are not a baseline or
+/// progressive 8-bit grey or RGB JPEG, when no reduction is possible, or when the decoder fails.
+///
+/// A reduced IDCT is a box-like low-pass filter, so the grey values after the resize to
+/// `min_w` x `min_h` differ slightly from full decode + Lanczos resize: an opt-in, never in the
+/// `openseqslam` preset's reproduction.
+pub fn decode_jpeg_scaled(bytes: &[u8], min_w: usize, min_h: usize) -> Option<GreyImage> {
+    if image::guess_format(bytes).ok()? != image::ImageFormat::Jpeg {
+        return None;
+    }
+    let (min_w, min_h) = (u16::try_from(min_w).ok()?, u16::try_from(min_h).ok()?);
+    // The decoder is a third-party parser: a panic on damaged bytes falls back to the full
+    // decode (which then reports the frame as bad) instead of ending the process.
+    std::panic::catch_unwind(|| {
+        let mut d = jpeg_decoder::Decoder::new(bytes);
+        d.read_info().ok()?;
+        let full = d.info()?;
+        let (w, h) = d.scale(min_w, min_h).ok()?;
+        if (w, h) == (full.width, full.height) {
+            return None; // no reduction: the full decode gives the same image
+        }
+        let px = d.decode().ok()?;
+        let (w, h) = (w as usize, h as usize);
+        let pixels = match d.info()?.pixel_format {
+            jpeg_decoder::PixelFormat::L8 if px.len() == w * h => px,
+            jpeg_decoder::PixelFormat::RGB24 if px.len() == 3 * w * h => {
+                px.chunks_exact(3).map(|p| rgb_to_grey(p[0], p[1], p[2])).collect()
+            }
+            _ => return None,
+        };
+        Some(GreyImage::new(w, h, pixels))
+    })
+    .ok()
+    .flatten()
 }
 
 /// JPEG, PNG or WebP bytes to grey (MATLAB `rgb2gray` weights for colour images).
@@ -895,6 +954,46 @@ mod tests {
         let m = br#"{"timestamp":{"sec":18446744073709551615,"nsec":0},"width":1,"height":1,"encoding":"mono8","step":1,"data":"Kg=="}"#;
         let d = decode(ImageSchema::FoxgloveRawJson, m).unwrap();
         assert_eq!((d.header_time, d.image.pixels), (None, vec![42]));
+    }
+
+    #[test]
+    fn jpeg_scaled_decode_picks_the_smallest_scale_above_the_target() {
+        let (w, h) = (640u32, 480u32);
+        let img =
+            image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x / 3) as u8, (y / 2) as u8, ((x + y) / 5) as u8]));
+        let mut jpeg = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg).unwrap();
+        let full = decode_compressed(&jpeg).unwrap();
+        assert_eq!((full.width, full.height), (640, 480));
+        // 1/8 of 640x480 is 80x60 >= 64x32; 1/4 is the smallest above 100x100.
+        let eighth = decode_jpeg_scaled(&jpeg, 64, 32).unwrap();
+        assert_eq!((eighth.width, eighth.height), (80, 60));
+        assert_eq!((decode_jpeg_scaled(&jpeg, 100, 100).map(|g| (g.width, g.height))), Some((160, 120)));
+        // No reduction possible: the full decode is used.
+        assert!(decode_jpeg_scaled(&jpeg, 600, 400).is_none());
+        // The reduced image is the block average of the full one, within JPEG's rounding.
+        let mean = |g: &GreyImage| g.pixels.iter().map(|&p| p as f64).sum::<f64>() / g.pixels.len() as f64;
+        assert!((mean(&eighth) - mean(&full)).abs() < 1.5, "{} vs {}", mean(&eighth), mean(&full));
+        let block = |x: usize, y: usize| {
+            let mut sum = 0.0;
+            for dy in 0..8 {
+                for dx in 0..8 {
+                    sum += full.pixels[(y * 8 + dy) * 640 + x * 8 + dx] as f64;
+                }
+            }
+            sum / 64.0
+        };
+        for (x, y) in [(3, 3), (40, 20), (70, 50)] {
+            let got = eighth.pixels[y * 80 + x] as f64;
+            assert!((got - block(x, y)).abs() < 6.0, "block ({x}, {y}): {got} vs {}", block(x, y));
+        }
+        // Not a JPEG, or damaged: None, and the caller's full decode reports the error.
+        let mut png = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+        assert!(decode_jpeg_scaled(&png, 64, 32).is_none());
+        assert!(decode_jpeg_scaled(&jpeg[..200], 64, 32).is_none());
+        let via = compressed(None, &jpeg, Some((64, 32))).unwrap();
+        assert_eq!((via.image.width, via.encoding.as_str()), (80, "jpeg"));
     }
 
     #[test]

@@ -93,6 +93,9 @@ pub struct ReadOptions {
     pub every: usize,
     /// Drop frames that cannot be decoded (reported) instead of failing.
     pub skip_bad_frames: bool,
+    /// Decode JPEG frames at reduced DCT scale, no smaller than the resize target
+    /// (`--jpeg-scaled-decode`, [`image_msg::decode_jpeg_scaled`]).
+    pub jpeg_scaled_decode: bool,
 }
 
 /// One message, copied out of the recording.
@@ -457,11 +460,12 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         return Err(Error::NoFrames { path: path.to_path_buf(), topic: image_topic });
     }
 
+    let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
     let progress = crate::output::progress::bar(images.len() as u64, &format!("decoding {}", path.display()));
     let results: Vec<std::result::Result<image_msg::DecodedImage, String>> = images
         .par_iter()
         .map(|&(_, data)| {
-            let r = image_msg::decode(schema, data);
+            let r = image_msg::decode_with(schema, data, jpeg_min_size);
             progress.inc(1);
             r
         })
