@@ -243,57 +243,6 @@ fn sidecars_are_byte_identical_whatever_the_thread_count() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The .rrd is not byte-stable (its blueprint carries random ids), but its data is: equal under
-/// `rerun rrd compare --unordered`, with no wall-clock timeline, whatever the thread count.
-#[cfg(feature = "rerun")]
-#[test]
-fn rrd_is_equal_under_rerun_compare_whatever_the_thread_count() {
-    let Some(_) = common::rerun_cli() else { return };
-    let dir = common::temp_dir("cli-rrd-determinism");
-    let fx = fixtures();
-    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
-    let mut rrds = Vec::new();
-    for (name, threads) in [("one", "1"), ("two", "2")] {
-        let out = dir.join(name);
-        let o = Command::new(env!("CARGO_BIN_EXE_semseq"))
-            .args(["run", "--reference", s(&r), "--query", s(&q), "--out", s(&out)])
-            .args(["--ground-truth", s(&fx.join("ground_truth.csv"))])
-            .env("RAYON_NUM_THREADS", threads)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        rrds.push(out.join("semseq.rrd"));
-    }
-    let o = common::rerun_cli()
-        .unwrap()
-        .args(["rrd", "compare", "--unordered", s(&rrds[0]), s(&rrds[1])])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "rerun rrd compare --unordered: {}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    // No wall-clock timeline: `rerun rrd print -vv` names the index (timeline) of every column.
-    let o = common::rerun_cli().unwrap().args(["rrd", "print", "-vv", s(&rrds[0])]).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = String::from_utf8_lossy(&o.stdout);
-    // The blueprint store comes first and has Rerun's own log_time; the recording follows the
-    // blueprint's activation command.
-    let recording = text.split("BlueprintActivationCommand").nth(1).expect("a blueprint, then the recording");
-    let timelines: std::collections::BTreeSet<&str> = recording
-        .split("index_name: ")
-        .skip(1)
-        .filter_map(|rest| rest.split(|c: char| c.is_whitespace() || c == '\u{2506}' || c == '\u{2502}').next())
-        .collect();
-    assert!(timelines.contains("query_frame") && timelines.contains("reference_frame"), "{timelines:?}");
-    for t in &timelines {
-        assert!(!["log_time", "log_tick"].contains(t) && !t.contains("wall"), "wall-clock timeline {t}: {timelines:?}");
-    }
-    let _ = std::fs::remove_dir_all(&dir);
-}
-
 #[test]
 fn image_statistics_run_the_semantic_method_on_a_recording_without_attributes() {
     let dir = common::temp_dir("cli-image-statistics");

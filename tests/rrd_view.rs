@@ -4,6 +4,8 @@
 //! shrinks it. Without `rerun` on PATH the test is skipped with a notice (it fails under CI).
 #![cfg(feature = "rerun")]
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -25,15 +27,6 @@ impl Entity {
     fn rows(&self, column: &str) -> usize {
         self.temporal.iter().filter(|(k, _)| k.contains(column)).map(|(_, &n)| n).sum()
     }
-}
-
-fn rerun_available() -> bool {
-    let ok = Command::new("rerun").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !ok {
-        assert!(std::env::var_os("CI").is_none(), "`rerun` (pip install rerun-sdk==0.36.3) is needed under CI");
-        eprintln!("NOTICE: `rerun` is not on PATH (pip install rerun-sdk==0.36.3); skipping the Rerun read-back test");
-    }
-    ok
 }
 
 /// `rerun rrd print -vv` prints a header line per chunk (`Chunk(id) with N rows (size) - /path -
@@ -91,8 +84,18 @@ fn read_back(rrd: &Path) -> (BTreeMap<String, Entity>, BTreeSet<String>) {
 }
 
 fn run(out: &Path, extra: &[&str]) -> String {
+    run_threads(out, extra, None)
+}
+
+/// [`run`] with `RAYON_NUM_THREADS` set (`None`: the default thread count).
+fn run_threads(out: &Path, extra: &[&str], threads: Option<&str>) -> String {
     let _ = std::fs::remove_dir_all(out);
-    let output = Command::new(env!("CARGO_BIN_EXE_semseq"))
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_semseq"));
+    match threads {
+        Some(t) => cmd.env("RAYON_NUM_THREADS", t),
+        None => cmd.env_remove("RAYON_NUM_THREADS"),
+    };
+    let output = cmd
         .args(["run", "--reference", &format!("{FIXTURES}/reference.mcap")])
         .args(["--query", &format!("{FIXTURES}/query.mcap")])
         .args(["--ground-truth", &format!("{FIXTURES}/ground_truth.csv")])
@@ -117,7 +120,7 @@ fn out_dir(name: &str) -> PathBuf {
 
 #[test]
 fn the_fixture_recording_holds_every_documented_entity() {
-    if !rerun_available() {
+    if common::rerun_cli().is_none() {
         return;
     }
     let out = out_dir("a");
@@ -198,9 +201,9 @@ fn the_fixture_recording_holds_every_documented_entity() {
         assert_eq!(get(&format!("/eval/pr/{method}/legend")).static_rows, 1);
     }
 
-    // Reproducible: the same inputs give the same content.
+    // Reproducible: the same inputs give the same content, whatever the thread count.
     let again = out_dir("b");
-    run(&again, &[]);
+    run_threads(&again, &[], Some("1"));
     let compare = Command::new("rerun")
         .args(["rrd", "compare", "--unordered"])
         .arg(&rrd)
