@@ -166,6 +166,27 @@ pub fn method_window(method: Method, segmentation: Option<&SegmentationResult>, 
     }
 }
 
+/// The reference segmentation when `methods` include [`Method::Semantic`] (which needs
+/// `attributes`), else `None`; its time is added to `times.hmm`. Shared by the whole-matrix
+/// pipeline and the streaming run.
+pub fn segment_for(
+    methods: &[Method],
+    attributes: Option<AttributeMatrix>,
+    params: &Params,
+    times: &mut StageTimes,
+) -> Result<Option<SegmentationResult>> {
+    if !methods.contains(&Method::Semantic) {
+        return Ok(None);
+    }
+    let attrs =
+        attributes.ok_or_else(|| Error::InvalidParameter("the semantic method needs reference attributes".into()))?;
+    let clock = std::time::Instant::now();
+    let s = segment_reference(attrs, params)?;
+    times.hmm += clock.elapsed();
+    log::info!("HMM segmentation ({} states, {} segments): {:.2?}", s.n_states, s.segments.len(), clock.elapsed());
+    Ok(Some(s))
+}
+
 /// Stages 2-5 on preprocessed frames. `attributes` is needed only by [`Method::Semantic`].
 pub fn run_pipeline(
     reference: &[Vec<u8>],
@@ -190,17 +211,7 @@ pub fn run_pipeline_timed(
     let difference = difference_matrix(reference, query, params.difference.scale);
     times.difference += clock.elapsed();
     log::info!("difference matrix {}x{}: {:.2?}", reference.len(), query.len(), clock.elapsed());
-    let segmentation = if methods.contains(&Method::Semantic) {
-        let attrs = attributes
-            .ok_or_else(|| Error::InvalidParameter("the semantic method needs reference attributes".into()))?;
-        let clock = std::time::Instant::now();
-        let s = segment_reference(attrs, params)?;
-        times.hmm += clock.elapsed();
-        log::info!("HMM segmentation ({} states, {} segments): {:.2?}", s.n_states, s.segments.len(), clock.elapsed());
-        Some(s)
-    } else {
-        None
-    };
+    let segmentation = segment_for(methods, attributes, params, times)?;
     let mut results = Vec::with_capacity(methods.len());
     for &method in methods {
         let window = method_window(method, segmentation.as_ref(), params.enhance.window);

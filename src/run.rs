@@ -13,9 +13,7 @@ use crate::input::{read_traversal, ReadOptions, Traversal};
 use crate::output::sidecar;
 use crate::output::staging::{file_name, sibling, Staging};
 use crate::params::Params;
-use crate::pipeline::{
-    run_pipeline_timed, run_streaming, segment_reference, AttributeMatrix, RunResult, SegmentationResult,
-};
+use crate::pipeline::{run_pipeline_timed, run_streaming, segment_for, AttributeMatrix, RunResult, SegmentationResult};
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
 
@@ -52,6 +50,34 @@ pub struct RunConfig {
     /// Streaming mode (`--block-queries N`): D in blocks of N queries, never held whole; the
     /// sidecar has no matrix channels and no .rrd is written.
     pub block_queries: Option<usize>,
+}
+
+impl RunConfig {
+    /// A request for `methods` with `params` and everything else as the library's plain
+    /// default: topics found automatically, recorded attributes, no ground truth, no
+    /// `--skip-bad-frames` or `--jpeg-scaled-decode`, sidecars only (no `--embed`, no `.rrd`),
+    /// no `--force`, the whole matrix at once. Set fields with struct update syntax.
+    pub fn new(reference: PathBuf, query: PathBuf, out: PathBuf, methods: Vec<Method>, params: Params) -> Self {
+        RunConfig {
+            reference,
+            query,
+            out,
+            methods,
+            params,
+            reference_image_topic: None,
+            query_image_topic: None,
+            attribute_topic: None,
+            attributes: SourceKind::Recorded,
+            ground_truth: None,
+            skip_bad_frames: false,
+            jpeg_scaled_decode: false,
+            embed: false,
+            rrd: false,
+            rrd_max_side: DEFAULT_RRD_MAX_SIDE,
+            force: false,
+            block_queries: None,
+        }
+    }
 }
 
 /// What a run found, for the summary on stdout.
@@ -236,7 +262,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     };
     // Write into the staging directory, then move it into place.
     let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
-    let result = match cfg.block_queries {
+    let (result, meta) = match cfg.block_queries {
         None => {
             let result = run_pipeline_timed(
                 &reference.normalised,
@@ -256,29 +282,11 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
                 &result,
                 &meta,
             )?;
-            sidecar::write_reference(
-                &staging.path().join(REFERENCE_SIDECAR),
-                embed(&cfg.reference).as_deref(),
-                &reference.log_times,
-                result.segmentation.as_ref(),
-                &meta,
-            )?;
-            stages.write = write_clock.elapsed();
-            result
+            stages.write += write_clock.elapsed();
+            (result, meta)
         }
         Some(block) => {
-            let segmentation = match (cfg.methods.contains(&Method::Semantic), attributes) {
-                (true, Some(a)) => {
-                    let clock = std::time::Instant::now();
-                    let s = segment_reference(a, &cfg.params)?;
-                    stages.hmm += clock.elapsed();
-                    Some(s)
-                }
-                (true, None) => {
-                    return Err(Error::InvalidParameter("the semantic method needs reference attributes".into()))
-                }
-                (false, _) => None,
-            };
+            let segmentation = segment_for(&cfg.methods, attributes, &cfg.params, &mut stages)?;
             let meta = run_metadata(cfg, &reference, &query, segmentation.as_ref());
             let clock = std::time::Instant::now();
             let mut w = sidecar::QueryWriter::start(
@@ -322,17 +330,19 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
             )?;
             let clock = std::time::Instant::now();
             w.finish()?;
-            sidecar::write_reference(
-                &staging.path().join(REFERENCE_SIDECAR),
-                embed(&cfg.reference).as_deref(),
-                &reference.log_times,
-                result.segmentation.as_ref(),
-                &meta,
-            )?;
             stages.write += clock.elapsed();
-            result
+            (result, meta)
         }
     };
+    let clock = std::time::Instant::now();
+    sidecar::write_reference(
+        &staging.path().join(REFERENCE_SIDECAR),
+        embed(&cfg.reference).as_deref(),
+        &reference.log_times,
+        result.segmentation.as_ref(),
+        &meta,
+    )?;
+    stages.write += clock.elapsed();
     let evaluations = match &truth {
         None => Vec::new(),
         Some(t) => result
