@@ -19,23 +19,14 @@ fn fixtures() -> PathBuf {
 fn config(out: PathBuf, params: Params) -> RunConfig {
     let fx = fixtures();
     RunConfig {
-        reference: fx.join("reference.mcap"),
-        query: fx.join("query.mcap"),
-        out,
-        methods: vec![Method::Vanilla, Method::Semantic],
-        params,
-        reference_image_topic: None,
-        query_image_topic: None,
-        attribute_topic: None,
-        attributes: semseq::attributes::SourceKind::Recorded,
         ground_truth: Some(GroundTruthSource::File(fx.join("ground_truth.csv"))),
-        skip_bad_frames: false,
-        jpeg_scaled_decode: false,
-        embed: false,
-        rrd: false,
-        rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,
-        force: false,
-        block_queries: None,
+        ..RunConfig::new(
+            fx.join("reference.mcap"),
+            fx.join("query.mcap"),
+            out,
+            vec![Method::Vanilla, Method::Semantic],
+            params,
+        )
     }
 }
 

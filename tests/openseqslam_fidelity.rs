@@ -23,25 +23,13 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
     common::pack_images(&files("winter"), &query_mcap, 1_000_000_000);
 
     // What `semseq run --preset openseqslam --method vanilla --no-rrd` does.
-    let cfg = RunConfig {
-        reference: ref_mcap,
-        query: query_mcap,
-        out: dir.join("out"),
-        methods: vec![Method::Vanilla],
-        params: Params::preset(Preset::Openseqslam),
-        reference_image_topic: None,
-        query_image_topic: None,
-        attributes: Default::default(),
-        attribute_topic: None,
-        ground_truth: None,
-        skip_bad_frames: false,
-        jpeg_scaled_decode: false,
-        embed: false,
-        rrd: false,
-        rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,
-        force: false,
-        block_queries: None,
-    };
+    let cfg = RunConfig::new(
+        ref_mcap,
+        query_mcap,
+        dir.join("out"),
+        vec![Method::Vanilla],
+        Params::preset(Preset::Openseqslam),
+    );
     let report = execute(&cfg).unwrap();
     assert_eq!((report.reference_frames, report.query_frames), (1000, 1000));
     let run = &report.result;

@@ -17,23 +17,15 @@ fn fixtures() -> PathBuf {
 fn config(out: PathBuf, preset: Preset, block_queries: Option<usize>) -> RunConfig {
     let fx = fixtures();
     RunConfig {
-        reference: fx.join("reference.mcap"),
-        query: fx.join("query.mcap"),
-        out,
-        methods: vec![Method::Vanilla, Method::Semantic],
-        params: Params::preset(preset),
-        reference_image_topic: None,
-        query_image_topic: None,
-        attribute_topic: None,
-        attributes: semseq::attributes::SourceKind::Recorded,
         ground_truth: Some(GroundTruthSource::File(fx.join("ground_truth.csv"))),
-        skip_bad_frames: false,
-        jpeg_scaled_decode: false,
-        embed: false,
-        rrd: false,
-        force: false,
         block_queries,
-        rrd_max_side: semseq::run::DEFAULT_RRD_MAX_SIDE,
+        ..RunConfig::new(
+            fx.join("reference.mcap"),
+            fx.join("query.mcap"),
+            out,
+            vec![Method::Vanilla, Method::Semantic],
+            Params::preset(preset),
+        )
     }
 }
 
