@@ -159,15 +159,11 @@ pub fn read_output(path: &Path) -> Result<Output> {
 fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
     let rec = Recording::open(path)?;
     let bad = |reason: String| Error::NotARun { path: path.to_path_buf(), reason };
-    if let Some(summary) = rec.summary() {
-        for mi in summary.metadata_indexes.iter().filter(|m| m.name == RUN_METADATA) {
-            let md =
-                mcap::read::metadata(rec.bytes(), mi).map_err(|source| Error::Mcap { path: path.into(), source })?;
-            // The last record is semseq's own (an embedded copy may carry older ones).
-            out.metadata = Some(md.metadata);
-        }
-    } else {
+    if rec.summary().is_none() {
         return Err(bad("the file has no summary section (cut off?)".into()));
+    }
+    if let Some(md) = rec.last_metadata(RUN_METADATA)? {
+        out.metadata = Some(md);
     }
     let channels = rec.channels()?;
     let wanted: BTreeMap<u16, String> = channels

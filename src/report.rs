@@ -66,13 +66,12 @@ pub fn read_run(out_dir: &Path) -> Result<RunRecord> {
         return Err(not_run(format!("no {QUERY_SIDECAR}")));
     }
     let rec = Recording::open(&path)?;
-    let summary = rec.summary().ok_or_else(|| not_run(format!("{QUERY_SIDECAR} has no summary")))?;
-    let mut metadata = None;
-    for mi in summary.metadata_indexes.iter().filter(|m| m.name == RUN_METADATA) {
-        let md = mcap::read::metadata(rec.bytes(), mi).map_err(|source| Error::Mcap { path: path.clone(), source })?;
-        metadata = Some(md.metadata); // the last one is semseq's own (an embedded copy may carry older ones)
+    if rec.summary().is_none() {
+        return Err(not_run(format!("{QUERY_SIDECAR} has no summary")));
     }
-    let metadata = metadata.ok_or_else(|| not_run(format!("{QUERY_SIDECAR} has no {RUN_METADATA} metadata")))?;
+    let metadata = rec
+        .last_metadata(RUN_METADATA)?
+        .ok_or_else(|| not_run(format!("{QUERY_SIDECAR} has no {RUN_METADATA} metadata")))?;
     let params: serde_json::Value = metadata
         .get("parameters")
         .and_then(|p| serde_json::from_str(p).ok())

@@ -282,6 +282,17 @@ impl Recording {
         &self.mmap
     }
 
+    /// The entries of the last metadata record called `name`, from the summary's metadata
+    /// index (`None` without one). The last, because an `--embed` copy carries the input's
+    /// older records before semseq's own.
+    pub fn last_metadata(&self, name: &str) -> Result<Option<BTreeMap<String, String>>> {
+        let Some(summary) = &self.summary else { return Ok(None) };
+        match summary.metadata_indexes.iter().rfind(|m| m.name == name) {
+            None => Ok(None),
+            Some(mi) => Ok(Some(mcap::read::metadata(&self.mmap, mi).map_err(|e| self.mcap_err(e))?.metadata)),
+        }
+    }
+
     fn mcap_err(&self, source: mcap::McapError) -> Error {
         Error::Mcap { path: self.path.clone(), source }
     }
