@@ -122,6 +122,13 @@ fn semseq(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_semseq")).args(args).env_remove("RUST_LOG").output().expect("run semseq")
 }
 
+/// `semseq run --reference REFERENCE --query QUERY --out OUT EXTRA...`.
+fn run(reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["run", "--reference", s(reference), "--query", s(query), "--out", s(out)];
+    args.extend_from_slice(extra);
+    semseq(&args)
+}
+
 fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
@@ -152,9 +159,7 @@ fn assert_fails(dir: &Path, case: &Case, code: i32, needles: &[&str]) -> String 
     let out = dir.join("out");
     let before = listing(dir);
     let inputs = [fingerprint(case.reference), fingerprint(case.query)];
-    let mut args = vec!["run", "--reference", s(case.reference), "--query", s(case.query), "--out", s(&out)];
-    args.extend_from_slice(case.extra);
-    let o = semseq(&args);
+    let o = run(case.reference, case.query, &out, case.extra);
     let all = text(&o);
     assert_eq!(o.status.code(), Some(code), "{}: expected exit {code}:\n{all}", case.name);
     assert!(!all.contains("panicked"), "{}: {all}", case.name);
@@ -263,18 +268,7 @@ fn a_cut_off_recording_is_recovered_with_a_warning_or_refused_clearly() {
         let p = dir.join(format!("cut-{cut}.mcap"));
         std::fs::write(&p, &bytes[..cut]).unwrap();
         let out = work.join(format!("out-{cut}"));
-        let o = semseq(&[
-            "run",
-            "--reference",
-            s(&reference),
-            "--query",
-            s(&p),
-            "--out",
-            s(&out),
-            "--no-rrd",
-            "--method",
-            "vanilla",
-        ]);
+        let o = run(&reference, &p, &out, &["--no-rrd", "--method", "vanilla"]);
         let all = text(&o);
         assert!(!all.contains("panicked"), "cut at {cut}: {all}");
         match o.status.code() {
@@ -325,32 +319,21 @@ fn corrupt_frames_name_the_frame_and_skip_bad_frames_drops_them_consistently() {
     let truth = dir.join("truth.csv");
     std::fs::write(&truth, (0..N).map(|i| format!("{i},{i}\n")).collect::<String>()).unwrap();
     let out = work.join("skipped");
-    let o = semseq(&[
-        "run",
-        "--reference",
-        s(&reference),
-        "--query",
-        s(&query),
-        "--out",
-        s(&out),
-        "--no-rrd",
-        "--method",
-        "vanilla",
-        "--ds",
-        "6",
-        "--ground-truth",
-        s(&truth),
-        "--skip-bad-frames",
-    ]);
+    let o = run(
+        &reference,
+        &query,
+        &out,
+        &["--no-rrd", "--method", "vanilla", "--ds", "6", "--ground-truth", s(&truth), "--skip-bad-frames"],
+    );
     let all = text(&o);
     assert!(o.status.success(), "{all}");
     assert!(all.contains("reference: 39 frames (/camera); 1 bad frames skipped"), "{all}");
     assert!(all.contains("query:     39 frames (/camera); 1 bad frames skipped"), "{all}");
     assert!(all.contains("skipped 1 of 40 frames"), "the warning names the count: {all}");
-    let run = semseq::report::read_run(&out).unwrap();
-    assert_eq!(run.metadata["query_skipped_frames"], format!("[[7,{}]]", t(7)));
-    assert_eq!(run.metadata["reference_skipped_frames"], format!("[[12,{}]]", t(12)));
-    let matches = &run.methods[0].1;
+    let record = semseq::report::read_run(&out).unwrap();
+    assert_eq!(record.metadata["query_skipped_frames"], format!("[[7,{}]]", t(7)));
+    assert_eq!(record.metadata["reference_skipped_frames"], format!("[[12,{}]]", t(12)));
+    let matches = &record.methods[0].1;
     assert_eq!(matches.len(), 39);
     // The log times of the match messages skip the dropped frame.
     let out_ref = semseq::diff::read_output(&out).unwrap();
@@ -439,18 +422,7 @@ fn bad_attribute_vectors_are_refused_naming_the_message() {
         assert_fails(&work, &c, 2, &needles);
         // The vanilla method does not read attributes: the same recording runs.
         let out = work.join("vanilla");
-        let o = semseq(&[
-            "run",
-            "--reference",
-            s(&reference),
-            "--query",
-            s(&query),
-            "--out",
-            s(&out),
-            "--no-rrd",
-            "--method",
-            "vanilla",
-        ]);
+        let o = run(&reference, &query, &out, &["--no-rrd", "--method", "vanilla"]);
         assert!(o.status.success(), "{name}: {}", text(&o));
         std::fs::remove_dir_all(&out).unwrap();
     }
@@ -486,12 +458,12 @@ fn degenerate_traversals_run_or_fail_clearly() {
     // Identical frames throughout: every difference and every window variance is zero; the run
     // completes, nothing is accepted, and the outputs say why.
     let out = work.join("identical");
-    let o = semseq(&["run", "--reference", s(&flat), "--query", s(&flat), "--out", s(&out), "--no-rrd"]);
+    let o = run(&flat, &flat, &out, &["--no-rrd"]);
     let all = text(&o);
     assert!(o.status.success(), "{all}");
     assert!(!all.contains("panicked"));
-    let run = semseq::report::read_run(&out).unwrap();
-    for (name, matches) in &run.methods {
+    let record = semseq::report::read_run(&out).unwrap();
+    for (name, matches) in &record.methods {
         assert!(matches.iter().all(|m| !m.accepted), "{name}: a match accepted among identical frames");
     }
     println!("identical frames: {}", all.trim());
@@ -537,7 +509,7 @@ fn output_directory_problems_leave_nothing_half_written() {
     let nested = dir.join("new-parent/deeper/out");
     let bad = dir.join("bad.mcap");
     std::fs::write(&bad, "not mcap").unwrap();
-    let o = semseq(&["run", "--reference", s(&bad), "--query", s(&q), "--no-rrd", "--out", s(&nested)]);
+    let o = run(&bad, &q, &nested, &["--no-rrd"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(!dir.join("new-parent").exists(), "created parents left behind");
     std::fs::remove_file(&bad).unwrap();
