@@ -321,10 +321,13 @@ pub struct RunArgs {
     #[arg(long)]
     pub force: bool,
     /// Streaming mode for long traversals: compute and write D in blocks of N queries, so that
-    /// memory grows with n x (ds + N) instead of n x m. Same matches and rows; the sidecar has
-    /// no matrix channels; needs --no-rrd.
+    /// memory grows with n x (ds + N) instead of n x m. Same matches and rows; needs --no-rrd.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub block_queries: Option<u64>,
+    /// Also write D and each enhanced matrix whole, as one 32FC1 foxglove.RawImage each (for
+    /// Foxglove's Image panel); the rows already hold every value, so this doubles the sidecar.
+    #[arg(long, conflicts_with = "block_queries")]
+    pub matrix_images: bool,
 }
 
 #[derive(Debug, Args)]
@@ -439,6 +442,7 @@ impl RunArgs {
         let mut cfg = self.common.into_config(self.out, self.embed, !self.no_rrd, self.force)?;
         cfg.block_queries = self.block_queries.map(|b| b as usize);
         cfg.rrd_max_side = self.rrd_max_side;
+        cfg.matrix_images = self.matrix_images;
         Ok(cfg)
     }
 }
@@ -548,6 +552,7 @@ impl CommonArgs {
             rrd_max_side: crate::run::DEFAULT_RRD_MAX_SIDE,
             force,
             block_queries: None,
+            matrix_images: false,
         })
     }
 }

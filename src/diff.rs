@@ -11,8 +11,9 @@
 //!   posterior within `score_tolerance`);
 //! - the difference matrix and every enhanced matrix: shape exactly, values within
 //!   `matrix_tolerance`, relative: `|a - b| <= tol * max(1, |a|, |b|)`; NaN equals NaN. The
-//!   matrices are read from the `foxglove.RawImage` channels, or rebuilt from the per-query
-//!   row channels when a file has no matrix image.
+//!   matrices are rebuilt from the per-query row channels (protobuf `semseq.DifferenceRow`,
+//!   or JSON as semseq 0.1 wrote them, so goldens of either version compare), or read from the
+//!   `foxglove.RawImage` channels where a file has them (`--matrix-images`, and 0.1's default).
 //!
 //! Reading happens at this edge; [`compare`] works on plain [`Output`] values.
 
@@ -25,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::input::Recording;
+use crate::output::schemas;
 use crate::output::sidecar::RUN_METADATA;
 use crate::run::{QUERY_SIDECAR, REFERENCE_SIDECAR};
 
@@ -122,10 +124,17 @@ pub struct Output {
     pub matrices: BTreeMap<String, MatrixRecord>,
 }
 
+/// A matrix row as semseq 0.1 wrote it (JSON, non-finite values as null).
 #[derive(Deserialize)]
-struct RowRecord {
+struct JsonRowRecord {
     query_index: usize,
     values: Vec<Option<f32>>,
+}
+
+/// A matrix row read back.
+struct RowRecord {
+    query_index: usize,
+    values: Vec<f32>,
 }
 
 /// Read one side: an OUT_DIR or a single sidecar file.
@@ -166,16 +175,16 @@ fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
         out.metadata = Some(md);
     }
     let channels = rec.channels()?;
-    let wanted: BTreeMap<u16, String> = channels
+    let wanted: BTreeMap<u16, (String, String)> = channels
         .iter()
         .filter(|(_, c)| c.topic.starts_with("/semseq/") && c.topic != "/semseq/ground_truth")
-        .map(|(&id, c)| (id, c.topic.clone()))
+        .map(|(&id, c)| (id, (c.topic.clone(), c.message_encoding.clone())))
         .collect();
     let ids: Vec<u16> = wanted.keys().copied().collect();
     let (messages, _) = rec.messages(&ids)?;
     let mut rows: BTreeMap<String, Vec<RowRecord>> = BTreeMap::new();
     for m in &messages {
-        let topic = &wanted[&m.channel];
+        let (topic, encoding) = &wanted[&m.channel];
         let json_err = |e: serde_json::Error| bad(format!("{topic}: unexpected message: {e}"));
         let name = topic.trim_start_matches("/semseq/");
         if let Some(method) = name.strip_suffix("/match") {
@@ -201,7 +210,19 @@ fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
             let data = img.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
             out.matrices.insert(key, MatrixRecord { width: img.width as usize, height: img.height as usize, data });
         } else if let Some(key) = matrix_key(name, "_row") {
-            rows.entry(key).or_default().push(serde_json::from_slice(&m.data).map_err(json_err)?);
+            // Protobuf `semseq.DifferenceRow` since 0.2; JSON rows (NaN as null) before.
+            let row = if encoding == "protobuf" {
+                let r = <schemas::DifferenceRowProto as prost::Message>::decode(m.data.as_slice())
+                    .map_err(|e| bad(format!("{topic}: not a semseq.DifferenceRow: {e}")))?;
+                RowRecord { query_index: r.query_index as usize, values: r.values }
+            } else {
+                let r: JsonRowRecord = serde_json::from_slice(&m.data).map_err(json_err)?;
+                RowRecord {
+                    query_index: r.query_index,
+                    values: r.values.iter().map(|v| v.unwrap_or(f32::NAN)).collect(),
+                }
+            };
+            rows.entry(key).or_default().push(row);
         }
     }
     for v in out.matches.values_mut() {
@@ -221,7 +242,7 @@ fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
                 r.values.len()
             )));
         }
-        let data = rs.iter().flat_map(|r| r.values.iter().map(|v| v.unwrap_or(f32::NAN))).collect();
+        let data = rs.iter().flat_map(|r| r.values.iter().copied()).collect();
         out.matrices.insert(key, MatrixRecord { width, height: rs.len(), data });
     }
     Ok(())

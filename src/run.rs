@@ -47,9 +47,12 @@ pub struct RunConfig {
     /// Largest width or height of a matrix or image in the Rerun recording (`--rrd-max-side`).
     pub rrd_max_side: usize,
     pub force: bool,
-    /// Streaming mode (`--block-queries N`): D in blocks of N queries, never held whole; the
-    /// sidecar has no matrix channels and no .rrd is written.
+    /// Streaming mode (`--block-queries N`): D in blocks of N queries, never held whole; no
+    /// .rrd is written.
     pub block_queries: Option<usize>,
+    /// `--matrix-images`: also write D and the enhanced matrices whole, as one `32FC1`
+    /// `foxglove.RawImage` each (the rows hold the same values); not with streaming.
+    pub matrix_images: bool,
 }
 
 impl RunConfig {
@@ -76,6 +79,7 @@ impl RunConfig {
             rrd_max_side: DEFAULT_RRD_MAX_SIDE,
             force: false,
             block_queries: None,
+            matrix_images: false,
         }
     }
 }
@@ -153,6 +157,9 @@ fn run_metadata(
     if let Some(b) = cfg.block_queries {
         put("block_queries", b.to_string());
     }
+    if cfg.matrix_images {
+        put("matrix_images", "true".into());
+    }
     if let Some(s) = segmentation {
         put("segments", s.segments.len().to_string());
         put("hmm_states", s.n_states.to_string());
@@ -227,6 +234,13 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
             "--block-queries (streaming) holds no whole matrix and writes no .rrd: add --no-rrd".into(),
         ));
     }
+    if cfg.block_queries.is_some() && cfg.matrix_images {
+        return Err(Error::InvalidParameter(
+            "--block-queries (streaming) holds no whole matrix, so it cannot write --matrix-images; \
+             the rows carry the same values"
+                .into(),
+        ));
+    }
     // The staging directory first: an OUT_DIR that cannot be written fails before the heavy work.
     let mut created = CreatedParents::create(&cfg.out)?;
     let mut staging = Staging::next_to(&cfg.out);
@@ -280,6 +294,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
                 &query.log_times,
                 &reference.log_times,
                 &result,
+                cfg.matrix_images,
                 &meta,
             )?;
             stages.write += write_clock.elapsed();

@@ -29,6 +29,9 @@ fn read_mcap(path: &Path) -> (std::collections::BTreeMap<String, usize>, Vec<mca
     (counts, meta)
 }
 
+const MATRIX_TOPICS: [&str; 3] =
+    ["/semseq/difference_matrix", "/semseq/vanilla/enhanced_matrix", "/semseq/semantic/enhanced_matrix"];
+
 #[test]
 fn run_on_fixtures_writes_sidecars_and_summary() {
     let dir = common::temp_dir("cli-run");
@@ -61,8 +64,9 @@ fn run_on_fixtures_writes_sidecars_and_summary() {
     ] {
         assert_eq!(q[topic], n_query, "{topic}");
     }
-    for topic in ["/semseq/difference_matrix", "/semseq/vanilla/enhanced_matrix", "/semseq/semantic/enhanced_matrix"] {
-        assert_eq!(q[topic], 1, "{topic}");
+    // The rows hold every value once; the whole-matrix images only with --matrix-images.
+    for topic in MATRIX_TOPICS {
+        assert!(!q.contains_key(topic), "{topic} written without --matrix-images");
     }
     let (r, rmeta) = read_mcap(&out.join("reference.semseq.mcap"));
     assert!(r["/semseq/segment"] > 200);
@@ -240,6 +244,91 @@ fn sidecars_are_byte_identical_whatever_the_thread_count() {
     }
     assert!(outputs[1] == outputs[0], "RAYON_NUM_THREADS=1 and the default give different bytes");
     assert!(outputs[2] == outputs[1], "two runs give different bytes");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--matrix-images`: one 32FC1 image per matrix, holding exactly the rows' values; the rest of
+/// the sidecar is as without it, and the bytes are independent of the thread count.
+#[test]
+fn matrix_images_hold_exactly_the_rows_values() {
+    use prost::Message;
+    let dir = common::temp_dir("cli-matrix-images");
+    let fx = fixtures();
+    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
+    let mut bytes = Vec::new();
+    for (name, threads, extra) in
+        [("rows", None, None), ("one", Some("1"), Some("--matrix-images")), ("two", Some("2"), Some("--matrix-images"))]
+    {
+        let out = dir.join(name);
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_semseq"));
+        cmd.args(["run", "--reference", s(&r), "--query", s(&q), "--out", s(&out), "--no-rrd"]).args(extra);
+        if let Some(t) = threads {
+            cmd.env("RAYON_NUM_THREADS", t);
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        bytes.push(std::fs::read(out.join("query.semseq.mcap")).unwrap());
+    }
+    assert!(bytes[1] == bytes[2], "--matrix-images: 1 and 2 threads give different bytes");
+
+    let (counts, meta) = read_mcap(&dir.join("one/query.semseq.mcap"));
+    for topic in MATRIX_TOPICS {
+        assert_eq!(counts[topic], 1, "{topic}");
+    }
+    let run = meta.iter().find(|m| m.name == "semseq.run").unwrap();
+    assert_eq!(run.metadata["matrix_images"], "true");
+    // Every image row is the row message of that query, bit for bit.
+    let mut images = std::collections::BTreeMap::new();
+    let mut rows: std::collections::BTreeMap<String, Vec<Vec<u32>>> = Default::default();
+    for m in mcap::MessageStream::new(&bytes[1]).unwrap() {
+        let m = m.unwrap();
+        let topic = m.channel.topic.clone();
+        if let Some(stem) = topic.strip_suffix("_matrix") {
+            let img = <foxglove::messages::RawImage as foxglove::Decode>::decode(&m.data[..]).unwrap();
+            assert_eq!((img.encoding.as_str(), img.step), ("32FC1", img.width * 4));
+            let bits: Vec<u32> =
+                img.data.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            images.insert(stem.to_string(), (img.width as usize, bits));
+        } else if let Some(stem) = topic.strip_suffix("_row") {
+            assert_eq!(m.channel.schema.as_ref().unwrap().name, "semseq.DifferenceRow");
+            let row = semseq::output::schemas::DifferenceRowProto::decode(&m.data[..]).unwrap();
+            let list = rows.entry(stem.to_string()).or_default();
+            assert_eq!(row.query_index as usize, list.len(), "{topic}: rows in query order");
+            list.push(row.values.iter().map(|v| v.to_bits()).collect());
+        }
+    }
+    assert_eq!(images.len(), 3);
+    for (stem, (width, bits)) in &images {
+        let list = &rows[stem];
+        assert!(list.iter().all(|r| r.len() == *width), "{stem}");
+        assert_eq!(&list.concat(), bits, "{stem}: image and rows differ");
+    }
+    // `semseq diff` sees the same run, but for the metadata entry.
+    let (rows_dir, images_dir) = (dir.join("rows"), dir.join("one"));
+    let diff = |extra: &[&str]| {
+        let mut a = vec!["diff", s(&rows_dir), s(&images_dir)];
+        a.extend(extra);
+        semseq(&a).status.code()
+    };
+    assert_eq!(diff(&[]), Some(1));
+    assert_eq!(diff(&["--ignore-metadata", "matrix_images"]), Some(0));
+    // Streaming holds no whole matrix.
+    let streamed = dir.join("s");
+    let o = semseq(&[
+        "run",
+        "--reference",
+        s(&r),
+        "--query",
+        s(&q),
+        "--out",
+        s(&streamed),
+        "--no-rrd",
+        "--block-queries",
+        "8",
+        "--matrix-images",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--matrix-images"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -110,3 +110,23 @@ fn diff_errors_exit_2() {
     assert_eq!(code, Some(2), "{text}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Goldens a team blessed with semseq 0.1 (matrix rows as JSON, plus the whole-matrix images)
+/// still compare with today's outputs (rows as protobuf `semseq.DifferenceRow`): the same run,
+/// only the version differs, which `--strict-version` counts.
+#[test]
+fn goldens_written_by_semseq_0_1_still_compare() {
+    let dir = common::temp_dir("golden-v0.1");
+    let out = dir.join("out");
+    run_into(&out, &[]);
+    let old = root().join("fixtures/golden/v0.1");
+    let (code, text) = diff(&old, &out, &[]);
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("semseq 0.1.0 -> "), "{text}");
+    for section in ["difference matrix", "vanilla/enhanced matrix", "semantic/enhanced matrix"] {
+        assert!(text.contains(&format!("ok   {section}")), "{section} not equal in:\n{text}");
+    }
+    let (code, _) = diff(&old, &out, &["--strict-version"]);
+    assert_eq!(code, Some(1));
+    let _ = std::fs::remove_dir_all(&dir);
+}

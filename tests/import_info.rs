@@ -390,7 +390,7 @@ fn info_lists_derived_channels_and_run_parameters() {
     for needle in [
         "semseq channels: /semseq/vanilla/match",
         "/semseq/semantic/match",
-        "/semseq/difference_matrix",
+        "/semseq/difference_row",
         "run (semseq.run):",
         "preset                 paper",
         "methods                vanilla,semantic",
@@ -402,7 +402,7 @@ fn info_lists_derived_channels_and_run_parameters() {
     }
     let j: serde_json::Value = serde_json::from_str(&ok(&["info", "--json", s(&q)])).unwrap();
     let derived: Vec<&str> = j["semseq_channels"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
-    assert!(derived.contains(&"/semseq/vanilla/enhanced_row") && derived.contains(&"/semseq/semantic/enhanced_matrix"));
+    assert!(derived.contains(&"/semseq/vanilla/enhanced_row") && derived.contains(&"/semseq/semantic/enhanced_row"));
     assert_eq!(j["run"]["parameters"]["enhance"]["window"], 12);
     assert_eq!(j["run"]["reference_file"], "reference.mcap");
     assert_eq!(j["images"], serde_json::json!([]));

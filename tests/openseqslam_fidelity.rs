@@ -34,17 +34,13 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
     assert_eq!((report.reference_frames, report.query_frames), (1000, 1000));
     let run = &report.result;
 
-    // The sidecar holds the same matrix, bit for bit (foxglove.RawImage 32FC1, row = query).
-    let bytes = std::fs::read(dir.join("out").join("query.semseq.mcap")).unwrap();
-    let msg = mcap::MessageStream::new(&bytes)
-        .unwrap()
-        .map(|m| m.unwrap())
-        .find(|m| m.channel.topic == "/semseq/difference_matrix")
-        .expect("difference matrix in the sidecar");
-    let img = <foxglove::messages::RawImage as foxglove::Decode>::decode(&msg.data[..]).unwrap();
-    assert_eq!((img.width, img.height, img.encoding.as_str()), (1000, 1000, "32FC1"));
-    let written: Vec<f32> = img.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    assert_eq!(written, run.difference.data);
+    // The sidecar holds the same matrix, bit for bit (one semseq.DifferenceRow per query,
+    // read back as `semseq diff` reads it).
+    let written = semseq::diff::read_output(&dir.join("out")).unwrap();
+    let d_written = &written.matrices["difference"];
+    assert_eq!((d_written.width, d_written.height), (1000, 1000));
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&d_written.data), bits(&run.difference.data));
 
     // D to float precision (OpenSeqSLAM prints 9 significant digits).
     let d = common::read_csv_gz(&reference.join("D.csv.gz"));

@@ -6,9 +6,10 @@
 Checks that both sidecars read cleanly; that every message decodes against its channel's
 schema (JSON messages validated with `jsonschema` against the JSON Schema document the file
 carries, protobuf messages decoded with `mcap-protobuf-support` from the file's own descriptor
-set); that every derived channel has the expected message counts; that the matrices are 32FC1
-foxglove.RawImage of the right size; and that the run metadata names no absolute path. Exits 1
-on the first problem.
+set); that every derived channel has the expected message counts; that the matrix rows are
+semseq.DifferenceRow messages of n_ref values in query order, and the whole-matrix images
+(--matrix-images) 32FC1 foxglove.RawImage holding exactly those rows; and that the run metadata
+names no absolute path. Exits 1 on the first problem.
 """
 import json
 import struct
@@ -117,14 +118,46 @@ def main():
                 fail(f"{topic}: bad reference_index")
             if m["accepted"] and m["score"] is None:
                 fail(f"{topic}: accepted without a score")
-        enh = q.get(f"/semseq/{method}/enhanced_row") or fail(f"missing enhanced_row of {method}")
-        if len(enh) != n_query or len(json.loads(enh[0][2].data)["values"]) != n_ref:
-            fail(f"{method}/enhanced_row has the wrong shape")
-    rows = q.get("/semseq/difference_row") or fail("missing /semseq/difference_row")
-    if len(rows) != n_query or any(len(json.loads(m.data)["values"]) != n_ref for _, _, m in rows):
-        fail("difference_row has the wrong shape")
-    for topic in ["/semseq/difference_matrix"] + [f"/semseq/{m}/enhanced_matrix" for m in methods]:
+    from mcap_protobuf.decoder import DecoderFactory
+
+    protobuf = DecoderFactory()
+    row_decoders = {}
+
+    def row_values(topic):
+        """The rows of `topic` as lists of floats, checked: semseq.DifferenceRow (protobuf,
+        decoded from the file's own descriptor set), in query order, stamped with the log time,
+        n_ref values each."""
         items = q.get(topic) or fail(f"missing {topic}")
+        if len(items) != n_query:
+            fail(f"{topic}: {len(items)} messages, expected {n_query}")
+        out = []
+        for k, (schema, channel, message) in enumerate(items):
+            if schema.name != "semseq.DifferenceRow" or channel.message_encoding != "protobuf":
+                fail(f"{topic}: {schema.name} / {channel.message_encoding}")
+            if schema.id not in row_decoders:
+                row_decoders[schema.id] = protobuf.decoder_for("protobuf", schema)
+            row = row_decoders[schema.id](message.data)
+            if row.query_index != k:
+                fail(f"{topic}: query_index {row.query_index} at position {k}")
+            if row.timestamp.seconds * 10**9 + row.timestamp.nanos != message.log_time:
+                fail(f"{topic}: timestamp differs from log time")
+            if len(row.values) != n_ref:
+                fail(f"{topic}: {len(row.values)} values, expected {n_ref}")
+            out.append(list(row.values))
+        return out
+
+    rows = {"/semseq/difference_matrix": row_values("/semseq/difference_row")}
+    for method in methods:
+        rows[f"/semseq/{method}/enhanced_matrix"] = row_values(f"/semseq/{method}/enhanced_row")
+    # The whole matrices are written only with --matrix-images (metadata matrix_images=true).
+    with_images = run.get("matrix_images") == "true"
+    for topic, matrix_rows in rows.items():
+        items = q.get(topic)
+        if not with_images:
+            if items:
+                fail(f"{topic} written without matrix_images in the metadata")
+            continue
+        items or fail(f"missing {topic}")
         schema, channel, message = items[0]
         if schema.name != "foxglove.RawImage" or channel.message_encoding != "protobuf":
             fail(f"{topic}: {schema.name} / {channel.message_encoding}")
@@ -133,12 +166,10 @@ def main():
             fail(f"{topic}: {img.width}x{img.height} {img.encoding} step {img.step}")
         if len(img.data) != 4 * n_ref * n_query:
             fail(f"{topic}: {len(img.data)} bytes")
-        # the first row of the matrix equals the first difference_row (raw D only)
-        if topic == "/semseq/difference_matrix":
-            first = struct.unpack(f"<{n_ref}f", img.data[: 4 * n_ref])
-            row0 = json.loads(rows[0][2].data)["values"]
-            if any(abs(a - b) > 1e-4 * max(1.0, abs(b)) for a, b in zip(first, row0) if b is not None):
-                fail("difference_matrix row 0 differs from difference_row 0")
+        # every image row is that query's row message, bit for bit
+        want = struct.pack(f"<{n_ref * n_query}f", *(v for r in matrix_rows for v in r))
+        if img.data != want:
+            fail(f"{topic} differs from its row messages")
     if "semantic" in methods:
         seg = r.get("/semseq/segment") or fail("missing /semseq/segment")
         if len(seg) != n_ref:

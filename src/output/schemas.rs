@@ -1,7 +1,10 @@
-//! The JSON Schema documents of semseq's derived channels (schema encoding `jsonschema`).
+//! The schemas of semseq's derived channels: JSON Schema documents (schema encoding
+//! `jsonschema`) for the small per-frame messages, and one protobuf message,
+//! `semseq.DifferenceRow`, for the matrix rows (n floats per query frame, written as packed
+//! binary rather than JSON text: see the README's Outputs section).
 //!
-//! Timestamps are `{sec, nsec}` objects (JavaScript viewers lose precision on u64 nanoseconds);
-//! non-finite numbers are written as `null`.
+//! In the JSON messages timestamps are `{sec, nsec}` objects (JavaScript viewers lose precision
+//! on u64 nanoseconds), and non-finite numbers are written as `null`.
 
 /// Schema name and JSON Schema text of every derived message type.
 pub const PLACE_MATCH: (&str, &str) = (
@@ -24,21 +27,83 @@ pub const PLACE_MATCH: (&str, &str) = (
 }"##,
 );
 
-pub const DIFFERENCE_ROW: (&str, &str) = (
-    "semseq.DifferenceRow",
-    r##"{
-  "$schema": "https://json-schema.org/draft/2020-12/schema",
-  "title": "semseq.DifferenceRow",
-  "description": "One query frame's column of the (raw or contrast-enhanced) difference matrix, over all reference frames.",
-  "type": "object",
-  "properties": {
-    "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}, "required": ["sec", "nsec"]},
-    "query_index": {"type": "integer", "minimum": 0},
-    "values": {"type": "array", "items": {"type": ["number", "null"]}, "description": "values[r] for reference frame r; null where not finite (a zero-variance window with the openseqslam preset)."}
-  },
-  "required": ["timestamp", "query_index", "values"]
-}"##,
-);
+/// `semseq.DifferenceRow`, the one protobuf message type semseq defines: one query frame's row
+/// of the raw or contrast-enhanced difference matrix, as packed 32-bit floats (written once per
+/// query, at its log time). Its `.proto` source, which [`difference_row_descriptor`] describes:
+///
+/// ```proto
+/// syntax = "proto3";
+/// package semseq;
+/// import "google/protobuf/timestamp.proto";
+/// // One query frame's row of the (raw or contrast-enhanced) difference matrix.
+/// message DifferenceRow {
+///   google.protobuf.Timestamp timestamp = 1;  // log time of the query frame
+///   uint64 query_index = 2;                   // 0-based query index
+///   repeated float values = 3;                // values[r] for reference frame r (packed; NaN kept)
+/// }
+/// ```
+pub const DIFFERENCE_ROW: &str = "semseq.DifferenceRow";
+
+/// The `semseq.DifferenceRow` message, for decoding (and as the twin the hand-written encoder
+/// in `sidecar.rs` is tested against).
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct DifferenceRowProto {
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<prost_types::Timestamp>,
+    #[prost(uint64, tag = "2")]
+    pub query_index: u64,
+    #[prost(float, repeated, tag = "3")]
+    pub values: Vec<f32>,
+}
+
+/// The schema data of `semseq.DifferenceRow`: a serialised `google.protobuf.FileDescriptorSet`
+/// holding `semseq/DifferenceRow.proto` and the `google/protobuf/timestamp.proto` it imports,
+/// as MCAP's protobuf profile asks (what Foxglove, Python `mcap-protobuf-support` and Rerun's
+/// MCAP importer decode with).
+pub fn difference_row_descriptor() -> Vec<u8> {
+    use prost::Message;
+    use prost_types::field_descriptor_proto::{Label, Type};
+    use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
+    let field = |name: &str, number: i32, label: Label, ty: Type, type_name: Option<&str>| FieldDescriptorProto {
+        name: Some(name.into()),
+        number: Some(number),
+        label: Some(label as i32),
+        r#type: Some(ty as i32),
+        type_name: type_name.map(str::to_string),
+        ..Default::default()
+    };
+    let timestamp = FileDescriptorProto {
+        name: Some("google/protobuf/timestamp.proto".into()),
+        package: Some("google.protobuf".into()),
+        message_type: vec![DescriptorProto {
+            name: Some("Timestamp".into()),
+            field: vec![
+                field("seconds", 1, Label::Optional, Type::Int64, None),
+                field("nanos", 2, Label::Optional, Type::Int32, None),
+            ],
+            ..Default::default()
+        }],
+        syntax: Some("proto3".into()),
+        ..Default::default()
+    };
+    let row = FileDescriptorProto {
+        name: Some("semseq/DifferenceRow.proto".into()),
+        package: Some("semseq".into()),
+        dependency: vec!["google/protobuf/timestamp.proto".into()],
+        message_type: vec![DescriptorProto {
+            name: Some("DifferenceRow".into()),
+            field: vec![
+                field("timestamp", 1, Label::Optional, Type::Message, Some(".google.protobuf.Timestamp")),
+                field("query_index", 2, Label::Optional, Type::Uint64, None),
+                field("values", 3, Label::Repeated, Type::Float, None),
+            ],
+            ..Default::default()
+        }],
+        syntax: Some("proto3".into()),
+        ..Default::default()
+    };
+    FileDescriptorSet { file: vec![timestamp, row] }.encode_to_vec()
+}
 
 pub const SEGMENT_LABEL: (&str, &str) = (
     "semseq.SegmentLabel",

@@ -49,13 +49,6 @@ struct PlaceMatchMsg {
 }
 
 #[derive(Serialize)]
-struct DifferenceRowMsg<'a> {
-    timestamp: Time,
-    query_index: usize,
-    values: &'a [f32],
-}
-
-#[derive(Serialize)]
 struct SegmentLabelMsg {
     timestamp: Time,
     reference_index: usize,
@@ -111,9 +104,13 @@ impl Out {
 
     fn raw_image_channel(&mut self, topic: &str) -> Result<u16> {
         let schema = foxglove::messages::RawImage::get_schema().expect("foxglove types carry their schema");
+        self.protobuf_channel(topic, &schema.name, &schema.data)
+    }
+
+    fn protobuf_channel(&mut self, topic: &str, name: &str, descriptor: &[u8]) -> Result<u16> {
         let path = self.path.clone();
         let e = |source| Error::McapWrite { path: path.clone(), source };
-        let sid = self.w.add_schema(&schema.name, &schema.encoding, &schema.data).map_err(e)?;
+        let sid = self.w.add_schema(name, "protobuf", descriptor).map_err(e)?;
         self.w.add_channel(sid, topic, "protobuf", &BTreeMap::new()).map_err(e)
     }
 
@@ -214,22 +211,70 @@ pub fn matrix_image(m: &Matrix, t: u64) -> Vec<u8> {
     head.encode(&mut buf).expect("encoding into a Vec cannot fail");
     if bytes > 0 {
         buf.push((6 << 3) | 2);
-        let mut len = bytes as u64;
-        while len >= 0x80 {
-            buf.push((len as u8) | 0x80);
-            len >>= 7;
-        }
-        buf.push(len as u8);
-        for v in &m.data {
-            buf.extend_from_slice(&v.to_le_bytes());
-        }
+        varint(&mut buf, bytes as u64);
+        floats_le(&mut buf, &m.data);
     }
     head = foxglove::messages::RawImage { frame_id: "semseq".into(), ..Default::default() };
     head.encode(&mut buf).expect("encoding into a Vec cannot fail");
     buf
 }
 
-/// The JSON messages of one query frame, serialised, in the order they are written: the match
+/// A protobuf varint.
+fn varint(buf: &mut Vec<u8>, mut v: u64) {
+    while v >= 0x80 {
+        buf.push((v as u8) | 0x80);
+        v >>= 7;
+    }
+    buf.push(v as u8);
+}
+
+/// Floats as little-endian bytes (a plain copy on little-endian machines).
+fn floats_le(buf: &mut Vec<u8>, values: &[f32]) {
+    #[cfg(target_endian = "little")]
+    {
+        // SAFETY: any f32 is 4 plain bytes, and u8 has no alignment requirement.
+        let bytes = unsafe { std::slice::from_raw_parts(values.as_ptr() as *const u8, values.len() * 4) };
+        buf.extend_from_slice(bytes);
+    }
+    #[cfg(not(target_endian = "little"))]
+    for v in values {
+        buf.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+/// One `semseq.DifferenceRow` (see [`schemas::DIFFERENCE_ROW`]) encoded by hand in one buffer
+/// of the final size, in the field order and with the proto3 defaults left out as prost writes
+/// them, so the bytes equal `DifferenceRowProto::encode_to_vec` (tested): `timestamp` (tag 1,
+/// a `google.protobuf.Timestamp` with `seconds` tag 1 and `nanos` tag 2), `query_index`
+/// (tag 2), `values` (tag 3, packed floats).
+pub fn difference_row_message(t: u64, q: usize, values: &[f32]) -> Vec<u8> {
+    let (sec, nsec) = (t / 1_000_000_000, t % 1_000_000_000);
+    let mut ts = Vec::with_capacity(12);
+    if sec != 0 {
+        ts.push(1 << 3);
+        varint(&mut ts, sec);
+    }
+    if nsec != 0 {
+        ts.push(2 << 3);
+        varint(&mut ts, nsec);
+    }
+    let mut buf = Vec::with_capacity(ts.len() + values.len() * 4 + 24);
+    buf.push((1 << 3) | 2);
+    varint(&mut buf, ts.len() as u64);
+    buf.extend_from_slice(&ts);
+    if q != 0 {
+        buf.push(2 << 3);
+        varint(&mut buf, q as u64);
+    }
+    if !values.is_empty() {
+        buf.push((3 << 3) | 2);
+        varint(&mut buf, values.len() as u64 * 4);
+        floats_le(&mut buf, values);
+    }
+    buf
+}
+
+/// The messages of one query frame, serialised, in the order they are written: the match
 /// of each method, the difference row, the enhanced row of each method.
 pub struct QueryMessages {
     pub log_time: u64,
@@ -270,11 +315,8 @@ pub fn query_messages(
                 })
             })
             .collect(),
-        difference_row: json(&DifferenceRowMsg { timestamp, query_index: q, values: difference_row }),
-        enhanced_rows: enhanced_rows
-            .iter()
-            .map(|row| json(&DifferenceRowMsg { timestamp, query_index: q, values: row }))
-            .collect(),
+        difference_row: difference_row_message(t, q, difference_row),
+        enhanced_rows: enhanced_rows.iter().map(|row| difference_row_message(t, q, row)).collect(),
     }
 }
 
@@ -303,10 +345,12 @@ impl QueryWriter {
         for m in methods {
             match_ch.push(out.json_channel(&format!("/semseq/{}/match", m.name()), schemas::PLACE_MATCH)?);
         }
-        let diff_row = out.json_channel("/semseq/difference_row", schemas::DIFFERENCE_ROW)?;
+        let row_schema = schemas::difference_row_descriptor();
+        let diff_row = out.protobuf_channel("/semseq/difference_row", schemas::DIFFERENCE_ROW, &row_schema)?;
         let mut enh_row = Vec::new();
         for m in methods {
-            enh_row.push(out.json_channel(&format!("/semseq/{}/enhanced_row", m.name()), schemas::DIFFERENCE_ROW)?);
+            let topic = format!("/semseq/{}/enhanced_row", m.name());
+            enh_row.push(out.protobuf_channel(&topic, schemas::DIFFERENCE_ROW, &row_schema)?);
         }
         let (mut diff_mat, mut enh_mat) = (None, Vec::new());
         if with_matrices {
@@ -350,9 +394,10 @@ impl QueryWriter {
 /// Queries serialised per parallel batch while the previous batch is compressed and written.
 const BATCH: usize = 128;
 
-/// The query-side output: matches, difference rows and matrices, at the query log times.
+/// The query-side output: matches and difference rows at the query log times, and with
+/// `matrix_images` the whole matrices as images (at the first query's log time, before the rows).
 ///
-/// The JSON messages are serialised in parallel, a batch of queries at a time, on a producer
+/// The messages are serialised in parallel, a batch of queries at a time, on a producer
 /// thread while this thread writes (and compresses) the batch before; the bytes and their order
 /// are those of a sequential write, whatever the thread count.
 pub fn write_query(
@@ -361,11 +406,12 @@ pub fn write_query(
     query_times: &[u64],
     reference_times: &[u64],
     run: &RunResult,
+    matrix_images: bool,
     meta: &BTreeMap<String, String>,
 ) -> Result<()> {
     use rayon::prelude::*;
     let methods: Vec<_> = run.methods.iter().map(|r| r.method).collect();
-    let mut w = QueryWriter::start(path, embed_from, &methods, true, meta)?;
+    let mut w = QueryWriter::start(path, embed_from, &methods, matrix_images, meta)?;
     let t0 = query_times.first().copied().unwrap_or(0);
     let enhanced: Vec<&Matrix> = run.methods.iter().map(|r| &r.enhanced).collect();
     w.matrices(t0, &run.difference, &enhanced)?;
@@ -472,5 +518,51 @@ mod tests {
             msg.encode(&mut want).unwrap();
             assert_eq!(matrix_image(&mat, t), want, "{n} x {m}");
         }
+    }
+
+    #[test]
+    fn difference_row_bytes_equal_prost_encoding_and_decode_back() {
+        use prost::Message;
+        let times = [0, 1, 999_999_999, 1_000_000_000, 1_700_000_123_456_789_012, 5_000_000_000];
+        for (k, &t) in times.iter().enumerate() {
+            for (q, n) in [(0, 0), (0, 1), (1, 3), (300, 127), (k * 100_000, 33)] {
+                let mut values: Vec<f32> = (0..n).map(|i| i as f32 * 0.37 - 3.0).collect();
+                if n > 2 {
+                    values[1] = f32::NAN;
+                    values[2] = f32::NEG_INFINITY;
+                }
+                let proto = schemas::DifferenceRowProto {
+                    timestamp: Some(prost_types::Timestamp {
+                        seconds: (t / 1_000_000_000) as i64,
+                        nanos: (t % 1_000_000_000) as i32,
+                    }),
+                    query_index: q as u64,
+                    values: values.clone(),
+                };
+                let bytes = difference_row_message(t, q, &values);
+                assert_eq!(bytes, proto.encode_to_vec(), "t {t}, q {q}, n {n}");
+                let back = schemas::DifferenceRowProto::decode(bytes.as_slice()).unwrap();
+                assert_eq!(back.query_index, q as u64);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&back.values), bits(&values));
+            }
+        }
+    }
+
+    #[test]
+    fn difference_row_descriptor_describes_the_message() {
+        use prost::Message;
+        let set = prost_types::FileDescriptorSet::decode(schemas::difference_row_descriptor().as_slice()).unwrap();
+        let names: Vec<_> = set.file.iter().map(|f| f.name()).collect();
+        assert_eq!(names, ["google/protobuf/timestamp.proto", "semseq/DifferenceRow.proto"]);
+        let row = &set.file[1];
+        assert_eq!((row.package(), row.message_type[0].name()), ("semseq", "DifferenceRow"));
+        assert_eq!(format!("{}.{}", row.package(), row.message_type[0].name()), schemas::DIFFERENCE_ROW);
+        let fields: Vec<_> = row.message_type[0].field.iter().map(|f| (f.name(), f.number(), f.r#type())).collect();
+        use prost_types::field_descriptor_proto::Type;
+        assert_eq!(
+            fields,
+            [("timestamp", 1, Type::Message), ("query_index", 2, Type::Uint64), ("values", 3, Type::Float)]
+        );
     }
 }
