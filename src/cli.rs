@@ -9,6 +9,7 @@ use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruthSource;
 use crate::import::{ImportOptions, Timing, DEFAULT_TOPIC};
+use crate::output::sidecar::ChunkCompression;
 use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
 use crate::report::EvalConfig;
 use crate::run::RunConfig;
@@ -328,6 +329,18 @@ pub struct RunArgs {
     /// Foxglove's Image panel); the rows already hold every value, so this doubles the sidecar.
     #[arg(long, conflicts_with = "block_queries")]
     pub matrix_images: bool,
+    /// Chunk compression of the sidecars: zstd (level 1, two workers), lz4, or none (fastest
+    /// write, largest file; the matrix rows are floats that zstd shrinks by only ~15%).
+    #[arg(long, value_enum, default_value_t = CompressionArg::Zstd)]
+    pub compression: CompressionArg,
+}
+
+/// `--compression` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CompressionArg {
+    Zstd,
+    Lz4,
+    None,
 }
 
 #[derive(Debug, Args)]
@@ -443,6 +456,11 @@ impl RunArgs {
         cfg.block_queries = self.block_queries.map(|b| b as usize);
         cfg.rrd_max_side = self.rrd_max_side;
         cfg.matrix_images = self.matrix_images;
+        cfg.compression = match self.compression {
+            CompressionArg::Zstd => ChunkCompression::Zstd,
+            CompressionArg::Lz4 => ChunkCompression::Lz4,
+            CompressionArg::None => ChunkCompression::None,
+        };
         Ok(cfg)
     }
 }
@@ -553,6 +571,7 @@ impl CommonArgs {
             force,
             block_queries: None,
             matrix_images: false,
+            compression: ChunkCompression::default(),
         })
     }
 }

@@ -10,7 +10,7 @@ use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth, GroundTruthSource};
 use crate::input::{read_traversal, ReadOptions, Traversal};
-use crate::output::sidecar;
+use crate::output::sidecar::{self, ChunkCompression};
 use crate::output::staging::{file_name, sibling, Staging};
 use crate::params::Params;
 use crate::pipeline::{run_pipeline_timed, run_streaming, segment_for, AttributeMatrix, RunResult, SegmentationResult};
@@ -53,6 +53,8 @@ pub struct RunConfig {
     /// `--matrix-images`: also write D and the enhanced matrices whole, as one `32FC1`
     /// `foxglove.RawImage` each (the rows hold the same values); not with streaming.
     pub matrix_images: bool,
+    /// `--compression`: how the sidecars' chunks are compressed.
+    pub compression: ChunkCompression,
 }
 
 impl RunConfig {
@@ -80,6 +82,7 @@ impl RunConfig {
             force: false,
             block_queries: None,
             matrix_images: false,
+            compression: ChunkCompression::default(),
         }
     }
 }
@@ -294,7 +297,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
                 &query.log_times,
                 &reference.log_times,
                 &result,
-                cfg.matrix_images,
+                sidecar::QueryOptions { matrix_images: cfg.matrix_images, compression: cfg.compression },
                 &meta,
             )?;
             stages.write += write_clock.elapsed();
@@ -309,6 +312,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
                 embed(&cfg.query).as_deref(),
                 &cfg.methods,
                 false,
+                cfg.compression,
                 &meta,
             )?;
             stages.write += clock.elapsed();
@@ -355,6 +359,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         embed(&cfg.reference).as_deref(),
         &reference.log_times,
         result.segmentation.as_ref(),
+        cfg.compression,
         &meta,
     )?;
     stages.write += clock.elapsed();

@@ -247,6 +247,45 @@ fn sidecars_are_byte_identical_whatever_the_thread_count() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--compression`: the same contents whatever the chunk compression, and the chunks say which.
+#[test]
+fn every_compression_gives_the_same_run() {
+    let dir = common::temp_dir("cli-compression");
+    let fx = fixtures();
+    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
+    let mut sizes = Vec::new();
+    for (name, want) in [("zstd", "zstd"), ("lz4", "lz4"), ("none", "")] {
+        let out = dir.join(name);
+        let o = semseq(&[
+            "run",
+            "--reference",
+            s(&r),
+            "--query",
+            s(&q),
+            "--out",
+            s(&out),
+            "--no-rrd",
+            "--compression",
+            name,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for f in ["query.semseq.mcap", "reference.semseq.mcap"] {
+            let bytes = std::fs::read(out.join(f)).unwrap();
+            let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+            assert!(!summary.chunk_indexes.is_empty());
+            assert!(summary.chunk_indexes.iter().all(|c| c.compression == want), "{name}: {f}");
+            if f == "query.semseq.mcap" {
+                sizes.push(bytes.len());
+            }
+        }
+        let d = semseq(&["diff", s(&dir.join("zstd")), s(&out)]);
+        assert_eq!(d.status.code(), Some(0), "{}", String::from_utf8_lossy(&d.stdout));
+    }
+    println!("query sidecar bytes: zstd {}, lz4 {}, none {}", sizes[0], sizes[1], sizes[2]);
+    assert!(sizes[0] < sizes[1] && sizes[1] < sizes[2], "{sizes:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `--matrix-images`: one 32FC1 image per matrix, holding exactly the rows' values; the rest of
 /// the sidecar is as without it, and the bytes are independent of the thread count.
 #[test]

@@ -2,7 +2,7 @@
 //! inputs (`--embed`).
 //!
 //! Writing is deterministic: a fixed `library` string, channels registered in a fixed order,
-//! zstd level 1 with a fixed two workers (zstd's multi-threaded output depends on its job size,
+//! zstd level 1 with a fixed two workers by default (`--compression`) (zstd's multi-threaded output depends on its job size,
 //! not on thread timing; it equals the one-worker output on the fixtures), fixed chunk size, messages written from one thread in order, no
 //! wall-clock time, host name or absolute path.
 
@@ -70,6 +70,29 @@ struct SegmentBoundaryMsg {
     end_timestamp: Time,
 }
 
+/// How the chunks of a sidecar are compressed (`--compression`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ChunkCompression {
+    /// zstd level 1 with two workers: the matrix rows (floats) shrink by about 15%, the JSON
+    /// messages by 5-10x.
+    #[default]
+    Zstd,
+    /// lz4 (one thread): JSON shrinks less, the rows hardly.
+    Lz4,
+    /// No compression: the fastest write, the largest file.
+    None,
+}
+
+impl ChunkCompression {
+    fn mcap(self) -> Option<mcap::Compression> {
+        match self {
+            ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
+            ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
+            ChunkCompression::None => None,
+        }
+    }
+}
+
 /// A deterministic MCAP writer that knows semseq's channels.
 struct Out {
     path: PathBuf,
@@ -78,11 +101,11 @@ struct Out {
 }
 
 impl Out {
-    fn create(path: &Path) -> Result<Self> {
+    fn create(path: &Path, compression: ChunkCompression) -> Result<Self> {
         let file = File::create(path).map_err(|source| Error::Write { path: path.to_path_buf(), source })?;
         let w = mcap::WriteOptions::new()
             .library(LIBRARY)
-            .compression(Some(mcap::Compression::Zstd))
+            .compression(compression.mcap())
             .compression_level(1)
             .compression_threads(2)
             .chunk_size(Some(4 << 20))
@@ -175,8 +198,13 @@ impl Out {
     }
 
     /// A new output: a copy of `embed_from` when embedding, then the run metadata.
-    fn start(path: &Path, embed_from: Option<&Path>, meta: &BTreeMap<String, String>) -> Result<Self> {
-        let mut out = Out::create(path)?;
+    fn start(
+        path: &Path,
+        embed_from: Option<&Path>,
+        compression: ChunkCompression,
+        meta: &BTreeMap<String, String>,
+    ) -> Result<Self> {
+        let mut out = Out::create(path, compression)?;
         if let Some(src) = embed_from {
             out.copy_from(src)?;
         }
@@ -338,9 +366,10 @@ impl QueryWriter {
         embed_from: Option<&Path>,
         methods: &[crate::types::Method],
         with_matrices: bool,
+        compression: ChunkCompression,
         meta: &BTreeMap<String, String>,
     ) -> Result<Self> {
-        let mut out = Out::start(path, embed_from, meta)?;
+        let mut out = Out::start(path, embed_from, compression, meta)?;
         let mut match_ch = Vec::new();
         for m in methods {
             match_ch.push(out.json_channel(&format!("/semseq/{}/match", m.name()), schemas::PLACE_MATCH)?);
@@ -391,6 +420,14 @@ impl QueryWriter {
     }
 }
 
+/// What [`write_query`] writes besides the rows and matches.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct QueryOptions {
+    /// The whole matrices as `32FC1` images too (`--matrix-images`).
+    pub matrix_images: bool,
+    pub compression: ChunkCompression,
+}
+
 /// Queries serialised per parallel batch while the previous batch is compressed and written.
 const BATCH: usize = 128;
 
@@ -406,12 +443,12 @@ pub fn write_query(
     query_times: &[u64],
     reference_times: &[u64],
     run: &RunResult,
-    matrix_images: bool,
+    opts: QueryOptions,
     meta: &BTreeMap<String, String>,
 ) -> Result<()> {
     use rayon::prelude::*;
     let methods: Vec<_> = run.methods.iter().map(|r| r.method).collect();
-    let mut w = QueryWriter::start(path, embed_from, &methods, matrix_images, meta)?;
+    let mut w = QueryWriter::start(path, embed_from, &methods, opts.matrix_images, opts.compression, meta)?;
     let t0 = query_times.first().copied().unwrap_or(0);
     let enhanced: Vec<&Matrix> = run.methods.iter().map(|r| &r.enhanced).collect();
     w.matrices(t0, &run.difference, &enhanced)?;
@@ -447,9 +484,10 @@ pub fn write_reference(
     embed_from: Option<&Path>,
     reference_times: &[u64],
     segmentation: Option<&SegmentationResult>,
+    compression: ChunkCompression,
     meta: &BTreeMap<String, String>,
 ) -> Result<()> {
-    let mut out = Out::start(path, embed_from, meta)?;
+    let mut out = Out::start(path, embed_from, compression, meta)?;
     if let Some(seg) = segmentation {
         let label_ch = out.json_channel("/semseq/segment", schemas::SEGMENT_LABEL)?;
         let bound_ch = out.json_channel("/semseq/segment_boundary", schemas::SEGMENT_BOUNDARY)?;
