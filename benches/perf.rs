@@ -266,18 +266,30 @@ fn nordland_section(limit: f64) {
             .expect("semseq import");
         assert!(status.success());
     }
-    let f = whole_run(&dir.join("summer.mcap"), &dir.join("winter.mcap"), &dir.join("out"), &[]);
     let n = 3576usize;
     let t_limit = (n * n) as f64 / limit;
     println!("== whole run, Nordland summer -> winter {n} x {n}, openseqslam, vanilla, sidecars, no .rrd");
-    println!("stages: {}", f.stages);
-    println!(
-        "wall {:.2} s (process, including start-up); limit kernel on {n} x {n}: {:.3} s; run / limit = {:.1} (target <= 3)",
-        f.wall.as_secs_f64(),
-        t_limit,
-        f.wall.as_secs_f64() / t_limit
-    );
-    println!("peak RSS {:.1} MB (target < 300 MB)", f.peak_rss_mb);
+    println!("limit kernel on {n} x {n}: {t_limit:.3} s (this run); target: whole run <= 3 x limit = {:.3} s", 3.0 * t_limit);
+    // Three runs per setting, the fastest reported (the machine is shared; the minimum is the
+    // least disturbed), each a separate process with its own peak RSS.
+    for (label, extra) in [("default (zstd)", &[][..]), ("--compression none", &["--compression", "none"][..])] {
+        let runs: Vec<RunFigures> = (0..3)
+            .map(|_| whole_run(&dir.join("summer.mcap"), &dir.join("winter.mcap"), &dir.join("out"), extra))
+            .collect();
+        let walls: Vec<String> = runs.iter().map(|f| format!("{:.2}", f.wall.as_secs_f64())).collect();
+        let f = runs.iter().min_by(|a, b| a.wall.cmp(&b.wall)).unwrap();
+        let size = std::fs::metadata(dir.join("out/query.semseq.mcap")).map(|m| m.len()).unwrap_or(0);
+        println!("{label}: stages (fastest run): {}", f.stages);
+        println!(
+            "{label}: wall {:.2} s (process, including start-up; runs {} s); run / limit = {:.2} (target <= 3); \
+             peak RSS {:.1} MB (target < 300 MB); query sidecar {:.1} MB",
+            f.wall.as_secs_f64(),
+            walls.join(", "),
+            f.wall.as_secs_f64() / t_limit,
+            f.peak_rss_mb,
+            size as f64 / 1e6
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
