@@ -181,7 +181,11 @@ pub fn search_naive(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
                 let sums: Vec<f64> = vs
                     .iter()
                     .map(|&v| {
-                        (0..=ds).map(|t| padded((s + (t as f64 * v).floor() as usize).min(n), q - ds / 2 + t)).sum()
+                        // From 0.0 as the fast search: `Sum` for f64 starts from -0.0, which gives
+                        // -0.0 instead of 0.0 when every term is -0.0.
+                        (0..=ds).fold(0.0, |acc, t| {
+                            acc + padded((s + (t as f64 * v).floor() as usize).min(n), q - ds / 2 + t)
+                        })
                     })
                     .collect();
                 if let Some((k, v)) = argmin(sums.into_iter().enumerate()) {
