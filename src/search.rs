@@ -10,6 +10,11 @@
 //! by the minimum, as MATLAB's `min` does. The match is the best start; the uniqueness ratio is
 //! the best score over the best score outside the rows `best - Rwindow/2 ..= best + Rwindow/2`;
 //! lower is more distinctive, and a match is accepted when the ratio is at most the threshold.
+//!
+//! [`search`] computes exactly what [`search_naive`] does, bit for bit, faster: the velocities
+//! share the partial sums of their common first offsets (a trie over the offset sequences), and
+//! blocks of 16 consecutive starts keep every sum in registers (AVX2 where the CPU has it, see
+//! [`SearchKernel`]) instead of streaming over all starts once per term and velocity.
 
 use rayon::prelude::*;
 
@@ -51,51 +56,454 @@ fn argmin(values: impl Iterator<Item = (usize, f64)>) -> Option<(usize, f64)> {
     best
 }
 
+/// The smallest non-NaN value of `values`, `None` if all are NaN, in eight independent lanes
+/// (vectorised): the value [`argmin`] finds, up to the sign of a zero, which [`first_argmin`]
+/// settles by looking the value up.
+fn min_ignoring_nan(values: &[f64]) -> Option<f64> {
+    const L: usize = 8;
+    let mut m = [f64::INFINITY; L];
+    let mut chunks = values.chunks_exact(L);
+    for c in &mut chunks {
+        for l in 0..L {
+            // `v < m` is false for a NaN v: NaN never enters (`minpd`).
+            m[l] = if c[l] < m[l] { c[l] } else { m[l] };
+        }
+    }
+    let min = chunks.remainder().iter().chain(&m).fold(f64::INFINITY, |a, &v| if v < a { v } else { a });
+    // Still +inf: every value is inf or NaN; the minimum is inf if any is not NaN.
+    (min < f64::INFINITY || values.iter().any(|v| !v.is_nan())).then_some(min)
+}
+
+/// [`argmin`] over the concatenation of `parts`, fast: the minimum value first, then the first
+/// element equal to it (the first index on ties, as [`argmin`]; the value returned is that
+/// element, so even a -0.0 among equal zeros comes out as [`argmin`] gives it).
+fn first_argmin(parts: &[&[f64]]) -> Option<(usize, f64)> {
+    let min = parts.iter().filter_map(|p| min_ignoring_nan(p)).reduce(|a, v| if v < a { v } else { a })?;
+    let mut base = 0;
+    for p in parts {
+        for (i, &v) in p.iter().enumerate() {
+            if v == min {
+                return Some((base + i, v));
+            }
+        }
+        base += p.len();
+    }
+    unreachable!("the minimum is one of the values")
+}
+
+/// Starts per register block of the fast search: 16 f64 lanes, four AVX2 registers.
+const BLOCK: usize = 16;
+
+/// "No parent" / "no save slot" in a [`Plan`].
+const NONE: usize = usize::MAX;
+
+/// One addition of a [`Chain`]: the term `D'(s + off, x(t))` of every start s of a block, read
+/// from the padded column t.
+#[derive(Debug, Clone, Copy)]
+struct Step {
+    t: usize,
+    off: usize,
+}
+
+/// Consecutive steps of a chain, after which the partial sum is kept in slot `save` (other
+/// chains branch off there), or not ([`NONE`]).
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    steps: (usize, usize),
+    save: usize,
+}
+
+/// The additions that only one velocity (the smallest velocity of its trie nodes) makes: its
+/// sum starts from the saved partial sum `from` (or from 0.0) and adds the steps of `runs` in
+/// order.
+#[derive(Debug, Clone, Copy)]
+struct Chain {
+    from: usize,
+    runs: (usize, usize),
+}
+
+/// The trie over the velocities' offset sequences, cut into chains, built once per search.
+///
+/// OpenSeqSLAM (`doFindMatches.m`) sums every velocity's trajectory on its own: one row of
+/// offsets per velocity (`idx_add`), for each start the sum of every row, then their `min`. But
+/// the offsets `floor(t v)` of neighbouring velocities agree for small t, and sums that agree
+/// on their first terms agree on their first partial sums (the same f64 additions in the same
+/// order from 0.0). So the velocities form a trie: the velocities whose offsets agree for
+/// t = 0..T share one node per level up to T. Every node gets the smallest velocity through it
+/// as representative; the nodes of one representative form a path from the level where it
+/// branched off (a [`Chain`]), and the chain of the representative of its parent is a smaller
+/// velocity, computed earlier, which saves its partial sum at the branch point. The chains in
+/// order of their velocity end in the distinct full sums, in velocity order: a velocity whose
+/// whole sum equals an earlier one's (bit for bit) never changes the minimum, so the minimum
+/// over the chains is the minimum over all velocities. With OpenSeqSLAM's defaults (ds = 10,
+/// v = 0.8..1.2: five velocities) this is 33 additions per start instead of 55.
+#[derive(Debug, Clone)]
+struct Plan {
+    ds: usize,
+    steps: Vec<Step>,
+    runs: Vec<Run>,
+    chains: Vec<Chain>,
+    slots: usize,
+    /// The largest offset (offsets are clamped to n: every row from n on is the infinite row).
+    max_off: usize,
+}
+
+impl Plan {
+    fn new(offsets: &[Vec<usize>], ds: usize, n: usize) -> Plan {
+        struct Node {
+            parent: usize,
+            t: usize,
+            off: usize,
+            rep: usize,
+        }
+        let mut nodes: Vec<Node> = Vec::new();
+        let mut at = vec![NONE; offsets.len()];
+        for t in 0..=ds {
+            let mut level = std::collections::HashMap::new();
+            for (k, off) in offsets.iter().enumerate() {
+                let off = off[t].min(n);
+                let id = *level.entry((at[k], off)).or_insert_with(|| {
+                    nodes.push(Node { parent: at[k], t, off, rep: k });
+                    nodes.len() - 1
+                });
+                at[k] = id;
+            }
+        }
+        // Save slots: the nodes another chain branches off from.
+        let mut slot = vec![NONE; nodes.len()];
+        let mut slots = 0;
+        for i in 0..nodes.len() {
+            let p = nodes[i].parent;
+            if p != NONE && nodes[p].rep != nodes[i].rep && slot[p] == NONE {
+                slot[p] = slots;
+                slots += 1;
+            }
+        }
+        let mut by_rep: Vec<Vec<usize>> = vec![Vec::new(); offsets.len()];
+        for (i, node) in nodes.iter().enumerate() {
+            by_rep[node.rep].push(i);
+        }
+        let (mut steps, mut runs, mut chains) = (Vec::with_capacity(nodes.len()), Vec::new(), Vec::new());
+        for (k, path) in by_rep.iter().enumerate().filter(|(_, p)| !p.is_empty()) {
+            let parent = nodes[path[0]].parent;
+            debug_assert!(parent == NONE || nodes[parent].rep < k);
+            let from = if parent == NONE { NONE } else { slot[parent] };
+            let first_run = runs.len();
+            let mut start = steps.len();
+            for (j, &i) in path.iter().enumerate() {
+                steps.push(Step { t: nodes[i].t, off: nodes[i].off });
+                if slot[i] != NONE || j + 1 == path.len() {
+                    runs.push(Run { steps: (start, steps.len()), save: slot[i] });
+                    start = steps.len();
+                }
+            }
+            chains.push(Chain { from, runs: (first_run, runs.len()) });
+        }
+        let max_off = steps.iter().map(|s| s.off).max().unwrap_or(0);
+        Plan { ds, steps, runs, chains, slots, max_off }
+    }
+
+    /// Length of a padded column: every start of the last (partial) block plus the largest
+    /// offset.
+    fn padded_len(&self, n: usize) -> usize {
+        (n + 1).next_multiple_of(BLOCK) + self.max_off
+    }
+}
+
+/// A kernel of the sequence search. Every kernel gives the same f64 scores bit for bit; they
+/// differ only in speed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchKernel {
+    /// Blocks of 16 starts in plain arrays, vectorised by the compiler for the baseline target.
+    Portable,
+    /// The same blocks in four `__m256d` registers (x86-64 with AVX2).
+    Avx2,
+}
+
+impl SearchKernel {
+    /// The fastest kernel this CPU runs (runtime CPU detection).
+    pub fn detect() -> SearchKernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                return SearchKernel::Avx2;
+            }
+        }
+        SearchKernel::Portable
+    }
+
+    /// Every kernel this CPU runs, portable first (for tests and benchmarks).
+    pub fn available() -> Vec<SearchKernel> {
+        let mut k = vec![SearchKernel::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                k.push(SearchKernel::Avx2);
+            }
+        }
+        k
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SearchKernel::Portable => "portable",
+            SearchKernel::Avx2 => "avx2 (f64 x 4 ymm)",
+        }
+    }
+
+    fn supported(self) -> bool {
+        SearchKernel::available().contains(&self)
+    }
+}
+
 /// Per-thread scratch of [`search`]: allocated once per worker, never per query.
 #[derive(Default)]
 struct Scratch {
     scores: Vec<f64>,
-    best_v: Vec<usize>,
-    sum: Vec<f64>,
+    /// `ds + 1` slots of [`Plan::padded_len`] values: slot `c % (ds + 1)` holds query column
+    /// `c = tags[slot]` in f64, followed by OpenSeqSLAM's row of inf (`[DD; inf(1, m)]`)
+    /// repeated, so that `cols[slot][s + off]` is the term `DD(min(s + off, n), c)` for every
+    /// start s of every block, the last one included. Consecutive queries share ds of their
+    /// ds + 1 columns, which stay where they are.
+    cols: Vec<f64>,
+    tags: Vec<usize>,
+    /// Per step of the plan, where its terms for start 0 are in `cols`.
+    bases: Vec<usize>,
+    saved: Vec<[f64; BLOCK]>,
 }
 
-/// Scores of every start row for query `q`: `scores[s]` and the velocity that gave it.
-///
-/// Vectorised over the start row s: for each velocity the `ds + 1` terms are added to all
-/// starts at once, column by column (contiguous in the query-major matrix), in the order
-/// t = 0..=ds of the naive sum, so every f64 sum is bit-identical to [`search_naive`]'s.
-fn start_scores(dd: &Matrix, col0: usize, q: usize, offsets: &[Vec<usize>], b: &mut Scratch) {
-    let n = dd.n_ref;
-    let ds = offsets[0].len() - 1;
-    let first = q - ds / 2 - col0;
-    b.scores.clear();
-    b.scores.resize(n + 1, f64::NAN);
-    b.best_v.clear();
-    b.best_v.resize(n + 1, 0);
-    b.sum.resize(n + 1, 0.0);
-    for (k, off) in offsets.iter().enumerate() {
-        b.sum.fill(0.0);
-        for (t, &o) in off.iter().enumerate() {
-            let col = dd.column(first + t);
-            // Starts s with s + o < n read D'(s + o); the others hit OpenSeqSLAM's row of inf.
-            let inside = n.saturating_sub(o);
-            for (acc, &v) in b.sum[..inside].iter_mut().zip(&col[o.min(n)..]) {
-                *acc += v as f64;
-            }
-            for acc in &mut b.sum[inside..] {
-                *acc += f64::INFINITY;
+impl Scratch {
+    /// Load the columns `first ..= first + ds` of query q and point the steps at them.
+    fn load_columns(&mut self, dd: &Matrix, first: usize, plan: &Plan) {
+        let (n, len, width) = (dd.n_ref, plan.padded_len(dd.n_ref), plan.ds + 1);
+        if self.tags.len() != width || self.cols.len() != width * len {
+            self.cols = vec![f64::INFINITY; width * len];
+            self.tags = vec![NONE; width];
+        }
+        for c in first..first + width {
+            let slot = c % width;
+            if self.tags[slot] != c {
+                let col = &mut self.cols[slot * len..(slot + 1) * len];
+                for (x, &v) in col.iter_mut().zip(dd.column(c)) {
+                    *x = v as f64;
+                }
+                col[n..].fill(f64::INFINITY);
+                self.tags[slot] = c;
             }
         }
-        for ((best, arg), &sum) in b.scores.iter_mut().zip(b.best_v.iter_mut()).zip(&b.sum) {
-            if !sum.is_nan() && (best.is_nan() || sum < *best) {
-                *best = sum;
-                *arg = k;
+        self.bases.clear();
+        self.bases.extend(plan.steps.iter().map(|s| (first + s.t) % width * len + s.off));
+    }
+}
+
+/// Scores of every start row for query `q` into `b.scores[..=n]`.
+///
+/// In blocks of [`BLOCK`] consecutive starts: each chain of the [`Plan`] keeps its sums for
+/// the block in registers and adds its terms in the order t = 0..=ds of the naive sum, from 0.0
+/// or from the saved partial sum of the chain it branches off, so every f64 sum is bit-identical
+/// to [`search_naive`]'s. The minimum over the chains is taken as `min(sum, best)` from +inf
+/// (`sum < best ? sum : best`, `vminpd`): NaN sums never enter, and where the result is
+/// finite it is exactly MATLAB's NaN-ignoring minimum. Only a start whose every sum is inf or
+/// NaN ends at +inf, where MATLAB's `min` gives inf or NaN: such blocks (the last few starts,
+/// whose trajectories all run into the infinite row, and starts whose every trajectory meets a
+/// NaN) are redone by [`Blocks::block_exact`].
+fn start_scores(kernel: SearchKernel, dd: &Matrix, col0: usize, q: usize, plan: &Plan, b: &mut Scratch) {
+    let n = dd.n_ref;
+    let first = q - plan.ds / 2 - col0;
+    b.load_columns(dd, first, plan);
+    b.scores.resize(n + 1, f64::NAN);
+    b.saved.resize(plan.slots, [0.0; BLOCK]);
+    let k = Blocks { plan, cols: &b.cols, bases: &b.bases };
+    let scores = &mut b.scores[..n + 1];
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Avx2` is only used where AVX2 was detected (`search_columns_with` asserts
+        // `supported`).
+        SearchKernel::Avx2 => unsafe { x86::scores_avx2(&k, &mut b.saved, scores) },
+        _ => scores_portable(&k, &mut b.saved, scores),
+    }
+}
+
+/// What the kernels read: the plan, the padded columns and each step's place in them.
+struct Blocks<'a> {
+    plan: &'a Plan,
+    cols: &'a [f64],
+    bases: &'a [usize],
+}
+
+impl Blocks<'_> {
+    /// The sums of chain `chain` for the block of starts from `s0`, lane by lane.
+    #[inline(always)]
+    fn chain(&self, chain: &Chain, s0: usize, saved: &mut [[f64; BLOCK]]) -> [f64; BLOCK] {
+        let mut acc = if chain.from == NONE { [0.0; BLOCK] } else { saved[chain.from] };
+        for run in &self.plan.runs[chain.runs.0..chain.runs.1] {
+            for &base in &self.bases[run.steps.0..run.steps.1] {
+                let x: &[f64; BLOCK] = self.cols[base + s0..][..BLOCK].try_into().unwrap();
+                for l in 0..BLOCK {
+                    acc[l] += x[l];
+                }
             }
+            if run.save != NONE {
+                saved[run.save] = acc;
+            }
+        }
+        acc
+    }
+
+    /// One block with MATLAB's `min` literally: NaN ignored, NaN when every sum is NaN.
+    fn block_exact(&self, s0: usize, saved: &mut [[f64; BLOCK]]) -> [f64; BLOCK] {
+        let mut best = [f64::NAN; BLOCK];
+        for chain in &self.plan.chains {
+            let acc = self.chain(chain, s0, saved);
+            for l in 0..BLOCK {
+                if !acc[l].is_nan() && (best[l].is_nan() || acc[l] < best[l]) {
+                    best[l] = acc[l];
+                }
+            }
+        }
+        best
+    }
+}
+
+/// Store the lanes of the block at `s0` that are real starts (the last block is partial).
+fn store(scores: &mut [f64], s0: usize, best: &[f64; BLOCK]) {
+    let m = (scores.len() - s0).min(BLOCK);
+    scores[s0..s0 + m].copy_from_slice(&best[..m]);
+}
+
+/// The portable kernel: a block of starts as `[f64; BLOCK]`, lane by lane.
+fn scores_portable(k: &Blocks, saved: &mut [[f64; BLOCK]], scores: &mut [f64]) {
+    for s0 in (0..scores.len()).step_by(BLOCK) {
+        let mut best = [f64::INFINITY; BLOCK];
+        for chain in &k.plan.chains {
+            let acc = k.chain(chain, s0, saved);
+            for l in 0..BLOCK {
+                best[l] = if acc[l] < best[l] { acc[l] } else { best[l] };
+            }
+        }
+        if best.contains(&f64::INFINITY) {
+            best = k.block_exact(s0, saved);
+        }
+        store(scores, s0, &best);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::{store, Blocks, BLOCK, NONE};
+
+    const V: usize = BLOCK / 4;
+
+    /// [`super::scores_portable`] with the block in four `__m256d`: `vaddpd` is the IEEE double
+    /// addition of the scalar code, and `vminpd` is `sum < best ? sum : best`.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn scores_avx2(k: &Blocks, saved: &mut [[f64; BLOCK]], scores: &mut [f64]) {
+        let plan = k.plan;
+        // Every load below reads bases[i] + s0 .. + BLOCK with s0 + BLOCK <= (n + 1) rounded
+        // up to BLOCK, and bases[i] = slot * len + off with off <= max_off: within cols.
+        let blocks_end = scores.len().next_multiple_of(BLOCK);
+        assert!(k.bases.len() == plan.steps.len() && k.bases.iter().all(|&b| b + blocks_end <= k.cols.len()));
+        assert!(plan.runs.iter().all(|r| r.save == NONE || r.save < saved.len()));
+        assert!(plan.runs.iter().all(|r| r.steps.0 <= r.steps.1 && r.steps.1 <= k.bases.len()));
+        assert!(plan.chains.iter().all(|c| c.from == NONE || c.from < saved.len()));
+        assert!(plan.chains.iter().all(|c| c.runs.0 <= c.runs.1 && c.runs.1 <= plan.runs.len()));
+        let cols = k.cols.as_ptr();
+        for s0 in (0..scores.len()).step_by(BLOCK) {
+            let mut best = [_mm256_set1_pd(f64::INFINITY); V];
+            for chain in &plan.chains {
+                let mut acc = [_mm256_setzero_pd(); V];
+                if chain.from != NONE {
+                    // SAFETY: from < saved.len() (asserted); [f64; BLOCK] holds V vectors.
+                    let p = unsafe { saved.get_unchecked(chain.from) }.as_ptr();
+                    for (i, a) in acc.iter_mut().enumerate() {
+                        *a = unsafe { _mm256_loadu_pd(p.add(4 * i)) };
+                    }
+                }
+                // SAFETY: the runs of a chain and the steps of a run are within their vectors
+                // (asserted above).
+                for run in unsafe { plan.runs.get_unchecked(chain.runs.0..chain.runs.1) } {
+                    for &base in unsafe { k.bases.get_unchecked(run.steps.0..run.steps.1) } {
+                        // SAFETY: the block lies within cols (asserted above).
+                        let p = unsafe { cols.add(base + s0) };
+                        for (j, a) in acc.iter_mut().enumerate() {
+                            *a = _mm256_add_pd(*a, unsafe { _mm256_loadu_pd(p.add(4 * j)) });
+                        }
+                    }
+                    if run.save != NONE {
+                        // SAFETY: save < saved.len() (asserted).
+                        let p = unsafe { saved.get_unchecked_mut(run.save) }.as_mut_ptr();
+                        for (j, a) in acc.iter().enumerate() {
+                            unsafe { _mm256_storeu_pd(p.add(4 * j), *a) };
+                        }
+                    }
+                }
+                for (b, a) in best.iter_mut().zip(&acc) {
+                    *b = _mm256_min_pd(*a, *b);
+                }
+            }
+            let inf = _mm256_set1_pd(f64::INFINITY);
+            let mut any_inf = _mm256_setzero_pd();
+            for b in &best {
+                any_inf = _mm256_or_pd(any_inf, _mm256_cmp_pd::<_CMP_EQ_OQ>(*b, inf));
+            }
+            let out = if _mm256_movemask_pd(any_inf) != 0 {
+                k.block_exact(s0, saved)
+            } else {
+                let mut out = [0f64; BLOCK];
+                for (j, b) in best.iter().enumerate() {
+                    // SAFETY: 4 * j + 4 <= BLOCK.
+                    unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(4 * j), *b) };
+                }
+                out
+            };
+            store(scores, s0, &out);
         }
     }
 }
 
+/// The velocity of the best sum at start s, as [`search_naive`] finds it (the first on ties):
+/// the kernels keep only the scores; the velocity is needed only for the reported start, and
+/// recomputed for it alone.
+fn best_velocity(dd: &Matrix, first: usize, s: usize, offsets: &[Vec<usize>]) -> usize {
+    let n = dd.n_ref;
+    let sums = offsets.iter().map(|off| {
+        off.iter().enumerate().fold(0.0, |acc, (t, &o)| {
+            let r = s + o.min(n);
+            acc + if r >= n { f64::INFINITY } else { dd.get(r, first + t) as f64 }
+        })
+    });
+    argmin(sums.enumerate()).map_or(0, |(k, _)| k)
+}
+
+/// The match of query q from its scores; `velocity(s)` gives the best velocity at start s.
 fn match_from_scores(
+    q: usize,
+    scores: &[f64],
+    velocity: impl FnOnce(usize) -> usize,
+    offsets: &[Vec<usize>],
+    n: usize,
+    params: &SearchParams,
+) -> Match {
+    let none = Match { query_index: q, reference_index: None, score: None, accepted: false };
+    let Some((s, min)) = first_argmin(&[scores]) else {
+        return none;
+    };
+    let lo = s.saturating_sub(params.exclusion_radius);
+    let hi = (s + params.exclusion_radius).min(scores.len() - 1);
+    let outside = first_argmin(&[&scores[..lo], &scores[hi + 1..]]);
+    let ratio = outside.map(|(_, min2)| min / min2).filter(|r| !r.is_nan());
+    let ds = offsets[0].len() - 1;
+    let reference_index = match params.reported_index {
+        ReportedIndex::OpenSeqSlam => Some(s + ds / 2),
+        ReportedIndex::TrajectoryCentre => Some(s + offsets[velocity(s)][ds / 2]).filter(|&r| r < n),
+    };
+    Match { query_index: q, reference_index, score: ratio, accepted: ratio.is_some_and(|r| r <= params.threshold) }
+}
+
+/// [`match_from_scores`] the plain way, for [`search_naive`].
+fn match_from_scores_naive(
     q: usize,
     scores: &[f64],
     best_v: &[usize],
@@ -130,9 +538,15 @@ fn searchable(m: usize, ds: usize) -> std::ops::Range<usize> {
 }
 
 /// Matches of every query frame, in parallel over queries with per-thread buffers (no allocation
-/// per query); the result does not depend on the number of threads.
+/// per query), with the fastest kernel of this CPU; the result does not depend on the number
+/// of threads.
 pub fn search(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
-    search_columns(dd, 0, dd.n_query, 0..dd.n_query, params)
+    search_with(SearchKernel::detect(), dd, params)
+}
+
+/// [`search`] with the given kernel. Panics if the kernel is not available on this CPU.
+pub fn search_with(kernel: SearchKernel, dd: &Matrix, params: &SearchParams) -> Vec<Match> {
+    search_columns_with(kernel, dd, 0, dd.n_query, 0..dd.n_query, params)
 }
 
 /// Matches of the queries `queries` of a matrix of `m` query columns of which `dd` holds the
@@ -146,18 +560,33 @@ pub fn search_columns(
     queries: std::ops::Range<usize>,
     params: &SearchParams,
 ) -> Vec<Match> {
+    search_columns_with(SearchKernel::detect(), dd, col0, m, queries, params)
+}
+
+/// [`search_columns`] with the given kernel. Panics if the kernel is not available on this CPU.
+pub fn search_columns_with(
+    kernel: SearchKernel,
+    dd: &Matrix,
+    col0: usize,
+    m: usize,
+    queries: std::ops::Range<usize>,
+    params: &SearchParams,
+) -> Vec<Match> {
+    assert!(kernel.supported(), "{} is not available on this CPU", kernel.name());
     let offsets = trajectory_offsets(params);
     let ds = effective_ds(params.ds);
     let n = dd.n_ref;
     let range = searchable(m, ds);
+    let plan = Plan::new(&offsets, ds, n);
     queries
         .into_par_iter()
         .map_init(Scratch::default, |b, q| {
             if !range.contains(&q) || n == 0 {
                 return Match { query_index: q, reference_index: None, score: None, accepted: false };
             }
-            start_scores(dd, col0, q, &offsets, b);
-            match_from_scores(q, &b.scores, &b.best_v, &offsets, n, params)
+            start_scores(kernel, dd, col0, q, &plan, b);
+            let first = q - ds / 2 - col0;
+            match_from_scores(q, &b.scores, |s| best_velocity(dd, first, s, &offsets), &offsets, n, params)
         })
         .collect()
 }
@@ -193,7 +622,7 @@ pub fn search_naive(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
                     best_v[s] = k;
                 }
             }
-            match_from_scores(q, &scores, &best_v, &offsets, n, params)
+            match_from_scores_naive(q, &scores, &best_v, &offsets, n, params)
         })
         .collect()
 }

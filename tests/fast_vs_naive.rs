@@ -7,14 +7,18 @@
 //! - Contrast enhancement: single precision (the `openseqslam` preset) bit for bit; double
 //!   precision (prefix sums) within 1e-5 relative of the two-pass statistics; zero-variance
 //!   windows and one-frame segments give the same NaN/zero pattern.
-//! - Sequence search: identical matches (indices, f64 ratios, acceptance).
+//! - Sequence search: every search kernel this CPU runs (portable, AVX2) gives the naive
+//!   search's matches exactly (indices, acceptance, the bits of the f64 ratios), on matrices
+//!   with NaN, +-inf, -0.0 and ties, for n around the block size of 16 starts, odd and even ds,
+//!   one or many velocities, both presets and both reported indices; the streaming window
+//!   (`search_columns`) and the thread count change nothing.
 
 use semseq::difference::{difference_matrix, difference_matrix_naive, difference_matrix_with, Kernel};
 use semseq::enhance::{enhance, enhance_naive, Window};
-use semseq::params::{Arithmetic, DifferenceScale, Params, Preset, ZeroVariance};
-use semseq::search::{search, search_naive};
+use semseq::params::{Arithmetic, DifferenceScale, Params, Preset, ReportedIndex, SearchParams, ZeroVariance};
+use semseq::search::{search, search_columns_with, search_naive, search_with, SearchKernel};
 use semseq::segment::segments_from_labels;
-use semseq::types::{Matrix, Segment};
+use semseq::types::{Match, Matrix, Segment};
 
 struct Rng(u64);
 
@@ -177,7 +181,130 @@ fn search_equals_naive_on_random_matrices() {
             }
         }
         let fast = search(&dd, &p);
-        assert_eq!(fast, search_naive(&dd, &p), "case {case}: n {n} m {m} {p:?}");
-        assert_eq!(fast, with_threads(1, || search(&dd, &p)), "case {case}: one thread");
+        assert_same_matches(&fast, &search_naive(&dd, &p), &format!("case {case}: n {n} m {m} {p:?}"));
+        assert_same_matches(&fast, &with_threads(1, || search(&dd, &p)), &format!("case {case}: one thread"));
+    }
+}
+
+/// A match with its ratio as bits: `==` on f64 would let -0.0 pass for 0.0.
+fn match_bits(m: &Match) -> (usize, Option<usize>, Option<u64>, bool) {
+    (m.query_index, m.reference_index, m.score.map(f64::to_bits), m.accepted)
+}
+
+fn assert_same_matches(got: &[Match], want: &[Match], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: number of matches");
+    for (g, w) in got.iter().zip(want) {
+        assert_eq!(match_bits(g), match_bits(w), "{what}: query {}: {g:?} vs {w:?}", w.query_index);
+    }
+}
+
+/// An enhanced-like matrix with the awkward values: NaN (zero-variance windows), +inf, -inf,
+/// -0.0 and, when `coarse`, values on a grid of 0.5 so that sums tie across velocities and
+/// starts (first index on ties).
+fn awkward_matrix(rng: &mut Rng, n: usize, m: usize, coarse: bool, special: usize) -> Matrix {
+    let mut dd = Matrix::zeros(n, m);
+    for v in &mut dd.data {
+        *v = if coarse { (rng.below(9) as f32 - 4.0) * 0.5 } else { (rng.next() % 2_000_001) as f32 / 250_000.0 - 4.0 };
+    }
+    // sprinkle special values, about one in `special`
+    for _ in 0..(n * m).checked_div(special).unwrap_or(0) {
+        let k = rng.below(n * m);
+        dd.data[k] = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -0.0, 0.0, f32::NAN][rng.below(6)];
+    }
+    // now and then a whole NaN reference row (OpenSeqSLAM's zero-variance frames)
+    if n > 3 && rng.below(3) == 0 {
+        let r = rng.below(n);
+        for q in 0..m {
+            dd.data[q * n + r] = f32::NAN;
+        }
+    }
+    dd
+}
+
+fn random_search_params(rng: &mut Rng, case: usize) -> SearchParams {
+    let preset = if case.is_multiple_of(2) { Preset::Openseqslam } else { Preset::Paper };
+    let mut p = Params::preset(preset).search;
+    p.ds = [1, 2, 3, 4, 5, 7, 10, 11, 15, 16, 20][rng.below(11)];
+    p.vmin = [0.5, 0.8, 1.0, 1.3, 0.25][rng.below(5)];
+    // vmin == vmax: one velocity; + 0.05: one or two; up to many
+    p.vmax = p.vmin + [0.0, 0.05, 0.4, 1.0, 2.0][rng.below(5)];
+    p.exclusion_radius = rng.below(12);
+    p.threshold = [0.9, 1.0, 0.5][rng.below(3)];
+    if rng.below(2) == 0 {
+        p.reported_index = [ReportedIndex::OpenSeqSlam, ReportedIndex::TrajectoryCentre][rng.below(2)];
+    }
+    p
+}
+
+#[test]
+fn every_search_kernel_equals_naive_on_awkward_matrices() {
+    let kernels = SearchKernel::available();
+    println!("search kernels on this CPU: {:?} (detected: {:?})", kernels, SearchKernel::detect());
+    let mut rng = Rng(6);
+    for case in 0..400 {
+        let p = random_search_params(&mut rng, case);
+        // n from 1 to 100: partial blocks of 16 starts, trajectories longer than the matrix
+        let n = 1 + if case < 100 { case } else { rng.below(100) };
+        let m = 1 + rng.below(30);
+        let coarse = rng.below(2) == 0;
+        let special = [0, 3, 10, 50][rng.below(4)];
+        let dd = awkward_matrix(&mut rng, n, m, coarse, special);
+        let want = search_naive(&dd, &p);
+        for &k in &kernels {
+            let what = format!("case {case}: {} n {n} m {m} coarse {coarse} special {special} {p:?}", k.name());
+            assert_same_matches(&search_with(k, &dd, &p), &want, &what);
+        }
+    }
+}
+
+#[test]
+fn search_kernels_on_all_nan_all_inf_and_negative_zero() {
+    let p = Params::preset(Preset::Openseqslam).search;
+    for value in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -0.0, 0.0, 1.0] {
+        for n in [1, 15, 16, 17, 40] {
+            let mut dd = Matrix::zeros(n, 14);
+            dd.data.fill(value);
+            let want = search_naive(&dd, &p);
+            for k in SearchKernel::available() {
+                assert_same_matches(&search_with(k, &dd, &p), &want, &format!("{value} n {n} {}", k.name()));
+            }
+        }
+    }
+    // Sums of -0.0 terms only: 0.0 from OpenSeqSLAM's 0.0 start (-0.0 from Rust's `Sum`), and
+    // the ratio's sign shows it: 0.0 / positive.
+    let (n, m) = (40, 14);
+    let mut dd = Matrix::zeros(n, m);
+    for (i, v) in dd.data.iter_mut().enumerate() {
+        *v = if i % n < 9 { -0.0 } else { 1.0 };
+    }
+    let want = search_naive(&dd, &p);
+    assert!(want.iter().any(|w| w.score.is_some_and(|r| r == 0.0 && r.is_sign_positive())), "{want:?}");
+    for k in SearchKernel::available() {
+        assert_same_matches(&search_with(k, &dd, &p), &want, &format!("-0.0 band, {}", k.name()));
+    }
+}
+
+#[test]
+fn search_is_thread_and_window_independent() {
+    let mut rng = Rng(7);
+    for case in 0..4 {
+        let p = random_search_params(&mut rng, case);
+        let (n, m) = (300 + rng.below(400), 120 + rng.below(80));
+        let dd = awkward_matrix(&mut rng, n, m, case.is_multiple_of(2), 200);
+        let want = search_naive(&dd, &p);
+        for k in SearchKernel::available() {
+            let what = format!("case {case}: {} n {n} m {m} {p:?}", k.name());
+            for threads in [1, 2, 3] {
+                let got = with_threads(threads, || search_with(k, &dd, &p));
+                assert_same_matches(&got, &want, &format!("{what}, {threads} threads"));
+            }
+            // The streaming mode's window: columns col0 .. col0 + w of the whole matrix.
+            let h = semseq::search::effective_ds(p.ds) / 2;
+            let (col0, w) = (rng.below(m / 2), m / 2);
+            let window = Matrix { n_ref: n, n_query: w, data: dd.data[col0 * n..(col0 + w) * n].to_vec() };
+            let queries = col0 + h..(col0 + w).saturating_sub(h).max(col0 + h);
+            let got = search_columns_with(k, &window, col0, m, queries.clone(), &p);
+            assert_same_matches(&got, &want[queries], &format!("{what}, window from {col0}"));
+        }
     }
 }
