@@ -13,8 +13,37 @@ use crate::types::GreyImage;
 /// `rgb2gray.m` and Octave's image package).
 const RGB2GRAY: [f64; 3] = [0.298_936_021_293_775, 0.587_043_074_451_121, 0.114_020_904_255_103];
 
+/// The products `RGB2GRAY[c] * v` for every 8-bit value v, computed at compile time with the
+/// same f64 multiplication as [`rgb_to_grey_naive`] (const evaluation follows IEEE 754).
+const GREY_TERMS: [[f64; 256]; 3] = {
+    let mut t = [[0.0; 256]; 3];
+    let mut c = 0;
+    while c < 3 {
+        let mut v = 0;
+        while v < 256 {
+            t[c][v] = RGB2GRAY[c] * v as f64;
+            v += 1;
+        }
+        c += 1;
+    }
+    t
+};
+
 /// Grey value of one RGB pixel, rounded half away from zero like MATLAB's cast to uint8.
+///
+/// Bit for bit [`rgb_to_grey_naive`] (tested on all 2^24 colours): the same three products,
+/// looked up, added in the same order `(r + g) + b`, and the rounding done without a libm call:
+/// the sum is in [0, 256), so truncation and a comparison of the (exact) fraction with 0.5 is
+/// `round`.
+#[inline]
 pub fn rgb_to_grey(r: u8, g: u8, b: u8) -> u8 {
+    let v = GREY_TERMS[0][r as usize] + GREY_TERMS[1][g as usize] + GREY_TERMS[2][b as usize];
+    let t = v as u32;
+    (t + (v - t as f64 >= 0.5) as u32).min(255) as u8
+}
+
+/// [`rgb_to_grey`] written as the formula: the naive twin.
+pub fn rgb_to_grey_naive(r: u8, g: u8, b: u8) -> u8 {
     let v = RGB2GRAY[0] * r as f64 + RGB2GRAY[1] * g as f64 + RGB2GRAY[2] * b as f64;
     v.round().clamp(0.0, 255.0) as u8
 }

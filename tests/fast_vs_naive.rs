@@ -7,6 +7,8 @@
 //! - Contrast enhancement: single precision (the `openseqslam` preset) bit for bit; double
 //!   precision (prefix sums) within 1e-5 relative of the two-pass statistics; zero-variance
 //!   windows and one-frame segments give the same NaN/zero pattern.
+//! - Grey conversion: [`rgb_to_grey`] equals the formula on all 2^24 colours; decoded PNGs of
+//!   every colour type give the grey of the plain `to_rgb8` path.
 //! - Sequence search: every search kernel this CPU runs (portable, AVX2) gives the naive
 //!   search's matches exactly (indices, acceptance, the bits of the f64 ratios), on matrices
 //!   with NaN, +-inf, -0.0 and ties, for n around the block size of 16 starts, odd and even ds,
@@ -15,10 +17,12 @@
 
 use semseq::difference::{difference_matrix, difference_matrix_naive, difference_matrix_with, Kernel};
 use semseq::enhance::{enhance, enhance_naive, Window};
+use semseq::input::image_msg::decode_compressed;
 use semseq::params::{Arithmetic, DifferenceScale, Params, Preset, ReportedIndex, SearchParams, ZeroVariance};
+use semseq::preprocess::{rgb_to_grey, rgb_to_grey_naive};
 use semseq::search::{search, search_columns_with, search_naive, search_with, SearchKernel};
 use semseq::segment::segments_from_labels;
-use semseq::types::{Match, Matrix, Segment};
+use semseq::types::{GreyImage, Match, Matrix, Segment};
 
 struct Rng(u64);
 
@@ -306,5 +310,53 @@ fn search_is_thread_and_window_independent() {
             let got = search_columns_with(k, &window, col0, m, queries.clone(), &p);
             assert_same_matches(&got, &want[queries], &format!("{what}, window from {col0}"));
         }
+    }
+}
+
+#[test]
+fn grey_conversion_equals_the_formula_on_every_colour() {
+    for r in 0..=255u8 {
+        for g in 0..=255u8 {
+            for b in 0..=255u8 {
+                // one comparison per colour; a message only on failure (it is 2^24 times)
+                if rgb_to_grey(r, g, b) != rgb_to_grey_naive(r, g, b) {
+                    panic!("({r}, {g}, {b}): {} vs {}", rgb_to_grey(r, g, b), rgb_to_grey_naive(r, g, b));
+                }
+            }
+        }
+    }
+}
+
+/// `decode_compressed` as it was: `to_rgb8` for every colour image, then the formula.
+fn decode_compressed_plain(bytes: &[u8]) -> GreyImage {
+    let img = image::load_from_memory(bytes).unwrap();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let pixels = match img {
+        image::DynamicImage::ImageLuma8(g) => g.into_raw(),
+        other => other.to_rgb8().pixels().map(|p| rgb_to_grey_naive(p[0], p[1], p[2])).collect(),
+    };
+    GreyImage::new(w, h, pixels)
+}
+
+#[test]
+fn decoded_pngs_of_every_colour_type_equal_the_plain_path() {
+    use image::{ExtendedColorType, ImageEncoder};
+    let mut rng = Rng(8);
+    let (w, h) = (37, 11);
+    for colour in [
+        ExtendedColorType::L8,
+        ExtendedColorType::La8,
+        ExtendedColorType::Rgb8,
+        ExtendedColorType::Rgba8,
+        ExtendedColorType::L16,
+        ExtendedColorType::La16,
+        ExtendedColorType::Rgb16,
+        ExtendedColorType::Rgba16,
+    ] {
+        let bytes = w * h * colour.bits_per_pixel() as usize / 8;
+        let data: Vec<u8> = (0..bytes).map(|_| rng.next() as u8).collect();
+        let mut png = Vec::new();
+        image::codecs::png::PngEncoder::new(&mut png).write_image(&data, w as u32, h as u32, colour).unwrap();
+        assert_eq!(decode_compressed(&png).unwrap(), decode_compressed_plain(&png), "{colour:?}");
     }
 }

@@ -567,8 +567,17 @@ pub fn decode_compressed(bytes: &[u8]) -> Result<GreyImage, String> {
     let img = image::load_from_memory_with_format(bytes, format)
         .map_err(|e| format!("cannot decode {format:?} data: {e}"))?;
     let (w, h) = (img.width() as usize, img.height() as usize);
+    // 8-bit RGB and RGBA straight from the decoded samples, without the copy `to_rgb8` makes:
+    // it copies RGB and drops the alpha of RGBA (a plain channel cast in image 0.25). The other
+    // layouts (16-bit, grey + alpha, ...) go through its conversions as before.
     let pixels = match img {
         image::DynamicImage::ImageLuma8(g) => g.into_raw(),
+        image::DynamicImage::ImageRgb8(c) => {
+            c.as_raw().chunks_exact(3).map(|p| rgb_to_grey(p[0], p[1], p[2])).collect()
+        }
+        image::DynamicImage::ImageRgba8(c) => {
+            c.as_raw().chunks_exact(4).map(|p| rgb_to_grey(p[0], p[1], p[2])).collect()
+        }
         other => other.to_rgb8().pixels().map(|p| rgb_to_grey(p[0], p[1], p[2])).collect(),
     };
     Ok(GreyImage::new(w, h, pixels))
