@@ -48,6 +48,18 @@ pub fn rgb_to_grey_naive(r: u8, g: u8, b: u8) -> u8 {
     v.round().clamp(0.0, 255.0) as u8
 }
 
+/// `matlab_u8(offset + z.round())` for a finite z: MATLAB's `round` (half away from zero) and
+/// saturating cast to uint8, without a libm call or a branch on the value. Clamping z to
+/// +-1024 first changes nothing after the saturation and keeps `z as i32` (truncation) exact;
+/// the fraction `z - trunc(z)` is exact too.
+#[inline(always)]
+fn round_to_u8(offset: i32, z: f64) -> u8 {
+    let z = z.clamp(-1024.0, 1024.0);
+    let t = z as i32;
+    let f = z - t as f64;
+    (offset + t + (f >= 0.5) as i32 - (f <= -0.5) as i32).clamp(0, 255) as u8
+}
+
 /// Resize with Lanczos3 to `width` x `height` (no resampling when the size already matches,
 /// as OpenSeqSLAM's Nordland demo runs with `DO_RESIZE = 0` on 64x32 images), then crop.
 pub fn resize_and_crop(img: &GreyImage, params: &PreprocessParams) -> GreyImage {
@@ -79,7 +91,78 @@ pub fn resize_and_crop(img: &GreyImage, params: &PreprocessParams) -> GreyImage 
 /// stored as uint8 with saturation). A zero-variance patch gives 0/0 = NaN, which MATLAB's
 /// uint8 cast turns into 0: the whole patch becomes 0. Mode 0 maps min..max to 0..255
 /// (`max == min` -> NaN -> 0 likewise).
+///
+/// Bit for bit [`patch_normalise_naive`], without its allocation per patch and libm `round`
+/// per pixel: the same f64 expressions in the same order, the mean and variance summed row by
+/// row over the patch as there, then [`round_to_u8`] for the rounding and the cast. A patch
+/// whose values would all be NaN (zero variance, or max == min) is written as 0 directly.
 pub fn patch_normalise(img: &GreyImage, side: usize, mode: NormMode) -> Vec<u8> {
+    let (w, h) = (img.width, img.height);
+    let mut out = img.pixels.clone();
+    let n = (side * side) as f64;
+    for py in 0..h / side {
+        for px in 0..w / side {
+            // The patch's rows: pixels[row..row + side] for each row start, top to bottom.
+            let rows = (0..side).map(|dy| (py * side + dy) * w + px * side);
+            match mode {
+                NormMode::ZScore => {
+                    // `Sum` in the naive twin starts from -0.0; the first term is >= +0.0, so
+                    // starting from 0.0 gives the same sums.
+                    let mut sum = 0.0;
+                    for row in rows.clone() {
+                        for &v in &img.pixels[row..row + side] {
+                            sum += v as f64;
+                        }
+                    }
+                    let mean = sum / n;
+                    let mut sq = 0.0;
+                    for row in rows.clone() {
+                        for &v in &img.pixels[row..row + side] {
+                            sq += (v as f64 - mean) * (v as f64 - mean);
+                        }
+                    }
+                    let std = (sq / (n - 1.0)).sqrt();
+                    for row in rows {
+                        let (src, dst) = (&img.pixels[row..row + side], &mut out[row..row + side]);
+                        if std > 0.0 {
+                            for (o, &v) in dst.iter_mut().zip(src) {
+                                *o = round_to_u8(127, (v as f64 - mean) / std);
+                            }
+                        } else {
+                            // std 0: every pixel is the mean, 0/0; std NaN (one pixel): NaN.
+                            dst.fill(0);
+                        }
+                    }
+                }
+                NormMode::MinMax => {
+                    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+                    for row in rows.clone() {
+                        for &v in &img.pixels[row..row + side] {
+                            lo = lo.min(v as f64);
+                            hi = hi.max(v as f64);
+                        }
+                    }
+                    let f = 255.0 / (hi - lo);
+                    for row in rows {
+                        let (src, dst) = (&img.pixels[row..row + side], &mut out[row..row + side]);
+                        if hi > lo {
+                            for (o, &v) in dst.iter_mut().zip(src) {
+                                *o = round_to_u8(0, f * (v as f64 - lo));
+                            }
+                        } else {
+                            // max == min: inf * 0 = NaN for every pixel.
+                            dst.fill(0);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// [`patch_normalise`] the plain way, one patch buffer and `Vec` at a time: the naive twin.
+pub fn patch_normalise_naive(img: &GreyImage, side: usize, mode: NormMode) -> Vec<u8> {
     let (w, h) = (img.width, img.height);
     let mut out = img.pixels.clone();
     let n = (side * side) as f64;
@@ -145,6 +228,26 @@ mod tests {
         assert_eq!(rgb_to_grey(0, 0, 255), 29);
         for v in 0..=255u8 {
             assert_eq!(rgb_to_grey(v, v, v), v);
+        }
+    }
+
+    #[test]
+    fn round_to_u8_is_round_and_the_uint8_cast() {
+        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994];
+        values.extend([127.5, -127.5, -126.5, 128.5, 254.5, 255.5, -1023.5, 1024.5, 5e-324, -5e-324, 1e300, -1e300]);
+        values.extend([f64::MAX, f64::MIN, 2f64.powi(31), -(2f64.powi(31)), 2f64.powi(53), -(2f64.powi(63))]);
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..200_000 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            // finite random bit patterns (any exponent), and values around the halves in range
+            let r = f64::from_bits(x);
+            values.push(if r.is_finite() { r } else { 1.0 });
+            values.push((x >> 40) as f64 / 8192.0 - 1024.0);
+        }
+        for z in values {
+            for offset in [0, 127] {
+                assert_eq!(round_to_u8(offset, z), matlab_u8(offset as f64 + z.round()), "{offset} + {z:e}");
+            }
         }
     }
 

@@ -9,6 +9,8 @@
 //!   windows and one-frame segments give the same NaN/zero pattern.
 //! - Grey conversion: [`rgb_to_grey`] equals the formula on all 2^24 colours; decoded PNGs of
 //!   every colour type give the grey of the plain `to_rgb8` path.
+//! - Patch normalisation: equal to the naive twin for any image size, patch side and mode,
+//!   constant patches and the 0/255 extremes included.
 //! - Sequence search: every search kernel this CPU runs (portable, AVX2) gives the naive
 //!   search's matches exactly (indices, acceptance, the bits of the f64 ratios), on matrices
 //!   with NaN, +-inf, -0.0 and ties, for n around the block size of 16 starts, odd and even ds,
@@ -18,8 +20,10 @@
 use semseq::difference::{difference_matrix, difference_matrix_naive, difference_matrix_with, Kernel};
 use semseq::enhance::{enhance, enhance_naive, Window};
 use semseq::input::image_msg::decode_compressed;
-use semseq::params::{Arithmetic, DifferenceScale, Params, Preset, ReportedIndex, SearchParams, ZeroVariance};
-use semseq::preprocess::{rgb_to_grey, rgb_to_grey_naive};
+use semseq::params::{
+    Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, SearchParams, ZeroVariance,
+};
+use semseq::preprocess::{patch_normalise, patch_normalise_naive, rgb_to_grey, rgb_to_grey_naive};
 use semseq::search::{search, search_columns_with, search_naive, search_with, SearchKernel};
 use semseq::segment::segments_from_labels;
 use semseq::types::{GreyImage, Match, Matrix, Segment};
@@ -358,5 +362,36 @@ fn decoded_pngs_of_every_colour_type_equal_the_plain_path() {
         let mut png = Vec::new();
         image::codecs::png::PngEncoder::new(&mut png).write_image(&data, w as u32, h as u32, colour).unwrap();
         assert_eq!(decode_compressed(&png).unwrap(), decode_compressed_plain(&png), "{colour:?}");
+    }
+}
+
+#[test]
+fn patch_normalisation_equals_naive() {
+    let mut rng = Rng(9);
+    for case in 0..600 {
+        let (w, h) = (1 + rng.below(40), 1 + rng.below(40));
+        let side = 1 + rng.below(if case % 5 == 0 { 12 } else { 9 });
+        let kind = rng.below(5);
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|i| match kind {
+                0 => rng.next() as u8,
+                // the extremes only
+                1 => [0, 255][rng.below(2)],
+                // constant: every patch has zero variance
+                2 => 77,
+                // few values: ties, halves, z-scores on the rounding boundary
+                3 => (rng.below(4) * 2) as u8,
+                // smooth with constant runs: some constant patches among textured ones
+                _ => ((i % w) / 5 * 40 + (i / w) / 7 * 3) as u8,
+            })
+            .collect();
+        let img = GreyImage::new(w, h, pixels);
+        for mode in [NormMode::ZScore, NormMode::MinMax] {
+            assert_eq!(
+                patch_normalise(&img, side, mode),
+                patch_normalise_naive(&img, side, mode),
+                "case {case}: {w}x{h} side {side} kind {kind} {mode:?}"
+            );
+        }
     }
 }
