@@ -63,25 +63,44 @@ fn round_to_u8(offset: i32, z: f64) -> u8 {
 /// Resize with Lanczos3 to `width` x `height` (no resampling when the size already matches,
 /// as OpenSeqSLAM's Nordland demo runs with `DO_RESIZE = 0` on 64x32 images), then crop.
 pub fn resize_and_crop(img: &GreyImage, params: &PreprocessParams) -> GreyImage {
-    let resized = if img.width == params.width && img.height == params.height {
-        img.clone()
-    } else {
-        let src = GrayImage::from_raw(img.width as u32, img.height as u32, img.pixels.clone())
-            .expect("GreyImage invariant: pixels.len() == width * height");
-        let dst = imageops::resize(&src, params.width as u32, params.height as u32, imageops::FilterType::Lanczos3);
-        GreyImage::new(params.width, params.height, dst.into_raw())
-    };
+    match (needs_resize(img, params), params.crop) {
+        (false, None) => img.clone(),
+        // Only the crop's rows are copied.
+        (false, Some(rect)) => crop(img, rect),
+        (true, _) => resize_and_crop_owned(resize(img.pixels.clone(), img.width, img.height, params), params),
+    }
+}
+
+/// [`resize_and_crop`] of an image the caller no longer needs: its pixels are resized, or,
+/// at the target size and without a crop, returned as they are.
+pub fn resize_and_crop_owned(img: GreyImage, params: &PreprocessParams) -> GreyImage {
+    let resized = if needs_resize(&img, params) { resize(img.pixels, img.width, img.height, params) } else { img };
     match params.crop {
         None => resized,
-        Some([x0, y0, x1, y1]) => {
-            let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
-            let mut px = Vec::with_capacity(w * h);
-            for y in y0..=y1 {
-                px.extend_from_slice(&resized.pixels[y * resized.width + x0..=y * resized.width + x1]);
-            }
-            GreyImage::new(w, h, px)
-        }
+        Some(rect) => crop(&resized, rect),
     }
+}
+
+fn needs_resize(img: &GreyImage, params: &PreprocessParams) -> bool {
+    img.width != params.width || img.height != params.height
+}
+
+/// Lanczos3 resize of a `width` x `height` image to the target size.
+fn resize(pixels: Vec<u8>, width: usize, height: usize, params: &PreprocessParams) -> GreyImage {
+    let src = GrayImage::from_raw(width as u32, height as u32, pixels)
+        .expect("GreyImage invariant: pixels.len() == width * height");
+    let dst = imageops::resize(&src, params.width as u32, params.height as u32, imageops::FilterType::Lanczos3);
+    GreyImage::new(params.width, params.height, dst.into_raw())
+}
+
+/// The inclusive rectangle `[x0, y0, x1, y1]` of an image.
+fn crop(img: &GreyImage, [x0, y0, x1, y1]: [usize; 4]) -> GreyImage {
+    let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
+    let mut px = Vec::with_capacity(w * h);
+    for y in y0..=y1 {
+        px.extend_from_slice(&img.pixels[y * img.width + x0..=y * img.width + x1]);
+    }
+    GreyImage::new(w, h, px)
 }
 
 /// OpenSeqSLAM `patchNormalize.m`. The image is tiled from the top-left corner into full
@@ -214,6 +233,13 @@ pub fn preprocess(img: &GreyImage, params: &PreprocessParams) -> (GreyImage, Vec
     (small, normalised)
 }
 
+/// [`preprocess`] of a frame the caller no longer needs (no copy at the target size).
+pub fn preprocess_owned(img: GreyImage, params: &PreprocessParams) -> (GreyImage, Vec<u8>) {
+    let small = resize_and_crop_owned(img, params);
+    let normalised = patch_normalise(&small, params.patch_size, params.norm_mode);
+    (small, normalised)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -287,5 +313,40 @@ mod tests {
         let r = resize_and_crop(&big, &PreprocessParams { crop: None, ..params });
         assert_eq!((r.width, r.height), (4, 2));
         assert!(r.pixels.iter().all(|&p| p == 100));
+    }
+
+    #[test]
+    fn borrowed_and_owned_resize_and_crop_agree() {
+        let textured = |w: usize, h: usize| GreyImage::new(w, h, (0..w * h).map(|i| (i * 37 % 251) as u8).collect());
+        for crop in [None, Some([1, 0, 2, 1]), Some([0, 0, 3, 1])] {
+            let params = PreprocessParams { width: 4, height: 2, crop, patch_size: 2, norm_mode: NormMode::ZScore };
+            for img in [textured(4, 2), textured(8, 4), textured(5, 3)] {
+                let borrowed = resize_and_crop(&img, &params);
+                assert_eq!(
+                    borrowed,
+                    resize_and_crop_owned(img.clone(), &params),
+                    "{crop:?} {}x{}",
+                    img.width,
+                    img.height
+                );
+                // resize (or not), then crop, the plain way
+                let resized = if (img.width, img.height) == (4, 2) {
+                    img.clone()
+                } else {
+                    let src = GrayImage::from_raw(img.width as u32, img.height as u32, img.pixels.clone()).unwrap();
+                    let dst = imageops::resize(&src, 4, 2, imageops::FilterType::Lanczos3);
+                    GreyImage::new(4, 2, dst.into_raw())
+                };
+                let want = match crop {
+                    None => resized,
+                    Some([x0, y0, x1, y1]) => {
+                        let px = (y0..=y1).flat_map(|y| resized.pixels[y * 4 + x0..=y * 4 + x1].to_vec()).collect();
+                        GreyImage::new(x1 - x0 + 1, y1 - y0 + 1, px)
+                    }
+                };
+                assert_eq!(borrowed, want, "{crop:?} {}x{}", img.width, img.height);
+                assert_eq!(preprocess(&img, &params), preprocess_owned(img.clone(), &params));
+            }
+        }
     }
 }

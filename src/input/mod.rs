@@ -16,7 +16,7 @@ use serde::Deserialize;
 
 use crate::error::{Error, Result};
 use crate::params::PreprocessParams;
-use crate::preprocess::preprocess;
+use crate::preprocess::preprocess_owned;
 use crate::types::GreyImage;
 use image_msg::ImageSchema;
 
@@ -539,11 +539,12 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         });
     }
     let decode_time = clock.elapsed();
+    let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
     let clock = std::time::Instant::now();
-    let processed: Vec<(GreyImage, Vec<u8>)> = decoded.par_iter().map(|d| preprocess(&d.image, pre)).collect();
+    let processed: Vec<(GreyImage, Vec<u8>)> =
+        decoded.into_par_iter().map(|d| preprocess_owned(d.image, pre)).collect();
     let preprocess_time = clock.elapsed();
     let log_times: Vec<u64> = recorded_index.iter().map(|&i| images[i].0).collect();
-    let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
 
     let attributes = match attr_channel {
         None => None,
