@@ -269,7 +269,10 @@ fn nordland_section(limit: f64) {
     let n = 3576usize;
     let t_limit = (n * n) as f64 / limit;
     println!("== whole run, Nordland summer -> winter {n} x {n}, openseqslam, vanilla, sidecars, no .rrd");
-    println!("limit kernel on {n} x {n}: {t_limit:.3} s (this run); target: whole run <= 3 x limit = {:.3} s", 3.0 * t_limit);
+    println!(
+        "limit kernel on {n} x {n}: {t_limit:.3} s (this run); target: whole run <= 3 x limit = {:.3} s",
+        3.0 * t_limit
+    );
     // Three runs per setting, the fastest reported (the machine is shared; the minimum is the
     // least disturbed), each a separate process with its own peak RSS.
     for (label, extra) in [("default (zstd)", &[][..]), ("--compression none", &["--compression", "none"][..])] {

@@ -133,7 +133,7 @@ const QB: usize = 3;
 /// image and stores only the real pairs. A macro, so that each SIMD block function inlines into
 /// a loop compiled with its target feature.
 macro_rules! tile_loop {
-    ($block:ident, $reference:expr, $query:expr, $q0:expr, $out:expr, $div:expr) => {{
+    ($block:path, $reference:expr, $query:expr, $q0:expr, $out:expr, $div:expr) => {{
         let (reference, query, q0, out, div): (&Packed, &Packed, usize, &mut [f32], f32) =
             ($reference, $query, $q0, $out, $div);
         let n = reference.count;
@@ -170,8 +170,10 @@ mod x86 {
     /// scalar. 12 accumulators and 4 reference vectors: 16 ymm registers.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn block_avx2(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
-        let len = q[0].len();
+    fn block_avx2<const LEN: usize>(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
+        // LEN > 0: the image length known at compile time (64x32), so the loop has a fixed
+        // trip count; 0: any length.
+        let len = if LEN > 0 { LEN } else { q[0].len() };
         assert!(r.iter().chain(&q).all(|x| x.len() == len));
         let body = len / 32 * 32;
         let mut acc = [[_mm256_setzero_si256(); RB]; QB];
@@ -233,7 +235,11 @@ mod x86 {
 
     #[target_feature(enable = "avx2")]
     pub(super) fn tile_avx2(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
-        tile_loop!(block_avx2, reference, query, q0, out, div)
+        if reference.len == 2048 {
+            tile_loop!(block_avx2::<2048>, reference, query, q0, out, div)
+        } else {
+            tile_loop!(block_avx2::<0>, reference, query, q0, out, div)
+        }
     }
 
     #[target_feature(enable = "avx512bw")]
