@@ -8,7 +8,8 @@
 //!   precision (prefix sums) within 1e-5 relative of the two-pass statistics; zero-variance
 //!   windows and one-frame segments give the same NaN/zero pattern.
 //! - Grey conversion: [`rgb_to_grey`] equals the formula on all 2^24 colours; decoded PNGs of
-//!   every colour type give the grey of the plain `to_rgb8` path.
+//!   every colour type and bit depth (palettes, 1/2/4/8/16-bit, tRNS transparency) give the grey
+//!   of the plain `to_rgb8` path.
 //! - Patch normalisation: equal to the naive twin for any image size, patch side and mode,
 //!   constant patches and the 0/255 extremes included.
 //! - Sequence search: every search kernel this CPU runs (portable, AVX2) gives the naive
@@ -331,15 +332,16 @@ fn grey_conversion_equals_the_formula_on_every_colour() {
     }
 }
 
-/// `decode_compressed` as it was: `to_rgb8` for every colour image, then the formula.
-fn decode_compressed_plain(bytes: &[u8]) -> GreyImage {
+/// `decode_compressed` as it was: `to_rgb8` for every colour image, then the formula; and the
+/// decoded layout, to see which cases a test covers.
+fn decode_compressed_plain(bytes: &[u8]) -> (GreyImage, image::ColorType) {
     let img = image::load_from_memory(bytes).unwrap();
-    let (w, h) = (img.width() as usize, img.height() as usize);
+    let (w, h, colour) = (img.width() as usize, img.height() as usize, img.color());
     let pixels = match img {
         image::DynamicImage::ImageLuma8(g) => g.into_raw(),
         other => other.to_rgb8().pixels().map(|p| rgb_to_grey_naive(p[0], p[1], p[2])).collect(),
     };
-    GreyImage::new(w, h, pixels)
+    (GreyImage::new(w, h, pixels), colour)
 }
 
 #[test]
@@ -361,7 +363,107 @@ fn decoded_pngs_of_every_colour_type_equal_the_plain_path() {
         let data: Vec<u8> = (0..bytes).map(|_| rng.next() as u8).collect();
         let mut png = Vec::new();
         image::codecs::png::PngEncoder::new(&mut png).write_image(&data, w as u32, h as u32, colour).unwrap();
-        assert_eq!(decode_compressed(&png).unwrap(), decode_compressed_plain(&png), "{colour:?}");
+        assert_eq!(decode_compressed(&png).unwrap(), decode_compressed_plain(&png).0, "{colour:?}");
+    }
+}
+
+/// A PNG written by hand, for what image's encoder does not write (palettes, 1/2/4-bit samples,
+/// tRNS transparency): IHDR, then PLTE and tRNS when given, one IDAT of unfiltered rows, IEND.
+fn png_by_hand(
+    w: u32,
+    h: u32,
+    depth: u8,
+    colour: u8,
+    plte: Option<&[u8]>,
+    trns: Option<&[u8]>,
+    rng: &mut Rng,
+) -> Vec<u8> {
+    use std::io::Write;
+    fn crc32(data: &[u8]) -> u32 {
+        let mut c = !0u32;
+        for &b in data {
+            c ^= b as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+        }
+        !c
+    }
+    fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
+        out.extend((data.len() as u32).to_be_bytes());
+        let start = out.len();
+        out.extend(kind);
+        out.extend(data);
+        let crc = crc32(&out[start..]);
+        out.extend(crc.to_be_bytes());
+    }
+    let channels = match colour {
+        0 | 3 => 1,
+        2 => 3,
+        4 => 2,
+        _ => 4,
+    };
+    let row_bytes = (w as usize * channels * depth as usize).div_ceil(8);
+    let mut raw = Vec::new();
+    for _ in 0..h {
+        raw.push(0); // filter type None
+        raw.extend((0..row_bytes).map(|_| rng.next() as u8));
+    }
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = w.to_be_bytes().to_vec();
+    ihdr.extend(h.to_be_bytes());
+    ihdr.extend([depth, colour, 0, 0, 0]);
+    chunk(&mut out, b"IHDR", &ihdr);
+    if let Some(p) = plte {
+        chunk(&mut out, b"PLTE", p);
+    }
+    if let Some(t) = trns {
+        chunk(&mut out, b"tRNS", t);
+    }
+    let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+    z.write_all(&raw).unwrap();
+    chunk(&mut out, b"IDAT", &z.finish().unwrap());
+    chunk(&mut out, b"IEND", &[]);
+    out
+}
+
+#[test]
+fn decoded_palette_low_depth_and_transparent_pngs_equal_the_plain_path() {
+    let mut rng = Rng(10);
+    let (w, h) = (13, 7);
+    let mut cases: Vec<(String, Vec<u8>)> = Vec::new();
+    for depth in [1u8, 2, 4, 8] {
+        // every index of the depth is in the palette, so random samples are valid
+        let palette: Vec<u8> = (0..3 << depth).map(|_| rng.next() as u8).collect();
+        let alpha: Vec<u8> = (0..1 << depth.min(4)).map(|_| rng.next() as u8).collect();
+        for trns in [None, Some(alpha.as_slice())] {
+            let png = png_by_hand(w, h, depth, 3, Some(&palette), trns, &mut rng);
+            cases.push((format!("palette {depth}-bit, tRNS {}", trns.is_some()), png));
+        }
+        if depth < 8 {
+            for trns in [None, Some([0u8, 1].as_slice())] {
+                let png = png_by_hand(w, h, depth, 0, None, trns, &mut rng);
+                cases.push((format!("grey {depth}-bit, tRNS {}", trns.is_some()), png));
+            }
+        }
+    }
+    for depth in [8u8, 16] {
+        let key: Vec<u8> = (0..6).map(|_| rng.next() as u8).collect();
+        cases.push((format!("rgb {depth}-bit with tRNS"), png_by_hand(w, h, depth, 2, None, Some(&key), &mut rng)));
+        cases.push((
+            format!("grey {depth}-bit with tRNS"),
+            png_by_hand(w, h, depth, 0, None, Some(&key[..2]), &mut rng),
+        ));
+    }
+    let mut layouts = std::collections::BTreeSet::new();
+    for (what, png) in &cases {
+        let (want, layout) = decode_compressed_plain(png);
+        assert_eq!(decode_compressed(png).unwrap(), want, "{what}");
+        layouts.insert(format!("{layout:?}"));
+    }
+    // palettes expand to RGB8 / RGBA8 (the direct paths), grey + tRNS to grey + alpha
+    for layout in ["L8", "La8", "Rgb8", "Rgba8", "La16", "Rgba16"] {
+        assert!(layouts.contains(layout), "{layout} not covered: {layouts:?}");
     }
 }
 
