@@ -111,10 +111,11 @@ fn crop(img: &GreyImage, [x0, y0, x1, y1]: [usize; 4]) -> GreyImage {
 /// uint8 cast turns into 0: the whole patch becomes 0. Mode 0 maps min..max to 0..255
 /// (`max == min` -> NaN -> 0 likewise).
 ///
-/// Bit for bit [`patch_normalise_naive`], without its allocation per patch and libm `round`
-/// per pixel: the same f64 expressions in the same order, the mean and variance summed row by
-/// row over the patch as there, then [`round_to_u8`] for the rounding and the cast. A patch
-/// whose values would all be NaN (zero variance, or max == min) is written as 0 directly.
+/// Equal to [`patch_normalise_naive`], without its allocation per patch and libm `round` per
+/// pixel: the same f64 expressions in the same order, the mean and variance summed row by row
+/// over the patch as there, then MATLAB's `round` and uint8 cast as an inline truncation and a
+/// comparison of the exact fraction with 0.5. A patch whose values would all be NaN (zero
+/// variance, or max == min) is written as 0 directly.
 pub fn patch_normalise(img: &GreyImage, side: usize, mode: NormMode) -> Vec<u8> {
     let (w, h) = (img.width, img.height);
     let mut out = img.pixels.clone();
