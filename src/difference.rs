@@ -233,10 +233,76 @@ mod x86 {
         out
     }
 
+    /// [`block_avx2`] for 64x32 images (2048 bytes) of a full block: the four references and
+    /// the three queries are consecutive images in their [`Packed`] buffers, so each is a
+    /// constant offset from one base pointer (two address registers instead of seven).
+    ///
+    /// # Safety
+    /// `r` must point at 4 x 2048 readable bytes and `q` at 3 x 2048; the CPU must have AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn block_avx2_packed_2048(r: *const u8, q: *const u8) -> [[u32; RB]; QB] {
+        const LEN: usize = 2048;
+        let mut acc = [[_mm256_setzero_si256(); RB]; QB];
+        let mut k = 0;
+        while k < LEN {
+            // SAFETY: k + 32 <= LEN, inside the images the caller guarantees.
+            let rv: [__m256i; RB] =
+                std::array::from_fn(|i| unsafe { _mm256_loadu_si256(r.add(i * LEN + k) as *const __m256i) });
+            for (j, a) in acc.iter_mut().enumerate() {
+                let qv = unsafe { _mm256_loadu_si256(q.add(j * LEN + k) as *const __m256i) };
+                for i in 0..RB {
+                    a[i] = _mm256_add_epi64(a[i], _mm256_sad_epu8(qv, rv[i]));
+                }
+            }
+            k += 32;
+        }
+        acc.map(|row| {
+            row.map(|a| {
+                let s = _mm_add_epi64(_mm256_castsi256_si128(a), _mm256_extracti128_si256::<1>(a));
+                let s = _mm_add_epi64(s, _mm_unpackhi_epi64(s, s));
+                _mm_cvtsi128_si64(s) as u32
+            })
+        })
+    }
+
+    /// The tile loop for 2048-byte images: full blocks through [`block_avx2_packed_2048`],
+    /// the partial ones at the edges through [`block_avx2`].
+    #[target_feature(enable = "avx2")]
+    fn tile_avx2_2048(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+        const LEN: usize = 2048;
+        let n = reference.count;
+        let nq = if n == 0 { 0 } else { out.len() / n };
+        assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
+        for i in (0..n).step_by(RB) {
+            for j in (0..nq).step_by(QB) {
+                let b = if i + RB <= n && j + QB <= nq {
+                    // SAFETY: images i..i+4 and q0+j..q0+j+3 exist (asserted sizes), AVX2 is
+                    // enabled for this function.
+                    unsafe {
+                        block_avx2_packed_2048(
+                            reference.data.as_ptr().add(i * LEN),
+                            query.data.as_ptr().add((q0 + j) * LEN),
+                        )
+                    }
+                } else {
+                    let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(n - 1)));
+                    let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j + k).min(nq - 1)));
+                    block_avx2::<LEN>(r, q)
+                };
+                for (jj, row) in b.iter().enumerate().take(nq - j) {
+                    for (ii, &v) in row.iter().enumerate().take(n - i) {
+                        out[(j + jj) * n + i + ii] = v as f32 / div;
+                    }
+                }
+            }
+        }
+    }
+
     #[target_feature(enable = "avx2")]
     pub(super) fn tile_avx2(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
         if reference.len == 2048 {
-            tile_loop!(block_avx2::<2048>, reference, query, q0, out, div)
+            tile_avx2_2048(reference, query, q0, out, div)
         } else {
             tile_loop!(block_avx2::<0>, reference, query, q0, out, div)
         }
