@@ -329,15 +329,17 @@ pub struct RunArgs {
     /// Foxglove's Image panel); the rows already hold every value, so this doubles the sidecar.
     #[arg(long, conflicts_with = "block_queries")]
     pub matrix_images: bool,
-    /// Chunk compression of the sidecars: zstd (level 1, two workers), lz4, or none (fastest
-    /// write, largest file; the matrix rows are floats that zstd shrinks by only ~15%).
-    #[arg(long, value_enum, default_value_t = CompressionArg::Zstd)]
+    /// Chunk compression of the outputs: auto (none for sidecars, whose matrix rows are
+    /// floats that zstd shrinks by only ~15%; zstd with --embed), zstd (level 1, two workers;
+    /// for archiving), lz4, or none.
+    #[arg(long, value_enum, default_value_t = CompressionArg::Auto)]
     pub compression: CompressionArg,
 }
 
 /// `--compression` values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum CompressionArg {
+    Auto,
     Zstd,
     Lz4,
     None,
@@ -457,6 +459,7 @@ impl RunArgs {
         cfg.rrd_max_side = self.rrd_max_side;
         cfg.matrix_images = self.matrix_images;
         cfg.compression = match self.compression {
+            CompressionArg::Auto => ChunkCompression::auto(cfg.embed),
             CompressionArg::Zstd => ChunkCompression::Zstd,
             CompressionArg::Lz4 => ChunkCompression::Lz4,
             CompressionArg::None => ChunkCompression::None,
@@ -571,7 +574,7 @@ impl CommonArgs {
             force,
             block_queries: None,
             matrix_images: false,
-            compression: ChunkCompression::default(),
+            compression: ChunkCompression::auto(embed),
         })
     }
 }

@@ -53,7 +53,8 @@ pub struct RunConfig {
     /// `--matrix-images`: also write D and the enhanced matrices whole, as one `32FC1`
     /// `foxglove.RawImage` each (the rows hold the same values); not with streaming.
     pub matrix_images: bool,
-    /// `--compression`: how the sidecars' chunks are compressed.
+    /// `--compression`: how the output files' chunks are compressed ([`ChunkCompression::auto`]
+    /// by default).
     pub compression: ChunkCompression,
 }
 
@@ -82,7 +83,7 @@ impl RunConfig {
             force: false,
             block_queries: None,
             matrix_images: false,
-            compression: ChunkCompression::default(),
+            compression: ChunkCompression::auto(false),
         }
     }
 }

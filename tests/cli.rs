@@ -212,6 +212,8 @@ fn embed_copies_the_inputs_with_ids_metadata_and_attachments() {
     assert!(counts["/semseq/segment"] > 0);
     assert!(meta.iter().any(|m| m.name == "drive" && m.metadata["driver"] == "ada"));
     assert!(meta.iter().any(|m| m.name == "semseq.run"));
+    // --compression auto: embedded copies of the inputs are zstd-compressed.
+    assert!(!after.chunk_indexes.is_empty() && after.chunk_indexes.iter().all(|c| c.compression == "zstd"));
     let att: Vec<_> = after.attachment_indexes.iter().map(|i| mcap::read::attachment(&bytes, i).unwrap()).collect();
     assert_eq!(att.len(), 1);
     assert_eq!((att[0].name.as_str(), &att[0].data[..]), ("calib.yaml", &b"fx: 1"[..]));
@@ -254,7 +256,8 @@ fn every_compression_gives_the_same_run() {
     let fx = fixtures();
     let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
     let mut sizes = Vec::new();
-    for (name, want) in [("zstd", "zstd"), ("lz4", "lz4"), ("none", "")] {
+    // auto: none for sidecars (with --embed: zstd, see embed_copies_the_inputs...).
+    for (name, want) in [("zstd", "zstd"), ("lz4", "lz4"), ("none", ""), ("auto", "")] {
         let out = dir.join(name);
         let o = semseq(&[
             "run",
@@ -282,6 +285,7 @@ fn every_compression_gives_the_same_run() {
         assert_eq!(d.status.code(), Some(0), "{}", String::from_utf8_lossy(&d.stdout));
     }
     println!("query sidecar bytes: zstd {}, lz4 {}, none {}", sizes[0], sizes[1], sizes[2]);
+    assert_eq!(sizes[3], sizes[2], "auto is none for sidecars");
     assert!(sizes[0] < sizes[1] && sizes[1] < sizes[2], "{sizes:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -2,7 +2,7 @@
 //! inputs (`--embed`).
 //!
 //! Writing is deterministic: a fixed `library` string, channels registered in a fixed order,
-//! zstd level 1 with a fixed two workers by default (`--compression`) (zstd's multi-threaded output depends on its job size,
+//! the chunk compression chosen (`--compression`; zstd level 1 with a fixed two workers) (zstd's multi-threaded output depends on its job size,
 //! not on thread timing; it equals the one-worker output on the fixtures), fixed chunk size, messages written from one thread in order, no
 //! wall-clock time, host name or absolute path.
 
@@ -70,20 +70,30 @@ struct SegmentBoundaryMsg {
     end_timestamp: Time,
 }
 
-/// How the chunks of a sidecar are compressed (`--compression`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// How the chunks of an output file are compressed (`--compression`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ChunkCompression {
-    /// zstd level 1 with two workers: the matrix rows (floats) shrink by about 15%, the JSON
-    /// messages by 5-10x.
-    #[default]
+    /// zstd level 1 with two workers: the matrix rows (32-bit floats, nearly all of a query
+    /// sidecar) shrink by about 15%, the JSON messages by 5-10x.
     Zstd,
     /// lz4 (one thread): JSON shrinks less, the rows hardly.
     Lz4,
-    /// No compression: the fastest write, the largest file.
+    /// No compression: the fastest write.
     None,
 }
 
 impl ChunkCompression {
+    /// `--compression auto`: none for sidecars, whose bulk is float rows that zstd shrinks by
+    /// only ~15% for about a sixth of a run's CPU time (README, Outputs); zstd with `--embed`,
+    /// whose copies of the inputs (images) may compress well.
+    pub fn auto(embed: bool) -> Self {
+        if embed {
+            ChunkCompression::Zstd
+        } else {
+            ChunkCompression::None
+        }
+    }
+
     fn mcap(self) -> Option<mcap::Compression> {
         match self {
             ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
@@ -421,7 +431,7 @@ impl QueryWriter {
 }
 
 /// What [`write_query`] writes besides the rows and matches.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 pub struct QueryOptions {
     /// The whole matrices as `32FC1` images too (`--matrix-images`).
     pub matrix_images: bool,
