@@ -274,8 +274,11 @@ fn nordland_section(limit: f64) {
         3.0 * t_limit
     );
     // Three runs per setting, the fastest reported (the machine is shared; the minimum is the
-    // least disturbed), each a separate process with its own peak RSS.
-    for (label, extra) in [("default (zstd)", &[][..]), ("--compression none", &["--compression", "none"][..])] {
+    // least disturbed), each a separate process with its own peak RSS. The default writes the
+    // sidecars uncompressed; zstd is the archiving choice (README, Outputs: Compression).
+    let settings =
+        [("default (--compression auto: none)", &[][..]), ("--compression zstd", &["--compression", "zstd"][..])];
+    for (label, extra) in settings {
         let runs: Vec<RunFigures> = (0..3)
             .map(|_| whole_run(&dir.join("summer.mcap"), &dir.join("winter.mcap"), &dir.join("out"), extra))
             .collect();

@@ -272,7 +272,7 @@ mod x86 {
     fn tile_avx2_2048(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
         const LEN: usize = 2048;
         let n = reference.count;
-        let nq = if n == 0 { 0 } else { out.len() / n };
+        let nq = out.len().checked_div(n).unwrap_or(0);
         assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
         for i in (0..n).step_by(RB) {
             for j in (0..nq).step_by(QB) {
