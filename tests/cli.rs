@@ -29,6 +29,21 @@ fn read_mcap(path: &Path) -> (std::collections::BTreeMap<String, usize>, Vec<mca
     (counts, meta)
 }
 
+/// `semseq run` on the committed fixtures into `out`, `--no-rrd`, with `extra` arguments and
+/// `RAYON_NUM_THREADS` set to `threads` (or removed); asserts success.
+fn run_fixtures(out: &Path, extra: &[&str], threads: Option<&str>) {
+    let fx = fixtures();
+    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_semseq"));
+    cmd.args(["run", "--reference", s(&r), "--query", s(&q), "--out", s(out), "--no-rrd"]).args(extra);
+    match threads {
+        Some(t) => cmd.env("RAYON_NUM_THREADS", t),
+        None => cmd.env_remove("RAYON_NUM_THREADS"),
+    };
+    let o = cmd.output().unwrap();
+    assert!(o.status.success(), "semseq run {extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+}
+
 const MATRIX_TOPICS: [&str; 3] =
     ["/semseq/difference_matrix", "/semseq/vanilla/enhanced_matrix", "/semseq/semantic/enhanced_matrix"];
 
@@ -229,19 +244,10 @@ fn embed_copies_the_inputs_with_ids_metadata_and_attachments() {
 #[test]
 fn sidecars_are_byte_identical_whatever_the_thread_count() {
     let dir = common::temp_dir("cli-determinism");
-    let fx = fixtures();
-    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
     let mut outputs = Vec::new();
     for (name, threads) in [("one", Some("1")), ("default", None), ("again", None)] {
         let out = dir.join(name);
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_semseq"));
-        cmd.args(["run", "--reference", s(&r), "--query", s(&q), "--out", s(&out), "--no-rrd"]);
-        match threads {
-            Some(t) => cmd.env("RAYON_NUM_THREADS", t),
-            None => cmd.env_remove("RAYON_NUM_THREADS"),
-        };
-        let o = cmd.output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        run_fixtures(&out, &[], threads);
         outputs.push(["query.semseq.mcap", "reference.semseq.mcap"].map(|f| std::fs::read(out.join(f)).unwrap()));
     }
     assert!(outputs[1] == outputs[0], "RAYON_NUM_THREADS=1 and the default give different bytes");
@@ -253,25 +259,11 @@ fn sidecars_are_byte_identical_whatever_the_thread_count() {
 #[test]
 fn every_compression_gives_the_same_run() {
     let dir = common::temp_dir("cli-compression");
-    let fx = fixtures();
-    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
     let mut sizes = Vec::new();
     // auto: none for sidecars (with --embed: zstd, see embed_copies_the_inputs...).
     for (name, want) in [("zstd", "zstd"), ("lz4", "lz4"), ("none", ""), ("auto", "")] {
         let out = dir.join(name);
-        let o = semseq(&[
-            "run",
-            "--reference",
-            s(&r),
-            "--query",
-            s(&q),
-            "--out",
-            s(&out),
-            "--no-rrd",
-            "--compression",
-            name,
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        run_fixtures(&out, &["--compression", name], None);
         for f in ["query.semseq.mcap", "reference.semseq.mcap"] {
             let bytes = std::fs::read(out.join(f)).unwrap();
             let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
@@ -296,20 +288,12 @@ fn every_compression_gives_the_same_run() {
 fn matrix_images_hold_exactly_the_rows_values() {
     use prost::Message;
     let dir = common::temp_dir("cli-matrix-images");
-    let fx = fixtures();
-    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
     let mut bytes = Vec::new();
     for (name, threads, extra) in
         [("rows", None, None), ("one", Some("1"), Some("--matrix-images")), ("two", Some("2"), Some("--matrix-images"))]
     {
         let out = dir.join(name);
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_semseq"));
-        cmd.args(["run", "--reference", s(&r), "--query", s(&q), "--out", s(&out), "--no-rrd"]).args(extra);
-        if let Some(t) = threads {
-            cmd.env("RAYON_NUM_THREADS", t);
-        }
-        let o = cmd.output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        run_fixtures(&out, extra.as_slice(), threads);
         bytes.push(std::fs::read(out.join("query.semseq.mcap")).unwrap());
     }
     assert!(bytes[1] == bytes[2], "--matrix-images: 1 and 2 threads give different bytes");
@@ -356,7 +340,8 @@ fn matrix_images_hold_exactly_the_rows_values() {
     assert_eq!(diff(&[]), Some(1));
     assert_eq!(diff(&["--ignore-metadata", "matrix_images"]), Some(0));
     // Streaming holds no whole matrix.
-    let streamed = dir.join("s");
+    let fx = fixtures();
+    let (r, q, streamed) = (fx.join("reference.mcap"), fx.join("query.mcap"), dir.join("s"));
     let o = semseq(&[
         "run",
         "--reference",
