@@ -42,9 +42,14 @@ def validate_every_message(path):
     import jsonschema
     from mcap_protobuf.decoder import DecoderFactory
 
+    from google.protobuf.descriptor_pb2 import FileDescriptorSet
+
     protobuf = DecoderFactory()
     validators, decoders = {}, {}
     counts = {"json": 0, "protobuf": 0}
+    # Readers that gather every schema's files into one descriptor pool refuse two different
+    # files of one name (e.g. two google/protobuf/timestamp.proto): each name must have one content.
+    proto_files = {}
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         for schema, channel, message in reader.iter_messages():
@@ -63,6 +68,11 @@ def validate_every_message(path):
                 counts["json"] += 1
             elif channel.message_encoding == "protobuf":
                 if schema.id not in decoders:
+                    for fd in FileDescriptorSet.FromString(schema.data).file:
+                        seen = proto_files.setdefault(fd.name, fd.SerializeToString())
+                        if seen != fd.SerializeToString():
+                            fail(f"{path}: {channel.topic}: schema {schema.name} carries a {fd.name} "
+                                 "that differs from another schema's")
                     decoders[schema.id] = protobuf.decoder_for("protobuf", schema)
                     if decoders[schema.id] is None:
                         fail(f"{path}: {channel.topic}: no protobuf decoder for schema {schema.name}")
@@ -74,8 +84,8 @@ def validate_every_message(path):
 
 
 def decode_raw_image(data):
-    """Minimal protobuf walk of foxglove.RawImage (fields: 1 timestamp, 2 frame_id, 3 width,
-    4 height, 5 encoding, 6 step, 7 data) -- independent of semseq's encoder."""
+    """foxglove.RawImage decoded with the foxglove-schemas-protobuf package's own generated
+    class, not with semseq's schema record."""
     from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
     m = RawImage()

@@ -57,45 +57,42 @@ pub struct DifferenceRowProto {
 }
 
 /// The schema data of `semseq.DifferenceRow`: a serialised `google.protobuf.FileDescriptorSet`
-/// holding `semseq/DifferenceRow.proto` and the `google/protobuf/timestamp.proto` it imports,
+/// holding the `google/protobuf/timestamp.proto` it imports and `semseq/DifferenceRow.proto`,
 /// as MCAP's protobuf profile asks (what Foxglove, Python `mcap-protobuf-support` and Rerun's
-/// MCAP importer decode with).
+/// MCAP importer decode with). The Timestamp file is the one the foxglove schemas carry (as
+/// protoc writes it, options and JSON names included), not a lookalike: readers that gather
+/// the files of every schema of a recording into one pool refuse two different files of the
+/// same name.
 pub fn difference_row_descriptor() -> Vec<u8> {
     use prost::Message;
     use prost_types::field_descriptor_proto::{Label, Type};
     use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
-    let field = |name: &str, number: i32, label: Label, ty: Type, type_name: Option<&str>| FieldDescriptorProto {
-        name: Some(name.into()),
-        number: Some(number),
-        label: Some(label as i32),
-        r#type: Some(ty as i32),
-        type_name: type_name.map(str::to_string),
-        ..Default::default()
-    };
-    let timestamp = FileDescriptorProto {
-        name: Some("google/protobuf/timestamp.proto".into()),
-        package: Some("google.protobuf".into()),
-        message_type: vec![DescriptorProto {
-            name: Some("Timestamp".into()),
-            field: vec![
-                field("seconds", 1, Label::Optional, Type::Int64, None),
-                field("nanos", 2, Label::Optional, Type::Int32, None),
-            ],
+    let field =
+        |name: &str, json: &str, number: i32, label: Label, ty: Type, type_name: Option<&str>| FieldDescriptorProto {
+            name: Some(name.into()),
+            number: Some(number),
+            label: Some(label as i32),
+            r#type: Some(ty as i32),
+            type_name: type_name.map(str::to_string),
+            json_name: Some(json.into()),
             ..Default::default()
-        }],
-        syntax: Some("proto3".into()),
-        ..Default::default()
+        };
+    let timestamp = {
+        use foxglove::Encode;
+        let schema = foxglove::messages::RawImage::get_schema().expect("foxglove types carry their schema");
+        let set = FileDescriptorSet::decode(schema.data.as_ref()).expect("foxglove's descriptor set decodes");
+        set.file.into_iter().find(|f| f.name() == TIMESTAMP_PROTO).expect("foxglove.RawImage imports timestamp.proto")
     };
     let row = FileDescriptorProto {
         name: Some("semseq/DifferenceRow.proto".into()),
         package: Some("semseq".into()),
-        dependency: vec!["google/protobuf/timestamp.proto".into()],
+        dependency: vec![TIMESTAMP_PROTO.into()],
         message_type: vec![DescriptorProto {
             name: Some("DifferenceRow".into()),
             field: vec![
-                field("timestamp", 1, Label::Optional, Type::Message, Some(".google.protobuf.Timestamp")),
-                field("query_index", 2, Label::Optional, Type::Uint64, None),
-                field("values", 3, Label::Repeated, Type::Float, None),
+                field("timestamp", "timestamp", 1, Label::Optional, Type::Message, Some(".google.protobuf.Timestamp")),
+                field("query_index", "queryIndex", 2, Label::Optional, Type::Uint64, None),
+                field("values", "values", 3, Label::Repeated, Type::Float, None),
             ],
             ..Default::default()
         }],
@@ -104,6 +101,9 @@ pub fn difference_row_descriptor() -> Vec<u8> {
     };
     FileDescriptorSet { file: vec![timestamp, row] }.encode_to_vec()
 }
+
+/// The well-known Timestamp file's name, as imports spell it.
+pub const TIMESTAMP_PROTO: &str = "google/protobuf/timestamp.proto";
 
 pub const SEGMENT_LABEL: (&str, &str) = (
     "semseq.SegmentLabel",
