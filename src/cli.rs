@@ -459,10 +459,10 @@ impl RunArgs {
         cfg.rrd_max_side = self.rrd_max_side;
         cfg.matrix_images = self.matrix_images;
         cfg.compression = match self.compression {
-            CompressionArg::Auto => ChunkCompression::auto(cfg.embed),
-            CompressionArg::Zstd => ChunkCompression::Zstd,
-            CompressionArg::Lz4 => ChunkCompression::Lz4,
-            CompressionArg::None => ChunkCompression::None,
+            CompressionArg::Auto => None,
+            CompressionArg::Zstd => Some(ChunkCompression::Zstd),
+            CompressionArg::Lz4 => Some(ChunkCompression::Lz4),
+            CompressionArg::None => Some(ChunkCompression::None),
         };
         Ok(cfg)
     }
@@ -574,7 +574,7 @@ impl CommonArgs {
             force,
             block_queries: None,
             matrix_images: false,
-            compression: ChunkCompression::auto(embed),
+            compression: None,
         })
     }
 }

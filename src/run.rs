@@ -53,9 +53,9 @@ pub struct RunConfig {
     /// `--matrix-images`: also write D and the enhanced matrices whole, as one `32FC1`
     /// `foxglove.RawImage` each (the rows hold the same values); not with streaming.
     pub matrix_images: bool,
-    /// `--compression`: how the output files' chunks are compressed ([`ChunkCompression::auto`]
-    /// by default).
-    pub compression: ChunkCompression,
+    /// `--compression`: how the output files' chunks are compressed. `None` is `auto`,
+    /// resolved when the run starts: [`ChunkCompression::auto`] of `embed`.
+    pub compression: Option<ChunkCompression>,
 }
 
 impl RunConfig {
@@ -83,7 +83,7 @@ impl RunConfig {
             force: false,
             block_queries: None,
             matrix_images: false,
-            compression: ChunkCompression::auto(false),
+            compression: None,
         }
     }
 }
@@ -255,6 +255,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         Some(src @ GroundTruthSource::File(_)) => Some(GroundTruth::load(src, &cfg.query, 0, 0)?),
         _ => None,
     };
+    let compression = cfg.compression.unwrap_or(ChunkCompression::auto(cfg.embed));
     let (reference, query) = read_inputs(cfg)?;
     let truth = match (&cfg.ground_truth, early_truth) {
         (_, Some(t)) => Some(t),
@@ -298,7 +299,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
                 &query.log_times,
                 &reference.log_times,
                 &result,
-                sidecar::QueryOptions { matrix_images: cfg.matrix_images, compression: cfg.compression },
+                sidecar::QueryOptions { matrix_images: cfg.matrix_images, compression },
                 &meta,
             )?;
             stages.write += write_clock.elapsed();
@@ -313,7 +314,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
                 embed(&cfg.query).as_deref(),
                 &cfg.methods,
                 false,
-                cfg.compression,
+                compression,
                 &meta,
             )?;
             stages.write += clock.elapsed();
@@ -360,7 +361,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         embed(&cfg.reference).as_deref(),
         &reference.log_times,
         result.segmentation.as_ref(),
-        cfg.compression,
+        compression,
         &meta,
     )?;
     stages.write += clock.elapsed();
