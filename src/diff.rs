@@ -228,11 +228,10 @@ fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
     for v in out.matches.values_mut() {
         v.sort_by_key(|m| m.query_index);
     }
-    // Rows stand in for a matrix image only where the file has none.
+    // The rows are the matrix (every 0.2 file has them); an image of the same matrix
+    // (`--matrix-images`, or a 0.1 file) must hold the same values, bit for bit, and stands in
+    // only where a file has no rows.
     for (key, mut rs) in rows {
-        if out.matrices.contains_key(&key) {
-            continue;
-        }
         rs.sort_by_key(|r| r.query_index);
         let width = rs.first().map_or(0, |r| r.values.len());
         if let Some(r) = rs.iter().find(|r| r.values.len() != width) {
@@ -242,8 +241,15 @@ fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
                 r.values.len()
             )));
         }
-        let data = rs.iter().flat_map(|r| r.values.iter().copied()).collect();
-        out.matrices.insert(key, MatrixRecord { width, height: rs.len(), data });
+        let data: Vec<f32> = rs.iter().flat_map(|r| r.values.iter().copied()).collect();
+        let from_rows = MatrixRecord { width, height: rs.len(), data };
+        if let Some(img) = out.matrices.get(&key) {
+            let same_bits = img.data.iter().zip(&from_rows.data).all(|(a, b)| a.to_bits() == b.to_bits());
+            if (img.width, img.height) != (width, from_rows.height) || !same_bits {
+                return Err(bad(format!("the {key} matrix image differs from its row messages")));
+            }
+        }
+        out.matrices.insert(key, from_rows);
     }
     Ok(())
 }
