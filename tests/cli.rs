@@ -245,13 +245,23 @@ fn embed_copies_the_inputs_with_ids_metadata_and_attachments() {
 fn sidecars_are_byte_identical_whatever_the_thread_count() {
     let dir = common::temp_dir("cli-determinism");
     let mut outputs = Vec::new();
-    for (name, threads) in [("one", Some("1")), ("default", None), ("again", None)] {
+    let zstd: &[&str] = &["--compression", "zstd"];
+    for (name, threads, extra) in [
+        ("one", Some("1"), &[][..]),
+        ("default", None, &[]),
+        ("again", None, &[]),
+        ("zstd-one", Some("1"), zstd),
+        ("zstd-default", None, zstd),
+    ] {
         let out = dir.join(name);
-        run_fixtures(&out, &[], threads);
+        run_fixtures(&out, extra, threads);
         outputs.push(["query.semseq.mcap", "reference.semseq.mcap"].map(|f| std::fs::read(out.join(f)).unwrap()));
     }
     assert!(outputs[1] == outputs[0], "RAYON_NUM_THREADS=1 and the default give different bytes");
     assert!(outputs[2] == outputs[1], "two runs give different bytes");
+    // zstd's two workers: the same bytes whatever the thread count (and not the uncompressed ones).
+    assert!(outputs[3] == outputs[4], "--compression zstd: 1 thread and the default give different bytes");
+    assert!(outputs[3] != outputs[0]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -339,6 +349,30 @@ fn matrix_images_hold_exactly_the_rows_values() {
     };
     assert_eq!(diff(&[]), Some(1));
     assert_eq!(diff(&["--ignore-metadata", "matrix_images"]), Some(0));
+    // A file whose image disagrees with its rows is refused, not silently read either way.
+    let tampered = dir.join("tampered.semseq.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&tampered).unwrap())).unwrap();
+        for m in mcap::MessageStream::new(&bytes[1]).unwrap() {
+            let mut m = m.unwrap();
+            if m.channel.topic == "/semseq/difference_matrix" {
+                let mut img = <foxglove::messages::RawImage as foxglove::Decode>::decode(&m.data[..]).unwrap();
+                let mut data = img.data.to_vec();
+                data[0] ^= 1;
+                img.data = data.into();
+                let mut buf = Vec::new();
+                foxglove::Encode::encode(&img, &mut buf).unwrap();
+                m.data = buf.into();
+            }
+            w.write(&m).unwrap();
+        }
+        let meta = meta.iter().find(|m| m.name == "semseq.run").unwrap();
+        w.write_metadata(meta).unwrap();
+        w.finish().unwrap();
+    }
+    let o = semseq(&["diff", s(&dir.join("one/query.semseq.mcap")), s(&tampered)]);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stdout));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("differs from its row messages"));
     // Streaming holds no whole matrix.
     let fx = fixtures();
     let (r, q, streamed) = (fx.join("reference.mcap"), fx.join("query.mcap"), dir.join("s"));

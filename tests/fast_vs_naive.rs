@@ -70,13 +70,16 @@ fn every_sad_kernel_equals_naive() {
     let kernels = Kernel::available();
     println!("kernels on this CPU: {:?} (detected: {:?})", kernels, Kernel::detect());
     let mut rng = Rng(1);
-    for case in 0..124 {
+    for case in 0..125 {
         let len = [1, 2, 31, 32, 33, 63, 64, 65, 127, 200, 2048][rng.below(11)];
         let (n, m) = (rng.below(14), rng.below(11));
         // The last cases: 64x32 images (the AVX2 kernel's packed path) in full and partial
-        // register blocks.
-        let (len, n, m) =
-            if case >= 120 { (2048, [13, 4, 9, 16][case - 120], [10, 3, 7, 12][case - 120]) } else { (len, n, m) };
+        // register blocks, and over several query tiles (q0 > 0).
+        let (len, n, m) = if case >= 120 {
+            (2048, [13, 4, 9, 16, 10][case - 120], [10, 3, 7, 12, 101][case - 120])
+        } else {
+            (len, n, m)
+        };
         let r = rng.images(n, len);
         let q = rng.images(m, len);
         let scale = if case % 2 == 0 { DifferenceScale::ReferenceCount } else { DifferenceScale::PixelCount };

@@ -68,11 +68,22 @@ fn streaming_gives_the_rows_and_matches_of_the_whole_matrix() {
             for (k, (g, w)) in got.iter().zip(&want).enumerate() {
                 assert!(g == w, "{preset:?} block {block}: message {k} on {} differs", w.0);
             }
-            // No matrix channels in streaming mode; the same segments on the reference side.
-            assert!(topics(&out.join("query.semseq.mcap")).iter().all(|t| !t.ends_with("_matrix")));
+            // The same channels as the whole-matrix run; the same segments on the reference side.
+            let whole_dir = dir.join(format!("{preset:?}-whole"));
+            assert_eq!(topics(&out.join("query.semseq.mcap")), topics(&whole_dir.join("query.semseq.mcap")));
             assert!(messages(&out.join("reference.semseq.mcap")) == want_ref);
         }
     }
+}
+
+#[test]
+fn streaming_refuses_matrix_images() {
+    let dir = common::temp_dir("streaming-images");
+    let mut cfg = config(dir.join("out"), Preset::Paper, Some(16));
+    cfg.matrix_images = true;
+    let err = execute(&cfg).unwrap_err();
+    assert!(err.to_string().contains("--matrix-images"), "{err}");
+    assert!(!dir.join("out").exists());
 }
 
 #[test]

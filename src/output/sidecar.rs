@@ -2,8 +2,9 @@
 //! inputs (`--embed`).
 //!
 //! Writing is deterministic: a fixed `library` string, channels registered in a fixed order,
-//! the chunk compression chosen (`--compression`; zstd level 1 with a fixed two workers) (zstd's multi-threaded output depends on its job size,
-//! not on thread timing; it equals the one-worker output on the fixtures), fixed chunk size, messages written from one thread in order, no
+//! fixed compression settings (`--compression`; zstd is level 1 with a fixed two workers: its
+//! multi-threaded output depends on its job size, not on thread timing, and equals the
+//! one-worker output), a fixed chunk size, messages written from one thread in order, no
 //! wall-clock time, host name or absolute path.
 
 use std::collections::BTreeMap;
@@ -76,7 +77,7 @@ pub enum ChunkCompression {
     /// zstd level 1 with two workers: the matrix rows (32-bit floats, nearly all of a query
     /// sidecar) shrink by about 15%, the JSON messages by 5-10x.
     Zstd,
-    /// lz4 (one thread): JSON shrinks less, the rows hardly.
+    /// lz4 (one thread): JSON shrinks less, the rows by about 10%.
     Lz4,
     /// No compression: the fastest write.
     None,
@@ -606,11 +607,31 @@ mod tests {
         let row = &set.file[1];
         assert_eq!((row.package(), row.message_type[0].name()), ("semseq", "DifferenceRow"));
         assert_eq!(format!("{}.{}", row.package(), row.message_type[0].name()), schemas::DIFFERENCE_ROW);
-        let fields: Vec<_> = row.message_type[0].field.iter().map(|f| (f.name(), f.number(), f.r#type())).collect();
-        use prost_types::field_descriptor_proto::Type;
+        assert_eq!(
+            (row.syntax(), row.dependency.as_slice()),
+            ("proto3", [schemas::TIMESTAMP_PROTO.to_string()].as_slice())
+        );
+        use prost_types::field_descriptor_proto::{Label, Type};
+        let fields: Vec<_> = row.message_type[0]
+            .field
+            .iter()
+            .map(|f| (f.name(), f.number(), f.label(), f.r#type(), f.type_name()))
+            .collect();
         assert_eq!(
             fields,
-            [("timestamp", 1, Type::Message), ("query_index", 2, Type::Uint64), ("values", 3, Type::Float)]
+            [
+                ("timestamp", 1, Label::Optional, Type::Message, ".google.protobuf.Timestamp"),
+                ("query_index", 2, Label::Optional, Type::Uint64, ""),
+                ("values", 3, Label::Repeated, Type::Float, ""),
+            ]
         );
+        // The Timestamp file is foxglove's, byte for byte: a recording with both schemas (e.g.
+        // --matrix-images, or --embed of foxglove inputs) has one definition of that file.
+        let fox = foxglove::messages::RawImage::get_schema().unwrap();
+        let fox = prost_types::FileDescriptorSet::decode(fox.data.as_ref()).unwrap();
+        let fox_ts = fox.file.iter().find(|f| f.name() == schemas::TIMESTAMP_PROTO).unwrap();
+        assert_eq!(&set.file[0], fox_ts);
+        let ts = &set.file[0].message_type[0];
+        assert_eq!((set.file[0].package(), ts.name(), ts.field.len()), ("google.protobuf", "Timestamp", 2));
     }
 }
