@@ -12,8 +12,9 @@
 //! - the difference matrix and every enhanced matrix: shape exactly, values within
 //!   `matrix_tolerance`, relative: `|a - b| <= tol * max(1, |a|, |b|)`; NaN equals NaN. The
 //!   matrices are rebuilt from the per-query row channels (protobuf `semseq.DifferenceRow`,
-//!   or JSON as semseq 0.1 wrote them, so goldens of either version compare), or read from the
-//!   `foxglove.RawImage` channels where a file has them (`--matrix-images`, and 0.1's default).
+//!   or JSON as semseq 0.1 wrote them, so goldens of either version compare); a
+//!   `foxglove.RawImage` of the same matrix (`--matrix-images`, and 0.1's default) must equal
+//!   the rows bit for bit, and is read only where a file has no rows.
 //!
 //! Reading happens at this edge; [`compare`] works on plain [`Output`] values.
 
