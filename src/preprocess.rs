@@ -63,12 +63,7 @@ fn round_to_u8(offset: i32, z: f64) -> u8 {
 /// Resize with Lanczos3 to `width` x `height` (no resampling when the size already matches,
 /// as OpenSeqSLAM's Nordland demo runs with `DO_RESIZE = 0` on 64x32 images), then crop.
 pub fn resize_and_crop(img: &GreyImage, params: &PreprocessParams) -> GreyImage {
-    match (needs_resize(img, params), params.crop) {
-        (false, None) => img.clone(),
-        // Only the crop's rows are copied.
-        (false, Some(rect)) => crop(img, rect),
-        (true, _) => resize_and_crop_owned(resize(img.pixels.clone(), img.width, img.height, params), params),
-    }
+    resize_and_crop_owned(img.clone(), params)
 }
 
 /// [`resize_and_crop`] of an image the caller no longer needs: its pixels are resized, or,
@@ -229,9 +224,7 @@ fn matlab_u8(v: f64) -> u8 {
 
 /// The whole stage for one frame: resize/crop then patch normalisation.
 pub fn preprocess(img: &GreyImage, params: &PreprocessParams) -> (GreyImage, Vec<u8>) {
-    let small = resize_and_crop(img, params);
-    let normalised = patch_normalise(&small, params.patch_size, params.norm_mode);
-    (small, normalised)
+    preprocess_owned(img.clone(), params)
 }
 
 /// [`preprocess`] of a frame the caller no longer needs (no copy at the target size).
