@@ -327,7 +327,8 @@ pub struct RunArgs {
     pub block_queries: Option<u64>,
     /// Also write D and each enhanced matrix whole, as one 32FC1 foxglove.RawImage each (for
     /// Foxglove's Image panel); the rows already hold every value, so this doubles the sidecar.
-    #[arg(long, conflicts_with = "block_queries")]
+    /// Not with --block-queries, which never holds the whole matrix.
+    #[arg(long)]
     pub matrix_images: bool,
     /// Chunk compression of the outputs: auto (none for sidecars, whose matrix rows are
     /// floats that zstd shrinks by only ~15%; zstd with --embed), zstd (level 1, two workers;
