@@ -4,17 +4,23 @@
 //! [`AttributeSource`] is the one interface: [`Recorded`] reads the `semseq.SceneAttributes`
 //! channel of the recording (a CNN's scene-attribute probabilities, as in the paper);
 //! [`ImageStatistics`] is a built-in stand-in computed from the grey frames, so that the semantic
-//! method runs on recordings without attributes. A CNN source (for example places365 through an
-//! ONNX runtime) would be one more implementation of the trait.
+//! method runs on recordings without attributes; [`ModelSource`] runs an ONNX image model
+//! ([`crate::model`]) on the colour frames; [`FileSource`] reads the attribute channel of another
+//! recording (what `semseq attributes` writes, [`compute_recording`]).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::input::{Attributes, Traversal};
+use crate::input::image_msg::{self, ImageSchema};
+use crate::input::{Attributes, RawMessage, ReadOptions, Recording, Traversal};
+use crate::model::{AttributeModel, Transform};
 use crate::types::GreyImage;
 
 /// A per-frame attribute vector for every frame of a traversal.
 pub trait AttributeSource {
     /// Short name, as on the command line (`--attributes NAME`) and in the run metadata.
-    fn name(&self) -> &'static str;
+    fn name(&self) -> String;
     /// Names of the dimensions, when the source knows them before computing (the Rerun view
     /// names segments by them).
     fn labels(&self) -> Option<Vec<String>>;
@@ -27,8 +33,8 @@ pub trait AttributeSource {
 pub struct Recorded;
 
 impl AttributeSource for Recorded {
-    fn name(&self) -> &'static str {
-        "recorded"
+    fn name(&self) -> String {
+        "recorded".into()
     }
     fn labels(&self) -> Option<Vec<String>> {
         None // from the channel metadata, known only after reading
@@ -119,8 +125,8 @@ impl ImageStatistics {
 }
 
 impl AttributeSource for ImageStatistics {
-    fn name(&self) -> &'static str {
-        "image-statistics"
+    fn name(&self) -> String {
+        "image-statistics".into()
     }
     fn labels(&self) -> Option<Vec<String>> {
         Some(Self::dimension_labels())
@@ -133,31 +139,273 @@ impl AttributeSource for ImageStatistics {
             dims: Self::DIMS,
             labels: self.labels(),
             values: rows.concat(),
+            model: None,
         })
     }
 }
 
+/// An ONNX scene-attribute model run on the traversal's colour frames (`--attributes
+/// model:MODEL.onnx`): the recording is read again for the colour pixels of the kept frames.
+pub struct ModelSource {
+    pub model: AttributeModel,
+}
+
+impl AttributeSource for ModelSource {
+    fn name(&self) -> String {
+        format!("model:{}", self.model.file_name())
+    }
+    fn labels(&self) -> Option<Vec<String>> {
+        self.model.labels.clone()
+    }
+    fn compute(&self, traversal: &Traversal) -> Result<Attributes> {
+        let rec = Recording::open(&traversal.path)?;
+        let opts = ReadOptions { image_topic: Some(traversal.image_topic.clone()), ..ReadOptions::default() };
+        let images = crate::input::image_messages(&rec, &opts)?;
+        // Frame k of the traversal is message recorded_index[k] * every of the channel.
+        let frames: Vec<&RawMessage> =
+            traversal.recorded_index.iter().filter_map(|&i| images.messages.get(i * traversal.every)).collect();
+        if frames.len() != traversal.log_times.len()
+            || frames.iter().zip(&traversal.log_times).any(|(m, &t)| m.log_time != t)
+        {
+            return Err(Error::InvalidParameter(format!(
+                "{}: the frames of {} changed while it was read",
+                traversal.path.display(),
+                traversal.image_topic
+            )));
+        }
+        let values = run_model(&self.model, &traversal.path, &images.topic, images.schema, &frames, "")?;
+        Ok(Attributes {
+            topic: format!("({})", self.name()),
+            dims: values.first().map_or(0, |v| v.len()),
+            labels: self.model.labels.clone(),
+            values: values.concat(),
+            model: Some((self.model.file_name(), self.model.sha256.clone())),
+        })
+    }
+}
+
+/// Decode `frames` to colour and run `model` on them (batches in parallel, a progress bar):
+/// one checked vector in [0, 1] per frame. Errors name the file, the frame and its log time.
+pub fn run_model(
+    model: &AttributeModel,
+    path: &Path,
+    topic: &str,
+    schema: ImageSchema,
+    frames: &[&RawMessage],
+    skip_hint: &str,
+) -> Result<Vec<Vec<f64>>> {
+    let progress = crate::output::progress::bar(
+        frames.len() as u64,
+        &format!("attributes {} on {}", model.file_name(), crate::output::staging::file_name(path)),
+    );
+    let decode = |k: usize| {
+        let m = frames[k];
+        image_msg::decode_colour(schema, &m.data).map(|c| (c.rgb, c.width, c.height)).map_err(|reason| {
+            Error::BadFrame {
+                path: path.to_path_buf(),
+                topic: topic.to_string(),
+                index: k,
+                log_time: m.log_time,
+                reason: format!("{reason}{skip_hint}"),
+            }
+        })
+    };
+    let raw = crate::model::infer_frames(model, frames.len(), decode, &progress)?;
+    progress.finish_and_clear();
+    crate::model::finish_outputs(raw, model.transform, model.dims).map_err(|(k, reason)| Error::BadModelOutput {
+        path: path.to_path_buf(),
+        index: k,
+        log_time: frames[k].log_time,
+        reason: format!("model {}: {reason}", model.file_name()),
+    })
+}
+
+/// What `semseq attributes` is asked to do.
+#[derive(Debug, Clone)]
+pub struct AttributesConfig {
+    /// The recording whose frames are labelled.
+    pub recording: PathBuf,
+    pub model: PathBuf,
+    pub out: PathBuf,
+    /// `--image-topic` (default: the only image channel).
+    pub image_topic: Option<String>,
+    /// Topic of the attribute channel written.
+    pub topic: String,
+    /// Overrides the manifest's transform.
+    pub transform: Option<Transform>,
+    /// Keep every N-th frame.
+    pub every: usize,
+    /// Replace `out` if it exists.
+    pub force: bool,
+}
+
+/// Default topic of the attribute channel `semseq attributes` writes (as `semseq import`).
+pub const ATTRIBUTE_TOPIC: &str = "/scene_attributes";
+
+/// What `semseq attributes` did.
+#[derive(Debug, Clone)]
+pub struct AttributesReport {
+    pub frames: usize,
+    pub dims: usize,
+    pub image_topic: String,
+    pub input_size: (usize, usize),
+    pub transform: Transform,
+    pub seconds: f64,
+}
+
+/// `semseq attributes`: run the model on every frame (after `every`) of the recording and write
+/// a recording with one `semseq.SceneAttributes` message per frame at its log time (header time
+/// kept), with the model, its sha256, the labels and the preprocessing as channel metadata.
+pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
+    if cfg.out.exists() && !cfg.force {
+        return Err(Error::OutputFileExists { path: cfg.out.clone() });
+    }
+    let clock = std::time::Instant::now();
+    let model = AttributeModel::load(&cfg.model, cfg.transform)?;
+    let rec = Recording::open(&cfg.recording)?;
+    let opts = ReadOptions {
+        image_topic: cfg.image_topic.clone(),
+        image_flag: "--image-topic".into(),
+        ..ReadOptions::default()
+    };
+    let images = crate::input::image_messages(&rec, &opts)?;
+    let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
+    let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, "")?;
+    // Header times: the decoder's reading of each message (cheap next to the network).
+    let header_times: Vec<Option<u64>> =
+        frames.iter().map(|m| image_msg::header_time(images.schema, &m.data)).collect();
+    let metadata = model_metadata(&model, &cfg.recording, &images.topic);
+    let labels = model.labels.clone().unwrap_or_default();
+    let rows: Vec<(u64, u64, &[f64])> = frames
+        .iter()
+        .zip(&header_times)
+        .zip(&values)
+        .map(|((m, h), v)| (m.log_time, h.unwrap_or(m.log_time), v.as_slice()))
+        .collect();
+    crate::output::recording::write_attribute_recording(&cfg.out, &cfg.topic, &labels, &metadata, &rows, cfg.force)?;
+    Ok(AttributesReport {
+        frames: frames.len(),
+        dims: values.first().map_or(0, |v| v.len()),
+        image_topic: images.topic,
+        input_size: model.input_size,
+        transform: model.transform,
+        seconds: clock.elapsed().as_secs_f64(),
+    })
+}
+
+/// The channel metadata recording which model made the attributes and how.
+pub fn model_metadata(model: &AttributeModel, recording: &Path, image_topic: &str) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("model".to_string(), model.file_name());
+    m.insert("model_sha256".to_string(), model.sha256.clone());
+    let (h, w) = model.input_size;
+    let pre = serde_json::json!({
+        "decode": "RGB, 8 bits",
+        "resize": "bilinear, antialiased (Pillow Image.resize BILINEAR, as torchvision Resize((H, W)) on PIL images); none at the input size",
+        "input_size": [h, w],
+        "scale": "1/255",
+        "mean": model.mean,
+        "std": model.std,
+        "layout": "NCHW float32",
+        "transform": model.transform.name(),
+    });
+    m.insert("preprocessing".to_string(), pre.to_string());
+    m.insert("source_recording".to_string(), crate::output::staging::file_name(recording));
+    m.insert("image_topic".to_string(), image_topic.to_string());
+    m.insert("semseq_version".to_string(), env!("CARGO_PKG_VERSION").to_string());
+    m
+}
+
+/// Scene attributes read from the attribute channel of another recording (`--attributes
+/// ATTRS.mcap`), paired with the reference frames by log time, else header time.
+#[derive(Debug, Clone)]
+pub struct FileSource {
+    pub path: PathBuf,
+    pub topic: Option<String>,
+    pub transform: Transform,
+}
+
+impl AttributeSource for FileSource {
+    fn name(&self) -> String {
+        format!("file:{}", crate::output::staging::file_name(&self.path))
+    }
+    fn labels(&self) -> Option<Vec<String>> {
+        None
+    }
+    fn compute(&self, traversal: &Traversal) -> Result<Attributes> {
+        crate::input::read_attribute_file(
+            &self.path,
+            self.topic.as_deref(),
+            self.transform,
+            &traversal.log_times,
+            &traversal.header_times,
+        )
+    }
+}
+
 /// The attribute sources `--attributes` can name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub enum SourceKind {
     /// The `semseq.SceneAttributes` channel (the default).
     #[default]
     Recorded,
     /// [`ImageStatistics`].
     ImageStatistics,
+    /// `model:MODEL.onnx`: [`ModelSource`].
+    Model(PathBuf),
+    /// An MCAP with an attribute channel: [`FileSource`].
+    File(PathBuf),
+}
+
+impl std::str::FromStr for SourceKind {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "recorded" => Ok(SourceKind::Recorded),
+            "image-statistics" => Ok(SourceKind::ImageStatistics),
+            _ => match s.strip_prefix("model:") {
+                Some("") => Err("model: needs the path of an .onnx file, e.g. model:places365.onnx".into()),
+                Some(p) => Ok(SourceKind::Model(PathBuf::from(p))),
+                None if s.ends_with(".mcap") || Path::new(s).is_file() => Ok(SourceKind::File(PathBuf::from(s))),
+                None => Err(format!(
+                    "{s:?}: expected recorded, image-statistics, model:MODEL.onnx or an attribute recording ATTRS.mcap"
+                )),
+            },
+        }
+    }
 }
 
 impl SourceKind {
-    pub fn source(self) -> Box<dyn AttributeSource> {
-        match self {
+    /// The source, loading a model when it names one (`transform` overrides a model manifest's
+    /// and applies to the values of an attribute file).
+    pub fn source(
+        &self,
+        attribute_topic: Option<&str>,
+        transform: Option<Transform>,
+    ) -> Result<Box<dyn AttributeSource>> {
+        Ok(match self {
             SourceKind::Recorded => Box::new(Recorded),
             SourceKind::ImageStatistics => Box::new(ImageStatistics),
+            SourceKind::Model(p) => Box::new(ModelSource { model: AttributeModel::load(p, transform)? }),
+            SourceKind::File(p) => Box::new(FileSource {
+                path: p.clone(),
+                topic: attribute_topic.map(String::from),
+                transform: transform.unwrap_or_default(),
+            }),
+        })
+    }
+    /// The name in the run metadata, without loading anything.
+    pub fn name(&self) -> String {
+        match self {
+            SourceKind::Recorded => "recorded".into(),
+            SourceKind::ImageStatistics => "image-statistics".into(),
+            SourceKind::Model(p) => format!("model:{}", crate::output::staging::file_name(p)),
+            SourceKind::File(p) => format!("file:{}", crate::output::staging::file_name(p)),
         }
     }
-    /// Whether the recording must carry an attribute channel.
-    pub fn needs_channel(self) -> bool {
-        self == SourceKind::Recorded
+    /// Whether the reference recording must carry an attribute channel.
+    pub fn needs_channel(&self) -> bool {
+        *self == SourceKind::Recorded
     }
 }
 

@@ -9,6 +9,7 @@ use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruthSource;
 use crate::import::{ImportOptions, Timing, DEFAULT_TOPIC};
+use crate::model::Transform;
 use crate::output::sidecar::ChunkCompression;
 use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
 use crate::report::EvalConfig;
@@ -40,6 +41,9 @@ pub enum Command {
     Import(ImportArgs),
     /// Describe a recording: channels, counts, duration, images, attributes, semseq outputs.
     Info(InfoArgs),
+    /// Run an ONNX scene-attribute model on every frame of a recording and write the vectors as
+    /// a semseq.SceneAttributes channel (what `semseq run --attributes ATTRS.mcap` reads).
+    Attributes(AttributesArgs),
     /// Compare two semseq outputs (OUT_DIRs or sidecars) for regression tests: exit 0 equal
     /// within tolerance, 1 they differ, 2 error.
     Diff(DiffArgs),
@@ -120,6 +124,50 @@ impl ImportArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct AttributesArgs {
+    /// The recording whose frames are labelled.
+    #[arg(value_name = "REC.mcap")]
+    pub recording: PathBuf,
+    /// The ONNX model: one float32 input [N, 3, H, W], D outputs per frame; MODEL.json beside
+    /// it (if present) gives mean, std, names, input_size, labels and transform (docs/models.md).
+    #[arg(long, value_name = "MODEL.onnx")]
+    pub model: PathBuf,
+    /// The attribute recording to write (refused if it exists, unless --force).
+    #[arg(short = 'o', long = "out", value_name = "ATTRS.mcap")]
+    pub out: PathBuf,
+    /// Image topic (when the recording has more than one image channel).
+    #[arg(long)]
+    pub image_topic: Option<String>,
+    /// Topic of the attribute channel written.
+    #[arg(long, default_value = crate::attributes::ATTRIBUTE_TOPIC)]
+    pub topic: String,
+    /// Map the outputs to [0, 1]: none, sigmoid, softmax or minmax (overrides the manifest).
+    #[arg(long, value_name = "none|sigmoid|softmax|minmax")]
+    pub attribute_transform: Option<Transform>,
+    /// Label every N-th frame only.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub every: u64,
+    /// Replace ATTRS.mcap if it exists (only once the new one is complete).
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl AttributesArgs {
+    pub fn into_config(self) -> crate::attributes::AttributesConfig {
+        crate::attributes::AttributesConfig {
+            recording: self.recording,
+            model: self.model,
+            out: self.out,
+            image_topic: self.image_topic,
+            topic: self.topic,
+            transform: self.attribute_transform,
+            every: self.every as usize,
+            force: self.force,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
 pub struct InfoArgs {
     /// The recording to describe.
     #[arg(value_name = "FILE.mcap")]
@@ -176,15 +224,6 @@ pub enum ReportedIndexArg {
     TrajectoryCentre,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum AttributesArg {
-    /// The semseq.SceneAttributes channel of the reference recording.
-    Recorded,
-    /// Intensity histogram, contrast, gradient energy, edge density and brightness of the top and
-    /// bottom halves, computed from the grey frames (a stand-in for CNN scene attributes).
-    ImageStatistics,
-}
-
 #[derive(Debug, Args)]
 /// The inputs and options `semseq run` and `semseq sweep` share.
 pub struct CommonArgs {
@@ -212,10 +251,18 @@ pub struct CommonArgs {
     /// Attribute topic of the reference (default: the channel with schema semseq.SceneAttributes).
     #[arg(long)]
     pub attribute_topic: Option<String>,
-    /// Where the reference's scene attributes come from: the semseq.SceneAttributes channel
-    /// (recorded), or a built-in stand-in computed from the images (image-statistics).
-    #[arg(long, value_enum, default_value = "recorded")]
-    pub attributes: AttributesArg,
+    /// Where the reference's scene attributes come from: `recorded` (its semseq.SceneAttributes
+    /// channel), `model:MODEL.onnx` (an ONNX image model run on its colour frames, with
+    /// MODEL.json beside it if present), ATTRS.mcap (the attribute channel of another recording,
+    /// e.g. from `semseq attributes`), or `image-statistics` (a built-in lighting/texture
+    /// stand-in, not a place classifier).
+    #[arg(long, value_name = "recorded|model:M.onnx|ATTRS.mcap|image-statistics", default_value = "recorded")]
+    pub attributes: SourceKind,
+    /// Map raw attribute responses to [0, 1] instead of refusing values outside it: sigmoid,
+    /// softmax (over a frame's D values), minmax (per frame, as the paper normalises them) or
+    /// none. For a model it overrides the manifest's "transform".
+    #[arg(long, value_name = "none|sigmoid|softmax|minmax")]
+    pub attribute_transform: Option<Transform>,
     /// Keep every N-th image of each traversal.
     #[arg(long, value_name = "N")]
     pub every: Option<usize>,
@@ -562,10 +609,8 @@ impl CommonArgs {
             reference_image_topic: self.reference_image_topic.or(self.image_topic.clone()),
             query_image_topic: self.query_image_topic.or(self.image_topic),
             attribute_topic: self.attribute_topic,
-            attributes: match self.attributes {
-                AttributesArg::Recorded => SourceKind::Recorded,
-                AttributesArg::ImageStatistics => SourceKind::ImageStatistics,
-            },
+            attributes: self.attributes,
+            attribute_transform: self.attribute_transform,
             ground_truth: self.ground_truth,
             skip_bad_frames: self.skip_bad_frames,
             jpeg_scaled_decode: self.jpeg_scaled_decode,

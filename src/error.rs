@@ -86,6 +86,12 @@ pub enum Error {
     ImportCsv { flag: String, path: PathBuf, reason: String },
     #[error("cannot draw the plot {path}: {reason}")]
     Plot { path: PathBuf, reason: String },
+    #[error("model {path}: {reason}")]
+    Model { path: PathBuf, reason: String },
+    #[error("model manifest {path}: {reason}")]
+    ModelManifest { path: PathBuf, reason: String },
+    #[error("{path}: frame {index} (log time {log_time} ns): {reason}")]
+    BadModelOutput { path: PathBuf, index: usize, log_time: u64, reason: String },
     #[error("{path} is not a finished semseq run directory: {reason}")]
     NotARun { path: PathBuf, reason: String },
 }

@@ -4,7 +4,9 @@
 //! Environment-Invariant Place Recognition with Semantic Place Categorization" (IROS 2017), on
 //! top of a faithful port of OpenSeqSLAM (Sünderhauf 2013). The modules follow the pipeline:
 //!
-//! 1. [`input`]: MCAP recordings -> frames, timestamps and scene-attribute vectors (the edge).
+//! 1. [`input`]: MCAP recordings -> frames, timestamps and scene-attribute vectors (the edge);
+//!    [`model`] computes the vectors from the images with an ONNX network, [`attributes`] says
+//!    where they come from.
 //! 2. [`preprocess`]: grey, resize, crop, patch normalisation.
 //! 3. [`difference`]: the difference matrix D.
 //! 4. [`segment`]: Gaussian-HMM segmentation of the reference attributes.
@@ -29,6 +31,7 @@ pub mod evaluate;
 pub mod import;
 pub mod info;
 pub mod input;
+pub mod model;
 pub mod output;
 pub mod params;
 pub mod pipeline;

@@ -43,6 +43,24 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             let info = semseq::info::describe(&args.file)?;
             print_out(&if args.json { format!("{}\n", info.to_json()) } else { info.to_string() })?;
         }
+        Command::Attributes(args) => {
+            let cfg = args.into_config();
+            let r = semseq::attributes::compute_recording(&cfg)?;
+            let (h, w) = r.input_size;
+            print_out(&format!(
+                "frames:     {} on {}\nmodel:      {} ({} x {} input, D = {}, transform {})\ntime:       {:.2} s ({:.1} frames/s)\nwrote {}\n",
+                r.frames,
+                r.image_topic,
+                cfg.model.display(),
+                h,
+                w,
+                r.dims,
+                r.transform.name(),
+                r.seconds,
+                r.frames as f64 / r.seconds.max(1e-9),
+                cfg.out.display()
+            ))?;
+        }
         Command::Eval(args) => {
             let outcome = semseq::report::execute(&args.into_config())?;
             print_out(&format!("{outcome}\n"))?;

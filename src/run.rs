@@ -37,6 +37,8 @@ pub struct RunConfig {
     pub attribute_topic: Option<String>,
     /// Where the reference's scene attributes come from (`--attributes`).
     pub attributes: SourceKind,
+    /// `--attribute-transform`: how recorded (or a model's) raw responses become [0, 1].
+    pub attribute_transform: Option<crate::model::Transform>,
     pub ground_truth: Option<GroundTruthSource>,
     /// `--skip-bad-frames`: drop undecodable frames instead of failing.
     pub skip_bad_frames: bool,
@@ -74,6 +76,7 @@ impl RunConfig {
             query_image_topic: None,
             attribute_topic: None,
             attributes: SourceKind::Recorded,
+            attribute_transform: None,
             ground_truth: None,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
@@ -151,12 +154,19 @@ fn run_metadata(
             put(&format!("{side}_skipped_frames"), serde_json::to_string(&list).expect("numbers serialise"));
         }
     }
-    put("attribute_source", cfg.attributes.source().name().into());
+    put("attribute_source", cfg.attributes.name());
+    if let Some(t) = cfg.attribute_transform {
+        put("attribute_transform", t.name().into());
+    }
     if let Some(a) = &reference.attributes {
         if cfg.attributes.needs_channel() {
             put("attribute_topic", a.topic.clone());
         }
         put("attribute_dims", a.dims.to_string());
+        if let Some((name, sha)) = &a.model {
+            put("attribute_model", name.clone());
+            put("attribute_model_sha256", sha.clone());
+        }
     }
     if let Some(b) = cfg.block_queries {
         put("block_queries", b.to_string());
@@ -188,6 +198,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         image_flag: "--reference-image-topic (or --image-topic)".into(),
         attribute_topic: cfg.attribute_topic.clone(),
         need_attributes: semantic && cfg.attributes.needs_channel(),
+        attribute_transform: cfg.attribute_transform.unwrap_or_default(),
         method_name: methods_name,
         every: cfg.params.every,
         skip_bad_frames: cfg.skip_bad_frames,
@@ -198,6 +209,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         image_flag: "--query-image-topic (or --image-topic)".into(),
         attribute_topic: None,
         need_attributes: false,
+        attribute_transform: Default::default(),
         method_name: String::new(),
         every: cfg.params.every,
         skip_bad_frames: cfg.skip_bad_frames,
@@ -206,7 +218,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     log::info!("reading {}", cfg.reference.display());
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
     if semantic && !cfg.attributes.needs_channel() {
-        let source = cfg.attributes.source();
+        let source = cfg.attributes.source(cfg.attribute_topic.as_deref(), cfg.attribute_transform)?;
         let clock = std::time::Instant::now();
         reference.attributes = Some(source.compute(&reference)?);
         log::info!("attributes from {}: {:.2?}", source.name(), clock.elapsed());

@@ -159,74 +159,172 @@ pub fn decode_with(
     data: &[u8],
     jpeg_min_size: Option<(usize, usize)>,
 ) -> Result<DecodedImage, String> {
-    let compressed = |t: Option<u64>, bytes: &[u8]| compressed(t, bytes, jpeg_min_size);
+    let (header_time, pixels) = payload(schema, data)?;
+    match pixels {
+        Payload::Compressed(bytes) => compressed(header_time, &bytes, jpeg_min_size),
+        Payload::Raw(r) => Ok(DecodedImage {
+            header_time,
+            image: decode_raw_endian(r.width, r.height, &r.encoding, r.big_endian, r.step, &r.data)?,
+            encoding: r.encoding,
+        }),
+    }
+}
+
+/// A decoded colour frame: interleaved 8-bit RGB at the recorded size (what image models take).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColourImage {
+    pub header_time: Option<u64>,
+    pub width: usize,
+    pub height: usize,
+    /// `width * height * 3` bytes, R G B per pixel, row by row.
+    pub rgb: Vec<u8>,
+}
+
+/// Decode one message of a recognised schema to colour: compressed images through the `image`
+/// crate's RGB conversion (alpha dropped, grey replicated), raw `rgb*`/`bgr*` encodings (8- or
+/// 16-bit, the high byte) as they are, every other raw encoding as its grey (the rules of
+/// [`decode_raw_endian`]) in all three channels.
+pub fn decode_colour(schema: ImageSchema, data: &[u8]) -> Result<ColourImage, String> {
+    let (header_time, pixels) = payload(schema, data)?;
+    let (width, height, rgb) = match pixels {
+        Payload::Compressed(bytes) => {
+            let format = image::guess_format(&bytes)
+                .map_err(|_| "compressed data is not a JPEG, PNG or WebP image".to_string())?;
+            let img = image::load_from_memory_with_format(&bytes, format)
+                .map_err(|e| format!("cannot decode {format:?} data: {e}"))?;
+            let (w, h) = (img.width() as usize, img.height() as usize);
+            (w, h, img.into_rgb8().into_raw())
+        }
+        Payload::Raw(r) => {
+            let order = match r.encoding.as_str() {
+                "rgb8" | "rgb16" => Some((3, false)),
+                "rgba8" | "rgba16" => Some((4, false)),
+                "bgr8" | "8UC3" | "bgr16" => Some((3, true)),
+                "bgra8" | "bgra16" => Some((4, true)),
+                _ => None,
+            };
+            // The grey decoder checks sizes, steps and lengths for every encoding.
+            let grey = decode_raw_endian(r.width, r.height, &r.encoding, r.big_endian, r.step, &r.data)?;
+            match order {
+                None => (grey.width, grey.height, grey.pixels.iter().flat_map(|&g| [g, g, g]).collect()),
+                Some((channels, bgr)) => {
+                    let sample = if r.encoding.ends_with("16") { 2 } else { 1 };
+                    let row = r.width * channels * sample;
+                    let step = if r.step == 0 { row } else { r.step };
+                    let high = if sample == 2 { usize::from(!r.big_endian) } else { 0 };
+                    let mut rgb = Vec::with_capacity(r.width * r.height * 3);
+                    for y in 0..r.height {
+                        for px in r.data[y * step..y * step + row].chunks_exact(channels * sample) {
+                            let c = |k: usize| px[k * sample + high];
+                            if bgr {
+                                rgb.extend([c(2), c(1), c(0)]);
+                            } else {
+                                rgb.extend([c(0), c(1), c(2)]);
+                            }
+                        }
+                    }
+                    (r.width, r.height, rgb)
+                }
+            }
+        }
+    };
+    Ok(ColourImage { header_time, width, height, rgb })
+}
+
+/// The header time (ns) of one message, without decoding its pixels (`None` when it has none,
+/// or the message cannot be parsed).
+pub fn header_time(schema: ImageSchema, data: &[u8]) -> Option<u64> {
+    payload(schema, data).ok().and_then(|(t, _)| t)
+}
+
+/// The pixels a message carries, before decoding.
+enum Payload<'a> {
+    /// JPEG, PNG or WebP bytes.
+    Compressed(std::borrow::Cow<'a, [u8]>),
+    Raw(RawPayload<'a>),
+}
+
+struct RawPayload<'a> {
+    width: usize,
+    height: usize,
+    encoding: String,
+    big_endian: bool,
+    step: usize,
+    data: std::borrow::Cow<'a, [u8]>,
+}
+
+/// Parse one message of a recognised schema: its header time and its pixels.
+fn payload(schema: ImageSchema, data: &[u8]) -> Result<(Option<u64>, Payload<'_>), String> {
+    use std::borrow::Cow;
     let not = |e: &dyn std::fmt::Display| format!("not a {} message: {e}", schema.describe());
-    match schema {
+    Ok(match schema {
         ImageSchema::FoxgloveCompressedProtobuf => {
             let m = foxglove::messages::CompressedImage::decode(data).map_err(|e| not(&e))?;
-            compressed(m.timestamp.map(|t| t.total_nanos()), &m.data)
+            (m.timestamp.map(|t| t.total_nanos()), Payload::Compressed(Cow::Owned(m.data.to_vec())))
         }
         ImageSchema::FoxgloveCompressedJson => {
             let m: JsonCompressed = serde_json::from_slice(data).map_err(|e| not(&e))?;
-            compressed(m.timestamp.and_then(|t| t.nanos()), &b64(&m.data)?)
+            (m.timestamp.and_then(|t| t.nanos()), Payload::Compressed(Cow::Owned(b64(&m.data)?)))
         }
         ImageSchema::FoxgloveRawProtobuf => {
             let m = foxglove::messages::RawImage::decode(data).map_err(|e| not(&e))?;
-            Ok(DecodedImage {
-                header_time: m.timestamp.map(|t| t.total_nanos()),
-                image: decode_raw(m.width as usize, m.height as usize, &m.encoding, m.step as usize, &m.data)?,
+            let raw = RawPayload {
+                width: m.width as usize,
+                height: m.height as usize,
                 encoding: m.encoding,
-            })
+                big_endian: false,
+                step: m.step as usize,
+                data: Cow::Owned(m.data.to_vec()),
+            };
+            (m.timestamp.map(|t| t.total_nanos()), Payload::Raw(raw))
         }
         ImageSchema::FoxgloveRawJson => {
             let m: JsonRaw = serde_json::from_slice(data).map_err(|e| not(&e))?;
-            Ok(DecodedImage {
-                header_time: m.timestamp.and_then(|t| t.nanos()),
-                image: decode_raw(m.width, m.height, &m.encoding, m.step, &b64(&m.data)?)?,
+            let raw = RawPayload {
+                width: m.width,
+                height: m.height,
                 encoding: m.encoding,
-            })
+                big_endian: false,
+                step: m.step,
+                data: Cow::Owned(b64(&m.data)?),
+            };
+            (m.timestamp.and_then(|t| t.nanos()), Payload::Raw(raw))
         }
         ImageSchema::Ros2Image => {
             check_cdr_layout(data, ROS2_IMAGE_FIELDS).map_err(|e| not(&e))?;
             let m: Ros2Image = cdr::deserialize(data).map_err(|e| not(&e))?;
-            Ok(DecodedImage {
-                header_time: m.header.stamp.nanos(),
-                image: decode_raw_endian(
-                    m.width as usize,
-                    m.height as usize,
-                    &m.encoding,
-                    m.is_bigendian != 0,
-                    m.step as usize,
-                    &m.data.0,
-                )?,
+            let raw = RawPayload {
+                width: m.width as usize,
+                height: m.height as usize,
                 encoding: m.encoding,
-            })
+                big_endian: m.is_bigendian != 0,
+                step: m.step as usize,
+                data: Cow::Owned(m.data.0),
+            };
+            (m.header.stamp.nanos(), Payload::Raw(raw))
         }
         ImageSchema::Ros2CompressedImage => {
             check_cdr_layout(data, ROS2_COMPRESSED_FIELDS).map_err(|e| not(&e))?;
             let m: Ros2CompressedImage = cdr::deserialize(data).map_err(|e| not(&e))?;
-            compressed(m.header.stamp.nanos(), &m.data.0)
+            (m.header.stamp.nanos(), Payload::Compressed(Cow::Owned(m.data.0)))
         }
         ImageSchema::Ros1Image => {
             let m = Ros1Image::parse(data).map_err(|e| not(&e))?;
-            Ok(DecodedImage {
-                header_time: m.header_time,
-                image: decode_raw_endian(
-                    m.width as usize,
-                    m.height as usize,
-                    m.encoding,
-                    m.is_bigendian != 0,
-                    m.step as usize,
-                    m.data,
-                )?,
+            let raw = RawPayload {
+                width: m.width as usize,
+                height: m.height as usize,
                 encoding: m.encoding.to_string(),
-            })
+                big_endian: m.is_bigendian != 0,
+                step: m.step as usize,
+                data: Cow::Borrowed(m.data),
+            };
+            (m.header_time, Payload::Raw(raw))
         }
         ImageSchema::Ros1CompressedImage => {
             let m = Ros1CompressedImage::parse(data).map_err(|e| not(&e))?;
-            compressed(m.header_time, m.data)
+            (m.header_time, Payload::Compressed(Cow::Borrowed(m.data)))
         }
-    }
+    })
 }
 
 // ---------------------------------------------------------------------------------------------

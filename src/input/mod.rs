@@ -35,6 +35,9 @@ pub struct Attributes {
     pub labels: Option<Vec<String>>,
     /// frames x D, row-major.
     pub values: Vec<f64>,
+    /// Which model made them, when known: `model` (file name) and `model_sha256`, from the
+    /// channel metadata `semseq attributes` writes, or from the model run inline.
+    pub model: Option<(String, String)>,
 }
 
 /// One traversal, ready for the numeric stages.
@@ -65,6 +68,9 @@ pub struct Traversal {
     pub recorded_index: Vec<usize>,
     /// Frames dropped by `--skip-bad-frames`, in order.
     pub skipped: Vec<SkippedFrame>,
+    /// The `--every` the frames were read with (frame k is image message
+    /// `recorded_index[k] * every` of the channel, in log-time order).
+    pub every: usize,
 }
 
 /// A frame that could not be decoded and was dropped (`--skip-bad-frames`).
@@ -87,6 +93,8 @@ pub struct ReadOptions {
     pub attribute_topic: Option<String>,
     /// Whether attributes must be present (semantic method on the reference).
     pub need_attributes: bool,
+    /// How recorded attribute values become [0, 1] (`--attribute-transform`, default none).
+    pub attribute_transform: crate::model::Transform,
     /// The method needing them, for error messages.
     pub method_name: String,
     /// Keep every N-th image.
@@ -548,7 +556,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
 
     let attributes = match attr_channel {
         None => None,
-        Some(ch) => Some(read_attributes(path, &ch, &messages, &log_times, &header_times)?),
+        Some(ch) => Some(read_attributes(path, &ch, &messages, &log_times, &header_times, opts.attribute_transform)?),
     };
     let (images, normalised) = processed.into_iter().unzip();
     Ok(Traversal {
@@ -565,7 +573,66 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         preprocess_time,
         recorded_index,
         skipped,
+        every: opts.every.max(1),
     })
+}
+
+/// The image messages of one channel (chosen as [`read_traversal`] chooses it), in log-time
+/// order, not decoded: every message, before `--every`.
+pub struct ImageMessages {
+    pub topic: String,
+    pub schema: ImageSchema,
+    pub messages: Vec<RawMessage>,
+}
+
+/// The image channel of `rec` that `opts` names (or the only one) and its messages.
+pub fn image_messages(rec: &Recording, opts: &ReadOptions) -> Result<ImageMessages> {
+    let channels = rec.channels()?;
+    if channels.is_empty() && rec.is_truncated() {
+        return Err(Error::NothingRecovered { path: rec.path.clone() });
+    }
+    let (id, topic, schema) = pick_image_channel(&rec.path, &channels, opts)?;
+    let (messages, notes) = rec.messages(&[id])?;
+    for n in &notes {
+        log::warn!("{n}");
+    }
+    if messages.is_empty() {
+        return Err(Error::NoFrames { path: rec.path.clone(), topic });
+    }
+    Ok(ImageMessages { topic, schema, messages })
+}
+
+/// The attribute channel of another recording (`--attributes ATTRS.mcap`, e.g. what `semseq
+/// attributes` writes): found by `topic`, else by its schema name, each vector paired with the
+/// frame of the same log time, else of the same header time.
+pub fn read_attribute_file(
+    path: &Path,
+    topic: Option<&str>,
+    transform: crate::model::Transform,
+    log_times: &[u64],
+    header_times: &[Option<u64>],
+) -> Result<Attributes> {
+    let rec = Recording::open(path)?;
+    let channels = rec.channels()?;
+    let ch = match topic {
+        Some(topic) => channels.values().find(|c| c.topic == topic).cloned().ok_or_else(|| Error::TopicNotFound {
+            path: path.to_path_buf(),
+            topic: topic.to_string(),
+            flag: "--attribute-topic".into(),
+            kind: "".into(),
+            available: channels.values().map(|c| describe(c)).collect(),
+        })?,
+        None => channels
+            .values()
+            .find(|c| c.schema.as_ref().is_some_and(|s| s.name == ATTRIBUTE_SCHEMA))
+            .cloned()
+            .ok_or_else(|| Error::NoAttributeChannel { path: path.to_path_buf(), method: "semantic".into() })?,
+    };
+    let (messages, notes) = rec.messages(&[ch.id])?;
+    for n in &notes {
+        log::warn!("{n}");
+    }
+    read_attributes(path, &ch, &messages, log_times, header_times, transform)
 }
 
 fn read_attributes(
@@ -574,6 +641,7 @@ fn read_attributes(
     messages: &[RawMessage],
     log_times: &[u64],
     header_times: &[Option<u64>],
+    transform: crate::model::Transform,
 ) -> Result<Attributes> {
     let bad = |index: usize, reason: String| Error::BadAttributes {
         path: path.to_path_buf(),
@@ -593,17 +661,6 @@ fn read_attributes(
             .map(|x| x.as_f64().filter(|f| f.is_finite()))
             .collect::<Option<_>>()
             .ok_or_else(|| bad(index, "probabilities must be finite numbers".into()))?;
-        if v.is_empty() {
-            return Err(bad(index, "probabilities is empty".into()));
-        }
-        // Scene-attribute probabilities (the paper's CNN outputs) lie in [0, 1], and a vector of
-        // zeros is what a failed inference writes, not a place category.
-        if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !(0.0..=1.0).contains(*x)) {
-            return Err(bad(index, format!("probability {k} is {x}, outside [0, 1]")));
-        }
-        if v.iter().all(|&x| x == 0.0) {
-            return Err(bad(index, format!("all {} probabilities are zero (a failed attribute inference?)", v.len())));
-        }
         if let Some(first) = vectors.first() {
             if first.len() != v.len() {
                 return Err(bad(
@@ -612,6 +669,11 @@ fn read_attributes(
                 ));
             }
         }
+        // Scene-attribute probabilities (the paper's CNN outputs) lie in [0, 1], after the
+        // transform for raw responses; a vector of zeros is what a failed inference writes, not
+        // a place category.
+        let v = transform.apply(&v);
+        crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
         by_log.entry(*log_time).or_insert(vectors.len());
         if let Some(t) = &msg.timestamp {
             by_stamp.entry(t.sec * 1_000_000_000 + t.nsec).or_insert(vectors.len());
@@ -638,5 +700,9 @@ fn read_attributes(
     }
     let labels =
         ch.metadata.get("labels").and_then(|s| serde_json::from_str::<Vec<String>>(s).ok()).filter(|l| l.len() == dims);
-    Ok(Attributes { topic: ch.topic.clone(), dims, labels, values })
+    let model = match (ch.metadata.get("model"), ch.metadata.get("model_sha256")) {
+        (Some(m), Some(h)) => Some((m.clone(), h.clone())),
+        _ => None,
+    };
+    Ok(Attributes { topic: ch.topic.clone(), dims, labels, values, model })
 }

@@ -292,3 +292,51 @@ impl TraversalWriter {
         Ok(())
     }
 }
+
+/// Write an attribute recording (`semseq attributes`): one `semseq.SceneAttributes` channel on
+/// `topic` with `labels` (when not empty) and `metadata` as channel metadata, and one message per
+/// row `(log time, timestamp, values)`. Written next to `out` and renamed into place when
+/// complete; an existing `out` is replaced only with `force`.
+pub fn write_attribute_recording(
+    out: &Path,
+    topic: &str,
+    labels: &[String],
+    metadata: &BTreeMap<String, String>,
+    rows: &[(u64, u64, &[f64])],
+    force: bool,
+) -> Result<()> {
+    if out.exists() && !force {
+        return Err(Error::OutputFileExists { path: out.to_path_buf() });
+    }
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
+    }
+    let mut staging = super::staging::Staging::next_to(out);
+    let path = staging.path().to_path_buf();
+    let e = |source| Error::McapWrite { path: path.clone(), source };
+    let file = File::create(&path).map_err(|source| Error::Write { path: path.clone(), source })?;
+    let mut w = mcap::WriteOptions::new()
+        .library(super::sidecar::LIBRARY)
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(1)
+        .create(BufWriter::new(file))
+        .map_err(e)?;
+    let sid = w.add_schema(ATTRIBUTE_SCHEMA, "jsonschema", SCENE_ATTRIBUTES_SCHEMA.as_bytes()).map_err(e)?;
+    let mut meta = metadata.clone();
+    if !labels.is_empty() {
+        meta.insert("labels".to_string(), serde_json::to_string(labels).expect("strings serialise"));
+    }
+    let ch = w.add_channel(sid, topic, "json", &meta).map_err(e)?;
+    for (seq, &(log_time, stamp, values)) in rows.iter().enumerate() {
+        let data = serde_json::to_vec(&AttrMsg { timestamp: Time::from_nanos(stamp), probabilities: values })
+            .expect("serialises");
+        let h =
+            mcap::records::MessageHeader { channel_id: ch, sequence: seq as u32 + 1, log_time, publish_time: log_time };
+        w.write_to_known_channel(&h, &data).map_err(e)?;
+    }
+    w.finish().map_err(e)?;
+    drop(w);
+    std::fs::rename(&path, out).map_err(|source| Error::Write { path: out.to_path_buf(), source })?;
+    staging.keep();
+    Ok(())
+}

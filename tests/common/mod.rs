@@ -64,3 +64,20 @@ pub fn rerun_cli() -> Option<std::process::Command> {
     eprintln!("skipping: the rerun CLI is not on PATH (pip install rerun-sdk==0.36.3)");
     None
 }
+
+/// `python3` when it can import `modules` (comma-separated; `.ci/run` installs them). Missing:
+/// a failure in CI (`CI` set), else `None` and a printed notice (the caller returns early).
+pub fn python_with(modules: &str) -> Option<std::process::Command> {
+    let ok = std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        return Some(std::process::Command::new("python3"));
+    }
+    if std::env::var_os("CI").is_some() {
+        panic!("python3 cannot import {modules}, and CI is set: .ci/run must install them");
+    }
+    eprintln!("skipping: python3 cannot import {modules}");
+    None
+}

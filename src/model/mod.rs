@@ -1,0 +1,511 @@
+//! Stage 1 of the paper (Section III-A, place categorisation): an image model that gives every
+//! frame a vector of scene-attribute responses, run in pure Rust with `tract-onnx`.
+//!
+//! The paper takes the 102 SUN-attribute responses of a places365 CNN and normalises them to
+//! [0, 1] before the HMM. semseq runs any ONNX image model with one float32 input
+//! `[N, 3, H, W]` (NCHW) and one output of D values per frame:
+//!
+//! 1. decode the colour frame ([`crate::input::image_msg::decode_colour`]);
+//! 2. resize it to the model's fixed H x W exactly as torchvision's `Resize((H, W))` does on a PIL
+//!    image (Pillow's antialiased bilinear, [`resize::resize_rgb_bilinear`]), no resize when the
+//!    frame has that size already;
+//! 3. `ToTensor` and `Normalize`: `(v / 255 - mean[c]) / std[c]` in float32, ImageNet's mean and
+//!    std unless the manifest says otherwise (places365's `run_placesCNN_unified.py`);
+//! 4. run the network on batches of [`BATCH`] frames, batches in parallel (rayon), each batch on
+//!    one thread, so the numbers do not depend on the thread count;
+//! 5. map the D outputs to [0, 1] with the manifest's [`Transform`].
+//!
+//! An optional manifest `MODEL.json` beside `MODEL.onnx` ([`Manifest`], `docs/models.md`) gives
+//! the mean, std, input and output names, the input size for models whose H x W are dynamic,
+//! the attribute names and the transform.
+
+pub mod resize;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use serde::Deserialize;
+use sha2::{Digest, Sha256};
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+
+use crate::error::{Error, Result};
+
+/// Frames per network run. Fixed, so that a frame's numbers never depend on how many threads
+/// share the work (the last batch is padded with zero frames whose outputs are dropped).
+pub const BATCH: usize = 8;
+
+/// ImageNet's channel means and standard deviations (torchvision's `Normalize` in the places365
+/// demo), the default of [`Manifest::mean`] and [`Manifest::std`].
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// How the D raw outputs of a frame become values in [0, 1] (`transform` in the manifest,
+/// `--attribute-transform` on the command line).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Transform {
+    /// The values are used as they are and must lie in [0, 1].
+    #[default]
+    None,
+    /// `1 / (1 + exp(-x))` per value.
+    Sigmoid,
+    /// `exp(x - max) / sum exp(x - max)` over the frame's D values.
+    Softmax,
+    /// `(x - min) / (max - min)` over the frame's D values (the paper normalises the attribute
+    /// responses to [0, 1]); a frame whose values are all equal gives 0.5 everywhere.
+    Minmax,
+}
+
+impl Transform {
+    pub fn name(self) -> &'static str {
+        match self {
+            Transform::None => "none",
+            Transform::Sigmoid => "sigmoid",
+            Transform::Softmax => "softmax",
+            Transform::Minmax => "minmax",
+        }
+    }
+
+    /// Apply to one frame's values (in f64, the precision of the HMM).
+    pub fn apply(self, x: &[f64]) -> Vec<f64> {
+        match self {
+            Transform::None => x.to_vec(),
+            Transform::Sigmoid => x.iter().map(|&v| 1.0 / (1.0 + (-v).exp())).collect(),
+            Transform::Softmax => {
+                let m = x.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let e: Vec<f64> = x.iter().map(|&v| (v - m).exp()).collect();
+                let s: f64 = e.iter().sum();
+                e.into_iter().map(|v| v / s).collect()
+            }
+            Transform::Minmax => {
+                let lo = x.iter().cloned().fold(f64::INFINITY, f64::min);
+                let hi = x.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                if hi > lo {
+                    x.iter().map(|&v| (v - lo) / (hi - lo)).collect()
+                } else {
+                    vec![0.5; x.len()]
+                }
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for Transform {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "none" => Ok(Transform::None),
+            "sigmoid" => Ok(Transform::Sigmoid),
+            "softmax" => Ok(Transform::Softmax),
+            "minmax" => Ok(Transform::Minmax),
+            _ => Err(format!("{s:?}: expected none, sigmoid, softmax or minmax")),
+        }
+    }
+}
+
+/// `MODEL.json` beside `MODEL.onnx`: every key optional, unknown keys are an error.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Per-channel mean of `Normalize` (R, G, B), default ImageNet's.
+    pub mean: Option<[f32; 3]>,
+    /// Per-channel std of `Normalize`, default ImageNet's.
+    pub std: Option<[f32; 3]>,
+    /// Name of the image input (default: the model's only input).
+    pub input: Option<String>,
+    /// Name of the attribute output (default: the model's only output).
+    pub output: Option<String>,
+    /// `[H, W]` of the input, needed when the model leaves them dynamic.
+    pub input_size: Option<[usize; 2]>,
+    /// The D attribute names.
+    pub labels: Option<Vec<String>>,
+    /// How the outputs become values in [0, 1] (default `none`).
+    pub transform: Option<Transform>,
+}
+
+impl Manifest {
+    /// `MODEL.json` next to `model`, if there is one.
+    pub fn beside(model: &Path) -> Result<Option<Manifest>> {
+        let path = model.with_extension("json");
+        if !path.is_file() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path).map_err(|source| Error::Io { path: path.clone(), source })?;
+        Manifest::parse(&text).map(Some).map_err(|reason| Error::ModelManifest { path, reason })
+    }
+
+    /// Parse the JSON text of a manifest.
+    pub fn parse(text: &str) -> std::result::Result<Manifest, String> {
+        let m: Manifest = serde_json::from_str(text).map_err(|e| {
+            format!("{e} (keys: mean, std, input, output, input_size, labels, transform; see docs/models.md)")
+        })?;
+        if let Some(s) = m.std {
+            if s.iter().any(|&v| !(v.is_finite() && v > 0.0)) {
+                return Err(format!("std {s:?} must be positive"));
+            }
+        }
+        if let Some(s) = m.mean {
+            if s.iter().any(|v| !v.is_finite()) {
+                return Err(format!("mean {s:?} must be finite"));
+            }
+        }
+        if let Some([h, w]) = m.input_size {
+            if h == 0 || w == 0 {
+                return Err(format!("input_size [{h}, {w}] must be positive"));
+            }
+        }
+        Ok(m)
+    }
+}
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// An ONNX scene-attribute model, loaded and optimised for batches of [`BATCH`] frames.
+pub struct AttributeModel {
+    /// The file as the user named it.
+    pub path: PathBuf,
+    /// sha256 of the ONNX file, hex.
+    pub sha256: String,
+    /// Model input (height, width).
+    pub input_size: (usize, usize),
+    pub mean: [f32; 3],
+    pub std: [f32; 3],
+    /// D, the values per frame; 0 when the output shape is not fixed by the input shape (D is
+    /// then the first frame's count, and every frame must give as many).
+    pub dims: usize,
+    pub labels: Option<Vec<String>>,
+    pub transform: Transform,
+    /// Frames per run: [`BATCH`], or 1 when the output shape is not fixed by the input shape.
+    pub batch: usize,
+    /// The input and output names used.
+    pub input_name: String,
+    pub output_name: String,
+    /// Whether a manifest was found beside the model.
+    pub manifest: bool,
+    plan: Plan,
+}
+
+impl std::fmt::Debug for AttributeModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AttributeModel")
+            .field("path", &self.path)
+            .field("input_size", &self.input_size)
+            .field("dims", &self.dims)
+            .field("transform", &self.transform)
+            .finish()
+    }
+}
+
+/// A tract error with its causes, on one line.
+fn tract_reason(e: &TractError) -> String {
+    format!("{e:#}").replace('\n', " ")
+}
+
+impl AttributeModel {
+    /// Load `path` (and `MODEL.json` beside it, if present); `transform` overrides the
+    /// manifest's.
+    pub fn load(path: &Path, transform: Option<Transform>) -> Result<AttributeModel> {
+        let bad = |reason: String| Error::Model { path: path.to_path_buf(), reason };
+        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect::<String>();
+        let manifest = Manifest::beside(path)?;
+        let has_manifest = manifest.is_some();
+        let manifest = manifest.unwrap_or_default();
+        let mut model = tract_onnx::onnx().model_for_read(&mut bytes.as_slice()).map_err(|e| {
+            bad(format!(
+                "not an ONNX model semseq can read ({}); give an .onnx file exported with opset 11 or later",
+                tract_reason(&e)
+            ))
+        })?;
+        let node_name = |m: &InferenceModel, o: OutletId| m.node(o.node).name.clone();
+
+        // The input: by name, else the only one.
+        let inputs = model.input_outlets().map_err(|e| bad(tract_reason(&e)))?.to_vec();
+        let input_ix = match &manifest.input {
+            Some(name) => inputs.iter().position(|&o| &node_name(&model, o) == name).ok_or_else(|| {
+                bad(format!(
+                    "the manifest names input {name:?}, the model's inputs are {:?}",
+                    inputs.iter().map(|&o| node_name(&model, o)).collect::<Vec<_>>()
+                ))
+            })?,
+            None if inputs.len() == 1 => 0,
+            None => {
+                return Err(bad(format!(
+                    "the model has {} inputs ({:?}); name the image input with \"input\" in the manifest {}",
+                    inputs.len(),
+                    inputs.iter().map(|&o| node_name(&model, o)).collect::<Vec<_>>(),
+                    path.with_extension("json").display()
+                )))
+            }
+        };
+        let input_name = node_name(&model, inputs[input_ix]);
+        if inputs.len() > 1 {
+            model.set_input_outlets(&[inputs[input_ix]]).map_err(|e| bad(tract_reason(&e)))?;
+        }
+        // The output: by name, else the only one.
+        if let Some(name) = &manifest.output {
+            model.select_outputs_by_name([name]).map_err(|e| {
+                bad(format!("the manifest names output {name:?}, which the model does not have ({})", tract_reason(&e)))
+            })?;
+        }
+        let outputs = model.output_outlets().map_err(|e| bad(tract_reason(&e)))?.to_vec();
+        if outputs.len() != 1 {
+            return Err(bad(format!(
+                "the model has {} outputs ({:?}); name the attribute output with \"output\" in the manifest {}",
+                outputs.len(),
+                outputs.iter().map(|&o| node_name(&model, o)).collect::<Vec<_>>(),
+                path.with_extension("json").display()
+            )));
+        }
+        let output_name = node_name(&model, outputs[0]);
+
+        // H x W: fixed by the model, or given by the manifest.
+        let fact = model.input_fact(0).map_err(|e| bad(tract_reason(&e)))?.clone();
+        let dims: Vec<Option<i64>> = fact.shape.dims().map(|d| d.concretize().and_then(|d| d.to_i64().ok())).collect();
+        if !fact.shape.is_open() && dims.len() != 4 {
+            return Err(bad(format!("input {input_name:?} has rank {}, expected [N, 3, H, W]", dims.len())));
+        }
+        if let Some(Some(c)) = dims.get(1) {
+            if *c != 3 {
+                return Err(bad(format!("input {input_name:?} has {c} channels, expected 3 (RGB, NCHW)")));
+            }
+        }
+        let fixed = match (dims.get(2).copied().flatten(), dims.get(3).copied().flatten()) {
+            (Some(h), Some(w)) if h > 0 && w > 0 => Some((h as usize, w as usize)),
+            _ => None,
+        };
+        let input_size = match (fixed, manifest.input_size) {
+            (Some(f), Some([h, w])) if f != (h, w) => {
+                return Err(bad(format!(
+                    "the manifest's input_size [{h}, {w}] differs from the model's fixed input {} x {}",
+                    f.0, f.1
+                )))
+            }
+            (Some(f), _) => f,
+            (None, Some([h, w])) => (h, w),
+            (None, None) => return Err(bad(format!(
+                "input {input_name:?} has a dynamic height and width; give \"input_size\": [H, W] in the manifest {}",
+                path.with_extension("json").display()
+            ))),
+        };
+        let (h, w) = input_size;
+        let plan_for = |batch: usize| -> Result<(Plan, TVec<usize>)> {
+            let m = model
+                .clone()
+                .with_input_fact(0, f32::fact([batch, 3, h, w]).into())
+                .and_then(|m| m.into_optimized())
+                .map_err(|e| {
+                    bad(format!("cannot prepare the model for {batch} x 3 x {h} x {w}: {}", tract_reason(&e)))
+                })?;
+            let shape = m.output_fact(0).ok().and_then(|f| f.shape.as_concrete().map(|s| s.into()));
+            let plan = m.into_runnable().map_err(|e| bad(tract_reason(&e)))?;
+            Ok((plan, shape.unwrap_or_default()))
+        };
+        let (mut plan, shape) = plan_for(BATCH)?;
+        let mut batch = BATCH;
+        let mut dims = 0;
+        if shape.first() == Some(&BATCH) && !shape.is_empty() {
+            dims = shape.iter().skip(1).product();
+        } else {
+            // The output shape is not [BATCH, ...]: run one frame at a time, D read per frame.
+            (plan, _) = plan_for(1)?;
+            batch = 1;
+        }
+        let out = AttributeModel {
+            path: path.to_path_buf(),
+            sha256,
+            input_size,
+            mean: manifest.mean.unwrap_or(IMAGENET_MEAN),
+            std: manifest.std.unwrap_or(IMAGENET_STD),
+            dims,
+            labels: manifest.labels.clone(),
+            transform: transform.or(manifest.transform).unwrap_or_default(),
+            batch,
+            input_name,
+            output_name,
+            manifest: has_manifest,
+            plan,
+        };
+        if let Some(l) = &out.labels {
+            if out.dims != 0 && l.len() != out.dims {
+                return Err(Error::ModelManifest {
+                    path: path.with_extension("json"),
+                    reason: format!("{} labels for a model with {} outputs per frame", l.len(), out.dims),
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    /// The file name, for metadata and the Rerun view.
+    pub fn file_name(&self) -> String {
+        crate::output::staging::file_name(&self.path)
+    }
+
+    /// A frame (interleaved RGB, `w x h`) as the model's input: resized to its H x W like
+    /// torchvision's `Resize`, then `(v / 255 - mean) / std` per channel, CHW float32.
+    pub fn input_tensor(&self, rgb: &[u8], w: usize, h: usize) -> Vec<f32> {
+        let (mh, mw) = self.input_size;
+        let resized;
+        let px = if (w, h) == (mw, mh) {
+            rgb
+        } else {
+            resized = resize::resize_rgb_bilinear(rgb, w, h, mw, mh);
+            &resized
+        };
+        let plane = mw * mh;
+        let mut out = vec![0f32; 3 * plane];
+        for (i, p) in px.chunks_exact(3).enumerate() {
+            for c in 0..3 {
+                out[c * plane + i] = (p[c] as f32 / 255.0 - self.mean[c]) / self.std[c];
+            }
+        }
+        out
+    }
+
+    /// Run the network on up to [`Self::batch`] input tensors (each `3 * H * W`), one thread:
+    /// the raw outputs of each frame.
+    pub fn run_batch(&self, inputs: &[Vec<f32>]) -> Result<Vec<Vec<f32>>> {
+        let bad = |reason: String| Error::Model { path: self.path.clone(), reason };
+        let (h, w) = self.input_size;
+        let plane = 3 * h * w;
+        let mut data = vec![0f32; self.batch * plane];
+        assert!(inputs.len() <= self.batch && !inputs.is_empty());
+        for (k, t) in inputs.iter().enumerate() {
+            data[k * plane..(k + 1) * plane].copy_from_slice(t);
+        }
+        let tensor = Tensor::from_shape(&[self.batch, 3, h, w], &data).map_err(|e| bad(tract_reason(&e)))?;
+        let out =
+            self.plan.run(tvec!(tensor.into())).map_err(|e| bad(format!("inference failed: {}", tract_reason(&e))))?;
+        let view = out[0]
+            .to_plain_array_view::<f32>()
+            .map_err(|e| bad(format!("output {:?} is not float32 ({})", self.output_name, tract_reason(&e))))?;
+        let values: Vec<f32> = view.iter().cloned().collect();
+        if values.is_empty() || !values.len().is_multiple_of(self.batch) {
+            return Err(bad(format!(
+                "output {:?} has {} values for a batch of {} frames",
+                self.output_name,
+                values.len(),
+                self.batch
+            )));
+        }
+        let per = values.len() / self.batch;
+        Ok(values.chunks_exact(per).take(inputs.len()).map(|c| c.to_vec()).collect())
+    }
+}
+
+/// Per-frame model outputs mapped to [0, 1] by `transform`, checked: every vector has `dims`
+/// values (the first frame's count when `dims` is 0), finite, in [0, 1] and not all zero.
+/// `frame_of(k)` names vector k in errors.
+pub fn finish_outputs(
+    raw: Vec<Vec<f32>>,
+    transform: Transform,
+    dims: usize,
+) -> std::result::Result<Vec<Vec<f64>>, (usize, String)> {
+    let dims = if dims == 0 { raw.first().map_or(0, |r| r.len()) } else { dims };
+    raw.into_iter()
+        .enumerate()
+        .map(|(k, r)| {
+            if r.len() != dims {
+                return Err((k, format!("the model gave {} values for this frame and {dims} for the first", r.len())));
+            }
+            let v = transform.apply(&r.iter().map(|&x| f64::from(x)).collect::<Vec<_>>());
+            check_probabilities(&v, transform).map_err(|e| (k, e))?;
+            Ok(v)
+        })
+        .collect()
+}
+
+/// The checks every attribute vector passes before the HMM: finite, in [0, 1], not all zero.
+pub fn check_probabilities(v: &[f64], transform: Transform) -> std::result::Result<(), String> {
+    if v.is_empty() {
+        return Err("probabilities is empty".into());
+    }
+    if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        return Err(format!("probability {k} is {x}, not a finite number"));
+    }
+    if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !(0.0..=1.0).contains(*x)) {
+        let hint = if transform == Transform::None {
+            " (raw responses? map them with --attribute-transform sigmoid|softmax|minmax, or \"transform\" in the model's manifest)"
+        } else {
+            ""
+        };
+        return Err(format!("probability {k} is {x}, outside [0, 1]{hint}"));
+    }
+    if v.iter().all(|&x| x == 0.0) {
+        return Err(format!("all {} probabilities are zero (a failed attribute inference?)", v.len()));
+    }
+    Ok(())
+}
+
+/// Run `model` over `frames` (index order), `decode(k)` giving frame k's RGB pixels and size;
+/// batches run in parallel, each on one thread. `progress` is stepped once per frame.
+pub fn infer_frames<F>(
+    model: &AttributeModel,
+    count: usize,
+    decode: F,
+    progress: &indicatif::ProgressBar,
+) -> Result<Vec<Vec<f32>>>
+where
+    F: Fn(usize) -> Result<(Vec<u8>, usize, usize)> + Sync,
+{
+    let starts: Vec<usize> = (0..count).step_by(model.batch).collect();
+    let batches: Vec<Vec<Vec<f32>>> = starts
+        .par_iter()
+        .map(|&s| {
+            let inputs = (s..(s + model.batch).min(count))
+                .map(|k| decode(k).map(|(rgb, w, h)| model.input_tensor(&rgb, w, h)))
+                .collect::<Result<Vec<_>>>()?;
+            let out = model.run_batch(&inputs)?;
+            progress.inc(inputs.len() as u64);
+            Ok(out)
+        })
+        .collect::<Result<_>>()?;
+    Ok(batches.into_iter().flatten().collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transforms_map_to_the_unit_interval() {
+        let x = [-2.0, 0.0, 3.0];
+        let s = Transform::Sigmoid.apply(&x);
+        assert!((s[1] - 0.5).abs() < 1e-15 && s[0] < 0.5 && s[2] > 0.95);
+        let p = Transform::Softmax.apply(&x);
+        assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        assert!(p[2] > p[1] && p[1] > p[0]);
+        assert_eq!(Transform::Minmax.apply(&x), vec![0.0, 0.4, 1.0]);
+        assert_eq!(Transform::Minmax.apply(&[7.0, 7.0]), vec![0.5, 0.5]);
+        assert_eq!(Transform::None.apply(&x), x.to_vec());
+        // Softmax does not overflow on large logits.
+        let big = Transform::Softmax.apply(&[1000.0, 1000.0]);
+        assert_eq!(big, vec![0.5, 0.5]);
+    }
+
+    #[test]
+    fn the_manifest_is_strict_about_its_keys() {
+        let m = Manifest::parse(r#"{"mean": [0.5, 0.5, 0.5], "transform": "minmax", "input_size": [24, 32]}"#).unwrap();
+        assert_eq!(m.transform, Some(Transform::Minmax));
+        assert_eq!(m.input_size, Some([24, 32]));
+        let e = Manifest::parse(r#"{"means": [0.5, 0.5, 0.5]}"#).unwrap_err();
+        assert!(e.contains("unknown field `means`") && e.contains("docs/models.md"), "{e}");
+        assert!(Manifest::parse(r#"{"transform": "relu"}"#).is_err());
+        assert!(Manifest::parse(r#"{"std": [0.0, 1.0, 1.0]}"#).unwrap_err().contains("positive"));
+    }
+
+    #[test]
+    fn out_of_range_values_name_the_flag() {
+        let e = finish_outputs(vec![vec![0.5, 1.5]], Transform::None, 0).unwrap_err();
+        assert_eq!(e.0, 0);
+        assert!(e.1.contains("--attribute-transform"), "{}", e.1);
+        let ok = finish_outputs(vec![vec![0.5, 1.5]], Transform::Minmax, 0).unwrap();
+        assert_eq!(ok, vec![vec![0.0, 1.0]]);
+        let e = finish_outputs(vec![vec![0.5, 0.5], vec![0.5]], Transform::None, 0).unwrap_err();
+        assert_eq!(e.0, 1);
+        assert!(e.1.contains("1 values for this frame and 2"), "{}", e.1);
+    }
+}
