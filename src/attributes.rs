@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 use crate::input::image_msg::{self, ImageSchema};
 use crate::input::{Attributes, RawMessage, ReadOptions, Recording, Traversal};
-use crate::model::{AttributeModel, Transform};
+use crate::model::{AttributeModel, Backend, Transform};
 use crate::types::GreyImage;
 
 /// A per-frame attribute vector for every frame of a traversal.
@@ -233,6 +233,8 @@ pub struct AttributesConfig {
     pub topic: String,
     /// Overrides the manifest's transform.
     pub transform: Option<Transform>,
+    /// The inference engine.
+    pub backend: Backend,
     /// Keep every N-th frame.
     pub every: usize,
     /// Replace `out` if it exists.
@@ -261,7 +263,7 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
         return Err(Error::OutputFileExists { path: cfg.out.clone() });
     }
     let clock = std::time::Instant::now();
-    let model = AttributeModel::load(&cfg.model, cfg.transform)?;
+    let model = AttributeModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
     let rec = Recording::open(&cfg.recording)?;
     let opts = ReadOptions {
         image_topic: cfg.image_topic.clone(),
@@ -312,6 +314,7 @@ pub fn model_metadata(model: &AttributeModel, recording: &Path, image_topic: &st
     m.insert("preprocessing".to_string(), pre.to_string());
     m.insert("source_recording".to_string(), crate::output::staging::file_name(recording));
     m.insert("image_topic".to_string(), image_topic.to_string());
+    m.insert("backend".to_string(), model.backend.to_string());
     m.insert("semseq_version".to_string(), env!("CARGO_PKG_VERSION").to_string());
     m
 }
@@ -382,11 +385,12 @@ impl SourceKind {
         &self,
         attribute_topic: Option<&str>,
         transform: Option<Transform>,
+        backend: &Backend,
     ) -> Result<Box<dyn AttributeSource>> {
         Ok(match self {
             SourceKind::Recorded => Box::new(Recorded),
             SourceKind::ImageStatistics => Box::new(ImageStatistics),
-            SourceKind::Model(p) => Box::new(ModelSource { model: AttributeModel::load(p, transform)? }),
+            SourceKind::Model(p) => Box::new(ModelSource { model: AttributeModel::load_with(p, transform, backend)? }),
             SourceKind::File(p) => Box::new(FileSource {
                 path: p.clone(),
                 topic: attribute_topic.map(String::from),

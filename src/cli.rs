@@ -9,7 +9,7 @@ use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruthSource;
 use crate::import::{ImportOptions, Timing, DEFAULT_TOPIC};
-use crate::model::Transform;
+use crate::model::{Backend, Transform};
 use crate::output::sidecar::ChunkCompression;
 use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
 use crate::report::EvalConfig;
@@ -144,12 +144,33 @@ pub struct AttributesArgs {
     /// Map the outputs to [0, 1]: none, sigmoid, softmax or minmax (overrides the manifest).
     #[arg(long, value_name = "none|sigmoid|softmax|minmax")]
     pub attribute_transform: Option<Transform>,
+    /// Engine that runs the model: tract (pure Rust, built in) or onnxruntime (the ONNX
+    /// Runtime library given by --onnxruntime-lib or ORT_DYLIB_PATH, loaded at run time).
+    #[arg(long, value_enum, default_value = "tract")]
+    pub model_backend: BackendArg,
+    /// The ONNX Runtime shared library for --model-backend onnxruntime (default: $ORT_DYLIB_PATH),
+    /// e.g. .../site-packages/onnxruntime/capi/libonnxruntime.so.1.32.0 from pip install onnxruntime.
+    #[arg(long, value_name = "LIB.so")]
+    pub onnxruntime_lib: Option<PathBuf>,
     /// Label every N-th frame only.
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub every: u64,
     /// Replace ATTRS.mcap if it exists (only once the new one is complete).
     #[arg(long)]
     pub force: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    Tract,
+    Onnxruntime,
+}
+
+fn backend(arg: BackendArg, lib: Option<PathBuf>) -> Backend {
+    match arg {
+        BackendArg::Tract => Backend::Tract,
+        BackendArg::Onnxruntime => Backend::Onnxruntime(lib),
+    }
 }
 
 impl AttributesArgs {
@@ -161,6 +182,7 @@ impl AttributesArgs {
             image_topic: self.image_topic,
             topic: self.topic,
             transform: self.attribute_transform,
+            backend: backend(self.model_backend, self.onnxruntime_lib),
             every: self.every as usize,
             force: self.force,
         }
@@ -263,6 +285,14 @@ pub struct CommonArgs {
     /// none. For a model it overrides the manifest's "transform".
     #[arg(long, value_name = "none|sigmoid|softmax|minmax")]
     pub attribute_transform: Option<Transform>,
+    /// Engine that runs the model: tract (pure Rust, built in) or onnxruntime (the ONNX
+    /// Runtime library given by --onnxruntime-lib or ORT_DYLIB_PATH, loaded at run time).
+    #[arg(long, value_enum, default_value = "tract")]
+    pub model_backend: BackendArg,
+    /// The ONNX Runtime shared library for --model-backend onnxruntime (default: $ORT_DYLIB_PATH),
+    /// e.g. .../site-packages/onnxruntime/capi/libonnxruntime.so.1.32.0 from pip install onnxruntime.
+    #[arg(long, value_name = "LIB.so")]
+    pub onnxruntime_lib: Option<PathBuf>,
     /// Keep every N-th image of each traversal.
     #[arg(long, value_name = "N")]
     pub every: Option<usize>,
@@ -611,6 +641,7 @@ impl CommonArgs {
             attribute_topic: self.attribute_topic,
             attributes: self.attributes,
             attribute_transform: self.attribute_transform,
+            model_backend: backend(self.model_backend, self.onnxruntime_lib),
             ground_truth: self.ground_truth,
             skip_bad_frames: self.skip_bad_frames,
             jpeg_scaled_decode: self.jpeg_scaled_decode,

@@ -39,6 +39,8 @@ pub struct RunConfig {
     pub attributes: SourceKind,
     /// `--attribute-transform`: how recorded (or a model's) raw responses become [0, 1].
     pub attribute_transform: Option<crate::model::Transform>,
+    /// `--model-backend`: the engine of `--attributes model:M.onnx`.
+    pub model_backend: crate::model::Backend,
     pub ground_truth: Option<GroundTruthSource>,
     /// `--skip-bad-frames`: drop undecodable frames instead of failing.
     pub skip_bad_frames: bool,
@@ -77,6 +79,7 @@ impl RunConfig {
             attribute_topic: None,
             attributes: SourceKind::Recorded,
             attribute_transform: None,
+            model_backend: Default::default(),
             ground_truth: None,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
@@ -218,7 +221,8 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     log::info!("reading {}", cfg.reference.display());
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
     if semantic && !cfg.attributes.needs_channel() {
-        let source = cfg.attributes.source(cfg.attribute_topic.as_deref(), cfg.attribute_transform)?;
+        let source =
+            cfg.attributes.source(cfg.attribute_topic.as_deref(), cfg.attribute_transform, &cfg.model_backend)?;
         let clock = std::time::Instant::now();
         reference.attributes = Some(source.compute(&reference)?);
         log::info!("attributes from {}: {:.2?}", source.name(), clock.elapsed());

@@ -193,7 +193,7 @@ fn exercise(bytes: Vec<u8>) -> bool {
             ok = true;
             assert_eq!(t.images.len(), t.log_times.len());
             assert_eq!(t.normalised.len(), t.log_times.len());
-            let _ = SourceKind::ImageStatistics.source(None, None).unwrap().compute(&t);
+            let _ = SourceKind::ImageStatistics.source(None, None, &Default::default()).unwrap().compute(&t);
         }
     }
     ok

@@ -41,6 +41,75 @@ pub const BATCH: usize = 8;
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
+/// Which engine runs the network (`--backend`).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// `tract-onnx`, pure Rust, built in (the default: nothing to install).
+    #[default]
+    Tract,
+    /// ONNX Runtime, loaded at run time from this shared library (e.g. the
+    /// `onnxruntime/capi/libonnxruntime.so.*` that `pip install onnxruntime` ships); `None`: the
+    /// `ORT_DYLIB_PATH` environment variable.
+    Onnxruntime(Option<PathBuf>),
+}
+
+impl Backend {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Backend::Tract => "tract",
+            Backend::Onnxruntime(_) => "onnxruntime",
+        }
+    }
+}
+
+/// The ONNX Runtime environment, loaded once per process.
+static ORT_ENV: std::sync::OnceLock<std::result::Result<ort::environment::Environment, String>> =
+    std::sync::OnceLock::new();
+
+fn ort_environment(lib: Option<&Path>) -> std::result::Result<&'static ort::environment::Environment, String> {
+    let env = ORT_ENV.get_or_init(|| {
+        let lib = match lib {
+            Some(p) => p.to_path_buf(),
+            None => std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from).ok_or_else(|| {
+                "--backend onnxruntime needs the ONNX Runtime library: give --onnxruntime-lib PATH or set \
+                 ORT_DYLIB_PATH (pip install onnxruntime ships it: python3 -c \"import onnxruntime, os; \
+                 print(os.path.dirname(onnxruntime.__file__))\" then capi/libonnxruntime.so.*)"
+                    .to_string()
+            })?,
+        };
+        let builder =
+            ort::init_from(&lib).map_err(|e| format!("cannot load the ONNX Runtime library {}: {e}", lib.display()))?;
+        builder.build().map_err(|e| format!("cannot start ONNX Runtime from {}: {e}", lib.display()))
+    });
+    env.as_ref().map_err(Clone::clone)
+}
+
+/// The engine an [`AttributeModel`] runs on.
+enum Engine {
+    Tract(Plan),
+    /// ONNX Runtime sessions, one intra-op thread each, shared by the rayon workers.
+    Onnxruntime {
+        sessions: std::sync::Mutex<Vec<ort::session::Session>>,
+        bytes: Vec<u8>,
+        /// The input and output names as ONNX Runtime knows them.
+        input: String,
+        output: String,
+    },
+}
+
+fn ort_session(bytes: &[u8], lib: Option<&Path>) -> std::result::Result<ort::session::Session, String> {
+    let env = ort_environment(lib)?;
+    let e = |e: &dyn std::fmt::Display| format!("cannot set up an ONNX Runtime session: {e}");
+    ort::session::Session::builder(env)
+        .map_err(|x| e(&x))?
+        .with_intra_threads(1)
+        .map_err(|x| e(&x))?
+        .with_inter_threads(1)
+        .map_err(|x| e(&x))?
+        .commit_from_memory(bytes)
+        .map_err(|e| format!("ONNX Runtime cannot load the model: {e}"))
+}
+
 /// How the D raw outputs of a frame become values in [0, 1] (`transform` in the manifest,
 /// `--attribute-transform` on the command line).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
@@ -184,7 +253,9 @@ pub struct AttributeModel {
     pub output_name: String,
     /// Whether a manifest was found beside the model.
     pub manifest: bool,
-    plan: Plan,
+    /// The engine's name (`tract` or `onnxruntime`).
+    pub backend: &'static str,
+    engine: Engine,
 }
 
 impl std::fmt::Debug for AttributeModel {
@@ -204,9 +275,15 @@ fn tract_reason(e: &TractError) -> String {
 }
 
 impl AttributeModel {
-    /// Load `path` (and `MODEL.json` beside it, if present); `transform` overrides the
-    /// manifest's.
+    /// Load `path` (and `MODEL.json` beside it, if present) for tract; `transform` overrides
+    /// the manifest's.
     pub fn load(path: &Path, transform: Option<Transform>) -> Result<AttributeModel> {
+        Self::load_with(path, transform, &Backend::Tract)
+    }
+
+    /// [`load`](Self::load) on a chosen engine. tract reads the model's interface (inputs,
+    /// outputs, H x W) either way.
+    pub fn load_with(path: &Path, transform: Option<Transform>, backend: &Backend) -> Result<AttributeModel> {
         let bad = |reason: String| Error::Model { path: path.to_path_buf(), reason };
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect::<String>();
@@ -272,6 +349,7 @@ impl AttributeModel {
                 return Err(bad(format!("input {input_name:?} has {c} channels, expected 3 (RGB, NCHW)")));
             }
         }
+        let dims_n = dims.first().copied().flatten();
         let fixed = match (dims.get(2).copied().flatten(), dims.get(3).copied().flatten()) {
             (Some(h), Some(w)) if h > 0 && w > 0 => Some((h as usize, w as usize)),
             _ => None,
@@ -285,10 +363,12 @@ impl AttributeModel {
             }
             (Some(f), _) => f,
             (None, Some([h, w])) => (h, w),
-            (None, None) => return Err(bad(format!(
+            (None, None) => {
+                return Err(bad(format!(
                 "input {input_name:?} has a dynamic height and width; give \"input_size\": [H, W] in the manifest {}",
                 path.with_extension("json").display()
-            ))),
+            )))
+            }
         };
         let (h, w) = input_size;
         let plan_for = |batch: usize| -> Result<(Plan, TVec<usize>)> {
@@ -303,16 +383,47 @@ impl AttributeModel {
             let plan = m.into_runnable().map_err(|e| bad(tract_reason(&e)))?;
             Ok((plan, shape.unwrap_or_default()))
         };
-        let (mut plan, shape) = plan_for(BATCH)?;
-        let mut batch = BATCH;
-        let mut dims = 0;
-        if shape.first() == Some(&BATCH) && !shape.is_empty() {
-            dims = shape.iter().skip(1).product();
-        } else {
-            // The output shape is not [BATCH, ...]: run one frame at a time, D read per frame.
-            (plan, _) = plan_for(1)?;
-            batch = 1;
-        }
+        let (engine, batch, dims) = match backend {
+            Backend::Tract => {
+                let (plan, shape) = plan_for(BATCH)?;
+                if shape.first() == Some(&BATCH) {
+                    (Engine::Tract(plan), BATCH, shape.iter().skip(1).product())
+                } else {
+                    // The output shape is not [BATCH, ...]: one frame at a time, D read per frame.
+                    (Engine::Tract(plan_for(1)?.0), 1, 0)
+                }
+            }
+            Backend::Onnxruntime(lib) => {
+                let n = rayon::current_num_threads().max(1);
+                let sessions =
+                    (0..n).map(|_| ort_session(&bytes, lib.as_deref()).map_err(bad)).collect::<Result<Vec<_>>>()?;
+                let fixed_n = match dims_n {
+                    Some(n) if n > 0 => Some(n as usize),
+                    _ => None,
+                };
+                let batch = fixed_n.unwrap_or(BATCH);
+                let pick = |names: Vec<String>, wanted: &Option<String>, what: &str| match wanted {
+                    Some(w) if names.contains(w) => Ok(w.clone()),
+                    Some(w) => Err(bad(format!("ONNX Runtime finds no {what} {w:?} (it has {names:?})"))),
+                    None if names.len() == 1 => Ok(names[0].clone()),
+                    None => Err(bad(format!(
+                        "the model has {} {what}s ({names:?}); name one with \"{what}\" in the manifest",
+                        names.len()
+                    ))),
+                };
+                let input = pick(
+                    sessions[0].inputs().iter().map(|o| o.name().to_string()).collect(),
+                    &manifest.input,
+                    "input",
+                )?;
+                let output = pick(
+                    sessions[0].outputs().iter().map(|o| o.name().to_string()).collect(),
+                    &manifest.output,
+                    "output",
+                )?;
+                (Engine::Onnxruntime { sessions: std::sync::Mutex::new(sessions), bytes, input, output }, batch, 0)
+            }
+        };
         let out = AttributeModel {
             path: path.to_path_buf(),
             sha256,
@@ -326,7 +437,8 @@ impl AttributeModel {
             input_name,
             output_name,
             manifest: has_manifest,
-            plan,
+            backend: backend.name(),
+            engine,
         };
         if let Some(l) = &out.labels {
             if out.dims != 0 && l.len() != out.dims {
@@ -376,13 +488,37 @@ impl AttributeModel {
         for (k, t) in inputs.iter().enumerate() {
             data[k * plane..(k + 1) * plane].copy_from_slice(t);
         }
-        let tensor = Tensor::from_shape(&[self.batch, 3, h, w], &data).map_err(|e| bad(tract_reason(&e)))?;
-        let out =
-            self.plan.run(tvec!(tensor.into())).map_err(|e| bad(format!("inference failed: {}", tract_reason(&e))))?;
-        let view = out[0]
-            .to_plain_array_view::<f32>()
-            .map_err(|e| bad(format!("output {:?} is not float32 ({})", self.output_name, tract_reason(&e))))?;
-        let values: Vec<f32> = view.iter().cloned().collect();
+        let values: Vec<f32> = match &self.engine {
+            Engine::Tract(plan) => {
+                let tensor = Tensor::from_shape(&[self.batch, 3, h, w], &data).map_err(|e| bad(tract_reason(&e)))?;
+                let out = plan
+                    .run(tvec!(tensor.into()))
+                    .map_err(|e| bad(format!("inference failed: {}", tract_reason(&e))))?;
+                let view = out[0]
+                    .to_plain_array_view::<f32>()
+                    .map_err(|e| bad(format!("output {:?} is not float32 ({})", self.output_name, tract_reason(&e))))?;
+                view.iter().cloned().collect()
+            }
+            Engine::Onnxruntime { sessions, bytes, input, output } => {
+                let taken = sessions.lock().expect("session pool").pop();
+                let mut session = match taken {
+                    Some(s) => s,
+                    None => ort_session(bytes, None).map_err(bad)?,
+                };
+                let result = (|| -> std::result::Result<Vec<f32>, String> {
+                    let t = ort::value::Tensor::from_array(([self.batch, 3, h, w], data)).map_err(|e| e.to_string())?;
+                    let out =
+                        session.run(ort::inputs![input.as_str() => t]).map_err(|e| format!("inference failed: {e}"))?;
+                    let value = out.get(output.as_str()).ok_or_else(|| format!("no output {output:?}"))?;
+                    let (_, v) = value
+                        .try_extract_tensor::<f32>()
+                        .map_err(|e| format!("output {:?} is not float32 ({e})", self.output_name))?;
+                    Ok(v.to_vec())
+                })();
+                sessions.lock().expect("session pool").push(session);
+                result.map_err(bad)?
+            }
+        };
         if values.is_empty() || !values.len().is_multiple_of(self.batch) {
             return Err(bad(format!(
                 "output {:?} has {} values for a batch of {} frames",
