@@ -1,6 +1,6 @@
 //! `cargo bench --bench perf`: semseq against the hardware (issue #6).
 //!
-//! Sections (all by default; choose with `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg`):
+//! Sections (all by default; choose with `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models`):
 //!
 //! - `kernel`: the difference matrix on random 8-bit 2048-byte images (64x32), ours against a
 //!   *limit kernel* written here: a tiled `vpsadbw` loop (AVX-512BW where the CPU has it, else
@@ -14,6 +14,12 @@
 //!   1000,3576,10000,20000); sizes above `SEMSEQ_BENCH_STREAM_FROM` (default 10000) run in
 //!   streaming mode (`--block-queries 256`).
 //! - `jpeg`: decoding 640x480 JPEGs to 64x32, full decode + resize against DCT-scaled decode.
+//! - `models`: `semseq attributes` (tract; decode, resize, inference and write) against
+//!   onnxruntime (Python, `tools/bench_onnxruntime.py`, inference alone and with Pillow's
+//!   preprocessing) on the same frames at 1 and 2 threads: a ResNet-18-shaped network at
+//!   224x224 with random weights and 102 sigmoid outputs (`tools/make_test_models.py --resnet18`),
+//!   `SEMSEQ_BENCH_MODEL_FRAMES` (default 96) 320x240 PNG frames. Needs python3 with onnx,
+//!   onnxruntime, numpy and pillow.
 //!
 //! Each whole run is a subprocess (`semseq -v run`), so its peak RSS is its own.
 
@@ -453,9 +459,127 @@ fn jpeg_section() {
     );
 }
 
+/// The value of `key=` in a line of `key=value` words.
+fn field(line: &str, key: &str) -> Option<f64> {
+    line.split_whitespace().find_map(|w| w.strip_prefix(key)?.strip_prefix('=')?.parse().ok())
+}
+
+/// `semseq attributes` with tract against onnxruntime on the same frames and thread counts.
+fn models_section() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let python_ok = Command::new("python3")
+        .args(["-c", "import onnx, onnxruntime, numpy, PIL"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !python_ok {
+        println!("== models: skipped (python3 needs onnx, onnxruntime, numpy and pillow)");
+        return;
+    }
+    let frames: usize = std::env::var("SEMSEQ_BENCH_MODEL_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(96);
+    let dir = temp_dir("models");
+    let model = dir.join("resnet18.onnx");
+    let labels = root.join("../shared/data/places365/labels_sunattribute.txt");
+    let mut gen = Command::new("python3");
+    gen.arg(root.join("tools/make_test_models.py")).arg("--resnet18").arg(&model);
+    if labels.exists() {
+        gen.arg("--labels").arg(&labels);
+    }
+    let o = gen.output().expect("python3");
+    assert!(o.status.success(), "make_test_models.py: {}", String::from_utf8_lossy(&o.stderr));
+    // The frames: PNG files for onnxruntime, the same bytes in a recording for semseq.
+    let images = dir.join("frames");
+    std::fs::create_dir_all(&images).unwrap();
+    let rec = dir.join("frames.mcap");
+    let mut w = semseq::output::recording::TraversalWriter::create(
+        &rec,
+        "/camera/image/compressed",
+        semseq::output::recording::ImageEncoding::CompressedProtobuf,
+        None,
+    )
+    .unwrap();
+    for k in 0..frames {
+        let img = image::RgbImage::from_fn(320, 240, |x, y| {
+            let (x, y) = (x as usize, y as usize);
+            let sky = if y < 100 + (x + 7 * k) % 60 { 170 } else { 70 };
+            let v = (sky + (x * 50) / 320 + ((x / 8 + y / 8 + k) % 4) * 10) as u8;
+            image::Rgb([v, v.saturating_add(15), v.saturating_sub(30)])
+        });
+        let mut png = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+        std::fs::write(images.join(format!("frame{k:04}.png")), &png).unwrap();
+        w.compressed_image(k as u64 * 100_000_000, &png, "png").unwrap();
+    }
+    w.finish().unwrap();
+    println!("== scene-attribute model: ResNet-18 shape, 224x224, 102 outputs, {frames} frames of 320x240 PNG");
+    // The library pip's onnxruntime ships, for semseq's second backend.
+    let lib = Command::new("python3")
+        .args([
+            "-c",
+            "import onnxruntime, os, glob; print(sorted(glob.glob(os.path.join(os.path.dirname(onnxruntime.__file__), 'capi', 'libonnxruntime.so*')))[0])",
+        ])
+        .output()
+        .ok()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .filter(|l| !l.is_empty());
+    println!("{:<46} {:>8} {:>10}", "engine", "threads", "frames/s");
+    for threads in [1usize, 2] {
+        let attributes = |backend: &[&str]| {
+            let out = dir.join(format!("attrs{threads}.mcap"));
+            let (t, _) = best_of(3, || {
+                let o = Command::new(semseq_bin())
+                    .env("RAYON_NUM_THREADS", threads.to_string())
+                    .arg("attributes")
+                    .arg(&rec)
+                    .arg("--model")
+                    .arg(&model)
+                    .arg("-o")
+                    .arg(&out)
+                    .arg("--force")
+                    .args(backend)
+                    .output()
+                    .expect("semseq");
+                assert!(o.status.success(), "semseq attributes: {}", String::from_utf8_lossy(&o.stderr));
+            });
+            frames as f64 / t.as_secs_f64()
+        };
+        let ours = attributes(&[]);
+        let ours_ort = lib.as_ref().map(|l| attributes(&["--model-backend", "onnxruntime", "--onnxruntime-lib", l]));
+        let o = Command::new("python3")
+            .arg(root.join("tools/bench_onnxruntime.py"))
+            .arg(&model)
+            .arg(&images)
+            .args(["--threads", &threads.to_string(), "--batch", "8", "--repeat", "3"])
+            .output()
+            .expect("python3");
+        assert!(o.status.success(), "bench_onnxruntime.py: {}", String::from_utf8_lossy(&o.stderr));
+        let line = String::from_utf8_lossy(&o.stdout).to_string();
+        let infer = field(&line, "infer_fps").unwrap_or(f64::NAN);
+        let total = field(&line, "total_fps").unwrap_or(f64::NAN);
+        println!("{:<46} {:>8} {:>10.1}", "semseq attributes (tract, whole process)", threads, ours);
+        if let Some(o) = ours_ort {
+            println!("{:<46} {:>8} {:>10.1}", "semseq attributes (--model-backend onnxruntime)", threads, o);
+        }
+        println!("{:<46} {:>8} {:>10.1}", "onnxruntime inference only", threads, infer);
+        println!("{:<46} {:>8} {:>10.1}", "onnxruntime + Pillow decode and resize", threads, total);
+        println!(
+            "ratio semseq / onnxruntime at {threads} thread{}: {:.2} (inference only), {:.2} (with preprocessing)",
+            if threads == 1 { "" } else { "s" },
+            ours / infer,
+            ours / total
+        );
+        if let Some(o) = ours_ort {
+            println!(
+                "ratio semseq --model-backend onnxruntime / onnxruntime: {:.2} (inference only), {:.2} (with preprocessing)",
+                o / infer,
+                o / total
+            );
+        }
+    }
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; a filter argument is ignored.
-    let sections = std::env::var("SEMSEQ_BENCH").unwrap_or_else(|_| "kernel,nordland,scaling,jpeg".into());
+    let sections = std::env::var("SEMSEQ_BENCH").unwrap_or_else(|_| "kernel,nordland,scaling,jpeg,models".into());
     let on = |s: &str| sections.split(',').any(|x| x.trim() == s);
     let mut limit = None;
     if on("kernel") {
@@ -471,5 +595,8 @@ fn main() {
     }
     if on("jpeg") {
         jpeg_section();
+    }
+    if on("models") {
+        models_section();
     }
 }
