@@ -110,6 +110,9 @@ pub struct RunReport {
     pub files: Vec<String>,
     /// Wall time of each stage (logged at info level, `-v`).
     pub stages: StageTimes,
+    /// Where the reference's attributes came from, when they were used: e.g. `model:tiny.onnx,
+    /// D = 6` or `recorded /scene_attributes, D = 102`.
+    pub attributes: Option<String>,
 }
 
 /// FNV-1a, for a recording id that depends on the inputs only.
@@ -415,6 +418,13 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         staging.keep();
     }
     created.keep();
+    let attributes = reference.attributes.as_ref().filter(|_| result.segmentation.is_some()).map(|a| {
+        let source = match &cfg.attributes {
+            SourceKind::Recorded => format!("recorded {}", a.topic),
+            other => other.name(),
+        };
+        format!("{source}, D = {}", a.dims)
+    });
     Ok(RunReport {
         out: cfg.out.clone(),
         reference_frames: reference.log_times.len(),
@@ -427,6 +437,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         evaluations,
         files,
         stages,
+        attributes,
     })
 }
 
@@ -532,6 +543,9 @@ impl fmt::Display for RunReport {
             skipped(self.reference_skipped)
         )?;
         writeln!(f, "query:     {} frames ({}){}", self.query_frames, self.query_topic, skipped(self.query_skipped))?;
+        if let Some(a) = &self.attributes {
+            writeln!(f, "attributes: {a}")?;
+        }
         if let Some(s) = &self.result.segmentation {
             writeln!(
                 f,

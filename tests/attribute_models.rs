@@ -328,7 +328,10 @@ fn model_inline_and_attribute_file_give_identical_runs() {
         bin().arg("attributes").arg(fixtures.join("reference.mcap")).arg("--model").arg(&onnx).arg("-o").arg(&attrs),
     );
     let mut outs = Vec::new();
-    for (tag, source) in [("inline", format!("model:{}", onnx.display())), ("file", attrs.display().to_string())] {
+    for (tag, source, line) in [
+        ("inline", format!("model:{}", onnx.display()), "attributes: model:tiny_raw.onnx, D = 6"),
+        ("file", attrs.display().to_string(), "attributes: file:attrs.mcap, D = 6"),
+    ] {
         let out = dir.join(tag);
         let stdout = run_ok(
             bin()
@@ -341,7 +344,7 @@ fn model_inline_and_attribute_file_give_identical_runs() {
                 .arg("--out")
                 .arg(&out),
         );
-        assert!(stdout.contains("segments:"), "{stdout}");
+        assert!(stdout.contains("segments:") && stdout.contains(line), "{stdout}");
         outs.push(out);
     }
     // Everything equal but the name of the source.

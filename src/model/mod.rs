@@ -11,8 +11,9 @@
 //!    frame has that size already;
 //! 3. `ToTensor` and `Normalize`: `(v / 255 - mean[c]) / std[c]` in float32, ImageNet's mean and
 //!    std unless the manifest says otherwise (places365's `run_placesCNN_unified.py`);
-//! 4. run the network on batches of [`BATCH`] frames, batches in parallel (rayon), each batch on
-//!    one thread, so the numbers do not depend on the thread count;
+//! 4. run the network on batches of fixed size ([`TRACT_BATCH`] frames on tract, [`BATCH`] on
+//!    ONNX Runtime), batches in parallel (rayon), each batch on one thread, so the numbers do not
+//!    depend on the thread count;
 //! 5. map the D outputs to [0, 1] with the manifest's [`Transform`].
 //!
 //! An optional manifest `MODEL.json` beside `MODEL.onnx` ([`Manifest`], `docs/models.md`) gives
@@ -32,9 +33,14 @@ use tract_onnx::tract_hir::infer::Factoid;
 
 use crate::error::{Error, Result};
 
-/// Frames per network run. Fixed, so that a frame's numbers never depend on how many threads
-/// share the work (the last batch is padded with zero frames whose outputs are dropped).
+/// Frames per network run on ONNX Runtime. Fixed, so that a frame's numbers never depend on how
+/// many threads share the work (the last batch is padded with zero frames whose outputs are
+/// dropped).
 pub const BATCH: usize = 8;
+/// Frames per network run on tract: one (measured on the ResNet-18-shaped bench net, one
+/// thread: 12.7-13.9 frames/s at 1, 10.9 at 8, 10.2 at 16; its conv lowering gains nothing from
+/// larger batches, and frames run in parallel instead).
+pub const TRACT_BATCH: usize = 1;
 
 /// ImageNet's channel means and standard deviations (torchvision's `Normalize` in the places365
 /// demo), the default of [`Manifest::mean`] and [`Manifest::std`].
@@ -231,7 +237,7 @@ impl Manifest {
 
 type Plan = Arc<TypedRunnableModel>;
 
-/// An ONNX scene-attribute model, loaded and optimised for batches of [`BATCH`] frames.
+/// An ONNX scene-attribute model, loaded and prepared for batches of a fixed size.
 pub struct AttributeModel {
     /// The file as the user named it.
     pub path: PathBuf,
@@ -246,7 +252,7 @@ pub struct AttributeModel {
     pub dims: usize,
     pub labels: Option<Vec<String>>,
     pub transform: Transform,
-    /// Frames per run: [`BATCH`], or 1 when the output shape is not fixed by the input shape.
+    /// Frames per run: [`TRACT_BATCH`] or [`BATCH`] (or the model's fixed N on ONNX Runtime).
     pub batch: usize,
     /// The input and output names used.
     pub input_name: String,
@@ -385,9 +391,9 @@ impl AttributeModel {
         };
         let (engine, batch, dims) = match backend {
             Backend::Tract => {
-                let (plan, shape) = plan_for(BATCH)?;
-                if shape.first() == Some(&BATCH) {
-                    (Engine::Tract(plan), BATCH, shape.iter().skip(1).product())
+                let (plan, shape) = plan_for(TRACT_BATCH)?;
+                if shape.first() == Some(&TRACT_BATCH) {
+                    (Engine::Tract(plan), TRACT_BATCH, shape.iter().skip(1).product())
                 } else {
                     // The output shape is not [BATCH, ...]: one frame at a time, D read per frame.
                     (Engine::Tract(plan_for(1)?.0), 1, 0)
