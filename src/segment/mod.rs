@@ -4,7 +4,10 @@
 //! ([`hmm`]); every frame is labelled by its posterior argmax (paper Eq. 7), and maximal runs of
 //! one label are the segments that replace OpenSeqSLAM's fixed window R (paper Eq. 11).
 
+pub mod file;
 pub mod hmm;
+pub mod select;
+pub mod synthetic;
 
 use crate::types::Segment;
 
@@ -31,13 +34,34 @@ pub fn segments_from_labels(labels: &[usize]) -> Vec<Segment> {
 /// with the neighbour (and with the run beyond, when that has the same label). `min_len <= 1`
 /// changes nothing.
 pub fn merge_short_runs(labels: &[usize], posteriors: &[f64], n_states: usize, min_len: usize) -> Vec<usize> {
+    merge_runs(labels, posteriors, n_states, FlickerRule { min_len, uncertain_len: 0, min_confidence: 0.0 })
+}
+
+/// Which runs [`merge_runs`] treats as flicker.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlickerRule {
+    /// Runs shorter than this are always merged.
+    pub min_len: usize,
+    /// Runs shorter than this are merged too when the mean posterior of their own label over
+    /// their frames is below `min_confidence`.
+    pub uncertain_len: usize,
+    pub min_confidence: f64,
+}
+
+/// [`merge_short_runs`] with a [`FlickerRule`]: the same merging order and direction, applied to
+/// every run that the rule calls flicker (short, or short-ish and uncertain), shortest first.
+pub fn merge_runs(labels: &[usize], posteriors: &[f64], n_states: usize, rule: FlickerRule) -> Vec<usize> {
     let mut labels = labels.to_vec();
+    let confidence =
+        |s: &Segment| (s.start..=s.end).map(|t| posteriors[t * n_states + s.label]).sum::<f64>() / s.len() as f64;
+    let flicker =
+        |s: &Segment| s.len() < rule.min_len || (s.len() < rule.uncertain_len && confidence(s) < rule.min_confidence);
     loop {
         let segs = segments_from_labels(&labels);
         if segs.len() <= 1 {
             return labels;
         }
-        let Some(k) = (0..segs.len()).filter(|&k| segs[k].len() < min_len).min_by_key(|&k| (segs[k].len(), k)) else {
+        let Some(k) = (0..segs.len()).filter(|&k| flicker(&segs[k])).min_by_key(|&k| (segs[k].len(), k)) else {
             return labels;
         };
         let run = &segs[k];
