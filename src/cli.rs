@@ -227,16 +227,23 @@ pub struct CommonArgs {
     /// resize target): faster on large JPEGs, grey values differ slightly from a full decode.
     #[arg(long)]
     pub jpeg_scaled_decode: bool,
-    /// Number of HMM states N, or `auto`: BIC over 1..=--max-states capped by --min-segment.
+    /// Number of HMM states N, or `auto`: the N in 1..=--max-states with the highest held-out
+    /// log-likelihood (5 folds of interleaved 20-frame blocks).
     #[arg(long, value_name = "N|auto", value_parser = parse_states)]
     pub states: Option<StatesArg>,
     /// Largest N tried by --states auto.
     #[arg(long, value_name = "N")]
     pub max_states: Option<usize>,
-    /// Minimum segment length L: shorter runs are merged into the neighbour with more posterior
-    /// mass, and --states auto only takes N whose runs are all at least L (default: effective ds; 0 = off).
+    /// Minimum segment length L: runs of the HMM labels shorter than L frames (flicker) are
+    /// merged into the neighbour with more posterior mass (default 4; 0 or 1 = off).
     #[arg(long, value_name = "L")]
     pub min_segment: Option<usize>,
+    /// A given segmentation of the reference instead of the HMM: CSV rows first,last[,label]
+    /// (0-based inclusive indices of the kept reference frames, covering them exactly; a header
+    /// line is allowed) or an MCAP file with a /semseq/segment_boundary channel (e.g. a
+    /// reference.semseq.mcap). The semantic method then needs no attributes.
+    #[arg(long, value_name = "CSV|MCAP")]
+    pub segments: Option<PathBuf>,
     /// Seed of the HMM's deterministic initialisation.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -566,6 +573,7 @@ impl CommonArgs {
                 AttributesArg::Recorded => SourceKind::Recorded,
                 AttributesArg::ImageStatistics => SourceKind::ImageStatistics,
             },
+            segments: self.segments,
             ground_truth: self.ground_truth,
             skip_bad_frames: self.skip_bad_frames,
             jpeg_scaled_decode: self.jpeg_scaled_decode,

@@ -467,4 +467,38 @@ mod tests {
         assert_eq!(zero.get(0, 1), 0.0);
         assert!((zero.get(3, 1) as f64 - 2.0 * z0).abs() < 1e-6);
     }
+
+    /// A one-frame semantic segment (paper Eq. 11 over a window of one row) has no variance: its
+    /// row is the zero-variance value in every query column, 0 before the global shift
+    /// (`--zero-variance zero`, paper preset) or NaN (`nan`, openseqslam preset). The NaN row
+    /// does not poison the search: trajectories through it are skipped, and every query still
+    /// gets a match within 2 frames of the diagonal.
+    #[test]
+    fn a_one_frame_segment_gives_a_neutral_or_nan_row() {
+        let (n, m) = (40, 40);
+        // Reference i vs query j: 0 on the diagonal, larger off it.
+        let data = (0..m).flat_map(|j| (0..n).map(move |i| (i as f32 - j as f32).abs())).collect();
+        let d = Matrix { n_ref: n, n_query: m, data };
+        let segs = [
+            Segment { id: 0, label: 0, start: 0, end: 19 },
+            Segment { id: 1, label: 1, start: 20, end: 20 },
+            Segment { id: 2, label: 0, start: 21, end: 39 },
+        ];
+        let zero = enhance(&d, Window::Segments(&segs), ZeroVariance::Zero, Arithmetic::Double);
+        let shift = -(0..m).map(|q| zero.get(20, q)).fold(f32::NAN, f32::max);
+        assert!((0..m).all(|q| zero.get(20, q) == -shift), "row 20 is one constant, z = 0 before the shift");
+        assert!(zero.data.iter().all(|v| v.is_finite()));
+        let nan = enhance(&d, Window::Segments(&segs), ZeroVariance::Nan, Arithmetic::Double);
+        assert!((0..m).all(|q| nan.get(20, q).is_nan()));
+        assert_eq!(nan.data.iter().filter(|v| v.is_nan()).count(), m, "only row 20 is NaN");
+        let params = crate::params::Params::preset(crate::params::Preset::Paper).search;
+        for dd in [&zero, &nan] {
+            let matches = crate::search::search(dd, &params);
+            let h = crate::search::effective_ds(params.ds) / 2;
+            for x in &matches[h..m - h] {
+                let r = x.reference_index.expect("a defined match");
+                assert!(r.abs_diff(x.query_index) <= 2, "{x:?}");
+            }
+        }
+    }
 }

@@ -56,6 +56,12 @@ pub enum Error {
     InvalidParameter(String),
     #[error("ground truth {path}: {reason}")]
     GroundTruth { path: PathBuf, reason: String },
+    #[error("--segments {path}: {source}")]
+    SegmentsFile {
+        path: PathBuf,
+        #[source]
+        source: crate::segment::file::SegmentsError,
+    },
     #[error("segmentation failed: {0}")]
     Hmm(#[from] crate::segment::hmm::HmmError),
     #[error("output directory {path} already exists (give --force to replace it)")]

@@ -10,6 +10,9 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::segment::hmm::HmmParams;
 
+/// Default `--min-segment`: runs of 1-3 frames are flicker.
+pub const DEFAULT_MIN_SEGMENT: usize = 4;
+
 /// Named parameter sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -150,16 +153,18 @@ pub struct SegmentParams {
     pub restarts: usize,
     /// Seed of the deterministic initialisation. Default 2017.
     pub seed: u64,
-    /// `--states auto`: choose N by BIC over 1..=`max_states`, capped at the largest N whose
-    /// fit has no run shorter than the minimum segment length (`../shared/docs/hmm-segmentation.md`).
-    /// `n_states` is then unused. Default true: on the fixtures, Corridor and Nordland it matched
-    /// or beat every single fixed N (README, "Choosing N").
+    /// `--states auto`: choose N in 1..=`max_states` by the held-out log-likelihood on 5 folds of
+    /// interleaved 20-frame blocks ([`crate::segment::select::DEFAULT_CRITERION`]; the paper names
+    /// cross-validation, its ref. [22]). `n_states` is then unused. Default true: it recovered the
+    /// true number of categories where BIC over-picks on correlated frames and a minimum-run cap
+    /// collapses to N = 1 (README, "Choosing N", `tools/segment_selection.rs`).
     pub auto_states: bool,
     /// Largest N tried by `--states auto`. Default 8.
     pub max_states: usize,
-    /// Minimum segment length L (`--min-segment`): runs shorter than L frames are merged into a
-    /// neighbour, and `--states auto` is capped by it. `None`: the effective sequence length ds
-    /// (a segment shorter than one SeqSLAM trajectory gives noisy window statistics). 0 = off.
+    /// Minimum segment length L (`--min-segment`): runs of the posterior-argmax labels shorter
+    /// than L frames are flicker and are merged into a neighbour. `None`: [`DEFAULT_MIN_SEGMENT`]
+    /// (4: 1-3 frame flicker goes, a real 5-6 frame place stays; README, "Short runs"). 0 or
+    /// 1 = off.
     pub min_segment: Option<usize>,
 }
 
@@ -282,9 +287,9 @@ impl Params {
         Ok(())
     }
 
-    /// The minimum segment length L actually used (`min_segment`, else the effective ds).
+    /// The minimum segment length L actually used (`min_segment`, else [`DEFAULT_MIN_SEGMENT`]).
     pub fn min_segment(&self) -> usize {
-        self.segment.min_segment.unwrap_or_else(|| crate::search::effective_ds(self.search.ds))
+        self.segment.min_segment.unwrap_or(DEFAULT_MIN_SEGMENT)
     }
 
     /// Image size after resize and crop.

@@ -6,14 +6,35 @@ use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::search::search;
-use crate::segment::{hmm, merge_short_runs, segments_from_labels};
+use crate::segment::{hmm, merge_short_runs, segments_from_labels, select};
 use crate::timing::StageTimes;
 use crate::types::{GreyImage, Match, Matrix, Method, Segment};
 
-/// The HMM segmentation of the reference traversal, as the outputs need it.
+/// Where a segmentation came from.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum SegmentationSource {
+    /// The HMM fitted to the reference attributes (paper Section III-B).
+    #[default]
+    Hmm,
+    /// `--segments FILE` (the file name).
+    File(String),
+}
+
+impl SegmentationSource {
+    /// As in the run metadata (`segmentation`): `hmm` or `file NAME`.
+    pub fn describe(&self) -> String {
+        match self {
+            SegmentationSource::Hmm => "hmm".into(),
+            SegmentationSource::File(name) => format!("file {name}"),
+        }
+    }
+}
+
+/// The segmentation of the reference traversal, as the outputs need it: the HMM's, or a given
+/// one ([`given_segmentation`]).
 #[derive(Debug, Clone)]
 pub struct SegmentationResult {
-    /// Number of HMM states N.
+    /// Number of HMM states N (for a given segmentation: the largest label + 1).
     pub n_states: usize,
     /// Posterior-argmax label of every reference frame (paper Eq. 7).
     pub labels: Vec<usize>,
@@ -30,68 +51,55 @@ pub struct SegmentationResult {
     pub model_selection: Vec<StateCandidate>,
     /// How many frames `--min-segment` relabelled.
     pub merged_frames: usize,
+    pub source: SegmentationSource,
 }
 
-/// One N tried by `--states auto`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StateCandidate {
-    pub n_states: usize,
-    pub bic: f64,
-    pub log_likelihood: f64,
-    /// The shortest run of the posterior-argmax labels (before merging).
-    pub shortest_run: usize,
+/// A segmentation given as segments (`--segments FILE`, parsed by
+/// [`crate::segment::file::parse_segments`]): labels from the segments, posterior 1, no model.
+pub fn given_segmentation(segments: Vec<Segment>, source: SegmentationSource) -> SegmentationResult {
+    let labels: Vec<usize> = segments.iter().flat_map(|s| std::iter::repeat_n(s.label, s.len())).collect();
+    SegmentationResult {
+        n_states: segments.iter().map(|s| s.label + 1).max().unwrap_or(0),
+        posterior: vec![1.0; labels.len()],
+        labels,
+        segments,
+        log_likelihood: f64::NAN,
+        means: Vec::new(),
+        n_attributes: 0,
+        model_selection: Vec::new(),
+        merged_frames: 0,
+        source,
+    }
 }
+
+/// One N tried by `--states auto` (its scores; see [`crate::segment::select`]).
+pub use crate::segment::select::Candidate as StateCandidate;
 
 /// Chooses N for `--states auto`: fits N = 1..=`max_states` (each with the usual restarts) and
-/// takes the lowest BIC among N = 1..=cap, where cap is the largest N whose labels have no run
-/// shorter than `min_len` (N = 1 always qualifies). Stops early when a fit fails for lack of frames.
+/// takes the highest held-out log-likelihood on 5 folds of interleaved 20-frame blocks
+/// ([`select::DEFAULT_CRITERION`], chosen by measurement: README, "Choosing N"); the smallest N
+/// on ties. Stops early when a fit fails for lack of frames.
 pub fn choose_states(
     x: &[f64],
     t: usize,
     d: usize,
     params: &hmm::HmmParams,
     max_states: usize,
-    min_len: usize,
 ) -> Result<(hmm::HmmFit, Vec<StateCandidate>)> {
-    let mut fits = Vec::new();
-    let mut table = Vec::new();
-    for n in 1..=max_states.max(1) {
-        let fit = match hmm::fit(x, t, d, &hmm::HmmParams { n_states: n, ..params.clone() }) {
-            Ok(f) => f,
-            Err(e) if n == 1 => return Err(e.into()),
-            Err(e) => {
-                log::info!("--states auto: stopping at N = {n}: {e}");
-                break;
-            }
-        };
-        let shortest_run = segments_from_labels(&fit.labels).iter().map(|s| s.len()).min().unwrap_or(0);
-        table.push(StateCandidate {
-            n_states: n,
-            bic: hmm::bic(&fit, t),
-            log_likelihood: fit.log_likelihood,
-            shortest_run,
-        });
-        fits.push(fit);
-    }
-    let cap =
-        table.iter().filter(|c| c.n_states == 1 || c.shortest_run >= min_len).map(|c| c.n_states).max().unwrap_or(1);
-    let best = table[..cap].iter().enumerate().min_by(|a, b| a.1.bic.total_cmp(&b.1.bic)).map_or(0, |(k, _)| k);
-    for c in &table {
+    let criterion = select::DEFAULT_CRITERION;
+    let (fit, table, best) = select::choose(x, t, d, params, max_states, criterion)?;
+    for (k, c) in table.iter().enumerate() {
         log::info!(
-            "--states auto: N = {}  BIC {:.1}  shortest run {}{}",
+            "--states auto: N = {}  held-out log-likelihood {:.1}  BIC {:.1}  runs {} (shortest {}){}",
             c.n_states,
+            c.heldout.unwrap_or(f64::NAN),
             c.bic,
+            c.runs,
             c.shortest_run,
-            if c.n_states == best + 1 {
-                "  <- chosen"
-            } else if c.n_states > cap {
-                "  (above the cap)"
-            } else {
-                ""
-            }
+            if k == best { "  <- chosen" } else { "" }
         );
     }
-    Ok((fits.swap_remove(best), table))
+    Ok((fit, table))
 }
 
 /// Enhanced matrix and matches of one method.
@@ -136,7 +144,7 @@ pub fn segment_reference(attributes: AttributeMatrix, params: &Params) -> Result
     let min_len = params.min_segment();
     let (fit, model_selection) = if params.segment.auto_states {
         let hp = params.segment.hmm();
-        choose_states(attributes.values, t, attributes.dims, &hp, params.segment.max_states, min_len)?
+        choose_states(attributes.values, t, attributes.dims, &hp, params.segment.max_states)?
     } else {
         (hmm::fit(attributes.values, t, attributes.dims, &params.segment.hmm())?, Vec::new())
     };
@@ -154,6 +162,7 @@ pub fn segment_reference(attributes: AttributeMatrix, params: &Params) -> Result
         log_likelihood: fit.log_likelihood,
         means: fit.model.means,
         n_attributes: attributes.dims,
+        source: SegmentationSource::Hmm,
     })
 }
 
@@ -212,6 +221,19 @@ pub fn run_pipeline_timed(
     times.difference += clock.elapsed();
     log::info!("difference matrix {}x{}: {:.2?}", reference.len(), query.len(), clock.elapsed());
     let segmentation = segment_for(methods, attributes, params, times)?;
+    Ok(enhance_and_search(difference, segmentation, methods, params, times))
+}
+
+/// Stages 3 and 5 on a difference matrix with the reference `segmentation` already made (the HMM's
+/// or `--segments`; needed only by [`Method::Semantic`], which falls back to the fixed window
+/// without one).
+pub fn enhance_and_search(
+    difference: Matrix,
+    segmentation: Option<SegmentationResult>,
+    methods: &[Method],
+    params: &Params,
+    times: &mut StageTimes,
+) -> RunResult {
     let mut results = Vec::with_capacity(methods.len());
     for &method in methods {
         let window = method_window(method, segmentation.as_ref(), params.enhance.window);
@@ -225,7 +247,7 @@ pub fn run_pipeline_timed(
         log::info!("{}: sequence search {:.2?}", method.name(), clock.elapsed());
         results.push(MethodResult { method, enhanced, matches });
     }
-    Ok(RunResult { difference, segmentation, methods: results })
+    RunResult { difference, segmentation, methods: results }
 }
 
 /// The rows the streaming mode hands to its sink: for the queries `queries` (global indices),

@@ -13,7 +13,10 @@ use crate::input::{read_traversal, ReadOptions, Traversal};
 use crate::output::sidecar::{self, ChunkCompression};
 use crate::output::staging::{file_name, sibling, Staging};
 use crate::params::Params;
-use crate::pipeline::{run_pipeline_timed, run_streaming, segment_for, AttributeMatrix, RunResult, SegmentationResult};
+use crate::pipeline::{
+    enhance_and_search, given_segmentation, run_streaming, segment_for, AttributeMatrix, RunResult, SegmentationResult,
+    SegmentationSource,
+};
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
 
@@ -37,6 +40,10 @@ pub struct RunConfig {
     pub attribute_topic: Option<String>,
     /// Where the reference's scene attributes come from (`--attributes`).
     pub attributes: SourceKind,
+    /// `--segments FILE`: a given segmentation of the reference instead of the HMM (CSV or
+    /// MCAP, [`crate::segment::file::parse_segments`]); the semantic method then needs no
+    /// attributes.
+    pub segments: Option<PathBuf>,
     pub ground_truth: Option<GroundTruthSource>,
     /// `--skip-bad-frames`: drop undecodable frames instead of failing.
     pub skip_bad_frames: bool,
@@ -74,6 +81,7 @@ impl RunConfig {
             query_image_topic: None,
             attribute_topic: None,
             attributes: SourceKind::Recorded,
+            segments: None,
             ground_truth: None,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
@@ -165,23 +173,81 @@ fn run_metadata(
         put("matrix_images", "true".into());
     }
     if let Some(s) = segmentation {
+        put("segmentation", s.source.describe());
         put("segments", s.segments.len().to_string());
-        put("hmm_states", s.n_states.to_string());
-        put("min_segment", cfg.params.min_segment().to_string());
-        put("merged_frames", s.merged_frames.to_string());
-        if !s.model_selection.is_empty() {
-            let bic: Vec<String> =
-                s.model_selection.iter().map(|c| format!("{}:{:.3}:{}", c.n_states, c.bic, c.shortest_run)).collect();
-            put("hmm_state_selection", bic.join(","));
+        if s.source == SegmentationSource::Hmm {
+            put("hmm_states", s.n_states.to_string());
+            put("min_segment", cfg.params.min_segment().to_string());
+            put("merged_frames", s.merged_frames.to_string());
+            if !s.model_selection.is_empty() {
+                // N:held-out log-likelihood:BIC:runs before merging, per N tried.
+                let rows: Vec<String> = s
+                    .model_selection
+                    .iter()
+                    .map(|c| format!("{}:{:.3}:{:.3}:{}", c.n_states, c.heldout.unwrap_or(f64::NAN), c.bic, c.runs))
+                    .collect();
+                put("hmm_state_criterion", crate::segment::select::DEFAULT_CRITERION.name());
+                put("hmm_state_selection", rows.join(","));
+            }
+            put("hmm_log_likelihood", format!("{:.6}", s.log_likelihood));
         }
-        put("hmm_log_likelihood", format!("{:.6}", s.log_likelihood));
     }
     m
 }
 
+/// The reference segmentation `cfg` asks for, `None` without the semantic method: the
+/// `--segments` file (checked against the kept reference frames), else the HMM on the
+/// reference attributes. Its time is added to `times.hmm`.
+pub fn reference_segmentation(
+    cfg: &RunConfig,
+    reference: &Traversal,
+    times: &mut StageTimes,
+) -> Result<Option<SegmentationResult>> {
+    if !cfg.methods.contains(&Method::Semantic) {
+        return Ok(None);
+    }
+    if let Some(path) = &cfg.segments {
+        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.clone(), source })?;
+        let n = reference.log_times.len();
+        let segs = crate::segment::file::parse_segments(&bytes, n)
+            .map_err(|source| Error::SegmentsFile { path: path.clone(), source })?;
+        log::info!("segmentation from {}: {} segments", path.display(), segs.len());
+        let s = given_segmentation(segs, SegmentationSource::File(file_name(path)));
+        warn_one_frame_segments(&s, cfg.params.enhance.zero_variance);
+        return Ok(Some(s));
+    }
+    let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
+    let s = segment_for(&cfg.methods, attributes, &cfg.params, times)?;
+    if let Some(s) = &s {
+        warn_one_frame_segments(s, cfg.params.enhance.zero_variance);
+    }
+    Ok(s)
+}
+
+/// A one-frame segment has no variance (paper Eq. 11 over one row): say what its enhanced row
+/// becomes, so that a NaN row never goes unnoticed.
+fn warn_one_frame_segments(s: &SegmentationResult, zero: crate::params::ZeroVariance) {
+    let single: Vec<usize> = s.segments.iter().filter(|g| g.len() == 1).map(|g| g.start).collect();
+    if single.is_empty() {
+        return;
+    }
+    let what = match zero {
+        crate::params::ZeroVariance::Zero => "0 (before the global shift) in every query column (--zero-variance zero)",
+        crate::params::ZeroVariance::Nan => {
+            "NaN in every query column (--zero-variance nan): trajectories through it are skipped"
+        }
+    };
+    log::warn!(
+        "{} one-frame segment(s), at reference frame(s) {:?}: no variance, so the semantic enhanced row is {what}",
+        single.len(),
+        &single[..single.len().min(10)]
+    );
+}
+
 /// Read (decode and preprocess) the reference and the query as `cfg` asks.
 pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
-    let semantic = cfg.methods.contains(&Method::Semantic);
+    // With --segments the semantic method needs no attributes.
+    let semantic = cfg.methods.contains(&Method::Semantic) && cfg.segments.is_none();
     let methods_name = cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(",");
     let ref_opts = ReadOptions {
         image_topic: cfg.reference_image_topic.clone(),
@@ -268,7 +334,6 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     };
     // Ground truth indexes the recorded frames; the pipeline sees the kept ones.
     let truth = truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index));
-    let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
     log::info!(
         "matching {} query frames against {} reference frames",
         query.log_times.len(),
@@ -283,14 +348,16 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
     let (result, meta) = match cfg.block_queries {
         None => {
-            let result = run_pipeline_timed(
+            let clock = std::time::Instant::now();
+            let difference = crate::difference::difference_matrix(
                 &reference.normalised,
                 &query.normalised,
-                attributes,
-                &cfg.methods,
-                &cfg.params,
-                &mut stages,
-            )?;
+                cfg.params.difference.scale,
+            );
+            stages.difference += clock.elapsed();
+            log::info!("difference matrix {}x{}: {:.2?}", difference.n_ref, difference.n_query, clock.elapsed());
+            let segmentation = reference_segmentation(cfg, &reference, &mut stages)?;
+            let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, &mut stages);
             let write_clock = std::time::Instant::now();
             let meta = run_metadata(cfg, &reference, &query, result.segmentation.as_ref());
             sidecar::write_query(
@@ -306,7 +373,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
             (result, meta)
         }
         Some(block) => {
-            let segmentation = segment_for(&cfg.methods, attributes, &cfg.params, &mut stages)?;
+            let segmentation = reference_segmentation(cfg, &reference, &mut stages)?;
             let meta = run_metadata(cfg, &reference, &query, segmentation.as_ref());
             let clock = std::time::Instant::now();
             let mut w = sidecar::QueryWriter::start(
@@ -516,7 +583,9 @@ impl fmt::Display for RunReport {
             skipped(self.reference_skipped)
         )?;
         writeln!(f, "query:     {} frames ({}){}", self.query_frames, self.query_topic, skipped(self.query_skipped))?;
-        if let Some(s) = &self.result.segmentation {
+        if let Some(s) = self.result.segmentation.as_ref().filter(|s| s.source != SegmentationSource::Hmm) {
+            writeln!(f, "segments:  {} (given: {})", s.segments.len(), s.source.describe())?;
+        } else if let Some(s) = &self.result.segmentation {
             writeln!(
                 f,
                 "segments:  {} (HMM, {} states, log-likelihood {:.1}{}{})",
@@ -524,8 +593,7 @@ impl fmt::Display for RunReport {
                 s.n_states,
                 s.log_likelihood,
                 match s.model_selection.last() {
-                    Some(c) =>
-                        format!(", chosen by BIC over N = 1..={} capped by the minimum segment length", c.n_states),
+                    Some(c) => format!(", chosen by held-out likelihood over N = 1..={}", c.n_states),
                     None => String::new(),
                 },
                 if s.merged_frames > 0 {

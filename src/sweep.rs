@@ -19,7 +19,6 @@ use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth};
 use crate::output::plot::{self, Figure, Series};
-use crate::pipeline::{segment_reference, AttributeMatrix};
 use crate::preprocess::patch_normalise;
 use crate::report::write_json;
 use crate::run::{read_inputs, RunConfig};
@@ -82,8 +81,10 @@ pub struct SweepReport {
     pub methods: Vec<String>,
     pub r_values: Vec<usize>,
     pub p_values: Vec<usize>,
-    /// Number of HMM segments (semantic).
+    /// Number of segments (semantic).
     pub segments: Option<usize>,
+    /// Where they came from: `hmm` or `file NAME` (`--segments`); empty without semantic.
+    pub segmentation: String,
     pub points: Vec<SweepPoint>,
 }
 
@@ -149,15 +150,7 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;
     let vanilla = run.methods.contains(&Method::Vanilla);
-    let segmentation = if run.methods.contains(&Method::Semantic) {
-        let a = reference
-            .attributes
-            .as_ref()
-            .ok_or_else(|| Error::InvalidParameter("the semantic method needs reference attributes".into()))?;
-        Some(segment_reference(AttributeMatrix { values: &a.values, dims: a.dims }, &run.params)?)
-    } else {
-        None
-    };
+    let segmentation = crate::run::reference_segmentation(run, &reference, &mut Default::default())?;
     let steps = ps.len() * (if vanilla { rs.len() } else { 0 } + segmentation.is_some() as usize);
     let progress = crate::output::progress::bar(steps as u64, "sweep");
     let (tolerance, threshold) = (run.params.tolerance, run.params.search.threshold);
@@ -205,6 +198,7 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
         r_values: rs,
         p_values: ps,
         segments: segmentation.as_ref().map(|s| s.segments.len()),
+        segmentation: segmentation.as_ref().map_or_else(String::new, |s| s.source.describe()),
         points,
     };
     let dir = run.out.clone();
@@ -276,7 +270,7 @@ impl fmt::Display for SweepOutcome {
             }
         }
         if let Some(s) = r.segments {
-            writeln!(f, "semantic: {s} HMM segments (computed once; its value does not depend on R)")?;
+            writeln!(f, "semantic: {s} segments ({}; computed once; its value does not depend on R)", r.segmentation)?;
         }
         if !self.text {
             writeln!(f, "(no TrueType font found: the plot has no text; set SEMSEQ_FONT)")?;

@@ -120,13 +120,17 @@ fn goldens_written_by_semseq_0_1_still_compare() {
     let out = dir.join("out");
     run_into(&out, &[]);
     let old = root().join("fixtures/golden/v0.1");
-    let (code, text) = diff(&old, &out, &[]);
+    // Issue 12 changed how `--states auto` chooses N and records it (the same N, segments and
+    // matches on this fixture): the 0.1 files have the old selection metadata.
+    let changed = ["hmm_state_criterion", "hmm_state_selection", "min_segment", "segmentation"];
+    let ignore: Vec<&str> = changed.iter().flat_map(|k| ["--ignore-metadata", k]).collect();
+    let (code, text) = diff(&old, &out, &ignore);
     assert_eq!(code, Some(0), "{text}");
     assert!(text.contains("semseq 0.1.0 -> "), "{text}");
     for section in ["difference matrix", "vanilla/enhanced matrix", "semantic/enhanced matrix"] {
         assert!(text.contains(&format!("ok   {section}")), "{section} not equal in:\n{text}");
     }
-    let (code, _) = diff(&old, &out, &["--strict-version"]);
+    let (code, _) = diff(&old, &out, &[&ignore[..], &["--strict-version"]].concat());
     assert_eq!(code, Some(1));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -61,6 +61,7 @@ fn run() -> RunResult {
             n_attributes: 3,
             model_selection: Vec::new(),
             merged_frames: 0,
+            source: Default::default(),
         }),
         methods: vec![
             MethodResult {

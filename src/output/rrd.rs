@@ -1078,6 +1078,7 @@ mod tests {
             n_attributes: 4,
             model_selection: Vec::new(),
             merged_frames: 0,
+            source: Default::default(),
         };
         let labels: Vec<String> = ["road", "sky", "tree"].map(String::from).to_vec();
         let names = state_names(&seg, Some(&labels));
@@ -1143,6 +1144,7 @@ mod tests {
             n_attributes: 2,
             model_selection: Vec::new(),
             merged_frames: 0,
+            source: Default::default(),
         };
         let values = [0.2, 0.6, 0.4, 0.2, 0.9, 0.1];
         let tops = segment_attributes(&seg, Some(AttributeMatrix { values: &values, dims: 2 }));
