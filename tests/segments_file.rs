@@ -146,3 +146,39 @@ fn segment_files_that_do_not_cover_the_reference_are_refused() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("no /semseq/segment_boundary channel"), "{err}");
 }
+
+#[test]
+fn sweep_takes_segments_too() {
+    let dir = common::temp_dir("segments-sweep");
+    let csv = dir.join("route.csv");
+    // The seven environment runs of fixtures/segments.csv.
+    let rows = "0,49\n50,94\n95,129\n130,159\n160,204\n205,239\n240,279\n";
+    std::fs::write(&csv, rows).unwrap();
+    let out = dir.join("sweep");
+    let o = semseq(&[
+        "sweep",
+        "--reference",
+        "fixtures/reference.mcap",
+        "--query",
+        "fixtures/query.mcap",
+        "--ground-truth",
+        "fixtures/ground_truth.csv",
+        "--r-values",
+        "10",
+        "--p-values",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+        "--segments",
+        csv.to_str().unwrap(),
+    ]);
+    let printed = ok(&o);
+    assert!(printed.contains("semantic: 7 segments (file route.csv;"), "{printed}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(json["segmentation"], "file route.csv");
+    assert_eq!(json["segments"], 7);
+    // The same segments as the HMM finds on the fixture: the same max F1 as the HMM run (0.926).
+    let semantic = json["points"].as_array().unwrap().iter().find(|p| p["method"] == "semantic").unwrap();
+    assert!((semantic["max_f1"].as_f64().unwrap() - 0.926).abs() < 5e-4, "{semantic}");
+}

@@ -95,7 +95,9 @@ fn fold_of(i: usize, block: usize, folds: usize) -> usize {
 /// Held-out log-likelihood of `params.n_states` states: for each fold, fit on the frames of the
 /// other folds (kept in order, as one sequence) and add the forward log-likelihood of each
 /// maximal run of the fold's frames under that model with a uniform start distribution.
-/// `block = None`: contiguous folds of `ceil(t / folds)` frames.
+/// `block = None`: contiguous folds of `ceil(t / folds)` frames. A fold without training frames
+/// (all of a traversal of at most `block` frames) is skipped, so such a traversal scores 0 for
+/// every N and [`choose`] takes N = 1.
 pub fn heldout_log_likelihood(
     x: &[f64],
     t: usize,
@@ -113,8 +115,8 @@ pub fn heldout_log_likelihood(
             .flat_map(|i| x[i * d..(i + 1) * d].iter().copied())
             .collect();
         let tt = train.len() / d;
-        if tt == t {
-            continue; // an empty fold
+        if tt == t || tt == 0 {
+            continue; // an empty fold, or nothing to train on (t <= block: every N scores 0, N = 1 wins)
         }
         let mut model = hmm::fit(&train, tt, d, params)?.model;
         let n = model.n_states;
@@ -194,6 +196,15 @@ pub fn choose(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_traversal_shorter_than_a_block_gets_one_state() {
+        let x: Vec<f64> = (0..15).map(|i| if i < 8 { 0.1 } else { 0.9 } + 0.01 * (i % 3) as f64).collect();
+        let p = HmmParams::default();
+        assert_eq!(heldout_log_likelihood(&x, 15, 1, &p, 5, Some(20)), Ok(0.0));
+        let (fit, table, best) = choose(&x, 15, 1, &p, 3, DEFAULT_CRITERION).unwrap();
+        assert_eq!((fit.model.n_states, best, table.len()), (1, 0, 3));
+    }
 
     #[test]
     fn folds_deal_blocks_round_robin() {
