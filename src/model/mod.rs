@@ -285,10 +285,12 @@ impl AttributeModel {
             }
             (Some(f), _) => f,
             (None, Some([h, w])) => (h, w),
-            (None, None) => return Err(bad(format!(
+            (None, None) => {
+                return Err(bad(format!(
                 "input {input_name:?} has a dynamic height and width; give \"input_size\": [H, W] in the manifest {}",
                 path.with_extension("json").display()
-            ))),
+            )))
+            }
         };
         let (h, w) = input_size;
         let plan_for = |batch: usize| -> Result<(Plan, TVec<usize>)> {
