@@ -491,6 +491,11 @@ fn write_rrd(
         run: result,
         attribute_labels: reference.attributes.as_ref().and_then(|a| a.labels.as_deref()),
         attributes: reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims }),
+        attribute_origin: reference.attributes.as_ref().map(|a| rrd::AttributeOrigin {
+            source: &cfg.attributes,
+            topic: &a.topic,
+            model: a.model.as_ref().map(|(name, sha)| (name.as_str(), sha.as_str())),
+        }),
         window: cfg.params.enhance.window,
         ground_truth: truth,
         evaluations,

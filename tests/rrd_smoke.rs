@@ -1,8 +1,9 @@
 //! Smoke test of the Rerun writer: a small synthetic run becomes a non-empty `.rrd`.
 #![cfg(feature = "rerun")]
 
-use semseq::output::rrd::{write_rrd, RrdError, RrdInput};
-use semseq::pipeline::{MethodResult, RunResult, SegmentationResult, TraversalView};
+use semseq::attributes::SourceKind;
+use semseq::output::rrd::{write_rrd, AttributeOrigin, RrdError, RrdInput};
+use semseq::pipeline::{AttributeMatrix, MethodResult, RunResult, SegmentationResult, TraversalView};
 use semseq::types::{GreyImage, Match, Matrix, Method, Segment};
 
 const N_REF: usize = 12;
@@ -90,13 +91,21 @@ fn writes_a_non_empty_rrd() {
     let (ref_images, query_images) = (images(N_REF, 0), images(N_QUERY, 100));
     let ref_times: Vec<u64> = (0..N_REF as u64).map(|i| 1_700_000_000_000_000_000 + i * 100_000_000).collect();
     let query_times: Vec<u64> = (0..N_QUERY as u64).map(|i| 1_700_000_100_000_000_000 + i * 120_000_000).collect();
-    let attribute_labels: Vec<String> = ["road", "building", "vegetation"].map(String::from).to_vec();
+    // Two attributes named alike (one entity each), one constant (not plotted).
+    let attribute_labels: Vec<String> = ["road", "road", "vegetation"].map(String::from).to_vec();
+    let values: Vec<f64> = (0..N_REF).flat_map(|r| [r as f64 / 12.0, 1.0 - r as f64 / 12.0, 0.5]).collect();
+    let source = SourceKind::Model("tiny.onnx".into());
     let input = RrdInput {
         reference: TraversalView { log_times: &ref_times, images: &ref_images },
         query: TraversalView { log_times: &query_times, images: &query_images },
         run: &run,
         attribute_labels: Some(&attribute_labels),
-        attributes: None,
+        attributes: Some(AttributeMatrix { values: &values, dims: 3 }),
+        attribute_origin: Some(AttributeOrigin {
+            source: &source,
+            topic: "(model:tiny.onnx)",
+            model: Some(("tiny.onnx", "4ed2718b2156f98865723f0cedae410007d908161fc631e7b8cd0747a44f6d71")),
+        }),
         window: 4,
         ground_truth: None,
         evaluations: &[],
@@ -109,11 +118,16 @@ fn writes_a_non_empty_rrd() {
     let len = std::fs::metadata(&path).unwrap().len();
     assert!(len > 0, "empty rrd");
 
-    // Without segmentation or attribute labels, still fine.
+    // Without segmentation or attribute labels (the plot in the reference tab), still fine; and
+    // without attributes at all.
     let mut plain = run.clone();
     plain.segmentation = None;
     let input = RrdInput { run: &plain, attribute_labels: None, ..input };
     let path = out_dir("rrd_smoke").join("plain.rrd");
+    write_rrd(&path, &input).unwrap();
+    assert!(std::fs::metadata(&path).unwrap().len() > 0);
+    let input = RrdInput { attributes: None, attribute_origin: None, ..input };
+    let path = out_dir("rrd_smoke").join("plain-no-attributes.rrd");
     write_rrd(&path, &input).unwrap();
     assert!(std::fs::metadata(&path).unwrap().len() > 0);
 }
@@ -130,6 +144,7 @@ fn inconsistent_input_is_an_error() {
         run: &run,
         attribute_labels: None,
         attributes: None,
+        attribute_origin: None,
         window: 4,
         ground_truth: None,
         evaluations: &[],

@@ -83,6 +83,31 @@ fn read_back(rrd: &Path) -> (BTreeMap<String, Entity>, BTreeSet<String>) {
     (entities, all_timelines)
 }
 
+/// `rerun rrd print -vvv`: every chunk with its data (long cells cut, the first line kept).
+fn print_data(rrd: &Path) -> String {
+    let out = Command::new("rerun").args(["rrd", "print", "-vvv"]).arg(rrd).output().expect("run rerun rrd print");
+    assert!(out.status.success(), "rerun rrd print failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The attribute series of the reference (`/reference/attributes/<name>`, names unescaped): each
+/// one row per reference frame on `reference_frame` and `message_log_time`, no static data.
+fn attribute_series(entities: &BTreeMap<String, Entity>, n_ref: usize) -> BTreeSet<String> {
+    let mut names = BTreeSet::new();
+    for (path, e) in entities.iter().filter(|(p, _)| p.starts_with("/reference/attributes/")) {
+        assert_eq!(e.rows("Scalars:scalars"), n_ref, "{path}");
+        assert_eq!(e.static_rows, 0, "{path}: series styles are blueprint overrides");
+        assert!(e.timelines.contains("reference_frame") && e.timelines.contains("message_log_time"), "{path}");
+        names.insert(path["/reference/attributes/".len()..].replace('\\', ""));
+    }
+    names
+}
+
+/// How many text cells (the segment table and each segment's document) start with `line`.
+fn documents_starting_with(data: &str, line: &str) -> usize {
+    data.matches(&format!("[{line}")).count()
+}
+
 fn run(out: &Path, extra: &[&str]) -> String {
     run_threads(out, extra, None)
 }
@@ -201,6 +226,14 @@ fn the_fixture_recording_holds_every_documented_entity() {
         assert_eq!(get(&format!("/eval/pr/{method}/legend")).static_rows, 1);
     }
 
+    // The attributes that vary most (6 of the fixture's 12) along the reference, and where they
+    // came from on top of the segment table and of every segment's document.
+    let names = attribute_series(&entities, n_ref);
+    assert_eq!(names.len(), 6, "{names:?}");
+    assert!(names.contains("indoor lighting") && names.contains("sky"), "{names:?}");
+    let data = print_data(&rrd);
+    assert_eq!(documents_starting_with(&data, "attributes: recorded (/scene_attributes, D = 12)"), segments + 1);
+
     // Reproducible: the same inputs give the same content, whatever the thread count.
     let again = out_dir("b");
     run_threads(&again, &[], Some("1"));
@@ -222,4 +255,24 @@ fn the_fixture_recording_holds_every_documented_entity() {
     run(&small, &["--rrd-max-side", "64"]);
     let size = |p: &Path| std::fs::metadata(p.join("semseq.rrd")).unwrap().len();
     assert!(size(&small) < size(&out), "{} >= {}", size(&small), size(&out));
+}
+
+#[test]
+fn a_model_run_plots_its_attributes_and_names_the_model() {
+    if common::rerun_cli().is_none() {
+        return;
+    }
+    let out = out_dir("model");
+    let model = format!("model:{FIXTURES}/models/tiny.onnx");
+    let report = run(&out, &["--attributes", &model, "--states", "4"]);
+    let rrd = out.join("semseq.rrd");
+    let (n_ref, segments) = (number_after(&report, "reference: "), number_after(&report, "segments:  "));
+    let (entities, timelines) = read_back(&rrd);
+    assert_eq!(timelines, TIMELINES.iter().map(|t| t.to_string()).collect(), "timelines");
+    // D = 6: every attribute of the model's manifest is plotted, by its name.
+    let names = attribute_series(&entities, n_ref);
+    let labels = ["buildings", "indoor lighting", "road", "sky", "trees", "water"];
+    assert_eq!(names, labels.iter().map(|l| l.to_string()).collect(), "attribute series");
+    let data = print_data(&rrd);
+    assert_eq!(documents_starting_with(&data, "attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)"), segments + 1);
 }

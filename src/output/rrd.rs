@@ -11,13 +11,18 @@
 //!   under each, `<matrix>/boundaries` (one
 //!   vertical line per segment start, in its label's colour; Fig. 5) and, for a method,
 //!   `<matrix>/matches` (green = accepted, red = rejected); `reference/segments` (a table of every
-//!   segment with its top-5 attributes, Fig. 2); with ground truth, `eval/pr/<method>` (the PR
+//!   segment with its top-5 attributes, Fig. 2, after a line naming the attribute source, e.g.
+//!   `attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)`, see `origin_line`); with ground
+//!   truth, `eval/pr/<method>` (the PR
 //!   curve as a line in a 100 x 100 box: x = recall, y = 1 - precision, so "up" is precise),
 //!   `eval/pr/axes` and `eval/summary` (max F1, AUC, ... per method).
 //! * On [`REFERENCE_FRAME`] plus [`MESSAGE_LOG_TIME`] (the reference frame's log time):
 //!   `reference/image`; at each segment start a `reference/segment` state change (value = HMM label,
 //!   styled by a static `StateConfiguration`) and `reference/segment/top_attributes` (the segment's
-//!   top-5 attributes, a markdown document); at each transition (segment start after the first)
+//!   top-5 attributes, a markdown document starting with the attribute source line); with
+//!   attributes, `reference/attributes/<name>` (scalars, one column chunk each) for the
+//!   [`PLOTTED_ATTRIBUTES`] attributes that vary most over the traversal (largest standard
+//!   deviation; named and coloured by blueprint overrides); at each transition (segment start after the first)
 //!   `reference/transitions` (a text log line: a marker in the time panel) and the images just
 //!   before and after it, `reference/transition/before` and `reference/transition/after` (Fig. 1).
 //! * On [`QUERY_FRAME`] plus [`MESSAGE_LOG_TIME`] (the query frame's log time): `query/image`,
@@ -32,8 +37,9 @@
 //!   `matrix/<method>/enhanced/window`: the current query row and, on the enhanced matrices, the
 //!   normalisation window of the matched reference frame (R frames for vanilla, its segment for
 //!   semantic; Eq. 11, Fig. 5).
-//! * A blueprint with three tabs: matches (query timeline), segments (reference timeline) and,
-//!   with ground truth, evaluation; the time panel starts on [`QUERY_FRAME`].
+//! * A blueprint with three tabs: matches (query timeline), segments (reference timeline: the
+//!   images, the attribute plot above the segment state timeline, the transitions, the segment
+//!   table) and, with ground truth, evaluation; the time panel starts on [`QUERY_FRAME`].
 //!
 //! Reproducibility: the recording id comes from the caller, no `log_time` (wall-clock) timeline is
 //! written and no recording properties (which would carry a start time) are sent. Rerun still
@@ -49,11 +55,12 @@ use rerun::blueprint::{
 };
 use rerun::components::Radius;
 use rerun::{
-    AnnotationContext, ClassDescription, Clear, ColorModel, Image, LineStrips2D, Points2D, RecordingStream,
-    RecordingStreamBuilder, RecordingStreamError, Rgba32, Scalars, SeriesLines, SeriesPoints, StateChange,
-    StateConfiguration, TextDocument, TextLog, TimeColumn,
+    AnnotationContext, ClassDescription, Clear, ColorModel, EntityPath, EntityPathPart, Image, LineStrips2D, Points2D,
+    RecordingStream, RecordingStreamBuilder, RecordingStreamError, Rgba32, Scalars, SeriesLines, SeriesPoints,
+    StateChange, StateConfiguration, TextDocument, TextLog, TimeColumn,
 };
 
+use crate::attributes::SourceKind;
 use crate::enhance::window_bounds;
 use crate::evaluate::{Evaluation, GroundTruth};
 use crate::pipeline::{method_window, AttributeMatrix, MethodResult, RunResult, SegmentationResult, TraversalView};
@@ -65,6 +72,8 @@ pub const MAX_MATRIX_SIDE: usize = crate::run::DEFAULT_RRD_MAX_SIDE;
 pub const TOP_ATTRIBUTES: usize = 3;
 /// Number of attributes listed per segment (the paper's Fig. 2 shows the top 5).
 pub const TOP_SEGMENT_ATTRIBUTES: usize = 5;
+/// Number of attributes plotted along the reference timeline: those that vary most over it.
+pub const PLOTTED_ATTRIBUTES: usize = 6;
 /// The Rerun application id of every recording this module writes.
 pub const APPLICATION_ID: &str = "semseq";
 /// Sequence timeline of the query traversal (0-based query index).
@@ -88,6 +97,8 @@ pub struct RrdInput<'a> {
     /// The reference's attribute vectors (one per reference frame), for each segment's top-5
     /// attributes (mean over its frames). Without them the HMM state means are used.
     pub attributes: Option<AttributeMatrix<'a>>,
+    /// Where [`Self::attributes`] came from: the first line of the segment documents.
+    pub attribute_origin: Option<AttributeOrigin<'a>>,
     /// OpenSeqSLAM's fixed window R of the vanilla method (`params.enhance.window`).
     pub window: usize,
     /// Correct reference frames per query, when ground truth was given.
@@ -98,6 +109,17 @@ pub struct RrdInput<'a> {
     pub max_side: usize,
     /// Deterministic recording id derived from the inputs (no randomness or wall clock).
     pub recording_id: &'a str,
+}
+
+/// Where the reference's attributes came from (`--attributes` and what it read).
+#[derive(Debug, Clone, Copy)]
+pub struct AttributeOrigin<'a> {
+    /// `--attributes`.
+    pub source: &'a SourceKind,
+    /// The channel read (`recorded` and attribute files); a built-in source's name otherwise.
+    pub topic: &'a str,
+    /// The model that made them, when known: (file name, sha256).
+    pub model: Option<(&'a str, &'a str)>,
 }
 
 /// Why an `.rrd` could not be written.
@@ -258,6 +280,80 @@ fn top_k(row: &[f64], k: usize) -> Vec<(usize, f64)> {
 
 fn attribute_name(labels: Option<&[String]>, i: usize) -> String {
     labels.and_then(|l| l.get(i)).cloned().unwrap_or_else(|| format!("attribute {i}"))
+}
+
+/// The first line of the segment documents: where the attributes came from and their D, e.g.
+/// `attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)`, `attributes: recorded
+/// (/scene_attributes, D = 102)`, `attributes: image-statistics (stand-in, not a place
+/// classifier, D = 14)`.
+fn origin_line(origin: &AttributeOrigin, dims: usize) -> String {
+    let sha = |s: &str| format!("sha256 {}…", s.get(..8).unwrap_or(s));
+    let made_by = origin.model.map_or(String::new(), |(name, s)| format!(", made by model {name} ({})", sha(s)));
+    match origin.source {
+        SourceKind::Model(_) => match origin.model {
+            Some((name, s)) => format!("attributes: model {name} ({}, D = {dims})", sha(s)),
+            None => format!("attributes: {} (D = {dims})", origin.source.name()),
+        },
+        SourceKind::File(p) => {
+            format!("attributes: file {} ({}, D = {dims}){made_by}", crate::output::staging::file_name(p), origin.topic)
+        }
+        SourceKind::Recorded => format!("attributes: recorded ({}, D = {dims}){made_by}", origin.topic),
+        SourceKind::ImageStatistics => {
+            format!("attributes: image-statistics (stand-in, not a place classifier, D = {dims})")
+        }
+    }
+}
+
+/// The (at most) `k` attributes whose values vary most over the frames (population standard
+/// deviation of the finite values, largest first, ties by index); constant ones are left out.
+fn varying_attributes(a: AttributeMatrix, k: usize) -> Vec<usize> {
+    let frames = a.values.len() / a.dims.max(1);
+    let mut spread: Vec<(usize, f64)> = (0..a.dims)
+        .map(|i| {
+            let column = (0..frames).map(|r| a.values[r * a.dims + i]).filter(|v| v.is_finite());
+            let (n, sum, sq) = column.fold((0usize, 0.0, 0.0), |(n, s, q), v| (n + 1, s + v, q + v * v));
+            let mean = sum / n.max(1) as f64;
+            (i, (sq / n.max(1) as f64 - mean * mean).max(0.0).sqrt())
+        })
+        .filter(|&(_, sd)| sd > 1e-12)
+        .collect();
+    spread.sort_by(|x, y| y.1.total_cmp(&x.1).then(x.0.cmp(&y.0)));
+    spread.into_iter().take(k).map(|(i, _)| i).collect()
+}
+
+/// The entity `reference/attributes/<name>` of each attribute in `indices` (a name met twice gets
+/// its index appended, so that every attribute has its own entity).
+fn attribute_entities(indices: &[usize], labels: Option<&[String]>) -> Vec<(usize, String, EntityPath)> {
+    let mut seen = std::collections::BTreeSet::new();
+    indices
+        .iter()
+        .map(|&i| {
+            let mut name = attribute_name(labels, i);
+            if !seen.insert(name.clone()) {
+                name = format!("{name} ({i})");
+                seen.insert(name.clone());
+            }
+            let path =
+                EntityPath::new(vec!["reference".into(), "attributes".into(), EntityPathPart::new(name.as_str())]);
+            (i, name, path)
+        })
+        .collect()
+}
+
+/// Line colour of the `k`-th plotted attribute (not the segment colours: a line is no segment).
+fn series_color(k: usize) -> Rgba32 {
+    const COLORS: [(u8, u8, u8); 8] = [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (214, 39, 40),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (188, 189, 34),
+    ];
+    let (r, g, b) = COLORS[k % COLORS.len()];
+    Rgba32::from_rgb(r, g, b)
 }
 
 /// Names every state by its [`TOP_ATTRIBUTES`] largest finite mean attributes (ties broken by
@@ -518,6 +614,13 @@ fn match_error(r: usize, truth: &[usize]) -> Option<i64> {
     truth.iter().map(|&t| seq(r) - seq(t)).min_by_key(|e| (e.unsigned_abs(), *e))
 }
 
+/// The attributes drawn along the reference timeline ([`PLOTTED_ATTRIBUTES`] that vary most).
+fn plotted_attributes(input: &RrdInput) -> Vec<(usize, String, EntityPath)> {
+    input.attributes.map_or_else(Vec::new, |a| {
+        attribute_entities(&varying_attributes(a, PLOTTED_ATTRIBUTES), input.attribute_labels)
+    })
+}
+
 fn blueprint(input: &RrdInput) -> Blueprint {
     let methods = &input.run.methods;
     let segmented = input.run.segmentation.is_some();
@@ -583,7 +686,26 @@ fn blueprint(input: &RrdInput) -> Blueprint {
     .with_name("matches (timeline query_frame)");
     let mut tabs: Vec<ContainerLike> = vec![matches_tab.into()];
 
-    // Tab 2, reference timeline: the traversal, its segments and transitions (Fig. 1, Fig. 2).
+    // Tab 2, reference timeline: the traversal, its segments and transitions (Fig. 1, Fig. 2), and
+    // the attributes that vary most along it.
+    let plotted = plotted_attributes(input);
+    let dims = input.attributes.map_or(0, |a| a.dims);
+    let attribute_plot = (!plotted.is_empty()).then(|| {
+        let title = if plotted.len() == dims {
+            format!("attributes along the reference (all {dims})")
+        } else {
+            format!("attributes along the reference (the {} of {dims} that vary most)", plotted.len())
+        };
+        plotted.iter().enumerate().fold(
+            TimeSeriesView::new(title).with_contents(["/reference/attributes/**"]),
+            |view, (k, (_, name, path))| {
+                view.with_override(
+                    path.clone(),
+                    &SeriesLines::new().with_names([name.as_str()]).with_colors([series_color(k)]),
+                )
+            },
+        )
+    });
     if segmented {
         let top = Horizontal::new([
             Spatial2DView::new("reference").with_origin("reference/image").into(),
@@ -591,21 +713,38 @@ fn blueprint(input: &RrdInput) -> Blueprint {
             Spatial2DView::new("after the last transition").with_origin("reference/transition/after").into(),
             TextDocumentView::new("current segment").with_origin("reference/segment/top_attributes").into(),
         ]);
-        let bottom = Horizontal::new([
-            StateTimelineView::new("segments").with_contents(["/reference/segment"]).into(),
+        let mut timelines: Vec<ContainerLike> = Vec::new();
+        let mut shares = Vec::new();
+        if let Some(plot) = attribute_plot {
+            timelines.push(plot.into());
+            shares.push(3.0);
+        }
+        timelines.push(StateTimelineView::new("segments").with_contents(["/reference/segment"]).into());
+        shares.push(1.0);
+        let middle = Horizontal::new([
+            Vertical::new(timelines).with_row_shares(shares).into(),
             TextLogView::new("transitions").with_origin("reference/transitions").into(),
         ])
         .with_column_shares([2.0, 1.0]);
         let tab = Vertical::new([
             top.into(),
-            bottom.into(),
+            middle.into(),
             TextDocumentView::new("all segments").with_origin("reference/segments").into(),
         ])
-        .with_row_shares([3.0, 1.5, 2.0])
+        .with_row_shares([2.7, 3.3, 2.3])
         .with_name("segments (timeline reference_frame)");
         tabs.push(tab.into());
     } else {
-        tabs.push(Spatial2DView::new("reference (timeline reference_frame)").with_origin("reference/image").into());
+        let image = Spatial2DView::new("reference (timeline reference_frame)").with_origin("reference/image");
+        match attribute_plot {
+            Some(plot) => tabs.push(
+                Vertical::new([image.into(), plot.into()])
+                    .with_row_shares([3.0, 2.0])
+                    .with_name("reference (timeline reference_frame)")
+                    .into(),
+            ),
+            None => tabs.push(image.into()),
+        }
     }
 
     // Tab 3: precision-recall.
@@ -669,10 +808,8 @@ impl Writer<'_> {
             for m in &run.methods {
                 self.log_static(&method_path(m, "segment"), &configuration)?;
             }
-            self.log_static(
-                "reference/segments",
-                &TextDocument::from_markdown(segments_table(seg, names, input.attributes, input.attribute_labels)),
-            )?;
+            let table = segments_table(seg, names, input.attributes, input.attribute_labels);
+            self.log_static("reference/segments", &TextDocument::from_markdown(origin_paragraph(input) + &table))?;
         }
 
         self.matrix("matrix/difference", &run.difference, segmentation, None)?;
@@ -821,6 +958,7 @@ impl Writer<'_> {
         let mut next_segment = segments.iter().enumerate().peekable();
         let state_name =
             |label: usize| names.and_then(|n| n.get(label)).map_or(format!("S{label}"), |n| n.short.clone());
+        let origin = origin_paragraph(input);
         for (r, &time) in t.log_times.iter().enumerate() {
             self.rec.set_time_sequence(REFERENCE_FRAME, seq(r));
             self.rec.set_timestamp_nanos_since_epoch(MESSAGE_LOG_TIME, nanos(time));
@@ -831,7 +969,7 @@ impl Writer<'_> {
             while let Some((k, s)) = next_segment.next_if(|(_, s)| s.start <= r) {
                 self.log("reference/segment", &StateChange::single(s.label.to_string()))?;
                 let mut md = format!(
-                    "### Segment {} — {}\n\nReference frames {}..={} ({} frames).\n\nTop attributes (mean over the segment):\n\n",
+                    "{origin}#### Segment {} — {}\n\nReference frames {}..={} ({} frames).\n\nTop attributes (mean over the segment):\n\n",
                     s.id,
                     state_name(s.label),
                     s.start,
@@ -862,6 +1000,16 @@ impl Writer<'_> {
                     self.image("reference/transition/before", a)?;
                     self.image("reference/transition/after", b)?;
                 }
+            }
+        }
+        // The attributes that vary most, as columns (one chunk per attribute).
+        if let Some(a) = input.attributes {
+            for (i, _, path) in plotted_attributes(input) {
+                let rows: Vec<(usize, f64)> = (0..t.log_times.len())
+                    .map(|r| (r, a.values[r * a.dims + i]))
+                    .filter(|(_, v)| v.is_finite())
+                    .collect();
+                self.scalar_columns(path, REFERENCE_FRAME, t.log_times, &rows)?;
             }
         }
         Ok(())
@@ -954,13 +1102,13 @@ impl Writer<'_> {
         // Scalars as columns, one chunk per entity.
         for m in methods {
             let score: Vec<(usize, f64)> = m.matches.iter().filter_map(|x| Some((x.query_index, x.score?))).collect();
-            self.scalar_columns(&method_path(m, "score"), q_times, &score)?;
+            self.scalar_columns(method_path(m, "score"), QUERY_FRAME, q_times, &score)?;
             let accepted: Vec<(usize, f64)> =
                 m.matches.iter().map(|x| (x.query_index, if x.accepted { 1.0 } else { 0.0 })).collect();
-            self.scalar_columns(&method_path(m, "accepted"), q_times, &accepted)?;
+            self.scalar_columns(method_path(m, "accepted"), QUERY_FRAME, q_times, &accepted)?;
             let index: Vec<(usize, f64)> =
                 m.matches.iter().filter_map(|x| Some((x.query_index, x.reference_index? as f64))).collect();
-            self.scalar_columns(&method_path(m, "reference_index"), q_times, &index)?;
+            self.scalar_columns(method_path(m, "reference_index"), QUERY_FRAME, q_times, &index)?;
             if input.ground_truth.is_some() {
                 let error: Vec<(usize, f64)> = m
                     .matches
@@ -969,24 +1117,41 @@ impl Writer<'_> {
                         Some((x.query_index, match_error(x.reference_index?, truth(x.query_index))? as f64))
                     })
                     .collect();
-                self.scalar_columns(&method_path(m, "error"), q_times, &error)?;
+                self.scalar_columns(method_path(m, "error"), QUERY_FRAME, q_times, &error)?;
             }
         }
         Ok(())
     }
 
-    /// `rows` = (query index, value); query indices were validated against `q_times`.
-    fn scalar_columns(&self, entity: &str, q_times: &[u64], rows: &[(usize, f64)]) -> Result<(), RrdError> {
+    /// `rows` = (frame index on `timeline`, value); the indices were validated against `times`
+    /// (the log times of that traversal).
+    fn scalar_columns(
+        &self,
+        entity: impl Into<EntityPath>,
+        timeline: &'static str,
+        times: &[u64],
+        rows: &[(usize, f64)],
+    ) -> Result<(), RrdError> {
+        let entity = entity.into();
         if rows.is_empty() {
             return Ok(());
         }
-        let frames = TimeColumn::new_sequence(QUERY_FRAME, rows.iter().map(|&(q, _)| seq(q)));
-        let times =
-            TimeColumn::new_timestamp_nanos_since_epoch(MESSAGE_LOG_TIME, rows.iter().map(|&(q, _)| nanos(q_times[q])));
+        let frames = TimeColumn::new_sequence(timeline, rows.iter().map(|&(i, _)| seq(i)));
+        let log_times =
+            TimeColumn::new_timestamp_nanos_since_epoch(MESSAGE_LOG_TIME, rows.iter().map(|&(i, _)| nanos(times[i])));
         let columns = Scalars::new(rows.iter().map(|&(_, v)| v))
             .columns_of_unit_batches()
-            .map_err(|e| RrdError::Serialize { entity: entity.to_owned(), source: Box::new(e) })?;
-        self.rec.send_columns(entity, [frames, times], columns).map_err(|e| log_err(entity, e))
+            .map_err(|e| RrdError::Serialize { entity: entity.to_string(), source: Box::new(e) })?;
+        self.rec.send_columns(entity.clone(), [frames, log_times], columns).map_err(|e| log_err(&entity.to_string(), e))
+    }
+}
+
+/// [`origin_line`] as a markdown paragraph (empty without an origin).
+fn origin_paragraph(input: &RrdInput) -> String {
+    let dims = input.attributes.map(|a| a.dims).or(input.run.segmentation.as_ref().map(|s| s.n_attributes));
+    match (input.attribute_origin, dims) {
+        (Some(o), Some(d)) => format!("{}\n\n", origin_line(&o, d)),
+        _ => String::new(),
     }
 }
 
@@ -1152,6 +1317,39 @@ mod tests {
         assert_eq!(tops[1][0], (0, 0.9));
         // Without per-frame attributes: the state means.
         assert_eq!(segment_attributes(&seg, None)[1][0], (0, 1.0));
+    }
+
+    #[test]
+    fn origin_line_names_the_source() {
+        let sha = "4ed2718b2156f98865723f0cedae410007d908161fc631e7b8cd0747a44f6d71";
+        let model = SourceKind::Model("models/tiny.onnx".into());
+        let o = AttributeOrigin { source: &model, topic: "(model:tiny.onnx)", model: Some(("tiny.onnx", sha)) };
+        assert_eq!(origin_line(&o, 6), "attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)");
+        let recorded = AttributeOrigin { source: &SourceKind::Recorded, topic: "/scene_attributes", model: None };
+        assert_eq!(origin_line(&recorded, 102), "attributes: recorded (/scene_attributes, D = 102)");
+        let stats = AttributeOrigin { source: &SourceKind::ImageStatistics, topic: "(image-statistics)", model: None };
+        assert_eq!(origin_line(&stats, 14), "attributes: image-statistics (stand-in, not a place classifier, D = 14)");
+        let file = SourceKind::File("/tmp/a.mcap".into());
+        let o = AttributeOrigin { source: &file, topic: "/scene_attributes", model: Some(("tiny.onnx", sha)) };
+        assert_eq!(
+            origin_line(&o, 6),
+            "attributes: file a.mcap (/scene_attributes, D = 6), made by model tiny.onnx (sha256 4ed2718b…)"
+        );
+    }
+
+    #[test]
+    fn plotted_attributes_vary_most_and_have_distinct_entities() {
+        // 3 frames x 4 attributes: 2 varies most, then 0 and 3 (tie: by index), 1 is constant.
+        let values = [0.0, 0.5, 0.0, 0.1, 0.1, 0.5, 0.9, 0.2, 0.2, 0.5, 0.3, 0.3];
+        let a = AttributeMatrix { values: &values, dims: 4 };
+        assert_eq!(varying_attributes(a, 8), vec![2, 0, 3]);
+        assert_eq!(varying_attributes(a, 1), vec![2]);
+        let labels: Vec<String> = ["sky", "road", "sky"].map(String::from).to_vec();
+        let e = attribute_entities(&[2, 0, 3], Some(&labels));
+        let names: Vec<&str> = e.iter().map(|(_, n, _)| n.as_str()).collect();
+        assert_eq!(names, ["sky", "sky (0)", "attribute 3"]);
+        assert_eq!(e[0].2, EntityPath::from("reference/attributes/sky"));
+        assert_ne!(e[0].2, e[1].2);
     }
 
     #[test]
