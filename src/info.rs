@@ -106,7 +106,7 @@ pub struct FrameInfo {
     pub format: Option<String>,
 }
 
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AttributeInfo {
     pub topic: String,
     pub vectors: u64,
@@ -114,6 +114,63 @@ pub struct AttributeInfo {
     pub dims: Option<usize>,
     /// Channel metadata `labels`, when it is a JSON array of names.
     pub labels: Option<Vec<String>>,
+    /// The model that made the vectors, when the channel carries the metadata `model` (as
+    /// `semseq attributes` writes it).
+    pub model: Option<AttributeModelInfo>,
+}
+
+/// The channel metadata `semseq attributes` writes beside a model's vectors
+/// ([`crate::attributes::model_metadata`]); each field absent when the metadata lacks it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AttributeModelInfo {
+    /// Metadata `model`: the model's file name.
+    pub file: String,
+    /// Metadata `model_sha256`.
+    pub sha256: Option<String>,
+    /// From the metadata `preprocessing` (a JSON object): `input_size` = [height, width].
+    pub input_width: Option<u64>,
+    pub input_height: Option<u64>,
+    /// From `preprocessing`: how the raw outputs became [0, 1] (`none`, `sigmoid`, ...).
+    pub transform: Option<String>,
+    /// From `preprocessing`: the per-channel (RGB) mean and standard deviation.
+    pub mean: Option<Vec<f64>>,
+    pub std: Option<Vec<f64>>,
+    /// Metadata `source_recording` and `image_topic`: the frames the model ran on.
+    pub source_recording: Option<String>,
+    pub image_topic: Option<String>,
+    /// Metadata `semseq_version`: the semseq that ran the model.
+    pub semseq_version: Option<String>,
+    /// Metadata `preprocessing` as recorded (parsed; a string when it is not JSON).
+    pub preprocessing: Option<serde_json::Value>,
+}
+
+impl AttributeModelInfo {
+    /// From channel metadata holding `model` (None without it).
+    pub fn from_metadata(metadata: &BTreeMap<String, String>) -> Option<Self> {
+        let file = metadata.get("model")?.clone();
+        let preprocessing = metadata.get("preprocessing").map(|p| {
+            serde_json::from_str::<serde_json::Value>(p).unwrap_or_else(|_| serde_json::Value::String(p.clone()))
+        });
+        let field = |key: &str| preprocessing.as_ref().and_then(|p| p.get(key));
+        let numbers = |key: &str| {
+            field(key).and_then(|v| v.as_array()).and_then(|a| a.iter().map(serde_json::Value::as_f64).collect())
+        };
+        let size = field("input_size").and_then(|v| v.as_array()).filter(|a| a.len() == 2);
+        let side = |k: usize| size.and_then(|a| a[k].as_u64());
+        Some(AttributeModelInfo {
+            file,
+            sha256: metadata.get("model_sha256").cloned(),
+            input_width: side(1),
+            input_height: side(0),
+            transform: field("transform").and_then(|v| v.as_str()).map(String::from),
+            mean: numbers("mean"),
+            std: numbers("std"),
+            source_recording: metadata.get("source_recording").cloned(),
+            image_topic: metadata.get("image_topic").cloned(),
+            semseq_version: metadata.get("semseq_version").cloned(),
+            preprocessing,
+        })
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -434,7 +491,8 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
                 }
             });
             let labels = metadata.get("labels").and_then(|s| serde_json::from_str::<Vec<String>>(s).ok());
-            attributes.push(AttributeInfo { topic: topic.clone(), vectors: messages, dims, labels });
+            let model = AttributeModelInfo::from_metadata(metadata);
+            attributes.push(AttributeInfo { topic: topic.clone(), vectors: messages, dims, labels, model });
         }
     }
 
@@ -511,6 +569,35 @@ fn shorten(s: &str, max: usize) -> String {
     } else {
         format!("{}...", s.chars().take(max).collect::<String>())
     }
+}
+
+/// `[0.485, 0.456, 0.406]`: numbers as they are, at most 4 decimals.
+fn numbers(v: &[f64]) -> String {
+    let n: Vec<String> = v.iter().map(|x| format!("{}", (x * 1e4).round() / 1e4)).collect();
+    format!("[{}]", n.join(", "))
+}
+
+/// The lines under an attribute channel made by a model (`semseq attributes`).
+fn write_model(f: &mut fmt::Formatter<'_>, m: &AttributeModelInfo) -> fmt::Result {
+    let sha = m.sha256.as_deref().map_or(String::new(), |s| format!(" (sha256 {}...)", s.get(..12).unwrap_or(s)));
+    writeln!(f, "    model:      {}{sha}", m.file)?;
+    let size = match (m.input_width, m.input_height) {
+        (Some(w), Some(h)) => format!("{w} x {h} pixels (width x height)"),
+        _ => "size unknown".to_string(),
+    };
+    let transform = m.transform.as_deref().map_or(String::new(), |t| format!(", transform {t}"));
+    writeln!(f, "    input:      {size}{transform}")?;
+    if m.mean.is_some() || m.std.is_some() {
+        let show = |v: &Option<Vec<f64>>| v.as_deref().map_or("unknown".to_string(), numbers);
+        writeln!(f, "    normalise:  mean {}, std {}", show(&m.mean), show(&m.std))?;
+    }
+    if m.source_recording.is_some() || m.image_topic.is_some() {
+        let rec = m.source_recording.as_deref().unwrap_or("(recording unknown)");
+        let topic = m.image_topic.as_deref().map_or(String::new(), |t| format!(", image topic {t}"));
+        let version = m.semseq_version.as_deref().map_or(String::new(), |v| format!(" (semseq {v})"));
+        writeln!(f, "    made from:  {rec}{topic}{version}")?;
+    }
+    Ok(())
 }
 
 impl fmt::Display for RecordingInfo {
@@ -609,6 +696,9 @@ impl fmt::Display for RecordingInfo {
             let labels =
                 a.labels.as_ref().map_or(String::new(), |l| format!(", labels {}", shorten(&l.join(", "), 70)));
             writeln!(f, "  {:<tw$}  {} vectors, {d}{labels}", a.topic, a.vectors)?;
+            if let Some(m) = &a.model {
+                write_model(f, m)?;
+            }
         }
         if !self.semseq_channels.is_empty() {
             writeln!(f, "semseq channels: {}", self.semseq_channels.join(", "))?;

@@ -454,3 +454,56 @@ fn corridor_import_then_run() {
     }
     assert_eq!(results.len(), 2);
 }
+
+#[test]
+fn info_describes_the_model_of_an_attribute_recording() {
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let dir = common::temp_dir("info-model");
+    let out = dir.join("attrs.mcap");
+    let (reference, model) = (fx.join("reference.mcap"), fx.join("models").join("tiny.onnx"));
+    ok(&["attributes", s(&reference), "--model", s(&model), "-o", s(&out)]);
+    let reference_info: serde_json::Value = serde_json::from_str(&ok(&["info", "--json", s(&reference)])).unwrap();
+    let image_topic = reference_info["images"][0]["topic"].as_str().unwrap().to_string();
+
+    let text = ok(&["info", s(&out)]);
+    let made_from = format!("    made from:  reference.mcap, image topic {image_topic} (semseq ");
+    for needle in [
+        "D = 6, labels sky, road, trees, buildings, water, indoor lighting",
+        "\n    model:      tiny.onnx (sha256 4ed2718b2156...)\n",
+        "\n    input:      32 x 24 pixels (width x height), transform none\n",
+        "\n    normalise:  mean [0.485, 0.456, 0.406], std [0.229, 0.224, 0.225]\n",
+        made_from.as_str(),
+    ] {
+        assert!(text.contains(needle), "info lacks {needle:?}:\n{text}");
+    }
+    // The model lines follow their channel's line, under `attributes:`.
+    let attributes = text.find("\nattributes:\n").expect("an attributes section");
+    assert!(text[attributes..].find("    model:").is_some());
+
+    let j: serde_json::Value = serde_json::from_str(&ok(&["info", "--json", s(&out)])).unwrap();
+    let a = &j["attributes"][0];
+    // The existing keys unchanged; `model` is new (serde_json::Value sorts keys).
+    let keys: Vec<&str> = a.as_object().unwrap().keys().map(String::as_str).collect();
+    assert_eq!(keys, ["dims", "labels", "model", "topic", "vectors"]);
+    assert_eq!(a["dims"], 6);
+    let m = &a["model"];
+    assert_eq!(m["file"], "tiny.onnx");
+    assert_eq!(m["sha256"], "4ed2718b2156f98865723f0cedae410007d908161fc631e7b8cd0747a44f6d71");
+    assert_eq!((m["input_width"].as_u64(), m["input_height"].as_u64()), (Some(32), Some(24)));
+    assert_eq!(m["transform"], "none");
+    // As recorded (the manifest's values as f32, widened).
+    let close = |key: &str, want: [f64; 3]| {
+        let got: Vec<f64> = m[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert!(got.len() == 3 && got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-6), "{key}: {got:?}");
+    };
+    close("mean", [0.485, 0.456, 0.406]);
+    close("std", [0.229, 0.224, 0.225]);
+    assert_eq!(m["source_recording"], "reference.mcap");
+    assert_eq!(m["image_topic"], image_topic.as_str());
+    assert_eq!(m["semseq_version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(m["preprocessing"]["input_size"], serde_json::json!([24, 32]));
+
+    // A channel without the metadata `model` (the fixture's recorded attributes): no model.
+    assert!(reference_info["attributes"][0]["model"].is_null());
+    assert!(!ok(&["info", s(&reference)]).contains("    model:"));
+}
