@@ -712,7 +712,9 @@ fn blueprint(input: &RrdInput) -> Blueprint {
             Spatial2DView::new("before the last transition").with_origin("reference/transition/before").into(),
             Spatial2DView::new("after the last transition").with_origin("reference/transition/after").into(),
             TextDocumentView::new("current segment").with_origin("reference/segment/top_attributes").into(),
-        ]);
+        ])
+        // The images keep their size (they are wider than tall); the document needs the width.
+        .with_column_shares([1.0, 1.0, 1.0, 1.5]);
         let mut timelines: Vec<ContainerLike> = Vec::new();
         let mut shares = Vec::new();
         if let Some(plot) = attribute_plot {
@@ -720,7 +722,7 @@ fn blueprint(input: &RrdInput) -> Blueprint {
             shares.push(3.0);
         }
         timelines.push(StateTimelineView::new("segments").with_contents(["/reference/segment"]).into());
-        shares.push(1.0);
+        shares.push(1.2);
         let middle = Horizontal::new([
             Vertical::new(timelines).with_row_shares(shares).into(),
             TextLogView::new("transitions").with_origin("reference/transitions").into(),
@@ -969,7 +971,7 @@ impl Writer<'_> {
             while let Some((k, s)) = next_segment.next_if(|(_, s)| s.start <= r) {
                 self.log("reference/segment", &StateChange::single(s.label.to_string()))?;
                 let mut md = format!(
-                    "{origin}#### Segment {} — {}\n\nReference frames {}..={} ({} frames).\n\nTop attributes (mean over the segment):\n\n",
+                    "{origin}### Segment {} — {}\n\nReference frames {}..={} ({} frames).\n\nTop attributes (mean over the segment):\n\n",
                     s.id,
                     state_name(s.label),
                     s.start,
