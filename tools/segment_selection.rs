@@ -186,7 +186,7 @@ fn image_statistics(name: &str, folder: &str, glob: &str, last: Option<usize>) -
     let params = Params::preset(Preset::Paper);
     let tr = read_traversal(&tmp, &ReadOptions { every: 1, ..ReadOptions::default() }, &params.preprocess).unwrap();
     let _ = std::fs::remove_file(&tmp);
-    let a = SourceKind::ImageStatistics.source().compute(&tr).unwrap();
+    let a = SourceKind::ImageStatistics.source(None, None, &Default::default()).unwrap().compute(&tr).unwrap();
     let mut x = a.values;
     if let Some(n) = last {
         x.truncate(n * a.dims);
