@@ -315,7 +315,7 @@ pub struct CommonArgs {
     /// merged into the neighbour with more posterior mass (default 4; 0 or 1 = off).
     #[arg(long, value_name = "L")]
     pub min_segment: Option<usize>,
-    /// A given segmentation of the reference instead of the HMM: CSV rows first,last[,label]
+    /// A given segmentation of the reference instead of the HMM: CSV rows first,last or first,last,label
     /// (0-based inclusive indices of the kept reference frames, covering them exactly; a header
     /// line is allowed) or an MCAP file with a /semseq/segment_boundary channel (e.g. a
     /// reference.semseq.mcap). The semantic method then needs no attributes.

@@ -155,7 +155,7 @@ pub struct SegmentParams {
     pub seed: u64,
     /// `--states auto`: choose N in 1..=`max_states` by the held-out log-likelihood on 5 folds of
     /// interleaved 20-frame blocks ([`crate::segment::select::DEFAULT_CRITERION`]; the paper names
-    /// cross-validation, its ref. [22]). `n_states` is then unused. Default true: it recovered the
+    /// cross-validation, its ref. 22). `n_states` is then unused. Default true: it recovered the
     /// true number of categories where BIC over-picks on correlated frames and a minimum-run cap
     /// collapses to N = 1 (README, "Choosing N", `tools/segment_selection.rs`).
     pub auto_states: bool,

@@ -1,7 +1,7 @@
 //! Choosing the number of HMM states N (`--states auto`) and the scores the candidates are
 //! compared by.
 //!
-//! The paper chose N by hand and names cross-validation (its ref. [22]) and the infinite HMM as
+//! The paper chose N by hand and names cross-validation (its ref. 22) and the infinite HMM as
 //! ways to choose it (Garg et al. 2017, Section III-B). Three scores are computed here:
 //!
 //! - BIC `-2 L + p ln T` ([`super::hmm::bic`]; Schwarz 1978);
