@@ -144,14 +144,8 @@ pub struct AttributesArgs {
     /// Map the outputs to [0, 1]: none, sigmoid, softmax or minmax (overrides the manifest).
     #[arg(long, value_name = "none|sigmoid|softmax|minmax")]
     pub attribute_transform: Option<Transform>,
-    /// Engine that runs the model: tract (pure Rust, built in) or onnxruntime (the ONNX
-    /// Runtime library given by --onnxruntime-lib or ORT_DYLIB_PATH, loaded at run time).
-    #[arg(long, value_enum, default_value = "tract")]
-    pub model_backend: BackendArg,
-    /// The ONNX Runtime shared library for --model-backend onnxruntime (default: $ORT_DYLIB_PATH),
-    /// e.g. .../site-packages/onnxruntime/capi/libonnxruntime.so.1.32.0 from pip install onnxruntime.
-    #[arg(long, value_name = "LIB.so")]
-    pub onnxruntime_lib: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
     /// Label every N-th frame only.
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub every: u64,
@@ -166,10 +160,25 @@ pub enum BackendArg {
     Onnxruntime,
 }
 
-fn backend(arg: BackendArg, lib: Option<PathBuf>) -> Backend {
-    match arg {
-        BackendArg::Tract => Backend::Tract,
-        BackendArg::Onnxruntime => Backend::Onnxruntime(lib),
+/// The engine of an attribute model (`semseq attributes`, `--attributes model:M.onnx`).
+#[derive(Debug, Args)]
+pub struct EngineArgs {
+    /// Engine that runs the model: tract (pure Rust, built in) or onnxruntime (the ONNX
+    /// Runtime library given by --onnxruntime-lib or ORT_DYLIB_PATH, loaded at run time).
+    #[arg(long, value_enum, default_value = "tract")]
+    pub model_backend: BackendArg,
+    /// The ONNX Runtime shared library for --model-backend onnxruntime (default: $ORT_DYLIB_PATH),
+    /// e.g. .../site-packages/onnxruntime/capi/libonnxruntime.so.1.32.0 from pip install onnxruntime.
+    #[arg(long, value_name = "LIB.so")]
+    pub onnxruntime_lib: Option<PathBuf>,
+}
+
+impl EngineArgs {
+    pub fn backend(self) -> Backend {
+        match self.model_backend {
+            BackendArg::Tract => Backend::Tract,
+            BackendArg::Onnxruntime => Backend::Onnxruntime(self.onnxruntime_lib),
+        }
     }
 }
 
@@ -182,7 +191,7 @@ impl AttributesArgs {
             image_topic: self.image_topic,
             topic: self.topic,
             transform: self.attribute_transform,
-            backend: backend(self.model_backend, self.onnxruntime_lib),
+            backend: self.engine.backend(),
             every: self.every as usize,
             force: self.force,
         }
@@ -285,14 +294,8 @@ pub struct CommonArgs {
     /// none. For a model it overrides the manifest's "transform".
     #[arg(long, value_name = "none|sigmoid|softmax|minmax")]
     pub attribute_transform: Option<Transform>,
-    /// Engine that runs the model: tract (pure Rust, built in) or onnxruntime (the ONNX
-    /// Runtime library given by --onnxruntime-lib or ORT_DYLIB_PATH, loaded at run time).
-    #[arg(long, value_enum, default_value = "tract")]
-    pub model_backend: BackendArg,
-    /// The ONNX Runtime shared library for --model-backend onnxruntime (default: $ORT_DYLIB_PATH),
-    /// e.g. .../site-packages/onnxruntime/capi/libonnxruntime.so.1.32.0 from pip install onnxruntime.
-    #[arg(long, value_name = "LIB.so")]
-    pub onnxruntime_lib: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
     /// Keep every N-th image of each traversal.
     #[arg(long, value_name = "N")]
     pub every: Option<usize>,
@@ -648,7 +651,7 @@ impl CommonArgs {
             attribute_topic: self.attribute_topic,
             attributes: self.attributes,
             attribute_transform: self.attribute_transform,
-            model_backend: backend(self.model_backend, self.onnxruntime_lib),
+            model_backend: self.engine.backend(),
             segments: self.segments,
             ground_truth: self.ground_truth,
             skip_bad_frames: self.skip_bad_frames,

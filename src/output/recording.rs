@@ -92,6 +92,18 @@ struct JsonRaw<'a> {
     data: String,
 }
 
+/// A new MCAP file at `path` as semseq writes recordings: its library string, zstd chunks
+/// compressed on one thread (the same bytes on any machine).
+fn recording_writer(path: &Path) -> Result<mcap::Writer<BufWriter<File>>> {
+    let file = File::create(path).map_err(|source| Error::Write { path: path.to_path_buf(), source })?;
+    mcap::WriteOptions::new()
+        .library(super::sidecar::LIBRARY)
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(1)
+        .create(BufWriter::new(file))
+        .map_err(|source| Error::McapWrite { path: path.to_path_buf(), source })
+}
+
 /// Writes one traversal: an image channel and optionally an attribute channel.
 pub struct TraversalWriter {
     path: PathBuf,
@@ -128,13 +140,7 @@ impl TraversalWriter {
         attribute_labels: Option<&[String]>,
     ) -> Result<Self> {
         let e = |source| Error::McapWrite { path: path.to_path_buf(), source };
-        let file = File::create(path).map_err(|source| Error::Write { path: path.to_path_buf(), source })?;
-        let mut w = mcap::WriteOptions::new()
-            .library(super::sidecar::LIBRARY)
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_threads(1)
-            .create(BufWriter::new(file))
-            .map_err(e)?;
+        let mut w = recording_writer(path)?;
         let (schema, msg_enc) = match encoding {
             ImageEncoding::CompressedProtobuf => (foxglove::messages::CompressedImage::get_schema(), "protobuf"),
             ImageEncoding::RawProtobuf => (foxglove::messages::RawImage::get_schema(), "protobuf"),
@@ -314,13 +320,7 @@ pub fn write_attribute_recording(
     let mut staging = super::staging::Staging::next_to(out);
     let path = staging.path().to_path_buf();
     let e = |source| Error::McapWrite { path: path.clone(), source };
-    let file = File::create(&path).map_err(|source| Error::Write { path: path.clone(), source })?;
-    let mut w = mcap::WriteOptions::new()
-        .library(super::sidecar::LIBRARY)
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_threads(1)
-        .create(BufWriter::new(file))
-        .map_err(e)?;
+    let mut w = recording_writer(&path)?;
     let sid = w.add_schema(ATTRIBUTE_SCHEMA, "jsonschema", SCENE_ATTRIBUTES_SCHEMA.as_bytes()).map_err(e)?;
     let mut meta = metadata.clone();
     if !labels.is_empty() {
