@@ -173,7 +173,7 @@ impl AttributeSource for ModelSource {
                 traversal.image_topic
             )));
         }
-        let values = run_model(&self.model, &traversal.path, &images.topic, images.schema, &frames, "")?;
+        let values = run_model(&self.model, &traversal.path, &images.topic, images.schema, &frames)?;
         Ok(Attributes {
             topic: format!("({})", self.name()),
             dims: values.first().map_or(0, |v| v.len()),
@@ -192,7 +192,6 @@ pub fn run_model(
     topic: &str,
     schema: ImageSchema,
     frames: &[&RawMessage],
-    skip_hint: &str,
 ) -> Result<Vec<Vec<f64>>> {
     let progress = crate::output::progress::bar(
         frames.len() as u64,
@@ -206,7 +205,7 @@ pub fn run_model(
                 topic: topic.to_string(),
                 index: k,
                 log_time: m.log_time,
-                reason: format!("{reason}{skip_hint}"),
+                reason,
             }
         })
     };
@@ -272,7 +271,7 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     };
     let images = crate::input::image_messages(&rec, &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
-    let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, "")?;
+    let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames)?;
     // Header times: the decoder's reading of each message (cheap next to the network).
     let header_times: Vec<Option<u64>> =
         frames.iter().map(|m| image_msg::header_time(images.schema, &m.data)).collect();

@@ -257,8 +257,6 @@ pub struct AttributeModel {
     /// The input and output names used.
     pub input_name: String,
     pub output_name: String,
-    /// Whether a manifest was found beside the model.
-    pub manifest: bool,
     /// The engine's name (`tract` or `onnxruntime`).
     pub backend: &'static str,
     engine: Engine,
@@ -293,9 +291,7 @@ impl AttributeModel {
         let bad = |reason: String| Error::Model { path: path.to_path_buf(), reason };
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect::<String>();
-        let manifest = Manifest::beside(path)?;
-        let has_manifest = manifest.is_some();
-        let manifest = manifest.unwrap_or_default();
+        let manifest = Manifest::beside(path)?.unwrap_or_default();
         let mut model = tract_onnx::onnx().model_for_read(&mut bytes.as_slice()).map_err(|e| {
             bad(format!(
                 "not an ONNX model semseq can read ({}); give an .onnx file exported with opset 11 or later",
@@ -394,8 +390,11 @@ impl AttributeModel {
                 let (plan, shape) = plan_for(TRACT_BATCH)?;
                 if shape.first() == Some(&TRACT_BATCH) {
                     (Engine::Tract(plan), TRACT_BATCH, shape.iter().skip(1).product())
+                } else if TRACT_BATCH == 1 {
+                    // The output shape is not fixed by the input shape: this plan already runs
+                    // one frame at a time; D is read per frame.
+                    (Engine::Tract(plan), 1, 0)
                 } else {
-                    // The output shape is not [BATCH, ...]: one frame at a time, D read per frame.
                     (Engine::Tract(plan_for(1)?.0), 1, 0)
                 }
             }
@@ -442,7 +441,6 @@ impl AttributeModel {
             batch,
             input_name,
             output_name,
-            manifest: has_manifest,
             backend: backend.name(),
             engine,
         };
@@ -539,8 +537,8 @@ impl AttributeModel {
 }
 
 /// Per-frame model outputs mapped to [0, 1] by `transform`, checked: every vector has `dims`
-/// values (the first frame's count when `dims` is 0), finite, in [0, 1] and not all zero.
-/// `frame_of(k)` names vector k in errors.
+/// values (the first frame's count when `dims` is 0), finite, in [0, 1] and not all zero. An
+/// error carries the index of the vector it is about.
 pub fn finish_outputs(
     raw: Vec<Vec<f32>>,
     transform: Transform,
