@@ -446,18 +446,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
 
     // The attribute channel, if any.
-    let attr_channel = match &opts.attribute_topic {
-        Some(topic) => {
-            Some(channels.values().find(|c| &c.topic == topic).cloned().ok_or_else(|| Error::TopicNotFound {
-                path: path.to_path_buf(),
-                topic: topic.clone(),
-                flag: "--attribute-topic".into(),
-                kind: "".into(),
-                available: channels.values().map(|c| describe(c)).collect(),
-            })?)
-        }
-        None => channels.values().find(|c| c.schema.as_ref().is_some_and(|s| s.name == ATTRIBUTE_SCHEMA)).cloned(),
-    };
+    let attr_channel = attribute_channel(path, &channels, opts.attribute_topic.as_deref())?;
     if opts.need_attributes && attr_channel.is_none() {
         return Err(Error::NoAttributeChannel { path: path.to_path_buf(), method: opts.method_name.clone() });
     }
@@ -602,6 +591,27 @@ pub fn image_messages(rec: &Recording, opts: &ReadOptions) -> Result<ImageMessag
     Ok(ImageMessages { topic, schema, messages })
 }
 
+/// The attribute channel: the one on `topic` (`--attribute-topic`; an error when there is none),
+/// else the first with schema `semseq.SceneAttributes`, if any.
+fn attribute_channel<'c>(
+    path: &Path,
+    channels: &BTreeMap<u16, Arc<mcap::Channel<'c>>>,
+    topic: Option<&str>,
+) -> Result<Option<Arc<mcap::Channel<'c>>>> {
+    Ok(match topic {
+        Some(topic) => {
+            Some(channels.values().find(|c| c.topic == topic).cloned().ok_or_else(|| Error::TopicNotFound {
+                path: path.to_path_buf(),
+                topic: topic.to_string(),
+                flag: "--attribute-topic".into(),
+                kind: "".into(),
+                available: channels.values().map(|c| describe(c)).collect(),
+            })?)
+        }
+        None => channels.values().find(|c| c.schema.as_ref().is_some_and(|s| s.name == ATTRIBUTE_SCHEMA)).cloned(),
+    })
+}
+
 /// The attribute channel of another recording (`--attributes ATTRS.mcap`, e.g. what `semseq
 /// attributes` writes): found by `topic`, else by its schema name, each vector paired with the
 /// frame of the same log time, else of the same header time.
@@ -614,20 +624,8 @@ pub fn read_attribute_file(
 ) -> Result<Attributes> {
     let rec = Recording::open(path)?;
     let channels = rec.channels()?;
-    let ch = match topic {
-        Some(topic) => channels.values().find(|c| c.topic == topic).cloned().ok_or_else(|| Error::TopicNotFound {
-            path: path.to_path_buf(),
-            topic: topic.to_string(),
-            flag: "--attribute-topic".into(),
-            kind: "".into(),
-            available: channels.values().map(|c| describe(c)).collect(),
-        })?,
-        None => channels
-            .values()
-            .find(|c| c.schema.as_ref().is_some_and(|s| s.name == ATTRIBUTE_SCHEMA))
-            .cloned()
-            .ok_or_else(|| Error::NoAttributeChannel { path: path.to_path_buf(), method: "semantic".into() })?,
-    };
+    let ch = attribute_channel(path, &channels, topic)?
+        .ok_or_else(|| Error::NoAttributeChannel { path: path.to_path_buf(), method: "semantic".into() })?;
     let (messages, notes) = rec.messages(&[ch.id])?;
     for n in &notes {
         log::warn!("{n}");
