@@ -188,33 +188,29 @@ pub fn decode_colour(schema: ImageSchema, data: &[u8]) -> Result<ColourImage, St
     let (header_time, pixels) = payload(schema, data)?;
     let (width, height, rgb) = match pixels {
         Payload::Compressed(bytes) => {
-            let format = image::guess_format(&bytes)
-                .map_err(|_| "compressed data is not a JPEG, PNG or WebP image".to_string())?;
-            let img = image::load_from_memory_with_format(&bytes, format)
-                .map_err(|e| format!("cannot decode {format:?} data: {e}"))?;
+            let img = load_compressed(&bytes)?;
             let (w, h) = (img.width() as usize, img.height() as usize);
             (w, h, img.into_rgb8().into_raw())
         }
         Payload::Raw(r) => {
-            let order = match r.encoding.as_str() {
-                "rgb8" | "rgb16" => Some((3, false)),
-                "rgba8" | "rgba16" => Some((4, false)),
-                "bgr8" | "8UC3" | "bgr16" => Some((3, true)),
-                "bgra8" | "bgra16" => Some((4, true)),
+            // Colour encodings keep their colour; the order of their first three samples.
+            let bgr = match r.encoding.as_str() {
+                "rgb8" | "rgb16" | "rgba8" | "rgba16" => Some(false),
+                "bgr8" | "8UC3" | "bgr16" | "bgra8" | "bgra16" => Some(true),
                 _ => None,
             };
-            // The grey decoder checks sizes, steps and lengths for every encoding.
-            let grey = decode_raw_endian(r.width, r.height, &r.encoding, r.big_endian, r.step, &r.data)?;
-            match order {
-                None => (grey.width, grey.height, grey.pixels.iter().flat_map(|&g| [g, g, g]).collect()),
-                Some((channels, bgr)) => {
-                    let sample = if r.encoding.ends_with("16") { 2 } else { 1 };
-                    let row = r.width * channels * sample;
-                    let step = if r.step == 0 { row } else { r.step };
+            match bgr {
+                None => {
+                    let grey = decode_raw_endian(r.width, r.height, &r.encoding, r.big_endian, r.step, &r.data)?;
+                    (grey.width, grey.height, grey.pixels.iter().flat_map(|&g| [g, g, g]).collect())
+                }
+                Some(bgr) => {
+                    let (layout, step, row) = raw_geometry(r.width, r.height, &r.encoding, r.step, &r.data)?;
+                    let sample = layout.sample_bytes;
                     let high = if sample == 2 { usize::from(!r.big_endian) } else { 0 };
                     let mut rgb = Vec::with_capacity(r.width * r.height * 3);
                     for y in 0..r.height {
-                        for px in r.data[y * step..y * step + row].chunks_exact(channels * sample) {
+                        for px in r.data[y * step..y * step + row].chunks_exact(layout.bytes_per_pixel()) {
                             let c = |k: usize| px[k * sample + high];
                             if bgr {
                                 rgb.extend([c(2), c(1), c(0)]);
@@ -658,12 +654,16 @@ pub fn decode_jpeg_scaled(bytes: &[u8], min_w: usize, min_h: usize) -> Option<Gr
     .flatten()
 }
 
-/// JPEG, PNG or WebP bytes to grey (MATLAB `rgb2gray` weights for colour images).
-pub fn decode_compressed(bytes: &[u8]) -> Result<GreyImage, String> {
+/// JPEG, PNG or WebP bytes, the codec read from the bytes, decoded by the `image` crate.
+fn load_compressed(bytes: &[u8]) -> Result<image::DynamicImage, String> {
     let format =
         image::guess_format(bytes).map_err(|_| "compressed data is not a JPEG, PNG or WebP image".to_string())?;
-    let img = image::load_from_memory_with_format(bytes, format)
-        .map_err(|e| format!("cannot decode {format:?} data: {e}"))?;
+    image::load_from_memory_with_format(bytes, format).map_err(|e| format!("cannot decode {format:?} data: {e}"))
+}
+
+/// JPEG, PNG or WebP bytes to grey (MATLAB `rgb2gray` weights for colour images).
+pub fn decode_compressed(bytes: &[u8]) -> Result<GreyImage, String> {
+    let img = load_compressed(bytes)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     // 8-bit RGB and RGBA straight from the decoded samples, without the copy `to_rgb8` makes:
     // it copies RGB and drops the alpha of RGBA (a plain channel cast in image 0.25). The other
@@ -787,16 +787,15 @@ pub fn decode_raw(width: usize, height: usize, encoding: &str, step: usize, data
     decode_raw_endian(width, height, encoding, false, step, data)
 }
 
-/// A raw pixel buffer (rows of `step` bytes, possibly padded; `step` 0: unpadded) to grey;
-/// `big_endian` applies to 16- and 32-bit samples. The rules are in the module documentation.
-pub fn decode_raw_endian(
+/// The layout of a raw `encoding` and the row geometry of a `width x height` buffer with rows of
+/// `step` bytes (0: unpadded), checked against the message: `(layout, step, bytes per row)`.
+fn raw_geometry(
     width: usize,
     height: usize,
     encoding: &str,
-    big_endian: bool,
     step: usize,
     data: &[u8],
-) -> Result<GreyImage, String> {
+) -> Result<(Layout, usize, usize), String> {
     let layout = RAW_ENCODINGS.iter().find(|(name, _)| *name == encoding).map(|e| e.1).ok_or_else(|| {
         format!(
             "raw encoding {encoding:?} is not supported (supported: {})",
@@ -817,6 +816,20 @@ pub fn decode_raw_endian(
     if data.len() < need {
         return Err(format!("raw image {width}x{height} {encoding} needs {need} bytes, message has {}", data.len()));
     }
+    Ok((layout, step, row))
+}
+
+/// A raw pixel buffer (rows of `step` bytes, possibly padded; `step` 0: unpadded) to grey;
+/// `big_endian` applies to 16- and 32-bit samples. The rules are in the module documentation.
+pub fn decode_raw_endian(
+    width: usize,
+    height: usize,
+    encoding: &str,
+    big_endian: bool,
+    step: usize,
+    data: &[u8],
+) -> Result<GreyImage, String> {
+    let (layout, step, row) = raw_geometry(width, height, encoding, step, data)?;
     // From here on width * height <= data.len(), so allocations are bounded by the message.
     let rows = (0..height).map(|y| &data[y * step..y * step + row]);
     // Index of the high byte of a 16-bit sample.
@@ -1101,6 +1114,38 @@ mod tests {
         assert!(decode_jpeg_scaled(&jpeg[..200], 64, 32).is_none());
         let via = compressed(None, &jpeg, Some((64, 32))).unwrap();
         assert_eq!((via.image.width, via.encoding.as_str()), (80, "jpeg"));
+    }
+
+    #[test]
+    fn colour_decoding_keeps_colour_order_padding_and_the_high_byte() {
+        use foxglove::Encode;
+        let raw = |width: u32, height: u32, encoding: &str, step: u32, data: Vec<u8>| {
+            let m = foxglove::messages::RawImage {
+                width,
+                height,
+                encoding: encoding.into(),
+                step,
+                data: data.into(),
+                ..Default::default()
+            };
+            let mut buf = Vec::new();
+            m.encode(&mut buf).unwrap();
+            decode_colour(ImageSchema::FoxgloveRawProtobuf, &buf)
+        };
+        // rgb8, rows padded to 8 bytes: 2x2 pixels.
+        let rgb = vec![1, 2, 3, 4, 5, 6, 0, 0, 7, 8, 9, 10, 11, 12, 0, 0];
+        let c = raw(2, 2, "rgb8", 8, rgb).unwrap();
+        assert_eq!((c.width, c.height), (2, 2));
+        assert_eq!(c.rgb, vec![1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
+        // bgra8: reordered, alpha dropped.
+        assert_eq!(raw(1, 1, "bgra8", 0, vec![30, 20, 10, 255]).unwrap().rgb, vec![10, 20, 30]);
+        // rgb16 little endian: the high byte of each sample.
+        assert_eq!(raw(1, 1, "rgb16", 0, vec![0xff, 1, 0xff, 2, 0xff, 3]).unwrap().rgb, vec![1, 2, 3]);
+        // mono8: the grey in all three channels.
+        assert_eq!(raw(2, 1, "mono8", 0, vec![9, 200]).unwrap().rgb, vec![9, 9, 9, 200, 200, 200]);
+        // Too short a buffer is refused as the grey decoder refuses it.
+        let e = raw(2, 2, "rgb8", 0, vec![0; 11]).unwrap_err();
+        assert!(e.contains("needs 12 bytes"), "{e}");
     }
 
     #[test]
