@@ -207,6 +207,15 @@ pub fn run_pipeline(
     run_pipeline_timed(reference, query, attributes, methods, params, &mut StageTimes::default())
 }
 
+/// Stage 2, the difference matrix, its time added to `times.difference`.
+pub fn difference_timed(reference: &[Vec<u8>], query: &[Vec<u8>], params: &Params, times: &mut StageTimes) -> Matrix {
+    let clock = std::time::Instant::now();
+    let difference = difference_matrix(reference, query, params.difference.scale);
+    times.difference += clock.elapsed();
+    log::info!("difference matrix {}x{}: {:.2?}", reference.len(), query.len(), clock.elapsed());
+    difference
+}
+
 /// [`run_pipeline`], adding the time of each stage (D, HMM, enhancement, search) to `times`.
 pub fn run_pipeline_timed(
     reference: &[Vec<u8>],
@@ -216,10 +225,7 @@ pub fn run_pipeline_timed(
     params: &Params,
     times: &mut StageTimes,
 ) -> Result<RunResult> {
-    let clock = std::time::Instant::now();
-    let difference = difference_matrix(reference, query, params.difference.scale);
-    times.difference += clock.elapsed();
-    log::info!("difference matrix {}x{}: {:.2?}", reference.len(), query.len(), clock.elapsed());
+    let difference = difference_timed(reference, query, params, times);
     let segmentation = segment_for(methods, attributes, params, times)?;
     Ok(enhance_and_search(difference, segmentation, methods, params, times))
 }

@@ -14,8 +14,8 @@ use crate::output::sidecar::{self, ChunkCompression};
 use crate::output::staging::{file_name, sibling, Staging};
 use crate::params::Params;
 use crate::pipeline::{
-    enhance_and_search, given_segmentation, run_streaming, segment_for, AttributeMatrix, RunResult, SegmentationResult,
-    SegmentationSource,
+    difference_timed, enhance_and_search, given_segmentation, run_streaming, segment_for, AttributeMatrix, RunResult,
+    SegmentationResult, SegmentationSource,
 };
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
@@ -222,18 +222,17 @@ pub fn reference_segmentation(
     if !cfg.methods.contains(&Method::Semantic) {
         return Ok(None);
     }
-    if let Some(path) = &cfg.segments {
+    let s = if let Some(path) = &cfg.segments {
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.clone(), source })?;
         let n = reference.log_times.len();
         let segs = crate::segment::file::parse_segments(&bytes, n)
             .map_err(|source| Error::SegmentsFile { path: path.clone(), source })?;
         log::info!("segmentation from {}: {} segments", path.display(), segs.len());
-        let s = given_segmentation(segs, SegmentationSource::File(file_name(path)));
-        warn_one_frame_segments(&s, cfg.params.enhance.zero_variance);
-        return Ok(Some(s));
-    }
-    let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
-    let s = segment_for(&cfg.methods, attributes, &cfg.params, times)?;
+        Some(given_segmentation(segs, SegmentationSource::File(file_name(path))))
+    } else {
+        let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
+        segment_for(&cfg.methods, attributes, &cfg.params, times)?
+    };
     if let Some(s) = &s {
         warn_one_frame_segments(s, cfg.params.enhance.zero_variance);
     }
@@ -367,14 +366,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
     let (result, meta) = match cfg.block_queries {
         None => {
-            let clock = std::time::Instant::now();
-            let difference = crate::difference::difference_matrix(
-                &reference.normalised,
-                &query.normalised,
-                cfg.params.difference.scale,
-            );
-            stages.difference += clock.elapsed();
-            log::info!("difference matrix {}x{}: {:.2?}", difference.n_ref, difference.n_query, clock.elapsed());
+            let difference = difference_timed(&reference.normalised, &query.normalised, &cfg.params, &mut stages);
             let segmentation = reference_segmentation(cfg, &reference, &mut stages)?;
             let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, &mut stages);
             let write_clock = std::time::Instant::now();
