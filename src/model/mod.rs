@@ -37,9 +37,9 @@ use crate::error::{Error, Result};
 /// many threads share the work (the last batch is padded with zero frames whose outputs are
 /// dropped).
 pub const BATCH: usize = 8;
-/// Frames per network run on tract: one (measured on the ResNet-18-shaped bench net, one
-/// thread: 12.7-13.9 frames/s at 1, 10.9 at 8, 10.2 at 16; its conv lowering gains nothing from
-/// larger batches, and frames run in parallel instead).
+/// Frames per network run on tract: one. In a one-off trial on the ResNet-18-shaped bench net
+/// (one thread, not a committed benchmark) batches of 8 and 16 were slower than 1; frames run
+/// in parallel instead.
 pub const TRACT_BATCH: usize = 1;
 
 /// ImageNet's channel means and standard deviations (torchvision's `Normalize` in the places365
