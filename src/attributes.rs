@@ -15,6 +15,7 @@ use crate::error::{Error, Result};
 use crate::input::image_msg::{self, ImageSchema};
 use crate::input::{Attributes, RawMessage, ReadOptions, Recording, Traversal};
 use crate::model::{AttributeModel, Backend, Transform};
+use crate::output::commit::{Input, Target};
 use crate::types::GreyImage;
 
 /// A per-frame attribute vector for every frame of a traversal.
@@ -258,9 +259,17 @@ pub struct AttributesReport {
 /// a recording with one `semseq.SceneAttributes` message per frame at its log time (header time
 /// kept), with the model, its sha256, the labels and the preprocessing as channel metadata.
 pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
-    if cfg.out.exists() && !cfg.force {
-        return Err(Error::OutputFileExists { path: cfg.out.clone() });
+    // The output is checked before the model runs: a new file, or with --force one semseq
+    // wrote; never the recording or the model read.
+    if let Some(parent) = cfg.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
+    let inputs = vec![
+        Input::new("REC.mcap", &cfg.recording),
+        Input::new("--model", &cfg.model),
+        Input::new("--model (manifest)", &cfg.model.with_extension("json")),
+    ];
+    let target = Target::prepare_file(&cfg.out, "-o", "attributes", cfg.force, inputs)?;
     let clock = std::time::Instant::now();
     let model = AttributeModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
     let rec = Recording::open(&cfg.recording)?;
@@ -283,7 +292,8 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
         .zip(&values)
         .map(|((m, h), v)| (m.log_time, h.unwrap_or(m.log_time), v.as_slice()))
         .collect();
-    crate::output::recording::write_attribute_recording(&cfg.out, &cfg.topic, &labels, &metadata, &rows, cfg.force)?;
+    crate::output::recording::write_attribute_file(target.staging(), &cfg.topic, &labels, &metadata, &rows)?;
+    target.commit(&[])?;
     Ok(AttributesReport {
         frames: frames.len(),
         dims: values.first().map_or(0, |v| v.len()),

@@ -405,7 +405,8 @@ pub struct RunArgs {
     /// ones are block-averaged down (keeps long traversals viewable).
     #[arg(long, value_name = "PIXELS", default_value_t = crate::run::DEFAULT_RRD_MAX_SIDE, value_parser = parse_max_side)]
     pub rrd_max_side: usize,
-    /// Replace OUT_DIR if it exists (only once the new one is complete).
+    /// Replace OUT_DIR if it exists and semseq wrote it (only once the new one is complete);
+    /// anything else is refused.
     #[arg(long)]
     pub force: bool,
     /// Streaming mode for long traversals: compute and write D in blocks of N queries, so that
@@ -498,9 +499,12 @@ impl DiffArgs {
 pub struct SweepArgs {
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Directory for sweep.json and sweep.png (created if missing).
+    /// Directory for sweep.json and sweep.png (created; refused if it exists, unless --force).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Replace DIR if it exists and semseq wrote it (only once the new one is complete).
+    #[arg(long)]
+    pub force: bool,
     /// Windows R of the vanilla method; `n` is the reference length (default 5,...,640 below n, and n).
     #[arg(long, value_name = "R,...", value_delimiter = ',')]
     pub r_values: Option<Vec<RValue>>,
@@ -686,7 +690,7 @@ impl SweepArgs {
             return Err(Error::InvalidParameter("semseq sweep needs --ground-truth".into()));
         }
         Ok(SweepConfig {
-            run: self.common.into_config(self.out, false, false, true)?,
+            run: self.common.into_config(self.out, false, false, self.force)?,
             r_values: self.r_values,
             p_values: self.p_values,
         })

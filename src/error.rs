@@ -66,6 +66,8 @@ pub enum Error {
     Hmm(#[from] crate::segment::hmm::HmmError),
     #[error("output directory {path} already exists (give --force to replace it)")]
     OutputExists { path: PathBuf },
+    #[error("refusing to write {path}: {reason}")]
+    OutputRefused { path: PathBuf, reason: String },
     #[error("cannot write {path}: {source}")]
     Write {
         path: PathBuf,

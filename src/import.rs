@@ -33,8 +33,9 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
 use crate::input::Recording;
+use crate::output::commit::{Input, Target};
 use crate::output::recording::{ImageEncoding, TraversalWriter, GROUND_TRUTH_SCHEMA_NAME, GROUND_TRUTH_TOPIC};
-use crate::output::staging::{file_name, Staging};
+use crate::output::staging::file_name;
 
 /// Default image topic (the one `tools/pack_images.py` writes too).
 pub const DEFAULT_TOPIC: &str = "/camera/image/compressed";
@@ -482,9 +483,20 @@ fn validate(opts: &ImportOptions) -> Result<()> {
 /// The recording is written next to `opts.out` and renamed into place when complete.
 pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     validate(opts)?;
-    if opts.out.exists() && !opts.force {
-        return Err(Error::OutputFileExists { path: opts.out.clone() });
+    // The output is checked first: a new file, or with --force one semseq wrote; never an input.
+    if let Some(parent) = opts.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
+    let mut inputs = vec![Input::new("FOLDER", &opts.folder)];
+    if let Timing::Times(p) = &opts.timing {
+        inputs.push(Input::new("--times", p));
+    }
+    for (flag, p) in [("--attributes", &opts.attributes), ("--ground-truth", &opts.ground_truth)] {
+        if let Some(p) = p {
+            inputs.push(Input::new(flag, p));
+        }
+    }
+    let target = Target::prepare_file(&opts.out, "-o", "import", opts.force, inputs)?;
     let glob = Glob::new(opts.glob.as_deref().unwrap_or("*"))?;
 
     // Select the images.
@@ -544,17 +556,13 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     };
 
     // Write into a staging file next to the output.
-    if let Some(parent) = opts.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
-    }
-    let mut staging = Staging::next_to(&opts.out);
     let mut channel_meta = BTreeMap::new();
     if let Some([x0, y0, x1, y1]) = opts.crop {
         channel_meta.insert(CROP_METADATA.to_string(), format!("{x0},{y0},{x1},{y1}"));
     }
     let labels: Option<Vec<String>> = attributes.as_ref().map(|a| a.labels.clone().unwrap_or_default());
     let mut w = TraversalWriter::create_with_metadata(
-        staging.path(),
+        target.staging(),
         &opts.topic,
         ImageEncoding::CompressedProtobuf,
         &channel_meta,
@@ -646,8 +654,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     }
     w.metadata(IMPORT_METADATA, &meta)?;
     w.finish()?;
-    std::fs::rename(staging.path(), &opts.out).map_err(|source| Error::Write { path: opts.out.clone(), source })?;
-    staging.keep();
+    target.commit(&[])?;
 
     let (fw, fh, _) = frame_size.expect("at least one frame");
     Ok(ImportReport {

@@ -229,12 +229,16 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
         methods,
     };
     let dir = cfg.report.clone().unwrap_or_else(|| cfg.out_dir.clone());
+    let created = std::fs::symlink_metadata(&dir).is_err();
     std::fs::create_dir_all(&dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
     write_json(&dir.join(EVAL_JSON), &report)?;
     let [all, lab] = pr_figures(&report.methods);
     let text = plot::write_png(&dir.join(PR_PNG), &all)?;
     plot::write_png(&dir.join(PR_LAB_PNG), &lab)?;
-    Ok(EvalOutcome { report, dir, files: vec![EVAL_JSON.into(), PR_PNG.into(), PR_LAB_PNG.into()], text })
+    let files = vec![EVAL_JSON.to_string(), PR_PNG.to_string(), PR_LAB_PNG.to_string()];
+    // The report files are semseq's: a later `run --force` may replace a directory holding them.
+    crate::output::commit::mark_written(&dir, "eval", &files, created)?;
+    Ok(EvalOutcome { report, dir, files, text })
 }
 
 impl fmt::Display for EvalOutcome {

@@ -10,8 +10,9 @@ use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth, GroundTruthSource};
 use crate::input::{read_traversal, ReadOptions, Traversal};
+use crate::output::commit::{Input, Target};
 use crate::output::sidecar::{self, ChunkCompression};
-use crate::output::staging::{file_name, sibling, Staging};
+use crate::output::staging::file_name;
 use crate::params::Params;
 use crate::pipeline::{
     difference_timed, enhance_and_search, given_segmentation, run_streaming, segment_for, AttributeMatrix, RunResult,
@@ -308,14 +309,34 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     Ok((reference, query))
 }
 
-/// Run everything. Fails before any heavy work when OUT_DIR exists without `force`.
+impl RunConfig {
+    /// The files this run reads, which its outputs may never replace or remove.
+    pub fn inputs(&self) -> Vec<Input> {
+        let mut v = vec![Input::new("--reference", &self.reference), Input::new("--query", &self.query)];
+        if let Some(p) = &self.segments {
+            v.push(Input::new("--segments", p));
+        }
+        if let Some(GroundTruthSource::File(p)) = &self.ground_truth {
+            v.push(Input::new("--ground-truth", p));
+        }
+        match &self.attributes {
+            SourceKind::File(p) => v.push(Input::new("--attributes", p)),
+            SourceKind::Model(p) => {
+                v.push(Input::new("--attributes model:", p));
+                v.push(Input::new("--attributes model: (manifest)", &p.with_extension("json")));
+            }
+            SourceKind::Recorded | SourceKind::ImageStatistics => {}
+        }
+        v
+    }
+}
+
+/// Run everything. Fails before any heavy work when OUT_DIR exists without `force`, or may not
+/// be replaced with it (see [`crate::output::commit`]).
 pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     cfg.params.validate()?;
     if cfg.methods.is_empty() {
         return Err(Error::InvalidParameter("no method selected".into()));
-    }
-    if cfg.out.exists() && !cfg.force {
-        return Err(Error::OutputExists { path: cfg.out.clone() });
     }
     if cfg.block_queries.is_some() && cfg.rrd {
         return Err(Error::InvalidParameter(
@@ -329,11 +350,11 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
                 .into(),
         ));
     }
-    // The staging directory first: an OUT_DIR that cannot be written fails before the heavy work.
+    // OUT_DIR checked and the staging directory made first: an OUT_DIR that may not or cannot be
+    // written fails before the heavy work.
     let mut created = CreatedParents::create(&cfg.out)?;
-    let mut staging = Staging::next_to(&cfg.out);
-    let _ = std::fs::remove_dir_all(staging.path());
-    std::fs::create_dir(staging.path()).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
+    let target = Target::prepare_dir(&cfg.out, "--out", "run", cfg.force, cfg.inputs())?;
+    let staging = target.staging().to_path_buf();
     // A ground-truth file is checked before the heavy work; `identity` needs the frame counts.
     let early_truth = match &cfg.ground_truth {
         Some(src @ GroundTruthSource::File(_)) => Some(GroundTruth::load(src, &cfg.query, 0, 0)?),
@@ -372,7 +393,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
             let write_clock = std::time::Instant::now();
             let meta = run_metadata(cfg, &reference, &query, result.segmentation.as_ref());
             sidecar::write_query(
-                &staging.path().join(QUERY_SIDECAR),
+                &staging.join(QUERY_SIDECAR),
                 embed(&cfg.query).as_deref(),
                 &query.log_times,
                 &reference.log_times,
@@ -388,7 +409,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
             let meta = run_metadata(cfg, &reference, &query, segmentation.as_ref());
             let clock = std::time::Instant::now();
             let mut w = sidecar::QueryWriter::start(
-                &staging.path().join(QUERY_SIDECAR),
+                &staging.join(QUERY_SIDECAR),
                 embed(&cfg.query).as_deref(),
                 &cfg.methods,
                 false,
@@ -435,7 +456,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     };
     let clock = std::time::Instant::now();
     sidecar::write_reference(
-        &staging.path().join(REFERENCE_SIDECAR),
+        &staging.join(REFERENCE_SIDECAR),
         embed(&cfg.reference).as_deref(),
         &reference.log_times,
         result.segmentation.as_ref(),
@@ -456,7 +477,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     if cfg.rrd {
         let clock = std::time::Instant::now();
         let truth = truth.as_ref();
-        write_rrd(cfg, &staging.path().join(RRD_FILE), &reference, &query, &result, truth, &evaluations)?;
+        write_rrd(cfg, &staging.join(RRD_FILE), &reference, &query, &result, truth, &evaluations)?;
         log::info!("Rerun recording written: {:.2?}", clock.elapsed());
         files.push(RRD_FILE.into());
     }
@@ -464,18 +485,8 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     if let Some(rss) = peak_rss_bytes() {
         log::info!("peak RSS: {:.1} MB", rss as f64 / 1e6);
     }
-    let werr = |source| Error::Write { path: cfg.out.clone(), source };
-    if cfg.out.exists() {
-        // --force: keep the old directory until the new one is complete, then swap.
-        let old = sibling(&cfg.out, "old");
-        std::fs::rename(&cfg.out, &old).map_err(werr)?;
-        std::fs::rename(staging.path(), &cfg.out).map_err(werr)?;
-        staging.keep();
-        let _ = std::fs::remove_dir_all(&old);
-    } else {
-        std::fs::rename(staging.path(), &cfg.out).map_err(werr)?;
-        staging.keep();
-    }
+    // The commit refuses to replace anything it was not allowed to at the start (src/output/commit.rs).
+    target.commit(&files)?;
     created.keep();
     let attributes = reference.attributes.as_ref().filter(|_| result.segmentation.is_some()).map(|a| {
         let source = match &cfg.attributes {

@@ -18,6 +18,7 @@ use crate::difference::difference_matrix;
 use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth};
+use crate::output::commit::Target;
 use crate::output::plot::{self, Figure, Series};
 use crate::preprocess::patch_normalise;
 use crate::report::write_json;
@@ -145,6 +146,8 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
         params.preprocess.patch_size = p;
         params.validate().map_err(|e| Error::InvalidParameter(format!("--p-values {p}: {e}")))?;
     }
+    // The report directory is checked (and its staging directory made) before the heavy work.
+    let target = prepare_out(run)?;
     let (reference, query) = read_inputs(run)?;
     let truth = GroundTruth::load(source, &run.query, query.log_times.len(), reference.log_times.len())?;
     let n = reference.log_times.len();
@@ -201,11 +204,21 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
         segmentation: segmentation.as_ref().map_or_else(String::new, |s| s.source.describe()),
         points,
     };
-    let dir = run.out.clone();
-    std::fs::create_dir_all(&dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
-    write_json(&dir.join(SWEEP_JSON), &report)?;
-    let text = plot::write_png(&dir.join(SWEEP_PNG), &figure(&report))?;
-    Ok(SweepOutcome { report, dir, files: vec![SWEEP_JSON.into(), SWEEP_PNG.into()], text })
+    let staging = target.staging();
+    write_json(&staging.join(SWEEP_JSON), &report)?;
+    let text = plot::write_png(&staging.join(SWEEP_PNG), &figure(&report))?;
+    let files = vec![SWEEP_JSON.to_string(), SWEEP_PNG.to_string()];
+    target.commit(&files)?;
+    Ok(SweepOutcome { report, dir: run.out.clone(), files, text })
+}
+
+/// `--out` of a sweep: a new directory, or with `--force` one semseq wrote (the rules of `semseq
+/// run`'s OUT_DIR, [`crate::output::commit`]).
+fn prepare_out(run: &RunConfig) -> Result<Target> {
+    if let Some(parent) = run.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
+    }
+    Target::prepare_dir(&run.out, "--out", "sweep", run.force, run.inputs())
 }
 
 /// Fig. 6: max F1 against log2 R, a line per P and method (semantic dashed and flat).

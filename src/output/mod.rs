@@ -1,6 +1,7 @@
 //! The output edge: MCAP sidecars ([`sidecar`]), the Rerun recording (`rrd`, feature
 //! `rerun`), PNG plots ([`plot`]) and progress display.
 
+pub mod commit;
 pub mod plot;
 pub mod progress;
 pub mod recording;

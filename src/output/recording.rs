@@ -302,7 +302,8 @@ impl TraversalWriter {
 /// Write an attribute recording (`semseq attributes`): one `semseq.SceneAttributes` channel on
 /// `topic` with `labels` (when not empty) and `metadata` as channel metadata, and one message per
 /// row `(log time, timestamp, values)`. Written next to `out` and renamed into place when
-/// complete; an existing `out` is replaced only with `force`.
+/// complete; an existing `out` is replaced only with `force`, and only if semseq wrote it
+/// ([`crate::output::commit`]).
 pub fn write_attribute_recording(
     out: &Path,
     topic: &str,
@@ -311,16 +312,24 @@ pub fn write_attribute_recording(
     rows: &[(u64, u64, &[f64])],
     force: bool,
 ) -> Result<()> {
-    if out.exists() && !force {
-        return Err(Error::OutputFileExists { path: out.to_path_buf() });
-    }
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
-    let mut staging = super::staging::Staging::next_to(out);
-    let path = staging.path().to_path_buf();
-    let e = |source| Error::McapWrite { path: path.clone(), source };
-    let mut w = recording_writer(&path)?;
+    let target = super::commit::Target::prepare_file(out, "-o", "attributes", force, Vec::new())?;
+    write_attribute_file(target.staging(), topic, labels, metadata, rows)?;
+    target.commit(&[])
+}
+
+/// The attribute recording of [`write_attribute_recording`], written at `path` as it is.
+pub fn write_attribute_file(
+    path: &Path,
+    topic: &str,
+    labels: &[String],
+    metadata: &BTreeMap<String, String>,
+    rows: &[(u64, u64, &[f64])],
+) -> Result<()> {
+    let e = |source| Error::McapWrite { path: path.to_path_buf(), source };
+    let mut w = recording_writer(path)?;
     let sid = w.add_schema(ATTRIBUTE_SCHEMA, "jsonschema", SCENE_ATTRIBUTES_SCHEMA.as_bytes()).map_err(e)?;
     let mut meta = metadata.clone();
     if !labels.is_empty() {
@@ -336,7 +345,5 @@ pub fn write_attribute_recording(
     }
     w.finish().map_err(e)?;
     drop(w);
-    std::fs::rename(&path, out).map_err(|source| Error::Write { path: out.to_path_buf(), source })?;
-    staging.keep();
     Ok(())
 }

@@ -1,0 +1,971 @@
+//! Putting finished outputs in place without ever losing a user's data.
+//!
+//! Every output (an OUT_DIR of `semseq run`, `semseq sweep`'s directory, the recording of
+//! `semseq import -o` or `semseq attributes -o`) goes through a [`Target`]:
+//!
+//! 1. [`Target::prepare_dir`] / [`Target::prepare_file`] run before any heavy work. They clean up
+//!    after semseq processes that no longer run ([`recover_leftovers`]), refuse an output path
+//!    that is (or holds) one of the command's inputs, refuse a symbolic link, a file where a
+//!    directory is expected and the reverse, and refuse an existing output unless `--force` was
+//!    given *and* semseq wrote it: a directory whose [`MARKER`] lists every entry in it, or an
+//!    MCAP file whose header names semseq as its writing library. They note the identity
+//!    (device, inode) of what they allowed to be replaced.
+//! 2. The output is written into a staging directory or file `.NAME.partial-PID` next to it.
+//! 3. [`Target::commit`] writes the marker, fsyncs the staged files and their directory, takes
+//!    an exclusive `flock` on the parent directory (so that two semseq processes commit one
+//!    after the other) and then, on Linux, either renames with `RENAME_NOREPLACE` (the output did
+//!    not exist at the start: if anything appeared there meanwhile, it is left alone and the run
+//!    fails) or checks that the output is still the one allowed (same identity, still semseq's)
+//!    and swaps it with the staged one in one `RENAME_EXCHANGE`, so that there is no moment
+//!    without an output; what came back is checked again and removed file by file (only what
+//!    the marker lists). The parent directory is fsynced last. Elsewhere the same checks are made
+//!    under the lock and plain renames do the rest.
+
+use std::fs::File;
+use std::path::{Component, Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::output::staging::{file_name, sibling, Staging};
+
+/// The file in every output directory semseq writes, listing what semseq wrote into it.
+pub const MARKER: &str = ".semseq-outputs.json";
+
+/// Files semseq writes into output directories: what a staging directory left behind by a
+/// killed process may hold.
+const KNOWN_FILES: [&str; 9] = [
+    MARKER,
+    crate::run::QUERY_SIDECAR,
+    crate::run::REFERENCE_SIDECAR,
+    crate::run::RRD_FILE,
+    crate::sweep::SWEEP_JSON,
+    crate::sweep::SWEEP_PNG,
+    crate::report::EVAL_JSON,
+    crate::report::PR_PNG,
+    crate::report::PR_LAB_PNG,
+];
+
+/// The contents of [`MARKER`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Marker {
+    /// Always `semseq`.
+    pub written_by: String,
+    pub semseq_version: String,
+    /// The command that made the directory (`run`, `sweep`, `eval`).
+    pub command: String,
+    /// The names of the files semseq wrote into the directory (sorted; not the marker itself).
+    pub files: Vec<String>,
+}
+
+impl Marker {
+    pub fn new(command: &str, files: &[String]) -> Self {
+        let mut files = files.to_vec();
+        files.sort();
+        files.dedup();
+        Marker {
+            written_by: "semseq".into(),
+            semseq_version: env!("CARGO_PKG_VERSION").into(),
+            command: command.into(),
+            files,
+        }
+    }
+
+    /// The marker of `dir`: `Ok(None)` when there is none, `Err(reason)` when it is not semseq's.
+    pub fn read(dir: &Path) -> std::result::Result<Option<Marker>, String> {
+        let path = dir.join(MARKER);
+        match std::fs::symlink_metadata(&path) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(format!("cannot read its {MARKER}: {e}")),
+            Ok(m) if !m.file_type().is_file() => return Err(format!("its {MARKER} is not a regular file")),
+            Ok(_) => {}
+        }
+        let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read its {MARKER}: {e}"))?;
+        let m: Marker = serde_json::from_str(&text).map_err(|e| format!("its {MARKER} is not semseq's: {e}"))?;
+        if m.written_by != "semseq" {
+            return Err(format!("its {MARKER} says it was written by {:?}", m.written_by));
+        }
+        if m.files.iter().any(|f| f.is_empty() || f == MARKER || f.contains('/') || f == "." || f == "..") {
+            return Err(format!("its {MARKER} lists a name that is not a plain file name"));
+        }
+        Ok(Some(m))
+    }
+
+    /// Write the marker into `dir` (via a temporary file and a rename).
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let path = dir.join(MARKER);
+        let tmp = dir.join(format!("{MARKER}.tmp-{}", std::process::id()));
+        let text = serde_json::to_string_pretty(self).expect("the marker serialises") + "\n";
+        let werr = |source| Error::Write { path: path.clone(), source };
+        std::fs::write(&tmp, text).map_err(werr)?;
+        File::open(&tmp).and_then(|f| f.sync_all()).map_err(werr)?;
+        std::fs::rename(&tmp, &path).map_err(werr)
+    }
+}
+
+/// Add `files` to the marker of `dir` (a directory semseq wrote), or write a new marker when
+/// `dir` was created by this command (`created`). A directory without a marker that semseq did
+/// not create (a user's) gets none: it is not semseq's to replace.
+pub fn mark_written(dir: &Path, command: &str, files: &[String], created: bool) -> Result<()> {
+    match Marker::read(dir) {
+        Ok(Some(mut m)) => {
+            m.files.extend(files.iter().cloned());
+            Marker::new(&m.command, &m.files).write(dir)
+        }
+        Ok(None) if created => Marker::new(command, files).write(dir),
+        _ => Ok(()),
+    }
+}
+
+/// The identity of a file: (device, inode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FileId(u64, u64);
+
+#[cfg(unix)]
+fn id_of(m: &std::fs::Metadata) -> Option<FileId> {
+    use std::os::unix::fs::MetadataExt;
+    Some(FileId(m.dev(), m.ino()))
+}
+
+#[cfg(not(unix))]
+fn id_of(_: &std::fs::Metadata) -> Option<FileId> {
+    None
+}
+
+/// An input of the command, which no output may replace or remove.
+#[derive(Debug, Clone)]
+pub struct Input {
+    /// The option that named it, e.g. `--reference`.
+    pub flag: String,
+    pub path: PathBuf,
+}
+
+impl Input {
+    pub fn new(flag: &str, path: &Path) -> Self {
+        Input { flag: flag.into(), path: path.to_path_buf() }
+    }
+}
+
+/// Whether the output is a directory or a single file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    Dir,
+    File,
+}
+
+/// A checked output path, its staging place, and what it may replace.
+#[derive(Debug)]
+pub struct Target {
+    /// The path as the user gave it (messages).
+    out: PathBuf,
+    /// `out` without `.` components: where the output goes.
+    path: PathBuf,
+    parent: PathBuf,
+    kind: Kind,
+    /// The option that named it (`--out`, `-o`).
+    flag: &'static str,
+    command: &'static str,
+    /// The identity of the existing output that `--force` may replace (checked to be semseq's).
+    existing: Option<Option<FileId>>,
+    inputs: Vec<Input>,
+    staging: Staging,
+}
+
+fn refused(path: &Path, reason: impl Into<String>) -> Error {
+    Error::OutputRefused { path: path.to_path_buf(), reason: reason.into() }
+}
+
+/// `out` without `.` components (and `./` prefixes); an error for a path that names no new
+/// entry (`.`, `..`, `/`, `x/..`).
+fn normalise(out: &Path, flag: &str) -> Result<(PathBuf, PathBuf)> {
+    let mut path = PathBuf::new();
+    for c in out.components() {
+        match c {
+            Component::CurDir => {}
+            other => path.push(other.as_os_str()),
+        }
+    }
+    match path.components().next_back() {
+        Some(Component::Normal(_)) => {}
+        _ => {
+            return Err(refused(
+                out,
+                format!(
+                    "{flag} must name a new or a semseq-written entry, not {:?} (a directory's own or parent \
+                     entry, or the root): give a name such as {flag} results",
+                    out.display().to_string()
+                ),
+            ))
+        }
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    Ok((path, parent))
+}
+
+/// Why `dir` may not be replaced by `--force` (`None`: it is semseq's, and holds only what the
+/// marker lists).
+fn not_owned_dir(dir: &Path) -> Option<String> {
+    let marker = match Marker::read(dir) {
+        Ok(Some(m)) => m,
+        Ok(None) => {
+            return Some(format!(
+                "it is not a directory semseq wrote (it has no {MARKER}); --force replaces only output \
+                 directories of semseq"
+            ))
+        }
+        Err(reason) => return Some(reason),
+    };
+    let entries = match std::fs::read_dir(dir) {
+        Ok(rd) => rd,
+        Err(e) => return Some(format!("cannot list it: {e}")),
+    };
+    let mut foreign = Vec::new();
+    for e in entries {
+        let Ok(e) = e else { return Some("cannot list it".into()) };
+        let name = e.file_name().to_string_lossy().into_owned();
+        let regular = e.file_type().is_ok_and(|t| t.is_file());
+        if name == MARKER {
+            continue;
+        }
+        if !regular || !marker.files.contains(&name) {
+            let kind = match e.file_type() {
+                Ok(t) if t.is_dir() => "/",
+                Ok(t) if t.is_symlink() => " (a link)",
+                _ => "",
+            };
+            foreign.push(format!("{name}{kind}"));
+        }
+    }
+    if foreign.is_empty() {
+        return None;
+    }
+    foreign.sort();
+    let n = foreign.len();
+    foreign.truncate(5);
+    Some(format!(
+        "it holds {n} entr{} semseq did not write ({}{}); --force replaces only what semseq wrote",
+        if n == 1 { "y" } else { "ies" },
+        foreign.join(", "),
+        if n > 5 { ", ..." } else { "" }
+    ))
+}
+
+/// Whether `path` is an MCAP file whose header names semseq as the writing library.
+pub fn is_semseq_mcap(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 64];
+    let Ok(mut f) = File::open(path) else { return false };
+    let mut n = 0;
+    while n < head.len() {
+        match f.read(&mut head[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(_) => return false,
+        }
+    }
+    mcap_library(&head[..n]).is_some_and(|l| l == crate::output::sidecar::LIBRARY)
+}
+
+/// The `library` of an MCAP header record at the start of `bytes`.
+fn mcap_library(bytes: &[u8]) -> Option<&str> {
+    let rest = bytes.strip_prefix(b"\x89MCAP0\r\n")?;
+    // Header record: opcode 0x01, u64 length, profile (u32 length + bytes), library.
+    let (&op, rest) = rest.split_first()?;
+    if op != 0x01 {
+        return None;
+    }
+    let rest = rest.get(8..)?;
+    let string = |b: &[u8]| -> Option<(usize, usize)> {
+        let len = u32::from_le_bytes(b.get(..4)?.try_into().ok()?) as usize;
+        b.get(4..4 + len).map(|_| (4, len))
+    };
+    let (o, len) = string(rest)?;
+    let rest = rest.get(o + len..)?;
+    let (o, len) = string(rest)?;
+    std::str::from_utf8(&rest[o..o + len]).ok()
+}
+
+impl Target {
+    /// Check an output directory (`--out` of `run` and `sweep`) and create its staging
+    /// directory. The parent of `out` must exist.
+    pub fn prepare_dir(
+        out: &Path,
+        flag: &'static str,
+        command: &'static str,
+        force: bool,
+        inputs: Vec<Input>,
+    ) -> Result<Target> {
+        let t = Target::check(out, flag, command, Kind::Dir, force, inputs)?;
+        // A staging directory of this PID is a leftover of an earlier process with the same PID.
+        let _ = std::fs::remove_dir_all(t.staging());
+        std::fs::create_dir(t.staging()).map_err(|source| Error::Write { path: t.out.clone(), source })?;
+        Ok(t)
+    }
+
+    /// Check an output file (`-o` of `import` and `attributes`); the staging file is not created.
+    /// The parent of `out` must exist.
+    pub fn prepare_file(
+        out: &Path,
+        flag: &'static str,
+        command: &'static str,
+        force: bool,
+        inputs: Vec<Input>,
+    ) -> Result<Target> {
+        Target::check(out, flag, command, Kind::File, force, inputs)
+    }
+
+    fn check(
+        out: &Path,
+        flag: &'static str,
+        command: &'static str,
+        kind: Kind,
+        force: bool,
+        inputs: Vec<Input>,
+    ) -> Result<Target> {
+        let (path, parent) = normalise(out, flag)?;
+        match std::fs::metadata(&parent) {
+            Ok(m) if m.is_dir() => {}
+            Ok(_) => return Err(refused(out, format!("{} is not a directory", parent.display()))),
+            Err(source) => return Err(Error::Write { path: parent.clone(), source }),
+        }
+        recover_leftovers(&path, kind);
+        let mut t = Target {
+            out: out.to_path_buf(),
+            staging: Staging::next_to(&path),
+            path,
+            parent,
+            kind,
+            flag,
+            command,
+            existing: None,
+            inputs,
+        };
+        t.check_inputs_by_path()?;
+        let what = match kind {
+            Kind::Dir => "output directory",
+            Kind::File => "output file",
+        };
+        match std::fs::symlink_metadata(&t.path) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => return Err(Error::Write { path: t.out.clone(), source }),
+            Ok(m) if m.file_type().is_symlink() => {
+                let to = std::fs::read_link(&t.path).map_or_else(|_| "?".into(), |p| p.display().to_string());
+                let state = if t.path.exists() { "" } else { ", which does not exist" };
+                return Err(refused(
+                    out,
+                    format!("it is a symbolic link (to {to}{state}); semseq neither writes through nor replaces links: give the {what} itself"),
+                ));
+            }
+            Ok(m) if kind == Kind::Dir && !m.is_dir() => {
+                return Err(refused(
+                    out,
+                    format!("it is an existing file, not a directory; {flag} names the output directory, and semseq never replaces a file with one"),
+                ));
+            }
+            Ok(m) if kind == Kind::File && !m.is_file() => {
+                return Err(refused(
+                    out,
+                    format!(
+                        "it is an existing {}, not a file; {flag} names the output file",
+                        if m.is_dir() { "directory" } else { "special file" }
+                    ),
+                ));
+            }
+            Ok(m) => {
+                if !force {
+                    return Err(match kind {
+                        Kind::Dir => Error::OutputExists { path: t.out.clone() },
+                        Kind::File => Error::OutputFileExists { path: t.out.clone() },
+                    });
+                }
+                if let Some(reason) = t.not_replaceable() {
+                    return Err(refused(out, format!("{reason}; remove it yourself or choose another {flag}")));
+                }
+                t.existing = Some(id_of(&m));
+            }
+        }
+        Ok(t)
+    }
+
+    /// Why the existing output may not be replaced: not semseq's, or one of the inputs is (in)
+    /// it.
+    fn not_replaceable(&self) -> Option<String> {
+        let owned = match self.kind {
+            Kind::Dir => not_owned_dir(&self.path),
+            Kind::File if is_semseq_mcap(&self.path) => None,
+            Kind::File => Some(format!(
+                "it is not a file semseq wrote (its MCAP header does not name {:?} as the writing library); \
+                 --force replaces only semseq's own recordings",
+                crate::output::sidecar::LIBRARY
+            )),
+        };
+        owned.or_else(|| self.input_by_identity())
+    }
+
+    /// An input that is the output, or inside the output directory, by canonical path.
+    fn check_inputs_by_path(&self) -> Result<()> {
+        let out_canon = match std::fs::canonicalize(&self.path) {
+            Ok(p) => Some(p),
+            Err(_) => std::fs::canonicalize(&self.parent).ok().and_then(|p| Some(p.join(self.path.file_name()?))),
+        };
+        let Some(out_canon) = out_canon else { return Ok(()) };
+        for i in &self.inputs {
+            let Ok(c) = std::fs::canonicalize(&i.path) else { continue };
+            if c == out_canon {
+                return Err(refused(
+                    &self.out,
+                    format!("it is the {} input {}; semseq never writes over its inputs", i.flag, i.path.display()),
+                ));
+            }
+            if self.kind == Kind::Dir && c.starts_with(&out_canon) {
+                return Err(refused(
+                    &self.out,
+                    format!(
+                        "the {} input {} is inside it; semseq never replaces or removes its inputs: write the output elsewhere",
+                        i.flag,
+                        i.path.display()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// An input that is the output, or an entry of the output directory, by (device, inode):
+    /// hard links and other mounts of the same file.
+    fn input_by_identity(&self) -> Option<String> {
+        let ids: Vec<(FileId, &Input)> =
+            self.inputs.iter().filter_map(|i| Some((id_of(&std::fs::metadata(&i.path).ok()?)?, i))).collect();
+        if ids.is_empty() {
+            return None;
+        }
+        let mut entries = vec![self.path.clone()];
+        if self.kind == Kind::Dir {
+            if let Ok(rd) = std::fs::read_dir(&self.path) {
+                entries.extend(rd.flatten().map(|e| e.path()));
+            }
+        }
+        for e in entries {
+            let Some(id) = std::fs::symlink_metadata(&e).ok().and_then(|m| id_of(&m)) else { continue };
+            if let Some((_, i)) = ids.iter().find(|(x, _)| *x == id) {
+                return Some(format!(
+                    "{} is the same file as the {} input {}; semseq never replaces or removes its inputs",
+                    e.display(),
+                    i.flag,
+                    i.path.display()
+                ));
+            }
+        }
+        None
+    }
+
+    /// Where to write the output: the staging directory or file.
+    pub fn staging(&self) -> &Path {
+        self.staging.path()
+    }
+
+    /// The output path as given.
+    pub fn out(&self) -> &Path {
+        &self.out
+    }
+
+    /// Put the staged output in place. `files`: what was written into a staged directory (the
+    /// marker lists them); ignored for a file.
+    pub fn commit(mut self, files: &[String]) -> Result<()> {
+        let staging = self.staging.path().to_path_buf();
+        let werr = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| Error::Write { path, source }
+        };
+        match self.kind {
+            Kind::Dir => {
+                Marker::new(self.command, files).write(&staging)?;
+                for f in files.iter().map(String::as_str).chain([MARKER]) {
+                    let p = staging.join(f);
+                    File::open(&p).and_then(|h| h.sync_all()).map_err(werr(&p))?;
+                }
+            }
+            Kind::File => File::open(&staging).and_then(|h| h.sync_all()).map_err(werr(&staging))?,
+        }
+        sync_dir(&staging, self.kind)?;
+        let lock = lock_dir(&self.parent)?;
+        match self.existing {
+            None => self.commit_new()?,
+            Some(id) => self.commit_replace(id)?,
+        }
+        sync_dir(&self.parent, Kind::Dir)?;
+        drop(lock);
+        Ok(())
+    }
+
+    /// Nothing was at the output path at the start: rename, failing if anything appeared.
+    fn commit_new(&mut self) -> Result<()> {
+        let staging = self.staging.path().to_path_buf();
+        match rename_noreplace(&staging, &self.path, self.kind) {
+            Ok(()) => {
+                self.staging.keep();
+                Ok(())
+            }
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::AlreadyExists | std::io::ErrorKind::DirectoryNotEmpty) => {
+                Err(refused(
+                    &self.out,
+                    format!(
+                        "it appeared while semseq was running (made by another program, or by another semseq \
+                         writing the same {}); it was left as it is and this run's output was discarded",
+                        self.flag
+                    ),
+                ))
+            }
+            Err(source) => Err(Error::Write { path: self.out.clone(), source }),
+        }
+    }
+
+    /// `--force` over an output allowed at the start: check it is still that one and still
+    /// semseq's, swap, check what came back, remove it.
+    fn commit_replace(&mut self, id: Option<FileId>) -> Result<()> {
+        let changed = |reason: String| {
+            refused(
+                &self.out,
+                format!("it changed while semseq was running ({reason}); it was left as it is and this run's output was discarded"),
+            )
+        };
+        let now = std::fs::symlink_metadata(&self.path);
+        let same = match &now {
+            Ok(m) => {
+                let kind_ok = if self.kind == Kind::Dir { m.is_dir() } else { m.is_file() };
+                kind_ok && id_of(m) == id
+            }
+            Err(_) => false,
+        };
+        if !same {
+            return Err(changed(match now {
+                Err(_) => "it was removed or renamed".into(),
+                Ok(_) => "it was replaced by another program, or by another semseq writing the same output".into(),
+            }));
+        }
+        if let Some(reason) = self.not_replaceable() {
+            return Err(changed(reason));
+        }
+        let staging = self.staging.path().to_path_buf();
+        match exchange(&staging, &self.path) {
+            Ok(()) => {
+                let back = std::fs::symlink_metadata(&staging).ok().and_then(|m| id_of(&m));
+                if id.is_some() && back != id {
+                    // Something else was put there between the check and the swap: put it back.
+                    exchange(&staging, &self.path).map_err(|source| Error::Write { path: self.out.clone(), source })?;
+                    return Err(changed("it was replaced during the final swap".into()));
+                }
+                // `staging` now holds the old output: never remove it wholesale.
+                self.staging.keep();
+                remove_old(&staging, self.kind);
+                Ok(())
+            }
+            Err(e) if e.raw_os_error() == Some(EXCHANGE_UNSUPPORTED) => {
+                // No atomic exchange here: move the old output aside, move the new one in, remove
+                // the old one. A kill in between leaves `.NAME.old-PID`, which the next run
+                // restores ([`recover_leftovers`]).
+                let old = sibling(&self.path, "old");
+                std::fs::rename(&self.path, &old).map_err(|source| Error::Write { path: self.out.clone(), source })?;
+                if let Err(source) = rename_noreplace(&staging, &self.path, self.kind) {
+                    let _ = std::fs::rename(&old, &self.path);
+                    return Err(Error::Write { path: self.out.clone(), source });
+                }
+                self.staging.keep();
+                remove_old(&old, self.kind);
+                Ok(())
+            }
+            Err(source) => Err(Error::Write { path: self.out.clone(), source }),
+        }
+    }
+}
+
+/// Remove an old output that was swapped out: a file, or a directory's marker-listed files, the
+/// marker and the directory itself (if then empty; otherwise it is left, with a warning).
+fn remove_old(old: &Path, kind: Kind) {
+    if kind == Kind::File {
+        let _ = std::fs::remove_file(old);
+        return;
+    }
+    if let Ok(Some(m)) = Marker::read(old) {
+        for f in &m.files {
+            let _ = std::fs::remove_file(old.join(f));
+        }
+    }
+    let _ = std::fs::remove_file(old.join(MARKER));
+    if std::fs::remove_dir(old).is_err() {
+        log::warn!(
+            "left {}: the replaced output directory holds files semseq did not write; look at them and remove it",
+            old.display()
+        );
+    }
+}
+
+fn sync_dir(path: &Path, kind: Kind) -> Result<()> {
+    if kind != Kind::Dir {
+        return Ok(());
+    }
+    #[cfg(unix)]
+    {
+        File::open(path).and_then(|f| f.sync_all()).map_err(|source| Error::Write { path: path.to_path_buf(), source })
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        Ok(())
+    }
+}
+
+/// An exclusive `flock` on `dir`, held until dropped. Where `flock` is not supported (some
+/// network file systems) the commit goes on without it.
+fn lock_dir(dir: &Path) -> Result<Option<File>> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::io::AsRawFd;
+        let f = File::open(dir).map_err(|source| Error::Write { path: dir.to_path_buf(), source })?;
+        loop {
+            // SAFETY: flock on a file descriptor we own.
+            let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) };
+            if r == 0 {
+                return Ok(Some(f));
+            }
+            let e = std::io::Error::last_os_error();
+            match e.raw_os_error() {
+                Some(libc::EINTR) => continue,
+                Some(libc::ENOLCK) | Some(libc::EOPNOTSUPP) => {
+                    log::debug!("no lock on {}: {e}", dir.display());
+                    return Ok(None);
+                }
+                _ => return Err(Error::Write { path: dir.to_path_buf(), source: e }),
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = dir;
+        Ok(None)
+    }
+}
+
+/// The error [`exchange`] gives where there is no atomic exchange.
+const EXCHANGE_UNSUPPORTED: i32 = -1_000_001;
+
+#[cfg(target_os = "linux")]
+fn renameat2(from: &Path, to: &Path, flags: libc::c_uint) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| {
+        std::ffi::CString::new(p.as_os_str().as_bytes())
+            .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))
+    };
+    let (a, b) = (c(from)?, c(to)?);
+    // SAFETY: two NUL-terminated paths that outlive the call.
+    let r =
+        unsafe { libc::syscall(libc::SYS_renameat2, libc::AT_FDCWD, a.as_ptr(), libc::AT_FDCWD, b.as_ptr(), flags) };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+#[cfg(target_os = "linux")]
+fn unsupported(e: &std::io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::EINVAL) | Some(libc::ENOSYS) | Some(libc::EOPNOTSUPP))
+}
+
+/// Rename `from` to `to`, failing with `AlreadyExists` if `to` exists.
+fn rename_noreplace(from: &Path, to: &Path, kind: Kind) -> std::io::Result<()> {
+    #[cfg(target_os = "linux")]
+    {
+        match renameat2(from, to, libc::RENAME_NOREPLACE) {
+            Err(e) if unsupported(&e) => {}
+            other => return other,
+        }
+    }
+    match kind {
+        // A hard link fails atomically if `to` exists.
+        Kind::File => {
+            std::fs::hard_link(from, to)?;
+            let _ = std::fs::remove_file(from);
+            Ok(())
+        }
+        // Under the lock: only a program other than semseq can race this check.
+        Kind::Dir => {
+            if std::fs::symlink_metadata(to).is_ok() {
+                return Err(std::io::Error::from(std::io::ErrorKind::AlreadyExists));
+            }
+            std::fs::rename(from, to)
+        }
+    }
+}
+
+/// Swap `a` and `b` in one step; [`EXCHANGE_UNSUPPORTED`] where that cannot be done.
+fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
+    #[cfg(target_os = "linux")]
+    {
+        match renameat2(a, b, libc::RENAME_EXCHANGE) {
+            Err(e) if unsupported(&e) => {}
+            other => return other,
+        }
+    }
+    let _ = (a, b);
+    Err(std::io::Error::from_raw_os_error(EXCHANGE_UNSUPPORTED))
+}
+
+/// Whether the process `pid` runs (or may run: anything but a clear "no such process").
+fn alive(pid: u32) -> bool {
+    #[cfg(unix)]
+    {
+        let Ok(p) = libc::pid_t::try_from(pid) else { return true };
+        if p <= 0 {
+            return true;
+        }
+        // SAFETY: signal 0 only checks that the process exists.
+        let r = unsafe { libc::kill(p, 0) };
+        r == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = pid;
+        true
+    }
+}
+
+/// Whether `dir` holds only regular files with names semseq writes into output directories.
+fn only_semseq_files(dir: &Path) -> bool {
+    let Ok(rd) = std::fs::read_dir(dir) else { return false };
+    rd.into_iter().all(|e| {
+        e.is_ok_and(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let known = KNOWN_FILES.contains(&name.as_str()) || name.starts_with(&format!("{MARKER}.tmp-"));
+            known && e.file_type().is_ok_and(|t| t.is_file())
+        })
+    })
+}
+
+/// Clean up after semseq processes that were stopped (killed, power loss) while writing `out`:
+/// `.NAME.partial-PID` (an unfinished output) is removed, and `.NAME.old-PID` (a replaced output
+/// moved aside during a `--force` swap) is moved back to `out` when `out` is missing, or removed
+/// when `out` is there. Only for PIDs of processes that no longer run, and only what holds
+/// nothing but semseq's files; everything done is said as a warning.
+pub fn recover_leftovers(out: &Path, kind: Kind) {
+    let name = file_name(out);
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let Ok(rd) = std::fs::read_dir(&parent) else { return };
+    let mut found: Vec<(String, PathBuf, u32)> = Vec::new();
+    for e in rd.flatten() {
+        let entry = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = entry.strip_prefix(&format!(".{name}.")) else { continue };
+        let Some((tag, pid)) = rest.rsplit_once('-') else { continue };
+        if tag != "partial" && tag != "old" {
+            continue;
+        }
+        let Ok(pid) = pid.parse::<u32>() else { continue };
+        if pid == std::process::id() || alive(pid) {
+            continue;
+        }
+        found.push((tag.to_string(), e.path(), pid));
+    }
+    // Restore before removing, in a fixed order.
+    found.sort_by(|a, b| (a.0 != "old", &a.1).cmp(&(b.0 != "old", &b.1)));
+    for (tag, path, pid) in found {
+        let Ok(m) = std::fs::symlink_metadata(&path) else { continue };
+        let is_kind = match kind {
+            Kind::Dir => m.is_dir(),
+            Kind::File => m.is_file(),
+        };
+        let semseq = is_kind
+            && match kind {
+                Kind::Dir => only_semseq_files(&path),
+                Kind::File => tag == "partial" || is_semseq_mcap(&path),
+            };
+        if !semseq {
+            log::warn!(
+                "left {}: it looks like the leftover of semseq process {pid}, which no longer runs, but it holds \
+                 something semseq does not write",
+                path.display()
+            );
+            continue;
+        }
+        if tag == "old" && std::fs::symlink_metadata(out).is_err() {
+            match std::fs::rename(&path, out) {
+                Ok(()) => log::warn!(
+                    "restored {} from {}: semseq process {pid} was stopped while replacing it",
+                    out.display(),
+                    path.display()
+                ),
+                Err(e) => log::warn!("cannot restore {} from {}: {e}", out.display(), path.display()),
+            }
+            continue;
+        }
+        let r = if m.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+        let what = if tag == "old" { "an output it had replaced" } else { "its unfinished output" };
+        match r {
+            Ok(()) => {
+                log::warn!("removed {}, {what} left by semseq process {pid}, which no longer runs", path.display())
+            }
+            Err(e) => log::warn!("cannot remove {} (left by semseq process {pid}): {e}", path.display()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("semseq-commit-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn stage(t: &Target, files: &[&str]) -> Vec<String> {
+        for f in files {
+            std::fs::write(t.staging().join(f), f).unwrap();
+        }
+        files.iter().map(|f| f.to_string()).collect()
+    }
+
+    #[test]
+    fn paths_that_name_no_entry_are_refused() {
+        for p in [".", "..", "/", "a/..", "./."] {
+            assert!(normalise(Path::new(p), "--out").is_err(), "{p}");
+        }
+        let (p, parent) = normalise(Path::new("./a/./b/."), "--out").unwrap();
+        assert_eq!((p, parent), (PathBuf::from("a/b"), PathBuf::from("a")));
+        let (p, parent) = normalise(Path::new("out"), "--out").unwrap();
+        assert_eq!((p, parent), (PathBuf::from("out"), PathBuf::from(".")));
+    }
+
+    #[test]
+    fn the_mcap_header_library_is_read() {
+        let d = temp("library");
+        let f = d.join("x.mcap");
+        let w = crate::output::recording::TraversalWriter::create(
+            &f,
+            "/cam",
+            crate::output::recording::ImageEncoding::CompressedProtobuf,
+            None,
+        )
+        .unwrap();
+        w.finish().unwrap();
+        assert!(is_semseq_mcap(&f));
+        let mut other = std::fs::read(&f).unwrap();
+        let at = other.windows(6).position(|w| w == b"semseq").unwrap();
+        other[at] = b'x';
+        std::fs::write(&f, other).unwrap();
+        assert!(!is_semseq_mcap(&f));
+        std::fs::write(&f, b"\x89MCAP0\r\n\x01").unwrap();
+        assert!(!is_semseq_mcap(&f));
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_new_directory_is_committed_with_its_marker_and_refused_if_something_appeared() {
+        let d = temp("new");
+        let out = d.join("out");
+        let t = Target::prepare_dir(&out, "--out", "run", false, vec![]).unwrap();
+        let files = stage(&t, &["a.json"]);
+        t.commit(&files).unwrap();
+        assert_eq!(Marker::read(&out).unwrap().unwrap().files, vec!["a.json".to_string()]);
+        // Appeared between prepare and commit: left alone.
+        let out2 = d.join("out2");
+        let t = Target::prepare_dir(&out2, "--out", "run", false, vec![]).unwrap();
+        let files = stage(&t, &["a.json"]);
+        std::fs::create_dir(&out2).unwrap();
+        std::fs::write(out2.join("mine.txt"), "user").unwrap();
+        let e = t.commit(&files).unwrap_err();
+        assert!(e.to_string().contains("appeared while semseq was running"), "{e}");
+        assert_eq!(e.exit_code(), 2);
+        assert_eq!(std::fs::read_to_string(out2.join("mine.txt")).unwrap(), "user");
+        let names: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 2, "{names:?}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn force_replaces_only_what_semseq_wrote_and_checks_again_at_commit() {
+        let d = temp("force");
+        let out = d.join("out");
+        let t = Target::prepare_dir(&out, "--out", "run", false, vec![]).unwrap();
+        let files = stage(&t, &["a.json"]);
+        t.commit(&files).unwrap();
+        // Replaced with --force: the new contents, no old directory left.
+        let t = Target::prepare_dir(&out, "--out", "run", true, vec![]).unwrap();
+        let files = stage(&t, &["b.json"]);
+        t.commit(&files).unwrap();
+        assert!(out.join("b.json").exists() && !out.join("a.json").exists());
+        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1);
+        // A user's file added during the run: refused at commit.
+        let t = Target::prepare_dir(&out, "--out", "run", true, vec![]).unwrap();
+        let files = stage(&t, &["c.json"]);
+        std::fs::write(out.join("notes.txt"), "user").unwrap();
+        let e = t.commit(&files).unwrap_err().to_string();
+        assert!(e.contains("changed while semseq was running") && e.contains("notes.txt"), "{e}");
+        // ... and refused at the start.
+        let e = Target::prepare_dir(&out, "--out", "run", true, vec![]).unwrap_err().to_string();
+        assert!(e.contains("1 entry semseq did not write (notes.txt)"), "{e}");
+        assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "user");
+        // Replaced by another directory during the run (another semseq committing): refused.
+        std::fs::remove_file(out.join("notes.txt")).unwrap();
+        let t = Target::prepare_dir(&out, "--out", "run", true, vec![]).unwrap();
+        let files = stage(&t, &["d.json"]);
+        std::fs::rename(&out, d.join("moved")).unwrap();
+        std::fs::create_dir(&out).unwrap();
+        Marker::new("run", &[]).write(&out).unwrap();
+        let e = t.commit(&files).unwrap_err().to_string();
+        assert!(e.contains("replaced by another program"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn inputs_are_never_the_output_nor_inside_it() {
+        let d = temp("inputs");
+        let out = d.join("out");
+        let t = Target::prepare_dir(&out, "--out", "run", false, vec![]).unwrap();
+        let files = stage(&t, &["a.json"]);
+        t.commit(&files).unwrap();
+        let inside = vec![Input::new("--reference", &out.join("a.json"))];
+        let e = Target::prepare_dir(&out, "--out", "run", true, inside).unwrap_err().to_string();
+        assert!(e.contains("the --reference input") && e.contains("is inside it"), "{e}");
+        // A hard link of an input, listed in the marker.
+        std::fs::write(d.join("input.mcap"), "x").unwrap();
+        std::fs::remove_file(out.join("a.json")).unwrap();
+        std::fs::hard_link(d.join("input.mcap"), out.join("a.json")).unwrap();
+        let linked = vec![Input::new("--query", &d.join("input.mcap"))];
+        let e = Target::prepare_dir(&out, "--out", "run", true, linked).unwrap_err().to_string();
+        assert!(e.contains("same file as the --query input"), "{e}");
+        let file = vec![Input::new("--query", &d.join("input.mcap"))];
+        let e = Target::prepare_dir(&d.join("input.mcap"), "--out", "run", true, file).unwrap_err().to_string();
+        assert!(e.contains("it is the --query input"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn leftovers_of_dead_processes_are_restored_or_removed() {
+        let d = temp("leftovers");
+        let out = d.join("out");
+        let old = d.join(".out.old-999999");
+        std::fs::create_dir(&old).unwrap();
+        std::fs::write(old.join(crate::run::QUERY_SIDECAR), "old").unwrap();
+        let partial = d.join(".out.partial-999998");
+        std::fs::create_dir(&partial).unwrap();
+        std::fs::write(partial.join(crate::run::REFERENCE_SIDECAR), "half").unwrap();
+        let foreign = d.join(".out.partial-999997");
+        std::fs::create_dir(&foreign).unwrap();
+        std::fs::write(foreign.join("mine.txt"), "user").unwrap();
+        let alive_one = d.join(format!(".out.partial-{}", std::process::id()));
+        std::fs::create_dir(&alive_one).unwrap();
+        recover_leftovers(&out, Kind::Dir);
+        assert_eq!(std::fs::read_to_string(out.join(crate::run::QUERY_SIDECAR)).unwrap(), "old");
+        assert!(!old.exists() && !partial.exists());
+        assert!(foreign.join("mine.txt").exists() && alive_one.exists());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
