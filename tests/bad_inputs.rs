@@ -515,7 +515,10 @@ fn output_directory_problems_leave_nothing_half_written() {
     std::fs::remove_file(&bad).unwrap();
 
     // The disk fills up (a file-size limit: writes fail with EFBIG like ENOSPC). Nothing
-    // half-written is left, and with --force the old OUT_DIR survives intact.
+    // half-written is left, and with --force the old OUT_DIR survives intact. (--force replaces
+    // only a directory semseq wrote: its marker lists keep.txt.)
+    let marker = r#"{"written_by": "semseq", "semseq_version": "0", "command": "run", "files": ["keep.txt"]}"#;
+    std::fs::write(dir.join("existing").join(semseq::output::commit::MARKER), marker).unwrap();
     for force in [false, true] {
         let out = if force { dir.join("existing") } else { dir.join("full") };
         let mut a = args(&out, if force { &["--force"] } else { &[] });
@@ -533,7 +536,7 @@ fn output_directory_problems_leave_nothing_half_written() {
         assert!(names.iter().all(|n| !n.contains("partial") && !n.contains(".old")), "{names:?}");
         if force {
             assert_eq!(std::fs::read_to_string(out.join("keep.txt")).unwrap(), "old", "the old OUT_DIR was damaged");
-            assert_eq!(listing(&out), vec!["keep.txt".to_string()]);
+            assert_eq!(listing(&out), vec![semseq::output::commit::MARKER.to_string(), "keep.txt".to_string()]);
         } else {
             assert!(!out.exists());
         }

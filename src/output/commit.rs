@@ -191,8 +191,8 @@ fn normalise(out: &Path, flag: &str) -> Result<(PathBuf, PathBuf)> {
             return Err(refused(
                 out,
                 format!(
-                    "{flag} must name a new or a semseq-written entry, not {:?} (a directory's own or parent \
-                     entry, or the root): give a name such as {flag} results",
+                    "{flag} {:?} names no new entry (it is a directory's own or parent entry, or the root): \
+                     give a name, such as {flag} results",
                     out.display().to_string()
                 ),
             ))
@@ -209,13 +209,7 @@ fn normalise(out: &Path, flag: &str) -> Result<(PathBuf, PathBuf)> {
 /// marker lists).
 fn not_owned_dir(dir: &Path) -> Option<String> {
     let marker = match Marker::read(dir) {
-        Ok(Some(m)) => m,
-        Ok(None) => {
-            return Some(format!(
-                "it is not a directory semseq wrote (it has no {MARKER}); --force replaces only output \
-                 directories of semseq"
-            ))
-        }
+        Ok(m) => m,
         Err(reason) => return Some(reason),
     };
     let entries = match std::fs::read_dir(dir) {
@@ -230,7 +224,7 @@ fn not_owned_dir(dir: &Path) -> Option<String> {
         if name == MARKER {
             continue;
         }
-        if !regular || !marker.files.contains(&name) {
+        if !regular || !marker.as_ref().is_some_and(|m| m.files.contains(&name)) {
             let kind = match e.file_type() {
                 Ok(t) if t.is_dir() => "/",
                 Ok(t) if t.is_symlink() => " (a link)",
@@ -239,18 +233,25 @@ fn not_owned_dir(dir: &Path) -> Option<String> {
             foreign.push(format!("{name}{kind}"));
         }
     }
-    if foreign.is_empty() {
-        return None;
-    }
     foreign.sort();
     let n = foreign.len();
     foreign.truncate(5);
-    Some(format!(
-        "it holds {n} entr{} semseq did not write ({}{}); --force replaces only what semseq wrote",
-        if n == 1 { "y" } else { "ies" },
-        foreign.join(", "),
-        if n > 5 { ", ..." } else { "" }
-    ))
+    let listing = format!("{}{}", foreign.join(", "), if n > 5 { ", ..." } else { "" });
+    match (&marker, n) {
+        (Some(_), 0) => None,
+        (None, 0) => Some(format!(
+            "it is an empty directory semseq did not write (no {MARKER} in it); --force replaces only \
+             output directories of semseq"
+        )),
+        (None, _) => Some(format!(
+            "it is not a directory semseq wrote (no {MARKER} in it; it holds {listing}); --force replaces \
+             only output directories of semseq"
+        )),
+        (Some(_), _) => Some(format!(
+            "it holds {n} entr{} semseq did not write ({listing}); --force replaces only what semseq wrote",
+            if n == 1 { "y" } else { "ies" }
+        )),
+    }
 }
 
 /// Whether `path` is an MCAP file whose header names semseq as the writing library.
