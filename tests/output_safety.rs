@@ -1,3 +1,4 @@
+#![cfg(target_os = "linux")]
 //! Outputs never cost a user's data: `--force` replaces only what semseq wrote and never an
 //! input, the final commit refuses what appeared or changed during the run (so of two concurrent
 //! runs to one OUT_DIR exactly one succeeds), leftovers of killed runs are recovered by the next
