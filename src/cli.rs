@@ -829,6 +829,7 @@ mod tests {
         assert_eq!(c.p_values, vec![4, 8]);
         assert_eq!(c.run.params.search.ds, 10);
         assert_eq!(c.run.ground_truth, Some(GroundTruthSource::Identity));
+        assert!(!c.run.force, "sweep --out is not replaced without --force");
         let cli = Cli::try_parse_from(["semseq", "sweep", "--reference", "a", "--query", "b", "--out", "o"]).unwrap();
         let Command::Sweep(args) = cli.command else { panic!("not sweep") };
         assert_eq!(args.p_values, vec![2, 4, 8, 16]);
