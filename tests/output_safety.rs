@@ -126,6 +126,25 @@ fn force_refuses_a_directory_of_the_users_own_files() {
 }
 
 #[test]
+fn force_replaces_an_out_dir_of_semseq_before_markers_but_nothing_that_only_looks_like_one() {
+    let dir = common::temp_dir("safety-legacy");
+    let ours = dir.join("old");
+    assert!(run(&ours, &[]).status.success());
+    // What semseq 0.2.0 wrote: the same files, no marker.
+    std::fs::remove_file(ours.join(".semseq-outputs.json")).unwrap();
+    let o = run(&ours, &["--force"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_semseq_out(&ours);
+    // A file named like a sidecar that semseq did not write makes it the user's.
+    std::fs::remove_file(ours.join(".semseq-outputs.json")).unwrap();
+    std::fs::write(ours.join("query.semseq.mcap"), "my notes").unwrap();
+    refused(&run(&ours, &["--force"]), &["not a directory semseq wrote"]);
+    assert_eq!(std::fs::read_to_string(ours.join("query.semseq.mcap")).unwrap(), "my notes");
+    no_leftovers(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn inputs_inside_the_output_directory_are_refused_and_untouched() {
     let dir = common::temp_dir("safety-inside");
     let out = dir.join("data");

@@ -205,10 +205,36 @@ fn normalise(out: &Path, flag: &str) -> Result<(PathBuf, PathBuf)> {
     Ok((path, parent))
 }
 
+/// The marker of `dir`, or, for an output directory written before semseq had markers (0.2.0
+/// and earlier), the one it would have: a directory without a marker counts as semseq's when it
+/// holds only plain files with the names semseq writes, at least one sidecar, and every `.mcap`
+/// in it names semseq as its writing library.
+fn owned_marker(dir: &Path) -> std::result::Result<Option<Marker>, String> {
+    if let Some(m) = Marker::read(dir)? {
+        return Ok(Some(m));
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else { return Ok(None) };
+    let mut names = Vec::new();
+    for e in entries {
+        let Ok(e) = e else { return Ok(None) };
+        let name = e.file_name().to_string_lossy().into_owned();
+        let known = name != MARKER && KNOWN_FILES.contains(&name.as_str());
+        if !known || !e.file_type().is_ok_and(|t| t.is_file()) {
+            return Ok(None);
+        }
+        if name.ends_with(".mcap") && !is_semseq_mcap(&e.path()) {
+            return Ok(None);
+        }
+        names.push(name);
+    }
+    let sidecar = names.iter().any(|n| n == crate::run::QUERY_SIDECAR || n == crate::run::REFERENCE_SIDECAR);
+    Ok(sidecar.then(|| Marker::new("run", &names)))
+}
+
 /// Why `dir` may not be replaced by `--force` (`None`: it is semseq's, and holds only what the
 /// marker lists).
 fn not_owned_dir(dir: &Path) -> Option<String> {
-    let marker = match Marker::read(dir) {
+    let marker = match owned_marker(dir) {
         Ok(m) => m,
         Err(reason) => return Some(reason),
     };
@@ -590,7 +616,7 @@ fn remove_old(old: &Path, kind: Kind) {
         let _ = std::fs::remove_file(old);
         return;
     }
-    if let Ok(Some(m)) = Marker::read(old) {
+    if let Ok(Some(m)) = owned_marker(old) {
         for f in &m.files {
             let _ = std::fs::remove_file(old.join(f));
         }
