@@ -14,6 +14,8 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    #[error("{path} is a {kind}, not a file")]
+    NotAFile { path: PathBuf, kind: String },
     #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)")]
     NotMcap { path: PathBuf },
     #[error("{path}: damaged MCAP: {reason}")]

@@ -315,6 +315,7 @@ pub fn parse_seconds(s: &str) -> Option<u64> {
 }
 
 fn read_text(path: &Path) -> Result<String> {
+    crate::input::check_regular_file(path)?;
     std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
 }
 

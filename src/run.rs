@@ -223,6 +223,7 @@ pub fn reference_segmentation(
         return Ok(None);
     }
     let s = if let Some(path) = &cfg.segments {
+        crate::input::check_regular_file(path)?;
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.clone(), source })?;
         let n = reference.log_times.len();
         let segs = crate::segment::file::parse_segments(&bytes, n)

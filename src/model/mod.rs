@@ -289,6 +289,7 @@ impl AttributeModel {
     /// outputs, H x W) either way.
     pub fn load_with(path: &Path, transform: Option<Transform>, backend: &Backend) -> Result<AttributeModel> {
         let bad = |reason: String| Error::Model { path: path.to_path_buf(), reason };
+        crate::input::check_regular_file(path)?;
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect::<String>();
         let manifest = Manifest::beside(path)?.unwrap_or_default();
