@@ -58,7 +58,43 @@ pub struct GroundTruth {
     pub correct: Vec<Vec<usize>>,
 }
 
-impl GroundTruth {
+/// Where a row of ground truth came from, for error messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Origin {
+    /// 1-based line of a CSV file.
+    Line(usize),
+    /// 0-based message of a `semseq.GroundTruth` channel.
+    Message(usize),
+}
+
+impl std::fmt::Display for Origin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Origin::Line(l) => write!(f, "line {l}"),
+            Origin::Message(k) => write!(f, "{GROUND_TRUTH_SCHEMA} message {k}"),
+        }
+    }
+}
+
+/// Ground truth as read from a file or channel, row by row, before it is checked against the
+/// frame counts ([`GroundTruthRows::within`]): its memory is that of the rows, whatever the
+/// indices say (a query index of 2^64 - 1 in a 16-byte file allocates nothing).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundTruthRows {
+    path: PathBuf,
+    rows: Vec<(Origin, usize, Vec<usize>)>,
+}
+
+/// "the query has 20 frames (indices 0..=19)".
+fn frames_note(side: &str, n: usize) -> String {
+    match n {
+        0 => format!("the {side} has no frames"),
+        1 => format!("the {side} has 1 frame (index 0)"),
+        n => format!("the {side} has {n} frames (indices 0..={})", n - 1),
+    }
+}
+
+impl GroundTruthRows {
     /// Parse `query_index,reference_index` rows, or `query_index,r1 r2 r3` (a space-separated
     /// list in the second column). A first line that does not start with a number is a header.
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
@@ -66,7 +102,7 @@ impl GroundTruth {
             path: path.to_path_buf(),
             reason: format!("line {line}: {reason}"),
         };
-        let mut correct: Vec<Vec<usize>> = Vec::new();
+        let mut rows = Vec::new();
         for (k, raw) in text.lines().enumerate() {
             let line = raw.trim();
             if line.is_empty() || line.starts_with('#') {
@@ -92,25 +128,19 @@ impl GroundTruth {
             if refs.is_empty() {
                 return Err(err(k + 1, "expected query_index,reference_index".into()));
             }
-            if correct.len() <= q {
-                correct.resize(q + 1, Vec::new());
-            }
-            correct[q].extend(refs);
+            rows.push((Origin::Line(k + 1), q, refs));
         }
-        if correct.iter().all(|c| c.is_empty()) {
+        if rows.is_empty() {
             return Err(Error::GroundTruth { path: path.to_path_buf(), reason: "no rows".into() });
         }
-        Ok(GroundTruth { correct })
+        Ok(GroundTruthRows { path: path.to_path_buf(), rows })
     }
 
+    /// A ground-truth CSV file.
     pub fn read(path: &Path) -> Result<Self> {
+        crate::input::check_regular_file(path)?;
         let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         Self::parse(&text, path)
-    }
-
-    /// Frame-aligned traversals: query `q` is reference `q` (for `q < n_reference`).
-    pub fn identity(n_query: usize, n_reference: usize) -> Self {
-        GroundTruth { correct: (0..n_query).map(|q| if q < n_reference { vec![q] } else { Vec::new() }).collect() }
     }
 
     /// Messages of a `semseq.GroundTruth` channel: JSON `{"timestamp": {sec, nsec}, "query_index": i,
@@ -127,27 +157,25 @@ impl GroundTruth {
             query_index: usize,
             reference_index: Refs,
         }
-        let mut correct: Vec<Vec<usize>> = Vec::new();
+        let mut rows = Vec::new();
         for (k, data) in messages.into_iter().enumerate() {
             let m: Msg = serde_json::from_slice(data).map_err(|e| Error::GroundTruth {
                 path: path.to_path_buf(),
                 reason: format!("{GROUND_TRUTH_SCHEMA} message {k}: {e}"),
             })?;
-            if correct.len() <= m.query_index {
-                correct.resize(m.query_index + 1, Vec::new());
-            }
-            match m.reference_index {
-                Refs::One(r) => correct[m.query_index].push(r),
-                Refs::Many(rs) => correct[m.query_index].extend(rs),
-            }
+            let refs = match m.reference_index {
+                Refs::One(r) => vec![r],
+                Refs::Many(rs) => rs,
+            };
+            rows.push((Origin::Message(k), m.query_index, refs));
         }
-        if correct.iter().all(|c| c.is_empty()) {
+        if rows.iter().all(|(_, _, refs)| refs.is_empty()) {
             return Err(Error::GroundTruth {
                 path: path.to_path_buf(),
                 reason: format!("no {GROUND_TRUTH_SCHEMA} messages with reference indices"),
             });
         }
-        Ok(GroundTruth { correct })
+        Ok(GroundTruthRows { path: path.to_path_buf(), rows })
     }
 
     /// The `semseq.GroundTruth` channel of an MCAP recording (found by schema name, else by topic
@@ -167,24 +195,77 @@ impl GroundTruth {
         Self::from_messages(messages.iter().map(|m| m.data.as_slice()), path)
     }
 
-    /// Load the ground truth `source` names; `query` is the query recording and `n_*` the frame
-    /// counts (for `identity`).
-    pub fn load(source: &GroundTruthSource, query: &Path, n_query: usize, n_reference: usize) -> Result<Self> {
-        match source {
-            GroundTruthSource::Identity => Ok(Self::identity(n_query, n_reference)),
-            GroundTruthSource::QueryChannel => Self::read_channel(query),
-            GroundTruthSource::File(p) => {
-                let bytes = std::fs::read(p).map_err(|source| Error::Io { path: p.clone(), source })?;
-                if bytes.starts_with(crate::input::MCAP_MAGIC) {
-                    Self::read_channel(p)
-                } else {
-                    let text = String::from_utf8(bytes).map_err(|_| Error::GroundTruth {
-                        path: p.clone(),
-                        reason: "neither an MCAP file nor UTF-8 CSV text".into(),
-                    })?;
-                    Self::parse(&text, p)
+    /// A ground-truth file: an MCAP recording with a `semseq.GroundTruth` channel, else CSV text.
+    pub fn read_file(path: &Path) -> Result<Self> {
+        crate::input::check_regular_file(path)?;
+        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        if bytes.starts_with(crate::input::MCAP_MAGIC) {
+            Self::read_channel(path)
+        } else {
+            let text = String::from_utf8(bytes).map_err(|_| Error::GroundTruth {
+                path: path.to_path_buf(),
+                reason: "neither an MCAP file nor UTF-8 CSV text".into(),
+            })?;
+            Self::parse(&text, path)
+        }
+    }
+
+    /// The ground truth, every index checked before anything is allocated for it: query indices
+    /// below `n_query`, reference indices below `n_reference` when it is known (`None`: not
+    /// checked, e.g. `semseq import`, which has no reference). An index beyond them is an error
+    /// naming the line (or message).
+    pub fn within(&self, n_query: usize, n_reference: Option<usize>) -> Result<GroundTruth> {
+        let err = |origin: &Origin, reason: String| Error::GroundTruth {
+            path: self.path.clone(),
+            reason: format!("{origin}: {reason}"),
+        };
+        for (origin, q, refs) in &self.rows {
+            if *q >= n_query {
+                return Err(err(
+                    origin,
+                    format!("query index {q} is beyond the traversal: {}", frames_note("query", n_query)),
+                ));
+            }
+            if let Some(n) = n_reference {
+                if let Some(r) = refs.iter().find(|&&r| r >= n) {
+                    return Err(err(
+                        origin,
+                        format!("reference index {r} is beyond the traversal: {}", frames_note("reference", n)),
+                    ));
                 }
             }
+        }
+        let len = self.rows.iter().map(|(_, q, _)| q + 1).max().unwrap_or(0);
+        let mut correct = vec![Vec::new(); len];
+        for (_, q, refs) in &self.rows {
+            correct[*q].extend_from_slice(refs);
+        }
+        Ok(GroundTruth { correct })
+    }
+}
+
+impl GroundTruth {
+    /// Frame-aligned traversals: query `q` is reference `q` (for `q < n_reference`).
+    pub fn identity(n_query: usize, n_reference: usize) -> Self {
+        GroundTruth { correct: (0..n_query).map(|q| if q < n_reference { vec![q] } else { Vec::new() }).collect() }
+    }
+
+    /// The rows `source` names, not yet checked against the frame counts (`None` for
+    /// `identity`, which has none): `query` is the query recording.
+    pub fn rows(source: &GroundTruthSource, query: &Path) -> Result<Option<GroundTruthRows>> {
+        match source {
+            GroundTruthSource::Identity => Ok(None),
+            GroundTruthSource::QueryChannel => GroundTruthRows::read_channel(query).map(Some),
+            GroundTruthSource::File(p) => GroundTruthRows::read_file(p).map(Some),
+        }
+    }
+
+    /// Load the ground truth `source` names; `query` is the query recording and `n_*` the
+    /// recorded frame counts (for `identity`, and every index is checked against them).
+    pub fn load(source: &GroundTruthSource, query: &Path, n_query: usize, n_reference: usize) -> Result<Self> {
+        match Self::rows(source, query)? {
+            None => Ok(Self::identity(n_query, n_reference)),
+            Some(rows) => rows.within(n_query, Some(n_reference)),
         }
     }
 
@@ -195,9 +276,15 @@ impl GroundTruth {
     pub fn remap(&self, query_recorded: &[usize], reference_recorded: &[usize]) -> GroundTruth {
         let new_ref: std::collections::HashMap<usize, usize> =
             reference_recorded.iter().enumerate().map(|(new, &old)| (old, new)).collect();
+        self.remap_with(query_recorded, |r| new_ref.get(&r).copied())
+    }
+
+    /// [`GroundTruth::remap`] with the reference side as a function: recorded index -> kept index
+    /// (`None`: dropped).
+    pub fn remap_with(&self, query_recorded: &[usize], reference: impl Fn(usize) -> Option<usize>) -> GroundTruth {
         let correct = query_recorded
             .iter()
-            .map(|&old_q| self.truth(old_q).iter().filter_map(|r| new_ref.get(r).copied()).collect())
+            .map(|&old_q| self.truth(old_q).iter().filter_map(|&r| reference(r)).collect())
             .collect();
         GroundTruth { correct }
     }
@@ -393,12 +480,33 @@ mod tests {
     #[test]
     fn parses_both_forms() {
         let p = Path::new("gt.csv");
-        let a = GroundTruth::parse("query_index,reference_index\n0,3\n2,5\n", p).unwrap();
-        assert_eq!(a.correct, vec![vec![3], vec![], vec![5]]);
-        let b = GroundTruth::parse("0,1 2 3\n1,4\n", p).unwrap();
-        assert_eq!(b.correct, vec![vec![1, 2, 3], vec![4]]);
-        assert!(GroundTruth::parse("0,x\n", p).is_err());
-        assert!(GroundTruth::parse("", p).is_err());
+        let a = GroundTruthRows::parse("query_index,reference_index\n0,3\n2,5\n", p).unwrap();
+        assert_eq!(a.within(3, Some(6)).unwrap().correct, vec![vec![3], vec![], vec![5]]);
+        let b = GroundTruthRows::parse("0,1 2 3\n1,4\n", p).unwrap();
+        assert_eq!(b.within(2, Some(5)).unwrap().correct, vec![vec![1, 2, 3], vec![4]]);
+        assert!(GroundTruthRows::parse("0,x\n", p).is_err());
+        assert!(GroundTruthRows::parse("", p).is_err());
+    }
+
+    #[test]
+    fn indices_beyond_the_traversals_name_the_line_or_message() {
+        let p = Path::new("gt.csv");
+        let huge = GroundTruthRows::parse("18446744073709551615,0\n", p).unwrap();
+        let e = huge.within(20, Some(20)).unwrap_err().to_string();
+        assert!(e.contains("gt.csv: line 1: query index 18446744073709551615 is beyond"), "{e}");
+        assert!(e.contains("the query has 20 frames (indices 0..=19)"), "{e}");
+        let rows = GroundTruthRows::parse("q,r\n0,1\n1,2 25\n", p).unwrap();
+        let e = rows.within(20, Some(20)).unwrap_err().to_string();
+        assert!(e.contains("line 3: reference index 25 is beyond the traversal: the reference has 20 frames"), "{e}");
+        // Without a reference count (semseq import) only the query side is checked.
+        assert_eq!(rows.within(2, None).unwrap().correct, vec![vec![1], vec![2, 25]]);
+        let msgs: Vec<&[u8]> = vec![
+            br#"{"query_index": 0, "reference_index": 0}"#,
+            br#"{"query_index": 4294967296, "reference_index": 1}"#,
+        ];
+        let e = GroundTruthRows::from_messages(msgs, Path::new("q.mcap")).unwrap().within(1, Some(2)).unwrap_err();
+        assert!(e.to_string().contains("semseq.GroundTruth message 1: query index 4294967296"), "{e}");
+        assert!(e.to_string().contains("the query has 1 frame (index 0)"), "{e}");
     }
 
     #[test]
@@ -509,10 +617,10 @@ mod tests {
             br#"{"timestamp": {"sec": 1, "nsec": 0}, "query_index": 0, "reference_index": 3}"#,
             br#"{"timestamp": {"sec": 2, "nsec": 0}, "query_index": 2, "reference_index": [5, 6]}"#,
         ];
-        let gt = GroundTruth::from_messages(msgs, Path::new("q.mcap")).unwrap();
-        assert_eq!(gt.correct, vec![vec![3], vec![], vec![5, 6]]);
+        let gt = GroundTruthRows::from_messages(msgs, Path::new("q.mcap")).unwrap();
+        assert_eq!(gt.within(3, Some(7)).unwrap().correct, vec![vec![3], vec![], vec![5, 6]]);
         let bad: Vec<&[u8]> = vec![br#"{"query_index": 0}"#];
-        assert!(GroundTruth::from_messages(bad, Path::new("q.mcap")).is_err());
+        assert!(GroundTruthRows::from_messages(bad, Path::new("q.mcap")).is_err());
         assert_eq!("identity".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::Identity);
         assert_eq!("query".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::QueryChannel);
         assert_eq!("gt.csv".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::File("gt.csv".into()));

@@ -31,7 +31,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::evaluate::GroundTruth;
+use crate::evaluate::GroundTruthRows;
 use crate::input::Recording;
 use crate::output::recording::{ImageEncoding, TraversalWriter, GROUND_TRUTH_SCHEMA_NAME, GROUND_TRUTH_TOPIC};
 use crate::output::staging::{file_name, Staging};
@@ -526,20 +526,14 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     let truth = match &opts.ground_truth {
         None => None,
         Some(path) => {
-            let gt = GroundTruth::read(path)?;
-            if gt.correct.len() > kept.len() {
-                let hint =
-                    if opts.every > 1 { "; with --every, its query indices must count the kept frames" } else { "" };
-                return Err(Error::GroundTruth {
-                    path: path.clone(),
-                    reason: format!(
-                        "has a row for query frame {} but only {} frames are imported (0..={}){hint}",
-                        gt.correct.len() - 1,
-                        kept.len(),
-                        kept.len() - 1
-                    ),
-                });
-            }
+            // Query indices count the imported frames; the reference is not known here.
+            let gt = GroundTruthRows::read(path)?.within(kept.len(), None).map_err(|e| match e {
+                Error::GroundTruth { path, reason } if opts.every > 1 => Error::GroundTruth {
+                    path,
+                    reason: format!("{reason} imported; with --every, its query indices count the kept frames"),
+                },
+                e => e,
+            })?;
             Some(gt)
         }
     };
@@ -672,7 +666,8 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
 }
 
 /// The ground truth an import wrote (channel `/semseq/ground_truth`), if the recording has it.
-pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruth>> {
+/// Its rows are checked against the frame counts by the caller ([`GroundTruthRows::within`]).
+pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruthRows>> {
     let rec = Recording::open(path)?;
     let has_channel = rec.channels()?.values().any(|c| {
         c.topic == GROUND_TRUTH_TOPIC && c.schema.as_ref().is_some_and(|s| s.name == GROUND_TRUTH_SCHEMA_NAME)
@@ -680,7 +675,7 @@ pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruth>> {
     if !has_channel {
         return Ok(None);
     }
-    GroundTruth::read_channel(path).map(Some)
+    GroundTruthRows::read_channel(path).map(Some)
 }
 
 impl fmt::Display for ImportReport {

@@ -105,6 +105,13 @@ pub fn read_run(out_dir: &Path) -> Result<RunRecord> {
             })
             .collect::<Result<Vec<_>>>()?;
         matches.sort_by_key(|m| m.query_index);
+        // One match per kept query frame: the frame count is checked before anything is sized by it.
+        if matches.len() != query_frames {
+            return Err(not_run(format!(
+                "the run metadata says {query_frames} query frames but {topic} has {} messages",
+                matches.len()
+            )));
+        }
         methods.push((name, matches));
     }
     if methods.is_empty() {
@@ -199,17 +206,24 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
             .map(|l| l.into_iter().map(|(i, _)| i).collect())
             .unwrap_or_default()
     };
-    let kept = |skipped: &[usize], kept: usize| -> Vec<usize> {
-        (0..kept + skipped.len()).filter(|i| !skipped.contains(i)).collect()
+    let (mut q_skip, mut r_skip) = (skipped("query"), skipped("reference"));
+    q_skip.sort_unstable();
+    q_skip.dedup();
+    r_skip.sort_unstable();
+    r_skip.dedup();
+    let recorded = |kept: usize, skipped: &[usize]| {
+        kept.checked_add(skipped.len()).ok_or_else(|| Error::NotARun {
+            path: cfg.out_dir.clone(),
+            reason: "the run metadata's frame counts overflow".into(),
+        })
     };
-    let (q_skip, r_skip) = (skipped("query"), skipped("reference"));
-    let truth = GroundTruth::load(
-        &cfg.ground_truth,
-        &query,
-        run.query_frames + q_skip.len(),
-        run.reference_frames + r_skip.len(),
-    )?
-    .remap(&kept(&q_skip, run.query_frames), &kept(&r_skip, run.reference_frames));
+    let (n_query, n_reference) = (recorded(run.query_frames, &q_skip)?, recorded(run.reference_frames, &r_skip)?);
+    // The kept query frames (read_run checked their count against the matches); the reference
+    // side by arithmetic on the skipped list, so that nothing is sized by the metadata's counts.
+    let query_kept: Vec<usize> = (0..n_query).filter(|i| q_skip.binary_search(i).is_err()).collect();
+    let reference_kept = |r: usize| r_skip.binary_search(&r).is_err().then(|| r - r_skip.partition_point(|&s| s < r));
+    let truth =
+        GroundTruth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept);
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
     let methods = run
         .methods

@@ -335,21 +335,24 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     let mut staging = Staging::next_to(&cfg.out);
     let _ = std::fs::remove_dir_all(staging.path());
     std::fs::create_dir(staging.path()).map_err(|source| Error::Write { path: cfg.out.clone(), source })?;
-    // A ground-truth file is checked before the heavy work; `identity` needs the frame counts.
+    // A ground-truth file is read (its syntax checked) before the heavy work; its indices are
+    // checked against the frame counts once they are known, before anything is sized by them.
     let early_truth = match &cfg.ground_truth {
-        Some(src @ GroundTruthSource::File(_)) => Some(GroundTruth::load(src, &cfg.query, 0, 0)?),
+        Some(src @ GroundTruthSource::File(_)) => GroundTruth::rows(src, &cfg.query)?,
         _ => None,
     };
     let compression = cfg.compression.unwrap_or(ChunkCompression::auto(cfg.embed));
     let (reference, query) = read_inputs(cfg)?;
+    let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
+    let (n_query, n_reference) = (recorded(&query), recorded(&reference));
     let truth = match (&cfg.ground_truth, early_truth) {
-        (_, Some(t)) => Some(t),
+        (_, Some(rows)) => Some(rows.within(n_query, Some(n_reference))?),
         // No --ground-truth: the channel `semseq import --ground-truth` carried into the query.
-        (None, None) => crate::import::read_ground_truth_channel(&cfg.query)?,
-        (Some(src), None) => {
-            let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
-            Some(GroundTruth::load(src, &cfg.query, recorded(&query), recorded(&reference))?)
-        }
+        (None, None) => match crate::import::read_ground_truth_channel(&cfg.query)? {
+            Some(rows) => Some(rows.within(n_query, Some(n_reference))?),
+            None => None,
+        },
+        (Some(src), None) => Some(GroundTruth::load(src, &cfg.query, n_query, n_reference)?),
     };
     // Ground truth indexes the recorded frames; the pipeline sees the kept ones.
     let truth = truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index));

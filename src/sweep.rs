@@ -146,7 +146,10 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
         params.validate().map_err(|e| Error::InvalidParameter(format!("--p-values {p}: {e}")))?;
     }
     let (reference, query) = read_inputs(run)?;
-    let truth = GroundTruth::load(source, &run.query, query.log_times.len(), reference.log_times.len())?;
+    // Ground truth indexes the recorded frames (checked against their counts); the sweep sees the kept ones.
+    let recorded = |t: &crate::input::Traversal| t.log_times.len() + t.skipped.len();
+    let truth = GroundTruth::load(source, &run.query, recorded(&query), recorded(&reference))?
+        .remap(&query.recorded_index, &reference.recorded_index);
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;
     let vanilla = run.methods.contains(&Method::Vanilla);

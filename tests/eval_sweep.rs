@@ -98,7 +98,8 @@ fn summary_max_f1(stdout: &str) -> BTreeMap<String, String> {
 /// A recording with the fixture's ground truth as a semseq.GroundTruth channel.
 fn ground_truth_mcap(path: &Path) {
     let text = std::fs::read_to_string(fixtures().join("ground_truth.csv")).unwrap();
-    let gt = semseq::evaluate::GroundTruth::parse(&text, Path::new("gt.csv")).unwrap();
+    let gt =
+        semseq::evaluate::GroundTruthRows::parse(&text, Path::new("gt.csv")).unwrap().within(usize::MAX, None).unwrap();
     let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(path).unwrap())).unwrap();
     let schema = w.add_schema("semseq.GroundTruth", "jsonschema", b"{}").unwrap();
     let ch = w.add_channel(schema, "/ground_truth", "json", &BTreeMap::new()).unwrap();

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use foxglove::Decode;
-use semseq::evaluate::GroundTruth;
+use semseq::evaluate::GroundTruthRows;
 
 fn semseq(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_semseq")).args(args).output().expect("run semseq")
@@ -248,7 +248,10 @@ fn attributes_with_and_without_header_ground_truth_and_crop() {
     assert_eq!(got[2].0, images[3].0);
     assert_eq!(got[2].1["timestamp"], serde_json::json!({"sec": images[3].0 / 1_000_000_000, "nsec": 0}));
     let back = semseq::import::read_ground_truth_channel(&out).unwrap().expect("ground truth channel");
-    assert_eq!(back.correct, GroundTruth::read(&gt).unwrap().correct);
+    assert_eq!(
+        back.within(usize::MAX, None).unwrap(),
+        GroundTruthRows::read(&gt).unwrap().within(usize::MAX, None).unwrap()
+    );
 
     // semseq run reads the imported attributes (labels included) as it reads any recording.
     let pre = semseq::params::Params::preset(semseq::params::Preset::Paper).preprocess;
@@ -277,7 +280,7 @@ fn attributes_with_and_without_header_ground_truth_and_crop() {
     assert!(err.contains("line 3") && err.contains("[0, 1]"), "{err}");
     std::fs::write(&bad, "0,0\n4,1\n").unwrap();
     let err = fails(&["import", s(&folder), "-o", s(&dir.join("x.mcap")), "--ground-truth", s(&bad)]);
-    assert!(err.contains("ground truth") && err.contains("query frame 4") && err.contains("4 frames"), "{err}");
+    assert!(err.contains("ground truth") && err.contains("line 2: query index 4") && err.contains("4 frames"), "{err}");
     let err = fails(&["import", s(&folder), "-o", s(&dir.join("x.mcap")), "--glob", "[a-"]);
     assert!(err.contains("--glob"), "{err}");
     let err = fails(&["import", s(&folder), "-o", s(&dir.join("x.mcap")), "--every", "0"]);
@@ -429,7 +432,10 @@ fn corridor_import_then_run() {
     let first = std::fs::read(corridor.join("ref").join("0000000.jpg")).unwrap();
     assert_eq!(images(&read(&reference))[0].2, first);
     let carried = semseq::import::read_ground_truth_channel(&query).unwrap().unwrap();
-    assert_eq!(carried.correct, GroundTruth::read(&gt).unwrap().correct);
+    assert_eq!(
+        carried.within(usize::MAX, None).unwrap(),
+        GroundTruthRows::read(&gt).unwrap().within(usize::MAX, None).unwrap()
+    );
 
     let mut results = Vec::new();
     for (preset, floor) in [("paper", 0.75), ("openseqslam", 0.68)] {

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use semseq::enhance::{enhance, Window};
-use semseq::evaluate::{evaluate, GroundTruth};
+use semseq::evaluate::{evaluate, GroundTruthRows};
 use semseq::input::{read_traversal, ReadOptions};
 use semseq::params::{Params, Preset};
 use semseq::pipeline::{segment_reference, AttributeMatrix};
@@ -19,7 +19,10 @@ fn semantic_beats_vanilla_at_large_r_on_the_fixture() {
     let query =
         read_traversal(&fx.join("query.mcap"), &ReadOptions { every: 1, ..ReadOptions::default() }, &params.preprocess)
             .unwrap();
-    let truth = GroundTruth::read(&fx.join("ground_truth.csv")).unwrap();
+    let truth = GroundTruthRows::read(&fx.join("ground_truth.csv"))
+        .unwrap()
+        .within(query.log_times.len(), Some(reference.log_times.len()))
+        .unwrap();
     let attrs = reference.attributes.as_ref().unwrap();
 
     // The segmentation recovers the seven environment runs of the route (tools/make_fixture.rs).
