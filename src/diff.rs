@@ -167,7 +167,19 @@ pub fn read_output(path: &Path) -> Result<Output> {
 }
 
 fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
-    let rec = Recording::open(path)?;
+    read_recording_into(&Recording::open(path)?, out)
+}
+
+/// One sidecar as [`read_output`] reads it, from a recording already open (or held in memory:
+/// [`Recording::from_bytes`]); `None` when it has no run metadata.
+pub fn read_recording_output(rec: &Recording) -> Result<Option<Output>> {
+    let mut out = Output::default();
+    read_recording_into(rec, &mut out)?;
+    Ok(out.metadata.is_some().then_some(out))
+}
+
+fn read_recording_into(rec: &Recording, out: &mut Output) -> Result<()> {
+    let path = rec.path();
     let bad = |reason: String| Error::NotARun { path: path.to_path_buf(), reason };
     if rec.summary().is_none() {
         return Err(bad("the file has no summary section (cut off?)".into()));

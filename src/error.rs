@@ -22,7 +22,7 @@ pub enum Error {
     Damaged { path: PathBuf, reason: String },
     #[error("{path} is empty (0 bytes), not an MCAP recording")]
     EmptyFile { path: PathBuf },
-    #[error("{path}: invalid MCAP: {}", chain(.source))]
+    #[error("{path}: invalid MCAP: {}", mcap_reason(.source))]
     Mcap {
         path: PathBuf,
         #[source]
@@ -129,6 +129,59 @@ fn chain(e: &dyn std::error::Error) -> String {
     out
 }
 
+/// What is wrong with an MCAP file, in words: the mcap crate's record parse errors say only
+/// "Record parse failed" (the binrw cause is often empty), so the cause is named here.
+pub fn mcap_reason(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Parse(b) => {
+            let root = b.root_cause();
+            let cause = if root.is_eof() {
+                "a field runs past the end of its record".to_string()
+            } else {
+                root.to_string().trim().to_string()
+            };
+            // The field, from binrw's backtrace text (its types are not ours to name): the
+            // outermost "While parsing field 'topic' in Channel".
+            let field = b
+                .to_string()
+                .lines()
+                .rev()
+                .find_map(|l| {
+                    let l = strip_ansi(l);
+                    let at = l.find("While parsing field ")?;
+                    Some(l[at + "While parsing ".len()..].trim().to_string())
+                })
+                .map_or(String::new(), |f| format!(" ({f})"));
+            // The root cause's own text, without binrw's position suffix.
+            let cause = cause.split(" at 0x").next().unwrap_or("").trim().to_string();
+            if cause.is_empty() {
+                format!("a record's fields are malformed{field}")
+            } else {
+                format!("a record's fields are malformed: {cause}{field}")
+            }
+        }
+        e => chain(e),
+    }
+}
+
+/// `s` without ANSI escape sequences (ESC [ ... letter).
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 fn list(items: &[String]) -> String {
     if items.is_empty() {
         "(none)".to_string()
@@ -149,5 +202,26 @@ impl Error {
             | Error::Plot { .. } => 1,
             _ => 2,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_record_parse_error_names_its_cause_and_field() {
+        // A Channel record whose topic length runs past the record.
+        let mut body = vec![1, 0, 1, 0];
+        body.extend_from_slice(&0xffff_fff0u32.to_le_bytes());
+        body.extend_from_slice(b"/cam");
+        let e = mcap::parse_record(0x04, &body).unwrap_err();
+        let m = mcap_reason(&e);
+        assert_eq!(
+            m,
+            "a record's fields are malformed: a field runs past the end of its record (field 'topic' in Channel)"
+        );
+        let shown = Error::Mcap { path: "x.mcap".into(), source: e }.to_string();
+        assert!(!shown.contains("Record parse failed") && !shown.contains('\n'), "{shown}");
     }
 }

@@ -235,7 +235,8 @@ fn keep_first(first: &mut BTreeMap<u16, (u64, Vec<u8>)>, id: u16, t: u64, data: 
 }
 
 /// Counts and times from the statistics; the first messages from the chunks that can hold them.
-fn scan_summary(bytes: &[u8], s: &mcap::Summary, path: &Path) -> Result<Scan> {
+fn scan_summary(rec: &Recording, s: &mcap::Summary, path: &Path) -> Result<Scan> {
+    let bytes = rec.bytes();
     let err = |source| Error::Mcap { path: path.to_path_buf(), source };
     let stats = s.stats.as_ref().expect("checked by the caller");
     let mut scan = Scan {
@@ -271,16 +272,19 @@ fn scan_summary(bytes: &[u8], s: &mcap::Summary, path: &Path) -> Result<Scan> {
         return Ok(scan);
     }
     if s.chunk_indexes.is_empty() {
-        // Unchunked: the first message of each channel in file order.
-        for msg in mcap::MessageStream::new(bytes).map_err(err)? {
-            let msg = msg.map_err(err)?;
-            if ids.contains(&msg.channel.id) && !scan.first.contains_key(&msg.channel.id) {
-                scan.first.insert(msg.channel.id, (msg.log_time, msg.data.into_owned()));
-                if ids.iter().all(|id| scan.first.contains_key(id)) {
-                    break;
+        // Unchunked: the first message of each channel in file order (the guarded reader, as
+        // everywhere: record lengths limited, so damage cannot make it allocate at will).
+        rec.for_each_record(|record| {
+            if let mcap::records::Record::Message { header, data } = record {
+                let id = header.channel_id;
+                if ids.contains(&id) && !scan.first.contains_key(&id) {
+                    scan.first.insert(id, (header.log_time, data.into_owned()));
+                    return !ids.iter().all(|id| scan.first.contains_key(id));
                 }
             }
-        }
+            true
+        })
+        .map_err(err)?;
         return Ok(scan);
     }
     // Chunks in start-time order; a chunk can only hold an earlier message of a channel than
@@ -295,42 +299,26 @@ fn scan_summary(bytes: &[u8], s: &mcap::Summary, path: &Path) -> Result<Scan> {
         if !ids.iter().any(may_hold) {
             continue;
         }
-        for msg in s.stream_chunk(bytes, ci).map_err(err)? {
-            let msg = msg.map_err(err)?;
-            if ids.contains(&msg.channel.id) {
-                keep_first(&mut scan.first, msg.channel.id, msg.log_time, &msg.data);
+        // Not `Summary::stream_chunk`: it reads the chunk's records without a length limit, so a
+        // damaged chunk made it allocate whatever the garbage said (an abort, not an error).
+        rec.for_each_chunk_record(ci, |record| {
+            if let mcap::records::Record::Message { header, data } = record {
+                if ids.contains(&header.channel_id) {
+                    keep_first(&mut scan.first, header.channel_id, header.log_time, &data);
+                }
             }
-        }
+            true
+        })
+        .map_err(err)?;
     }
     Ok(scan)
 }
 
 /// Every record of the file, up to the last complete one.
-fn scan_stream(bytes: &[u8], warnings: &mut Vec<String>) -> Scan {
+fn scan_stream(rec: &Recording, warnings: &mut Vec<String>) -> Scan {
     let mut scan = Scan::default();
     let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
-    let reader = if bytes.ends_with(MCAP_MAGIC) {
-        mcap::read::ChunkFlattener::new(bytes)
-    } else {
-        mcap::read::ChunkFlattener::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
-    };
-    let reader = match reader {
-        Ok(r) => r,
-        Err(e) => {
-            warnings.push(format!("cannot read the records: {e}"));
-            return scan;
-        }
-    };
-    for record in reader {
-        let record = match record {
-            Ok(r) => r,
-            Err(e) => {
-                warnings.push(format!(
-                    "reading stopped at a damaged or incomplete record ({e}); the counts cover the records before it"
-                ));
-                break;
-            }
-        };
+    let walked = rec.for_each_record(|record| {
         match record {
             mcap::records::Record::Schema { header, .. } => {
                 schemas.insert(header.id, (header.name, header.encoding));
@@ -359,6 +347,13 @@ fn scan_stream(bytes: &[u8], warnings: &mut Vec<String>) -> Scan {
             mcap::records::Record::Attachment { .. } => scan.attachments += 1,
             _ => {}
         }
+        true
+    });
+    if let Err(e) = walked {
+        warnings.push(format!(
+            "reading stopped at a damaged or incomplete record ({}); the counts cover the records before it",
+            crate::error::mcap_reason(&e)
+        ));
     }
     scan
 }
@@ -404,7 +399,12 @@ struct AttributeFields {
 /// Describe a recording. Errors only when the file cannot be opened or is not MCAP; damage
 /// further in is reported in [`RecordingInfo::warnings`].
 pub fn describe(path: &Path) -> Result<RecordingInfo> {
-    let rec = Recording::open(path)?;
+    describe_recording(&Recording::open(path)?)
+}
+
+/// [`describe`] of a recording already open (or held in memory: [`Recording::from_bytes`]).
+pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
+    let path = rec.path();
     let bytes = rec.bytes();
     let header = read_header(bytes).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?;
     let mut warnings = Vec::new();
@@ -432,8 +432,8 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
         counted_by: String::new(),
     };
     let (scan, counted_by) = match &summary {
-        Some(s) if s.stats.is_some() => (scan_summary(bytes, s, path)?, "summary"),
-        _ => (scan_stream(bytes, &mut warnings), "stream"),
+        Some(s) if s.stats.is_some() => (scan_summary(rec, s, path)?, "summary"),
+        _ => (scan_stream(rec, &mut warnings), "stream"),
     };
     let summary_info = SummaryInfo { counted_by: counted_by.to_string(), ..summary_info };
 

@@ -65,7 +65,13 @@ pub fn read_run(out_dir: &Path) -> Result<RunRecord> {
     if !path.is_file() {
         return Err(not_run(format!("no {QUERY_SIDECAR}")));
     }
-    let rec = Recording::open(&path)?;
+    read_run_recording(&Recording::open(&path)?, out_dir)
+}
+
+/// [`read_run`] of the query sidecar already open (or held in memory:
+/// [`Recording::from_bytes`]); `out_dir` names the run in messages.
+pub fn read_run_recording(rec: &Recording, out_dir: &Path) -> Result<RunRecord> {
+    let not_run = |reason: String| Error::NotARun { path: out_dir.to_path_buf(), reason };
     if rec.summary().is_none() {
         return Err(not_run(format!("{QUERY_SIDECAR} has no summary")));
     }

@@ -274,6 +274,11 @@ impl Recording {
         Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated, record_limit })
     }
 
+    /// The file as the user named it (or the name given to [`Recording::from_bytes`]).
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
     /// The summary section, when the file has one.
     pub fn summary(&self) -> Option<&mcap::Summary> {
         self.summary.as_ref()
@@ -323,6 +328,70 @@ impl Recording {
 
     pub fn bytes(&self) -> &[u8] {
         &self.mmap
+    }
+
+    /// The longest record the guarded readers accept: the largest declared chunk size (bounded
+    /// by the chunk size check of `Recording::open`) or the file size, whichever is larger.
+    pub fn record_limit(&self) -> usize {
+        self.record_limit
+    }
+
+    /// Every record of the file (chunks unpacked into their records), through the same guarded
+    /// sans-io reader as [`Recording::for_each_message`]: record lengths limited to
+    /// [`Recording::record_limit`], chunk CRCs checked, no end magic needed. `on_record` returns
+    /// `false` to stop early. An error ends the walk (the records before it were seen).
+    pub fn for_each_record(
+        &self,
+        on_record: impl FnMut(mcap::records::Record<'_>) -> bool,
+    ) -> std::result::Result<(), mcap::McapError> {
+        self.walk(&self.mmap, false, on_record)
+    }
+
+    /// The records inside the chunk that `index` points at, guarded as [`Recording::for_each_record`]
+    /// (what `mcap::Summary::stream_chunk` does without a record length limit).
+    pub fn for_each_chunk_record(
+        &self,
+        index: &mcap::records::ChunkIndex,
+        on_record: impl FnMut(mcap::records::Record<'_>) -> bool,
+    ) -> std::result::Result<(), mcap::McapError> {
+        let start = usize::try_from(index.chunk_start_offset).ok();
+        let end = start.zip(usize::try_from(index.chunk_length).ok()).and_then(|(s, l)| s.checked_add(l));
+        let bytes = match (start, end) {
+            (Some(s), Some(e)) if e <= self.mmap.len() && self.mmap.get(s) == Some(&0x06) => &self.mmap[s..e],
+            _ => return Err(mcap::McapError::BadIndex),
+        };
+        self.walk(bytes, true, on_record)
+    }
+
+    fn walk(
+        &self,
+        bytes: &[u8],
+        without_magic: bool,
+        mut on_record: impl FnMut(mcap::records::Record<'_>) -> bool,
+    ) -> std::result::Result<(), mcap::McapError> {
+        let options = mcap::sans_io::LinearReaderOptions::default()
+            .with_skip_start_magic(without_magic)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(self.record_limit);
+        let mut reader = mcap::sans_io::LinearReader::new_with_options(options);
+        let mut at = 0usize;
+        while let Some(event) = reader.next_event() {
+            match event? {
+                mcap::sans_io::LinearReadEvent::ReadRequest(need) => {
+                    let n = need.min(bytes.len() - at);
+                    reader.insert(n).copy_from_slice(&bytes[at..at + n]);
+                    reader.notify_read(n);
+                    at += n;
+                }
+                mcap::sans_io::LinearReadEvent::Record { data, opcode } => {
+                    if !on_record(mcap::parse_record(opcode, data)?) {
+                        return Ok(());
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The entries of the last metadata record called `name`, from the summary's metadata
