@@ -432,7 +432,12 @@ fn jpeg_section() {
         let min = scaled.then_some((pre.width, pre.height));
         messages
             .par_iter()
-            .map(|m| semseq::preprocess::preprocess(&decode_with(schema, m, min).unwrap().image, &pre))
+            .map(|m| {
+                semseq::preprocess::preprocess(
+                    &decode_with(schema, m, min, semseq::input::image_msg::DEFAULT_MAX_FRAME_PIXELS).unwrap().image,
+                    &pre,
+                )
+            })
             .collect::<Vec<_>>()
     };
     let (full_t, full) = best_of(3, || run(false));

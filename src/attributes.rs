@@ -173,7 +173,8 @@ impl AttributeSource for ModelSource {
                 traversal.image_topic
             )));
         }
-        let values = run_model(&self.model, &traversal.path, &images.topic, images.schema, &frames)?;
+        let values =
+            run_model(&self.model, &traversal.path, &images.topic, images.schema, &frames, traversal.max_frame_pixels)?;
         Ok(Attributes {
             topic: format!("({})", self.name()),
             dims: values.first().map_or(0, |v| v.len()),
@@ -192,6 +193,7 @@ pub fn run_model(
     topic: &str,
     schema: ImageSchema,
     frames: &[&RawMessage],
+    max_frame_pixels: u64,
 ) -> Result<Vec<Vec<f64>>> {
     let progress = crate::output::progress::bar(
         frames.len() as u64,
@@ -199,15 +201,15 @@ pub fn run_model(
     );
     let decode = |k: usize| {
         let m = frames[k];
-        image_msg::decode_colour(schema, &m.data).map(|c| (c.rgb, c.width, c.height)).map_err(|reason| {
-            Error::BadFrame {
+        image_msg::decode_colour(schema, &m.data, max_frame_pixels).map(|c| (c.rgb, c.width, c.height)).map_err(
+            |reason| Error::BadFrame {
                 path: path.to_path_buf(),
                 topic: topic.to_string(),
                 index: k,
                 log_time: m.log_time,
                 reason,
-            }
-        })
+            },
+        )
     };
     let raw = crate::model::infer_frames(model, frames.len(), decode, &progress)?;
     progress.finish_and_clear();
@@ -238,6 +240,8 @@ pub struct AttributesConfig {
     pub every: usize,
     /// Replace `out` if it exists.
     pub force: bool,
+    /// `--max-frame-pixels`: the largest frame decoded.
+    pub max_frame_pixels: u64,
 }
 
 /// Default topic of the attribute channel `semseq attributes` writes (as `semseq import`).
@@ -271,7 +275,7 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     };
     let images = crate::input::image_messages(&rec, &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
-    let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames)?;
+    let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
     // Header times: the decoder's reading of each message (cheap next to the network).
     let header_times: Vec<Option<u64>> =
         frames.iter().map(|m| image_msg::header_time(images.schema, &m.data)).collect();

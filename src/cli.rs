@@ -94,6 +94,18 @@ pub struct ImportArgs {
     /// Replace OUT.mcap if it exists (only once the new one is complete).
     #[arg(long)]
     pub force: bool,
+    #[command(flatten)]
+    pub frames: FrameBudgetArgs,
+}
+
+/// `--max-frame-pixels`, where frames are decoded (or, for `semseq import`, their headers read).
+#[derive(Debug, Args)]
+pub struct FrameBudgetArgs {
+    /// Largest frame, width x height in pixels: a larger one is refused from its header before
+    /// anything is allocated for it (a PNG of a few KB can declare 20000x20000).
+    #[arg(long, value_name = "PIXELS", default_value_t = crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
+          value_parser = clap::value_parser!(u64).range(1..))]
+    pub max_frame_pixels: u64,
 }
 
 fn parse_seconds_arg(s: &str) -> std::result::Result<u64, String> {
@@ -119,6 +131,7 @@ impl ImportArgs {
             ground_truth: self.ground_truth,
             crop: self.crop,
             force: self.force,
+            max_frame_pixels: self.frames.max_frame_pixels,
         }
     }
 }
@@ -152,6 +165,8 @@ pub struct AttributesArgs {
     /// Replace ATTRS.mcap if it exists (only once the new one is complete).
     #[arg(long)]
     pub force: bool,
+    #[command(flatten)]
+    pub frames: FrameBudgetArgs,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -194,6 +209,7 @@ impl AttributesArgs {
             backend: self.engine.backend(),
             every: self.every as usize,
             force: self.force,
+            max_frame_pixels: self.frames.max_frame_pixels,
         }
     }
 }
@@ -307,6 +323,8 @@ pub struct CommonArgs {
     /// resize target): faster on large JPEGs, grey values differ slightly from a full decode.
     #[arg(long)]
     pub jpeg_scaled_decode: bool,
+    #[command(flatten)]
+    pub frames: FrameBudgetArgs,
     /// Number of HMM states N, or `auto`: the N in 1..=--max-states with the highest held-out
     /// log-likelihood (5 folds of interleaved 20-frame blocks).
     #[arg(long, value_name = "N|auto", value_parser = parse_states)]
@@ -656,6 +674,7 @@ impl CommonArgs {
             ground_truth: self.ground_truth,
             skip_bad_frames: self.skip_bad_frames,
             jpeg_scaled_decode: self.jpeg_scaled_decode,
+            max_frame_pixels: self.frames.max_frame_pixels,
             embed,
             rrd,
             rrd_max_side: crate::run::DEFAULT_RRD_MAX_SIDE,

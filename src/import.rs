@@ -75,6 +75,9 @@ pub struct ImportOptions {
     pub crop: Option<[usize; 4]>,
     /// Replace `out` if it exists.
     pub force: bool,
+    /// `--max-frame-pixels`: images whose header declares more pixels are refused (what
+    /// `semseq run` would refuse to decode).
+    pub max_frame_pixels: u64,
 }
 
 impl ImportOptions {
@@ -91,6 +94,7 @@ impl ImportOptions {
             ground_truth: None,
             crop: None,
             force: false,
+            max_frame_pixels: crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
         }
     }
 }
@@ -572,6 +576,10 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
                 path: img.path.clone(),
                 reason: format!("looks like {} but its header cannot be read: {e}", codec_name(img.format)),
             })?;
+        if let Some(reason) = crate::input::image_msg::over_budget(size.0.into(), size.1.into(), opts.max_frame_pixels)
+        {
+            return Err(Error::ImageFile { path: img.path.clone(), reason });
+        }
         match frame_size {
             None => {
                 if let Some([x0, y0, x1, y1]) = opts.crop {

@@ -53,6 +53,8 @@ pub struct RunConfig {
     pub skip_bad_frames: bool,
     /// `--jpeg-scaled-decode`: JPEG frames decoded at reduced DCT scale.
     pub jpeg_scaled_decode: bool,
+    /// `--max-frame-pixels`: the largest frame decoded (width x height).
+    pub max_frame_pixels: u64,
     pub embed: bool,
     pub rrd: bool,
     /// Largest width or height of a matrix or image in the Rerun recording (`--rrd-max-side`).
@@ -91,6 +93,7 @@ impl RunConfig {
             ground_truth: None,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
+            max_frame_pixels: crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
             embed: false,
             rrd: false,
             rrd_max_side: DEFAULT_RRD_MAX_SIDE,
@@ -275,6 +278,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         every: cfg.params.every,
         skip_bad_frames: cfg.skip_bad_frames,
         jpeg_scaled_decode: cfg.jpeg_scaled_decode,
+        max_frame_pixels: cfg.max_frame_pixels,
     };
     let query_opts = ReadOptions {
         image_topic: cfg.query_image_topic.clone(),
@@ -286,6 +290,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         every: cfg.params.every,
         skip_bad_frames: cfg.skip_bad_frames,
         jpeg_scaled_decode: cfg.jpeg_scaled_decode,
+        max_frame_pixels: cfg.max_frame_pixels,
     };
     log::info!("reading {}", cfg.reference.display());
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;

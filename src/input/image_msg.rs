@@ -146,27 +146,49 @@ pub struct DecodedImage {
     pub encoding: String,
 }
 
-/// Decode one message of a recognised schema.
+/// Default of `--max-frame-pixels`: the largest frame (width x height) semseq decodes. A PNG of
+/// a few kilobytes can declare 20000 x 20000 pixels (400 MB grey); frames above the budget are
+/// refused from their header, before anything is allocated for their pixels.
+pub const DEFAULT_MAX_FRAME_PIXELS: u64 = 50_000_000;
+
+/// The error for a frame of `width x height` above `max_pixels`, if it is.
+pub fn over_budget(width: u64, height: u64, max_pixels: u64) -> Option<String> {
+    let pixels = width.saturating_mul(height);
+    (pixels > max_pixels).then(|| {
+        format!(
+            "frame declares {width}x{height} = {pixels} pixels, more than --max-frame-pixels {max_pixels} \
+             (refused before decoding; raise --max-frame-pixels if such frames are real)"
+        )
+    })
+}
+
+/// Decode one message of a recognised schema (frames up to [`DEFAULT_MAX_FRAME_PIXELS`]).
 pub fn decode(schema: ImageSchema, data: &[u8]) -> Result<DecodedImage, String> {
-    decode_with(schema, data, None)
+    decode_with(schema, data, None, DEFAULT_MAX_FRAME_PIXELS)
 }
 
 /// [`decode`], with JPEG frames decoded at reduced DCT scale when `jpeg_min_size` is
 /// `Some((w, h))`: the smallest of 1/8, 1/4, 1/2 of the coded size that is at least w x h
-/// (`--jpeg-scaled-decode`, see [`decode_jpeg_scaled`]).
+/// (`--jpeg-scaled-decode`, see [`decode_jpeg_scaled`]). A frame of more than `max_pixels`
+/// pixels (`--max-frame-pixels`) is an error, found from its header or raw geometry before
+/// its pixels are decoded.
 pub fn decode_with(
     schema: ImageSchema,
     data: &[u8],
     jpeg_min_size: Option<(usize, usize)>,
+    max_pixels: u64,
 ) -> Result<DecodedImage, String> {
     let (header_time, pixels) = payload(schema, data)?;
     match pixels {
-        Payload::Compressed(bytes) => compressed(header_time, &bytes, jpeg_min_size),
-        Payload::Raw(r) => Ok(DecodedImage {
-            header_time,
-            image: decode_raw_endian(r.width, r.height, &r.encoding, r.big_endian, r.step, &r.data)?,
-            encoding: r.encoding,
-        }),
+        Payload::Compressed(bytes) => compressed(header_time, &bytes, jpeg_min_size, max_pixels),
+        Payload::Raw(r) => {
+            raw_within(&r, max_pixels)?;
+            Ok(DecodedImage {
+                header_time,
+                image: decode_raw_endian(r.width, r.height, &r.encoding, r.big_endian, r.step, &r.data)?,
+                encoding: r.encoding,
+            })
+        }
     }
 }
 
@@ -183,16 +205,18 @@ pub struct ColourImage {
 /// Decode one message of a recognised schema to colour: compressed images through the `image`
 /// crate's RGB conversion (alpha dropped, grey replicated), raw `rgb*`/`bgr*` encodings (8- or
 /// 16-bit, the high byte) as they are, every other raw encoding as its grey (the rules of
-/// [`decode_raw_endian`]) in all three channels.
-pub fn decode_colour(schema: ImageSchema, data: &[u8]) -> Result<ColourImage, String> {
+/// [`decode_raw_endian`]) in all three channels. Frames above `max_pixels` are refused as in
+/// [`decode_with`].
+pub fn decode_colour(schema: ImageSchema, data: &[u8], max_pixels: u64) -> Result<ColourImage, String> {
     let (header_time, pixels) = payload(schema, data)?;
     let (width, height, rgb) = match pixels {
         Payload::Compressed(bytes) => {
-            let img = load_compressed(&bytes)?;
+            let img = load_compressed(&bytes, max_pixels)?;
             let (w, h) = (img.width() as usize, img.height() as usize);
             (w, h, img.into_rgb8().into_raw())
         }
         Payload::Raw(r) => {
+            raw_within(&r, max_pixels)?;
             // Colour encodings keep their colour; the order of their first three samples.
             let bgr = match r.encoding.as_str() {
                 "rgb8" | "rgb16" | "rgba8" | "rgba16" => Some(false),
@@ -247,6 +271,14 @@ struct RawPayload<'a> {
     big_endian: bool,
     step: usize,
     data: std::borrow::Cow<'a, [u8]>,
+}
+
+/// A raw frame's declared size against the pixel budget, before its pixels are touched.
+fn raw_within(r: &RawPayload, max_pixels: u64) -> Result<(), String> {
+    match over_budget(r.width as u64, r.height as u64, max_pixels) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 /// Parse one message of a recognised schema: its header time and its pixels.
@@ -599,11 +631,12 @@ fn compressed(
     header_time: Option<u64>,
     bytes: &[u8],
     jpeg_min_size: Option<(usize, usize)>,
+    max_pixels: u64,
 ) -> Result<DecodedImage, String> {
-    let scaled = jpeg_min_size.and_then(|(w, h)| decode_jpeg_scaled(bytes, w, h));
+    let scaled = jpeg_min_size.and_then(|(w, h)| decode_jpeg_scaled_within(bytes, w, h, max_pixels));
     let image = match scaled {
         Some(img) => img,
-        None => decode_compressed(bytes)?,
+        None => decode_compressed_within(bytes, max_pixels)?,
     };
     let encoding = match image::guess_format(bytes) {
         Ok(image::ImageFormat::Jpeg) => "jpeg".to_string(),
@@ -625,6 +658,12 @@ fn compressed(
 /// `min_w` x `min_h` differ slightly from full decode + Lanczos resize: an opt-in, never in the
 /// `openseqslam` preset's reproduction.
 pub fn decode_jpeg_scaled(bytes: &[u8], min_w: usize, min_h: usize) -> Option<GreyImage> {
+    decode_jpeg_scaled_within(bytes, min_w, min_h, DEFAULT_MAX_FRAME_PIXELS)
+}
+
+/// [`decode_jpeg_scaled`] of a JPEG whose coded size is at most `max_pixels` (`None` above it:
+/// the full decode then refuses the frame with the budget's message).
+pub fn decode_jpeg_scaled_within(bytes: &[u8], min_w: usize, min_h: usize, max_pixels: u64) -> Option<GreyImage> {
     if image::guess_format(bytes).ok()? != image::ImageFormat::Jpeg {
         return None;
     }
@@ -635,6 +674,9 @@ pub fn decode_jpeg_scaled(bytes: &[u8], min_w: usize, min_h: usize) -> Option<Gr
         let mut d = jpeg_decoder::Decoder::new(bytes);
         d.read_info().ok()?;
         let full = d.info()?;
+        if over_budget(full.width.into(), full.height.into(), max_pixels).is_some() {
+            return None;
+        }
         let (w, h) = d.scale(min_w, min_h).ok()?;
         if (w, h) == (full.width, full.height) {
             return None; // no reduction: the full decode gives the same image
@@ -654,16 +696,39 @@ pub fn decode_jpeg_scaled(bytes: &[u8], min_w: usize, min_h: usize) -> Option<Gr
     .flatten()
 }
 
-/// JPEG, PNG or WebP bytes, the codec read from the bytes, decoded by the `image` crate.
-fn load_compressed(bytes: &[u8]) -> Result<image::DynamicImage, String> {
+/// JPEG, PNG or WebP bytes, the codec read from the bytes, decoded by the `image` crate: the
+/// declared size is checked against `max_pixels` from the header first, and the decoder runs
+/// with `image::Limits` from it (width and height at most `max_pixels`, allocations at most
+/// `max_pixels` x 8 bytes, the widest pixel: 16-bit RGBA).
+fn load_compressed(bytes: &[u8], max_pixels: u64) -> Result<image::DynamicImage, String> {
     let format =
         image::guess_format(bytes).map_err(|_| "compressed data is not a JPEG, PNG or WebP image".to_string())?;
-    image::load_from_memory_with_format(bytes, format).map_err(|e| format!("cannot decode {format:?} data: {e}"))
+    let reader = || image::ImageReader::with_format(std::io::Cursor::new(bytes), format);
+    // A header that cannot be read fails in the decode below, with the decoder's message.
+    if let Ok((w, h)) = reader().into_dimensions() {
+        if let Some(e) = over_budget(w.into(), h.into(), max_pixels) {
+            return Err(e);
+        }
+    }
+    let side = u32::try_from(max_pixels).unwrap_or(u32::MAX);
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(side);
+    limits.max_image_height = Some(side);
+    limits.max_alloc = Some(max_pixels.saturating_mul(8));
+    let mut r = reader();
+    r.limits(limits);
+    r.decode().map_err(|e| format!("cannot decode {format:?} data: {e}"))
 }
 
-/// JPEG, PNG or WebP bytes to grey (MATLAB `rgb2gray` weights for colour images).
+/// JPEG, PNG or WebP bytes to grey (MATLAB `rgb2gray` weights for colour images), frames up to
+/// [`DEFAULT_MAX_FRAME_PIXELS`].
 pub fn decode_compressed(bytes: &[u8]) -> Result<GreyImage, String> {
-    let img = load_compressed(bytes)?;
+    decode_compressed_within(bytes, DEFAULT_MAX_FRAME_PIXELS)
+}
+
+/// [`decode_compressed`] with the pixel budget `max_pixels` (`--max-frame-pixels`).
+pub fn decode_compressed_within(bytes: &[u8], max_pixels: u64) -> Result<GreyImage, String> {
+    let img = load_compressed(bytes, max_pixels)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     // 8-bit RGB and RGBA straight from the decoded samples, without the copy `to_rgb8` makes:
     // it copies RGB and drops the alpha of RGBA (a plain channel cast in image 0.25). The other
@@ -1112,7 +1177,7 @@ mod tests {
         img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
         assert!(decode_jpeg_scaled(&png, 64, 32).is_none());
         assert!(decode_jpeg_scaled(&jpeg[..200], 64, 32).is_none());
-        let via = compressed(None, &jpeg, Some((64, 32))).unwrap();
+        let via = compressed(None, &jpeg, Some((64, 32)), DEFAULT_MAX_FRAME_PIXELS).unwrap();
         assert_eq!((via.image.width, via.encoding.as_str()), (80, "jpeg"));
     }
 
@@ -1130,7 +1195,7 @@ mod tests {
             };
             let mut buf = Vec::new();
             m.encode(&mut buf).unwrap();
-            decode_colour(ImageSchema::FoxgloveRawProtobuf, &buf)
+            decode_colour(ImageSchema::FoxgloveRawProtobuf, &buf, DEFAULT_MAX_FRAME_PIXELS)
         };
         // rgb8, rows padded to 8 bytes: 2x2 pixels.
         let rgb = vec![1, 2, 3, 4, 5, 6, 0, 0, 7, 8, 9, 10, 11, 12, 0, 0];

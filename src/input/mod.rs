@@ -71,6 +71,9 @@ pub struct Traversal {
     /// The `--every` the frames were read with (frame k is image message
     /// `recorded_index[k] * every` of the channel, in log-time order).
     pub every: usize,
+    /// The pixel budget the frames were decoded with (`--max-frame-pixels`), for stages that
+    /// decode them again (an attribute model's colour frames).
+    pub max_frame_pixels: u64,
 }
 
 /// A frame that could not be decoded and was dropped (`--skip-bad-frames`).
@@ -83,7 +86,7 @@ pub struct SkippedFrame {
 }
 
 /// What to read from a recording.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ReadOptions {
     /// `--image-topic` (or the per-side flag); `None`: the only image channel.
     pub image_topic: Option<String>,
@@ -104,6 +107,27 @@ pub struct ReadOptions {
     /// Decode JPEG frames at reduced DCT scale, no smaller than the resize target
     /// (`--jpeg-scaled-decode`, [`image_msg::decode_jpeg_scaled`]).
     pub jpeg_scaled_decode: bool,
+    /// The largest frame decoded, in pixels (`--max-frame-pixels`; default
+    /// [`image_msg::DEFAULT_MAX_FRAME_PIXELS`]): a larger one is a bad frame, refused from its
+    /// header before its pixels are allocated.
+    pub max_frame_pixels: u64,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions {
+            image_topic: None,
+            image_flag: String::new(),
+            attribute_topic: None,
+            need_attributes: false,
+            attribute_transform: Default::default(),
+            method_name: String::new(),
+            every: 0,
+            skip_bad_frames: false,
+            jpeg_scaled_decode: false,
+            max_frame_pixels: image_msg::DEFAULT_MAX_FRAME_PIXELS,
+        }
+    }
 }
 
 /// One message, copied out of the recording.
@@ -574,10 +598,25 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
 
     let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
     let progress = crate::output::progress::bar(images.len() as u64, &format!("decoding {}", path.display()));
-    let results: Vec<std::result::Result<image_msg::DecodedImage, String>> = images
+    // Decoded and preprocessed frame by frame: a full-resolution frame lives only until its
+    // 64x32 results are made, so memory is threads x one frame, not the whole traversal.
+    let results: Vec<std::result::Result<Frame, String>> = images
         .par_iter()
         .map(|&(_, data)| {
-            let r = image_msg::decode_with(schema, data, jpeg_min_size);
+            let start = std::time::Instant::now();
+            let r = image_msg::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).map(|d| {
+                let decoded = std::time::Instant::now();
+                let size = (d.image.width, d.image.height);
+                let (image, normalised) = preprocess_owned(d.image, pre);
+                Frame {
+                    header_time: d.header_time,
+                    size,
+                    image,
+                    normalised,
+                    decode: decoded - start,
+                    preprocess: decoded.elapsed(),
+                }
+            });
             progress.inc(1);
             r
         })
@@ -630,21 +669,20 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
             reason: format!("none of the {} frames can be decoded: {}", images.len(), skipped[0].reason),
         });
     }
-    let first = (decoded[0].image.width, decoded[0].image.height);
-    if let Some((index, d)) = decoded.iter().enumerate().find(|(_, d)| (d.image.width, d.image.height) != first) {
-        return Err(Error::FrameSizeMismatch {
-            path: path.to_path_buf(),
-            index,
-            first,
-            other: (d.image.width, d.image.height),
-        });
+    let first = decoded[0].size;
+    if let Some((index, d)) = decoded.iter().enumerate().find(|(_, d)| d.size != first) {
+        return Err(Error::FrameSizeMismatch { path: path.to_path_buf(), index, first, other: d.size });
     }
-    let decode_time = clock.elapsed();
+    // Decoding and preprocessing ran interleaved: the wall time is split between them in
+    // proportion to the time the frames spent in each.
+    let wall = clock.elapsed();
+    let (in_decode, in_preprocess): (std::time::Duration, std::time::Duration) =
+        decoded.iter().fold(Default::default(), |(a, b), f| (a + f.decode, b + f.preprocess));
+    let total = (in_decode + in_preprocess).as_secs_f64();
+    let decode_time = if total > 0.0 { wall.mul_f64(in_decode.as_secs_f64() / total) } else { wall };
+    let preprocess_time = wall.saturating_sub(decode_time);
     let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
-    let clock = std::time::Instant::now();
-    let processed: Vec<(GreyImage, Vec<u8>)> =
-        decoded.into_par_iter().map(|d| preprocess_owned(d.image, pre)).collect();
-    let preprocess_time = clock.elapsed();
+    let processed: Vec<(GreyImage, Vec<u8>)> = decoded.into_iter().map(|f| (f.image, f.normalised)).collect();
     let log_times: Vec<u64> = recorded_index.iter().map(|&i| images[i].0).collect();
 
     let attributes = match attr_channel {
@@ -667,7 +705,21 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         recorded_index,
         skipped,
         every: opts.every.max(1),
+        max_frame_pixels: opts.max_frame_pixels,
     })
+}
+
+/// One frame after decoding and preprocessing: what a traversal keeps of it.
+struct Frame {
+    header_time: Option<u64>,
+    /// Recorded size (width, height).
+    size: (usize, usize),
+    /// After resize and crop.
+    image: GreyImage,
+    normalised: Vec<u8>,
+    /// Time spent decoding and preprocessing it.
+    decode: std::time::Duration,
+    preprocess: std::time::Duration,
 }
 
 /// The image messages of one channel (chosen as [`read_traversal`] chooses it), in log-time
