@@ -830,7 +830,7 @@ fn read_attributes(
         crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
         by_log.entry(*log_time).or_insert(vectors.len());
         if let Some(t) = &msg.timestamp {
-            by_stamp.entry(t.sec * 1_000_000_000 + t.nsec).or_insert(vectors.len());
+            by_stamp.entry(t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec)).or_insert(vectors.len());
         }
         vectors.push(v);
     }
