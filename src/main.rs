@@ -15,7 +15,7 @@ fn main() -> ExitCode {
         _ => "debug",
     };
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(level)).format_timestamp(None).init();
-    match run(cli) {
+    let code = match run(cli) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(e) => {
@@ -24,7 +24,14 @@ fn main() -> ExitCode {
             let code = e.downcast_ref::<semseq::Error>().map_or(1, semseq::Error::exit_code);
             ExitCode::from(code)
         }
+    };
+    // For tests that bound memory (tests/hostile_inputs.rs): the process's peak resident set.
+    if std::env::var_os("SEMSEQ_REPORT_PEAK_RSS").is_some() {
+        if let Some(bytes) = semseq::timing::peak_rss_bytes() {
+            eprintln!("semseq: peak RSS {} kB", bytes / 1024);
+        }
     }
+    code
 }
 
 /// Ok(false): `semseq diff` found a difference.
