@@ -4,7 +4,10 @@
 //! duplications and splices of the file bytes, and with the same mutations of the message
 //! payloads re-packed into valid MCAP (so that the decoders, not only the container checks,
 //! see the damage). Every input goes through MCAP bytes -> frames -> preprocessed images ->
-//! attributes (recorded and image-statistics); any outcome but a panic is fine.
+//! attributes (recorded and image-statistics), and through the readers of `semseq info`
+//! (describe), `semseq diff` (a sidecar's outputs) and `semseq eval` (a run's metadata and
+//! matches); a seed is a run's query sidecar with zstd chunks, so that the last two read more
+//! than their first check. Any outcome but a panic is fine.
 //!
 //! `SEMSEQ_FUZZ_ITERATIONS=N` changes the number of inputs per seed (default 300);
 //! `SEMSEQ_FUZZ_TRACE=FILE` writes each input to FILE before trying it, so that an abort (an
@@ -114,6 +117,25 @@ fn pack(msgs: &[Msg], chunk: u64) -> Vec<u8> {
     out.into_inner()
 }
 
+/// The query sidecar of a small `semseq run` (zstd chunks; run metadata, matches, matrix rows).
+fn run_sidecar(dir: &Path, traversal: &[u8]) -> Vec<u8> {
+    let input = dir.join("run-input.mcap");
+    std::fs::write(&input, traversal).unwrap();
+    let mut params = Params::preset(Preset::Paper);
+    params.search.ds = 2;
+    params.preprocess.width = W;
+    params.preprocess.height = H;
+    params.preprocess.patch_size = 4;
+    let out = dir.join("run-out");
+    let cfg = semseq::run::RunConfig {
+        compression: Some(semseq::output::sidecar::ChunkCompression::Zstd),
+        force: true,
+        ..semseq::run::RunConfig::new(input.clone(), input, out.clone(), vec![semseq::types::Method::Vanilla], params)
+    };
+    semseq::run::execute(&cfg).unwrap();
+    std::fs::read(out.join(semseq::run::QUERY_SIDECAR)).unwrap()
+}
+
 const INTERESTING: [u64; 8] = [0, 1, 0x7f, 0x80, 0xff, 0xffff, 0xffff_ffff, u64::MAX];
 
 /// One random byte-level mutation of `b` (in place); `other` is for splices. Returns its name.
@@ -175,11 +197,14 @@ fn mutate(b: &mut Vec<u8>, other: &[u8], rng: &mut SplitMix64) -> &'static str {
     }
 }
 
-/// The whole input path on `bytes`; true when it produced a traversal.
+/// The whole input path on `bytes`, and the readers of info, diff and eval; true when it
+/// produced a traversal or a run's outputs.
 fn exercise(bytes: Vec<u8>) -> bool {
     let pre = Params::preset(Preset::Paper).preprocess;
     let Ok(rec) = Recording::from_bytes(Path::new("fuzz.mcap"), bytes) else { return false };
-    let mut ok = false;
+    let _ = semseq::info::describe_recording(&rec);
+    let mut ok = matches!(semseq::diff::read_recording_output(&rec), Ok(Some(_)));
+    ok |= semseq::report::read_run_recording(&rec, Path::new("fuzz-run")).is_ok();
     for need_attributes in [true, false] {
         // The second pass also takes the other decoding paths: skipping bad frames, DCT-scaled JPEG.
         let opts = ReadOptions {
@@ -213,6 +238,7 @@ fn mutated_recordings_never_panic() {
     ];
     let raw_msgs = messages(&seeds[0].1);
     seeds.push(("uncompressed chunks", pack(&raw_msgs, 700)));
+    seeds.push(("run sidecar", run_sidecar(&dir, &seeds[0].1)));
     // Every seed is a good recording to begin with.
     for (name, bytes) in &seeds {
         assert!(exercise(bytes.clone()), "seed {name} does not read");

@@ -23,7 +23,7 @@ fuzz_target!(|data: &[u8]| {
         };
         if let Ok(t) = read_recording(&rec, &opts, &pre) {
             assert_eq!(t.images.len(), t.log_times.len());
-            let _ = SourceKind::ImageStatistics.source().compute(&t);
+            let _ = SourceKind::ImageStatistics.source(None, None, &Default::default()).map(|s| s.compute(&t));
         }
     }
 });
