@@ -167,39 +167,16 @@ const MAX_CHUNK_RATIO: u64 = 1000;
 /// largest declared uncompressed size.
 fn check_chunk_sizes(bytes: &[u8]) -> std::result::Result<u64, String> {
     let mut largest = 0u64;
-    let u64_at = |at: usize| -> Option<u64> { Some(u64::from_le_bytes(bytes.get(at..at + 8)?.try_into().ok()?)) };
-    let u32_at = |at: usize| -> Option<u32> { Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?)) };
     let mut at = MCAP_MAGIC.len();
     while at + 9 <= bytes.len() {
         let op = bytes[at];
-        let Some(len) = u64_at(at + 1) else { break };
+        let Some(len) = u64_at(bytes, at + 1) else { break };
         let body = at + 9;
         if len > (bytes.len() - body) as u64 {
             break;
         }
         if op == 0x06 {
-            let fields = || -> Option<(u64, String, u64)> {
-                let uncompressed = u64_at(body + 16)?;
-                let name_len = u32_at(body + 28)? as usize;
-                let name = bytes.get(body + 32..body + 32 + name_len)?;
-                let records = u64_at(body + 32 + name_len)?;
-                Some((uncompressed, String::from_utf8_lossy(name).into_owned(), records))
-            };
-            let Some((uncompressed, compression, records)) = fields() else {
-                return Err(format!("the chunk at byte {at} has a malformed header"));
-            };
-            let bad = if compression.is_empty() {
-                uncompressed != records
-            } else {
-                uncompressed > MAX_CHUNK_BYTES.max(records.saturating_mul(MAX_CHUNK_RATIO))
-            };
-            largest = largest.max(uncompressed);
-            if bad {
-                return Err(format!(
-                    "the chunk at byte {at} declares {uncompressed} uncompressed bytes for {records} bytes of {} records",
-                    if compression.is_empty() { "uncompressed".to_string() } else { compression }
-                ));
-            }
+            largest = largest.max(check_chunk(bytes, at)?);
         }
         if op == 0x02 {
             break; // the footer
@@ -207,6 +184,38 @@ fn check_chunk_sizes(bytes: &[u8]) -> std::result::Result<u64, String> {
         at = body + len as usize;
     }
     Ok(largest)
+}
+
+fn u64_at(bytes: &[u8], at: usize) -> Option<u64> {
+    Some(u64::from_le_bytes(bytes.get(at..at.checked_add(8)?)?.try_into().ok()?))
+}
+
+/// The declared uncompressed size of the chunk record at `at`, checked against its compressed
+/// size (see [`check_chunk_sizes`]).
+fn check_chunk(bytes: &[u8], at: usize) -> std::result::Result<u64, String> {
+    let body = at + 9;
+    let fields = || -> Option<(u64, String, u64)> {
+        let uncompressed = u64_at(bytes, body + 16)?;
+        let name_len = u32::from_le_bytes(bytes.get(body + 28..body + 32)?.try_into().ok()?) as usize;
+        let name = bytes.get(body + 32..(body + 32).checked_add(name_len)?)?;
+        let records = u64_at(bytes, body + 32 + name_len)?;
+        Some((uncompressed, String::from_utf8_lossy(name).into_owned(), records))
+    };
+    let Some((uncompressed, compression, records)) = fields() else {
+        return Err(format!("the chunk at byte {at} has a malformed header"));
+    };
+    let bad = if compression.is_empty() {
+        uncompressed != records
+    } else {
+        uncompressed > MAX_CHUNK_BYTES.max(records.saturating_mul(MAX_CHUNK_RATIO))
+    };
+    if bad {
+        return Err(format!(
+            "the chunk at byte {at} declares {uncompressed} uncompressed bytes for {records} bytes of {} records",
+            if compression.is_empty() { "uncompressed".to_string() } else { compression }
+        ));
+    }
+    Ok(uncompressed)
 }
 
 /// The bytes of a recording: mapped from a file, or owned.
@@ -384,6 +393,12 @@ impl Recording {
             (Some(s), Some(e)) if e <= self.mmap.len() && self.mmap.get(s) == Some(&0x06) => &self.mmap[s..e],
             _ => return Err(mcap::McapError::BadIndex),
         };
+        // The index may point anywhere, not only at the chunks `Recording::open` checked.
+        match check_chunk(bytes, 0) {
+            Ok(size) if usize::try_from(size).is_ok_and(|n| n <= self.record_limit) => {}
+            Ok(size) => return Err(mcap::McapError::ChunkTooLarge(size)),
+            Err(_) => return Err(mcap::McapError::BadIndex),
+        }
         self.walk(bytes, true, on_record)
     }
 
