@@ -31,7 +31,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::evaluate::GroundTruth;
+use crate::evaluate::GroundTruthRows;
 use crate::input::Recording;
 use crate::output::commit::{Input, Target};
 use crate::output::recording::{ImageEncoding, TraversalWriter, GROUND_TRUTH_SCHEMA_NAME, GROUND_TRUTH_TOPIC};
@@ -76,6 +76,9 @@ pub struct ImportOptions {
     pub crop: Option<[usize; 4]>,
     /// Replace `out` if it exists.
     pub force: bool,
+    /// `--max-frame-pixels`: images whose header declares more pixels are refused (what
+    /// `semseq run` would refuse to decode).
+    pub max_frame_pixels: u64,
 }
 
 impl ImportOptions {
@@ -92,6 +95,7 @@ impl ImportOptions {
             ground_truth: None,
             crop: None,
             force: false,
+            max_frame_pixels: crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
         }
     }
 }
@@ -316,6 +320,7 @@ pub fn parse_seconds(s: &str) -> Option<u64> {
 }
 
 fn read_text(path: &Path) -> Result<String> {
+    crate::input::check_regular_file(path)?;
     std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
 }
 
@@ -537,20 +542,14 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     let truth = match &opts.ground_truth {
         None => None,
         Some(path) => {
-            let gt = GroundTruth::read(path)?;
-            if gt.correct.len() > kept.len() {
-                let hint =
-                    if opts.every > 1 { "; with --every, its query indices must count the kept frames" } else { "" };
-                return Err(Error::GroundTruth {
-                    path: path.clone(),
-                    reason: format!(
-                        "has a row for query frame {} but only {} frames are imported (0..={}){hint}",
-                        gt.correct.len() - 1,
-                        kept.len(),
-                        kept.len() - 1
-                    ),
-                });
-            }
+            // Query indices count the imported frames; the reference is not known here.
+            let gt = GroundTruthRows::read(path)?.within(kept.len(), None).map_err(|e| match e {
+                Error::GroundTruth { path, reason } if opts.every > 1 => Error::GroundTruth {
+                    path,
+                    reason: format!("{reason} imported; with --every, its query indices count the kept frames"),
+                },
+                e => e,
+            })?;
             Some(gt)
         }
     };
@@ -585,6 +584,10 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
                 path: img.path.clone(),
                 reason: format!("looks like {} but its header cannot be read: {e}", codec_name(img.format)),
             })?;
+        if let Some(reason) = crate::input::image_msg::over_budget(size.0.into(), size.1.into(), opts.max_frame_pixels)
+        {
+            return Err(Error::ImageFile { path: img.path.clone(), reason });
+        }
         match frame_size {
             None => {
                 if let Some([x0, y0, x1, y1]) = opts.crop {
@@ -678,7 +681,8 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
 }
 
 /// The ground truth an import wrote (channel `/semseq/ground_truth`), if the recording has it.
-pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruth>> {
+/// Its rows are checked against the frame counts by the caller ([`GroundTruthRows::within`]).
+pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruthRows>> {
     let rec = Recording::open(path)?;
     let has_channel = rec.channels()?.values().any(|c| {
         c.topic == GROUND_TRUTH_TOPIC && c.schema.as_ref().is_some_and(|s| s.name == GROUND_TRUTH_SCHEMA_NAME)
@@ -686,7 +690,7 @@ pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruth>> {
     if !has_channel {
         return Ok(None);
     }
-    GroundTruth::read_channel(path).map(Some)
+    GroundTruthRows::read_channel(path).map(Some)
 }
 
 impl fmt::Display for ImportReport {

@@ -54,6 +54,8 @@ pub struct RunConfig {
     pub skip_bad_frames: bool,
     /// `--jpeg-scaled-decode`: JPEG frames decoded at reduced DCT scale.
     pub jpeg_scaled_decode: bool,
+    /// `--max-frame-pixels`: the largest frame decoded (width x height).
+    pub max_frame_pixels: u64,
     pub embed: bool,
     pub rrd: bool,
     /// Largest width or height of a matrix or image in the Rerun recording (`--rrd-max-side`).
@@ -92,6 +94,7 @@ impl RunConfig {
             ground_truth: None,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
+            max_frame_pixels: crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
             embed: false,
             rrd: false,
             rrd_max_side: DEFAULT_RRD_MAX_SIDE,
@@ -224,6 +227,7 @@ pub fn reference_segmentation(
         return Ok(None);
     }
     let s = if let Some(path) = &cfg.segments {
+        crate::input::check_regular_file(path)?;
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.clone(), source })?;
         let n = reference.log_times.len();
         let segs = crate::segment::file::parse_segments(&bytes, n)
@@ -275,6 +279,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         every: cfg.params.every,
         skip_bad_frames: cfg.skip_bad_frames,
         jpeg_scaled_decode: cfg.jpeg_scaled_decode,
+        max_frame_pixels: cfg.max_frame_pixels,
     };
     let query_opts = ReadOptions {
         image_topic: cfg.query_image_topic.clone(),
@@ -286,6 +291,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         every: cfg.params.every,
         skip_bad_frames: cfg.skip_bad_frames,
         jpeg_scaled_decode: cfg.jpeg_scaled_decode,
+        max_frame_pixels: cfg.max_frame_pixels,
     };
     log::info!("reading {}", cfg.reference.display());
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
@@ -355,21 +361,24 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     let mut created = CreatedParents::create(&cfg.out)?;
     let target = Target::prepare_dir(&cfg.out, "--out", "run", cfg.force, cfg.inputs())?;
     let staging = target.staging().to_path_buf();
-    // A ground-truth file is checked before the heavy work; `identity` needs the frame counts.
+    // A ground-truth file is read (its syntax checked) before the heavy work; its indices are
+    // checked against the frame counts once they are known, before anything is sized by them.
     let early_truth = match &cfg.ground_truth {
-        Some(src @ GroundTruthSource::File(_)) => Some(GroundTruth::load(src, &cfg.query, 0, 0)?),
+        Some(src @ GroundTruthSource::File(_)) => GroundTruth::rows(src, &cfg.query)?,
         _ => None,
     };
     let compression = cfg.compression.unwrap_or(ChunkCompression::auto(cfg.embed));
     let (reference, query) = read_inputs(cfg)?;
+    let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
+    let (n_query, n_reference) = (recorded(&query), recorded(&reference));
     let truth = match (&cfg.ground_truth, early_truth) {
-        (_, Some(t)) => Some(t),
+        (_, Some(rows)) => Some(rows.within(n_query, Some(n_reference))?),
         // No --ground-truth: the channel `semseq import --ground-truth` carried into the query.
-        (None, None) => crate::import::read_ground_truth_channel(&cfg.query)?,
-        (Some(src), None) => {
-            let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
-            Some(GroundTruth::load(src, &cfg.query, recorded(&query), recorded(&reference))?)
-        }
+        (None, None) => match crate::import::read_ground_truth_channel(&cfg.query)? {
+            Some(rows) => Some(rows.within(n_query, Some(n_reference))?),
+            None => None,
+        },
+        (Some(src), None) => Some(GroundTruth::load(src, &cfg.query, n_query, n_reference)?),
     };
     // Ground truth indexes the recorded frames; the pipeline sees the kept ones.
     let truth = truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index));

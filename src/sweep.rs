@@ -149,7 +149,10 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     // The report directory is checked (and its staging directory made) before the heavy work.
     let target = prepare_out(run)?;
     let (reference, query) = read_inputs(run)?;
-    let truth = GroundTruth::load(source, &run.query, query.log_times.len(), reference.log_times.len())?;
+    // Ground truth indexes the recorded frames (checked against their counts); the sweep sees the kept ones.
+    let recorded = |t: &crate::input::Traversal| t.log_times.len() + t.skipped.len();
+    let truth = GroundTruth::load(source, &run.query, recorded(&query), recorded(&reference))?
+        .remap(&query.recorded_index, &reference.recorded_index);
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;
     let vanilla = run.methods.contains(&Method::Vanilla);

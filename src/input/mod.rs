@@ -71,6 +71,9 @@ pub struct Traversal {
     /// The `--every` the frames were read with (frame k is image message
     /// `recorded_index[k] * every` of the channel, in log-time order).
     pub every: usize,
+    /// The pixel budget the frames were decoded with (`--max-frame-pixels`), for stages that
+    /// decode them again (an attribute model's colour frames).
+    pub max_frame_pixels: u64,
 }
 
 /// A frame that could not be decoded and was dropped (`--skip-bad-frames`).
@@ -83,7 +86,7 @@ pub struct SkippedFrame {
 }
 
 /// What to read from a recording.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ReadOptions {
     /// `--image-topic` (or the per-side flag); `None`: the only image channel.
     pub image_topic: Option<String>,
@@ -104,6 +107,27 @@ pub struct ReadOptions {
     /// Decode JPEG frames at reduced DCT scale, no smaller than the resize target
     /// (`--jpeg-scaled-decode`, [`image_msg::decode_jpeg_scaled`]).
     pub jpeg_scaled_decode: bool,
+    /// The largest frame decoded, in pixels (`--max-frame-pixels`; default
+    /// [`image_msg::DEFAULT_MAX_FRAME_PIXELS`]): a larger one is a bad frame, refused from its
+    /// header before its pixels are allocated.
+    pub max_frame_pixels: u64,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions {
+            image_topic: None,
+            image_flag: String::new(),
+            attribute_topic: None,
+            need_attributes: false,
+            attribute_transform: Default::default(),
+            method_name: String::new(),
+            every: 0,
+            skip_bad_frames: false,
+            jpeg_scaled_decode: false,
+            max_frame_pixels: image_msg::DEFAULT_MAX_FRAME_PIXELS,
+        }
+    }
 }
 
 /// One message, copied out of the recording.
@@ -143,39 +167,16 @@ const MAX_CHUNK_RATIO: u64 = 1000;
 /// largest declared uncompressed size.
 fn check_chunk_sizes(bytes: &[u8]) -> std::result::Result<u64, String> {
     let mut largest = 0u64;
-    let u64_at = |at: usize| -> Option<u64> { Some(u64::from_le_bytes(bytes.get(at..at + 8)?.try_into().ok()?)) };
-    let u32_at = |at: usize| -> Option<u32> { Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?)) };
     let mut at = MCAP_MAGIC.len();
     while at + 9 <= bytes.len() {
         let op = bytes[at];
-        let Some(len) = u64_at(at + 1) else { break };
+        let Some(len) = u64_at(bytes, at + 1) else { break };
         let body = at + 9;
         if len > (bytes.len() - body) as u64 {
             break;
         }
         if op == 0x06 {
-            let fields = || -> Option<(u64, String, u64)> {
-                let uncompressed = u64_at(body + 16)?;
-                let name_len = u32_at(body + 28)? as usize;
-                let name = bytes.get(body + 32..body + 32 + name_len)?;
-                let records = u64_at(body + 32 + name_len)?;
-                Some((uncompressed, String::from_utf8_lossy(name).into_owned(), records))
-            };
-            let Some((uncompressed, compression, records)) = fields() else {
-                return Err(format!("the chunk at byte {at} has a malformed header"));
-            };
-            let bad = if compression.is_empty() {
-                uncompressed != records
-            } else {
-                uncompressed > MAX_CHUNK_BYTES.max(records.saturating_mul(MAX_CHUNK_RATIO))
-            };
-            largest = largest.max(uncompressed);
-            if bad {
-                return Err(format!(
-                    "the chunk at byte {at} declares {uncompressed} uncompressed bytes for {records} bytes of {} records",
-                    if compression.is_empty() { "uncompressed".to_string() } else { compression }
-                ));
-            }
+            largest = largest.max(check_chunk(bytes, at)?);
         }
         if op == 0x02 {
             break; // the footer
@@ -183,6 +184,38 @@ fn check_chunk_sizes(bytes: &[u8]) -> std::result::Result<u64, String> {
         at = body + len as usize;
     }
     Ok(largest)
+}
+
+fn u64_at(bytes: &[u8], at: usize) -> Option<u64> {
+    Some(u64::from_le_bytes(bytes.get(at..at.checked_add(8)?)?.try_into().ok()?))
+}
+
+/// The declared uncompressed size of the chunk record at `at`, checked against its compressed
+/// size (see [`check_chunk_sizes`]).
+fn check_chunk(bytes: &[u8], at: usize) -> std::result::Result<u64, String> {
+    let body = at + 9;
+    let fields = || -> Option<(u64, String, u64)> {
+        let uncompressed = u64_at(bytes, body + 16)?;
+        let name_len = u32::from_le_bytes(bytes.get(body + 28..body + 32)?.try_into().ok()?) as usize;
+        let name = bytes.get(body + 32..(body + 32).checked_add(name_len)?)?;
+        let records = u64_at(bytes, body + 32 + name_len)?;
+        Some((uncompressed, String::from_utf8_lossy(name).into_owned(), records))
+    };
+    let Some((uncompressed, compression, records)) = fields() else {
+        return Err(format!("the chunk at byte {at} has a malformed header"));
+    };
+    let bad = if compression.is_empty() {
+        uncompressed != records
+    } else {
+        uncompressed > MAX_CHUNK_BYTES.max(records.saturating_mul(MAX_CHUNK_RATIO))
+    };
+    if bad {
+        return Err(format!(
+            "the chunk at byte {at} declares {uncompressed} uncompressed bytes for {records} bytes of {} records",
+            if compression.is_empty() { "uncompressed".to_string() } else { compression }
+        ));
+    }
+    Ok(uncompressed)
 }
 
 /// The bytes of a recording: mapped from a file, or owned.
@@ -202,8 +235,43 @@ impl std::ops::Deref for Bytes {
     }
 }
 
+/// Refuse anything but a regular file (or a link to one) before it is opened: opening a FIFO
+/// blocks until a writer comes (forever, or it reads as empty), and mapping a directory fails
+/// with "No such device".
+pub fn check_regular_file(path: &Path) -> Result<()> {
+    let meta = std::fs::metadata(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    let ft = meta.file_type();
+    if ft.is_file() {
+        return Ok(());
+    }
+    let kind = if ft.is_dir() { "directory" } else { special_kind(&ft) };
+    Err(Error::NotAFile { path: path.to_path_buf(), kind: kind.into() })
+}
+
+#[cfg(unix)]
+fn special_kind(ft: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    if ft.is_fifo() {
+        "FIFO"
+    } else if ft.is_socket() {
+        "socket"
+    } else if ft.is_char_device() {
+        "character device"
+    } else if ft.is_block_device() {
+        "block device"
+    } else {
+        "special file"
+    }
+}
+
+#[cfg(not(unix))]
+fn special_kind(_: &std::fs::FileType) -> &'static str {
+    "special file"
+}
+
 impl Recording {
     pub fn open(path: &Path) -> Result<Self> {
+        check_regular_file(path)?;
         let io = |source| Error::Io { path: path.to_path_buf(), source };
         let file = std::fs::File::open(path).map_err(io)?;
         if file.metadata().map_err(io)?.len() == 0 {
@@ -237,6 +305,11 @@ impl Recording {
             mcap::Summary::read(&mmap).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?
         };
         Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated, record_limit })
+    }
+
+    /// The file as the user named it (or the name given to [`Recording::from_bytes`]).
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     /// The summary section, when the file has one.
@@ -288,6 +361,76 @@ impl Recording {
 
     pub fn bytes(&self) -> &[u8] {
         &self.mmap
+    }
+
+    /// The longest record the guarded readers accept: the largest declared chunk size (bounded
+    /// by the chunk size check of `Recording::open`) or the file size, whichever is larger.
+    pub fn record_limit(&self) -> usize {
+        self.record_limit
+    }
+
+    /// Every record of the file (chunks unpacked into their records), through the same guarded
+    /// sans-io reader as [`Recording::for_each_message`]: record lengths limited to
+    /// [`Recording::record_limit`], chunk CRCs checked, no end magic needed. `on_record` returns
+    /// `false` to stop early. An error ends the walk (the records before it were seen).
+    pub fn for_each_record(
+        &self,
+        on_record: impl FnMut(mcap::records::Record<'_>) -> bool,
+    ) -> std::result::Result<(), mcap::McapError> {
+        self.walk(&self.mmap, false, on_record)
+    }
+
+    /// The records inside the chunk that `index` points at, guarded as [`Recording::for_each_record`]
+    /// (what `mcap::Summary::stream_chunk` does without a record length limit).
+    pub fn for_each_chunk_record(
+        &self,
+        index: &mcap::records::ChunkIndex,
+        on_record: impl FnMut(mcap::records::Record<'_>) -> bool,
+    ) -> std::result::Result<(), mcap::McapError> {
+        let start = usize::try_from(index.chunk_start_offset).ok();
+        let end = start.zip(usize::try_from(index.chunk_length).ok()).and_then(|(s, l)| s.checked_add(l));
+        let bytes = match (start, end) {
+            (Some(s), Some(e)) if e <= self.mmap.len() && self.mmap.get(s) == Some(&0x06) => &self.mmap[s..e],
+            _ => return Err(mcap::McapError::BadIndex),
+        };
+        // The index may point anywhere, not only at the chunks `Recording::open` checked.
+        match check_chunk(bytes, 0) {
+            Ok(size) if usize::try_from(size).is_ok_and(|n| n <= self.record_limit) => {}
+            Ok(size) => return Err(mcap::McapError::ChunkTooLarge(size)),
+            Err(_) => return Err(mcap::McapError::BadIndex),
+        }
+        self.walk(bytes, true, on_record)
+    }
+
+    fn walk(
+        &self,
+        bytes: &[u8],
+        without_magic: bool,
+        mut on_record: impl FnMut(mcap::records::Record<'_>) -> bool,
+    ) -> std::result::Result<(), mcap::McapError> {
+        let options = mcap::sans_io::LinearReaderOptions::default()
+            .with_skip_start_magic(without_magic)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(self.record_limit);
+        let mut reader = mcap::sans_io::LinearReader::new_with_options(options);
+        let mut at = 0usize;
+        while let Some(event) = reader.next_event() {
+            match event? {
+                mcap::sans_io::LinearReadEvent::ReadRequest(need) => {
+                    let n = need.min(bytes.len() - at);
+                    reader.insert(n).copy_from_slice(&bytes[at..at + n]);
+                    reader.notify_read(n);
+                    at += n;
+                }
+                mcap::sans_io::LinearReadEvent::Record { data, opcode } => {
+                    if !on_record(mcap::parse_record(opcode, data)?) {
+                        return Ok(());
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The entries of the last metadata record called `name`, from the summary's metadata
@@ -470,10 +613,25 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
 
     let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
     let progress = crate::output::progress::bar(images.len() as u64, &format!("decoding {}", path.display()));
-    let results: Vec<std::result::Result<image_msg::DecodedImage, String>> = images
+    // Decoded and preprocessed frame by frame: a full-resolution frame lives only until its
+    // 64x32 results are made, so memory is threads x one frame, not the whole traversal.
+    let results: Vec<std::result::Result<Frame, String>> = images
         .par_iter()
         .map(|&(_, data)| {
-            let r = image_msg::decode_with(schema, data, jpeg_min_size);
+            let start = std::time::Instant::now();
+            let r = image_msg::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).map(|d| {
+                let decoded = std::time::Instant::now();
+                let size = (d.image.width, d.image.height);
+                let (image, normalised) = preprocess_owned(d.image, pre);
+                Frame {
+                    header_time: d.header_time,
+                    size,
+                    image,
+                    normalised,
+                    decode: decoded - start,
+                    preprocess: decoded.elapsed(),
+                }
+            });
             progress.inc(1);
             r
         })
@@ -526,21 +684,20 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
             reason: format!("none of the {} frames can be decoded: {}", images.len(), skipped[0].reason),
         });
     }
-    let first = (decoded[0].image.width, decoded[0].image.height);
-    if let Some((index, d)) = decoded.iter().enumerate().find(|(_, d)| (d.image.width, d.image.height) != first) {
-        return Err(Error::FrameSizeMismatch {
-            path: path.to_path_buf(),
-            index,
-            first,
-            other: (d.image.width, d.image.height),
-        });
+    let first = decoded[0].size;
+    if let Some((index, d)) = decoded.iter().enumerate().find(|(_, d)| d.size != first) {
+        return Err(Error::FrameSizeMismatch { path: path.to_path_buf(), index, first, other: d.size });
     }
-    let decode_time = clock.elapsed();
+    // Decoding and preprocessing ran interleaved: the wall time is split between them in
+    // proportion to the time the frames spent in each.
+    let wall = clock.elapsed();
+    let (in_decode, in_preprocess): (std::time::Duration, std::time::Duration) =
+        decoded.iter().fold(Default::default(), |(a, b), f| (a + f.decode, b + f.preprocess));
+    let total = (in_decode + in_preprocess).as_secs_f64();
+    let decode_time = if total > 0.0 { wall.mul_f64(in_decode.as_secs_f64() / total) } else { wall };
+    let preprocess_time = wall.saturating_sub(decode_time);
     let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
-    let clock = std::time::Instant::now();
-    let processed: Vec<(GreyImage, Vec<u8>)> =
-        decoded.into_par_iter().map(|d| preprocess_owned(d.image, pre)).collect();
-    let preprocess_time = clock.elapsed();
+    let processed: Vec<(GreyImage, Vec<u8>)> = decoded.into_iter().map(|f| (f.image, f.normalised)).collect();
     let log_times: Vec<u64> = recorded_index.iter().map(|&i| images[i].0).collect();
 
     let attributes = match attr_channel {
@@ -563,7 +720,21 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         recorded_index,
         skipped,
         every: opts.every.max(1),
+        max_frame_pixels: opts.max_frame_pixels,
     })
+}
+
+/// One frame after decoding and preprocessing: what a traversal keeps of it.
+struct Frame {
+    header_time: Option<u64>,
+    /// Recorded size (width, height).
+    size: (usize, usize),
+    /// After resize and crop.
+    image: GreyImage,
+    normalised: Vec<u8>,
+    /// Time spent decoding and preprocessing it.
+    decode: std::time::Duration,
+    preprocess: std::time::Duration,
 }
 
 /// The image messages of one channel (chosen as [`read_traversal`] chooses it), in log-time
@@ -674,7 +845,7 @@ fn read_attributes(
         crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
         by_log.entry(*log_time).or_insert(vectors.len());
         if let Some(t) = &msg.timestamp {
-            by_stamp.entry(t.sec * 1_000_000_000 + t.nsec).or_insert(vectors.len());
+            by_stamp.entry(t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec)).or_insert(vectors.len());
         }
         vectors.push(v);
     }
