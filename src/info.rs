@@ -7,10 +7,12 @@
 //! import, and the run's parameters (metadata record `semseq.run`). Its `Display` is the human
 //! form; it serialises (serde, fields in declaration order, maps sorted) for `--json`.
 //!
-//! With a summary holding statistics, counts and times come from it and only the first message
-//! of each image and attribute channel is read (from the earliest chunks that hold it). Without
-//! one (a recording cut off by a crash, a writer that skips the summary), the whole file is
-//! streamed, up to the last complete record.
+//! With a summary holding statistics, every channel, and the index of every attachment and
+//! metadata record the statistics count, counts and times come from it and only the first
+//! message of each image and attribute channel is read (from the earliest chunks that hold it).
+//! Otherwise (a recording cut off by a crash, a writer that skips the summary or leaves out some
+//! of it: MCAP makes each part optional), the whole file is streamed, up to the last complete
+//! record.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -21,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::input::image_msg::{self, ImageSchema};
-use crate::input::{Recording, ATTRIBUTE_SCHEMA, MCAP_MAGIC};
+use crate::input::{summary_lists_channels, Recording, ATTRIBUTE_SCHEMA, MCAP_MAGIC};
 use crate::output::sidecar::{Time, RUN_METADATA};
 
 /// Everything `semseq info` prints.
@@ -234,6 +236,16 @@ fn keep_first(first: &mut BTreeMap<u16, (u64, Vec<u8>)>, id: u16, t: u64, data: 
     }
 }
 
+/// Whether the summary holds all that `info` reports: statistics, every channel, an index entry
+/// for every attachment and metadata record.
+fn summary_is_complete(s: &mcap::Summary) -> bool {
+    s.stats.as_ref().is_some_and(|st| {
+        summary_lists_channels(s)
+            && st.attachment_count as usize == s.attachment_indexes.len()
+            && st.metadata_count as usize == s.metadata_indexes.len()
+    })
+}
+
 /// Counts and times from the statistics; the first messages from the chunks that can hold them.
 fn scan_summary(bytes: &[u8], s: &mcap::Summary, path: &Path) -> Result<Scan> {
     let err = |source| Error::Mcap { path: path.to_path_buf(), source };
@@ -410,6 +422,8 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
     let mut warnings = Vec::new();
     let summary = match mcap::Summary::read(bytes) {
         Ok(s) => s,
+        // Valid MCAP (the schemas are in the data section), streamed like a file without summary.
+        Err(mcap::McapError::UnknownSchema(..)) if !rec.is_truncated() => None,
         Err(e) => {
             let why =
                 if bytes.ends_with(MCAP_MAGIC) { "" } else { " (the file does not end with the MCAP magic: cut off?)" };
@@ -432,7 +446,7 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
         counted_by: String::new(),
     };
     let (scan, counted_by) = match &summary {
-        Some(s) if s.stats.is_some() => (scan_summary(bytes, s, path)?, "summary"),
+        Some(s) if summary_is_complete(s) => (scan_summary(bytes, s, path)?, "summary"),
         _ => (scan_stream(bytes, &mut warnings), "stream"),
     };
     let summary_info = SummaryInfo { counted_by: counted_by.to_string(), ..summary_info };
@@ -617,7 +631,11 @@ impl fmt::Display for RecordingInfo {
             writeln!(
                 f,
                 "summary:     present ({}, {}{}{})",
-                if s.statistics { "statistics" } else { "no statistics: counted by streaming" },
+                match (s.statistics, s.counted_by.as_str()) {
+                    (true, "summary") => "statistics",
+                    (true, _) => "statistics, but channels or indexes missing: counted by streaming",
+                    _ => "no statistics: counted by streaming",
+                },
                 plural(s.chunks, "chunk"),
                 if comp.is_empty() { "" } else { ", " },
                 comp.join(", ")

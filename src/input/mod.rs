@@ -126,6 +126,9 @@ pub struct Recording {
     summary: Option<mcap::Summary>,
     /// The file does not end with the MCAP magic (cut off).
     truncated: bool,
+    /// Why a complete file's summary is not used (it lists channels without their schemas):
+    /// then everything is read from the data section, where any damage is still an error.
+    summary_unused: Option<String>,
     /// The longest record the reader accepts (see [`check_chunk_sizes`]).
     record_limit: usize,
 }
@@ -185,6 +188,27 @@ fn check_chunk_sizes(bytes: &[u8]) -> std::result::Result<u64, String> {
     Ok(largest)
 }
 
+/// Why the summary of a file is not used: it lists a channel whose schema it does not hold.
+pub(crate) fn unlisted_schema(topic: &str, schema_id: u16) -> String {
+    format!(
+        "the summary lists channel {topic:?} without its schema {schema_id}; the records were read from the data section"
+    )
+}
+
+/// Whether a summary lists every channel the data section uses. Writers may leave channels out
+/// of it (MCAP makes repeating them optional): then the statistics or the chunk indexes name
+/// channels it lacks, or, without statistics, it lists none.
+pub(crate) fn summary_lists_channels(s: &mcap::Summary) -> bool {
+    let known = |id: &u16| s.channels.contains_key(id);
+    let by_stats = s
+        .stats
+        .as_ref()
+        .is_none_or(|st| st.channel_count as usize <= s.channels.len() && st.channel_message_counts.keys().all(known));
+    let by_chunks = s.chunk_indexes.iter().all(|c| c.message_index_offsets.keys().all(known));
+    let nothing_to_list = s.stats.as_ref().is_some_and(|st| st.channel_count == 0 && st.message_count == 0);
+    by_stats && by_chunks && (!s.channels.is_empty() || nothing_to_list)
+}
+
 /// The bytes of a recording: mapped from a file, or owned.
 #[derive(Debug)]
 enum Bytes {
@@ -231,12 +255,18 @@ impl Recording {
             check_chunk_sizes(&mmap).map_err(|reason| Error::Damaged { path: path.to_path_buf(), reason })?;
         let record_limit = usize::try_from(largest_chunk).unwrap_or(usize::MAX).max(mmap.len());
         let truncated = mmap.len() < 2 * MCAP_MAGIC.len() || !mmap.ends_with(MCAP_MAGIC);
-        let summary = if truncated {
-            None
+        let (summary, summary_unused) = if truncated {
+            (None, None)
         } else {
-            mcap::Summary::read(&mmap).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?
+            match mcap::Summary::read(&mmap) {
+                Ok(s) => (s, None),
+                // Valid MCAP: a summary may repeat channels without their schemas, which are
+                // then only in the data section (the mcap crate's summary reader refuses it).
+                Err(mcap::McapError::UnknownSchema(topic, id)) => (None, Some(unlisted_schema(&topic, id))),
+                Err(source) => return Err(Error::Mcap { path: path.to_path_buf(), source }),
+            }
         };
-        Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated, record_limit })
+        Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated, summary_unused, record_limit })
     }
 
     /// The summary section, when the file has one.
@@ -279,7 +309,9 @@ impl Recording {
                     on_message(m);
                 }
                 // A file without summary may end in the middle of a record: keep what came before.
-                Err(e) if self.summary.is_none() => return Ok((count, Some(e.to_string()))),
+                Err(e) if self.summary.is_none() && self.summary_unused.is_none() => {
+                    return Ok((count, Some(e.to_string())))
+                }
                 Err(e) => return Err(self.mcap_err(e)),
             }
         }
@@ -305,10 +337,11 @@ impl Recording {
         Error::Mcap { path: self.path.clone(), source }
     }
 
-    /// Every channel, by id: from the summary, or by streaming the file when it has none
-    /// (then only channels with at least one complete message are known).
+    /// Every channel, by id: from the summary, or by streaming the file when it has none or
+    /// its summary does not list every channel ([`summary_lists_channels`]); when streamed,
+    /// only channels with at least one complete message are known.
     pub fn channels(&self) -> Result<BTreeMap<u16, Arc<mcap::Channel<'_>>>> {
-        if let Some(summary) = &self.summary {
+        if let Some(summary) = self.summary.as_ref().filter(|s| summary_lists_channels(s)) {
             return Ok(summary.channels.iter().map(|(&id, c)| (id, c.clone())).collect());
         }
         let mut out = BTreeMap::new();
@@ -329,7 +362,7 @@ impl Recording {
             }
         })?;
         let mut notes = Vec::new();
-        if self.summary.is_none() {
+        if self.summary.is_none() && self.summary_unused.is_none() {
             let how = if self.truncated { "is cut off (no end magic, no summary)" } else { "has no summary section" };
             let why = stopped.map_or(String::new(), |e| format!("; reading stopped at an incomplete record: {e}"));
             notes.push(format!(
