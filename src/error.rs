@@ -48,6 +48,8 @@ pub enum Error {
     BadAttributes { path: PathBuf, topic: String, index: usize, reason: String },
     #[error("{path}: {missing} of {total} frames have no attribute vector (neither the same log time nor the same header time), e.g. log times {examples:?} ns")]
     MissingAttributes { path: PathBuf, missing: usize, total: usize, examples: Vec<u64> },
+    #[error("{path}: attributes on {topic:?}: log times do not tell the messages apart ({vectors} attribute vectors and {frames} frames share their log time with another) and header stamps cannot stand in (a vector without `timestamp`, a frame without a header stamp, or a stamp used twice): cannot tell which vector belongs to which frame")]
+    AmbiguousAttributes { path: PathBuf, topic: String, vectors: usize, frames: usize },
     #[error("{path}: {frames} frame{} kept, fewer than the sequence length ds = {ds} (--ds): no sequence fits; lower --ds or use a longer traversal", if *.frames == 1 { "" } else { "s" })]
     TooFewFrames { path: PathBuf, frames: usize, ds: usize },
     #[error("{path} is cut off before its first complete chunk (no end magic, no summary): no message to recover")]

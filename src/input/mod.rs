@@ -7,7 +7,7 @@
 
 pub mod image_msg;
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -576,9 +576,43 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     let preprocess_time = clock.elapsed();
     let log_times: Vec<u64> = recorded_index.iter().map(|&i| images[i].0).collect();
 
+    let (mut log_times, mut header_times, mut recorded_index, mut processed) =
+        (log_times, header_times, recorded_index, processed);
     let attributes = match attr_channel {
         None => None,
-        Some(ch) => Some(read_attributes(path, &ch, &messages, &log_times, &header_times, opts.attribute_transform)?),
+        Some(ch) => {
+            let paired = read_attributes(
+                path,
+                &ch,
+                &messages,
+                &log_times,
+                &header_times,
+                opts.attribute_transform,
+                rec.is_truncated(),
+            )?;
+            if let Some(n) = paired.note {
+                log::warn!("{n}");
+                notes.push(n);
+            }
+            if paired.dropped > 0 {
+                // The cut-off file lost the vectors of its last frames with the rest of their chunk.
+                let keep = log_times.len() - paired.dropped;
+                let note = format!(
+                    "{}: the recording is cut off: dropped the last {} of {} frames (from log time {} ns), whose attribute vectors are in the lost part",
+                    path.display(),
+                    paired.dropped,
+                    log_times.len(),
+                    log_times[keep]
+                );
+                log::warn!("{note}");
+                notes.push(note);
+                log_times.truncate(keep);
+                header_times.truncate(keep);
+                recorded_index.truncate(keep);
+                processed.truncate(keep);
+            }
+            Some(paired.attributes)
+        }
     };
     let (images, normalised) = processed.into_iter().unzip();
     Ok(Traversal {
@@ -663,9 +697,34 @@ pub fn read_attribute_file(
     for n in &notes {
         log::warn!("{n}");
     }
-    read_attributes(path, &ch, &messages, log_times, header_times, transform)
+    let paired = read_attributes(path, &ch, &messages, log_times, header_times, transform, false)?;
+    if let Some(n) = &paired.note {
+        log::warn!("{n}");
+    }
+    Ok(paired.attributes)
 }
 
+/// The attribute vectors of the frames, as [`read_attributes`] paired them.
+struct Paired {
+    /// One vector per frame, of the first `frames - dropped` frames.
+    attributes: Attributes,
+    /// How many trailing frames have no vector and are to be dropped (only for a cut-off file).
+    dropped: usize,
+    /// How the vectors were paired, when not by log time.
+    note: Option<String>,
+}
+
+/// Whether no value occurs twice.
+fn all_unique(values: impl IntoIterator<Item = u64>) -> bool {
+    let mut seen = HashSet::new();
+    values.into_iter().all(|v| seen.insert(v))
+}
+
+/// Pair each frame with its attribute vector: by log time when the log times tell the messages
+/// apart (no two frames and no two vectors share one), else by header stamp (the vector's
+/// `timestamp`, the image's header), which must then be unique on both sides. With
+/// `truncated_file`, frames at the end without a vector (their vectors were lost with the cut-off
+/// chunk) are left out (`dropped`); a missing vector before them is an error.
 fn read_attributes(
     path: &Path,
     ch: &mcap::Channel,
@@ -673,7 +732,8 @@ fn read_attributes(
     log_times: &[u64],
     header_times: &[Option<u64>],
     transform: crate::model::Transform,
-) -> Result<Attributes> {
+    truncated_file: bool,
+) -> Result<Paired> {
     let bad = |index: usize, reason: String| Error::BadAttributes {
         path: path.to_path_buf(),
         topic: ch.topic.clone(),
@@ -683,6 +743,7 @@ fn read_attributes(
     let mut by_log: HashMap<u64, usize> = HashMap::new();
     let mut by_stamp: HashMap<u64, usize> = HashMap::new();
     let mut vectors: Vec<Vec<f64>> = Vec::new();
+    let (mut vector_logs, mut vector_stamps) = (Vec::new(), Vec::new());
     for (index, RawMessage { log_time, data, .. }) in messages.iter().filter(|m| m.channel == ch.id).enumerate() {
         let msg: AttributeMsg = serde_json::from_slice(data)
             .map_err(|e| bad(index, format!("not a semseq.SceneAttributes JSON message: {e}")))?;
@@ -706,27 +767,60 @@ fn read_attributes(
         let v = transform.apply(&v);
         crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
         by_log.entry(*log_time).or_insert(vectors.len());
-        if let Some(t) = &msg.timestamp {
-            by_stamp.entry(t.sec * 1_000_000_000 + t.nsec).or_insert(vectors.len());
+        let stamp = msg.timestamp.as_ref().map(|t| t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec));
+        if let Some(t) = stamp {
+            by_stamp.entry(t).or_insert(vectors.len());
         }
+        vector_logs.push(*log_time);
+        vector_stamps.push(stamp);
         vectors.push(v);
+    }
+    let by_log_time = all_unique(vector_logs.iter().copied()) && all_unique(log_times.iter().copied());
+    let mut note = None;
+    if !by_log_time {
+        let stamps_usable = vector_stamps.iter().all(Option::is_some)
+            && all_unique(vector_stamps.iter().flatten().copied())
+            && header_times.iter().all(Option::is_some)
+            && all_unique(header_times.iter().flatten().copied());
+        if !stamps_usable {
+            return Err(Error::AmbiguousAttributes {
+                path: path.to_path_buf(),
+                topic: ch.topic.clone(),
+                vectors: vectors.len() - by_log.len(),
+                frames: log_times.len() - log_times.iter().collect::<HashSet<_>>().len(),
+            });
+        }
+        note = Some(format!(
+            "{}: {}: log times are not unique among the frames or the attribute vectors; paired by header stamp",
+            path.display(),
+            ch.topic
+        ));
     }
     let dims = vectors.first().map_or(0, |v| v.len());
     let mut values = Vec::with_capacity(log_times.len() * dims);
     let mut missing = Vec::new();
-    for (t, h) in log_times.iter().zip(header_times) {
-        let k = by_log.get(t).or_else(|| h.and_then(|h| by_stamp.get(&h)));
+    for (i, (t, h)) in log_times.iter().zip(header_times).enumerate() {
+        let by_stamp_of = |h: &Option<u64>| h.and_then(|h| by_stamp.get(&h));
+        let k = if by_log_time { by_log.get(t).or_else(|| by_stamp_of(h)) } else { by_stamp_of(h) };
         match k {
             Some(&k) => values.extend_from_slice(&vectors[k]),
-            None => missing.push(*t),
+            None => missing.push((i, *t)),
         }
+    }
+    // Only the frames after the last one with a vector, and never all of them.
+    let trailing = missing.last().is_some_and(|&(i, _)| i + 1 == log_times.len())
+        && missing.windows(2).all(|w| w[1].0 == w[0].0 + 1)
+        && missing.len() < log_times.len();
+    let dropped = if truncated_file && trailing { missing.len() } else { 0 };
+    if dropped > 0 {
+        missing.clear();
     }
     if !missing.is_empty() {
         return Err(Error::MissingAttributes {
             path: path.to_path_buf(),
             missing: missing.len(),
             total: log_times.len(),
-            examples: missing.iter().take(5).cloned().collect(),
+            examples: missing.iter().take(5).map(|m| m.1).collect(),
         });
     }
     let labels =
@@ -735,5 +829,5 @@ fn read_attributes(
         (Some(m), Some(h)) => Some((m.clone(), h.clone())),
         _ => None,
     };
-    Ok(Attributes { topic: ch.topic.clone(), dims, labels, values, model })
+    Ok(Paired { attributes: Attributes { topic: ch.topic.clone(), dims, labels, values, model }, dropped, note })
 }
