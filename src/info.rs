@@ -375,6 +375,37 @@ fn scan_stream(bytes: &[u8], warnings: &mut Vec<String>) -> Scan {
     scan
 }
 
+/// The footer's `summary_start` (0: no summary section), when the file ends with a footer.
+fn summary_start(bytes: &[u8]) -> u64 {
+    let footer = bytes.len().checked_sub(MCAP_MAGIC.len() + 29).and_then(|at| bytes.get(at..at + 29));
+    match footer {
+        Some(f) if f[0] == 0x02 && bytes.ends_with(MCAP_MAGIC) => {
+            u64::from_le_bytes(f[9..17].try_into().expect("8 bytes"))
+        }
+        _ => 0,
+    }
+}
+
+/// Whether the summary section holds statistics, and its chunk indexes: read record by record,
+/// for a summary the mcap crate refuses as a whole (channels listed without their schemas).
+fn summary_records(bytes: &[u8]) -> Option<(bool, Vec<mcap::records::ChunkIndex>)> {
+    let end = bytes.len().checked_sub(MCAP_MAGIC.len() + 29)?;
+    let mut at = usize::try_from(summary_start(bytes)).ok().filter(|&s| s != 0)?;
+    let (mut stats, mut chunks) = (false, Vec::new());
+    while at + 9 <= end {
+        let len = usize::try_from(u64::from_le_bytes(bytes[at + 1..at + 9].try_into().ok()?)).ok()?;
+        let body = bytes.get(at + 9..(at + 9).checked_add(len)?.min(end))?;
+        match mcap::parse_record(bytes[at], body) {
+            Ok(mcap::records::Record::Statistics(_)) => stats = true,
+            Ok(mcap::records::Record::ChunkIndex(c)) => chunks.push(c),
+            Ok(_) => {}
+            Err(_) => return None,
+        }
+        at += 9 + len;
+    }
+    Some((stats, chunks))
+}
+
 /// The header record (profile, library), right after the magic.
 fn read_header(bytes: &[u8]) -> mcap::McapResult<mcap::records::Header> {
     let rest = &bytes[MCAP_MAGIC.len()..];
@@ -420,10 +451,14 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
     let bytes = rec.bytes();
     let header = read_header(bytes).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?;
     let mut warnings = Vec::new();
+    let mut unresolved = None;
     let summary = match mcap::Summary::read(bytes) {
         Ok(s) => s,
-        // Valid MCAP (the schemas are in the data section), streamed like a file without summary.
-        Err(mcap::McapError::UnknownSchema(..)) if !rec.is_truncated() => None,
+        // Valid MCAP (the schemas are in the data section): streamed; the summary is still shown.
+        Err(mcap::McapError::UnknownSchema(..)) if !rec.is_truncated() => {
+            unresolved = summary_records(bytes);
+            None
+        }
         Err(e) => {
             let why =
                 if bytes.ends_with(MCAP_MAGIC) { "" } else { " (the file does not end with the MCAP magic: cut off?)" };
@@ -431,18 +466,19 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
             None
         }
     };
+    let (statistics, chunk_indexes) = match (&summary, unresolved) {
+        (Some(s), _) => (s.stats.is_some(), s.chunk_indexes.clone()),
+        (None, Some((stats, chunks))) => (stats, chunks),
+        (None, None) => (false, Vec::new()),
+    };
     let summary_info = SummaryInfo {
-        present: summary.is_some(),
-        statistics: summary.as_ref().is_some_and(|s| s.stats.is_some()),
-        chunks: summary.as_ref().map_or(0, |s| s.chunk_indexes.len()),
-        compression: summary
-            .as_ref()
-            .map(|s| {
-                let set: std::collections::BTreeSet<String> =
-                    s.chunk_indexes.iter().map(|c| c.compression.clone()).collect();
-                set.into_iter().collect()
-            })
-            .unwrap_or_default(),
+        present: summary.is_some() || statistics || !chunk_indexes.is_empty() || summary_start(bytes) != 0,
+        statistics,
+        chunks: chunk_indexes.len(),
+        compression: {
+            let set: std::collections::BTreeSet<String> = chunk_indexes.iter().map(|c| c.compression.clone()).collect();
+            set.into_iter().collect()
+        },
         counted_by: String::new(),
     };
     let (scan, counted_by) = match &summary {

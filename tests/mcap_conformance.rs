@@ -71,6 +71,20 @@ fn info_describes_every_conformance_file() {
         if got != want {
             failures.push(format!("{}:\n  got  {got:?}\n  want {want:?}", v.name));
         }
+        // Counts come from the summary only when it holds all they need; a summary is there when
+        // any of its parts was written.
+        let on = |f: &str| v.features.contains(f);
+        let has = |kind: &str| v.input.records.iter().any(|r| format!("{r:?}").starts_with(kind));
+        let complete = on("st")
+            && (on("rch") || !has("Channel"))
+            && (on("rsh") || !on("rch") || !has("Schema"))
+            && (on("ax") || !has("Attachment"))
+            && (on("mdx") || !has("Metadata"));
+        let present = ["st", "rsh", "rch", "ax", "mdx", "chx"].iter().any(|f| on(f));
+        let summary = (info.summary.present, info.summary.counted_by.as_str());
+        if summary != (present, if complete { "summary" } else { "stream" }) {
+            failures.push(format!("{}: summary (present, counted by) {summary:?}", v.name));
+        }
         if !info.warnings.is_empty() {
             failures.push(format!("{}: warnings on a valid file: {:?}", v.name, info.warnings));
         }

@@ -68,6 +68,7 @@ fn write(msgs: &[Msg], path: &Path, opts: mcap::WriteOptions, time: impl Fn(&Msg
     w.finish().unwrap();
 }
 
+#[allow(clippy::result_large_err)] // semseq::Error as the library returns it
 fn read(path: &Path, attributes: bool) -> semseq::error::Result<Traversal> {
     let opts = ReadOptions { need_attributes: attributes, every: 1, ..ReadOptions::default() };
     read_traversal(path, &opts, &Params::preset(Preset::Paper).preprocess)

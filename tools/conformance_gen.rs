@@ -270,11 +270,18 @@ impl Out {
     }
 }
 
+/// A channel and its messages' (log time, offset in the chunk).
+type MessageIndex = (u16, Vec<(u64, u64)>);
+
+/// What a reader should find of a channel: id, topic, schema (name, encoding), message encoding,
+/// messages, metadata (sorted).
+pub type ChannelExpected = (u16, String, Option<(String, String)>, String, u64, Vec<(String, String)>);
+
 /// The records of the one chunk, with a message index per channel (when kept) in the order
 /// channels and messages first appear.
 struct Chunk {
     out: Out,
-    indexes: Option<Vec<(u16, Vec<(u64, u64)>)>>,
+    indexes: Option<Vec<MessageIndex>>,
     messages: usize,
     start: u64,
     end: u64,
@@ -504,7 +511,7 @@ pub fn generate(v: &Variant) -> Vec<u8> {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Expected {
     /// (id, topic, schema (name, encoding), message encoding, messages, metadata), by id.
-    pub channels: Vec<(u16, String, Option<(String, String)>, String, u64, Vec<(String, String)>)>,
+    pub channels: Vec<ChannelExpected>,
     pub messages: u64,
     /// Earliest and latest log time.
     pub time_range: Option<(u64, u64)>,
