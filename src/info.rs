@@ -481,8 +481,10 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
         },
         counted_by: String::new(),
     };
+    // Counts come from the summary only when it holds all that is reported.
+    let summary = summary.filter(summary_is_complete);
     let (scan, counted_by) = match &summary {
-        Some(s) if summary_is_complete(s) => (scan_summary(bytes, s, path)?, "summary"),
+        Some(s) if s.stats.is_some() => (scan_summary(bytes, s, path)?, "summary"),
         _ => (scan_stream(bytes, &mut warnings), "stream"),
     };
     let summary_info = SummaryInfo { counted_by: counted_by.to_string(), ..summary_info };

@@ -767,10 +767,10 @@ fn read_attributes(
         let v = transform.apply(&v);
         crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
         by_log.entry(*log_time).or_insert(vectors.len());
-        let stamp = msg.timestamp.as_ref().map(|t| t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec));
-        if let Some(t) = stamp {
-            by_stamp.entry(t).or_insert(vectors.len());
+        if let Some(t) = &msg.timestamp {
+            by_stamp.entry(t.sec * 1_000_000_000 + t.nsec).or_insert(vectors.len());
         }
+        let stamp = msg.timestamp.as_ref().map(|t| t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec));
         vector_logs.push(*log_time);
         vector_stamps.push(stamp);
         vectors.push(v);
