@@ -188,27 +188,6 @@ fn check_chunk_sizes(bytes: &[u8]) -> std::result::Result<u64, String> {
     Ok(largest)
 }
 
-/// Why the summary of a file is not used: it lists a channel whose schema it does not hold.
-pub(crate) fn unlisted_schema(topic: &str, schema_id: u16) -> String {
-    format!(
-        "the summary lists channel {topic:?} without its schema {schema_id}; the records were read from the data section"
-    )
-}
-
-/// Whether a summary lists every channel the data section uses. Writers may leave channels out
-/// of it (MCAP makes repeating them optional): then the statistics or the chunk indexes name
-/// channels it lacks, or, without statistics, it lists none.
-pub(crate) fn summary_lists_channels(s: &mcap::Summary) -> bool {
-    let known = |id: &u16| s.channels.contains_key(id);
-    let by_stats = s
-        .stats
-        .as_ref()
-        .is_none_or(|st| st.channel_count as usize <= s.channels.len() && st.channel_message_counts.keys().all(known));
-    let by_chunks = s.chunk_indexes.iter().all(|c| c.message_index_offsets.keys().all(known));
-    let nothing_to_list = s.stats.as_ref().is_some_and(|st| st.channel_count == 0 && st.message_count == 0);
-    by_stats && by_chunks && (!s.channels.is_empty() || nothing_to_list)
-}
-
 /// The bytes of a recording: mapped from a file, or owned.
 #[derive(Debug)]
 enum Bytes {
@@ -393,6 +372,27 @@ impl Recording {
         }
         Ok((out, notes))
     }
+}
+
+/// Why the summary of a file is not used: it lists a channel whose schema it does not hold.
+pub(crate) fn unlisted_schema(topic: &str, schema_id: u16) -> String {
+    format!(
+        "the summary lists channel {topic:?} without its schema {schema_id}; the records were read from the data section"
+    )
+}
+
+/// Whether a summary lists every channel the data section uses. Writers may leave channels out
+/// of it (MCAP makes repeating them optional): then the statistics or the chunk indexes name
+/// channels it lacks, or, without statistics, it lists none.
+pub(crate) fn summary_lists_channels(s: &mcap::Summary) -> bool {
+    let known = |id: &u16| s.channels.contains_key(id);
+    let by_stats = s
+        .stats
+        .as_ref()
+        .is_none_or(|st| st.channel_count as usize <= s.channels.len() && st.channel_message_counts.keys().all(known));
+    let by_chunks = s.chunk_indexes.iter().all(|c| c.message_index_offsets.keys().all(known));
+    let nothing_to_list = s.stats.as_ref().is_some_and(|st| st.channel_count == 0 && st.message_count == 0);
+    by_stats && by_chunks && (!s.channels.is_empty() || nothing_to_list)
 }
 
 fn describe(ch: &mcap::Channel) -> String {
