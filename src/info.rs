@@ -7,10 +7,12 @@
 //! import, and the run's parameters (metadata record `semseq.run`). Its `Display` is the human
 //! form; it serialises (serde, fields in declaration order, maps sorted) for `--json`.
 //!
-//! With a summary holding statistics, counts and times come from it and only the first message
-//! of each image and attribute channel is read (from the earliest chunks that hold it). Without
-//! one (a recording cut off by a crash, a writer that skips the summary), the whole file is
-//! streamed, up to the last complete record.
+//! With a summary holding statistics, every channel, and the index of every attachment and
+//! metadata record the statistics count, counts and times come from it and only the first
+//! message of each image and attribute channel is read (from the earliest chunks that hold it).
+//! Otherwise (a recording cut off by a crash, a writer that skips the summary or leaves out some
+//! of it: MCAP makes each part optional), the whole file is streamed, up to the last complete
+//! record.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -21,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::input::image_msg::{self, ImageSchema};
-use crate::input::{Recording, ATTRIBUTE_SCHEMA, MCAP_MAGIC};
+use crate::input::{summary_lists_channels, Recording, ATTRIBUTE_SCHEMA, MCAP_MAGIC};
 use crate::output::sidecar::{Time, RUN_METADATA};
 
 /// Everything `semseq info` prints.
@@ -234,6 +236,16 @@ fn keep_first(first: &mut BTreeMap<u16, (u64, Vec<u8>)>, id: u16, t: u64, data: 
     }
 }
 
+/// Whether the summary holds all that `info` reports: statistics, every channel, an index entry
+/// for every attachment and metadata record.
+fn summary_is_complete(s: &mcap::Summary) -> bool {
+    s.stats.as_ref().is_some_and(|st| {
+        summary_lists_channels(s)
+            && st.attachment_count as usize == s.attachment_indexes.len()
+            && st.metadata_count as usize == s.metadata_indexes.len()
+    })
+}
+
 /// Counts and times from the statistics; the first messages from the chunks that can hold them.
 fn scan_summary(rec: &Recording, s: &mcap::Summary, path: &Path) -> Result<Scan> {
     let bytes = rec.bytes();
@@ -358,6 +370,37 @@ fn scan_stream(rec: &Recording, warnings: &mut Vec<String>) -> Scan {
     scan
 }
 
+/// The footer's `summary_start` (0: no summary section), when the file ends with a footer.
+fn summary_start(bytes: &[u8]) -> u64 {
+    let footer = bytes.len().checked_sub(MCAP_MAGIC.len() + 29).and_then(|at| bytes.get(at..at + 29));
+    match footer {
+        Some(f) if f[0] == 0x02 && bytes.ends_with(MCAP_MAGIC) => {
+            u64::from_le_bytes(f[9..17].try_into().expect("8 bytes"))
+        }
+        _ => 0,
+    }
+}
+
+/// Whether the summary section holds statistics, and its chunk indexes: read record by record,
+/// for a summary the mcap crate refuses as a whole (channels listed without their schemas).
+fn summary_records(bytes: &[u8]) -> Option<(bool, Vec<mcap::records::ChunkIndex>)> {
+    let end = bytes.len().checked_sub(MCAP_MAGIC.len() + 29)?;
+    let mut at = usize::try_from(summary_start(bytes)).ok().filter(|&s| s != 0)?;
+    let (mut stats, mut chunks) = (false, Vec::new());
+    while at + 9 <= end {
+        let len = usize::try_from(u64::from_le_bytes(bytes[at + 1..at + 9].try_into().ok()?)).ok()?;
+        let body = bytes.get(at + 9..(at + 9).checked_add(len)?.min(end))?;
+        match mcap::parse_record(bytes[at], body) {
+            Ok(mcap::records::Record::Statistics(_)) => stats = true,
+            Ok(mcap::records::Record::ChunkIndex(c)) => chunks.push(c),
+            Ok(_) => {}
+            Err(_) => return None,
+        }
+        at += 9 + len;
+    }
+    Some((stats, chunks))
+}
+
 /// The header record (profile, library), right after the magic.
 fn read_header(bytes: &[u8]) -> mcap::McapResult<mcap::records::Header> {
     let rest = &bytes[MCAP_MAGIC.len()..];
@@ -408,8 +451,14 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
     let bytes = rec.bytes();
     let header = read_header(bytes).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?;
     let mut warnings = Vec::new();
+    let mut unresolved = None;
     let summary = match mcap::Summary::read(bytes) {
         Ok(s) => s,
+        // Valid MCAP (the schemas are in the data section): streamed; the summary is still shown.
+        Err(mcap::McapError::UnknownSchema(..)) if !rec.is_truncated() => {
+            unresolved = summary_records(bytes);
+            None
+        }
         Err(e) => {
             let why =
                 if bytes.ends_with(MCAP_MAGIC) { "" } else { " (the file does not end with the MCAP magic: cut off?)" };
@@ -417,20 +466,23 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
             None
         }
     };
+    let (statistics, chunk_indexes) = match (&summary, unresolved) {
+        (Some(s), _) => (s.stats.is_some(), s.chunk_indexes.clone()),
+        (None, Some((stats, chunks))) => (stats, chunks),
+        (None, None) => (false, Vec::new()),
+    };
     let summary_info = SummaryInfo {
-        present: summary.is_some(),
-        statistics: summary.as_ref().is_some_and(|s| s.stats.is_some()),
-        chunks: summary.as_ref().map_or(0, |s| s.chunk_indexes.len()),
-        compression: summary
-            .as_ref()
-            .map(|s| {
-                let set: std::collections::BTreeSet<String> =
-                    s.chunk_indexes.iter().map(|c| c.compression.clone()).collect();
-                set.into_iter().collect()
-            })
-            .unwrap_or_default(),
+        present: summary.is_some() || statistics || !chunk_indexes.is_empty() || summary_start(bytes) != 0,
+        statistics,
+        chunks: chunk_indexes.len(),
+        compression: {
+            let set: std::collections::BTreeSet<String> = chunk_indexes.iter().map(|c| c.compression.clone()).collect();
+            set.into_iter().collect()
+        },
         counted_by: String::new(),
     };
+    // Counts come from the summary only when it holds all that is reported.
+    let summary = summary.filter(summary_is_complete);
     let (scan, counted_by) = match &summary {
         Some(s) if s.stats.is_some() => (scan_summary(rec, s, path)?, "summary"),
         _ => (scan_stream(rec, &mut warnings), "stream"),
@@ -617,7 +669,11 @@ impl fmt::Display for RecordingInfo {
             writeln!(
                 f,
                 "summary:     present ({}, {}{}{})",
-                if s.statistics { "statistics" } else { "no statistics: counted by streaming" },
+                match (s.statistics, s.counted_by.as_str()) {
+                    (true, "summary") => "statistics",
+                    (true, _) => "statistics, but channels or indexes missing: counted by streaming",
+                    _ => "no statistics: counted by streaming",
+                },
                 plural(s.chunks, "chunk"),
                 if comp.is_empty() { "" } else { ", " },
                 comp.join(", ")

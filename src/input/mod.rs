@@ -7,7 +7,7 @@
 
 pub mod image_msg;
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -150,6 +150,9 @@ pub struct Recording {
     summary: Option<mcap::Summary>,
     /// The file does not end with the MCAP magic (cut off).
     truncated: bool,
+    /// Why a complete file's summary is not used (it lists channels without their schemas):
+    /// then everything is read from the data section, where any damage is still an error.
+    summary_unused: Option<String>,
     /// The longest record the reader accepts (see [`check_chunk_sizes`]).
     record_limit: usize,
 }
@@ -299,12 +302,18 @@ impl Recording {
             check_chunk_sizes(&mmap).map_err(|reason| Error::Damaged { path: path.to_path_buf(), reason })?;
         let record_limit = usize::try_from(largest_chunk).unwrap_or(usize::MAX).max(mmap.len());
         let truncated = mmap.len() < 2 * MCAP_MAGIC.len() || !mmap.ends_with(MCAP_MAGIC);
-        let summary = if truncated {
-            None
+        let (summary, summary_unused) = if truncated {
+            (None, None)
         } else {
-            mcap::Summary::read(&mmap).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?
+            match mcap::Summary::read(&mmap) {
+                Ok(s) => (s, None),
+                // Valid MCAP: a summary may repeat channels without their schemas, which are
+                // then only in the data section (the mcap crate's summary reader refuses it).
+                Err(mcap::McapError::UnknownSchema(topic, id)) => (None, Some(unlisted_schema(&topic, id))),
+                Err(source) => return Err(Error::Mcap { path: path.to_path_buf(), source }),
+            }
         };
-        Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated, record_limit })
+        Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated, summary_unused, record_limit })
     }
 
     /// The file as the user named it (or the name given to [`Recording::from_bytes`]).
@@ -352,7 +361,9 @@ impl Recording {
                     on_message(m);
                 }
                 // A file without summary may end in the middle of a record: keep what came before.
-                Err(e) if self.summary.is_none() => return Ok((count, Some(e.to_string()))),
+                Err(e) if self.summary.is_none() && self.summary_unused.is_none() => {
+                    return Ok((count, Some(e.to_string())))
+                }
                 Err(e) => return Err(self.mcap_err(e)),
             }
         }
@@ -448,10 +459,11 @@ impl Recording {
         Error::Mcap { path: self.path.clone(), source }
     }
 
-    /// Every channel, by id: from the summary, or by streaming the file when it has none
-    /// (then only channels with at least one complete message are known).
+    /// Every channel, by id: from the summary, or by streaming the file when it has none or
+    /// its summary does not list every channel ([`summary_lists_channels`]); when streamed,
+    /// only channels with at least one complete message are known.
     pub fn channels(&self) -> Result<BTreeMap<u16, Arc<mcap::Channel<'_>>>> {
-        if let Some(summary) = &self.summary {
+        if let Some(summary) = self.summary.as_ref().filter(|s| summary_lists_channels(s)) {
             return Ok(summary.channels.iter().map(|(&id, c)| (id, c.clone())).collect());
         }
         let mut out = BTreeMap::new();
@@ -472,7 +484,7 @@ impl Recording {
             }
         })?;
         let mut notes = Vec::new();
-        if self.summary.is_none() {
+        if self.summary.is_none() && self.summary_unused.is_none() {
             let how = if self.truncated { "is cut off (no end magic, no summary)" } else { "has no summary section" };
             let why = stopped.map_or(String::new(), |e| format!("; reading stopped at an incomplete record: {e}"));
             notes.push(format!(
@@ -503,6 +515,27 @@ impl Recording {
         }
         Ok((out, notes))
     }
+}
+
+/// Why the summary of a file is not used: it lists a channel whose schema it does not hold.
+pub(crate) fn unlisted_schema(topic: &str, schema_id: u16) -> String {
+    format!(
+        "the summary lists channel {topic:?} without its schema {schema_id}; the records were read from the data section"
+    )
+}
+
+/// Whether a summary lists every channel the data section uses. Writers may leave channels out
+/// of it (MCAP makes repeating them optional): then the statistics or the chunk indexes name
+/// channels it lacks, or, without statistics, it lists none.
+pub(crate) fn summary_lists_channels(s: &mcap::Summary) -> bool {
+    let known = |id: &u16| s.channels.contains_key(id);
+    let by_stats = s
+        .stats
+        .as_ref()
+        .is_none_or(|st| st.channel_count as usize <= s.channels.len() && st.channel_message_counts.keys().all(known));
+    let by_chunks = s.chunk_indexes.iter().all(|c| c.message_index_offsets.keys().all(known));
+    let nothing_to_list = s.stats.as_ref().is_some_and(|st| st.channel_count == 0 && st.message_count == 0);
+    by_stats && by_chunks && (!s.channels.is_empty() || nothing_to_list)
 }
 
 fn describe(ch: &mcap::Channel) -> String {
@@ -700,9 +733,43 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     let processed: Vec<(GreyImage, Vec<u8>)> = decoded.into_iter().map(|f| (f.image, f.normalised)).collect();
     let log_times: Vec<u64> = recorded_index.iter().map(|&i| images[i].0).collect();
 
+    let (mut log_times, mut header_times, mut recorded_index, mut processed) =
+        (log_times, header_times, recorded_index, processed);
     let attributes = match attr_channel {
         None => None,
-        Some(ch) => Some(read_attributes(path, &ch, &messages, &log_times, &header_times, opts.attribute_transform)?),
+        Some(ch) => {
+            let paired = read_attributes(
+                path,
+                &ch,
+                &messages,
+                &log_times,
+                &header_times,
+                opts.attribute_transform,
+                rec.is_truncated(),
+            )?;
+            if let Some(n) = paired.note {
+                log::warn!("{n}");
+                notes.push(n);
+            }
+            if paired.dropped > 0 {
+                // The cut-off file lost the vectors of its last frames with the rest of their chunk.
+                let keep = log_times.len() - paired.dropped;
+                let note = format!(
+                    "{}: the recording is cut off: dropped the last {} of {} frames (from log time {} ns), whose attribute vectors are in the lost part",
+                    path.display(),
+                    paired.dropped,
+                    log_times.len(),
+                    log_times[keep]
+                );
+                log::warn!("{note}");
+                notes.push(note);
+                log_times.truncate(keep);
+                header_times.truncate(keep);
+                recorded_index.truncate(keep);
+                processed.truncate(keep);
+            }
+            Some(paired.attributes)
+        }
     };
     let (images, normalised) = processed.into_iter().unzip();
     Ok(Traversal {
@@ -801,9 +868,34 @@ pub fn read_attribute_file(
     for n in &notes {
         log::warn!("{n}");
     }
-    read_attributes(path, &ch, &messages, log_times, header_times, transform)
+    let paired = read_attributes(path, &ch, &messages, log_times, header_times, transform, false)?;
+    if let Some(n) = &paired.note {
+        log::warn!("{n}");
+    }
+    Ok(paired.attributes)
 }
 
+/// The attribute vectors of the frames, as [`read_attributes`] paired them.
+struct Paired {
+    /// One vector per frame, of the first `frames - dropped` frames.
+    attributes: Attributes,
+    /// How many trailing frames have no vector and are to be dropped (only for a cut-off file).
+    dropped: usize,
+    /// How the vectors were paired, when not by log time.
+    note: Option<String>,
+}
+
+/// Whether no value occurs twice.
+fn all_unique(values: impl IntoIterator<Item = u64>) -> bool {
+    let mut seen = HashSet::new();
+    values.into_iter().all(|v| seen.insert(v))
+}
+
+/// Pair each frame with its attribute vector: by log time when the log times tell the messages
+/// apart (no two frames and no two vectors share one), else by header stamp (the vector's
+/// `timestamp`, the image's header), which must then be unique on both sides. With
+/// `truncated_file`, frames at the end without a vector (their vectors were lost with the cut-off
+/// chunk) are left out (`dropped`); a missing vector before them is an error.
 fn read_attributes(
     path: &Path,
     ch: &mcap::Channel,
@@ -811,7 +903,8 @@ fn read_attributes(
     log_times: &[u64],
     header_times: &[Option<u64>],
     transform: crate::model::Transform,
-) -> Result<Attributes> {
+    truncated_file: bool,
+) -> Result<Paired> {
     let bad = |index: usize, reason: String| Error::BadAttributes {
         path: path.to_path_buf(),
         topic: ch.topic.clone(),
@@ -821,6 +914,7 @@ fn read_attributes(
     let mut by_log: HashMap<u64, usize> = HashMap::new();
     let mut by_stamp: HashMap<u64, usize> = HashMap::new();
     let mut vectors: Vec<Vec<f64>> = Vec::new();
+    let (mut vector_logs, mut vector_stamps) = (Vec::new(), Vec::new());
     for (index, RawMessage { log_time, data, .. }) in messages.iter().filter(|m| m.channel == ch.id).enumerate() {
         let msg: AttributeMsg = serde_json::from_slice(data)
             .map_err(|e| bad(index, format!("not a semseq.SceneAttributes JSON message: {e}")))?;
@@ -847,24 +941,57 @@ fn read_attributes(
         if let Some(t) = &msg.timestamp {
             by_stamp.entry(t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec)).or_insert(vectors.len());
         }
+        let stamp = msg.timestamp.as_ref().map(|t| t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec));
+        vector_logs.push(*log_time);
+        vector_stamps.push(stamp);
         vectors.push(v);
+    }
+    let by_log_time = all_unique(vector_logs.iter().copied()) && all_unique(log_times.iter().copied());
+    let mut note = None;
+    if !by_log_time {
+        let stamps_usable = vector_stamps.iter().all(Option::is_some)
+            && all_unique(vector_stamps.iter().flatten().copied())
+            && header_times.iter().all(Option::is_some)
+            && all_unique(header_times.iter().flatten().copied());
+        if !stamps_usable {
+            return Err(Error::AmbiguousAttributes {
+                path: path.to_path_buf(),
+                topic: ch.topic.clone(),
+                vectors: vectors.len() - by_log.len(),
+                frames: log_times.len() - log_times.iter().collect::<HashSet<_>>().len(),
+            });
+        }
+        note = Some(format!(
+            "{}: {}: log times are not unique among the frames or the attribute vectors; paired by header stamp",
+            path.display(),
+            ch.topic
+        ));
     }
     let dims = vectors.first().map_or(0, |v| v.len());
     let mut values = Vec::with_capacity(log_times.len() * dims);
     let mut missing = Vec::new();
-    for (t, h) in log_times.iter().zip(header_times) {
-        let k = by_log.get(t).or_else(|| h.and_then(|h| by_stamp.get(&h)));
+    for (i, (t, h)) in log_times.iter().zip(header_times).enumerate() {
+        let by_stamp_of = |h: &Option<u64>| h.and_then(|h| by_stamp.get(&h));
+        let k = if by_log_time { by_log.get(t).or_else(|| by_stamp_of(h)) } else { by_stamp_of(h) };
         match k {
             Some(&k) => values.extend_from_slice(&vectors[k]),
-            None => missing.push(*t),
+            None => missing.push((i, *t)),
         }
+    }
+    // Only the frames after the last one with a vector, and never all of them.
+    let trailing = missing.last().is_some_and(|&(i, _)| i + 1 == log_times.len())
+        && missing.windows(2).all(|w| w[1].0 == w[0].0 + 1)
+        && missing.len() < log_times.len();
+    let dropped = if truncated_file && trailing { missing.len() } else { 0 };
+    if dropped > 0 {
+        missing.clear();
     }
     if !missing.is_empty() {
         return Err(Error::MissingAttributes {
             path: path.to_path_buf(),
             missing: missing.len(),
             total: log_times.len(),
-            examples: missing.iter().take(5).cloned().collect(),
+            examples: missing.iter().take(5).map(|m| m.1).collect(),
         });
     }
     let labels =
@@ -873,5 +1000,5 @@ fn read_attributes(
         (Some(m), Some(h)) => Some((m.clone(), h.clone())),
         _ => None,
     };
-    Ok(Attributes { topic: ch.topic.clone(), dims, labels, values, model })
+    Ok(Paired { attributes: Attributes { topic: ch.topic.clone(), dims, labels, values, model }, dropped, note })
 }
