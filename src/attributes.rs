@@ -169,7 +169,7 @@ impl AttributeSource for ModelSource {
         {
             return Err(Error::InvalidParameter(format!(
                 "{}: the frames of {} changed while it was read",
-                traversal.path.display(),
+                crate::display::display_path(&traversal.path),
                 traversal.image_topic
             )));
         }

@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 use foxglove::Decode;
 use serde::{Deserialize, Serialize};
 
+use crate::display::Escaped;
 use crate::error::{Error, Result};
 use crate::input::Recording;
 use crate::output::schemas;
@@ -719,15 +720,26 @@ fn compare_matrix(
 impl fmt::Display for DiffReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.equal {
-            writeln!(f, "semseq diff: {} and {} are equal within tolerance", self.golden, self.actual)?;
+            writeln!(
+                f,
+                "semseq diff: {} and {} are equal within tolerance",
+                Escaped(&self.golden),
+                Escaped(&self.actual)
+            )?;
         } else {
             let s = if self.differences == 1 { "" } else { "s" };
-            writeln!(f, "semseq diff: {} and {} differ in {} section{s}", self.golden, self.actual, self.differences)?;
+            writeln!(
+                f,
+                "semseq diff: {} and {} differ in {} section{s}",
+                Escaped(&self.golden),
+                Escaped(&self.actual),
+                self.differences
+            )?;
         }
         for s in &self.sections {
             writeln!(f, "  {:<4} {:<28} {}", if s.equal { "ok" } else { "DIFF" }, s.name, s.summary)?;
             for e in &s.examples {
-                writeln!(f, "         {e}")?;
+                writeln!(f, "         {}", Escaped(e))?;
             }
         }
         Ok(())

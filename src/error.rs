@@ -3,60 +3,63 @@
 
 use std::path::PathBuf;
 
+use crate::display::display_path;
+
 /// Result alias used throughout the crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}: {source}", path = display_path(.path))]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)")]
+    #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)", path = display_path(.path))]
     NotMcap { path: PathBuf },
-    #[error("{path}: damaged MCAP: {reason}")]
+    #[error("{path}: damaged MCAP: {reason}", path = display_path(.path))]
     Damaged { path: PathBuf, reason: String },
-    #[error("{path} is empty (0 bytes), not an MCAP recording")]
+    #[error("{path} is empty (0 bytes), not an MCAP recording", path = display_path(.path))]
     EmptyFile { path: PathBuf },
-    #[error("{path}: invalid MCAP: {}", chain(.source))]
+    #[error("{path}: invalid MCAP: {}", chain(.source), path = display_path(.path))]
     Mcap {
         path: PathBuf,
         #[source]
         source: mcap::McapError,
     },
-    #[error("{path}: no image channel (schemas read: foxglove.CompressedImage and foxglove.RawImage in protobuf or JSON, sensor_msgs Image and CompressedImage of ROS 2 and ROS 1); channels present: {}", list(.available))]
+    #[error("{path}: no image channel (schemas read: foxglove.CompressedImage and foxglove.RawImage in protobuf or JSON, sensor_msgs Image and CompressedImage of ROS 2 and ROS 1); channels present: {}", list(.available), path = display_path(.path))]
     NoImageChannel { path: PathBuf, available: Vec<String> },
-    #[error("{path}: {count} image channels, pick one with {flag}: {}", list(.available))]
+    #[error("{path}: {count} image channels, pick one with {flag}: {}", list(.available), path = display_path(.path))]
     AmbiguousImageChannel { path: PathBuf, count: usize, flag: String, available: Vec<String> },
-    #[error("{path}: topic {topic:?} ({flag}) does not exist; {kind} channels present: {}", list(.available))]
+    #[error("{path}: topic {topic:?} ({flag}) does not exist; {kind} channels present: {}", list(.available), path = display_path(.path))]
     TopicNotFound { path: PathBuf, topic: String, flag: String, kind: String, available: Vec<String> },
     #[error(
-        "{path}: topic {topic:?} has schema {schema:?} (encoding {encoding:?}), which semseq cannot read as {kind}"
+        "{path}: topic {topic:?} has schema {schema:?} (encoding {encoding:?}), which semseq cannot read as {kind}",
+        path = display_path(.path)
     )]
     UnsupportedSchema { path: PathBuf, topic: String, schema: String, encoding: String, kind: String },
-    #[error("{path}: image channel {topic:?} has no messages")]
+    #[error("{path}: image channel {topic:?} has no messages", path = display_path(.path))]
     NoFrames { path: PathBuf, topic: String },
-    #[error("{path}: frame {index} on {topic:?} (log time {log_time} ns): {reason}")]
+    #[error("{path}: frame {index} on {topic:?} (log time {log_time} ns): {reason}", path = display_path(.path))]
     BadFrame { path: PathBuf, topic: String, index: usize, log_time: u64, reason: String },
-    #[error("{path}: frames differ in size: frame 0 is {first:?}, frame {index} is {other:?} (width, height)")]
+    #[error("{path}: frames differ in size: frame 0 is {first:?}, frame {index} is {other:?} (width, height)", path = display_path(.path))]
     FrameSizeMismatch { path: PathBuf, index: usize, first: (usize, usize), other: (usize, usize) },
-    #[error("{path}: no attribute channel (schema semseq.SceneAttributes) but --method {method} needs attributes of the reference; give --attribute-topic or use --method vanilla")]
+    #[error("{path}: no attribute channel (schema semseq.SceneAttributes) but --method {method} needs attributes of the reference; give --attribute-topic or use --method vanilla", path = display_path(.path))]
     NoAttributeChannel { path: PathBuf, method: String },
-    #[error("{path}: attribute message {index} on {topic:?}: {reason}")]
+    #[error("{path}: attribute message {index} on {topic:?}: {reason}", path = display_path(.path))]
     BadAttributes { path: PathBuf, topic: String, index: usize, reason: String },
-    #[error("{path}: {missing} of {total} frames have no attribute vector (neither the same log time nor the same header time), e.g. log times {examples:?} ns")]
+    #[error("{path}: {missing} of {total} frames have no attribute vector (neither the same log time nor the same header time), e.g. log times {examples:?} ns", path = display_path(.path))]
     MissingAttributes { path: PathBuf, missing: usize, total: usize, examples: Vec<u64> },
-    #[error("{path}: {frames} frame{} kept, fewer than the sequence length ds = {ds} (--ds): no sequence fits; lower --ds or use a longer traversal", if *.frames == 1 { "" } else { "s" })]
+    #[error("{path}: {frames} frame{} kept, fewer than the sequence length ds = {ds} (--ds): no sequence fits; lower --ds or use a longer traversal", if *.frames == 1 { "" } else { "s" }, path = display_path(.path))]
     TooFewFrames { path: PathBuf, frames: usize, ds: usize },
-    #[error("{path} is cut off before its first complete chunk (no end magic, no summary): no message to recover")]
+    #[error("{path} is cut off before its first complete chunk (no end magic, no summary): no message to recover", path = display_path(.path))]
     NothingRecovered { path: PathBuf },
     #[error("invalid parameter: {0}")]
     InvalidParameter(String),
-    #[error("ground truth {path}: {reason}")]
+    #[error("ground truth {path}: {reason}", path = display_path(.path))]
     GroundTruth { path: PathBuf, reason: String },
-    #[error("--segments {path}: {source}")]
+    #[error("--segments {path}: {source}", path = display_path(.path))]
     SegmentsFile {
         path: PathBuf,
         #[source]
@@ -64,41 +67,41 @@ pub enum Error {
     },
     #[error("segmentation failed: {0}")]
     Hmm(#[from] crate::segment::hmm::HmmError),
-    #[error("output directory {path} already exists (give --force to replace it)")]
+    #[error("output directory {path} already exists (give --force to replace it)", path = display_path(.path))]
     OutputExists { path: PathBuf },
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}: {source}", path = display_path(.path))]
     Write {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("cannot write MCAP {path}: {}", chain(.source))]
+    #[error("cannot write MCAP {path}: {}", chain(.source), path = display_path(.path))]
     McapWrite {
         path: PathBuf,
         #[source]
         source: mcap::McapError,
     },
-    #[error("cannot write the Rerun recording {path}: {reason}")]
+    #[error("cannot write the Rerun recording {path}: {reason}", path = display_path(.path))]
     Rerun { path: PathBuf, reason: String },
-    #[error("{path} already exists (give --force to replace it)")]
+    #[error("{path} already exists (give --force to replace it)", path = display_path(.path))]
     OutputFileExists { path: PathBuf },
     #[error("--glob {pattern:?}: {reason}")]
     BadGlob { pattern: String, reason: String },
-    #[error("{folder}: no JPEG, PNG or WebP image to import ({matched} files match --glob {glob:?}{})", skipped_note(.skipped))]
+    #[error("{folder}: no JPEG, PNG or WebP image to import ({matched} files match --glob {glob:?}{})", skipped_note(.skipped), folder = display_path(.folder))]
     NoImages { folder: PathBuf, glob: String, matched: usize, skipped: Vec<String> },
-    #[error("{path}: {reason}")]
+    #[error("{path}: {reason}", path = display_path(.path))]
     ImageFile { path: PathBuf, reason: String },
-    #[error("{flag} {path}: {reason}")]
+    #[error("{flag} {path}: {reason}", path = display_path(.path))]
     ImportCsv { flag: String, path: PathBuf, reason: String },
-    #[error("cannot draw the plot {path}: {reason}")]
+    #[error("cannot draw the plot {path}: {reason}", path = display_path(.path))]
     Plot { path: PathBuf, reason: String },
-    #[error("model {path}: {reason}")]
+    #[error("model {path}: {reason}", path = display_path(.path))]
     Model { path: PathBuf, reason: String },
-    #[error("model manifest {path}: {reason}")]
+    #[error("model manifest {path}: {reason}", path = display_path(.path))]
     ModelManifest { path: PathBuf, reason: String },
-    #[error("{path}: frame {index} (log time {log_time} ns): {reason}")]
+    #[error("{path}: frame {index} (log time {log_time} ns): {reason}", path = display_path(.path))]
     BadModelOutput { path: PathBuf, index: usize, log_time: u64, reason: String },
-    #[error("{path} is not a finished semseq run directory: {reason}")]
+    #[error("{path} is not a finished semseq run directory: {reason}", path = display_path(.path))]
     NotARun { path: PathBuf, reason: String },
 }
 

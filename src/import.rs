@@ -30,6 +30,7 @@ use std::fmt;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
+use crate::display::{display_name, display_path};
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
 use crate::input::Recording;
@@ -498,7 +499,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
         }
     }
     for s in skipped.iter().take(5) {
-        log::warn!("skipping {}: {}", opts.folder.join(&s.name).display(), s.reason);
+        log::warn!("skipping {}: {}", display_path(&opts.folder.join(&s.name)), s.reason);
     }
     if skipped.len() > 5 {
         log::warn!("skipping {} more files that are not JPEG, PNG or WebP images", skipped.len() - 5);
@@ -508,7 +509,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
             folder: opts.folder.clone(),
             glob: glob.as_str().to_string(),
             matched: candidates.len(),
-            skipped: skipped.iter().map(|s| format!("{} ({})", s.name, s.reason)).collect(),
+            skipped: skipped.iter().map(|s| format!("{} ({})", display_name(&s.name), s.reason)).collect(),
         });
     }
 
@@ -564,7 +565,8 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
         w.add_ground_truth_channel()?;
     }
 
-    let progress = crate::output::progress::bar(kept.len() as u64, &format!("importing {}", opts.folder.display()));
+    let progress =
+        crate::output::progress::bar(kept.len() as u64, &format!("importing {}", display_path(&opts.folder)));
     let mut formats: BTreeMap<String, usize> = BTreeMap::new();
     let mut frame_size: Option<(u32, u32, usize)> = None;
     let mut truth_rows = 0;
@@ -597,7 +599,9 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
                     path: img.path.clone(),
                     reason: format!(
                         "is {}x{} but {} is {w0}x{h0}; semseq run needs frames of one size (select files with --glob)",
-                        size.0, size.1, images[k0].name
+                        size.0,
+                        size.1,
+                        display_name(&images[k0].name)
                     ),
                 });
             }
@@ -689,10 +693,10 @@ impl fmt::Display for ImportReport {
             f,
             "images:      {} in {} (natural order), {} imported: {} .. {}",
             self.images,
-            self.folder.display(),
+            display_path(&self.folder),
             self.frames,
-            self.first_file,
-            self.last_file
+            display_name(&self.first_file),
+            display_name(&self.last_file)
         )?;
         writeln!(
             f,
@@ -730,7 +734,7 @@ impl fmt::Display for ImportReport {
             )?;
         }
         if !self.skipped.is_empty() {
-            let names: Vec<&str> = self.skipped.iter().take(5).map(|s| s.name.as_str()).collect();
+            let names: Vec<String> = self.skipped.iter().take(5).map(|s| display_name(&s.name)).collect();
             let more = if self.skipped.len() > 5 { ", ..." } else { "" };
             writeln!(
                 f,
@@ -739,7 +743,7 @@ impl fmt::Display for ImportReport {
                 names.join(", ")
             )?;
         }
-        write!(f, "wrote {}", self.out.display())
+        write!(f, "wrote {}", display_path(&self.out))
     }
 }
 

@@ -580,7 +580,7 @@ fn numbers(v: &[f64]) -> String {
 /// The lines under an attribute channel made by a model (`semseq attributes`).
 fn write_model(f: &mut fmt::Formatter<'_>, m: &AttributeModelInfo) -> fmt::Result {
     let sha = m.sha256.as_deref().map_or(String::new(), |s| format!(" (sha256 {}...)", s.get(..12).unwrap_or(s)));
-    writeln!(f, "    model:      {}{sha}", m.file)?;
+    writeln!(f, "    model:      {}{sha}", crate::display::display_name(&m.file))?;
     let size = match (m.input_width, m.input_height) {
         (Some(w), Some(h)) => format!("{w} x {h} pixels (width x height)"),
         _ => "size unknown".to_string(),
@@ -595,7 +595,7 @@ fn write_model(f: &mut fmt::Formatter<'_>, m: &AttributeModelInfo) -> fmt::Resul
         let rec = m.source_recording.as_deref().unwrap_or("(recording unknown)");
         let topic = m.image_topic.as_deref().map_or(String::new(), |t| format!(", image topic {t}"));
         let version = m.semseq_version.as_deref().map_or(String::new(), |v| format!(" (semseq {v})"));
-        writeln!(f, "    made from:  {rec}{topic}{version}")?;
+        writeln!(f, "    made from:  {}{topic}{version}", crate::display::display_name(rec))?;
     }
     Ok(())
 }
@@ -606,7 +606,7 @@ impl fmt::Display for RecordingInfo {
         writeln!(
             f,
             "file:        {} ({}), library {:?}, profile {profile}",
-            self.file,
+            crate::display::display_name(&self.file),
             format_size(self.size_bytes),
             self.library
         )?;
@@ -707,7 +707,11 @@ impl fmt::Display for RecordingInfo {
             writeln!(f, "run ({RUN_METADATA}):")?;
             let kw = run.keys().map(String::len).max().unwrap_or(0);
             for (k, v) in run.iter().filter(|(k, _)| k.as_str() != "parameters") {
-                writeln!(f, "  {k:<kw$}  {}", v.as_str().map_or_else(|| v.to_string(), str::to_string))?;
+                writeln!(
+                    f,
+                    "  {k:<kw$}  {}",
+                    crate::display::display_name(&v.as_str().map_or_else(|| v.to_string(), str::to_string))
+                )?;
             }
             if let Some(p) = run.get("parameters") {
                 let mut lines = Vec::new();
@@ -720,7 +724,11 @@ impl fmt::Display for RecordingInfo {
             }
         }
         for m in self.metadata.iter().filter(|m| m.name != RUN_METADATA) {
-            let entries: Vec<String> = m.entries.iter().map(|(k, v)| format!("{k}={}", shorten(v, 40))).collect();
+            let entries: Vec<String> = m
+                .entries
+                .iter()
+                .map(|(k, v)| format!("{k}={}", crate::display::display_name(&shorten(v, 40))))
+                .collect();
             writeln!(f, "metadata {}: {}", m.name, entries.join(", "))?;
         }
         if self.attachments > 0 {

@@ -25,6 +25,7 @@ pub mod attributes;
 pub mod cli;
 pub mod diff;
 pub mod difference;
+pub mod display;
 pub mod enhance;
 pub mod error;
 pub mod evaluate;

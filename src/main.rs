@@ -51,14 +51,14 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 "frames:     {} on {}\nmodel:      {} ({} x {} input, D = {}, transform {})\ntime:       {:.2} s ({:.1} frames/s)\nwrote {}\n",
                 r.frames,
                 r.image_topic,
-                cfg.model.display(),
+                semseq::display::display_path(&cfg.model),
                 h,
                 w,
                 r.dims,
                 r.transform.name(),
                 r.seconds,
                 r.frames as f64 / r.seconds.max(1e-9),
-                cfg.out.display()
+                semseq::display::display_path(&cfg.out)
             ))?;
         }
         Command::Eval(args) => {

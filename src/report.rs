@@ -240,7 +240,13 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
 impl fmt::Display for EvalOutcome {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let r = &self.report;
-        writeln!(f, "ground truth {} (tolerance +-{}), threshold {}", r.ground_truth, r.tolerance, r.threshold)?;
+        writeln!(
+            f,
+            "ground truth {} (tolerance +-{}), threshold {}",
+            crate::display::display_name(&r.ground_truth),
+            r.tolerance,
+            r.threshold
+        )?;
         writeln!(
             f,
             "{:<9} {:>7} {:>7} {:>9} {:>9}   {:>10} {:>7} {:>13}",
@@ -269,6 +275,6 @@ impl fmt::Display for EvalOutcome {
         if !self.text {
             writeln!(f, "(no TrueType font found: the plots have no text; set SEMSEQ_FONT)")?;
         }
-        write!(f, "wrote {}: {}", self.dir.display(), self.files.join(", "))
+        write!(f, "wrote {}: {}", crate::display::display_path(&self.dir), self.files.join(", "))
     }
 }

@@ -227,7 +227,7 @@ pub fn reference_segmentation(
         let n = reference.log_times.len();
         let segs = crate::segment::file::parse_segments(&bytes, n)
             .map_err(|source| Error::SegmentsFile { path: path.clone(), source })?;
-        log::info!("segmentation from {}: {} segments", path.display(), segs.len());
+        log::info!("segmentation from {}: {} segments", crate::display::display_path(path), segs.len());
         Some(given_segmentation(segs, SegmentationSource::File(file_name(path))))
     } else {
         let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
@@ -286,7 +286,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         skip_bad_frames: cfg.skip_bad_frames,
         jpeg_scaled_decode: cfg.jpeg_scaled_decode,
     };
-    log::info!("reading {}", cfg.reference.display());
+    log::info!("reading {}", crate::display::display_path(&cfg.reference));
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
     if semantic && !cfg.attributes.needs_channel() {
         let source =
@@ -295,7 +295,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         reference.attributes = Some(source.compute(&reference)?);
         log::info!("attributes from {}: {:.2?}", source.name(), clock.elapsed());
     }
-    log::info!("reading {}", cfg.query.display());
+    log::info!("reading {}", crate::display::display_path(&cfg.query));
     let query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
     // A sequence of ds frames must fit in both traversals (OpenSeqSLAM's search has no
     // trajectory otherwise: every match would be undefined).
@@ -608,10 +608,15 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(f, "query:     {} frames ({}){}", self.query_frames, self.query_topic, skipped(self.query_skipped))?;
         if let Some(a) = &self.attributes {
-            writeln!(f, "attributes: {a}")?;
+            writeln!(f, "attributes: {}", crate::display::display_name(a))?;
         }
         if let Some(s) = self.result.segmentation.as_ref().filter(|s| s.source != SegmentationSource::Hmm) {
-            writeln!(f, "segments:  {} (given: {})", s.segments.len(), s.source.describe())?;
+            writeln!(
+                f,
+                "segments:  {} (given: {})",
+                s.segments.len(),
+                crate::display::display_name(&s.source.describe())
+            )?;
         } else if let Some(s) = &self.result.segmentation {
             writeln!(
                 f,
@@ -668,6 +673,6 @@ impl fmt::Display for RunReport {
                 e.max_f1_lab
             )?;
         }
-        write!(f, "wrote {}: {}", self.out.display(), self.files.join(", "))
+        write!(f, "wrote {}: {}", crate::display::display_path(&self.out), self.files.join(", "))
     }
 }

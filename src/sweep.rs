@@ -248,7 +248,10 @@ impl fmt::Display for SweepOutcome {
         writeln!(
             f,
             "max F1 ({} reference, {} query frames; ground truth {}, tolerance +-{}; recall over queries with ground truth)",
-            r.reference_frames, r.query_frames, r.ground_truth, r.tolerance
+            r.reference_frames,
+            r.query_frames,
+            crate::display::display_name(&r.ground_truth),
+            r.tolerance
         )?;
         write!(f, "{:<16}", "method")?;
         for &x in &r.r_values {
@@ -275,7 +278,7 @@ impl fmt::Display for SweepOutcome {
         if !self.text {
             writeln!(f, "(no TrueType font found: the plot has no text; set SEMSEQ_FONT)")?;
         }
-        write!(f, "wrote {}: {}", self.dir.display(), self.files.join(", "))
+        write!(f, "wrote {}: {}", crate::display::display_path(&self.dir), self.files.join(", "))
     }
 }
 

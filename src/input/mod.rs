@@ -334,7 +334,7 @@ impl Recording {
             let why = stopped.map_or(String::new(), |e| format!("; reading stopped at an incomplete record: {e}"));
             notes.push(format!(
                 "{}: the recording {how}: recovered {read} messages by streaming its complete chunks{why}",
-                self.path.display()
+                crate::display::display_path(&self.path)
             ));
         }
         for &id in channel_ids {
@@ -343,7 +343,7 @@ impl Recording {
             if late > 0 {
                 notes.push(format!(
                     "{}: channel {id}: {late} messages are out of log-time order in the file; sorted by log time",
-                    self.path.display()
+                    crate::display::display_path(&self.path)
                 ));
             }
         }
@@ -354,7 +354,7 @@ impl Recording {
             if dups > 0 {
                 notes.push(format!(
                     "{}: channel {id}: {dups} messages share their log time with the one before; kept in file order",
-                    self.path.display()
+                    crate::display::display_path(&self.path)
                 ));
             }
         }
@@ -469,7 +469,8 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     }
 
     let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
-    let progress = crate::output::progress::bar(images.len() as u64, &format!("decoding {}", path.display()));
+    let progress =
+        crate::output::progress::bar(images.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
     let results: Vec<std::result::Result<image_msg::DecodedImage, String>> = images
         .par_iter()
         .map(|&(_, data)| {
@@ -509,7 +510,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
             .collect();
         let note = format!(
             "{}: skipped {} of {} frames that could not be decoded (--skip-bad-frames), e.g. {}",
-            path.display(),
+            crate::display::display_path(path),
             skipped.len(),
             images.len(),
             first.join("; ")

@@ -83,9 +83,11 @@ fn ort_environment(lib: Option<&Path>) -> std::result::Result<&'static ort::envi
                     .to_string()
             })?,
         };
-        let builder =
-            ort::init_from(&lib).map_err(|e| format!("cannot load the ONNX Runtime library {}: {e}", lib.display()))?;
-        builder.build().map_err(|e| format!("cannot start ONNX Runtime from {}: {e}", lib.display()))
+        let builder = ort::init_from(&lib)
+            .map_err(|e| format!("cannot load the ONNX Runtime library {}: {e}", crate::display::display_path(&lib)))?;
+        builder
+            .build()
+            .map_err(|e| format!("cannot start ONNX Runtime from {}: {e}", crate::display::display_path(&lib)))
     });
     env.as_ref().map_err(Clone::clone)
 }
@@ -315,7 +317,7 @@ impl AttributeModel {
                     "the model has {} inputs ({:?}); name the image input with \"input\" in the manifest {}",
                     inputs.len(),
                     inputs.iter().map(|&o| node_name(&model, o)).collect::<Vec<_>>(),
-                    path.with_extension("json").display()
+                    crate::display::display_path(&path.with_extension("json"))
                 )))
             }
         };
@@ -335,7 +337,7 @@ impl AttributeModel {
                 "the model has {} outputs ({:?}); name the attribute output with \"output\" in the manifest {}",
                 outputs.len(),
                 outputs.iter().map(|&o| node_name(&model, o)).collect::<Vec<_>>(),
-                path.with_extension("json").display()
+                crate::display::display_path(&path.with_extension("json"))
             )));
         }
         let output_name = node_name(&model, outputs[0]);
@@ -368,7 +370,7 @@ impl AttributeModel {
             (None, None) => {
                 return Err(bad(format!(
                 "input {input_name:?} has a dynamic height and width; give \"input_size\": [H, W] in the manifest {}",
-                path.with_extension("json").display()
+                crate::display::display_path(&path.with_extension("json"))
             )))
             }
         };

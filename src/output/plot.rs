@@ -36,7 +36,7 @@ pub fn font_available() -> bool {
             if let Ok(bytes) = std::fs::read(&path) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
                 if plotters::style::register_font(FONT, FontStyle::Normal, bytes).is_ok() {
-                    log::debug!("plot font {}", path.display());
+                    log::debug!("plot font {}", crate::display::display_path(&path));
                     return true;
                 }
             }

@@ -129,7 +129,7 @@ pub enum RrdError {
     #[error("inconsistent input for the Rerun recording: {0}")]
     Input(String),
     /// The recording (file sink) could not be created.
-    #[error("cannot create the Rerun recording {}: {source}", path.display())]
+    #[error("cannot create the Rerun recording {}: {source}", crate::display::display_path(.path))]
     Create {
         path: PathBuf,
         #[source]
@@ -150,7 +150,7 @@ pub enum RrdError {
         source: Box<rerun::SerializationError>,
     },
     /// Writing the file failed.
-    #[error("cannot write the Rerun recording {}: {source}", path.display())]
+    #[error("cannot write the Rerun recording {}: {source}", crate::display::display_path(.path))]
     Flush {
         path: PathBuf,
         #[source]
