@@ -116,7 +116,8 @@ pub struct ImportReport {
     /// First and last file written.
     pub first_file: String,
     pub last_file: String,
-    /// Files matching `--glob` that are not JPEG, PNG or WebP.
+    /// Entries matching `--glob` that are not JPEG, PNG or WebP files: other files, and devices,
+    /// FIFOs, sockets, links to directories and broken links (never opened).
     pub skipped: Vec<SkippedFile>,
     /// Frames per codec (`jpeg`, `png`, `webp`).
     pub formats: BTreeMap<String, usize>,
@@ -442,20 +443,78 @@ fn sniff(path: &Path) -> Result<std::result::Result<image::ImageFormat, String>>
     })
 }
 
-/// Files of `folder` matching `glob`, in natural order.
-fn list_folder(folder: &Path, glob: &Glob) -> Result<Vec<(PathBuf, String)>> {
+/// A file of the folder to read: its path and (lossy) name.
+type FolderFile = (PathBuf, String);
+
+/// What an entry of the folder is.
+enum EntryKind {
+    /// A regular file or a symbolic link to one: read it.
+    File,
+    /// A real sub-folder: not entered, silently (documented).
+    SubFolder,
+    /// Anything else, and why it is skipped.
+    Other(&'static str),
+}
+
+/// The kind of a folder entry from its metadata only: a FIFO is never opened (opening one
+/// blocks until a writer comes).
+fn entry_kind(entry: &std::fs::DirEntry) -> std::io::Result<EntryKind> {
+    let own = entry.file_type()?;
+    if own.is_dir() {
+        return Ok(EntryKind::SubFolder);
+    }
+    let target = match std::fs::metadata(entry.path()) {
+        Ok(m) => m.file_type(),
+        Err(e) if own.is_symlink() && e.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(EntryKind::Other("a broken symbolic link"));
+        }
+        Err(_) if own.is_symlink() => return Ok(EntryKind::Other("a symbolic link that cannot be followed")),
+        Err(e) => return Err(e),
+    };
+    if target.is_file() {
+        return Ok(EntryKind::File);
+    }
+    if target.is_dir() {
+        return Ok(EntryKind::Other("a symbolic link to a directory; sub-folders are not entered"));
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if target.is_fifo() {
+            return Ok(EntryKind::Other("a FIFO (named pipe), not a file; it is not opened"));
+        }
+        if target.is_socket() {
+            return Ok(EntryKind::Other("a socket, not a file"));
+        }
+        if target.is_block_device() || target.is_char_device() {
+            return Ok(EntryKind::Other("a device, not a file"));
+        }
+    }
+    Ok(EntryKind::Other("not a regular file"))
+}
+
+/// Files of `folder` matching `glob`, in natural order, and the entries matching `glob` that
+/// are neither files nor sub-folders (devices, FIFOs, sockets, links to directories, broken
+/// links), with the reason.
+fn list_folder(folder: &Path, glob: &Glob) -> Result<(Vec<FolderFile>, Vec<SkippedFile>)> {
     let io = |source| Error::Io { path: folder.to_path_buf(), source };
     let mut files = Vec::new();
+    let mut others = Vec::new();
     for entry in std::fs::read_dir(folder).map_err(io)? {
         let entry = entry.map_err(io)?;
         let path = entry.path();
         let name = entry.file_name().to_string_lossy().into_owned();
-        if path.is_file() && glob.matches(&name) {
-            files.push((path, name));
+        if !glob.matches(&name) {
+            continue;
+        }
+        match entry_kind(&entry).map_err(|source| Error::Io { path: path.clone(), source })? {
+            EntryKind::File => files.push((path, name)),
+            EntryKind::SubFolder => {}
+            EntryKind::Other(reason) => others.push(SkippedFile { name, reason: reason.to_string() }),
         }
     }
     files.sort_by(|a, b| natural_cmp(&a.1, &b.1));
-    Ok(files)
+    Ok((files, others))
 }
 
 fn validate(opts: &ImportOptions) -> Result<()> {
@@ -489,26 +548,24 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     let glob = Glob::new(opts.glob.as_deref().unwrap_or("*"))?;
 
     // Select the images.
-    let candidates = list_folder(&opts.folder, &glob)?;
+    let (candidates, mut skipped) = list_folder(&opts.folder, &glob)?;
+    let matched = candidates.len() + skipped.len();
     let mut images = Vec::new();
-    let mut skipped = Vec::new();
     for (path, name) in &candidates {
         match sniff(path)? {
             Ok(format) => images.push(ImageFile { path: path.clone(), name: name.clone(), format }),
             Err(reason) => skipped.push(SkippedFile { name: name.clone(), reason }),
         }
     }
-    for s in skipped.iter().take(5) {
+    skipped.sort_by(|a, b| natural_cmp(&a.name, &b.name));
+    for s in &skipped {
         log::warn!("skipping {}: {}", display_path(&opts.folder.join(&s.name)), s.reason);
-    }
-    if skipped.len() > 5 {
-        log::warn!("skipping {} more files that are not JPEG, PNG or WebP images", skipped.len() - 5);
     }
     if images.is_empty() {
         return Err(Error::NoImages {
             folder: opts.folder.clone(),
             glob: glob.as_str().to_string(),
-            matched: candidates.len(),
+            matched,
             skipped: skipped.iter().map(|s| format!("{} ({})", display_name(&s.name), s.reason)).collect(),
         });
     }
@@ -736,10 +793,11 @@ impl fmt::Display for ImportReport {
         if !self.skipped.is_empty() {
             let names: Vec<String> = self.skipped.iter().take(5).map(|s| display_name(&s.name)).collect();
             let more = if self.skipped.len() > 5 { ", ..." } else { "" };
+            let n = self.skipped.len();
             writeln!(
                 f,
-                "skipped:     {} files that are not JPEG, PNG or WebP: {}{more}",
-                self.skipped.len(),
+                "skipped:     {n} {} not JPEG, PNG or WebP files: {}{more}",
+                if n == 1 { "entry that is" } else { "entries that are" },
                 names.join(", ")
             )?;
         }

@@ -1,9 +1,11 @@
-//! Small hostile inputs through the binary: control characters in file names.
+//! Small hostile inputs through the binary: control characters in file names and folder entries
+//! that are not files (`semseq import`).
 
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -11,6 +13,28 @@ fn s(p: &Path) -> &str {
 
 fn semseq(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_semseq")).args(args).env_remove("RUST_LOG").output().expect("run semseq")
+}
+
+/// Like [`semseq`], but killed (and the test failed) if it has not finished after 60 s: an
+/// import that opens a FIFO blocks forever.
+fn semseq_bounded(args: &[&str]) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_semseq"))
+        .args(args)
+        .env_remove("RUST_LOG")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run semseq");
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > Duration::from_secs(60) {
+            child.kill().unwrap();
+            panic!("semseq {args:?} did not finish in 60 s (blocked on a FIFO?)");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
 }
 
 fn stderr(o: &Output) -> String {
@@ -35,6 +59,53 @@ fn image_folder(dir: &Path, n: usize) -> PathBuf {
         std::fs::write(dir.join(format!("img{k}.png")), png(k)).unwrap();
     }
     dir.to_path_buf()
+}
+
+#[cfg(unix)]
+#[test]
+fn import_warns_about_each_entry_that_is_not_a_file_and_never_opens_a_fifo() {
+    let dir = common::temp_dir("hostile-entries");
+    let folder = image_folder(&dir.join("images"), 3);
+    let fifo = folder.join("pipe");
+    let made = Command::new("mkfifo").arg(&fifo).status().expect("mkfifo");
+    assert!(made.success());
+    std::os::unix::fs::symlink("/dev/null", folder.join("device")).unwrap();
+    std::os::unix::fs::symlink(dir.join("elsewhere"), folder.join("dangling")).unwrap();
+    std::fs::create_dir_all(dir.join("other")).unwrap();
+    std::os::unix::fs::symlink(dir.join("other"), folder.join("linked-dir")).unwrap();
+    let _socket = std::os::unix::net::UnixListener::bind(folder.join("socket")).unwrap();
+    std::fs::create_dir_all(folder.join("real-sub-folder")).unwrap();
+
+    let out = dir.join("out.mcap");
+    let o = semseq_bounded(&["import", s(&folder), "-o", s(&out)]);
+    let (err, rep) = (stderr(&o), stdout(&o));
+    assert!(o.status.success(), "{err}");
+    for (name, why) in [
+        ("pipe", "a FIFO (named pipe), not a file; it is not opened"),
+        ("device", "a device, not a file"),
+        ("dangling", "a broken symbolic link"),
+        ("linked-dir", "a symbolic link to a directory"),
+        ("socket", "a socket, not a file"),
+    ] {
+        let line = format!("skipping {}: {why}", s(&folder.join(name)));
+        assert_eq!(err.lines().filter(|l| l.contains(&line)).count(), 1, "one warning for {name}:\n{err}");
+    }
+    assert_eq!(err.lines().filter(|l| l.contains("skipping")).count(), 5, "no warning for the real sub-folder:\n{err}");
+    assert!(rep.contains("3 imported: img0.png .. img2.png"), "{rep}");
+    assert!(
+        rep.contains(
+            "skipped:     5 entries that are not JPEG, PNG or WebP files: dangling, device, linked-dir, pipe, socket"
+        ),
+        "{rep}"
+    );
+
+    // Nothing but such entries: the error counts them and says why.
+    let only = dir.join("only");
+    std::fs::create_dir_all(&only).unwrap();
+    assert!(Command::new("mkfifo").arg(only.join("pipe")).status().unwrap().success());
+    let o = semseq_bounded(&["import", s(&only), "-o", s(&dir.join("only.mcap"))]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("1 files match") && stderr(&o).contains("pipe (a FIFO"), "{}", stderr(&o));
 }
 
 #[test]
