@@ -321,7 +321,9 @@ fn read_text(path: &Path) -> Result<String> {
 }
 
 /// `--times`: one time in seconds per selected image (first field of each row), strictly
-/// increasing; a first line that is not a number is a header.
+/// increasing; a first line whose first field does not parse as a number is a header. A
+/// number that is not a non-negative decimal (`-1`, `1e9`) is refused, on the first line too:
+/// log times count nanoseconds from the Unix epoch and cannot be negative.
 fn read_times(path: &Path, n_images: usize) -> Result<Vec<u64>> {
     let err = |reason: String| Error::ImportCsv { flag: "--times".into(), path: path.to_path_buf(), reason };
     let text = read_text(path)?;
@@ -329,8 +331,15 @@ fn read_times(path: &Path, n_images: usize) -> Result<Vec<u64>> {
     for (k, (line_no, line)) in data_lines(&text).enumerate() {
         let first = fields(line).first().copied().unwrap_or("");
         let Some(t) = parse_seconds(first) else {
-            if k == 0 {
+            let number = first.parse::<f64>().ok();
+            if k == 0 && number.is_none() {
                 continue; // header
+            }
+            if number.is_some_and(|v| v < 0.0) {
+                return Err(err(format!(
+                    "line {line_no}: time {first} is negative; log times count from the Unix epoch and cannot be \
+                     before it (shift every time by the same offset)"
+                )));
             }
             return Err(err(format!(
                 "line {line_no}: {first:?} is not a time in seconds (a non-negative decimal number such as 1403636579.763555)"

@@ -1,5 +1,5 @@
-//! Small hostile inputs through the binary: control characters in file names and folder entries
-//! that are not files (`semseq import`).
+//! Small hostile inputs through the binary: control characters in file names, folder entries
+//! that are not files (`semseq import`) and a `--times` file starting with a negative number.
 
 mod common;
 
@@ -106,6 +106,36 @@ fn import_warns_about_each_entry_that_is_not_a_file_and_never_opens_a_fifo() {
     let o = semseq_bounded(&["import", s(&only), "-o", s(&dir.join("only.mcap"))]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("1 files match") && stderr(&o).contains("pipe (a FIFO"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_leading_negative_time_is_a_value_refused_with_its_line_not_a_header() {
+    let dir = common::temp_dir("hostile-times");
+    let folder = image_folder(&dir.join("images"), 3);
+    let times = dir.join("times.csv");
+    let out = dir.join("out.mcap");
+    let import = |content: &str| {
+        std::fs::write(&times, content).unwrap();
+        semseq(&["import", s(&folder), "-o", s(&out), "--times", s(&times), "--force"])
+    };
+
+    let o = import("-1\n0\n1\n");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--times") && stderr(&o).contains("line 1: time -1 is negative"),
+        "names the line and the value: {}",
+        stderr(&o)
+    );
+    let o = import("# comment\n\n-0.5, a\n0\n1\n");
+    assert!(stderr(&o).contains("line 3: time -0.5 is negative"), "{}", stderr(&o));
+    // A number in another form is a value too, and refused as such.
+    let o = import("1e9\n2e9\n3e9\n");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("line 1: \"1e9\" is not a time in seconds"), "{}", stderr(&o));
+    // A first line that is not a number is still a header.
+    let o = import("time\n0\n1\n2.5\n");
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("log times:   0.000000000 .. 2.500000000 s"), "{}", stdout(&o));
 }
 
 #[test]
