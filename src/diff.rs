@@ -124,6 +124,47 @@ pub struct Output {
     pub boundaries: Option<Vec<BoundaryRecord>>,
     /// `difference` and `<method>/enhanced`.
     pub matrices: BTreeMap<String, MatrixRecord>,
+    /// The role of a single sidecar file; `None` for an OUT_DIR (both sidecars).
+    pub role: Option<Role>,
+}
+
+/// Which side of a run a sidecar holds, read from its channels: a query sidecar has the
+/// difference rows (or matrix) and the matches, a reference sidecar neither (the segments at
+/// most). The `semseq.run` metadata is the same in both, so it cannot tell them apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Reference,
+    Query,
+}
+
+impl Role {
+    fn describe(self) -> &'static str {
+        match self {
+            Role::Reference => "a reference sidecar (no matches, no difference rows)",
+            Role::Query => "a query sidecar (matches and difference rows)",
+        }
+    }
+
+    /// The file name this role has in an OUT_DIR.
+    fn file_name(self) -> &'static str {
+        match self {
+            Role::Reference => REFERENCE_SIDECAR,
+            Role::Query => QUERY_SIDECAR,
+        }
+    }
+}
+
+fn role_of<'a>(mut topics: impl Iterator<Item = &'a str>) -> Role {
+    let query = topics.any(|t| {
+        t == "/semseq/difference_row"
+            || t == "/semseq/difference_matrix"
+            || (t.starts_with("/semseq/") && t.ends_with("/match"))
+    });
+    if query {
+        Role::Query
+    } else {
+        Role::Reference
+    }
 }
 
 /// A matrix row as semseq 0.1 wrote it (JSON, non-finite values as null).
@@ -159,7 +200,20 @@ pub fn read_output(path: &Path) -> Result<Output> {
     };
     let mut out = Output::default();
     for f in &files {
-        read_sidecar(f, &mut out)?;
+        let role = read_sidecar(f, &mut out)?;
+        if path.is_dir() && f.file_name().is_some_and(|n| n != role.file_name()) {
+            return Err(Error::NotARun {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "{} is {}, not what its name says (the sidecars are swapped or renamed)",
+                    crate::display::display_name(&crate::output::staging::file_name(f)),
+                    role.describe()
+                ),
+            });
+        }
+        if !path.is_dir() {
+            out.role = Some(role);
+        }
     }
     if out.metadata.is_none() {
         return Err(Error::NotARun { path: path.to_path_buf(), reason: format!("no {RUN_METADATA} metadata record") });
@@ -167,7 +221,8 @@ pub fn read_output(path: &Path) -> Result<Output> {
     Ok(out)
 }
 
-fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
+/// Read one sidecar into `out`; its role.
+fn read_sidecar(path: &Path, out: &mut Output) -> Result<Role> {
     let rec = Recording::open(path)?;
     let bad = |reason: String| Error::NotARun { path: path.to_path_buf(), reason };
     if rec.summary().is_none() {
@@ -177,6 +232,7 @@ fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
         out.metadata = Some(md);
     }
     let channels = rec.channels()?;
+    let role = role_of(channels.values().map(|c| c.topic.as_str()));
     let wanted: BTreeMap<u16, (String, String)> = channels
         .iter()
         .filter(|(_, c)| c.topic.starts_with("/semseq/") && c.topic != "/semseq/ground_truth")
@@ -253,7 +309,7 @@ fn read_sidecar(path: &Path, out: &mut Output) -> Result<()> {
         }
         out.matrices.insert(key, from_rows);
     }
-    Ok(())
+    Ok(role)
 }
 
 /// `difference_matrix` -> `difference`, `vanilla/enhanced_row` -> `vanilla/enhanced`.
@@ -337,6 +393,18 @@ pub fn execute(cfg: &DiffConfig) -> Result<DiffReport> {
     }
     let golden = read_output(&cfg.golden)?;
     let actual = read_output(&cfg.actual)?;
+    if golden.role != actual.role {
+        let side = |role: Option<Role>| role.map_or("an OUT_DIR (both sidecars)", Role::describe);
+        return Err(Error::NotComparable {
+            golden: cfg.golden.clone(),
+            actual: cfg.actual.clone(),
+            reason: format!(
+                "GOLDEN is {}, ACTUAL is {}; compare two OUT_DIRs or two sidecars of the same role",
+                side(golden.role),
+                side(actual.role)
+            ),
+        });
+    }
     let mut report = compare(&golden, &actual, cfg);
     report.golden = cfg.golden.display().to_string();
     report.actual = cfg.actual.display().to_string();

@@ -103,6 +103,8 @@ pub enum Error {
     BadModelOutput { path: PathBuf, index: usize, log_time: u64, reason: String },
     #[error("{path} is not a finished semseq run directory: {reason}", path = display_path(.path))]
     NotARun { path: PathBuf, reason: String },
+    #[error("{golden} and {actual} are not comparable: {reason}", golden = display_path(.golden), actual = display_path(.actual))]
+    NotComparable { golden: PathBuf, actual: PathBuf, reason: String },
 }
 
 /// ", e.g. a.txt (not an image), ..." for [`Error::NoImages`].

@@ -1,5 +1,6 @@
-//! Small hostile inputs through the binary: control characters in file names, folder entries
-//! that are not files (`semseq import`) and a `--times` file starting with a negative number.
+//! Small hostile inputs through the binary: folder entries that are not files (`semseq import`),
+//! a `--times` file starting with a negative number, control characters in file names, and
+//! `semseq diff` of sidecars that are not comparable.
 
 mod common;
 
@@ -170,4 +171,47 @@ fn control_characters_in_file_names_are_escaped_on_one_line() {
     assert!(!err.contains("notes\n") && !rep.contains("notes\n") && !rep.contains('\r'), "{err:?} {rep:?}");
     assert!(rep.contains("3 imported: img0.png .. img2\\r.png"), "{rep:?}");
     assert!(rep.contains(": notes\\nREADME.txt\n"), "{rep:?}");
+}
+
+#[test]
+fn diff_of_sidecars_of_different_roles_is_not_comparable() {
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/golden");
+    let (query, reference) = (golden.join("query.semseq.mcap"), golden.join("reference.semseq.mcap"));
+
+    let o = semseq(&["diff", s(&query), s(&reference)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(
+            "not comparable: GOLDEN is a query sidecar (matches and difference rows), ACTUAL is a reference sidecar"
+        ),
+        "{}",
+        stderr(&o)
+    );
+    let o = semseq(&["diff", s(&reference), s(&query)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("GOLDEN is a reference sidecar") && stderr(&o).contains("ACTUAL is a query sidecar"));
+    let o = semseq(&["diff", s(&golden), s(&query)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("GOLDEN is an OUT_DIR (both sidecars), ACTUAL is a query sidecar"), "{}", stderr(&o));
+
+    // An OUT_DIR whose two files are swapped.
+    let dir = common::temp_dir("hostile-diff");
+    let swapped = dir.join("swapped");
+    std::fs::create_dir_all(&swapped).unwrap();
+    std::fs::copy(&query, swapped.join("reference.semseq.mcap")).unwrap();
+    std::fs::copy(&reference, swapped.join("query.semseq.mcap")).unwrap();
+    let o = semseq(&["diff", s(&golden), s(&swapped)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o)
+            .contains("reference.semseq.mcap is a query sidecar (matches and difference rows), not what its name says"),
+        "{}",
+        stderr(&o)
+    );
+
+    // Same roles still compare.
+    for (a, b) in [(&query, &query), (&reference, &reference), (&golden, &golden)] {
+        let o = semseq(&["diff", s(a), s(b)]);
+        assert_eq!(o.status.code(), Some(0), "{} {}", stdout(&o), stderr(&o));
+    }
 }
