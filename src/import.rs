@@ -30,6 +30,7 @@ use std::fmt;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
+use crate::display::{display_name, display_path};
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruthRows;
 use crate::input::Recording;
@@ -120,7 +121,8 @@ pub struct ImportReport {
     /// First and last file written.
     pub first_file: String,
     pub last_file: String,
-    /// Files matching `--glob` that are not JPEG, PNG or WebP.
+    /// Entries matching `--glob` that are not JPEG, PNG or WebP files: other files, and devices,
+    /// FIFOs, sockets, links to directories and broken links (never opened).
     pub skipped: Vec<SkippedFile>,
     /// Frames per codec (`jpeg`, `png`, `webp`).
     pub formats: BTreeMap<String, usize>,
@@ -325,7 +327,9 @@ fn read_text(path: &Path) -> Result<String> {
 }
 
 /// `--times`: one time in seconds per selected image (first field of each row), strictly
-/// increasing; a first line that is not a number is a header.
+/// increasing; a first line whose first field does not parse as a number is a header. A
+/// number that is not a non-negative decimal (`-1`, `1e9`) is refused, on the first line too:
+/// log times count nanoseconds from the Unix epoch and cannot be negative.
 fn read_times(path: &Path, n_images: usize) -> Result<Vec<u64>> {
     let err = |reason: String| Error::ImportCsv { flag: "--times".into(), path: path.to_path_buf(), reason };
     let text = read_text(path)?;
@@ -333,8 +337,15 @@ fn read_times(path: &Path, n_images: usize) -> Result<Vec<u64>> {
     for (k, (line_no, line)) in data_lines(&text).enumerate() {
         let first = fields(line).first().copied().unwrap_or("");
         let Some(t) = parse_seconds(first) else {
-            if k == 0 {
+            let number = first.parse::<f64>().ok();
+            if k == 0 && number.is_none() {
                 continue; // header
+            }
+            if number.is_some_and(|v| v < 0.0) {
+                return Err(err(format!(
+                    "line {line_no}: time {first} is negative; log times count from the Unix epoch and cannot be \
+                     before it (shift every time by the same offset)"
+                )));
             }
             return Err(err(format!(
                 "line {line_no}: {first:?} is not a time in seconds (a non-negative decimal number such as 1403636579.763555)"
@@ -447,20 +458,78 @@ fn sniff(path: &Path) -> Result<std::result::Result<image::ImageFormat, String>>
     })
 }
 
-/// Files of `folder` matching `glob`, in natural order.
-fn list_folder(folder: &Path, glob: &Glob) -> Result<Vec<(PathBuf, String)>> {
+/// A file of the folder to read: its path and (lossy) name.
+type FolderFile = (PathBuf, String);
+
+/// What an entry of the folder is.
+enum EntryKind {
+    /// A regular file or a symbolic link to one: read it.
+    File,
+    /// A real sub-folder: not entered, silently (documented).
+    SubFolder,
+    /// Anything else, and why it is skipped.
+    Other(&'static str),
+}
+
+/// The kind of a folder entry from its metadata only: a FIFO is never opened (opening one
+/// blocks until a writer comes).
+fn entry_kind(entry: &std::fs::DirEntry) -> std::io::Result<EntryKind> {
+    let own = entry.file_type()?;
+    if own.is_dir() {
+        return Ok(EntryKind::SubFolder);
+    }
+    let target = match std::fs::metadata(entry.path()) {
+        Ok(m) => m.file_type(),
+        Err(e) if own.is_symlink() && e.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(EntryKind::Other("a broken symbolic link"));
+        }
+        Err(_) if own.is_symlink() => return Ok(EntryKind::Other("a symbolic link that cannot be followed")),
+        Err(e) => return Err(e),
+    };
+    if target.is_file() {
+        return Ok(EntryKind::File);
+    }
+    if target.is_dir() {
+        return Ok(EntryKind::Other("a symbolic link to a directory; sub-folders are not entered"));
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if target.is_fifo() {
+            return Ok(EntryKind::Other("a FIFO (named pipe), not a file; it is not opened"));
+        }
+        if target.is_socket() {
+            return Ok(EntryKind::Other("a socket, not a file"));
+        }
+        if target.is_block_device() || target.is_char_device() {
+            return Ok(EntryKind::Other("a device, not a file"));
+        }
+    }
+    Ok(EntryKind::Other("not a regular file"))
+}
+
+/// Files of `folder` matching `glob`, in natural order, and the entries matching `glob` that
+/// are neither files nor sub-folders (devices, FIFOs, sockets, links to directories, broken
+/// links), with the reason.
+fn list_folder(folder: &Path, glob: &Glob) -> Result<(Vec<FolderFile>, Vec<SkippedFile>)> {
     let io = |source| Error::Io { path: folder.to_path_buf(), source };
     let mut files = Vec::new();
+    let mut others = Vec::new();
     for entry in std::fs::read_dir(folder).map_err(io)? {
         let entry = entry.map_err(io)?;
         let path = entry.path();
         let name = entry.file_name().to_string_lossy().into_owned();
-        if path.is_file() && glob.matches(&name) {
-            files.push((path, name));
+        if !glob.matches(&name) {
+            continue;
+        }
+        match entry_kind(&entry).map_err(|source| Error::Io { path: path.clone(), source })? {
+            EntryKind::File => files.push((path, name)),
+            EntryKind::SubFolder => {}
+            EntryKind::Other(reason) => others.push(SkippedFile { name, reason: reason.to_string() }),
         }
     }
     files.sort_by(|a, b| natural_cmp(&a.1, &b.1));
-    Ok(files)
+    Ok((files, others))
 }
 
 fn validate(opts: &ImportOptions) -> Result<()> {
@@ -505,27 +574,25 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     let glob = Glob::new(opts.glob.as_deref().unwrap_or("*"))?;
 
     // Select the images.
-    let candidates = list_folder(&opts.folder, &glob)?;
+    let (candidates, mut skipped) = list_folder(&opts.folder, &glob)?;
+    let matched = candidates.len() + skipped.len();
     let mut images = Vec::new();
-    let mut skipped = Vec::new();
     for (path, name) in &candidates {
         match sniff(path)? {
             Ok(format) => images.push(ImageFile { path: path.clone(), name: name.clone(), format }),
             Err(reason) => skipped.push(SkippedFile { name: name.clone(), reason }),
         }
     }
-    for s in skipped.iter().take(5) {
-        log::warn!("skipping {}: {}", opts.folder.join(&s.name).display(), s.reason);
-    }
-    if skipped.len() > 5 {
-        log::warn!("skipping {} more files that are not JPEG, PNG or WebP images", skipped.len() - 5);
+    skipped.sort_by(|a, b| natural_cmp(&a.name, &b.name));
+    for s in &skipped {
+        log::warn!("skipping {}: {}", display_path(&opts.folder.join(&s.name)), s.reason);
     }
     if images.is_empty() {
         return Err(Error::NoImages {
             folder: opts.folder.clone(),
             glob: glob.as_str().to_string(),
-            matched: candidates.len(),
-            skipped: skipped.iter().map(|s| format!("{} ({})", s.name, s.reason)).collect(),
+            matched,
+            skipped: skipped.iter().map(|s| format!("{} ({})", display_name(&s.name), s.reason)).collect(),
         });
     }
 
@@ -571,7 +638,8 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
         w.add_ground_truth_channel()?;
     }
 
-    let progress = crate::output::progress::bar(kept.len() as u64, &format!("importing {}", opts.folder.display()));
+    let progress =
+        crate::output::progress::bar(kept.len() as u64, &format!("importing {}", display_path(&opts.folder)));
     let mut formats: BTreeMap<String, usize> = BTreeMap::new();
     let mut frame_size: Option<(u32, u32, usize)> = None;
     let mut truth_rows = 0;
@@ -608,7 +676,9 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
                     path: img.path.clone(),
                     reason: format!(
                         "is {}x{} but {} is {w0}x{h0}; semseq run needs frames of one size (select files with --glob)",
-                        size.0, size.1, images[k0].name
+                        size.0,
+                        size.1,
+                        display_name(&images[k0].name)
                     ),
                 });
             }
@@ -700,10 +770,10 @@ impl fmt::Display for ImportReport {
             f,
             "images:      {} in {} (natural order), {} imported: {} .. {}",
             self.images,
-            self.folder.display(),
+            display_path(&self.folder),
             self.frames,
-            self.first_file,
-            self.last_file
+            display_name(&self.first_file),
+            display_name(&self.last_file)
         )?;
         writeln!(
             f,
@@ -741,16 +811,17 @@ impl fmt::Display for ImportReport {
             )?;
         }
         if !self.skipped.is_empty() {
-            let names: Vec<&str> = self.skipped.iter().take(5).map(|s| s.name.as_str()).collect();
+            let names: Vec<String> = self.skipped.iter().take(5).map(|s| display_name(&s.name)).collect();
             let more = if self.skipped.len() > 5 { ", ..." } else { "" };
+            let n = self.skipped.len();
             writeln!(
                 f,
-                "skipped:     {} files that are not JPEG, PNG or WebP: {}{more}",
-                self.skipped.len(),
+                "skipped:     {n} {} not JPEG, PNG or WebP files: {}{more}",
+                if n == 1 { "entry that is" } else { "entries that are" },
                 names.join(", ")
             )?;
         }
-        write!(f, "wrote {}", self.out.display())
+        write!(f, "wrote {}", display_path(&self.out))
     }
 }
 

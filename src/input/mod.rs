@@ -489,7 +489,7 @@ impl Recording {
             let why = stopped.map_or(String::new(), |e| format!("; reading stopped at an incomplete record: {e}"));
             notes.push(format!(
                 "{}: the recording {how}: recovered {read} messages by streaming its complete chunks{why}",
-                self.path.display()
+                crate::display::display_path(&self.path)
             ));
         }
         for &id in channel_ids {
@@ -498,7 +498,7 @@ impl Recording {
             if late > 0 {
                 notes.push(format!(
                     "{}: channel {id}: {late} messages are out of log-time order in the file; sorted by log time",
-                    self.path.display()
+                    crate::display::display_path(&self.path)
                 ));
             }
         }
@@ -509,7 +509,7 @@ impl Recording {
             if dups > 0 {
                 notes.push(format!(
                     "{}: channel {id}: {dups} messages share their log time with the one before; kept in file order",
-                    self.path.display()
+                    crate::display::display_path(&self.path)
                 ));
             }
         }
@@ -645,7 +645,8 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     }
 
     let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
-    let progress = crate::output::progress::bar(images.len() as u64, &format!("decoding {}", path.display()));
+    let progress =
+        crate::output::progress::bar(images.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
     // Decoded and preprocessed frame by frame: a full-resolution frame lives only until its
     // 64x32 results are made, so memory is threads x one frame, not the whole traversal.
     let results: Vec<std::result::Result<Frame, String>> = images
@@ -700,7 +701,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
             .collect();
         let note = format!(
             "{}: skipped {} of {} frames that could not be decoded (--skip-bad-frames), e.g. {}",
-            path.display(),
+            crate::display::display_path(path),
             skipped.len(),
             images.len(),
             first.join("; ")
@@ -756,7 +757,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
                 let keep = log_times.len() - paired.dropped;
                 let note = format!(
                     "{}: the recording is cut off: dropped the last {} of {} frames (from log time {} ns), whose attribute vectors are in the lost part",
-                    path.display(),
+                    crate::display::display_path(path),
                     paired.dropped,
                     log_times.len(),
                     log_times[keep]
@@ -963,7 +964,7 @@ fn read_attributes(
         }
         note = Some(format!(
             "{}: {}: log times are not unique among the frames or the attribute vectors; paired by header stamp",
-            path.display(),
+            crate::display::display_path(path),
             ch.topic
         ));
     }

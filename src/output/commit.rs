@@ -193,7 +193,7 @@ fn normalise(out: &Path, flag: &str) -> Result<(PathBuf, PathBuf)> {
                 format!(
                     "{flag} {:?} names no new entry (it is a directory's own or parent entry, or the root): \
                      give a name, such as {flag} results",
-                    out.display().to_string()
+                    crate::display::display_path(out).to_string()
                 ),
             ))
         }
@@ -355,7 +355,7 @@ impl Target {
         let (path, parent) = normalise(out, flag)?;
         match std::fs::metadata(&parent) {
             Ok(m) if m.is_dir() => {}
-            Ok(_) => return Err(refused(out, format!("{} is not a directory", parent.display()))),
+            Ok(_) => return Err(refused(out, format!("{} is not a directory", crate::display::display_path(&parent)))),
             Err(source) => return Err(Error::Write { path: parent.clone(), source }),
         }
         recover_leftovers(&path, kind);
@@ -379,7 +379,8 @@ impl Target {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(source) => return Err(Error::Write { path: t.out.clone(), source }),
             Ok(m) if m.file_type().is_symlink() => {
-                let to = std::fs::read_link(&t.path).map_or_else(|_| "?".into(), |p| p.display().to_string());
+                let to = std::fs::read_link(&t.path)
+                    .map_or_else(|_| "?".into(), |p| crate::display::display_path(&p).to_string());
                 let state = if t.path.exists() { "" } else { ", which does not exist" };
                 return Err(refused(
                     out,
@@ -444,7 +445,11 @@ impl Target {
             if c == out_canon {
                 return Err(refused(
                     &self.out,
-                    format!("it is the {} input {}; semseq never writes over its inputs", i.flag, i.path.display()),
+                    format!(
+                        "it is the {} input {}; semseq never writes over its inputs",
+                        i.flag,
+                        crate::display::display_path(&i.path)
+                    ),
                 ));
             }
             if self.kind == Kind::Dir && c.starts_with(&out_canon) {
@@ -453,7 +458,7 @@ impl Target {
                     format!(
                         "the {} input {} is inside it; semseq never replaces or removes its inputs: write the output elsewhere",
                         i.flag,
-                        i.path.display()
+                        crate::display::display_path(&i.path)
                     ),
                 ));
             }
@@ -480,9 +485,9 @@ impl Target {
             if let Some((_, i)) = ids.iter().find(|(x, _)| *x == id) {
                 return Some(format!(
                     "{} is the same file as the {} input {}; semseq never replaces or removes its inputs",
-                    e.display(),
+                    crate::display::display_path(&e),
                     i.flag,
-                    i.path.display()
+                    crate::display::display_path(&i.path)
                 ));
             }
         }
@@ -625,7 +630,7 @@ fn remove_old(old: &Path, kind: Kind) {
     if std::fs::remove_dir(old).is_err() {
         log::warn!(
             "left {}: the replaced output directory holds files semseq did not write; look at them and remove it",
-            old.display()
+            crate::display::display_path(old)
         );
     }
 }
@@ -662,7 +667,7 @@ fn lock_dir(dir: &Path) -> Result<Option<File>> {
             match e.raw_os_error() {
                 Some(libc::EINTR) => continue,
                 Some(libc::ENOLCK) | Some(libc::EOPNOTSUPP) => {
-                    log::debug!("no lock on {}: {e}", dir.display());
+                    log::debug!("no lock on {}: {e}", crate::display::display_path(dir));
                     return Ok(None);
                 }
                 _ => return Err(Error::Write { path: dir.to_path_buf(), source: e }),
@@ -815,7 +820,7 @@ pub fn recover_leftovers(out: &Path, kind: Kind) {
             log::warn!(
                 "left {}: it looks like the leftover of semseq process {pid}, which no longer runs, but it holds \
                  something semseq does not write",
-                path.display()
+                crate::display::display_path(&path)
             );
             continue;
         }
@@ -823,10 +828,14 @@ pub fn recover_leftovers(out: &Path, kind: Kind) {
             match std::fs::rename(&path, out) {
                 Ok(()) => log::warn!(
                     "restored {} from {}: semseq process {pid} was stopped while replacing it",
-                    out.display(),
-                    path.display()
+                    crate::display::display_path(out),
+                    crate::display::display_path(&path)
                 ),
-                Err(e) => log::warn!("cannot restore {} from {}: {e}", out.display(), path.display()),
+                Err(e) => log::warn!(
+                    "cannot restore {} from {}: {e}",
+                    crate::display::display_path(out),
+                    crate::display::display_path(&path)
+                ),
             }
             continue;
         }
@@ -834,9 +843,14 @@ pub fn recover_leftovers(out: &Path, kind: Kind) {
         let what = if tag == "old" { "an output it had replaced" } else { "its unfinished output" };
         match r {
             Ok(()) => {
-                log::warn!("removed {}, {what} left by semseq process {pid}, which no longer runs", path.display())
+                log::warn!(
+                    "removed {}, {what} left by semseq process {pid}, which no longer runs",
+                    crate::display::display_path(&path)
+                )
             }
-            Err(e) => log::warn!("cannot remove {} (left by semseq process {pid}): {e}", path.display()),
+            Err(e) => {
+                log::warn!("cannot remove {} (left by semseq process {pid}): {e}", crate::display::display_path(&path))
+            }
         }
     }
 }
