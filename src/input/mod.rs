@@ -460,7 +460,7 @@ impl Recording {
     }
 
     /// Every channel, by id: from the summary, or by streaming the file when it has none or
-    /// its summary does not list every channel ([`summary_lists_channels`]); when streamed,
+    /// its summary does not list every channel (`summary_lists_channels`); when streamed,
     /// only channels with at least one complete message are known.
     pub fn channels(&self) -> Result<BTreeMap<u16, Arc<mcap::Channel<'_>>>> {
         if let Some(summary) = self.summary.as_ref().filter(|s| summary_lists_channels(s)) {
