@@ -1,6 +1,6 @@
 //! `cargo bench --bench perf`: semseq against the hardware (issue #6).
 //!
-//! Sections (all by default; choose with `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models`):
+//! Sections (all by default; choose with `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames`):
 //!
 //! - `kernel`: the difference matrix on random 8-bit 2048-byte images (64x32), ours against a
 //!   *limit kernel* written here: a tiled `vpsadbw` loop (AVX-512BW where the CPU has it, else
@@ -20,6 +20,10 @@
 //!   224x224 with random weights and 102 sigmoid outputs (`tools/make_test_models.py --resnet18`),
 //!   `SEMSEQ_BENCH_MODEL_FRAMES` (default 96) 320x240 PNG frames. Needs python3 with onnx,
 //!   onnxruntime, numpy and pillow.
+//! - `frames`: the peak RSS of a whole run on full-resolution frames (issue 13): reference and
+//!   query of 20 grey PNG frames of 4000x4000 each (`SEMSEQ_BENCH_FRAME_SIDE`), packed with
+//!   `semseq import`, at 1 and 2 threads, against the 20 decoded frames (16 MB each) that were
+//!   held until preprocessing before frames were decoded one at a time.
 //!
 //! Each whole run is a subprocess (`semseq -v run`), so its peak RSS is its own.
 
@@ -604,4 +608,65 @@ fn main() {
     if on("models") {
         models_section();
     }
+    if on("frames") {
+        frames_section();
+    }
+}
+
+/// Peak memory of a run on large frames: decoded and preprocessed one at a time, so the peak is
+/// about threads x one full-resolution frame, not every frame of the traversal.
+fn frames_section() {
+    let side: u32 = std::env::var("SEMSEQ_BENCH_FRAME_SIDE").ok().and_then(|v| v.parse().ok()).unwrap_or(4000);
+    let frames = 20u32;
+    let dir = temp_dir("frames");
+    let mut recordings = Vec::new();
+    for (name, shift) in [("reference", 0u32), ("query", 7)] {
+        let folder = dir.join(name);
+        std::fs::create_dir_all(&folder).expect("frame folder");
+        for i in 0..frames {
+            let img = image::GrayImage::from_fn(side, side, |x, y| {
+                image::Luma([((x / 50 + y / 50) * 40 + i * 13 + shift) as u8])
+            });
+            img.save(folder.join(format!("{i:03}.png"))).expect("write a PNG frame");
+        }
+        let rec = dir.join(format!("{name}.mcap"));
+        let o = Command::new(semseq_bin())
+            .args(["import", "--force"])
+            .arg(&folder)
+            .arg("-o")
+            .arg(&rec)
+            .output()
+            .expect("run semseq import");
+        assert!(o.status.success(), "semseq import failed: {}", String::from_utf8_lossy(&o.stderr));
+        recordings.push(rec);
+    }
+    let held_mb = (frames as f64) * (side as f64) * (side as f64) / 1e6;
+    println!("== frames: {frames} + {frames} grey PNG frames of {side}x{side}, openseqslam, vanilla, no .rrd");
+    println!("| threads | wall s | peak RSS MB | all decoded frames of one traversal, MB |");
+    println!("|---|---|---|---|");
+    for threads in ["1", "2"] {
+        let clock = Instant::now();
+        let o = Command::new(semseq_bin())
+            .args(["-v", "run", "--preset", "openseqslam", "--method", "vanilla", "--no-rrd", "--force"])
+            .arg("--reference")
+            .arg(&recordings[0])
+            .arg("--query")
+            .arg(&recordings[1])
+            .arg("--out")
+            .arg(dir.join("out"))
+            .env("RUST_LOG", "info")
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .expect("run semseq");
+        let wall = clock.elapsed();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "semseq run failed:\n{stderr}");
+        let peak = stderr
+            .lines()
+            .find_map(|l| l.split_once("peak RSS:").map(|(_, v)| v.trim().trim_end_matches(" MB").to_string()))
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(f64::NAN);
+        println!("| {threads} | {:.2} | {peak:.1} | {held_mb:.0} |", wall.as_secs_f64());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
