@@ -281,7 +281,7 @@ fn nordland_section(limit: f64) {
     );
     // Three runs per setting, the fastest reported (the machine is shared; the minimum is the
     // least disturbed), each a separate process with its own peak RSS. The default writes the
-    // sidecars uncompressed; zstd is the archiving choice (README, Outputs: Compression).
+    // sidecars uncompressed; zstd is the archiving choice (docs/outputs.md, Compression).
     let settings =
         [("default (--compression auto: none)", &[][..]), ("--compression zstd", &["--compression", "zstd"][..])];
     for (label, extra) in settings {

@@ -200,7 +200,7 @@ fn list(items: &[String]) -> String {
 }
 
 impl Error {
-    /// Process exit status for this error (documented in the README): 2 for problems with the
+    /// Process exit status for this error (documented in the README and docs/exit-codes.md): 2 for problems with the
     /// user's input or options, 1 for a run that failed on valid input (writing, numerics).
     pub fn exit_code(&self) -> u8 {
         match self {

@@ -8,7 +8,7 @@
 //! and the ground truth (`semseq.GroundTruth` on `/semseq/ground_truth`) alongside, and a
 //! metadata record `semseq.import` saying how the file was made.
 //!
-//! Decisions (documented in the README):
+//! Decisions (documented in docs/import.md):
 //! - Files are taken in natural order (`Image2.jpg` before `Image10.jpg`, see [`natural_cmp`]);
 //!   `--glob` selects by file name with `*`, `?` and `[...]` ([`Glob`]); hidden files only match a
 //!   pattern that starts with a dot; sub-folders are not entered.

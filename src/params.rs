@@ -82,7 +82,7 @@ pub enum ZeroVariance {
     /// OpenSeqSLAM: 0/0 = NaN; the search then skips trajectories through it (MATLAB's `min`
     /// ignores NaN).
     Nan,
-    /// The frame is exactly average in its window: z = 0 (paper preset; see README).
+    /// The frame is exactly average in its window: z = 0 (paper preset; see docs/fidelity.md).
     Zero,
 }
 
@@ -157,13 +157,13 @@ pub struct SegmentParams {
     /// interleaved 20-frame blocks ([`crate::segment::select::DEFAULT_CRITERION`]; the paper names
     /// cross-validation, its ref. 22). `n_states` is then unused. Default true: it recovered the
     /// true number of categories where BIC over-picks on correlated frames and a minimum-run cap
-    /// collapses to N = 1 (README, "Choosing N", `tools/segment_selection.rs`).
+    /// collapses to N = 1 (docs/pipeline.md, "Choosing N", `tools/segment_selection.rs`).
     pub auto_states: bool,
     /// Largest N tried by `--states auto`. Default 8.
     pub max_states: usize,
     /// Minimum segment length L (`--min-segment`): runs of the posterior-argmax labels shorter
     /// than L frames are flicker and are merged into a neighbour. `None`: [`DEFAULT_MIN_SEGMENT`]
-    /// (4: 1-3 frame flicker goes, a real 5-6 frame place stays; README, "Short runs"). 0 or
+    /// (4: 1-3 frame flicker goes, a real 5-6 frame place stays; docs/pipeline.md, "Short runs"). 0 or
     /// 1 = off.
     pub min_segment: Option<usize>,
 }

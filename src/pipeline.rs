@@ -77,7 +77,7 @@ pub use crate::segment::select::Candidate as StateCandidate;
 
 /// Chooses N for `--states auto`: fits N = 1..=`max_states` (each with the usual restarts) and
 /// takes the highest held-out log-likelihood on 5 folds of interleaved 20-frame blocks
-/// ([`select::DEFAULT_CRITERION`], chosen by measurement: README, "Choosing N"); the smallest N
+/// ([`select::DEFAULT_CRITERION`], chosen by measurement: docs/pipeline.md, "Choosing N"); the smallest N
 /// on ties. Stops early when a fit fails for lack of frames.
 pub fn choose_states(
     x: &[f64],

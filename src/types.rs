@@ -91,7 +91,7 @@ pub struct Match {
     pub query_index: usize,
     /// 0-based reference index, `None` where the search is undefined (the first and last ds/2
     /// queries). With the `openseqslam` preset this is OpenSeqSLAM's reported index, which may
-    /// exceed the last reference frame (see README).
+    /// exceed the last reference frame (see docs/fidelity.md).
     pub reference_index: Option<usize>,
     /// Uniqueness ratio best / second best outside the exclusion window (lower = more
     /// distinctive); `None` where undefined.

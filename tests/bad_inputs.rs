@@ -1,6 +1,6 @@
 //! Bad input through the binary: each case fails with a clear message and exit code 2 (input)
 //! or 1 (writing), never panics, leaves no partial output and does not touch the inputs; or,
-//! where the README says so (a cut-off recording, `--skip-bad-frames`, degenerate but valid
+//! where docs/inputs.md says so (a cut-off recording, `--skip-bad-frames`, degenerate but valid
 //! traversals), succeeds with a warning.
 
 mod common;

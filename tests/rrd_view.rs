@@ -1,5 +1,5 @@
 //! The Rerun view of a fixture run, read back by Rerun itself (`rerun rrd print` from the PyPI
-//! package `rerun-sdk==0.36.3`): every entity path and timeline the README documents is there,
+//! package `rerun-sdk==0.36.3`): every entity path and timeline docs/rerun-view.md documents is there,
 //! with the expected number of rows; the file verifies, is reproducible, and `--rrd-max-side`
 //! shrinks it. Without `rerun` on PATH the test is skipped with a notice (it fails under CI).
 #![cfg(feature = "rerun")]

@@ -1,5 +1,5 @@
 //! Measures the rules `--states auto` could choose N by, on data with a known segmentation and
-//! on real traversals without one; prints the table quoted in the README ("Choosing N").
+//! on real traversals without one; prints the table quoted in docs/pipeline.md ("Choosing N").
 //!
 //! ```text
 //! cargo run --no-default-features --example segment-selection            # everything

@@ -1,7 +1,7 @@
 //! The schemas of semseq's derived channels: JSON Schema documents (schema encoding
 //! `jsonschema`) for the small per-frame messages, and one protobuf message,
 //! `semseq.DifferenceRow`, for the matrix rows (n floats per query frame, written as packed
-//! binary rather than JSON text: see the README's Outputs section).
+//! binary rather than JSON text: see docs/outputs.md).
 //!
 //! In the JSON messages timestamps are `{sec, nsec}` objects (JavaScript viewers lose precision
 //! on u64 nanoseconds), and non-finite numbers are written as `null`.

@@ -85,7 +85,7 @@ pub enum ChunkCompression {
 
 impl ChunkCompression {
     /// `--compression auto`: none for sidecars, whose bulk is float rows that zstd shrinks by
-    /// only ~15% for about a sixth of a run's CPU time (README, Outputs); zstd with `--embed`,
+    /// only ~15% for about a sixth of a run's CPU time (docs/outputs.md, Compression); zstd with `--embed`,
     /// whose copies of the inputs (images) may compress well.
     pub fn auto(embed: bool) -> Self {
         if embed {

@@ -35,7 +35,7 @@ pub enum Criterion {
 }
 
 /// The criterion of `--states auto`: 5 folds of interleaved 20-frame blocks, the best of the
-/// candidates measured by `tools/segment_selection.rs` (README, "Choosing N"). Contiguous folds
+/// candidates measured by `tools/segment_selection.rs` (docs/pipeline.md, "Choosing N"). Contiguous folds
 /// hold out whole places and under-pick; BIC and ICL over-pick on correlated noise.
 pub const DEFAULT_CRITERION: Criterion = Criterion::HeldOut { folds: DEFAULT_FOLDS, block: Some(DEFAULT_BLOCK) };
 /// Folds of the default criterion.
