@@ -7,8 +7,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
-use crate::evaluate::GroundTruthSource;
 use crate::import::{ImportOptions, Timing, DEFAULT_TOPIC};
+use crate::input::ground_truth::GroundTruthSource;
 use crate::model::{Backend, Transform};
 use crate::output::sidecar::ChunkCompression;
 use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};

@@ -16,21 +16,19 @@
 //!   `foxglove.RawImage` of the same matrix (`--matrix-images`, and 0.1's default) must equal
 //!   the rows bit for bit, and is read only where a file has no rows.
 //!
-//! Reading happens at this edge; [`compare`] works on plain [`Output`] values.
+//! Reading happens at the input edge ([`crate::input::outdir::read_output`]); [`compare`]
+//! works on plain [`Output`] values.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use foxglove::Decode;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::display::Escaped;
 use crate::error::{Error, Result};
-use crate::input::Recording;
-use crate::output::schemas;
-use crate::output::sidecar::RUN_METADATA;
-use crate::run::{QUERY_SIDECAR, REFERENCE_SIDECAR};
+use crate::format::{run_keys, PlaceMatch, SegmentBoundary, SegmentLabel};
+use crate::input::outdir::{read_output, MatrixRecord, Output, Role};
 
 /// A `semseq diff` request.
 #[derive(Debug, Clone)]
@@ -65,270 +63,6 @@ impl DiffConfig {
 
 pub const DEFAULT_SCORE_TOLERANCE: f64 = 1e-6;
 pub const DEFAULT_MATRIX_TOLERANCE: f64 = 1e-5;
-
-/// One place match as the sidecar holds it.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct MatchRecord {
-    pub timestamp: TimeRecord,
-    pub query_index: usize,
-    pub reference_index: Option<usize>,
-    pub score: Option<f64>,
-    pub accepted: bool,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-pub struct TimeRecord {
-    pub sec: u64,
-    pub nsec: u32,
-}
-
-/// One `/semseq/segment` message.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct SegmentRecord {
-    pub timestamp: TimeRecord,
-    pub reference_index: usize,
-    pub label: usize,
-    pub segment_id: usize,
-    pub segment_start: usize,
-    pub segment_end: usize,
-    pub posterior: Option<f64>,
-}
-
-/// One `/semseq/segment_boundary` message.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
-pub struct BoundaryRecord {
-    pub timestamp: TimeRecord,
-    pub segment_id: usize,
-    pub label: usize,
-    pub previous_label: Option<usize>,
-    pub segment_start: usize,
-    pub segment_end: usize,
-    pub end_timestamp: TimeRecord,
-}
-
-/// A matrix read back: `height` query rows of `width` reference values.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MatrixRecord {
-    pub width: usize,
-    pub height: usize,
-    pub data: Vec<f32>,
-}
-
-/// Everything `semseq diff` compares, read from one side.
-#[derive(Debug, Clone, Default)]
-pub struct Output {
-    pub metadata: Option<BTreeMap<String, String>>,
-    /// Per method name, sorted by query index.
-    pub matches: BTreeMap<String, Vec<MatchRecord>>,
-    pub segments: Option<Vec<SegmentRecord>>,
-    pub boundaries: Option<Vec<BoundaryRecord>>,
-    /// `difference` and `<method>/enhanced`.
-    pub matrices: BTreeMap<String, MatrixRecord>,
-    /// The role of a single sidecar file; `None` for an OUT_DIR (both sidecars).
-    pub role: Option<Role>,
-}
-
-/// Which side of a run a sidecar holds, read from its channels: a query sidecar has the
-/// difference rows (or matrix) and the matches, a reference sidecar neither (the segments at
-/// most). The `semseq.run` metadata is the same in both, so it cannot tell them apart.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    Reference,
-    Query,
-}
-
-impl Role {
-    fn describe(self) -> &'static str {
-        match self {
-            Role::Reference => "a reference sidecar (no matches, no difference rows)",
-            Role::Query => "a query sidecar (matches and difference rows)",
-        }
-    }
-
-    /// The file name this role has in an OUT_DIR.
-    fn file_name(self) -> &'static str {
-        match self {
-            Role::Reference => REFERENCE_SIDECAR,
-            Role::Query => QUERY_SIDECAR,
-        }
-    }
-}
-
-fn role_of<'a>(mut topics: impl Iterator<Item = &'a str>) -> Role {
-    let query = topics.any(|t| {
-        t == "/semseq/difference_row"
-            || t == "/semseq/difference_matrix"
-            || (t.starts_with("/semseq/") && t.ends_with("/match"))
-    });
-    if query {
-        Role::Query
-    } else {
-        Role::Reference
-    }
-}
-
-/// A matrix row as semseq 0.1 wrote it (JSON, non-finite values as null).
-#[derive(Deserialize)]
-struct JsonRowRecord {
-    query_index: usize,
-    values: Vec<Option<f32>>,
-}
-
-/// A matrix row read back.
-struct RowRecord {
-    query_index: usize,
-    values: Vec<f32>,
-}
-
-/// Read one side: an OUT_DIR or a single sidecar file.
-pub fn read_output(path: &Path) -> Result<Output> {
-    let files: Vec<PathBuf> = if path.is_dir() {
-        let found: Vec<PathBuf> =
-            [REFERENCE_SIDECAR, QUERY_SIDECAR].iter().map(|f| path.join(f)).filter(|p| p.is_file()).collect();
-        if found.is_empty() {
-            return Err(Error::NotARun {
-                path: path.to_path_buf(),
-                reason: format!("neither {REFERENCE_SIDECAR} nor {QUERY_SIDECAR} is in it"),
-            });
-        }
-        found
-    } else if path.exists() {
-        vec![path.to_path_buf()]
-    } else {
-        let source = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory");
-        return Err(Error::Io { path: path.to_path_buf(), source });
-    };
-    let mut out = Output::default();
-    for f in &files {
-        let role = read_sidecar(f, &mut out)?;
-        if path.is_dir() && f.file_name().is_some_and(|n| n != role.file_name()) {
-            return Err(Error::NotARun {
-                path: path.to_path_buf(),
-                reason: format!(
-                    "{} is {}, not what its name says (the sidecars are swapped or renamed)",
-                    crate::display::display_name(&crate::output::staging::file_name(f)),
-                    role.describe()
-                ),
-            });
-        }
-        if !path.is_dir() {
-            out.role = Some(role);
-        }
-    }
-    if out.metadata.is_none() {
-        return Err(Error::NotARun { path: path.to_path_buf(), reason: format!("no {RUN_METADATA} metadata record") });
-    }
-    Ok(out)
-}
-
-/// Read one sidecar into `out`; its role.
-fn read_sidecar(path: &Path, out: &mut Output) -> Result<Role> {
-    read_recording_into(&Recording::open(path)?, out)
-}
-
-/// One sidecar as [`read_output`] reads it, from a recording already open (or held in memory:
-/// [`Recording::from_bytes`]); `None` when it has no run metadata.
-pub fn read_recording_output(rec: &Recording) -> Result<Option<Output>> {
-    let mut out = Output::default();
-    out.role = Some(read_recording_into(rec, &mut out)?);
-    Ok(out.metadata.is_some().then_some(out))
-}
-
-fn read_recording_into(rec: &Recording, out: &mut Output) -> Result<Role> {
-    let path = rec.path();
-    let bad = |reason: String| Error::NotARun { path: path.to_path_buf(), reason };
-    if rec.summary().is_none() {
-        return Err(bad("the file has no summary section (cut off?)".into()));
-    }
-    if let Some(md) = rec.last_metadata(RUN_METADATA)? {
-        out.metadata = Some(md);
-    }
-    let channels = rec.channels()?;
-    let role = role_of(channels.values().map(|c| c.topic.as_str()));
-    let wanted: BTreeMap<u16, (String, String)> = channels
-        .iter()
-        .filter(|(_, c)| c.topic.starts_with("/semseq/") && c.topic != "/semseq/ground_truth")
-        .map(|(&id, c)| (id, (c.topic.clone(), c.message_encoding.clone())))
-        .collect();
-    let ids: Vec<u16> = wanted.keys().copied().collect();
-    let (messages, _) = rec.messages(&ids)?;
-    let mut rows: BTreeMap<String, Vec<RowRecord>> = BTreeMap::new();
-    for m in &messages {
-        let (topic, encoding) = &wanted[&m.channel];
-        let json_err = |e: serde_json::Error| bad(format!("{topic}: unexpected message: {e}"));
-        let name = topic.trim_start_matches("/semseq/");
-        if let Some(method) = name.strip_suffix("/match") {
-            let r: MatchRecord = serde_json::from_slice(&m.data).map_err(json_err)?;
-            out.matches.entry(method.to_string()).or_default().push(r);
-        } else if name == "segment" {
-            out.segments.get_or_insert_with(Vec::new).push(serde_json::from_slice(&m.data).map_err(json_err)?);
-        } else if name == "segment_boundary" {
-            out.boundaries.get_or_insert_with(Vec::new).push(serde_json::from_slice(&m.data).map_err(json_err)?);
-        } else if let Some(key) = matrix_key(name, "_matrix") {
-            let img = foxglove::messages::RawImage::decode(m.data.as_slice())
-                .map_err(|e| bad(format!("{topic}: not a foxglove.RawImage: {e}")))?;
-            if img.encoding != "32FC1" || img.data.len() != img.width as usize * img.height as usize * 4 {
-                return Err(bad(format!(
-                    "{topic}: expected a 32FC1 image of {}x{} ({} bytes), found {} with {} bytes",
-                    img.width,
-                    img.height,
-                    img.width as usize * img.height as usize * 4,
-                    img.encoding,
-                    img.data.len()
-                )));
-            }
-            let data = img.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-            out.matrices.insert(key, MatrixRecord { width: img.width as usize, height: img.height as usize, data });
-        } else if let Some(key) = matrix_key(name, "_row") {
-            // Protobuf `semseq.DifferenceRow` since 0.2; JSON rows (NaN as null) before.
-            let row = if encoding == "protobuf" {
-                let r = <schemas::DifferenceRowProto as prost::Message>::decode(m.data.as_slice())
-                    .map_err(|e| bad(format!("{topic}: not a semseq.DifferenceRow: {e}")))?;
-                RowRecord { query_index: r.query_index as usize, values: r.values }
-            } else {
-                let r: JsonRowRecord = serde_json::from_slice(&m.data).map_err(json_err)?;
-                RowRecord {
-                    query_index: r.query_index,
-                    values: r.values.iter().map(|v| v.unwrap_or(f32::NAN)).collect(),
-                }
-            };
-            rows.entry(key).or_default().push(row);
-        }
-    }
-    for v in out.matches.values_mut() {
-        v.sort_by_key(|m| m.query_index);
-    }
-    // The rows are the matrix (every 0.2 file has them); an image of the same matrix
-    // (`--matrix-images`, or a 0.1 file) must hold the same values, bit for bit, and stands in
-    // only where a file has no rows.
-    for (key, mut rs) in rows {
-        rs.sort_by_key(|r| r.query_index);
-        let width = rs.first().map_or(0, |r| r.values.len());
-        if let Some(r) = rs.iter().find(|r| r.values.len() != width) {
-            return Err(bad(format!(
-                "{key} row of query {} has {} values, not {width}",
-                r.query_index,
-                r.values.len()
-            )));
-        }
-        let data: Vec<f32> = rs.iter().flat_map(|r| r.values.iter().copied()).collect();
-        let from_rows = MatrixRecord { width, height: rs.len(), data };
-        if let Some(img) = out.matrices.get(&key) {
-            let same_bits = img.data.iter().zip(&from_rows.data).all(|(a, b)| a.to_bits() == b.to_bits());
-            if (img.width, img.height) != (width, from_rows.height) || !same_bits {
-                return Err(bad(format!("the {key} matrix image differs from its row messages")));
-            }
-        }
-        out.matrices.insert(key, from_rows);
-    }
-    Ok(role)
-}
-
-/// `difference_matrix` -> `difference`, `vanilla/enhanced_row` -> `vanilla/enhanced`.
-fn matrix_key(name: &str, suffix: &str) -> Option<String> {
-    let stem = name.strip_suffix(suffix)?;
-    (stem == "difference" || stem.ends_with("/enhanced")).then(|| stem.to_string())
-}
 
 /// Largest differences found in a matrix.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -425,7 +159,7 @@ pub fn execute(cfg: &DiffConfig) -> Result<DiffReport> {
 
 /// Compare two outputs (plain data).
 pub fn compare(golden: &Output, actual: &Output, cfg: &DiffConfig) -> DiffReport {
-    let version = |o: &Output| o.metadata.as_ref().and_then(|m| m.get("semseq_version").cloned());
+    let version = |o: &Output| o.metadata.as_ref().and_then(|m| m.get(run_keys::SEMSEQ_VERSION).cloned());
     let (gv, av) = (version(golden), version(actual));
     let mut sections = Vec::new();
     if cfg.strict_version || gv != av {
@@ -485,11 +219,11 @@ fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, Strin
 fn metadata_entries(o: &Output, ignore: &[String]) -> BTreeMap<String, String> {
     let mut out = BTreeMap::new();
     for (k, v) in o.metadata.iter().flatten() {
-        if k == "semseq_version" || ignore.contains(k) {
+        if k == run_keys::SEMSEQ_VERSION || ignore.contains(k) {
             continue;
         }
         match (k.as_str(), serde_json::from_str::<serde_json::Value>(v)) {
-            ("parameters", Ok(json)) => flatten("parameters", &json, &mut out),
+            (run_keys::PARAMETERS, Ok(json)) => flatten(run_keys::PARAMETERS, &json, &mut out),
             _ => {
                 out.insert(k.clone(), v.clone());
             }
@@ -531,8 +265,8 @@ fn missing_section(name: String, golden: bool) -> Section {
 
 fn compare_matches(
     method: &str,
-    golden: Option<&Vec<MatchRecord>>,
-    actual: Option<&Vec<MatchRecord>>,
+    golden: Option<&Vec<PlaceMatch>>,
+    actual: Option<&Vec<PlaceMatch>>,
     cfg: &DiffConfig,
 ) -> Section {
     let name = format!("{method} matches");
@@ -549,8 +283,8 @@ fn compare_matches(
         max_score_error: 0.0,
     };
     let mut examples = Vec::new();
-    let ga: BTreeMap<usize, &MatchRecord> = g.iter().map(|m| (m.query_index, m)).collect();
-    let aa: BTreeMap<usize, &MatchRecord> = a.iter().map(|m| (m.query_index, m)).collect();
+    let ga: BTreeMap<usize, &PlaceMatch> = g.iter().map(|m| (m.query_index, m)).collect();
+    let aa: BTreeMap<usize, &PlaceMatch> = a.iter().map(|m| (m.query_index, m)).collect();
     let queries: BTreeSet<usize> = ga.keys().chain(aa.keys()).copied().collect();
     stats.queries = queries.len();
     for q in queries {
@@ -623,7 +357,7 @@ fn compare_matches(
     s
 }
 
-fn compare_segments(golden: Option<&[SegmentRecord]>, actual: Option<&[SegmentRecord]>, cfg: &DiffConfig) -> Section {
+fn compare_segments(golden: Option<&[SegmentLabel]>, actual: Option<&[SegmentLabel]>, cfg: &DiffConfig) -> Section {
     let name = "segment labels".to_string();
     let (g, a) = match (golden, actual) {
         (Some(g), Some(a)) => (g, a),
@@ -678,8 +412,8 @@ fn compare_segments(golden: Option<&[SegmentRecord]>, actual: Option<&[SegmentRe
 }
 
 fn compare_boundaries(
-    golden: Option<&[BoundaryRecord]>,
-    actual: Option<&[BoundaryRecord]>,
+    golden: Option<&[SegmentBoundary]>,
+    actual: Option<&[SegmentBoundary]>,
     cfg: &DiffConfig,
 ) -> Section {
     let name = "segment boundaries".to_string();
@@ -687,7 +421,7 @@ fn compare_boundaries(
         (Some(g), Some(a)) => (g, a),
         (g, _) => return missing_section(name, g.is_none()),
     };
-    let span = |b: &[BoundaryRecord]| {
+    let span = |b: &[SegmentBoundary]| {
         b.iter().map(|b| format!("{}..={} (label {})", b.segment_start, b.segment_end, b.label)).collect::<Vec<_>>()
     };
     if g == a {
@@ -830,8 +564,8 @@ impl fmt::Display for DiffReport {
 mod tests {
     use super::*;
 
-    fn t(sec: u64) -> TimeRecord {
-        TimeRecord { sec, nsec: 0 }
+    fn t(sec: u64) -> crate::format::Time {
+        crate::format::Time { sec, nsec: 0 }
     }
 
     fn output() -> Output {
@@ -840,10 +574,11 @@ mod tests {
         meta.insert("parameters".into(), r#"{"search":{"ds":10,"threshold":0.9},"tolerance":3}"#.into());
         meta.insert("reference_frames".into(), "3".into());
         let matches = (0..4)
-            .map(|q| MatchRecord {
+            .map(|q| PlaceMatch {
                 timestamp: t(q as u64),
                 query_index: q,
                 reference_index: q.checked_sub(1),
+                reference_timestamp: None,
                 score: (q > 0).then_some(0.5 + q as f64 / 10.0),
                 accepted: q == 1,
             })

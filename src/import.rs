@@ -32,18 +32,14 @@ use std::path::{Path, PathBuf};
 
 use crate::display::{display_name, display_path};
 use crate::error::{Error, Result};
-use crate::evaluate::GroundTruthRows;
-use crate::input::Recording;
+use crate::format::{CROP_METADATA, GROUND_TRUTH_TOPIC, IMPORT_METADATA};
+use crate::input::ground_truth::GroundTruthRows;
 use crate::output::commit::{Input, Target};
-use crate::output::recording::{ImageEncoding, TraversalWriter, GROUND_TRUTH_SCHEMA_NAME, GROUND_TRUTH_TOPIC};
+use crate::output::recording::{ImageEncoding, TraversalWriter};
 use crate::output::staging::file_name;
 
 /// Default image topic (the one `tools/pack_images.py` writes too).
 pub const DEFAULT_TOPIC: &str = "/camera/image/compressed";
-/// Name of the metadata record describing the import.
-pub const IMPORT_METADATA: &str = "semseq.import";
-/// Image-channel metadata key holding a recorded (not applied) `--crop`: `x0,y0,x1,y1`.
-pub const CROP_METADATA: &str = "semseq.crop";
 
 /// Where the log times come from.
 #[derive(Debug, Clone, PartialEq)]
@@ -748,19 +744,6 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
         ground_truth_rows: truth.map(|_| truth_rows),
         crop: opts.crop,
     })
-}
-
-/// The ground truth an import wrote (channel `/semseq/ground_truth`), if the recording has it.
-/// Its rows are checked against the frame counts by the caller ([`GroundTruthRows::within`]).
-pub fn read_ground_truth_channel(path: &Path) -> Result<Option<GroundTruthRows>> {
-    let rec = Recording::open(path)?;
-    let has_channel = rec.channels()?.values().any(|c| {
-        c.topic == GROUND_TRUTH_TOPIC && c.schema.as_ref().is_some_and(|s| s.name == GROUND_TRUTH_SCHEMA_NAME)
-    });
-    if !has_channel {
-        return Ok(None);
-    }
-    GroundTruthRows::read_channel(path).map(Some)
 }
 
 impl fmt::Display for ImportReport {

@@ -22,9 +22,11 @@ use foxglove::Decode;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::format::{
+    run_keys, SceneAttributes, Time, LABELS_METADATA, RUN_METADATA, SCENE_ATTRIBUTES_SCHEMA, TOPIC_PREFIX,
+};
 use crate::input::image_msg::{self, ImageSchema};
-use crate::input::{summary_lists_channels, Recording, ATTRIBUTE_SCHEMA, MCAP_MAGIC};
-use crate::output::sidecar::{Time, RUN_METADATA};
+use crate::input::{summary_lists_channels, Recording, MCAP_MAGIC};
 
 /// Everything `semseq info` prints.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -208,7 +210,7 @@ impl ChannelRecord {
     /// Whether semseq reads it as images or attributes (then its first message is kept).
     fn wanted(&self) -> bool {
         self.schema.as_ref().is_some_and(|(name, enc)| {
-            name == ATTRIBUTE_SCHEMA || ImageSchema::detect(name, enc, &self.message_encoding).is_some()
+            name == SCENE_ATTRIBUTES_SCHEMA || ImageSchema::detect(name, enc, &self.message_encoding).is_some()
         })
     }
 }
@@ -434,11 +436,6 @@ fn recorded_format(schema: &str, message_encoding: &str, data: &[u8]) -> Option<
     }
 }
 
-#[derive(Deserialize)]
-struct AttributeFields {
-    probabilities: Vec<serde_json::Value>,
-}
-
 /// Describe a recording. Errors only when the file cannot be opened or is not MCAP; damage
 /// further in is reported in [`RecordingInfo::warnings`].
 pub fn describe(path: &Path) -> Result<RecordingInfo> {
@@ -504,12 +501,12 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
             messages,
             metadata: metadata.clone(),
         });
-        if topic.starts_with("/semseq/") {
+        if topic.starts_with(TOPIC_PREFIX) {
             semseq_channels.push(topic.clone());
         }
         let Some((name, encoding)) = schema else { continue };
         let first = scan.first.get(&id).map(|(_, d)| d.as_slice());
-        let derived = topic.starts_with("/semseq/");
+        let derived = topic.starts_with(TOPIC_PREFIX);
         if let Some(kind) = ImageSchema::detect(name, encoding, message_encoding).filter(|_| !derived) {
             let (mut first_frame, mut first_frame_error) = (None, None);
             if let Some(data) = first {
@@ -534,15 +531,15 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
                 first_frame,
                 first_frame_error,
             });
-        } else if name == ATTRIBUTE_SCHEMA {
-            let dims = first.and_then(|data| match serde_json::from_slice::<AttributeFields>(data) {
+        } else if name == SCENE_ATTRIBUTES_SCHEMA {
+            let dims = first.and_then(|data| match serde_json::from_slice::<SceneAttributes>(data) {
                 Ok(m) => Some(m.probabilities.len()),
                 Err(e) => {
                     warnings.push(format!("{topic}: the first message is not a semseq.SceneAttributes message: {e}"));
                     None
                 }
             });
-            let labels = metadata.get("labels").and_then(|s| serde_json::from_str::<Vec<String>>(s).ok());
+            let labels = metadata.get(LABELS_METADATA).and_then(|s| serde_json::from_str::<Vec<String>>(s).ok());
             let model = AttributeModelInfo::from_metadata(metadata);
             attributes.push(AttributeInfo { topic: topic.clone(), vectors: messages, dims, labels, model });
         }
@@ -553,7 +550,9 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
             .iter()
             .map(|(k, v)| {
                 let value = match k.as_str() {
-                    "parameters" => serde_json::from_str(v).unwrap_or_else(|_| serde_json::Value::String(v.clone())),
+                    run_keys::PARAMETERS => {
+                        serde_json::from_str(v).unwrap_or_else(|_| serde_json::Value::String(v.clone()))
+                    }
                     _ => serde_json::Value::String(v.clone()),
                 };
                 (k.clone(), value)
@@ -591,10 +590,6 @@ impl RecordingInfo {
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("plain data serialises")
     }
-}
-
-fn nanos(t: &Time) -> u64 {
-    t.sec * 1_000_000_000 + t.nsec as u64
 }
 
 /// `a.b = v` lines of a JSON value, objects flattened.
@@ -687,8 +682,8 @@ impl fmt::Display for RecordingInfo {
                 "messages:    {} on {}, log time {} .. {} s (duration {:.3} s)",
                 self.messages,
                 plural(self.channels.len(), "channel"),
-                format_time(nanos(a)),
-                format_time(nanos(b)),
+                format_time(a.nanos()),
+                format_time(b.nanos()),
                 self.duration_s
             )?,
             _ => writeln!(f, "messages:    0 on {}", plural(self.channels.len(), "channel"))?,

@@ -29,6 +29,7 @@ pub mod display;
 pub mod enhance;
 pub mod error;
 pub mod evaluate;
+pub mod format;
 pub mod import;
 pub mod info;
 pub mod input;

@@ -5,23 +5,17 @@
 //! truth, and writes `eval.json`, `pr.png` (precision against recall over all queries with ground
 //! truth) and `pr_lab.png` (against the lab's recall TP / (TP + FN)).
 
-use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::evaluate::{evaluate, Evaluation, GroundTruth, GroundTruthSource};
-use crate::input::Recording;
+use crate::evaluate::{evaluate, Evaluation};
+use crate::format::{run_keys, EVAL_JSON, PR_LAB_PNG, PR_PNG, QUERY_SIDECAR};
+use crate::input::ground_truth::{self, GroundTruthSource};
+use crate::input::outdir::read_run;
 use crate::output::plot::{self, Figure, Series};
-use crate::output::sidecar::RUN_METADATA;
-use crate::run::QUERY_SIDECAR;
-use crate::types::Match;
-
-pub const EVAL_JSON: &str = "eval.json";
-pub const PR_PNG: &str = "pr.png";
-pub const PR_LAB_PNG: &str = "pr_lab.png";
 
 /// A `semseq eval` request.
 #[derive(Debug, Clone)]
@@ -35,95 +29,6 @@ pub struct EvalConfig {
     pub tolerance: Option<usize>,
     /// Where to write the report (default: `out_dir`).
     pub report: Option<PathBuf>,
-}
-
-/// What `semseq run` left in OUT_DIR.
-#[derive(Debug, Clone)]
-pub struct RunRecord {
-    /// The `semseq.run` metadata record.
-    pub metadata: BTreeMap<String, String>,
-    /// Per method (in the run's order), the match of every query frame.
-    pub methods: Vec<(String, Vec<Match>)>,
-    pub query_frames: usize,
-    pub reference_frames: usize,
-    pub threshold: f64,
-    pub tolerance: usize,
-}
-
-#[derive(Deserialize)]
-struct PlaceMatchMsg {
-    query_index: usize,
-    reference_index: Option<usize>,
-    score: Option<f64>,
-    accepted: bool,
-}
-
-/// Read the run metadata and the matches of every method from `out_dir`.
-pub fn read_run(out_dir: &Path) -> Result<RunRecord> {
-    let path = out_dir.join(QUERY_SIDECAR);
-    let not_run = |reason: String| Error::NotARun { path: out_dir.to_path_buf(), reason };
-    if !path.is_file() {
-        return Err(not_run(format!("no {QUERY_SIDECAR}")));
-    }
-    read_run_recording(&Recording::open(&path)?, out_dir)
-}
-
-/// [`read_run`] of the query sidecar already open (or held in memory:
-/// [`Recording::from_bytes`]); `out_dir` names the run in messages.
-pub fn read_run_recording(rec: &Recording, out_dir: &Path) -> Result<RunRecord> {
-    let not_run = |reason: String| Error::NotARun { path: out_dir.to_path_buf(), reason };
-    if rec.summary().is_none() {
-        return Err(not_run(format!("{QUERY_SIDECAR} has no summary")));
-    }
-    let metadata = rec
-        .last_metadata(RUN_METADATA)?
-        .ok_or_else(|| not_run(format!("{QUERY_SIDECAR} has no {RUN_METADATA} metadata")))?;
-    let params: serde_json::Value = metadata
-        .get("parameters")
-        .and_then(|p| serde_json::from_str(p).ok())
-        .ok_or_else(|| not_run("the run metadata has no parameters".into()))?;
-    let threshold = params["search"]["threshold"].as_f64().ok_or_else(|| not_run("no search.threshold".into()))?;
-    let tolerance = params["tolerance"].as_u64().ok_or_else(|| not_run("no tolerance".into()))? as usize;
-    let count =
-        |k: &str| metadata.get(k).and_then(|v| v.parse::<usize>().ok()).ok_or_else(|| not_run(format!("no {k}")));
-    let (query_frames, reference_frames) = (count("query_frames")?, count("reference_frames")?);
-    let names: Vec<String> =
-        metadata.get("methods").map(|m| m.split(',').map(str::to_string).collect()).unwrap_or_default();
-    let channels = rec.channels()?;
-    let mut methods = Vec::new();
-    for name in names {
-        let topic = format!("/semseq/{name}/match");
-        let Some(ch) = channels.values().find(|c| c.topic == topic) else {
-            return Err(not_run(format!("no {topic} channel")));
-        };
-        let (messages, _) = rec.messages(&[ch.id])?;
-        let mut matches = messages
-            .iter()
-            .map(|m| {
-                let msg: PlaceMatchMsg = serde_json::from_slice(&m.data)
-                    .map_err(|e| not_run(format!("{topic}: not a semseq.PlaceMatch message: {e}")))?;
-                Ok(Match {
-                    query_index: msg.query_index,
-                    reference_index: msg.reference_index,
-                    score: msg.score,
-                    accepted: msg.accepted,
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        matches.sort_by_key(|m| m.query_index);
-        // One match per kept query frame: the frame count is checked before anything is sized by it.
-        if matches.len() != query_frames {
-            return Err(not_run(format!(
-                "the run metadata says {query_frames} query frames but {topic} has {} messages",
-                matches.len()
-            )));
-        }
-        methods.push((name, matches));
-    }
-    if methods.is_empty() {
-        return Err(not_run("the run metadata names no method".into()));
-    }
-    Ok(RunRecord { metadata, methods, query_frames, reference_frames, threshold, tolerance })
 }
 
 /// The evaluation of one method, as `eval.json` holds it.
@@ -207,7 +112,7 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     // Frames the run dropped (--skip-bad-frames): ground truth indexes the recorded frames.
     let skipped = |side: &str| -> Vec<usize> {
         run.metadata
-            .get(&format!("{side}_skipped_frames"))
+            .get(&run_keys::skipped_frames(side))
             .and_then(|v| serde_json::from_str::<Vec<(usize, u64)>>(v).ok())
             .map(|l| l.into_iter().map(|(i, _)| i).collect())
             .unwrap_or_default()
@@ -229,7 +134,7 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let query_kept: Vec<usize> = (0..n_query).filter(|i| q_skip.binary_search(i).is_err()).collect();
     let reference_kept = |r: usize| r_skip.binary_search(&r).is_err().then(|| r - r_skip.partition_point(|&s| s < r));
     let truth =
-        GroundTruth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept);
+        ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept);
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
     let methods = run
         .methods

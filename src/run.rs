@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 
 use crate::attributes::SourceKind;
 use crate::error::{Error, Result};
-use crate::evaluate::{evaluate, Evaluation, GroundTruth, GroundTruthSource};
+use crate::evaluate::{evaluate, Evaluation, GroundTruth};
+use crate::format::{run_keys, QUERY_SIDECAR, REFERENCE_SIDECAR, RRD_FILE};
+use crate::input::ground_truth::{self, GroundTruthSource};
 use crate::input::{read_traversal, ReadOptions, Traversal};
 use crate::output::commit::{Input, Target};
 use crate::output::sidecar::{self, ChunkCompression};
@@ -21,10 +23,6 @@ use crate::pipeline::{
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
 
-/// File names inside OUT_DIR.
-pub const QUERY_SIDECAR: &str = "query.semseq.mcap";
-pub const REFERENCE_SIDECAR: &str = "reference.semseq.mcap";
-pub const RRD_FILE: &str = "semseq.rrd";
 /// Default of `--rrd-max-side`.
 pub const DEFAULT_RRD_MAX_SIDE: usize = 2048;
 
@@ -151,16 +149,16 @@ fn run_metadata(
     let mut put = |k: &str, v: String| {
         m.insert(k.to_string(), v);
     };
-    put("semseq_version", env!("CARGO_PKG_VERSION").into());
+    put(run_keys::SEMSEQ_VERSION, env!("CARGO_PKG_VERSION").into());
     put("preset", cfg.params.preset.name().into());
-    put("methods", cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(","));
-    put("parameters", serde_json::to_string(&cfg.params).expect("params serialise"));
+    put(run_keys::METHODS, cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(","));
+    put(run_keys::PARAMETERS, serde_json::to_string(&cfg.params).expect("params serialise"));
     put("reference_file", file_name(&cfg.reference));
     put("query_file", file_name(&cfg.query));
     put("reference_image_topic", reference.image_topic.clone());
     put("query_image_topic", query.image_topic.clone());
-    put("reference_frames", reference.log_times.len().to_string());
-    put("query_frames", query.log_times.len().to_string());
+    put(run_keys::REFERENCE_FRAMES, reference.log_times.len().to_string());
+    put(run_keys::QUERY_FRAMES, query.log_times.len().to_string());
     put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
     if cfg.jpeg_scaled_decode {
         put("jpeg_scaled_decode", "true".into());
@@ -169,7 +167,7 @@ fn run_metadata(
         if !t.skipped.is_empty() {
             // [[recorded index, log time ns], ...]: indices in the outputs count the kept frames.
             let list: Vec<(usize, u64)> = t.skipped.iter().map(|s| (s.index, s.log_time)).collect();
-            put(&format!("{side}_skipped_frames"), serde_json::to_string(&list).expect("numbers serialise"));
+            put(&run_keys::skipped_frames(side), serde_json::to_string(&list).expect("numbers serialise"));
         }
     }
     put("attribute_source", cfg.attributes.name());
@@ -364,7 +362,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     // A ground-truth file is read (its syntax checked) before the heavy work; its indices are
     // checked against the frame counts once they are known, before anything is sized by them.
     let early_truth = match &cfg.ground_truth {
-        Some(src @ GroundTruthSource::File(_)) => GroundTruth::rows(src, &cfg.query)?,
+        Some(src @ GroundTruthSource::File(_)) => ground_truth::rows(src, &cfg.query)?,
         _ => None,
     };
     let compression = cfg.compression.unwrap_or(ChunkCompression::auto(cfg.embed));
@@ -374,11 +372,11 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     let truth = match (&cfg.ground_truth, early_truth) {
         (_, Some(rows)) => Some(rows.within(n_query, Some(n_reference))?),
         // No --ground-truth: the channel `semseq import --ground-truth` carried into the query.
-        (None, None) => match crate::import::read_ground_truth_channel(&cfg.query)? {
+        (None, None) => match ground_truth::query_channel(&cfg.query)? {
             Some(rows) => Some(rows.within(n_query, Some(n_reference))?),
             None => None,
         },
-        (Some(src), None) => Some(GroundTruth::load(src, &cfg.query, n_query, n_reference)?),
+        (Some(src), None) => Some(ground_truth::load(src, &cfg.query, n_query, n_reference)?),
     };
     // Ground truth indexes the recorded frames; the pipeline sees the kept ones.
     let truth = truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index));

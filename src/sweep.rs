@@ -17,7 +17,8 @@ use serde::Serialize;
 use crate::difference::difference_matrix;
 use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
-use crate::evaluate::{evaluate, Evaluation, GroundTruth};
+use crate::evaluate::{evaluate, Evaluation};
+use crate::format::{SWEEP_JSON, SWEEP_PNG};
 use crate::output::commit::Target;
 use crate::output::plot::{self, Figure, Series};
 use crate::preprocess::patch_normalise;
@@ -26,8 +27,6 @@ use crate::run::{read_inputs, RunConfig};
 use crate::search::search;
 use crate::types::{GreyImage, Method};
 
-pub const SWEEP_JSON: &str = "sweep.json";
-pub const SWEEP_PNG: &str = "sweep.png";
 /// The default windows R (those below n are used, then n itself).
 pub const DEFAULT_R: [usize; 8] = [5, 10, 20, 40, 80, 160, 320, 640];
 pub const DEFAULT_P: [usize; 4] = [2, 4, 8, 16];
@@ -151,7 +150,7 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let (reference, query) = read_inputs(run)?;
     // Ground truth indexes the recorded frames (checked against their counts); the sweep sees the kept ones.
     let recorded = |t: &crate::input::Traversal| t.log_times.len() + t.skipped.len();
-    let truth = GroundTruth::load(source, &run.query, recorded(&query), recorded(&reference))?
+    let truth = crate::input::ground_truth::load(source, &run.query, recorded(&query), recorded(&reference))?
         .remap(&query.recorded_index, &reference.recorded_index);
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;

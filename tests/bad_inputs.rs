@@ -330,13 +330,13 @@ fn corrupt_frames_name_the_frame_and_skip_bad_frames_drops_them_consistently() {
     assert!(all.contains("reference: 39 frames (/camera); 1 bad frames skipped"), "{all}");
     assert!(all.contains("query:     39 frames (/camera); 1 bad frames skipped"), "{all}");
     assert!(all.contains("skipped 1 of 40 frames"), "the warning names the count: {all}");
-    let record = semseq::report::read_run(&out).unwrap();
+    let record = semseq::input::outdir::read_run(&out).unwrap();
     assert_eq!(record.metadata["query_skipped_frames"], format!("[[7,{}]]", t(7)));
     assert_eq!(record.metadata["reference_skipped_frames"], format!("[[12,{}]]", t(12)));
     let matches = &record.methods[0].1;
     assert_eq!(matches.len(), 39);
     // The log times of the match messages skip the dropped frame.
-    let out_ref = semseq::diff::read_output(&out).unwrap();
+    let out_ref = semseq::input::outdir::read_output(&out).unwrap();
     let times: Vec<u64> =
         out_ref.matches["vanilla"].iter().map(|m| m.timestamp.sec * 1_000_000_000 + m.timestamp.nsec as u64).collect();
     let expected: Vec<u64> = (0..N).filter(|&i| i != 7).map(t).collect();
@@ -462,7 +462,7 @@ fn degenerate_traversals_run_or_fail_clearly() {
     let all = text(&o);
     assert!(o.status.success(), "{all}");
     assert!(!all.contains("panicked"));
-    let record = semseq::report::read_run(&out).unwrap();
+    let record = semseq::input::outdir::read_run(&out).unwrap();
     for (name, matches) in &record.methods {
         assert!(matches.iter().all(|m| !m.accepted), "{name}: a match accepted among identical frames");
     }
@@ -518,7 +518,7 @@ fn output_directory_problems_leave_nothing_half_written() {
     // half-written is left, and with --force the old OUT_DIR survives intact. (--force replaces
     // only a directory semseq wrote: its marker lists keep.txt.)
     let marker = r#"{"written_by": "semseq", "semseq_version": "0", "command": "run", "files": ["keep.txt"]}"#;
-    std::fs::write(dir.join("existing").join(semseq::output::commit::MARKER), marker).unwrap();
+    std::fs::write(dir.join("existing").join(semseq::format::MARKER), marker).unwrap();
     for force in [false, true] {
         let out = if force { dir.join("existing") } else { dir.join("full") };
         let mut a = args(&out, if force { &["--force"] } else { &[] });
@@ -536,7 +536,7 @@ fn output_directory_problems_leave_nothing_half_written() {
         assert!(names.iter().all(|n| !n.contains("partial") && !n.contains(".old")), "{names:?}");
         if force {
             assert_eq!(std::fs::read_to_string(out.join("keep.txt")).unwrap(), "old", "the old OUT_DIR was damaged");
-            assert_eq!(listing(&out), vec![semseq::output::commit::MARKER.to_string(), "keep.txt".to_string()]);
+            assert_eq!(listing(&out), vec![semseq::format::MARKER.to_string(), "keep.txt".to_string()]);
         } else {
             assert!(!out.exists());
         }

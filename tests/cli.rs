@@ -328,7 +328,7 @@ fn matrix_images_hold_exactly_the_rows_values() {
             images.insert(stem.to_string(), (img.width as usize, bits));
         } else if let Some(stem) = topic.strip_suffix("_row") {
             assert_eq!(m.channel.schema.as_ref().unwrap().name, "semseq.DifferenceRow");
-            let row = semseq::output::schemas::DifferenceRowProto::decode(&m.data[..]).unwrap();
+            let row = semseq::format::DifferenceRowProto::decode(&m.data[..]).unwrap();
             let list = rows.entry(stem.to_string()).or_default();
             assert_eq!(row.query_index as usize, list.len(), "{topic}: rows in query order");
             list.push(row.values.iter().map(|v| v.to_bits()).collect());

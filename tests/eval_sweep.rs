@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use semseq::evaluate::GroundTruthSource;
+use semseq::input::ground_truth::GroundTruthSource;
 use semseq::params::{Params, Preset};
 use semseq::run::{execute, RunConfig};
 use semseq::sweep::{self, RValue, SweepConfig};
@@ -50,9 +50,10 @@ fn sweep_matches_separate_runs_point_for_point() {
     let n = report.reference_frames;
     assert_eq!(report.r_values, vec![10, 80, n]);
     assert_eq!(report.points.len(), 2 * (3 + 1));
-    assert_png(&dir.join("sweep").join(sweep::SWEEP_PNG));
+    assert_png(&dir.join("sweep").join(semseq::format::SWEEP_PNG));
     let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("sweep").join(sweep::SWEEP_JSON)).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sweep").join(semseq::format::SWEEP_JSON)).unwrap())
+            .unwrap();
     assert_eq!(json["points"].as_array().unwrap().len(), 8);
     for (k, (p, r)) in [(4, 10), (8, 80), (4, n)].into_iter().enumerate() {
         let mut params = Params::preset(Preset::Paper);
@@ -98,8 +99,10 @@ fn summary_max_f1(stdout: &str) -> BTreeMap<String, String> {
 /// A recording with the fixture's ground truth as a semseq.GroundTruth channel.
 fn ground_truth_mcap(path: &Path) {
     let text = std::fs::read_to_string(fixtures().join("ground_truth.csv")).unwrap();
-    let gt =
-        semseq::evaluate::GroundTruthRows::parse(&text, Path::new("gt.csv")).unwrap().within(usize::MAX, None).unwrap();
+    let gt = semseq::input::ground_truth::GroundTruthRows::parse(&text, Path::new("gt.csv"))
+        .unwrap()
+        .within(usize::MAX, None)
+        .unwrap();
     let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(path).unwrap())).unwrap();
     let schema = w.add_schema("semseq.GroundTruth", "jsonschema", b"{}").unwrap();
     let ch = w.add_channel(schema, "/ground_truth", "json", &BTreeMap::new()).unwrap();

@@ -212,7 +212,7 @@ fn a_damaged_zstd_chunk_is_an_error_for_info_diff_and_eval_never_an_abort() {
     let run = dir.join("run");
     let o = run_fixtures(&run, &["--compression", "zstd"]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
-    let sidecar = run.join(semseq::run::QUERY_SIDECAR);
+    let sidecar = run.join(semseq::format::QUERY_SIDECAR);
 
     // Every byte of the first chunk's compressed data flipped in turn: what the unguarded
     // readers did with the garbage lengths that come out of it (`semseq info` aborted on a
@@ -226,7 +226,7 @@ fn a_damaged_zstd_chunk_is_an_error_for_info_diff_and_eval_never_an_abort() {
         let (start, len, _) = chunks[0];
         let copy = dir.join(format!("flipped-{name}"));
         std::fs::create_dir_all(&copy).unwrap();
-        let file = copy.join(semseq::run::QUERY_SIDECAR);
+        let file = copy.join(semseq::format::QUERY_SIDECAR);
         let mut errors = 0;
         for i in (start..start + len).step_by(if len > 600 { len / 600 } else { 1 }) {
             let mut b = bytes.clone();
@@ -234,8 +234,8 @@ fn a_damaged_zstd_chunk_is_an_error_for_info_diff_and_eval_never_an_abort() {
             std::fs::write(&file, &b).unwrap();
             let r = match name {
                 "info" => semseq::info::describe(&file).map(|_| ()),
-                "diff" => semseq::diff::read_output(&file).map(|_| ()),
-                _ => semseq::report::read_run(&copy).map(|_| ()),
+                "diff" => semseq::input::outdir::read_output(&file).map(|_| ()),
+                _ => semseq::input::outdir::read_run(&copy).map(|_| ()),
             };
             if let Err(e) = r {
                 errors += 1;
@@ -256,7 +256,7 @@ fn a_damaged_zstd_chunk_is_an_error_for_info_diff_and_eval_never_an_abort() {
     let (start, _, size_at) = zstd_chunks(&bytes)[0];
     let bad = dir.join("bad");
     std::fs::create_dir_all(&bad).unwrap();
-    let bad_file = bad.join(semseq::run::QUERY_SIDECAR);
+    let bad_file = bad.join(semseq::format::QUERY_SIDECAR);
     let mut huge = bytes.clone();
     huge[size_at..size_at + 8].copy_from_slice(&(1u64 << 62).to_le_bytes());
     let mut flipped = bytes.clone();

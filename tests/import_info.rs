@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use foxglove::Decode;
-use semseq::evaluate::GroundTruthRows;
+use semseq::input::ground_truth::GroundTruthRows;
 
 fn semseq(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_semseq")).args(args).output().expect("run semseq")
@@ -247,7 +247,7 @@ fn attributes_with_and_without_header_ground_truth_and_crop() {
     assert_eq!(got[2].1["reference_index"], serde_json::json!([2, 3, 4]));
     assert_eq!(got[2].0, images[3].0);
     assert_eq!(got[2].1["timestamp"], serde_json::json!({"sec": images[3].0 / 1_000_000_000, "nsec": 0}));
-    let back = semseq::import::read_ground_truth_channel(&out).unwrap().expect("ground truth channel");
+    let back = semseq::input::ground_truth::query_channel(&out).unwrap().expect("ground truth channel");
     assert_eq!(
         back.within(usize::MAX, None).unwrap(),
         GroundTruthRows::read(&gt).unwrap().within(usize::MAX, None).unwrap()
@@ -431,7 +431,7 @@ fn corridor_import_then_run() {
     // Bytes copied: the first message is the first file.
     let first = std::fs::read(corridor.join("ref").join("0000000.jpg")).unwrap();
     assert_eq!(images(&read(&reference))[0].2, first);
-    let carried = semseq::import::read_ground_truth_channel(&query).unwrap().unwrap();
+    let carried = semseq::input::ground_truth::query_channel(&query).unwrap().unwrap();
     assert_eq!(
         carried.within(usize::MAX, None).unwrap(),
         GroundTruthRows::read(&gt).unwrap().within(usize::MAX, None).unwrap()

@@ -59,8 +59,7 @@ fn info_describes_every_conformance_file() {
                 (c.id, c.topic.clone(), schema, c.message_encoding.clone(), c.messages, metadata)
             })
             .collect();
-        let time =
-            |t: &Option<semseq::output::sidecar::Time>| t.as_ref().map(|t| t.sec * 1_000_000_000 + t.nsec as u64);
+        let time = |t: &Option<semseq::format::Time>| t.as_ref().map(|t| t.sec * 1_000_000_000 + t.nsec as u64);
         let got = conformance_gen::Expected {
             channels,
             messages: info.messages,

@@ -133,7 +133,7 @@ fn run_sidecar(dir: &Path, traversal: &[u8]) -> Vec<u8> {
         ..semseq::run::RunConfig::new(input.clone(), input, out.clone(), vec![semseq::types::Method::Vanilla], params)
     };
     semseq::run::execute(&cfg).unwrap();
-    std::fs::read(out.join(semseq::run::QUERY_SIDECAR)).unwrap()
+    std::fs::read(out.join(semseq::format::QUERY_SIDECAR)).unwrap()
 }
 
 const INTERESTING: [u64; 8] = [0, 1, 0x7f, 0x80, 0xff, 0xffff, 0xffff_ffff, u64::MAX];
@@ -203,8 +203,8 @@ fn exercise(bytes: Vec<u8>) -> bool {
     let pre = Params::preset(Preset::Paper).preprocess;
     let Ok(rec) = Recording::from_bytes(Path::new("fuzz.mcap"), bytes) else { return false };
     let _ = semseq::info::describe_recording(&rec);
-    let mut ok = matches!(semseq::diff::read_recording_output(&rec), Ok(Some(_)));
-    ok |= semseq::report::read_run_recording(&rec, Path::new("fuzz-run")).is_ok();
+    let mut ok = matches!(semseq::input::outdir::read_recording_output(&rec), Ok(Some(_)));
+    ok |= semseq::input::outdir::read_run_recording(&rec, Path::new("fuzz-run")).is_ok();
     for need_attributes in [true, false] {
         // The second pass also takes the other decoding paths: skipping bad frames, DCT-scaled JPEG.
         let opts = ReadOptions {

@@ -36,7 +36,7 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
 
     // The sidecar holds the same matrix, bit for bit (one semseq.DifferenceRow per query,
     // read back as `semseq diff` reads it).
-    let written = semseq::diff::read_output(&dir.join("out")).unwrap();
+    let written = semseq::input::outdir::read_output(&dir.join("out")).unwrap();
     let d_written = &written.matrices["difference"];
     assert_eq!((d_written.width, d_written.height), (1000, 1000));
     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

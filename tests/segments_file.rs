@@ -8,7 +8,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use semseq::diff::read_output;
+use semseq::input::outdir::read_output;
 use semseq::segment::file::parse_segments;
 
 fn root() -> PathBuf {
@@ -67,7 +67,7 @@ fn csv_and_mcap_segments_reproduce_the_hmm_run() {
         semseq(&["diff", from_mcap.to_str().unwrap(), from_csv.to_str().unwrap(), "--ignore-metadata", "segmentation"]);
     assert_eq!(d.status.code(), Some(0), "{}", String::from_utf8_lossy(&d.stdout));
     let (a, b, h) = (read_output(&from_mcap).unwrap(), read_output(&from_csv).unwrap(), read_output(&hmm).unwrap());
-    let meta = |o: &semseq::diff::Output, k: &str| o.metadata.as_ref().unwrap().get(k).cloned();
+    let meta = |o: &semseq::input::outdir::Output, k: &str| o.metadata.as_ref().unwrap().get(k).cloned();
     assert_eq!(meta(&a, "segmentation").as_deref(), Some("file reference.semseq.mcap"));
     assert_eq!(meta(&b, "segmentation").as_deref(), Some("file segments.csv"));
     assert_eq!(meta(&h, "segmentation").as_deref(), Some("hmm"));

@@ -4,7 +4,8 @@
 use std::path::Path;
 
 use semseq::enhance::{enhance, Window};
-use semseq::evaluate::{evaluate, GroundTruthRows};
+use semseq::evaluate::evaluate;
+use semseq::input::ground_truth::GroundTruthRows;
 use semseq::input::{read_traversal, ReadOptions};
 use semseq::params::{Params, Preset};
 use semseq::pipeline::{segment_reference, AttributeMatrix};

@@ -5,7 +5,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use semseq::evaluate::GroundTruthSource;
+use semseq::input::ground_truth::GroundTruthSource;
 use semseq::params::{Params, Preset};
 use semseq::run::{execute, RunConfig};
 use semseq::types::Method;

@@ -5,23 +5,22 @@
 //! preprocesses the frames in parallel, and pairs every attribute vector with the image of the
 //! same log time (else of the same header time). Only this module knows MCAP on the way in.
 
+pub mod ground_truth;
 pub mod image_msg;
+pub mod outdir;
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-use rayon::prelude::*;
-use serde::Deserialize;
 
 use crate::error::{Error, Result};
 use crate::params::PreprocessParams;
 use crate::preprocess::preprocess_owned;
 use crate::types::GreyImage;
 use image_msg::ImageSchema;
+use rayon::prelude::*;
 
-/// Schema name of the attribute channel.
-pub const ATTRIBUTE_SCHEMA: &str = "semseq.SceneAttributes";
+use crate::format::SCENE_ATTRIBUTES_SCHEMA as ATTRIBUTE_SCHEMA;
 /// The first bytes of every MCAP file.
 pub const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
@@ -594,18 +593,6 @@ fn pick_image_channel(
     }
 }
 
-#[derive(Deserialize)]
-struct AttributeMsg {
-    timestamp: Option<AttrTime>,
-    probabilities: Vec<serde_json::Value>,
-}
-
-#[derive(Deserialize)]
-struct AttrTime {
-    sec: u64,
-    nsec: u64,
-}
-
 /// Read and preprocess one traversal.
 pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
     read_recording(&Recording::open(path)?, opts, pre)
@@ -917,14 +904,12 @@ fn read_attributes(
     let mut vectors: Vec<Vec<f64>> = Vec::new();
     let (mut vector_logs, mut vector_stamps) = (Vec::new(), Vec::new());
     for (index, RawMessage { log_time, data, .. }) in messages.iter().filter(|m| m.channel == ch.id).enumerate() {
-        let msg: AttributeMsg = serde_json::from_slice(data)
+        let msg: crate::format::SceneAttributes = serde_json::from_slice(data)
             .map_err(|e| bad(index, format!("not a semseq.SceneAttributes JSON message: {e}")))?;
-        let v: Vec<f64> = msg
-            .probabilities
-            .iter()
-            .map(|x| x.as_f64().filter(|f| f.is_finite()))
-            .collect::<Option<_>>()
-            .ok_or_else(|| bad(index, "probabilities must be finite numbers".into()))?;
+        if !msg.probabilities.iter().all(|x| x.is_finite()) {
+            return Err(bad(index, "probabilities must be finite numbers".into()));
+        }
+        let v: Vec<f64> = msg.probabilities.into_owned();
         if let Some(first) = vectors.first() {
             if first.len() != v.len() {
                 return Err(bad(
@@ -939,10 +924,10 @@ fn read_attributes(
         let v = transform.apply(&v);
         crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
         by_log.entry(*log_time).or_insert(vectors.len());
-        if let Some(t) = &msg.timestamp {
-            by_stamp.entry(t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec)).or_insert(vectors.len());
+        let stamp = msg.timestamp.as_ref().map(crate::format::Time::nanos);
+        if let Some(t) = stamp {
+            by_stamp.entry(t).or_insert(vectors.len());
         }
-        let stamp = msg.timestamp.as_ref().map(|t| t.sec.saturating_mul(1_000_000_000).saturating_add(t.nsec));
         vector_logs.push(*log_time);
         vector_stamps.push(stamp);
         vectors.push(v);

@@ -29,21 +29,20 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::output::staging::{file_name, sibling, Staging};
 
-/// The file in every output directory semseq writes, listing what semseq wrote into it.
-pub const MARKER: &str = ".semseq-outputs.json";
+use crate::format::MARKER;
 
 /// Files semseq writes into output directories: what a staging directory left behind by a
 /// killed process may hold.
 const KNOWN_FILES: [&str; 9] = [
     MARKER,
-    crate::run::QUERY_SIDECAR,
-    crate::run::REFERENCE_SIDECAR,
-    crate::run::RRD_FILE,
-    crate::sweep::SWEEP_JSON,
-    crate::sweep::SWEEP_PNG,
-    crate::report::EVAL_JSON,
-    crate::report::PR_PNG,
-    crate::report::PR_LAB_PNG,
+    crate::format::QUERY_SIDECAR,
+    crate::format::REFERENCE_SIDECAR,
+    crate::format::RRD_FILE,
+    crate::format::SWEEP_JSON,
+    crate::format::SWEEP_PNG,
+    crate::format::EVAL_JSON,
+    crate::format::PR_PNG,
+    crate::format::PR_LAB_PNG,
 ];
 
 /// The contents of [`MARKER`].
@@ -227,7 +226,7 @@ fn owned_marker(dir: &Path) -> std::result::Result<Option<Marker>, String> {
         }
         names.push(name);
     }
-    let sidecar = names.iter().any(|n| n == crate::run::QUERY_SIDECAR || n == crate::run::REFERENCE_SIDECAR);
+    let sidecar = names.iter().any(|n| n == crate::format::QUERY_SIDECAR || n == crate::format::REFERENCE_SIDECAR);
     Ok(sidecar.then(|| Marker::new("run", &names)))
 }
 
@@ -293,7 +292,7 @@ pub fn is_semseq_mcap(path: &Path) -> bool {
             Err(_) => return false,
         }
     }
-    mcap_library(&head[..n]).is_some_and(|l| l == crate::output::sidecar::LIBRARY)
+    mcap_library(&head[..n]).is_some_and(|l| l == crate::format::LIBRARY)
 }
 
 /// The `library` of an MCAP header record at the start of `bytes`.
@@ -427,7 +426,7 @@ impl Target {
             Kind::File => Some(format!(
                 "it is not a file semseq wrote (its MCAP header does not name {:?} as the writing library); \
                  --force replaces only semseq's own recordings",
-                crate::output::sidecar::LIBRARY
+                crate::format::LIBRARY
             )),
         };
         owned.or_else(|| self.input_by_identity())
@@ -994,17 +993,17 @@ mod tests {
         let out = d.join("out");
         let old = d.join(".out.old-999999");
         std::fs::create_dir(&old).unwrap();
-        std::fs::write(old.join(crate::run::QUERY_SIDECAR), "old").unwrap();
+        std::fs::write(old.join(crate::format::QUERY_SIDECAR), "old").unwrap();
         let partial = d.join(".out.partial-999998");
         std::fs::create_dir(&partial).unwrap();
-        std::fs::write(partial.join(crate::run::REFERENCE_SIDECAR), "half").unwrap();
+        std::fs::write(partial.join(crate::format::REFERENCE_SIDECAR), "half").unwrap();
         let foreign = d.join(".out.partial-999997");
         std::fs::create_dir(&foreign).unwrap();
         std::fs::write(foreign.join("mine.txt"), "user").unwrap();
         let alive_one = d.join(format!(".out.partial-{}", std::process::id()));
         std::fs::create_dir(&alive_one).unwrap();
         recover_leftovers(&out, Kind::Dir);
-        assert_eq!(std::fs::read_to_string(out.join(crate::run::QUERY_SIDECAR)).unwrap(), "old");
+        assert_eq!(std::fs::read_to_string(out.join(crate::format::QUERY_SIDECAR)).unwrap(), "old");
         assert!(!old.exists() && !partial.exists());
         assert!(foreign.join("mine.txt").exists() && alive_one.exists());
         let _ = std::fs::remove_dir_all(&d);

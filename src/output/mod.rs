@@ -7,6 +7,5 @@ pub mod progress;
 pub mod recording;
 #[cfg(feature = "rerun")]
 pub mod rrd;
-pub mod schemas;
 pub mod sidecar;
 pub mod staging;

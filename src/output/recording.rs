@@ -7,45 +7,15 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+use std::borrow::Cow;
+
 use base64::Engine;
 use foxglove::Encode;
-use serde::Serialize;
 
-use super::sidecar::Time;
 use crate::error::{Error, Result};
-use crate::input::ATTRIBUTE_SCHEMA;
-
-/// JSON Schema of `semseq.SceneAttributes`.
-pub const SCENE_ATTRIBUTES_SCHEMA: &str = r##"{
-  "$schema": "https://json-schema.org/draft/2020-12/schema",
-  "title": "semseq.SceneAttributes",
-  "description": "Scene-attribute probabilities of one image (e.g. the 102 SUN attributes from a places365 CNN). Channel metadata 'labels' may hold a JSON array of the attribute names.",
-  "type": "object",
-  "properties": {
-    "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}, "required": ["sec", "nsec"]},
-    "probabilities": {"type": "array", "items": {"type": "number", "minimum": 0, "maximum": 1}}
-  },
-  "required": ["timestamp", "probabilities"]
-}"##;
-
-/// Schema name of the ground-truth channel written by `semseq import --ground-truth`.
-pub const GROUND_TRUTH_SCHEMA_NAME: &str = "semseq.GroundTruth";
-/// Topic of the ground-truth channel.
-pub const GROUND_TRUTH_TOPIC: &str = "/semseq/ground_truth";
-
-/// JSON Schema of `semseq.GroundTruth`: the correct reference frames of one query frame.
-pub const GROUND_TRUTH_SCHEMA: &str = r##"{
-  "$schema": "https://json-schema.org/draft/2020-12/schema",
-  "title": "semseq.GroundTruth",
-  "description": "The reference frames that are a correct match for one query frame (0-based indices of the frames of the two recordings), logged at the query image's log time.",
-  "type": "object",
-  "properties": {
-    "timestamp": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}, "required": ["sec", "nsec"]},
-    "query_index": {"type": "integer", "minimum": 0, "description": "0-based index of the query frame in this recording."},
-    "reference_index": {"type": "array", "items": {"type": "integer", "minimum": 0}, "description": "0-based indices of the correct reference frames."}
-  },
-  "required": ["timestamp", "query_index", "reference_index"]
-}"##;
+use crate::format::{
+    self, schemas, GroundTruthMessage, JsonCompressedImage, JsonRawImage, Refs, SceneAttributes, Time,
+};
 
 /// How images are written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -60,44 +30,12 @@ pub enum ImageEncoding {
     RawJson,
 }
 
-#[derive(Serialize)]
-struct AttrMsg<'a> {
-    timestamp: Time,
-    probabilities: &'a [f64],
-}
-
-#[derive(Serialize)]
-struct GroundTruthMsg<'a> {
-    timestamp: Time,
-    query_index: usize,
-    reference_index: &'a [usize],
-}
-
-#[derive(Serialize)]
-struct JsonCompressed<'a> {
-    timestamp: Time,
-    frame_id: &'a str,
-    data: String,
-    format: &'a str,
-}
-
-#[derive(Serialize)]
-struct JsonRaw<'a> {
-    timestamp: Time,
-    frame_id: &'a str,
-    width: u32,
-    height: u32,
-    encoding: &'a str,
-    step: u32,
-    data: String,
-}
-
 /// A new MCAP file at `path` as semseq writes recordings: its library string, zstd chunks
 /// compressed on one thread (the same bytes on any machine).
 fn recording_writer(path: &Path) -> Result<mcap::Writer<BufWriter<File>>> {
     let file = File::create(path).map_err(|source| Error::Write { path: path.to_path_buf(), source })?;
     mcap::WriteOptions::new()
-        .library(super::sidecar::LIBRARY)
+        .library(format::LIBRARY)
         .compression(Some(mcap::Compression::Zstd))
         .compression_threads(1)
         .create(BufWriter::new(file))
@@ -163,13 +101,16 @@ impl TraversalWriter {
         let attr_channel = match attribute_labels {
             None => None,
             Some(labels) => {
-                let sid =
-                    w.add_schema(ATTRIBUTE_SCHEMA, "jsonschema", SCENE_ATTRIBUTES_SCHEMA.as_bytes()).map_err(e)?;
+                let (name, text) = schemas::SCENE_ATTRIBUTES;
+                let sid = w.add_schema(name, "jsonschema", text.as_bytes()).map_err(e)?;
                 let mut meta = BTreeMap::new();
                 if !labels.is_empty() {
-                    meta.insert("labels".to_string(), serde_json::to_string(labels).expect("strings serialise"));
+                    meta.insert(
+                        format::LABELS_METADATA.to_string(),
+                        serde_json::to_string(labels).expect("strings serialise"),
+                    );
                 }
-                Some(w.add_channel(sid, "/scene_attributes", "json", &meta).map_err(e)?)
+                Some(w.add_channel(sid, format::SCENE_ATTRIBUTES_TOPIC, "json", &meta).map_err(e)?)
             }
         };
         Ok(TraversalWriter {
@@ -188,9 +129,10 @@ impl TraversalWriter {
     pub fn add_ground_truth_channel(&mut self) -> Result<()> {
         let path = self.path.clone();
         let e = |source| Error::McapWrite { path: path.clone(), source };
-        let sid =
-            self.w.add_schema(GROUND_TRUTH_SCHEMA_NAME, "jsonschema", GROUND_TRUTH_SCHEMA.as_bytes()).map_err(e)?;
-        self.truth_channel = Some(self.w.add_channel(sid, GROUND_TRUTH_TOPIC, "json", &BTreeMap::new()).map_err(e)?);
+        let (name, text) = schemas::GROUND_TRUTH;
+        let sid = self.w.add_schema(name, "jsonschema", text.as_bytes()).map_err(e)?;
+        self.truth_channel =
+            Some(self.w.add_channel(sid, format::GROUND_TRUTH_TOPIC, "json", &BTreeMap::new()).map_err(e)?);
         Ok(())
     }
 
@@ -198,7 +140,11 @@ impl TraversalWriter {
     pub fn ground_truth(&mut self, t: u64, query_index: usize, reference_indices: &[usize]) -> Result<()> {
         let ch =
             self.truth_channel.ok_or_else(|| Error::InvalidParameter("writer has no ground-truth channel".into()))?;
-        let msg = GroundTruthMsg { timestamp: Time::from_nanos(t), query_index, reference_index: reference_indices };
+        let msg = GroundTruthMessage {
+            timestamp: Some(Time::from_nanos(t)),
+            query_index,
+            reference_index: Refs::Many(reference_indices.to_vec()),
+        };
         let data = serde_json::to_vec(&msg).expect("serialises");
         self.put(ch, t, &data)
     }
@@ -232,11 +178,11 @@ impl TraversalWriter {
                 m.encode(&mut buf).expect("encoding into a Vec cannot fail");
                 buf
             }
-            ImageEncoding::CompressedJson => serde_json::to_vec(&JsonCompressed {
+            ImageEncoding::CompressedJson => serde_json::to_vec(&JsonCompressedImage {
                 timestamp: Time::from_nanos(t),
-                frame_id: "camera",
+                frame_id: Cow::Borrowed("camera"),
                 data: base64::engine::general_purpose::STANDARD.encode(bytes),
-                format,
+                format: Cow::Borrowed(format),
             })
             .expect("serialises"),
             _ => return Err(Error::InvalidParameter("compressed_image on a raw-image writer".into())),
@@ -261,12 +207,12 @@ impl TraversalWriter {
                 m.encode(&mut buf).expect("encoding into a Vec cannot fail");
                 buf
             }
-            ImageEncoding::RawJson => serde_json::to_vec(&JsonRaw {
+            ImageEncoding::RawJson => serde_json::to_vec(&JsonRawImage {
                 timestamp: Time::from_nanos(t),
-                frame_id: "camera",
+                frame_id: Cow::Borrowed("camera"),
                 width: width as u32,
                 height: height as u32,
-                encoding: "mono8",
+                encoding: Cow::Borrowed("mono8"),
                 step: width as u32,
                 data: base64::engine::general_purpose::STANDARD.encode(pixels),
             })
@@ -287,8 +233,9 @@ impl TraversalWriter {
         let ch = self
             .attr_channel
             .ok_or_else(|| Error::InvalidParameter("writer was created without an attribute channel".into()))?;
-        let data =
-            serde_json::to_vec(&AttrMsg { timestamp: Time::from_nanos(stamp), probabilities }).expect("serialises");
+        let msg =
+            SceneAttributes { timestamp: Some(Time::from_nanos(stamp)), probabilities: Cow::Borrowed(probabilities) };
+        let data = serde_json::to_vec(&msg).expect("serialises");
         self.put(ch, log_time, &data)
     }
 
@@ -330,15 +277,16 @@ pub fn write_attribute_file(
 ) -> Result<()> {
     let e = |source| Error::McapWrite { path: path.to_path_buf(), source };
     let mut w = recording_writer(path)?;
-    let sid = w.add_schema(ATTRIBUTE_SCHEMA, "jsonschema", SCENE_ATTRIBUTES_SCHEMA.as_bytes()).map_err(e)?;
+    let (name, text) = schemas::SCENE_ATTRIBUTES;
+    let sid = w.add_schema(name, "jsonschema", text.as_bytes()).map_err(e)?;
     let mut meta = metadata.clone();
     if !labels.is_empty() {
-        meta.insert("labels".to_string(), serde_json::to_string(labels).expect("strings serialise"));
+        meta.insert(format::LABELS_METADATA.to_string(), serde_json::to_string(labels).expect("strings serialise"));
     }
     let ch = w.add_channel(sid, topic, "json", &meta).map_err(e)?;
     for (seq, &(log_time, stamp, values)) in rows.iter().enumerate() {
-        let data = serde_json::to_vec(&AttrMsg { timestamp: Time::from_nanos(stamp), probabilities: values })
-            .expect("serialises");
+        let msg = SceneAttributes { timestamp: Some(Time::from_nanos(stamp)), probabilities: Cow::Borrowed(values) };
+        let data = serde_json::to_vec(&msg).expect("serialises");
         let h =
             mcap::records::MessageHeader { channel_id: ch, sequence: seq as u32 + 1, log_time, publish_time: log_time };
         w.write_to_known_channel(&h, &data).map_err(e)?;

@@ -15,61 +15,10 @@ use std::path::{Path, PathBuf};
 use foxglove::Encode;
 use serde::Serialize;
 
-use super::schemas;
 use crate::error::{Error, Result};
-use crate::input::Recording;
+use crate::format::{self, schemas, PlaceMatch, SegmentBoundary, SegmentLabel, Time};
 use crate::pipeline::{RunResult, SegmentationResult};
 use crate::types::Matrix;
-
-/// The header `library` string of every file semseq writes (fixed: no version drift in bytes).
-pub const LIBRARY: &str = "semseq";
-/// Name of the run metadata record.
-pub const RUN_METADATA: &str = "semseq.run";
-
-/// `{sec, nsec}` as in every derived message.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq)]
-pub struct Time {
-    pub sec: u64,
-    pub nsec: u32,
-}
-
-impl Time {
-    pub fn from_nanos(t: u64) -> Self {
-        Time { sec: t / 1_000_000_000, nsec: (t % 1_000_000_000) as u32 }
-    }
-}
-
-#[derive(Serialize)]
-struct PlaceMatchMsg {
-    timestamp: Time,
-    query_index: usize,
-    reference_index: Option<usize>,
-    reference_timestamp: Option<Time>,
-    score: Option<f64>,
-    accepted: bool,
-}
-
-#[derive(Serialize)]
-struct SegmentLabelMsg {
-    timestamp: Time,
-    reference_index: usize,
-    label: usize,
-    segment_id: usize,
-    segment_start: usize,
-    segment_end: usize,
-    posterior: f64,
-}
-
-#[derive(Serialize)]
-struct SegmentBoundaryMsg {
-    timestamp: Time,
-    segment_id: usize,
-    label: usize,
-    previous_label: Option<usize>,
-    segment_start: usize,
-    segment_end: usize,
-    end_timestamp: Time,
-}
 
 /// How the chunks of an output file are compressed (`--compression`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -115,7 +64,7 @@ impl Out {
     fn create(path: &Path, compression: ChunkCompression) -> Result<Self> {
         let file = File::create(path).map_err(|source| Error::Write { path: path.to_path_buf(), source })?;
         let w = mcap::WriteOptions::new()
-            .library(LIBRARY)
+            .library(format::LIBRARY)
             .compression(compression.mcap())
             .compression_level(1)
             .compression_threads(2)
@@ -162,14 +111,14 @@ impl Out {
     }
 
     fn metadata(&mut self, meta: &BTreeMap<String, String>) -> Result<()> {
-        let md = mcap::records::Metadata { name: RUN_METADATA.into(), metadata: meta.clone() };
+        let md = mcap::records::Metadata { name: format::RUN_METADATA.into(), metadata: meta.clone() };
         self.w.write_metadata(&md).map_err(self.err())
     }
 
     /// Copy a whole recording: schemas and channels with their ids (all of them, also those
     /// without messages), every message, metadata and attachments.
     fn copy_from(&mut self, src: &Path) -> Result<()> {
-        let rec = Recording::open(src)?;
+        let rec = crate::input::Recording::open(src)?;
         let bytes = rec.bytes();
         let rerr = |source| Error::Mcap { path: src.to_path_buf(), source };
         let summary = rec.summary();
@@ -281,7 +230,7 @@ fn floats_le(buf: &mut Vec<u8>, values: &[f32]) {
     }
 }
 
-/// One `semseq.DifferenceRow` (see [`schemas::DIFFERENCE_ROW`]) encoded by hand in one buffer
+/// One `semseq.DifferenceRow` (see [`schemas::difference_row_descriptor`]) encoded by hand in one buffer
 /// of the final size, in the field order and with the proto3 defaults left out as prost writes
 /// them, so the bytes equal `DifferenceRowProto::encode_to_vec` (tested): `timestamp` (tag 1,
 /// a `google.protobuf.Timestamp` with `seconds` tag 1 and `nanos` tag 2), `query_index`
@@ -341,7 +290,7 @@ pub fn query_messages(
         matches: matches
             .iter()
             .map(|m| {
-                json(&PlaceMatchMsg {
+                json(&PlaceMatch {
                     timestamp,
                     query_index: q,
                     reference_index: m.reference_index,
@@ -383,20 +332,21 @@ impl QueryWriter {
         let mut out = Out::start(path, embed_from, compression, meta)?;
         let mut match_ch = Vec::new();
         for m in methods {
-            match_ch.push(out.json_channel(&format!("/semseq/{}/match", m.name()), schemas::PLACE_MATCH)?);
+            match_ch.push(out.json_channel(&format::match_topic(m.name()), schemas::PLACE_MATCH)?);
         }
         let row_schema = schemas::difference_row_descriptor();
-        let diff_row = out.protobuf_channel("/semseq/difference_row", schemas::DIFFERENCE_ROW, &row_schema)?;
+        let diff_row =
+            out.protobuf_channel(format::DIFFERENCE_ROW_TOPIC, format::DIFFERENCE_ROW_SCHEMA, &row_schema)?;
         let mut enh_row = Vec::new();
         for m in methods {
-            let topic = format!("/semseq/{}/enhanced_row", m.name());
-            enh_row.push(out.protobuf_channel(&topic, schemas::DIFFERENCE_ROW, &row_schema)?);
+            let topic = format::enhanced_row_topic(m.name());
+            enh_row.push(out.protobuf_channel(&topic, format::DIFFERENCE_ROW_SCHEMA, &row_schema)?);
         }
         let (mut diff_mat, mut enh_mat) = (None, Vec::new());
         if with_matrices {
-            diff_mat = Some(out.raw_image_channel("/semseq/difference_matrix")?);
+            diff_mat = Some(out.raw_image_channel(format::DIFFERENCE_MATRIX_TOPIC)?);
             for m in methods {
-                enh_mat.push(out.raw_image_channel(&format!("/semseq/{}/enhanced_matrix", m.name()))?);
+                enh_mat.push(out.raw_image_channel(&format::enhanced_matrix_topic(m.name()))?);
             }
         }
         Ok(QueryWriter { out, match_ch, diff_row, enh_row, diff_mat, enh_mat })
@@ -500,14 +450,14 @@ pub fn write_reference(
 ) -> Result<()> {
     let mut out = Out::start(path, embed_from, compression, meta)?;
     if let Some(seg) = segmentation {
-        let label_ch = out.json_channel("/semseq/segment", schemas::SEGMENT_LABEL)?;
-        let bound_ch = out.json_channel("/semseq/segment_boundary", schemas::SEGMENT_BOUNDARY)?;
+        let label_ch = out.json_channel(format::SEGMENT_TOPIC, schemas::SEGMENT_LABEL)?;
+        let bound_ch = out.json_channel(format::SEGMENT_BOUNDARY_TOPIC, schemas::SEGMENT_BOUNDARY)?;
         for (k, s) in seg.segments.iter().enumerate() {
             let t = reference_times[s.start];
             out.json(
                 bound_ch,
                 t,
-                &SegmentBoundaryMsg {
+                &SegmentBoundary {
                     timestamp: Time::from_nanos(t),
                     segment_id: s.id,
                     label: s.label,
@@ -521,14 +471,14 @@ pub fn write_reference(
                 out.json(
                     label_ch,
                     t,
-                    &SegmentLabelMsg {
+                    &SegmentLabel {
                         timestamp: Time::from_nanos(t),
                         reference_index: i,
                         label: s.label,
                         segment_id: s.id,
                         segment_start: s.start,
                         segment_end: s.end,
-                        posterior: seg.posterior[i],
+                        posterior: Some(seg.posterior[i]),
                     },
                 )?;
             }
@@ -580,7 +530,7 @@ mod tests {
                     values[1] = f32::NAN;
                     values[2] = f32::NEG_INFINITY;
                 }
-                let proto = schemas::DifferenceRowProto {
+                let proto = format::DifferenceRowProto {
                     timestamp: Some(prost_types::Timestamp {
                         seconds: (t / 1_000_000_000) as i64,
                         nanos: (t % 1_000_000_000) as i32,
@@ -590,7 +540,7 @@ mod tests {
                 };
                 let bytes = difference_row_message(t, q, &values);
                 assert_eq!(bytes, proto.encode_to_vec(), "t {t}, q {q}, n {n}");
-                let back = schemas::DifferenceRowProto::decode(bytes.as_slice()).unwrap();
+                let back = format::DifferenceRowProto::decode(bytes.as_slice()).unwrap();
                 assert_eq!(back.query_index, q as u64);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&back.values), bits(&values));
@@ -606,10 +556,10 @@ mod tests {
         assert_eq!(names, ["google/protobuf/timestamp.proto", "semseq/DifferenceRow.proto"]);
         let row = &set.file[1];
         assert_eq!((row.package(), row.message_type[0].name()), ("semseq", "DifferenceRow"));
-        assert_eq!(format!("{}.{}", row.package(), row.message_type[0].name()), schemas::DIFFERENCE_ROW);
+        assert_eq!(format!("{}.{}", row.package(), row.message_type[0].name()), format::DIFFERENCE_ROW_SCHEMA);
         assert_eq!(
             (row.syntax(), row.dependency.as_slice()),
-            ("proto3", [schemas::TIMESTAMP_PROTO.to_string()].as_slice())
+            ("proto3", [format::TIMESTAMP_PROTO.to_string()].as_slice())
         );
         use prost_types::field_descriptor_proto::{Label, Type};
         let fields: Vec<_> = row.message_type[0]
@@ -629,7 +579,7 @@ mod tests {
         // --matrix-images, or --embed of foxglove inputs) has one definition of that file.
         let fox = foxglove::messages::RawImage::get_schema().unwrap();
         let fox = prost_types::FileDescriptorSet::decode(fox.data.as_ref()).unwrap();
-        let fox_ts = fox.file.iter().find(|f| f.name() == schemas::TIMESTAMP_PROTO).unwrap();
+        let fox_ts = fox.file.iter().find(|f| f.name() == format::TIMESTAMP_PROTO).unwrap();
         assert_eq!(&set.file[0], fox_ts);
         let ts = &set.file[0].message_type[0];
         assert_eq!((set.file[0].package(), ts.name(), ts.field.len()), ("google.protobuf", "Timestamp", 2));

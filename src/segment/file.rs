@@ -78,7 +78,7 @@ pub fn parse_segments_mcap(bytes: &[u8], n: usize) -> Result<Vec<Segment>, Segme
     let rec = Recording::from_bytes(name, bytes.to_vec()).map_err(|e| err(None, e.to_string()))?;
     let channels = rec.channels().map_err(|e| err(None, e.to_string()))?;
     let ids: Vec<u16> =
-        channels.iter().filter(|(_, c)| c.topic == "/semseq/segment_boundary").map(|(&id, _)| id).collect();
+        channels.iter().filter(|(_, c)| c.topic == crate::format::SEGMENT_BOUNDARY_TOPIC).map(|(&id, _)| id).collect();
     if ids.is_empty() {
         let topics: Vec<String> = channels.values().map(|c| c.topic.clone()).collect();
         return Err(err(None, format!("no /semseq/segment_boundary channel (channels: {})", topics.join(", "))));
@@ -87,7 +87,7 @@ pub fn parse_segments_mcap(bytes: &[u8], n: usize) -> Result<Vec<Segment>, Segme
     let mut rows = Vec::new();
     for (k, m) in messages.iter().enumerate() {
         let at = || Some(format!("boundary message {k}"));
-        let b: crate::diff::BoundaryRecord =
+        let b: crate::format::SegmentBoundary =
             serde_json::from_slice(&m.data).map_err(|e| err(at(), format!("not a segment boundary: {e}")))?;
         rows.push((at(), b.segment_start, b.segment_end, Some(b.label)));
     }

@@ -4,11 +4,14 @@
 //! binary rather than JSON text: see the README's Outputs section).
 //!
 //! In the JSON messages timestamps are `{sec, nsec}` objects (JavaScript viewers lose precision
-//! on u64 nanoseconds), and non-finite numbers are written as `null`.
+//! on u64 nanoseconds), and non-finite numbers are written as `null`. The schema names are in
+//! [`super::names`], the message structs in [`super::messages`].
+
+use super::names::*;
 
 /// Schema name and JSON Schema text of every derived message type.
 pub const PLACE_MATCH: (&str, &str) = (
-    "semseq.PlaceMatch",
+    PLACE_MATCH_SCHEMA,
     r##"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "semseq.PlaceMatch",
@@ -29,7 +32,7 @@ pub const PLACE_MATCH: (&str, &str) = (
 
 /// `semseq.DifferenceRow`, the one protobuf message type semseq defines: one query frame's row
 /// of the raw or contrast-enhanced difference matrix, as packed 32-bit floats (written once per
-/// query, at its log time). Its `.proto` source, which [`difference_row_descriptor`] describes:
+/// query, at its log time). Its `.proto` source, which this describes:
 ///
 /// ```proto
 /// syntax = "proto3";
@@ -42,20 +45,7 @@ pub const PLACE_MATCH: (&str, &str) = (
 ///   repeated float values = 3;                // values[r] for reference frame r (packed; NaN kept)
 /// }
 /// ```
-pub const DIFFERENCE_ROW: &str = "semseq.DifferenceRow";
-
-/// The `semseq.DifferenceRow` message, for decoding (and as the twin the hand-written encoder
-/// in `sidecar.rs` is tested against).
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct DifferenceRowProto {
-    #[prost(message, optional, tag = "1")]
-    pub timestamp: Option<prost_types::Timestamp>,
-    #[prost(uint64, tag = "2")]
-    pub query_index: u64,
-    #[prost(float, repeated, tag = "3")]
-    pub values: Vec<f32>,
-}
-
+///
 /// The schema data of `semseq.DifferenceRow`: a serialised `google.protobuf.FileDescriptorSet`
 /// holding the `google/protobuf/timestamp.proto` it imports and `semseq/DifferenceRow.proto`,
 /// as MCAP's protobuf profile asks (what Foxglove, Python `mcap-protobuf-support` and Rerun's
@@ -102,11 +92,8 @@ pub fn difference_row_descriptor() -> Vec<u8> {
     FileDescriptorSet { file: vec![timestamp, row] }.encode_to_vec()
 }
 
-/// The well-known Timestamp file's name, as imports spell it.
-pub const TIMESTAMP_PROTO: &str = "google/protobuf/timestamp.proto";
-
 pub const SEGMENT_LABEL: (&str, &str) = (
-    "semseq.SegmentLabel",
+    SEGMENT_LABEL_SCHEMA,
     r##"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "semseq.SegmentLabel",
@@ -126,7 +113,7 @@ pub const SEGMENT_LABEL: (&str, &str) = (
 );
 
 pub const SEGMENT_BOUNDARY: (&str, &str) = (
-    "semseq.SegmentBoundary",
+    SEGMENT_BOUNDARY_SCHEMA,
     r##"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "semseq.SegmentBoundary",
@@ -142,5 +129,38 @@ pub const SEGMENT_BOUNDARY: (&str, &str) = (
     "end_timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}, "description": "Log time of the segment's last frame."}
   },
   "required": ["timestamp", "segment_id", "label", "previous_label", "segment_start", "segment_end", "end_timestamp"]
+}"##,
+);
+
+/// `semseq.SceneAttributes`, the attribute channels of recordings (`semseq attributes`, imports).
+pub const SCENE_ATTRIBUTES: (&str, &str) = (
+    SCENE_ATTRIBUTES_SCHEMA,
+    r##"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "semseq.SceneAttributes",
+  "description": "Scene-attribute probabilities of one image (e.g. the 102 SUN attributes from a places365 CNN). Channel metadata 'labels' may hold a JSON array of the attribute names.",
+  "type": "object",
+  "properties": {
+    "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}, "required": ["sec", "nsec"]},
+    "probabilities": {"type": "array", "items": {"type": "number", "minimum": 0, "maximum": 1}}
+  },
+  "required": ["timestamp", "probabilities"]
+}"##,
+);
+
+/// `semseq.GroundTruth`: the correct reference frames of one query frame.
+pub const GROUND_TRUTH: (&str, &str) = (
+    GROUND_TRUTH_SCHEMA,
+    r##"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "semseq.GroundTruth",
+  "description": "The reference frames that are a correct match for one query frame (0-based indices of the frames of the two recordings), logged at the query image's log time.",
+  "type": "object",
+  "properties": {
+    "timestamp": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}, "required": ["sec", "nsec"]},
+    "query_index": {"type": "integer", "minimum": 0, "description": "0-based index of the query frame in this recording."},
+    "reference_index": {"type": "array", "items": {"type": "integer", "minimum": 0}, "description": "0-based indices of the correct reference frames."}
+  },
+  "required": ["timestamp", "query_index", "reference_index"]
 }"##,
 );

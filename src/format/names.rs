@@ -1,0 +1,120 @@
+//! File names, topics, schema names and metadata keys.
+
+/// The header `library` string of every file semseq writes (fixed: no version drift in bytes).
+pub const LIBRARY: &str = "semseq";
+
+// --- Files inside OUT_DIR (and beside it) ---------------------------------------------------
+
+/// The query-side sidecar of a run.
+pub const QUERY_SIDECAR: &str = "query.semseq.mcap";
+/// The reference-side sidecar of a run.
+pub const REFERENCE_SIDECAR: &str = "reference.semseq.mcap";
+/// The Rerun recording of a run.
+pub const RRD_FILE: &str = "semseq.rrd";
+/// The list of the files semseq wrote into a directory.
+pub const MARKER: &str = ".semseq-outputs.json";
+/// `semseq eval`'s report and plots.
+pub const EVAL_JSON: &str = "eval.json";
+pub const PR_PNG: &str = "pr.png";
+pub const PR_LAB_PNG: &str = "pr_lab.png";
+/// `semseq sweep`'s report and plot.
+pub const SWEEP_JSON: &str = "sweep.json";
+pub const SWEEP_PNG: &str = "sweep.png";
+
+// --- Metadata records and keys --------------------------------------------------------------
+
+/// Name of the run metadata record (in both sidecars).
+pub const RUN_METADATA: &str = "semseq.run";
+/// Name of the metadata record describing an import.
+pub const IMPORT_METADATA: &str = "semseq.import";
+/// Image-channel metadata key holding a recorded (not applied) `--crop`: `x0,y0,x1,y1`.
+pub const CROP_METADATA: &str = "semseq.crop";
+
+/// Keys of the run metadata record that semseq reads back.
+pub mod run_keys {
+    pub const SEMSEQ_VERSION: &str = "semseq_version";
+    /// The methods, comma-separated, in the run's order.
+    pub const METHODS: &str = "methods";
+    /// The parameters as JSON.
+    pub const PARAMETERS: &str = "parameters";
+    pub const REFERENCE_FRAMES: &str = "reference_frames";
+    pub const QUERY_FRAMES: &str = "query_frames";
+
+    /// `reference_skipped_frames` / `query_skipped_frames`: `[[recorded index, log time ns], ...]`.
+    pub fn skipped_frames(side: &str) -> String {
+        format!("{side}_skipped_frames")
+    }
+}
+
+/// Channel metadata key holding the attribute names (a JSON array).
+pub const LABELS_METADATA: &str = "labels";
+
+// --- Topics -----------------------------------------------------------------------------------
+
+/// Every derived topic starts with this.
+pub const TOPIC_PREFIX: &str = "/semseq/";
+pub const DIFFERENCE_ROW_TOPIC: &str = "/semseq/difference_row";
+pub const DIFFERENCE_MATRIX_TOPIC: &str = "/semseq/difference_matrix";
+pub const SEGMENT_TOPIC: &str = "/semseq/segment";
+pub const SEGMENT_BOUNDARY_TOPIC: &str = "/semseq/segment_boundary";
+/// The ground-truth channel `semseq import --ground-truth` writes.
+pub const GROUND_TRUTH_TOPIC: &str = "/semseq/ground_truth";
+/// The other topic a ground-truth channel is looked for on (when no channel has its schema).
+pub const PLAIN_GROUND_TRUTH_TOPIC: &str = "/ground_truth";
+/// The attribute channel of the recordings semseq writes (`TraversalWriter`).
+pub const SCENE_ATTRIBUTES_TOPIC: &str = "/scene_attributes";
+
+/// `/semseq/<method>/match`.
+pub fn match_topic(method: &str) -> String {
+    format!("/semseq/{method}/match")
+}
+
+/// `/semseq/<method>/enhanced_row`.
+pub fn enhanced_row_topic(method: &str) -> String {
+    format!("/semseq/{method}/enhanced_row")
+}
+
+/// `/semseq/<method>/enhanced_matrix`.
+pub fn enhanced_matrix_topic(method: &str) -> String {
+    format!("/semseq/{method}/enhanced_matrix")
+}
+
+/// The method of a `/semseq/<method>/match` topic.
+pub fn method_of_match_topic(topic: &str) -> Option<&str> {
+    topic.strip_prefix(TOPIC_PREFIX)?.strip_suffix("/match")
+}
+
+// --- Schema names -----------------------------------------------------------------------------
+
+pub const PLACE_MATCH_SCHEMA: &str = "semseq.PlaceMatch";
+pub const SEGMENT_LABEL_SCHEMA: &str = "semseq.SegmentLabel";
+pub const SEGMENT_BOUNDARY_SCHEMA: &str = "semseq.SegmentBoundary";
+/// The one protobuf message semseq defines (see [`super::schemas::difference_row_descriptor`]).
+pub const DIFFERENCE_ROW_SCHEMA: &str = "semseq.DifferenceRow";
+pub const SCENE_ATTRIBUTES_SCHEMA: &str = "semseq.SceneAttributes";
+pub const GROUND_TRUTH_SCHEMA: &str = "semseq.GroundTruth";
+/// The well-known Timestamp file's name, as imports spell it.
+pub const TIMESTAMP_PROTO: &str = "google/protobuf/timestamp.proto";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn per_method_topics_round_trip() {
+        assert_eq!(match_topic("vanilla"), "/semseq/vanilla/match");
+        assert_eq!(method_of_match_topic(&match_topic("semantic")), Some("semantic"));
+        assert_eq!(method_of_match_topic(DIFFERENCE_ROW_TOPIC), None);
+        assert_eq!(enhanced_row_topic("vanilla"), "/semseq/vanilla/enhanced_row");
+        assert_eq!(enhanced_matrix_topic("vanilla"), "/semseq/vanilla/enhanced_matrix");
+        assert!([
+            DIFFERENCE_ROW_TOPIC,
+            DIFFERENCE_MATRIX_TOPIC,
+            SEGMENT_TOPIC,
+            SEGMENT_BOUNDARY_TOPIC,
+            GROUND_TRUTH_TOPIC
+        ]
+        .iter()
+        .all(|t| t.starts_with(TOPIC_PREFIX)));
+    }
+}
