@@ -277,11 +277,7 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     let clock = std::time::Instant::now();
     let model = AttributeModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
     let rec = Recording::open(&cfg.recording)?;
-    let opts = ReadOptions {
-        image_topic: cfg.image_topic.clone(),
-        image_flag: "--image-topic".into(),
-        ..ReadOptions::default()
-    };
+    let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
     let images = crate::input::image_messages(&rec, &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
     let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;

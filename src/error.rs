@@ -1,9 +1,12 @@
-//! The library's typed errors. Messages speak in terms of the user's files and flags; the
-//! binary prints the chain once and maps [`Error::exit_code`] to the process exit status.
+//! The library's typed errors. Messages speak in terms of the user's files and the library's
+//! settings ([`Setting`]): [`Display`](std::fmt::Display) names a setting by its field, and
+//! [`Error::render`] lets a front end word it (the `semseq` binary names the flag). Whether an
+//! error is the input's fault or the run's is [`Error::kind`]; exit codes are the binary's.
 
 use std::path::PathBuf;
 
 use crate::display::display_path;
+use crate::setting::{Message, Setting};
 
 /// Result alias used throughout the crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
@@ -32,10 +35,10 @@ pub enum Error {
     },
     #[error("{path}: no image channel (schemas read: foxglove.CompressedImage and foxglove.RawImage in protobuf or JSON, sensor_msgs Image and CompressedImage of ROS 2 and ROS 1); channels present: {}", list(.available), path = display_path(.path))]
     NoImageChannel { path: PathBuf, available: Vec<String> },
-    #[error("{path}: {count} image channels, pick one with {flag}: {}", list(.available), path = display_path(.path))]
-    AmbiguousImageChannel { path: PathBuf, count: usize, flag: String, available: Vec<String> },
-    #[error("{path}: topic {topic:?} ({flag}) does not exist; {kind} channels present: {}", list(.available), path = display_path(.path))]
-    TopicNotFound { path: PathBuf, topic: String, flag: String, kind: String, available: Vec<String> },
+    #[error("{}", self.render(&Setting::field_words))]
+    AmbiguousImageChannel { path: PathBuf, count: usize, setting: Setting, available: Vec<String> },
+    #[error("{}", self.render(&Setting::field_words))]
+    TopicNotFound { path: PathBuf, topic: String, setting: Setting, kind: String, available: Vec<String> },
     #[error(
         "{path}: topic {topic:?} has schema {schema:?} (encoding {encoding:?}), which semseq cannot read as {kind}",
         path = display_path(.path)
@@ -47,7 +50,7 @@ pub enum Error {
     BadFrame { path: PathBuf, topic: String, index: usize, log_time: u64, reason: String },
     #[error("{path}: frames differ in size: frame 0 is {first:?}, frame {index} is {other:?} (width, height)", path = display_path(.path))]
     FrameSizeMismatch { path: PathBuf, index: usize, first: (usize, usize), other: (usize, usize) },
-    #[error("{path}: no attribute channel (schema semseq.SceneAttributes) but --method {method} needs attributes of the reference; give --attribute-topic or use --method vanilla", path = display_path(.path))]
+    #[error("{}", self.render(&Setting::field_words))]
     NoAttributeChannel { path: PathBuf, method: String },
     #[error("{path}: attribute message {index} on {topic:?}: {reason}", path = display_path(.path))]
     BadAttributes { path: PathBuf, topic: String, index: usize, reason: String },
@@ -55,12 +58,15 @@ pub enum Error {
     MissingAttributes { path: PathBuf, missing: usize, total: usize, examples: Vec<u64> },
     #[error("{path}: attributes on {topic:?}: log times do not tell the messages apart ({vectors} attribute vectors and {frames} frames share their log time with another) and header stamps cannot stand in (a vector without `timestamp`, a frame without a header stamp, or a stamp used twice): cannot tell which vector belongs to which frame", path = display_path(.path))]
     AmbiguousAttributes { path: PathBuf, topic: String, vectors: usize, frames: usize },
-    #[error("{path}: {frames} frame{} kept, fewer than the sequence length ds = {ds} (--ds): no sequence fits; lower --ds or use a longer traversal", if *.frames == 1 { "" } else { "s" }, path = display_path(.path))]
+    #[error("{}", self.render(&Setting::field_words))]
     TooFewFrames { path: PathBuf, frames: usize, ds: usize },
     #[error("{path} is cut off before its first complete chunk (no end magic, no summary): no message to recover", path = display_path(.path))]
     NothingRecovered { path: PathBuf },
     #[error("invalid parameter: {0}")]
     InvalidParameter(String),
+    /// An invalid parameter whose message names settings (worded by [`Error::render`]).
+    #[error("invalid parameter: {0}")]
+    InvalidSetting(Message),
     #[error("ground truth {path}: {reason}", path = display_path(.path))]
     GroundTruth { path: PathBuf, reason: String },
     #[error("--segments {path}: {source}", path = display_path(.path))]
@@ -71,7 +77,7 @@ pub enum Error {
     },
     #[error("segmentation failed: {0}")]
     Hmm(#[from] crate::segment::hmm::HmmError),
-    #[error("output directory {path} already exists (give --force to replace it)", path = display_path(.path))]
+    #[error("{}", self.render(&Setting::field_words))]
     OutputExists { path: PathBuf },
     #[error("refusing to write {path}: {reason}", path = display_path(.path))]
     OutputRefused { path: PathBuf, reason: String },
@@ -89,7 +95,7 @@ pub enum Error {
     },
     #[error("cannot write the Rerun recording {path}: {reason}", path = display_path(.path))]
     Rerun { path: PathBuf, reason: String },
-    #[error("{path} already exists (give --force to replace it)", path = display_path(.path))]
+    #[error("{}", self.render(&Setting::field_words))]
     OutputFileExists { path: PathBuf },
     #[error("--glob {pattern:?}: {reason}")]
     BadGlob { pattern: String, reason: String },
@@ -199,17 +205,70 @@ fn list(items: &[String]) -> String {
     }
 }
 
+/// Whose fault an [`Error`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// A problem with the caller's input or settings: a file that cannot be read, a recording
+    /// semseq cannot use, an invalid parameter, an output that may not be replaced.
+    Input,
+    /// The request was valid but the run failed: writing the outputs, or the numerics.
+    Failed,
+}
+
 impl Error {
-    /// Process exit status for this error (documented in the README): 2 for problems with the
-    /// user's input or options, 1 for a run that failed on valid input (writing, numerics).
-    pub fn exit_code(&self) -> u8 {
+    /// Whose fault the error is: [`ErrorKind::Failed`] for a run that failed on valid input
+    /// (writing, numerics), [`ErrorKind::Input`] for everything else.
+    pub fn kind(&self) -> ErrorKind {
         match self {
             Error::Hmm(_)
             | Error::Write { .. }
             | Error::McapWrite { .. }
             | Error::Rerun { .. }
-            | Error::Plot { .. } => 1,
-            _ => 2,
+            | Error::Plot { .. } => ErrorKind::Failed,
+            _ => ErrorKind::Input,
+        }
+    }
+
+    /// The message with each [`Setting`] it names worded by `word` (its `Display` words them
+    /// with [`Setting::field`]). A front end passes its own names, e.g. the flags.
+    pub fn render(&self, word: &dyn Fn(Setting) -> String) -> String {
+        match self {
+            Error::AmbiguousImageChannel { path, count, setting, available } => format!(
+                "{}: {count} image channels, pick one with {}: {}",
+                display_path(path),
+                word(*setting),
+                list(available)
+            ),
+            Error::TopicNotFound { path, topic, setting, kind, available } => format!(
+                "{}: topic {topic:?} ({}) does not exist; {kind} channels present: {}",
+                display_path(path),
+                word(*setting),
+                list(available)
+            ),
+            Error::NoAttributeChannel { path, method } => format!(
+                "{}: no attribute channel (schema semseq.SceneAttributes) but {} {method} needs attributes of the reference; give {} or use {} vanilla",
+                display_path(path),
+                word(Setting::Method),
+                word(Setting::AttributeTopic),
+                word(Setting::Method)
+            ),
+            Error::TooFewFrames { path, frames, ds } => format!(
+                "{}: {frames} frame{} kept, fewer than the sequence length ds = {ds} ({}): no sequence fits; lower {} or use a longer traversal",
+                display_path(path),
+                if *frames == 1 { "" } else { "s" },
+                word(Setting::Ds),
+                word(Setting::Ds)
+            ),
+            Error::InvalidSetting(m) => format!("invalid parameter: {}", m.render(word)),
+            Error::OutputExists { path } => format!(
+                "output directory {} already exists (give {} to replace it)",
+                display_path(path),
+                word(Setting::Force)
+            ),
+            Error::OutputFileExists { path } => {
+                format!("{} already exists (give {} to replace it)", display_path(path), word(Setting::Force))
+            }
+            e => e.to_string(),
         }
     }
 }
@@ -232,5 +291,20 @@ mod tests {
         );
         let shown = Error::Mcap { path: "x.mcap".into(), source: e }.to_string();
         assert!(!shown.contains("Record parse failed") && !shown.contains('\n'), "{shown}");
+    }
+
+    #[test]
+    fn settings_are_named_by_field_unless_the_caller_words_them() {
+        let e = Error::TooFewFrames { path: "r.mcap".into(), frames: 1, ds: 16 };
+        assert_eq!(
+            e.to_string(),
+            "r.mcap: 1 frame kept, fewer than the sequence length ds = 16 (search.ds): no sequence fits; lower search.ds or use a longer traversal"
+        );
+        let flagged = e.render(&|s| format!("--{}", s.field()));
+        assert!(flagged.contains("(--search.ds)") && flagged.contains("lower --search.ds or"), "{flagged}");
+        let e = Error::InvalidSetting(crate::msg![Setting::Window, " must be at least 2"]);
+        assert_eq!(e.to_string(), "invalid parameter: enhance.window must be at least 2");
+        assert_eq!(e.render(&|_| "R".into()), "invalid parameter: R must be at least 2");
+        assert_eq!(e.kind(), ErrorKind::Input);
     }
 }

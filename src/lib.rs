@@ -22,7 +22,6 @@
 //! and [`info`] describes a recording.
 
 pub mod attributes;
-pub mod cli;
 pub mod diff;
 pub mod difference;
 pub mod display;
@@ -42,8 +41,9 @@ pub mod rng;
 pub mod run;
 pub mod search;
 pub mod segment;
+pub mod setting;
 pub mod sweep;
 pub mod timing;
 pub mod types;
 
-pub use error::{Error, Result};
+pub use error::{Error, ErrorKind, Result};

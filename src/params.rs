@@ -8,7 +8,9 @@
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::msg;
 use crate::segment::hmm::HmmParams;
+use crate::setting::{Message, Setting};
 
 /// Default `--min-segment`: runs of 1-3 frames are flicker.
 pub const DEFAULT_MIN_SEGMENT: usize = 4;
@@ -23,14 +25,41 @@ pub enum Preset {
     Openseqslam,
 }
 
-impl Preset {
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::Paper => "paper",
-            Preset::Openseqslam => "openseqslam",
+/// `ALL`, `name()` and a [`FromStr`](std::str::FromStr) that parses the names, for an enum of
+/// named choices: one definition per enum, which a front end (the CLI) parses with.
+macro_rules! named_choices {
+    ($ty:ident { $($var:ident => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            /// Every value, in the order a front end lists them.
+            pub const ALL: &'static [$ty] = &[$($ty::$var),+];
+
+            /// The value's name, what [`FromStr`](std::str::FromStr) parses.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($ty::$var => $name),+
+                }
+            }
         }
-    }
+
+        impl std::str::FromStr for $ty {
+            type Err = String;
+
+            fn from_str(s: &str) -> std::result::Result<Self, String> {
+                $ty::ALL.iter().copied().find(|v| v.name() == s).ok_or_else(|| {
+                    let names: Vec<_> = $ty::ALL.iter().map(|v| v.name()).collect();
+                    format!("{s:?}: expected one of {}", names.join(", "))
+                })
+            }
+        }
+    };
 }
+
+named_choices!(Preset { Paper => "paper", Openseqslam => "openseqslam" });
+named_choices!(NormMode { ZScore => "zscore", MinMax => "minmax" });
+named_choices!(DifferenceScale { ReferenceCount => "reference-count", PixelCount => "pixel-count" });
+named_choices!(ZeroVariance { Nan => "nan", Zero => "zero" });
+named_choices!(Arithmetic { Single => "single", Double => "double" });
+named_choices!(ReportedIndex { OpenSeqSlam => "openseqslam", TrajectoryCentre => "trajectory-centre" });
 
 /// How a patch is normalised (OpenSeqSLAM `patchNormalize.m`, `normalization.mode`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -241,48 +270,56 @@ impl Params {
 
     /// Check every parameter once; the stages rely on this.
     pub fn validate(&self) -> Result<()> {
-        let bad = |s: String| Err(Error::InvalidParameter(s));
+        let bad = |m: Message| Err(Error::InvalidSetting(m));
         let p = &self.preprocess;
         if p.width == 0 || p.height == 0 {
-            return bad(format!("image size {}x{} must be positive", p.width, p.height));
+            return bad(format!("image size {}x{} must be positive", p.width, p.height).into());
         }
         if let Some([x0, y0, x1, y1]) = p.crop {
             if x0 > x1 || y0 > y1 || x1 >= p.width || y1 >= p.height {
-                return bad(format!("--crop {x0},{y0},{x1},{y1} must satisfy x0<=x1<{}, y0<=y1<{}", p.width, p.height));
+                return bad(msg![
+                    Setting::Crop,
+                    format!(" {x0},{y0},{x1},{y1} must satisfy x0<=x1<{}, y0<=y1<{}", p.width, p.height)
+                ]);
             }
         }
         let (w, h) = self.processed_size();
         if p.patch_size < 2 || p.patch_size > w.min(h) {
-            return bad(format!(
-                "--patch-size {} must be at least 2 and at most the smaller image side ({})",
-                p.patch_size,
-                w.min(h)
-            ));
+            return bad(msg![
+                Setting::PatchSize,
+                format!(" {} must be at least 2 and at most the smaller image side ({})", p.patch_size, w.min(h))
+            ]);
         }
         if self.enhance.window < 2 {
-            return bad(format!("--window {} must be at least 2", self.enhance.window));
+            return bad(msg![Setting::Window, format!(" {} must be at least 2", self.enhance.window)]);
         }
         let s = &self.search;
         if s.ds < 1 {
-            return bad("--ds must be at least 1".into());
+            return bad(msg![Setting::Ds, " must be at least 1"]);
         }
         if !(s.vmin.is_finite() && s.vmax.is_finite() && s.vmin > 0.0 && s.vmin <= s.vmax) {
-            return bad(format!("velocities --vmin {} --vmax {} need 0 < vmin <= vmax", s.vmin, s.vmax));
+            return bad(msg![
+                "velocities ",
+                Setting::Vmin,
+                format!(" {} ", s.vmin),
+                Setting::Vmax,
+                format!(" {} need 0 < vmin <= vmax", s.vmax)
+            ]);
         }
         if !s.threshold.is_finite() || s.threshold < 0.0 {
-            return bad(format!("--threshold {} must be >= 0", s.threshold));
+            return bad(msg![Setting::Threshold, format!(" {} must be >= 0", s.threshold)]);
         }
         if self.segment.n_states == 0 {
-            return bad("--states must be at least 1".into());
+            return bad(msg![Setting::States, " must be at least 1"]);
         }
         if self.segment.auto_states && self.segment.max_states == 0 {
-            return bad("--max-states must be at least 1".into());
+            return bad(msg![Setting::MaxStates, " must be at least 1"]);
         }
         if self.segment.max_iter == 0 || self.segment.restarts == 0 {
-            return bad("--hmm-max-iter and --hmm-restarts must be at least 1".into());
+            return bad(msg![Setting::HmmMaxIter, " and ", Setting::HmmRestarts, " must be at least 1"]);
         }
         if self.every == 0 {
-            return bad("--every must be at least 1".into());
+            return bad(msg![Setting::Every, " must be at least 1"]);
         }
         Ok(())
     }
@@ -325,5 +362,29 @@ impl SegmentParams {
             seed: self.seed,
             ..HmmParams::default()
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn named_choices_parse_their_names_and_nothing_else() {
+        for &p in Preset::ALL {
+            assert_eq!(p.name().parse::<Preset>(), Ok(p));
+        }
+        assert_eq!("trajectory-centre".parse::<ReportedIndex>(), Ok(ReportedIndex::TrajectoryCentre));
+        assert_eq!("reference-count".parse::<DifferenceScale>(), Ok(DifferenceScale::ReferenceCount));
+        assert_eq!("zscore".parse::<NormMode>(), Ok(NormMode::ZScore));
+        let e = "Paper".parse::<Preset>().unwrap_err();
+        assert_eq!(e, "\"Paper\": expected one of paper, openseqslam");
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let mut p = Params::preset(Preset::Paper);
+        p.search.ds = 0;
+        assert_eq!(p.validate().unwrap_err().to_string(), "invalid parameter: search.ds must be at least 1");
     }
 }

@@ -18,6 +18,7 @@ use crate::pipeline::{
     difference_timed, enhance_and_search, given_segmentation, run_streaming, segment_for, AttributeMatrix, RunResult,
     SegmentationResult, SegmentationSource,
 };
+use crate::setting::Setting;
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
 
@@ -271,7 +272,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     let methods_name = cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(",");
     let ref_opts = ReadOptions {
         image_topic: cfg.reference_image_topic.clone(),
-        image_flag: "--reference-image-topic (or --image-topic)".into(),
+        image_topic_setting: Setting::ReferenceImageTopic,
         attribute_topic: cfg.attribute_topic.clone(),
         need_attributes: semantic && cfg.attributes.needs_channel(),
         attribute_transform: cfg.attribute_transform.unwrap_or_default(),
@@ -283,7 +284,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     };
     let query_opts = ReadOptions {
         image_topic: cfg.query_image_topic.clone(),
-        image_flag: "--query-image-topic (or --image-topic)".into(),
+        image_topic_setting: Setting::QueryImageTopic,
         attribute_topic: None,
         need_attributes: false,
         attribute_transform: Default::default(),
@@ -345,16 +346,19 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         return Err(Error::InvalidParameter("no method selected".into()));
     }
     if cfg.block_queries.is_some() && cfg.rrd {
-        return Err(Error::InvalidParameter(
-            "--block-queries (streaming) holds no whole matrix and writes no .rrd: add --no-rrd".into(),
-        ));
+        return Err(Error::InvalidSetting(crate::msg![
+            Setting::BlockQueries,
+            " (streaming) holds no whole matrix and writes no .rrd: add ",
+            Setting::NoRrd
+        ]));
     }
     if cfg.block_queries.is_some() && cfg.matrix_images {
-        return Err(Error::InvalidParameter(
-            "--block-queries (streaming) holds no whole matrix, so it cannot write --matrix-images; \
-             the rows carry the same values"
-                .into(),
-        ));
+        return Err(Error::InvalidSetting(crate::msg![
+            Setting::BlockQueries,
+            " (streaming) holds no whole matrix, so it cannot write ",
+            Setting::MatrixImages,
+            "; the rows carry the same values"
+        ]));
     }
     // OUT_DIR checked and the staging directory made first: an OUT_DIR that may not or cannot be
     // written fails before the heavy work.

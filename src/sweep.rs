@@ -144,7 +144,13 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     for &p in &ps {
         let mut params = run.params.clone();
         params.preprocess.patch_size = p;
-        params.validate().map_err(|e| Error::InvalidParameter(format!("--p-values {p}: {e}")))?;
+        params.validate().map_err(|e| match e {
+            // The setting stays a setting, for the front end to word.
+            Error::InvalidSetting(m) => Error::InvalidSetting(
+                crate::setting::Message::from(format!("--p-values {p}: invalid parameter: ")).then(m),
+            ),
+            e => Error::InvalidParameter(format!("--p-values {p}: {e}")),
+        })?;
     }
     // The report directory is checked (and its staging directory made) before the heavy work.
     let target = prepare_out(run)?;

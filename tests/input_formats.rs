@@ -129,10 +129,15 @@ fn several_image_channels_need_a_topic() {
     w.finish().unwrap();
     drop(w);
     let pre = Params::preset(Preset::Paper).preprocess;
-    let opts = ReadOptions { every: 1, image_flag: "--image-topic".into(), ..ReadOptions::default() };
+    let opts = ReadOptions { every: 1, ..ReadOptions::default() };
     let err = read_traversal(&path, &opts, &pre).unwrap_err();
     let msg = err.to_string();
-    assert!(msg.contains("/left") && msg.contains("/right") && msg.contains("--image-topic"), "{msg}");
+    // The library names the setting by its field; the binary words it as --image-topic.
+    assert!(msg.contains("/left") && msg.contains("/right") && msg.contains("pick one with image_topic"), "{msg}");
+    assert!(
+        matches!(err, Error::AmbiguousImageChannel { setting: semseq::setting::Setting::ImageTopic, .. }),
+        "{err:?}"
+    );
     let named = ReadOptions { image_topic: Some("/left".into()), ..opts };
     assert!(matches!(read_traversal(&path, &named, &pre), Err(Error::NoFrames { .. })));
     let _ = std::fs::remove_dir_all(&dir);

@@ -82,7 +82,10 @@ fn streaming_refuses_matrix_images() {
     let mut cfg = config(dir.join("out"), Preset::Paper, Some(16));
     cfg.matrix_images = true;
     let err = execute(&cfg).unwrap_err();
-    assert!(err.to_string().contains("--matrix-images"), "{err}");
+    // The library names its fields; a front end words them (the binary as --matrix-images).
+    assert!(err.to_string().contains("cannot write matrix_images"), "{err}");
+    let worded = err.render(&|s| format!("<{}>", s.field()));
+    assert!(worded.contains("<block_queries> (streaming)") && worded.contains("write <matrix_images>;"), "{worded}");
     assert!(!dir.join("out").exists());
 }
 
@@ -92,5 +95,7 @@ fn streaming_refuses_an_rrd() {
     let mut cfg = config(dir.join("out"), Preset::Paper, Some(16));
     cfg.rrd = true;
     let err = execute(&cfg).unwrap_err();
-    assert!(err.to_string().contains("--no-rrd"), "{err}");
+    // The library names its fields; a front end words them (the binary as --no-rrd).
+    assert!(err.to_string().contains("add rrd = false"), "{err}");
+    assert!(err.render(&|s| format!("<{}>", s.field())).ends_with("add <rrd = false>"), "{err}");
 }

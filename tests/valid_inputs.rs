@@ -144,7 +144,7 @@ fn colliding_log_times_pair_attributes_by_header_stamp() {
     write(&unstamped, &bare, mcap::WriteOptions::new(), |_| 0);
     match read(&bare, true) {
         Err(e @ Error::AmbiguousAttributes { .. }) => {
-            assert_eq!(e.exit_code(), 2);
+            assert_eq!(e.kind(), semseq::ErrorKind::Input);
             assert!(e.to_string().contains("header stamps cannot stand in"), "{e}");
         }
         other => panic!("expected AmbiguousAttributes, got {:?}", other.map(|t| t.log_times.len())),

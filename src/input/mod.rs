@@ -90,8 +90,9 @@ pub struct SkippedFrame {
 pub struct ReadOptions {
     /// `--image-topic` (or the per-side flag); `None`: the only image channel.
     pub image_topic: Option<String>,
-    /// The flag the user sets the topic with, for error messages.
-    pub image_flag: String,
+    /// The setting that gives the topic, for error messages (default
+    /// [`Setting::ImageTopic`](crate::setting::Setting::ImageTopic)).
+    pub image_topic_setting: crate::setting::Setting,
     /// `--attribute-topic`; `None`: the channel with schema `semseq.SceneAttributes`.
     pub attribute_topic: Option<String>,
     /// Whether attributes must be present (semantic method on the reference).
@@ -117,7 +118,7 @@ impl Default for ReadOptions {
     fn default() -> Self {
         ReadOptions {
             image_topic: None,
-            image_flag: String::new(),
+            image_topic_setting: crate::setting::Setting::ImageTopic,
             attribute_topic: None,
             need_attributes: false,
             attribute_transform: Default::default(),
@@ -564,7 +565,7 @@ fn pick_image_channel(
                 return Err(Error::TopicNotFound {
                     path: path.to_path_buf(),
                     topic: topic.clone(),
-                    flag: opts.image_flag.clone(),
+                    setting: opts.image_topic_setting,
                     kind: "image".into(),
                     available: listed(&images),
                 });
@@ -587,7 +588,7 @@ fn pick_image_channel(
             many => Err(Error::AmbiguousImageChannel {
                 path: path.to_path_buf(),
                 count: many.len(),
-                flag: opts.image_flag.clone(),
+                setting: opts.image_topic_setting,
                 available: listed(many),
             }),
         },
@@ -842,7 +843,7 @@ fn attribute_channel<'c>(
             Some(channels.values().find(|c| c.topic == topic).cloned().ok_or_else(|| Error::TopicNotFound {
                 path: path.to_path_buf(),
                 topic: topic.to_string(),
-                flag: "--attribute-topic".into(),
+                setting: crate::setting::Setting::AttributeTopic,
                 kind: "".into(),
                 available: channels.values().map(|c| describe(c)).collect(),
             })?)

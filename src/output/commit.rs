@@ -923,7 +923,7 @@ mod tests {
         std::fs::write(out2.join("mine.txt"), "user").unwrap();
         let e = t.commit(&files).unwrap_err();
         assert!(e.to_string().contains("appeared while semseq was running"), "{e}");
-        assert_eq!(e.exit_code(), 2);
+        assert_eq!(e.kind(), crate::error::ErrorKind::Input);
         assert_eq!(std::fs::read_to_string(out2.join("mine.txt")).unwrap(), "user");
         let names: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 2, "{names:?}");

@@ -1,21 +1,48 @@
 //! Command-line arguments (clap derive) and their translation into a validated [`RunConfig`]
 //! (`semseq run`) or [`ImportOptions`] (`semseq import`); `semseq info` takes a file.
+//!
+//! The library's named choices (preset, normalisation mode, ...) are parsed with their own
+//! `FromStr` (see [`named`]); only the choices that exist on the command line alone are mirrored
+//! here: `--method both`, `--compression auto` and `--model-backend` (whose library value
+//! carries the library path).
 
 use std::path::PathBuf;
 
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
-use crate::attributes::SourceKind;
-use crate::error::{Error, Result};
-use crate::evaluate::GroundTruthSource;
-use crate::import::{ImportOptions, Timing, DEFAULT_TOPIC};
-use crate::model::{Backend, Transform};
-use crate::output::sidecar::ChunkCompression;
-use crate::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
-use crate::report::EvalConfig;
-use crate::run::RunConfig;
-use crate::sweep::{RValue, SweepConfig};
-use crate::types::Method;
+use semseq::attributes::SourceKind;
+use semseq::error::{Error, Result};
+use semseq::evaluate::GroundTruthSource;
+use semseq::import::{ImportOptions, Timing, DEFAULT_TOPIC};
+use semseq::model::{Backend, Transform};
+use semseq::output::sidecar::ChunkCompression;
+use semseq::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
+use semseq::report::EvalConfig;
+use semseq::run::RunConfig;
+use semseq::sweep::{RValue, SweepConfig};
+use semseq::types::Method;
+
+/// A value parser for one of the library's named choices: the names are listed in `--help` and
+/// in clap's error for a wrong one, with `help[i]` beside the i-th (if given), and parsed by
+/// the library's `FromStr`.
+fn named<T>(
+    all: &'static [T],
+    name: fn(T) -> &'static str,
+    help: &'static [&'static str],
+) -> impl TypedValueParser<Value = T>
+where
+    T: Copy + Send + Sync + 'static + std::str::FromStr<Err = String>,
+{
+    let values = all.iter().enumerate().map(move |(i, v)| {
+        let pv = PossibleValue::new(name(*v));
+        match help.get(i) {
+            Some(h) => pv.help(*h),
+            None => pv,
+        }
+    });
+    PossibleValuesParser::new(values).try_map(|s: String| s.parse::<T>())
+}
 
 #[derive(Debug, Parser)]
 #[command(name = "semseq", version, about = "Semantic SeqSLAM over MCAP traversals (Garg et al., IROS 2017)")]
@@ -103,18 +130,18 @@ pub struct ImportArgs {
 pub struct FrameBudgetArgs {
     /// Largest frame, width x height in pixels: a larger one is refused from its header before
     /// anything is allocated for it (a PNG of a few KB can declare 20000x20000).
-    #[arg(long, value_name = "PIXELS", default_value_t = crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
+    #[arg(long, value_name = "PIXELS", default_value_t = semseq::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
           value_parser = clap::value_parser!(u64).range(1..))]
     pub max_frame_pixels: u64,
 }
 
 fn parse_seconds_arg(s: &str) -> std::result::Result<u64, String> {
-    crate::import::parse_seconds(s)
+    semseq::import::parse_seconds(s)
         .ok_or_else(|| format!("{s:?}: expected non-negative decimal seconds, e.g. 1700000000.5"))
 }
 
 impl ImportArgs {
-    /// The import request these arguments stand for (checked by [`crate::import::import_folder`]).
+    /// The import request these arguments stand for (checked by [`semseq::import::import_folder`]).
     pub fn into_options(self) -> ImportOptions {
         let timing = match self.times {
             Some(p) => Timing::Times(p),
@@ -152,7 +179,7 @@ pub struct AttributesArgs {
     #[arg(long)]
     pub image_topic: Option<String>,
     /// Topic of the attribute channel written.
-    #[arg(long, default_value = crate::attributes::ATTRIBUTE_TOPIC)]
+    #[arg(long, default_value = semseq::attributes::ATTRIBUTE_TOPIC)]
     pub topic: String,
     /// Map the outputs to [0, 1]: none, sigmoid, softmax or minmax (overrides the manifest).
     #[arg(long, value_name = "none|sigmoid|softmax|minmax")]
@@ -198,8 +225,8 @@ impl EngineArgs {
 }
 
 impl AttributesArgs {
-    pub fn into_config(self) -> crate::attributes::AttributesConfig {
-        crate::attributes::AttributesConfig {
+    pub fn into_config(self) -> semseq::attributes::AttributesConfig {
+        semseq::attributes::AttributesConfig {
             recording: self.recording,
             model: self.model,
             out: self.out,
@@ -231,46 +258,6 @@ pub enum MethodArg {
     Both,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum PresetArg {
-    /// Garg et al. 2017, Table I.
-    Paper,
-    /// OpenSeqSLAM 2013, exactly.
-    Openseqslam,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum NormModeArg {
-    /// OpenSeqSLAM mode 1: 127 + round(z).
-    Zscore,
-    /// OpenSeqSLAM mode 0: min..max -> 0..255.
-    Minmax,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ArithmeticArg {
-    Single,
-    Double,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ZeroVarianceArg {
-    Nan,
-    Zero,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ScaleArg {
-    ReferenceCount,
-    PixelCount,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ReportedIndexArg {
-    Openseqslam,
-    TrajectoryCentre,
-}
-
 #[derive(Debug, Args)]
 /// The inputs and options `semseq run` and `semseq sweep` share.
 pub struct CommonArgs {
@@ -284,8 +271,9 @@ pub struct CommonArgs {
     #[arg(long, value_enum, default_value = "both")]
     pub method: MethodArg,
     /// Parameter set; every parameter below overrides it.
-    #[arg(long, value_enum, default_value = "paper")]
-    pub preset: PresetArg,
+    #[arg(long, default_value = "paper",
+          value_parser = named(Preset::ALL, Preset::name, &["Garg et al. 2017, Table I.", "OpenSeqSLAM 2013, exactly."]))]
+    pub preset: Preset,
     /// Image topic of both recordings (when a recording has more than one image channel).
     #[arg(long)]
     pub image_topic: Option<String>,
@@ -364,20 +352,21 @@ pub struct CommonArgs {
     #[arg(long, value_name = "P")]
     pub patch_size: Option<usize>,
     /// Patch normalisation mode.
-    #[arg(long, value_enum)]
-    pub norm_mode: Option<NormModeArg>,
+    #[arg(long, value_parser = named(NormMode::ALL, NormMode::name,
+          &["OpenSeqSLAM mode 1: 127 + round(z).", "OpenSeqSLAM mode 0: min..max -> 0..255."]))]
+    pub norm_mode: Option<NormMode>,
     /// Precision of the contrast-enhancement window statistics.
-    #[arg(long, value_enum)]
-    pub arithmetic: Option<ArithmeticArg>,
+    #[arg(long, value_parser = named(Arithmetic::ALL, Arithmetic::name, &[]))]
+    pub arithmetic: Option<Arithmetic>,
     /// Contrast-enhancement window R (vanilla).
     #[arg(long, value_name = "R")]
     pub window: Option<usize>,
     /// What a zero-variance window gives.
-    #[arg(long, value_enum)]
-    pub zero_variance: Option<ZeroVarianceArg>,
+    #[arg(long, value_parser = named(ZeroVariance::ALL, ZeroVariance::name, &[]))]
+    pub zero_variance: Option<ZeroVariance>,
     /// What the difference matrix is divided by.
-    #[arg(long, value_enum)]
-    pub difference_scale: Option<ScaleArg>,
+    #[arg(long, value_parser = named(DifferenceScale::ALL, DifferenceScale::name, &[]))]
+    pub difference_scale: Option<DifferenceScale>,
     /// Sequence length ds (rounded up to even, as OpenSeqSLAM does).
     #[arg(long)]
     pub ds: Option<usize>,
@@ -394,8 +383,8 @@ pub struct CommonArgs {
     #[arg(long)]
     pub threshold: Option<f64>,
     /// Which reference index a match reports.
-    #[arg(long, value_enum)]
-    pub reported_index: Option<ReportedIndexArg>,
+    #[arg(long, value_parser = named(ReportedIndex::ALL, ReportedIndex::name, &[]))]
+    pub reported_index: Option<ReportedIndex>,
     /// Ground truth: a CSV (query_index,reference_index, or query_index then a space-separated
     /// list), an MCAP file with a semseq.GroundTruth channel, `query` (that channel in the query
     /// recording) or `identity` (frame-aligned traversals).
@@ -421,7 +410,7 @@ pub struct RunArgs {
     pub no_rrd: bool,
     /// Largest width or height, in pixels, of a matrix or image in the Rerun recording; larger
     /// ones are block-averaged down (keeps long traversals viewable).
-    #[arg(long, value_name = "PIXELS", default_value_t = crate::run::DEFAULT_RRD_MAX_SIDE, value_parser = parse_max_side)]
+    #[arg(long, value_name = "PIXELS", default_value_t = semseq::run::DEFAULT_RRD_MAX_SIDE, value_parser = parse_max_side)]
     pub rrd_max_side: usize,
     /// Replace OUT_DIR if it exists and semseq wrote it (only once the new one is complete);
     /// anything else is refused.
@@ -480,10 +469,10 @@ pub struct DiffArgs {
     #[arg(value_name = "ACTUAL")]
     pub actual: PathBuf,
     /// Largest accepted absolute difference of a match score (uniqueness ratio) or posterior.
-    #[arg(long, value_name = "ABS", default_value_t = crate::diff::DEFAULT_SCORE_TOLERANCE)]
+    #[arg(long, value_name = "ABS", default_value_t = semseq::diff::DEFAULT_SCORE_TOLERANCE)]
     pub score_tolerance: f64,
     /// Largest accepted relative difference of a matrix element: |a - b| <= TOL * max(1, |a|, |b|).
-    #[arg(long, value_name = "REL", default_value_t = crate::diff::DEFAULT_MATRIX_TOLERANCE)]
+    #[arg(long, value_name = "REL", default_value_t = semseq::diff::DEFAULT_MATRIX_TOLERANCE)]
     pub matrix_tolerance: f64,
     /// Count a different semseq version in the run metadata as a difference.
     #[arg(long)]
@@ -500,8 +489,8 @@ pub struct DiffArgs {
 }
 
 impl DiffArgs {
-    pub fn into_config(self) -> crate::diff::DiffConfig {
-        crate::diff::DiffConfig {
+    pub fn into_config(self) -> semseq::diff::DiffConfig {
+        semseq::diff::DiffConfig {
             golden: self.golden,
             actual: self.actual,
             score_tolerance: self.score_tolerance,
@@ -581,10 +570,7 @@ impl RunArgs {
 impl CommonArgs {
     /// The checked configuration of these options with the given output settings.
     pub fn into_config(self, out: PathBuf, embed: bool, rrd: bool, force: bool) -> Result<RunConfig> {
-        let mut p = Params::preset(match self.preset {
-            PresetArg::Paper => Preset::Paper,
-            PresetArg::Openseqslam => Preset::Openseqslam,
-        });
+        let mut p = Params::preset(self.preset);
         macro_rules! set {
             ($opt:expr, $field:expr) => {
                 if let Some(v) = $opt {
@@ -608,18 +594,8 @@ impl CommonArgs {
         set!(self.seed, p.segment.seed);
         set!(self.hmm_max_iter, p.segment.max_iter);
         set!(self.hmm_restarts, p.segment.restarts);
-        if let Some(m) = self.norm_mode {
-            p.preprocess.norm_mode = match m {
-                NormModeArg::Zscore => NormMode::ZScore,
-                NormModeArg::Minmax => NormMode::MinMax,
-            };
-        }
-        if let Some(a) = self.arithmetic {
-            p.enhance.arithmetic = match a {
-                ArithmeticArg::Single => Arithmetic::Single,
-                ArithmeticArg::Double => Arithmetic::Double,
-            };
-        }
+        set!(self.norm_mode, p.preprocess.norm_mode);
+        set!(self.arithmetic, p.enhance.arithmetic);
         set!(self.width, p.preprocess.width);
         set!(self.height, p.preprocess.height);
         set!(self.patch_size, p.preprocess.patch_size);
@@ -633,24 +609,9 @@ impl CommonArgs {
         if self.crop.is_some() {
             p.preprocess.crop = self.crop;
         }
-        if let Some(z) = self.zero_variance {
-            p.enhance.zero_variance = match z {
-                ZeroVarianceArg::Nan => ZeroVariance::Nan,
-                ZeroVarianceArg::Zero => ZeroVariance::Zero,
-            };
-        }
-        if let Some(s) = self.difference_scale {
-            p.difference.scale = match s {
-                ScaleArg::ReferenceCount => DifferenceScale::ReferenceCount,
-                ScaleArg::PixelCount => DifferenceScale::PixelCount,
-            };
-        }
-        if let Some(r) = self.reported_index {
-            p.search.reported_index = match r {
-                ReportedIndexArg::Openseqslam => ReportedIndex::OpenSeqSlam,
-                ReportedIndexArg::TrajectoryCentre => ReportedIndex::TrajectoryCentre,
-            };
-        }
+        set!(self.zero_variance, p.enhance.zero_variance);
+        set!(self.difference_scale, p.difference.scale);
+        set!(self.reported_index, p.search.reported_index);
         p.validate()?;
         let methods = match self.method {
             MethodArg::Semantic => vec![Method::Semantic],
@@ -662,31 +623,23 @@ impl CommonArgs {
                 "give either --image-topic or the per-side --reference-image-topic / --query-image-topic".into(),
             ));
         }
-        Ok(RunConfig {
-            reference: self.reference,
-            query: self.query,
-            out,
-            methods,
-            params: p,
-            reference_image_topic: self.reference_image_topic.or(self.image_topic.clone()),
-            query_image_topic: self.query_image_topic.or(self.image_topic),
-            attribute_topic: self.attribute_topic,
-            attributes: self.attributes,
-            attribute_transform: self.attribute_transform,
-            model_backend: self.engine.backend(),
-            segments: self.segments,
-            ground_truth: self.ground_truth,
-            skip_bad_frames: self.skip_bad_frames,
-            jpeg_scaled_decode: self.jpeg_scaled_decode,
-            max_frame_pixels: self.frames.max_frame_pixels,
-            embed,
-            rrd,
-            rrd_max_side: crate::run::DEFAULT_RRD_MAX_SIDE,
-            force,
-            block_queries: None,
-            matrix_images: false,
-            compression: None,
-        })
+        // The library's defaults, and what the flags set.
+        let mut cfg = RunConfig::new(self.reference, self.query, out, methods, p);
+        cfg.reference_image_topic = self.reference_image_topic.or(self.image_topic.clone());
+        cfg.query_image_topic = self.query_image_topic.or(self.image_topic);
+        cfg.attribute_topic = self.attribute_topic;
+        cfg.attributes = self.attributes;
+        cfg.attribute_transform = self.attribute_transform;
+        cfg.model_backend = self.engine.backend();
+        cfg.segments = self.segments;
+        cfg.ground_truth = self.ground_truth;
+        cfg.skip_bad_frames = self.skip_bad_frames;
+        cfg.jpeg_scaled_decode = self.jpeg_scaled_decode;
+        cfg.max_frame_pixels = self.frames.max_frame_pixels;
+        cfg.embed = embed;
+        cfg.rrd = rrd;
+        cfg.force = force;
+        Ok(cfg)
     }
 }
 
@@ -765,7 +718,7 @@ mod tests {
     #[test]
     fn rrd_max_side_option() {
         let base = ["semseq", "run", "--reference", "a", "--query", "b", "--out", "o"];
-        assert_eq!(parse(&base).unwrap().rrd_max_side, crate::run::DEFAULT_RRD_MAX_SIDE);
+        assert_eq!(parse(&base).unwrap().rrd_max_side, semseq::run::DEFAULT_RRD_MAX_SIDE);
         let c = parse(&[&base[..], &["--rrd-max-side", "300"]].concat()).unwrap();
         assert_eq!(c.rrd_max_side, 300);
         for bad in ["0", "-1", "x"] {

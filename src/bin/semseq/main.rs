@@ -1,11 +1,15 @@
-//! The `semseq` binary: parse, run, print the one error. Exit codes: 0 success, 1 the run failed
-//! on valid input (writing outputs, numerics) or `semseq diff` found a difference, 2 usage or
-//! input error (clap's usage errors too).
+//! The `semseq` binary: parse, run, print the one error. It owns the command line ([`cli`]) and
+//! the exit codes ([`exit`]): 0 success, 1 the run failed on valid input (writing outputs,
+//! numerics) or `semseq diff` found a difference, 2 usage or input error (clap's usage errors
+//! too).
+
+mod cli;
+mod exit;
 
 use std::process::ExitCode;
 
 use clap::Parser;
-use semseq::cli::{Cli, Command};
+use cli::{Cli, Command};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -20,9 +24,8 @@ fn main() -> ExitCode {
         Ok(false) => ExitCode::from(1),
         Err(e) => {
             // semseq's messages already carry their causes ("cannot read X: No such file").
-            eprintln!("semseq: error: {e}");
-            let code = e.downcast_ref::<semseq::Error>().map_or(1, semseq::Error::exit_code);
-            ExitCode::from(code)
+            eprintln!("semseq: error: {}", exit::message(&e));
+            ExitCode::from(exit::code(&e))
         }
     };
     // For tests that bound memory (tests/hostile_inputs.rs): the process's peak resident set.

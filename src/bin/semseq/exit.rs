@@ -1,0 +1,113 @@
+//! What the binary makes of a library error: its message, with each setting worded as the flag
+//! that sets it, and the process exit status.
+//!
+//! Exit codes: 0 success; 1 the run failed on valid input (writing outputs, numerics:
+//! [`ErrorKind::Failed`]) or `semseq diff` found a difference; 2 a usage or input error
+//! ([`ErrorKind::Input`], and clap's usage errors).
+
+use semseq::setting::Setting;
+use semseq::ErrorKind;
+
+/// The flag (or flags) that set `s` on the command line.
+pub fn flag(s: Setting) -> &'static str {
+    match s {
+        Setting::Every => "--every",
+        Setting::Crop => "--crop",
+        Setting::PatchSize => "--patch-size",
+        Setting::Window => "--window",
+        Setting::Ds => "--ds",
+        Setting::Vmin => "--vmin",
+        Setting::Vmax => "--vmax",
+        Setting::Threshold => "--threshold",
+        Setting::States => "--states",
+        Setting::MaxStates => "--max-states",
+        Setting::HmmMaxIter => "--hmm-max-iter",
+        Setting::HmmRestarts => "--hmm-restarts",
+        Setting::Method => "--method",
+        Setting::ImageTopic => "--image-topic",
+        Setting::ReferenceImageTopic => "--reference-image-topic (or --image-topic)",
+        Setting::QueryImageTopic => "--query-image-topic (or --image-topic)",
+        Setting::AttributeTopic => "--attribute-topic",
+        Setting::Force => "--force",
+        Setting::NoRrd => "--no-rrd",
+        Setting::BlockQueries => "--block-queries",
+        Setting::MatrixImages => "--matrix-images",
+        // `Setting` is non-exhaustive: a setting added later reads as its field until it has a flag.
+        other => other.field(),
+    }
+}
+
+/// The message printed for `e`: a library error with its settings worded as flags.
+pub fn message(e: &anyhow::Error) -> String {
+    match e.downcast_ref::<semseq::Error>() {
+        Some(e) => e.render(&|s| flag(s).to_string()),
+        None => e.to_string(),
+    }
+}
+
+/// The exit status for `e` (1 for an error that is not the library's, e.g. writing stdout).
+pub fn code(e: &anyhow::Error) -> u8 {
+    match e.downcast_ref::<semseq::Error>().map(semseq::Error::kind) {
+        Some(ErrorKind::Input) => 2,
+        Some(ErrorKind::Failed) | None => 1,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn library_errors_are_worded_with_flags_and_mapped_to_exit_codes() {
+        let e = anyhow::Error::from(semseq::Error::TooFewFrames { path: "r.mcap".into(), frames: 3, ds: 16 });
+        assert_eq!(
+            message(&e),
+            "r.mcap: 3 frames kept, fewer than the sequence length ds = 16 (--ds): no sequence fits; lower --ds or use a longer traversal"
+        );
+        assert_eq!(code(&e), 2);
+        let e = anyhow::Error::from(semseq::Error::Plot { path: "p.png".into(), reason: "x".into() });
+        assert_eq!(code(&e), 1);
+        assert_eq!(code(&anyhow::anyhow!("cannot write to stdout")), 1);
+    }
+
+    /// The messages users see name the flags, as before the library stopped naming them.
+    #[test]
+    fn validation_messages_name_the_flags() {
+        use semseq::params::{Params, Preset};
+        use semseq::run::{execute, RunConfig};
+        let run = |edit: &dyn Fn(&mut RunConfig)| {
+            let params = Params::preset(Preset::Paper);
+            let mut cfg =
+                RunConfig::new("r".into(), "q".into(), "o".into(), vec![semseq::types::Method::Vanilla], params);
+            edit(&mut cfg);
+            let e = anyhow::Error::from(execute(&cfg).unwrap_err());
+            (message(&e), code(&e))
+        };
+        let (m, c) = run(&|c| {
+            c.block_queries = Some(4);
+            c.rrd = true;
+        });
+        assert_eq!(
+            m,
+            "invalid parameter: --block-queries (streaming) holds no whole matrix and writes no .rrd: add --no-rrd"
+        );
+        assert_eq!(c, 2);
+        let (m, _) = run(&|c| {
+            c.block_queries = Some(4);
+            c.matrix_images = true;
+        });
+        assert!(m.starts_with("invalid parameter: --block-queries (streaming) holds no whole matrix, so it cannot write --matrix-images;"), "{m}");
+        assert_eq!(run(&|c| c.params.search.ds = 0).0, "invalid parameter: --ds must be at least 1");
+        let (m, _) = run(&|c| {
+            c.params.search.vmin = 2.0;
+            c.params.search.vmax = 1.0;
+        });
+        assert_eq!(m, "invalid parameter: velocities --vmin 2 --vmax 1 need 0 < vmin <= vmax");
+        assert_eq!(
+            run(&|c| c.params.segment.restarts = 0).0,
+            "invalid parameter: --hmm-max-iter and --hmm-restarts must be at least 1"
+        );
+        let (m, _) = run(&|c| c.params.preprocess.crop = Some([0, 0, 64, 1]));
+        assert!(m.starts_with("invalid parameter: --crop 0,0,64,1 must satisfy"), "{m}");
+    }
+}

@@ -1,0 +1,175 @@
+//! The settings of a request, as the library names them in messages.
+//!
+//! The library speaks of its own fields ([`Params`](crate::params::Params),
+//! [`RunConfig`](crate::run::RunConfig)), never of command-line flags: a message that names a
+//! setting carries a [`Setting`] in a [`Message`], and a front end words it its own way (the
+//! `semseq` binary as the flag that sets it, see [`Error::render`](crate::Error::render)).
+#![warn(missing_docs)]
+
+use std::fmt;
+
+/// A setting a message can name. [`Setting::field`] is the library's name for it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum Setting {
+    /// [`Params::every`](crate::params::Params::every).
+    Every,
+    /// `preprocess.crop`.
+    Crop,
+    /// `preprocess.patch_size` (P).
+    PatchSize,
+    /// `enhance.window` (R).
+    Window,
+    /// `search.ds`, the sequence length.
+    Ds,
+    /// `search.vmin`.
+    Vmin,
+    /// `search.vmax`.
+    Vmax,
+    /// `search.threshold`.
+    Threshold,
+    /// `segment.n_states`.
+    States,
+    /// `segment.max_states`.
+    MaxStates,
+    /// `segment.max_iter`.
+    HmmMaxIter,
+    /// `segment.restarts`.
+    HmmRestarts,
+    /// The methods run ([`RunConfig::methods`](crate::run::RunConfig::methods)).
+    Method,
+    /// The image topic of a recording read alone (e.g. by `attributes`).
+    ImageTopic,
+    /// [`RunConfig::reference_image_topic`](crate::run::RunConfig::reference_image_topic).
+    ReferenceImageTopic,
+    /// [`RunConfig::query_image_topic`](crate::run::RunConfig::query_image_topic).
+    QueryImageTopic,
+    /// [`RunConfig::attribute_topic`](crate::run::RunConfig::attribute_topic).
+    AttributeTopic,
+    /// Replacing an existing output (`force`).
+    Force,
+    /// Not writing the Rerun recording (`rrd = false`).
+    NoRrd,
+    /// [`RunConfig::block_queries`](crate::run::RunConfig::block_queries), the streaming mode.
+    BlockQueries,
+    /// [`RunConfig::matrix_images`](crate::run::RunConfig::matrix_images).
+    MatrixImages,
+}
+
+impl Setting {
+    /// The library's name for the setting: the field that holds it.
+    pub fn field(self) -> &'static str {
+        match self {
+            Setting::Every => "every",
+            Setting::Crop => "preprocess.crop",
+            Setting::PatchSize => "preprocess.patch_size",
+            Setting::Window => "enhance.window",
+            Setting::Ds => "search.ds",
+            Setting::Vmin => "search.vmin",
+            Setting::Vmax => "search.vmax",
+            Setting::Threshold => "search.threshold",
+            Setting::States => "segment.n_states",
+            Setting::MaxStates => "segment.max_states",
+            Setting::HmmMaxIter => "segment.max_iter",
+            Setting::HmmRestarts => "segment.restarts",
+            Setting::Method => "methods",
+            Setting::ImageTopic => "image_topic",
+            Setting::ReferenceImageTopic => "reference_image_topic",
+            Setting::QueryImageTopic => "query_image_topic",
+            Setting::AttributeTopic => "attribute_topic",
+            Setting::Force => "force",
+            Setting::NoRrd => "rrd = false",
+            Setting::BlockQueries => "block_queries",
+            Setting::MatrixImages => "matrix_images",
+        }
+    }
+
+    /// [`Setting::field`] as a `String`, the library's wording for [`Message::render`].
+    pub fn field_words(self) -> String {
+        self.field().to_string()
+    }
+}
+
+/// One piece of a [`Message`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Piece {
+    /// Words as they are.
+    Text(String),
+    /// A setting, worded by whoever renders the message.
+    Setting(Setting),
+}
+
+impl From<&str> for Piece {
+    fn from(s: &str) -> Self {
+        Piece::Text(s.to_string())
+    }
+}
+
+impl From<String> for Piece {
+    fn from(s: String) -> Self {
+        Piece::Text(s)
+    }
+}
+
+impl From<Setting> for Piece {
+    fn from(s: Setting) -> Self {
+        Piece::Setting(s)
+    }
+}
+
+/// A message that may name settings: its [`Display`](fmt::Display) words them as fields
+/// ([`Setting::field`]); [`Message::render`] words them as the caller likes.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Message(pub Vec<Piece>);
+
+impl Message {
+    /// The message in words, each setting worded by `word`.
+    pub fn render(&self, word: &dyn Fn(Setting) -> String) -> String {
+        self.0
+            .iter()
+            .map(|p| match p {
+                Piece::Text(t) => t.clone(),
+                Piece::Setting(s) => word(*s),
+            })
+            .collect()
+    }
+
+    /// This message followed by `other`.
+    pub fn then(mut self, other: Message) -> Message {
+        self.0.extend(other.0);
+        self
+    }
+}
+
+impl fmt::Display for Message {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.render(&Setting::field_words))
+    }
+}
+
+impl From<&str> for Message {
+    fn from(s: &str) -> Self {
+        Message(vec![s.into()])
+    }
+}
+
+impl From<String> for Message {
+    fn from(s: String) -> Self {
+        Message(vec![s.into()])
+    }
+}
+
+/// A [`Message`] from pieces: text (`&str`, `String`) and [`Setting`]s, in order.
+///
+/// ```
+/// use semseq::{msg, Setting};
+/// let m = msg![Setting::Ds, " must be at least 1"];
+/// assert_eq!(m.to_string(), "search.ds must be at least 1");
+/// assert_eq!(m.render(&|_| "--ds".to_string()), "--ds must be at least 1");
+/// ```
+#[macro_export]
+macro_rules! msg {
+    ($($piece:expr),* $(,)?) => {
+        $crate::setting::Message(vec![$($crate::setting::Piece::from($piece)),*])
+    };
+}
