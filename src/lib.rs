@@ -20,6 +20,37 @@
 //! [`diff`] `semseq diff` (regression comparison of two outputs).
 //! Two helpers sit beside the run: [`import`] packs an image folder into a traversal recording
 //! and [`info`] describes a recording.
+//!
+//! # Front door
+//!
+//! What a library user needs is re-exported at the crate root: the parameters ([`Params`],
+//! [`Preset`]), the request of a whole run with its outputs ([`RunConfig`], [`execute`],
+//! [`RunReport`]), reading a recording ([`read_traversal`], [`ReadOptions`], [`Traversal`]),
+//! the numeric pipeline on plain data ([`run_pipeline`], [`AttributeMatrix`], [`RunResult`],
+//! [`MethodResult`], [`Match`], [`Method`]) and the errors ([`Error`], [`ErrorKind`],
+//! [`Setting`]). Errors name the library's settings by their fields (`search.ds`), never by
+//! command-line flags; the `semseq` binary words them as its flags.
+//!
+//! Matching the committed fixture recordings, with the scene attributes of the reference for
+//! the semantic method:
+//!
+//! ```
+//! use std::path::Path;
+//! use semseq::{read_traversal, run_pipeline, AttributeMatrix, Method, Params, Preset, ReadOptions};
+//!
+//! let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+//! let params = Params::preset(Preset::Paper);
+//! let with_attributes = ReadOptions { every: 1, need_attributes: true, ..ReadOptions::default() };
+//! let reference = read_traversal(&fixtures.join("reference.mcap"), &with_attributes, &params.preprocess)?;
+//! let query = read_traversal(&fixtures.join("query.mcap"), &ReadOptions { every: 1, ..ReadOptions::default() }, &params.preprocess)?;
+//! let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
+//! let result = run_pipeline(&reference.normalised, &query.normalised, attributes, &[Method::Vanilla, Method::Semantic], &params)?;
+//! for m in &result.methods {
+//!     let accepted = m.matches.iter().filter(|x| x.accepted).count();
+//!     assert!(accepted > 0, "{}: no match accepted", m.method.name());
+//! }
+//! # Ok::<(), semseq::Error>(())
+//! ```
 
 pub mod attributes;
 pub mod diff;
@@ -47,3 +78,9 @@ pub mod timing;
 pub mod types;
 
 pub use error::{Error, ErrorKind, Result};
+pub use input::{read_traversal, ReadOptions, Traversal};
+pub use params::{Params, Preset};
+pub use pipeline::{run_pipeline, AttributeMatrix, MethodResult, RunResult};
+pub use run::{execute, RunConfig, RunReport};
+pub use setting::{Message, Setting};
+pub use types::{Match, Method};

@@ -4,6 +4,7 @@
 //! (`matlab/defaultParameters.m`) exactly, quirks included. Each field says where its default
 //! comes from. [`Params::validate`] is the one place parameters are checked; the stages trust
 //! what they are given.
+#![warn(missing_docs)]
 
 use serde::Serialize;
 
@@ -101,6 +102,7 @@ pub enum DifferenceScale {
 /// Stage 2: the difference matrix.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DifferenceParams {
+    /// The divisor of every difference.
     pub scale: DifferenceScale,
 }
 
@@ -166,6 +168,7 @@ pub struct SearchParams {
     /// A match is accepted when its uniqueness ratio is at most this. OpenSeqSLAM demo: 0.9
     /// (both presets).
     pub threshold: f64,
+    /// Which reference index a match reports (OpenSeqSLAM's or the trajectory's).
     pub reported_index: ReportedIndex,
 }
 
@@ -200,11 +203,17 @@ pub struct SegmentParams {
 /// Everything a run needs, validated by [`Params::validate`].
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Params {
+    /// The preset these values started from (recorded in the run metadata).
     pub preset: Preset,
+    /// Stage 1: grey, resize, crop, patch normalisation.
     pub preprocess: PreprocessParams,
+    /// Stage 2: the difference matrix.
     pub difference: DifferenceParams,
+    /// Stage 3: contrast enhancement.
     pub enhance: EnhanceParams,
+    /// Stage 5: the sequence search.
     pub search: SearchParams,
+    /// Stage 4: the HMM segmentation of the reference attributes.
     pub segment: SegmentParams,
     /// Keep every N-th image of each traversal (the paper used every 10th to 200th video frame).
     pub every: usize,
@@ -213,6 +222,7 @@ pub struct Params {
 }
 
 impl Params {
+    /// The values of `preset` (each field's doc says where its default comes from).
     pub fn preset(preset: Preset) -> Self {
         match preset {
             Preset::Paper => Params {

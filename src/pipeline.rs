@@ -1,5 +1,6 @@
 //! The whole offline run on plain data: preprocess -> difference matrix -> segmentation ->
 //! contrast enhancement -> sequence search. No MCAP or Rerun in here.
+#![warn(missing_docs)]
 
 use crate::difference::difference_matrix;
 use crate::enhance::{enhance, Window};
@@ -46,11 +47,13 @@ pub struct SegmentationResult {
     pub log_likelihood: f64,
     /// Per state, the attribute means (N x D, row-major), to name the segments.
     pub means: Vec<f64>,
+    /// Number of attributes D per frame (0 for a given segmentation).
     pub n_attributes: usize,
     /// `--states auto`: every N tried, in order (empty for a fixed N).
     pub model_selection: Vec<StateCandidate>,
     /// How many frames `--min-segment` relabelled.
     pub merged_frames: usize,
+    /// Where the segmentation came from.
     pub source: SegmentationSource,
 }
 
@@ -105,6 +108,7 @@ pub fn choose_states(
 /// Enhanced matrix and matches of one method.
 #[derive(Debug, Clone)]
 pub struct MethodResult {
+    /// The method these results are for.
     pub method: Method,
     /// The contrast-enhanced difference matrix (after OpenSeqSLAM's global-minimum shift).
     pub enhanced: Matrix,
@@ -119,6 +123,7 @@ pub struct RunResult {
     pub difference: Matrix,
     /// Present when a method needed it (semantic).
     pub segmentation: Option<SegmentationResult>,
+    /// One result per method asked for, in the order asked.
     pub methods: Vec<MethodResult>,
 }
 
@@ -134,7 +139,9 @@ pub struct TraversalView<'a> {
 /// Scene-attribute vectors of the reference traversal: frames x dims, row-major.
 #[derive(Debug, Clone, Copy)]
 pub struct AttributeMatrix<'a> {
+    /// frames x dims values, row-major.
     pub values: &'a [f64],
+    /// Number of attributes D per frame.
     pub dims: usize,
 }
 
@@ -260,18 +267,24 @@ pub fn enhance_and_search(
 /// their difference rows, enhanced rows (one per method) and matches. `difference` and
 /// `enhanced` hold the columns `col0 ..` of the whole matrices.
 pub struct StreamRows<'a> {
+    /// The queries of this block (global indices).
     pub queries: std::ops::Range<usize>,
+    /// The global index of the first column held by `difference` and `enhanced`.
     pub col0: usize,
+    /// Difference columns `col0 ..`.
     pub difference: &'a Matrix,
+    /// Per method, enhanced columns `col0 ..`.
     pub enhanced: Vec<&'a Matrix>,
     /// Per method, the matches of `queries`, in order.
     pub matches: Vec<&'a [Match]>,
 }
 
 impl StreamRows<'_> {
+    /// The difference row of global query `q` (one of `queries`).
     pub fn difference_row(&self, q: usize) -> &[f32] {
         self.difference.column(q - self.col0)
     }
+    /// The enhanced row of global query `q` for the `method`-th method.
     pub fn enhanced_row(&self, method: usize, q: usize) -> &[f32] {
         self.enhanced[method].column(q - self.col0)
     }

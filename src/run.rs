@@ -1,6 +1,7 @@
 //! `semseq run`: the edges around the pipeline. Reads both recordings, runs the stages, writes
 //! the outputs into a temporary directory next to OUT_DIR and renames it into place only when
 //! everything is complete; inputs are never modified.
+#![warn(missing_docs)]
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -22,9 +23,11 @@ use crate::setting::Setting;
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
 
-/// File names inside OUT_DIR.
+/// The query's sidecar inside OUT_DIR.
 pub const QUERY_SIDECAR: &str = "query.semseq.mcap";
+/// The reference's sidecar inside OUT_DIR.
 pub const REFERENCE_SIDECAR: &str = "reference.semseq.mcap";
+/// The Rerun recording inside OUT_DIR.
 pub const RRD_FILE: &str = "semseq.rrd";
 /// Default of `--rrd-max-side`.
 pub const DEFAULT_RRD_MAX_SIDE: usize = 2048;
@@ -32,13 +35,21 @@ pub const DEFAULT_RRD_MAX_SIDE: usize = 2048;
 /// A validated `semseq run` request.
 #[derive(Debug, Clone)]
 pub struct RunConfig {
+    /// The reference (database) recording.
     pub reference: PathBuf,
+    /// The query recording.
     pub query: PathBuf,
+    /// The output directory (created; replaced only with `force`).
     pub out: PathBuf,
+    /// The methods run, in order (vanilla before semantic for both).
     pub methods: Vec<Method>,
+    /// Every stage's parameters (checked by [`Params::validate`] when the run starts).
     pub params: Params,
+    /// Image topic of the reference; `None`: its only image channel.
     pub reference_image_topic: Option<String>,
+    /// Image topic of the query; `None`: its only image channel.
     pub query_image_topic: Option<String>,
+    /// Attribute topic of the reference; `None`: the channel with schema `semseq.SceneAttributes`.
     pub attribute_topic: Option<String>,
     /// Where the reference's scene attributes come from (`--attributes`).
     pub attributes: SourceKind,
@@ -50,6 +61,7 @@ pub struct RunConfig {
     /// MCAP, [`crate::segment::file::parse_segments`]); the semantic method then needs no
     /// attributes.
     pub segments: Option<PathBuf>,
+    /// Ground truth to evaluate the matches against; `None`: no evaluation.
     pub ground_truth: Option<GroundTruthSource>,
     /// `--skip-bad-frames`: drop undecodable frames instead of failing.
     pub skip_bad_frames: bool,
@@ -57,10 +69,13 @@ pub struct RunConfig {
     pub jpeg_scaled_decode: bool,
     /// `--max-frame-pixels`: the largest frame decoded (width x height).
     pub max_frame_pixels: u64,
+    /// Write full copies of the inputs with the derived channels added, instead of sidecars.
     pub embed: bool,
+    /// Write the Rerun recording (`semseq.rrd`).
     pub rrd: bool,
     /// Largest width or height of a matrix or image in the Rerun recording (`--rrd-max-side`).
     pub rrd_max_side: usize,
+    /// Replace an OUT_DIR semseq wrote (only once the new one is complete).
     pub force: bool,
     /// Streaming mode (`--block-queries N`): D in blocks of N queries, never held whole; no
     /// .rrd is written.
@@ -110,16 +125,25 @@ impl RunConfig {
 /// What a run found, for the summary on stdout.
 #[derive(Debug, Clone)]
 pub struct RunReport {
+    /// The output directory written.
     pub out: PathBuf,
+    /// Reference frames kept.
     pub reference_frames: usize,
+    /// Query frames kept.
     pub query_frames: usize,
+    /// The reference's image topic.
     pub reference_topic: String,
+    /// The query's image topic.
     pub query_topic: String,
     /// Frames dropped by `--skip-bad-frames`, per side.
     pub reference_skipped: usize,
+    /// Query frames dropped by `skip_bad_frames`.
     pub query_skipped: usize,
+    /// Everything the pipeline computed.
     pub result: RunResult,
+    /// Precision and recall per method, when ground truth was given.
     pub evaluations: Vec<(Method, Evaluation)>,
+    /// The files written, relative to `out`.
     pub files: Vec<String>,
     /// Wall time of each stage (logged at info level, `-v`).
     pub stages: StageTimes,

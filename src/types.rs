@@ -2,18 +2,23 @@
 //!
 //! Every numeric stage takes slices of these and returns plain structs; only `input` knows MCAP
 //! and only `output` knows MCAP writing and Rerun.
+#![warn(missing_docs)]
 
 use serde::Serialize;
 
 /// An 8-bit grey image, row-major, `pixels.len() == width * height`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct GreyImage {
+    /// Width in pixels.
     pub width: usize,
+    /// Height in pixels.
     pub height: usize,
+    /// `width * height` grey values, row by row.
     pub pixels: Vec<u8>,
 }
 
 impl GreyImage {
+    /// An image of `pixels`; panics unless `pixels.len() == width * height` (a caller's bug).
     pub fn new(width: usize, height: usize, pixels: Vec<u8>) -> Self {
         assert_eq!(pixels.len(), width * height, "GreyImage: pixel count");
         Self { width, height, pixels }
@@ -26,12 +31,16 @@ impl GreyImage {
 /// enhancement and the sequence search work on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Matrix {
+    /// Number of reference frames (the length of a column).
     pub n_ref: usize,
+    /// Number of query frames (the number of columns).
     pub n_query: usize,
+    /// `n_query` columns of `n_ref` values each.
     pub data: Vec<f32>,
 }
 
 impl Matrix {
+    /// An `n_ref` x `n_query` matrix of zeros.
     pub fn zeros(n_ref: usize, n_query: usize) -> Self {
         Self { n_ref, n_query, data: vec![0.0; n_ref * n_query] }
     }
@@ -39,6 +48,7 @@ impl Matrix {
     pub fn column(&self, q: usize) -> &[f32] {
         &self.data[q * self.n_ref..(q + 1) * self.n_ref]
     }
+    /// The value of reference frame `r` against query frame `q`.
     pub fn get(&self, r: usize, q: usize) -> f32 {
         self.data[q * self.n_ref + r]
     }
@@ -55,6 +65,7 @@ pub enum Method {
 }
 
 impl Method {
+    /// The method's name (`vanilla`, `semantic`), as in the outputs.
     pub fn name(self) -> &'static str {
         match self {
             Method::Vanilla => "vanilla",
@@ -77,9 +88,11 @@ pub struct Segment {
 }
 
 impl Segment {
+    /// Number of frames in the run.
     pub fn len(&self) -> usize {
         self.end + 1 - self.start
     }
+    /// Always false: a run holds at least one frame.
     pub fn is_empty(&self) -> bool {
         false
     }
@@ -88,6 +101,7 @@ impl Segment {
 /// The place match of one query frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Match {
+    /// 0-based index of the query frame.
     pub query_index: usize,
     /// 0-based reference index, `None` where the search is undefined (the first and last ds/2
     /// queries). With the `openseqslam` preset this is OpenSeqSLAM's reported index, which may
@@ -96,5 +110,6 @@ pub struct Match {
     /// Uniqueness ratio best / second best outside the exclusion window (lower = more
     /// distinctive); `None` where undefined.
     pub score: Option<f64>,
+    /// Whether the score passed the threshold (`search.threshold`).
     pub accepted: bool,
 }
