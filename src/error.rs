@@ -69,7 +69,7 @@ pub enum Error {
     InvalidSetting(Message),
     #[error("ground truth {path}: {reason}", path = display_path(.path))]
     GroundTruth { path: PathBuf, reason: String },
-    #[error("--segments {path}: {source}", path = display_path(.path))]
+    #[error("{}", self.render(&Setting::field_words))]
     SegmentsFile {
         path: PathBuf,
         #[source]
@@ -97,14 +97,14 @@ pub enum Error {
     Rerun { path: PathBuf, reason: String },
     #[error("{}", self.render(&Setting::field_words))]
     OutputFileExists { path: PathBuf },
-    #[error("--glob {pattern:?}: {reason}")]
+    #[error("{}", self.render(&Setting::field_words))]
     BadGlob { pattern: String, reason: String },
-    #[error("{folder}: no JPEG, PNG or WebP image to import ({matched} files match --glob {glob:?}{})", skipped_note(.skipped), folder = display_path(.folder))]
+    #[error("{}", self.render(&Setting::field_words))]
     NoImages { folder: PathBuf, glob: String, matched: usize, skipped: Vec<String> },
     #[error("{path}: {reason}", path = display_path(.path))]
     ImageFile { path: PathBuf, reason: String },
-    #[error("{flag} {path}: {reason}", path = display_path(.path))]
-    ImportCsv { flag: String, path: PathBuf, reason: String },
+    #[error("{}", self.render(&Setting::field_words))]
+    ImportCsv { setting: Setting, path: PathBuf, reason: String },
     #[error("cannot draw the plot {path}: {reason}", path = display_path(.path))]
     Plot { path: PathBuf, reason: String },
     #[error("model {path}: {reason}", path = display_path(.path))]
@@ -268,6 +268,19 @@ impl Error {
             Error::OutputFileExists { path } => {
                 format!("{} already exists (give {} to replace it)", display_path(path), word(Setting::Force))
             }
+            Error::SegmentsFile { path, source } => {
+                format!("{} {}: {source}", word(Setting::Segments), display_path(path))
+            }
+            Error::BadGlob { pattern, reason } => format!("{} {pattern:?}: {reason}", word(Setting::Glob)),
+            Error::NoImages { folder, glob, matched, skipped } => format!(
+                "{}: no JPEG, PNG or WebP image to import ({matched} files match {} {glob:?}{})",
+                display_path(folder),
+                word(Setting::Glob),
+                skipped_note(skipped)
+            ),
+            Error::ImportCsv { setting, path, reason } => {
+                format!("{} {}: {reason}", word(*setting), display_path(path))
+            }
             e => e.to_string(),
         }
     }
@@ -306,5 +319,36 @@ mod tests {
         assert_eq!(e.to_string(), "invalid parameter: enhance.window must be at least 2");
         assert_eq!(e.render(&|_| "R".into()), "invalid parameter: R must be at least 2");
         assert_eq!(e.kind(), ErrorKind::Input);
+    }
+
+    /// Every variant whose Display goes through `render` is rendered there (no recursion), and
+    /// names its setting by the field unless worded otherwise.
+    #[test]
+    fn every_rendered_variant_renders() {
+        let p = PathBuf::from("f");
+        let errors = [
+            Error::AmbiguousImageChannel { path: p.clone(), count: 2, setting: Setting::ImageTopic, available: vec![] },
+            Error::TopicNotFound {
+                path: p.clone(),
+                topic: "/t".into(),
+                setting: Setting::AttributeTopic,
+                kind: "".into(),
+                available: vec![],
+            },
+            Error::NoAttributeChannel { path: p.clone(), method: "semantic".into() },
+            Error::OutputExists { path: p.clone() },
+            Error::OutputFileExists { path: p.clone() },
+            Error::BadGlob { pattern: "[".into(), reason: "unclosed".into() },
+            Error::NoImages { folder: p.clone(), glob: "*".into(), matched: 0, skipped: vec![] },
+            Error::ImportCsv { setting: Setting::Times, path: p.clone(), reason: "r".into() },
+        ];
+        for e in errors {
+            let shown = e.to_string();
+            let worded = e.render(&|s| format!("<{}>", s.field()));
+            assert!(
+                !shown.contains("--") && worded.contains('<') && worded.replace(['<', '>'], "") == shown,
+                "{shown} / {worded}"
+            );
+        }
     }
 }

@@ -331,7 +331,8 @@ fn read_text(path: &Path) -> Result<String> {
 /// number that is not a non-negative decimal (`-1`, `1e9`) is refused, on the first line too:
 /// log times count nanoseconds from the Unix epoch and cannot be negative.
 fn read_times(path: &Path, n_images: usize) -> Result<Vec<u64>> {
-    let err = |reason: String| Error::ImportCsv { flag: "--times".into(), path: path.to_path_buf(), reason };
+    let err =
+        |reason: String| Error::ImportCsv { setting: crate::setting::Setting::Times, path: path.to_path_buf(), reason };
     let text = read_text(path)?;
     let mut times: Vec<u64> = Vec::new();
     for (k, (line_no, line)) in data_lines(&text).enumerate() {
@@ -378,7 +379,11 @@ struct AttributeTable {
 /// `--attributes`: rows of D numbers in [0, 1], one per selected image; a first line with a
 /// field that is not a number is a header holding the D attribute names.
 fn read_attribute_csv(path: &Path, n_images: usize) -> Result<AttributeTable> {
-    let err = |reason: String| Error::ImportCsv { flag: "--attributes".into(), path: path.to_path_buf(), reason };
+    let err = |reason: String| Error::ImportCsv {
+        setting: crate::setting::Setting::ImportAttributes,
+        path: path.to_path_buf(),
+        reason,
+    };
     let text = read_text(path)?;
     let mut labels: Option<Vec<String>> = None;
     let mut rows: Vec<Vec<f64>> = Vec::new();

@@ -339,7 +339,7 @@ pub fn run_streaming(
     use crate::enhance::{enhance_shifted, z_minimum};
     use crate::search::{effective_ds, search_columns};
     if block == 0 {
-        return Err(Error::InvalidParameter("--block-queries must be at least 1".into()));
+        return Err(Error::InvalidSetting(crate::msg![crate::setting::Setting::BlockQueries, " must be at least 1"]));
     }
     if methods.contains(&Method::Semantic) && segmentation.is_none() {
         return Err(Error::InvalidParameter("the semantic method needs the reference segmentation".into()));

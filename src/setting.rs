@@ -54,6 +54,14 @@ pub enum Setting {
     BlockQueries,
     /// [`RunConfig::matrix_images`](crate::run::RunConfig::matrix_images).
     MatrixImages,
+    /// [`RunConfig::segments`](crate::run::RunConfig::segments), a given segmentation file.
+    Segments,
+    /// The file-name pattern of an import (`ImportOptions::glob`).
+    Glob,
+    /// The CSV of log times of an import (`ImportOptions::timing`).
+    Times,
+    /// The CSV of scene attributes of an import (`ImportOptions::attributes`).
+    ImportAttributes,
 }
 
 impl Setting {
@@ -81,6 +89,10 @@ impl Setting {
             Setting::NoRrd => "rrd = false",
             Setting::BlockQueries => "block_queries",
             Setting::MatrixImages => "matrix_images",
+            Setting::Segments => "segments",
+            Setting::Glob => "glob",
+            Setting::Times => "times",
+            Setting::ImportAttributes => "attributes",
         }
     }
 

@@ -32,6 +32,10 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::NoRrd => "--no-rrd",
         Setting::BlockQueries => "--block-queries",
         Setting::MatrixImages => "--matrix-images",
+        Setting::Segments => "--segments",
+        Setting::Glob => "--glob",
+        Setting::Times => "--times",
+        Setting::ImportAttributes => "--attributes",
         // `Setting` is non-exhaustive: a setting added later reads as its field until it has a flag.
         other => other.field(),
     }
