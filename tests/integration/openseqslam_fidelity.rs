@@ -1,7 +1,7 @@
 //! OpenSeqSLAM fidelity: the `openseqslam` preset against OpenSeqSLAM's own outputs (Octave run
 //! of the 2013 MATLAB code) on Nordland frames 10010..20000, summer = reference, winter = query.
 
-mod common;
+use crate::common;
 
 use semseq::params::{Params, Preset};
 use semseq::run::{execute, RunConfig};

@@ -2,7 +2,7 @@
 //! with `fixtures/golden/` by `semseq diff`, as a team's CI would do. Bless deliberate changes
 //! with `tools/bless_goldens.sh`.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -14,7 +14,7 @@
 //! allocation failure is not a panic) leaves its input behind. A coverage-guided target for
 //! `cargo fuzz` (nightly) is in `fuzz/`.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};

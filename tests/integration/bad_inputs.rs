@@ -3,7 +3,7 @@
 //! where the README says so (a cut-off recording, `--skip-bad-frames`, degenerate but valid
 //! traversals), succeeds with a warning.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -5,7 +5,7 @@
 //! run with a warning, and `sweep --out`, `import -o` and `attributes -o` follow the same rules.
 //! Every case drives the real binary.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};

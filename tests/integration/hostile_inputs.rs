@@ -3,7 +3,7 @@
 //! files) fail fast with exit 2 and a message naming the file, line or flag, in bounded memory
 //! (the binary reports its peak resident set with `SEMSEQ_REPORT_PEAK_RSS=1`).
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

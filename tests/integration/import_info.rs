@@ -1,7 +1,7 @@
 //! `semseq import` and `semseq info` at the process boundary: image folders made here with the
 //! `image` crate, the committed fixtures, and the Corridor data set in `../shared`.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::Path;

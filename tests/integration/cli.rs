@@ -1,6 +1,6 @@
 //! The `semseq` binary at the process boundary, on the committed fixtures.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

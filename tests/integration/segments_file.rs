@@ -3,7 +3,7 @@
 //! file that does not cover the reference frames exactly is refused (exit 2) naming the file,
 //! the row and what is wrong.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -4,9 +4,9 @@
 //! file must show the channels, schemas, message counts, time range, attachments and metadata its
 //! records hold, as the generator wrote them (not as any reader reads them).
 
-mod common;
+use crate::common;
 
-#[path = "../tools/conformance_gen.rs"]
+#[path = "../../tools/conformance_gen.rs"]
 mod conformance_gen;
 
 use std::collections::BTreeMap;

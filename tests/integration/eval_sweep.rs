@@ -1,6 +1,6 @@
 //! `semseq eval` and `semseq sweep` on the committed fixtures.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

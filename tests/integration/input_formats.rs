@@ -1,7 +1,7 @@
 //! Reading recordings: every image schema semseq supports gives the same frames, attributes are
 //! paired by log time or header time, and `--embed` copies preserve what was there.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::Path;

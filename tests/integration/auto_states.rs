@@ -3,7 +3,7 @@
 //! segmentation: the hmmlearn fixtures, the Gardens-Point-style case of issue 12 and synthetic
 //! drives with 5-frame runs. The measurements behind these are `tools/segment_selection.rs`.
 
-mod common;
+use crate::common;
 
 use semseq::params::{Params, Preset, SegmentParams};
 use semseq::pipeline::{choose_states, segment_reference, AttributeMatrix, SegmentationResult};

@@ -2,7 +2,7 @@
 //! `../shared/reference/hmm` (made by its `reference_experiment.py`). Run with `--nocapture` to
 //! see the achieved tolerances.
 
-mod common;
+use crate::common;
 
 use semseq::segment::hmm::*;
 use serde_json::Value;

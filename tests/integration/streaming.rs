@@ -1,7 +1,7 @@
 //! Streaming mode (`--block-queries N`): the same matches and the same rows as the whole-matrix
 //! run, for any block size, on the fixtures (both methods, both presets).
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 

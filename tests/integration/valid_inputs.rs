@@ -2,7 +2,7 @@
 //! without channels in its summary, with every log time zero (header stamps still unique), and cut
 //! off between an image and its attribute vector.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

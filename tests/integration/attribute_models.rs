@@ -3,7 +3,7 @@
 //! `tools/onnx_oracle.py`) on the small models of `fixtures/models` (made by
 //! `tools/make_test_models.py`), determinism, and the errors a user meets.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

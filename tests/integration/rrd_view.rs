@@ -4,7 +4,7 @@
 //! shrinks it. Without `rerun` on PATH the test is skipped with a notice (it fails under CI).
 #![cfg(feature = "rerun")]
 
-mod common;
+use crate::common;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};

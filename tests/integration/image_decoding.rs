@@ -6,7 +6,7 @@
 //! serialised with the `cdr` crate, ROS 1 by a small encoder here), read back through
 //! `read_traversal`, and must give the reference's preprocessed images exactly.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -2,7 +2,7 @@
 //! a `--times` file starting with a negative number, control characters in file names, and
 //! `semseq diff` of sidecars that are not comparable.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};

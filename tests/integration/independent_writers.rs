@@ -3,7 +3,7 @@
 //! `tools/pack_images.py`) from the real Corridor images, run through semseq end to end.
 //! CI installs the packages; elsewhere the test is skipped with a notice when they are missing.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

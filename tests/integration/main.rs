@@ -1,0 +1,30 @@
+//! semseq's integration tests, in one test binary (one link of Rerun, tract and ONNX Runtime
+//! instead of one per file): one module per area, helpers shared in `common`. `cargo test`
+//! runs them all; `cargo test --test integration MODULE::` runs one area.
+
+mod common;
+
+mod attribute_models;
+mod auto_states;
+mod bad_inputs;
+mod cli;
+mod eval_sweep;
+mod fast_vs_naive;
+mod golden;
+mod hmm_reference;
+mod hostile_inputs;
+mod hostile_names;
+mod image_decoding;
+mod import_info;
+mod independent_writers;
+mod input_formats;
+mod mcap_conformance;
+mod mutation_fuzz;
+mod openseqslam_fidelity;
+mod output_safety;
+mod rrd_smoke;
+mod rrd_view;
+mod segments_file;
+mod semantic_vs_vanilla;
+mod streaming;
+mod valid_inputs;
