@@ -224,6 +224,42 @@ fn exercise(bytes: Vec<u8>) -> bool {
     ok
 }
 
+thread_local! {
+    /// Set on the fuzzing thread while it tries an input: those panics are expected, caught and
+    /// counted, so they are not printed.
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Install, once per process, a panic hook that stays silent for a thread while its `QUIET` is
+/// set and otherwise prints as before. The other tests of this binary run in the same process at
+/// the same time: a process-wide silent hook would hide their failure messages.
+fn quiet_panics_where_flagged() {
+    static INSTALL: std::sync::Once = std::sync::Once::new();
+    INSTALL.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET.with(|q| q.get()) {
+                previous(info)
+            }
+        }));
+    });
+}
+
+#[test]
+fn the_quiet_hook_only_silences_the_flagged_thread() {
+    quiet_panics_where_flagged();
+    // A flagged thread's panic is still a panic (caught and counted by the fuzzer) ...
+    QUIET.with(|q| q.set(true));
+    let caught = catch_unwind(|| panic!("expected"));
+    QUIET.with(|q| q.set(false));
+    assert!(caught.is_err());
+    // ... and the flag belongs to the thread that set it: other threads (other tests) keep theirs.
+    QUIET.with(|q| q.set(true));
+    let elsewhere = std::thread::spawn(|| QUIET.with(|q| q.get())).join().unwrap();
+    QUIET.with(|q| q.set(false));
+    assert!(!elsewhere, "the quiet flag leaked to another thread");
+}
+
 #[test]
 fn mutated_recordings_never_panic() {
     let dir = common::temp_dir("mutation-fuzz");
@@ -250,8 +286,7 @@ fn mutated_recordings_never_panic() {
     let (mut tried, mut read_ok) = (0usize, 0usize);
     let mut kinds: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut panics: Vec<String> = Vec::new();
-    let quiet = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
+    quiet_panics_where_flagged();
     for (s, (name, bytes)) in seeds.iter().enumerate() {
         for it in 0..per_seed {
             let (input, kind) = if it % 3 == 2 {
@@ -276,7 +311,10 @@ fn mutated_recordings_never_panic() {
             if let Some(trace) = &trace {
                 std::fs::write(trace, &keep).unwrap(); // an abort (not a panic) leaves its input here
             }
-            match catch_unwind(AssertUnwindSafe(|| exercise(input))) {
+            QUIET.with(|q| q.set(true));
+            let outcome = catch_unwind(AssertUnwindSafe(|| exercise(input)));
+            QUIET.with(|q| q.set(false));
+            match outcome {
                 Ok(ok) => read_ok += ok as usize,
                 Err(p) => {
                     let msg = p
@@ -291,7 +329,6 @@ fn mutated_recordings_never_panic() {
             }
         }
     }
-    std::panic::set_hook(quiet);
     println!(
         "mutation fuzz: {tried} inputs from {} seeds, {read_ok} still read as a traversal, {} panics; mutations: {kinds:?}",
         seeds.len(),
