@@ -3,7 +3,7 @@
 //! sensible combination of ten writer features (416 files).
 //!
 //! Written for semseq from the MCAP specification and the suite's description of its inputs and
-//! features; shared by `tests/mcap_conformance.rs` (which checks the bytes against the sha256
+//! features; shared by `tests/integration/mcap_conformance.rs` (which checks the bytes against the sha256
 //! manifest `tests/data/mcap_conformance.sha256` and reads every file) and the example
 //! `mcap-conformance` (which writes the files into a directory).
 #![allow(dead_code)]

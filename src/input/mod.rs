@@ -339,7 +339,7 @@ impl Recording {
     ) -> Result<(usize, Option<String>)> {
         // The sans-io reader, for its record length limit: `mcap::MessageStream` sets none, so a
         // damaged length inside a chunk made it allocate whatever the garbage said (found by
-        // tests/mutation_fuzz.rs). No record is longer than the largest chunk's declared size,
+        // tests/integration/mutation_fuzz.rs). No record is longer than the largest chunk's declared size,
         // which `check_chunk_sizes` has bounded.
         let options = mcap::sans_io::LinearReaderOptions::default()
             .with_skip_end_magic(true)

@@ -7,7 +7,7 @@
 //! downscaling factor; the weights are rounded to fixed point, the horizontal pass is stored as
 //! 8-bit samples, then the vertical pass runs over those. The rounding of both passes matters for
 //! bit-exact results, so this follows it step by step (our own code, written from that
-//! description); `tests/attribute_models.rs` checks it against Pillow bit for bit.
+//! description); `tests/integration/attribute_models.rs` checks it against Pillow bit for bit.
 
 /// Fixed-point precision of the 8-bit weights: 32 - 8 - 2 bits (Pillow `PRECISION_BITS`).
 const PRECISION_BITS: u32 = 32 - 8 - 2;

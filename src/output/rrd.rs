@@ -1,6 +1,6 @@
 //! Rerun recording (`.rrd`) of one run: the view an engineer opens to understand a run (Rerun 0.36).
 //!
-//! Entity paths (documented for users in docs/rerun-view.md; `tests/rrd_view.rs` reads a
+//! Entity paths (documented for users in docs/rerun-view.md; `tests/integration/rrd_view.rs` reads a
 //! recording back and checks them):
 //!
 //! * Static: an `AnnotationContext` on `/` (class id = HMM label, named and coloured like the

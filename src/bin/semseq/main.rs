@@ -28,7 +28,7 @@ fn main() -> ExitCode {
             ExitCode::from(exit::code(&e))
         }
     };
-    // For tests that bound memory (tests/hostile_inputs.rs): the process's peak resident set.
+    // For tests that bound memory (tests/integration/hostile_inputs.rs): the process's peak resident set.
     if std::env::var_os("SEMSEQ_REPORT_PEAK_RSS").is_some() {
         if let Some(bytes) = semseq::timing::peak_rss_bytes() {
             eprintln!("semseq: peak RSS {} kB", bytes / 1024);
