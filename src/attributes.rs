@@ -6,16 +6,14 @@
 //! [`ImageStatistics`] is a built-in stand-in computed from the grey frames, so that the semantic
 //! method runs on recordings without attributes; [`ModelSource`] runs an ONNX image model
 //! ([`crate::model`]) on the colour frames; [`FileSource`] reads the attribute channel of another
-//! recording (what `semseq attributes` writes, [`compute_recording`]).
+//! recording (what `semseq attributes` writes, [`crate::command::attributes`]).
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::input::image_msg::{self, ImageSchema};
 use crate::input::{Attributes, RawMessage, ReadOptions, Recording, Traversal};
 use crate::model::{AttributeModel, Backend, Transform};
-use crate::output::commit::{Input, Target};
 use crate::types::GreyImage;
 
 /// A per-frame attribute vector for every frame of a traversal.
@@ -220,112 +218,6 @@ pub fn run_model(
         log_time: frames[k].log_time,
         reason: format!("model {}: {reason}", model.file_name()),
     })
-}
-
-/// What `semseq attributes` is asked to do.
-#[derive(Debug, Clone)]
-pub struct AttributesConfig {
-    /// The recording whose frames are labelled.
-    pub recording: PathBuf,
-    pub model: PathBuf,
-    pub out: PathBuf,
-    /// `--image-topic` (default: the only image channel).
-    pub image_topic: Option<String>,
-    /// Topic of the attribute channel written.
-    pub topic: String,
-    /// Overrides the manifest's transform.
-    pub transform: Option<Transform>,
-    /// The inference engine.
-    pub backend: Backend,
-    /// Keep every N-th frame.
-    pub every: usize,
-    /// Replace `out` if it exists.
-    pub force: bool,
-    /// `--max-frame-pixels`: the largest frame decoded.
-    pub max_frame_pixels: u64,
-}
-
-/// Default topic of the attribute channel `semseq attributes` writes (as `semseq import`).
-pub const ATTRIBUTE_TOPIC: &str = "/scene_attributes";
-
-/// What `semseq attributes` did.
-#[derive(Debug, Clone)]
-pub struct AttributesReport {
-    pub frames: usize,
-    pub dims: usize,
-    pub image_topic: String,
-    pub input_size: (usize, usize),
-    pub transform: Transform,
-    pub seconds: f64,
-}
-
-/// `semseq attributes`: run the model on every frame (after `every`) of the recording and write
-/// a recording with one `semseq.SceneAttributes` message per frame at its log time (header time
-/// kept), with the model, its sha256, the labels and the preprocessing as channel metadata.
-pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
-    // The output is checked before the model runs: a new file, or with --force one semseq
-    // wrote; never the recording or the model read.
-    if let Some(parent) = cfg.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
-    }
-    let inputs = vec![
-        Input::new("REC.mcap", &cfg.recording),
-        Input::new("--model", &cfg.model),
-        Input::new("--model (manifest)", &cfg.model.with_extension("json")),
-    ];
-    let target = Target::prepare_file(&cfg.out, "-o", "attributes", cfg.force, inputs)?;
-    let clock = std::time::Instant::now();
-    let model = AttributeModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
-    let rec = Recording::open(&cfg.recording)?;
-    let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
-    let images = crate::input::image_messages(&rec, &opts)?;
-    let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
-    let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
-    // Header times: the decoder's reading of each message (cheap next to the network).
-    let header_times: Vec<Option<u64>> =
-        frames.iter().map(|m| image_msg::header_time(images.schema, &m.data)).collect();
-    let metadata = model_metadata(&model, &cfg.recording, &images.topic);
-    let labels = model.labels.clone().unwrap_or_default();
-    let rows: Vec<(u64, u64, &[f64])> = frames
-        .iter()
-        .zip(&header_times)
-        .zip(&values)
-        .map(|((m, h), v)| (m.log_time, h.unwrap_or(m.log_time), v.as_slice()))
-        .collect();
-    crate::output::recording::write_attribute_file(target.staging(), &cfg.topic, &labels, &metadata, &rows)?;
-    target.commit(&[])?;
-    Ok(AttributesReport {
-        frames: frames.len(),
-        dims: values.first().map_or(0, |v| v.len()),
-        image_topic: images.topic,
-        input_size: model.input_size,
-        transform: model.transform,
-        seconds: clock.elapsed().as_secs_f64(),
-    })
-}
-
-/// The channel metadata recording which model made the attributes and how.
-pub fn model_metadata(model: &AttributeModel, recording: &Path, image_topic: &str) -> BTreeMap<String, String> {
-    let mut m = BTreeMap::new();
-    m.insert("model".to_string(), model.file_name());
-    m.insert("model_sha256".to_string(), model.sha256.clone());
-    let (h, w) = model.input_size;
-    let pre = serde_json::json!({
-        "decode": "RGB, 8 bits",
-        "resize": "bilinear, antialiased (Pillow Image.resize BILINEAR, as torchvision Resize((H, W)) on PIL images); none at the input size",
-        "input_size": [h, w],
-        "scale": "1/255",
-        "mean": model.mean,
-        "std": model.std,
-        "layout": "NCHW float32",
-        "transform": model.transform.name(),
-    });
-    m.insert("preprocessing".to_string(), pre.to_string());
-    m.insert("source_recording".to_string(), crate::output::staging::file_name(recording));
-    m.insert("image_topic".to_string(), image_topic.to_string());
-    m.insert("backend".to_string(), model.backend.to_string());
-    m.insert("semseq_version".to_string(), env!("CARGO_PKG_VERSION").to_string());
-    m
 }
 
 /// Scene attributes read from the attribute channel of another recording (`--attributes

@@ -15,11 +15,13 @@
 //! 7. [`evaluate`]: precision, recall and F1 against ground truth.
 //! 8. [`output`]: MCAP sidecars and the Rerun recording (the other edge).
 //!
-//! [`pipeline`] runs stages 2-7 on plain data; [`run`] ties the edges to it; [`report`] is
-//! `semseq eval` (precision-recall of a finished run), [`sweep`] `semseq sweep` (Fig. 6) and
-//! [`diff`] `semseq diff` (regression comparison of two outputs).
-//! Two helpers sit beside the run: [`import`] packs an image folder into a traversal recording
-//! and [`info`] describes a recording.
+//! [`pipeline`] runs stages 2-7 on plain data. The commands stand side by side in [`command`]:
+//! [`command::run`] ties the edges to the pipeline, [`command::eval`] is `semseq eval`
+//! (precision-recall of a finished run), [`command::sweep`] `semseq sweep` (Fig. 6),
+//! [`command::diff`] `semseq diff` (regression comparison of two outputs), [`command::import`]
+//! packs an image folder into a traversal recording, [`command::info`] describes a recording and
+//! [`command::attributes`] runs a scene-attribute model over one.
+//! [`format`] holds the names, message structs and schemas both edges share.
 //!
 //! # Front door
 //!
@@ -53,35 +55,30 @@
 //! ```
 
 pub mod attributes;
-pub mod diff;
+pub mod command;
 pub mod difference;
 pub mod display;
 pub mod enhance;
 pub mod error;
 pub mod evaluate;
 pub mod format;
-pub mod import;
-pub mod info;
 pub mod input;
 pub mod model;
 pub mod output;
 pub mod params;
 pub mod pipeline;
 pub mod preprocess;
-pub mod report;
 pub mod rng;
-pub mod run;
 pub mod search;
 pub mod segment;
 pub mod setting;
-pub mod sweep;
 pub mod timing;
 pub mod types;
 
+pub use command::run::{execute, RunConfig, RunReport};
 pub use error::{Error, ErrorKind, Result};
 pub use input::{read_traversal, ReadOptions, Traversal};
 pub use params::{Params, Preset};
 pub use pipeline::{run_pipeline, AttributeMatrix, MethodResult, RunResult};
-pub use run::{execute, RunConfig, RunReport};
 pub use setting::{Message, Setting};
 pub use types::{Match, Method};

@@ -1,7 +1,7 @@
 //! The settings of a request, as the library names them in messages.
 //!
 //! The library speaks of its own fields ([`Params`](crate::params::Params),
-//! [`RunConfig`](crate::run::RunConfig)), never of command-line flags: a message that names a
+//! [`RunConfig`](crate::command::run::RunConfig)), never of command-line flags: a message that names a
 //! setting carries a [`Setting`] in a [`Message`], and a front end words it its own way (the
 //! `semseq` binary as the flag that sets it, see [`Error::render`](crate::Error::render)).
 #![warn(missing_docs)]
@@ -36,25 +36,25 @@ pub enum Setting {
     HmmMaxIter,
     /// `segment.restarts`.
     HmmRestarts,
-    /// The methods run ([`RunConfig::methods`](crate::run::RunConfig::methods)).
+    /// The methods run ([`RunConfig::methods`](crate::command::run::RunConfig::methods)).
     Method,
     /// The image topic of a recording read alone (e.g. by `attributes`).
     ImageTopic,
-    /// [`RunConfig::reference_image_topic`](crate::run::RunConfig::reference_image_topic).
+    /// [`RunConfig::reference_image_topic`](crate::command::run::RunConfig::reference_image_topic).
     ReferenceImageTopic,
-    /// [`RunConfig::query_image_topic`](crate::run::RunConfig::query_image_topic).
+    /// [`RunConfig::query_image_topic`](crate::command::run::RunConfig::query_image_topic).
     QueryImageTopic,
-    /// [`RunConfig::attribute_topic`](crate::run::RunConfig::attribute_topic).
+    /// [`RunConfig::attribute_topic`](crate::command::run::RunConfig::attribute_topic).
     AttributeTopic,
     /// Replacing an existing output (`force`).
     Force,
     /// Not writing the Rerun recording (`rrd = false`).
     NoRrd,
-    /// [`RunConfig::block_queries`](crate::run::RunConfig::block_queries), the streaming mode.
+    /// [`RunConfig::block_queries`](crate::command::run::RunConfig::block_queries), the streaming mode.
     BlockQueries,
-    /// [`RunConfig::matrix_images`](crate::run::RunConfig::matrix_images).
+    /// [`RunConfig::matrix_images`](crate::command::run::RunConfig::matrix_images).
     MatrixImages,
-    /// [`RunConfig::segments`](crate::run::RunConfig::segments), a given segmentation file.
+    /// [`RunConfig::segments`](crate::command::run::RunConfig::segments), a given segmentation file.
     Segments,
     /// The file-name pattern of an import (`ImportOptions::glob`).
     Glob,

@@ -179,10 +179,10 @@ fn image_statistics(name: &str, folder: &str, glob: &str, last: Option<usize>) -
         return None;
     }
     let tmp = std::env::temp_dir().join(format!("semseq-selection-{}-{name}.mcap", std::process::id()));
-    let mut opts = semseq::import::ImportOptions::new(folder, &tmp);
+    let mut opts = semseq::command::import::ImportOptions::new(folder, &tmp);
     opts.glob = Some(glob.into());
     opts.force = true;
-    semseq::import::import_folder(&opts).unwrap();
+    semseq::command::import::import_folder(&opts).unwrap();
     let params = Params::preset(Preset::Paper);
     let tr = read_traversal(&tmp, &ReadOptions { every: 1, ..ReadOptions::default() }, &params.preprocess).unwrap();
     let _ = std::fs::remove_file(&tmp);

@@ -11,7 +11,7 @@ use semseq::input::Recording;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(rec) = Recording::from_bytes(Path::new("fuzz.mcap"), data.to_vec()) else { return };
-    let _ = semseq::info::describe_recording(&rec);
+    let _ = semseq::command::info::describe_recording(&rec);
     let _ = semseq::input::outdir::read_recording_output(&rec);
     let _ = semseq::input::outdir::read_run_recording(&rec, Path::new("fuzz-run"));
 });

@@ -67,7 +67,7 @@ use crate::pipeline::{method_window, AttributeMatrix, MethodResult, RunResult, S
 use crate::types::{GreyImage, Match, Matrix, Method};
 
 /// Default largest width or height of a matrix or image in the recording (`--rrd-max-side`).
-pub const MAX_MATRIX_SIDE: usize = crate::run::DEFAULT_RRD_MAX_SIDE;
+pub const MAX_MATRIX_SIDE: usize = crate::command::run::DEFAULT_RRD_MAX_SIDE;
 /// Number of attributes in the short name of an HMM state.
 pub const TOP_ATTRIBUTES: usize = 3;
 /// Number of attributes listed per segment (the paper's Fig. 2 shows the top 5).

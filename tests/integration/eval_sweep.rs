@@ -6,10 +6,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use semseq::command::run::{execute, RunConfig};
+use semseq::command::sweep::{self, RValue, SweepConfig};
 use semseq::input::ground_truth::GroundTruthSource;
 use semseq::params::{Params, Preset};
-use semseq::run::{execute, RunConfig};
-use semseq::sweep::{self, RValue, SweepConfig};
 use semseq::types::Method;
 
 fn fixtures() -> PathBuf {

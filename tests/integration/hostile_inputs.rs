@@ -59,7 +59,7 @@ fn assert_exit_2(what: &str, o: &Output, needles: &[&str]) {
 }
 
 fn frames_of(path: &Path) -> usize {
-    semseq::info::describe(path).unwrap().images[0].frames as usize
+    semseq::command::info::describe(path).unwrap().images[0].frames as usize
 }
 
 /// `semseq run` of the fixtures with `extra`, into `out`.
@@ -233,7 +233,7 @@ fn a_damaged_zstd_chunk_is_an_error_for_info_diff_and_eval_never_an_abort() {
             b[i] ^= 0xff;
             std::fs::write(&file, &b).unwrap();
             let r = match name {
-                "info" => semseq::info::describe(&file).map(|_| ()),
+                "info" => semseq::command::info::describe(&file).map(|_| ()),
                 "diff" => semseq::input::outdir::read_output(&file).map(|_| ()),
                 _ => semseq::input::outdir::read_run(&copy).map(|_| ()),
             };

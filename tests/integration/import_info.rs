@@ -172,7 +172,7 @@ fn times_csv_every_and_glob() {
     assert_eq!(got.len(), 3);
     for (j, &k) in kept.iter().enumerate() {
         assert_eq!(got[j].2, bytes[&names[k]]);
-        assert_eq!(got[j].0, semseq::import::parse_seconds(secs[k]).unwrap());
+        assert_eq!(got[j].0, semseq::command::import::parse_seconds(secs[k]).unwrap());
     }
     assert_eq!(got[0].0, 10_000_000_000);
 
@@ -350,14 +350,14 @@ fn info_describes_an_imported_recording() {
     assert_eq!(ok(&["info", "--json", s(&out)]), ok(&["info", "--json", s(&out)]));
 
     // The same through the library.
-    let info = semseq::info::describe(&out).unwrap();
+    let info = semseq::command::info::describe(&out).unwrap();
     assert_eq!((info.images[0].frames, info.attributes[0].dims), (6, Some(2)));
 
     // Cut off before its summary: still described, by streaming.
     let bytes = std::fs::read(&out).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() - 200]).unwrap();
-    let info = semseq::info::describe(&cut).unwrap();
+    let info = semseq::command::info::describe(&cut).unwrap();
     assert!(!info.summary.present);
     assert_eq!(info.summary.counted_by, "stream");
     assert_eq!(info.messages, 12);
@@ -422,7 +422,7 @@ fn corridor_import_then_run() {
     let gt = corridor.join("ground_truth.csv");
     ok(&["import", s(&corridor.join("ref")), "-o", s(&reference), "--rate", "10"]);
     ok(&["import", s(&corridor.join("query")), "-o", s(&query), "--rate", "10", "--ground-truth", s(&gt)]);
-    let info = semseq::info::describe(&reference).unwrap();
+    let info = semseq::command::info::describe(&reference).unwrap();
     let frame = info.images[0].first_frame.clone().unwrap();
     assert_eq!(
         (info.images[0].frames, frame.width, frame.height, frame.encoding.as_deref()),

@@ -43,7 +43,7 @@ fn info_describes_every_conformance_file() {
         let path = dir.join(format!("{}.mcap", v.name));
         std::fs::write(&path, generate(&v)).unwrap();
         let want = expected(&v.input);
-        let info = match semseq::info::describe(&path) {
+        let info = match semseq::command::info::describe(&path) {
             Ok(i) => i,
             Err(e) => {
                 failures.push(format!("{}: {e}", v.name));

@@ -127,12 +127,18 @@ fn run_sidecar(dir: &Path, traversal: &[u8]) -> Vec<u8> {
     params.preprocess.height = H;
     params.preprocess.patch_size = 4;
     let out = dir.join("run-out");
-    let cfg = semseq::run::RunConfig {
+    let cfg = semseq::command::run::RunConfig {
         compression: Some(semseq::output::sidecar::ChunkCompression::Zstd),
         force: true,
-        ..semseq::run::RunConfig::new(input.clone(), input, out.clone(), vec![semseq::types::Method::Vanilla], params)
+        ..semseq::command::run::RunConfig::new(
+            input.clone(),
+            input,
+            out.clone(),
+            vec![semseq::types::Method::Vanilla],
+            params,
+        )
     };
-    semseq::run::execute(&cfg).unwrap();
+    semseq::command::run::execute(&cfg).unwrap();
     std::fs::read(out.join(semseq::format::QUERY_SIDECAR)).unwrap()
 }
 
@@ -202,7 +208,7 @@ fn mutate(b: &mut Vec<u8>, other: &[u8], rng: &mut SplitMix64) -> &'static str {
 fn exercise(bytes: Vec<u8>) -> bool {
     let pre = Params::preset(Preset::Paper).preprocess;
     let Ok(rec) = Recording::from_bytes(Path::new("fuzz.mcap"), bytes) else { return false };
-    let _ = semseq::info::describe_recording(&rec);
+    let _ = semseq::command::info::describe_recording(&rec);
     let mut ok = matches!(semseq::input::outdir::read_recording_output(&rec), Ok(Some(_)));
     ok |= semseq::input::outdir::read_run_recording(&rec, Path::new("fuzz-run")).is_ok();
     for need_attributes in [true, false] {

@@ -3,8 +3,8 @@
 
 use crate::common;
 
+use semseq::command::run::{execute, RunConfig};
 use semseq::params::{Params, Preset};
-use semseq::run::{execute, RunConfig};
 use semseq::types::Method;
 
 #[test]

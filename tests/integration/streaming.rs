@@ -5,9 +5,9 @@ use crate::common;
 
 use std::path::{Path, PathBuf};
 
+use semseq::command::run::{execute, RunConfig};
 use semseq::input::ground_truth::GroundTruthSource;
 use semseq::params::{Params, Preset};
-use semseq::run::{execute, RunConfig};
 use semseq::types::Method;
 
 fn fixtures() -> PathBuf {

@@ -7,11 +7,11 @@ use crate::common;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use semseq::command::run::{execute, RunConfig};
 use semseq::error::Error;
 use semseq::input::{read_traversal, ReadOptions, Traversal};
 use semseq::params::{Params, Preset};
 use semseq::pipeline::{segment_reference, AttributeMatrix};
-use semseq::run::{execute, RunConfig};
 use semseq::types::Method;
 
 fn fixtures() -> PathBuf {

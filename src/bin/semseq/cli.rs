@@ -12,15 +12,15 @@ use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use semseq::attributes::SourceKind;
+use semseq::command::eval::EvalConfig;
+use semseq::command::import::{ImportOptions, Timing, DEFAULT_TOPIC};
+use semseq::command::run::RunConfig;
+use semseq::command::sweep::{RValue, SweepConfig};
 use semseq::error::{Error, Result};
-use semseq::import::{ImportOptions, Timing, DEFAULT_TOPIC};
 use semseq::input::ground_truth::GroundTruthSource;
 use semseq::model::{Backend, Transform};
 use semseq::output::sidecar::ChunkCompression;
 use semseq::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
-use semseq::report::EvalConfig;
-use semseq::run::RunConfig;
-use semseq::sweep::{RValue, SweepConfig};
 use semseq::types::Method;
 
 /// A value parser for one of the library's named choices: the names are listed in `--help` and
@@ -136,12 +136,12 @@ pub struct FrameBudgetArgs {
 }
 
 fn parse_seconds_arg(s: &str) -> std::result::Result<u64, String> {
-    semseq::import::parse_seconds(s)
+    semseq::command::import::parse_seconds(s)
         .ok_or_else(|| format!("{s:?}: expected non-negative decimal seconds, e.g. 1700000000.5"))
 }
 
 impl ImportArgs {
-    /// The import request these arguments stand for (checked by [`semseq::import::import_folder`]).
+    /// The import request these arguments stand for (checked by [`semseq::command::import::import_folder`]).
     pub fn into_options(self) -> ImportOptions {
         let timing = match self.times {
             Some(p) => Timing::Times(p),
@@ -179,7 +179,7 @@ pub struct AttributesArgs {
     #[arg(long)]
     pub image_topic: Option<String>,
     /// Topic of the attribute channel written.
-    #[arg(long, default_value = semseq::attributes::ATTRIBUTE_TOPIC)]
+    #[arg(long, default_value = semseq::format::SCENE_ATTRIBUTES_TOPIC)]
     pub topic: String,
     /// Map the outputs to [0, 1]: none, sigmoid, softmax or minmax (overrides the manifest).
     #[arg(long, value_name = "none|sigmoid|softmax|minmax")]
@@ -225,8 +225,8 @@ impl EngineArgs {
 }
 
 impl AttributesArgs {
-    pub fn into_config(self) -> semseq::attributes::AttributesConfig {
-        semseq::attributes::AttributesConfig {
+    pub fn into_config(self) -> semseq::command::attributes::AttributesConfig {
+        semseq::command::attributes::AttributesConfig {
             recording: self.recording,
             model: self.model,
             out: self.out,
@@ -410,7 +410,7 @@ pub struct RunArgs {
     pub no_rrd: bool,
     /// Largest width or height, in pixels, of a matrix or image in the Rerun recording; larger
     /// ones are block-averaged down (keeps long traversals viewable).
-    #[arg(long, value_name = "PIXELS", default_value_t = semseq::run::DEFAULT_RRD_MAX_SIDE, value_parser = parse_max_side)]
+    #[arg(long, value_name = "PIXELS", default_value_t = semseq::command::run::DEFAULT_RRD_MAX_SIDE, value_parser = parse_max_side)]
     pub rrd_max_side: usize,
     /// Replace OUT_DIR if it exists and semseq wrote it (only once the new one is complete);
     /// anything else is refused.
@@ -469,10 +469,10 @@ pub struct DiffArgs {
     #[arg(value_name = "ACTUAL")]
     pub actual: PathBuf,
     /// Largest accepted absolute difference of a match score (uniqueness ratio) or posterior.
-    #[arg(long, value_name = "ABS", default_value_t = semseq::diff::DEFAULT_SCORE_TOLERANCE)]
+    #[arg(long, value_name = "ABS", default_value_t = semseq::command::diff::DEFAULT_SCORE_TOLERANCE)]
     pub score_tolerance: f64,
     /// Largest accepted relative difference of a matrix element: |a - b| <= TOL * max(1, |a|, |b|).
-    #[arg(long, value_name = "REL", default_value_t = semseq::diff::DEFAULT_MATRIX_TOLERANCE)]
+    #[arg(long, value_name = "REL", default_value_t = semseq::command::diff::DEFAULT_MATRIX_TOLERANCE)]
     pub matrix_tolerance: f64,
     /// Count a different semseq version in the run metadata as a difference.
     #[arg(long)]
@@ -489,8 +489,8 @@ pub struct DiffArgs {
 }
 
 impl DiffArgs {
-    pub fn into_config(self) -> semseq::diff::DiffConfig {
-        semseq::diff::DiffConfig {
+    pub fn into_config(self) -> semseq::command::diff::DiffConfig {
+        semseq::command::diff::DiffConfig {
             golden: self.golden,
             actual: self.actual,
             score_tolerance: self.score_tolerance,
@@ -718,7 +718,7 @@ mod tests {
     #[test]
     fn rrd_max_side_option() {
         let base = ["semseq", "run", "--reference", "a", "--query", "b", "--out", "o"];
-        assert_eq!(parse(&base).unwrap().rrd_max_side, semseq::run::DEFAULT_RRD_MAX_SIDE);
+        assert_eq!(parse(&base).unwrap().rrd_max_side, semseq::command::run::DEFAULT_RRD_MAX_SIDE);
         let c = parse(&[&base[..], &["--rrd-max-side", "300"]].concat()).unwrap();
         assert_eq!(c.rrd_max_side, 300);
         for bad in ["0", "-1", "x"] {

@@ -77,8 +77,8 @@ mod tests {
     /// The messages users see name the flags, as before the library stopped naming them.
     #[test]
     fn validation_messages_name_the_flags() {
+        use semseq::command::run::{execute, RunConfig};
         use semseq::params::{Params, Preset};
-        use semseq::run::{execute, RunConfig};
         let run = |edit: &dyn Fn(&mut RunConfig)| {
             let params = Params::preset(Preset::Paper);
             let mut cfg =

@@ -42,20 +42,20 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
         Command::Run(args) => {
             let cfg = args.into_config()?;
-            let report = semseq::run::execute(&cfg)?;
+            let report = semseq::command::run::execute(&cfg)?;
             print_out(&format!("{report}\n"))?;
         }
         Command::Import(args) => {
-            let report = semseq::import::import_folder(&args.into_options())?;
+            let report = semseq::command::import::import_folder(&args.into_options())?;
             print_out(&format!("{report}\n"))?;
         }
         Command::Info(args) => {
-            let info = semseq::info::describe(&args.file)?;
+            let info = semseq::command::info::describe(&args.file)?;
             print_out(&if args.json { format!("{}\n", info.to_json()) } else { info.to_string() })?;
         }
         Command::Attributes(args) => {
             let cfg = args.into_config();
-            let r = semseq::attributes::compute_recording(&cfg)?;
+            let r = semseq::command::attributes::compute_recording(&cfg)?;
             let (h, w) = r.input_size;
             print_out(&format!(
                 "frames:     {} on {}\nmodel:      {} ({} x {} input, D = {}, transform {})\ntime:       {:.2} s ({:.1} frames/s)\nwrote {}\n",
@@ -72,16 +72,16 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             ))?;
         }
         Command::Eval(args) => {
-            let outcome = semseq::report::execute(&args.into_config())?;
+            let outcome = semseq::command::eval::execute(&args.into_config())?;
             print_out(&format!("{outcome}\n"))?;
         }
         Command::Sweep(args) => {
-            let outcome = semseq::sweep::execute(&args.into_config()?)?;
+            let outcome = semseq::command::sweep::execute(&args.into_config()?)?;
             print_out(&format!("{outcome}\n"))?;
         }
         Command::Diff(args) => {
             let json = args.json;
-            let report = semseq::diff::execute(&args.into_config())?;
+            let report = semseq::command::diff::execute(&args.into_config())?;
             print_out(&if json { format!("{}\n", report.to_json()) } else { report.to_string() })?;
             return Ok(report.equal);
         }

@@ -14,6 +14,8 @@ use std::str::FromStr;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::command::eval::write_json;
+use crate::command::run::{read_inputs, RunConfig};
 use crate::difference::difference_matrix;
 use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
@@ -22,8 +24,6 @@ use crate::format::{SWEEP_JSON, SWEEP_PNG};
 use crate::output::commit::Target;
 use crate::output::plot::{self, Figure, Series};
 use crate::preprocess::patch_normalise;
-use crate::report::write_json;
-use crate::run::{read_inputs, RunConfig};
 use crate::search::search;
 use crate::types::{GreyImage, Method};
 
@@ -161,7 +161,7 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;
     let vanilla = run.methods.contains(&Method::Vanilla);
-    let segmentation = crate::run::reference_segmentation(run, &reference, &mut Default::default())?;
+    let segmentation = crate::command::run::reference_segmentation(run, &reference, &mut Default::default())?;
     let steps = ps.len() * (if vanilla { rs.len() } else { 0 } + segmentation.is_some() as usize);
     let progress = crate::output::progress::bar(steps as u64, "sweep");
     let (tolerance, threshold) = (run.params.tolerance, run.params.search.threshold);

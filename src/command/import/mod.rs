@@ -713,7 +713,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     match &opts.timing {
         Timing::Rate { hz, start_ns } => {
             put("rate_hz", hz.to_string());
-            put("start", crate::info::format_time(*start_ns));
+            put("start", crate::command::info::format_time(*start_ns));
         }
         Timing::Times(p) => put("times_file", file_name(p)),
     }
@@ -775,8 +775,8 @@ impl fmt::Display for ImportReport {
         writeln!(
             f,
             "log times:   {} .. {} s",
-            crate::info::format_time(self.first_time),
-            crate::info::format_time(self.last_time)
+            crate::command::info::format_time(self.first_time),
+            crate::command::info::format_time(self.last_time)
         )?;
         if let Some(d) = self.attribute_dims {
             let labels = self.attribute_labels.as_ref().map_or("no names".to_string(), |l| {
