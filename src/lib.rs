@@ -28,7 +28,7 @@
 //! What a library user needs is re-exported at the crate root: the parameters ([`Params`],
 //! [`Preset`]), the request of a whole run with its outputs ([`RunConfig`], [`execute`],
 //! [`RunReport`]), reading a recording ([`read_traversal`], [`ReadOptions`], [`Traversal`]),
-//! the numeric pipeline on plain data ([`run_pipeline`], [`AttributeMatrix`], [`RunResult`],
+//! the numeric pipeline on plain data ([`run_pipeline`], [`AttributeMatrix`], [`PipelineResult`],
 //! [`MethodResult`], [`Match`], [`Method`]) and the errors ([`Error`], [`ErrorKind`],
 //! [`Setting`]). Errors name the library's settings by their fields (`search.ds`), never by
 //! command-line flags; the `semseq` binary words them as its flags.
@@ -79,6 +79,6 @@ pub use command::run::{execute, RunConfig, RunReport};
 pub use error::{Error, ErrorKind, Result};
 pub use input::{read_traversal, ReadOptions, Traversal};
 pub use params::{Params, Preset};
-pub use pipeline::{run_pipeline, AttributeMatrix, MethodResult, RunResult};
+pub use pipeline::{run_pipeline, AttributeMatrix, MethodResult, PipelineResult};
 pub use setting::{Message, Setting};
 pub use types::{Match, Method};

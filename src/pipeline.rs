@@ -118,7 +118,7 @@ pub struct MethodResult {
 
 /// Everything a run computes.
 #[derive(Debug, Clone)]
-pub struct RunResult {
+pub struct PipelineResult {
     /// Raw difference matrix D (n reference x m query).
     pub difference: Matrix,
     /// Present when a method needed it (semantic).
@@ -210,7 +210,7 @@ pub fn run_pipeline(
     attributes: Option<AttributeMatrix>,
     methods: &[Method],
     params: &Params,
-) -> Result<RunResult> {
+) -> Result<PipelineResult> {
     run_pipeline_timed(reference, query, attributes, methods, params, &mut StageTimes::default())
 }
 
@@ -231,7 +231,7 @@ pub fn run_pipeline_timed(
     methods: &[Method],
     params: &Params,
     times: &mut StageTimes,
-) -> Result<RunResult> {
+) -> Result<PipelineResult> {
     let difference = difference_timed(reference, query, params, times);
     let segmentation = segment_for(methods, attributes, params, times)?;
     Ok(enhance_and_search(difference, segmentation, methods, params, times))
@@ -246,7 +246,7 @@ pub fn enhance_and_search(
     methods: &[Method],
     params: &Params,
     times: &mut StageTimes,
-) -> RunResult {
+) -> PipelineResult {
     let mut results = Vec::with_capacity(methods.len());
     for &method in methods {
         let window = method_window(method, segmentation.as_ref(), params.enhance.window);
@@ -260,7 +260,7 @@ pub fn enhance_and_search(
         log::info!("{}: sequence search {:.2?}", method.name(), clock.elapsed());
         results.push(MethodResult { method, enhanced, matches });
     }
-    RunResult { difference, segmentation, methods: results }
+    PipelineResult { difference, segmentation, methods: results }
 }
 
 /// The rows the streaming mode hands to its sink: for the queries `queries` (global indices),
@@ -321,7 +321,7 @@ impl Columns {
 /// global minimum (`DD - min(DD(:))`, which every match depends on); the second recomputes the
 /// block, enhances it with that shift, keeps the last ds columns for the sequence search and
 /// hands every query whose sequence is complete to `sink`, in query order. Rows and matches are
-/// bit-identical to [`run_pipeline`]'s. The returned [`RunResult`] has the matches and the
+/// bit-identical to [`run_pipeline`]'s. The returned [`PipelineResult`] has the matches and the
 /// segmentation but empty matrices. `segmentation` ([`segment_reference`]) is needed only by
 /// [`Method::Semantic`].
 #[allow(clippy::too_many_arguments)]
@@ -334,7 +334,7 @@ pub fn run_streaming(
     block: usize,
     times: &mut StageTimes,
     mut sink: impl FnMut(StreamRows) -> Result<()>,
-) -> Result<RunResult> {
+) -> Result<PipelineResult> {
     use crate::difference::{difference_block, Kernel, Packed};
     use crate::enhance::{enhance_shifted, z_minimum};
     use crate::search::{effective_ds, search_columns};
@@ -419,5 +419,5 @@ pub fn run_streaming(
         .zip(all_matches)
         .map(|(&method, matches)| MethodResult { method, enhanced: Matrix::zeros(0, 0), matches })
         .collect();
-    Ok(RunResult { difference: Matrix::zeros(0, 0), segmentation, methods })
+    Ok(PipelineResult { difference: Matrix::zeros(0, 0), segmentation, methods })
 }

@@ -18,8 +18,8 @@ use crate::output::sidecar::{self, ChunkCompression};
 use crate::output::staging::file_name;
 use crate::params::Params;
 use crate::pipeline::{
-    difference_timed, enhance_and_search, given_segmentation, run_streaming, segment_for, AttributeMatrix, RunResult,
-    SegmentationResult, SegmentationSource,
+    difference_timed, enhance_and_search, given_segmentation, run_streaming, segment_for, AttributeMatrix,
+    PipelineResult, SegmentationResult, SegmentationSource,
 };
 use crate::setting::Setting;
 use crate::timing::{peak_rss_bytes, StageTimes};
@@ -136,7 +136,7 @@ pub struct RunReport {
     /// Query frames dropped by `skip_bad_frames`.
     pub query_skipped: usize,
     /// Everything the pipeline computed.
-    pub result: RunResult,
+    pub result: PipelineResult,
     /// Precision and recall per method, when ground truth was given.
     pub evaluations: Vec<(Method, Evaluation)>,
     /// The files written, relative to `out`.
@@ -594,7 +594,7 @@ fn write_rrd(
     path: &Path,
     reference: &Traversal,
     query: &Traversal,
-    result: &RunResult,
+    result: &PipelineResult,
     truth: Truth,
     evaluations: &[(Method, Evaluation)],
 ) -> Result<()> {
@@ -629,7 +629,7 @@ fn write_rrd(
     path: &Path,
     _: &Traversal,
     _: &Traversal,
-    _: &RunResult,
+    _: &PipelineResult,
     _: Truth,
     _: &[(Method, Evaluation)],
 ) -> Result<()> {

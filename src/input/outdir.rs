@@ -20,7 +20,7 @@ use crate::types::Match;
 
 /// What `semseq run` left in OUT_DIR, as `semseq eval` reads it.
 #[derive(Debug, Clone)]
-pub struct RunRecord {
+pub struct FinishedRun {
     /// The `semseq.run` metadata record.
     pub metadata: BTreeMap<String, String>,
     /// Per method (in the run's order), the match of every query frame.
@@ -32,7 +32,7 @@ pub struct RunRecord {
 }
 
 /// Read the run metadata and the matches of every method from `out_dir`.
-pub fn read_run(out_dir: &Path) -> Result<RunRecord> {
+pub fn read_run(out_dir: &Path) -> Result<FinishedRun> {
     let path = out_dir.join(QUERY_SIDECAR);
     let not_run = |reason: String| Error::NotARun { path: out_dir.to_path_buf(), reason };
     if !path.is_file() {
@@ -43,7 +43,7 @@ pub fn read_run(out_dir: &Path) -> Result<RunRecord> {
 
 /// [`read_run`] of the query sidecar already open (or held in memory:
 /// [`Recording::from_bytes`]); `out_dir` names the run in messages.
-pub fn read_run_recording(rec: &Recording, out_dir: &Path) -> Result<RunRecord> {
+pub fn read_run_recording(rec: &Recording, out_dir: &Path) -> Result<FinishedRun> {
     let not_run = |reason: String| Error::NotARun { path: out_dir.to_path_buf(), reason };
     if rec.summary().is_none() {
         return Err(not_run(format!("{QUERY_SIDECAR} has no summary")));
@@ -96,7 +96,7 @@ pub fn read_run_recording(rec: &Recording, out_dir: &Path) -> Result<RunRecord> 
     if methods.is_empty() {
         return Err(not_run("the run metadata names no method".into()));
     }
-    Ok(RunRecord { metadata, methods, query_frames, reference_frames, threshold, tolerance })
+    Ok(FinishedRun { metadata, methods, query_frames, reference_frames, threshold, tolerance })
 }
 
 /// A matrix read back: `height` query rows of `width` reference values.

@@ -63,7 +63,9 @@ use rerun::{
 use crate::attributes::SourceKind;
 use crate::enhance::window_bounds;
 use crate::evaluate::{Evaluation, GroundTruth};
-use crate::pipeline::{method_window, AttributeMatrix, MethodResult, RunResult, SegmentationResult, TraversalView};
+use crate::pipeline::{
+    method_window, AttributeMatrix, MethodResult, PipelineResult, SegmentationResult, TraversalView,
+};
 use crate::types::{GreyImage, Match, Matrix, Method};
 
 /// Default largest width or height of a matrix or image in the recording (`--rrd-max-side`).
@@ -91,7 +93,7 @@ const STRETCH: (f64, f64) = (0.01, 0.99);
 pub struct RrdInput<'a> {
     pub reference: TraversalView<'a>,
     pub query: TraversalView<'a>,
-    pub run: &'a RunResult,
+    pub run: &'a PipelineResult,
     /// Names of the attribute dimensions, used to name the HMM states by their top attributes.
     pub attribute_labels: Option<&'a [String]>,
     /// The reference's attribute vectors (one per reference frame), for each segment's top-5

@@ -17,7 +17,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::format::{self, schemas, PlaceMatch, SegmentBoundary, SegmentLabel, Time};
-use crate::pipeline::{RunResult, SegmentationResult};
+use crate::pipeline::{PipelineResult, SegmentationResult};
 use crate::types::Matrix;
 
 /// How the chunks of an output file are compressed (`--compression`).
@@ -403,7 +403,7 @@ pub fn write_query(
     embed_from: Option<&Path>,
     query_times: &[u64],
     reference_times: &[u64],
-    run: &RunResult,
+    run: &PipelineResult,
     opts: QueryOptions,
     meta: &BTreeMap<String, String>,
 ) -> Result<()> {

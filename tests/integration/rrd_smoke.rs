@@ -3,7 +3,7 @@
 
 use semseq::attributes::SourceKind;
 use semseq::output::rrd::{write_rrd, AttributeOrigin, RrdError, RrdInput};
-use semseq::pipeline::{AttributeMatrix, MethodResult, RunResult, SegmentationResult, TraversalView};
+use semseq::pipeline::{AttributeMatrix, MethodResult, PipelineResult, SegmentationResult, TraversalView};
 use semseq::types::{GreyImage, Match, Matrix, Method, Segment};
 
 const N_REF: usize = 12;
@@ -43,7 +43,7 @@ fn matches(offset: usize) -> Vec<Match> {
         .collect()
 }
 
-fn run() -> RunResult {
+fn run() -> PipelineResult {
     let difference = matrix(|r, q| if (r, q) == (3, 3) { f32::NAN } else { (r as f32 - q as f32).abs() });
     let segments = vec![
         Segment { id: 0, label: 0, start: 0, end: 3 },
@@ -51,7 +51,7 @@ fn run() -> RunResult {
         Segment { id: 2, label: 0, start: 8, end: 11 },
     ];
     let labels = segments.iter().flat_map(|s| std::iter::repeat_n(s.label, s.len())).collect();
-    RunResult {
+    PipelineResult {
         segmentation: Some(SegmentationResult {
             n_states: 3,
             labels,
