@@ -4,9 +4,26 @@
 //! [`RunConfig`](crate::command::run::RunConfig)), never of command-line flags: a message that names a
 //! setting carries a [`Setting`] in a [`Message`], and a front end words it its own way (the
 //! `semseq` binary as the flag that sets it, see [`Error::render`](crate::Error::render)).
+//!
+//! Some messages are made into plain text before they reach a front end: the free-text reason
+//! inside an error (a CSV line that is wrong, a frame that cannot be decoded) and the warnings
+//! the library logs. Those are worded when they are made, by [`Message::worded`], with the
+//! wording a front end installed once at start-up ([`set_wording`]; the `semseq` binary installs
+//! its flags). Without one, settings read as their fields.
 #![warn(missing_docs)]
 
 use std::fmt;
+use std::sync::OnceLock;
+
+/// The wording [`set_wording`] installed.
+static WORDING: OnceLock<fn(Setting) -> String> = OnceLock::new();
+
+/// Install how settings are worded in messages made into text inside the library
+/// ([`Message::worded`]). The first call wins; later calls are ignored, so a front end calls it
+/// once, before any work.
+pub fn set_wording(word: fn(Setting) -> String) {
+    let _ = WORDING.set(word);
+}
 
 /// A setting a message can name. [`Setting::field`] is the library's name for it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -62,6 +79,24 @@ pub enum Setting {
     Times,
     /// The CSV of scene attributes of an import (`ImportOptions::attributes`).
     ImportAttributes,
+    /// The frame rate of an imported folder (`ImportOptions::timing`, `Timing::Rate::hz`).
+    ImportRate,
+    /// The log time of an imported folder's first image (`Timing::Rate::start_ns`).
+    ImportStart,
+    /// The image topic an import writes (`ImportOptions::topic`).
+    ImportTopic,
+    /// The crop an import records (`ImportOptions::crop`).
+    ImportCrop,
+    /// [`RunConfig::ground_truth`](crate::command::run::RunConfig::ground_truth).
+    GroundTruth,
+    /// `enhance.zero_variance`: the enhanced row of a one-frame segment.
+    ZeroVariance,
+    /// The windows R a sweep runs (`SweepConfig::r_values`).
+    SweepWindows,
+    /// The patch sizes P a sweep runs (`SweepConfig::p_values`).
+    SweepPatchSizes,
+    /// Counting a different semseq version as a difference (`DiffConfig::strict_version`).
+    StrictVersion,
 }
 
 impl Setting {
@@ -93,6 +128,15 @@ impl Setting {
             Setting::Glob => "glob",
             Setting::Times => "times",
             Setting::ImportAttributes => "attributes",
+            Setting::ImportRate => "timing.hz",
+            Setting::ImportStart => "timing.start_ns",
+            Setting::ImportTopic => "topic",
+            Setting::ImportCrop => "crop",
+            Setting::GroundTruth => "ground_truth",
+            Setting::ZeroVariance => "enhance.zero_variance",
+            Setting::SweepWindows => "r_values",
+            Setting::SweepPatchSizes => "p_values",
+            Setting::StrictVersion => "strict_version",
         }
     }
 
@@ -144,6 +188,13 @@ impl Message {
                 Piece::Setting(s) => word(*s),
             })
             .collect()
+    }
+
+    /// The message in words, each setting worded by the wording a front end installed with
+    /// [`set_wording`] (by its field without one). For text that is stored or logged before a
+    /// front end sees it: a reason inside an error, a warning.
+    pub fn worded(&self) -> String {
+        self.render(&|s| WORDING.get().map_or_else(|| s.field_words(), |w| w(s)))
     }
 
     /// This message followed by `other`.

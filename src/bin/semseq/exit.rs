@@ -36,9 +36,23 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::Glob => "--glob",
         Setting::Times => "--times",
         Setting::ImportAttributes => "--attributes",
+        Setting::ImportRate => "--rate",
+        Setting::ImportStart => "--start",
+        Setting::ImportTopic => "--topic",
+        Setting::ImportCrop => "--crop",
+        Setting::GroundTruth => "--ground-truth",
+        Setting::ZeroVariance => "--zero-variance",
+        Setting::SweepWindows => "--r-values",
+        Setting::SweepPatchSizes => "--p-values",
+        Setting::StrictVersion => "--strict-version",
         // `Setting` is non-exhaustive: a setting added later reads as its field until it has a flag.
         other => other.field(),
     }
+}
+
+/// [`flag`] as a `String`: the wording the binary installs for the library's messages.
+pub fn flag_words(s: Setting) -> String {
+    flag(s).to_string()
 }
 
 /// The message printed for `e`: a library error with its settings worded as flags.
@@ -113,5 +127,36 @@ mod tests {
         );
         let (m, _) = run(&|c| c.params.preprocess.crop = Some([0, 0, 64, 1]));
         assert!(m.starts_with("invalid parameter: --crop 0,0,64,1 must satisfy"), "{m}");
+    }
+
+    /// Import's validations name its flags.
+    #[test]
+    fn import_messages_name_the_flags() {
+        use semseq::command::import::{import_folder, ImportOptions, Timing};
+        let run = |edit: &dyn Fn(&mut ImportOptions)| {
+            let mut opts = ImportOptions::new("no-such-folder", "out.mcap");
+            edit(&mut opts);
+            message(&anyhow::Error::from(import_folder(&opts).unwrap_err()))
+        };
+        assert_eq!(run(&|o| o.every = 0), "invalid parameter: --every must be at least 1");
+        assert_eq!(
+            run(&|o| o.timing = Timing::Rate { hz: 0.0, start_ns: 0 }),
+            "invalid parameter: --rate must be a positive number of images per second, not 0"
+        );
+        assert_eq!(run(&|o| o.topic.clear()), "invalid parameter: --topic must not be empty");
+        assert_eq!(
+            run(&|o| o.crop = Some([5, 0, 4, 0])),
+            "invalid parameter: --crop 5,0,4,0: expected x0 <= x1 and y0 <= y1 (inclusive corners)"
+        );
+    }
+
+    /// Text the library makes before the binary sees it (reasons inside errors, warnings) is
+    /// worded with the flags once the binary installed them.
+    #[test]
+    fn installed_wording_names_the_flags() {
+        semseq::setting::set_wording(flag_words);
+        let m = semseq::msg![Setting::Every, " and ", Setting::Glob];
+        assert_eq!(m.worded(), "--every and --glob");
+        assert_eq!(m.to_string(), "every and glob", "Display keeps the fields");
     }
 }

@@ -19,6 +19,8 @@ fn main() -> ExitCode {
         _ => "debug",
     };
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(level)).format_timestamp(None).init();
+    // Settings named in warnings and in the reasons inside errors read as this binary's flags.
+    semseq::setting::set_wording(exit::flag_words);
     let code = match run(cli) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),

@@ -24,19 +24,27 @@
 //! - `--crop` cannot be applied without re-encoding, so it is validated against the image size
 //!   and recorded as image-channel metadata `semseq.crop`; the images are stored whole.
 
-use std::cmp::Ordering;
+mod csv;
+mod folder;
+mod glob;
+
 use std::collections::BTreeMap;
 use std::fmt;
-use std::io::Read;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use crate::display::{display_name, display_path};
 use crate::error::{Error, Result};
+use crate::evaluate::GroundTruth;
 use crate::format::{CROP_METADATA, GROUND_TRUTH_TOPIC, IMPORT_METADATA};
 use crate::input::ground_truth::GroundTruthRows;
 use crate::output::commit::{Input, Target};
 use crate::output::recording::{ImageEncoding, TraversalWriter};
 use crate::output::staging::file_name;
+use crate::setting::Setting;
+pub use csv::parse_seconds;
+use csv::AttributeTable;
+use folder::ImageFile;
+pub use glob::{natural_cmp, Glob};
 
 /// Default image topic (the one `tools/pack_images.py` writes too).
 pub const DEFAULT_TOPIC: &str = "/camera/image/compressed";
@@ -135,420 +143,28 @@ pub struct ImportReport {
     pub crop: Option<[usize; 4]>,
 }
 
-// ---------------------------------------------------------------------------------------------
-// File names: natural order and glob patterns.
-
-/// Natural order of file names: runs of digits compare as numbers (`Image2` < `Image10`), the
-/// rest byte-wise; names equal as numbers (`01` and `1`) fall back to byte order.
-pub fn natural_cmp(a: &str, b: &str) -> Ordering {
-    let (mut x, mut y) = (a.as_bytes(), b.as_bytes());
-    loop {
-        match (x.first(), y.first()) {
-            (None, None) => return a.cmp(b),
-            (None, Some(_)) => return Ordering::Less,
-            (Some(_), None) => return Ordering::Greater,
-            (Some(c), Some(d)) if c.is_ascii_digit() && d.is_ascii_digit() => {
-                let split = |s: &[u8]| s.iter().position(|b| !b.is_ascii_digit()).unwrap_or(s.len());
-                let (nx, ny) = (split(x), split(y));
-                let trim = |s: &[u8]| {
-                    let z = s.iter().position(|&b| b != b'0').unwrap_or(s.len());
-                    s[z..].to_vec()
-                };
-                let (tx, ty) = (trim(&x[..nx]), trim(&y[..ny]));
-                let ord = tx.len().cmp(&ty.len()).then_with(|| tx.cmp(&ty));
-                if ord != Ordering::Equal {
-                    return ord;
-                }
-                x = &x[nx..];
-                y = &y[ny..];
-            }
-            (Some(c), Some(d)) => {
-                if c != d {
-                    return c.cmp(d);
-                }
-                x = &x[1..];
-                y = &y[1..];
-            }
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Eq)]
-enum Token {
-    Literal(char),
-    AnyChar,
-    Star,
-    Class { negated: bool, ranges: Vec<(char, char)> },
-}
-
-/// A shell-style file-name pattern: `*` any run of characters, `?` one character, `[abc]`,
-/// `[a-z]`, `[!0-9]` (or `[^0-9]`) one character of a set, `\` escapes the next character.
-/// Matching is case-sensitive and on the whole name; a name starting with `.` only matches a
-/// pattern starting with `.` (as in the shell).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Glob {
-    pattern: String,
-    tokens: Vec<Token>,
-}
-
-impl Glob {
-    pub fn new(pattern: &str) -> Result<Self> {
-        let bad = |reason: &str| Error::BadGlob { pattern: pattern.to_string(), reason: reason.to_string() };
-        if pattern.is_empty() {
-            return Err(bad("the pattern is empty"));
-        }
-        if pattern.contains('/') || pattern.contains(std::path::MAIN_SEPARATOR) {
-            return Err(bad("it matches file names inside FOLDER, not paths; put the directory in FOLDER"));
-        }
-        let mut tokens = Vec::new();
-        let mut chars = pattern.chars().peekable();
-        while let Some(c) = chars.next() {
-            match c {
-                '*' => {
-                    if tokens.last() != Some(&Token::Star) {
-                        tokens.push(Token::Star);
-                    }
-                }
-                '?' => tokens.push(Token::AnyChar),
-                '\\' => tokens.push(Token::Literal(chars.next().ok_or_else(|| bad("it ends with a lone \\"))?)),
-                '[' => {
-                    let negated = matches!(chars.peek(), Some('!') | Some('^'));
-                    if negated {
-                        chars.next();
-                    }
-                    let mut ranges = Vec::new();
-                    let mut first = true;
-                    loop {
-                        let c = chars.next().ok_or_else(|| bad("a [ is not closed by ]"))?;
-                        if c == ']' && !first {
-                            break;
-                        }
-                        first = false;
-                        let lo =
-                            if c == '\\' { chars.next().ok_or_else(|| bad("a [ is not closed by ]"))? } else { c };
-                        let mut hi = lo;
-                        if chars.peek() == Some(&'-') {
-                            let mut ahead = chars.clone();
-                            ahead.next();
-                            if let Some(&h) = ahead.peek().filter(|&&h| h != ']') {
-                                chars.next();
-                                chars.next();
-                                hi = h;
-                            }
-                        }
-                        if hi < lo {
-                            return Err(bad(&format!("the range {lo}-{hi} is reversed")));
-                        }
-                        ranges.push((lo, hi));
-                    }
-                    tokens.push(Token::Class { negated, ranges });
-                }
-                c => tokens.push(Token::Literal(c)),
-            }
-        }
-        Ok(Glob { pattern: pattern.to_string(), tokens })
-    }
-
-    pub fn as_str(&self) -> &str {
-        &self.pattern
-    }
-
-    /// Whether a file name matches.
-    pub fn matches(&self, name: &str) -> bool {
-        let s: Vec<char> = name.chars().collect();
-        if s.first() == Some(&'.') && self.tokens.first() != Some(&Token::Literal('.')) {
-            return false;
-        }
-        let one = |t: &Token, c: char| match t {
-            Token::Literal(l) => *l == c,
-            Token::AnyChar => true,
-            Token::Class { negated, ranges } => ranges.iter().any(|&(lo, hi)| lo <= c && c <= hi) != *negated,
-            Token::Star => false,
-        };
-        // Two pointers with one backtrack point: the last star and where its run ends.
-        let (mut p, mut i) = (0, 0);
-        let mut star: Option<(usize, usize)> = None;
-        while i < s.len() {
-            if p < self.tokens.len() && self.tokens[p] == Token::Star {
-                star = Some((p, i));
-                p += 1;
-            } else if p < self.tokens.len() && one(&self.tokens[p], s[i]) {
-                p += 1;
-                i += 1;
-            } else if let Some((sp, si)) = star {
-                p = sp + 1;
-                i = si + 1;
-                star = Some((sp, si + 1));
-            } else {
-                return false;
-            }
-        }
-        self.tokens[p..].iter().all(|t| *t == Token::Star)
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-// The per-image CSVs.
-
-/// The fields of a CSV line: split at `,`, `;` or tab when it has one, else at whitespace.
-fn fields(line: &str) -> Vec<&str> {
-    if line.contains([',', ';', '\t']) {
-        line.split([',', ';', '\t']).map(str::trim).collect()
-    } else {
-        line.split_whitespace().collect()
-    }
-}
-
-/// The non-empty, non-comment lines of a CSV, with their 1-based line numbers.
-fn data_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
-    text.lines().enumerate().map(|(k, l)| (k + 1, l.trim())).filter(|(_, l)| !l.is_empty() && !l.starts_with('#'))
-}
-
-/// Decimal seconds (`1403636579.763555`, `12`, `0.5`) to nanoseconds, exactly (digits beyond
-/// the ninth decimal are dropped). `None` for anything else (signs, exponents, empty).
-pub fn parse_seconds(s: &str) -> Option<u64> {
-    let s = s.trim();
-    let (int, frac) = s.split_once('.').unwrap_or((s, ""));
-    if (int.is_empty() && frac.is_empty()) || !int.bytes().chain(frac.bytes()).all(|b| b.is_ascii_digit()) {
-        return None;
-    }
-    let secs: u64 = if int.is_empty() { 0 } else { int.parse().ok()? };
-    let nanos = frac.bytes().take(9).enumerate().map(|(i, b)| (b - b'0') as u64 * 10u64.pow(8 - i as u32)).sum::<u64>();
-    secs.checked_mul(1_000_000_000)?.checked_add(nanos)
-}
-
-fn read_text(path: &Path) -> Result<String> {
-    crate::input::check_regular_file(path)?;
-    std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
-}
-
-/// `--times`: one time in seconds per selected image (first field of each row), strictly
-/// increasing; a first line whose first field does not parse as a number is a header. A
-/// number that is not a non-negative decimal (`-1`, `1e9`) is refused, on the first line too:
-/// log times count nanoseconds from the Unix epoch and cannot be negative.
-fn read_times(path: &Path, n_images: usize) -> Result<Vec<u64>> {
-    let err =
-        |reason: String| Error::ImportCsv { setting: crate::setting::Setting::Times, path: path.to_path_buf(), reason };
-    let text = read_text(path)?;
-    let mut times: Vec<u64> = Vec::new();
-    for (k, (line_no, line)) in data_lines(&text).enumerate() {
-        let first = fields(line).first().copied().unwrap_or("");
-        let Some(t) = parse_seconds(first) else {
-            let number = first.parse::<f64>().ok();
-            if k == 0 && number.is_none() {
-                continue; // header
-            }
-            if number.is_some_and(|v| v < 0.0) {
-                return Err(err(format!(
-                    "line {line_no}: time {first} is negative; log times count from the Unix epoch and cannot be \
-                     before it (shift every time by the same offset)"
-                )));
-            }
-            return Err(err(format!(
-                "line {line_no}: {first:?} is not a time in seconds (a non-negative decimal number such as 1403636579.763555)"
-            )));
-        };
-        if let Some(&prev) = times.last() {
-            if t <= prev {
-                return Err(err(format!(
-                    "line {line_no}: time {first} is not after the previous one; times must increase strictly"
-                )));
-            }
-        }
-        times.push(t);
-    }
-    if times.len() != n_images {
-        return Err(err(format!(
-            "has {} times but {n_images} images are selected (one time per image, in natural file order, before --every)",
-            times.len()
-        )));
-    }
-    Ok(times)
-}
-
-/// The rows of an attribute CSV and the names from its header.
-struct AttributeTable {
-    labels: Option<Vec<String>>,
-    rows: Vec<Vec<f64>>,
-}
-
-/// `--attributes`: rows of D numbers in [0, 1], one per selected image; a first line with a
-/// field that is not a number is a header holding the D attribute names.
-fn read_attribute_csv(path: &Path, n_images: usize) -> Result<AttributeTable> {
-    let err = |reason: String| Error::ImportCsv {
-        setting: crate::setting::Setting::ImportAttributes,
-        path: path.to_path_buf(),
-        reason,
-    };
-    let text = read_text(path)?;
-    let mut labels: Option<Vec<String>> = None;
-    let mut rows: Vec<Vec<f64>> = Vec::new();
-    for (k, (line_no, line)) in data_lines(&text).enumerate() {
-        let f = fields(line);
-        let parsed: Option<Vec<f64>> = f.iter().map(|x| x.parse::<f64>().ok()).collect();
-        let Some(row) = parsed else {
-            if k == 0 {
-                let names: Vec<String> = f.iter().map(|s| s.trim_matches('"').to_string()).collect();
-                if names.iter().any(String::is_empty) {
-                    return Err(err(format!("line {line_no}: the header has an empty attribute name")));
-                }
-                labels = Some(names);
-                continue;
-            }
-            let bad = f.iter().find(|x| x.parse::<f64>().is_err()).copied().unwrap_or("");
-            return Err(err(format!("line {line_no}: {bad:?} is not a number")));
-        };
-        if let Some((j, v)) = row.iter().enumerate().find(|(_, v)| !(v.is_finite() && (0.0..=1.0).contains(*v))) {
-            return Err(err(format!(
-                "line {line_no}: value {} ({v}) is not a probability in [0, 1] (schema semseq.SceneAttributes)",
-                j + 1
-            )));
-        }
-        let expected = labels.as_ref().map(Vec::len).or(rows.first().map(Vec::len));
-        if let Some(d) = expected.filter(|&d| d != row.len()) {
-            return Err(err(format!("line {line_no}: {} values, expected {d} like the first line", row.len())));
-        }
-        rows.push(row);
-    }
-    if rows.len() != n_images {
-        return Err(err(format!(
-            "has {} rows of attributes but {n_images} images are selected (one row per image, in natural file order, before --every)",
-            rows.len()
-        )));
-    }
-    Ok(AttributeTable { labels, rows })
-}
-
-// ---------------------------------------------------------------------------------------------
-// The import.
-
-/// A selected image file and its codec.
-struct ImageFile {
-    path: PathBuf,
-    name: String,
-    format: image::ImageFormat,
-}
-
-fn codec_name(f: image::ImageFormat) -> &'static str {
-    match f {
-        image::ImageFormat::Jpeg => "jpeg",
-        image::ImageFormat::Png => "png",
-        _ => "webp",
-    }
-}
-
-/// The codec of a file from its first bytes: JPEG, PNG or WebP, else why not.
-fn sniff(path: &Path) -> Result<std::result::Result<image::ImageFormat, String>> {
-    let mut head = [0u8; 32];
-    let mut file = std::fs::File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-    let mut n = 0;
-    while n < head.len() {
-        match file.read(&mut head[n..]) {
-            Ok(0) => break,
-            Ok(k) => n += k,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(source) => return Err(Error::Io { path: path.to_path_buf(), source }),
-        }
-    }
-    Ok(match image::guess_format(&head[..n]) {
-        Ok(f @ (image::ImageFormat::Jpeg | image::ImageFormat::Png | image::ImageFormat::WebP)) => Ok(f),
-        Ok(other) => {
-            Err(format!("a {other:?} image; semseq stores JPEG, PNG or WebP bytes as they are, convert it first"))
-        }
-        Err(_) => Err("not a JPEG, PNG or WebP image".to_string()),
-    })
-}
-
-/// A file of the folder to read: its path and (lossy) name.
-type FolderFile = (PathBuf, String);
-
-/// What an entry of the folder is.
-enum EntryKind {
-    /// A regular file or a symbolic link to one: read it.
-    File,
-    /// A real sub-folder: not entered, silently (documented).
-    SubFolder,
-    /// Anything else, and why it is skipped.
-    Other(&'static str),
-}
-
-/// The kind of a folder entry from its metadata only: a FIFO is never opened (opening one
-/// blocks until a writer comes).
-fn entry_kind(entry: &std::fs::DirEntry) -> std::io::Result<EntryKind> {
-    let own = entry.file_type()?;
-    if own.is_dir() {
-        return Ok(EntryKind::SubFolder);
-    }
-    let target = match std::fs::metadata(entry.path()) {
-        Ok(m) => m.file_type(),
-        Err(e) if own.is_symlink() && e.kind() == std::io::ErrorKind::NotFound => {
-            return Ok(EntryKind::Other("a broken symbolic link"));
-        }
-        Err(_) if own.is_symlink() => return Ok(EntryKind::Other("a symbolic link that cannot be followed")),
-        Err(e) => return Err(e),
-    };
-    if target.is_file() {
-        return Ok(EntryKind::File);
-    }
-    if target.is_dir() {
-        return Ok(EntryKind::Other("a symbolic link to a directory; sub-folders are not entered"));
-    }
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::FileTypeExt;
-        if target.is_fifo() {
-            return Ok(EntryKind::Other("a FIFO (named pipe), not a file; it is not opened"));
-        }
-        if target.is_socket() {
-            return Ok(EntryKind::Other("a socket, not a file"));
-        }
-        if target.is_block_device() || target.is_char_device() {
-            return Ok(EntryKind::Other("a device, not a file"));
-        }
-    }
-    Ok(EntryKind::Other("not a regular file"))
-}
-
-/// Files of `folder` matching `glob`, in natural order, and the entries matching `glob` that
-/// are neither files nor sub-folders (devices, FIFOs, sockets, links to directories, broken
-/// links), with the reason.
-fn list_folder(folder: &Path, glob: &Glob) -> Result<(Vec<FolderFile>, Vec<SkippedFile>)> {
-    let io = |source| Error::Io { path: folder.to_path_buf(), source };
-    let mut files = Vec::new();
-    let mut others = Vec::new();
-    for entry in std::fs::read_dir(folder).map_err(io)? {
-        let entry = entry.map_err(io)?;
-        let path = entry.path();
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if !glob.matches(&name) {
-            continue;
-        }
-        match entry_kind(&entry).map_err(|source| Error::Io { path: path.clone(), source })? {
-            EntryKind::File => files.push((path, name)),
-            EntryKind::SubFolder => {}
-            EntryKind::Other(reason) => others.push(SkippedFile { name, reason: reason.to_string() }),
-        }
-    }
-    files.sort_by(|a, b| natural_cmp(&a.1, &b.1));
-    Ok((files, others))
-}
-
 fn validate(opts: &ImportOptions) -> Result<()> {
-    let invalid = |s: String| Err(Error::InvalidParameter(s));
+    let invalid = |m: crate::setting::Message| Err(Error::InvalidSetting(m));
     if opts.every == 0 {
-        return invalid("--every must be at least 1".into());
+        return invalid(crate::msg![Setting::Every, " must be at least 1"]);
     }
     if let Timing::Rate { hz, .. } = opts.timing {
         if !(hz.is_finite() && hz > 0.0) {
-            return invalid(format!("--rate must be a positive number of images per second, not {hz}"));
+            return invalid(crate::msg![
+                Setting::ImportRate,
+                format!(" must be a positive number of images per second, not {hz}")
+            ]);
         }
     }
     if opts.topic.is_empty() {
-        return invalid("--topic must not be empty".into());
+        return invalid(crate::msg![Setting::ImportTopic, " must not be empty"]);
     }
     if let Some([x0, y0, x1, y1]) = opts.crop {
         if x1 < x0 || y1 < y0 {
-            return invalid(format!("--crop {x0},{y0},{x1},{y1}: expected x0 <= x1 and y0 <= y1 (inclusive corners)"));
+            return invalid(crate::msg![
+                Setting::ImportCrop,
+                format!(" {x0},{y0},{x1},{y1}: expected x0 <= x1 and y0 <= y1 (inclusive corners)")
+            ]);
         }
     }
     Ok(())
@@ -558,7 +174,46 @@ fn validate(opts: &ImportOptions) -> Result<()> {
 /// The recording is written next to `opts.out` and renamed into place when complete.
 pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     validate(opts)?;
-    // The output is checked first: a new file, or with --force one semseq wrote; never an input.
+    // The output is checked first: a new file, or with force one semseq wrote; never an input.
+    let target = prepare_output(opts)?;
+    let glob = Glob::new(opts.glob.as_deref().unwrap_or("*"))?;
+    let (images, skipped) = folder::select_images(&opts.folder, &glob)?;
+    // Times, attributes and ground truth, all checked before anything is written.
+    let times = log_times(&opts.timing, images.len())?;
+    let attributes = opts.attributes.as_deref().map(|p| csv::read_attribute_csv(p, images.len())).transpose()?;
+    let kept: Vec<usize> = (0..images.len()).step_by(opts.every).collect();
+    let truth = read_ground_truth(opts, kept.len())?;
+    // Write into a staging file next to the output, then rename it into place.
+    let mut w = start_recording(opts, &target, attributes.as_ref(), truth.is_some())?;
+    let frames = Frames { images: &images, kept: &kept, times: &times, attributes: attributes.as_ref() };
+    let written = write_frames(&mut w, opts, &frames, truth.as_ref())?;
+    w.metadata(IMPORT_METADATA, &import_metadata(opts, &glob, images.len(), kept.len()))?;
+    w.finish()?;
+    target.commit(&[])?;
+    let (first, last) = (kept[0], *kept.last().expect("at least one frame"));
+    Ok(ImportReport {
+        out: opts.out.clone(),
+        folder: opts.folder.clone(),
+        topic: opts.topic.clone(),
+        images: images.len(),
+        frames: kept.len(),
+        first_file: images[first].name.clone(),
+        last_file: images[last].name.clone(),
+        skipped,
+        formats: written.formats,
+        frame_size: written.frame_size,
+        first_time: times[first],
+        last_time: times[last],
+        attribute_dims: attributes.as_ref().map(|a| a.rows[0].len()),
+        attribute_labels: attributes.and_then(|a| a.labels),
+        ground_truth_rows: truth.map(|_| written.truth_rows),
+        crop: opts.crop,
+    })
+}
+
+/// The output file checked and staged: a new file, or (with `force`) one semseq wrote, and
+/// never one of the import's inputs.
+fn prepare_output(opts: &ImportOptions) -> Result<Target> {
     if let Some(parent) = opts.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
@@ -571,63 +226,57 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
             inputs.push(Input::new(flag, p));
         }
     }
-    let target = Target::prepare_file(&opts.out, "-o", "import", opts.force, inputs)?;
-    let glob = Glob::new(opts.glob.as_deref().unwrap_or("*"))?;
+    Target::prepare_file(&opts.out, "-o", "import", opts.force, inputs)
+}
 
-    // Select the images.
-    let (candidates, mut skipped) = list_folder(&opts.folder, &glob)?;
-    let matched = candidates.len() + skipped.len();
-    let mut images = Vec::new();
-    for (path, name) in &candidates {
-        match sniff(path)? {
-            Ok(format) => images.push(ImageFile { path: path.clone(), name: name.clone(), format }),
-            Err(reason) => skipped.push(SkippedFile { name: name.clone(), reason }),
-        }
-    }
-    skipped.sort_by(|a, b| natural_cmp(&a.name, &b.name));
-    for s in &skipped {
-        log::warn!("skipping {}: {}", display_path(&opts.folder.join(&s.name)), s.reason);
-    }
-    if images.is_empty() {
-        return Err(Error::NoImages {
-            folder: opts.folder.clone(),
-            glob: glob.as_str().to_string(),
-            matched,
-            skipped: skipped.iter().map(|s| format!("{} ({})", display_name(&s.name), s.reason)).collect(),
-        });
-    }
-
-    // Times, attributes and ground truth, all checked before anything is written.
-    let times: Vec<u64> = match &opts.timing {
-        Timing::Rate { hz, start_ns } => (0..images.len())
+/// The log time of each of the `n` selected images (ns).
+fn log_times(timing: &Timing, n: usize) -> Result<Vec<u64>> {
+    match timing {
+        Timing::Rate { hz, start_ns } => (0..n)
             .map(|k| start_ns.checked_add((k as f64 * 1e9 / hz).round() as u64))
             .collect::<Option<_>>()
-            .ok_or_else(|| Error::InvalidParameter("--start and --rate give log times beyond 2^64 ns".into()))?,
-        Timing::Times(path) => read_times(path, images.len())?,
-    };
-    let attributes = opts.attributes.as_deref().map(|p| read_attribute_csv(p, images.len())).transpose()?;
-    let kept: Vec<usize> = (0..images.len()).step_by(opts.every).collect();
-    let truth = match &opts.ground_truth {
-        None => None,
-        Some(path) => {
-            // Query indices count the imported frames; the reference is not known here.
-            let gt = GroundTruthRows::read(path)?.within(kept.len(), None).map_err(|e| match e {
-                Error::GroundTruth { path, reason } if opts.every > 1 => Error::GroundTruth {
-                    path,
-                    reason: format!("{reason} imported; with --every, its query indices count the kept frames"),
-                },
-                e => e,
-            })?;
-            Some(gt)
-        }
-    };
+            .ok_or_else(|| {
+                Error::InvalidSetting(crate::msg![
+                    Setting::ImportStart,
+                    " and ",
+                    Setting::ImportRate,
+                    " give log times beyond 2^64 ns"
+                ])
+            }),
+        Timing::Times(path) => csv::read_times(path, n),
+    }
+}
 
-    // Write into a staging file next to the output.
+/// The ground truth of the `kept` imported frames; its query indices count them (the reference
+/// is not known here).
+fn read_ground_truth(opts: &ImportOptions, kept: usize) -> Result<Option<GroundTruth>> {
+    let Some(path) = &opts.ground_truth else { return Ok(None) };
+    let gt = GroundTruthRows::read(path)?.within(kept, None).map_err(|e| match e {
+        Error::GroundTruth { path, reason } if opts.every > 1 => Error::GroundTruth {
+            path,
+            reason: format!(
+                "{reason} imported; with {}, its query indices count the kept frames",
+                crate::msg![Setting::Every].worded()
+            ),
+        },
+        e => e,
+    })?;
+    Ok(Some(gt))
+}
+
+/// The staging recording with its image channel (the crop as channel metadata), and the
+/// attribute and ground-truth channels when there are such.
+fn start_recording(
+    opts: &ImportOptions,
+    target: &Target,
+    attributes: Option<&AttributeTable>,
+    truth: bool,
+) -> Result<TraversalWriter> {
     let mut channel_meta = BTreeMap::new();
     if let Some([x0, y0, x1, y1]) = opts.crop {
         channel_meta.insert(CROP_METADATA.to_string(), format!("{x0},{y0},{x1},{y1}"));
     }
-    let labels: Option<Vec<String>> = attributes.as_ref().map(|a| a.labels.clone().unwrap_or_default());
+    let labels: Option<Vec<String>> = attributes.map(|a| a.labels.clone().unwrap_or_default());
     let mut w = TraversalWriter::create_with_metadata(
         target.staging(),
         &opts.topic,
@@ -635,71 +284,106 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
         &channel_meta,
         labels.as_deref(),
     )?;
-    if truth.is_some() {
+    if truth {
         w.add_ground_truth_channel()?;
     }
+    Ok(w)
+}
 
+/// The selected images and what goes with each: `kept[j]` is the image of frame j.
+struct Frames<'a> {
+    images: &'a [ImageFile],
+    kept: &'a [usize],
+    times: &'a [u64],
+    attributes: Option<&'a AttributeTable>,
+}
+
+/// What [`write_frames`] wrote.
+struct Written {
+    formats: BTreeMap<String, usize>,
+    frame_size: (u32, u32),
+    truth_rows: usize,
+}
+
+/// One image message per kept frame, its bytes as they are, with its attributes and ground
+/// truth; every frame checked against the first one's size (and the crop) first.
+fn write_frames(
+    w: &mut TraversalWriter,
+    opts: &ImportOptions,
+    frames: &Frames,
+    truth: Option<&GroundTruth>,
+) -> Result<Written> {
     let progress =
-        crate::output::progress::bar(kept.len() as u64, &format!("importing {}", display_path(&opts.folder)));
+        crate::output::progress::bar(frames.kept.len() as u64, &format!("importing {}", display_path(&opts.folder)));
     let mut formats: BTreeMap<String, usize> = BTreeMap::new();
-    let mut frame_size: Option<(u32, u32, usize)> = None;
+    let mut first: Option<(u32, u32, usize)> = None;
     let mut truth_rows = 0;
-    for (j, &k) in kept.iter().enumerate() {
-        let img = &images[k];
+    for (j, &k) in frames.kept.iter().enumerate() {
+        let img = &frames.images[k];
         let bytes = std::fs::read(&img.path).map_err(|source| Error::Io { path: img.path.clone(), source })?;
-        let size = image::ImageReader::with_format(std::io::Cursor::new(&bytes), img.format)
-            .into_dimensions()
-            .map_err(|e| Error::ImageFile {
-                path: img.path.clone(),
-                reason: format!("looks like {} but its header cannot be read: {e}", codec_name(img.format)),
-            })?;
-        if let Some(reason) = crate::input::image_msg::over_budget(size.0.into(), size.1.into(), opts.max_frame_pixels)
-        {
-            return Err(Error::ImageFile { path: img.path.clone(), reason });
-        }
-        match frame_size {
+        let size = folder::frame_size(img, &bytes, opts.max_frame_pixels)?;
+        match first {
             None => {
-                if let Some([x0, y0, x1, y1]) = opts.crop {
-                    if x1 >= size.0 as usize || y1 >= size.1 as usize {
-                        return Err(Error::InvalidParameter(format!(
-                            "--crop {x0},{y0},{x1},{y1} does not fit the {}x{} images (x1 <= {}, y1 <= {})",
-                            size.0,
-                            size.1,
-                            size.0 - 1,
-                            size.1 - 1
-                        )));
-                    }
-                }
-                frame_size = Some((size.0, size.1, k));
+                check_crop(opts.crop, size)?;
+                first = Some((size.0, size.1, k));
             }
-            Some((w0, h0, k0)) if (w0, h0) != size => {
-                return Err(Error::ImageFile {
-                    path: img.path.clone(),
-                    reason: format!(
-                        "is {}x{} but {} is {w0}x{h0}; semseq run needs frames of one size (select files with --glob)",
-                        size.0,
-                        size.1,
-                        display_name(&images[k0].name)
-                    ),
-                });
-            }
-            Some(_) => {}
+            Some(f) => same_size(img, size, f, frames.images)?,
         }
-        let t = times[k];
-        let codec = codec_name(img.format);
+        let t = frames.times[k];
+        let codec = folder::codec_name(img.format);
         w.compressed_image(t, &bytes, codec)?;
         *formats.entry(codec.to_string()).or_insert(0) += 1;
-        if let Some(a) = &attributes {
+        if let Some(a) = frames.attributes {
             w.attributes(t, &a.rows[k])?;
         }
-        if let Some(refs) = truth.as_ref().and_then(|gt| gt.correct.get(j)).filter(|r| !r.is_empty()) {
+        if let Some(refs) = truth.and_then(|gt| gt.correct.get(j)).filter(|r| !r.is_empty()) {
             w.ground_truth(t, j, refs)?;
             truth_rows += 1;
         }
         progress.inc(1);
     }
     progress.finish_and_clear();
+    let (fw, fh, _) = first.expect("at least one frame");
+    Ok(Written { formats, frame_size: (fw, fh), truth_rows })
+}
 
+/// The crop must fit the images (checked on the first one; all have its size).
+fn check_crop(crop: Option<[usize; 4]>, size: (u32, u32)) -> Result<()> {
+    let Some([x0, y0, x1, y1]) = crop else { return Ok(()) };
+    if x1 >= size.0 as usize || y1 >= size.1 as usize {
+        return Err(Error::InvalidSetting(crate::msg![
+            Setting::ImportCrop,
+            format!(
+                " {x0},{y0},{x1},{y1} does not fit the {}x{} images (x1 <= {}, y1 <= {})",
+                size.0,
+                size.1,
+                size.0 - 1,
+                size.1 - 1
+            )
+        ]));
+    }
+    Ok(())
+}
+
+/// Every frame has the size of the first, image `k0`: `semseq run` needs one size.
+fn same_size(img: &ImageFile, size: (u32, u32), (w0, h0, k0): (u32, u32, usize), images: &[ImageFile]) -> Result<()> {
+    if (w0, h0) == size {
+        return Ok(());
+    }
+    Err(Error::ImageFile {
+        path: img.path.clone(),
+        reason: format!(
+            "is {}x{} but {} is {w0}x{h0}; semseq run needs frames of one size (select files with {})",
+            size.0,
+            size.1,
+            display_name(&images[k0].name),
+            crate::msg![Setting::Glob].worded()
+        ),
+    })
+}
+
+/// The `semseq.import` metadata record: how the recording was made.
+fn import_metadata(opts: &ImportOptions, glob: &Glob, images: usize, frames: usize) -> BTreeMap<String, String> {
     let mut meta = BTreeMap::new();
     let mut put = |k: &str, v: String| {
         meta.insert(k.to_string(), v);
@@ -708,8 +392,8 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     put("folder", file_name(&opts.folder));
     put("glob", glob.as_str().into());
     put("every", opts.every.to_string());
-    put("images", images.len().to_string());
-    put("frames", kept.len().to_string());
+    put("images", images.to_string());
+    put("frames", frames.to_string());
     match &opts.timing {
         Timing::Rate { hz, start_ns } => {
             put("rate_hz", hz.to_string());
@@ -726,29 +410,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     if let Some([x0, y0, x1, y1]) = opts.crop {
         put("crop", format!("{x0},{y0},{x1},{y1}"));
     }
-    w.metadata(IMPORT_METADATA, &meta)?;
-    w.finish()?;
-    target.commit(&[])?;
-
-    let (fw, fh, _) = frame_size.expect("at least one frame");
-    Ok(ImportReport {
-        out: opts.out.clone(),
-        folder: opts.folder.clone(),
-        topic: opts.topic.clone(),
-        images: images.len(),
-        frames: kept.len(),
-        first_file: images[kept[0]].name.clone(),
-        last_file: images[*kept.last().expect("non-empty")].name.clone(),
-        skipped,
-        formats,
-        frame_size: (fw, fh),
-        first_time: times[kept[0]],
-        last_time: times[*kept.last().expect("non-empty")],
-        attribute_dims: attributes.as_ref().map(|a| a.rows[0].len()),
-        attribute_labels: attributes.and_then(|a| a.labels),
-        ground_truth_rows: truth.map(|_| truth_rows),
-        crop: opts.crop,
-    })
+    meta
 }
 
 impl fmt::Display for ImportReport {
@@ -810,66 +472,5 @@ impl fmt::Display for ImportReport {
             )?;
         }
         write!(f, "wrote {}", display_path(&self.out))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn natural_order() {
-        let mut v = vec!["Image10.jpg", "Image2.jpg", "Image1.jpg", "image0.jpg", "Image02.jpg", "a", "Image2b.jpg"];
-        v.sort_by(|a, b| natural_cmp(a, b));
-        assert_eq!(v, vec!["Image1.jpg", "Image02.jpg", "Image2.jpg", "Image2b.jpg", "Image10.jpg", "a", "image0.jpg"]);
-        assert_eq!(natural_cmp("images-00010.png", "images-00100.png"), Ordering::Less);
-        assert_eq!(natural_cmp("x99999999999999999999999", "x100000000000000000000000"), Ordering::Less);
-    }
-
-    #[test]
-    fn glob_patterns() {
-        let g = |p: &str| Glob::new(p).unwrap();
-        assert!(g("*.png").matches("a.png"));
-        assert!(!g("*.png").matches(".png.png"));
-        assert!(!g("*.png").matches("a.jpg"));
-        assert!(!g("*.png").matches("a.png.txt"));
-        assert!(g("*").matches("anything"));
-        assert!(!g("*").matches(".hidden"));
-        assert!(g(".*").matches(".hidden"));
-        assert!(g("img?.jp*g").matches("img1.jpeg"));
-        assert!(g("img?.jp*g").matches("img1.jpg"));
-        assert!(!g("img?.jp*g").matches("img10.jpg"));
-        assert!(g("[0-9]*.png").matches("0001.png"));
-        assert!(!g("[!0-9]*.png").matches("0001.png"));
-        assert!(g("[^0-9]*.png").matches("x1.png"));
-        assert!(g("[]a]").matches("]"));
-        assert!(g("a[-x]").matches("a-"));
-        assert!(g(r"\*.png").matches("*.png"));
-        assert!(!g(r"\*.png").matches("a.png"));
-        assert!(g("*a*b*c").matches("xxaxxbxxbxc"));
-        assert!(!g("*a*b*c").matches("xxaxxbxxbx"));
-        assert!(Glob::new("[abc").is_err());
-        assert!(Glob::new("dir/*.png").is_err());
-        assert!(Glob::new("[z-a]").is_err());
-        assert!(Glob::new("").is_err());
-    }
-
-    #[test]
-    fn seconds() {
-        assert_eq!(parse_seconds("12"), Some(12_000_000_000));
-        assert_eq!(parse_seconds("0.5"), Some(500_000_000));
-        assert_eq!(parse_seconds(".25"), Some(250_000_000));
-        assert_eq!(parse_seconds("1403636579.763555"), Some(1_403_636_579_763_555_000));
-        assert_eq!(parse_seconds("1.0000000019"), Some(1_000_000_001));
-        for bad in ["", ".", "-1", "1e9", "abc", "1.2.3", "+1"] {
-            assert_eq!(parse_seconds(bad), None, "{bad:?}");
-        }
-    }
-
-    #[test]
-    fn csv_fields() {
-        assert_eq!(fields("a, b ,c"), vec!["a", "b", "c"]);
-        assert_eq!(fields("0.1  0.2"), vec!["0.1", "0.2"]);
-        assert_eq!(fields("1;2"), vec!["1", "2"]);
     }
 }
