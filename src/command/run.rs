@@ -273,11 +273,16 @@ fn warn_one_frame_segments(s: &SegmentationResult, zero: crate::params::ZeroVari
         return;
     }
     let what = match zero {
-        crate::params::ZeroVariance::Zero => "0 (before the global shift) in every query column (--zero-variance zero)",
-        crate::params::ZeroVariance::Nan => {
-            "NaN in every query column (--zero-variance nan): trajectories through it are skipped"
+        crate::params::ZeroVariance::Zero => {
+            crate::msg!["0 (before the global shift) in every query column (", Setting::ZeroVariance, " zero)"]
         }
-    };
+        crate::params::ZeroVariance::Nan => crate::msg![
+            "NaN in every query column (",
+            Setting::ZeroVariance,
+            " nan): trajectories through it are skipped"
+        ],
+    }
+    .worded();
     log::warn!(
         "{} one-frame segment(s), at reference frame(s) {:?}: no variance, so the semantic enhanced row is {what}",
         single.len(),
@@ -358,54 +363,46 @@ impl RunConfig {
     }
 }
 
+impl RunConfig {
+    /// The request checked before anything is read: the parameters, and settings that cannot
+    /// go together.
+    pub fn validate(&self) -> Result<()> {
+        self.params.validate()?;
+        if self.methods.is_empty() {
+            return Err(Error::InvalidParameter("no method selected".into()));
+        }
+        if self.block_queries.is_some() && self.rrd {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::BlockQueries,
+                " (streaming) holds no whole matrix and writes no .rrd: add ",
+                Setting::NoRrd
+            ]));
+        }
+        if self.block_queries.is_some() && self.matrix_images {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::BlockQueries,
+                " (streaming) holds no whole matrix, so it cannot write ",
+                Setting::MatrixImages,
+                "; the rows carry the same values"
+            ]));
+        }
+        Ok(())
+    }
+}
+
 /// Run everything. Fails before any heavy work when OUT_DIR exists without `force`, or may not
 /// be replaced with it (see [`crate::output::commit`]).
 pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
-    cfg.params.validate()?;
-    if cfg.methods.is_empty() {
-        return Err(Error::InvalidParameter("no method selected".into()));
-    }
-    if cfg.block_queries.is_some() && cfg.rrd {
-        return Err(Error::InvalidSetting(crate::msg![
-            Setting::BlockQueries,
-            " (streaming) holds no whole matrix and writes no .rrd: add ",
-            Setting::NoRrd
-        ]));
-    }
-    if cfg.block_queries.is_some() && cfg.matrix_images {
-        return Err(Error::InvalidSetting(crate::msg![
-            Setting::BlockQueries,
-            " (streaming) holds no whole matrix, so it cannot write ",
-            Setting::MatrixImages,
-            "; the rows carry the same values"
-        ]));
-    }
+    cfg.validate()?;
     // OUT_DIR checked and the staging directory made first: an OUT_DIR that may not or cannot be
     // written fails before the heavy work.
     let mut created = CreatedParents::create(&cfg.out)?;
     let target = Target::prepare_dir(&cfg.out, "--out", "run", cfg.force, cfg.inputs())?;
-    let staging = target.staging().to_path_buf();
     // A ground-truth file is read (its syntax checked) before the heavy work; its indices are
     // checked against the frame counts once they are known, before anything is sized by them.
-    let early_truth = match &cfg.ground_truth {
-        Some(src @ GroundTruthSource::File(_)) => ground_truth::rows(src, &cfg.query)?,
-        _ => None,
-    };
-    let compression = cfg.compression.unwrap_or(ChunkCompression::auto(cfg.embed));
+    let early_truth = ground_truth::read_early(cfg.ground_truth.as_ref())?;
     let (reference, query) = read_inputs(cfg)?;
-    let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
-    let (n_query, n_reference) = (recorded(&query), recorded(&reference));
-    let truth = match (&cfg.ground_truth, early_truth) {
-        (_, Some(rows)) => Some(rows.within(n_query, Some(n_reference))?),
-        // No --ground-truth: the channel `semseq import --ground-truth` carried into the query.
-        (None, None) => match ground_truth::query_channel(&cfg.query)? {
-            Some(rows) => Some(rows.within(n_query, Some(n_reference))?),
-            None => None,
-        },
-        (Some(src), None) => Some(ground_truth::load(src, &cfg.query, n_query, n_reference)?),
-    };
-    // Ground truth indexes the recorded frames; the pipeline sees the kept ones.
-    let truth = truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index));
+    let truth = ground_truth::resolve(cfg.ground_truth.as_ref(), early_truth, &query, &reference)?;
     log::info!(
         "matching {} query frames against {} reference frames",
         query.log_times.len(),
@@ -416,101 +413,18 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         preprocess: reference.preprocess_time + query.preprocess_time,
         ..StageTimes::default()
     };
-    // Write into the staging directory, then move it into place.
-    let embed = |p: &Path| if cfg.embed { Some(p.to_path_buf()) } else { None };
+    let sides = Sides { cfg, reference: &reference, query: &query, staging: target.staging() };
     let (result, meta) = match cfg.block_queries {
-        None => {
-            let difference = difference_timed(&reference.normalised, &query.normalised, &cfg.params, &mut stages);
-            let segmentation = reference_segmentation(cfg, &reference, &mut stages)?;
-            let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, &mut stages);
-            let write_clock = std::time::Instant::now();
-            let meta = run_metadata(cfg, &reference, &query, result.segmentation.as_ref());
-            sidecar::write_query(
-                &staging.join(QUERY_SIDECAR),
-                embed(&cfg.query).as_deref(),
-                &query.log_times,
-                &reference.log_times,
-                &result,
-                sidecar::QueryOptions { matrix_images: cfg.matrix_images, compression },
-                &meta,
-            )?;
-            stages.write += write_clock.elapsed();
-            (result, meta)
-        }
-        Some(block) => {
-            let segmentation = reference_segmentation(cfg, &reference, &mut stages)?;
-            let meta = run_metadata(cfg, &reference, &query, segmentation.as_ref());
-            let clock = std::time::Instant::now();
-            let mut w = sidecar::QueryWriter::start(
-                &staging.join(QUERY_SIDECAR),
-                embed(&cfg.query).as_deref(),
-                &cfg.methods,
-                false,
-                compression,
-                &meta,
-            )?;
-            stages.write += clock.elapsed();
-            let result = run_streaming(
-                &reference.normalised,
-                &query.normalised,
-                segmentation,
-                &cfg.methods,
-                &cfg.params,
-                block,
-                &mut stages,
-                |rows| {
-                    use rayon::prelude::*;
-                    let msgs: Vec<_> = rows
-                        .queries
-                        .clone()
-                        .into_par_iter()
-                        .map(|q| {
-                            let matches: Vec<_> = rows.matches.iter().map(|m| &m[q - rows.queries.start]).collect();
-                            let enhanced: Vec<&[f32]> =
-                                (0..rows.enhanced.len()).map(|k| rows.enhanced_row(k, q)).collect();
-                            sidecar::query_messages(
-                                q,
-                                query.log_times[q],
-                                &reference.log_times,
-                                &matches,
-                                rows.difference_row(q),
-                                &enhanced,
-                            )
-                        })
-                        .collect();
-                    msgs.iter().try_for_each(|m| w.query(m))
-                },
-            )?;
-            let clock = std::time::Instant::now();
-            w.finish()?;
-            stages.write += clock.elapsed();
-            (result, meta)
-        }
+        None => sides.match_whole(&mut stages)?,
+        Some(block) => sides.match_streaming(block, &mut stages)?,
     };
-    let clock = std::time::Instant::now();
-    sidecar::write_reference(
-        &staging.join(REFERENCE_SIDECAR),
-        embed(&cfg.reference).as_deref(),
-        &reference.log_times,
-        result.segmentation.as_ref(),
-        compression,
-        &meta,
-    )?;
-    stages.write += clock.elapsed();
-    let evaluations = match &truth {
-        None => Vec::new(),
-        Some(t) => result
-            .methods
-            .iter()
-            .map(|r| (r.method, evaluate(&r.matches, t, cfg.params.tolerance, cfg.params.search.threshold)))
-            .collect(),
-    };
+    sides.write_reference(&result, &meta, &mut stages)?;
+    let evaluations = evaluate_methods(&result, truth.as_ref(), &cfg.params);
     let mut files = vec![REFERENCE_SIDECAR.to_string(), QUERY_SIDECAR.to_string()];
     log::info!("MCAP outputs written: {:.2?}", stages.write);
     if cfg.rrd {
         let clock = std::time::Instant::now();
-        let truth = truth.as_ref();
-        write_rrd(cfg, &staging.join(RRD_FILE), &reference, &query, &result, truth, &evaluations)?;
+        write_rrd(cfg, &sides.staging.join(RRD_FILE), &reference, &query, &result, truth.as_ref(), &evaluations)?;
         log::info!("Rerun recording written: {:.2?}", clock.elapsed());
         files.push(RRD_FILE.into());
     }
@@ -521,27 +435,141 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     // The commit refuses to replace anything it was not allowed to at the start (src/output/commit.rs).
     target.commit(&files)?;
     created.keep();
-    let attributes = reference.attributes.as_ref().filter(|_| result.segmentation.is_some()).map(|a| {
-        let source = match &cfg.attributes {
-            SourceKind::Recorded => format!("recorded {}", a.topic),
-            other => other.name(),
-        };
-        format!("{source}, D = {}", a.dims)
-    });
-    Ok(RunReport {
-        out: cfg.out.clone(),
-        reference_frames: reference.log_times.len(),
-        query_frames: query.log_times.len(),
-        reference_topic: reference.image_topic,
-        query_topic: query.image_topic,
-        reference_skipped: reference.skipped.len(),
-        query_skipped: query.skipped.len(),
-        result,
-        evaluations,
-        files,
-        stages,
-        attributes,
-    })
+    Ok(RunReport::new(cfg, reference, query, result, evaluations, files, stages))
+}
+
+/// Precision and recall of each method's matches against the ground truth, when there is one.
+fn evaluate_methods(
+    result: &PipelineResult,
+    truth: Option<&GroundTruth>,
+    params: &Params,
+) -> Vec<(Method, Evaluation)> {
+    let Some(t) = truth else { return Vec::new() };
+    result
+        .methods
+        .iter()
+        .map(|r| (r.method, evaluate(&r.matches, t, params.tolerance, params.search.threshold)))
+        .collect()
+}
+
+/// Both traversals of a run, and the staging directory its outputs go to.
+struct Sides<'a> {
+    cfg: &'a RunConfig,
+    reference: &'a Traversal,
+    query: &'a Traversal,
+    staging: &'a Path,
+}
+
+impl Sides<'_> {
+    /// The input recording to copy into a sidecar (`embed`), if any.
+    fn embed<'p>(&self, p: &'p Path) -> Option<&'p Path> {
+        self.cfg.embed.then_some(p)
+    }
+
+    fn compression(&self) -> ChunkCompression {
+        self.cfg.compression.unwrap_or(ChunkCompression::auto(self.cfg.embed))
+    }
+
+    /// The whole matrix at once: D, the segmentation, enhancement and search, then the query
+    /// sidecar from the finished result.
+    fn match_whole(&self, stages: &mut StageTimes) -> Result<(PipelineResult, BTreeMap<String, String>)> {
+        let (cfg, reference, query) = (self.cfg, self.reference, self.query);
+        let difference = difference_timed(&reference.normalised, &query.normalised, &cfg.params, stages);
+        let segmentation = reference_segmentation(cfg, reference, stages)?;
+        let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, stages);
+        let clock = std::time::Instant::now();
+        let meta = run_metadata(cfg, reference, query, result.segmentation.as_ref());
+        sidecar::write_query(
+            &self.staging.join(QUERY_SIDECAR),
+            self.embed(&cfg.query),
+            &query.log_times,
+            &reference.log_times,
+            &result,
+            sidecar::QueryOptions { matrix_images: cfg.matrix_images, compression: self.compression() },
+            &meta,
+        )?;
+        stages.write += clock.elapsed();
+        Ok((result, meta))
+    }
+
+    /// Streaming: D in blocks of `block` queries, each block's rows written as soon as its
+    /// matches are known; no whole matrix is held.
+    fn match_streaming(
+        &self,
+        block: usize,
+        stages: &mut StageTimes,
+    ) -> Result<(PipelineResult, BTreeMap<String, String>)> {
+        let (cfg, reference, query) = (self.cfg, self.reference, self.query);
+        let segmentation = reference_segmentation(cfg, reference, stages)?;
+        let meta = run_metadata(cfg, reference, query, segmentation.as_ref());
+        let clock = std::time::Instant::now();
+        let path = self.staging.join(QUERY_SIDECAR);
+        let mut w =
+            sidecar::QueryWriter::start(&path, self.embed(&cfg.query), &cfg.methods, false, self.compression(), &meta)?;
+        stages.write += clock.elapsed();
+        let (r, q) = (&reference.normalised, &query.normalised);
+        let result = run_streaming(r, q, segmentation, &cfg.methods, &cfg.params, block, stages, |rows| {
+            w.streamed(&rows, &query.log_times, &reference.log_times)
+        })?;
+        let clock = std::time::Instant::now();
+        w.finish()?;
+        stages.write += clock.elapsed();
+        Ok((result, meta))
+    }
+
+    /// The reference sidecar: the segmentation at the reference log times.
+    fn write_reference(
+        &self,
+        result: &PipelineResult,
+        meta: &BTreeMap<String, String>,
+        stages: &mut StageTimes,
+    ) -> Result<()> {
+        let clock = std::time::Instant::now();
+        sidecar::write_reference(
+            &self.staging.join(REFERENCE_SIDECAR),
+            self.embed(&self.cfg.reference),
+            &self.reference.log_times,
+            result.segmentation.as_ref(),
+            self.compression(),
+            meta,
+        )?;
+        stages.write += clock.elapsed();
+        Ok(())
+    }
+}
+
+impl RunReport {
+    fn new(
+        cfg: &RunConfig,
+        reference: Traversal,
+        query: Traversal,
+        result: PipelineResult,
+        evaluations: Vec<(Method, Evaluation)>,
+        files: Vec<String>,
+        stages: StageTimes,
+    ) -> Self {
+        let attributes = reference.attributes.as_ref().filter(|_| result.segmentation.is_some()).map(|a| {
+            let source = match &cfg.attributes {
+                SourceKind::Recorded => format!("recorded {}", a.topic),
+                other => other.name(),
+            };
+            format!("{source}, D = {}", a.dims)
+        });
+        RunReport {
+            out: cfg.out.clone(),
+            reference_frames: reference.log_times.len(),
+            query_frames: query.log_times.len(),
+            reference_topic: reference.image_topic,
+            query_topic: query.image_topic,
+            reference_skipped: reference.skipped.len(),
+            query_skipped: query.skipped.len(),
+            result,
+            evaluations,
+            files,
+            stages,
+            attributes,
+        }
+    }
 }
 
 /// The directories above OUT_DIR that a run created; removed again (if still empty) when the
@@ -636,7 +664,7 @@ fn write_rrd(
     let _ = fnv1a;
     Err(Error::Rerun {
         path: path.to_path_buf(),
-        reason: "this semseq was built without the `rerun` feature; pass --no-rrd".into(),
+        reason: crate::msg!["this semseq was built without the `rerun` feature; pass ", Setting::NoRrd].worded(),
     })
 }
 

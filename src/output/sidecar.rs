@@ -17,7 +17,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::format::{self, schemas, PlaceMatch, SegmentBoundary, SegmentLabel, Time};
-use crate::pipeline::{PipelineResult, SegmentationResult};
+use crate::pipeline::{PipelineResult, SegmentationResult, StreamRows};
 use crate::types::Matrix;
 
 /// How the chunks of an output file are compressed (`--compression`).
@@ -374,6 +374,24 @@ impl QueryWriter {
             self.out.write(self.enh_row[k], t, m)?;
         }
         Ok(())
+    }
+
+    /// The messages of a block of streamed queries, serialised in parallel and written in query
+    /// order: per query what [`write_query`] writes, for the streaming mode
+    /// ([`crate::pipeline::run_streaming`]).
+    pub fn streamed(&mut self, rows: &StreamRows, query_times: &[u64], reference_times: &[u64]) -> Result<()> {
+        use rayon::prelude::*;
+        let msgs: Vec<QueryMessages> = rows
+            .queries
+            .clone()
+            .into_par_iter()
+            .map(|q| {
+                let matches: Vec<_> = rows.matches.iter().map(|m| &m[q - rows.queries.start]).collect();
+                let enhanced: Vec<&[f32]> = (0..rows.enhanced.len()).map(|k| rows.enhanced_row(k, q)).collect();
+                query_messages(q, query_times[q], reference_times, &matches, rows.difference_row(q), &enhanced)
+            })
+            .collect();
+        msgs.iter().try_for_each(|m| self.query(m))
     }
 
     pub fn finish(self) -> Result<()> {
