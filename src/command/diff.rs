@@ -165,7 +165,11 @@ pub fn compare(golden: &Output, actual: &Output, cfg: &DiffConfig) -> DiffReport
     if cfg.strict_version || gv != av {
         let equal = gv == av || !cfg.strict_version;
         let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "(none)".into());
-        let note = if gv == av { String::new() } else { " (not counted: --strict-version counts it)".into() };
+        let note = if gv == av {
+            String::new()
+        } else {
+            crate::msg![" (not counted: ", crate::setting::Setting::StrictVersion, " counts it)"].worded()
+        };
         let summary = if gv == av {
             format!("semseq {}", show(&gv))
         } else {
@@ -298,36 +302,7 @@ fn compare_matches(
                 continue;
             }
         };
-        let mut what = Vec::new();
-        if gm.reference_index != am.reference_index {
-            stats.reference_index_differs += 1;
-            what.push(format!("reference {} -> {}", show_opt(gm.reference_index), show_opt(am.reference_index)));
-        }
-        if gm.accepted != am.accepted {
-            stats.accepted_differs += 1;
-            what.push(format!("accepted {} -> {}", gm.accepted, am.accepted));
-        }
-        let score_ok = match (gm.score, am.score) {
-            (Some(x), Some(y)) => {
-                let e = (x - y).abs();
-                if e.is_finite() {
-                    stats.max_score_error = stats.max_score_error.max(e);
-                }
-                e <= cfg.score_tolerance
-            }
-            (None, None) => true,
-            _ => false,
-        };
-        if !score_ok {
-            stats.score_differs += 1;
-            what.push(format!("score {} -> {}", show_opt(gm.score), show_opt(am.score)));
-        }
-        if gm.timestamp != am.timestamp {
-            what.push(format!(
-                "log time {}.{:09} -> {}.{:09}",
-                gm.timestamp.sec, gm.timestamp.nsec, am.timestamp.sec, am.timestamp.nsec
-            ));
-        }
+        let what = query_differences(gm, am, cfg.score_tolerance, &mut stats);
         if !what.is_empty() {
             stats.differing += 1;
             if examples.len() < cfg.examples {
@@ -335,10 +310,18 @@ fn compare_matches(
             }
         }
     }
-    let summary = if stats.differing == 0 {
+    let summary = match_summary(&stats, cfg.score_tolerance);
+    let mut s = Section::new(name, stats.differing == 0, summary, examples);
+    s.matches = Some(stats);
+    s
+}
+
+/// The one-line summary of a method's match comparison.
+fn match_summary(stats: &MatchStats, score_tolerance: f64) -> String {
+    if stats.differing == 0 {
         format!(
             "{} queries equal (max score difference {:.3e}, tolerance {:.1e})",
-            stats.queries, stats.max_score_error, cfg.score_tolerance
+            stats.queries, stats.max_score_error, score_tolerance
         )
     } else {
         format!(
@@ -348,13 +331,46 @@ fn compare_matches(
             stats.reference_index_differs,
             stats.accepted_differs,
             stats.score_differs,
-            cfg.score_tolerance,
+            score_tolerance,
             stats.max_score_error
         )
+    }
+}
+
+/// How the match of one query differs between GOLDEN and ACTUAL (empty: equal within
+/// `score_tolerance`), counted into `stats`.
+fn query_differences(gm: &PlaceMatch, am: &PlaceMatch, score_tolerance: f64, stats: &mut MatchStats) -> Vec<String> {
+    let mut what = Vec::new();
+    if gm.reference_index != am.reference_index {
+        stats.reference_index_differs += 1;
+        what.push(format!("reference {} -> {}", show_opt(gm.reference_index), show_opt(am.reference_index)));
+    }
+    if gm.accepted != am.accepted {
+        stats.accepted_differs += 1;
+        what.push(format!("accepted {} -> {}", gm.accepted, am.accepted));
+    }
+    let score_ok = match (gm.score, am.score) {
+        (Some(x), Some(y)) => {
+            let e = (x - y).abs();
+            if e.is_finite() {
+                stats.max_score_error = stats.max_score_error.max(e);
+            }
+            e <= score_tolerance
+        }
+        (None, None) => true,
+        _ => false,
     };
-    let mut s = Section::new(name, stats.differing == 0, summary, examples);
-    s.matches = Some(stats);
-    s
+    if !score_ok {
+        stats.score_differs += 1;
+        what.push(format!("score {} -> {}", show_opt(gm.score), show_opt(am.score)));
+    }
+    if gm.timestamp != am.timestamp {
+        what.push(format!(
+            "log time {}.{:09} -> {}.{:09}",
+            gm.timestamp.sec, gm.timestamp.nsec, am.timestamp.sec, am.timestamp.nsec
+        ));
+    }
+    what
 }
 
 fn compare_segments(golden: Option<&[SegmentLabel]>, actual: Option<&[SegmentLabel]>, cfg: &DiffConfig) -> Section {

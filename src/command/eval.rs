@@ -6,7 +6,7 @@
 //! truth) and `pr_lab.png` (against the lab's recall TP / (TP + FN)).
 
 use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use serde::Serialize;
 
@@ -15,6 +15,7 @@ use crate::evaluate::{evaluate, Evaluation};
 use crate::format::{run_keys, EVAL_JSON, PR_LAB_PNG, PR_PNG, QUERY_SIDECAR};
 use crate::input::ground_truth::{self, GroundTruthSource};
 use crate::input::outdir::read_run;
+use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
 
 /// A `semseq eval` request.
@@ -97,12 +98,6 @@ pub fn pr_figures(methods: &[MethodEvaluation]) -> [Figure; 2] {
             .collect(),
     };
     [fig(false), fig(true)]
-}
-
-/// Write `value` as pretty JSON.
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).expect("reports serialise");
-    std::fs::write(path, text + "\n").map_err(|source| Error::Write { path: path.to_path_buf(), source })
 }
 
 /// Run `semseq eval`.

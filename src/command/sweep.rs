@@ -14,17 +14,20 @@ use std::str::FromStr;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::command::eval::write_json;
-use crate::command::run::{read_inputs, RunConfig};
+use super::request::{read_inputs, reference_segmentation, RunConfig};
 use crate::difference::difference_matrix;
 use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
+use crate::evaluate::GroundTruth;
 use crate::evaluate::{evaluate, Evaluation};
 use crate::format::{SWEEP_JSON, SWEEP_PNG};
 use crate::output::commit::Target;
+use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
+use crate::pipeline::SegmentationResult;
 use crate::preprocess::patch_normalise;
 use crate::search::search;
+use crate::setting::Setting;
 use crate::types::{GreyImage, Method};
 
 /// The default windows R (those below n are used, then n itself).
@@ -115,10 +118,13 @@ pub fn resolve_r(values: Option<&[RValue]>, n: usize) -> Result<Vec<usize>> {
     rs.sort_unstable();
     rs.dedup();
     if let Some(bad) = rs.iter().find(|&&r| r < 2) {
-        return Err(Error::InvalidParameter(format!("--r-values: window {bad} must be at least 2")));
+        return Err(Error::InvalidSetting(crate::msg![
+            Setting::SweepWindows,
+            format!(": window {bad} must be at least 2")
+        ]));
     }
     if rs.is_empty() {
-        return Err(Error::InvalidParameter("--r-values is empty".into()));
+        return Err(Error::InvalidSetting(crate::msg![Setting::SweepWindows, " is empty"]));
     }
     Ok(rs)
 }
@@ -132,25 +138,13 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let run = &cfg.run;
     run.params.validate()?;
     let source = run.ground_truth.as_ref().ok_or_else(|| {
-        Error::InvalidParameter("semseq sweep needs --ground-truth (CSV, MCAP, query or identity)".into())
+        Error::InvalidSetting(crate::msg![
+            "semseq sweep needs ",
+            Setting::GroundTruth,
+            " (CSV, MCAP, query or identity)"
+        ])
     })?;
-    let mut ps = cfg.p_values.clone();
-    ps.sort_unstable();
-    ps.dedup();
-    if ps.is_empty() {
-        return Err(Error::InvalidParameter("--p-values is empty".into()));
-    }
-    for &p in &ps {
-        let mut params = run.params.clone();
-        params.preprocess.patch_size = p;
-        params.validate().map_err(|e| match e {
-            // The setting stays a setting, for the front end to word.
-            Error::InvalidSetting(m) => Error::InvalidSetting(
-                crate::setting::Message::from(format!("--p-values {p}: invalid parameter: ")).then(m),
-            ),
-            e => Error::InvalidParameter(format!("--p-values {p}: {e}")),
-        })?;
-    }
+    let ps = patch_sizes(cfg)?;
     // The report directory is checked (and its staging directory made) before the heavy work.
     let target = prepare_out(run)?;
     let (reference, query) = read_inputs(run)?;
@@ -160,49 +154,15 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
         .remap(&query.recorded_index, &reference.recorded_index);
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;
-    let vanilla = run.methods.contains(&Method::Vanilla);
-    let segmentation = crate::command::run::reference_segmentation(run, &reference, &mut Default::default())?;
-    let steps = ps.len() * (if vanilla { rs.len() } else { 0 } + segmentation.is_some() as usize);
-    let progress = crate::output::progress::bar(steps as u64, "sweep");
-    let (tolerance, threshold) = (run.params.tolerance, run.params.search.threshold);
-    let sp = &run.params.search;
-    let (zero, arith) = (run.params.enhance.zero_variance, run.params.enhance.arithmetic);
-    let mut points = Vec::new();
-    for &p in &ps {
-        let d = difference_matrix(
-            &normalise(&reference.images, p, run),
-            &normalise(&query.images, p, run),
-            run.params.difference.scale,
-        );
-        let eval = |window: Window| {
-            let matches = search(&enhance(&d, window, zero, arith), sp);
-            evaluate(&matches, &truth, tolerance, threshold).without_curve()
-        };
-        if vanilla {
-            for &r in &rs {
-                progress.set_message(format!("sweep: vanilla P = {p}, R = {r}"));
-                points.push(SweepPoint { method: "vanilla".into(), p, r: Some(r), evaluation: eval(Window::Fixed(r)) });
-                progress.inc(1);
-            }
-        }
-        if let Some(s) = &segmentation {
-            progress.set_message(format!("sweep: semantic P = {p}"));
-            points.push(SweepPoint {
-                method: "semantic".into(),
-                p,
-                r: None,
-                evaluation: eval(Window::Segments(&s.segments)),
-            });
-            progress.inc(1);
-        }
-    }
-    progress.finish_and_clear();
+    let segmentation = reference_segmentation(run, &reference, &mut Default::default())?;
+    let grid = Grid { run, reference: &reference.images, query: &query.images, truth: &truth };
+    let points = grid.points(&ps, &rs, segmentation.as_ref());
     let report = SweepReport {
         semseq_version: env!("CARGO_PKG_VERSION").into(),
         preset: run.params.preset.name().into(),
         ground_truth: source.to_string(),
-        tolerance,
-        threshold,
+        tolerance: run.params.tolerance,
+        threshold: run.params.search.threshold,
         reference_frames: n,
         query_frames: query.log_times.len(),
         methods: run.methods.iter().map(|m| m.name().to_string()).collect(),
@@ -218,6 +178,79 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let files = vec![SWEEP_JSON.to_string(), SWEEP_PNG.to_string()];
     target.commit(&files)?;
     Ok(SweepOutcome { report, dir: run.out.clone(), files, text })
+}
+
+/// The patch sizes P of the sweep, sorted and distinct, each valid with the run's other
+/// parameters.
+fn patch_sizes(cfg: &SweepConfig) -> Result<Vec<usize>> {
+    let mut ps = cfg.p_values.clone();
+    ps.sort_unstable();
+    ps.dedup();
+    if ps.is_empty() {
+        return Err(Error::InvalidSetting(crate::msg![Setting::SweepPatchSizes, " is empty"]));
+    }
+    for &p in &ps {
+        let mut params = cfg.run.params.clone();
+        params.preprocess.patch_size = p;
+        params.validate().map_err(|e| match e {
+            // The setting stays a setting, for the front end to word.
+            Error::InvalidSetting(m) => Error::InvalidSetting(
+                crate::msg![Setting::SweepPatchSizes, format!(" {p}: invalid parameter: ")].then(m),
+            ),
+            e => Error::InvalidSetting(crate::msg![Setting::SweepPatchSizes, format!(" {p}: {e}")]),
+        })?;
+    }
+    Ok(ps)
+}
+
+/// What every point of the sweep shares: the run's parameters, the frames, the ground truth.
+struct Grid<'a> {
+    run: &'a RunConfig,
+    reference: &'a [GreyImage],
+    query: &'a [GreyImage],
+    truth: &'a GroundTruth,
+}
+
+impl Grid<'_> {
+    /// Every point: per P, vanilla at each R and semantic once (it does not depend on R).
+    fn points(&self, ps: &[usize], rs: &[usize], segmentation: Option<&SegmentationResult>) -> Vec<SweepPoint> {
+        let vanilla = self.run.methods.contains(&Method::Vanilla);
+        let steps = ps.len() * (if vanilla { rs.len() } else { 0 } + segmentation.is_some() as usize);
+        let progress = crate::output::progress::bar(steps as u64, "sweep");
+        let mut points = Vec::new();
+        for &p in ps {
+            let run = self.run;
+            let d = difference_matrix(
+                &normalise(self.reference, p, run),
+                &normalise(self.query, p, run),
+                run.params.difference.scale,
+            );
+            if vanilla {
+                for &r in rs {
+                    progress.set_message(format!("sweep: vanilla P = {p}, R = {r}"));
+                    let evaluation = self.evaluate(&d, Window::Fixed(r));
+                    points.push(SweepPoint { method: "vanilla".into(), p, r: Some(r), evaluation });
+                    progress.inc(1);
+                }
+            }
+            if let Some(s) = segmentation {
+                progress.set_message(format!("sweep: semantic P = {p}"));
+                let evaluation = self.evaluate(&d, Window::Segments(&s.segments));
+                points.push(SweepPoint { method: "semantic".into(), p, r: None, evaluation });
+                progress.inc(1);
+            }
+        }
+        progress.finish_and_clear();
+        points
+    }
+
+    /// Enhance D over `window`, search, and evaluate the matches (without the PR curve).
+    fn evaluate(&self, d: &crate::types::Matrix, window: Window) -> Evaluation {
+        let params = &self.run.params;
+        let enhanced = enhance(d, window, params.enhance.zero_variance, params.enhance.arithmetic);
+        let matches = search(&enhanced, &params.search);
+        evaluate(&matches, self.truth, params.tolerance, params.search.threshold).without_curve()
+    }
 }
 
 /// `--out` of a sweep: a new directory, or with `--force` one semseq wrote (the rules of `semseq

@@ -251,6 +251,38 @@ pub fn query_channel(path: &Path) -> Result<Option<GroundTruthRows>> {
     GroundTruthRows::read_channel(path).map(Some)
 }
 
+/// The rows of a ground-truth file, read (and its syntax checked) before the heavy work of a
+/// run; `None` for the other sources, which need the query's frames.
+pub fn read_early(source: Option<&GroundTruthSource>) -> Result<Option<GroundTruthRows>> {
+    match source {
+        Some(GroundTruthSource::File(p)) => GroundTruthRows::read_file(p).map(Some),
+        _ => Ok(None),
+    }
+}
+
+/// A run's ground truth over the kept frames of `query` and `reference`: the rows read early
+/// ([`read_early`]), else the given source, else (no source) the `semseq.GroundTruth` channel
+/// `semseq import` carried into the query, if any. The indices count the recorded frames and
+/// are checked against them before they are mapped to the kept ones.
+pub fn resolve(
+    source: Option<&GroundTruthSource>,
+    early: Option<GroundTruthRows>,
+    query: &Traversal,
+    reference: &Traversal,
+) -> Result<Option<GroundTruth>> {
+    let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
+    let (n_query, n_reference) = (recorded(query), recorded(reference));
+    let truth = match (source, early) {
+        (_, Some(rows)) => Some(rows.within(n_query, Some(n_reference))?),
+        (None, None) => match query_channel(&query.path)? {
+            Some(rows) => Some(rows.within(n_query, Some(n_reference))?),
+            None => None,
+        },
+        (Some(src), None) => Some(load(src, &query.path, n_query, n_reference)?),
+    };
+    Ok(truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -303,36 +335,4 @@ mod tests {
         assert_eq!("query".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::QueryChannel);
         assert_eq!("gt.csv".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::File("gt.csv".into()));
     }
-}
-
-/// The rows of a ground-truth file, read (and its syntax checked) before the heavy work of a
-/// run; `None` for the other sources, which need the query's frames.
-pub fn read_early(source: Option<&GroundTruthSource>) -> Result<Option<GroundTruthRows>> {
-    match source {
-        Some(GroundTruthSource::File(p)) => GroundTruthRows::read_file(p).map(Some),
-        _ => Ok(None),
-    }
-}
-
-/// A run's ground truth over the kept frames of `query` and `reference`: the rows read early
-/// ([`read_early`]), else the given source, else (no source) the `semseq.GroundTruth` channel
-/// `semseq import` carried into the query, if any. The indices count the recorded frames and
-/// are checked against them before they are mapped to the kept ones.
-pub fn resolve(
-    source: Option<&GroundTruthSource>,
-    early: Option<GroundTruthRows>,
-    query: &Traversal,
-    reference: &Traversal,
-) -> Result<Option<GroundTruth>> {
-    let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
-    let (n_query, n_reference) = (recorded(query), recorded(reference));
-    let truth = match (source, early) {
-        (_, Some(rows)) => Some(rows.within(n_query, Some(n_reference))?),
-        (None, None) => match query_channel(&query.path)? {
-            Some(rows) => Some(rows.within(n_query, Some(n_reference))?),
-            None => None,
-        },
-        (Some(src), None) => Some(load(src, &query.path, n_query, n_reference)?),
-    };
-    Ok(truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index)))
 }

@@ -2,6 +2,7 @@
 //! `rerun`), PNG plots ([`plot`]) and progress display.
 
 pub mod commit;
+pub mod json;
 pub mod plot;
 pub mod progress;
 pub mod recording;

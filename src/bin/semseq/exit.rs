@@ -159,4 +159,27 @@ mod tests {
         assert_eq!(m.worded(), "--every and --glob");
         assert_eq!(m.to_string(), "every and glob", "Display keeps the fields");
     }
+
+    /// Sweep's validations name its flags.
+    #[test]
+    fn sweep_messages_name_the_flags() {
+        use semseq::command::run::RunConfig;
+        use semseq::command::sweep::{execute, resolve_r, RValue, SweepConfig};
+        use semseq::input::ground_truth::GroundTruthSource;
+        let params = semseq::params::Params::preset(semseq::params::Preset::Paper);
+        let run = RunConfig::new("r".into(), "q".into(), "o".into(), vec![semseq::types::Method::Vanilla], params);
+        let word = |e: semseq::Error| message(&anyhow::Error::from(e));
+        let cfg = SweepConfig { run: run.clone(), r_values: None, p_values: vec![4] };
+        assert_eq!(
+            word(execute(&cfg).unwrap_err()),
+            "invalid parameter: semseq sweep needs --ground-truth (CSV, MCAP, query or identity)"
+        );
+        let run = RunConfig { ground_truth: Some(GroundTruthSource::Identity), ..run };
+        let cfg = SweepConfig { run, r_values: None, p_values: vec![] };
+        assert_eq!(word(execute(&cfg).unwrap_err()), "invalid parameter: --p-values is empty");
+        assert_eq!(
+            word(resolve_r(Some(&[RValue::Frames(1)]), 10).unwrap_err()),
+            "invalid parameter: --r-values: window 1 must be at least 2"
+        );
+    }
 }

@@ -1,0 +1,267 @@
+//! The request `semseq run` and `semseq sweep` both answer: a reference and a query recording,
+//! the methods and their parameters, how to read the recordings and what to write
+//! ([`RunConfig`]); and what both do first with it: read the two traversals
+//! ([`read_inputs`]) and segment the reference ([`reference_segmentation`]).
+#![warn(missing_docs)]
+
+use std::path::PathBuf;
+
+use crate::attributes::SourceKind;
+use crate::error::{Error, Result};
+use crate::input::ground_truth::GroundTruthSource;
+use crate::input::{read_traversal, ReadOptions, Traversal};
+use crate::output::commit::Input;
+use crate::output::sidecar::ChunkCompression;
+use crate::output::staging::file_name;
+use crate::params::Params;
+use crate::pipeline::{given_segmentation, segment_for, AttributeMatrix, SegmentationResult, SegmentationSource};
+use crate::setting::Setting;
+use crate::timing::StageTimes;
+use crate::types::Method;
+
+/// Default of `--rrd-max-side`.
+pub const DEFAULT_RRD_MAX_SIDE: usize = 2048;
+
+/// A validated `semseq run` request.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// The reference (database) recording.
+    pub reference: PathBuf,
+    /// The query recording.
+    pub query: PathBuf,
+    /// The output directory (created; replaced only with `force`).
+    pub out: PathBuf,
+    /// The methods run, in order (vanilla before semantic for both).
+    pub methods: Vec<Method>,
+    /// Every stage's parameters (checked by [`Params::validate`] when the run starts).
+    pub params: Params,
+    /// Image topic of the reference; `None`: its only image channel.
+    pub reference_image_topic: Option<String>,
+    /// Image topic of the query; `None`: its only image channel.
+    pub query_image_topic: Option<String>,
+    /// Attribute topic of the reference; `None`: the channel with schema `semseq.SceneAttributes`.
+    pub attribute_topic: Option<String>,
+    /// Where the reference's scene attributes come from (`--attributes`).
+    pub attributes: SourceKind,
+    /// `--attribute-transform`: how recorded (or a model's) raw responses become [0, 1].
+    pub attribute_transform: Option<crate::model::Transform>,
+    /// `--model-backend`: the engine of `--attributes model:M.onnx`.
+    pub model_backend: crate::model::Backend,
+    /// `--segments FILE`: a given segmentation of the reference instead of the HMM (CSV or
+    /// MCAP, [`crate::segment::file::parse_segments`]); the semantic method then needs no
+    /// attributes.
+    pub segments: Option<PathBuf>,
+    /// Ground truth to evaluate the matches against; `None`: no evaluation.
+    pub ground_truth: Option<GroundTruthSource>,
+    /// `--skip-bad-frames`: drop undecodable frames instead of failing.
+    pub skip_bad_frames: bool,
+    /// `--jpeg-scaled-decode`: JPEG frames decoded at reduced DCT scale.
+    pub jpeg_scaled_decode: bool,
+    /// `--max-frame-pixels`: the largest frame decoded (width x height).
+    pub max_frame_pixels: u64,
+    /// Write full copies of the inputs with the derived channels added, instead of sidecars.
+    pub embed: bool,
+    /// Write the Rerun recording (`semseq.rrd`).
+    pub rrd: bool,
+    /// Largest width or height of a matrix or image in the Rerun recording (`--rrd-max-side`).
+    pub rrd_max_side: usize,
+    /// Replace an OUT_DIR semseq wrote (only once the new one is complete).
+    pub force: bool,
+    /// Streaming mode (`--block-queries N`): D in blocks of N queries, never held whole; no
+    /// .rrd is written.
+    pub block_queries: Option<usize>,
+    /// `--matrix-images`: also write D and the enhanced matrices whole, as one `32FC1`
+    /// `foxglove.RawImage` each (the rows hold the same values); not with streaming.
+    pub matrix_images: bool,
+    /// `--compression`: how the output files' chunks are compressed. `None` is `auto`,
+    /// resolved when the run starts: [`ChunkCompression::auto`] of `embed`.
+    pub compression: Option<ChunkCompression>,
+}
+
+impl RunConfig {
+    /// A request for `methods` with `params` and everything else as the library's plain
+    /// default: topics found automatically, recorded attributes, no ground truth, no
+    /// `--skip-bad-frames` or `--jpeg-scaled-decode`, sidecars only (no `--embed`, no `.rrd`),
+    /// no `--force`, the whole matrix at once. Set fields with struct update syntax.
+    pub fn new(reference: PathBuf, query: PathBuf, out: PathBuf, methods: Vec<Method>, params: Params) -> Self {
+        RunConfig {
+            reference,
+            query,
+            out,
+            methods,
+            params,
+            reference_image_topic: None,
+            query_image_topic: None,
+            attribute_topic: None,
+            attributes: SourceKind::Recorded,
+            attribute_transform: None,
+            model_backend: Default::default(),
+            segments: None,
+            ground_truth: None,
+            skip_bad_frames: false,
+            jpeg_scaled_decode: false,
+            max_frame_pixels: crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
+            embed: false,
+            rrd: false,
+            rrd_max_side: DEFAULT_RRD_MAX_SIDE,
+            force: false,
+            block_queries: None,
+            matrix_images: false,
+            compression: None,
+        }
+    }
+}
+
+impl RunConfig {
+    /// The files this run reads, which its outputs may never replace or remove.
+    pub fn inputs(&self) -> Vec<Input> {
+        let mut v = vec![Input::new("--reference", &self.reference), Input::new("--query", &self.query)];
+        if let Some(p) = &self.segments {
+            v.push(Input::new("--segments", p));
+        }
+        if let Some(GroundTruthSource::File(p)) = &self.ground_truth {
+            v.push(Input::new("--ground-truth", p));
+        }
+        match &self.attributes {
+            SourceKind::File(p) => v.push(Input::new("--attributes", p)),
+            SourceKind::Model(p) => {
+                v.push(Input::new("--attributes model:", p));
+                v.push(Input::new("--attributes model: (manifest)", &p.with_extension("json")));
+            }
+            SourceKind::Recorded | SourceKind::ImageStatistics => {}
+        }
+        v
+    }
+}
+
+impl RunConfig {
+    /// The request checked before anything is read: the parameters, and settings that cannot
+    /// go together.
+    pub fn validate(&self) -> Result<()> {
+        self.params.validate()?;
+        if self.methods.is_empty() {
+            return Err(Error::InvalidParameter("no method selected".into()));
+        }
+        if self.block_queries.is_some() && self.rrd {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::BlockQueries,
+                " (streaming) holds no whole matrix and writes no .rrd: add ",
+                Setting::NoRrd
+            ]));
+        }
+        if self.block_queries.is_some() && self.matrix_images {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::BlockQueries,
+                " (streaming) holds no whole matrix, so it cannot write ",
+                Setting::MatrixImages,
+                "; the rows carry the same values"
+            ]));
+        }
+        Ok(())
+    }
+}
+
+/// The reference segmentation `cfg` asks for, `None` without the semantic method: the
+/// `--segments` file (checked against the kept reference frames), else the HMM on the
+/// reference attributes. Its time is added to `times.hmm`.
+pub fn reference_segmentation(
+    cfg: &RunConfig,
+    reference: &Traversal,
+    times: &mut StageTimes,
+) -> Result<Option<SegmentationResult>> {
+    if !cfg.methods.contains(&Method::Semantic) {
+        return Ok(None);
+    }
+    let s = if let Some(path) = &cfg.segments {
+        crate::input::check_regular_file(path)?;
+        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.clone(), source })?;
+        let n = reference.log_times.len();
+        let segs = crate::segment::file::parse_segments(&bytes, n)
+            .map_err(|source| Error::SegmentsFile { path: path.clone(), source })?;
+        log::info!("segmentation from {}: {} segments", crate::display::display_path(path), segs.len());
+        Some(given_segmentation(segs, SegmentationSource::File(file_name(path))))
+    } else {
+        let attributes = reference.attributes.as_ref().map(|a| AttributeMatrix { values: &a.values, dims: a.dims });
+        segment_for(&cfg.methods, attributes, &cfg.params, times)?
+    };
+    if let Some(s) = &s {
+        warn_one_frame_segments(s, cfg.params.enhance.zero_variance);
+    }
+    Ok(s)
+}
+
+/// A one-frame segment has no variance (paper Eq. 11 over one row): say what its enhanced row
+/// becomes, so that a NaN row never goes unnoticed.
+fn warn_one_frame_segments(s: &SegmentationResult, zero: crate::params::ZeroVariance) {
+    let single: Vec<usize> = s.segments.iter().filter(|g| g.len() == 1).map(|g| g.start).collect();
+    if single.is_empty() {
+        return;
+    }
+    let what = match zero {
+        crate::params::ZeroVariance::Zero => {
+            crate::msg!["0 (before the global shift) in every query column (", Setting::ZeroVariance, " zero)"]
+        }
+        crate::params::ZeroVariance::Nan => crate::msg![
+            "NaN in every query column (",
+            Setting::ZeroVariance,
+            " nan): trajectories through it are skipped"
+        ],
+    }
+    .worded();
+    log::warn!(
+        "{} one-frame segment(s), at reference frame(s) {:?}: no variance, so the semantic enhanced row is {what}",
+        single.len(),
+        &single[..single.len().min(10)]
+    );
+}
+
+/// Read (decode and preprocess) the reference and the query as `cfg` asks.
+pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
+    // With --segments the semantic method needs no attributes.
+    let semantic = cfg.methods.contains(&Method::Semantic) && cfg.segments.is_none();
+    let methods_name = cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(",");
+    let ref_opts = ReadOptions {
+        image_topic: cfg.reference_image_topic.clone(),
+        image_topic_setting: Setting::ReferenceImageTopic,
+        attribute_topic: cfg.attribute_topic.clone(),
+        need_attributes: semantic && cfg.attributes.needs_channel(),
+        attribute_transform: cfg.attribute_transform.unwrap_or_default(),
+        method_name: methods_name,
+        every: cfg.params.every,
+        skip_bad_frames: cfg.skip_bad_frames,
+        jpeg_scaled_decode: cfg.jpeg_scaled_decode,
+        max_frame_pixels: cfg.max_frame_pixels,
+    };
+    let query_opts = ReadOptions {
+        image_topic: cfg.query_image_topic.clone(),
+        image_topic_setting: Setting::QueryImageTopic,
+        attribute_topic: None,
+        need_attributes: false,
+        attribute_transform: Default::default(),
+        method_name: String::new(),
+        every: cfg.params.every,
+        skip_bad_frames: cfg.skip_bad_frames,
+        jpeg_scaled_decode: cfg.jpeg_scaled_decode,
+        max_frame_pixels: cfg.max_frame_pixels,
+    };
+    log::info!("reading {}", crate::display::display_path(&cfg.reference));
+    let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
+    if semantic && !cfg.attributes.needs_channel() {
+        let source =
+            cfg.attributes.source(cfg.attribute_topic.as_deref(), cfg.attribute_transform, &cfg.model_backend)?;
+        let clock = std::time::Instant::now();
+        reference.attributes = Some(source.compute(&reference)?);
+        log::info!("attributes from {}: {:.2?}", source.name(), clock.elapsed());
+    }
+    log::info!("reading {}", crate::display::display_path(&cfg.query));
+    let query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
+    // A sequence of ds frames must fit in both traversals (OpenSeqSLAM's search has no
+    // trajectory otherwise: every match would be undefined).
+    let ds = crate::search::effective_ds(cfg.params.search.ds);
+    for t in [&reference, &query] {
+        if t.log_times.len() < ds {
+            return Err(Error::TooFewFrames { path: t.path.clone(), frames: t.log_times.len(), ds });
+        }
+    }
+    Ok((reference, query))
+}
