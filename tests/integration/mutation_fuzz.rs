@@ -15,6 +15,7 @@
 //! `cargo fuzz` (nightly) is in `fuzz/`.
 
 use crate::common;
+use crate::common::repack::{self, Msg};
 
 use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -61,59 +62,16 @@ fn seed(dir: &Path, name: &str, encoding: ImageEncoding, format: Option<image::I
     std::fs::read(&path).unwrap()
 }
 
-/// One message of a seed, with its channel's description.
-#[derive(Clone)]
-struct Msg {
-    topic: String,
-    schema: (String, String, Vec<u8>),
-    encoding: String,
-    log_time: u64,
-    data: Vec<u8>,
-}
-
+/// The messages of a seed, without their channels' metadata.
 fn messages(bytes: &[u8]) -> Vec<Msg> {
-    mcap::MessageStream::new(bytes)
-        .unwrap()
-        .map(|m| {
-            let m = m.unwrap();
-            let s = m.channel.schema.as_ref().unwrap();
-            Msg {
-                topic: m.channel.topic.clone(),
-                schema: (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
-                encoding: m.channel.message_encoding.clone(),
-                log_time: m.log_time,
-                data: m.data.to_vec(),
-            }
-        })
-        .collect()
+    repack::messages(bytes).into_iter().map(|m| Msg { metadata: BTreeMap::new(), ..m }).collect()
 }
 
 /// Valid MCAP around `msgs`: uncompressed chunks of about `chunk` bytes, CRCs right.
 fn pack(msgs: &[Msg], chunk: u64) -> Vec<u8> {
     let mut out = std::io::Cursor::new(Vec::new());
-    {
-        let mut w = mcap::WriteOptions::new().compression(None).chunk_size(Some(chunk)).create(&mut out).unwrap();
-        let mut channels: BTreeMap<String, u16> = BTreeMap::new();
-        for (seq, m) in msgs.iter().enumerate() {
-            let id = match channels.get(&m.topic) {
-                Some(&id) => id,
-                None => {
-                    let sid = w.add_schema(&m.schema.0, &m.schema.1, &m.schema.2).unwrap();
-                    let id = w.add_channel(sid, &m.topic, &m.encoding, &BTreeMap::new()).unwrap();
-                    channels.insert(m.topic.clone(), id);
-                    id
-                }
-            };
-            let h = mcap::records::MessageHeader {
-                channel_id: id,
-                sequence: seq as u32,
-                log_time: m.log_time,
-                publish_time: m.log_time,
-            };
-            w.write_to_known_channel(&h, &m.data).unwrap();
-        }
-        w.finish().unwrap();
-    }
+    let opts = mcap::WriteOptions::new().compression(None).chunk_size(Some(chunk));
+    repack::write(msgs, &mut out, opts, |m| m.log_time);
     out.into_inner()
 }
 

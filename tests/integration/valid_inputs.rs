@@ -3,8 +3,8 @@
 //! off between an image and its attribute vector.
 
 use crate::common;
+use crate::common::repack::{self, Msg};
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use semseq::command::run::{execute, RunConfig};
@@ -18,54 +18,13 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures")
 }
 
-/// One message of a recording with its channel's description.
-struct Msg {
-    topic: String,
-    schema: (String, String, Vec<u8>),
-    encoding: String,
-    metadata: BTreeMap<String, String>,
-    log_time: u64,
-    data: Vec<u8>,
-}
-
 fn messages(path: &Path) -> Vec<Msg> {
-    let bytes = std::fs::read(path).unwrap();
-    mcap::MessageStream::new(&bytes)
-        .unwrap()
-        .map(|m| {
-            let m = m.unwrap();
-            let s = m.channel.schema.as_ref().unwrap();
-            Msg {
-                topic: m.channel.topic.clone(),
-                schema: (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
-                encoding: m.channel.message_encoding.clone(),
-                metadata: m.channel.metadata.clone(),
-                log_time: m.log_time,
-                data: m.data.into_owned(),
-            }
-        })
-        .collect()
+    repack::messages(&std::fs::read(path).unwrap())
 }
 
 /// Write `msgs` in this order with the writer `opts` (log time = publish time = `time(msg)`).
 fn write(msgs: &[Msg], path: &Path, opts: mcap::WriteOptions, time: impl Fn(&Msg) -> u64) {
-    let mut w = opts.create(std::io::BufWriter::new(std::fs::File::create(path).unwrap())).unwrap();
-    let mut channels: BTreeMap<String, u16> = BTreeMap::new();
-    for (seq, m) in msgs.iter().enumerate() {
-        let id = match channels.get(&m.topic) {
-            Some(&id) => id,
-            None => {
-                let sid = w.add_schema(&m.schema.0, &m.schema.1, &m.schema.2).unwrap();
-                let id = w.add_channel(sid, &m.topic, &m.encoding, &m.metadata).unwrap();
-                channels.insert(m.topic.clone(), id);
-                id
-            }
-        };
-        let t = time(m);
-        let h = mcap::records::MessageHeader { channel_id: id, sequence: seq as u32, log_time: t, publish_time: t };
-        w.write_to_known_channel(&h, &m.data).unwrap();
-    }
-    w.finish().unwrap();
+    repack::write(msgs, std::io::BufWriter::new(std::fs::File::create(path).unwrap()), opts, time);
 }
 
 #[allow(clippy::result_large_err)] // semseq::Error as the library returns it
@@ -182,19 +141,8 @@ fn a_cut_off_file_loses_its_trailing_frame_not_the_run() {
     let mut ordered: Vec<&Msg> = msgs.iter().collect();
     ordered.sort_by_key(|m| (m.log_time, m.schema.0 == "semseq.SceneAttributes"));
     let write_cut = |keep: &dyn Fn(usize, &Msg) -> bool, name: &str| {
-        let chosen: Vec<Msg> = ordered
-            .iter()
-            .enumerate()
-            .filter(|(i, m)| keep(*i, m))
-            .map(|(_, m)| Msg {
-                topic: m.topic.clone(),
-                schema: m.schema.clone(),
-                encoding: m.encoding.clone(),
-                metadata: m.metadata.clone(),
-                log_time: m.log_time,
-                data: m.data.clone(),
-            })
-            .collect();
+        let chosen: Vec<Msg> =
+            ordered.iter().enumerate().filter(|(i, m)| keep(*i, m)).map(|(_, m)| (*m).clone()).collect();
         let whole = dir.join(format!("{name}-whole.mcap"));
         write(&chosen, &whole, mcap::WriteOptions::new().compression(None).chunk_size(Some(1)), |m| m.log_time);
         let bytes = std::fs::read(&whole).unwrap();

@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod repack;
+
 use std::path::{Path, PathBuf};
 
 use semseq::output::recording::{ImageEncoding, TraversalWriter};
