@@ -37,6 +37,12 @@ impl Time {
     pub fn nanos(&self) -> u64 {
         self.sec.saturating_mul(1_000_000_000).saturating_add(u64::from(self.nsec))
     }
+
+    /// Nanoseconds, `None` past the year 2554 (u64 nanoseconds) rather than an overflow: the
+    /// header stamp of an image message.
+    pub fn checked_nanos(&self) -> Option<u64> {
+        self.sec.checked_mul(1_000_000_000)?.checked_add(u64::from(self.nsec))
+    }
 }
 
 /// `semseq.PlaceMatch` (`/semseq/<method>/match`): the match of one query frame.
@@ -144,24 +150,40 @@ pub struct DifferenceRowProto {
 }
 
 /// `foxglove.CompressedImage` in its JSON form (`data` base64), as semseq's recording writer
-/// writes it.
+/// writes it and as the image reader (`input::image::wire`) reads it, from any writer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JsonCompressedImage<'a> {
-    pub timestamp: Time,
+    /// The header stamp: written always; `None` when another writer leaves it out.
+    pub timestamp: Option<Time>,
+    /// Written as `camera`; not read (semseq has no use for it, whatever it holds).
+    #[serde(skip_deserializing)]
     pub frame_id: Cow<'a, str>,
+    /// The JPEG, PNG or WebP bytes, base64.
     pub data: String,
+    /// The codec's name; not read (the codec is read from the bytes, whatever this says).
+    #[serde(skip_deserializing)]
     pub format: Cow<'a, str>,
 }
 
-/// `foxglove.RawImage` in its JSON form (`data` base64), as semseq's recording writer writes it.
+/// `foxglove.RawImage` in its JSON form (`data` base64), as semseq's recording writer writes it
+/// and as the image reader (`input::image::wire`) reads it, from any writer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JsonRawImage<'a> {
-    pub timestamp: Time,
+    /// The header stamp: written always; `None` when another writer leaves it out.
+    pub timestamp: Option<Time>,
+    /// Written as `camera`; not read (semseq has no use for it, whatever it holds).
+    #[serde(skip_deserializing)]
     pub frame_id: Cow<'a, str>,
-    pub width: u32,
-    pub height: u32,
+    /// Width in pixels (a `uint32` in the schema, read as wide as it comes: the pixel budget
+    /// refuses what is too large).
+    pub width: usize,
+    /// Height in pixels (read as `width`).
+    pub height: usize,
+    /// The raw encoding (`mono8`, ...).
     pub encoding: Cow<'a, str>,
-    pub step: u32,
+    /// Bytes per row (0: unpadded).
+    pub step: usize,
+    /// The pixel rows, base64.
     pub data: String,
 }
 

@@ -179,7 +179,7 @@ impl TraversalWriter {
                 buf
             }
             ImageEncoding::CompressedJson => serde_json::to_vec(&JsonCompressedImage {
-                timestamp: Time::from_nanos(t),
+                timestamp: Some(Time::from_nanos(t)),
                 frame_id: Cow::Borrowed("camera"),
                 data: base64::engine::general_purpose::STANDARD.encode(bytes),
                 format: Cow::Borrowed(format),
@@ -208,12 +208,12 @@ impl TraversalWriter {
                 buf
             }
             ImageEncoding::RawJson => serde_json::to_vec(&JsonRawImage {
-                timestamp: Time::from_nanos(t),
+                timestamp: Some(Time::from_nanos(t)),
                 frame_id: Cow::Borrowed("camera"),
-                width: width as u32,
-                height: height as u32,
+                width,
+                height,
                 encoding: Cow::Borrowed("mono8"),
-                step: width as u32,
+                step: width,
                 data: base64::engine::general_purpose::STANDARD.encode(pixels),
             })
             .expect("serialises"),
