@@ -414,7 +414,7 @@ fn jpeg_frames(count: usize) -> Vec<Vec<u8>> {
 /// Decoding 480p JPEGs to the 64x32 patch-normalised frames: full decode + resize against the
 /// DCT-scaled decode (1/8: 80x60) + resize, both on every core, as `semseq run` decodes.
 fn jpeg_section() {
-    use semseq::input::image_msg::{decode_with, ImageSchema};
+    use semseq::input::image::{decode_with, ImageSchema};
     let frames = jpeg_frames(480);
     let pre = semseq::params::Params::preset(semseq::params::Preset::Paper).preprocess;
     let schema = ImageSchema::FoxgloveCompressedProtobuf;
@@ -438,7 +438,7 @@ fn jpeg_section() {
             .par_iter()
             .map(|m| {
                 semseq::preprocess::preprocess(
-                    &decode_with(schema, m, min, semseq::input::image_msg::DEFAULT_MAX_FRAME_PIXELS).unwrap().image,
+                    &decode_with(schema, m, min, semseq::input::image::DEFAULT_MAX_FRAME_PIXELS).unwrap().image,
                     &pre,
                 )
             })

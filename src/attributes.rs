@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::input::image_msg::{self, ImageSchema};
+use crate::input::image::{self, ImageSchema};
 use crate::input::{Attributes, RawMessage, ReadOptions, Recording, Traversal};
 use crate::model::{AttributeModel, Backend, Transform};
 use crate::types::GreyImage;
@@ -200,15 +200,15 @@ pub fn run_model(
     );
     let decode = |k: usize| {
         let m = frames[k];
-        image_msg::decode_colour(schema, &m.data, max_frame_pixels).map(|c| (c.rgb, c.width, c.height)).map_err(
-            |reason| Error::BadFrame {
+        image::decode_colour(schema, &m.data, max_frame_pixels).map(|c| (c.rgb, c.width, c.height)).map_err(|reason| {
+            Error::BadFrame {
                 path: path.to_path_buf(),
                 topic: topic.to_string(),
                 index: k,
                 log_time: m.log_time,
                 reason,
-            },
-        )
+            }
+        })
     };
     let raw = crate::model::infer_frames(model, frames.len(), decode, &progress)?;
     progress.finish_and_clear();

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::attributes::run_model;
 use crate::error::{Error, Result};
-use crate::input::image_msg;
+use crate::input::image;
 use crate::input::{RawMessage, ReadOptions, Recording};
 use crate::model::{AttributeModel, Backend, Transform};
 use crate::output::commit::{Input, Target};
@@ -69,8 +69,7 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
     let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
     // Header times: the decoder's reading of each message (cheap next to the network).
-    let header_times: Vec<Option<u64>> =
-        frames.iter().map(|m| image_msg::header_time(images.schema, &m.data)).collect();
+    let header_times: Vec<Option<u64>> = frames.iter().map(|m| image::header_time(images.schema, &m.data)).collect();
     let metadata = model_metadata(&model, &cfg.recording, &images.topic);
     let labels = model.labels.clone().unwrap_or_default();
     let rows: Vec<(u64, u64, &[f64])> = frames

@@ -2,7 +2,7 @@
 //!
 //! [`describe`] returns a [`RecordingInfo`]: the header, whether a summary is present, the
 //! messages per channel with schema and encodings, the time range, which channels semseq reads
-//! as images (the first frame decoded with [`crate::input::image_msg::decode`] for its size and
+//! as images (the first frame decoded with [`crate::input::image::decode`] for its size and
 //! encoding) and as scene attributes (with D), the `/semseq/...` channels of a semseq output or
 //! import, and the run's parameters (metadata record `semseq.run`). Its `Display` is the human
 //! form; it serialises (serde, fields in declaration order, maps sorted) for `--json`.
@@ -25,7 +25,7 @@ use crate::error::{Error, Result};
 use crate::format::{
     run_keys, SceneAttributes, Time, LABELS_METADATA, RUN_METADATA, SCENE_ATTRIBUTES_SCHEMA, TOPIC_PREFIX,
 };
-use crate::input::image_msg::{self, ImageSchema};
+use crate::input::image::{self, ImageSchema};
 use crate::input::{summary_lists_channels, Recording, MCAP_MAGIC};
 
 /// Everything `semseq info` prints.
@@ -510,7 +510,7 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
         if let Some(kind) = ImageSchema::detect(name, encoding, message_encoding).filter(|_| !derived) {
             let (mut first_frame, mut first_frame_error) = (None, None);
             if let Some(data) = first {
-                match image_msg::decode(kind, data) {
+                match image::decode(kind, data) {
                     Ok(d) => {
                         let format = recorded_format(name, message_encoding, data);
                         first_frame = Some(FrameInfo {

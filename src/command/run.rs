@@ -106,7 +106,7 @@ impl RunConfig {
             ground_truth: None,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
-            max_frame_pixels: crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
+            max_frame_pixels: crate::input::image::DEFAULT_MAX_FRAME_PIXELS,
             embed: false,
             rrd: false,
             rrd_max_side: DEFAULT_RRD_MAX_SIDE,

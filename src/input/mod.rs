@@ -6,7 +6,7 @@
 //! same log time (else of the same header time). Only this module knows MCAP on the way in.
 
 pub mod ground_truth;
-pub mod image_msg;
+pub mod image;
 pub mod outdir;
 
 use std::collections::{BTreeMap, HashMap, HashSet};
@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::params::PreprocessParams;
 use crate::preprocess::preprocess_owned;
 use crate::types::GreyImage;
-use image_msg::ImageSchema;
+use image::ImageSchema;
 use rayon::prelude::*;
 
 use crate::format::SCENE_ATTRIBUTES_SCHEMA as ATTRIBUTE_SCHEMA;
@@ -105,10 +105,10 @@ pub struct ReadOptions {
     /// Drop frames that cannot be decoded (reported) instead of failing.
     pub skip_bad_frames: bool,
     /// Decode JPEG frames at reduced DCT scale, no smaller than the resize target
-    /// (`--jpeg-scaled-decode`, [`image_msg::decode_jpeg_scaled`]).
+    /// (`--jpeg-scaled-decode`, [`image::decode_jpeg_scaled`]).
     pub jpeg_scaled_decode: bool,
     /// The largest frame decoded, in pixels (`--max-frame-pixels`; default
-    /// [`image_msg::DEFAULT_MAX_FRAME_PIXELS`]): a larger one is a bad frame, refused from its
+    /// [`image::DEFAULT_MAX_FRAME_PIXELS`]): a larger one is a bad frame, refused from its
     /// header before its pixels are allocated.
     pub max_frame_pixels: u64,
 }
@@ -125,7 +125,7 @@ impl Default for ReadOptions {
             every: 0,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
-            max_frame_pixels: image_msg::DEFAULT_MAX_FRAME_PIXELS,
+            max_frame_pixels: image::DEFAULT_MAX_FRAME_PIXELS,
         }
     }
 }
@@ -641,7 +641,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         .par_iter()
         .map(|&(_, data)| {
             let start = std::time::Instant::now();
-            let r = image_msg::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).map(|d| {
+            let r = image::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).map(|d| {
                 let decoded = std::time::Instant::now();
                 let size = (d.image.width, d.image.height);
                 let (image, normalised) = preprocess_owned(d.image, pre);

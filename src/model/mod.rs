@@ -5,7 +5,7 @@
 //! [0, 1] before the HMM. semseq runs any ONNX image model with one float32 input
 //! `[N, 3, H, W]` (NCHW) and one output of D values per frame:
 //!
-//! 1. decode the colour frame ([`crate::input::image_msg::decode_colour`]);
+//! 1. decode the colour frame ([`crate::input::image::decode_colour`]);
 //! 2. resize it to the model's fixed H x W exactly as torchvision's `Resize((H, W))` does on a PIL
 //!    image (Pillow's antialiased bilinear, [`resize::resize_rgb_bilinear`]), no resize when the
 //!    frame has that size already;

@@ -20,7 +20,7 @@
 
 use semseq::difference::{difference_matrix, difference_matrix_naive, difference_matrix_with, Kernel};
 use semseq::enhance::{enhance, enhance_naive, Window};
-use semseq::input::image_msg::decode_compressed;
+use semseq::input::image::decode_compressed;
 use semseq::params::{
     Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, SearchParams, ZeroVariance,
 };

@@ -130,7 +130,7 @@ pub struct ImportArgs {
 pub struct FrameBudgetArgs {
     /// Largest frame, width x height in pixels: a larger one is refused from its header before
     /// anything is allocated for it (a PNG of a few KB can declare 20000x20000).
-    #[arg(long, value_name = "PIXELS", default_value_t = semseq::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
+    #[arg(long, value_name = "PIXELS", default_value_t = semseq::input::image::DEFAULT_MAX_FRAME_PIXELS,
           value_parser = clap::value_parser!(u64).range(1..))]
     pub max_frame_pixels: u64,
 }

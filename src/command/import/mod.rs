@@ -92,7 +92,7 @@ impl ImportOptions {
             ground_truth: None,
             crop: None,
             force: false,
-            max_frame_pixels: crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
+            max_frame_pixels: crate::input::image::DEFAULT_MAX_FRAME_PIXELS,
         }
     }
 }
@@ -653,8 +653,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
                 path: img.path.clone(),
                 reason: format!("looks like {} but its header cannot be read: {e}", codec_name(img.format)),
             })?;
-        if let Some(reason) = crate::input::image_msg::over_budget(size.0.into(), size.1.into(), opts.max_frame_pixels)
-        {
+        if let Some(reason) = crate::input::image::over_budget(size.0.into(), size.1.into(), opts.max_frame_pixels) {
             return Err(Error::ImageFile { path: img.path.clone(), reason });
         }
         match frame_size {
