@@ -157,7 +157,7 @@ pub(super) fn frame_size(img: &ImageFile, bytes: &[u8], max_frame_pixels: u64) -
                 reason: format!("looks like {} but its header cannot be read: {e}", codec_name(img.format)),
             }
         })?;
-    if let Some(reason) = crate::input::image_msg::over_budget(size.0.into(), size.1.into(), max_frame_pixels) {
+    if let Some(reason) = crate::input::image::over_budget(size.0.into(), size.1.into(), max_frame_pixels) {
         return Err(Error::ImageFile { path: img.path.clone(), reason });
     }
     Ok(size)

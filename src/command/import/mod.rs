@@ -100,7 +100,7 @@ impl ImportOptions {
             ground_truth: None,
             crop: None,
             force: false,
-            max_frame_pixels: crate::input::image_msg::DEFAULT_MAX_FRAME_PIXELS,
+            max_frame_pixels: crate::input::image::DEFAULT_MAX_FRAME_PIXELS,
         }
     }
 }
