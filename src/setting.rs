@@ -97,6 +97,10 @@ pub enum Setting {
     SweepPatchSizes,
     /// Counting a different semseq version as a difference (`DiffConfig::strict_version`).
     StrictVersion,
+    /// The largest frame decoded, in pixels (`ReadOptions::max_frame_pixels`).
+    MaxFramePixels,
+    /// Dropping frames that cannot be decoded instead of failing (`ReadOptions::skip_bad_frames`).
+    SkipBadFrames,
 }
 
 impl Setting {
@@ -137,6 +141,8 @@ impl Setting {
             Setting::SweepWindows => "r_values",
             Setting::SweepPatchSizes => "p_values",
             Setting::StrictVersion => "strict_version",
+            Setting::MaxFramePixels => "max_frame_pixels",
+            Setting::SkipBadFrames => "skip_bad_frames",
         }
     }
 

@@ -45,6 +45,8 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::SweepWindows => "--r-values",
         Setting::SweepPatchSizes => "--p-values",
         Setting::StrictVersion => "--strict-version",
+        Setting::MaxFramePixels => "--max-frame-pixels",
+        Setting::SkipBadFrames => "--skip-bad-frames",
         // `Setting` is non-exhaustive: a setting added later reads as its field until it has a flag.
         other => other.field(),
     }

@@ -55,10 +55,15 @@ pub const DEFAULT_MAX_FRAME_PIXELS: u64 = 50_000_000;
 pub fn over_budget(width: u64, height: u64, max_pixels: u64) -> Option<String> {
     let pixels = width.saturating_mul(height);
     (pixels > max_pixels).then(|| {
-        format!(
-            "frame declares {width}x{height} = {pixels} pixels, more than --max-frame-pixels {max_pixels} \
-             (refused before decoding; raise --max-frame-pixels if such frames are real)"
-        )
+        let budget = crate::setting::Setting::MaxFramePixels;
+        crate::msg![
+            format!("frame declares {width}x{height} = {pixels} pixels, more than "),
+            budget,
+            format!(" {max_pixels} (refused before decoding; raise "),
+            budget,
+            " if such frames are real)"
+        ]
+        .worded()
     })
 }
 
