@@ -17,7 +17,9 @@ use crate::output::commit::{Input, Target};
 pub struct AttributesConfig {
     /// The recording whose frames are labelled.
     pub recording: PathBuf,
+    /// The ONNX model (its manifest beside it, `MODEL.json`).
     pub model: PathBuf,
+    /// The attribute recording to write.
     pub out: PathBuf,
     /// `--image-topic` (default: the only image channel).
     pub image_topic: Option<String>,
@@ -38,11 +40,17 @@ pub struct AttributesConfig {
 /// What `semseq attributes` did.
 #[derive(Debug, Clone)]
 pub struct AttributesReport {
+    /// Frames labelled.
     pub frames: usize,
+    /// D, the length of each vector.
     pub dims: usize,
+    /// The image topic read.
     pub image_topic: String,
+    /// The model's input size (height, width).
     pub input_size: (usize, usize),
+    /// How the raw outputs became [0, 1].
     pub transform: Transform,
+    /// Wall time of the whole command.
     pub seconds: f64,
 }
 

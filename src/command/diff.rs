@@ -33,7 +33,9 @@ use crate::input::outdir::{read_output, MatrixRecord, Output, Role};
 /// A `semseq diff` request.
 #[derive(Debug, Clone)]
 pub struct DiffConfig {
+    /// The expected output: an OUT_DIR or one of its sidecars (GOLDEN).
     pub golden: PathBuf,
+    /// The output compared with it (ACTUAL).
     pub actual: PathBuf,
     /// Largest accepted absolute difference of a score (uniqueness ratio) or posterior.
     pub score_tolerance: f64,
@@ -48,6 +50,8 @@ pub struct DiffConfig {
 }
 
 impl DiffConfig {
+    /// Compare `actual` with `golden` at the default tolerances, every metadata entry counted,
+    /// five examples per section.
     pub fn new(golden: PathBuf, actual: PathBuf) -> Self {
         DiffConfig {
             golden,
@@ -61,17 +65,23 @@ impl DiffConfig {
     }
 }
 
+/// Default [`DiffConfig::score_tolerance`]: scores and posteriors are written as f64.
 pub const DEFAULT_SCORE_TOLERANCE: f64 = 1e-6;
+/// Default [`DiffConfig::matrix_tolerance`]: matrix rows are f32.
 pub const DEFAULT_MATRIX_TOLERANCE: f64 = 1e-5;
 
 /// Largest differences found in a matrix.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct MatrixStats {
+    /// Reference frames (columns) of the larger of the two matrices.
     pub width: usize,
+    /// Query frames (rows) of the larger of the two matrices.
     pub height: usize,
     /// Elements beyond the tolerance.
     pub differing: usize,
+    /// The largest absolute difference of an element.
     pub max_abs_error: f64,
+    /// The largest relative difference of an element (see the module docs).
     pub max_rel_error: f64,
     /// Where the largest relative error is: (query row, reference column).
     pub worst: Option<(usize, usize)>,
@@ -80,25 +90,35 @@ pub struct MatrixStats {
 /// Differences in the matches of one method.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct MatchStats {
+    /// Queries on either side.
     pub queries: usize,
+    /// Queries whose match differs in any way (or that only one side has).
     pub differing: usize,
+    /// Queries whose matched reference frame differs.
     pub reference_index_differs: usize,
+    /// Queries accepted on one side only.
     pub accepted_differs: usize,
+    /// Queries whose score differs beyond the tolerance (or is defined on one side only).
     pub score_differs: usize,
+    /// The largest finite score difference.
     pub max_score_error: f64,
 }
 
 /// One compared item (metadata, a method's matches, the segments, a matrix).
 #[derive(Debug, Clone, Serialize)]
 pub struct Section {
+    /// What was compared (`metadata`, `vanilla matches`, `segment labels`, a matrix's name).
     pub name: String,
+    /// Equal within the tolerances.
     pub equal: bool,
     /// One line: what was compared and what was found.
     pub summary: String,
     /// The first differences, one line each.
     pub examples: Vec<String>,
+    /// The counts, for a section of matches.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub matches: Option<MatchStats>,
+    /// The largest differences, for a section of a matrix.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub matrix: Option<MatrixStats>,
 }
@@ -112,19 +132,28 @@ impl Section {
 /// The outcome of `semseq diff`.
 #[derive(Debug, Clone, Serialize)]
 pub struct DiffReport {
+    /// GOLDEN as given.
     pub golden: String,
+    /// ACTUAL as given.
     pub actual: String,
+    /// No section differs.
     pub equal: bool,
     /// Sections that differ.
     pub differences: usize,
+    /// The tolerance scores were compared at.
     pub score_tolerance: f64,
+    /// The tolerance matrices were compared at.
     pub matrix_tolerance: f64,
+    /// The semseq version that wrote GOLDEN, from its run metadata.
     pub golden_version: Option<String>,
+    /// The semseq version that wrote ACTUAL.
     pub actual_version: Option<String>,
+    /// Every comparison, in the order of the report.
     pub sections: Vec<Section>,
 }
 
 impl DiffReport {
+    /// The report as pretty JSON (`semseq diff --json`).
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("the report serialises")
     }

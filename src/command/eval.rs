@@ -21,12 +21,15 @@ use crate::output::plot::{self, Figure, Series};
 /// A `semseq eval` request.
 #[derive(Debug, Clone)]
 pub struct EvalConfig {
+    /// The OUT_DIR of a finished `semseq run`.
     pub out_dir: PathBuf,
+    /// The ground truth the run's matches are evaluated against.
     pub ground_truth: GroundTruthSource,
     /// The query recording, for [`GroundTruthSource::QueryChannel`] (default: the query sidecar,
     /// which holds the query's channels when the run used `--embed`).
     pub query: Option<PathBuf>,
-    /// Default: the run's tolerance.
+    /// How many frames a match may be off its true reference and count as correct (default:
+    /// the run's tolerance).
     pub tolerance: Option<usize>,
     /// Where to write the report (default: `out_dir`).
     pub report: Option<PathBuf>,
@@ -35,7 +38,9 @@ pub struct EvalConfig {
 /// The evaluation of one method, as `eval.json` holds it.
 #[derive(Debug, Clone, Serialize)]
 pub struct MethodEvaluation {
+    /// The method's name (`vanilla`, `semantic`).
     pub method: String,
+    /// Precision, recall and F1 at the threshold, and the PR curve.
     #[serde(flatten)]
     pub evaluation: Evaluation,
 }
@@ -43,22 +48,30 @@ pub struct MethodEvaluation {
 /// `eval.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {
+    /// The semseq version that evaluated.
     pub semseq_version: String,
     /// `identity`, `query` or the ground-truth file's name.
     pub ground_truth: String,
+    /// The tolerance used, in frames.
     pub tolerance: usize,
     /// The run's acceptance threshold (the `precision` / `recall` / `f1` fields are at it).
     pub threshold: f64,
+    /// Query frames of the run.
     pub query_frames: usize,
+    /// Reference frames of the run.
     pub reference_frames: usize,
+    /// One evaluation per method, in the run's order.
     pub methods: Vec<MethodEvaluation>,
 }
 
 /// What `semseq eval` did.
 #[derive(Debug, Clone)]
 pub struct EvalOutcome {
+    /// What `eval.json` holds.
     pub report: EvalReport,
+    /// The directory the report was written to.
     pub dir: PathBuf,
+    /// The files written, relative to `dir`.
     pub files: Vec<String>,
     /// Whether the plots carry text (a font was found).
     pub text: bool,

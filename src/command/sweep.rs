@@ -32,12 +32,15 @@ use crate::types::{GreyImage, Method};
 
 /// The default windows R (those below n are used, then n itself).
 pub const DEFAULT_R: [usize; 8] = [5, 10, 20, 40, 80, 160, 320, 640];
+/// The default patch-normalisation sizes P (the paper's Fig. 6 sweeps P and R).
 pub const DEFAULT_P: [usize; 4] = [2, 4, 8, 16];
 
 /// One value of `--r-values`: a number of frames, or `n` (the reference length).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RValue {
+    /// The reference length n: the whole reference as the window.
     N,
+    /// A window of this many frames.
     Frames(usize),
 }
 
@@ -54,19 +57,24 @@ impl FromStr for RValue {
 /// A `semseq sweep` request: the run's inputs and options (`out` = the report directory).
 #[derive(Debug, Clone)]
 pub struct SweepConfig {
+    /// The run's inputs, methods and parameters; its `out` is the report directory.
     pub run: RunConfig,
     /// `None`: [`DEFAULT_R`] below n, then n.
     pub r_values: Option<Vec<RValue>>,
+    /// The patch sizes P (sorted and made distinct when the sweep starts).
     pub p_values: Vec<usize>,
 }
 
 /// One point of the grid.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct SweepPoint {
+    /// The method's name (`vanilla`, `semantic`).
     pub method: String,
+    /// The patch size P.
     pub p: usize,
     /// The window (vanilla); `null` for semantic, which does not depend on R.
     pub r: Option<usize>,
+    /// Precision, recall, F1 and max F1 at this point (without the PR curve).
     #[serde(flatten)]
     pub evaluation: Evaluation,
 }
@@ -74,20 +82,31 @@ pub struct SweepPoint {
 /// `sweep.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct SweepReport {
+    /// The semseq version that swept.
     pub semseq_version: String,
+    /// The parameter preset the sweep started from (`paper`, `openseqslam`).
     pub preset: String,
+    /// The ground-truth source, as given.
     pub ground_truth: String,
+    /// How many frames a match may be off its true reference and count as correct.
     pub tolerance: usize,
+    /// The acceptance threshold of the uniqueness ratio.
     pub threshold: f64,
+    /// Reference frames kept.
     pub reference_frames: usize,
+    /// Query frames kept.
     pub query_frames: usize,
+    /// The methods swept.
     pub methods: Vec<String>,
+    /// The windows R swept (vanilla).
     pub r_values: Vec<usize>,
+    /// The patch sizes P swept.
     pub p_values: Vec<usize>,
     /// Number of segments (semantic).
     pub segments: Option<usize>,
     /// Where they came from: `hmm` or `file NAME` (`--segments`); empty without semantic.
     pub segmentation: String,
+    /// Every point of the grid: per P, vanilla at each R, then semantic.
     pub points: Vec<SweepPoint>,
 }
 
@@ -103,9 +122,13 @@ impl SweepReport {
 /// What `semseq sweep` did.
 #[derive(Debug, Clone)]
 pub struct SweepOutcome {
+    /// What `sweep.json` holds.
     pub report: SweepReport,
+    /// The report directory written.
     pub dir: PathBuf,
+    /// The files written, relative to `dir`.
     pub files: Vec<String>,
+    /// Whether the plot carries text (a font was found).
     pub text: bool,
 }
 

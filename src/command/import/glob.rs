@@ -59,6 +59,8 @@ pub struct Glob {
 }
 
 impl Glob {
+    /// Parse `pattern`; an empty pattern, a path (with `/`), an unclosed `[` or a reversed
+    /// range is an error.
     pub fn new(pattern: &str) -> Result<Self> {
         let bad = |reason: &str| Error::BadGlob { pattern: pattern.to_string(), reason: reason.to_string() };
         if pattern.is_empty() {
@@ -116,6 +118,7 @@ impl Glob {
         Ok(Glob { pattern: pattern.to_string(), tokens })
     }
 
+    /// The pattern as given.
     pub fn as_str(&self) -> &str {
         &self.pattern
     }

@@ -54,7 +54,12 @@ pub const DEFAULT_TOPIC: &str = "/camera/image/compressed";
 pub enum Timing {
     /// The folder's frame rate (Hz) and the log time of its first image (ns): image k of the
     /// selection is logged at `start_ns + round(k * 1e9 / hz)`.
-    Rate { hz: f64, start_ns: u64 },
+    Rate {
+        /// Images per second.
+        hz: f64,
+        /// Log time of the first selected image, ns since the Unix epoch.
+        start_ns: u64,
+    },
     /// A CSV with one time in seconds (decimal, to the nanosecond) per selected image.
     Times(PathBuf),
 }
@@ -68,6 +73,7 @@ pub struct ImportOptions {
     pub out: PathBuf,
     /// File-name pattern (`--glob`); `None`: every file.
     pub glob: Option<String>,
+    /// Where the log times come from.
     pub timing: Timing,
     /// Keep every N-th image (1: all).
     pub every: usize,
@@ -108,22 +114,28 @@ impl ImportOptions {
 /// A file that matched `--glob` but was not imported.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SkippedFile {
+    /// The file's name in the folder.
     pub name: String,
+    /// Why it was skipped.
     pub reason: String,
 }
 
 /// What an import wrote.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImportReport {
+    /// The recording written.
     pub out: PathBuf,
+    /// The folder imported.
     pub folder: PathBuf,
+    /// The image topic written.
     pub topic: String,
     /// Images selected (matching `--glob`, JPEG/PNG/WebP), before `--every`.
     pub images: usize,
     /// Frames written (after `--every`).
     pub frames: usize,
-    /// First and last file written.
+    /// The first file written.
     pub first_file: String,
+    /// The last file written.
     pub last_file: String,
     /// Entries matching `--glob` that are not JPEG, PNG or WebP files: other files, and devices,
     /// FIFOs, sockets, links to directories and broken links (never opened).
@@ -132,14 +144,17 @@ pub struct ImportReport {
     pub formats: BTreeMap<String, usize>,
     /// Size of every frame (width, height).
     pub frame_size: (u32, u32),
-    /// Log times of the first and last frame (ns).
+    /// Log time of the first frame (ns).
     pub first_time: u64,
+    /// Log time of the last frame (ns).
     pub last_time: u64,
-    /// D and the attribute names, when `--attributes` was given.
+    /// D, when an attribute CSV was given.
     pub attribute_dims: Option<usize>,
+    /// The attribute names of the CSV's header, when it has one.
     pub attribute_labels: Option<Vec<String>>,
     /// Query frames with ground truth, when `--ground-truth` was given.
     pub ground_truth_rows: Option<usize>,
+    /// The crop recorded as channel metadata, if any.
     pub crop: Option<[usize; 4]>,
 }
 
