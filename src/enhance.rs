@@ -117,15 +117,8 @@ fn single_stats(w: &[f32]) -> (f32, f32) {
 /// Rows of one column whose fixed window `i - half ..= i + half` lies inside the column,
 /// eight rows at a time: lane l sums the window of row `i + l` in the same order, with the same
 /// single-precision operations, as [`single_stats`], so the result is bit-identical to it; the
-/// compiler vectorises the lanes. `changes` is the change count prefix of [`Prefix`].
-fn fixed_single_rows(
-    col: &[f32],
-    half: usize,
-    rows: std::ops::Range<usize>,
-    changes: &[u32],
-    zero: ZeroVariance,
-    out: &mut [f32],
-) {
+/// compiler vectorises the lanes.
+fn fixed_single_rows(col: &[f32], half: usize, rows: std::ops::Range<usize>, zero: ZeroVariance, out: &mut [f32]) {
     const L: usize = 8;
     let w = 2 * half + 1;
     let k = w as f32;
@@ -152,51 +145,41 @@ fn fixed_single_rows(
         }
         for l in 0..L {
             let row = i + l;
-            out[row] = if changes[row + half] == changes[row - half] {
-                degenerate(zero) as f32
-            } else {
-                (col[row] - mean[l]) / (sq[l] / (k - 1.0)).sqrt()
-            };
+            out[row] = single_z(col[row], mean[l], (sq[l] / (k - 1.0)).sqrt(), zero);
         }
         i += L;
     }
     for row in i..rows.end {
-        let win = &col[row - half..=row + half];
-        out[row] = if changes[row + half] == changes[row - half] {
-            degenerate(zero) as f32
-        } else {
-            let (mean, std) = single_stats(win);
-            (col[row] - mean) / std
-        };
+        let (mean, std) = single_stats(&col[row - half..=row + half]);
+        out[row] = single_z(col[row], mean, std, zero);
+    }
+}
+
+/// `(x - mean) / std` as MATLAB computes it on `single` data. A window of equal values is not
+/// degenerate by itself: its single-precision mean may round away from the values, and then
+/// its standard deviation is tiny but not 0 and the z-score is about +-sqrt((k-1)/k), as
+/// OpenSeqSLAM gets where a drive stands still; only `0 / 0` (the mean rounds to the values)
+/// is NaN, which [`ZeroVariance`] may replace.
+fn single_z(x: f32, mean: f32, std: f32, zero: ZeroVariance) -> f32 {
+    let z = (x - mean) / std;
+    if z.is_nan() {
+        degenerate(zero) as f32
+    } else {
+        z
     }
 }
 
 /// z-scores of one column in single precision (exact in f32); rows with the same window share
 /// its statistics. With a fixed window (`half = Some(R / 2)`), the rows whose window is not
 /// truncated go through [`fixed_single_rows`].
-fn column_z_single(
-    col: &[f32],
-    bounds: &[(usize, usize)],
-    half: Option<usize>,
-    zero: ZeroVariance,
-    p: &mut Prefix,
-    out: &mut [f32],
-) {
+fn column_z_single(col: &[f32], bounds: &[(usize, usize)], half: Option<usize>, zero: ZeroVariance, out: &mut [f32]) {
     let n = col.len();
     let interior = match half {
         Some(h) if n > 2 * h => h..n - h,
         _ => 0..0,
     };
     if !interior.is_empty() {
-        p.changes.clear();
-        let mut ch = 0u32;
-        for (k, &v) in col.iter().enumerate() {
-            if k > 0 && v != col[k - 1] {
-                ch += 1;
-            }
-            p.changes.push(ch);
-        }
-        fixed_single_rows(col, half.unwrap_or(0), interior.clone(), &p.changes, zero, out);
+        fixed_single_rows(col, half.unwrap_or(0), interior.clone(), zero, out);
     }
     // (window, its (mean, std) or None when degenerate), reused while consecutive rows share it.
     type Cached = ((usize, usize), Option<(f32, f32)>);
@@ -209,14 +192,15 @@ fn column_z_single(
             Some((key, s)) if key == (a, b) => s,
             _ => {
                 let w = &col[a..=b];
-                let s = if w.len() < 2 || w.iter().all(|&v| v == w[0]) { None } else { Some(single_stats(w)) };
+                // MATLAB's arithmetic decides a window of equal values ([`single_z`]).
+                let s = if w.len() < 2 { None } else { Some(single_stats(w)) };
                 cached = Some(((a, b), s));
                 s
             }
         };
         out[i] = match stats {
             None => degenerate(zero) as f32,
-            Some((mean, std)) => (col[i] - mean) / std,
+            Some((mean, std)) => single_z(col[i], mean, std, zero),
         };
     }
 }
@@ -248,8 +232,8 @@ pub fn enhance(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arith
                 .data
                 .par_chunks_mut(n)
                 .enumerate()
-                .map_init(Prefix::default, |p, (q, dst)| {
-                    column_z_single(d.column(q), &bounds, half, zero, p, dst);
+                .map(|(q, dst)| {
+                    column_z_single(d.column(q), &bounds, half, zero, dst);
                     nan_min(dst.iter().map(|&v| v as f64))
                 })
                 .reduce(|| f64::INFINITY, f64::min);
@@ -310,7 +294,7 @@ fn for_each_z(
                 match arithmetic {
                     Arithmetic::Double => column_z(d.column(q), &bounds, zero, p, z),
                     Arithmetic::Single => {
-                        column_z_single(d.column(q), &bounds, half, zero, p, zs);
+                        column_z_single(d.column(q), &bounds, half, zero, zs);
                         for (a, &b) in z.iter_mut().zip(zs.iter()) {
                             *a = b as f64;
                         }
@@ -356,7 +340,7 @@ pub fn enhance_naive(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic:
             let w: Vec<f64> = col[a..=b].iter().map(|&v| v as f64).collect();
             let k = w.len() as f64;
             let constant = w.iter().all(|&v| v == w[0]);
-            z[q * n + i] = if w.len() < 2 || constant {
+            z[q * n + i] = if w.len() < 2 || (constant && arithmetic == Arithmetic::Double) {
                 degenerate(zero)
             } else if arithmetic == Arithmetic::Single {
                 let ws: Vec<f32> = col[a..=b].to_vec();
@@ -370,7 +354,7 @@ pub fn enhance_naive(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic:
                     sq += (v - mean) * (v - mean);
                 }
                 let std = (sq / (ws.len() as f32 - 1.0)).sqrt();
-                ((col[i] - mean) / std) as f64
+                single_z(col[i], mean, std, zero) as f64
             } else {
                 let mean = w.iter().sum::<f64>() / k;
                 let std = (w.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (k - 1.0)).sqrt();
@@ -414,6 +398,32 @@ mod tests {
         let segs = crate::segment::segments_from_labels(&[0, 0, 1, 1, 1, 0]);
         let b = window_bounds(Window::Segments(&segs), 6);
         assert_eq!(b, vec![(0, 1), (0, 1), (2, 4), (2, 4), (2, 4), (5, 5)]);
+    }
+
+    /// Where a drive stands still, a window of equal values: OpenSeqSLAM (MATLAB `single`)
+    /// gets NaN only where the mean rounds to the values, else a z-score of about
+    /// +-sqrt((k-1)/k) (../shared/reference/openseqslam-stationary); `double` arithmetic
+    /// treats every constant window as degenerate.
+    #[test]
+    fn equal_values_in_single_precision_follow_matlab() {
+        for (x, nan) in [(1.0f32, true), (0.3f32, false)] {
+            let d = Matrix { n_ref: 11, n_query: 1, data: vec![x; 11] };
+            for f in [enhance, enhance_naive] {
+                let single = f(&d, Window::Fixed(10), ZeroVariance::Nan, Arithmetic::Single);
+                let double = f(&d, Window::Fixed(10), ZeroVariance::Nan, Arithmetic::Double);
+                assert!(double.data.iter().all(|v| v.is_nan()), "double: every window is constant");
+                if nan {
+                    assert!(single.data.iter().all(|v| v.is_nan()), "{x}: the mean is exact, 0 / 0");
+                } else {
+                    // Before the shift: +-sqrt((k-1) / k) for a window of k rows (k = 6 at the
+                    // ends, 11 in the middle); the mean rounds the same way in every window here.
+                    assert!(single.data.iter().all(|v| v.is_finite()), "{x}: finite z-scores {:?}", single.data);
+                    let spread = (single.data[5] - single.data[0]).abs() as f64;
+                    let want = (10.0f64 / 11.0).sqrt() - (5.0f64 / 6.0).sqrt();
+                    assert!((spread - want).abs() < 1e-5, "{x}: {:?}", single.data);
+                }
+            }
+        }
     }
 
     #[test]

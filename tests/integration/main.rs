@@ -22,6 +22,7 @@ mod input_formats;
 mod mcap_conformance;
 mod mutation_fuzz;
 mod openseqslam_fidelity;
+mod openseqslam_stationary;
 mod output_safety;
 mod rrd_smoke;
 mod rrd_view;
