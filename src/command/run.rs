@@ -25,8 +25,7 @@ use crate::setting::Setting;
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
 
-/// Default of `--rrd-max-side`.
-pub const DEFAULT_RRD_MAX_SIDE: usize = 2048;
+pub use crate::output::DEFAULT_RRD_MAX_SIDE;
 
 /// A validated `semseq run` request.
 #[derive(Debug, Clone)]

@@ -9,3 +9,7 @@ pub mod recording;
 pub mod rrd;
 pub mod sidecar;
 pub mod staging;
+
+/// Default largest width or height of a matrix or image in the Rerun recording
+/// (`RunConfig::rrd_max_side`); larger ones are block-averaged down.
+pub const DEFAULT_RRD_MAX_SIDE: usize = 2048;

@@ -1,0 +1,199 @@
+//! The attributes in the recording: where they came from (the first line of the segment
+//! documents), which ones are plotted along the reference, and each segment's top attributes
+//! (the table of paper Fig. 2).
+
+use rerun::{EntityPath, EntityPathPart};
+
+use super::style::{attribute_name, top_k, StateName};
+use super::{AttributeOrigin, RrdInput, PLOTTED_ATTRIBUTES, TOP_SEGMENT_ATTRIBUTES};
+use crate::attributes::SourceKind;
+use crate::pipeline::{AttributeMatrix, SegmentationResult};
+
+/// The first line of the segment documents: where the attributes came from and their D, e.g.
+/// `attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)`, `attributes: recorded
+/// (/scene_attributes, D = 102)`, `attributes: image-statistics (stand-in, not a place
+/// classifier, D = 14)`.
+fn origin_line(origin: &AttributeOrigin, dims: usize) -> String {
+    let sha = |s: &str| format!("sha256 {}…", s.get(..8).unwrap_or(s));
+    let made_by = origin.model.map_or(String::new(), |(name, s)| format!(", made by model {name} ({})", sha(s)));
+    match origin.source {
+        SourceKind::Model(_) => match origin.model {
+            Some((name, s)) => format!("attributes: model {name} ({}, D = {dims})", sha(s)),
+            None => format!("attributes: {} (D = {dims})", origin.source.name()),
+        },
+        SourceKind::File(p) => {
+            format!("attributes: file {} ({}, D = {dims}){made_by}", crate::output::staging::file_name(p), origin.topic)
+        }
+        SourceKind::Recorded => format!("attributes: recorded ({}, D = {dims}){made_by}", origin.topic),
+        SourceKind::ImageStatistics => {
+            format!("attributes: image-statistics (stand-in, not a place classifier, D = {dims})")
+        }
+    }
+}
+
+/// The (at most) `k` attributes whose values vary most over the frames (population standard
+/// deviation of the finite values, largest first, ties by index); constant ones are left out.
+fn varying_attributes(a: AttributeMatrix, k: usize) -> Vec<usize> {
+    let frames = a.values.len() / a.dims.max(1);
+    let mut spread: Vec<(usize, f64)> = (0..a.dims)
+        .map(|i| {
+            let column = (0..frames).map(|r| a.values[r * a.dims + i]).filter(|v| v.is_finite());
+            let (n, sum, sq) = column.fold((0usize, 0.0, 0.0), |(n, s, q), v| (n + 1, s + v, q + v * v));
+            let mean = sum / n.max(1) as f64;
+            (i, (sq / n.max(1) as f64 - mean * mean).max(0.0).sqrt())
+        })
+        .filter(|&(_, sd)| sd > 1e-12)
+        .collect();
+    spread.sort_by(|x, y| y.1.total_cmp(&x.1).then(x.0.cmp(&y.0)));
+    spread.into_iter().take(k).map(|(i, _)| i).collect()
+}
+
+/// The entity `reference/attributes/<name>` of each attribute in `indices` (a name met twice gets
+/// its index appended, so that every attribute has its own entity).
+fn attribute_entities(indices: &[usize], labels: Option<&[String]>) -> Vec<(usize, String, EntityPath)> {
+    let mut seen = std::collections::BTreeSet::new();
+    indices
+        .iter()
+        .map(|&i| {
+            let mut name = attribute_name(labels, i);
+            if !seen.insert(name.clone()) {
+                name = format!("{name} ({i})");
+                seen.insert(name.clone());
+            }
+            let path =
+                EntityPath::new(vec!["reference".into(), "attributes".into(), EntityPathPart::new(name.as_str())]);
+            (i, name, path)
+        })
+        .collect()
+}
+
+/// Top [`TOP_SEGMENT_ATTRIBUTES`] attributes of every segment (paper Fig. 2): the mean of each
+/// attribute over the segment's frames, or the state's HMM mean without per-frame attributes.
+pub(super) fn segment_attributes(
+    seg: &SegmentationResult,
+    attributes: Option<AttributeMatrix>,
+) -> Vec<Vec<(usize, f64)>> {
+    seg.segments
+        .iter()
+        .map(|s| match attributes {
+            Some(a) => {
+                let mut mean = vec![0.0; a.dims];
+                for r in s.start..=s.end {
+                    for (m, &v) in mean.iter_mut().zip(&a.values[r * a.dims..(r + 1) * a.dims]) {
+                        *m += v;
+                    }
+                }
+                mean.iter_mut().for_each(|m| *m /= s.len() as f64);
+                top_k(&mean, TOP_SEGMENT_ATTRIBUTES)
+            }
+            None => {
+                let d = seg.n_attributes;
+                top_k(seg.means.get(s.label * d..(s.label + 1) * d).unwrap_or(&[]), TOP_SEGMENT_ATTRIBUTES)
+            }
+        })
+        .collect()
+}
+
+/// The attributes drawn along the reference timeline ([`PLOTTED_ATTRIBUTES`] that vary most).
+pub(super) fn plotted_attributes(input: &RrdInput) -> Vec<(usize, String, EntityPath)> {
+    input.attributes.map_or_else(Vec::new, |a| {
+        attribute_entities(&varying_attributes(a, PLOTTED_ATTRIBUTES), input.attribute_labels)
+    })
+}
+
+/// [`origin_line`] as a markdown paragraph (empty without an origin).
+pub(super) fn origin_paragraph(input: &RrdInput) -> String {
+    let dims = input.attributes.map(|a| a.dims).or(input.run.segmentation.as_ref().map(|s| s.n_attributes));
+    match (input.attribute_origin, dims) {
+        (Some(o), Some(d)) => format!("{}\n\n", origin_line(&o, d)),
+        _ => String::new(),
+    }
+}
+
+/// Markdown table of every segment and its top attributes (paper Fig. 2).
+pub(super) fn segments_table(
+    seg: &SegmentationResult,
+    names: &[StateName],
+    attributes: Option<AttributeMatrix>,
+    labels: Option<&[String]>,
+) -> String {
+    let mut md = format!(
+        "{} segments, {} HMM states. Top {TOP_SEGMENT_ATTRIBUTES} attributes: {}.\n\n\
+         | segment | state | frames | top attributes |\n|---|---|---|---|\n",
+        seg.segments.len(),
+        seg.n_states,
+        if attributes.is_some() { "mean over the segment's frames" } else { "HMM state means" }
+    );
+    for (s, top) in seg.segments.iter().zip(segment_attributes(seg, attributes)) {
+        let top: Vec<String> = top.iter().map(|&(i, v)| format!("{} {:.2}", attribute_name(labels, i), v)).collect();
+        let state = names.get(s.label).map_or(format!("S{}", s.label), |n| n.short.clone());
+        md.push_str(&format!("| {} | {state} | {}..={} | {} |\n", s.id, s.start, s.end, top.join(", ")));
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::Segment;
+
+    #[test]
+    fn segment_attributes_average_the_segment_frames() {
+        let seg = SegmentationResult {
+            n_states: 2,
+            labels: vec![0, 0, 1],
+            posterior: vec![1.0; 3],
+            segments: vec![
+                Segment { id: 0, label: 0, start: 0, end: 1 },
+                Segment { id: 1, label: 1, start: 2, end: 2 },
+            ],
+            log_likelihood: 0.0,
+            means: vec![0.0, 1.0, 1.0, 0.0],
+            n_attributes: 2,
+            model_selection: Vec::new(),
+            merged_frames: 0,
+            source: Default::default(),
+        };
+        let values = [0.2, 0.6, 0.4, 0.2, 0.9, 0.1];
+        let tops = segment_attributes(&seg, Some(AttributeMatrix { values: &values, dims: 2 }));
+        assert_eq!(tops[0].len(), 2);
+        assert_eq!(tops[0][0].0, 1);
+        assert!((tops[0][0].1 - 0.4).abs() < 1e-12 && (tops[0][1].1 - 0.3).abs() < 1e-12);
+        assert_eq!(tops[1][0], (0, 0.9));
+        // Without per-frame attributes: the state means.
+        assert_eq!(segment_attributes(&seg, None)[1][0], (0, 1.0));
+    }
+
+    #[test]
+    fn origin_line_names_the_source() {
+        let sha = "4ed2718b2156f98865723f0cedae410007d908161fc631e7b8cd0747a44f6d71";
+        let model = SourceKind::Model("models/tiny.onnx".into());
+        let o = AttributeOrigin { source: &model, topic: "(model:tiny.onnx)", model: Some(("tiny.onnx", sha)) };
+        assert_eq!(origin_line(&o, 6), "attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)");
+        let recorded = AttributeOrigin { source: &SourceKind::Recorded, topic: "/scene_attributes", model: None };
+        assert_eq!(origin_line(&recorded, 102), "attributes: recorded (/scene_attributes, D = 102)");
+        let stats = AttributeOrigin { source: &SourceKind::ImageStatistics, topic: "(image-statistics)", model: None };
+        assert_eq!(origin_line(&stats, 14), "attributes: image-statistics (stand-in, not a place classifier, D = 14)");
+        let file = SourceKind::File("/tmp/a.mcap".into());
+        let o = AttributeOrigin { source: &file, topic: "/scene_attributes", model: Some(("tiny.onnx", sha)) };
+        assert_eq!(
+            origin_line(&o, 6),
+            "attributes: file a.mcap (/scene_attributes, D = 6), made by model tiny.onnx (sha256 4ed2718b…)"
+        );
+    }
+
+    #[test]
+    fn plotted_attributes_vary_most_and_have_distinct_entities() {
+        // 3 frames x 4 attributes: 2 varies most, then 0 and 3 (tie: by index), 1 is constant.
+        let values = [0.0, 0.5, 0.0, 0.1, 0.1, 0.5, 0.9, 0.2, 0.2, 0.5, 0.3, 0.3];
+        let a = AttributeMatrix { values: &values, dims: 4 };
+        assert_eq!(varying_attributes(a, 8), vec![2, 0, 3]);
+        assert_eq!(varying_attributes(a, 1), vec![2]);
+        let labels: Vec<String> = ["sky", "road", "sky"].map(String::from).to_vec();
+        let e = attribute_entities(&[2, 0, 3], Some(&labels));
+        let names: Vec<&str> = e.iter().map(|(_, n, _)| n.as_str()).collect();
+        assert_eq!(names, ["sky", "sky (0)", "attribute 3"]);
+        assert_eq!(e[0].2, EntityPath::from("reference/attributes/sky"));
+        assert_ne!(e[0].2, e[1].2);
+    }
+}
