@@ -49,23 +49,32 @@ pub fn font_available() -> bool {
 /// One line of a plot.
 #[derive(Debug, Clone)]
 pub struct Series {
+    /// The legend entry (e.g. the method's name).
     pub label: String,
+    /// The (x, y) points, joined in order.
     pub points: Vec<(f64, f64)>,
     /// Index into the palette.
     pub colour: usize,
+    /// Drawn dashed (e.g. the lab-condition counterpart of a curve).
     pub dashed: bool,
 }
 
 /// A figure of line series.
 #[derive(Debug, Clone)]
 pub struct Figure {
+    /// The caption above the plot.
     pub title: String,
+    /// The x axis's label.
     pub x_label: String,
+    /// The y axis's label.
     pub y_label: String,
+    /// The x values shown.
     pub x_range: Range<f64>,
+    /// The y values shown.
     pub y_range: Range<f64>,
     /// Tick label of an x value (e.g. `2^x` for a log2 axis).
     pub x_format: fn(&f64) -> String,
+    /// The lines, drawn in order.
     pub series: Vec<Series>,
 }
 
@@ -83,7 +92,9 @@ const PALETTE: [RGBColor; 8] = [
 /// Lines with more points (PR curves) get no point markers.
 const MAX_MARKERS: usize = 50;
 
+/// Width of every plot in pixels.
 pub const WIDTH: u32 = 900;
+/// Height of every plot in pixels.
 pub const HEIGHT: u32 = 600;
 
 fn draw(fig: &Figure, buf: &mut [u8], text: bool) -> std::result::Result<(), String> {

@@ -265,9 +265,14 @@ pub fn difference_row_message(t: u64, q: usize, values: &[f32]) -> Vec<u8> {
 /// The messages of one query frame, serialised, in the order they are written: the match
 /// of each method, the difference row, the enhanced row of each method.
 pub struct QueryMessages {
+    /// The query frame's MCAP log time, the log time of every message.
     pub log_time: u64,
+    /// The `semseq.Match` of each method, in the order of the methods.
     pub matches: Vec<Vec<u8>>,
+    /// The frame's row of the difference matrix D.
     pub difference_row: Vec<u8>,
+    /// The frame's row of each method's enhanced matrix (paper Eq. 11 for `semantic`), in the
+    /// order of `matches`.
     pub enhanced_rows: Vec<Vec<u8>>,
 }
 
@@ -376,6 +381,7 @@ impl QueryWriter {
         Ok(())
     }
 
+    /// Write the summary and footer: the sidecar is complete once this returns.
     pub fn finish(self) -> Result<()> {
         self.out.finish()
     }
@@ -386,6 +392,7 @@ impl QueryWriter {
 pub struct QueryOptions {
     /// The whole matrices as `32FC1` images too (`--matrix-images`).
     pub matrix_images: bool,
+    /// How the sidecar's chunks are compressed (`--compression`).
     pub compression: ChunkCompression,
 }
 

@@ -27,6 +27,7 @@ impl Staging {
         Staging { path: sibling(out, "partial"), keep: false }
     }
 
+    /// Where the output is staged: `.NAME.partial-PID` next to the output.
     pub fn path(&self) -> &Path {
         &self.path
     }

@@ -95,8 +95,13 @@ pub const MESSAGE_LOG_TIME: &str = "message_log_time";
 /// What [`write_rrd`] draws.
 #[derive(Debug, Clone, Copy)]
 pub struct RrdInput<'a> {
+    /// The reference traversal: a log time per column of D (reference frame), and its images
+    /// (none when they were not kept).
     pub reference: TraversalView<'a>,
+    /// The query traversal: a log time per row of D (query frame), and its images (none when
+    /// they were not kept).
     pub query: TraversalView<'a>,
+    /// What the pipeline computed: D, the segmentation, each method's enhanced matrix and matches.
     pub run: &'a PipelineResult,
     /// Names of the attribute dimensions, used to name the HMM states by their top attributes.
     pub attribute_labels: Option<&'a [String]>,
@@ -137,28 +142,36 @@ pub enum RrdError {
     /// The recording (file sink) could not be created.
     #[error("cannot create the Rerun recording {}: {source}", crate::display::display_path(.path))]
     Create {
+        /// The `.rrd` being written.
         path: PathBuf,
+        /// What Rerun said.
         #[source]
         source: Box<RecordingStreamError>,
     },
     /// Logging data failed.
     #[error("cannot log {entity} to the Rerun recording: {source}")]
     Log {
+        /// The entity path being logged.
         entity: String,
+        /// What Rerun said.
         #[source]
         source: Box<RecordingStreamError>,
     },
     /// Turning data into Rerun columns failed.
     #[error("cannot serialize {entity} for the Rerun recording: {source}")]
     Serialize {
+        /// The entity path being logged.
         entity: String,
+        /// What Rerun said.
         #[source]
         source: Box<rerun::SerializationError>,
     },
     /// Writing the file failed.
     #[error("cannot write the Rerun recording {}: {source}", crate::display::display_path(.path))]
     Flush {
+        /// The `.rrd` being written.
         path: PathBuf,
+        /// What Rerun said.
         #[source]
         source: rerun::sink::SinkFlushError,
     },
