@@ -79,8 +79,8 @@ pub enum Error {
     Hmm(#[from] crate::segment::hmm::HmmError),
     #[error("{}", self.render(&Setting::field_words))]
     OutputExists { path: PathBuf },
-    #[error("refusing to write {path}: {reason}", path = display_path(.path))]
-    OutputRefused { path: PathBuf, reason: String },
+    #[error("{}", self.render(&Setting::field_words))]
+    OutputRefused { path: PathBuf, reason: Message },
     #[error("cannot write {path}: {source}", path = display_path(.path))]
     Write {
         path: PathBuf,
@@ -265,6 +265,9 @@ impl Error {
                 display_path(path),
                 word(Setting::Force)
             ),
+            Error::OutputRefused { path, reason } => {
+                format!("refusing to write {}: {}", display_path(path), reason.render(word))
+            }
             Error::OutputFileExists { path } => {
                 format!("{} already exists (give {} to replace it)", display_path(path), word(Setting::Force))
             }
@@ -338,6 +341,7 @@ mod tests {
             Error::NoAttributeChannel { path: p.clone(), method: "semantic".into() },
             Error::OutputExists { path: p.clone() },
             Error::OutputFileExists { path: p.clone() },
+            Error::OutputRefused { path: p.clone(), reason: crate::msg!["give ", Setting::Force] },
             Error::BadGlob { pattern: "[".into(), reason: "unclosed".into() },
             Error::NoImages { folder: p.clone(), glob: "*".into(), matched: 0, skipped: vec![] },
             Error::ImportCsv { setting: Setting::Times, path: p.clone(), reason: "r".into() },

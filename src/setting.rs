@@ -62,6 +62,27 @@ pub enum Setting {
     Times,
     /// The CSV of scene attributes of an import (`ImportOptions::attributes`).
     ImportAttributes,
+    /// [`RunConfig::reference`](crate::command::run::RunConfig::reference), the reference recording.
+    Reference,
+    /// [`RunConfig::query`](crate::command::run::RunConfig::query), the query recording.
+    Query,
+    /// The ground-truth CSV of a run or an import (`ground_truth`).
+    GroundTruth,
+    /// [`RunConfig::attributes`](crate::command::run::RunConfig::attributes) when it names a file.
+    Attributes,
+    /// [`RunConfig::attributes`](crate::command::run::RunConfig::attributes) when it names an
+    /// attribute model.
+    AttributeModel,
+    /// The recording an attribute model is run on (`AttributesConfig::recording`).
+    Recording,
+    /// The attribute model of `semseq attributes` (`AttributesConfig::model`).
+    Model,
+    /// The image folder of an import (`ImportOptions::folder`).
+    Folder,
+    /// An output directory (`RunConfig::out`, `SweepConfig::out`).
+    OutDir,
+    /// An output recording (`ImportOptions::out`, `AttributesConfig::out`).
+    OutFile,
 }
 
 impl Setting {
@@ -93,6 +114,15 @@ impl Setting {
             Setting::Glob => "glob",
             Setting::Times => "times",
             Setting::ImportAttributes => "attributes",
+            Setting::Reference => "reference",
+            Setting::Query => "query",
+            Setting::GroundTruth => "ground_truth",
+            Setting::Attributes => "attributes",
+            Setting::AttributeModel => "attributes (model)",
+            Setting::Recording => "recording",
+            Setting::Model => "model",
+            Setting::Folder => "folder",
+            Setting::OutDir | Setting::OutFile => "out",
         }
     }
 

@@ -11,6 +11,7 @@ use crate::input::image_msg;
 use crate::input::{RawMessage, ReadOptions, Recording};
 use crate::model::{AttributeModel, Backend, Transform};
 use crate::output::commit::{Input, Target};
+use crate::setting::Setting;
 
 /// What `semseq attributes` is asked to do.
 #[derive(Debug, Clone)]
@@ -56,11 +57,11 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
     let inputs = vec![
-        Input::new("REC.mcap", &cfg.recording),
-        Input::new("--model", &cfg.model),
-        Input::new("--model (manifest)", &cfg.model.with_extension("json")),
+        Input::new(Setting::Recording, &cfg.recording),
+        Input::new(Setting::Model, &cfg.model),
+        Input::manifest(Setting::Model, &cfg.model.with_extension("json")),
     ];
-    let target = Target::prepare_file(&cfg.out, "-o", "attributes", cfg.force, inputs)?;
+    let target = Target::prepare_file(&cfg.out, Setting::OutFile, "attributes", cfg.force, inputs)?;
     let clock = std::time::Instant::now();
     let model = AttributeModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
     let rec = Recording::open(&cfg.recording)?;

@@ -338,18 +338,18 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
 impl RunConfig {
     /// The files this run reads, which its outputs may never replace or remove.
     pub fn inputs(&self) -> Vec<Input> {
-        let mut v = vec![Input::new("--reference", &self.reference), Input::new("--query", &self.query)];
+        let mut v = vec![Input::new(Setting::Reference, &self.reference), Input::new(Setting::Query, &self.query)];
         if let Some(p) = &self.segments {
-            v.push(Input::new("--segments", p));
+            v.push(Input::new(Setting::Segments, p));
         }
         if let Some(GroundTruthSource::File(p)) = &self.ground_truth {
-            v.push(Input::new("--ground-truth", p));
+            v.push(Input::new(Setting::GroundTruth, p));
         }
         match &self.attributes {
-            SourceKind::File(p) => v.push(Input::new("--attributes", p)),
+            SourceKind::File(p) => v.push(Input::new(Setting::Attributes, p)),
             SourceKind::Model(p) => {
-                v.push(Input::new("--attributes model:", p));
-                v.push(Input::new("--attributes model: (manifest)", &p.with_extension("json")));
+                v.push(Input::new(Setting::AttributeModel, p));
+                v.push(Input::manifest(Setting::AttributeModel, &p.with_extension("json")));
             }
             SourceKind::Recorded | SourceKind::ImageStatistics => {}
         }
@@ -382,7 +382,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     // OUT_DIR checked and the staging directory made first: an OUT_DIR that may not or cannot be
     // written fails before the heavy work.
     let mut created = CreatedParents::create(&cfg.out)?;
-    let target = Target::prepare_dir(&cfg.out, "--out", "run", cfg.force, cfg.inputs())?;
+    let target = Target::prepare_dir(&cfg.out, Setting::OutDir, "run", cfg.force, cfg.inputs())?;
     let staging = target.staging().to_path_buf();
     // A ground-truth file is read (its syntax checked) before the heavy work; its indices are
     // checked against the frame counts once they are known, before anything is sized by them.

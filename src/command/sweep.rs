@@ -226,7 +226,7 @@ fn prepare_out(run: &RunConfig) -> Result<Target> {
     if let Some(parent) = run.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
-    Target::prepare_dir(&run.out, "--out", "sweep", run.force, run.inputs())
+    Target::prepare_dir(&run.out, crate::setting::Setting::OutDir, "sweep", run.force, run.inputs())
 }
 
 /// Fig. 6: max F1 against log2 R, a line per P and method (semantic dashed and flat).

@@ -27,7 +27,9 @@ use std::path::{Component, Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::msg;
 use crate::output::staging::{file_name, sibling, Staging};
+use crate::setting::{Message, Setting};
 
 use crate::format::MARKER;
 
@@ -50,6 +52,7 @@ const KNOWN_FILES: [&str; 9] = [
 pub struct Marker {
     /// Always `semseq`.
     pub written_by: String,
+    /// The version of semseq that wrote the directory.
     pub semseq_version: String,
     /// The command that made the directory (`run`, `sweep`, `eval`).
     pub command: String,
@@ -58,6 +61,7 @@ pub struct Marker {
 }
 
 impl Marker {
+    /// The marker of a directory `command` wrote `files` into (sorted, without repeats).
     pub fn new(command: &str, files: &[String]) -> Self {
         let mut files = files.to_vec();
         files.sort();
@@ -134,21 +138,39 @@ fn id_of(_: &std::fs::Metadata) -> Option<FileId> {
 /// An input of the command, which no output may replace or remove.
 #[derive(Debug, Clone)]
 pub struct Input {
-    /// The option that named it, e.g. `--reference`.
-    pub flag: String,
+    /// The setting that names it, e.g. [`Setting::Reference`] (the reference recording).
+    pub setting: Setting,
+    /// Whether this is the manifest next to the model [`Self::setting`] names, not the input
+    /// itself.
+    pub manifest: bool,
+    /// Where it is.
     pub path: PathBuf,
 }
 
 impl Input {
-    pub fn new(flag: &str, path: &Path) -> Self {
-        Input { flag: flag.into(), path: path.to_path_buf() }
+    /// The input `setting` names, at `path`.
+    pub fn new(setting: Setting, path: &Path) -> Self {
+        Input { setting, manifest: false, path: path.to_path_buf() }
+    }
+
+    /// The manifest, at `path`, of the model `setting` names.
+    pub fn manifest(setting: Setting, path: &Path) -> Self {
+        Input { setting, manifest: true, path: path.to_path_buf() }
+    }
+
+    /// `the <setting> input <path>` (`the <setting> (manifest) input <path>`), for messages.
+    fn named(&self) -> Message {
+        let part = if self.manifest { " (manifest)" } else { "" };
+        msg!["the ", self.setting, format!("{part} input {}", crate::display::display_path(&self.path))]
     }
 }
 
 /// Whether the output is a directory or a single file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
+    /// An output directory (`semseq run`, `semseq sweep`).
     Dir,
+    /// An output file (the recording of `semseq import` or `semseq attributes`).
     File,
 }
 
@@ -161,8 +183,8 @@ pub struct Target {
     path: PathBuf,
     parent: PathBuf,
     kind: Kind,
-    /// The option that named it (`--out`, `-o`).
-    flag: &'static str,
+    /// The setting that names it ([`Setting::OutDir`], [`Setting::OutFile`]).
+    setting: Setting,
     command: &'static str,
     /// The identity of the existing output that `--force` may replace (checked to be semseq's).
     existing: Option<Option<FileId>>,
@@ -170,13 +192,13 @@ pub struct Target {
     staging: Staging,
 }
 
-fn refused(path: &Path, reason: impl Into<String>) -> Error {
+fn refused(path: &Path, reason: impl Into<Message>) -> Error {
     Error::OutputRefused { path: path.to_path_buf(), reason: reason.into() }
 }
 
 /// `out` without `.` components (and `./` prefixes); an error for a path that names no new
 /// entry (`.`, `..`, `/`, `x/..`).
-fn normalise(out: &Path, flag: &str) -> Result<(PathBuf, PathBuf)> {
+fn normalise(out: &Path, setting: Setting) -> Result<(PathBuf, PathBuf)> {
     let mut path = PathBuf::new();
     for c in out.components() {
         match c {
@@ -187,14 +209,19 @@ fn normalise(out: &Path, flag: &str) -> Result<(PathBuf, PathBuf)> {
     match path.components().next_back() {
         Some(Component::Normal(_)) => {}
         _ => {
+            let shown = crate::display::display_path(out).to_string();
             return Err(refused(
                 out,
-                format!(
-                    "{flag} {:?} names no new entry (it is a directory's own or parent entry, or the root): \
-                     give a name, such as {flag} results",
-                    crate::display::display_path(out).to_string()
-                ),
-            ))
+                msg![
+                    setting,
+                    format!(
+                        " {shown:?} names no new entry (it is a directory's own or parent entry, or the root): \
+                         give a name, such as "
+                    ),
+                    setting,
+                    " results"
+                ],
+            ));
         }
     }
     let parent = match path.parent() {
@@ -204,78 +231,103 @@ fn normalise(out: &Path, flag: &str) -> Result<(PathBuf, PathBuf)> {
     Ok((path, parent))
 }
 
+/// One entry of a directory, as listed once for the ownership checks.
+struct Entry {
+    name: String,
+    path: PathBuf,
+    /// Its type, not following links (None: unknown).
+    file_type: Option<std::fs::FileType>,
+}
+
+impl Entry {
+    fn is_file(&self) -> bool {
+        self.file_type.is_some_and(|t| t.is_file())
+    }
+}
+
+/// The entries of `dir`; `Err(reason)` when it cannot be listed.
+fn list_dir(dir: &Path) -> std::result::Result<Vec<Entry>, String> {
+    let rd = std::fs::read_dir(dir).map_err(|e| format!("cannot list it: {e}"))?;
+    rd.map(|e| {
+        let e = e.map_err(|_| "cannot list it".to_string())?;
+        Ok(Entry { name: e.file_name().to_string_lossy().into_owned(), path: e.path(), file_type: e.file_type().ok() })
+    })
+    .collect()
+}
+
 /// The marker of `dir`, or, for an output directory written before semseq had markers (0.2.0
-/// and earlier), the one it would have: a directory without a marker counts as semseq's when it
-/// holds only plain files with the names semseq writes, at least one sidecar, and every `.mcap`
-/// in it names semseq as its writing library.
+/// and earlier), the one it would have (see [`legacy_marker`]).
 fn owned_marker(dir: &Path) -> std::result::Result<Option<Marker>, String> {
     if let Some(m) = Marker::read(dir)? {
         return Ok(Some(m));
     }
-    let Ok(entries) = std::fs::read_dir(dir) else { return Ok(None) };
-    let mut names = Vec::new();
-    for e in entries {
-        let Ok(e) = e else { return Ok(None) };
-        let name = e.file_name().to_string_lossy().into_owned();
-        let known = name != MARKER && KNOWN_FILES.contains(&name.as_str());
-        if !known || !e.file_type().is_ok_and(|t| t.is_file()) {
-            return Ok(None);
-        }
-        if name.ends_with(".mcap") && !is_semseq_mcap(&e.path()) {
-            return Ok(None);
-        }
-        names.push(name);
-    }
-    let sidecar = names.iter().any(|n| n == crate::format::QUERY_SIDECAR || n == crate::format::REFERENCE_SIDECAR);
-    Ok(sidecar.then(|| Marker::new("run", &names)))
+    Ok(list_dir(dir).ok().and_then(|entries| legacy_marker(&entries)))
 }
 
-/// Why `dir` may not be replaced by `--force` (`None`: it is semseq's, and holds only what the
-/// marker lists).
-fn not_owned_dir(dir: &Path) -> Option<String> {
-    let marker = match owned_marker(dir) {
-        Ok(m) => m,
-        Err(reason) => return Some(reason),
-    };
-    let entries = match std::fs::read_dir(dir) {
-        Ok(rd) => rd,
-        Err(e) => return Some(format!("cannot list it: {e}")),
-    };
-    let mut foreign = Vec::new();
+/// The marker a directory without one would have had: it counts as semseq's when it holds
+/// only plain files with the names semseq writes, at least one sidecar, and every `.mcap` in it
+/// names semseq as its writing library.
+fn legacy_marker(entries: &[Entry]) -> Option<Marker> {
+    let mut names = Vec::new();
     for e in entries {
-        let Ok(e) = e else { return Some("cannot list it".into()) };
-        let name = e.file_name().to_string_lossy().into_owned();
-        let regular = e.file_type().is_ok_and(|t| t.is_file());
-        if name == MARKER {
-            continue;
+        let known = e.name != MARKER && KNOWN_FILES.contains(&e.name.as_str());
+        if !known || !e.is_file() {
+            return None;
         }
-        if !regular || !marker.as_ref().is_some_and(|m| m.files.contains(&name)) {
-            let kind = match e.file_type() {
-                Ok(t) if t.is_dir() => "/",
-                Ok(t) if t.is_symlink() => " (a link)",
+        if e.name.ends_with(".mcap") && !is_semseq_mcap(&e.path) {
+            return None;
+        }
+        names.push(e.name.clone());
+    }
+    let sidecar = names.iter().any(|n| n == crate::format::QUERY_SIDECAR || n == crate::format::REFERENCE_SIDECAR);
+    sidecar.then(|| Marker::new("run", &names))
+}
+
+/// Why `dir` may not be replaced by `force` (`None`: it is semseq's, and holds only what the
+/// marker lists). The directory is listed once.
+fn not_owned_dir(dir: &Path) -> Option<Message> {
+    let marker = match Marker::read(dir) {
+        Ok(m) => m,
+        Err(reason) => return Some(reason.into()),
+    };
+    let entries = match list_dir(dir) {
+        Ok(entries) => entries,
+        Err(reason) => return Some(reason.into()),
+    };
+    let marker = marker.or_else(|| legacy_marker(&entries));
+    let mut foreign: Vec<String> = entries
+        .iter()
+        .filter(|e| e.name != MARKER && (!e.is_file() || !marker.as_ref().is_some_and(|m| m.files.contains(&e.name))))
+        .map(|e| {
+            let kind = match e.file_type {
+                Some(t) if t.is_dir() => "/",
+                Some(t) if t.is_symlink() => " (a link)",
                 _ => "",
             };
-            foreign.push(format!("{name}{kind}"));
-        }
-    }
+            format!("{}{kind}", e.name)
+        })
+        .collect();
     foreign.sort();
     let n = foreign.len();
     foreign.truncate(5);
     let listing = format!("{}{}", foreign.join(", "), if n > 5 { ", ..." } else { "" });
     match (&marker, n) {
         (Some(_), 0) => None,
-        (None, 0) => Some(format!(
-            "it is an empty directory semseq did not write (no {MARKER} in it); --force replaces only \
-             output directories of semseq"
-        )),
-        (None, _) => Some(format!(
-            "it is not a directory semseq wrote (no {MARKER} in it; it holds {listing}); --force replaces \
-             only output directories of semseq"
-        )),
-        (Some(_), _) => Some(format!(
-            "it holds {n} entr{} semseq did not write ({listing}); --force replaces only what semseq wrote",
-            if n == 1 { "y" } else { "ies" }
-        )),
+        (None, 0) => Some(msg![
+            format!("it is an empty directory semseq did not write (no {MARKER} in it); "),
+            Setting::Force,
+            " replaces only output directories of semseq"
+        ]),
+        (None, _) => Some(msg![
+            format!("it is not a directory semseq wrote (no {MARKER} in it; it holds {listing}); "),
+            Setting::Force,
+            " replaces only output directories of semseq"
+        ]),
+        (Some(_), _) => Some(msg![
+            format!("it holds {n} entr{} semseq did not write ({listing}); ", if n == 1 { "y" } else { "ies" }),
+            Setting::Force,
+            " replaces only what semseq wrote"
+        ]),
     }
 }
 
@@ -315,43 +367,43 @@ fn mcap_library(bytes: &[u8]) -> Option<&str> {
 }
 
 impl Target {
-    /// Check an output directory (`--out` of `run` and `sweep`) and create its staging
-    /// directory. The parent of `out` must exist.
+    /// Check an output directory ([`Setting::OutDir`] of `run` and `sweep`) and create its
+    /// staging directory. The parent of `out` must exist.
     pub fn prepare_dir(
         out: &Path,
-        flag: &'static str,
+        setting: Setting,
         command: &'static str,
         force: bool,
         inputs: Vec<Input>,
     ) -> Result<Target> {
-        let t = Target::check(out, flag, command, Kind::Dir, force, inputs)?;
+        let t = Target::check(out, setting, command, Kind::Dir, force, inputs)?;
         // A staging directory of this PID is a leftover of an earlier process with the same PID.
         let _ = std::fs::remove_dir_all(t.staging());
         std::fs::create_dir(t.staging()).map_err(|source| Error::Write { path: t.out.clone(), source })?;
         Ok(t)
     }
 
-    /// Check an output file (`-o` of `import` and `attributes`); the staging file is not created.
-    /// The parent of `out` must exist.
+    /// Check an output file ([`Setting::OutFile`] of `import` and `attributes`); the staging
+    /// file is not created. The parent of `out` must exist.
     pub fn prepare_file(
         out: &Path,
-        flag: &'static str,
+        setting: Setting,
         command: &'static str,
         force: bool,
         inputs: Vec<Input>,
     ) -> Result<Target> {
-        Target::check(out, flag, command, Kind::File, force, inputs)
+        Target::check(out, setting, command, Kind::File, force, inputs)
     }
 
     fn check(
         out: &Path,
-        flag: &'static str,
+        setting: Setting,
         command: &'static str,
         kind: Kind,
         force: bool,
         inputs: Vec<Input>,
     ) -> Result<Target> {
-        let (path, parent) = normalise(out, flag)?;
+        let (path, parent) = normalise(out, setting)?;
         match std::fs::metadata(&parent) {
             Ok(m) if m.is_dir() => {}
             Ok(_) => return Err(refused(out, format!("{} is not a directory", crate::display::display_path(&parent)))),
@@ -364,70 +416,82 @@ impl Target {
             path,
             parent,
             kind,
-            flag,
+            setting,
             command,
             existing: None,
             inputs,
         };
         t.check_inputs_by_path()?;
-        let what = match kind {
-            Kind::Dir => "output directory",
-            Kind::File => "output file",
-        };
-        match std::fs::symlink_metadata(&t.path) {
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(source) => return Err(Error::Write { path: t.out.clone(), source }),
-            Ok(m) if m.file_type().is_symlink() => {
-                let to = std::fs::read_link(&t.path)
-                    .map_or_else(|_| "?".into(), |p| crate::display::display_path(&p).to_string());
-                let state = if t.path.exists() { "" } else { ", which does not exist" };
-                return Err(refused(
-                    out,
-                    format!("it is a symbolic link (to {to}{state}); semseq neither writes through nor replaces links: give the {what} itself"),
-                ));
-            }
-            Ok(m) if kind == Kind::Dir && !m.is_dir() => {
-                return Err(refused(
-                    out,
-                    format!("it is an existing file, not a directory; {flag} names the output directory, and semseq never replaces a file with one"),
-                ));
-            }
-            Ok(m) if kind == Kind::File && !m.is_file() => {
-                return Err(refused(
-                    out,
-                    format!(
-                        "it is an existing {}, not a file; {flag} names the output file",
-                        if m.is_dir() { "directory" } else { "special file" }
-                    ),
-                ));
-            }
-            Ok(m) => {
-                if !force {
-                    return Err(match kind {
-                        Kind::Dir => Error::OutputExists { path: t.out.clone() },
-                        Kind::File => Error::OutputFileExists { path: t.out.clone() },
-                    });
-                }
-                if let Some(reason) = t.not_replaceable() {
-                    return Err(refused(out, format!("{reason}; remove it yourself or choose another {flag}")));
-                }
-                t.existing = Some(id_of(&m));
-            }
-        }
+        t.check_existing(force)?;
         Ok(t)
+    }
+
+    /// What is at the output path already: nothing, or (with `force`) an output of the right
+    /// kind that semseq wrote, whose identity is noted for [`Self::commit`].
+    fn check_existing(&mut self, force: bool) -> Result<()> {
+        let (out, setting) = (self.out.clone(), self.setting);
+        let m = match std::fs::symlink_metadata(&self.path) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(source) => return Err(Error::Write { path: out, source }),
+            Ok(m) => m,
+        };
+        if m.file_type().is_symlink() {
+            let to = std::fs::read_link(&self.path)
+                .map_or_else(|_| "?".into(), |p| crate::display::display_path(&p).to_string());
+            let state = if self.path.exists() { "" } else { ", which does not exist" };
+            let what = match self.kind {
+                Kind::Dir => "output directory",
+                Kind::File => "output file",
+            };
+            return Err(refused(
+                &out,
+                format!("it is a symbolic link (to {to}{state}); semseq neither writes through nor replaces links: give the {what} itself"),
+            ));
+        }
+        if self.kind == Kind::Dir && !m.is_dir() {
+            return Err(refused(
+                &out,
+                msg![
+                    "it is an existing file, not a directory; ",
+                    setting,
+                    " names the output directory, and semseq never replaces a file with one"
+                ],
+            ));
+        }
+        if self.kind == Kind::File && !m.is_file() {
+            let what = if m.is_dir() { "directory" } else { "special file" };
+            return Err(refused(
+                &out,
+                msg![format!("it is an existing {what}, not a file; "), setting, " names the output file"],
+            ));
+        }
+        if !force {
+            return Err(match self.kind {
+                Kind::Dir => Error::OutputExists { path: out },
+                Kind::File => Error::OutputFileExists { path: out },
+            });
+        }
+        if let Some(reason) = self.not_replaceable() {
+            return Err(refused(&out, reason.then(msg!["; remove it yourself or choose another ", setting])));
+        }
+        self.existing = Some(id_of(&m));
+        Ok(())
     }
 
     /// Why the existing output may not be replaced: not semseq's, or one of the inputs is (in)
     /// it.
-    fn not_replaceable(&self) -> Option<String> {
+    fn not_replaceable(&self) -> Option<Message> {
         let owned = match self.kind {
             Kind::Dir => not_owned_dir(&self.path),
             Kind::File if is_semseq_mcap(&self.path) => None,
-            Kind::File => Some(format!(
-                "it is not a file semseq wrote (its MCAP header does not name {:?} as the writing library); \
-                 --force replaces only semseq's own recordings",
-                crate::format::LIBRARY
-            )),
+            Kind::File => Some(msg![
+                format!(
+                    "it is not a file semseq wrote (its MCAP header does not name {:?} as the writing library); ",
+                    crate::format::LIBRARY
+                ),
+                Setting::Force,
+                " replaces only semseq's own recordings"
+            ]),
         };
         owned.or_else(|| self.input_by_identity())
     }
@@ -442,24 +506,14 @@ impl Target {
         for i in &self.inputs {
             let Ok(c) = std::fs::canonicalize(&i.path) else { continue };
             if c == out_canon {
-                return Err(refused(
-                    &self.out,
-                    format!(
-                        "it is the {} input {}; semseq never writes over its inputs",
-                        i.flag,
-                        crate::display::display_path(&i.path)
-                    ),
-                ));
+                let reason = msg!["it is "].then(i.named()).then("; semseq never writes over its inputs".into());
+                return Err(refused(&self.out, reason));
             }
             if self.kind == Kind::Dir && c.starts_with(&out_canon) {
-                return Err(refused(
-                    &self.out,
-                    format!(
-                        "the {} input {} is inside it; semseq never replaces or removes its inputs: write the output elsewhere",
-                        i.flag,
-                        crate::display::display_path(&i.path)
-                    ),
-                ));
+                let reason = i.named().then(
+                    " is inside it; semseq never replaces or removes its inputs: write the output elsewhere".into(),
+                );
+                return Err(refused(&self.out, reason));
             }
         }
         Ok(())
@@ -467,7 +521,7 @@ impl Target {
 
     /// An input that is the output, or an entry of the output directory, by (device, inode):
     /// hard links and other mounts of the same file.
-    fn input_by_identity(&self) -> Option<String> {
+    fn input_by_identity(&self) -> Option<Message> {
         let ids: Vec<(FileId, &Input)> =
             self.inputs.iter().filter_map(|i| Some((id_of(&std::fs::metadata(&i.path).ok()?)?, i))).collect();
         if ids.is_empty() {
@@ -482,12 +536,8 @@ impl Target {
         for e in entries {
             let Some(id) = std::fs::symlink_metadata(&e).ok().and_then(|m| id_of(&m)) else { continue };
             if let Some((_, i)) = ids.iter().find(|(x, _)| *x == id) {
-                return Some(format!(
-                    "{} is the same file as the {} input {}; semseq never replaces or removes its inputs",
-                    crate::display::display_path(&e),
-                    i.flag,
-                    crate::display::display_path(&i.path)
-                ));
+                let same = format!("{} is the same file as ", crate::display::display_path(&e));
+                return Some(msg![same].then(i.named()).then("; semseq never replaces or removes its inputs".into()));
             }
         }
         None
@@ -543,11 +593,12 @@ impl Target {
             Err(e) if matches!(e.kind(), std::io::ErrorKind::AlreadyExists | std::io::ErrorKind::DirectoryNotEmpty) => {
                 Err(refused(
                     &self.out,
-                    format!(
+                    msg![
                         "it appeared while semseq was running (made by another program, or by another semseq \
-                         writing the same {}); it was left as it is and this run's output was discarded",
-                        self.flag
-                    ),
+                         writing the same ",
+                        self.setting,
+                        "); it was left as it is and this run's output was discarded"
+                    ],
                 ))
             }
             Err(source) => Err(Error::Write { path: self.out.clone(), source }),
@@ -557,11 +608,11 @@ impl Target {
     /// `--force` over an output allowed at the start: check it is still that one and still
     /// semseq's, swap, check what came back, remove it.
     fn commit_replace(&mut self, id: Option<FileId>) -> Result<()> {
-        let changed = |reason: String| {
-            refused(
-                &self.out,
-                format!("it changed while semseq was running ({reason}); it was left as it is and this run's output was discarded"),
-            )
+        let changed = |reason: Message| {
+            let reason = msg!["it changed while semseq was running ("]
+                .then(reason)
+                .then(msg!["); it was left as it is and this run's output was discarded"]);
+            refused(&self.out, reason)
         };
         let now = std::fs::symlink_metadata(&self.path);
         let same = match &now {
@@ -875,11 +926,11 @@ mod tests {
     #[test]
     fn paths_that_name_no_entry_are_refused() {
         for p in [".", "..", "/", "a/..", "./."] {
-            assert!(normalise(Path::new(p), "--out").is_err(), "{p}");
+            assert!(normalise(Path::new(p), Setting::OutDir).is_err(), "{p}");
         }
-        let (p, parent) = normalise(Path::new("./a/./b/."), "--out").unwrap();
+        let (p, parent) = normalise(Path::new("./a/./b/."), Setting::OutDir).unwrap();
         assert_eq!((p, parent), (PathBuf::from("a/b"), PathBuf::from("a")));
-        let (p, parent) = normalise(Path::new("out"), "--out").unwrap();
+        let (p, parent) = normalise(Path::new("out"), Setting::OutDir).unwrap();
         assert_eq!((p, parent), (PathBuf::from("out"), PathBuf::from(".")));
     }
 
@@ -910,13 +961,13 @@ mod tests {
     fn a_new_directory_is_committed_with_its_marker_and_refused_if_something_appeared() {
         let d = temp("new");
         let out = d.join("out");
-        let t = Target::prepare_dir(&out, "--out", "run", false, vec![]).unwrap();
+        let t = Target::prepare_dir(&out, Setting::OutDir, "run", false, vec![]).unwrap();
         let files = stage(&t, &["a.json"]);
         t.commit(&files).unwrap();
         assert_eq!(Marker::read(&out).unwrap().unwrap().files, vec!["a.json".to_string()]);
         // Appeared between prepare and commit: left alone.
         let out2 = d.join("out2");
-        let t = Target::prepare_dir(&out2, "--out", "run", false, vec![]).unwrap();
+        let t = Target::prepare_dir(&out2, Setting::OutDir, "run", false, vec![]).unwrap();
         let files = stage(&t, &["a.json"]);
         std::fs::create_dir(&out2).unwrap();
         std::fs::write(out2.join("mine.txt"), "user").unwrap();
@@ -933,28 +984,28 @@ mod tests {
     fn force_replaces_only_what_semseq_wrote_and_checks_again_at_commit() {
         let d = temp("force");
         let out = d.join("out");
-        let t = Target::prepare_dir(&out, "--out", "run", false, vec![]).unwrap();
+        let t = Target::prepare_dir(&out, Setting::OutDir, "run", false, vec![]).unwrap();
         let files = stage(&t, &["a.json"]);
         t.commit(&files).unwrap();
         // Replaced with --force: the new contents, no old directory left.
-        let t = Target::prepare_dir(&out, "--out", "run", true, vec![]).unwrap();
+        let t = Target::prepare_dir(&out, Setting::OutDir, "run", true, vec![]).unwrap();
         let files = stage(&t, &["b.json"]);
         t.commit(&files).unwrap();
         assert!(out.join("b.json").exists() && !out.join("a.json").exists());
         assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1);
         // A user's file added during the run: refused at commit.
-        let t = Target::prepare_dir(&out, "--out", "run", true, vec![]).unwrap();
+        let t = Target::prepare_dir(&out, Setting::OutDir, "run", true, vec![]).unwrap();
         let files = stage(&t, &["c.json"]);
         std::fs::write(out.join("notes.txt"), "user").unwrap();
         let e = t.commit(&files).unwrap_err().to_string();
         assert!(e.contains("changed while semseq was running") && e.contains("notes.txt"), "{e}");
         // ... and refused at the start.
-        let e = Target::prepare_dir(&out, "--out", "run", true, vec![]).unwrap_err().to_string();
+        let e = Target::prepare_dir(&out, Setting::OutDir, "run", true, vec![]).unwrap_err().to_string();
         assert!(e.contains("1 entry semseq did not write (notes.txt)"), "{e}");
         assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "user");
         // Replaced by another directory during the run (another semseq committing): refused.
         std::fs::remove_file(out.join("notes.txt")).unwrap();
-        let t = Target::prepare_dir(&out, "--out", "run", true, vec![]).unwrap();
+        let t = Target::prepare_dir(&out, Setting::OutDir, "run", true, vec![]).unwrap();
         let files = stage(&t, &["d.json"]);
         std::fs::rename(&out, d.join("moved")).unwrap();
         std::fs::create_dir(&out).unwrap();
@@ -968,22 +1019,22 @@ mod tests {
     fn inputs_are_never_the_output_nor_inside_it() {
         let d = temp("inputs");
         let out = d.join("out");
-        let t = Target::prepare_dir(&out, "--out", "run", false, vec![]).unwrap();
+        let t = Target::prepare_dir(&out, Setting::OutDir, "run", false, vec![]).unwrap();
         let files = stage(&t, &["a.json"]);
         t.commit(&files).unwrap();
-        let inside = vec![Input::new("--reference", &out.join("a.json"))];
-        let e = Target::prepare_dir(&out, "--out", "run", true, inside).unwrap_err().to_string();
-        assert!(e.contains("the --reference input") && e.contains("is inside it"), "{e}");
+        let inside = vec![Input::new(Setting::Reference, &out.join("a.json"))];
+        let e = Target::prepare_dir(&out, Setting::OutDir, "run", true, inside).unwrap_err().to_string();
+        assert!(e.contains("the reference input") && e.contains("is inside it"), "{e}");
         // A hard link of an input, listed in the marker.
         std::fs::write(d.join("input.mcap"), "x").unwrap();
         std::fs::remove_file(out.join("a.json")).unwrap();
         std::fs::hard_link(d.join("input.mcap"), out.join("a.json")).unwrap();
-        let linked = vec![Input::new("--query", &d.join("input.mcap"))];
-        let e = Target::prepare_dir(&out, "--out", "run", true, linked).unwrap_err().to_string();
-        assert!(e.contains("same file as the --query input"), "{e}");
-        let file = vec![Input::new("--query", &d.join("input.mcap"))];
-        let e = Target::prepare_dir(&d.join("input.mcap"), "--out", "run", true, file).unwrap_err().to_string();
-        assert!(e.contains("it is the --query input"), "{e}");
+        let linked = vec![Input::new(Setting::Query, &d.join("input.mcap"))];
+        let e = Target::prepare_dir(&out, Setting::OutDir, "run", true, linked).unwrap_err().to_string();
+        assert!(e.contains("same file as the query input"), "{e}");
+        let file = vec![Input::new(Setting::Query, &d.join("input.mcap"))];
+        let e = Target::prepare_dir(&d.join("input.mcap"), Setting::OutDir, "run", true, file).unwrap_err().to_string();
+        assert!(e.contains("it is the query input"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
 

@@ -239,6 +239,7 @@ impl TraversalWriter {
         self.put(ch, log_time, &data)
     }
 
+    /// Write the summary and footer: the recording is complete (and readable) once this returns.
     pub fn finish(mut self) -> Result<()> {
         let path = self.path.clone();
         self.w.finish().map_err(|source| Error::McapWrite { path, source })?;
@@ -262,7 +263,8 @@ pub fn write_attribute_recording(
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
-    let target = super::commit::Target::prepare_file(out, "-o", "attributes", force, Vec::new())?;
+    let target =
+        super::commit::Target::prepare_file(out, crate::setting::Setting::OutFile, "attributes", force, Vec::new())?;
     write_attribute_file(target.staging(), topic, labels, metadata, rows)?;
     target.commit(&[])
 }

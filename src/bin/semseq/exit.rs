@@ -36,6 +36,16 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::Glob => "--glob",
         Setting::Times => "--times",
         Setting::ImportAttributes => "--attributes",
+        Setting::Reference => "--reference",
+        Setting::Query => "--query",
+        Setting::GroundTruth => "--ground-truth",
+        Setting::Attributes => "--attributes",
+        Setting::AttributeModel => "--attributes model:",
+        Setting::Recording => "REC.mcap",
+        Setting::Model => "--model",
+        Setting::Folder => "FOLDER",
+        Setting::OutDir => "--out",
+        Setting::OutFile => "-o",
         // `Setting` is non-exhaustive: a setting added later reads as its field until it has a flag.
         other => other.field(),
     }

@@ -562,16 +562,17 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
     if let Some(parent) = opts.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
-    let mut inputs = vec![Input::new("FOLDER", &opts.folder)];
+    use crate::setting::Setting;
+    let mut inputs = vec![Input::new(Setting::Folder, &opts.folder)];
     if let Timing::Times(p) = &opts.timing {
-        inputs.push(Input::new("--times", p));
+        inputs.push(Input::new(Setting::Times, p));
     }
-    for (flag, p) in [("--attributes", &opts.attributes), ("--ground-truth", &opts.ground_truth)] {
+    for (setting, p) in [(Setting::ImportAttributes, &opts.attributes), (Setting::GroundTruth, &opts.ground_truth)] {
         if let Some(p) = p {
-            inputs.push(Input::new(flag, p));
+            inputs.push(Input::new(setting, p));
         }
     }
-    let target = Target::prepare_file(&opts.out, "-o", "import", opts.force, inputs)?;
+    let target = Target::prepare_file(&opts.out, Setting::OutFile, "import", opts.force, inputs)?;
     let glob = Glob::new(opts.glob.as_deref().unwrap_or("*"))?;
 
     // Select the images.
