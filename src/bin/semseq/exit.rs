@@ -84,6 +84,24 @@ mod tests {
         assert_eq!(code(&anyhow::anyhow!("cannot write to stdout")), 1);
     }
 
+    /// A refused output names the input and the output by their flags.
+    #[test]
+    fn output_refusals_name_the_flags() {
+        use semseq::output::commit::{Input, Target};
+        let dir = std::env::temp_dir().join(format!("semseq-exit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let manifest = dir.join("tiny.json");
+        std::fs::write(&manifest, "{}").unwrap();
+        let inputs = vec![Input::manifest(Setting::Model, &manifest)];
+        let e = Target::prepare_file(&manifest, Setting::OutFile, "attributes", true, inputs).unwrap_err();
+        let m = message(&anyhow::Error::from(e));
+        assert!(m.contains("it is the --model (manifest) input") && m.contains("tiny.json"), "{m}");
+        let e = Target::prepare_dir(std::path::Path::new("."), Setting::OutDir, "run", false, vec![]).unwrap_err();
+        let m = message(&anyhow::Error::from(e));
+        assert!(m.contains("--out \".\" names no new entry") && m.ends_with("such as --out results"), "{m}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     /// The messages users see name the flags, as before the library stopped naming them.
     #[test]
     fn validation_messages_name_the_flags() {
