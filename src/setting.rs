@@ -101,6 +101,25 @@ pub enum Setting {
     MaxFramePixels,
     /// Dropping frames that cannot be decoded instead of failing (`ReadOptions::skip_bad_frames`).
     SkipBadFrames,
+    /// [`RunConfig::reference`](crate::command::run::RunConfig::reference), the reference recording.
+    Reference,
+    /// [`RunConfig::query`](crate::command::run::RunConfig::query), the query recording.
+    Query,
+    /// [`RunConfig::attributes`](crate::command::run::RunConfig::attributes) when it names a file.
+    Attributes,
+    /// [`RunConfig::attributes`](crate::command::run::RunConfig::attributes) when it names an
+    /// attribute model.
+    AttributeModel,
+    /// The recording an attribute model is run on (`AttributesConfig::recording`).
+    Recording,
+    /// The attribute model of `semseq attributes` (`AttributesConfig::model`).
+    Model,
+    /// The image folder of an import (`ImportOptions::folder`).
+    Folder,
+    /// An output directory (`RunConfig::out`, `SweepConfig::out`).
+    OutDir,
+    /// An output recording (`ImportOptions::out`, `AttributesConfig::out`).
+    OutFile,
 }
 
 impl Setting {
@@ -143,6 +162,14 @@ impl Setting {
             Setting::StrictVersion => "strict_version",
             Setting::MaxFramePixels => "max_frame_pixels",
             Setting::SkipBadFrames => "skip_bad_frames",
+            Setting::Reference => "reference",
+            Setting::Query => "query",
+            Setting::Attributes => "attributes",
+            Setting::AttributeModel => "attributes (model)",
+            Setting::Recording => "recording",
+            Setting::Model => "model",
+            Setting::Folder => "folder",
+            Setting::OutDir | Setting::OutFile => "out",
         }
     }
 

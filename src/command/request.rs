@@ -19,8 +19,7 @@ use crate::setting::Setting;
 use crate::timing::StageTimes;
 use crate::types::Method;
 
-/// Default of `--rrd-max-side`.
-pub const DEFAULT_RRD_MAX_SIDE: usize = 2048;
+pub use crate::output::DEFAULT_RRD_MAX_SIDE;
 
 /// A validated `semseq run` request.
 #[derive(Debug, Clone)]
@@ -115,18 +114,18 @@ impl RunConfig {
 impl RunConfig {
     /// The files this run reads, which its outputs may never replace or remove.
     pub fn inputs(&self) -> Vec<Input> {
-        let mut v = vec![Input::new("--reference", &self.reference), Input::new("--query", &self.query)];
+        let mut v = vec![Input::new(Setting::Reference, &self.reference), Input::new(Setting::Query, &self.query)];
         if let Some(p) = &self.segments {
-            v.push(Input::new("--segments", p));
+            v.push(Input::new(Setting::Segments, p));
         }
         if let Some(GroundTruthSource::File(p)) = &self.ground_truth {
-            v.push(Input::new("--ground-truth", p));
+            v.push(Input::new(Setting::GroundTruth, p));
         }
         match &self.attributes {
-            SourceKind::File(p) => v.push(Input::new("--attributes", p)),
+            SourceKind::File(p) => v.push(Input::new(Setting::Attributes, p)),
             SourceKind::Model(p) => {
-                v.push(Input::new("--attributes model:", p));
-                v.push(Input::new("--attributes model: (manifest)", &p.with_extension("json")));
+                v.push(Input::new(Setting::AttributeModel, p));
+                v.push(Input::manifest(Setting::AttributeModel, &p.with_extension("json")));
             }
             SourceKind::Recorded | SourceKind::ImageStatistics => {}
         }

@@ -150,7 +150,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     // OUT_DIR checked and the staging directory made first: an OUT_DIR that may not or cannot be
     // written fails before the heavy work.
     let mut created = CreatedParents::create(&cfg.out)?;
-    let target = Target::prepare_dir(&cfg.out, "--out", "run", cfg.force, cfg.inputs())?;
+    let target = Target::prepare_dir(&cfg.out, crate::setting::Setting::OutDir, "run", cfg.force, cfg.inputs())?;
     // A ground-truth file is read (its syntax checked) before the heavy work; its indices are
     // checked against the frame counts once they are known, before anything is sized by them.
     let early_truth = ground_truth::read_early(cfg.ground_truth.as_ref())?;

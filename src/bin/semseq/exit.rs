@@ -47,6 +47,15 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::StrictVersion => "--strict-version",
         Setting::MaxFramePixels => "--max-frame-pixels",
         Setting::SkipBadFrames => "--skip-bad-frames",
+        Setting::Reference => "--reference",
+        Setting::Query => "--query",
+        Setting::Attributes => "--attributes",
+        Setting::AttributeModel => "--attributes model:",
+        Setting::Recording => "REC.mcap",
+        Setting::Model => "--model",
+        Setting::Folder => "FOLDER",
+        Setting::OutDir => "--out",
+        Setting::OutFile => "-o",
         // `Setting` is non-exhaustive: a setting added later reads as its field until it has a flag.
         other => other.field(),
     }
@@ -88,6 +97,24 @@ mod tests {
         let e = anyhow::Error::from(semseq::Error::Plot { path: "p.png".into(), reason: "x".into() });
         assert_eq!(code(&e), 1);
         assert_eq!(code(&anyhow::anyhow!("cannot write to stdout")), 1);
+    }
+
+    /// A refused output names the input and the output by their flags.
+    #[test]
+    fn output_refusals_name_the_flags() {
+        use semseq::output::commit::{Input, Target};
+        let dir = std::env::temp_dir().join(format!("semseq-exit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let manifest = dir.join("tiny.json");
+        std::fs::write(&manifest, "{}").unwrap();
+        let inputs = vec![Input::manifest(Setting::Model, &manifest)];
+        let e = Target::prepare_file(&manifest, Setting::OutFile, "attributes", true, inputs).unwrap_err();
+        let m = message(&anyhow::Error::from(e));
+        assert!(m.contains("it is the --model (manifest) input") && m.contains("tiny.json"), "{m}");
+        let e = Target::prepare_dir(std::path::Path::new("."), Setting::OutDir, "run", false, vec![]).unwrap_err();
+        let m = message(&anyhow::Error::from(e));
+        assert!(m.contains("--out \".\" names no new entry") && m.ends_with("such as --out results"), "{m}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// The messages users see name the flags, as before the library stopped naming them.

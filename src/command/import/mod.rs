@@ -232,16 +232,16 @@ fn prepare_output(opts: &ImportOptions) -> Result<Target> {
     if let Some(parent) = opts.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
     }
-    let mut inputs = vec![Input::new("FOLDER", &opts.folder)];
+    let mut inputs = vec![Input::new(Setting::Folder, &opts.folder)];
     if let Timing::Times(p) = &opts.timing {
-        inputs.push(Input::new("--times", p));
+        inputs.push(Input::new(Setting::Times, p));
     }
-    for (flag, p) in [("--attributes", &opts.attributes), ("--ground-truth", &opts.ground_truth)] {
+    for (setting, p) in [(Setting::ImportAttributes, &opts.attributes), (Setting::GroundTruth, &opts.ground_truth)] {
         if let Some(p) = p {
-            inputs.push(Input::new(flag, p));
+            inputs.push(Input::new(setting, p));
         }
     }
-    Target::prepare_file(&opts.out, "-o", "import", opts.force, inputs)
+    Target::prepare_file(&opts.out, Setting::OutFile, "import", opts.force, inputs)
 }
 
 /// The log time of each of the `n` selected images (ns).
