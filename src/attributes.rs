@@ -194,7 +194,7 @@ pub fn run_model(
     frames: &[&RawMessage],
     max_frame_pixels: u64,
 ) -> Result<Vec<Vec<f64>>> {
-    let progress = crate::output::progress::bar(
+    let progress = crate::progress::bar(
         frames.len() as u64,
         &format!("attributes {} on {}", model.file_name(), crate::output::staging::file_name(path)),
     );

@@ -68,6 +68,7 @@ pub mod output;
 pub mod params;
 pub mod pipeline;
 pub mod preprocess;
+pub mod progress;
 pub mod rng;
 pub mod search;
 pub mod segment;

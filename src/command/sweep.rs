@@ -163,7 +163,7 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let vanilla = run.methods.contains(&Method::Vanilla);
     let segmentation = crate::command::run::reference_segmentation(run, &reference, &mut Default::default())?;
     let steps = ps.len() * (if vanilla { rs.len() } else { 0 } + segmentation.is_some() as usize);
-    let progress = crate::output::progress::bar(steps as u64, "sweep");
+    let progress = crate::progress::bar(steps as u64, "sweep");
     let (tolerance, threshold) = (run.params.tolerance, run.params.search.threshold);
     let sp = &run.params.search;
     let (zero, arith) = (run.params.enhance.zero_variance, run.params.enhance.arithmetic);

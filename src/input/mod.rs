@@ -634,7 +634,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
 
     let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
     let progress =
-        crate::output::progress::bar(images.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
+        crate::progress::bar(images.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
     // Decoded and preprocessed frame by frame: a full-resolution frame lives only until its
     // 64x32 results are made, so memory is threads x one frame, not the whole traversal.
     let results: Vec<std::result::Result<Frame, String>> = images

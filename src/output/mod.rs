@@ -1,9 +1,8 @@
 //! The output edge: MCAP sidecars ([`sidecar`]), the Rerun recording (`rrd`, feature
-//! `rerun`), PNG plots ([`plot`]) and progress display.
+//! `rerun`), PNG plots ([`plot`]). Progress display is shared, in [`crate::progress`].
 
 pub mod commit;
 pub mod plot;
-pub mod progress;
 pub mod recording;
 #[cfg(feature = "rerun")]
 pub mod rrd;

@@ -1,4 +1,6 @@
-//! The one place progress is drawn (indicatif on stderr; hidden when stderr is not a terminal).
+//! The one place progress is drawn (indicatif on stderr; hidden when stderr is not a terminal):
+//! the terminal bars shared by the input edge (decoding frames), the attribute models and the
+//! commands (import, sweep).
 
 use indicatif::{ProgressBar, ProgressStyle};
 
