@@ -26,7 +26,8 @@ use crate::format::{
     run_keys, SceneAttributes, Time, LABELS_METADATA, RUN_METADATA, SCENE_ATTRIBUTES_SCHEMA, TOPIC_PREFIX,
 };
 use crate::input::image_msg::{self, ImageSchema};
-use crate::input::{summary_lists_channels, Recording, MCAP_MAGIC};
+use crate::input::recording::summary_lists_channels;
+use crate::input::{Recording, MCAP_MAGIC};
 
 /// Everything `semseq info` prints.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -639,8 +639,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
         w.add_ground_truth_channel()?;
     }
 
-    let progress =
-        crate::progress::bar(kept.len() as u64, &format!("importing {}", display_path(&opts.folder)));
+    let progress = crate::progress::bar(kept.len() as u64, &format!("importing {}", display_path(&opts.folder)));
     let mut formats: BTreeMap<String, usize> = BTreeMap::new();
     let mut frame_size: Option<(u32, u32, usize)> = None;
     let mut truth_rows = 0;
