@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::input::image_msg::{self, ImageSchema};
-use crate::input::{Attributes, RawMessage, ReadOptions, Recording, Traversal};
+use crate::input::{Attributes, RawMessage, ReadOptions, Traversal};
 use crate::model::{AttributeModel, Backend, Transform};
 use crate::types::GreyImage;
 
@@ -157,9 +157,8 @@ impl AttributeSource for ModelSource {
         self.model.labels.clone()
     }
     fn compute(&self, traversal: &Traversal) -> Result<Attributes> {
-        let rec = Recording::open(&traversal.path)?;
         let opts = ReadOptions { image_topic: Some(traversal.image_topic.clone()), ..ReadOptions::default() };
-        let images = crate::input::image_messages(&rec, &opts)?;
+        let images = crate::input::read_image_messages(&traversal.path, &opts)?;
         // Frame k of the traversal is message recorded_index[k] * every of the channel.
         let frames: Vec<&RawMessage> =
             traversal.recorded_index.iter().filter_map(|&i| images.messages.get(i * traversal.every)).collect();

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use crate::attributes::run_model;
 use crate::error::{Error, Result};
 use crate::input::image_msg;
-use crate::input::{RawMessage, ReadOptions, Recording};
+use crate::input::{RawMessage, ReadOptions};
 use crate::model::{AttributeModel, Backend, Transform};
 use crate::output::commit::{Input, Target};
 
@@ -63,9 +63,8 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     let target = Target::prepare_file(&cfg.out, "-o", "attributes", cfg.force, inputs)?;
     let clock = std::time::Instant::now();
     let model = AttributeModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
-    let rec = Recording::open(&cfg.recording)?;
     let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
-    let images = crate::input::image_messages(&rec, &opts)?;
+    let images = crate::input::read_image_messages(&cfg.recording, &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
     let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
     // Header times: the decoder's reading of each message (cheap next to the network).

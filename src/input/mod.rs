@@ -8,7 +8,7 @@
 //! - [`recording`]: the container ([`Recording`]: mmap, chunk-size guard, summary, streaming,
 //!   metadata) and the header's writing library ([`header_library`]);
 //! - [`traversal`]: the frames of a traversal ([`read_traversal`]) and the image channel choice
-//!   ([`image_messages`], [`with_image_messages`]);
+//!   ([`image_messages`], [`read_image_messages`]);
 //! - [`attributes`]: the attribute channel ([`Attributes`], [`read_attribute_file`]);
 //! - [`survey`]: what `semseq info` reports of a recording's records ([`survey::Survey`]);
 //! - [`image_msg`]: decoding one image message; [`ground_truth`]: the ground-truth files;
@@ -24,5 +24,6 @@ pub mod traversal;
 pub use attributes::{read_attribute_file, Attributes};
 pub use recording::{check_regular_file, RawMessage, Recording, MCAP_MAGIC};
 pub use traversal::{
-    image_messages, read_recording, read_traversal, ImageMessages, ReadOptions, SkippedFrame, Traversal,
+    image_messages, read_image_messages, read_recording, read_traversal, ImageMessages, ReadOptions, SkippedFrame,
+    Traversal,
 };

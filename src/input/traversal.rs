@@ -170,17 +170,10 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         return Err(Error::NothingRecovered { path: path.to_path_buf() });
     }
     let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
-
-    // The attribute channel, if any.
-    let attr_channel = attribute_channel(path, &channels, opts.attribute_topic.as_deref())?;
-    if opts.need_attributes && attr_channel.is_none() {
-        return Err(Error::NoAttributeChannel { path: path.to_path_buf(), method: opts.method_name.clone() });
-    }
-    let attr_channel = attr_channel.filter(|_| opts.need_attributes);
-
+    let attr_channel = needed_attribute_channel(path, &channels, opts)?;
     let mut ids = vec![image_id];
     ids.extend(attr_channel.as_ref().map(|c| c.id));
-    let (messages, notes) = rec.messages(&ids)?;
+    let (messages, mut notes) = rec.messages(&ids)?;
     for n in &notes {
         log::warn!("{n}");
     }
@@ -193,13 +186,68 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     if images.is_empty() {
         return Err(Error::NoFrames { path: path.to_path_buf(), topic: image_topic });
     }
+    let results = decode_in_parallel(path, schema, &images, opts, pre);
+    let decoded = keep_decoded(path, &image_topic, &images, results, opts.skip_bad_frames)?;
+    if let Some(note) = skipped_note(path, &decoded.skipped, images.len()) {
+        log::warn!("{note}");
+        notes.push(note);
+    }
+    let source_size = check_decoded(path, &image_topic, &images, &decoded)?;
+    let (decode_time, preprocess_time) = split_wall_time(clock.elapsed(), &decoded.frames);
+    let (mut kept, skipped) = Kept::from_decoded(decoded, &images);
+    let attributes = match attr_channel {
+        None => None,
+        Some(ch) => Some(pair_attributes(rec, &ch, &messages, opts, &mut kept, &mut notes)?),
+    };
+    let (images, normalised) = kept.processed.into_iter().unzip();
+    Ok(Traversal {
+        path: path.to_path_buf(),
+        image_topic,
+        log_times: kept.log_times,
+        header_times: kept.header_times,
+        source_size,
+        images,
+        normalised,
+        attributes,
+        warnings: notes,
+        decode_time,
+        preprocess_time,
+        recorded_index: kept.recorded_index,
+        skipped,
+        every: opts.every.max(1),
+        max_frame_pixels: opts.max_frame_pixels,
+    })
+}
 
+/// The attribute channel [`read_recording`] reads: the one `opts` names or finds, when the
+/// method needs attributes (an error when it needs them and there is none).
+fn needed_attribute_channel<'c>(
+    path: &Path,
+    channels: &BTreeMap<u16, Arc<mcap::Channel<'c>>>,
+    opts: &ReadOptions,
+) -> Result<Option<Arc<mcap::Channel<'c>>>> {
+    let attr_channel = attribute_channel(path, channels, opts.attribute_topic.as_deref())?;
+    if opts.need_attributes && attr_channel.is_none() {
+        return Err(Error::NoAttributeChannel { path: path.to_path_buf(), method: opts.method_name.clone() });
+    }
+    Ok(attr_channel.filter(|_| opts.need_attributes))
+}
+
+/// Decode and preprocess the frames (log time, message data) in parallel, with a progress bar:
+/// one result per frame, in order, a frame's error as text.
+fn decode_in_parallel(
+    path: &Path,
+    schema: ImageSchema,
+    images: &[(u64, &[u8])],
+    opts: &ReadOptions,
+    pre: &PreprocessParams,
+) -> Vec<std::result::Result<Frame, String>> {
     let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
     let progress =
         crate::progress::bar(images.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
     // Decoded and preprocessed frame by frame: a full-resolution frame lives only until its
     // 64x32 results are made, so memory is threads x one frame, not the whole traversal.
-    let results: Vec<std::result::Result<Frame, String>> = images
+    let results = images
         .par_iter()
         .map(|&(_, data)| {
             let start = std::time::Instant::now();
@@ -221,21 +269,42 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         })
         .collect();
     progress.finish_and_clear();
-    let mut notes = notes;
-    let mut decoded = Vec::with_capacity(images.len());
-    let mut recorded_index = Vec::with_capacity(images.len());
-    let mut skipped = Vec::new();
-    for (index, (r, &(log_time, _))) in results.into_iter().zip(&images).enumerate() {
+    results
+}
+
+/// The frames that decoded, and those dropped (`--skip-bad-frames`).
+struct Decoded {
+    frames: Vec<Frame>,
+    /// For each frame, its index among the channel's frames after `--every`.
+    recorded_index: Vec<usize>,
+    skipped: Vec<SkippedFrame>,
+}
+
+/// Keep the frames that decoded; a frame that did not is dropped with `skip_bad_frames`, else
+/// an error.
+fn keep_decoded(
+    path: &Path,
+    topic: &str,
+    images: &[(u64, &[u8])],
+    results: Vec<std::result::Result<Frame, String>>,
+    skip_bad_frames: bool,
+) -> Result<Decoded> {
+    let mut decoded = Decoded {
+        frames: Vec::with_capacity(images.len()),
+        recorded_index: Vec::with_capacity(images.len()),
+        skipped: Vec::new(),
+    };
+    for (index, (r, &(log_time, _))) in results.into_iter().zip(images).enumerate() {
         match r {
             Ok(d) => {
-                decoded.push(d);
-                recorded_index.push(index);
+                decoded.frames.push(d);
+                decoded.recorded_index.push(index);
             }
-            Err(reason) if opts.skip_bad_frames => skipped.push(SkippedFrame { index, log_time, reason }),
+            Err(reason) if skip_bad_frames => decoded.skipped.push(SkippedFrame { index, log_time, reason }),
             Err(reason) => {
                 return Err(Error::BadFrame {
                     path: path.to_path_buf(),
-                    topic: image_topic,
+                    topic: topic.to_string(),
                     index,
                     log_time,
                     reason: format!("{reason} (--skip-bad-frames drops such frames)"),
@@ -243,103 +312,117 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
             }
         }
     }
-    if !skipped.is_empty() {
-        let first: Vec<String> = skipped
-            .iter()
-            .take(3)
-            .map(|s| format!("frame {} at log time {} ns: {}", s.index, s.log_time, s.reason))
-            .collect();
+    Ok(decoded)
+}
+
+/// The warning for the frames `--skip-bad-frames` dropped (none when none were).
+fn skipped_note(path: &Path, skipped: &[SkippedFrame], frames: usize) -> Option<String> {
+    if skipped.is_empty() {
+        return None;
+    }
+    let first: Vec<String> = skipped
+        .iter()
+        .take(3)
+        .map(|s| format!("frame {} at log time {} ns: {}", s.index, s.log_time, s.reason))
+        .collect();
+    Some(format!(
+        "{}: skipped {} of {} frames that could not be decoded (--skip-bad-frames), e.g. {}",
+        crate::display::display_path(path),
+        skipped.len(),
+        frames,
+        first.join("; ")
+    ))
+}
+
+/// The recorded frame size (width, height): at least one frame decoded, all of one size.
+fn check_decoded(path: &Path, topic: &str, images: &[(u64, &[u8])], decoded: &Decoded) -> Result<(usize, usize)> {
+    let Some(first) = decoded.frames.first().map(|d| d.size) else {
+        return Err(Error::BadFrame {
+            path: path.to_path_buf(),
+            topic: topic.to_string(),
+            index: 0,
+            log_time: images[0].0,
+            reason: format!("none of the {} frames can be decoded: {}", images.len(), decoded.skipped[0].reason),
+        });
+    };
+    if let Some((index, d)) = decoded.frames.iter().enumerate().find(|(_, d)| d.size != first) {
+        return Err(Error::FrameSizeMismatch { path: path.to_path_buf(), index, first, other: d.size });
+    }
+    Ok(first)
+}
+
+/// Decoding and preprocessing ran interleaved: the wall time is split between them in
+/// proportion to the time the frames spent in each. Returns (decode, preprocess).
+fn split_wall_time(wall: std::time::Duration, frames: &[Frame]) -> (std::time::Duration, std::time::Duration) {
+    let (in_decode, in_preprocess): (std::time::Duration, std::time::Duration) =
+        frames.iter().fold(Default::default(), |(a, b), f| (a + f.decode, b + f.preprocess));
+    let total = (in_decode + in_preprocess).as_secs_f64();
+    let decode_time = if total > 0.0 { wall.mul_f64(in_decode.as_secs_f64() / total) } else { wall };
+    (decode_time, wall.saturating_sub(decode_time))
+}
+
+/// The kept frames as a traversal holds them, column by column.
+struct Kept {
+    log_times: Vec<u64>,
+    header_times: Vec<Option<u64>>,
+    recorded_index: Vec<usize>,
+    /// (grey image after resize and crop, patch-normalised image).
+    processed: Vec<(GreyImage, Vec<u8>)>,
+}
+
+impl Kept {
+    /// The columns of the decoded frames, and the frames skipped.
+    fn from_decoded(decoded: Decoded, images: &[(u64, &[u8])]) -> (Kept, Vec<SkippedFrame>) {
+        let kept = Kept {
+            log_times: decoded.recorded_index.iter().map(|&i| images[i].0).collect(),
+            header_times: decoded.frames.iter().map(|d| d.header_time).collect(),
+            recorded_index: decoded.recorded_index,
+            processed: decoded.frames.into_iter().map(|f| (f.image, f.normalised)).collect(),
+        };
+        (kept, decoded.skipped)
+    }
+
+    /// Keep only the first `keep` frames.
+    fn truncate(&mut self, keep: usize) {
+        self.log_times.truncate(keep);
+        self.header_times.truncate(keep);
+        self.recorded_index.truncate(keep);
+        self.processed.truncate(keep);
+    }
+}
+
+/// Pair the attribute vectors of `ch` with the kept frames; in a cut-off file, the last frames
+/// whose vectors were lost with the rest of their chunk are dropped (with a warning).
+fn pair_attributes(
+    rec: &Recording,
+    ch: &mcap::Channel,
+    messages: &[RawMessage],
+    opts: &ReadOptions,
+    kept: &mut Kept,
+    notes: &mut Vec<String>,
+) -> Result<Attributes> {
+    let path = rec.path();
+    let (log_times, header_times) = (&kept.log_times, &kept.header_times);
+    let paired =
+        read_attributes(path, ch, messages, log_times, header_times, opts.attribute_transform, rec.is_truncated())?;
+    if let Some(n) = paired.note {
+        log::warn!("{n}");
+        notes.push(n);
+    }
+    if paired.dropped > 0 {
+        let keep = kept.log_times.len() - paired.dropped;
         let note = format!(
-            "{}: skipped {} of {} frames that could not be decoded (--skip-bad-frames), e.g. {}",
+            "{}: the recording is cut off: dropped the last {} of {} frames (from log time {} ns), whose attribute vectors are in the lost part",
             crate::display::display_path(path),
-            skipped.len(),
-            images.len(),
-            first.join("; ")
+            paired.dropped,
+            kept.log_times.len(),
+            kept.log_times[keep]
         );
         log::warn!("{note}");
         notes.push(note);
+        kept.truncate(keep);
     }
-    if decoded.is_empty() {
-        return Err(Error::BadFrame {
-            path: path.to_path_buf(),
-            topic: image_topic,
-            index: 0,
-            log_time: images[0].0,
-            reason: format!("none of the {} frames can be decoded: {}", images.len(), skipped[0].reason),
-        });
-    }
-    let first = decoded[0].size;
-    if let Some((index, d)) = decoded.iter().enumerate().find(|(_, d)| d.size != first) {
-        return Err(Error::FrameSizeMismatch { path: path.to_path_buf(), index, first, other: d.size });
-    }
-    // Decoding and preprocessing ran interleaved: the wall time is split between them in
-    // proportion to the time the frames spent in each.
-    let wall = clock.elapsed();
-    let (in_decode, in_preprocess): (std::time::Duration, std::time::Duration) =
-        decoded.iter().fold(Default::default(), |(a, b), f| (a + f.decode, b + f.preprocess));
-    let total = (in_decode + in_preprocess).as_secs_f64();
-    let decode_time = if total > 0.0 { wall.mul_f64(in_decode.as_secs_f64() / total) } else { wall };
-    let preprocess_time = wall.saturating_sub(decode_time);
-    let header_times: Vec<Option<u64>> = decoded.iter().map(|d| d.header_time).collect();
-    let processed: Vec<(GreyImage, Vec<u8>)> = decoded.into_iter().map(|f| (f.image, f.normalised)).collect();
-    let log_times: Vec<u64> = recorded_index.iter().map(|&i| images[i].0).collect();
-
-    let (mut log_times, mut header_times, mut recorded_index, mut processed) =
-        (log_times, header_times, recorded_index, processed);
-    let attributes = match attr_channel {
-        None => None,
-        Some(ch) => {
-            let paired = read_attributes(
-                path,
-                &ch,
-                &messages,
-                &log_times,
-                &header_times,
-                opts.attribute_transform,
-                rec.is_truncated(),
-            )?;
-            if let Some(n) = paired.note {
-                log::warn!("{n}");
-                notes.push(n);
-            }
-            if paired.dropped > 0 {
-                // The cut-off file lost the vectors of its last frames with the rest of their chunk.
-                let keep = log_times.len() - paired.dropped;
-                let note = format!(
-                    "{}: the recording is cut off: dropped the last {} of {} frames (from log time {} ns), whose attribute vectors are in the lost part",
-                    crate::display::display_path(path),
-                    paired.dropped,
-                    log_times.len(),
-                    log_times[keep]
-                );
-                log::warn!("{note}");
-                notes.push(note);
-                log_times.truncate(keep);
-                header_times.truncate(keep);
-                recorded_index.truncate(keep);
-                processed.truncate(keep);
-            }
-            Some(paired.attributes)
-        }
-    };
-    let (images, normalised) = processed.into_iter().unzip();
-    Ok(Traversal {
-        path: path.to_path_buf(),
-        image_topic,
-        log_times,
-        header_times,
-        source_size: first,
-        images,
-        normalised,
-        attributes,
-        warnings: notes,
-        decode_time,
-        preprocess_time,
-        recorded_index,
-        skipped,
-        every: opts.every.max(1),
-        max_frame_pixels: opts.max_frame_pixels,
-    })
+    Ok(paired.attributes)
 }
 
 /// One frame after decoding and preprocessing: what a traversal keeps of it.
@@ -358,9 +441,18 @@ struct Frame {
 /// The image messages of one channel (chosen as [`read_traversal`] chooses it), in log-time
 /// order, not decoded: every message, before `--every`.
 pub struct ImageMessages {
+    /// The channel's topic.
     pub topic: String,
+    /// How its messages are decoded.
     pub schema: ImageSchema,
+    /// Its messages (only this channel's), in log-time order.
     pub messages: Vec<RawMessage>,
+}
+
+/// [`image_messages`] of the recording at `path`: what re-reads a traversal's frames in colour
+/// (an attribute model's input, [`crate::attributes::ModelSource`], `semseq attributes`).
+pub fn read_image_messages(path: &Path, opts: &ReadOptions) -> Result<ImageMessages> {
+    image_messages(&Recording::open(path)?, opts)
 }
 
 /// The image channel of `rec` that `opts` names (or the only one) and its messages.
