@@ -101,77 +101,10 @@ pub(super) fn read_attributes(
     transform: crate::model::Transform,
     truncated_file: bool,
 ) -> Result<Paired> {
-    let bad = |index: usize, reason: String| Error::BadAttributes {
-        path: path.to_path_buf(),
-        topic: ch.topic.clone(),
-        index,
-        reason,
-    };
-    let mut by_log: HashMap<u64, usize> = HashMap::new();
-    let mut by_stamp: HashMap<u64, usize> = HashMap::new();
-    let mut vectors: Vec<Vec<f64>> = Vec::new();
-    let (mut vector_logs, mut vector_stamps) = (Vec::new(), Vec::new());
-    for (index, RawMessage { log_time, data, .. }) in messages.iter().filter(|m| m.channel == ch.id).enumerate() {
-        let msg: crate::format::SceneAttributes = serde_json::from_slice(data)
-            .map_err(|e| bad(index, format!("not a semseq.SceneAttributes JSON message: {e}")))?;
-        if !msg.probabilities.iter().all(|x| x.is_finite()) {
-            return Err(bad(index, "probabilities must be finite numbers".into()));
-        }
-        let v: Vec<f64> = msg.probabilities.into_owned();
-        if let Some(first) = vectors.first() {
-            if first.len() != v.len() {
-                return Err(bad(
-                    index,
-                    format!("has {} probabilities, the first message has {}", v.len(), first.len()),
-                ));
-            }
-        }
-        // Scene-attribute probabilities (the paper's CNN outputs) lie in [0, 1], after the
-        // transform for raw responses; a vector of zeros is what a failed inference writes, not
-        // a place category.
-        let v = transform.apply(&v);
-        crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
-        by_log.entry(*log_time).or_insert(vectors.len());
-        let stamp = msg.timestamp.as_ref().map(crate::format::Time::nanos);
-        if let Some(t) = stamp {
-            by_stamp.entry(t).or_insert(vectors.len());
-        }
-        vector_logs.push(*log_time);
-        vector_stamps.push(stamp);
-        vectors.push(v);
-    }
-    let by_log_time = all_unique(vector_logs.iter().copied()) && all_unique(log_times.iter().copied());
-    let mut note = None;
-    if !by_log_time {
-        let stamps_usable = vector_stamps.iter().all(Option::is_some)
-            && all_unique(vector_stamps.iter().flatten().copied())
-            && header_times.iter().all(Option::is_some)
-            && all_unique(header_times.iter().flatten().copied());
-        if !stamps_usable {
-            return Err(Error::AmbiguousAttributes {
-                path: path.to_path_buf(),
-                topic: ch.topic.clone(),
-                vectors: vectors.len() - by_log.len(),
-                frames: log_times.len() - log_times.iter().collect::<HashSet<_>>().len(),
-            });
-        }
-        note = Some(format!(
-            "{}: {}: log times are not unique among the frames or the attribute vectors; paired by header stamp",
-            crate::display::display_path(path),
-            ch.topic
-        ));
-    }
-    let dims = vectors.first().map_or(0, |v| v.len());
-    let mut values = Vec::with_capacity(log_times.len() * dims);
-    let mut missing = Vec::new();
-    for (i, (t, h)) in log_times.iter().zip(header_times).enumerate() {
-        let by_stamp_of = |h: &Option<u64>| h.and_then(|h| by_stamp.get(&h));
-        let k = if by_log_time { by_log.get(t).or_else(|| by_stamp_of(h)) } else { by_stamp_of(h) };
-        match k {
-            Some(&k) => values.extend_from_slice(&vectors[k]),
-            None => missing.push((i, *t)),
-        }
-    }
+    let vectors = parse_vectors(path, ch, messages, transform)?;
+    let by_log_time = all_unique(vectors.log_times.iter().copied()) && all_unique(log_times.iter().copied());
+    let note = if by_log_time { None } else { Some(stamp_pairing(path, ch, &vectors, log_times, header_times)?) };
+    let (values, mut missing) = pair_rows(&vectors, log_times, header_times, by_log_time);
     // Only the frames after the last one with a vector, and never all of them.
     let trailing = missing.last().is_some_and(|&(i, _)| i + 1 == log_times.len())
         && missing.windows(2).all(|w| w[1].0 == w[0].0 + 1)
@@ -188,11 +121,133 @@ pub(super) fn read_attributes(
             examples: missing.iter().take(5).map(|m| m.1).collect(),
         });
     }
+    let dims = vectors.rows.first().map_or(0, |v| v.len());
+    let attributes = channel_attributes(ch, dims, values);
+    Ok(Paired { attributes, dropped, note })
+}
+
+/// The checked vectors of an attribute channel, in message order, with where to find them.
+struct Vectors {
+    /// One vector per message, after the transform.
+    rows: Vec<Vec<f64>>,
+    /// Log time and header stamp (the message's `timestamp`) of each.
+    log_times: Vec<u64>,
+    stamps: Vec<Option<u64>>,
+    /// The first vector of each log time and of each stamp.
+    by_log: HashMap<u64, usize>,
+    by_stamp: HashMap<u64, usize>,
+}
+
+/// Parse and check the `semseq.SceneAttributes` messages of `ch`: JSON, finite, all of one
+/// length, and in [0, 1] after `transform` (not all zero).
+fn parse_vectors(
+    path: &Path,
+    ch: &mcap::Channel,
+    messages: &[RawMessage],
+    transform: crate::model::Transform,
+) -> Result<Vectors> {
+    let bad = |index: usize, reason: String| Error::BadAttributes {
+        path: path.to_path_buf(),
+        topic: ch.topic.clone(),
+        index,
+        reason,
+    };
+    let mut out = Vectors {
+        rows: Vec::new(),
+        log_times: Vec::new(),
+        stamps: Vec::new(),
+        by_log: HashMap::new(),
+        by_stamp: HashMap::new(),
+    };
+    for (index, RawMessage { log_time, data, .. }) in messages.iter().filter(|m| m.channel == ch.id).enumerate() {
+        let msg: crate::format::SceneAttributes = serde_json::from_slice(data)
+            .map_err(|e| bad(index, format!("not a semseq.SceneAttributes JSON message: {e}")))?;
+        if !msg.probabilities.iter().all(|x| x.is_finite()) {
+            return Err(bad(index, "probabilities must be finite numbers".into()));
+        }
+        let v: Vec<f64> = msg.probabilities.into_owned();
+        if let Some(first) = out.rows.first() {
+            if first.len() != v.len() {
+                return Err(bad(
+                    index,
+                    format!("has {} probabilities, the first message has {}", v.len(), first.len()),
+                ));
+            }
+        }
+        // Scene-attribute probabilities (the paper's CNN outputs) lie in [0, 1], after the
+        // transform for raw responses; a vector of zeros is what a failed inference writes, not
+        // a place category.
+        let v = transform.apply(&v);
+        crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
+        out.by_log.entry(*log_time).or_insert(out.rows.len());
+        let stamp = msg.timestamp.as_ref().map(crate::format::Time::nanos);
+        if let Some(t) = stamp {
+            out.by_stamp.entry(t).or_insert(out.rows.len());
+        }
+        out.log_times.push(*log_time);
+        out.stamps.push(stamp);
+        out.rows.push(v);
+    }
+    Ok(out)
+}
+
+/// When log times do not tell the frames or the vectors apart: the note that they are paired by
+/// header stamp, or an error when the stamps cannot pair them either (missing or repeated).
+fn stamp_pairing(
+    path: &Path,
+    ch: &mcap::Channel,
+    vectors: &Vectors,
+    log_times: &[u64],
+    header_times: &[Option<u64>],
+) -> Result<String> {
+    let stamps_usable = vectors.stamps.iter().all(Option::is_some)
+        && all_unique(vectors.stamps.iter().flatten().copied())
+        && header_times.iter().all(Option::is_some)
+        && all_unique(header_times.iter().flatten().copied());
+    if !stamps_usable {
+        return Err(Error::AmbiguousAttributes {
+            path: path.to_path_buf(),
+            topic: ch.topic.clone(),
+            vectors: vectors.rows.len() - vectors.by_log.len(),
+            frames: log_times.len() - log_times.iter().collect::<HashSet<_>>().len(),
+        });
+    }
+    Ok(format!(
+        "{}: {}: log times are not unique among the frames or the attribute vectors; paired by header stamp",
+        crate::display::display_path(path),
+        ch.topic
+    ))
+}
+
+/// The vector of each frame, frames x D row-major, and the frames without one (index, log time).
+fn pair_rows(
+    vectors: &Vectors,
+    log_times: &[u64],
+    header_times: &[Option<u64>],
+    by_log_time: bool,
+) -> (Vec<f64>, Vec<(usize, u64)>) {
+    let dims = vectors.rows.first().map_or(0, |v| v.len());
+    let mut values = Vec::with_capacity(log_times.len() * dims);
+    let mut missing = Vec::new();
+    for (i, (t, h)) in log_times.iter().zip(header_times).enumerate() {
+        let by_stamp_of = |h: &Option<u64>| h.and_then(|h| vectors.by_stamp.get(&h));
+        let k = if by_log_time { vectors.by_log.get(t).or_else(|| by_stamp_of(h)) } else { by_stamp_of(h) };
+        match k {
+            Some(&k) => values.extend_from_slice(&vectors.rows[k]),
+            None => missing.push((i, *t)),
+        }
+    }
+    (values, missing)
+}
+
+/// The paired values with what the channel metadata says of them: `labels` (a JSON array of D
+/// names), `model` and `model_sha256` (as `semseq attributes` writes them).
+fn channel_attributes(ch: &mcap::Channel, dims: usize, values: Vec<f64>) -> Attributes {
     let labels =
         ch.metadata.get("labels").and_then(|s| serde_json::from_str::<Vec<String>>(s).ok()).filter(|l| l.len() == dims);
     let model = match (ch.metadata.get("model"), ch.metadata.get("model_sha256")) {
         (Some(m), Some(h)) => Some((m.clone(), h.clone())),
         _ => None,
     };
-    Ok(Paired { attributes: Attributes { topic: ch.topic.clone(), dims, labels, values, model }, dropped, note })
+    Attributes { topic: ch.topic.clone(), dims, labels, values, model }
 }

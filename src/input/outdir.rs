@@ -222,9 +222,8 @@ pub fn read_recording_output(rec: &Recording) -> Result<Option<Output>> {
 
 fn read_recording_into(rec: &Recording, out: &mut Output) -> Result<Role> {
     let path = rec.path();
-    let bad = |reason: String| Error::NotARun { path: path.to_path_buf(), reason };
     if rec.summary().is_none() {
-        return Err(bad("the file has no summary section (cut off?)".into()));
+        return Err(not_a_run(path, "the file has no summary section (cut off?)".into()));
     }
     if let Some(md) = rec.last_metadata(RUN_METADATA)? {
         out.metadata = Some(md);
@@ -241,73 +240,91 @@ fn read_recording_into(rec: &Recording, out: &mut Output) -> Result<Role> {
     let mut rows: BTreeMap<String, Vec<RowRecord>> = BTreeMap::new();
     for m in &messages {
         let (topic, encoding) = &wanted[&m.channel];
-        let json_err = |e: serde_json::Error| bad(format!("{topic}: unexpected message: {e}"));
-        let name = topic.trim_start_matches(TOPIC_PREFIX);
-        if let Some(method) = name.strip_suffix("/match") {
-            let r: PlaceMatch = serde_json::from_slice(&m.data).map_err(json_err)?;
-            out.matches.entry(method.to_string()).or_default().push(r);
-        } else if name == SEGMENT_TOPIC.trim_start_matches(TOPIC_PREFIX) {
-            out.segments.get_or_insert_with(Vec::new).push(serde_json::from_slice(&m.data).map_err(json_err)?);
-        } else if name == SEGMENT_BOUNDARY_TOPIC.trim_start_matches(TOPIC_PREFIX) {
-            out.boundaries.get_or_insert_with(Vec::new).push(serde_json::from_slice(&m.data).map_err(json_err)?);
-        } else if let Some(key) = matrix_key(name, "_matrix") {
-            let img = foxglove::messages::RawImage::decode(m.data.as_slice())
-                .map_err(|e| bad(format!("{topic}: not a foxglove.RawImage: {e}")))?;
-            if img.encoding != "32FC1" || img.data.len() != img.width as usize * img.height as usize * 4 {
-                return Err(bad(format!(
-                    "{topic}: expected a 32FC1 image of {}x{} ({} bytes), found {} with {} bytes",
-                    img.width,
-                    img.height,
-                    img.width as usize * img.height as usize * 4,
-                    img.encoding,
-                    img.data.len()
-                )));
-            }
-            let data = img.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-            out.matrices.insert(key, MatrixRecord { width: img.width as usize, height: img.height as usize, data });
-        } else if let Some(key) = matrix_key(name, "_row") {
-            // Protobuf `semseq.DifferenceRow` since 0.2; JSON rows (NaN as null) before.
-            let row = if encoding == "protobuf" {
-                let r = <DifferenceRowProto as prost::Message>::decode(m.data.as_slice())
-                    .map_err(|e| bad(format!("{topic}: not a semseq.DifferenceRow: {e}")))?;
-                RowRecord { query_index: r.query_index as usize, values: r.values }
-            } else {
-                let r: LegacyDifferenceRow = serde_json::from_slice(&m.data).map_err(json_err)?;
-                RowRecord {
-                    query_index: r.query_index,
-                    values: r.values.iter().map(|v| v.unwrap_or(f32::NAN)).collect(),
-                }
-            };
-            rows.entry(key).or_default().push(row);
-        }
+        read_message(path, topic, encoding, &m.data, out, &mut rows)?;
     }
     for v in out.matches.values_mut() {
         v.sort_by_key(|m| m.query_index);
     }
-    // The rows are the matrix (every 0.2 file has them); an image of the same matrix
-    // (`--matrix-images`, or a 0.1 file) must hold the same values, bit for bit, and stands in
-    // only where a file has no rows.
-    for (key, mut rs) in rows {
-        rs.sort_by_key(|r| r.query_index);
-        let width = rs.first().map_or(0, |r| r.values.len());
-        if let Some(r) = rs.iter().find(|r| r.values.len() != width) {
-            return Err(bad(format!(
-                "{key} row of query {} has {} values, not {width}",
-                r.query_index,
-                r.values.len()
-            )));
-        }
-        let data: Vec<f32> = rs.iter().flat_map(|r| r.values.iter().copied()).collect();
-        let from_rows = MatrixRecord { width, height: rs.len(), data };
-        if let Some(img) = out.matrices.get(&key) {
-            let same_bits = img.data.iter().zip(&from_rows.data).all(|(a, b)| a.to_bits() == b.to_bits());
-            if (img.width, img.height) != (width, from_rows.height) || !same_bits {
-                return Err(bad(format!("the {key} matrix image differs from its row messages")));
-            }
-        }
-        out.matrices.insert(key, from_rows);
+    for (key, rs) in rows {
+        merge_rows(path, key, rs, out)?;
     }
     Ok(role)
+}
+
+fn not_a_run(path: &Path, reason: String) -> Error {
+    Error::NotARun { path: path.to_path_buf(), reason }
+}
+
+/// One message of a `/semseq/...` channel into `out` (a difference row into `rows`, merged
+/// once all are read).
+fn read_message(
+    path: &Path,
+    topic: &str,
+    encoding: &str,
+    data: &[u8],
+    out: &mut Output,
+    rows: &mut BTreeMap<String, Vec<RowRecord>>,
+) -> Result<()> {
+    let bad = |reason: String| not_a_run(path, reason);
+    let json_err = |e: serde_json::Error| bad(format!("{topic}: unexpected message: {e}"));
+    let name = topic.trim_start_matches(TOPIC_PREFIX);
+    if let Some(method) = name.strip_suffix("/match") {
+        let r: PlaceMatch = serde_json::from_slice(data).map_err(json_err)?;
+        out.matches.entry(method.to_string()).or_default().push(r);
+    } else if name == SEGMENT_TOPIC.trim_start_matches(TOPIC_PREFIX) {
+        out.segments.get_or_insert_with(Vec::new).push(serde_json::from_slice(data).map_err(json_err)?);
+    } else if name == SEGMENT_BOUNDARY_TOPIC.trim_start_matches(TOPIC_PREFIX) {
+        out.boundaries.get_or_insert_with(Vec::new).push(serde_json::from_slice(data).map_err(json_err)?);
+    } else if let Some(key) = matrix_key(name, "_matrix") {
+        let img = foxglove::messages::RawImage::decode(data)
+            .map_err(|e| bad(format!("{topic}: not a foxglove.RawImage: {e}")))?;
+        if img.encoding != "32FC1" || img.data.len() != img.width as usize * img.height as usize * 4 {
+            return Err(bad(format!(
+                "{topic}: expected a 32FC1 image of {}x{} ({} bytes), found {} with {} bytes",
+                img.width,
+                img.height,
+                img.width as usize * img.height as usize * 4,
+                img.encoding,
+                img.data.len()
+            )));
+        }
+        let data = img.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        out.matrices.insert(key, MatrixRecord { width: img.width as usize, height: img.height as usize, data });
+    } else if let Some(key) = matrix_key(name, "_row") {
+        // Protobuf `semseq.DifferenceRow` since 0.2; JSON rows (NaN as null) before.
+        let row = if encoding == "protobuf" {
+            let r = <DifferenceRowProto as prost::Message>::decode(data)
+                .map_err(|e| bad(format!("{topic}: not a semseq.DifferenceRow: {e}")))?;
+            RowRecord { query_index: r.query_index as usize, values: r.values }
+        } else {
+            let r: LegacyDifferenceRow = serde_json::from_slice(data).map_err(json_err)?;
+            RowRecord { query_index: r.query_index, values: r.values.iter().map(|v| v.unwrap_or(f32::NAN)).collect() }
+        };
+        rows.entry(key).or_default().push(row);
+    }
+    Ok(())
+}
+
+/// The rows are the matrix (every 0.2 file has them); an image of the same matrix
+/// (`--matrix-images`, or a 0.1 file) must hold the same values, bit for bit, and stands in
+/// only where a file has no rows.
+fn merge_rows(path: &Path, key: String, mut rs: Vec<RowRecord>, out: &mut Output) -> Result<()> {
+    let bad = |reason: String| not_a_run(path, reason);
+    rs.sort_by_key(|r| r.query_index);
+    let width = rs.first().map_or(0, |r| r.values.len());
+    if let Some(r) = rs.iter().find(|r| r.values.len() != width) {
+        return Err(bad(format!("{key} row of query {} has {} values, not {width}", r.query_index, r.values.len())));
+    }
+    let data: Vec<f32> = rs.iter().flat_map(|r| r.values.iter().copied()).collect();
+    let from_rows = MatrixRecord { width, height: rs.len(), data };
+    if let Some(img) = out.matrices.get(&key) {
+        let same_bits = img.data.iter().zip(&from_rows.data).all(|(a, b)| a.to_bits() == b.to_bits());
+        if (img.width, img.height) != (width, from_rows.height) || !same_bits {
+            return Err(bad(format!("the {key} matrix image differs from its row messages")));
+        }
+    }
+    out.matrices.insert(key, from_rows);
+    Ok(())
 }
 
 /// `difference_matrix` -> `difference`, `vanilla/enhanced_row` -> `vanilla/enhanced`.
