@@ -6,7 +6,8 @@
 //! same log time (else of the same header time). Only this module knows MCAP on the way in:
 //!
 //! - [`recording`]: the container ([`Recording`]: mmap, chunk-size guard, summary, streaming,
-//!   metadata) and the header's writing library ([`header_library`]);
+//!   metadata), a whole-recording copy ([`recording::for_each_part`]) and the header's writing
+//!   library ([`header_library`]);
 //! - [`traversal`]: the frames of a traversal ([`read_traversal`]) and the image channel choice
 //!   ([`image_messages`], [`read_image_messages`]);
 //! - [`attributes`]: the attribute channel ([`Attributes`], [`read_attribute_file`]);
@@ -22,7 +23,7 @@ pub mod recording;
 pub mod traversal;
 
 pub use attributes::{read_attribute_file, Attributes};
-pub use recording::{check_regular_file, RawMessage, Recording, MCAP_MAGIC};
+pub use recording::{check_regular_file, header_library, RawMessage, Recording, MCAP_MAGIC};
 pub use traversal::{
     image_messages, read_image_messages, read_recording, read_traversal, ImageMessages, ReadOptions, SkippedFrame,
     Traversal,

@@ -427,3 +427,91 @@ pub(crate) fn describe_channel(ch: &mcap::Channel) -> String {
         None => format!("{} (no schema, {})", ch.topic, ch.message_encoding),
     }
 }
+
+/// One part of a recording, in the order a whole-recording copy writes it ([`for_each_part`]).
+pub enum Part<'a> {
+    /// A schema the summary lists (with its id).
+    Schema(&'a mcap::Schema<'a>),
+    /// A channel the summary lists (with its id; also one without messages).
+    Channel(&'a mcap::Channel<'a>),
+    /// A message, in file order.
+    Message(mcap::Message<'a>),
+    /// A metadata record the summary indexes.
+    Metadata(mcap::records::Metadata),
+    /// An attachment the summary indexes.
+    Attachment(mcap::Attachment<'a>),
+}
+
+/// Every part of the recording at `path`, for a copy that keeps the ids (`--embed`): the
+/// summary's schemas and channels by id, every message in file order (chunk CRCs checked), then
+/// the metadata records and attachments the summary indexes. An error of `on_part` stops the
+/// copy; one on a message is returned once the messages are read (a read error comes first).
+pub fn for_each_part(path: &Path, mut on_part: impl FnMut(Part<'_>) -> Result<()>) -> Result<()> {
+    let rec = Recording::open(path)?;
+    let summary = rec.summary();
+    if let Some(s) = summary {
+        let schemas: BTreeMap<_, _> = s.schemas.iter().collect();
+        for schema in schemas.into_values() {
+            on_part(Part::Schema(schema))?;
+        }
+        let channels: BTreeMap<_, _> = s.channels.iter().collect();
+        for channel in channels.into_values() {
+            on_part(Part::Channel(channel))?;
+        }
+    }
+    let mut failed = None;
+    rec.for_each_message(|msg| {
+        if failed.is_none() {
+            failed = on_part(Part::Message(msg)).err();
+        }
+    })?;
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    if let Some(s) = summary {
+        for mi in &s.metadata_indexes {
+            on_part(Part::Metadata(mcap::read::metadata(rec.bytes(), mi).map_err(|e| rec.mcap_err(e))?))?;
+        }
+        for ai in &s.attachment_indexes {
+            on_part(Part::Attachment(mcap::read::attachment(rec.bytes(), ai).map_err(|e| rec.mcap_err(e))?))?;
+        }
+    }
+    Ok(())
+}
+
+/// The `library` of the header record of the MCAP file at `path` (the writer, e.g.
+/// [`crate::format::LIBRARY`] for semseq), read from its first 64 bytes only: `None` when the
+/// file cannot be read, is not MCAP, or its header record does not fit.
+pub fn header_library(path: &Path) -> Option<String> {
+    use std::io::Read;
+    let mut head = [0u8; 64];
+    let mut f = std::fs::File::open(path).ok()?;
+    let mut n = 0;
+    while n < head.len() {
+        match f.read(&mut head[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(_) => return None,
+        }
+    }
+    library_of(&head[..n]).map(String::from)
+}
+
+/// The `library` of an MCAP header record at the start of `bytes` (MCAP specification,
+/// "Header" record: opcode 0x01, u64 length, profile and library as u32-length strings).
+fn library_of(bytes: &[u8]) -> Option<&str> {
+    let rest = bytes.strip_prefix(MCAP_MAGIC)?;
+    let (&op, rest) = rest.split_first()?;
+    if op != 0x01 {
+        return None;
+    }
+    let rest = rest.get(8..)?;
+    let string = |b: &[u8]| -> Option<(usize, usize)> {
+        let len = u32::from_le_bytes(b.get(..4)?.try_into().ok()?) as usize;
+        b.get(4..4 + len).map(|_| (4, len))
+    };
+    let (o, len) = string(rest)?;
+    let rest = rest.get(o + len..)?;
+    let (o, len) = string(rest)?;
+    std::str::from_utf8(&rest[o..o + len]).ok()
+}

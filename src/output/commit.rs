@@ -281,37 +281,7 @@ fn not_owned_dir(dir: &Path) -> Option<String> {
 
 /// Whether `path` is an MCAP file whose header names semseq as the writing library.
 pub fn is_semseq_mcap(path: &Path) -> bool {
-    use std::io::Read;
-    let mut head = [0u8; 64];
-    let Ok(mut f) = File::open(path) else { return false };
-    let mut n = 0;
-    while n < head.len() {
-        match f.read(&mut head[n..]) {
-            Ok(0) => break,
-            Ok(k) => n += k,
-            Err(_) => return false,
-        }
-    }
-    mcap_library(&head[..n]).is_some_and(|l| l == crate::format::LIBRARY)
-}
-
-/// The `library` of an MCAP header record at the start of `bytes`.
-fn mcap_library(bytes: &[u8]) -> Option<&str> {
-    let rest = bytes.strip_prefix(b"\x89MCAP0\r\n")?;
-    // Header record: opcode 0x01, u64 length, profile (u32 length + bytes), library.
-    let (&op, rest) = rest.split_first()?;
-    if op != 0x01 {
-        return None;
-    }
-    let rest = rest.get(8..)?;
-    let string = |b: &[u8]| -> Option<(usize, usize)> {
-        let len = u32::from_le_bytes(b.get(..4)?.try_into().ok()?) as usize;
-        b.get(4..4 + len).map(|_| (4, len))
-    };
-    let (o, len) = string(rest)?;
-    let rest = rest.get(o + len..)?;
-    let (o, len) = string(rest)?;
-    std::str::from_utf8(&rest[o..o + len]).ok()
+    crate::input::header_library(path).is_some_and(|l| l == crate::format::LIBRARY)
 }
 
 impl Target {

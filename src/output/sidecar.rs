@@ -118,43 +118,22 @@ impl Out {
     /// Copy a whole recording: schemas and channels with their ids (all of them, also those
     /// without messages), every message, metadata and attachments.
     fn copy_from(&mut self, src: &Path) -> Result<()> {
-        let rec = crate::input::Recording::open(src)?;
-        let bytes = rec.bytes();
-        let rerr = |source| Error::Mcap { path: src.to_path_buf(), source };
-        let summary = rec.summary();
+        use crate::input::recording::Part;
         let path = self.path.clone();
         let e = |source| Error::McapWrite { path: path.clone(), source };
-        if let Some(s) = summary {
-            let schemas: BTreeMap<_, _> = s.schemas.iter().collect();
-            for (id, sc) in schemas {
-                self.w.add_schema_with_id(*id, &sc.name, &sc.encoding, &sc.data).map_err(e)?;
-            }
-            let channels: BTreeMap<_, _> = s.channels.iter().collect();
-            for (id, ch) in channels {
+        crate::input::recording::for_each_part(src, |part| match part {
+            Part::Schema(sc) => self.w.add_schema_with_id(sc.id, &sc.name, &sc.encoding, &sc.data).map(drop).map_err(e),
+            Part::Channel(ch) => {
                 let sid = ch.schema.as_ref().map_or(0, |s| s.id);
-                self.w.add_channel_with_id(*id, sid, &ch.topic, &ch.message_encoding, &ch.metadata).map_err(e)?;
+                self.w
+                    .add_channel_with_id(ch.id, sid, &ch.topic, &ch.message_encoding, &ch.metadata)
+                    .map(drop)
+                    .map_err(e)
             }
-        }
-        let mut failed = None;
-        rec.for_each_message(|msg| {
-            if failed.is_none() {
-                failed = self.w.write(&msg).err();
-            }
-        })?;
-        if let Some(source) = failed {
-            return Err(e(source));
-        }
-        if let Some(s) = summary {
-            for mi in &s.metadata_indexes {
-                let md = mcap::read::metadata(bytes, mi).map_err(rerr)?;
-                self.w.write_metadata(&md).map_err(e)?;
-            }
-            for ai in &s.attachment_indexes {
-                let a = mcap::read::attachment(bytes, ai).map_err(rerr)?;
-                self.w.attach(&a).map_err(e)?;
-            }
-        }
-        Ok(())
+            Part::Message(msg) => self.w.write(&msg).map_err(e),
+            Part::Metadata(md) => self.w.write_metadata(&md).map_err(e),
+            Part::Attachment(a) => self.w.attach(&a).map_err(e),
+        })
     }
 
     /// A new output: a copy of `embed_from` when embedding, then the run metadata.
