@@ -7,12 +7,8 @@
 //! import, and the run's parameters (metadata record `semseq.run`). Its `Display` is the human
 //! form; it serialises (serde, fields in declaration order, maps sorted) for `--json`.
 //!
-//! With a summary holding statistics, every channel, and the index of every attachment and
-//! metadata record the statistics count, counts and times come from it and only the first
-//! message of each image and attribute channel is read (from the earliest chunks that hold it).
-//! Otherwise (a recording cut off by a crash, a writer that skips the summary or leaves out some
-//! of it: MCAP makes each part optional), the whole file is streamed, up to the last complete
-//! record.
+//! The records are read by [`crate::input::survey`] (from the summary when it holds all that is
+//! reported, else by streaming the file); this module makes the report of them.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -21,13 +17,13 @@ use std::path::Path;
 use foxglove::Decode;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::format::{
     run_keys, SceneAttributes, Time, LABELS_METADATA, RUN_METADATA, SCENE_ATTRIBUTES_SCHEMA, TOPIC_PREFIX,
 };
 use crate::input::image_msg::{self, ImageSchema};
-use crate::input::recording::summary_lists_channels;
-use crate::input::{Recording, MCAP_MAGIC};
+use crate::input::survey::{self, ChannelRecord, SummaryFacts, Survey};
+use crate::input::Recording;
 
 /// Everything `semseq info` prints.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -198,226 +194,6 @@ fn format_size(bytes: u64) -> String {
     }
 }
 
-/// A channel as read from the file.
-struct ChannelRecord {
-    topic: String,
-    /// Schema name and encoding.
-    schema: Option<(String, String)>,
-    message_encoding: String,
-    metadata: BTreeMap<String, String>,
-}
-
-impl ChannelRecord {
-    /// Whether semseq reads it as images or attributes (then its first message is kept).
-    fn wanted(&self) -> bool {
-        self.schema.as_ref().is_some_and(|(name, enc)| {
-            name == SCENE_ATTRIBUTES_SCHEMA || ImageSchema::detect(name, enc, &self.message_encoding).is_some()
-        })
-    }
-}
-
-/// What one pass over the file (or its summary) collected.
-#[derive(Default)]
-struct Scan {
-    channels: BTreeMap<u16, ChannelRecord>,
-    counts: BTreeMap<u16, u64>,
-    messages: u64,
-    start: Option<u64>,
-    end: Option<u64>,
-    /// The earliest message of each image and attribute channel: (log time, data).
-    first: BTreeMap<u16, (u64, Vec<u8>)>,
-    metadata: Vec<mcap::records::Metadata>,
-    attachments: usize,
-}
-
-fn keep_first(first: &mut BTreeMap<u16, (u64, Vec<u8>)>, id: u16, t: u64, data: &[u8]) {
-    match first.get(&id) {
-        Some((t0, _)) if *t0 <= t => {}
-        _ => {
-            first.insert(id, (t, data.to_vec()));
-        }
-    }
-}
-
-/// Whether the summary holds all that `info` reports: statistics, every channel, an index entry
-/// for every attachment and metadata record.
-fn summary_is_complete(s: &mcap::Summary) -> bool {
-    s.stats.as_ref().is_some_and(|st| {
-        summary_lists_channels(s)
-            && st.attachment_count as usize == s.attachment_indexes.len()
-            && st.metadata_count as usize == s.metadata_indexes.len()
-    })
-}
-
-/// Counts and times from the statistics; the first messages from the chunks that can hold them.
-fn scan_summary(rec: &Recording, s: &mcap::Summary, path: &Path) -> Result<Scan> {
-    let bytes = rec.bytes();
-    let err = |source| Error::Mcap { path: path.to_path_buf(), source };
-    let stats = s.stats.as_ref().expect("checked by the caller");
-    let mut scan = Scan {
-        counts: stats.channel_message_counts.clone(),
-        messages: stats.message_count,
-        attachments: s.attachment_indexes.len(),
-        ..Scan::default()
-    };
-    if stats.message_count > 0 {
-        scan.start = Some(stats.message_start_time);
-        scan.end = Some(stats.message_end_time);
-    }
-    for (id, ch) in &s.channels {
-        let schema = ch.schema.as_ref().map(|sc| (sc.name.clone(), sc.encoding.clone()));
-        let record = ChannelRecord {
-            topic: ch.topic.clone(),
-            schema,
-            message_encoding: ch.message_encoding.clone(),
-            metadata: ch.metadata.clone(),
-        };
-        scan.channels.insert(*id, record);
-    }
-    for mi in &s.metadata_indexes {
-        scan.metadata.push(mcap::read::metadata(bytes, mi).map_err(err)?);
-    }
-    let ids: Vec<u16> = scan
-        .channels
-        .iter()
-        .filter(|(id, c)| c.wanted() && scan.counts.get(id).copied().unwrap_or(0) > 0)
-        .map(|(id, _)| *id)
-        .collect();
-    if ids.is_empty() {
-        return Ok(scan);
-    }
-    if s.chunk_indexes.is_empty() {
-        // Unchunked: the first message of each channel in file order (the guarded reader, as
-        // everywhere: record lengths limited, so damage cannot make it allocate at will).
-        rec.for_each_record(|record| {
-            if let mcap::records::Record::Message { header, data } = record {
-                let id = header.channel_id;
-                if ids.contains(&id) && !scan.first.contains_key(&id) {
-                    scan.first.insert(id, (header.log_time, data.into_owned()));
-                    return !ids.iter().all(|id| scan.first.contains_key(id));
-                }
-            }
-            true
-        })
-        .map_err(err)?;
-        return Ok(scan);
-    }
-    // Chunks in start-time order; a chunk can only hold an earlier message of a channel than
-    // the best so far if it starts before it (and lists the channel, when it has message indexes).
-    let mut chunks: Vec<&mcap::records::ChunkIndex> = s.chunk_indexes.iter().collect();
-    chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
-    for ci in chunks {
-        let may_hold = |id: &u16| {
-            (ci.message_index_offsets.is_empty() || ci.message_index_offsets.contains_key(id))
-                && scan.first.get(id).is_none_or(|(t, _)| ci.message_start_time < *t)
-        };
-        if !ids.iter().any(may_hold) {
-            continue;
-        }
-        // Not `Summary::stream_chunk`: it reads the chunk's records without a length limit, so a
-        // damaged chunk made it allocate whatever the garbage said (an abort, not an error).
-        rec.for_each_chunk_record(ci, |record| {
-            if let mcap::records::Record::Message { header, data } = record {
-                if ids.contains(&header.channel_id) {
-                    keep_first(&mut scan.first, header.channel_id, header.log_time, &data);
-                }
-            }
-            true
-        })
-        .map_err(err)?;
-    }
-    Ok(scan)
-}
-
-/// Every record of the file, up to the last complete one.
-fn scan_stream(rec: &Recording, warnings: &mut Vec<String>) -> Scan {
-    let mut scan = Scan::default();
-    let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
-    let walked = rec.for_each_record(|record| {
-        match record {
-            mcap::records::Record::Schema { header, .. } => {
-                schemas.insert(header.id, (header.name, header.encoding));
-            }
-            mcap::records::Record::Channel(c) => {
-                let schema = schemas.get(&c.schema_id).cloned();
-                let record = ChannelRecord {
-                    topic: c.topic,
-                    schema,
-                    message_encoding: c.message_encoding,
-                    metadata: c.metadata,
-                };
-                scan.channels.entry(c.id).or_insert(record);
-            }
-            mcap::records::Record::Message { header, data } => {
-                *scan.counts.entry(header.channel_id).or_insert(0) += 1;
-                scan.messages += 1;
-                let t = header.log_time;
-                scan.start = Some(scan.start.map_or(t, |s| s.min(t)));
-                scan.end = Some(scan.end.map_or(t, |e| e.max(t)));
-                if scan.channels.get(&header.channel_id).is_some_and(ChannelRecord::wanted) {
-                    keep_first(&mut scan.first, header.channel_id, t, &data);
-                }
-            }
-            mcap::records::Record::Metadata(m) => scan.metadata.push(m),
-            mcap::records::Record::Attachment { .. } => scan.attachments += 1,
-            _ => {}
-        }
-        true
-    });
-    if let Err(e) = walked {
-        warnings.push(format!(
-            "reading stopped at a damaged or incomplete record ({}); the counts cover the records before it",
-            crate::error::mcap_reason(&e)
-        ));
-    }
-    scan
-}
-
-/// The footer's `summary_start` (0: no summary section), when the file ends with a footer.
-fn summary_start(bytes: &[u8]) -> u64 {
-    let footer = bytes.len().checked_sub(MCAP_MAGIC.len() + 29).and_then(|at| bytes.get(at..at + 29));
-    match footer {
-        Some(f) if f[0] == 0x02 && bytes.ends_with(MCAP_MAGIC) => {
-            u64::from_le_bytes(f[9..17].try_into().expect("8 bytes"))
-        }
-        _ => 0,
-    }
-}
-
-/// Whether the summary section holds statistics, and its chunk indexes: read record by record,
-/// for a summary the mcap crate refuses as a whole (channels listed without their schemas).
-fn summary_records(bytes: &[u8]) -> Option<(bool, Vec<mcap::records::ChunkIndex>)> {
-    let end = bytes.len().checked_sub(MCAP_MAGIC.len() + 29)?;
-    let mut at = usize::try_from(summary_start(bytes)).ok().filter(|&s| s != 0)?;
-    let (mut stats, mut chunks) = (false, Vec::new());
-    while at + 9 <= end {
-        let len = usize::try_from(u64::from_le_bytes(bytes[at + 1..at + 9].try_into().ok()?)).ok()?;
-        let body = bytes.get(at + 9..(at + 9).checked_add(len)?.min(end))?;
-        match mcap::parse_record(bytes[at], body) {
-            Ok(mcap::records::Record::Statistics(_)) => stats = true,
-            Ok(mcap::records::Record::ChunkIndex(c)) => chunks.push(c),
-            Ok(_) => {}
-            Err(_) => return None,
-        }
-        at += 9 + len;
-    }
-    Some((stats, chunks))
-}
-
-/// The header record (profile, library), right after the magic.
-fn read_header(bytes: &[u8]) -> mcap::McapResult<mcap::records::Header> {
-    let rest = &bytes[MCAP_MAGIC.len()..];
-    if rest.len() < 9 {
-        return Err(mcap::McapError::UnexpectedEof);
-    }
-    let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes")) as usize;
-    let body = rest.get(9..9usize.saturating_add(len)).ok_or(mcap::McapError::UnexpectedEof)?;
-    match mcap::parse_record(rest[0], body)? {
-        mcap::records::Record::Header(h) => Ok(h),
-        _ => Err(mcap::McapError::BadMagic),
-    }
-}
-
 #[derive(Deserialize)]
 struct JsonCompressedFields {
     #[serde(default)]
@@ -440,60 +216,41 @@ fn recorded_format(schema: &str, message_encoding: &str, data: &[u8]) -> Option<
 /// Describe a recording. Errors only when the file cannot be opened or is not MCAP; damage
 /// further in is reported in [`RecordingInfo::warnings`].
 pub fn describe(path: &Path) -> Result<RecordingInfo> {
-    describe_recording(&Recording::open(path)?)
+    Ok(RecordingInfo::from_survey(survey::survey(path)?))
 }
 
 /// [`describe`] of a recording already open (or held in memory: [`Recording::from_bytes`]).
 pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
-    let path = rec.path();
-    let bytes = rec.bytes();
-    let header = read_header(bytes).map_err(|source| Error::Mcap { path: path.to_path_buf(), source })?;
-    let mut warnings = Vec::new();
-    let mut unresolved = None;
-    let summary = match mcap::Summary::read(bytes) {
-        Ok(s) => s,
-        // Valid MCAP (the schemas are in the data section): streamed; the summary is still shown.
-        Err(mcap::McapError::UnknownSchema(..)) if !rec.is_truncated() => {
-            unresolved = summary_records(bytes);
-            None
-        }
-        Err(e) => {
-            let why =
-                if bytes.ends_with(MCAP_MAGIC) { "" } else { " (the file does not end with the MCAP magic: cut off?)" };
-            warnings.push(format!("the summary cannot be read: {e}{why}; the file was streamed instead"));
-            None
-        }
-    };
-    let (statistics, chunk_indexes) = match (&summary, unresolved) {
-        (Some(s), _) => (s.stats.is_some(), s.chunk_indexes.clone()),
-        (None, Some((stats, chunks))) => (stats, chunks),
-        (None, None) => (false, Vec::new()),
-    };
-    let summary_info = SummaryInfo {
-        present: summary.is_some() || statistics || !chunk_indexes.is_empty() || summary_start(bytes) != 0,
-        statistics,
-        chunks: chunk_indexes.len(),
-        compression: {
-            let set: std::collections::BTreeSet<String> = chunk_indexes.iter().map(|c| c.compression.clone()).collect();
-            set.into_iter().collect()
-        },
-        counted_by: String::new(),
-    };
-    // Counts come from the summary only when it holds all that is reported.
-    let summary = summary.filter(summary_is_complete);
-    let (scan, counted_by) = match &summary {
-        Some(s) if s.stats.is_some() => (scan_summary(rec, s, path)?, "summary"),
-        _ => (scan_stream(rec, &mut warnings), "stream"),
-    };
-    let summary_info = SummaryInfo { counted_by: counted_by.to_string(), ..summary_info };
+    Ok(RecordingInfo::from_survey(survey::survey_recording(rec)?))
+}
 
-    let mut channels = Vec::new();
-    let mut images = Vec::new();
-    let mut attributes = Vec::new();
-    let mut semseq_channels = Vec::new();
-    for (&id, ChannelRecord { topic, schema, message_encoding, metadata }) in &scan.channels {
-        let messages = scan.counts.get(&id).copied().unwrap_or(0);
-        channels.push(ChannelInfo {
+impl From<SummaryFacts> for SummaryInfo {
+    fn from(s: SummaryFacts) -> Self {
+        SummaryInfo {
+            present: s.present,
+            statistics: s.statistics,
+            chunks: s.chunks,
+            compression: s.compression,
+            counted_by: s.counted_by,
+        }
+    }
+}
+
+/// The channel lists of a [`RecordingInfo`], filled channel by channel ([`Lists::add`]).
+#[derive(Default)]
+struct Lists {
+    channels: Vec<ChannelInfo>,
+    images: Vec<ImageInfo>,
+    attributes: Vec<AttributeInfo>,
+    semseq_channels: Vec<String>,
+}
+
+impl Lists {
+    /// Channel `id` with `messages` messages, the first of them `first` (kept only for image
+    /// and attribute channels): listed, and as images or attributes when semseq reads it so.
+    fn add(&mut self, id: u16, ch: &ChannelRecord, messages: u64, first: Option<&[u8]>, warnings: &mut Vec<String>) {
+        let ChannelRecord { topic, schema, message_encoding, metadata } = ch;
+        self.channels.push(ChannelInfo {
             id,
             topic: topic.clone(),
             schema: schema.as_ref().map(|s| s.0.clone()),
@@ -502,91 +259,111 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
             messages,
             metadata: metadata.clone(),
         });
-        if topic.starts_with(TOPIC_PREFIX) {
-            semseq_channels.push(topic.clone());
-        }
-        let Some((name, encoding)) = schema else { continue };
-        let first = scan.first.get(&id).map(|(_, d)| d.as_slice());
         let derived = topic.starts_with(TOPIC_PREFIX);
+        if derived {
+            self.semseq_channels.push(topic.clone());
+        }
+        let Some((name, encoding)) = schema else { return };
         if let Some(kind) = ImageSchema::detect(name, encoding, message_encoding).filter(|_| !derived) {
-            let (mut first_frame, mut first_frame_error) = (None, None);
-            if let Some(data) = first {
-                match image_msg::decode(kind, data) {
-                    Ok(d) => {
-                        let format = recorded_format(name, message_encoding, data);
-                        first_frame = Some(FrameInfo {
-                            width: d.image.width,
-                            height: d.image.height,
-                            encoding: Some(d.encoding),
-                            format,
-                        });
-                    }
-                    Err(reason) => first_frame_error = Some(reason),
-                }
-            }
-            images.push(ImageInfo {
-                topic: topic.clone(),
-                schema: name.clone(),
-                message_encoding: message_encoding.clone(),
-                frames: messages,
-                first_frame,
-                first_frame_error,
-            });
+            self.images.push(image_info(ch, name, kind, messages, first));
         } else if name == SCENE_ATTRIBUTES_SCHEMA {
-            let dims = first.and_then(|data| match serde_json::from_slice::<SceneAttributes>(data) {
-                Ok(m) => Some(m.probabilities.len()),
-                Err(e) => {
-                    warnings.push(format!("{topic}: the first message is not a semseq.SceneAttributes message: {e}"));
-                    None
-                }
-            });
-            let labels = metadata.get(LABELS_METADATA).and_then(|s| serde_json::from_str::<Vec<String>>(s).ok());
-            let model = AttributeModelInfo::from_metadata(metadata);
-            attributes.push(AttributeInfo { topic: topic.clone(), vectors: messages, dims, labels, model });
+            self.attributes.push(attribute_info(ch, messages, first, warnings));
         }
     }
+}
 
-    let run = scan.metadata.iter().find(|m| m.name == RUN_METADATA).map(|m| {
-        m.metadata
-            .iter()
-            .map(|(k, v)| {
-                let value = match k.as_str() {
-                    run_keys::PARAMETERS => {
-                        serde_json::from_str(v).unwrap_or_else(|_| serde_json::Value::String(v.clone()))
-                    }
-                    _ => serde_json::Value::String(v.clone()),
-                };
-                (k.clone(), value)
-            })
-            .collect()
+/// An image channel (schema `name`, decoded as `kind`), its first frame decoded for its size and
+/// encoding.
+fn image_info(ch: &ChannelRecord, name: &str, kind: ImageSchema, frames: u64, first: Option<&[u8]>) -> ImageInfo {
+    let (mut first_frame, mut first_frame_error) = (None, None);
+    if let Some(data) = first {
+        match image_msg::decode(kind, data) {
+            Ok(d) => {
+                let format = recorded_format(name, &ch.message_encoding, data);
+                first_frame = Some(FrameInfo {
+                    width: d.image.width,
+                    height: d.image.height,
+                    encoding: Some(d.encoding),
+                    format,
+                });
+            }
+            Err(reason) => first_frame_error = Some(reason),
+        }
+    }
+    ImageInfo {
+        topic: ch.topic.clone(),
+        schema: name.to_string(),
+        message_encoding: ch.message_encoding.clone(),
+        frames,
+        first_frame,
+        first_frame_error,
+    }
+}
+
+/// An attribute channel: D from its first message (a warning when that is no
+/// `semseq.SceneAttributes` message), labels and model from its metadata.
+fn attribute_info(ch: &ChannelRecord, vectors: u64, first: Option<&[u8]>, warnings: &mut Vec<String>) -> AttributeInfo {
+    let dims = first.and_then(|data| match serde_json::from_slice::<SceneAttributes>(data) {
+        Ok(m) => Some(m.probabilities.len()),
+        Err(e) => {
+            warnings.push(format!("{}: the first message is not a semseq.SceneAttributes message: {e}", ch.topic));
+            None
+        }
     });
-    let metadata =
-        scan.metadata.iter().map(|m| MetadataInfo { name: m.name.clone(), entries: m.metadata.clone() }).collect();
-    Ok(RecordingInfo {
-        file: path.display().to_string(),
-        size_bytes: bytes.len() as u64,
-        profile: header.profile,
-        library: header.library,
-        summary: summary_info,
-        messages: scan.messages,
-        start_time: scan.start.map(Time::from_nanos),
-        end_time: scan.end.map(Time::from_nanos),
-        duration_s: match (scan.start, scan.end) {
-            (Some(s), Some(e)) => e.saturating_sub(s) as f64 / 1e9,
-            _ => 0.0,
-        },
-        channels,
-        images,
-        attributes,
-        semseq_channels,
-        run,
-        metadata,
-        attachments: scan.attachments,
-        warnings,
-    })
+    let labels = ch.metadata.get(LABELS_METADATA).and_then(|s| serde_json::from_str::<Vec<String>>(s).ok());
+    let model = AttributeModelInfo::from_metadata(&ch.metadata);
+    AttributeInfo { topic: ch.topic.clone(), vectors, dims, labels, model }
+}
+
+/// The metadata record `semseq.run`, `parameters` parsed as JSON (a string when it is not).
+fn run_record(metadata: &[mcap::records::Metadata]) -> Option<BTreeMap<String, serde_json::Value>> {
+    let run = metadata.iter().find(|m| m.name == RUN_METADATA)?;
+    let value = |k: &str, v: &String| match k {
+        run_keys::PARAMETERS => serde_json::from_str(v).unwrap_or_else(|_| serde_json::Value::String(v.clone())),
+        _ => serde_json::Value::String(v.clone()),
+    };
+    Some(run.metadata.iter().map(|(k, v)| (k.clone(), value(k, v))).collect())
 }
 
 impl RecordingInfo {
+    /// What `semseq info` prints of a [`Survey`].
+    pub fn from_survey(survey: Survey) -> RecordingInfo {
+        let mut warnings = survey.warnings;
+        let mut lists = Lists::default();
+        for (&id, ch) in &survey.channels {
+            let messages = survey.counts.get(&id).copied().unwrap_or(0);
+            let first = survey.first.get(&id).map(|(_, d)| d.as_slice());
+            lists.add(id, ch, messages, first, &mut warnings);
+        }
+        let run = run_record(&survey.metadata);
+        let metadata = survey
+            .metadata
+            .iter()
+            .map(|m| MetadataInfo { name: m.name.clone(), entries: m.metadata.clone() })
+            .collect();
+        RecordingInfo {
+            file: survey.path.display().to_string(),
+            size_bytes: survey.size_bytes,
+            profile: survey.profile,
+            library: survey.library,
+            summary: survey.summary.into(),
+            messages: survey.messages,
+            start_time: survey.start.map(Time::from_nanos),
+            end_time: survey.end.map(Time::from_nanos),
+            duration_s: match (survey.start, survey.end) {
+                (Some(s), Some(e)) => e.saturating_sub(s) as f64 / 1e9,
+                _ => 0.0,
+            },
+            channels: lists.channels,
+            images: lists.images,
+            attributes: lists.attributes,
+            semseq_channels: lists.semseq_channels,
+            run,
+            metadata,
+            attachments: survey.attachments,
+            warnings,
+        }
+    }
     /// The `--json` form: pretty-printed, keys in a fixed order.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("plain data serialises")
@@ -650,6 +427,38 @@ fn write_model(f: &mut fmt::Formatter<'_>, m: &AttributeModelInfo) -> fmt::Resul
 
 impl fmt::Display for RecordingInfo {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.write_overview(f)?;
+        let tw = self.channels.iter().map(|c| c.topic.len()).max().unwrap_or(0);
+        self.write_channels(f, tw)?;
+        self.write_images(f, tw)?;
+        self.write_attributes(f, tw)?;
+        if !self.semseq_channels.is_empty() {
+            writeln!(f, "semseq channels: {}", self.semseq_channels.join(", "))?;
+        }
+        if let Some(run) = &self.run {
+            write_run(f, run)?;
+        }
+        for m in self.metadata.iter().filter(|m| m.name != RUN_METADATA) {
+            let entries: Vec<String> = m
+                .entries
+                .iter()
+                .map(|(k, v)| format!("{k}={}", crate::display::display_name(&shorten(v, 40))))
+                .collect();
+            writeln!(f, "metadata {}: {}", m.name, entries.join(", "))?;
+        }
+        if self.attachments > 0 {
+            writeln!(f, "attachments: {}", self.attachments)?;
+        }
+        for w in &self.warnings {
+            writeln!(f, "warning: {w}")?;
+        }
+        Ok(())
+    }
+}
+
+impl RecordingInfo {
+    /// The `file:`, `summary:` and `messages:` lines.
+    fn write_overview(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let profile = if self.profile.is_empty() { "(none)" } else { self.profile.as_str() };
         writeln!(
             f,
@@ -686,10 +495,13 @@ impl fmt::Display for RecordingInfo {
                 format_time(a.nanos()),
                 format_time(b.nanos()),
                 self.duration_s
-            )?,
-            _ => writeln!(f, "messages:    0 on {}", plural(self.channels.len(), "channel"))?,
+            ),
+            _ => writeln!(f, "messages:    0 on {}", plural(self.channels.len(), "channel")),
         }
-        let tw = self.channels.iter().map(|c| c.topic.len()).max().unwrap_or(0);
+    }
+
+    /// The channel table, topics `tw` wide, with each channel's metadata.
+    fn write_channels(&self, f: &mut fmt::Formatter<'_>, tw: usize) -> fmt::Result {
         let sw = self
             .channels
             .iter()
@@ -716,6 +528,11 @@ impl fmt::Display for RecordingInfo {
                 writeln!(f, "       {:<tw$}  metadata {k} = {}", "", shorten(v, 70))?;
             }
         }
+        Ok(())
+    }
+
+    /// The image channels, with their first frame.
+    fn write_images(&self, f: &mut fmt::Formatter<'_>, tw: usize) -> fmt::Result {
         if self.images.is_empty() {
             writeln!(f, "images:      none that semseq can read")?;
         } else {
@@ -740,6 +557,11 @@ impl fmt::Display for RecordingInfo {
             };
             writeln!(f, "  {:<tw$}  {} frames, {} ({}), {first}", i.topic, i.frames, i.schema, i.message_encoding)?;
         }
+        Ok(())
+    }
+
+    /// The attribute channels, with the model that made them.
+    fn write_attributes(&self, f: &mut fmt::Formatter<'_>, tw: usize) -> fmt::Result {
         if !self.attributes.is_empty() {
             writeln!(f, "attributes:")?;
         }
@@ -752,43 +574,29 @@ impl fmt::Display for RecordingInfo {
                 write_model(f, m)?;
             }
         }
-        if !self.semseq_channels.is_empty() {
-            writeln!(f, "semseq channels: {}", self.semseq_channels.join(", "))?;
-        }
-        if let Some(run) = &self.run {
-            writeln!(f, "run ({RUN_METADATA}):")?;
-            let kw = run.keys().map(String::len).max().unwrap_or(0);
-            for (k, v) in run.iter().filter(|(k, _)| k.as_str() != "parameters") {
-                writeln!(
-                    f,
-                    "  {k:<kw$}  {}",
-                    crate::display::display_name(&v.as_str().map_or_else(|| v.to_string(), str::to_string))
-                )?;
-            }
-            if let Some(p) = run.get("parameters") {
-                let mut lines = Vec::new();
-                flatten("", p, &mut lines);
-                writeln!(f, "  parameters:")?;
-                let pw = lines.iter().map(|l| l.0.len()).max().unwrap_or(0);
-                for (k, v) in lines {
-                    writeln!(f, "    {k:<pw$}  {v}")?;
-                }
-            }
-        }
-        for m in self.metadata.iter().filter(|m| m.name != RUN_METADATA) {
-            let entries: Vec<String> = m
-                .entries
-                .iter()
-                .map(|(k, v)| format!("{k}={}", crate::display::display_name(&shorten(v, 40))))
-                .collect();
-            writeln!(f, "metadata {}: {}", m.name, entries.join(", "))?;
-        }
-        if self.attachments > 0 {
-            writeln!(f, "attachments: {}", self.attachments)?;
-        }
-        for w in &self.warnings {
-            writeln!(f, "warning: {w}")?;
-        }
         Ok(())
     }
+}
+
+/// The lines of the run metadata record, its parameters flattened.
+fn write_run(f: &mut fmt::Formatter<'_>, run: &BTreeMap<String, serde_json::Value>) -> fmt::Result {
+    writeln!(f, "run ({RUN_METADATA}):")?;
+    let kw = run.keys().map(String::len).max().unwrap_or(0);
+    for (k, v) in run.iter().filter(|(k, _)| k.as_str() != "parameters") {
+        writeln!(
+            f,
+            "  {k:<kw$}  {}",
+            crate::display::display_name(&v.as_str().map_or_else(|| v.to_string(), str::to_string))
+        )?;
+    }
+    if let Some(p) = run.get("parameters") {
+        let mut lines = Vec::new();
+        flatten("", p, &mut lines);
+        writeln!(f, "  parameters:")?;
+        let pw = lines.iter().map(|l| l.0.len()).max().unwrap_or(0);
+        for (k, v) in lines {
+            writeln!(f, "    {k:<pw$}  {v}")?;
+        }
+    }
+    Ok(())
 }

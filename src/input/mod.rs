@@ -20,6 +20,7 @@ pub mod ground_truth;
 pub mod image_msg;
 pub mod outdir;
 pub mod recording;
+pub mod survey;
 pub mod traversal;
 
 pub use attributes::{read_attribute_file, Attributes};
