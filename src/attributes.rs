@@ -146,6 +146,7 @@ impl AttributeSource for ImageStatistics {
 /// An ONNX scene-attribute model run on the traversal's colour frames (`--attributes
 /// model:MODEL.onnx`): the recording is read again for the colour pixels of the kept frames.
 pub struct ModelSource {
+    /// The loaded model with its manifest (input size, normalisation, transform, labels).
     pub model: AttributeModel,
 }
 
@@ -223,8 +224,11 @@ pub fn run_model(
 /// ATTRS.mcap`), paired with the reference frames by log time, else header time.
 #[derive(Debug, Clone)]
 pub struct FileSource {
+    /// The attribute recording (`ATTRS.mcap`).
     pub path: PathBuf,
+    /// Its attribute topic (`--attribute-topic`); `None`: the channel with schema `semseq.SceneAttributes`.
     pub topic: Option<String>,
+    /// How its recorded values become [0, 1] (`--attribute-transform`).
     pub transform: Transform,
 }
 

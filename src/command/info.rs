@@ -30,14 +30,19 @@ use crate::input::Recording;
 pub struct RecordingInfo {
     /// The file as the user named it.
     pub file: String,
+    /// The file's length in bytes.
     pub size_bytes: u64,
     /// Header `profile` (e.g. `ros2`; empty for none) and `library` (the writer).
     pub profile: String,
+    /// See `profile`.
     pub library: String,
+    /// What the summary section holds.
     pub summary: SummaryInfo,
+    /// Messages in all.
     pub messages: u64,
     /// Log time of the first and last message (absent without messages).
     pub start_time: Option<Time>,
+    /// See `start_time`.
     pub end_time: Option<Time>,
     /// end - start, seconds.
     pub duration_s: f64,
@@ -53,6 +58,7 @@ pub struct RecordingInfo {
     pub run: Option<BTreeMap<String, serde_json::Value>>,
     /// Every metadata record.
     pub metadata: Vec<MetadataInfo>,
+    /// How many attachments.
     pub attachments: usize,
     /// Problems met while reading (a cut-off file, an undecodable first frame, ...).
     pub warnings: Vec<String>,
@@ -61,6 +67,7 @@ pub struct RecordingInfo {
 /// The summary section.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct SummaryInfo {
+    /// Whether there is one (a footer pointing at it, or records read from it).
     pub present: bool,
     /// Whether it has a statistics record (then counts and times come from it).
     pub statistics: bool,
@@ -72,23 +79,35 @@ pub struct SummaryInfo {
     pub counted_by: String,
 }
 
+/// One channel of the recording, as `info` lists it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct ChannelInfo {
+    /// The channel id.
     pub id: u16,
+    /// The channel's topic.
     pub topic: String,
     /// Schema name and encoding (absent for a schema-less channel).
     pub schema: Option<String>,
+    /// See `schema`.
     pub schema_encoding: Option<String>,
+    /// The message encoding (`protobuf`, `json`, `cdr`, ...).
     pub message_encoding: String,
+    /// How many messages it holds.
     pub messages: u64,
+    /// The channel's metadata.
     pub metadata: BTreeMap<String, String>,
 }
 
+/// A channel semseq reads as images (`--image-topic` can name it).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct ImageInfo {
+    /// The channel's topic.
     pub topic: String,
+    /// Its schema name (e.g. `foxglove.CompressedImage`, `sensor_msgs/msg/Image`).
     pub schema: String,
+    /// Its message encoding.
     pub message_encoding: String,
+    /// How many image messages (frames) it holds.
     pub frames: u64,
     /// The first frame (earliest log time), when it decodes.
     pub first_frame: Option<FrameInfo>,
@@ -96,9 +115,12 @@ pub struct ImageInfo {
     pub first_frame_error: Option<String>,
 }
 
+/// The first frame of an image channel, decoded.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct FrameInfo {
+    /// Width in pixels.
     pub width: usize,
+    /// Height in pixels.
     pub height: usize,
     /// Codec from the bytes (`jpeg`, `png`, `webp`) or the raw pixel encoding (`mono8`, ...),
     /// where semseq knows how to read it for this schema.
@@ -107,9 +129,12 @@ pub struct FrameInfo {
     pub format: Option<String>,
 }
 
+/// A channel semseq reads as scene attributes (schema `semseq.SceneAttributes`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AttributeInfo {
+    /// The channel's topic.
     pub topic: String,
+    /// How many attribute vectors (messages) it holds.
     pub vectors: u64,
     /// D, the length of the first vector.
     pub dims: Option<usize>,
@@ -130,14 +155,17 @@ pub struct AttributeModelInfo {
     pub sha256: Option<String>,
     /// From the metadata `preprocessing` (a JSON object): `input_size` = [height, width].
     pub input_width: Option<u64>,
+    /// See `input_width`.
     pub input_height: Option<u64>,
     /// From `preprocessing`: how the raw outputs became [0, 1] (`none`, `sigmoid`, ...).
     pub transform: Option<String>,
     /// From `preprocessing`: the per-channel (RGB) mean and standard deviation.
     pub mean: Option<Vec<f64>>,
+    /// See `mean`.
     pub std: Option<Vec<f64>>,
     /// Metadata `source_recording` and `image_topic`: the frames the model ran on.
     pub source_recording: Option<String>,
+    /// See `source_recording`.
     pub image_topic: Option<String>,
     /// Metadata `semseq_version`: the semseq that ran the model.
     pub semseq_version: Option<String>,
@@ -174,9 +202,12 @@ impl AttributeModelInfo {
     }
 }
 
+/// One metadata record of the recording.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct MetadataInfo {
+    /// The record's name (e.g. `semseq.run`).
     pub name: String,
+    /// Its key-value entries.
     pub entries: BTreeMap<String, String>,
 }
 

@@ -11,7 +11,9 @@ use serde::{Deserialize, Deserializer, Serialize};
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(from = "WireTime")]
 pub struct Time {
+    /// Whole seconds.
     pub sec: u64,
+    /// Nanoseconds within the second (below 10^9).
     pub nsec: u32,
 }
 
@@ -29,6 +31,7 @@ impl From<WireTime> for Time {
 }
 
 impl Time {
+    /// The time of `t` nanoseconds.
     pub fn from_nanos(t: u64) -> Self {
         Time { sec: t / 1_000_000_000, nsec: (t % 1_000_000_000) as u32 }
     }
@@ -42,22 +45,34 @@ impl Time {
 /// `semseq.PlaceMatch` (`/semseq/<method>/match`): the match of one query frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlaceMatch {
+    /// Log time of the query frame.
     pub timestamp: Time,
+    /// 0-based index of the query frame.
     pub query_index: usize,
+    /// The matched reference frame ([`crate::types::Match::reference_index`]); `null` where the search is undefined.
     pub reference_index: Option<usize>,
+    /// Log time of the matched reference frame.
     pub reference_timestamp: Option<Time>,
+    /// Uniqueness ratio best / second best (lower = more distinctive; [`crate::types::Match::score`]).
     pub score: Option<f64>,
+    /// Whether the score passed `search.threshold`.
     pub accepted: bool,
 }
 
 /// `semseq.SegmentLabel` (`/semseq/segment`): the place category of one reference frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SegmentLabel {
+    /// Log time of the reference frame.
     pub timestamp: Time,
+    /// 0-based index of the reference frame.
     pub reference_index: usize,
+    /// Its place category: the posterior-argmax HMM state (paper Section III-B).
     pub label: usize,
+    /// Running number of the segment that holds it.
     pub segment_id: usize,
+    /// First reference index of the segment (inclusive).
     pub segment_start: usize,
+    /// Last reference index of the segment (inclusive).
     pub segment_end: usize,
     /// `null` when not finite.
     pub posterior: Option<f64>,
@@ -66,12 +81,19 @@ pub struct SegmentLabel {
 /// `semseq.SegmentBoundary` (`/semseq/segment_boundary`): the start of one segment.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SegmentBoundary {
+    /// Log time of the segment's first frame.
     pub timestamp: Time,
+    /// Running number of the segment.
     pub segment_id: usize,
+    /// The segment's place category (HMM state).
     pub label: usize,
+    /// The category of the segment before (`null` for the first).
     pub previous_label: Option<usize>,
+    /// First reference index of the segment (inclusive).
     pub segment_start: usize,
+    /// Last reference index of the segment (inclusive).
     pub segment_end: usize,
+    /// Log time of the segment's last frame.
     pub end_timestamp: Time,
 }
 
@@ -97,7 +119,9 @@ pub struct GroundTruthMessage {
     /// Written always; not needed to read (and ignored when it is not a time).
     #[serde(default, deserialize_with = "any_time")]
     pub timestamp: Option<Time>,
+    /// 0-based index of the query frame.
     pub query_index: usize,
+    /// The correct reference frame or frames.
     pub reference_index: Refs,
 }
 
@@ -105,11 +129,14 @@ pub struct GroundTruthMessage {
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Refs {
+    /// A single reference index.
     One(usize),
+    /// Several reference indices (what semseq writes).
     Many(Vec<usize>),
 }
 
 impl Refs {
+    /// The reference indices as a list.
     pub fn into_vec(self) -> Vec<usize> {
         match self {
             Refs::One(r) => vec![r],
@@ -127,7 +154,9 @@ fn any_time<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Time>, D::Error> {
 /// 0.2 the rows are the protobuf [`DifferenceRowProto`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LegacyDifferenceRow {
+    /// 0-based index of the query frame (the row).
     pub query_index: usize,
+    /// The row of the difference matrix D, one value per reference frame.
     pub values: Vec<Option<f32>>,
 }
 
@@ -135,10 +164,13 @@ pub struct LegacyDifferenceRow {
 /// decoding (and as the twin the hand-written encoder in `output/sidecar.rs` is tested against).
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct DifferenceRowProto {
+    /// Log time of the query frame.
     #[prost(message, optional, tag = "1")]
     pub timestamp: Option<prost_types::Timestamp>,
+    /// 0-based index of the query frame (the row).
     #[prost(uint64, tag = "2")]
     pub query_index: u64,
+    /// The row of the difference matrix D, one value per reference frame (NaN where undefined).
     #[prost(float, repeated, tag = "3")]
     pub values: Vec<f32>,
 }
@@ -147,21 +179,32 @@ pub struct DifferenceRowProto {
 /// writes it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JsonCompressedImage<'a> {
+    /// Header time of the image.
     pub timestamp: Time,
+    /// Coordinate frame of the camera.
     pub frame_id: Cow<'a, str>,
+    /// The compressed image, base64.
     pub data: String,
+    /// Image format (`jpeg`, `png`, `webp`).
     pub format: Cow<'a, str>,
 }
 
 /// `foxglove.RawImage` in its JSON form (`data` base64), as semseq's recording writer writes it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JsonRawImage<'a> {
+    /// Header time of the image.
     pub timestamp: Time,
+    /// Coordinate frame of the camera.
     pub frame_id: Cow<'a, str>,
+    /// Width in pixels.
     pub width: u32,
+    /// Height in pixels.
     pub height: u32,
+    /// Pixel encoding (`mono8`, `rgb8`, ...).
     pub encoding: Cow<'a, str>,
+    /// Bytes per row.
     pub step: u32,
+    /// The pixels, base64.
     pub data: String,
 }
 

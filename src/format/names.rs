@@ -15,10 +15,13 @@ pub const RRD_FILE: &str = "semseq.rrd";
 pub const MARKER: &str = ".semseq-outputs.json";
 /// `semseq eval`'s report and plots.
 pub const EVAL_JSON: &str = "eval.json";
+/// `semseq eval`'s precision-recall plot (recall over all queries with ground truth).
 pub const PR_PNG: &str = "pr.png";
+/// `semseq eval`'s precision-recall plot against the lab's recall TP / (TP + FN).
 pub const PR_LAB_PNG: &str = "pr_lab.png";
 /// `semseq sweep`'s report and plot.
 pub const SWEEP_JSON: &str = "sweep.json";
+/// `semseq sweep`'s plot (Fig. 6 of the paper).
 pub const SWEEP_PNG: &str = "sweep.png";
 
 // --- Metadata records and keys --------------------------------------------------------------
@@ -32,12 +35,15 @@ pub const CROP_METADATA: &str = "semseq.crop";
 
 /// Keys of the run metadata record that semseq reads back.
 pub mod run_keys {
+    /// The semseq that made the run.
     pub const SEMSEQ_VERSION: &str = "semseq_version";
     /// The methods, comma-separated, in the run's order.
     pub const METHODS: &str = "methods";
     /// The parameters as JSON.
     pub const PARAMETERS: &str = "parameters";
+    /// Frames of the reference traversal used.
     pub const REFERENCE_FRAMES: &str = "reference_frames";
+    /// Frames of the query traversal used.
     pub const QUERY_FRAMES: &str = "query_frames";
 
     /// `reference_skipped_frames` / `query_skipped_frames`: `[[recorded index, log time ns], ...]`.
@@ -53,9 +59,13 @@ pub const LABELS_METADATA: &str = "labels";
 
 /// Every derived topic starts with this.
 pub const TOPIC_PREFIX: &str = "/semseq/";
+/// The rows of the difference matrix D (`semseq.DifferenceRow`, one per query frame).
 pub const DIFFERENCE_ROW_TOPIC: &str = "/semseq/difference_row";
+/// The difference matrix D as one image (`--matrix-images`).
 pub const DIFFERENCE_MATRIX_TOPIC: &str = "/semseq/difference_matrix";
+/// The place category of every reference frame (`semseq.SegmentLabel`).
 pub const SEGMENT_TOPIC: &str = "/semseq/segment";
+/// The start of every segment (`semseq.SegmentBoundary`).
 pub const SEGMENT_BOUNDARY_TOPIC: &str = "/semseq/segment_boundary";
 /// The ground-truth channel `semseq import --ground-truth` writes.
 pub const GROUND_TRUTH_TOPIC: &str = "/semseq/ground_truth";
@@ -86,12 +96,17 @@ pub fn method_of_match_topic(topic: &str) -> Option<&str> {
 
 // --- Schema names -----------------------------------------------------------------------------
 
+/// Schema of the match messages ([`super::PlaceMatch`]).
 pub const PLACE_MATCH_SCHEMA: &str = "semseq.PlaceMatch";
+/// Schema of the segment label messages ([`super::SegmentLabel`]).
 pub const SEGMENT_LABEL_SCHEMA: &str = "semseq.SegmentLabel";
+/// Schema of the segment boundary messages ([`super::SegmentBoundary`]).
 pub const SEGMENT_BOUNDARY_SCHEMA: &str = "semseq.SegmentBoundary";
 /// The one protobuf message semseq defines (see [`super::schemas::difference_row_descriptor`]).
 pub const DIFFERENCE_ROW_SCHEMA: &str = "semseq.DifferenceRow";
+/// Schema of the scene-attribute messages ([`super::SceneAttributes`]).
 pub const SCENE_ATTRIBUTES_SCHEMA: &str = "semseq.SceneAttributes";
+/// Schema of the ground-truth messages ([`super::GroundTruthMessage`]).
 pub const GROUND_TRUTH_SCHEMA: &str = "semseq.GroundTruth";
 /// The well-known Timestamp file's name, as imports spell it.
 pub const TIMESTAMP_PROTO: &str = "google/protobuf/timestamp.proto";

@@ -92,6 +92,7 @@ pub fn difference_row_descriptor() -> Vec<u8> {
     FileDescriptorSet { file: vec![timestamp, row] }.encode_to_vec()
 }
 
+/// The JSON schema (name, text) of [`super::SegmentLabel`].
 pub const SEGMENT_LABEL: (&str, &str) = (
     SEGMENT_LABEL_SCHEMA,
     r##"{
@@ -112,6 +113,7 @@ pub const SEGMENT_LABEL: (&str, &str) = (
 }"##,
 );
 
+/// The JSON schema (name, text) of [`super::SegmentBoundary`].
 pub const SEGMENT_BOUNDARY: (&str, &str) = (
     SEGMENT_BOUNDARY_SCHEMA,
     r##"{

@@ -13,6 +13,7 @@ use crate::format::SCENE_ATTRIBUTES_SCHEMA as ATTRIBUTE_SCHEMA;
 /// Scene-attribute vectors of a traversal, one row per kept frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Attributes {
+    /// The channel's topic, or the source in parentheses when computed (`(image-statistics)`).
     pub topic: String,
     /// D, the length of every vector.
     pub dims: usize,

@@ -25,9 +25,13 @@ pub struct FinishedRun {
     pub metadata: BTreeMap<String, String>,
     /// Per method (in the run's order), the match of every query frame.
     pub methods: Vec<(String, Vec<Match>)>,
+    /// Frames of the query traversal used (run metadata `query_frames`).
     pub query_frames: usize,
+    /// Frames of the reference traversal used (run metadata `reference_frames`).
     pub reference_frames: usize,
+    /// The run's `search.threshold`.
     pub threshold: f64,
+    /// The run's ground-truth tolerance, in reference frames (`tolerance`).
     pub tolerance: usize,
 }
 
@@ -102,18 +106,24 @@ pub fn read_run_recording(rec: &Recording, out_dir: &Path) -> Result<FinishedRun
 /// A matrix read back: `height` query rows of `width` reference values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MatrixRecord {
+    /// Reference frames (columns).
     pub width: usize,
+    /// Query frames (rows).
     pub height: usize,
+    /// height x width values, row-major.
     pub data: Vec<f32>,
 }
 
 /// Everything `semseq diff` compares, read from one side.
 #[derive(Debug, Clone, Default)]
 pub struct Output {
+    /// The `semseq.run` metadata record.
     pub metadata: Option<BTreeMap<String, String>>,
     /// Per method name, sorted by query index.
     pub matches: BTreeMap<String, Vec<PlaceMatch>>,
+    /// The segment label of every reference frame, when segmented.
     pub segments: Option<Vec<SegmentLabel>>,
+    /// The segment boundaries, when segmented.
     pub boundaries: Option<Vec<SegmentBoundary>>,
     /// `difference` and `<method>/enhanced`.
     pub matrices: BTreeMap<String, MatrixRecord>,
@@ -126,11 +136,14 @@ pub struct Output {
 /// most). The `semseq.run` metadata is the same in both, so it cannot tell them apart.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
+    /// `reference.semseq.mcap`.
     Reference,
+    /// `query.semseq.mcap`.
     Query,
 }
 
 impl Role {
+    /// What such a sidecar holds, for messages.
     pub fn describe(self) -> &'static str {
         match self {
             Role::Reference => "a reference sidecar (no matches, no difference rows)",

@@ -15,8 +15,11 @@ pub const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 /// One message, copied out of the recording.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RawMessage {
+    /// The channel id.
     pub channel: u16,
+    /// Log time (ns).
     pub log_time: u64,
+    /// The message bytes.
     pub data: Vec<u8>,
 }
 
@@ -155,6 +158,7 @@ fn special_kind(_: &std::fs::FileType) -> &'static str {
 }
 
 impl Recording {
+    /// Open the MCAP file at `path` (a regular file, not empty), mapped read-only, its chunk sizes checked and its summary read.
     pub fn open(path: &Path) -> Result<Self> {
         check_regular_file(path)?;
         let io = |source| Error::Io { path: path.to_path_buf(), source };
@@ -252,6 +256,7 @@ impl Recording {
         Ok((count, None))
     }
 
+    /// The whole file.
     pub fn bytes(&self) -> &[u8] {
         &self.mmap
     }

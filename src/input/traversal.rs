@@ -21,6 +21,7 @@ use crate::types::GreyImage;
 pub struct Traversal {
     /// The file as the user named it.
     pub path: PathBuf,
+    /// The image channel read.
     pub image_topic: String,
     /// Log time of each kept frame (ns).
     pub log_times: Vec<u64>,
@@ -32,12 +33,14 @@ pub struct Traversal {
     pub images: Vec<GreyImage>,
     /// Patch-normalised images (what SeqSLAM compares).
     pub normalised: Vec<Vec<u8>>,
+    /// The scene-attribute vectors of the kept frames, when read.
     pub attributes: Option<Attributes>,
     /// What was unusual about the recording (also logged as warnings): no summary, messages
     /// out of order, duplicate log times, skipped frames.
     pub warnings: Vec<String>,
     /// Wall time of reading and decoding, and of preprocessing.
     pub decode_time: std::time::Duration,
+    /// See `decode_time`.
     pub preprocess_time: std::time::Duration,
     /// For each kept frame, its index among the channel's frames after `--every` (the index
     /// ground truth uses); equal to the position unless bad frames were skipped.
@@ -57,7 +60,9 @@ pub struct Traversal {
 pub struct SkippedFrame {
     /// Index among the channel's frames after `--every`.
     pub index: usize,
+    /// Its log time (ns).
     pub log_time: u64,
+    /// Why it could not be decoded.
     pub reason: String,
 }
 
