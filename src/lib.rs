@@ -21,7 +21,7 @@
 //! [`command::diff`] `semseq diff` (regression comparison of two outputs), [`command::import`]
 //! packs an image folder into a traversal recording, [`command::info`] describes a recording and
 //! [`command::attributes`] runs a scene-attribute model over one.
-//! [`format`] holds the names, message structs and schemas both edges share.
+//! [`format`](mod@format) holds the names, message structs and schemas both edges share.
 //!
 //! # Front door
 //!

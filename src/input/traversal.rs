@@ -238,6 +238,19 @@ fn needed_attribute_channel<'c>(
     Ok(attr_channel.filter(|_| opts.need_attributes))
 }
 
+/// One frame after decoding and preprocessing: what a traversal keeps of it.
+struct Frame {
+    header_time: Option<u64>,
+    /// Recorded size (width, height).
+    size: (usize, usize),
+    /// After resize and crop.
+    image: GreyImage,
+    normalised: Vec<u8>,
+    /// Time spent decoding and preprocessing it.
+    decode: std::time::Duration,
+    preprocess: std::time::Duration,
+}
+
 /// Decode and preprocess the frames (log time, message data) in parallel, with a progress bar:
 /// one result per frame, in order, a frame's error as text.
 fn decode_in_parallel(
@@ -428,19 +441,6 @@ fn pair_attributes(
         kept.truncate(keep);
     }
     Ok(paired.attributes)
-}
-
-/// One frame after decoding and preprocessing: what a traversal keeps of it.
-struct Frame {
-    header_time: Option<u64>,
-    /// Recorded size (width, height).
-    size: (usize, usize),
-    /// After resize and crop.
-    image: GreyImage,
-    normalised: Vec<u8>,
-    /// Time spent decoding and preprocessing it.
-    decode: std::time::Duration,
-    preprocess: std::time::Duration,
 }
 
 /// The image messages of one channel (chosen as [`read_traversal`] chooses it), in log-time
