@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::attributes::run_model;
 use crate::error::{Error, Result};
-use crate::input::image_msg;
+use crate::input::image;
 use crate::input::{RawMessage, ReadOptions};
 use crate::model::{AttributeModel, Backend, Transform};
 use crate::output::commit::{Input, Target};
@@ -17,7 +17,9 @@ use crate::output::commit::{Input, Target};
 pub struct AttributesConfig {
     /// The recording whose frames are labelled.
     pub recording: PathBuf,
+    /// The ONNX model (its manifest beside it, `MODEL.json`).
     pub model: PathBuf,
+    /// The attribute recording to write.
     pub out: PathBuf,
     /// `--image-topic` (default: the only image channel).
     pub image_topic: Option<String>,
@@ -38,11 +40,17 @@ pub struct AttributesConfig {
 /// What `semseq attributes` did.
 #[derive(Debug, Clone)]
 pub struct AttributesReport {
+    /// Frames labelled.
     pub frames: usize,
+    /// D, the length of each vector.
     pub dims: usize,
+    /// The image topic read.
     pub image_topic: String,
+    /// The model's input size (height, width).
     pub input_size: (usize, usize),
+    /// How the raw outputs became [0, 1].
     pub transform: Transform,
+    /// Wall time of the whole command.
     pub seconds: f64,
 }
 
@@ -68,8 +76,7 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
     let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
     // Header times: the decoder's reading of each message (cheap next to the network).
-    let header_times: Vec<Option<u64>> =
-        frames.iter().map(|m| image_msg::header_time(images.schema, &m.data)).collect();
+    let header_times: Vec<Option<u64>> = frames.iter().map(|m| image::header_time(images.schema, &m.data)).collect();
     let metadata = model_metadata(&model, &cfg.recording, &images.topic);
     let labels = model.labels.clone().unwrap_or_default();
     let rows: Vec<(u64, u64, &[f64])> = frames

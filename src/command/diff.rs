@@ -33,7 +33,9 @@ use crate::input::outdir::{read_output, MatrixRecord, Output, Role};
 /// A `semseq diff` request.
 #[derive(Debug, Clone)]
 pub struct DiffConfig {
+    /// The expected output: an OUT_DIR or one of its sidecars (GOLDEN).
     pub golden: PathBuf,
+    /// The output compared with it (ACTUAL).
     pub actual: PathBuf,
     /// Largest accepted absolute difference of a score (uniqueness ratio) or posterior.
     pub score_tolerance: f64,
@@ -48,6 +50,8 @@ pub struct DiffConfig {
 }
 
 impl DiffConfig {
+    /// Compare `actual` with `golden` at the default tolerances, every metadata entry counted,
+    /// five examples per section.
     pub fn new(golden: PathBuf, actual: PathBuf) -> Self {
         DiffConfig {
             golden,
@@ -61,17 +65,23 @@ impl DiffConfig {
     }
 }
 
+/// Default [`DiffConfig::score_tolerance`]: scores and posteriors are written as f64.
 pub const DEFAULT_SCORE_TOLERANCE: f64 = 1e-6;
+/// Default [`DiffConfig::matrix_tolerance`]: matrix rows are f32.
 pub const DEFAULT_MATRIX_TOLERANCE: f64 = 1e-5;
 
 /// Largest differences found in a matrix.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct MatrixStats {
+    /// Reference frames (columns) of the larger of the two matrices.
     pub width: usize,
+    /// Query frames (rows) of the larger of the two matrices.
     pub height: usize,
     /// Elements beyond the tolerance.
     pub differing: usize,
+    /// The largest absolute difference of an element.
     pub max_abs_error: f64,
+    /// The largest relative difference of an element (see the module docs).
     pub max_rel_error: f64,
     /// Where the largest relative error is: (query row, reference column).
     pub worst: Option<(usize, usize)>,
@@ -80,25 +90,35 @@ pub struct MatrixStats {
 /// Differences in the matches of one method.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct MatchStats {
+    /// Queries on either side.
     pub queries: usize,
+    /// Queries whose match differs in any way (or that only one side has).
     pub differing: usize,
+    /// Queries whose matched reference frame differs.
     pub reference_index_differs: usize,
+    /// Queries accepted on one side only.
     pub accepted_differs: usize,
+    /// Queries whose score differs beyond the tolerance (or is defined on one side only).
     pub score_differs: usize,
+    /// The largest finite score difference.
     pub max_score_error: f64,
 }
 
 /// One compared item (metadata, a method's matches, the segments, a matrix).
 #[derive(Debug, Clone, Serialize)]
 pub struct Section {
+    /// What was compared (`metadata`, `vanilla matches`, `segment labels`, a matrix's name).
     pub name: String,
+    /// Equal within the tolerances.
     pub equal: bool,
     /// One line: what was compared and what was found.
     pub summary: String,
     /// The first differences, one line each.
     pub examples: Vec<String>,
+    /// The counts, for a section of matches.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub matches: Option<MatchStats>,
+    /// The largest differences, for a section of a matrix.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub matrix: Option<MatrixStats>,
 }
@@ -112,19 +132,28 @@ impl Section {
 /// The outcome of `semseq diff`.
 #[derive(Debug, Clone, Serialize)]
 pub struct DiffReport {
+    /// GOLDEN as given.
     pub golden: String,
+    /// ACTUAL as given.
     pub actual: String,
+    /// No section differs.
     pub equal: bool,
     /// Sections that differ.
     pub differences: usize,
+    /// The tolerance scores were compared at.
     pub score_tolerance: f64,
+    /// The tolerance matrices were compared at.
     pub matrix_tolerance: f64,
+    /// The semseq version that wrote GOLDEN, from its run metadata.
     pub golden_version: Option<String>,
+    /// The semseq version that wrote ACTUAL.
     pub actual_version: Option<String>,
+    /// Every comparison, in the order of the report.
     pub sections: Vec<Section>,
 }
 
 impl DiffReport {
+    /// The report as pretty JSON (`semseq diff --json`).
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("the report serialises")
     }
@@ -165,7 +194,11 @@ pub fn compare(golden: &Output, actual: &Output, cfg: &DiffConfig) -> DiffReport
     if cfg.strict_version || gv != av {
         let equal = gv == av || !cfg.strict_version;
         let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "(none)".into());
-        let note = if gv == av { String::new() } else { " (not counted: --strict-version counts it)".into() };
+        let note = if gv == av {
+            String::new()
+        } else {
+            crate::msg![" (not counted: ", crate::setting::Setting::StrictVersion, " counts it)"].worded()
+        };
         let summary = if gv == av {
             format!("semseq {}", show(&gv))
         } else {
@@ -298,36 +331,7 @@ fn compare_matches(
                 continue;
             }
         };
-        let mut what = Vec::new();
-        if gm.reference_index != am.reference_index {
-            stats.reference_index_differs += 1;
-            what.push(format!("reference {} -> {}", show_opt(gm.reference_index), show_opt(am.reference_index)));
-        }
-        if gm.accepted != am.accepted {
-            stats.accepted_differs += 1;
-            what.push(format!("accepted {} -> {}", gm.accepted, am.accepted));
-        }
-        let score_ok = match (gm.score, am.score) {
-            (Some(x), Some(y)) => {
-                let e = (x - y).abs();
-                if e.is_finite() {
-                    stats.max_score_error = stats.max_score_error.max(e);
-                }
-                e <= cfg.score_tolerance
-            }
-            (None, None) => true,
-            _ => false,
-        };
-        if !score_ok {
-            stats.score_differs += 1;
-            what.push(format!("score {} -> {}", show_opt(gm.score), show_opt(am.score)));
-        }
-        if gm.timestamp != am.timestamp {
-            what.push(format!(
-                "log time {}.{:09} -> {}.{:09}",
-                gm.timestamp.sec, gm.timestamp.nsec, am.timestamp.sec, am.timestamp.nsec
-            ));
-        }
+        let what = query_differences(gm, am, cfg.score_tolerance, &mut stats);
         if !what.is_empty() {
             stats.differing += 1;
             if examples.len() < cfg.examples {
@@ -335,10 +339,18 @@ fn compare_matches(
             }
         }
     }
-    let summary = if stats.differing == 0 {
+    let summary = match_summary(&stats, cfg.score_tolerance);
+    let mut s = Section::new(name, stats.differing == 0, summary, examples);
+    s.matches = Some(stats);
+    s
+}
+
+/// The one-line summary of a method's match comparison.
+fn match_summary(stats: &MatchStats, score_tolerance: f64) -> String {
+    if stats.differing == 0 {
         format!(
             "{} queries equal (max score difference {:.3e}, tolerance {:.1e})",
-            stats.queries, stats.max_score_error, cfg.score_tolerance
+            stats.queries, stats.max_score_error, score_tolerance
         )
     } else {
         format!(
@@ -348,13 +360,46 @@ fn compare_matches(
             stats.reference_index_differs,
             stats.accepted_differs,
             stats.score_differs,
-            cfg.score_tolerance,
+            score_tolerance,
             stats.max_score_error
         )
+    }
+}
+
+/// How the match of one query differs between GOLDEN and ACTUAL (empty: equal within
+/// `score_tolerance`), counted into `stats`.
+fn query_differences(gm: &PlaceMatch, am: &PlaceMatch, score_tolerance: f64, stats: &mut MatchStats) -> Vec<String> {
+    let mut what = Vec::new();
+    if gm.reference_index != am.reference_index {
+        stats.reference_index_differs += 1;
+        what.push(format!("reference {} -> {}", show_opt(gm.reference_index), show_opt(am.reference_index)));
+    }
+    if gm.accepted != am.accepted {
+        stats.accepted_differs += 1;
+        what.push(format!("accepted {} -> {}", gm.accepted, am.accepted));
+    }
+    let score_ok = match (gm.score, am.score) {
+        (Some(x), Some(y)) => {
+            let e = (x - y).abs();
+            if e.is_finite() {
+                stats.max_score_error = stats.max_score_error.max(e);
+            }
+            e <= score_tolerance
+        }
+        (None, None) => true,
+        _ => false,
     };
-    let mut s = Section::new(name, stats.differing == 0, summary, examples);
-    s.matches = Some(stats);
-    s
+    if !score_ok {
+        stats.score_differs += 1;
+        what.push(format!("score {} -> {}", show_opt(gm.score), show_opt(am.score)));
+    }
+    if gm.timestamp != am.timestamp {
+        what.push(format!(
+            "log time {}.{:09} -> {}.{:09}",
+            gm.timestamp.sec, gm.timestamp.nsec, am.timestamp.sec, am.timestamp.nsec
+        ));
+    }
+    what
 }
 
 fn compare_segments(golden: Option<&[SegmentLabel]>, actual: Option<&[SegmentLabel]>, cfg: &DiffConfig) -> Section {

@@ -2,7 +2,7 @@
 //!
 //! [`describe`] returns a [`RecordingInfo`]: the header, whether a summary is present, the
 //! messages per channel with schema and encodings, the time range, which channels semseq reads
-//! as images (the first frame decoded with [`crate::input::image_msg::decode`] for its size and
+//! as images (the first frame decoded with [`crate::input::image::decode`] for its size and
 //! encoding) and as scene attributes (with D), the `/semseq/...` channels of a semseq output or
 //! import, and the run's parameters (metadata record `semseq.run`). Its `Display` is the human
 //! form; it serialises (serde, fields in declaration order, maps sorted) for `--json`.
@@ -21,7 +21,7 @@ use crate::error::Result;
 use crate::format::{
     run_keys, SceneAttributes, Time, LABELS_METADATA, RUN_METADATA, SCENE_ATTRIBUTES_SCHEMA, TOPIC_PREFIX,
 };
-use crate::input::image_msg::{self, ImageSchema};
+use crate::input::image::{self, ImageSchema};
 use crate::input::survey::{self, ChannelRecord, SummaryFacts, Survey};
 use crate::input::Recording;
 
@@ -308,7 +308,7 @@ impl Lists {
 fn image_info(ch: &ChannelRecord, name: &str, kind: ImageSchema, frames: u64, first: Option<&[u8]>) -> ImageInfo {
     let (mut first_frame, mut first_frame_error) = (None, None);
     if let Some(data) = first {
-        match image_msg::decode(kind, data) {
+        match image::decode(kind, data) {
             Ok(d) => {
                 let format = recorded_format(name, &ch.message_encoding, data);
                 first_frame = Some(FrameInfo {

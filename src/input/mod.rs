@@ -12,12 +12,12 @@
 //!   ([`image_messages`], [`read_image_messages`]);
 //! - [`attributes`]: the attribute channel ([`Attributes`], [`read_attribute_file`]);
 //! - [`survey`]: what `semseq info` reports of a recording's records ([`survey::Survey`]);
-//! - [`image_msg`]: decoding one image message; [`ground_truth`]: the ground-truth files;
+//! - [`image`]: decoding one image message; [`ground_truth`]: the ground-truth files;
 //!   [`outdir`]: reading a finished run's output directory back.
 
 pub mod attributes;
 pub mod ground_truth;
-pub mod image_msg;
+pub mod image;
 pub mod outdir;
 pub mod recording;
 pub mod survey;

@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::image_msg::ImageSchema;
+use super::image::ImageSchema;
 use super::recording::{summary_lists_channels, Recording, MCAP_MAGIC};
 use crate::error::{Error, Result};
 use crate::format::SCENE_ATTRIBUTES_SCHEMA;

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::attributes::{attribute_channel, read_attributes, Attributes};
-use super::image_msg::{self, ImageSchema};
+use super::image::{self, ImageSchema};
 use super::recording::{describe_channel, RawMessage, Recording};
 use crate::error::{Error, Result};
 use crate::params::PreprocessParams;
@@ -87,10 +87,10 @@ pub struct ReadOptions {
     /// Drop frames that cannot be decoded (reported) instead of failing.
     pub skip_bad_frames: bool,
     /// Decode JPEG frames at reduced DCT scale, no smaller than the resize target
-    /// (`--jpeg-scaled-decode`, [`image_msg::decode_jpeg_scaled`]).
+    /// (`--jpeg-scaled-decode`, [`image::decode_jpeg_scaled`]).
     pub jpeg_scaled_decode: bool,
     /// The largest frame decoded, in pixels (`--max-frame-pixels`; default
-    /// [`image_msg::DEFAULT_MAX_FRAME_PIXELS`]): a larger one is a bad frame, refused from its
+    /// [`image::DEFAULT_MAX_FRAME_PIXELS`]): a larger one is a bad frame, refused from its
     /// header before its pixels are allocated.
     pub max_frame_pixels: u64,
 }
@@ -107,7 +107,7 @@ impl Default for ReadOptions {
             every: 0,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
-            max_frame_pixels: image_msg::DEFAULT_MAX_FRAME_PIXELS,
+            max_frame_pixels: image::DEFAULT_MAX_FRAME_PIXELS,
         }
     }
 }
@@ -269,7 +269,7 @@ fn decode_in_parallel(
         .par_iter()
         .map(|&(_, data)| {
             let start = std::time::Instant::now();
-            let r = image_msg::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).map(|d| {
+            let r = image::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).map(|d| {
                 let decoded = std::time::Instant::now();
                 let size = (d.image.width, d.image.height);
                 let (image, normalised) = preprocess_owned(d.image, pre);

@@ -2,6 +2,7 @@
 //! `rerun`), PNG plots ([`plot`]). Progress display is shared, in [`crate::progress`].
 
 pub mod commit;
+pub mod json;
 pub mod plot;
 pub mod recording;
 #[cfg(feature = "rerun")]
