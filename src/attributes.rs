@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::input::image::{self, ImageSchema};
-use crate::input::{Attributes, RawMessage, ReadOptions, Recording, Traversal};
+use crate::input::{Attributes, RawMessage, ReadOptions, Traversal};
 use crate::model::{AttributeModel, Backend, Transform};
 use crate::types::GreyImage;
 
@@ -146,6 +146,7 @@ impl AttributeSource for ImageStatistics {
 /// An ONNX scene-attribute model run on the traversal's colour frames (`--attributes
 /// model:MODEL.onnx`): the recording is read again for the colour pixels of the kept frames.
 pub struct ModelSource {
+    /// The loaded model with its manifest (input size, normalisation, transform, labels).
     pub model: AttributeModel,
 }
 
@@ -157,9 +158,8 @@ impl AttributeSource for ModelSource {
         self.model.labels.clone()
     }
     fn compute(&self, traversal: &Traversal) -> Result<Attributes> {
-        let rec = Recording::open(&traversal.path)?;
         let opts = ReadOptions { image_topic: Some(traversal.image_topic.clone()), ..ReadOptions::default() };
-        let images = crate::input::image_messages(&rec, &opts)?;
+        let images = crate::input::read_image_messages(&traversal.path, &opts)?;
         // Frame k of the traversal is message recorded_index[k] * every of the channel.
         let frames: Vec<&RawMessage> =
             traversal.recorded_index.iter().filter_map(|&i| images.messages.get(i * traversal.every)).collect();
@@ -194,7 +194,7 @@ pub fn run_model(
     frames: &[&RawMessage],
     max_frame_pixels: u64,
 ) -> Result<Vec<Vec<f64>>> {
-    let progress = crate::output::progress::bar(
+    let progress = crate::progress::bar(
         frames.len() as u64,
         &format!("attributes {} on {}", model.file_name(), crate::output::staging::file_name(path)),
     );
@@ -224,8 +224,11 @@ pub fn run_model(
 /// ATTRS.mcap`), paired with the reference frames by log time, else header time.
 #[derive(Debug, Clone)]
 pub struct FileSource {
+    /// The attribute recording (`ATTRS.mcap`).
     pub path: PathBuf,
+    /// Its attribute topic (`--attribute-topic`); `None`: the channel with schema `semseq.SceneAttributes`.
     pub topic: Option<String>,
+    /// How its recorded values become [0, 1] (`--attribute-transform`).
     pub transform: Transform,
 }
 

@@ -239,7 +239,7 @@ impl Grid<'_> {
     fn points(&self, ps: &[usize], rs: &[usize], segmentation: Option<&SegmentationResult>) -> Vec<SweepPoint> {
         let vanilla = self.run.methods.contains(&Method::Vanilla);
         let steps = ps.len() * (if vanilla { rs.len() } else { 0 } + segmentation.is_some() as usize);
-        let progress = crate::output::progress::bar(steps as u64, "sweep");
+        let progress = crate::progress::bar(steps as u64, "sweep");
         let mut points = Vec::new();
         for &p in ps {
             let run = self.run;

@@ -328,8 +328,7 @@ fn write_frames(
     frames: &Frames,
     truth: Option<&GroundTruth>,
 ) -> Result<Written> {
-    let progress =
-        crate::output::progress::bar(frames.kept.len() as u64, &format!("importing {}", display_path(&opts.folder)));
+    let progress = crate::progress::bar(frames.kept.len() as u64, &format!("importing {}", display_path(&opts.folder)));
     let mut formats: BTreeMap<String, usize> = BTreeMap::new();
     let mut first: Option<(u32, u32, usize)> = None;
     let mut truth_rows = 0;

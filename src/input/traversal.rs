@@ -1,0 +1,478 @@
+//! The frames of one traversal: the image channel chosen (the named topic, or the only one),
+//! its messages read in log-time order, decoded and preprocessed in parallel, paired with the
+//! scene-attribute vectors of the same frames ([`super::attributes`]).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use super::attributes::{attribute_channel, read_attributes, Attributes};
+use super::image::{self, ImageSchema};
+use super::recording::{describe_channel, RawMessage, Recording};
+use crate::error::{Error, Result};
+use crate::params::PreprocessParams;
+use crate::preprocess::preprocess_owned;
+use crate::types::GreyImage;
+
+/// One traversal, ready for the numeric stages.
+#[derive(Debug, Clone)]
+pub struct Traversal {
+    /// The file as the user named it.
+    pub path: PathBuf,
+    /// The image channel read.
+    pub image_topic: String,
+    /// Log time of each kept frame (ns).
+    pub log_times: Vec<u64>,
+    /// Header stamp of each kept frame (ns), where the message has one.
+    pub header_times: Vec<Option<u64>>,
+    /// Recorded frame size (width, height).
+    pub source_size: (usize, usize),
+    /// Grey images after resize and crop (for viewing).
+    pub images: Vec<GreyImage>,
+    /// Patch-normalised images (what SeqSLAM compares).
+    pub normalised: Vec<Vec<u8>>,
+    /// The scene-attribute vectors of the kept frames, when read.
+    pub attributes: Option<Attributes>,
+    /// What was unusual about the recording (also logged as warnings): no summary, messages
+    /// out of order, duplicate log times, skipped frames.
+    pub warnings: Vec<String>,
+    /// Wall time of reading and decoding, and of preprocessing.
+    pub decode_time: std::time::Duration,
+    /// See `decode_time`.
+    pub preprocess_time: std::time::Duration,
+    /// For each kept frame, its index among the channel's frames after `--every` (the index
+    /// ground truth uses); equal to the position unless bad frames were skipped.
+    pub recorded_index: Vec<usize>,
+    /// Frames dropped by `--skip-bad-frames`, in order.
+    pub skipped: Vec<SkippedFrame>,
+    /// The `--every` the frames were read with (frame k is image message
+    /// `recorded_index[k] * every` of the channel, in log-time order).
+    pub every: usize,
+    /// The pixel budget the frames were decoded with (`--max-frame-pixels`), for stages that
+    /// decode them again (an attribute model's colour frames).
+    pub max_frame_pixels: u64,
+}
+
+/// A frame that could not be decoded and was dropped (`--skip-bad-frames`).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct SkippedFrame {
+    /// Index among the channel's frames after `--every`.
+    pub index: usize,
+    /// Its log time (ns).
+    pub log_time: u64,
+    /// Why it could not be decoded.
+    pub reason: String,
+}
+
+/// What to read from a recording.
+#[derive(Debug, Clone)]
+pub struct ReadOptions {
+    /// `--image-topic` (or the per-side flag); `None`: the only image channel.
+    pub image_topic: Option<String>,
+    /// The setting that gives the topic, for error messages (default
+    /// [`Setting::ImageTopic`](crate::setting::Setting::ImageTopic)).
+    pub image_topic_setting: crate::setting::Setting,
+    /// `--attribute-topic`; `None`: the channel with schema `semseq.SceneAttributes`.
+    pub attribute_topic: Option<String>,
+    /// Whether attributes must be present (semantic method on the reference).
+    pub need_attributes: bool,
+    /// How recorded attribute values become [0, 1] (`--attribute-transform`, default none).
+    pub attribute_transform: crate::model::Transform,
+    /// The method needing them, for error messages.
+    pub method_name: String,
+    /// Keep every N-th image.
+    pub every: usize,
+    /// Drop frames that cannot be decoded (reported) instead of failing.
+    pub skip_bad_frames: bool,
+    /// Decode JPEG frames at reduced DCT scale, no smaller than the resize target
+    /// (`--jpeg-scaled-decode`, [`image::decode_jpeg_scaled`]).
+    pub jpeg_scaled_decode: bool,
+    /// The largest frame decoded, in pixels (`--max-frame-pixels`; default
+    /// [`image::DEFAULT_MAX_FRAME_PIXELS`]): a larger one is a bad frame, refused from its
+    /// header before its pixels are allocated.
+    pub max_frame_pixels: u64,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions {
+            image_topic: None,
+            image_topic_setting: crate::setting::Setting::ImageTopic,
+            attribute_topic: None,
+            need_attributes: false,
+            attribute_transform: Default::default(),
+            method_name: String::new(),
+            every: 0,
+            skip_bad_frames: false,
+            jpeg_scaled_decode: false,
+            max_frame_pixels: image::DEFAULT_MAX_FRAME_PIXELS,
+        }
+    }
+}
+
+fn image_schema_of(ch: &mcap::Channel) -> Option<ImageSchema> {
+    let s = ch.schema.as_ref()?;
+    ImageSchema::detect(&s.name, &s.encoding, &ch.message_encoding)
+}
+
+/// Pick the image channel: the named topic, or the only one.
+fn pick_image_channel(
+    path: &Path,
+    channels: &BTreeMap<u16, Arc<mcap::Channel<'_>>>,
+    opts: &ReadOptions,
+) -> Result<(u16, String, ImageSchema)> {
+    let images: Vec<_> = channels.values().filter(|c| image_schema_of(c).is_some()).collect();
+    let listed = |v: &[&Arc<mcap::Channel>]| v.iter().map(|c| describe_channel(c)).collect::<Vec<_>>();
+    match &opts.image_topic {
+        Some(topic) => {
+            let Some(ch) = channels.values().find(|c| &c.topic == topic) else {
+                return Err(Error::TopicNotFound {
+                    path: path.to_path_buf(),
+                    topic: topic.clone(),
+                    setting: opts.image_topic_setting,
+                    kind: "image".into(),
+                    available: listed(&images),
+                });
+            };
+            let schema = image_schema_of(ch).ok_or_else(|| Error::UnsupportedSchema {
+                path: path.to_path_buf(),
+                topic: topic.clone(),
+                schema: ch.schema.as_ref().map_or(String::new(), |s| s.name.clone()),
+                encoding: ch.message_encoding.clone(),
+                kind: "images".into(),
+            })?;
+            Ok((ch.id, ch.topic.clone(), schema))
+        }
+        None => match images.as_slice() {
+            [only] => Ok((only.id, only.topic.clone(), image_schema_of(only).expect("filtered"))),
+            [] => Err(Error::NoImageChannel {
+                path: path.to_path_buf(),
+                available: channels.values().map(|c| describe_channel(c)).collect(),
+            }),
+            many => Err(Error::AmbiguousImageChannel {
+                path: path.to_path_buf(),
+                count: many.len(),
+                setting: opts.image_topic_setting,
+                available: listed(many),
+            }),
+        },
+    }
+}
+
+/// Read and preprocess one traversal.
+pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
+    read_recording(&Recording::open(path)?, opts, pre)
+}
+
+/// [`read_traversal`] of a recording already open (or held in memory: [`Recording::from_bytes`]).
+pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
+    let clock = std::time::Instant::now();
+    let path = rec.path();
+    let channels = rec.channels()?;
+    if channels.is_empty() && rec.is_truncated() {
+        return Err(Error::NothingRecovered { path: path.to_path_buf() });
+    }
+    let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
+    let attr_channel = needed_attribute_channel(path, &channels, opts)?;
+    let mut ids = vec![image_id];
+    ids.extend(attr_channel.as_ref().map(|c| c.id));
+    let (messages, mut notes) = rec.messages(&ids)?;
+    for n in &notes {
+        log::warn!("{n}");
+    }
+    let images: Vec<(u64, &[u8])> = messages
+        .iter()
+        .filter(|m| m.channel == image_id)
+        .map(|m| (m.log_time, m.data.as_slice()))
+        .step_by(opts.every.max(1))
+        .collect();
+    if images.is_empty() {
+        return Err(Error::NoFrames { path: path.to_path_buf(), topic: image_topic });
+    }
+    let results = decode_in_parallel(path, schema, &images, opts, pre);
+    let decoded = keep_decoded(path, &image_topic, &images, results, opts.skip_bad_frames)?;
+    if let Some(note) = skipped_note(path, &decoded.skipped, images.len()) {
+        log::warn!("{note}");
+        notes.push(note);
+    }
+    let source_size = check_decoded(path, &image_topic, &images, &decoded)?;
+    let (decode_time, preprocess_time) = split_wall_time(clock.elapsed(), &decoded.frames);
+    let (mut kept, skipped) = Kept::from_decoded(decoded, &images);
+    let attributes = match attr_channel {
+        None => None,
+        Some(ch) => Some(pair_attributes(rec, &ch, &messages, opts, &mut kept, &mut notes)?),
+    };
+    let (images, normalised) = kept.processed.into_iter().unzip();
+    Ok(Traversal {
+        path: path.to_path_buf(),
+        image_topic,
+        log_times: kept.log_times,
+        header_times: kept.header_times,
+        source_size,
+        images,
+        normalised,
+        attributes,
+        warnings: notes,
+        decode_time,
+        preprocess_time,
+        recorded_index: kept.recorded_index,
+        skipped,
+        every: opts.every.max(1),
+        max_frame_pixels: opts.max_frame_pixels,
+    })
+}
+
+/// The attribute channel [`read_recording`] reads: the one `opts` names or finds, when the
+/// method needs attributes (an error when it needs them and there is none).
+fn needed_attribute_channel<'c>(
+    path: &Path,
+    channels: &BTreeMap<u16, Arc<mcap::Channel<'c>>>,
+    opts: &ReadOptions,
+) -> Result<Option<Arc<mcap::Channel<'c>>>> {
+    let attr_channel = attribute_channel(path, channels, opts.attribute_topic.as_deref())?;
+    if opts.need_attributes && attr_channel.is_none() {
+        return Err(Error::NoAttributeChannel { path: path.to_path_buf(), method: opts.method_name.clone() });
+    }
+    Ok(attr_channel.filter(|_| opts.need_attributes))
+}
+
+/// One frame after decoding and preprocessing: what a traversal keeps of it.
+struct Frame {
+    header_time: Option<u64>,
+    /// Recorded size (width, height).
+    size: (usize, usize),
+    /// After resize and crop.
+    image: GreyImage,
+    normalised: Vec<u8>,
+    /// Time spent decoding and preprocessing it.
+    decode: std::time::Duration,
+    preprocess: std::time::Duration,
+}
+
+/// Decode and preprocess the frames (log time, message data) in parallel, with a progress bar:
+/// one result per frame, in order, a frame's error as text.
+fn decode_in_parallel(
+    path: &Path,
+    schema: ImageSchema,
+    images: &[(u64, &[u8])],
+    opts: &ReadOptions,
+    pre: &PreprocessParams,
+) -> Vec<std::result::Result<Frame, String>> {
+    let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
+    let progress =
+        crate::progress::bar(images.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
+    // Decoded and preprocessed frame by frame: a full-resolution frame lives only until its
+    // 64x32 results are made, so memory is threads x one frame, not the whole traversal.
+    let results = images
+        .par_iter()
+        .map(|&(_, data)| {
+            let start = std::time::Instant::now();
+            let r = image::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).map(|d| {
+                let decoded = std::time::Instant::now();
+                let size = (d.image.width, d.image.height);
+                let (image, normalised) = preprocess_owned(d.image, pre);
+                Frame {
+                    header_time: d.header_time,
+                    size,
+                    image,
+                    normalised,
+                    decode: decoded - start,
+                    preprocess: decoded.elapsed(),
+                }
+            });
+            progress.inc(1);
+            r
+        })
+        .collect();
+    progress.finish_and_clear();
+    results
+}
+
+/// The frames that decoded, and those dropped (`--skip-bad-frames`).
+struct Decoded {
+    frames: Vec<Frame>,
+    /// For each frame, its index among the channel's frames after `--every`.
+    recorded_index: Vec<usize>,
+    skipped: Vec<SkippedFrame>,
+}
+
+/// Keep the frames that decoded; a frame that did not is dropped with `skip_bad_frames`, else
+/// an error.
+fn keep_decoded(
+    path: &Path,
+    topic: &str,
+    images: &[(u64, &[u8])],
+    results: Vec<std::result::Result<Frame, String>>,
+    skip_bad_frames: bool,
+) -> Result<Decoded> {
+    let mut decoded = Decoded {
+        frames: Vec::with_capacity(images.len()),
+        recorded_index: Vec::with_capacity(images.len()),
+        skipped: Vec::new(),
+    };
+    for (index, (r, &(log_time, _))) in results.into_iter().zip(images).enumerate() {
+        match r {
+            Ok(d) => {
+                decoded.frames.push(d);
+                decoded.recorded_index.push(index);
+            }
+            Err(reason) if skip_bad_frames => decoded.skipped.push(SkippedFrame { index, log_time, reason }),
+            Err(reason) => {
+                return Err(Error::BadFrame {
+                    path: path.to_path_buf(),
+                    topic: topic.to_string(),
+                    index,
+                    log_time,
+                    reason: format!("{reason} (--skip-bad-frames drops such frames)"),
+                })
+            }
+        }
+    }
+    Ok(decoded)
+}
+
+/// The warning for the frames `--skip-bad-frames` dropped (none when none were).
+fn skipped_note(path: &Path, skipped: &[SkippedFrame], frames: usize) -> Option<String> {
+    if skipped.is_empty() {
+        return None;
+    }
+    let first: Vec<String> = skipped
+        .iter()
+        .take(3)
+        .map(|s| format!("frame {} at log time {} ns: {}", s.index, s.log_time, s.reason))
+        .collect();
+    Some(format!(
+        "{}: skipped {} of {} frames that could not be decoded (--skip-bad-frames), e.g. {}",
+        crate::display::display_path(path),
+        skipped.len(),
+        frames,
+        first.join("; ")
+    ))
+}
+
+/// The recorded frame size (width, height): at least one frame decoded, all of one size.
+fn check_decoded(path: &Path, topic: &str, images: &[(u64, &[u8])], decoded: &Decoded) -> Result<(usize, usize)> {
+    let Some(first) = decoded.frames.first().map(|d| d.size) else {
+        return Err(Error::BadFrame {
+            path: path.to_path_buf(),
+            topic: topic.to_string(),
+            index: 0,
+            log_time: images[0].0,
+            reason: format!("none of the {} frames can be decoded: {}", images.len(), decoded.skipped[0].reason),
+        });
+    };
+    if let Some((index, d)) = decoded.frames.iter().enumerate().find(|(_, d)| d.size != first) {
+        return Err(Error::FrameSizeMismatch { path: path.to_path_buf(), index, first, other: d.size });
+    }
+    Ok(first)
+}
+
+/// Decoding and preprocessing ran interleaved: the wall time is split between them in
+/// proportion to the time the frames spent in each. Returns (decode, preprocess).
+fn split_wall_time(wall: std::time::Duration, frames: &[Frame]) -> (std::time::Duration, std::time::Duration) {
+    let (in_decode, in_preprocess): (std::time::Duration, std::time::Duration) =
+        frames.iter().fold(Default::default(), |(a, b), f| (a + f.decode, b + f.preprocess));
+    let total = (in_decode + in_preprocess).as_secs_f64();
+    let decode_time = if total > 0.0 { wall.mul_f64(in_decode.as_secs_f64() / total) } else { wall };
+    (decode_time, wall.saturating_sub(decode_time))
+}
+
+/// The kept frames as a traversal holds them, column by column.
+struct Kept {
+    log_times: Vec<u64>,
+    header_times: Vec<Option<u64>>,
+    recorded_index: Vec<usize>,
+    /// (grey image after resize and crop, patch-normalised image).
+    processed: Vec<(GreyImage, Vec<u8>)>,
+}
+
+impl Kept {
+    /// The columns of the decoded frames, and the frames skipped.
+    fn from_decoded(decoded: Decoded, images: &[(u64, &[u8])]) -> (Kept, Vec<SkippedFrame>) {
+        let kept = Kept {
+            log_times: decoded.recorded_index.iter().map(|&i| images[i].0).collect(),
+            header_times: decoded.frames.iter().map(|d| d.header_time).collect(),
+            recorded_index: decoded.recorded_index,
+            processed: decoded.frames.into_iter().map(|f| (f.image, f.normalised)).collect(),
+        };
+        (kept, decoded.skipped)
+    }
+
+    /// Keep only the first `keep` frames.
+    fn truncate(&mut self, keep: usize) {
+        self.log_times.truncate(keep);
+        self.header_times.truncate(keep);
+        self.recorded_index.truncate(keep);
+        self.processed.truncate(keep);
+    }
+}
+
+/// Pair the attribute vectors of `ch` with the kept frames; in a cut-off file, the last frames
+/// whose vectors were lost with the rest of their chunk are dropped (with a warning).
+fn pair_attributes(
+    rec: &Recording,
+    ch: &mcap::Channel,
+    messages: &[RawMessage],
+    opts: &ReadOptions,
+    kept: &mut Kept,
+    notes: &mut Vec<String>,
+) -> Result<Attributes> {
+    let path = rec.path();
+    let (log_times, header_times) = (&kept.log_times, &kept.header_times);
+    let paired =
+        read_attributes(path, ch, messages, log_times, header_times, opts.attribute_transform, rec.is_truncated())?;
+    if let Some(n) = paired.note {
+        log::warn!("{n}");
+        notes.push(n);
+    }
+    if paired.dropped > 0 {
+        let keep = kept.log_times.len() - paired.dropped;
+        let note = format!(
+            "{}: the recording is cut off: dropped the last {} of {} frames (from log time {} ns), whose attribute vectors are in the lost part",
+            crate::display::display_path(path),
+            paired.dropped,
+            kept.log_times.len(),
+            kept.log_times[keep]
+        );
+        log::warn!("{note}");
+        notes.push(note);
+        kept.truncate(keep);
+    }
+    Ok(paired.attributes)
+}
+
+/// The image messages of one channel (chosen as [`read_traversal`] chooses it), in log-time
+/// order, not decoded: every message, before `--every`.
+pub struct ImageMessages {
+    /// The channel's topic.
+    pub topic: String,
+    /// How its messages are decoded.
+    pub schema: ImageSchema,
+    /// Its messages (only this channel's), in log-time order.
+    pub messages: Vec<RawMessage>,
+}
+
+/// [`image_messages`] of the recording at `path`: what re-reads a traversal's frames in colour
+/// (an attribute model's input, [`crate::attributes::ModelSource`], `semseq attributes`).
+pub fn read_image_messages(path: &Path, opts: &ReadOptions) -> Result<ImageMessages> {
+    image_messages(&Recording::open(path)?, opts)
+}
+
+/// The image channel of `rec` that `opts` names (or the only one) and its messages.
+pub fn image_messages(rec: &Recording, opts: &ReadOptions) -> Result<ImageMessages> {
+    let channels = rec.channels()?;
+    if channels.is_empty() && rec.is_truncated() {
+        return Err(Error::NothingRecovered { path: rec.path().to_path_buf() });
+    }
+    let (id, topic, schema) = pick_image_channel(rec.path(), &channels, opts)?;
+    let (messages, notes) = rec.messages(&[id])?;
+    for n in &notes {
+        log::warn!("{n}");
+    }
+    if messages.is_empty() {
+        return Err(Error::NoFrames { path: rec.path().to_path_buf(), topic });
+    }
+    Ok(ImageMessages { topic, schema, messages })
+}
