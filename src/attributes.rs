@@ -196,7 +196,7 @@ pub fn run_model(
 ) -> Result<Vec<Vec<f64>>> {
     let progress = crate::progress::bar(
         frames.len() as u64,
-        &format!("attributes {} on {}", model.file_name(), crate::output::staging::file_name(path)),
+        &format!("attributes {} on {}", model.file_name(), crate::display::file_name(path)),
     );
     let decode = |k: usize| {
         let m = frames[k];
@@ -234,7 +234,7 @@ pub struct FileSource {
 
 impl AttributeSource for FileSource {
     fn name(&self) -> String {
-        format!("file:{}", crate::output::staging::file_name(&self.path))
+        format!("file:{}", crate::display::file_name(&self.path))
     }
     fn labels(&self) -> Option<Vec<String>> {
         None
@@ -307,8 +307,8 @@ impl SourceKind {
         match self {
             SourceKind::Recorded => "recorded".into(),
             SourceKind::ImageStatistics => "image-statistics".into(),
-            SourceKind::Model(p) => format!("model:{}", crate::output::staging::file_name(p)),
-            SourceKind::File(p) => format!("file:{}", crate::output::staging::file_name(p)),
+            SourceKind::Model(p) => format!("model:{}", crate::display::file_name(p)),
+            SourceKind::File(p) => format!("file:{}", crate::display::file_name(p)),
         }
     }
     /// Whether the reference recording must carry an attribute channel.

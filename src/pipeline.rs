@@ -58,7 +58,7 @@ pub struct SegmentationResult {
 }
 
 /// A segmentation given as segments (`--segments FILE`, parsed by
-/// [`crate::segment::file::parse_segments`]): labels from the segments, posterior 1, no model.
+/// [`crate::input::segments::parse_segments`]): labels from the segments, posterior 1, no model.
 pub fn given_segmentation(segments: Vec<Segment>, source: SegmentationSource) -> SegmentationResult {
     let labels: Vec<usize> = segments.iter().flat_map(|s| std::iter::repeat_n(s.label, s.len())).collect();
     SegmentationResult {

@@ -115,7 +115,7 @@ pub fn model_metadata(model: &AttributeModel, recording: &Path, image_topic: &st
         "transform": model.transform.name(),
     });
     m.insert("preprocessing".to_string(), pre.to_string());
-    m.insert("source_recording".to_string(), crate::output::staging::file_name(recording));
+    m.insert("source_recording".to_string(), crate::display::file_name(recording));
     m.insert("image_topic".to_string(), image_topic.to_string());
     m.insert("backend".to_string(), model.backend.to_string());
     m.insert("semseq_version".to_string(), env!("CARGO_PKG_VERSION").to_string());

@@ -211,11 +211,6 @@ pub struct MetadataInfo {
     pub entries: BTreeMap<String, String>,
 }
 
-/// `sec.nnnnnnnnn`, the way semseq prints log times.
-pub fn format_time(ns: u64) -> String {
-    format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)
-}
-
 fn format_size(bytes: u64) -> String {
     match bytes {
         b if b >= 1 << 30 => format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64),
@@ -523,8 +518,8 @@ impl RecordingInfo {
                 "messages:    {} on {}, log time {} .. {} s (duration {:.3} s)",
                 self.messages,
                 plural(self.channels.len(), "channel"),
-                format_time(a.nanos()),
-                format_time(b.nanos()),
+                crate::display::format_time(a.nanos()),
+                crate::display::format_time(b.nanos()),
                 self.duration_s
             ),
             _ => writeln!(f, "messages:    0 on {}", plural(self.channels.len(), "channel")),

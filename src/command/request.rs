@@ -7,12 +7,12 @@
 use std::path::PathBuf;
 
 use crate::attributes::SourceKind;
+use crate::display::file_name;
 use crate::error::{Error, Result};
 use crate::input::ground_truth::GroundTruthSource;
 use crate::input::{read_traversal, ReadOptions, Traversal};
 use crate::output::commit::Input;
 use crate::output::sidecar::ChunkCompression;
-use crate::output::staging::file_name;
 use crate::params::Params;
 use crate::pipeline::{given_segmentation, segment_for, AttributeMatrix, SegmentationResult, SegmentationSource};
 use crate::setting::Setting;
@@ -47,7 +47,7 @@ pub struct RunConfig {
     /// `--model-backend`: the engine of `--attributes model:M.onnx`.
     pub model_backend: crate::model::Backend,
     /// `--segments FILE`: a given segmentation of the reference instead of the HMM (CSV or
-    /// MCAP, [`crate::segment::file::parse_segments`]); the semantic method then needs no
+    /// MCAP, [`crate::input::segments::parse_segments`]); the semantic method then needs no
     /// attributes.
     pub segments: Option<PathBuf>,
     /// Ground truth to evaluate the matches against; `None`: no evaluation.
@@ -175,7 +175,7 @@ pub fn reference_segmentation(
         crate::input::check_regular_file(path)?;
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.clone(), source })?;
         let n = reference.log_times.len();
-        let segs = crate::segment::file::parse_segments(&bytes, n)
+        let segs = crate::input::segments::parse_segments(&bytes, n)
             .map_err(|source| Error::SegmentsFile { path: path.clone(), source })?;
         log::info!("segmentation from {}: {} segments", crate::display::display_path(path), segs.len());
         Some(given_segmentation(segs, SegmentationSource::File(file_name(path))))

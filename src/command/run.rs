@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use super::request::{read_inputs, reference_segmentation};
 pub use super::request::{RunConfig, DEFAULT_RRD_MAX_SIDE};
 use crate::attributes::SourceKind;
+use crate::display::file_name;
 use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth};
 use crate::format::{run_keys, QUERY_SIDECAR, REFERENCE_SIDECAR, RRD_FILE};
@@ -17,7 +18,6 @@ use crate::input::ground_truth;
 use crate::input::Traversal;
 use crate::output::commit::Target;
 use crate::output::sidecar::{self, ChunkCompression};
-use crate::output::staging::file_name;
 use crate::params::Params;
 use crate::pipeline::{
     difference_timed, enhance_and_search, run_streaming, PipelineResult, SegmentationResult, SegmentationSource,

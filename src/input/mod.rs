@@ -13,13 +13,15 @@
 //! - [`attributes`]: the attribute channel ([`Attributes`], [`read_attribute_file`]);
 //! - [`survey`]: what `semseq info` reports of a recording's records ([`survey::Survey`]);
 //! - [`image`]: decoding one image message; [`ground_truth`]: the ground-truth files;
-//!   [`outdir`]: reading a finished run's output directory back.
+//!   [`outdir`]: reading a finished run's output directory back; [`segments`]: a given
+//!   segmentation file.
 
 pub mod attributes;
 pub mod ground_truth;
 pub mod image;
 pub mod outdir;
 pub mod recording;
+pub mod segments;
 pub mod survey;
 pub mod traversal;
 

@@ -205,7 +205,7 @@ pub fn read_output(path: &Path) -> Result<Output> {
                 path: path.to_path_buf(),
                 reason: format!(
                     "{} is {}, not what its name says (the sidecars are swapped or renamed)",
-                    crate::display::display_name(&crate::output::staging::file_name(f)),
+                    crate::display::display_name(&crate::display::file_name(f)),
                     role.describe()
                 ),
             });

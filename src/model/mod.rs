@@ -460,7 +460,7 @@ impl AttributeModel {
 
     /// The file name, for metadata and the Rerun view.
     pub fn file_name(&self) -> String {
-        crate::output::staging::file_name(&self.path)
+        crate::display::file_name(&self.path)
     }
 
     /// A frame (interleaved RGB, `w x h`) as the model's input: resized to its H x W like

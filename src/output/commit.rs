@@ -26,9 +26,10 @@ use std::path::{Component, Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::display::file_name;
 use crate::error::{Error, Result};
 use crate::msg;
-use crate::output::staging::{file_name, sibling, Staging};
+use crate::output::staging::{sibling, Staging};
 use crate::setting::{Message, Setting};
 
 use crate::format::MARKER;

@@ -3,10 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-/// The file name only (no directories): what metadata and recording ids may name.
-pub fn file_name(p: &Path) -> String {
-    p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
-}
+use crate::display::file_name;
 
 /// `.NAME.TAG-PID` next to `out`.
 pub fn sibling(out: &Path, tag: &str) -> PathBuf {

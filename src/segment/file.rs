@@ -1,6 +1,6 @@
 //! A given segmentation instead of the HMM (`--segments FILE`): CSV rows `first,last[,label]`
-//! or the `/semseq/segment_boundary` channel of an MCAP file (as `semseq run` writes it in
-//! `reference.semseq.mcap`).
+//! ([`parse_segments_csv`]) or the `/semseq/segment_boundary` channel of an MCAP file (as
+//! `semseq run` writes it in `reference.semseq.mcap`, read by [`crate::input::segments`]).
 //!
 //! Indices are 0-based, inclusive, and count the reference frames the pipeline sees (after
 //! `--every` and `--skip-bad-frames`). The segments must cover `0..n` exactly, in order: a gap,
@@ -16,25 +16,13 @@ use crate::types::Segment;
 pub struct SegmentsError {
     /// Where: "line 3" of a CSV, "boundary message 2" of an MCAP; `None` for the whole file.
     pub row: Option<String>,
+    /// What is wrong with it.
     pub reason: String,
 }
 
-fn err(row: Option<String>, reason: impl Into<String>) -> SegmentsError {
+/// A [`SegmentsError`] at `row` (`None`: the whole file).
+pub fn err(row: Option<String>, reason: impl Into<String>) -> SegmentsError {
     SegmentsError { row, reason: reason.into() }
-}
-
-/// The MCAP magic bytes.
-const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
-
-/// Parses a segmentation of `n` reference frames from a file's bytes: an MCAP file (by its
-/// magic) or CSV text.
-pub fn parse_segments(bytes: &[u8], n: usize) -> Result<Vec<Segment>, SegmentsError> {
-    if bytes.starts_with(MCAP_MAGIC) {
-        parse_segments_mcap(bytes, n)
-    } else {
-        let text = std::str::from_utf8(bytes).map_err(|e| err(None, format!("neither MCAP nor UTF-8 text: {e}")))?;
-        parse_segments_csv(text, n)
-    }
 }
 
 /// CSV rows `first,last[,label]` (0-based inclusive frame indices; label default = row index);
@@ -71,31 +59,13 @@ fn first_line(text: &str) -> usize {
     text.lines().position(|l| !l.trim().is_empty()).unwrap_or(0)
 }
 
-/// The `/semseq/segment_boundary` messages of an MCAP file, in the order they were written.
-pub fn parse_segments_mcap(bytes: &[u8], n: usize) -> Result<Vec<Segment>, SegmentsError> {
-    use crate::input::Recording;
-    let name = std::path::Path::new("segments");
-    let rec = Recording::from_bytes(name, bytes.to_vec()).map_err(|e| err(None, e.to_string()))?;
-    let channels = rec.channels().map_err(|e| err(None, e.to_string()))?;
-    let ids: Vec<u16> =
-        channels.iter().filter(|(_, c)| c.topic == crate::format::SEGMENT_BOUNDARY_TOPIC).map(|(&id, _)| id).collect();
-    if ids.is_empty() {
-        let topics: Vec<String> = channels.values().map(|c| c.topic.clone()).collect();
-        return Err(err(None, format!("no /semseq/segment_boundary channel (channels: {})", topics.join(", "))));
-    }
-    let (messages, _) = rec.messages(&ids).map_err(|e| err(None, e.to_string()))?;
-    let mut rows = Vec::new();
-    for (k, m) in messages.iter().enumerate() {
-        let at = || Some(format!("boundary message {k}"));
-        let b: crate::format::SegmentBoundary =
-            serde_json::from_slice(&m.data).map_err(|e| err(at(), format!("not a segment boundary: {e}")))?;
-        rows.push((at(), b.segment_start, b.segment_end, Some(b.label)));
-    }
-    check(rows, n)
-}
+/// One row of a segmentation file: where it is (for messages), its first and last frame, and
+/// its label if it has one.
+pub type SegmentRow = (Option<String>, usize, usize, Option<usize>);
 
-/// Checks that the rows cover `0..n` exactly, in order, and makes the segments.
-fn check(rows: Vec<(Option<String>, usize, usize, Option<usize>)>, n: usize) -> Result<Vec<Segment>, SegmentsError> {
+/// Checks that the rows cover `0..n` exactly, in order, and makes the segments (a row without a
+/// label takes its index).
+pub fn check(rows: Vec<SegmentRow>, n: usize) -> Result<Vec<Segment>, SegmentsError> {
     if rows.is_empty() {
         return Err(err(None, "no segments"));
     }
@@ -156,7 +126,6 @@ mod tests {
         let s = parse_segments_csv("first,last,label\n0,4,2\n5,5\n\n6,9,2\n", 10).unwrap();
         assert_eq!(spans(&s), vec![(0, 4, 2), (5, 5, 1), (6, 9, 2)]);
         assert_eq!(s.iter().map(|s| s.id).collect::<Vec<_>>(), vec![0, 1, 2]);
-        assert_eq!(parse_segments(b"0,9\n", 10).unwrap().len(), 1);
     }
 
     #[test]

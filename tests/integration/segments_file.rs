@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use semseq::input::outdir::read_output;
-use semseq::segment::file::parse_segments;
+use semseq::input::segments::parse_segments;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

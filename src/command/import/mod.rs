@@ -32,6 +32,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::PathBuf;
 
+use crate::display::file_name;
 use crate::display::{display_name, display_path};
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
@@ -39,7 +40,6 @@ use crate::format::{CROP_METADATA, GROUND_TRUTH_TOPIC, IMPORT_METADATA};
 use crate::input::ground_truth::GroundTruthRows;
 use crate::output::commit::{Input, Target};
 use crate::output::recording::{ImageEncoding, TraversalWriter};
-use crate::output::staging::file_name;
 use crate::setting::Setting;
 pub use csv::parse_seconds;
 use csv::AttributeTable;
@@ -411,7 +411,7 @@ fn import_metadata(opts: &ImportOptions, glob: &Glob, images: usize, frames: usi
     match &opts.timing {
         Timing::Rate { hz, start_ns } => {
             put("rate_hz", hz.to_string());
-            put("start", crate::command::info::format_time(*start_ns));
+            put("start", crate::display::format_time(*start_ns));
         }
         Timing::Times(p) => put("times_file", file_name(p)),
     }
@@ -451,8 +451,8 @@ impl fmt::Display for ImportReport {
         writeln!(
             f,
             "log times:   {} .. {} s",
-            crate::command::info::format_time(self.first_time),
-            crate::command::info::format_time(self.last_time)
+            crate::display::format_time(self.first_time),
+            crate::display::format_time(self.last_time)
         )?;
         if let Some(d) = self.attribute_dims {
             let labels = self.attribute_labels.as_ref().map_or("no names".to_string(), |l| {

@@ -22,7 +22,7 @@ fn origin_line(origin: &AttributeOrigin, dims: usize) -> String {
             None => format!("attributes: {} (D = {dims})", origin.source.name()),
         },
         SourceKind::File(p) => {
-            format!("attributes: file {} ({}, D = {dims}){made_by}", crate::output::staging::file_name(p), origin.topic)
+            format!("attributes: file {} ({}, D = {dims}){made_by}", crate::display::file_name(p), origin.topic)
         }
         SourceKind::Recorded => format!("attributes: recorded ({}, D = {dims}){made_by}", origin.topic),
         SourceKind::ImageStatistics => {
