@@ -325,7 +325,10 @@ fn keep_decoded(
                     topic: topic.to_string(),
                     index,
                     log_time,
-                    reason: format!("{reason} (--skip-bad-frames drops such frames)"),
+                    reason: format!(
+                        "{reason} ({} drops such frames)",
+                        crate::msg![crate::setting::Setting::SkipBadFrames].worded()
+                    ),
                 })
             }
         }
@@ -344,10 +347,11 @@ fn skipped_note(path: &Path, skipped: &[SkippedFrame], frames: usize) -> Option<
         .map(|s| format!("frame {} at log time {} ns: {}", s.index, s.log_time, s.reason))
         .collect();
     Some(format!(
-        "{}: skipped {} of {} frames that could not be decoded (--skip-bad-frames), e.g. {}",
+        "{}: skipped {} of {} frames that could not be decoded ({}), e.g. {}",
         crate::display::display_path(path),
         skipped.len(),
         frames,
+        crate::msg![crate::setting::Setting::SkipBadFrames].worded(),
         first.join("; ")
     ))
 }
