@@ -52,7 +52,8 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         }
     }
     println!("D: max relative error {worst:e}");
-    assert!(worst < 1e-6, "D differs from OpenSeqSLAM: max relative error {worst}");
+    // Measured 4.96e-9 (OpenSeqSLAM prints 9 significant digits); docs/fidelity.md says 5e-9.
+    assert!(worst < 1e-8, "D differs from OpenSeqSLAM: max relative error {worst}");
 
     // The enhanced matrix, after the global-minimum shift.
     let dd = common::read_csv_gz(&reference.join("DD.csv.gz"));
@@ -68,7 +69,8 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         }
     }
     println!("DD: max error {worst:e}");
-    assert!(worst < 1e-6, "enhanced matrix differs from OpenSeqSLAM: max error {worst}");
+    // Measured 4.97e-9.
+    assert!(worst < 1e-8, "enhanced matrix differs from OpenSeqSLAM: max error {worst}");
 
     // Matches: OpenSeqSLAM's 1-based reported index and ratio, NaN where undefined.
     let text = std::fs::read_to_string(reference.join("matches.txt")).unwrap();
@@ -82,25 +84,26 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
         .collect();
     assert_eq!(want.len(), 1000);
     let matches = &run.methods[0].matches;
-    let (mut same, mut defined, mut worst_score) = (0, 0, 0f64);
+    let (mut defined, mut worst_score) = (0, 0f64);
     for (m, &(idx, ratio)) in matches.iter().zip(&want) {
         if idx.is_nan() {
             assert!(m.reference_index.is_none() && m.score.is_none(), "query {} should be undefined", m.query_index);
             continue;
         }
         defined += 1;
-        if m.reference_index.map(|r| r as f64 + 1.0) == Some(idx) {
-            same += 1;
-            worst_score = worst_score.max((m.score.unwrap() - ratio).abs());
-        }
+        assert_eq!(m.reference_index.map(|r| r as f64 + 1.0), Some(idx), "query {}: reference differs", m.query_index);
+        let e = (m.score.unwrap() - ratio).abs();
+        assert!(e <= 1e-6, "query {}: score {} vs OpenSeqSLAM's {ratio}", m.query_index, m.score.unwrap());
+        worst_score = worst_score.max(e);
     }
-    let share = same as f64 / defined as f64;
-    println!("matches: {same} of {defined} identical ({:.2}%), max score error {worst_score:e}", 100.0 * share);
-    assert!(share >= 0.995, "only {same} of {defined} matched indices identical");
-    assert!(worst_score <= 1e-4, "scores differ by up to {worst_score}");
-    // The README of the reference: 523 accepted at ratio <= 0.9.
+    // Every defined match identical; scores measured within 2.3e-7 (docs/fidelity.md: 3e-7).
+    println!("matches: {defined} of {defined} identical, max score error {worst_score:e}");
+    assert_eq!(defined, 990);
+    // OpenSeqSLAM accepts 523 at ratio <= 0.9 (its matches.txt).
     let accepted = matches.iter().filter(|m| m.accepted).count();
+    let oss_accepted = want.iter().filter(|(_, r)| *r <= 0.9).count();
     println!("accepted at 0.9: {accepted}");
-    assert!(accepted.abs_diff(523) <= 3, "{accepted} accepted, OpenSeqSLAM accepted 523");
+    assert_eq!(oss_accepted, 523);
+    assert_eq!(accepted, 523, "OpenSeqSLAM accepted 523");
     let _ = std::fs::remove_dir_all(&dir);
 }
