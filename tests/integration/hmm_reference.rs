@@ -217,39 +217,36 @@ fn fit_file(dir: &std::path::Path, name: &str, n: usize) -> (HmmFit, usize) {
     (f, t)
 }
 
-/// reference_experiment.py's `min_length_merge`: repeatedly merge the shortest run shorter than
-/// `min_len` (earliest on ties) into the neighbouring run whose state has more posterior mass over
-/// the short run's frames (left neighbour on ties).
+/// The library's merge of short runs (`segment::merge_short_runs`: the shortest run shorter
+/// than `min_len` first, earliest on ties, into the neighbour whose state has more posterior mass
+/// over it, the left one on ties), which reference_experiment.py's `min_length_merge` also is.
 fn min_length_merge(labels: &[usize], post: &[f64], n: usize, min_len: usize) -> Vec<usize> {
-    let mut lab = labels.to_vec();
-    loop {
-        let mut runs = Vec::new(); // (start, end_inclusive, label)
-        let mut s = 0;
-        for t in 1..=lab.len() {
-            if t == lab.len() || lab[t] != lab[s] {
-                runs.push((s, t - 1, lab[s]));
-                s = t;
-            }
-        }
-        let short =
-            runs.iter().enumerate().filter(|(_, r)| r.1 - r.0 + 1 < min_len).min_by_key(|(_, r)| (r.1 - r.0, r.0));
-        let Some((k, &(s, e, _))) = short else {
-            return lab;
-        };
-        if runs.len() == 1 {
-            return lab;
-        }
-        let mass = |c: usize| (s..=e).map(|t| post[t * n + c]).sum::<f64>();
-        let mut cands = Vec::new();
-        if k > 0 {
-            cands.push(runs[k - 1].2);
-        }
-        if k + 1 < runs.len() {
-            cands.push(runs[k + 1].2);
-        }
-        let best = cands.iter().copied().fold(cands[0], |b, c| if mass(c) > mass(b) { c } else { b });
-        lab[s..=e].fill(best);
+    semseq::segment::merge_short_runs(labels, post, n, min_len)
+}
+
+/// What a merge of runs shorter than 10 must give whatever the fit: runs of at least 10 frames,
+/// and only boundaries the fit had (a coarsening).
+fn assert_merged(name: &str, unmerged: &[usize], merged: &[usize]) {
+    let b = boundaries(merged);
+    assert!(b.iter().all(|x| boundaries(unmerged).contains(x)), "{name}: the merge made a new boundary");
+    let mut start = 0;
+    for &e in b.iter().chain([merged.len()].iter()) {
+        assert!(e - start >= 10, "{name}: a run of {} frames survived the merge ({b:?})", e - start);
+        start = e;
     }
+}
+
+/// hmmlearn's result in E_flicker_remedies.json for `data` (`hard`, `ar`), N and `method`:
+/// (number of segments, the first 12 boundaries).
+fn flicker_row(dir: &std::path::Path, data: &str, n: usize, method: &str) -> (usize, Vec<usize>) {
+    let e = json(dir, "E_flicker_remedies.json");
+    let row = e["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["data"] == data && r["N"] == n && r["method"] == method)
+        .unwrap_or_else(|| panic!("no row {data} N={n} {method}"));
+    (row["n_segments"].as_u64().unwrap() as usize, labels(&row["boundaries_first12"]))
 }
 
 #[test]
@@ -278,9 +275,13 @@ fn deterministic_fit_finds_the_true_boundaries() {
         assert_eq!(l == lb, (110..180).contains(&s), "frame {s}");
         assert_eq!(l == lc, (180..250).contains(&s), "frame {s}");
     }
-    let merged = boundaries(&min_length_merge(&f4.labels, &f4.posteriors, 4, 10));
+    let merged_labels = min_length_merge(&f4.labels, &f4.posteriors, 4, 10);
+    assert_merged("data.csv N=4", &f4.labels, &merged_labels);
+    let merged = boundaries(&merged_labels);
     println!("data.csv N=4 + min_len=10 merge: {merged:?}");
     assert!(truth.iter().all(|x| merged.contains(x)), "{merged:?}");
+    // Regression golden (this fit, measured): three spare boundaries in regime A remain.
+    assert_eq!(merged, vec![17, 69, 96, 110, 180, 250]);
     println!("data.csv BIC: N=3 {:.1}, N=4 {:.1}", bic(&f, t), bic(&f4, t));
     assert!(bic(&f, t) < bic(&f4, t));
 }
@@ -289,10 +290,15 @@ fn deterministic_fit_finds_the_true_boundaries() {
 fn deterministic_fit_on_hard_and_ar_data() {
     let Some(dir) = fixtures() else { return };
     let truth = vec![110, 180, 250];
-    for name in ["data_hard.csv", "data_ar.csv"] {
-        // N=3 (the true number of regimes) recovers the segmentation exactly, as in hmmlearn.
+    for (name, data) in [("data_hard.csv", "hard"), ("data_ar.csv", "ar")] {
+        // N=3 (the true number of regimes) recovers the segmentation exactly, as hmmlearn does
+        // (E_flicker_remedies.json), with and without the merge.
         let (f3, t) = fit_file(&dir, name, 3);
+        let (segments, hmmlearn) = flicker_row(&dir, data, 3, "plain MAP");
+        assert_eq!((boundaries(&f3.labels), boundaries(&f3.labels).len() + 1), (hmmlearn, segments), "{name} N=3");
         assert_eq!(boundaries(&f3.labels), truth, "{name} N=3");
+        let (_, hmmlearn) = flicker_row(&dir, data, 3, "plain MAP + min_len=10 merge");
+        assert_eq!(boundaries(&min_length_merge(&f3.labels, &f3.posteriors, 3, 10)), hmmlearn, "{name} N=3 merged");
         let (f, _) = fit_file(&dir, name, 4);
         println!("{name} BIC: N=3 {:.1}, N=4 {:.1}", bic(&f3, t), bic(&f, t));
         assert!(f.log_likelihood.is_finite());
@@ -302,15 +308,31 @@ fn deterministic_fit_on_hard_and_ar_data() {
         // With a spare state the true boundaries are still among the detected ones.
         let b = boundaries(&f.labels);
         assert!(truth.iter().all(|x| b.contains(x)), "{name} N=4: {b:?}");
-        let merged = boundaries(&min_length_merge(&f.labels, &f.posteriors, 4, 10));
+        let merged_labels = min_length_merge(&f.labels, &f.posteriors, 4, 10);
+        assert_merged(name, &f.labels, &merged_labels);
+        let merged = boundaries(&merged_labels);
         println!("{name} N=4 + min_len=10 merge: {merged:?}");
+        assert!(truth.iter().all(|x| merged.contains(x)), "{name} N=4 merged: {merged:?}");
+        let (hmm_segments, hmmlearn) = flicker_row(&dir, data, 4, "plain MAP");
+        let (_, hmmlearn_merged) = flicker_row(&dir, data, 4, "plain MAP + min_len=10 merge");
         if name == "data_hard.csv" {
-            // Flicker (tens of short runs), and BIC rightly prefers the true N=3.
-            assert!(b.len() > 10);
+            // Flicker (tens of short runs, as hmmlearn's 56), and BIC rightly prefers the true N=3.
+            assert!(b.len() > 10 && hmm_segments > 10, "{b:?}");
             assert!(bic(&f3, t) < bic(&f, t));
+            // hmmlearn's fit merges to the true boundaries alone; ours (another optimum, log p
+            // 8434.9) keeps three spare ones in regime A and one in the last regime: a regression
+            // golden, measured.
+            assert_eq!(hmmlearn_merged, truth);
+            assert_eq!(merged, vec![13, 25, 42, 110, 180, 250, 273]);
         } else {
-            // AR(1) frames: one spare boundary near the end; BIC overestimates N (D2 fixture).
-            assert!(b.len() <= 4, "{b:?}");
+            // AR(1) frames: one spare boundary near the end (hmmlearn: 287, ours 289), which the
+            // merge keeps (its runs are long); BIC overestimates N (D2 fixture).
+            assert_eq!(hmmlearn, vec![110, 180, 250, 287]);
+            assert_eq!(hmmlearn_merged, hmmlearn);
+            assert_eq!(b[..3], truth[..]);
+            assert_eq!(b.len(), 4, "{b:?}");
+            assert!(b[3].abs_diff(287) <= 3, "spare boundary {} far from hmmlearn's 287", b[3]);
+            assert_eq!(merged, b, "no run of the AR fit is shorter than 10");
             assert!(bic(&f, t) < bic(&f3, t));
         }
     }
