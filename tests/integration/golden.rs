@@ -48,10 +48,13 @@ fn regenerated_fixture_run_equals_the_goldens() {
     for section in ["metadata", "vanilla matches", "semantic matches", "segment boundaries", "difference matrix"] {
         assert!(text.contains(section), "no {section} section in:\n{text}");
     }
-    let same_bytes = ["query.semseq.mcap", "reference.semseq.mcap"]
-        .iter()
-        .all(|f| std::fs::read(golden.join(f)).unwrap() == std::fs::read(out.join(f)).unwrap());
-    println!("byte-identical to the goldens: {same_bytes}");
+    // Deterministic outputs: the same version on the same inputs writes the same bytes.
+    for f in ["query.semseq.mcap", "reference.semseq.mcap"] {
+        assert!(
+            std::fs::read(golden.join(f)).unwrap() == std::fs::read(out.join(f)).unwrap(),
+            "{f} is not byte-identical to the golden"
+        );
+    }
     // JSON form, as a CI step would parse it.
     let (code, json) = diff(&golden, &out, &["--json"]);
     assert_eq!(code, Some(0));
@@ -132,5 +135,34 @@ fn goldens_written_by_semseq_0_1_still_compare() {
     }
     let (code, _) = diff(&old, &out, &[&ignore[..], &["--strict-version"]].concat());
     assert_eq!(code, Some(1));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The README's worked example: the seven segments the fixture run finds are exactly the seven
+/// environment runs the generator laid out (`fixtures/segments.csv`, written by
+/// tools/make_fixture.rs from its own layout, not by the segmentation).
+#[test]
+fn the_golden_segments_are_the_generators_environment_runs() {
+    let text = std::fs::read_to_string(root().join("fixtures/segments.csv")).unwrap();
+    let envs: Vec<String> = text.lines().skip(1).map(|l| l.split_once(',').unwrap().1.to_string()).collect();
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    for (i, e) in envs.iter().enumerate() {
+        if i == 0 || *e != envs[i - 1] {
+            runs.push((i, i));
+        }
+        runs.last_mut().unwrap().1 = i;
+    }
+    assert_eq!(runs.len(), 7, "the generator lays out seven environment runs");
+    let golden = semseq::input::outdir::read_output(&root().join("fixtures/golden")).unwrap();
+    let found: Vec<(usize, usize)> =
+        golden.boundaries.unwrap().iter().map(|b| (b.segment_start, b.segment_end)).collect();
+    assert_eq!(found, runs);
+    // And the run itself reproduces them (the golden could be stale otherwise).
+    let dir = common::temp_dir("golden-segments");
+    run_into(&dir.join("out"), &[]);
+    let again = semseq::input::outdir::read_output(&dir.join("out")).unwrap();
+    let found: Vec<(usize, usize)> =
+        again.boundaries.unwrap().iter().map(|b| (b.segment_start, b.segment_end)).collect();
+    assert_eq!(found, runs);
     let _ = std::fs::remove_dir_all(&dir);
 }
