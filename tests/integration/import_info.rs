@@ -437,28 +437,35 @@ fn corridor_import_then_run() {
         GroundTruthRows::read(&gt).unwrap().within(usize::MAX, None).unwrap()
     );
 
-    let mut results = Vec::new();
-    for (preset, floor) in [("paper", 0.75), ("openseqslam", 0.68)] {
-        let out = dir.join(format!("out-{preset}"));
-        let mut args = vec!["run", "--reference", s(&reference), "--query", s(&query), "--out", s(&out), "--no-rrd"];
-        args.extend(["--method", "vanilla", "--preset", preset]);
-        // The paper run names the CSV; the openseqslam run uses the ground truth that import
-        // carried along in the query recording.
-        if preset == "paper" {
-            args.extend(["--ground-truth", s(&gt)]);
-        }
-        let stdout = ok(&args);
-        let max_f1: f64 = stdout
-            .split("max F1 ")
-            .nth(1)
-            .and_then(|t| t.split_whitespace().next())
-            .and_then(|v| v.parse().ok())
-            .unwrap_or_else(|| panic!("no max F1 in:\n{stdout}"));
-        println!("corridor, vanilla, preset {preset}: max F1 {max_f1:.3}");
-        assert!(max_f1 >= floor, "preset {preset}: max F1 {max_f1} below {floor}:\n{stdout}");
-        results.push(max_f1);
+    let evaluation = |stdout: &str| -> String {
+        stdout
+            .lines()
+            .find(|l| l.starts_with("vanilla:") && l.contains("max F1"))
+            .expect("an evaluation line")
+            .to_string()
+    };
+    // Max F1 as docs/fidelity.md's Corridor table states it (a regression golden: measured with
+    // this code), and the ground truth import carried into the query evaluating exactly as the
+    // CSV it came from.
+    for (preset, want) in [
+        ("paper", ["precision 1.000  recall 0.477", "max F1 0.788"]),
+        ("openseqslam", ["precision 0.886  recall 0.279", "max F1 0.716"]),
+    ] {
+        let run = |name: &str, csv: bool| {
+            let out = dir.join(format!("out-{preset}-{name}"));
+            let mut args =
+                vec!["run", "--reference", s(&reference), "--query", s(&query), "--out", s(&out), "--no-rrd"];
+            args.extend(["--method", "vanilla", "--preset", preset]);
+            if csv {
+                args.extend(["--ground-truth", s(&gt)]);
+            }
+            evaluation(&ok(&args))
+        };
+        let (with_csv, carried) = (run("csv", true), run("carried", false));
+        println!("corridor, vanilla, preset {preset}: {with_csv}");
+        assert!(want.iter().all(|w| with_csv.contains(w)), "preset {preset}: {with_csv}");
+        assert_eq!(carried, with_csv, "preset {preset}: the carried ground truth evaluates differently");
     }
-    assert_eq!(results.len(), 2);
 }
 
 #[test]

@@ -66,21 +66,41 @@ fn ros2_bags_and_foxglove_recordings_from_python_run_end_to_end() {
     let fox = s(&tool("pack_images.py"));
     python(&[&ros2, &rf, &s(&p("ref_ros2.mcap")), "--glob", "*.jpg"]);
     python(&[&ros2, &qf, &s(&p("query_ros2_raw.mcap")), "--glob", "*.jpg", "--raw"]);
-    python(&[&fox, &rf, &s(&p("ref_fox.mcap")), "--glob", "*.jpg"]);
-    python(&[&fox, &qf, &s(&p("query_fox.mcap")), "--glob", "*.jpg"]);
+    // The foxglove recordings start where the ROS 2 ones do, so that log times agree too.
+    python(&[&fox, &rf, &s(&p("ref_fox.mcap")), "--glob", "*.jpg", "--start", "1650000000"]);
+    python(&[&fox, &qf, &s(&p("query_fox.mcap")), "--glob", "*.jpg", "--start", "1650000000"]);
     let truth = corridor.join("ground_truth.csv");
+
+    python(&[&ros2, &qf, &s(&p("query_ros2.mcap")), "--glob", "*.jpg"]);
 
     // ROS 2 CompressedImage reference against a ROS 2 raw mono8 query (padded rows).
     let a = run(&p("ref_ros2.mcap"), &p("query_ros2_raw.mcap"), &p("out-ros2"), &truth);
     // The same images as foxglove.CompressedImage.
     let b = run(&p("ref_fox.mcap"), &p("query_fox.mcap"), &p("out-fox"), &truth);
-    println!("ROS 2:\n{a}\nfoxglove:\n{b}");
+    // Both sides as ROS 2 CompressedImage: the same JPEG bytes as the foxglove recordings.
+    let c = run(&p("ref_ros2.mcap"), &p("query_ros2.mcap"), &p("out-ros2-compressed"), &truth);
+    println!("ROS 2:\n{a}\nfoxglove:\n{b}\nROS 2 compressed:\n{c}");
     assert!(a.contains("111 frames"), "{a}");
+    // Two writers, one schema family each, the same bytes: every match, score and matrix row
+    // equal (only the file names and topics in the metadata differ).
+    let o = Command::new(env!("CARGO_BIN_EXE_semseq"))
+        .arg("diff")
+        .args([p("out-fox"), p("out-ros2-compressed")])
+        .args(
+            ["reference_file", "query_file", "reference_image_topic", "query_image_topic"]
+                .map(|k| format!("--ignore-metadata={k}")),
+        )
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "foxglove and ROS 2 recordings of the same JPEGs differ:\n{text}");
     let (fa, fb) = (max_f1(&a), max_f1(&b));
-    println!("corridor max F1: ROS 2 {fa:.3}, foxglove {fb:.3}");
-    assert!(fa > 0.5 && fb > 0.5, "max F1 {fa} / {fb}");
-    // The JPEG bytes are identical in both references; grey from the decoded JPEG query (Pillow's
-    // luma vs semseq's rgb2gray on a colour JPEG) may differ by rounding, so F1 only roughly agrees.
-    assert!((fa - fb).abs() < 0.1, "ROS 2 {fa} vs foxglove {fb}");
+    println!("corridor max F1: ROS 2 raw query {fa:.3}, foxglove {fb:.3}");
+    // The raw query holds Pillow's luma of each JPEG (ITU-R 601 weights, rounded), the compressed
+    // one is decoded by semseq with MATLAB's rgb2gray weights: grey levels differ by rounding,
+    // the decisions at the threshold do not (measured: max F1 0.796 and 0.788).
+    let accepted = |t: &str| t.lines().find(|l| l.contains("queries accepted")).map(str::to_string);
+    assert_eq!(accepted(&a), accepted(&b), "the raw query changes the accepted matches");
+    assert!((fa - fb).abs() <= 0.02, "ROS 2 {fa} vs foxglove {fb}");
     let _ = std::fs::remove_dir_all(&dir);
 }
