@@ -88,6 +88,20 @@ fn resize(pixels: Vec<u8>, width: usize, height: usize, params: &PreprocessParam
     GreyImage::new(params.width, params.height, dst.into_raw())
 }
 
+/// The inclusive rectangle `[x0, y0, x1, y1]` of a decoded frame, before the resize: the crop
+/// `semseq import --crop` records and the paper applies to its raw video (its Section IV-A crops
+/// the frames before downsampling). Why not, when it does not fit the frame.
+pub fn crop_source(img: GreyImage, rect: [usize; 4]) -> std::result::Result<GreyImage, String> {
+    let [x0, y0, x1, y1] = rect;
+    if x1 < x0 || y1 < y0 || x1 >= img.width || y1 >= img.height {
+        return Err(format!(
+            "the source crop {x0},{y0},{x1},{y1} does not fit the {}x{} frame (inclusive corners, x1 < width, y1 < height)",
+            img.width, img.height
+        ));
+    }
+    Ok(crop(&img, rect))
+}
+
 /// The inclusive rectangle `[x0, y0, x1, y1]` of an image.
 fn crop(img: &GreyImage, [x0, y0, x1, y1]: [usize; 4]) -> GreyImage {
     let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);

@@ -10,7 +10,7 @@ use crate::attributes::SourceKind;
 use crate::display::file_name;
 use crate::error::{Error, Result};
 use crate::input::ground_truth::GroundTruthSource;
-use crate::input::{read_traversal, ReadOptions, Traversal};
+use crate::input::{read_traversal, ReadOptions, SourceCrop, Traversal};
 use crate::output::commit::Input;
 use crate::output::sidecar::ChunkCompression;
 use crate::params::Params;
@@ -58,6 +58,9 @@ pub struct RunConfig {
     pub jpeg_scaled_decode: bool,
     /// `--max-frame-pixels`: the largest frame decoded (width x height).
     pub max_frame_pixels: u64,
+    /// The rectangle of each decoded frame kept before the resize, on both sides (default: the
+    /// one each image channel records, as `semseq import --crop` writes it).
+    pub source_crop: SourceCrop,
     /// Write full copies of the inputs with the derived channels added, instead of sidecars.
     pub embed: bool,
     /// Write the Rerun recording (`semseq.rrd`).
@@ -100,6 +103,7 @@ impl RunConfig {
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
             max_frame_pixels: crate::input::image::DEFAULT_MAX_FRAME_PIXELS,
+            source_crop: SourceCrop::Recorded,
             embed: false,
             rrd: false,
             rrd_max_side: DEFAULT_RRD_MAX_SIDE,
@@ -230,6 +234,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         skip_bad_frames: cfg.skip_bad_frames,
         jpeg_scaled_decode: cfg.jpeg_scaled_decode,
         max_frame_pixels: cfg.max_frame_pixels,
+        source_crop: cfg.source_crop,
     };
     let query_opts = ReadOptions {
         image_topic: cfg.query_image_topic.clone(),
@@ -242,6 +247,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         skip_bad_frames: cfg.skip_bad_frames,
         jpeg_scaled_decode: cfg.jpeg_scaled_decode,
         max_frame_pixels: cfg.max_frame_pixels,
+        source_crop: cfg.source_crop,
     };
     log::info!("reading {}", crate::display::display_path(&cfg.reference));
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;

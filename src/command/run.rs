@@ -94,6 +94,11 @@ fn run_metadata(
         put("jpeg_scaled_decode", "true".into());
     }
     for (side, t) in [("reference", reference), ("query", query)] {
+        if let Some([x0, y0, x1, y1]) = t.source_crop {
+            put(&format!("{side}_source_crop"), format!("{x0},{y0},{x1},{y1}"));
+        }
+    }
+    for (side, t) in [("reference", reference), ("query", query)] {
         if !t.skipped.is_empty() {
             // [[recorded index, log time ns], ...]: indices in the outputs count the kept frames.
             let list: Vec<(usize, u64)> = t.skipped.iter().map(|s| (s.index, s.log_time)).collect();

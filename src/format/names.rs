@@ -30,7 +30,8 @@ pub const SWEEP_PNG: &str = "sweep.png";
 pub const RUN_METADATA: &str = "semseq.run";
 /// Name of the metadata record describing an import.
 pub const IMPORT_METADATA: &str = "semseq.import";
-/// Image-channel metadata key holding a recorded (not applied) `--crop`: `x0,y0,x1,y1`.
+/// Image-channel metadata key holding the crop `semseq import --crop` recorded (`x0,y0,x1,y1`,
+/// inclusive source pixels), which `semseq run` applies to each decoded frame before the resize.
 pub const CROP_METADATA: &str = "semseq.crop";
 
 /// Keys of the run metadata record that semseq reads back.

@@ -29,5 +29,5 @@ pub use attributes::{read_attribute_file, Attributes};
 pub use recording::{check_regular_file, header_library, RawMessage, Recording, MCAP_MAGIC};
 pub use traversal::{
     image_messages, read_image_messages, read_recording, read_traversal, ImageMessages, ReadOptions, SkippedFrame,
-    Traversal,
+    SourceCrop, Traversal,
 };

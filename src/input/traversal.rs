@@ -53,6 +53,9 @@ pub struct Traversal {
     /// The pixel budget the frames were decoded with (`--max-frame-pixels`), for stages that
     /// decode them again (an attribute model's colour frames).
     pub max_frame_pixels: u64,
+    /// The rectangle of each decoded frame kept before the resize (inclusive source pixels),
+    /// when one applied ([`ReadOptions::source_crop`]).
+    pub source_crop: Option<[usize; 4]>,
 }
 
 /// A frame that could not be decoded and was dropped (`--skip-bad-frames`).
@@ -93,6 +96,21 @@ pub struct ReadOptions {
     /// [`image::DEFAULT_MAX_FRAME_PIXELS`]): a larger one is a bad frame, refused from its
     /// header before its pixels are allocated.
     pub max_frame_pixels: u64,
+    /// The crop of each decoded frame before the resize ([`SourceCrop`]).
+    pub source_crop: SourceCrop,
+}
+
+/// Which rectangle of each decoded frame a traversal keeps, before the resize to 64x32.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SourceCrop {
+    /// The one the image channel records (`semseq.crop`, as `semseq import --crop` writes it),
+    /// if any.
+    #[default]
+    Recorded,
+    /// None: the whole frame, whatever the channel records.
+    Whole,
+    /// This rectangle `[x0, y0, x1, y1]`, inclusive source pixels, whatever the channel records.
+    Rect([usize; 4]),
 }
 
 impl Default for ReadOptions {
@@ -108,6 +126,7 @@ impl Default for ReadOptions {
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
             max_frame_pixels: image::DEFAULT_MAX_FRAME_PIXELS,
+            source_crop: SourceCrop::Recorded,
         }
     }
 }
@@ -175,6 +194,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         return Err(Error::NothingRecovered { path: path.to_path_buf() });
     }
     let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
+    let source_crop = source_crop(path, &channels[&image_id], opts.source_crop)?;
     let attr_channel = needed_attribute_channel(path, &channels, opts)?;
     let mut ids = vec![image_id];
     ids.extend(attr_channel.as_ref().map(|c| c.id));
@@ -191,7 +211,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     if images.is_empty() {
         return Err(Error::NoFrames { path: path.to_path_buf(), topic: image_topic });
     }
-    let results = decode_in_parallel(path, schema, &images, opts, pre);
+    let results = decode_in_parallel(path, schema, &images, opts, source_crop, pre);
     let decoded = keep_decoded(path, &image_topic, &images, results, opts.skip_bad_frames)?;
     if let Some(note) = skipped_note(path, &decoded.skipped, images.len()) {
         log::warn!("{note}");
@@ -221,7 +241,29 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         skipped,
         every: opts.every.max(1),
         max_frame_pixels: opts.max_frame_pixels,
+        source_crop,
     })
+}
+
+/// The source crop a read applies: `setting`, or the image channel's `semseq.crop` metadata
+/// (an error naming the channel when that is not `x0,y0,x1,y1`).
+fn source_crop(path: &Path, channel: &mcap::Channel, setting: SourceCrop) -> Result<Option<[usize; 4]>> {
+    match setting {
+        SourceCrop::Whole => Ok(None),
+        SourceCrop::Rect(r) => Ok(Some(r)),
+        SourceCrop::Recorded => {
+            let Some(text) = channel.metadata.get(crate::format::CROP_METADATA) else { return Ok(None) };
+            let v: Vec<usize> = text.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+            <[usize; 4]>::try_from(v).map(Some).map_err(|_| Error::Damaged {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "channel {}: metadata {} = {text:?} is not x0,y0,x1,y1",
+                    channel.topic,
+                    crate::format::CROP_METADATA
+                ),
+            })
+        }
+    }
 }
 
 /// The attribute channel [`read_recording`] reads: the one `opts` names or finds, when the
@@ -258,9 +300,11 @@ fn decode_in_parallel(
     schema: ImageSchema,
     images: &[(u64, &[u8])],
     opts: &ReadOptions,
+    source_crop: Option<[usize; 4]>,
     pre: &PreprocessParams,
 ) -> Vec<std::result::Result<Frame, String>> {
-    let jpeg_min_size = opts.jpeg_scaled_decode.then_some((pre.width, pre.height));
+    // A scaled JPEG decode changes the frame's geometry, which a source crop is given in.
+    let jpeg_min_size = (opts.jpeg_scaled_decode && source_crop.is_none()).then_some((pre.width, pre.height));
     let progress =
         crate::progress::bar(images.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
     // Decoded and preprocessed frame by frame: a full-resolution frame lives only until its
@@ -269,18 +313,22 @@ fn decode_in_parallel(
         .par_iter()
         .map(|&(_, data)| {
             let start = std::time::Instant::now();
-            let r = image::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).map(|d| {
+            let r = image::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).and_then(|d| {
                 let decoded = std::time::Instant::now();
                 let size = (d.image.width, d.image.height);
-                let (image, normalised) = preprocess_owned(d.image, pre);
-                Frame {
+                let frame = match source_crop {
+                    Some(rect) => crate::preprocess::crop_source(d.image, rect)?,
+                    None => d.image,
+                };
+                let (image, normalised) = preprocess_owned(frame, pre);
+                Ok(Frame {
                     header_time: d.header_time,
                     size,
                     image,
                     normalised,
                     decode: decoded - start,
                     preprocess: decoded.elapsed(),
-                }
+                })
             });
             progress.inc(1);
             r

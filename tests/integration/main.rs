@@ -28,5 +28,6 @@ mod rrd_smoke;
 mod rrd_view;
 mod segments_file;
 mod semantic_vs_vanilla;
+mod source_crop;
 mod streaming;
 mod valid_inputs;

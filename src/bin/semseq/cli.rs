@@ -18,6 +18,7 @@ use semseq::command::run::RunConfig;
 use semseq::command::sweep::{RValue, SweepConfig};
 use semseq::error::{Error, Result};
 use semseq::input::ground_truth::GroundTruthSource;
+use semseq::input::SourceCrop;
 use semseq::model::{Backend, Transform};
 use semseq::output::sidecar::ChunkCompression;
 use semseq::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
@@ -114,8 +115,9 @@ pub struct ImportArgs {
     /// indexing the imported frames; written on /semseq/ground_truth.
     #[arg(long, value_name = "CSV")]
     pub ground_truth: Option<PathBuf>,
-    /// Crop x0,y0,x1,y1 (0-based, inclusive, source pixels): checked and recorded as channel
-    /// metadata semseq.crop, NOT applied (the encoded bytes are copied as they are).
+    /// Crop x0,y0,x1,y1 (0-based, inclusive, source pixels): checked against the images and
+    /// recorded as channel metadata semseq.crop (the encoded bytes are copied whole); semseq run
+    /// crops each decoded frame to it before the resize (--source-crop overrides).
     #[arg(long, value_name = "X0,Y0,X1,Y1", value_parser = parse_crop)]
     pub crop: Option<[usize; 4]>,
     /// Replace OUT.mcap if it exists (only once the new one is complete).
@@ -311,6 +313,11 @@ pub struct CommonArgs {
     /// resize target): faster on large JPEGs, grey values differ slightly from a full decode.
     #[arg(long)]
     pub jpeg_scaled_decode: bool,
+    /// Crop each decoded frame before the resize, both traversals: x0,y0,x1,y1 (inclusive source
+    /// pixels), or `none` for the whole frame. Default: the crop the image channel records
+    /// (semseq import --crop), else none.
+    #[arg(long, value_name = "X0,Y0,X1,Y1|none", value_parser = parse_source_crop)]
+    pub source_crop: Option<SourceCrop>,
     #[command(flatten)]
     pub frames: FrameBudgetArgs,
     /// Number of HMM states N, or `auto`: the N in 1..=--max-states with the highest held-out
@@ -534,6 +541,13 @@ fn parse_states(s: &str) -> std::result::Result<StatesArg, String> {
     s.trim().parse::<usize>().map(StatesArg::Fixed).map_err(|_| format!("{s:?}: expected a number of states or `auto`"))
 }
 
+fn parse_source_crop(s: &str) -> std::result::Result<SourceCrop, String> {
+    if s.trim().eq_ignore_ascii_case("none") {
+        return Ok(SourceCrop::Whole);
+    }
+    parse_crop(s).map(SourceCrop::Rect)
+}
+
 fn parse_crop(s: &str) -> std::result::Result<[usize; 4], String> {
     let v: Vec<usize> = s
         .split(',')
@@ -635,6 +649,7 @@ impl CommonArgs {
         cfg.ground_truth = self.ground_truth;
         cfg.skip_bad_frames = self.skip_bad_frames;
         cfg.jpeg_scaled_decode = self.jpeg_scaled_decode;
+        cfg.source_crop = self.source_crop.unwrap_or_default();
         cfg.max_frame_pixels = self.frames.max_frame_pixels;
         cfg.embed = embed;
         cfg.rrd = rrd;

@@ -22,7 +22,9 @@
 //!   with `--every N` the kept frames are N / rate apart. The ground truth indexes the imported
 //!   frames (after `--every`), exactly as `semseq run --ground-truth` reads it.
 //! - `--crop` cannot be applied without re-encoding, so it is validated against the image size
-//!   and recorded as image-channel metadata `semseq.crop`; the images are stored whole.
+//!   and recorded as image-channel metadata `semseq.crop`; the images are stored whole, and
+//!   `semseq run` crops each decoded frame to it before the resize
+//!   ([`crate::input::SourceCrop::Recorded`]).
 
 mod csv;
 mod folder;
@@ -470,8 +472,8 @@ impl fmt::Display for ImportReport {
         if let Some([x0, y0, x1, y1]) = self.crop {
             writeln!(
                 f,
-                "crop:        {x0},{y0},{x1},{y1} recorded as channel metadata {CROP_METADATA}, not applied (the bytes are \
-                 copied; semseq run's --crop works on the resized image)"
+                "crop:        {x0},{y0},{x1},{y1} recorded as channel metadata {CROP_METADATA} (the bytes are copied \
+                 whole; semseq run crops each decoded frame to it before the resize)"
             )?;
         }
         if !self.skipped.is_empty() {
