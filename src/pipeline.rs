@@ -2,11 +2,11 @@
 //! contrast enhancement -> sequence search. No MCAP or Rerun in here.
 #![warn(missing_docs)]
 
-use crate::difference::difference_matrix;
-use crate::enhance::{enhance, Window};
+use crate::difference::{difference_block, difference_matrix, Kernel, Packed};
+use crate::enhance::{enhance, enhance_shifted, z_minimum, Window};
 use crate::error::{Error, Result};
-use crate::params::Params;
-use crate::search::search;
+use crate::params::{DifferenceScale, EnhanceParams, Params, SearchParams};
+use crate::search::{effective_ds, search, search_columns};
 use crate::segment::{hmm, merge_short_runs, segments_from_labels, select};
 use crate::timing::StageTimes;
 use crate::types::{GreyImage, Match, Matrix, Method, Segment};
@@ -335,52 +335,111 @@ pub fn run_streaming(
     times: &mut StageTimes,
     mut sink: impl FnMut(StreamRows) -> Result<()>,
 ) -> Result<PipelineResult> {
-    use crate::difference::{difference_block, Kernel, Packed};
-    use crate::enhance::{enhance_shifted, z_minimum};
-    use crate::search::{effective_ds, search_columns};
+    check_streaming(methods, segmentation.as_ref(), block)?;
+    let windows: Vec<Window> =
+        methods.iter().map(|&method| method_window(method, segmentation.as_ref(), params.enhance.window)).collect();
+    let source = BlockSource::new(reference, query, params.difference.scale)?;
+    let blocks = source.blocks(block);
+    let shifts = z_shifts(&source, &blocks, &windows, &params.enhance, times);
+    let all_matches = enhance_and_search_blocks(&source, &blocks, &windows, &shifts, params, times, &mut sink)?;
+    let methods = methods
+        .iter()
+        .zip(all_matches)
+        .map(|(&method, matches)| MethodResult { method, enhanced: Matrix::zeros(0, 0), matches })
+        .collect();
+    Ok(PipelineResult { difference: Matrix::zeros(0, 0), segmentation, methods })
+}
+
+/// The requests [`run_streaming`] refuses: a block of no query, the semantic method without the
+/// reference segmentation.
+fn check_streaming(methods: &[Method], segmentation: Option<&SegmentationResult>, block: usize) -> Result<()> {
     if block == 0 {
         return Err(Error::InvalidSetting(crate::msg![crate::setting::Setting::BlockQueries, " must be at least 1"]));
     }
     if methods.contains(&Method::Semantic) && segmentation.is_none() {
         return Err(Error::InvalidParameter("the semantic method needs the reference segmentation".into()));
     }
-    let windows: Vec<Window> =
-        methods.iter().map(|&method| method_window(method, segmentation.as_ref(), params.enhance.window)).collect();
-    let (e, scale) = (&params.enhance, params.difference.scale);
-    let kernel = Kernel::detect();
-    let (r, q) = (Packed::new(reference), Packed::new(query));
-    let (n, m) = (r.count, q.count);
-    if n > 0 && m > 0 && r.len != q.len {
-        return Err(Error::InvalidParameter("reference and query images differ in size".into()));
-    }
-    let blocks: Vec<(usize, usize)> = (0..m).step_by(block).map(|q0| (q0, block.min(m - q0))).collect();
+    Ok(())
+}
 
-    // Pass 1: the global minimum of each method's z-scores.
-    let mut minima = vec![f64::INFINITY; methods.len()];
-    for &(q0, count) in &blocks {
+/// The difference matrix D block by block: both traversals packed for the tiled kernel of
+/// [`crate::difference`], and the scale of D.
+struct BlockSource {
+    kernel: Kernel,
+    reference: Packed,
+    query: Packed,
+    scale: DifferenceScale,
+}
+
+impl BlockSource {
+    /// Packs both traversals; their images must be of one size.
+    fn new(reference: &[Vec<u8>], query: &[Vec<u8>], scale: DifferenceScale) -> Result<Self> {
+        let kernel = Kernel::detect();
+        let (reference, query) = (Packed::new(reference), Packed::new(query));
+        if reference.count > 0 && query.count > 0 && reference.len != query.len {
+            return Err(Error::InvalidParameter("reference and query images differ in size".into()));
+        }
+        Ok(BlockSource { kernel, reference, query, scale })
+    }
+
+    /// The blocks of at most `block` queries, `(first query, count)`, in query order.
+    fn blocks(&self, block: usize) -> Vec<(usize, usize)> {
+        let m = self.query.count;
+        (0..m).step_by(block).map(|q0| (q0, block.min(m - q0))).collect()
+    }
+
+    /// The columns `q0 .. q0 + count` of D, their time added to `times.difference`.
+    fn block(&self, q0: usize, count: usize, times: &mut StageTimes) -> Matrix {
         let clock = std::time::Instant::now();
-        let d = difference_block(kernel, &r, &q, q0, count, scale);
+        let d = difference_block(self.kernel, &self.reference, &self.query, q0, count, self.scale);
         times.difference += clock.elapsed();
+        d
+    }
+}
+
+/// Pass 1 of [`run_streaming`]: per method, OpenSeqSLAM's global minimum of the enhanced
+/// z-scores over all blocks (the shift of `DD - min(DD(:))`, 0 when no z-score is finite).
+fn z_shifts(
+    source: &BlockSource,
+    blocks: &[(usize, usize)],
+    windows: &[Window],
+    e: &EnhanceParams,
+    times: &mut StageTimes,
+) -> Vec<f64> {
+    let mut minima = vec![f64::INFINITY; windows.len()];
+    for &(q0, count) in blocks {
+        let d = source.block(q0, count, times);
         let clock = std::time::Instant::now();
-        for (min, &w) in minima.iter_mut().zip(&windows) {
+        for (min, &w) in minima.iter_mut().zip(windows) {
             *min = min.min(z_minimum(&d, w, e.zero_variance, e.arithmetic));
         }
         times.enhance += clock.elapsed();
     }
-    let shifts: Vec<f64> = minima.iter().map(|&v| if v.is_finite() { v } else { 0.0 }).collect();
+    minima.iter().map(|&v| if v.is_finite() { v } else { 0.0 }).collect()
+}
 
-    // Pass 2: enhance with the shift, search, hand over the finished rows.
+/// Pass 2 of [`run_streaming`]: recomputes each block of D, enhances it with the method's
+/// `shifts`, keeps the last ds columns, searches the queries whose sequence is complete and
+/// hands them to `sink`, in query order. Returns every method's matches.
+fn enhance_and_search_blocks(
+    source: &BlockSource,
+    blocks: &[(usize, usize)],
+    windows: &[Window],
+    shifts: &[f64],
+    params: &Params,
+    times: &mut StageTimes,
+    sink: &mut impl FnMut(StreamRows) -> Result<()>,
+) -> Result<Vec<Vec<Match>>> {
+    let (n, m, e) = (source.reference.count, source.query.count, &params.enhance);
     let h = effective_ds(params.search.ds) / 2;
     let mut dcols = Columns::new(n);
-    let mut ecols: Vec<Columns> = methods.iter().map(|_| Columns::new(n)).collect();
-    let mut all_matches: Vec<Vec<Match>> = methods.iter().map(|_| Vec::with_capacity(m)).collect();
+    let mut ecols: Vec<Columns> = windows.iter().map(|_| Columns::new(n)).collect();
+    let mut all_matches: Vec<Vec<Match>> = windows.iter().map(|_| Vec::with_capacity(m)).collect();
     let mut done = 0;
-    for &(q0, count) in &blocks {
+    for &(q0, count) in blocks {
+        let d = source.block(q0, count, times);
         let clock = std::time::Instant::now();
-        let d = difference_block(kernel, &r, &q, q0, count, scale);
-        times.difference += clock.elapsed();
-        let clock = std::time::Instant::now();
-        for ((cols, &w), &shift) in ecols.iter_mut().zip(&windows).zip(&shifts) {
+        for ((cols, &w), &shift) in ecols.iter_mut().zip(windows).zip(shifts) {
             cols.push(&enhance_shifted(&d, w, e.zero_variance, e.arithmetic, shift));
         }
         times.enhance += clock.elapsed();
@@ -391,13 +450,8 @@ pub fn run_streaming(
         if ready <= done {
             continue;
         }
-        let clock = std::time::Instant::now();
         let start = all_matches[0].len();
-        for (k, cols) in ecols.iter().enumerate() {
-            let found = search_columns(&cols.m, cols.col0, m, done..ready, &params.search);
-            all_matches[k].extend(found);
-        }
-        times.search += clock.elapsed();
+        search_ready(&ecols, m, done..ready, &params.search, &mut all_matches, times);
         let clock = std::time::Instant::now();
         sink(StreamRows {
             queries: done..ready,
@@ -414,10 +468,22 @@ pub fn run_streaming(
             c.trim(done.saturating_sub(h));
         }
     }
-    let methods = methods
-        .iter()
-        .zip(all_matches)
-        .map(|(&method, matches)| MethodResult { method, enhanced: Matrix::zeros(0, 0), matches })
-        .collect();
-    Ok(PipelineResult { difference: Matrix::zeros(0, 0), segmentation, methods })
+    Ok(all_matches)
+}
+
+/// The sequence search of the queries `ready` on each method's enhanced columns, appended to
+/// that method's matches; its time added to `times.search`.
+fn search_ready(
+    ecols: &[Columns],
+    m: usize,
+    ready: std::ops::Range<usize>,
+    params: &SearchParams,
+    all_matches: &mut [Vec<Match>],
+    times: &mut StageTimes,
+) {
+    let clock = std::time::Instant::now();
+    for (cols, matches) in ecols.iter().zip(all_matches.iter_mut()) {
+        matches.extend(search_columns(&cols.m, cols.col0, m, ready.clone(), params));
+    }
+    times.search += clock.elapsed();
 }
