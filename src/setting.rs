@@ -120,6 +120,16 @@ pub enum Setting {
     OutDir,
     /// An output recording (`ImportOptions::out`, `AttributesConfig::out`).
     OutFile,
+    /// How raw attribute responses become [0, 1]
+    /// ([`RunConfig::attribute_transform`](crate::command::run::RunConfig::attribute_transform),
+    /// a [`Transform`](crate::model::Transform)).
+    AttributeTransform,
+    /// The engine of an attribute model
+    /// ([`RunConfig::model_backend`](crate::command::run::RunConfig::model_backend), a
+    /// [`Backend`](crate::model::Backend)).
+    ModelBackend,
+    /// The ONNX Runtime shared library ([`Backend::Onnxruntime`](crate::model::Backend::Onnxruntime)'s path).
+    OnnxruntimeLib,
 }
 
 impl Setting {
@@ -170,6 +180,9 @@ impl Setting {
             Setting::Model => "model",
             Setting::Folder => "folder",
             Setting::OutDir | Setting::OutFile => "out",
+            Setting::AttributeTransform => "attribute_transform",
+            Setting::ModelBackend => "model_backend",
+            Setting::OnnxruntimeLib => "Backend::Onnxruntime(Some(path))",
         }
     }
 

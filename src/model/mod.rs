@@ -32,6 +32,8 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
 
 use crate::error::{Error, Result};
+use crate::msg;
+use crate::setting::Setting;
 
 /// Frames per network run on ONNX Runtime. Fixed, so that a frame's numbers never depend on how
 /// many threads share the work (the last batch is padded with zero frames whose outputs are
@@ -42,12 +44,13 @@ pub const BATCH: usize = 8;
 /// in parallel instead.
 pub const TRACT_BATCH: usize = 1;
 
-/// ImageNet's channel means and standard deviations (torchvision's `Normalize` in the places365
-/// demo), the default of [`Manifest::mean`] and [`Manifest::std`].
+/// ImageNet's channel means (R, G, B; torchvision's `Normalize` in the places365 demo), the
+/// default of [`Manifest::mean`].
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet's channel standard deviations (R, G, B), the default of [`Manifest::std`].
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
-/// Which engine runs the network (`--backend`).
+/// Which engine runs the network (the setting `model_backend`).
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub enum Backend {
     /// `tract-onnx`, pure Rust, built in (the default: nothing to install).
@@ -60,6 +63,7 @@ pub enum Backend {
 }
 
 impl Backend {
+    /// The engine's name in the attribute recording's metadata: `tract` or `onnxruntime`.
     pub fn name(&self) -> &'static str {
         match self {
             Backend::Tract => "tract",
@@ -72,15 +76,21 @@ impl Backend {
 static ORT_ENV: std::sync::OnceLock<std::result::Result<ort::environment::Environment, String>> =
     std::sync::OnceLock::new();
 
+/// The process's ONNX Runtime environment, loaded from `lib` (else `ORT_DYLIB_PATH`) on the
+/// first call; a failure to load is kept and returned to every later call.
 fn ort_environment(lib: Option<&Path>) -> std::result::Result<&'static ort::environment::Environment, String> {
     let env = ORT_ENV.get_or_init(|| {
         let lib = match lib {
             Some(p) => p.to_path_buf(),
             None => std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from).ok_or_else(|| {
-                "--backend onnxruntime needs the ONNX Runtime library: give --onnxruntime-lib PATH or set \
-                 ORT_DYLIB_PATH (pip install onnxruntime ships it: python3 -c \"import onnxruntime, os; \
-                 print(os.path.dirname(onnxruntime.__file__))\" then capi/libonnxruntime.so.*)"
-                    .to_string()
+                msg![
+                    Setting::ModelBackend,
+                    " onnxruntime needs the ONNX Runtime library: give ",
+                    Setting::OnnxruntimeLib,
+                    " or set ORT_DYLIB_PATH (pip install onnxruntime ships it: python3 -c \"import onnxruntime, os; \
+                     print(os.path.dirname(onnxruntime.__file__))\" then capi/libonnxruntime.so.*)"
+                ]
+                .worded()
             })?,
         };
         let builder = ort::init_from(&lib)
@@ -105,6 +115,7 @@ enum Engine {
     },
 }
 
+/// A new ONNX Runtime session of the model `bytes`, one intra-op and one inter-op thread.
 fn ort_session(bytes: &[u8], lib: Option<&Path>) -> std::result::Result<ort::session::Session, String> {
     let env = ort_environment(lib)?;
     let e = |e: &dyn std::fmt::Display| format!("cannot set up an ONNX Runtime session: {e}");
@@ -118,8 +129,8 @@ fn ort_session(bytes: &[u8], lib: Option<&Path>) -> std::result::Result<ort::ses
         .map_err(|e| format!("ONNX Runtime cannot load the model: {e}"))
 }
 
-/// How the D raw outputs of a frame become values in [0, 1] (`transform` in the manifest,
-/// `--attribute-transform` on the command line).
+/// How the D raw outputs of a frame become values in [0, 1] (`transform` in the manifest, the
+/// setting `attribute_transform`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Transform {
@@ -136,6 +147,7 @@ pub enum Transform {
 }
 
 impl Transform {
+    /// The transform's name, as the manifest and the metadata spell it.
     pub fn name(self) -> &'static str {
         match self {
             Transform::None => "none",
@@ -247,17 +259,23 @@ pub struct AttributeModel {
     pub sha256: String,
     /// Model input (height, width).
     pub input_size: (usize, usize),
+    /// Per-channel mean of `Normalize` (R, G, B): the manifest's, else [`IMAGENET_MEAN`].
     pub mean: [f32; 3],
+    /// Per-channel std of `Normalize`: the manifest's, else [`IMAGENET_STD`].
     pub std: [f32; 3],
-    /// D, the values per frame; 0 when the output shape is not fixed by the input shape (D is
-    /// then the first frame's count, and every frame must give as many).
+    /// D, the values per frame; 0 when it is not known at load (on ONNX Runtime, or when the
+    /// output shape is not fixed by the input shape): D is then the first frame's count, and
+    /// every frame must give as many.
     pub dims: usize,
+    /// The D attribute names of the manifest, if it gives them.
     pub labels: Option<Vec<String>>,
+    /// How the raw outputs become [0, 1]: the caller's, else the manifest's, else `none`.
     pub transform: Transform,
     /// Frames per run: [`TRACT_BATCH`] or [`BATCH`] (or the model's fixed N on ONNX Runtime).
     pub batch: usize,
-    /// The input and output names used.
+    /// The name of the image input used.
     pub input_name: String,
+    /// The name of the attribute output used.
     pub output_name: String,
     /// The engine's name (`tract` or `onnxruntime`).
     pub backend: &'static str,
@@ -272,6 +290,208 @@ impl std::fmt::Debug for AttributeModel {
             .field("dims", &self.dims)
             .field("transform", &self.transform)
             .finish()
+    }
+}
+
+/// An [`Error::Model`] about the model file `path`.
+fn model_error(path: &Path, reason: impl Into<String>) -> Error {
+    Error::Model { path: path.to_path_buf(), reason: reason.into() }
+}
+
+/// The manifest `MODEL.json` beside `path`, for messages that tell the user to edit it.
+fn manifest_path(path: &Path) -> String {
+    crate::display::display_path(&path.with_extension("json"))
+}
+
+/// The ONNX file's bytes as a tract model whose interface (inputs, outputs, shapes) can be read.
+fn read_onnx(path: &Path, bytes: &[u8]) -> Result<InferenceModel> {
+    let mut reader = bytes;
+    tract_onnx::onnx().model_for_read(&mut reader).map_err(|e| {
+        model_error(
+            path,
+            format!(
+                "not an ONNX model semseq can read ({}); give an .onnx file exported with opset 11 or later",
+                tract_reason(&e)
+            ),
+        )
+    })
+}
+
+/// The name of a model's node: the input or output name the manifest uses.
+fn node_name(m: &InferenceModel, o: OutletId) -> String {
+    m.node(o.node).name.clone()
+}
+
+/// Picks the image input (the manifest's `input`, else the model's only one), makes it the
+/// model's only input, and returns its name.
+fn select_input(path: &Path, model: &mut InferenceModel, manifest: &Manifest) -> Result<String> {
+    let bad = |reason: String| model_error(path, reason);
+    let inputs = model.input_outlets().map_err(|e| bad(tract_reason(&e)))?.to_vec();
+    let names = |model: &InferenceModel| inputs.iter().map(|&o| node_name(model, o)).collect::<Vec<_>>();
+    let input_ix = match &manifest.input {
+        Some(name) => inputs.iter().position(|&o| &node_name(model, o) == name).ok_or_else(|| {
+            bad(format!("the manifest names input {name:?}, the model's inputs are {:?}", names(model)))
+        })?,
+        None if inputs.len() == 1 => 0,
+        None => {
+            return Err(bad(format!(
+                "the model has {} inputs ({:?}); name the image input with \"input\" in the manifest {}",
+                inputs.len(),
+                names(model),
+                manifest_path(path)
+            )))
+        }
+    };
+    let input_name = node_name(model, inputs[input_ix]);
+    if inputs.len() > 1 {
+        model.set_input_outlets(&[inputs[input_ix]]).map_err(|e| bad(tract_reason(&e)))?;
+    }
+    Ok(input_name)
+}
+
+/// Picks the attribute output (the manifest's `output`, else the model's only one) and returns
+/// its name.
+fn select_output(path: &Path, model: &mut InferenceModel, manifest: &Manifest) -> Result<String> {
+    let bad = |reason: String| model_error(path, reason);
+    if let Some(name) = &manifest.output {
+        model.select_outputs_by_name([name]).map_err(|e| {
+            bad(format!("the manifest names output {name:?}, which the model does not have ({})", tract_reason(&e)))
+        })?;
+    }
+    let outputs = model.output_outlets().map_err(|e| bad(tract_reason(&e)))?.to_vec();
+    if outputs.len() != 1 {
+        return Err(bad(format!(
+            "the model has {} outputs ({:?}); name the attribute output with \"output\" in the manifest {}",
+            outputs.len(),
+            outputs.iter().map(|&o| node_name(model, o)).collect::<Vec<_>>(),
+            manifest_path(path)
+        )));
+    }
+    Ok(node_name(model, outputs[0]))
+}
+
+/// The shape of the image input `[N, 3, H, W]` as semseq uses it.
+struct InputShape {
+    /// N when the model fixes it (ONNX Runtime then runs batches of N).
+    batch: Option<i64>,
+    /// (H, W): fixed by the model, or the manifest's `input_size`.
+    size: (usize, usize),
+}
+
+/// The input's shape, checked: rank 4, 3 channels, an H x W the model fixes or the manifest
+/// gives (and both agree when both do).
+fn input_shape(path: &Path, model: &InferenceModel, input_name: &str, manifest: &Manifest) -> Result<InputShape> {
+    let bad = |reason: String| model_error(path, reason);
+    let fact = model.input_fact(0).map_err(|e| bad(tract_reason(&e)))?.clone();
+    let dims: Vec<Option<i64>> = fact.shape.dims().map(|d| d.concretize().and_then(|d| d.to_i64().ok())).collect();
+    if !fact.shape.is_open() && dims.len() != 4 {
+        return Err(bad(format!("input {input_name:?} has rank {}, expected [N, 3, H, W]", dims.len())));
+    }
+    if let Some(Some(c)) = dims.get(1) {
+        if *c != 3 {
+            return Err(bad(format!("input {input_name:?} has {c} channels, expected 3 (RGB, NCHW)")));
+        }
+    }
+    let fixed = match (dims.get(2).copied().flatten(), dims.get(3).copied().flatten()) {
+        (Some(h), Some(w)) if h > 0 && w > 0 => Some((h as usize, w as usize)),
+        _ => None,
+    };
+    let size = match (fixed, manifest.input_size) {
+        (Some(f), Some([h, w])) if f != (h, w) => {
+            return Err(bad(format!(
+                "the manifest's input_size [{h}, {w}] differs from the model's fixed input {} x {}",
+                f.0, f.1
+            )))
+        }
+        (Some(f), _) => f,
+        (None, Some([h, w])) => (h, w),
+        (None, None) => {
+            return Err(bad(format!(
+                "input {input_name:?} has a dynamic height and width; give \"input_size\": [H, W] in the manifest {}",
+                manifest_path(path)
+            )))
+        }
+    };
+    Ok(InputShape { batch: dims.first().copied().flatten(), size })
+}
+
+/// The model optimised for batches of `batch` frames of `(h, w)`, with its output shape when
+/// the input shape fixes it (empty otherwise).
+fn tract_plan(
+    path: &Path,
+    model: &InferenceModel,
+    batch: usize,
+    (h, w): (usize, usize),
+) -> Result<(Plan, TVec<usize>)> {
+    let bad = |reason: String| model_error(path, reason);
+    let m = model
+        .clone()
+        .with_input_fact(0, f32::fact([batch, 3, h, w]).into())
+        .and_then(|m| m.into_optimized())
+        .map_err(|e| bad(format!("cannot prepare the model for {batch} x 3 x {h} x {w}: {}", tract_reason(&e))))?;
+    let shape = m.output_fact(0).ok().and_then(|f| f.shape.as_concrete().map(|s| s.into()));
+    let plan = m.into_runnable().map_err(|e| bad(tract_reason(&e)))?;
+    Ok((plan, shape.unwrap_or_default()))
+}
+
+/// The tract engine: its plan, the frames per run and D (0 when the output shape is not fixed
+/// by the input shape: D is then read per frame, one frame per run).
+fn tract_engine(path: &Path, model: &InferenceModel, size: (usize, usize)) -> Result<(Engine, usize, usize)> {
+    let (plan, shape) = tract_plan(path, model, TRACT_BATCH, size)?;
+    Ok(if shape.first() == Some(&TRACT_BATCH) {
+        (Engine::Tract(plan), TRACT_BATCH, shape.iter().skip(1).product())
+    } else if TRACT_BATCH == 1 {
+        // The output shape is not fixed by the input shape: this plan already runs one frame
+        // at a time; D is read per frame.
+        (Engine::Tract(plan), 1, 0)
+    } else {
+        (Engine::Tract(tract_plan(path, model, 1, size)?.0), 1, 0)
+    })
+}
+
+/// The ONNX Runtime engine: one session per rayon thread, the frames per run (the model's fixed
+/// N, else [`BATCH`]) and D = 0 (read per frame).
+fn ort_engine(
+    path: &Path,
+    bytes: Vec<u8>,
+    lib: Option<&Path>,
+    fixed_batch: Option<i64>,
+    manifest: &Manifest,
+) -> Result<(Engine, usize, usize)> {
+    let n = rayon::current_num_threads().max(1);
+    let sessions =
+        (0..n).map(|_| ort_session(&bytes, lib).map_err(|r| model_error(path, r))).collect::<Result<Vec<_>>>()?;
+    let batch = match fixed_batch {
+        Some(n) if n > 0 => n as usize,
+        _ => BATCH,
+    };
+    let ports = |list: &[ort::value::Outlet]| list.iter().map(|o| o.name().to_string()).collect::<Vec<_>>();
+    let input = ort_name(path, ports(sessions[0].inputs()), &manifest.input, "input")?;
+    let output = ort_name(path, ports(sessions[0].outputs()), &manifest.output, "output")?;
+    Ok((Engine::Onnxruntime { sessions: std::sync::Mutex::new(sessions), bytes, input, output }, batch, 0))
+}
+
+/// The input or output (`what`) ONNX Runtime uses: the manifest's `wanted`, else the only one.
+fn ort_name(path: &Path, names: Vec<String>, wanted: &Option<String>, what: &str) -> Result<String> {
+    match wanted {
+        Some(w) if names.contains(w) => Ok(w.clone()),
+        Some(w) => Err(model_error(path, format!("ONNX Runtime finds no {what} {w:?} (it has {names:?})"))),
+        None if names.len() == 1 => Ok(names[0].clone()),
+        None => Err(model_error(
+            path,
+            format!("the model has {} {what}s ({names:?}); name one with \"{what}\" in the manifest", names.len()),
+        )),
+    }
+}
+
+/// The manifest's labels, one per output value when D is known.
+fn check_labels(path: &Path, labels: Option<&[String]>, dims: usize) -> Result<()> {
+    match labels {
+        Some(l) if dims != 0 && l.len() != dims => Err(Error::ModelManifest {
+            path: path.with_extension("json"),
+            reason: format!("{} labels for a model with {} outputs per frame", l.len(), dims),
+        }),
+        _ => Ok(()),
     }
 }
 
@@ -290,152 +510,23 @@ impl AttributeModel {
     /// [`load`](Self::load) on a chosen engine. tract reads the model's interface (inputs,
     /// outputs, H x W) either way.
     pub fn load_with(path: &Path, transform: Option<Transform>, backend: &Backend) -> Result<AttributeModel> {
-        let bad = |reason: String| Error::Model { path: path.to_path_buf(), reason };
         crate::input::check_regular_file(path)?;
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect::<String>();
         let manifest = Manifest::beside(path)?.unwrap_or_default();
-        let mut model = tract_onnx::onnx().model_for_read(&mut bytes.as_slice()).map_err(|e| {
-            bad(format!(
-                "not an ONNX model semseq can read ({}); give an .onnx file exported with opset 11 or later",
-                tract_reason(&e)
-            ))
-        })?;
-        let node_name = |m: &InferenceModel, o: OutletId| m.node(o.node).name.clone();
-
-        // The input: by name, else the only one.
-        let inputs = model.input_outlets().map_err(|e| bad(tract_reason(&e)))?.to_vec();
-        let input_ix = match &manifest.input {
-            Some(name) => inputs.iter().position(|&o| &node_name(&model, o) == name).ok_or_else(|| {
-                bad(format!(
-                    "the manifest names input {name:?}, the model's inputs are {:?}",
-                    inputs.iter().map(|&o| node_name(&model, o)).collect::<Vec<_>>()
-                ))
-            })?,
-            None if inputs.len() == 1 => 0,
-            None => {
-                return Err(bad(format!(
-                    "the model has {} inputs ({:?}); name the image input with \"input\" in the manifest {}",
-                    inputs.len(),
-                    inputs.iter().map(|&o| node_name(&model, o)).collect::<Vec<_>>(),
-                    crate::display::display_path(&path.with_extension("json"))
-                )))
-            }
-        };
-        let input_name = node_name(&model, inputs[input_ix]);
-        if inputs.len() > 1 {
-            model.set_input_outlets(&[inputs[input_ix]]).map_err(|e| bad(tract_reason(&e)))?;
-        }
-        // The output: by name, else the only one.
-        if let Some(name) = &manifest.output {
-            model.select_outputs_by_name([name]).map_err(|e| {
-                bad(format!("the manifest names output {name:?}, which the model does not have ({})", tract_reason(&e)))
-            })?;
-        }
-        let outputs = model.output_outlets().map_err(|e| bad(tract_reason(&e)))?.to_vec();
-        if outputs.len() != 1 {
-            return Err(bad(format!(
-                "the model has {} outputs ({:?}); name the attribute output with \"output\" in the manifest {}",
-                outputs.len(),
-                outputs.iter().map(|&o| node_name(&model, o)).collect::<Vec<_>>(),
-                crate::display::display_path(&path.with_extension("json"))
-            )));
-        }
-        let output_name = node_name(&model, outputs[0]);
-
-        // H x W: fixed by the model, or given by the manifest.
-        let fact = model.input_fact(0).map_err(|e| bad(tract_reason(&e)))?.clone();
-        let dims: Vec<Option<i64>> = fact.shape.dims().map(|d| d.concretize().and_then(|d| d.to_i64().ok())).collect();
-        if !fact.shape.is_open() && dims.len() != 4 {
-            return Err(bad(format!("input {input_name:?} has rank {}, expected [N, 3, H, W]", dims.len())));
-        }
-        if let Some(Some(c)) = dims.get(1) {
-            if *c != 3 {
-                return Err(bad(format!("input {input_name:?} has {c} channels, expected 3 (RGB, NCHW)")));
-            }
-        }
-        let dims_n = dims.first().copied().flatten();
-        let fixed = match (dims.get(2).copied().flatten(), dims.get(3).copied().flatten()) {
-            (Some(h), Some(w)) if h > 0 && w > 0 => Some((h as usize, w as usize)),
-            _ => None,
-        };
-        let input_size = match (fixed, manifest.input_size) {
-            (Some(f), Some([h, w])) if f != (h, w) => {
-                return Err(bad(format!(
-                    "the manifest's input_size [{h}, {w}] differs from the model's fixed input {} x {}",
-                    f.0, f.1
-                )))
-            }
-            (Some(f), _) => f,
-            (None, Some([h, w])) => (h, w),
-            (None, None) => {
-                return Err(bad(format!(
-                "input {input_name:?} has a dynamic height and width; give \"input_size\": [H, W] in the manifest {}",
-                crate::display::display_path(&path.with_extension("json"))
-            )))
-            }
-        };
-        let (h, w) = input_size;
-        let plan_for = |batch: usize| -> Result<(Plan, TVec<usize>)> {
-            let m = model
-                .clone()
-                .with_input_fact(0, f32::fact([batch, 3, h, w]).into())
-                .and_then(|m| m.into_optimized())
-                .map_err(|e| {
-                    bad(format!("cannot prepare the model for {batch} x 3 x {h} x {w}: {}", tract_reason(&e)))
-                })?;
-            let shape = m.output_fact(0).ok().and_then(|f| f.shape.as_concrete().map(|s| s.into()));
-            let plan = m.into_runnable().map_err(|e| bad(tract_reason(&e)))?;
-            Ok((plan, shape.unwrap_or_default()))
-        };
+        let mut model = read_onnx(path, &bytes)?;
+        let input_name = select_input(path, &mut model, &manifest)?;
+        let output_name = select_output(path, &mut model, &manifest)?;
+        let shape = input_shape(path, &model, &input_name, &manifest)?;
         let (engine, batch, dims) = match backend {
-            Backend::Tract => {
-                let (plan, shape) = plan_for(TRACT_BATCH)?;
-                if shape.first() == Some(&TRACT_BATCH) {
-                    (Engine::Tract(plan), TRACT_BATCH, shape.iter().skip(1).product())
-                } else if TRACT_BATCH == 1 {
-                    // The output shape is not fixed by the input shape: this plan already runs
-                    // one frame at a time; D is read per frame.
-                    (Engine::Tract(plan), 1, 0)
-                } else {
-                    (Engine::Tract(plan_for(1)?.0), 1, 0)
-                }
-            }
-            Backend::Onnxruntime(lib) => {
-                let n = rayon::current_num_threads().max(1);
-                let sessions =
-                    (0..n).map(|_| ort_session(&bytes, lib.as_deref()).map_err(bad)).collect::<Result<Vec<_>>>()?;
-                let fixed_n = match dims_n {
-                    Some(n) if n > 0 => Some(n as usize),
-                    _ => None,
-                };
-                let batch = fixed_n.unwrap_or(BATCH);
-                let pick = |names: Vec<String>, wanted: &Option<String>, what: &str| match wanted {
-                    Some(w) if names.contains(w) => Ok(w.clone()),
-                    Some(w) => Err(bad(format!("ONNX Runtime finds no {what} {w:?} (it has {names:?})"))),
-                    None if names.len() == 1 => Ok(names[0].clone()),
-                    None => Err(bad(format!(
-                        "the model has {} {what}s ({names:?}); name one with \"{what}\" in the manifest",
-                        names.len()
-                    ))),
-                };
-                let input = pick(
-                    sessions[0].inputs().iter().map(|o| o.name().to_string()).collect(),
-                    &manifest.input,
-                    "input",
-                )?;
-                let output = pick(
-                    sessions[0].outputs().iter().map(|o| o.name().to_string()).collect(),
-                    &manifest.output,
-                    "output",
-                )?;
-                (Engine::Onnxruntime { sessions: std::sync::Mutex::new(sessions), bytes, input, output }, batch, 0)
-            }
+            Backend::Tract => tract_engine(path, &model, shape.size)?,
+            Backend::Onnxruntime(lib) => ort_engine(path, bytes, lib.as_deref(), shape.batch, &manifest)?,
         };
-        let out = AttributeModel {
+        check_labels(path, manifest.labels.as_deref(), dims)?;
+        Ok(AttributeModel {
             path: path.to_path_buf(),
             sha256,
-            input_size,
+            input_size: shape.size,
             mean: manifest.mean.unwrap_or(IMAGENET_MEAN),
             std: manifest.std.unwrap_or(IMAGENET_STD),
             dims,
@@ -446,16 +537,7 @@ impl AttributeModel {
             output_name,
             backend: backend.name(),
             engine,
-        };
-        if let Some(l) = &out.labels {
-            if out.dims != 0 && l.len() != out.dims {
-                return Err(Error::ModelManifest {
-                    path: path.with_extension("json"),
-                    reason: format!("{} labels for a model with {} outputs per frame", l.len(), out.dims),
-                });
-            }
-        }
-        Ok(out)
+        })
     }
 
     /// The file name, for metadata and the Rerun view.
@@ -487,7 +569,7 @@ impl AttributeModel {
     /// Run the network on up to [`Self::batch`] input tensors (each `3 * H * W`), one thread:
     /// the raw outputs of each frame.
     pub fn run_batch(&self, inputs: &[Vec<f32>]) -> Result<Vec<Vec<f32>>> {
-        let bad = |reason: String| Error::Model { path: self.path.clone(), reason };
+        let bad = |reason: String| model_error(&self.path, reason);
         let (h, w) = self.input_size;
         let plane = 3 * h * w;
         let mut data = vec![0f32; self.batch * plane];
@@ -510,7 +592,7 @@ impl AttributeModel {
                 let taken = sessions.lock().expect("session pool").pop();
                 let mut session = match taken {
                     Some(s) => s,
-                    None => ort_session(bytes, None).map_err(bad)?,
+                    None => ort_session(bytes, None).map_err(|r| model_error(&self.path, r))?,
                 };
                 let result = (|| -> std::result::Result<Vec<f32>, String> {
                     let t = ort::value::Tensor::from_array(([self.batch, 3, h, w], data)).map_err(|e| e.to_string())?;
@@ -571,9 +653,14 @@ pub fn check_probabilities(v: &[f64], transform: Transform) -> std::result::Resu
     }
     if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !(0.0..=1.0).contains(*x)) {
         let hint = if transform == Transform::None {
-            " (raw responses? map them with --attribute-transform sigmoid|softmax|minmax, or \"transform\" in the model's manifest)"
+            msg![
+                " (raw responses? map them with ",
+                Setting::AttributeTransform,
+                " sigmoid|softmax|minmax, or \"transform\" in the model's manifest)"
+            ]
+            .worded()
         } else {
-            ""
+            String::new()
         };
         return Err(format!("probability {k} is {x}, outside [0, 1]{hint}"));
     }
@@ -641,10 +728,12 @@ mod tests {
     }
 
     #[test]
-    fn out_of_range_values_name_the_flag() {
+    fn out_of_range_values_name_the_transform_setting() {
         let e = finish_outputs(vec![vec![0.5, 1.5]], Transform::None, 0).unwrap_err();
         assert_eq!(e.0, 0);
-        assert!(e.1.contains("--attribute-transform"), "{}", e.1);
+        // Worded by the front end's wording; the library's own (no wording installed in these
+        // tests) is the field.
+        assert!(e.1.contains("attribute_transform sigmoid|softmax|minmax") && !e.1.contains("--"), "{}", e.1);
         let ok = finish_outputs(vec![vec![0.5, 1.5]], Transform::Minmax, 0).unwrap();
         assert_eq!(ok, vec![vec![0.0, 1.0]]);
         let e = finish_outputs(vec![vec![0.5, 0.5], vec![0.5]], Transform::None, 0).unwrap_err();

@@ -56,6 +56,10 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::Folder => "FOLDER",
         Setting::OutDir => "--out",
         Setting::OutFile => "-o",
+        Setting::AttributeTransform => "--attribute-transform",
+        Setting::ModelBackend => "--model-backend",
+        // With its value: the library's message reads "give Backend::Onnxruntime(Some(path))".
+        Setting::OnnxruntimeLib => "--onnxruntime-lib PATH",
         // `Setting` is non-exhaustive: a setting added later reads as its field until it has a flag.
         other => other.field(),
     }
@@ -187,6 +191,10 @@ mod tests {
         let m = semseq::msg![Setting::Every, " and ", Setting::Glob];
         assert_eq!(m.worded(), "--every and --glob");
         assert_eq!(m.to_string(), "every and glob", "Display keeps the fields");
+        let m = semseq::msg![Setting::ModelBackend, " onnxruntime: give ", Setting::OnnxruntimeLib];
+        assert_eq!(m.worded(), "--model-backend onnxruntime: give --onnxruntime-lib PATH");
+        let e = semseq::model::check_probabilities(&[1.5], semseq::model::Transform::None).unwrap_err();
+        assert!(e.contains("map them with --attribute-transform sigmoid|softmax|minmax"), "{e}");
     }
 
     /// Sweep's validations name its flags.
