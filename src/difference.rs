@@ -86,6 +86,7 @@ impl Kernel {
         k
     }
 
+    /// The kernel's name in logs and benchmark reports.
     pub fn name(self) -> &'static str {
         match self {
             Kernel::Portable => "portable",
@@ -327,17 +328,22 @@ pub const QUERY_TILE: usize = 48;
 /// Images of one length, contiguous: the layout the tiled kernel reads.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Packed {
+    /// Bytes per image (the patch-normalised pixels of one frame).
     pub len: usize,
+    /// Number of images (n for the reference traversal, m for the query).
     pub count: usize,
+    /// The images one after the other, `count * len` bytes.
     pub data: Vec<u8>,
 }
 
 impl Packed {
+    /// Packs `images`; panics if they differ in length.
     pub fn new(images: &[Vec<u8>]) -> Self {
         let len = images.first().map_or(0, |i| i.len());
         assert!(images.iter().all(|i| i.len() == len), "difference matrix: images of different sizes");
         Packed { len, count: images.len(), data: images.concat() }
     }
+    /// Image `i` (0-based).
     pub fn get(&self, i: usize) -> &[u8] {
         &self.data[i * self.len..(i + 1) * self.len]
     }

@@ -11,112 +11,391 @@ use crate::setting::{Message, Setting};
 /// Result alias used throughout the crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+/// Every way a semseq request can fail. Each variant says when it happens and what the user can
+/// do; [`Error::kind`] says whose fault it is.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
+    /// An input file or directory cannot be opened or read (missing, no permission, an I/O error).
+    /// Check the path.
     #[error("cannot read {path}: {source}", path = display_path(.path))]
     Io {
+        /// The file or directory the error is about.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
+    /// An input path is a directory, FIFO, socket or device, not a regular file. Give a file.
     #[error("{path} is a {kind}, not a file", path = display_path(.path))]
-    NotAFile { path: PathBuf, kind: String },
+    NotAFile {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// What the path is instead.
+        kind: String,
+    },
+    /// An input does not start with the MCAP magic bytes: not an MCAP recording (convert it, or
+    /// pack an image folder with `semseq import`).
     #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)", path = display_path(.path))]
-    NotMcap { path: PathBuf },
+    NotMcap {
+        /// The file or directory the error is about.
+        path: PathBuf,
+    },
+    /// An MCAP file whose records declare impossible sizes (e.g. a chunk whose uncompressed size
+    /// cannot come from its compressed bytes), found before decompressing. Re-record or re-export it.
     #[error("{path}: damaged MCAP: {reason}", path = display_path(.path))]
-    Damaged { path: PathBuf, reason: String },
+    Damaged {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
+    /// An input file of 0 bytes.
     #[error("{path} is empty (0 bytes), not an MCAP recording", path = display_path(.path))]
-    EmptyFile { path: PathBuf },
+    EmptyFile {
+        /// The file or directory the error is about.
+        path: PathBuf,
+    },
+    /// The MCAP reader rejects the file (a malformed record, a bad CRC, a cut-off file it cannot
+    /// recover from); the message names the cause ([`mcap_reason`]).
     #[error("{path}: invalid MCAP: {}", mcap_reason(.source), path = display_path(.path))]
     Mcap {
+        /// The file or directory the error is about.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: mcap::McapError,
     },
+    /// The recording has no channel in an image schema semseq reads: record the camera in one of
+    /// the schemas the message lists.
     #[error("{path}: no image channel (schemas read: foxglove.CompressedImage and foxglove.RawImage in protobuf or JSON, sensor_msgs Image and CompressedImage of ROS 2 and ROS 1); channels present: {}", list(.available), path = display_path(.path))]
-    NoImageChannel { path: PathBuf, available: Vec<String> },
+    NoImageChannel {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The channels present, for the message.
+        available: Vec<String>,
+    },
+    /// The recording has several image channels and none was named: pick one with `setting`.
     #[error("{}", self.render(&Setting::field_words))]
-    AmbiguousImageChannel { path: PathBuf, count: usize, setting: Setting, available: Vec<String> },
+    AmbiguousImageChannel {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// How many image channels the recording has.
+        count: usize,
+        /// The setting that names the image topic.
+        setting: Setting,
+        /// The channels present, for the message.
+        available: Vec<String>,
+    },
+    /// A topic named by a setting is not in the recording: give one of `available`.
     #[error("{}", self.render(&Setting::field_words))]
-    TopicNotFound { path: PathBuf, topic: String, setting: Setting, kind: String, available: Vec<String> },
+    TopicNotFound {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The topic asked for.
+        topic: String,
+        /// The setting that named the topic.
+        setting: Setting,
+        /// What the topic was to carry (`image`, `attribute`).
+        kind: String,
+        /// The channels present, for the message.
+        available: Vec<String>,
+    },
+    /// The named topic is in a schema semseq cannot read as `kind`: name another topic.
     #[error(
         "{path}: topic {topic:?} has schema {schema:?} (encoding {encoding:?}), which semseq cannot read as {kind}",
         path = display_path(.path)
     )]
-    UnsupportedSchema { path: PathBuf, topic: String, schema: String, encoding: String, kind: String },
+    UnsupportedSchema {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The channel's topic.
+        topic: String,
+        /// The channel's schema name.
+        schema: String,
+        /// The channel's message encoding.
+        encoding: String,
+        /// What the topic was to carry (`image`, `attribute`).
+        kind: String,
+    },
+    /// The image channel has no messages.
     #[error("{path}: image channel {topic:?} has no messages", path = display_path(.path))]
-    NoFrames { path: PathBuf, topic: String },
+    NoFrames {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The channel's topic.
+        topic: String,
+    },
+    /// A frame cannot be decoded (corrupt image bytes, a size that does not match its data, too
+    /// many pixels). Repair the recording, or skip such frames ([`ReadOptions::skip_bad_frames`](crate::input::ReadOptions::skip_bad_frames)).
     #[error("{path}: frame {index} on {topic:?} (log time {log_time} ns): {reason}", path = display_path(.path))]
-    BadFrame { path: PathBuf, topic: String, index: usize, log_time: u64, reason: String },
+    BadFrame {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The channel's topic.
+        topic: String,
+        /// The 0-based index of the message (frame) on its channel.
+        index: usize,
+        /// Its MCAP log time, nanoseconds.
+        log_time: u64,
+        /// Why the frame cannot be decoded.
+        reason: String,
+    },
+    /// The frames of one traversal differ in size; SeqSLAM compares images of one size.
     #[error("{path}: frames differ in size: frame 0 is {first:?}, frame {index} is {other:?} (width, height)", path = display_path(.path))]
-    FrameSizeMismatch { path: PathBuf, index: usize, first: (usize, usize), other: (usize, usize) },
+    FrameSizeMismatch {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The first frame whose size differs from frame 0's.
+        index: usize,
+        /// Frame 0's (width, height).
+        first: (usize, usize),
+        /// That frame's (width, height).
+        other: (usize, usize),
+    },
+    /// The semantic method (Garg et al. 2017, Section III-B) needs the scene attributes of the
+    /// reference and its recording has no `semseq.SceneAttributes` channel: name one with the
+    /// attribute topic setting, give attributes from elsewhere, or run the vanilla method only.
     #[error("{}", self.render(&Setting::field_words))]
-    NoAttributeChannel { path: PathBuf, method: String },
+    NoAttributeChannel {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The method that needs them (`semantic`).
+        method: String,
+    },
+    /// An attribute message cannot be used: not `semseq.SceneAttributes` JSON, a length unlike
+    /// the first message's, values that are not finite, outside [0, 1] after the transform, or all
+    /// zero ([`check_probabilities`](crate::model::check_probabilities)). The message may name the
+    /// attribute transform setting.
     #[error("{path}: attribute message {index} on {topic:?}: {reason}", path = display_path(.path))]
-    BadAttributes { path: PathBuf, topic: String, index: usize, reason: String },
+    BadAttributes {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The channel's topic.
+        topic: String,
+        /// The 0-based index of the message on its channel.
+        index: usize,
+        /// What is wrong with the message (settings in it worded by the installed wording).
+        reason: String,
+    },
+    /// Kept frames without an attribute vector of the same log time or header time: record one
+    /// vector per frame.
     #[error("{path}: {missing} of {total} frames have no attribute vector (neither the same log time nor the same header time), e.g. log times {examples:?} ns", path = display_path(.path))]
-    MissingAttributes { path: PathBuf, missing: usize, total: usize, examples: Vec<u64> },
+    MissingAttributes {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// Frames without an attribute vector.
+        missing: usize,
+        /// Frames kept.
+        total: usize,
+        /// The log times of a few of them.
+        examples: Vec<u64>,
+    },
+    /// Neither log times nor header stamps tell the attribute vectors and frames apart, so they
+    /// cannot be paired: record distinct log times, or a distinct `timestamp` per vector and header
+    /// stamp per frame.
     #[error("{path}: attributes on {topic:?}: log times do not tell the messages apart ({vectors} attribute vectors and {frames} frames share their log time with another) and header stamps cannot stand in (a vector without `timestamp`, a frame without a header stamp, or a stamp used twice): cannot tell which vector belongs to which frame", path = display_path(.path))]
-    AmbiguousAttributes { path: PathBuf, topic: String, vectors: usize, frames: usize },
+    AmbiguousAttributes {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// The attribute channel's topic.
+        topic: String,
+        /// Attribute vectors that share their log time with another.
+        vectors: usize,
+        /// Frames that share their log time with another.
+        frames: usize,
+    },
+    /// A traversal keeps fewer frames than the sequence length ds, so no sequence of
+    /// OpenSeqSLAM's search fits (`doFindMatches.m`): lower `search.ds` or use a longer traversal.
     #[error("{}", self.render(&Setting::field_words))]
-    TooFewFrames { path: PathBuf, frames: usize, ds: usize },
+    TooFewFrames {
+        /// The traversal's recording.
+        path: PathBuf,
+        /// Frames kept.
+        frames: usize,
+        /// The sequence length ds after OpenSeqSLAM's rounding up to even (`doFindMatches.m`).
+        ds: usize,
+    },
+    /// A recording cut off before its first complete chunk: nothing to read.
     #[error("{path} is cut off before its first complete chunk (no end magic, no summary): no message to recover", path = display_path(.path))]
-    NothingRecovered { path: PathBuf },
+    NothingRecovered {
+        /// The file or directory the error is about.
+        path: PathBuf,
+    },
+    /// An invalid parameter or request whose message names no setting (e.g. the semantic method
+    /// without the reference attributes, images of two sizes).
     #[error("invalid parameter: {0}")]
     InvalidParameter(String),
     /// An invalid parameter whose message names settings (worded by [`Error::render`]).
     #[error("invalid parameter: {0}")]
     InvalidSetting(Message),
+    /// The ground-truth file cannot be read as ground truth, or does not fit the traversals.
     #[error("ground truth {path}: {reason}", path = display_path(.path))]
-    GroundTruth { path: PathBuf, reason: String },
+    GroundTruth {
+        /// The ground-truth file.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
+    /// The given segmentation file (`segments`) is refused: a gap, an overlap, a row out of
+    /// order, a frame past the last ([`SegmentsError`](crate::segment::file::SegmentsError)).
     #[error("{}", self.render(&Setting::field_words))]
     SegmentsFile {
+        /// The segmentation file.
         path: PathBuf,
+        /// What is wrong, and where in the file.
         #[source]
         source: crate::segment::file::SegmentsError,
     },
+    /// The Gaussian-HMM segmentation of the reference failed (paper Section III-B; too few frames
+    /// for N states, non-finite attributes or log-likelihood): [`HmmError`](crate::segment::hmm::HmmError).
     #[error("segmentation failed: {0}")]
     Hmm(#[from] crate::segment::hmm::HmmError),
+    /// The output directory exists and replacing it was not asked for (`force`).
     #[error("{}", self.render(&Setting::field_words))]
-    OutputExists { path: PathBuf },
+    OutputExists {
+        /// The output directory.
+        path: PathBuf,
+    },
+    /// An output semseq will not write, even with `force` (e.g. a path whose parent is not a
+    /// directory, or one that would replace something that is not semseq's output): choose another.
     #[error("{}", self.render(&Setting::field_words))]
-    OutputRefused { path: PathBuf, reason: Message },
+    OutputRefused {
+        /// The output refused.
+        path: PathBuf,
+        /// Why it is refused (it may name settings).
+        reason: Message,
+    },
+    /// Writing an output file failed (disk full, no permission): the run failed.
     #[error("cannot write {path}: {source}", path = display_path(.path))]
     Write {
+        /// The file being written.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
+    /// Writing an MCAP output failed in the MCAP writer (its cause chain is in the message).
     #[error("cannot write MCAP {path}: {}", chain(.source), path = display_path(.path))]
     McapWrite {
+        /// The MCAP file being written.
         path: PathBuf,
+        /// The underlying error.
         #[source]
         source: mcap::McapError,
     },
+    /// Writing the Rerun recording failed (or this build has no Rerun support).
     #[error("cannot write the Rerun recording {path}: {reason}", path = display_path(.path))]
-    Rerun { path: PathBuf, reason: String },
+    Rerun {
+        /// The `.rrd` file.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
+    /// An output file exists and replacing it was not asked for (`force`).
     #[error("{}", self.render(&Setting::field_words))]
-    OutputFileExists { path: PathBuf },
+    OutputFileExists {
+        /// The output file.
+        path: PathBuf,
+    },
+    /// The file-name pattern of an import (`glob`) is not a valid pattern.
     #[error("{}", self.render(&Setting::field_words))]
-    BadGlob { pattern: String, reason: String },
+    BadGlob {
+        /// The pattern as given.
+        pattern: String,
+        /// Why the pattern is invalid.
+        reason: String,
+    },
+    /// An import found no JPEG, PNG or WebP image to pack: check the folder and `glob`.
     #[error("{}", self.render(&Setting::field_words))]
-    NoImages { folder: PathBuf, glob: String, matched: usize, skipped: Vec<String> },
+    NoImages {
+        /// The folder searched.
+        folder: PathBuf,
+        /// The file-name pattern.
+        glob: String,
+        /// Files the pattern matched.
+        matched: usize,
+        /// Names of matched files that are not images.
+        skipped: Vec<String>,
+    },
+    /// An image of an import cannot be used (an unreadable header, a size unlike the first
+    /// image's).
     #[error("{path}: {reason}", path = display_path(.path))]
-    ImageFile { path: PathBuf, reason: String },
+    ImageFile {
+        /// The image file.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
+    /// A CSV of an import (log times, scene attributes) cannot be used.
     #[error("{}", self.render(&Setting::field_words))]
-    ImportCsv { setting: Setting, path: PathBuf, reason: String },
+    ImportCsv {
+        /// The setting that named the CSV.
+        setting: Setting,
+        /// The CSV file.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
+    /// Drawing a plot failed: the run failed.
     #[error("cannot draw the plot {path}: {reason}", path = display_path(.path))]
-    Plot { path: PathBuf, reason: String },
+    Plot {
+        /// The plot file.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
+    /// An attribute model cannot be loaded or run: not an ONNX model tract reads, an input or
+    /// output the manifest must name, an unsupported shape, no ONNX Runtime library, a failed
+    /// inference. The message may name settings (the model backend, its library).
     #[error("model {path}: {reason}", path = display_path(.path))]
-    Model { path: PathBuf, reason: String },
+    Model {
+        /// The ONNX file.
+        path: PathBuf,
+        /// What is wrong (settings in it worded by the installed wording).
+        reason: String,
+    },
+    /// The model's manifest `MODEL.json` is invalid ([`Manifest::parse`](crate::model::Manifest::parse)), or its labels do not
+    /// match the model's D outputs.
     #[error("model manifest {path}: {reason}", path = display_path(.path))]
-    ModelManifest { path: PathBuf, reason: String },
+    ModelManifest {
+        /// The manifest file.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
+    /// An attribute model's outputs for a frame cannot be used: a count unlike the first frame's,
+    /// or values that are not in [0, 1] after the transform
+    /// ([`finish_outputs`](crate::model::finish_outputs)).
     #[error("{path}: frame {index} (log time {log_time} ns): {reason}", path = display_path(.path))]
-    BadModelOutput { path: PathBuf, index: usize, log_time: u64, reason: String },
+    BadModelOutput {
+        /// The recording whose frame it is.
+        path: PathBuf,
+        /// The 0-based index of the frame.
+        index: usize,
+        /// Its MCAP log time, nanoseconds.
+        log_time: u64,
+        /// What is wrong, naming the model (settings in it worded by the installed wording).
+        reason: String,
+    },
+    /// A directory given as a finished run lacks what `semseq run` writes (e.g. the query
+    /// sidecar, or its summary).
     #[error("{path} is not a finished semseq run directory: {reason}", path = display_path(.path))]
-    NotARun { path: PathBuf, reason: String },
+    NotARun {
+        /// The directory.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
+    /// Two runs given to `semseq diff` cannot be compared (e.g. different traversals or methods).
     #[error("{golden} and {actual} are not comparable: {reason}", golden = display_path(.golden), actual = display_path(.actual))]
-    NotComparable { golden: PathBuf, actual: PathBuf, reason: String },
+    NotComparable {
+        /// The run compared against (the golden output).
+        golden: PathBuf,
+        /// The run compared.
+        actual: PathBuf,
+        /// Why they cannot be compared.
+        reason: String,
+    },
 }
 
 /// ", e.g. a.txt (not an image), ..." for [`Error::NoImages`].

@@ -14,6 +14,9 @@ use crate::types::Match;
 /// Per query index, the reference indices that count as correct (empty: no ground truth).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct GroundTruth {
+    /// `correct[q]`: the 0-based reference indices that are a correct match for query `q` (empty:
+    /// no ground truth); a match may be off them by the evaluation's tolerance
+    /// ([`GroundTruth::is_correct`]).
     pub correct: Vec<Vec<usize>>,
 }
 
@@ -56,9 +59,14 @@ impl GroundTruth {
 /// One point of the precision-recall curve: everything accepted at `threshold` (score <= it).
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct PrPoint {
+    /// The acceptance threshold on the uniqueness ratio (OpenSeqSLAM `doFindMatches.m`'s
+    /// `min_value / min2`; lower is better).
     pub threshold: f64,
+    /// Queries with ground truth and a defined match whose score is at most `threshold`.
     pub accepted: usize,
+    /// Accepted matches within the tolerance of a true reference index (TP).
     pub true_positives: usize,
+    /// TP / accepted (`calcPR.m`'s P = correct / selected; 0 when nothing is accepted).
     pub precision: f64,
     /// TP over all queries with ground truth (OpenSeqSLAM2, VPR-Bench).
     pub recall: f64,
@@ -74,30 +82,45 @@ pub struct PrPoint {
 /// without a defined match and wrong matches do not count against it.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Evaluation {
+    /// Frames a matched reference index may be off a true one and still count as correct (the
+    /// paper: 5).
     pub tolerance: usize,
     /// Queries that have ground truth (the recall denominator).
     pub queries_with_truth: usize,
     /// Queries with ground truth and a defined match that is correct: TP + FN of `recall_lab`.
     pub correct_matches: usize,
-    /// At the run's threshold:
+    /// The run's acceptance threshold (`search.threshold`); the fields down to `f1_lab` are
+    /// measured at it.
     pub threshold: f64,
+    /// Matches accepted at `threshold` (score <= it), among queries with ground truth.
     pub accepted: usize,
+    /// Accepted matches that are correct (TP).
     pub true_positives: usize,
+    /// TP / accepted.
     pub precision: f64,
+    /// TP / `queries_with_truth` (OpenSeqSLAM2 `calcPR.m`, VPR-Bench).
     pub recall: f64,
+    /// 2PR / (P + R) of `precision` and `recall` (OpenSeqSLAM2 `f1score.m`; 0 when both are 0).
     pub f1: f64,
+    /// TP / `correct_matches` (`oravus/DeltaDescriptors` `getPR`).
     pub recall_lab: f64,
+    /// F1 of `precision` and `recall_lab`.
     pub f1_lab: f64,
-    /// Best F1 over all thresholds, and the threshold that gives it.
+    /// Best F1 over all thresholds of the curve (with `recall`).
     pub max_f1: f64,
+    /// The threshold of `max_f1`, the lowest on ties (`None` when no threshold gives F1 > 0).
     pub max_f1_threshold: Option<f64>,
+    /// Best F1 with `recall_lab` over all thresholds of the curve.
     pub max_f1_lab: f64,
+    /// The threshold of `max_f1_lab` (`None` when no threshold gives F1 > 0).
     pub max_f1_lab_threshold: Option<f64>,
     /// Area under the precision-recall curve (trapezoids, from (0, P of the first point)).
     pub auc: f64,
+    /// The same area with `recall_lab`.
     pub auc_lab: f64,
     /// The highest recall among thresholds with precision exactly 1 (0 if there is none).
     pub recall_at_full_precision: f64,
+    /// The highest `recall_lab` among thresholds with precision exactly 1 (0 if there is none).
     pub recall_lab_at_full_precision: f64,
     /// One point per distinct score, ascending threshold (empty in the sweep report).
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -138,6 +161,9 @@ fn auc(points: &[(f64, f64)]) -> f64 {
     area
 }
 
+/// Precision, recall and F1 of `matches` against `truth`: at `threshold`, and over the curve
+/// that sweeps the threshold over every distinct score of a query with ground truth and a
+/// defined match (queries without either count only in the `recall` denominator).
 pub fn evaluate(matches: &[Match], truth: &GroundTruth, tolerance: usize, threshold: f64) -> Evaluation {
     let with_truth = matches.iter().filter(|m| !truth.truth(m.query_index).is_empty()).count();
     // (score, correct) of every query that has ground truth and a defined match.

@@ -93,7 +93,7 @@ pub fn choose_states(
     let (fit, table, best) = select::choose(x, t, d, params, max_states, criterion)?;
     for (k, c) in table.iter().enumerate() {
         log::info!(
-            "--states auto: N = {}  held-out log-likelihood {:.1}  BIC {:.1}  runs {} (shortest {}){}",
+            "choosing N: N = {}  held-out log-likelihood {:.1}  BIC {:.1}  runs {} (shortest {}){}",
             c.n_states,
             c.heldout.unwrap_or(f64::NAN),
             c.bic,

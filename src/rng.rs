@@ -6,9 +6,12 @@
 pub struct SplitMix64(u64);
 
 impl SplitMix64 {
+    /// The generator whose state starts at `seed` (the HMM's `HmmParams::seed`, a drive's
+    /// `DriveSpec::seed`).
     pub fn new(seed: u64) -> Self {
         SplitMix64(seed)
     }
+    /// The next 64 random bits: the state advances by the golden-ratio increment and is mixed.
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
         let mut z = self.0;

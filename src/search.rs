@@ -244,6 +244,7 @@ impl SearchKernel {
         k
     }
 
+    /// The kernel's name in logs and benchmark reports.
     pub fn name(self) -> &'static str {
         match self {
             SearchKernel::Portable => "portable",

@@ -23,6 +23,7 @@ pub struct StageTimes {
 }
 
 impl StageTimes {
+    /// The sum of all stage times.
     pub fn total(&self) -> Duration {
         self.decode + self.preprocess + self.difference + self.hmm + self.enhance + self.search + self.write
     }

@@ -111,7 +111,9 @@ impl Default for HmmParams {
 /// A Gaussian HMM with diagonal covariances; matrices are row-major.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GaussianHmm {
+    /// N, the hidden states (the paper's place categories).
     pub n_states: usize,
+    /// D, the attributes per frame (102 for the SUN attributes of the paper).
     pub n_dims: usize,
     /// Initial state distribution, N.
     pub start: Vec<f64>,
@@ -126,6 +128,7 @@ pub struct GaussianHmm {
 /// The result of a fit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HmmFit {
+    /// The fitted model: the best of the restarts by final log-likelihood.
     pub model: GaussianHmm,
     /// log p(X) under `model`.
     pub log_likelihood: f64,
@@ -144,18 +147,47 @@ pub struct HmmFit {
 /// Why a fit failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum HmmError {
+    /// The observations are empty: no reference frame, or attribute vectors of no value. Give a
+    /// reference with attributes.
     #[error("no observations (zero frames or zero dimensions)")]
     Empty,
+    /// N = 0 was asked for: give at least one state (`segment.n_states`).
     #[error("the HMM needs at least one state")]
     ZeroStates,
+    /// Fewer frames T than states N: lower N or use a longer reference traversal.
     #[error("{frames} frames are too few for {states} states")]
-    TooFewFrames { frames: usize, states: usize },
+    TooFewFrames {
+        /// T, the reference frames.
+        frames: usize,
+        /// N, the states asked for.
+        states: usize,
+    },
+    /// An array of the wrong length, e.g. observations that are not T x D values; a caller's bug
+    /// rather than the user's.
     #[error("{what}: expected {expected} values, got {got}")]
-    Shape { what: &'static str, expected: usize, got: usize },
+    Shape {
+        /// Which array.
+        what: &'static str,
+        /// The length it must have.
+        expected: usize,
+        /// The length it has.
+        got: usize,
+    },
+    /// A NaN or infinite observation, parameter or log-likelihood: check the attribute vectors
+    /// (the frame is named when it is an observation).
     #[error("non-finite {what}{}", frame.map(|t| format!(" at frame {t}")).unwrap_or_default())]
-    NonFinite { what: String, frame: Option<usize> },
+    NonFinite {
+        /// What is not finite, e.g. "observation" or "log-likelihood (-inf)".
+        what: String,
+        /// The frame of a non-finite observation.
+        frame: Option<usize>,
+    },
+    /// A given model that is not a valid HMM ([`GaussianHmm::validate`]): probabilities outside
+    /// [0, 1] or not summing to 1, non-finite means, variances that are not positive.
     #[error("invalid HMM: {0}")]
     InvalidModel(String),
+    /// [`HmmParams`] out of range (a prior, floor or tolerance that is negative or NaN, a
+    /// self-transition outside [0, 1]).
     #[error("invalid HMM parameters: {0}")]
     InvalidParams(String),
 }

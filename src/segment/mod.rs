@@ -45,6 +45,8 @@ pub struct FlickerRule {
     /// Runs shorter than this are merged too when the mean posterior of their own label over
     /// their frames is below `min_confidence`.
     pub uncertain_len: usize,
+    /// The mean posterior of its own label below which a run shorter than `uncertain_len` is
+    /// merged.
     pub min_confidence: f64,
 }
 

@@ -31,7 +31,12 @@ pub enum Criterion {
     Icl,
     /// Highest held-out log-likelihood, `folds` folds of blocks of `block` frames (`None`:
     /// contiguous folds, `ceil(T / folds)` frames each).
-    HeldOut { folds: usize, block: Option<usize> },
+    HeldOut {
+        /// K, the folds.
+        folds: usize,
+        /// Frames per block; `None`: contiguous folds.
+        block: Option<usize>,
+    },
 }
 
 /// The criterion of `--states auto`: 5 folds of interleaved 20-frame blocks, the best of the
@@ -44,6 +49,8 @@ pub const DEFAULT_FOLDS: usize = 5;
 pub const DEFAULT_BLOCK: usize = 20;
 
 impl Criterion {
+    /// The criterion's name in the run metadata and `tools/segment_selection.rs`, e.g.
+    /// `heldout-5-fold-blocks-20`.
     pub fn name(self) -> String {
         match self {
             Criterion::Bic => "bic".into(),
@@ -57,10 +64,13 @@ impl Criterion {
 /// One N tried by `--states auto`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidate {
+    /// N, the states of this fit.
     pub n_states: usize,
     /// Log-likelihood of the fit on all frames.
     pub log_likelihood: f64,
+    /// BIC of the fit, `-2 L + p ln T` ([`hmm::bic`]); lower is better.
     pub bic: f64,
+    /// ICL-BIC of the fit, BIC plus twice the posterior entropy ([`icl`]); lower is better.
     pub icl: f64,
     /// Held-out log-likelihood (only with [`Criterion::HeldOut`]).
     pub heldout: Option<f64>,
@@ -171,7 +181,7 @@ pub fn choose(
             Ok(f) => f,
             Err(e) if n == 1 => return Err(e),
             Err(e) => {
-                log::info!("--states auto: stopping at N = {n}: {e}");
+                log::info!("choosing N: stopping at N = {n}: {e}");
                 break;
             }
         };

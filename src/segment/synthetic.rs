@@ -24,6 +24,7 @@ pub struct DriveSpec {
     pub sigma: f64,
     /// AR(1) coefficient of the noise, in [0, 1).
     pub rho: f64,
+    /// Seed of the [`SplitMix64`] the categories, means and noise are drawn from.
     pub seed: u64,
 }
 
@@ -32,12 +33,14 @@ pub struct DriveSpec {
 pub struct Drive {
     /// T x D, row-major, in [0, 1].
     pub values: Vec<f64>,
+    /// D, the attributes per frame.
     pub dims: usize,
     /// True category of every frame.
     pub labels: Vec<usize>,
 }
 
 impl Drive {
+    /// T, the frames of the drive.
     pub fn frames(&self) -> usize {
         self.labels.len()
     }
