@@ -54,6 +54,8 @@
 //! # Ok::<(), semseq::Error>(())
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod attributes;
 pub mod command;
 pub mod difference;
@@ -61,6 +63,7 @@ pub mod display;
 pub mod enhance;
 pub mod error;
 pub mod evaluate;
+pub mod files;
 pub mod format;
 pub mod input;
 pub mod model;

@@ -4,7 +4,6 @@
 //! (`matlab/defaultParameters.m`) exactly, quirks included. Each field says where its default
 //! comes from. [`Params::validate`] is the one place parameters are checked; the stages trust
 //! what they are given.
-#![warn(missing_docs)]
 
 use serde::Serialize;
 

@@ -1,6 +1,5 @@
 //! The whole offline run on plain data: preprocess -> difference matrix -> segmentation ->
 //! contrast enhancement -> sequence search. No MCAP or Rerun in here.
-#![warn(missing_docs)]
 
 use crate::difference::{difference_block, difference_matrix, Kernel, Packed};
 use crate::enhance::{enhance, enhance_shifted, z_minimum, Window};

@@ -10,7 +10,6 @@
 //! the library logs. Those are worded when they are made, by [`Message::worded`], with the
 //! wording a front end installed once at start-up ([`set_wording`]; the `semseq` binary installs
 //! its flags). Without one, settings read as their fields.
-#![warn(missing_docs)]
 
 use std::fmt;
 use std::sync::OnceLock;

@@ -2,7 +2,6 @@
 //!
 //! Every numeric stage takes slices of these and returns plain structs; only `input` knows MCAP
 //! and only `output` knows MCAP writing and Rerun.
-#![warn(missing_docs)]
 
 use serde::Serialize;
 

@@ -2,7 +2,6 @@
 //! the methods and their parameters, how to read the recordings and what to write
 //! ([`RunConfig`]); and what both do first with it: read the two traversals
 //! ([`read_inputs`]) and segment the reference ([`reference_segmentation`]).
-#![warn(missing_docs)]
 
 use std::path::PathBuf;
 

@@ -1,7 +1,6 @@
 //! `semseq run`: the edges around the pipeline. Reads both recordings, runs the stages, writes
 //! the outputs into a temporary directory next to OUT_DIR and renames it into place only when
 //! everything is complete; inputs are never modified.
-#![warn(missing_docs)]
 
 use std::collections::BTreeMap;
 use std::fmt;

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
+pub use crate::files::check_regular_file;
 
 /// The first bytes of every MCAP file.
 pub const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -121,40 +122,6 @@ impl std::ops::Deref for Bytes {
             Bytes::Owned(v) => v,
         }
     }
-}
-
-/// Refuse anything but a regular file (or a link to one) before it is opened: opening a FIFO
-/// blocks until a writer comes (forever, or it reads as empty), and mapping a directory fails
-/// with "No such device".
-pub fn check_regular_file(path: &Path) -> Result<()> {
-    let meta = std::fs::metadata(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-    let ft = meta.file_type();
-    if ft.is_file() {
-        return Ok(());
-    }
-    let kind = if ft.is_dir() { "directory" } else { special_kind(&ft) };
-    Err(Error::NotAFile { path: path.to_path_buf(), kind: kind.into() })
-}
-
-#[cfg(unix)]
-fn special_kind(ft: &std::fs::FileType) -> &'static str {
-    use std::os::unix::fs::FileTypeExt;
-    if ft.is_fifo() {
-        "FIFO"
-    } else if ft.is_socket() {
-        "socket"
-    } else if ft.is_char_device() {
-        "character device"
-    } else if ft.is_block_device() {
-        "block device"
-    } else {
-        "special file"
-    }
-}
-
-#[cfg(not(unix))]
-fn special_kind(_: &std::fs::FileType) -> &'static str {
-    "special file"
 }
 
 impl Recording {

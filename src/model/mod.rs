@@ -510,7 +510,7 @@ impl AttributeModel {
     /// [`load`](Self::load) on a chosen engine. tract reads the model's interface (inputs,
     /// outputs, H x W) either way.
     pub fn load_with(path: &Path, transform: Option<Transform>, backend: &Backend) -> Result<AttributeModel> {
-        crate::input::check_regular_file(path)?;
+        crate::files::check_regular_file(path)?;
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect::<String>();
         let manifest = Manifest::beside(path)?.unwrap_or_default();
