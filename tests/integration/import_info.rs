@@ -5,22 +5,11 @@ use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Command, Output};
 
 use foxglove::Decode;
 use semseq::input::ground_truth::GroundTruthRows;
 
-fn semseq(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_semseq")).args(args).output().expect("run semseq")
-}
-
-/// Run semseq and require success; returns stdout.
-fn ok(args: &[&str]) -> String {
-    let o = semseq(args);
-    let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    assert!(o.status.success(), "semseq {args:?} failed ({:?}):\n{out}\n{err}", o.status.code());
-    out.into_owned()
-}
+use common::{arg as s, semseq, semseq_ok as ok};
 
 /// Run semseq and require exit code 2; returns stderr.
 fn fails(args: &[&str]) -> String {
@@ -28,10 +17,6 @@ fn fails(args: &[&str]) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(2), "semseq {args:?}: expected exit 2, stderr:\n{err}");
     err
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 fn png(k: usize, w: u32, h: u32) -> Vec<u8> {

@@ -73,29 +73,10 @@ fn openseqslam_preset_reproduces_openseqslam_on_nordland() {
     assert!(worst < 1e-8, "enhanced matrix differs from OpenSeqSLAM: max error {worst}");
 
     // Matches: OpenSeqSLAM's 1-based reported index and ratio, NaN where undefined.
-    let text = std::fs::read_to_string(reference.join("matches.txt")).unwrap();
-    let want: Vec<(f64, f64)> = text
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse::<f64>().unwrap_or(f64::NAN)).collect();
-            (v[0], v[1])
-        })
-        .collect();
+    let want = common::openseqslam_matches(&reference);
     assert_eq!(want.len(), 1000);
     let matches = &run.methods[0].matches;
-    let (mut defined, mut worst_score) = (0, 0f64);
-    for (m, &(idx, ratio)) in matches.iter().zip(&want) {
-        if idx.is_nan() {
-            assert!(m.reference_index.is_none() && m.score.is_none(), "query {} should be undefined", m.query_index);
-            continue;
-        }
-        defined += 1;
-        assert_eq!(m.reference_index.map(|r| r as f64 + 1.0), Some(idx), "query {}: reference differs", m.query_index);
-        let e = (m.score.unwrap() - ratio).abs();
-        assert!(e <= 1e-6, "query {}: score {} vs OpenSeqSLAM's {ratio}", m.query_index, m.score.unwrap());
-        worst_score = worst_score.max(e);
-    }
+    let (defined, worst_score) = common::assert_matches_openseqslam(matches, &want, 1e-6);
     // Every defined match identical; scores measured within 2.3e-7 (docs/fidelity.md: 3e-7).
     println!("matches: {defined} of {defined} identical, max score error {worst_score:e}");
     assert_eq!(defined, 990);

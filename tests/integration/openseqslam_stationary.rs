@@ -32,18 +32,6 @@ fn run(dir: &Path, data: &Path, preset: Preset) -> RunReport {
     execute(&RunConfig::new(reference, query, out, vec![Method::Vanilla], Params::preset(preset))).unwrap()
 }
 
-/// OpenSeqSLAM's matches: 1-based reported reference index and ratio, NaN where undefined.
-fn matches(reference: &Path) -> Vec<(f64, f64)> {
-    let text = std::fs::read_to_string(reference.join("matches.txt")).unwrap();
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse::<f64>().unwrap_or(f64::NAN)).collect();
-            (v[0], v[1])
-        })
-        .collect()
-}
-
 #[test]
 fn openseqslam_preset_reproduces_openseqslam_standing_still() {
     let (Some(data), Some(reference)) =
@@ -76,20 +64,9 @@ fn openseqslam_preset_reproduces_openseqslam_standing_still() {
     assert!(worst < 1e-8, "enhanced matrix differs from OpenSeqSLAM: max error {worst}");
 
     // Every match: the same reference and the same score, undefined where OpenSeqSLAM's is.
-    let want = matches(&reference);
+    let want = common::openseqslam_matches(&reference);
     assert_eq!(want.len(), 200);
-    let (mut defined, mut worst) = (0, 0f64);
-    for (m, &(idx, ratio)) in method.matches.iter().zip(&want) {
-        if idx.is_nan() {
-            assert!(m.reference_index.is_none() && m.score.is_none(), "query {} should be undefined", m.query_index);
-            continue;
-        }
-        defined += 1;
-        assert_eq!(m.reference_index.map(|r| r as f64 + 1.0), Some(idx), "query {}", m.query_index);
-        let e = (m.score.unwrap() - ratio).abs();
-        assert!(e <= 1e-6, "query {}: score {} vs {ratio}", m.query_index, m.score.unwrap());
-        worst = worst.max(e);
-    }
+    let (defined, worst) = common::assert_matches_openseqslam(&method.matches, &want, 1e-6);
     println!("matches: {defined} of {defined} defined matches and scores equal, max score error {worst:e}");
     assert_eq!(defined, 190);
     let _ = std::fs::remove_dir_all(&dir);

@@ -5,24 +5,10 @@
 use crate::common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use semseq::rng::SplitMix64;
 
-fn semseq(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_semseq")).args(args).output().expect("run semseq")
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = semseq(args);
-    let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    assert!(o.status.success(), "semseq {args:?} failed ({:?}):\n{out}\n{err}", o.status.code());
-    out.into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use common::{arg as s, semseq, semseq_ok as ok};
 
 /// The crop used throughout: 64x32 out of 96x64, so that the cropped frame needs no resize.
 const RECT: [u32; 4] = [8, 4, 71, 35];

@@ -83,3 +83,58 @@ pub fn python_with(modules: &str) -> Option<std::process::Command> {
     eprintln!("skipping: python3 cannot import {modules}");
     None
 }
+
+/// Run the `semseq` binary with `args`.
+pub fn semseq(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_semseq")).args(args).output().expect("run semseq")
+}
+
+/// Run the `semseq` binary and require success; returns stdout.
+pub fn semseq_ok(args: &[&str]) -> String {
+    let o = semseq(args);
+    let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "semseq {args:?} failed ({:?}):\n{out}\n{err}", o.status.code());
+    out.into_owned()
+}
+
+/// A path as a command-line argument (the tests' paths are UTF-8).
+pub fn arg(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// OpenSeqSLAM's `matches.txt` in a reference folder: per query, the 1-based reported reference
+/// index and the ratio, NaN where undefined.
+pub fn openseqslam_matches(reference: &Path) -> Vec<(f64, f64)> {
+    let text = std::fs::read_to_string(reference.join("matches.txt")).unwrap();
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse::<f64>().unwrap_or(f64::NAN)).collect();
+            (v[0], v[1])
+        })
+        .collect()
+}
+
+/// Every match equal to OpenSeqSLAM's: undefined where it is undefined, else the same reference
+/// (0-based here, 1-based there) and a score within `tolerance`. Returns (defined matches, the
+/// largest score difference).
+pub fn assert_matches_openseqslam(
+    matches: &[semseq::types::Match],
+    want: &[(f64, f64)],
+    tolerance: f64,
+) -> (usize, f64) {
+    assert_eq!(matches.len(), want.len());
+    let (mut defined, mut worst) = (0, 0f64);
+    for (m, &(idx, ratio)) in matches.iter().zip(want) {
+        if idx.is_nan() {
+            assert!(m.reference_index.is_none() && m.score.is_none(), "query {} should be undefined", m.query_index);
+            continue;
+        }
+        defined += 1;
+        assert_eq!(m.reference_index.map(|r| r as f64 + 1.0), Some(idx), "query {}: reference differs", m.query_index);
+        let e = (m.score.unwrap() - ratio).abs();
+        assert!(e <= tolerance, "query {}: score {} vs OpenSeqSLAM's {ratio}", m.query_index, m.score.unwrap());
+        worst = worst.max(e);
+    }
+    (defined, worst)
+}
