@@ -674,17 +674,42 @@ mod tests {
             assert_eq!(fast, search_naive(&dd, &p));
             let h = effective_ds(p.ds) / 2;
             for m in &fast[h..60 - h] {
-                let r = m.reference_index.unwrap();
-                match preset {
-                    // OpenSeqSLAM reports start + ds/2: the diagonal start is q - ds/2.
-                    Preset::Openseqslam => assert_eq!(r, m.query_index),
-                    Preset::Paper => assert_eq!(r, m.query_index),
-                }
+                // At speed 1 both readings of the index agree: OpenSeqSLAM's start + ds/2 (the
+                // diagonal start is q - ds/2) and the trajectory's reference at the query
+                // (`faster_than_the_reference` tells them apart).
+                assert_eq!(m.reference_index, Some(m.query_index), "{preset:?}");
                 if m.query_index + h < 60 - p.exclusion_radius {
                     assert!(m.accepted, "{m:?}");
                 }
             }
             assert!(fast[..h].iter().all(|m| m.reference_index.is_none() && !m.accepted));
+        }
+    }
+
+    /// A query driven 1.5 times as fast as the reference: reference r(q) = 1.5 q. OpenSeqSLAM
+    /// reports start + ds/2, as if the speed were 1 (1.5 (q - ds/2) + ds/2 = 1.5 q - 5 for ds 20);
+    /// the trajectory centre is the reference the best trajectory passes at query q (1.5 q).
+    #[test]
+    fn faster_than_the_reference() {
+        let (n_ref, n_query) = (150, 80);
+        let mut data = vec![0f32; n_ref * n_query];
+        for q in 0..n_query {
+            for r in 0..n_ref {
+                data[q * n_ref + r] =
+                    ((r as f32 - 1.5 * q as f32).abs()).min(20.0) + ((r * 7 + q * 3) % 5) as f32 * 0.01;
+            }
+        }
+        let dd = Matrix { n_ref, n_query, data };
+        let base = SearchParams { ds: 20, vmin: 1.0, vmax: 1.5, ..Params::preset(Preset::Openseqslam).search };
+        for (reading, shift) in [(ReportedIndex::OpenSeqSlam, 5.0), (ReportedIndex::TrajectoryCentre, 0.0)] {
+            let p = SearchParams { reported_index: reading, ..base };
+            let found = search(&dd, &p);
+            assert_eq!(found, search_naive(&dd, &p));
+            for m in &found[10..60] {
+                let want = 1.5 * m.query_index as f64 - shift;
+                let r = m.reference_index.unwrap() as f64;
+                assert!((r - want).abs() <= 1.0, "{reading:?}: query {} -> {r}, expected about {want}", m.query_index);
+            }
         }
     }
 
