@@ -10,6 +10,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::msg;
 use crate::segment::hmm::HmmParams;
+pub use crate::segment::hmm::VarianceRule;
 use crate::setting::{Message, Setting};
 
 /// Default `--min-segment`: runs of 1-3 frames are flicker.
@@ -60,6 +61,21 @@ named_choices!(DifferenceScale { ReferenceCount => "reference-count", PixelCount
 named_choices!(ZeroVariance { Nan => "nan", Zero => "zero" });
 named_choices!(Arithmetic { Single => "single", Double => "double" });
 named_choices!(ReportedIndex { OpenSeqSlam => "openseqslam", TrajectoryCentre => "trajectory-centre" });
+named_choices!(Decoding { Posterior => "posterior", Viterbi => "viterbi" });
+named_choices!(VarianceRule { Hmmlearn => "hmmlearn", Murphy => "murphy" });
+
+/// How the fitted HMM labels the reference frames (before short runs are merged).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Decoding {
+    /// The state of highest posterior probability per frame (forward-backward; the default,
+    /// whose posteriors the merge of short runs and the sidecar use too).
+    #[default]
+    Posterior,
+    /// The most likely state sequence as a whole (Viterbi; the paper's "most likely hidden
+    /// state sequence").
+    Viterbi,
+}
 
 /// How a patch is normalised (OpenSeqSLAM `patchNormalize.m`, `normalization.mode`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -197,6 +213,26 @@ pub struct SegmentParams {
     /// (4: 1-3 frame flicker goes, a real 5-6 frame place stays; docs/pipeline.md, "Short runs"). 0 or
     /// 1 = off.
     pub min_segment: Option<usize>,
+    /// How the frames are labelled from the fit (`--hmm-decoding`). Default posterior argmax;
+    /// recorded in the run's parameters only when it is not the default.
+    #[serde(skip_serializing_if = "is_default")]
+    pub decoding: Decoding,
+    /// The M-step's variance update (`--hmm-variance-rule`): hmmlearn's (default) or Murphy's
+    /// `mixgauss_Mstep` (docs/hmm-segmentation.md); recorded only when not the default.
+    #[serde(skip_serializing_if = "is_default")]
+    pub variance_rule: VarianceRule,
+    /// The variance prior added in the M-step (`--hmm-covars-prior`; hmmlearn's `covars_prior`,
+    /// Murphy's `cov_prior`). Default 0.01; recorded only when not the default.
+    #[serde(skip_serializing_if = "is_default_covars_prior")]
+    pub covars_prior: f64,
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
+}
+
+fn is_default_covars_prior(v: &f64) -> bool {
+    *v == HmmParams::default().covars_prior
 }
 
 /// Everything a run needs, validated by [`Params::validate`].
@@ -327,6 +363,12 @@ impl Params {
         if self.segment.max_iter == 0 || self.segment.restarts == 0 {
             return bad(msg![Setting::HmmMaxIter, " and ", Setting::HmmRestarts, " must be at least 1"]);
         }
+        if !(self.segment.covars_prior.is_finite() && self.segment.covars_prior >= 0.0) {
+            return bad(msg![
+                Setting::HmmCovarsPrior,
+                format!(" must be finite and >= 0, not {}", self.segment.covars_prior)
+            ]);
+        }
         if self.every == 0 {
             return bad(msg![Setting::Every, " must be at least 1"]);
         }
@@ -357,6 +399,9 @@ impl Default for SegmentParams {
             auto_states: true,
             max_states: 8,
             min_segment: None,
+            decoding: Decoding::Posterior,
+            variance_rule: VarianceRule::Hmmlearn,
+            covars_prior: HmmParams::default().covars_prior,
         }
     }
 }
@@ -369,6 +414,8 @@ impl SegmentParams {
             max_iter: self.max_iter,
             restarts: self.restarts,
             seed: self.seed,
+            variance_rule: self.variance_rule,
+            covars_prior: self.covars_prior,
             ..HmmParams::default()
         }
     }

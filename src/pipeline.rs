@@ -155,8 +155,13 @@ pub fn segment_reference(attributes: AttributeMatrix, params: &Params) -> Result
         (hmm::fit(attributes.values, t, attributes.dims, &params.segment.hmm())?, Vec::new())
     };
     let n = fit.model.n_states;
-    let labels = merge_short_runs(&fit.labels, &fit.posteriors, n, min_len);
-    let merged_frames = labels.iter().zip(&fit.labels).filter(|(a, b)| a != b).count();
+    // Posterior argmax (the fit's labels) or the most likely sequence, then the merge.
+    let decoded = match params.segment.decoding {
+        crate::params::Decoding::Posterior => fit.labels.clone(),
+        crate::params::Decoding::Viterbi => hmm::viterbi(&fit.model, attributes.values, t).0,
+    };
+    let labels = merge_short_runs(&decoded, &fit.posteriors, n, min_len);
+    let merged_frames = labels.iter().zip(&decoded).filter(|(a, b)| a != b).count();
     let posterior = labels.iter().enumerate().map(|(i, &l)| fit.posteriors[i * n + l]).collect();
     Ok(SegmentationResult {
         n_states: n,

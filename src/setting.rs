@@ -52,6 +52,8 @@ pub enum Setting {
     HmmMaxIter,
     /// `segment.restarts`.
     HmmRestarts,
+    /// `segment.covars_prior`, the HMM's variance prior.
+    HmmCovarsPrior,
     /// The methods run ([`RunConfig::methods`](crate::command::run::RunConfig::methods)).
     Method,
     /// The image topic of a recording read alone (e.g. by `attributes`).
@@ -147,6 +149,7 @@ impl Setting {
             Setting::MaxStates => "segment.max_states",
             Setting::HmmMaxIter => "segment.max_iter",
             Setting::HmmRestarts => "segment.restarts",
+            Setting::HmmCovarsPrior => "segment.covars_prior",
             Setting::Method => "methods",
             Setting::ImageTopic => "image_topic",
             Setting::ReferenceImageTopic => "reference_image_topic",

@@ -470,6 +470,47 @@ pub fn forward_backward(model: &GaussianHmm, x: &[f64], t: usize) -> (f64, Vec<f
     (ll, w.post)
 }
 
+/// The most likely hidden state sequence under `model` (Viterbi, in log space): the paper's
+/// "most likely hidden state sequence", and hmmlearn's `decode(algorithm="viterbi")`. Returns
+/// the path and its log probability `ln p(X, Z)`; ties go to the lower state. T = 0 gives an
+/// empty path and 0.
+///
+/// # Panics
+/// On wrong buffer lengths, as [`log_emissions`].
+pub fn viterbi(model: &GaussianHmm, x: &[f64], t: usize) -> (Vec<usize>, f64) {
+    let n = model.n_states;
+    if t == 0 || n == 0 {
+        return (Vec::new(), 0.0);
+    }
+    let e = log_emissions(model, x, t);
+    let ln_trans: Vec<f64> = model.trans.iter().map(|p| p.ln()).collect();
+    // delta[i]: the best log probability of a path ending in state i at the current frame;
+    // back[s * n + j]: the state before j on that path at frame s.
+    let mut delta: Vec<f64> = (0..n).map(|i| model.start[i].ln() + e[i]).collect();
+    let mut back = vec![0usize; t * n];
+    let mut next = vec![0f64; n];
+    for s in 1..t {
+        for j in 0..n {
+            let (mut best, mut arg) = (f64::NEG_INFINITY, 0);
+            for i in 0..n {
+                let v = delta[i] + ln_trans[i * n + j];
+                if v > best {
+                    (best, arg) = (v, i);
+                }
+            }
+            next[j] = best + e[s * n + j];
+            back[s * n + j] = arg;
+        }
+        std::mem::swap(&mut delta, &mut next);
+    }
+    let last = (0..n).fold(0, |b, i| if delta[i] > delta[b] { i } else { b });
+    let mut path = vec![last; t];
+    for s in (1..t).rev() {
+        path[s - 1] = back[s * n + path[s]];
+    }
+    (path, delta[last])
+}
+
 /// One Baum-Welch iteration: E-step under `model`, then the M-step in place. Returns log p(X)
 /// under the model *before* the update (hmmlearn's convention).
 pub fn em_step(model: &mut GaussianHmm, x: &[f64], t: usize, params: &HmmParams) -> Result<f64, HmmError> {
@@ -759,5 +800,35 @@ mod tests {
         let x = two_regimes(t, d, 40);
         let (a, b) = (fit(&x, t, d, &params(3)), fit(&x, t, d, &params(3)));
         assert_eq!(a.unwrap(), b.unwrap()); // no NaN inside, so == is bitwise here
+    }
+
+    /// Viterbi against every path of a small model (3 states, 6 frames: 729 paths).
+    #[test]
+    fn viterbi_finds_the_most_likely_path() {
+        let model = GaussianHmm {
+            n_states: 3,
+            n_dims: 1,
+            start: vec![0.5, 0.3, 0.2],
+            trans: vec![0.8, 0.1, 0.1, 0.2, 0.6, 0.2, 0.3, 0.3, 0.4],
+            means: vec![0.0, 1.0, 2.0],
+            vars: vec![0.5, 0.4, 0.9],
+        };
+        let x = [0.1, 0.9, 1.2, 2.2, 0.4, 1.9];
+        let e = log_emissions(&model, &x, 6);
+        let mut best = (f64::NEG_INFINITY, vec![]);
+        for code in 0..3usize.pow(6) {
+            let path: Vec<usize> = (0..6).map(|s| code / 3usize.pow(s) % 3).collect();
+            let mut lp = model.start[path[0]].ln() + e[path[0]];
+            for s in 1..6 {
+                lp += model.trans[path[s - 1] * 3 + path[s]].ln() + e[s * 3 + path[s]];
+            }
+            if lp > best.0 {
+                best = (lp, path);
+            }
+        }
+        let (path, lp) = viterbi(&model, &x, 6);
+        assert_eq!(path, best.1);
+        assert!((lp - best.0).abs() < 1e-12, "{lp} vs {}", best.0);
+        assert_eq!(viterbi(&model, &[], 0), (vec![], 0.0));
     }
 }

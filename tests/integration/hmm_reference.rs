@@ -133,6 +133,43 @@ fn a_fixed_init_em_matches_hmmlearn() {
     assert!((ours - theirs).abs() < 1e-9 * theirs.abs());
 }
 
+/// Viterbi under hmmlearn's fitted model (A_fixed_init): the same path as hmmlearn's
+/// `decode(algorithm="viterbi")` and the same log probability.
+#[test]
+fn viterbi_matches_hmmlearn() {
+    let Some(dir) = fixtures() else { return };
+    let (x, t, _) = read_csv(&dir, "data.csv");
+    let r = json(&dir, "A_fixed_init/result.json");
+    let (path, lp) = viterbi(&model(&r["final_params"]), &x, t);
+    let want = r["viterbi_logprob"].as_f64().unwrap();
+    println!("Viterbi: log p(X, Z) {lp} vs hmmlearn {want}");
+    assert_eq!(path, labels(&r["labels_viterbi"]));
+    assert_eq!(boundaries(&path), labels(&r["boundaries_viterbi"]));
+    assert!((lp - want).abs() < 1e-9 * want.abs(), "{lp} vs {want}");
+}
+
+/// Viterbi against the posterior argmax on the hmmlearn data, with the true N and with a spare
+/// state (data_hard N=4 flickers over 76 boundaries): measured, they agree on every frame (a
+/// regression golden, docs/pipeline.md), and Viterbi keeps the true boundaries.
+#[test]
+fn viterbi_against_posterior_argmax() {
+    let Some(dir) = fixtures() else { return };
+    for (name, n) in [("data.csv", 3), ("data_hard.csv", 4), ("data_ar.csv", 4)] {
+        let (x, t, _) = read_csv(&dir, name);
+        let f = fit(&x, t, x.len() / t, &HmmParams { n_states: n, ..HmmParams::default() }).unwrap();
+        let (path, _) = viterbi(&f.model, &x, t);
+        let differ = path.iter().zip(&f.labels).filter(|(a, b)| a != b).count();
+        let (bv, bp) = (boundaries(&path), boundaries(&f.labels));
+        println!(
+            "{name} N={n}: Viterbi and posterior argmax differ on {differ} of {t} frames; {} vs {} boundaries",
+            bv.len(),
+            bp.len()
+        );
+        assert!([110, 180, 250].iter().all(|b| bv.contains(b)), "{name}: Viterbi lost a true boundary: {bv:?}");
+        assert_eq!(differ, 0, "{name}: Viterbi and the posterior argmax parted");
+    }
+}
+
 #[test]
 fn c_murphy_style_is_reproduced() {
     let Some(dir) = fixtures() else { return };

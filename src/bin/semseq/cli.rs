@@ -21,7 +21,9 @@ use semseq::input::ground_truth::GroundTruthSource;
 use semseq::input::SourceCrop;
 use semseq::model::{Backend, Transform};
 use semseq::output::sidecar::ChunkCompression;
-use semseq::params::{Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, ZeroVariance};
+use semseq::params::{
+    Arithmetic, Decoding, DifferenceScale, NormMode, Params, Preset, ReportedIndex, VarianceRule, ZeroVariance,
+};
 use semseq::types::Method;
 
 /// A value parser for one of the library's named choices: the names are listed in `--help` and
@@ -346,6 +348,16 @@ pub struct CommonArgs {
     /// Restarts of the whole HMM fit (the best log-likelihood is kept).
     #[arg(long, value_name = "N")]
     pub hmm_restarts: Option<usize>,
+    /// How the HMM labels the reference frames: posterior (the state of highest posterior per
+    /// frame, default) or viterbi (the most likely state sequence).
+    #[arg(long, value_parser = named(Decoding::ALL, Decoding::name, &[]))]
+    pub hmm_decoding: Option<Decoding>,
+    /// The HMM's variance update: hmmlearn (default) or murphy (Murphy's mixgauss_Mstep).
+    #[arg(long, value_parser = named(VarianceRule::ALL, VarianceRule::name, &[]))]
+    pub hmm_variance_rule: Option<VarianceRule>,
+    /// The variance prior of the HMM's M-step (default 0.01).
+    #[arg(long, value_name = "PRIOR")]
+    pub hmm_covars_prior: Option<f64>,
     /// Target image width after resizing.
     #[arg(long)]
     pub width: Option<usize>,
@@ -608,6 +620,9 @@ impl CommonArgs {
         set!(self.seed, p.segment.seed);
         set!(self.hmm_max_iter, p.segment.max_iter);
         set!(self.hmm_restarts, p.segment.restarts);
+        set!(self.hmm_decoding, p.segment.decoding);
+        set!(self.hmm_variance_rule, p.segment.variance_rule);
+        set!(self.hmm_covars_prior, p.segment.covars_prior);
         set!(self.norm_mode, p.preprocess.norm_mode);
         set!(self.arithmetic, p.enhance.arithmetic);
         set!(self.width, p.preprocess.width);
@@ -728,6 +743,32 @@ mod tests {
         assert_eq!(c.params.preprocess.crop, Some([1, 2, 30, 20]));
         assert_eq!(c.reference_image_topic.as_deref(), Some("/cam"));
         assert_eq!(c.query_image_topic.as_deref(), Some("/cam"));
+    }
+
+    #[test]
+    fn hmm_and_source_crop_options() {
+        use semseq::params::{Decoding, VarianceRule};
+        let base = ["semseq", "run", "--reference", "a", "--query", "b", "--out", "o"];
+        let c = parse(&base).unwrap();
+        assert_eq!(
+            (c.params.segment.decoding, c.params.segment.variance_rule),
+            (Decoding::Posterior, VarianceRule::Hmmlearn)
+        );
+        assert_eq!(c.source_crop, SourceCrop::Recorded);
+        let mut args = base.to_vec();
+        args.extend(["--hmm-decoding", "viterbi", "--hmm-variance-rule", "murphy", "--hmm-covars-prior", "0.05"]);
+        args.extend(["--source-crop", "1,2,30,20"]);
+        let c = parse(&args).unwrap();
+        assert_eq!(
+            (c.params.segment.decoding, c.params.segment.variance_rule),
+            (Decoding::Viterbi, VarianceRule::Murphy)
+        );
+        assert_eq!(c.params.segment.covars_prior, 0.05);
+        assert_eq!(c.source_crop, SourceCrop::Rect([1, 2, 30, 20]));
+        let mut args = base.to_vec();
+        args.extend(["--source-crop", "none"]);
+        assert_eq!(parse(&args).unwrap().source_crop, SourceCrop::Whole);
+        assert!(Cli::try_parse_from(base.iter().chain(&["--hmm-decoding", "map"])).is_err());
     }
 
     #[test]

@@ -23,6 +23,7 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::MaxStates => "--max-states",
         Setting::HmmMaxIter => "--hmm-max-iter",
         Setting::HmmRestarts => "--hmm-restarts",
+        Setting::HmmCovarsPrior => "--hmm-covars-prior",
         Setting::Method => "--method",
         Setting::ImageTopic => "--image-topic",
         Setting::ReferenceImageTopic => "--reference-image-topic (or --image-topic)",
@@ -218,5 +219,19 @@ mod tests {
             word(resolve_r(Some(&[RValue::Frames(1)]), 10).unwrap_err()),
             "invalid parameter: --r-values: window 1 must be at least 2"
         );
+    }
+
+    /// The HMM flags: parsed into the segmentation settings, a bad prior refused naming its flag.
+    #[test]
+    fn hmm_flags() {
+        use semseq::command::run::{execute, RunConfig};
+        use semseq::params::{Decoding, Params, Preset, VarianceRule};
+        let mut params = Params::preset(Preset::Paper);
+        params.segment.covars_prior = -1.0;
+        let cfg = RunConfig::new("r".into(), "q".into(), "o".into(), vec![semseq::types::Method::Semantic], params);
+        let m = message(&anyhow::Error::from(execute(&cfg).unwrap_err()));
+        assert_eq!(m, "invalid parameter: --hmm-covars-prior must be finite and >= 0, not -1");
+        assert_eq!("viterbi".parse::<Decoding>(), Ok(Decoding::Viterbi));
+        assert_eq!("murphy".parse::<VarianceRule>(), Ok(VarianceRule::Murphy));
     }
 }
