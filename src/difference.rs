@@ -391,6 +391,104 @@ pub fn difference_matrix(reference: &[Vec<u8>], query: &[Vec<u8>], scale: Differ
     difference_matrix_with(Kernel::detect(), reference, query, scale)
 }
 
+/// Image-offset matching (`offset > 0`, `--offset-search PX`): each pair compared over the
+/// horizontal shifts `dx = -offset ..= offset` of the reference image, keeping the smallest
+/// difference, as OpenSeqSLAM2 offers for cameras that sit a little to one side (the other
+/// reading of the paper's Table I "image matching offset +-10"). A shift compares the
+/// `width - |dx|` columns both images cover; its SAD is scaled to the full width
+/// (`SAD * width / (width - |dx|)`) so that shifts compare fairly, then divided like D. With
+/// `offset = 0` this is [`difference_matrix`], bit for bit. Images are `width` pixels wide,
+/// row-major; each shift runs the tiled SAD kernel on the covered columns, packed.
+pub fn difference_matrix_offset(
+    reference: &[Vec<u8>],
+    query: &[Vec<u8>],
+    width: usize,
+    offset: usize,
+    scale: DifferenceScale,
+) -> Matrix {
+    if offset == 0 {
+        return difference_matrix(reference, query, scale);
+    }
+    let n = reference.len();
+    let pixels = reference.first().map_or(0, |r| r.len());
+    let div = divisor(scale, n, pixels);
+    let kernel = Kernel::detect();
+    let offset = offset.min(width.saturating_sub(1)) as isize;
+    // One shift at a time: the columns both images cover, packed, through the tiled kernel
+    // (exact integer SADs, as f32 with divisor 1), scaled to the full width, the minimum kept.
+    let mut best = vec![f64::INFINITY; n * query.len()];
+    for dx in -offset..=offset {
+        let (qx, rx, cover) = shift_columns(dx, width);
+        let r = Packed::new(&reference.par_iter().map(|img| columns(img, width, rx, cover)).collect::<Vec<_>>());
+        let q = Packed::new(&query.par_iter().map(|img| columns(img, width, qx, cover)).collect::<Vec<_>>());
+        let mut sads = Matrix::zeros(n, query.len());
+        if n > 0 {
+            sads.data.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
+                kernel.tile(&r, &q, t * QUERY_TILE, out, 1.0);
+            });
+        }
+        // The twin's expression exactly: SAD * width / cover, in f64.
+        best.par_iter_mut().zip(&sads.data).for_each(|(b, &v)| *b = b.min(v as f64 * width as f64 / cover as f64));
+    }
+    Matrix { n_ref: n, n_query: query.len(), data: best.iter().map(|&b| b as f32 / div).collect() }
+}
+
+/// For a shift `dx` of the reference: the first query column, the first reference column and
+/// the number of columns both images cover (query column x against reference column x + dx).
+fn shift_columns(dx: isize, width: usize) -> (usize, usize, usize) {
+    let cover = width - dx.unsigned_abs();
+    if dx >= 0 {
+        (0, dx as usize, cover)
+    } else {
+        ((-dx) as usize, 0, cover)
+    }
+}
+
+/// Columns `x0 .. x0 + cover` of every row of a `width`-wide image, packed.
+fn columns(img: &[u8], width: usize, x0: usize, cover: usize) -> Vec<u8> {
+    img.chunks_exact(width).flat_map(|row| &row[x0..x0 + cover]).copied().collect()
+}
+
+/// The smallest SAD of `q` against `r` over the shifts `-offset ..= offset`, each scaled to the
+/// full width, in f32 (the naive twin's way, row by row with `row_sad`).
+fn best_shift(q: &[u8], r: &[u8], width: usize, offset: usize, row_sad: impl Fn(&[u8], &[u8]) -> u32) -> f32 {
+    let rows = q.len() / width.max(1);
+    let offset = offset.min(width.saturating_sub(1)) as isize;
+    let mut best = f64::INFINITY;
+    for dx in -offset..=offset {
+        // Query columns x and reference columns x + dx, for x where both exist.
+        let (qx, rx, cover) = shift_columns(dx, width);
+        let total: u32 = (0..rows)
+            .map(|y| row_sad(&q[y * width + qx..y * width + qx + cover], &r[y * width + rx..y * width + rx + cover]))
+            .sum();
+        best = best.min(total as f64 * width as f64 / cover as f64);
+    }
+    best as f32
+}
+
+/// The naive twin of [`difference_matrix_offset`]: one thread, pixel by pixel.
+pub fn difference_matrix_offset_naive(
+    reference: &[Vec<u8>],
+    query: &[Vec<u8>],
+    width: usize,
+    offset: usize,
+    scale: DifferenceScale,
+) -> Matrix {
+    if offset == 0 {
+        return difference_matrix_naive(reference, query, scale);
+    }
+    let n = reference.len();
+    let pixels = reference.first().map_or(0, |r| r.len());
+    let div = divisor(scale, n, pixels);
+    let mut m = Matrix::zeros(n, query.len());
+    for (j, q) in query.iter().enumerate() {
+        for (i, r) in reference.iter().enumerate() {
+            m.data[j * n + i] = best_shift(q, r, width, offset, sad_naive) / div;
+        }
+    }
+    m
+}
+
 /// The naive twin of [`difference_matrix`]: one thread, [`sad_naive`].
 pub fn difference_matrix_naive(reference: &[Vec<u8>], query: &[Vec<u8>], scale: DifferenceScale) -> Matrix {
     let n = reference.len();
@@ -444,6 +542,43 @@ mod tests {
                 assert_eq!(col[q], 0.0);
                 assert!(col.iter().enumerate().all(|(r, &v)| r == q || v > 0.0));
             }
+        }
+    }
+
+    /// Offset matching: the fast path equals its twin; a shifted copy of an image matches it
+    /// exactly at its shift (D = 0 there, while plain D is not); offset 0 is plain D.
+    #[test]
+    fn offset_matching() {
+        let mut s = 11;
+        let (w, h) = (16, 4);
+        let refs: Vec<Vec<u8>> = (0..5).map(|_| (0..w * h).map(|_| lcg(&mut s)).collect()).collect();
+        // Query 0: reference 2 shifted right by 3 columns (the first 3 columns new).
+        let shifted: Vec<u8> = (0..w * h).map(|p| if p % w >= 3 { refs[2][p - 3] } else { lcg(&mut s) }).collect();
+        let queries = vec![shifted, refs[4].clone()];
+        // Random images of odd sizes through every shift (the kernel's remainders).
+        for (w2, h2, k) in [(64, 32, 10), (37, 5, 3), (9, 2, 8)] {
+            let r2: Vec<Vec<u8>> = (0..53).map(|_| (0..w2 * h2).map(|_| lcg(&mut s)).collect()).collect();
+            let q2: Vec<Vec<u8>> = (0..50).map(|_| (0..w2 * h2).map(|_| lcg(&mut s)).collect()).collect();
+            let scale = DifferenceScale::PixelCount;
+            assert_eq!(
+                difference_matrix_offset(&r2, &q2, w2, k, scale),
+                difference_matrix_offset_naive(&r2, &q2, w2, k, scale),
+                "{w2}x{h2} offset {k}"
+            );
+        }
+        for scale in [DifferenceScale::ReferenceCount, DifferenceScale::PixelCount] {
+            let fast = difference_matrix_offset(&refs, &queries, w, 4, scale);
+            assert_eq!(fast, difference_matrix_offset_naive(&refs, &queries, w, 4, scale));
+            assert_eq!(fast.get(2, 0), 0.0, "the shifted copy matches at dx = -3");
+            assert!(difference_matrix(&refs, &queries, scale).get(2, 0) > 0.0);
+            assert_eq!(fast.get(4, 1), 0.0);
+            assert_eq!(
+                difference_matrix_offset(&refs, &queries, w, 0, scale),
+                difference_matrix(&refs, &queries, scale)
+            );
+            // Every offset value is at most the unshifted one.
+            let plain = difference_matrix(&refs, &queries, scale);
+            assert!(fast.data.iter().zip(&plain.data).all(|(a, b)| a <= b));
         }
     }
 }

@@ -103,6 +103,13 @@ pub struct PreprocessParams {
     pub norm_mode: NormMode,
 }
 
+impl PreprocessParams {
+    /// The width of the images D compares: the crop's when there is one, else the resize target.
+    pub fn output_width(&self) -> usize {
+        self.crop.map_or(self.width, |[x0, _, x1, _]| (x1 + 1).saturating_sub(x0))
+    }
+}
+
 /// What a difference is divided by (OpenSeqSLAM `doDifferenceMatrix.m`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -119,6 +126,12 @@ pub enum DifferenceScale {
 pub struct DifferenceParams {
     /// The divisor of every difference.
     pub scale: DifferenceScale,
+    /// Image-offset matching (`--offset-search PX`): each pair compared over horizontal shifts
+    /// of up to this many pixels, the smallest difference kept
+    /// ([`crate::difference::difference_matrix_offset`]). Default 0 (off, both presets);
+    /// recorded in the run's parameters only when on.
+    #[serde(skip_serializing_if = "is_default")]
+    pub offset: usize,
 }
 
 /// What a zero-variance normalisation window gives.
@@ -269,7 +282,7 @@ impl Params {
                     patch_size: 4,
                     norm_mode: NormMode::ZScore,
                 },
-                difference: DifferenceParams { scale: DifferenceScale::PixelCount },
+                difference: DifferenceParams { scale: DifferenceScale::PixelCount, offset: 0 },
                 enhance: EnhanceParams {
                     window: 10,
                     zero_variance: ZeroVariance::Zero,
@@ -296,7 +309,7 @@ impl Params {
                     patch_size: 8,
                     norm_mode: NormMode::ZScore,
                 },
-                difference: DifferenceParams { scale: DifferenceScale::ReferenceCount },
+                difference: DifferenceParams { scale: DifferenceScale::ReferenceCount, offset: 0 },
                 enhance: EnhanceParams { window: 10, zero_variance: ZeroVariance::Nan, arithmetic: Arithmetic::Single },
                 search: SearchParams {
                     ds: 10,
@@ -362,6 +375,13 @@ impl Params {
         }
         if self.segment.max_iter == 0 || self.segment.restarts == 0 {
             return bad(msg![Setting::HmmMaxIter, " and ", Setting::HmmRestarts, " must be at least 1"]);
+        }
+        let width = self.preprocess.output_width();
+        if self.difference.offset >= width {
+            return bad(msg![
+                Setting::OffsetSearch,
+                format!(" {} must be smaller than the image width {width}", self.difference.offset)
+            ]);
         }
         if !(self.segment.covars_prior.is_finite() && self.segment.covars_prior >= 0.0) {
             return bad(msg![

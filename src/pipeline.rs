@@ -221,7 +221,12 @@ pub fn run_pipeline(
 /// Stage 2, the difference matrix, its time added to `times.difference`.
 pub fn difference_timed(reference: &[Vec<u8>], query: &[Vec<u8>], params: &Params, times: &mut StageTimes) -> Matrix {
     let clock = std::time::Instant::now();
-    let difference = difference_matrix(reference, query, params.difference.scale);
+    let difference = if params.difference.offset == 0 {
+        difference_matrix(reference, query, params.difference.scale)
+    } else {
+        let (width, offset) = (params.preprocess.output_width(), params.difference.offset);
+        crate::difference::difference_matrix_offset(reference, query, width, offset, params.difference.scale)
+    };
     times.difference += clock.elapsed();
     log::info!("difference matrix {}x{}: {:.2?}", reference.len(), query.len(), clock.elapsed());
     difference
@@ -339,7 +344,7 @@ pub fn run_streaming(
     times: &mut StageTimes,
     mut sink: impl FnMut(StreamRows) -> Result<()>,
 ) -> Result<PipelineResult> {
-    check_streaming(methods, segmentation.as_ref(), block)?;
+    check_streaming(methods, segmentation.as_ref(), block, params)?;
     let windows: Vec<Window> =
         methods.iter().map(|&method| method_window(method, segmentation.as_ref(), params.enhance.window)).collect();
     let source = BlockSource::new(reference, query, params.difference.scale)?;
@@ -356,9 +361,22 @@ pub fn run_streaming(
 
 /// The requests [`run_streaming`] refuses: a block of no query, the semantic method without the
 /// reference segmentation.
-fn check_streaming(methods: &[Method], segmentation: Option<&SegmentationResult>, block: usize) -> Result<()> {
+fn check_streaming(
+    methods: &[Method],
+    segmentation: Option<&SegmentationResult>,
+    block: usize,
+    params: &Params,
+) -> Result<()> {
+    use crate::setting::Setting;
     if block == 0 {
-        return Err(Error::InvalidSetting(crate::msg![crate::setting::Setting::BlockQueries, " must be at least 1"]));
+        return Err(Error::InvalidSetting(crate::msg![Setting::BlockQueries, " must be at least 1"]));
+    }
+    if params.difference.offset > 0 {
+        return Err(Error::InvalidSetting(crate::msg![
+            Setting::BlockQueries,
+            " (streaming) computes D with the plain kernel: it cannot be combined with ",
+            Setting::OffsetSearch
+        ]));
     }
     if methods.contains(&Method::Semantic) && segmentation.is_none() {
         return Err(Error::InvalidParameter("the semantic method needs the reference segmentation".into()));

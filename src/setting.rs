@@ -54,6 +54,8 @@ pub enum Setting {
     HmmRestarts,
     /// `segment.covars_prior`, the HMM's variance prior.
     HmmCovarsPrior,
+    /// `difference.offset`, image-offset matching.
+    OffsetSearch,
     /// The methods run ([`RunConfig::methods`](crate::command::run::RunConfig::methods)).
     Method,
     /// The image topic of a recording read alone (e.g. by `attributes`).
@@ -150,6 +152,7 @@ impl Setting {
             Setting::HmmMaxIter => "segment.max_iter",
             Setting::HmmRestarts => "segment.restarts",
             Setting::HmmCovarsPrior => "segment.covars_prior",
+            Setting::OffsetSearch => "difference.offset",
             Setting::Method => "methods",
             Setting::ImageTopic => "image_topic",
             Setting::ReferenceImageTopic => "reference_image_topic",

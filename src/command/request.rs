@@ -151,6 +151,13 @@ impl RunConfig {
                 Setting::NoRrd
             ]));
         }
+        if self.block_queries.is_some() && self.params.difference.offset > 0 {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::BlockQueries,
+                " (streaming) computes D with the plain kernel: it cannot be combined with ",
+                Setting::OffsetSearch
+            ]));
+        }
         if self.block_queries.is_some() && self.matrix_images {
             return Err(Error::InvalidSetting(crate::msg![
                 Setting::BlockQueries,

@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::request::{read_inputs, reference_segmentation, RunConfig};
-use crate::difference::difference_matrix;
+use crate::difference::difference_matrix_offset;
 use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
@@ -243,9 +243,11 @@ impl Grid<'_> {
         let mut points = Vec::new();
         for &p in ps {
             let run = self.run;
-            let d = difference_matrix(
+            let d = difference_matrix_offset(
                 &normalise(self.reference, p, run),
                 &normalise(self.query, p, run),
+                run.params.preprocess.output_width(),
+                run.params.difference.offset,
                 run.params.difference.scale,
             );
             if vanilla {

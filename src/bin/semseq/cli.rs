@@ -386,6 +386,10 @@ pub struct CommonArgs {
     /// What the difference matrix is divided by.
     #[arg(long, value_parser = named(DifferenceScale::ALL, DifferenceScale::name, &[]))]
     pub difference_scale: Option<DifferenceScale>,
+    /// Image-offset matching: compare each pair over horizontal shifts of up to PX pixels and
+    /// keep the smallest difference (default 0: off). Not with --block-queries.
+    #[arg(long, value_name = "PX")]
+    pub offset_search: Option<usize>,
     /// Sequence length ds (rounded up to even, as OpenSeqSLAM does).
     #[arg(long)]
     pub ds: Option<usize>,
@@ -640,6 +644,7 @@ impl CommonArgs {
         }
         set!(self.zero_variance, p.enhance.zero_variance);
         set!(self.difference_scale, p.difference.scale);
+        set!(self.offset_search, p.difference.offset);
         set!(self.reported_index, p.search.reported_index);
         p.validate()?;
         let methods = match self.method {
@@ -746,7 +751,7 @@ mod tests {
     }
 
     #[test]
-    fn hmm_and_source_crop_options() {
+    fn hmm_offset_and_source_crop_options() {
         use semseq::params::{Decoding, VarianceRule};
         let base = ["semseq", "run", "--reference", "a", "--query", "b", "--out", "o"];
         let c = parse(&base).unwrap();
@@ -768,6 +773,10 @@ mod tests {
         let mut args = base.to_vec();
         args.extend(["--source-crop", "none"]);
         assert_eq!(parse(&args).unwrap().source_crop, SourceCrop::Whole);
+        let mut args = base.to_vec();
+        args.extend(["--offset-search", "10"]);
+        assert_eq!(parse(&args).unwrap().params.difference.offset, 10);
+        assert_eq!(c.params.difference.offset, 0, "off by default");
         assert!(Cli::try_parse_from(base.iter().chain(&["--hmm-decoding", "map"])).is_err());
     }
 

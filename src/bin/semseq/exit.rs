@@ -24,6 +24,7 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::HmmMaxIter => "--hmm-max-iter",
         Setting::HmmRestarts => "--hmm-restarts",
         Setting::HmmCovarsPrior => "--hmm-covars-prior",
+        Setting::OffsetSearch => "--offset-search",
         Setting::Method => "--method",
         Setting::ImageTopic => "--image-topic",
         Setting::ReferenceImageTopic => "--reference-image-topic (or --image-topic)",
@@ -233,5 +234,34 @@ mod tests {
         assert_eq!(m, "invalid parameter: --hmm-covars-prior must be finite and >= 0, not -1");
         assert_eq!("viterbi".parse::<Decoding>(), Ok(Decoding::Viterbi));
         assert_eq!("murphy".parse::<VarianceRule>(), Ok(VarianceRule::Murphy));
+    }
+
+    /// Offset matching: refused at the image width and with streaming, naming the flags.
+    #[test]
+    fn offset_search_messages_name_the_flags() {
+        use semseq::command::run::{execute, RunConfig};
+        use semseq::params::{Params, Preset};
+        let run = |edit: &dyn Fn(&mut RunConfig)| {
+            let mut cfg = RunConfig::new(
+                "r".into(),
+                "q".into(),
+                "o".into(),
+                vec![semseq::types::Method::Vanilla],
+                Params::preset(Preset::Paper),
+            );
+            edit(&mut cfg);
+            message(&anyhow::Error::from(execute(&cfg).unwrap_err()))
+        };
+        assert_eq!(
+            run(&|c| c.params.difference.offset = 64),
+            "invalid parameter: --offset-search 64 must be smaller than the image width 64"
+        );
+        assert_eq!(
+            run(&|c| {
+                c.params.difference.offset = 4;
+                c.block_queries = Some(8);
+            }),
+            "invalid parameter: --block-queries (streaming) computes D with the plain kernel: it cannot be combined with --offset-search"
+        );
     }
 }
