@@ -238,6 +238,16 @@ pub struct SegmentParams {
     /// Murphy's `cov_prior`). Default 0.01; recorded only when not the default.
     #[serde(skip_serializing_if = "is_default_covars_prior")]
     pub covars_prior: f64,
+    /// The stopping rule's relative part (`--hmm-tol-rel`): Baum-Welch stops when the gain in
+    /// log p(X) is below `max(1e-3, tol_rel * |L|)`. Default 1e-8; Murphy's `mhmm_em` stops on a
+    /// relative change of 1e-4, which `1e-4` approaches wherever 1e-4 |L| > 1e-3. Recorded only
+    /// when not the default.
+    #[serde(skip_serializing_if = "is_default_tol_rel")]
+    pub tol_rel: f64,
+}
+
+fn is_default_tol_rel(v: &f64) -> bool {
+    *v == HmmParams::default().tol_rel
 }
 
 fn is_default<T: Default + PartialEq>(v: &T) -> bool {
@@ -383,6 +393,9 @@ impl Params {
                 format!(" {} must be smaller than the image width {width}", self.difference.offset)
             ]);
         }
+        if !(self.segment.tol_rel.is_finite() && self.segment.tol_rel >= 0.0) {
+            return bad(msg![Setting::HmmTolRel, format!(" must be finite and >= 0, not {}", self.segment.tol_rel)]);
+        }
         if !(self.segment.covars_prior.is_finite() && self.segment.covars_prior >= 0.0) {
             return bad(msg![
                 Setting::HmmCovarsPrior,
@@ -422,6 +435,7 @@ impl Default for SegmentParams {
             decoding: Decoding::Posterior,
             variance_rule: VarianceRule::Hmmlearn,
             covars_prior: HmmParams::default().covars_prior,
+            tol_rel: HmmParams::default().tol_rel,
         }
     }
 }
@@ -436,6 +450,7 @@ impl SegmentParams {
             seed: self.seed,
             variance_rule: self.variance_rule,
             covars_prior: self.covars_prior,
+            tol_rel: self.tol_rel,
             ..HmmParams::default()
         }
     }

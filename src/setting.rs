@@ -54,6 +54,8 @@ pub enum Setting {
     HmmRestarts,
     /// `segment.covars_prior`, the HMM's variance prior.
     HmmCovarsPrior,
+    /// `segment.tol_rel`, the relative part of the HMM's stopping rule.
+    HmmTolRel,
     /// `difference.offset`, image-offset matching.
     OffsetSearch,
     /// The methods run ([`RunConfig::methods`](crate::command::run::RunConfig::methods)).
@@ -152,6 +154,7 @@ impl Setting {
             Setting::HmmMaxIter => "segment.max_iter",
             Setting::HmmRestarts => "segment.restarts",
             Setting::HmmCovarsPrior => "segment.covars_prior",
+            Setting::HmmTolRel => "segment.tol_rel",
             Setting::OffsetSearch => "difference.offset",
             Setting::Method => "methods",
             Setting::ImageTopic => "image_topic",

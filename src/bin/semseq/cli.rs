@@ -358,6 +358,10 @@ pub struct CommonArgs {
     /// The variance prior of the HMM's M-step (default 0.01).
     #[arg(long, value_name = "PRIOR")]
     pub hmm_covars_prior: Option<f64>,
+    /// Baum-Welch stops when the gain in log-likelihood is below max(1e-3, TOL x |L|) (default
+    /// 1e-8; Murphy's mhmm_em uses a relative change of 1e-4).
+    #[arg(long, value_name = "TOL")]
+    pub hmm_tol_rel: Option<f64>,
     /// Target image width after resizing.
     #[arg(long)]
     pub width: Option<usize>,
@@ -627,6 +631,7 @@ impl CommonArgs {
         set!(self.hmm_decoding, p.segment.decoding);
         set!(self.hmm_variance_rule, p.segment.variance_rule);
         set!(self.hmm_covars_prior, p.segment.covars_prior);
+        set!(self.hmm_tol_rel, p.segment.tol_rel);
         set!(self.norm_mode, p.preprocess.norm_mode);
         set!(self.arithmetic, p.enhance.arithmetic);
         set!(self.width, p.preprocess.width);
@@ -769,6 +774,9 @@ mod tests {
             (Decoding::Viterbi, VarianceRule::Murphy)
         );
         assert_eq!(c.params.segment.covars_prior, 0.05);
+        let mut args = base.to_vec();
+        args.extend(["--hmm-tol-rel", "1e-4"]);
+        assert_eq!(parse(&args).unwrap().params.segment.tol_rel, 1e-4);
         assert_eq!(c.source_crop, SourceCrop::Rect([1, 2, 30, 20]));
         let mut args = base.to_vec();
         args.extend(["--source-crop", "none"]);

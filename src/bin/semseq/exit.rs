@@ -24,6 +24,7 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::HmmMaxIter => "--hmm-max-iter",
         Setting::HmmRestarts => "--hmm-restarts",
         Setting::HmmCovarsPrior => "--hmm-covars-prior",
+        Setting::HmmTolRel => "--hmm-tol-rel",
         Setting::OffsetSearch => "--offset-search",
         Setting::Method => "--method",
         Setting::ImageTopic => "--image-topic",
