@@ -166,3 +166,36 @@ fn the_golden_segments_are_the_generators_environment_runs() {
     assert_eq!(found, runs);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The README's worked example prints what the README shows: every line of its two output
+/// blocks (but the elided `...` and the `wrote` lines, which name the outputs) is a line the
+/// commands print on the fixtures.
+#[test]
+fn the_readme_worked_example_prints_what_the_readme_shows() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let blocks: Vec<&str> = readme.split("```text\n").skip(1).map(|b| b.split("```").next().unwrap()).collect();
+    let run_block = blocks.iter().find(|b| b.starts_with("reference: ")).expect("the run output block");
+    let eval_block = blocks.iter().find(|b| b.starts_with("ground truth ")).expect("the eval output block");
+    let dir = common::temp_dir("readme-example");
+    let out = dir.join("out");
+    let o = out.display().to_string();
+    let args = ["run", "--reference", "fixtures/reference.mcap", "--query", "fixtures/query.mcap", "--out", &o];
+    let args: Vec<String> = args
+        .iter()
+        .chain(&["--ground-truth", "fixtures/ground_truth.csv", "--no-rrd"])
+        .map(|s| s.to_string())
+        .collect();
+    let run = semseq(&args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let eval: Vec<String> =
+        ["eval", &o, "--ground-truth", "fixtures/ground_truth.csv"].iter().map(|s| s.to_string()).collect();
+    let eval = semseq(&eval);
+    assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
+    for (block, printed) in [(run_block, &run.stdout), (eval_block, &eval.stdout)] {
+        let printed = String::from_utf8_lossy(printed);
+        for line in block.lines().filter(|l| l.trim() != "..." && !l.starts_with("wrote ")) {
+            assert!(printed.lines().any(|p| p == line), "the README shows {line:?}, the command printed:\n{printed}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -42,9 +42,13 @@ fn semantic_beats_vanilla_at_large_r_on_the_fixture() {
     println!("semantic max F1 {semantic:.3}");
     assert!(semantic > 0.85, "semantic max F1 {semantic}");
     let n = d.n_ref;
-    for r in [10, 20, 40, 80, 160, n] {
+    // The README's table, to its three decimals (a regression golden: measured with this code).
+    assert_eq!(format!("{semantic:.3}"), "0.926");
+    let readme = [(10, "0.896"), (20, "0.876"), (40, "0.814"), (80, "0.700"), (160, "0.586"), (n, "0.903")];
+    for (r, want) in readme {
         let vanilla = max_f1(Window::Fixed(r));
         println!("R = {r:>3}: vanilla max F1 {vanilla:.3}, semantic {semantic:.3}");
+        assert_eq!(format!("{vanilla:.3}"), want, "R = {r}: the README's vanilla max F1");
         assert!(semantic > vanilla, "R = {r}: vanilla {vanilla} >= semantic {semantic}");
         if (40..=160).contains(&r) {
             assert!(semantic - vanilla > 0.1, "R = {r}: semantic {semantic} not clearly above vanilla {vanilla}");
