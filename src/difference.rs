@@ -398,7 +398,9 @@ pub fn difference_matrix(reference: &[Vec<u8>], query: &[Vec<u8>], scale: Differ
 /// `width - |dx|` columns both images cover; its SAD is scaled to the full width
 /// (`SAD * width / (width - |dx|)`) so that shifts compare fairly, then divided like D. With
 /// `offset = 0` this is [`difference_matrix`], bit for bit. Images are `width` pixels wide,
-/// row-major; each shift runs the tiled SAD kernel on the covered columns, packed.
+/// row-major, at most 65 793 pixels (the SADs stay exact in f32; 64x32 is 2048); each shift runs
+/// the tiled SAD kernel on the covered columns, packed. Panics when `width` does not divide the
+/// images or they are larger.
 pub fn difference_matrix_offset(
     reference: &[Vec<u8>],
     query: &[Vec<u8>],
@@ -411,6 +413,12 @@ pub fn difference_matrix_offset(
     }
     let n = reference.len();
     let pixels = reference.first().map_or(0, |r| r.len());
+    assert!(
+        width > 0 && pixels.is_multiple_of(width),
+        "difference matrix: images of {pixels} pixels are not rows of {width}"
+    );
+    // The kernel's SADs are exact integers as f32 below 2^24: 65 793 pixels of 255 at most.
+    assert!(pixels * 255 < 1 << 24, "offset matching: images of {pixels} pixels are too large");
     let div = divisor(scale, n, pixels);
     let kernel = Kernel::detect();
     let offset = offset.min(width.saturating_sub(1)) as isize;

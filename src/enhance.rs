@@ -10,7 +10,10 @@
 //! Degenerate windows: a window whose values are all equal (runs of identical frames, e.g. the
 //! black tunnel frames of Nordland) and a one-frame segment have no standard deviation; they give
 //! [`ZeroVariance::Nan`] (OpenSeqSLAM's 0/0) or [`ZeroVariance::Zero`] (the frame is exactly
-//! average). The global minimum ignores NaN, like MATLAB's `min`.
+//! average). In [`Arithmetic::Single`] (MATLAB's `single`) a window of equal values is decided
+//! by the arithmetic instead, as OpenSeqSLAM's is: its rounded mean often differs from the values,
+//! and then the z-score is about +-sqrt((k-1)/k); only an exact 0/0 is degenerate (`single_z`).
+//! The global minimum ignores NaN, like MATLAB's `min`.
 //!
 //! Arithmetic ([`Arithmetic`]): OpenSeqSLAM's D is `single`, so MATLAB/Octave compute each
 //! window's mean and standard deviation in single precision; where the standard deviation is tiny
@@ -407,7 +410,8 @@ mod tests {
     #[test]
     fn equal_values_in_single_precision_follow_matlab() {
         for (x, nan) in [(1.0f32, true), (0.3f32, false)] {
-            let d = Matrix { n_ref: 11, n_query: 1, data: vec![x; 11] };
+            // 30 rows: rows 5..25 take the eight-lane path of the fixed window, the ends the other.
+            let d = Matrix { n_ref: 30, n_query: 1, data: vec![x; 30] };
             for f in [enhance, enhance_naive] {
                 let single = f(&d, Window::Fixed(10), ZeroVariance::Nan, Arithmetic::Single);
                 let double = f(&d, Window::Fixed(10), ZeroVariance::Nan, Arithmetic::Double);

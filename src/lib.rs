@@ -55,6 +55,8 @@
 //! ```
 
 #![warn(missing_docs)]
+// No function over 80 lines (clippy.toml): a conductor reads as a table of contents.
+#![warn(clippy::too_many_lines)]
 
 pub mod attributes;
 pub mod command;

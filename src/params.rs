@@ -104,7 +104,8 @@ pub struct PreprocessParams {
 }
 
 impl PreprocessParams {
-    /// The width of the images D compares: the crop's when there is one, else the resize target.
+    /// The width of the images D compares: the crop's when there is one, else the resize target
+    /// (the first of [`Params::processed_size`]).
     pub fn output_width(&self) -> usize {
         self.crop.map_or(self.width, |[x0, _, x1, _]| (x1 + 1).saturating_sub(x0))
     }
@@ -134,7 +135,8 @@ pub struct DifferenceParams {
     pub offset: usize,
 }
 
-/// What a zero-variance normalisation window gives.
+/// What a zero-variance normalisation window gives (with [`Arithmetic::Double`]; in `Single`
+/// only an exact 0/0 is degenerate, see [`crate::enhance`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ZeroVariance {
@@ -221,7 +223,7 @@ pub struct SegmentParams {
     pub auto_states: bool,
     /// Largest N tried by `--states auto`. Default 8.
     pub max_states: usize,
-    /// Minimum segment length L (`--min-segment`): runs of the posterior-argmax labels shorter
+    /// Minimum segment length L (`--min-segment`): runs of the decoded labels shorter
     /// than L frames are flicker and are merged into a neighbour. `None`: [`DEFAULT_MIN_SEGMENT`]
     /// (4: 1-3 frame flicker goes, a real 5-6 frame place stays; docs/pipeline.md, "Short runs"). 0 or
     /// 1 = off.
@@ -387,6 +389,10 @@ impl Params {
             return bad(msg![Setting::HmmMaxIter, " and ", Setting::HmmRestarts, " must be at least 1"]);
         }
         let width = self.preprocess.output_width();
+        let (w, h) = self.processed_size();
+        if self.difference.offset > 0 && w * h * 255 >= 1 << 24 {
+            return bad(msg![Setting::OffsetSearch, format!(" needs images of at most 65793 pixels, not {w}x{h}")]);
+        }
         if self.difference.offset >= width {
             return bad(msg![
                 Setting::OffsetSearch,

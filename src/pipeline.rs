@@ -36,7 +36,8 @@ impl SegmentationSource {
 pub struct SegmentationResult {
     /// Number of HMM states N (for a given segmentation: the largest label + 1).
     pub n_states: usize,
-    /// Posterior-argmax label of every reference frame (paper Eq. 7).
+    /// Label of every reference frame: the decoded state (posterior argmax, paper Eq. 7, or
+    /// Viterbi with `segment.decoding`) after the merge of short runs.
     pub labels: Vec<usize>,
     /// The posterior probability of that label, per reference frame.
     pub posterior: Vec<f64>,
@@ -144,7 +145,8 @@ pub struct AttributeMatrix<'a> {
     pub dims: usize,
 }
 
-/// Segment the reference traversal (paper Section III-B): Baum-Welch, posterior argmax, runs.
+/// Segment the reference traversal (paper Section III-B): Baum-Welch, the decoded labels
+/// (posterior argmax or Viterbi), short runs merged, runs.
 pub fn segment_reference(attributes: AttributeMatrix, params: &Params) -> Result<SegmentationResult> {
     let t = attributes.values.len() / attributes.dims.max(1);
     let min_len = params.min_segment();
@@ -361,6 +363,17 @@ pub fn run_streaming(
 
 /// The requests [`run_streaming`] refuses: a block of no query, the semantic method without the
 /// reference segmentation.
+/// The refusal of streaming with image-offset matching (streaming computes D with the plain
+/// kernel, block by block).
+pub fn streaming_with_offset() -> Error {
+    use crate::setting::Setting;
+    Error::InvalidSetting(crate::msg![
+        Setting::BlockQueries,
+        " (streaming) computes D with the plain kernel: it cannot be combined with ",
+        Setting::OffsetSearch
+    ])
+}
+
 fn check_streaming(
     methods: &[Method],
     segmentation: Option<&SegmentationResult>,
@@ -372,11 +385,7 @@ fn check_streaming(
         return Err(Error::InvalidSetting(crate::msg![Setting::BlockQueries, " must be at least 1"]));
     }
     if params.difference.offset > 0 {
-        return Err(Error::InvalidSetting(crate::msg![
-            Setting::BlockQueries,
-            " (streaming) computes D with the plain kernel: it cannot be combined with ",
-            Setting::OffsetSearch
-        ]));
+        return Err(streaming_with_offset());
     }
     if methods.contains(&Method::Semantic) && segmentation.is_none() {
         return Err(Error::InvalidParameter("the semantic method needs the reference segmentation".into()));

@@ -58,6 +58,8 @@ pub enum Setting {
     HmmTolRel,
     /// `difference.offset`, image-offset matching.
     OffsetSearch,
+    /// The crop of each decoded frame before the resize (`ReadOptions::source_crop`).
+    SourceCrop,
     /// The methods run ([`RunConfig::methods`](crate::command::run::RunConfig::methods)).
     Method,
     /// The image topic of a recording read alone (e.g. by `attributes`).
@@ -156,6 +158,7 @@ impl Setting {
             Setting::HmmCovarsPrior => "segment.covars_prior",
             Setting::HmmTolRel => "segment.tol_rel",
             Setting::OffsetSearch => "difference.offset",
+            Setting::SourceCrop => "source_crop",
             Setting::Method => "methods",
             Setting::ImageTopic => "image_topic",
             Setting::ReferenceImageTopic => "reference_image_topic",

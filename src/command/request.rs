@@ -151,12 +151,16 @@ impl RunConfig {
                 Setting::NoRrd
             ]));
         }
+        if let SourceCrop::Rect([x0, y0, x1, y1]) = self.source_crop {
+            if x1 < x0 || y1 < y0 {
+                return Err(Error::InvalidSetting(crate::msg![
+                    Setting::SourceCrop,
+                    format!(" {x0},{y0},{x1},{y1}: expected x0 <= x1 and y0 <= y1 (inclusive corners)")
+                ]));
+            }
+        }
         if self.block_queries.is_some() && self.params.difference.offset > 0 {
-            return Err(Error::InvalidSetting(crate::msg![
-                Setting::BlockQueries,
-                " (streaming) computes D with the plain kernel: it cannot be combined with ",
-                Setting::OffsetSearch
-            ]));
+            return Err(crate::pipeline::streaming_with_offset());
         }
         if self.block_queries.is_some() && self.matrix_images {
             return Err(Error::InvalidSetting(crate::msg![

@@ -89,7 +89,8 @@ fn run_metadata(
     put(run_keys::REFERENCE_FRAMES, reference.log_times.len().to_string());
     put(run_keys::QUERY_FRAMES, query.log_times.len().to_string());
     put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
-    if cfg.jpeg_scaled_decode {
+    // Recorded only where it applied: a source crop decodes at full scale.
+    if cfg.jpeg_scaled_decode && (reference.source_crop.is_none() || query.source_crop.is_none()) {
         put("jpeg_scaled_decode", "true".into());
     }
     for (side, t) in [("reference", reference), ("query", query)] {

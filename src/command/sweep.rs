@@ -106,6 +106,15 @@ pub struct SweepReport {
     pub segments: Option<usize>,
     /// Where they came from: `hmm` or `file NAME` (`--segments`); empty without semantic.
     pub segmentation: String,
+    /// Image-offset matching, in pixels, when on (`--offset-search`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub offset_search: Option<usize>,
+    /// The source crop of each side (`x0,y0,x1,y1`), when one applied.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference_source_crop: Option<[usize; 4]>,
+    /// As `reference_source_crop`, for the query.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub query_source_crop: Option<[usize; 4]>,
     /// Every point of the grid: per P, vanilla at each R, then semantic.
     pub points: Vec<SweepPoint>,
 }
@@ -193,6 +202,9 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
         p_values: ps,
         segments: segmentation.as_ref().map(|s| s.segments.len()),
         segmentation: segmentation.as_ref().map_or_else(String::new, |s| s.source.describe()),
+        offset_search: Some(run.params.difference.offset).filter(|&k| k > 0),
+        reference_source_crop: reference.source_crop,
+        query_source_crop: query.source_crop,
         points,
     };
     let staging = target.staging();

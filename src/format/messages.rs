@@ -72,7 +72,8 @@ pub struct SegmentLabel {
     pub timestamp: Time,
     /// 0-based index of the reference frame.
     pub reference_index: usize,
-    /// Its place category: the posterior-argmax HMM state (paper Section III-B).
+    /// Its place category: the decoded HMM state (posterior argmax, or Viterbi with
+    /// `segment.decoding`) after the merge of short runs (paper Section III-B).
     pub label: usize,
     /// Running number of the segment that holds it.
     pub segment_id: usize,

@@ -211,7 +211,14 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     if images.is_empty() {
         return Err(Error::NoFrames { path: path.to_path_buf(), topic: image_topic });
     }
+    if opts.jpeg_scaled_decode && source_crop.is_some() {
+        log::warn!(
+            "{}: JPEG frames decoded at full scale: the source crop is given in full-size pixels",
+            crate::display::display_path(path)
+        );
+    }
     let results = decode_in_parallel(path, schema, &images, opts, source_crop, pre);
+    let results = crop_fits(path, &image_topic, opts.source_crop, results)?;
     let decoded = keep_decoded(path, &image_topic, &images, results, opts.skip_bad_frames)?;
     if let Some(note) = skipped_note(path, &decoded.skipped, images.len()) {
         log::warn!("{note}");
@@ -253,8 +260,9 @@ fn source_crop(path: &Path, channel: &mcap::Channel, setting: SourceCrop) -> Res
         SourceCrop::Rect(r) => Ok(Some(r)),
         SourceCrop::Recorded => {
             let Some(text) = channel.metadata.get(crate::format::CROP_METADATA) else { return Ok(None) };
-            let v: Vec<usize> = text.split(',').filter_map(|x| x.trim().parse().ok()).collect();
-            <[usize; 4]>::try_from(v).map(Some).map_err(|_| Error::Damaged {
+            let v: Option<Vec<usize>> = text.split(',').map(|x| x.trim().parse().ok()).collect();
+            let rect = v.and_then(|v| <[usize; 4]>::try_from(v).ok()).filter(|[x0, y0, x1, y1]| x0 <= x1 && y0 <= y1);
+            rect.map(Some).ok_or_else(|| Error::Damaged {
                 path: path.to_path_buf(),
                 reason: format!(
                     "channel {}: metadata {} = {text:?} is not x0,y0,x1,y1",
@@ -302,7 +310,7 @@ fn decode_in_parallel(
     opts: &ReadOptions,
     source_crop: Option<[usize; 4]>,
     pre: &PreprocessParams,
-) -> Vec<std::result::Result<Frame, String>> {
+) -> Vec<std::result::Result<Frame, FrameError>> {
     // A scaled JPEG decode changes the frame's geometry, which a source crop is given in.
     let jpeg_min_size = (opts.jpeg_scaled_decode && source_crop.is_none()).then_some((pre.width, pre.height));
     let progress =
@@ -313,11 +321,12 @@ fn decode_in_parallel(
         .par_iter()
         .map(|&(_, data)| {
             let start = std::time::Instant::now();
-            let r = image::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels).and_then(|d| {
+            let decoded = image::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels);
+            let r = decoded.map_err(FrameError::Decode).and_then(|d| {
                 let decoded = std::time::Instant::now();
                 let size = (d.image.width, d.image.height);
                 let frame = match source_crop {
-                    Some(rect) => crate::preprocess::crop_source(d.image, rect)?,
+                    Some(rect) => crate::preprocess::crop_source(d.image, rect).map_err(FrameError::Crop)?,
                     None => d.image,
                 };
                 let (image, normalised) = preprocess_owned(frame, pre);
@@ -336,6 +345,50 @@ fn decode_in_parallel(
         .collect();
     progress.finish_and_clear();
     results
+}
+
+/// Why a frame gave no [`Frame`].
+enum FrameError {
+    /// It could not be decoded: a bad frame (`skip_bad_frames` may drop it).
+    Decode(String),
+    /// The source crop does not fit it: a setting (or the channel's metadata) to correct.
+    Crop(String),
+}
+
+/// The decode results with a crop that does not fit the frames turned into the error it is:
+/// not a bad frame but a rectangle to correct, named with where it came from.
+fn crop_fits(
+    path: &Path,
+    topic: &str,
+    setting: SourceCrop,
+    results: Vec<std::result::Result<Frame, FrameError>>,
+) -> Result<Vec<std::result::Result<Frame, String>>> {
+    use crate::setting::Setting;
+    if let Some(reason) = results.iter().find_map(|r| match r {
+        Err(FrameError::Crop(reason)) => Some(reason.clone()),
+        _ => None,
+    }) {
+        let at = format!("{}: ", crate::display::display_path(path));
+        let m = match setting {
+            SourceCrop::Recorded => crate::msg![
+                at,
+                reason,
+                format!("; it is recorded as {} on {topic}: give ", crate::format::CROP_METADATA),
+                Setting::SourceCrop,
+                " none, or another rectangle"
+            ],
+            _ => crate::msg![at, reason, "; give another ", Setting::SourceCrop],
+        };
+        return Err(Error::InvalidSetting(m));
+    }
+    Ok(results
+        .into_iter()
+        .map(|r| {
+            r.map_err(|e| match e {
+                FrameError::Decode(reason) | FrameError::Crop(reason) => reason,
+            })
+        })
+        .collect())
 }
 
 /// The frames that decoded, and those dropped (`--skip-bad-frames`).

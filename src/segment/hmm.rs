@@ -49,6 +49,7 @@ const LLOYD_TOL: f64 = 1e-4;
 
 /// How the M-step turns weighted squared deviations into variances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum VarianceRule {
     /// hmmlearn 0.3.3 diag: `(covars_prior + sum g (x-mu)^2) / max(sum g, 1e-5)`.
     #[default]

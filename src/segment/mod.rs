@@ -1,7 +1,8 @@
 //! Stage 2 of the paper (Section III-B): segmentation of the reference traversal.
 //!
 //! A Gaussian HMM is fitted with Baum-Welch over the reference frames' scene-attribute vectors
-//! ([`hmm`]); every frame is labelled by its posterior argmax (paper Eq. 7), and maximal runs of
+//! ([`hmm`]); every frame is labelled by its posterior argmax (paper Eq. 7; or the Viterbi path,
+//! `segment.decoding`), and maximal runs of
 //! one label are the segments that replace OpenSeqSLAM's fixed window R (paper Eq. 11).
 
 pub mod file;

@@ -192,9 +192,14 @@ fn the_readme_worked_example_prints_what_the_readme_shows() {
     let eval = semseq(&eval);
     assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
     for (block, printed) in [(run_block, &run.stdout), (eval_block, &eval.stdout)] {
+        // In order: each README line is a later line of what was printed.
         let printed = String::from_utf8_lossy(printed);
+        let mut rest = printed.lines();
         for line in block.lines().filter(|l| l.trim() != "..." && !l.starts_with("wrote ")) {
-            assert!(printed.lines().any(|p| p == line), "the README shows {line:?}, the command printed:\n{printed}");
+            assert!(
+                rest.any(|p| p == line),
+                "the README shows {line:?} (in this order), the command printed:\n{printed}"
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

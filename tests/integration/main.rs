@@ -21,6 +21,7 @@ mod independent_writers;
 mod input_formats;
 mod mcap_conformance;
 mod mutation_fuzz;
+mod offset_search;
 mod openseqslam_fidelity;
 mod openseqslam_stationary;
 mod output_safety;

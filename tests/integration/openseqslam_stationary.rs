@@ -53,6 +53,7 @@ fn openseqslam_preset_reproduces_openseqslam_standing_still() {
             let got = method.enhanced.get(i, j) as f64;
             assert_eq!(got.is_nan(), want.is_nan(), "NaN differs at reference {i}, query {j}: {got} vs {want}");
             if want.is_nan() {
+                assert!(i <= 11, "a NaN outside the standing-still rows: reference {i}, query {j}");
                 nan += 1;
             } else {
                 worst = worst.max((got - want).abs() / want.abs().max(1.0));
@@ -69,6 +70,10 @@ fn openseqslam_preset_reproduces_openseqslam_standing_still() {
     let (defined, worst) = common::assert_matches_openseqslam(&method.matches, &want, 1e-6);
     println!("matches: {defined} of {defined} defined matches and scores equal, max score error {worst:e}");
     assert_eq!(defined, 190);
+    // Accepted at 0.9 exactly where OpenSeqSLAM's ratio is at most 0.9.
+    let accepted: Vec<usize> = method.matches.iter().filter(|m| m.accepted).map(|m| m.query_index).collect();
+    let oss: Vec<usize> = want.iter().enumerate().filter(|(_, (_, r))| *r <= 0.9).map(|(q, _)| q).collect();
+    assert_eq!(accepted, oss);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -42,9 +42,17 @@ fn semantic_beats_vanilla_at_large_r_on_the_fixture() {
     println!("semantic max F1 {semantic:.3}");
     assert!(semantic > 0.85, "semantic max F1 {semantic}");
     let n = d.n_ref;
-    // The README's table, to its three decimals (a regression golden: measured with this code).
-    assert_eq!(format!("{semantic:.3}"), "0.926");
-    let readme = [(10, "0.896"), (20, "0.876"), (40, "0.814"), (80, "0.700"), (160, "0.586"), (n, "0.903")];
+    // The README's table, to its three decimals, read from README.md (its values are a
+    // regression golden: measured with this code).
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    let row = |name: &str| -> Vec<String> {
+        let line = text.lines().find(|l| l.starts_with(&format!("| {name} |"))).expect("the README's R table");
+        line.split('|').map(str::trim).filter(|c| !c.is_empty()).skip(1).map(String::from).collect()
+    };
+    let (vanilla_row, semantic_row) = (row("vanilla max F1"), row("semantic max F1"));
+    assert_eq!((vanilla_row.len(), semantic_row.len()), (6, 6), "{vanilla_row:?} {semantic_row:?}");
+    assert!(semantic_row.iter().all(|v| *v == format!("{semantic:.3}")), "the README's semantic row {semantic_row:?}");
+    let readme: Vec<(usize, String)> = [10, 20, 40, 80, 160, n].into_iter().zip(vanilla_row).collect();
     for (r, want) in readme {
         let vanilla = max_f1(Window::Fixed(r));
         println!("R = {r:>3}: vanilla max F1 {vanilla:.3}, semantic {semantic:.3}");

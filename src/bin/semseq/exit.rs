@@ -26,6 +26,7 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::HmmCovarsPrior => "--hmm-covars-prior",
         Setting::HmmTolRel => "--hmm-tol-rel",
         Setting::OffsetSearch => "--offset-search",
+        Setting::SourceCrop => "--source-crop",
         Setting::Method => "--method",
         Setting::ImageTopic => "--image-topic",
         Setting::ReferenceImageTopic => "--reference-image-topic (or --image-topic)",

@@ -3,6 +3,8 @@
 //! numerics) or `semseq diff` found a difference, 2 usage or input error (clap's usage errors
 //! too).
 
+#![warn(clippy::too_many_lines)]
+
 mod cli;
 mod exit;
 
