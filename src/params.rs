@@ -104,10 +104,13 @@ pub struct PreprocessParams {
 }
 
 impl PreprocessParams {
-    /// The width of the images D compares: the crop's when there is one, else the resize target
-    /// (the first of [`Params::processed_size`]).
-    pub fn output_width(&self) -> usize {
-        self.crop.map_or(self.width, |[x0, _, x1, _]| (x1 + 1).saturating_sub(x0))
+    /// The size (width, height) of the images D compares: the crop's when there is one, else the
+    /// resize target.
+    pub fn output_size(&self) -> (usize, usize) {
+        match self.crop {
+            Some([x0, y0, x1, y1]) => ((x1 + 1).saturating_sub(x0), (y1 + 1).saturating_sub(y0)),
+            None => (self.width, self.height),
+        }
     }
 }
 
@@ -388,15 +391,13 @@ impl Params {
         if self.segment.max_iter == 0 || self.segment.restarts == 0 {
             return bad(msg![Setting::HmmMaxIter, " and ", Setting::HmmRestarts, " must be at least 1"]);
         }
-        let width = self.preprocess.output_width();
-        let (w, h) = self.processed_size();
         if self.difference.offset > 0 && w * h * 255 >= 1 << 24 {
             return bad(msg![Setting::OffsetSearch, format!(" needs images of at most 65793 pixels, not {w}x{h}")]);
         }
-        if self.difference.offset >= width {
+        if self.difference.offset >= w {
             return bad(msg![
                 Setting::OffsetSearch,
-                format!(" {} must be smaller than the image width {width}", self.difference.offset)
+                format!(" {} must be smaller than the image width {w}", self.difference.offset)
             ]);
         }
         if !(self.segment.tol_rel.is_finite() && self.segment.tol_rel >= 0.0) {
@@ -421,10 +422,7 @@ impl Params {
 
     /// Image size after resize and crop.
     pub fn processed_size(&self) -> (usize, usize) {
-        match self.preprocess.crop {
-            Some([x0, y0, x1, y1]) => (x1 - x0 + 1, y1 - y0 + 1),
-            None => (self.preprocess.width, self.preprocess.height),
-        }
+        self.preprocess.output_size()
     }
 }
 

@@ -226,7 +226,7 @@ pub fn difference_timed(reference: &[Vec<u8>], query: &[Vec<u8>], params: &Param
     let difference = if params.difference.offset == 0 {
         difference_matrix(reference, query, params.difference.scale)
     } else {
-        let (width, offset) = (params.preprocess.output_width(), params.difference.offset);
+        let (width, offset) = (params.preprocess.output_size().0, params.difference.offset);
         crate::difference::difference_matrix_offset(reference, query, width, offset, params.difference.scale)
     };
     times.difference += clock.elapsed();

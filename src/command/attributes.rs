@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::attributes::run_model;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::input::image;
 use crate::input::{RawMessage, ReadOptions};
 use crate::model::{AttributeModel, Backend, Transform};
@@ -61,9 +61,6 @@ pub struct AttributesReport {
 pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     // The output is checked before the model runs: a new file, or with --force one semseq
     // wrote; never the recording or the model read.
-    if let Some(parent) = cfg.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
-    }
     let inputs = vec![
         Input::new(Setting::Recording, &cfg.recording),
         Input::new(Setting::Model, &cfg.model),

@@ -181,9 +181,8 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let target = prepare_out(run)?;
     let (reference, query) = read_inputs(run)?;
     // Ground truth indexes the recorded frames (checked against their counts); the sweep sees the kept ones.
-    let recorded = |t: &crate::input::Traversal| t.log_times.len() + t.skipped.len();
-    let truth = crate::input::ground_truth::load(source, &run.query, recorded(&query), recorded(&reference))?
-        .remap(&query.recorded_index, &reference.recorded_index);
+    let truth = crate::input::ground_truth::resolve(Some(source), None, &query, &reference)?
+        .expect("a ground-truth source always gives ground truth");
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;
     let segmentation = reference_segmentation(run, &reference, &mut Default::default())?;
@@ -258,7 +257,7 @@ impl Grid<'_> {
             let d = difference_matrix_offset(
                 &normalise(self.reference, p, run),
                 &normalise(self.query, p, run),
-                run.params.preprocess.output_width(),
+                run.params.preprocess.output_size().0,
                 run.params.difference.offset,
                 run.params.difference.scale,
             );
@@ -293,9 +292,6 @@ impl Grid<'_> {
 /// `--out` of a sweep: a new directory, or with `--force` one semseq wrote (the rules of `semseq
 /// run`'s OUT_DIR, [`crate::output::commit`]).
 fn prepare_out(run: &RunConfig) -> Result<Target> {
-    if let Some(parent) = run.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
-    }
     Target::prepare_dir(&run.out, crate::setting::Setting::OutDir, "sweep", run.force, run.inputs())
 }
 

@@ -355,7 +355,7 @@ impl Target {
     }
 
     /// Check an output file ([`Setting::OutFile`] of `import` and `attributes`); the staging
-    /// file is not created. The parent of `out` must exist.
+    /// file is not created. The directories above `out` are created.
     pub fn prepare_file(
         out: &Path,
         setting: Setting,
@@ -374,6 +374,10 @@ impl Target {
         force: bool,
         inputs: Vec<Input>,
     ) -> Result<Target> {
+        // Every command writes below directories it may have to make.
+        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
+        }
         let (path, parent) = normalise(out, setting)?;
         match std::fs::metadata(&parent) {
             Ok(m) if m.is_dir() => {}

@@ -260,9 +260,6 @@ pub fn write_attribute_recording(
     rows: &[(u64, u64, &[f64])],
     force: bool,
 ) -> Result<()> {
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
-    }
     let target =
         super::commit::Target::prepare_file(out, crate::setting::Setting::OutFile, "attributes", force, Vec::new())?;
     write_attribute_file(target.staging(), topic, labels, metadata, rows)?;

@@ -231,9 +231,6 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
 /// The output file checked and staged: a new file, or (with `force`) one semseq wrote, and
 /// never one of the import's inputs.
 fn prepare_output(opts: &ImportOptions) -> Result<Target> {
-    if let Some(parent) = opts.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Write { path: parent.to_path_buf(), source })?;
-    }
     let mut inputs = vec![Input::new(Setting::Folder, &opts.folder)];
     if let Timing::Times(p) = &opts.timing {
         inputs.push(Input::new(Setting::Times, p));
