@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::input::image::{self, ImageSchema};
-use crate::input::{Attributes, RawMessage, ReadOptions, Traversal};
-use crate::model::{AttributeModel, Backend, Transform};
+use crate::input::{Attributes, RawMessage, Traversal};
+use crate::model::{Backend, ImageModel, Transform};
 use crate::types::GreyImage;
 
 /// A per-frame attribute vector for every frame of a traversal.
@@ -147,7 +147,7 @@ impl AttributeSource for ImageStatistics {
 /// model:MODEL.onnx`): the recording is read again for the colour pixels of the kept frames.
 pub struct ModelSource {
     /// The loaded model with its manifest (input size, normalisation, transform, labels).
-    pub model: AttributeModel,
+    pub model: ImageModel,
 }
 
 impl AttributeSource for ModelSource {
@@ -158,20 +158,8 @@ impl AttributeSource for ModelSource {
         self.model.labels.clone()
     }
     fn compute(&self, traversal: &Traversal) -> Result<Attributes> {
-        let opts = ReadOptions { image_topic: Some(traversal.image_topic.clone()), ..ReadOptions::default() };
-        let images = crate::input::read_image_messages(&traversal.path, &opts)?;
-        // Frame k of the traversal is message recorded_index[k] * every of the channel.
-        let frames: Vec<&RawMessage> =
-            traversal.recorded_index.iter().filter_map(|&i| images.messages.get(i * traversal.every)).collect();
-        if frames.len() != traversal.log_times.len()
-            || frames.iter().zip(&traversal.log_times).any(|(m, &t)| m.log_time != t)
-        {
-            return Err(Error::InvalidParameter(format!(
-                "{}: the frames of {} changed while it was read",
-                crate::display::display_path(&traversal.path),
-                traversal.image_topic
-            )));
-        }
+        let images = crate::input::traversal::reread_kept_frames(traversal)?;
+        let frames: Vec<&RawMessage> = images.messages.iter().collect();
         let values =
             run_model(&self.model, &traversal.path, &images.topic, images.schema, &frames, traversal.max_frame_pixels)?;
         Ok(Attributes {
@@ -187,16 +175,36 @@ impl AttributeSource for ModelSource {
 /// Decode `frames` to colour and run `model` on them (batches in parallel, a progress bar):
 /// one checked vector in [0, 1] per frame. Errors name the file, the frame and its log time.
 pub fn run_model(
-    model: &AttributeModel,
+    model: &ImageModel,
     path: &Path,
     topic: &str,
     schema: ImageSchema,
     frames: &[&RawMessage],
     max_frame_pixels: u64,
 ) -> Result<Vec<Vec<f64>>> {
+    let raw = run_model_raw(model, path, topic, schema, frames, max_frame_pixels, "attributes")?;
+    crate::model::finish_outputs(raw, model.transform, model.dims).map_err(|(k, reason)| Error::BadModelOutput {
+        path: path.to_path_buf(),
+        index: k,
+        log_time: frames[k].log_time,
+        reason: format!("model {}: {reason}", model.file_name()),
+    })
+}
+
+/// Decode `frames` to colour and run `model` on them (batches in parallel, a progress bar
+/// labelled `what`): the raw outputs of each frame.
+pub fn run_model_raw(
+    model: &ImageModel,
+    path: &Path,
+    topic: &str,
+    schema: ImageSchema,
+    frames: &[&RawMessage],
+    max_frame_pixels: u64,
+    what: &str,
+) -> Result<Vec<Vec<f32>>> {
     let progress = crate::progress::bar(
         frames.len() as u64,
-        &format!("attributes {} on {}", model.file_name(), crate::display::file_name(path)),
+        &format!("{what} {} on {}", model.file_name(), crate::display::file_name(path)),
     );
     let decode = |k: usize| {
         let m = frames[k];
@@ -212,12 +220,7 @@ pub fn run_model(
     };
     let raw = crate::model::infer_frames(model, frames.len(), decode, &progress)?;
     progress.finish_and_clear();
-    crate::model::finish_outputs(raw, model.transform, model.dims).map_err(|(k, reason)| Error::BadModelOutput {
-        path: path.to_path_buf(),
-        index: k,
-        log_time: frames[k].log_time,
-        reason: format!("model {}: {reason}", model.file_name()),
-    })
+    Ok(raw)
 }
 
 /// Scene attributes read from the attribute channel of another recording (`--attributes
@@ -294,7 +297,7 @@ impl SourceKind {
         Ok(match self {
             SourceKind::Recorded => Box::new(Recorded),
             SourceKind::ImageStatistics => Box::new(ImageStatistics),
-            SourceKind::Model(p) => Box::new(ModelSource { model: AttributeModel::load_with(p, transform, backend)? }),
+            SourceKind::Model(p) => Box::new(ModelSource { model: ImageModel::load_with(p, transform, backend)? }),
             SourceKind::File(p) => Box::new(FileSource {
                 path: p.clone(),
                 topic: attribute_topic.map(String::from),

@@ -179,12 +179,14 @@ pub enum Error {
     },
     /// Kept frames without an attribute vector of the same log time or header time: record one
     /// vector per frame.
-    #[error("{path}: {missing} of {total} frames have no attribute vector (neither the same log time nor the same header time), e.g. log times {examples:?} ns", path = display_path(.path))]
+    #[error("{path}: {missing} of {total} frames have no {what} vector (neither the same log time nor the same header time), e.g. log times {examples:?} ns", path = display_path(.path))]
     MissingAttributes {
         /// The file or directory the error is about.
         path: PathBuf,
-        /// Frames without an attribute vector.
+        /// Frames without a vector.
         missing: usize,
+        /// What the vectors are: `attribute` or `descriptor`.
+        what: &'static str,
         /// Frames kept.
         total: usize,
         /// The log times of a few of them.
@@ -193,12 +195,14 @@ pub enum Error {
     /// Neither log times nor header stamps tell the attribute vectors and frames apart, so they
     /// cannot be paired: record distinct log times, or a distinct `timestamp` per vector and header
     /// stamp per frame.
-    #[error("{path}: attributes on {topic:?}: log times do not tell the messages apart ({vectors} attribute vectors and {frames} frames share their log time with another) and header stamps cannot stand in (a vector without `timestamp`, a frame without a header stamp, or a stamp used twice): cannot tell which vector belongs to which frame", path = display_path(.path))]
+    #[error("{path}: {what}s on {topic:?}: log times do not tell the messages apart ({vectors} {what} vectors and {frames} frames share their log time with another) and header stamps cannot stand in (a vector without `timestamp`, a frame without a header stamp, or a stamp used twice): cannot tell which vector belongs to which frame", path = display_path(.path))]
     AmbiguousAttributes {
         /// The file or directory the error is about.
         path: PathBuf,
         /// The attribute channel's topic.
         topic: String,
+        /// What the vectors are: `attribute` or `descriptor`.
+        what: &'static str,
         /// Attribute vectors that share their log time with another.
         vectors: usize,
         /// Frames that share their log time with another.
@@ -375,6 +379,16 @@ pub enum Error {
         /// Its MCAP log time, nanoseconds.
         log_time: u64,
         /// What is wrong, naming the model (settings in it worded by the installed wording).
+        reason: String,
+    },
+    /// Per-frame descriptors (`--descriptor`, `semseq descriptors`) that cannot be used: a
+    /// file of another kind or shape, a count that is not the frame count, vectors of mixed
+    /// lengths, NaN or (for the cosine) all-zero vectors.
+    #[error("descriptors {path}: {reason}", path = display_path(.path))]
+    Descriptors {
+        /// The file the descriptors come from (a `.npy`, an MCAP, a model or the recording).
+        path: PathBuf,
+        /// What is wrong.
         reason: String,
     },
     /// A directory given as a finished run lacks what `semseq run` writes (e.g. the query

@@ -8,7 +8,8 @@
 //!    [`model`] computes the vectors from the images with an ONNX network, [`attributes`] says
 //!    where they come from.
 //! 2. [`preprocess`]: grey, resize, crop, patch normalisation.
-//! 3. [`difference`]: the difference matrix D.
+//! 3. [`difference`]: the difference matrix D (SeqSLAM's sums of absolute differences), or
+//!    [`descriptor`]: D from learned per-frame descriptors (`1 - cos` or L2 distance).
 //! 4. [`segment`]: Gaussian-HMM segmentation of the reference attributes.
 //! 5. [`enhance`]: contrast enhancement over a fixed window (vanilla) or the segment (semantic).
 //! 6. [`search`]: the sequence search and uniqueness ratio.
@@ -60,6 +61,7 @@
 
 pub mod attributes;
 pub mod command;
+pub mod descriptor;
 pub mod difference;
 pub mod display;
 pub mod enhance;

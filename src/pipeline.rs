@@ -1,6 +1,7 @@
 //! The whole offline run on plain data: preprocess -> difference matrix -> segmentation ->
 //! contrast enhancement -> sequence search. No MCAP or Rerun in here.
 
+use crate::descriptor::{distance_block, Descriptors, Distance, Prepared};
 use crate::difference::{difference_block, difference_matrix, Kernel, Packed};
 use crate::enhance::{enhance, enhance_shifted, z_minimum, Window};
 use crate::error::{Error, Result};
@@ -220,6 +221,27 @@ pub fn run_pipeline(
     run_pipeline_timed(reference, query, attributes, methods, params, &mut StageTimes::default())
 }
 
+/// What the difference matrix D is computed from.
+#[derive(Debug, Clone, Copy)]
+pub enum DifferenceInputs<'a> {
+    /// SeqSLAM: the patch-normalised images of both traversals ([`crate::difference`]).
+    Images {
+        /// The reference frames.
+        reference: &'a [Vec<u8>],
+        /// The query frames.
+        query: &'a [Vec<u8>],
+    },
+    /// Learned descriptors of both traversals ([`crate::descriptor`]), of one length D.
+    Descriptors {
+        /// The reference descriptors.
+        reference: &'a Descriptors,
+        /// The query descriptors.
+        query: &'a Descriptors,
+        /// How they are compared.
+        distance: Distance,
+    },
+}
+
 /// Stage 2, the difference matrix, its time added to `times.difference`.
 pub fn difference_timed(reference: &[Vec<u8>], query: &[Vec<u8>], params: &Params, times: &mut StageTimes) -> Matrix {
     let clock = std::time::Instant::now();
@@ -232,6 +254,28 @@ pub fn difference_timed(reference: &[Vec<u8>], query: &[Vec<u8>], params: &Param
     times.difference += clock.elapsed();
     log::info!("difference matrix {}x{}: {:.2?}", reference.len(), query.len(), clock.elapsed());
     difference
+}
+
+/// Stage 2 from either input ([`difference_timed`] for images), its time added to
+/// `times.difference`.
+pub fn difference_of(inputs: DifferenceInputs, params: &Params, times: &mut StageTimes) -> Matrix {
+    match inputs {
+        DifferenceInputs::Images { reference, query } => difference_timed(reference, query, params, times),
+        DifferenceInputs::Descriptors { reference, query, distance } => {
+            let clock = std::time::Instant::now();
+            let d = crate::descriptor::distance_matrix(reference, query, distance);
+            times.difference += clock.elapsed();
+            log::info!(
+                "difference matrix {}x{} ({} of {}-value descriptors): {:.2?}",
+                reference.frames(),
+                query.frames(),
+                distance.name(),
+                reference.dims,
+                clock.elapsed()
+            );
+            d
+        }
+    }
 }
 
 /// [`run_pipeline`], adding the time of each stage (D, HMM, enhancement, search) to `times`.
@@ -337,8 +381,7 @@ impl Columns {
 /// [`Method::Semantic`].
 #[allow(clippy::too_many_arguments)]
 pub fn run_streaming(
-    reference: &[Vec<u8>],
-    query: &[Vec<u8>],
+    inputs: DifferenceInputs,
     segmentation: Option<SegmentationResult>,
     methods: &[Method],
     params: &Params,
@@ -349,7 +392,7 @@ pub fn run_streaming(
     check_streaming(methods, segmentation.as_ref(), block, params)?;
     let windows: Vec<Window> =
         methods.iter().map(|&method| method_window(method, segmentation.as_ref(), params.enhance.window)).collect();
-    let source = BlockSource::new(reference, query, params.difference.scale)?;
+    let source = BlockSource::new(inputs, params.difference.scale)?;
     let blocks = source.blocks(block);
     let shifts = z_shifts(&source, &blocks, &windows, &params.enhance, times);
     let all_matches = enhance_and_search_blocks(&source, &blocks, &windows, &shifts, params, times, &mut sink)?;
@@ -394,35 +437,61 @@ fn check_streaming(
 }
 
 /// The difference matrix D block by block: both traversals packed for the tiled kernel of
-/// [`crate::difference`], and the scale of D.
-struct BlockSource {
-    kernel: Kernel,
-    reference: Packed,
-    query: Packed,
-    scale: DifferenceScale,
+/// [`crate::difference`] with the scale of D, or both sides' descriptors prepared for
+/// [`crate::descriptor`].
+enum BlockSource {
+    Images { kernel: Kernel, reference: Packed, query: Packed, scale: DifferenceScale },
+    Descriptors { reference: Prepared, query: Prepared, distance: Distance },
 }
 
 impl BlockSource {
-    /// Packs both traversals; their images must be of one size.
-    fn new(reference: &[Vec<u8>], query: &[Vec<u8>], scale: DifferenceScale) -> Result<Self> {
-        let kernel = Kernel::detect();
-        let (reference, query) = (Packed::new(reference), Packed::new(query));
-        if reference.count > 0 && query.count > 0 && reference.len != query.len {
-            return Err(Error::InvalidParameter("reference and query images differ in size".into()));
+    /// Packs (or prepares) both traversals; their images must be of one size, their
+    /// descriptors of one length.
+    fn new(inputs: DifferenceInputs, scale: DifferenceScale) -> Result<Self> {
+        match inputs {
+            DifferenceInputs::Images { reference, query } => {
+                let kernel = Kernel::detect();
+                let (reference, query) = (Packed::new(reference), Packed::new(query));
+                if reference.count > 0 && query.count > 0 && reference.len != query.len {
+                    return Err(Error::InvalidParameter("reference and query images differ in size".into()));
+                }
+                Ok(BlockSource::Images { kernel, reference, query, scale })
+            }
+            DifferenceInputs::Descriptors { reference, query, distance } => {
+                if reference.dims != query.dims {
+                    return Err(Error::InvalidParameter("reference and query descriptors differ in length".into()));
+                }
+                let (reference, query) = (Prepared::new(reference, distance), Prepared::new(query, distance));
+                Ok(BlockSource::Descriptors { reference, query, distance })
+            }
         }
-        Ok(BlockSource { kernel, reference, query, scale })
+    }
+
+    /// (reference frames, query frames).
+    fn counts(&self) -> (usize, usize) {
+        match self {
+            BlockSource::Images { reference, query, .. } => (reference.count, query.count),
+            BlockSource::Descriptors { reference, query, .. } => (reference.frames(), query.frames()),
+        }
     }
 
     /// The blocks of at most `block` queries, `(first query, count)`, in query order.
     fn blocks(&self, block: usize) -> Vec<(usize, usize)> {
-        let m = self.query.count;
+        let m = self.counts().1;
         (0..m).step_by(block).map(|q0| (q0, block.min(m - q0))).collect()
     }
 
     /// The columns `q0 .. q0 + count` of D, their time added to `times.difference`.
     fn block(&self, q0: usize, count: usize, times: &mut StageTimes) -> Matrix {
         let clock = std::time::Instant::now();
-        let d = difference_block(self.kernel, &self.reference, &self.query, q0, count, self.scale);
+        let d = match self {
+            BlockSource::Images { kernel, reference, query, scale } => {
+                difference_block(*kernel, reference, query, q0, count, *scale)
+            }
+            BlockSource::Descriptors { reference, query, distance } => {
+                distance_block(reference, query, *distance, q0, count)
+            }
+        };
         times.difference += clock.elapsed();
         d
     }
@@ -461,7 +530,7 @@ fn enhance_and_search_blocks(
     times: &mut StageTimes,
     sink: &mut impl FnMut(StreamRows) -> Result<()>,
 ) -> Result<Vec<Vec<Match>>> {
-    let (n, m, e) = (source.reference.count, source.query.count, &params.enhance);
+    let ((n, m), e) = (source.counts(), &params.enhance);
     let h = effective_ds(params.search.ds) / 2;
     let mut dcols = Columns::new(n);
     let mut ecols: Vec<Columns> = windows.iter().map(|_| Columns::new(n)).collect();

@@ -137,6 +137,15 @@ pub enum Setting {
     ModelBackend,
     /// The ONNX Runtime shared library ([`Backend::Onnxruntime`](crate::model::Backend::Onnxruntime)'s path).
     OnnxruntimeLib,
+    /// Where the descriptors of both traversals come from
+    /// ([`DescriptorConfig::reference`](crate::command::request::DescriptorConfig::reference)).
+    Descriptor,
+    /// Where the query's descriptors come from, when not from the same source
+    /// ([`DescriptorConfig::query`](crate::command::request::DescriptorConfig::query)).
+    QueryDescriptor,
+    /// How descriptors are compared
+    /// ([`DescriptorConfig::distance`](crate::command::request::DescriptorConfig::distance)).
+    DescriptorDistance,
 }
 
 impl Setting {
@@ -194,6 +203,9 @@ impl Setting {
             Setting::AttributeTransform => "attribute_transform",
             Setting::ModelBackend => "model_backend",
             Setting::OnnxruntimeLib => "Backend::Onnxruntime(Some(path))",
+            Setting::Descriptor => "descriptors.reference",
+            Setting::QueryDescriptor => "descriptors.query",
+            Setting::DescriptorDistance => "descriptor_distance",
         }
     }
 

@@ -16,6 +16,11 @@
           tiny_softmax.onnx     other weights, input `data`, TWO outputs: `features` [N,8]
                                 (pooled) first and `logits` [N,6] second
           tiny_softmax.json     mean/std 0.5, input `data`, output `logits`, transform softmax
+          tiny_descriptor.onnx  image [N,3,24,32] -> `descriptor` [N,16], L2-normalised (ReduceL2,
+                                Div): a descriptor model for `--descriptor model:` (no manifest:
+                                ImageNet mean/std)
+          tiny_featuremap.onnx  the same net cut at its feature map `features` [N,8,10,14]: not a
+                                vector per frame (an error for attributes and descriptors)
 
     python3 tools/make_test_models.py --resnet18 OUT.onnx [--labels LABELS.txt]
         writes a ResNet-18-shaped benchmark network (random He-initialised weights, BN folded
@@ -131,6 +136,42 @@ def tiny_model(wt, sigmoid, hw=(24, 32), input_name="image", output_name="attrib
     return g.model([inp], outs, doc)
 
 
+def descriptor_weights(seed):
+    rng = np.random.RandomState(seed)
+    return {
+        "c1w": he(rng, (4, 3, 3, 3)),
+        "c1b": rng.uniform(-0.1, 0.1, 4),
+        "c2w": he(rng, (8, 4, 3, 3)),
+        "c2b": rng.uniform(-0.1, 0.1, 8),
+        "fw": he(rng, (16, 32)),
+        "fb": np.zeros(16),
+    }
+
+
+def descriptor_model(wt, feature_map=False, doc=""):
+    """image [N,3,24,32] -> conv 3x3 (4) -> ReLU -> maxpool 2 -> conv 3x3 (8) -> ReLU [N,8,10,14]
+    -> maxpool (5,7) [N,8,2,2] -> flatten 32 -> Gemm 16 -> L2-normalised `descriptor` [N,16]
+    (ReduceL2 + Div). With feature_map, the output is the [N,8,10,14] map itself (not a vector)."""
+    g = Graph()
+    x = g.conv("image", wt["c1w"], wt["c1b"], pad=1)
+    x = g.op("Relu", [x])
+    x = g.op("MaxPool", [x], kernel_shape=[2, 2], strides=[2, 2])
+    x = g.conv(x, wt["c2w"], wt["c2b"])
+    inp = helper.make_tensor_value_info("image", TensorProto.FLOAT, ["N", 3, 24, 32])
+    if feature_map:
+        g.op("Relu", [x], out="features")
+        out = helper.make_tensor_value_info("features", TensorProto.FLOAT, ["N", 8, 10, 14])
+        return g.model([inp], [out], doc)
+    x = g.op("Relu", [x])
+    x = g.op("MaxPool", [x], kernel_shape=[5, 7], strides=[5, 7])
+    x = g.op("Flatten", [x], axis=1)
+    y = g.op("Gemm", [x, g.const("fw", wt["fw"]), g.const("fb", wt["fb"])], transB=1)
+    norm = g.op("ReduceL2", [y], axes=[1], keepdims=1)
+    g.op("Div", [y, norm], out="descriptor")
+    out = helper.make_tensor_value_info("descriptor", TensorProto.FLOAT, ["N", 16])
+    return g.model([inp], [out], doc)
+
+
 TINY_LABELS = ["sky", "road", "trees", "buildings", "water", "indoor lighting"]
 
 
@@ -181,6 +222,13 @@ def write_tiny(out_dir):
         "labels": TINY_LABELS,
         "transform": "softmax",
     }, out / "tiny_softmax.json")
+    d = descriptor_weights(3)
+    sizes["tiny_descriptor.onnx"] = save(
+        descriptor_model(d, doc="tiny descriptor net: 16 values per frame, L2-normalised"),
+        out / "tiny_descriptor.onnx")
+    sizes["tiny_featuremap.onnx"] = save(
+        descriptor_model(d, feature_map=True, doc="tiny_descriptor.onnx cut at its feature map [N,8,10,14]"),
+        out / "tiny_featuremap.onnx")
     for k, v in sizes.items():
         assert v < 20_000, (k, v)
         print(f"{out / k}: {v} bytes")

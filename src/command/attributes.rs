@@ -2,14 +2,13 @@
 //! recording and write the vectors as a `semseq.SceneAttributes` recording, which
 //! `--attributes ATTRS.mcap` then reads ([`crate::attributes::FileSource`]).
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use crate::attributes::run_model;
 use crate::error::Result;
 use crate::input::image;
 use crate::input::{RawMessage, ReadOptions};
-use crate::model::{AttributeModel, Backend, Transform};
+use crate::model::{Backend, ImageModel, Transform};
 use crate::output::commit::{Input, Target};
 use crate::setting::Setting;
 
@@ -68,14 +67,14 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     ];
     let target = Target::prepare_file(&cfg.out, Setting::OutFile, "attributes", cfg.force, inputs)?;
     let clock = std::time::Instant::now();
-    let model = AttributeModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
+    let model = ImageModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
     let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
     let images = crate::input::read_image_messages(&cfg.recording, &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
     let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
     // Header times: the decoder's reading of each message (cheap next to the network).
     let header_times: Vec<Option<u64>> = frames.iter().map(|m| image::header_time(images.schema, &m.data)).collect();
-    let metadata = model_metadata(&model, &cfg.recording, &images.topic);
+    let metadata = model.metadata(&cfg.recording, &images.topic, true);
     let labels = model.labels.clone().unwrap_or_default();
     let rows: Vec<(u64, u64, &[f64])> = frames
         .iter()
@@ -93,28 +92,4 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
         transform: model.transform,
         seconds: clock.elapsed().as_secs_f64(),
     })
-}
-
-/// The channel metadata recording which model made the attributes and how.
-pub fn model_metadata(model: &AttributeModel, recording: &Path, image_topic: &str) -> BTreeMap<String, String> {
-    let mut m = BTreeMap::new();
-    m.insert("model".to_string(), model.file_name());
-    m.insert("model_sha256".to_string(), model.sha256.clone());
-    let (h, w) = model.input_size;
-    let pre = serde_json::json!({
-        "decode": "RGB, 8 bits",
-        "resize": "bilinear, antialiased (Pillow Image.resize BILINEAR, as torchvision Resize((H, W)) on PIL images); none at the input size",
-        "input_size": [h, w],
-        "scale": "1/255",
-        "mean": model.mean,
-        "std": model.std,
-        "layout": "NCHW float32",
-        "transform": model.transform.name(),
-    });
-    m.insert("preprocessing".to_string(), pre.to_string());
-    m.insert("source_recording".to_string(), crate::display::file_name(recording));
-    m.insert("image_topic".to_string(), image_topic.to_string());
-    m.insert("backend".to_string(), model.backend.to_string());
-    m.insert("semseq_version".to_string(), env!("CARGO_PKG_VERSION").to_string());
-    m
 }

@@ -146,7 +146,7 @@ pub struct AttributeInfo {
 }
 
 /// The channel metadata `semseq attributes` writes beside a model's vectors
-/// ([`crate::command::attributes::model_metadata`]); each field absent when the metadata lacks it.
+/// ([`crate::model::ImageModel::metadata`]); each field absent when the metadata lacks it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AttributeModelInfo {
     /// Metadata `model`: the model's file name.

@@ -8,11 +8,13 @@
 //! - [`info`]: `semseq info`, what a recording holds.
 //! - [`import`]: `semseq import`, an image folder packed into a traversal recording.
 //! - [`attributes`]: `semseq attributes`, a scene-attribute model run over a recording.
+//! - [`descriptors`]: `semseq descriptors`, a descriptor model run over a recording.
 //!
 //! [`request`] is what `run` and `sweep` share: the request ([`RunConfig`](request::RunConfig)),
 //! reading both traversals and segmenting the reference.
 
 pub mod attributes;
+pub mod descriptors;
 pub mod diff;
 pub mod eval;
 pub mod import;

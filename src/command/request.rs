@@ -6,6 +6,8 @@
 use std::path::PathBuf;
 
 use crate::attributes::SourceKind;
+use crate::descriptor::source::DescriptorSource;
+use crate::descriptor::{Descriptors, Distance};
 use crate::display::file_name;
 use crate::error::{Error, Result};
 use crate::input::ground_truth::GroundTruthSource;
@@ -77,6 +79,40 @@ pub struct RunConfig {
     /// `--compression`: how the output files' chunks are compressed. `None` is `auto`,
     /// resolved when the run starts: [`ChunkCompression::auto`] of `embed`.
     pub compression: Option<ChunkCompression>,
+    /// `--descriptor`: D from learned per-frame descriptors instead of SeqSLAM's pixel
+    /// differences; `None`: the pixel differences (both presets).
+    pub descriptors: Option<DescriptorConfig>,
+}
+
+/// Where a run's descriptors come from and how they are compared (`--descriptor`,
+/// `--query-descriptor`, `--distance`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DescriptorConfig {
+    /// The reference's descriptors, and the query's too unless `query` is given (a model runs
+    /// on both; a file holds one traversal's).
+    pub reference: DescriptorSource,
+    /// The query's descriptors, when they come from elsewhere.
+    pub query: Option<DescriptorSource>,
+    /// How two descriptors are compared.
+    pub distance: Distance,
+}
+
+impl DescriptorConfig {
+    /// The query's source: `query`, else the reference's model (a file holds one traversal).
+    pub fn query_source(&self) -> Result<&DescriptorSource> {
+        match (&self.query, &self.reference) {
+            (Some(q), _) => Ok(q),
+            (None, r @ DescriptorSource::Model(_)) => Ok(r),
+            (None, r) => Err(Error::InvalidSetting(crate::msg![
+                Setting::Descriptor,
+                format!(
+                    " {} holds the descriptors of one traversal (the reference's): give the query's with ",
+                    crate::display::display_path(r.path())
+                ),
+                Setting::QueryDescriptor
+            ])),
+        }
+    }
 }
 
 impl RunConfig {
@@ -110,6 +146,7 @@ impl RunConfig {
             block_queries: None,
             matrix_images: false,
             compression: None,
+            descriptors: None,
         }
     }
 }
@@ -131,6 +168,20 @@ impl RunConfig {
                 v.push(Input::manifest(Setting::AttributeModel, &p.with_extension("json")));
             }
             SourceKind::Recorded | SourceKind::ImageStatistics => {}
+        }
+        if let Some(d) = &self.descriptors {
+            for (setting, source) in
+                [(Setting::Descriptor, Some(&d.reference)), (Setting::QueryDescriptor, d.query.as_ref())]
+            {
+                match source {
+                    Some(DescriptorSource::Model(p)) => {
+                        v.push(Input::new(setting, p));
+                        v.push(Input::manifest(setting, &p.with_extension("json")));
+                    }
+                    Some(s) => v.push(Input::new(setting, s.path())),
+                    None => {}
+                }
+            }
         }
         v
     }
@@ -161,6 +212,16 @@ impl RunConfig {
         }
         if self.block_queries.is_some() && self.params.difference.offset > 0 {
             return Err(crate::pipeline::streaming_with_offset());
+        }
+        if let Some(d) = &self.descriptors {
+            d.query_source()?;
+            if self.params.difference.offset > 0 {
+                return Err(Error::InvalidSetting(crate::msg![
+                    Setting::OffsetSearch,
+                    " shifts images: it does not apply to ",
+                    Setting::Descriptor
+                ]));
+            }
         }
         if self.block_queries.is_some() && self.matrix_images {
             return Err(Error::InvalidSetting(crate::msg![
@@ -228,6 +289,37 @@ fn warn_one_frame_segments(s: &SegmentationResult, zero: crate::params::ZeroVari
     );
 }
 
+/// The descriptors of both traversals, from their sources (a model named on both sides is
+/// loaded once), checked to be of one length.
+fn read_descriptors(
+    d: &DescriptorConfig,
+    backend: &crate::model::Backend,
+    reference: &Traversal,
+    query: &Traversal,
+) -> Result<(Descriptors, Descriptors)> {
+    let query_source = d.query_source()?;
+    let load = |s: &DescriptorSource| match s {
+        DescriptorSource::Model(p) => crate::model::ImageModel::load_with(p, None, backend).map(Some),
+        _ => Ok(None),
+    };
+    let reference_model = load(&d.reference)?;
+    let query_model = if query_source == &d.reference { None } else { load(query_source)? };
+    let clock = std::time::Instant::now();
+    let r = d.reference.compute(reference, reference_model.as_ref(), d.distance)?;
+    let q = query_source.compute(query, query_model.as_ref().or(reference_model.as_ref()), d.distance)?;
+    log::info!("descriptors from {} and {}: {:.2?}", r.source, q.source, clock.elapsed());
+    if r.dims != q.dims {
+        return Err(Error::Descriptors {
+            path: query_source.path().to_path_buf(),
+            reason: format!(
+                "the query's descriptors ({}) have {} values, the reference's ({}) {}: they must be of one length",
+                q.source, q.dims, r.source, r.dims
+            ),
+        });
+    }
+    Ok((r, q))
+}
+
 /// Read (decode and preprocess) the reference and the query as `cfg` asks.
 pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     // With --segments the semantic method needs no attributes.
@@ -269,7 +361,12 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         log::info!("attributes from {}: {:.2?}", source.name(), clock.elapsed());
     }
     log::info!("reading {}", crate::display::display_path(&cfg.query));
-    let query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
+    let mut query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
+    if let Some(d) = &cfg.descriptors {
+        let (r, q) = read_descriptors(d, &cfg.model_backend, &reference, &query)?;
+        reference.descriptors = Some(r);
+        query.descriptors = Some(q);
+    }
     // A sequence of ds frames must fit in both traversals (OpenSeqSLAM's search has no
     // trajectory otherwise: every match would be undefined).
     let ds = crate::search::effective_ds(cfg.params.search.ds);

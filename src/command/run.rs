@@ -19,7 +19,8 @@ use crate::output::commit::Target;
 use crate::output::sidecar::{self, ChunkCompression};
 use crate::params::Params;
 use crate::pipeline::{
-    difference_timed, enhance_and_search, run_streaming, PipelineResult, SegmentationResult, SegmentationSource,
+    difference_of, enhance_and_search, run_streaming, DifferenceInputs, PipelineResult, SegmentationResult,
+    SegmentationSource,
 };
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::Method;
@@ -52,6 +53,8 @@ pub struct RunReport {
     /// Where the reference's attributes came from, when they were used: e.g. `model:tiny.onnx,
     /// D = 6` or `recorded /scene_attributes, D = 102`.
     pub attributes: Option<String>,
+    /// What D was computed from, with descriptors (`--descriptor`).
+    pub difference_source: Option<String>,
 }
 
 /// FNV-1a, for a recording id that depends on the inputs only.
@@ -117,6 +120,17 @@ fn run_metadata(
         if let Some((name, sha)) = &a.model {
             put("attribute_model", name.clone());
             put("attribute_model_sha256", sha.clone());
+        }
+    }
+    if let (Some(d), Some(r), Some(q)) = (&cfg.descriptors, &reference.descriptors, &query.descriptors) {
+        put("descriptor_distance", d.distance.name().into());
+        put("descriptor_dims", r.dims.to_string());
+        for (side, x) in [("reference", r), ("query", q)] {
+            put(&format!("{side}_descriptor_source"), x.source.clone());
+            if let Some((name, sha)) = &x.model {
+                put(&format!("{side}_descriptor_model"), name.clone());
+                put(&format!("{side}_descriptor_model_sha256"), sha.clone());
+            }
         }
     }
     if let Some(b) = cfg.block_queries {
@@ -210,6 +224,27 @@ fn evaluate_methods(
         .collect()
 }
 
+/// What D was computed from, with descriptors: e.g. `D = 1 - cos of model:x.onnx descriptors
+/// (D = 16)` (the title of the matrix in the Rerun view and the summary's line).
+fn descriptor_label(cfg: &RunConfig, reference: &Traversal, query: &Traversal) -> Option<String> {
+    let (d, r, q) = (cfg.descriptors.as_ref()?, reference.descriptors.as_ref()?, query.descriptors.as_ref()?);
+    let what = match d.distance {
+        crate::descriptor::Distance::Cosine => "1 - cos",
+        crate::descriptor::Distance::L2 => "L2 distance",
+    };
+    let sources = if r.source == q.source { r.source.clone() } else { format!("{} / {}", r.source, q.source) };
+    Some(format!("D = {what} of {sources} descriptors ({} values)", r.dims))
+}
+
+/// What D is computed from: the descriptors when the run has them (`--descriptor`), else the
+/// patch-normalised images.
+fn difference_inputs<'a>(cfg: &RunConfig, reference: &'a Traversal, query: &'a Traversal) -> DifferenceInputs<'a> {
+    match (&reference.descriptors, &query.descriptors, &cfg.descriptors) {
+        (Some(r), Some(q), Some(d)) => DifferenceInputs::Descriptors { reference: r, query: q, distance: d.distance },
+        _ => DifferenceInputs::Images { reference: &reference.normalised, query: &query.normalised },
+    }
+}
+
 /// Both traversals of a run, and the staging directory its outputs go to.
 struct Sides<'a> {
     cfg: &'a RunConfig,
@@ -232,7 +267,7 @@ impl Sides<'_> {
     /// sidecar from the finished result.
     fn match_whole(&self, stages: &mut StageTimes) -> Result<(PipelineResult, BTreeMap<String, String>)> {
         let (cfg, reference, query) = (self.cfg, self.reference, self.query);
-        let difference = difference_timed(&reference.normalised, &query.normalised, &cfg.params, stages);
+        let difference = difference_of(difference_inputs(cfg, reference, query), &cfg.params, stages);
         let segmentation = reference_segmentation(cfg, reference, stages)?;
         let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, stages);
         let clock = std::time::Instant::now();
@@ -265,10 +300,15 @@ impl Sides<'_> {
         let mut w =
             sidecar::QueryWriter::start(&path, self.embed(&cfg.query), &cfg.methods, false, self.compression(), &meta)?;
         stages.write += clock.elapsed();
-        let (r, q) = (&reference.normalised, &query.normalised);
-        let result = run_streaming(r, q, segmentation, &cfg.methods, &cfg.params, block, stages, |rows| {
-            w.streamed(&rows, &query.log_times, &reference.log_times)
-        })?;
+        let result = run_streaming(
+            difference_inputs(cfg, reference, query),
+            segmentation,
+            &cfg.methods,
+            &cfg.params,
+            block,
+            stages,
+            |rows| w.streamed(&rows, &query.log_times, &reference.log_times),
+        )?;
         let clock = std::time::Instant::now();
         w.finish()?;
         stages.write += clock.elapsed();
@@ -306,6 +346,7 @@ impl RunReport {
         files: Vec<String>,
         stages: StageTimes,
     ) -> Self {
+        let difference_source = descriptor_label(cfg, &reference, &query);
         let attributes = reference.attributes.as_ref().filter(|_| result.segmentation.is_some()).map(|a| {
             let source = match &cfg.attributes {
                 SourceKind::Recorded => format!("recorded {}", a.topic),
@@ -326,6 +367,7 @@ impl RunReport {
             files,
             stages,
             attributes,
+            difference_source,
         }
     }
 }
@@ -389,6 +431,7 @@ fn write_rrd(
     let params = serde_json::to_string(&cfg.params).expect("params serialise");
     let id = fnv1a(&[file_name(&cfg.reference).as_bytes(), file_name(&cfg.query).as_bytes(), params.as_bytes()]);
     let recording_id = format!("semseq-{id:016x}");
+    let difference_label = descriptor_label(cfg, reference, query);
     let input = rrd::RrdInput {
         reference: TraversalView { log_times: &reference.log_times, images: &reference.images },
         query: TraversalView { log_times: &query.log_times, images: &query.images },
@@ -404,6 +447,7 @@ fn write_rrd(
             model: a.model.as_ref().map(|(name, sha)| (name.as_str(), sha.as_str())),
         }),
         window: cfg.params.enhance.window,
+        difference_source: difference_label.as_deref(),
         ground_truth: truth,
         evaluations,
         max_side: cfg.rrd_max_side,
@@ -443,6 +487,9 @@ impl fmt::Display for RunReport {
         writeln!(f, "query:     {} frames ({}){}", self.query_frames, self.query_topic, skipped(self.query_skipped))?;
         if let Some(a) = &self.attributes {
             writeln!(f, "attributes: {}", crate::display::display_name(a))?;
+        }
+        if let Some(d) = &self.difference_source {
+            writeln!(f, "difference: {}", crate::display::display_name(d))?;
         }
         if let Some(s) = self.result.segmentation.as_ref().filter(|s| s.source != SegmentationSource::Hmm) {
             writeln!(

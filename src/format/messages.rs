@@ -182,6 +182,18 @@ pub struct DifferenceRowProto {
     pub values: Vec<f32>,
 }
 
+/// The `semseq.Descriptor` message (see [`super::schemas::descriptor_descriptor`]): one
+/// frame's descriptor, as `semseq descriptors` writes it and `--descriptor DESC.mcap` reads it.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct DescriptorProto {
+    /// The frame's header stamp (its log time when it has none).
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<prost_types::Timestamp>,
+    /// The D values (packed float32).
+    #[prost(float, repeated, tag = "2")]
+    pub values: Vec<f32>,
+}
+
 /// `foxglove.CompressedImage` in its JSON form (`data` base64), as semseq's recording writer
 /// writes it and as the image reader (`input::image::wire`) reads it, from any writer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -75,6 +75,9 @@ pub const PLAIN_GROUND_TRUTH_TOPIC: &str = "/ground_truth";
 /// The attribute channel of the recordings semseq writes (`TraversalWriter`).
 pub const SCENE_ATTRIBUTES_TOPIC: &str = "/scene_attributes";
 
+/// The descriptor channel `semseq descriptors` writes (`semseq.Descriptor`).
+pub const DESCRIPTOR_TOPIC: &str = "/semseq/descriptor";
+
 /// `/semseq/<method>/match`.
 pub fn match_topic(method: &str) -> String {
     format!("/semseq/{method}/match")
@@ -107,6 +110,8 @@ pub const SEGMENT_BOUNDARY_SCHEMA: &str = "semseq.SegmentBoundary";
 pub const DIFFERENCE_ROW_SCHEMA: &str = "semseq.DifferenceRow";
 /// Schema of the scene-attribute messages ([`super::SceneAttributes`]).
 pub const SCENE_ATTRIBUTES_SCHEMA: &str = "semseq.SceneAttributes";
+/// Schema of the per-frame descriptor messages (protobuf, [`super::DescriptorProto`]).
+pub const DESCRIPTOR_SCHEMA: &str = "semseq.Descriptor";
 /// Schema of the ground-truth messages ([`super::GroundTruthMessage`]).
 pub const GROUND_TRUTH_SCHEMA: &str = "semseq.GroundTruth";
 /// The well-known Timestamp file's name, as imports spell it.

@@ -30,7 +30,7 @@ pub const PLACE_MATCH: (&str, &str) = (
 }"##,
 );
 
-/// `semseq.DifferenceRow`, the one protobuf message type semseq defines: one query frame's row
+/// `semseq.DifferenceRow`, a protobuf message type semseq defines (with [`descriptor_descriptor`]): one query frame's row
 /// of the raw or contrast-enhanced difference matrix, as packed 32-bit floats (written once per
 /// query, at its log time). Its `.proto` source, which this describes:
 ///
@@ -54,42 +54,83 @@ pub const PLACE_MATCH: (&str, &str) = (
 /// the files of every schema of a recording into one pool refuse two different files of the
 /// same name.
 pub fn difference_row_descriptor() -> Vec<u8> {
-    use prost::Message;
     use prost_types::field_descriptor_proto::{Label, Type};
-    use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
-    let field =
-        |name: &str, json: &str, number: i32, label: Label, ty: Type, type_name: Option<&str>| FieldDescriptorProto {
-            name: Some(name.into()),
-            number: Some(number),
-            label: Some(label as i32),
-            r#type: Some(ty as i32),
-            type_name: type_name.map(str::to_string),
-            json_name: Some(json.into()),
-            ..Default::default()
-        };
+    message_descriptor_set(
+        "DifferenceRow",
+        vec![
+            field("timestamp", "timestamp", 1, Label::Optional, Type::Message, Some(".google.protobuf.Timestamp")),
+            field("query_index", "queryIndex", 2, Label::Optional, Type::Uint64, None),
+            field("values", "values", 3, Label::Repeated, Type::Float, None),
+        ],
+    )
+}
+
+/// `semseq.Descriptor`, one frame's descriptor (`semseq descriptors`, `--descriptor DESC.mcap`),
+/// written once per frame at its log time. Its `.proto` source:
+///
+/// ```proto
+/// syntax = "proto3";
+/// package semseq;
+/// import "google/protobuf/timestamp.proto";
+/// // One frame's descriptor: D float32 values.
+/// message Descriptor {
+///   google.protobuf.Timestamp timestamp = 1;  // header stamp of the frame
+///   repeated float values = 2;                // the D values (packed)
+/// }
+/// ```
+///
+/// Its schema data is a `FileDescriptorSet` as for [`difference_row_descriptor`].
+pub fn descriptor_descriptor() -> Vec<u8> {
+    use prost_types::field_descriptor_proto::{Label, Type};
+    message_descriptor_set(
+        "Descriptor",
+        vec![
+            field("timestamp", "timestamp", 1, Label::Optional, Type::Message, Some(".google.protobuf.Timestamp")),
+            field("values", "values", 2, Label::Repeated, Type::Float, None),
+        ],
+    )
+}
+
+/// A protobuf field of a message semseq defines.
+fn field(
+    name: &str,
+    json: &str,
+    number: i32,
+    label: prost_types::field_descriptor_proto::Label,
+    ty: prost_types::field_descriptor_proto::Type,
+    type_name: Option<&str>,
+) -> prost_types::FieldDescriptorProto {
+    prost_types::FieldDescriptorProto {
+        name: Some(name.into()),
+        number: Some(number),
+        label: Some(label as i32),
+        r#type: Some(ty as i32),
+        type_name: type_name.map(str::to_string),
+        json_name: Some(json.into()),
+        ..Default::default()
+    }
+}
+
+/// The serialised `FileDescriptorSet` of the message `semseq.NAME` with these fields (in
+/// `semseq/NAME.proto`, importing the well-known Timestamp file).
+fn message_descriptor_set(name: &str, fields: Vec<prost_types::FieldDescriptorProto>) -> Vec<u8> {
+    use prost::Message;
+    use prost_types::{DescriptorProto, FileDescriptorProto, FileDescriptorSet};
     let timestamp = {
         use foxglove::Encode;
         let schema = foxglove::messages::RawImage::get_schema().expect("foxglove types carry their schema");
         let set = FileDescriptorSet::decode(schema.data.as_ref()).expect("foxglove's descriptor set decodes");
         set.file.into_iter().find(|f| f.name() == TIMESTAMP_PROTO).expect("foxglove.RawImage imports timestamp.proto")
     };
-    let row = FileDescriptorProto {
-        name: Some("semseq/DifferenceRow.proto".into()),
+    let file = FileDescriptorProto {
+        name: Some(format!("semseq/{name}.proto")),
         package: Some("semseq".into()),
         dependency: vec![TIMESTAMP_PROTO.into()],
-        message_type: vec![DescriptorProto {
-            name: Some("DifferenceRow".into()),
-            field: vec![
-                field("timestamp", "timestamp", 1, Label::Optional, Type::Message, Some(".google.protobuf.Timestamp")),
-                field("query_index", "queryIndex", 2, Label::Optional, Type::Uint64, None),
-                field("values", "values", 3, Label::Repeated, Type::Float, None),
-            ],
-            ..Default::default()
-        }],
+        message_type: vec![DescriptorProto { name: Some(name.into()), field: fields, ..Default::default() }],
         syntax: Some("proto3".into()),
         ..Default::default()
     };
-    FileDescriptorSet { file: vec![timestamp, row] }.encode_to_vec()
+    FileDescriptorSet { file: vec![timestamp, file] }.encode_to_vec()
 }
 
 /// The JSON schema (name, text) of [`super::SegmentLabel`].

@@ -104,7 +104,8 @@ pub(super) fn read_attributes(
 ) -> Result<Paired> {
     let vectors = parse_vectors(path, ch, messages, transform)?;
     let by_log_time = all_unique(vectors.log_times.iter().copied()) && all_unique(log_times.iter().copied());
-    let note = if by_log_time { None } else { Some(stamp_pairing(path, ch, &vectors, log_times, header_times)?) };
+    let note =
+        if by_log_time { None } else { Some(stamp_pairing(path, ch, &vectors, log_times, header_times, "attribute")?) };
     let (values, mut missing) = pair_rows(&vectors, log_times, header_times, by_log_time);
     // Only the frames after the last one with a vector, and never all of them.
     let trailing = missing.last().is_some_and(|&(i, _)| i + 1 == log_times.len())
@@ -117,6 +118,7 @@ pub(super) fn read_attributes(
     if !missing.is_empty() {
         return Err(Error::MissingAttributes {
             path: path.to_path_buf(),
+            what: "attribute",
             missing: missing.len(),
             total: log_times.len(),
             examples: missing.iter().take(5).map(|m| m.1).collect(),
@@ -127,16 +129,56 @@ pub(super) fn read_attributes(
     Ok(Paired { attributes, dropped, note })
 }
 
-/// The checked vectors of an attribute channel, in message order, with where to find them.
-struct Vectors {
+/// The checked vectors of an attribute (or descriptor) channel, in message order, with where
+/// to find them.
+#[derive(Default)]
+pub(super) struct Vectors {
     /// One vector per message, after the transform.
-    rows: Vec<Vec<f64>>,
+    pub(super) rows: Vec<Vec<f64>>,
     /// Log time and header stamp (the message's `timestamp`) of each.
     log_times: Vec<u64>,
     stamps: Vec<Option<u64>>,
     /// The first vector of each log time and of each stamp.
     by_log: HashMap<u64, usize>,
     by_stamp: HashMap<u64, usize>,
+}
+
+impl Vectors {
+    /// Adds the vector of a message of this log time and header stamp.
+    pub(super) fn push(&mut self, log_time: u64, stamp: Option<u64>, row: Vec<f64>) {
+        self.by_log.entry(log_time).or_insert(self.rows.len());
+        if let Some(t) = stamp {
+            self.by_stamp.entry(t).or_insert(self.rows.len());
+        }
+        self.log_times.push(log_time);
+        self.stamps.push(stamp);
+        self.rows.push(row);
+    }
+}
+
+/// Each frame's vector, frames x D row-major: paired by log time when the log times tell the
+/// messages apart, else by header stamp (with the note that says so); every frame must have one.
+pub(super) fn pair_all(
+    path: &Path,
+    ch: &mcap::Channel,
+    vectors: &Vectors,
+    log_times: &[u64],
+    header_times: &[Option<u64>],
+    what: &'static str,
+) -> Result<(Vec<f64>, Option<String>)> {
+    let by_log_time = all_unique(vectors.log_times.iter().copied()) && all_unique(log_times.iter().copied());
+    let note = if by_log_time { None } else { Some(stamp_pairing(path, ch, vectors, log_times, header_times, what)?) };
+    let (values, missing) = pair_rows(vectors, log_times, header_times, by_log_time);
+    if !missing.is_empty() {
+        return Err(Error::MissingAttributes {
+            path: path.to_path_buf(),
+            what,
+            missing: missing.len(),
+            total: log_times.len(),
+            examples: missing.iter().take(5).map(|m| m.1).collect(),
+        });
+    }
+    Ok((values, note))
 }
 
 /// Parse and check the `semseq.SceneAttributes` messages of `ch`: JSON, finite, all of one
@@ -153,13 +195,7 @@ fn parse_vectors(
         index,
         reason,
     };
-    let mut out = Vectors {
-        rows: Vec::new(),
-        log_times: Vec::new(),
-        stamps: Vec::new(),
-        by_log: HashMap::new(),
-        by_stamp: HashMap::new(),
-    };
+    let mut out = Vectors::default();
     for (index, RawMessage { log_time, data, .. }) in messages.iter().filter(|m| m.channel == ch.id).enumerate() {
         let msg: crate::format::SceneAttributes = serde_json::from_slice(data)
             .map_err(|e| bad(index, format!("not a semseq.SceneAttributes JSON message: {e}")))?;
@@ -180,14 +216,7 @@ fn parse_vectors(
         // a place category.
         let v = transform.apply(&v);
         crate::model::check_probabilities(&v, transform).map_err(|e| bad(index, e))?;
-        out.by_log.entry(*log_time).or_insert(out.rows.len());
-        let stamp = msg.timestamp.as_ref().map(crate::format::Time::nanos);
-        if let Some(t) = stamp {
-            out.by_stamp.entry(t).or_insert(out.rows.len());
-        }
-        out.log_times.push(*log_time);
-        out.stamps.push(stamp);
-        out.rows.push(v);
+        out.push(*log_time, msg.timestamp.as_ref().map(crate::format::Time::nanos), v);
     }
     Ok(out)
 }
@@ -200,6 +229,7 @@ fn stamp_pairing(
     vectors: &Vectors,
     log_times: &[u64],
     header_times: &[Option<u64>],
+    what: &'static str,
 ) -> Result<String> {
     let stamps_usable = vectors.stamps.iter().all(Option::is_some)
         && all_unique(vectors.stamps.iter().flatten().copied())
@@ -209,12 +239,13 @@ fn stamp_pairing(
         return Err(Error::AmbiguousAttributes {
             path: path.to_path_buf(),
             topic: ch.topic.clone(),
+            what,
             vectors: vectors.rows.len() - vectors.by_log.len(),
             frames: log_times.len() - log_times.iter().collect::<HashSet<_>>().len(),
         });
     }
     Ok(format!(
-        "{}: {}: log times are not unique among the frames or the attribute vectors; paired by header stamp",
+        "{}: {}: log times are not unique among the frames or the {what} vectors; paired by header stamp",
         crate::display::display_path(path),
         ch.topic
     ))

@@ -11,12 +11,14 @@
 //! - [`traversal`]: the frames of a traversal ([`read_traversal`]) and the image channel choice
 //!   ([`image_messages`], [`read_image_messages`]);
 //! - [`attributes`]: the attribute channel ([`Attributes`], [`read_attribute_file`]);
+//! - [`descriptors`]: per-frame descriptors from a `semseq.Descriptor` channel or a `.npy` file;
 //! - [`survey`]: what `semseq info` reports of a recording's records ([`survey::Survey`]);
 //! - [`image`]: decoding one image message; [`ground_truth`]: the ground-truth files;
 //!   [`outdir`]: reading a finished run's output directory back; [`segments`]: a given
 //!   segmentation file.
 
 pub mod attributes;
+pub mod descriptors;
 pub mod ground_truth;
 pub mod image;
 pub mod outdir;

@@ -35,6 +35,11 @@ pub struct Traversal {
     pub normalised: Vec<Vec<u8>>,
     /// The scene-attribute vectors of the kept frames, when read.
     pub attributes: Option<Attributes>,
+    /// The descriptors of the kept frames, when a run uses descriptors (`--descriptor`).
+    pub descriptors: Option<crate::descriptor::Descriptors>,
+    /// How many messages the image channel has (before `--every` and skipped frames): the rows
+    /// a `.npy` of descriptors in frame order has.
+    pub channel_frames: usize,
     /// What was unusual about the recording (also logged as warnings): no summary, messages
     /// out of order, duplicate log times, skipped frames.
     pub warnings: Vec<String>,
@@ -202,6 +207,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     for n in &notes {
         log::warn!("{n}");
     }
+    let channel_frames = messages.iter().filter(|m| m.channel == image_id).count();
     let images: Vec<(u64, &[u8])> = messages
         .iter()
         .filter(|m| m.channel == image_id)
@@ -241,6 +247,8 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         images,
         normalised,
         attributes,
+        descriptors: None,
+        channel_frames,
         warnings: notes,
         decode_time,
         preprocess_time,
@@ -557,6 +565,34 @@ pub struct ImageMessages {
     pub schema: ImageSchema,
     /// Its messages (only this channel's), in log-time order.
     pub messages: Vec<RawMessage>,
+}
+
+/// The image messages of the traversal's kept frames, read again from its recording (a model's
+/// colour input: an attribute or a descriptor model), in frame order; an error when the
+/// recording changed since the traversal was read.
+pub fn reread_kept_frames(traversal: &Traversal) -> Result<ImageMessages> {
+    let opts = ReadOptions { image_topic: Some(traversal.image_topic.clone()), ..ReadOptions::default() };
+    let all = read_image_messages(&traversal.path, &opts)?;
+    // Frame k of the traversal is message recorded_index[k] * every of the channel.
+    let wanted: Vec<usize> = traversal.recorded_index.iter().map(|&i| i * traversal.every).collect();
+    let mut messages = Vec::with_capacity(wanted.len());
+    let mut next = wanted.iter().peekable();
+    for (i, m) in all.messages.into_iter().enumerate() {
+        if next.peek() == Some(&&i) {
+            next.next();
+            messages.push(m);
+        }
+    }
+    if messages.len() != traversal.log_times.len()
+        || messages.iter().zip(&traversal.log_times).any(|(m, &t)| m.log_time != t)
+    {
+        return Err(Error::InvalidParameter(format!(
+            "{}: the frames of {} changed while it was read",
+            crate::display::display_path(&traversal.path),
+            traversal.image_topic
+        )));
+    }
+    Ok(ImageMessages { topic: all.topic, schema: all.schema, messages })
 }
 
 /// [`image_messages`] of the recording at `path`: what re-reads a traversal's frames in colour

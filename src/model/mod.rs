@@ -102,7 +102,7 @@ fn ort_environment(lib: Option<&Path>) -> std::result::Result<&'static ort::envi
     env.as_ref().map_err(Clone::clone)
 }
 
-/// The engine an [`AttributeModel`] runs on.
+/// The engine an [`ImageModel`] runs on.
 enum Engine {
     Tract(Plan),
     /// ONNX Runtime sessions, one intra-op thread each, shared by the rayon workers.
@@ -251,8 +251,9 @@ impl Manifest {
 
 type Plan = Arc<TypedRunnableModel>;
 
-/// An ONNX scene-attribute model, loaded and prepared for batches of a fixed size.
-pub struct AttributeModel {
+/// An ONNX image model (a scene-attribute model, or a descriptor model for `--descriptor
+/// model:M.onnx`), loaded and prepared for batches of a fixed size.
+pub struct ImageModel {
     /// The file as the user named it.
     pub path: PathBuf,
     /// sha256 of the ONNX file, hex.
@@ -282,9 +283,9 @@ pub struct AttributeModel {
     engine: Engine,
 }
 
-impl std::fmt::Debug for AttributeModel {
+impl std::fmt::Debug for ImageModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("AttributeModel")
+        f.debug_struct("ImageModel")
             .field("path", &self.path)
             .field("input_size", &self.input_size)
             .field("dims", &self.dims)
@@ -500,16 +501,16 @@ fn tract_reason(e: &TractError) -> String {
     format!("{e:#}").replace('\n', " ")
 }
 
-impl AttributeModel {
+impl ImageModel {
     /// Load `path` (and `MODEL.json` beside it, if present) for tract; `transform` overrides
     /// the manifest's.
-    pub fn load(path: &Path, transform: Option<Transform>) -> Result<AttributeModel> {
+    pub fn load(path: &Path, transform: Option<Transform>) -> Result<ImageModel> {
         Self::load_with(path, transform, &Backend::Tract)
     }
 
     /// [`load`](Self::load) on a chosen engine. tract reads the model's interface (inputs,
     /// outputs, H x W) either way.
-    pub fn load_with(path: &Path, transform: Option<Transform>, backend: &Backend) -> Result<AttributeModel> {
+    pub fn load_with(path: &Path, transform: Option<Transform>, backend: &Backend) -> Result<ImageModel> {
         crate::files::check_regular_file(path)?;
         let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect::<String>();
@@ -523,7 +524,7 @@ impl AttributeModel {
             Backend::Onnxruntime(lib) => ort_engine(path, bytes, lib.as_deref(), shape.batch, &manifest)?,
         };
         check_labels(path, manifest.labels.as_deref(), dims)?;
-        Ok(AttributeModel {
+        Ok(ImageModel {
             path: path.to_path_buf(),
             sha256,
             input_size: shape.size,
@@ -538,6 +539,40 @@ impl AttributeModel {
             backend: backend.name(),
             engine,
         })
+    }
+
+    /// The channel metadata recording which model made the attributes (or descriptors) and how;
+    /// `transform`: whether the preprocessing names the model's transform (attributes only).
+    pub fn metadata(
+        &self,
+        recording: &Path,
+        image_topic: &str,
+        transform: bool,
+    ) -> std::collections::BTreeMap<String, String> {
+        let model = self;
+        let mut m = std::collections::BTreeMap::new();
+        m.insert("model".to_string(), model.file_name());
+        m.insert("model_sha256".to_string(), model.sha256.clone());
+        let (h, w) = model.input_size;
+        let mut pre = serde_json::json!({
+        "decode": "RGB, 8 bits",
+        "resize": "bilinear, antialiased (Pillow Image.resize BILINEAR, as torchvision Resize((H, W)) on PIL images); none at the input size",
+        "input_size": [h, w],
+        "scale": "1/255",
+        "mean": model.mean,
+        "std": model.std,
+        "layout": "NCHW float32",
+        "transform": model.transform.name(),
+        });
+        if !transform {
+            pre.as_object_mut().expect("an object").remove("transform");
+        }
+        m.insert("preprocessing".to_string(), pre.to_string());
+        m.insert("source_recording".to_string(), crate::display::file_name(recording));
+        m.insert("image_topic".to_string(), image_topic.to_string());
+        m.insert("backend".to_string(), model.backend.to_string());
+        m.insert("semseq_version".to_string(), env!("CARGO_PKG_VERSION").to_string());
+        m
     }
 
     /// The file name, for metadata and the Rerun view.
@@ -577,7 +612,7 @@ impl AttributeModel {
         for (k, t) in inputs.iter().enumerate() {
             data[k * plane..(k + 1) * plane].copy_from_slice(t);
         }
-        let values: Vec<f32> = match &self.engine {
+        let (shape, values): (Vec<usize>, Vec<f32>) = match &self.engine {
             Engine::Tract(plan) => {
                 let tensor = Tensor::from_shape(&[self.batch, 3, h, w], &data).map_err(|e| bad(tract_reason(&e)))?;
                 let out = plan
@@ -586,7 +621,7 @@ impl AttributeModel {
                 let view = out[0]
                     .to_plain_array_view::<f32>()
                     .map_err(|e| bad(format!("output {:?} is not float32 ({})", self.output_name, tract_reason(&e))))?;
-                view.iter().cloned().collect()
+                (view.shape().to_vec(), view.iter().cloned().collect())
             }
             Engine::Onnxruntime { sessions, bytes, input, output } => {
                 let taken = sessions.lock().expect("session pool").pop();
@@ -594,20 +629,22 @@ impl AttributeModel {
                     Some(s) => s,
                     None => ort_session(bytes, None).map_err(|r| model_error(&self.path, r))?,
                 };
-                let result = (|| -> std::result::Result<Vec<f32>, String> {
+                let result = (|| -> std::result::Result<(Vec<usize>, Vec<f32>), String> {
                     let t = ort::value::Tensor::from_array(([self.batch, 3, h, w], data)).map_err(|e| e.to_string())?;
                     let out =
                         session.run(ort::inputs![input.as_str() => t]).map_err(|e| format!("inference failed: {e}"))?;
                     let value = out.get(output.as_str()).ok_or_else(|| format!("no output {output:?}"))?;
-                    let (_, v) = value
+                    let (shape, v) = value
                         .try_extract_tensor::<f32>()
                         .map_err(|e| format!("output {:?} is not float32 ({e})", self.output_name))?;
-                    Ok(v.to_vec())
+                    Ok((shape.iter().map(|&d| d.max(0) as usize).collect(), v.to_vec()))
                 })();
                 sessions.lock().expect("session pool").push(session);
                 result.map_err(bad)?
             }
         };
+        check_vector_output(&shape, self.batch)
+            .map_err(|reason| bad(format!("output {:?} {reason}", self.output_name)))?;
         if values.is_empty() || !values.len().is_multiple_of(self.batch) {
             return Err(bad(format!(
                 "output {:?} has {} values for a batch of {} frames",
@@ -618,6 +655,24 @@ impl AttributeModel {
         }
         let per = values.len() / self.batch;
         Ok(values.chunks_exact(per).take(inputs.len()).map(|c| c.to_vec()).collect())
+    }
+}
+
+/// The output of a batch of `batch` frames is one vector per frame: `[N, D]`, or `[N, D, 1, 1]`
+/// and the like (a pooled feature map), or `[D]` for one frame; not a feature map `[N, C, H, W]`.
+pub fn check_vector_output(shape: &[usize], batch: usize) -> std::result::Result<(), String> {
+    let vector = match shape {
+        [] => false,
+        [_] => batch == 1,
+        [n, rest @ ..] => *n == batch && rest.iter().filter(|&&d| d != 1).count() <= 1,
+    };
+    if vector {
+        Ok(())
+    } else {
+        Err(format!(
+            "has shape {shape:?} for a batch of {batch}: the model must give one vector per frame ([N, D]); \
+             pool or flatten its output in the export"
+        ))
     }
 }
 
@@ -673,7 +728,7 @@ pub fn check_probabilities(v: &[f64], transform: Transform) -> std::result::Resu
 /// Run `model` over `frames` (index order), `decode(k)` giving frame k's RGB pixels and size;
 /// batches run in parallel, each on one thread. `progress` is stepped once per frame.
 pub fn infer_frames<F>(
-    model: &AttributeModel,
+    model: &ImageModel,
     count: usize,
     decode: F,
     progress: &indicatif::ProgressBar,

@@ -294,3 +294,33 @@ pub fn write_attribute_file(
     drop(w);
     Ok(())
 }
+
+/// Write a descriptor recording: one `semseq.Descriptor` protobuf message per frame `(log time,
+/// header stamp, values)` on `topic`, with `metadata` on the channel.
+pub fn write_descriptor_file(
+    path: &Path,
+    topic: &str,
+    metadata: &BTreeMap<String, String>,
+    rows: &[(u64, u64, &[f32])],
+) -> Result<()> {
+    use prost::Message;
+    let e = |source| Error::McapWrite { path: path.to_path_buf(), source };
+    let mut w = recording_writer(path)?;
+    let sid = w.add_schema(format::DESCRIPTOR_SCHEMA, "protobuf", &schemas::descriptor_descriptor()).map_err(e)?;
+    let ch = w.add_channel(sid, topic, "protobuf", metadata).map_err(e)?;
+    for (seq, &(log_time, stamp, values)) in rows.iter().enumerate() {
+        let msg = format::DescriptorProto {
+            timestamp: Some(prost_types::Timestamp {
+                seconds: (stamp / 1_000_000_000) as i64,
+                nanos: (stamp % 1_000_000_000) as i32,
+            }),
+            values: values.to_vec(),
+        };
+        let h =
+            mcap::records::MessageHeader { channel_id: ch, sequence: seq as u32 + 1, log_time, publish_time: log_time };
+        w.write_to_known_channel(&h, &msg.encode_to_vec()).map_err(e)?;
+    }
+    w.finish().map_err(e)?;
+    drop(w);
+    Ok(())
+}

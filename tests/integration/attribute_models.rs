@@ -8,7 +8,7 @@ use crate::common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use semseq::model::AttributeModel;
+use semseq::model::ImageModel;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_semseq"))
@@ -164,7 +164,7 @@ fn attributes_equal_onnxruntime_on_the_same_frames() {
             assert!(ours.iter().flatten().all(|v| (0.0..=1.0).contains(v)));
             // The model's input tensor itself: decode, resize and normalise exactly as Pillow and
             // numpy do (float32, bit for bit).
-            let m = AttributeModel::load(&onnx, None).unwrap();
+            let m = ImageModel::load(&onnx, None).unwrap();
             let (shape, data) = read_npy(&tensor);
             assert_eq!(shape, vec![11, 3, 24, 32]);
             for k in 0..11 {

@@ -97,6 +97,7 @@ fn writes_a_non_empty_rrd() {
     let values: Vec<f64> = (0..N_REF).flat_map(|r| [r as f64 / 12.0, 1.0 - r as f64 / 12.0, 0.5]).collect();
     let source = SourceKind::Model("tiny.onnx".into());
     let input = RrdInput {
+        difference_source: None,
         reference: TraversalView { log_times: &ref_times, images: &ref_images },
         query: TraversalView { log_times: &query_times, images: &query_images },
         run: &run,
@@ -140,6 +141,7 @@ fn inconsistent_input_is_an_error() {
     let ref_times = vec![0u64; N_REF];
     let query_times = vec![0u64; N_QUERY - 1];
     let input = RrdInput {
+        difference_source: None,
         reference: TraversalView { log_times: &ref_times, images: &ref_images },
         query: TraversalView { log_times: &query_times, images: &query_images },
         run: &run,

@@ -14,8 +14,11 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use semseq::attributes::SourceKind;
 use semseq::command::eval::EvalConfig;
 use semseq::command::import::{ImportOptions, Timing, DEFAULT_TOPIC};
+use semseq::command::request::DescriptorConfig;
 use semseq::command::run::RunConfig;
 use semseq::command::sweep::{RValue, SweepConfig};
+use semseq::descriptor::source::DescriptorSource;
+use semseq::descriptor::Distance;
 use semseq::error::{Error, Result};
 use semseq::input::ground_truth::GroundTruthSource;
 use semseq::input::SourceCrop;
@@ -74,6 +77,10 @@ pub enum Command {
     /// Run an ONNX scene-attribute model on every frame of a recording and write the vectors as
     /// a semseq.SceneAttributes channel (what `semseq run --attributes ATTRS.mcap` reads).
     Attributes(AttributesArgs),
+    /// Run an ONNX descriptor model (NetVLAD, CosPlace, ...) on every frame of a recording and
+    /// write the vectors: DESC.mcap (semseq.Descriptor) or DESC.npy (N x D float32, frame order),
+    /// what `semseq run --descriptor` reads.
+    Descriptors(DescriptorsArgs),
     /// Compare two semseq outputs (OUT_DIRs or sidecars) for regression tests: exit 0 equal
     /// within tolerance, 1 they differ, 2 error.
     Diff(DiffArgs),
@@ -198,6 +205,48 @@ pub struct AttributesArgs {
     pub force: bool,
     #[command(flatten)]
     pub frames: FrameBudgetArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct DescriptorsArgs {
+    /// The recording whose frames are described (every frame of its image channel).
+    #[arg(value_name = "REC.mcap")]
+    pub recording: PathBuf,
+    /// The ONNX model: one float32 input [N, 3, H, W], one vector [N, D] out; MODEL.json beside
+    /// it (if present) gives mean, std, input, output and input_size (docs/descriptors.md).
+    #[arg(long, value_name = "MODEL.onnx")]
+    pub model: PathBuf,
+    /// The file to write (refused if it exists, unless --force): DESC.mcap or DESC.npy.
+    #[arg(short = 'o', long = "out", value_name = "DESC.mcap|DESC.npy")]
+    pub out: PathBuf,
+    /// Image topic (when the recording has more than one image channel).
+    #[arg(long)]
+    pub image_topic: Option<String>,
+    /// Topic of the descriptor channel written (DESC.mcap).
+    #[arg(long, default_value = semseq::format::DESCRIPTOR_TOPIC)]
+    pub topic: String,
+    #[command(flatten)]
+    pub engine: EngineArgs,
+    /// Replace the output if it exists (only once the new one is complete).
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub frames: FrameBudgetArgs,
+}
+
+impl DescriptorsArgs {
+    pub fn into_config(self) -> semseq::command::descriptors::DescriptorsConfig {
+        semseq::command::descriptors::DescriptorsConfig {
+            recording: self.recording,
+            model: self.model,
+            out: self.out,
+            image_topic: self.image_topic,
+            topic: self.topic,
+            backend: self.engine.backend(),
+            force: self.force,
+            max_frame_pixels: self.frames.max_frame_pixels,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -457,6 +506,18 @@ pub struct RunArgs {
     /// for archiving), lz4, or none.
     #[arg(long, value_enum, default_value_t = CompressionArg::Auto)]
     pub compression: CompressionArg,
+    /// Compute D from learned descriptors instead of SeqSLAM's pixel differences:
+    /// model:MODEL.onnx (run on both traversals' colour frames, with --model-backend), DESC.mcap
+    /// (a semseq.Descriptor channel, as `semseq descriptors` writes) or FILE.npy (N x D, one row
+    /// per frame of the image channel). A file holds the reference's: add --query-descriptor.
+    #[arg(long, value_name = "SOURCE")]
+    pub descriptor: Option<DescriptorSource>,
+    /// The query's descriptors, when they come from elsewhere (same forms as --descriptor).
+    #[arg(long, value_name = "SOURCE", requires = "descriptor")]
+    pub query_descriptor: Option<DescriptorSource>,
+    /// How descriptors are compared: cosine (D = 1 - cos, descriptors L2-normalised) or l2.
+    #[arg(long, value_name = "cosine|l2", requires = "descriptor")]
+    pub distance: Option<Distance>,
 }
 
 /// `--compression` values.
@@ -591,6 +652,11 @@ impl RunArgs {
         cfg.block_queries = self.block_queries.map(|b| b as usize);
         cfg.rrd_max_side = self.rrd_max_side;
         cfg.matrix_images = self.matrix_images;
+        cfg.descriptors = self.descriptor.map(|reference| DescriptorConfig {
+            reference,
+            query: self.query_descriptor,
+            distance: self.distance.unwrap_or_default(),
+        });
         cfg.compression = match self.compression {
             CompressionArg::Auto => None,
             CompressionArg::Zstd => Some(ChunkCompression::Zstd),

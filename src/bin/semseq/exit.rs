@@ -62,6 +62,9 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::OutFile => "-o",
         Setting::AttributeTransform => "--attribute-transform",
         Setting::ModelBackend => "--model-backend",
+        Setting::Descriptor => "--descriptor",
+        Setting::QueryDescriptor => "--query-descriptor",
+        Setting::DescriptorDistance => "--distance",
         // With its value: the library's message reads "give Backend::Onnxruntime(Some(path))".
         Setting::OnnxruntimeLib => "--onnxruntime-lib PATH",
         // `Setting` is non-exhaustive: a setting added later reads as its field until it has a flag.

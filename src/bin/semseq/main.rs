@@ -75,6 +75,24 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 semseq::display::display_path(&cfg.out)
             ))?;
         }
+        Command::Descriptors(args) => {
+            let cfg = args.into_config();
+            let r = semseq::command::descriptors::compute_descriptors(&cfg)?;
+            let (h, w) = r.input_size;
+            print_out(&format!(
+                "frames:     {} on {}\nmodel:      {} ({} x {} input, D = {})\ninference:  {:.2} s ({:.1} frames/s, decoding and preprocessing included)\ntime:       {:.2} s\nwrote {}\n",
+                r.frames,
+                r.image_topic,
+                semseq::display::display_path(&cfg.model),
+                h,
+                w,
+                r.dims,
+                r.inference_seconds,
+                r.frames as f64 / r.inference_seconds.max(1e-9),
+                r.seconds,
+                semseq::display::display_path(&cfg.out)
+            ))?;
+        }
         Command::Eval(args) => {
             let outcome = semseq::command::eval::execute(&args.into_config())?;
             print_out(&format!("{outcome}\n"))?;

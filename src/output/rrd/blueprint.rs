@@ -49,7 +49,9 @@ fn matches_tab(input: &RrdInput) -> Vertical {
         images.push(Spatial2DView::new("true reference").with_origin("query/true_reference_image").into());
     }
     let mut matrices: Vec<ContainerLike> =
-        vec![Spatial2DView::new("difference matrix D").with_origin("matrix/difference").into()];
+        vec![Spatial2DView::new(input.difference_source.unwrap_or("difference matrix D"))
+            .with_origin("matrix/difference")
+            .into()];
     for m in methods {
         matrices.push(
             Spatial2DView::new(format!("{} enhanced (window of the match)", m.method.name()))

@@ -112,6 +112,9 @@ pub struct RrdInput<'a> {
     pub attribute_origin: Option<AttributeOrigin<'a>>,
     /// OpenSeqSLAM's fixed window R of the vanilla method (`params.enhance.window`).
     pub window: usize,
+    /// What D was computed from, when not SeqSLAM's pixel differences: the title of its view
+    /// (e.g. `D = 1 - cos of model:cosplace.onnx descriptors (D = 512)`).
+    pub difference_source: Option<&'a str>,
     /// Correct reference frames per query, when ground truth was given.
     pub ground_truth: Option<&'a GroundTruth>,
     /// Evaluation of each method against [`Self::ground_truth`] (empty without it).
