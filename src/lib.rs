@@ -9,7 +9,8 @@
 //!    where they come from.
 //! 2. [`preprocess`]: grey, resize, crop, patch normalisation.
 //! 3. [`difference`]: the difference matrix D (SeqSLAM's sums of absolute differences), or
-//!    [`descriptor`]: D from learned per-frame descriptors (`1 - cos` or L2 distance).
+//!    [`descriptor`]: D from learned per-frame descriptors (`1 - cos` or L2 distance), which
+//!    [`descriptor_source`] reads or computes.
 //! 4. [`segment`]: Gaussian-HMM segmentation of the reference attributes.
 //! 5. [`enhance`]: contrast enhancement over a fixed window (vanilla) or the segment (semantic).
 //! 6. [`search`]: the sequence search and uniqueness ratio.
@@ -62,6 +63,7 @@
 pub mod attributes;
 pub mod command;
 pub mod descriptor;
+pub mod descriptor_source;
 pub mod difference;
 pub mod display;
 pub mod enhance;

@@ -1,7 +1,7 @@
 //! `semseq descriptors`: run a descriptor model ([`crate::model`]) on every frame of a recording
 //! and write the vectors, as a `semseq.Descriptor` recording (`DESC.mcap`) or an N x D float32
 //! `.npy` array in frame order (`DESC.npy`), which `--descriptor` then reads
-//! ([`crate::descriptor::source::DescriptorSource`]) and other tools load.
+//! ([`crate::descriptor_source::DescriptorSource`]) and other tools load.
 
 use std::path::PathBuf;
 
@@ -106,7 +106,7 @@ pub fn compute_descriptors(cfg: &DescriptorsConfig) -> Result<DescriptorsReport>
     )?;
     let inference_seconds = inference.elapsed().as_secs_f64();
     // Finite values of one length; zero vectors are kept (an l2 run can use them).
-    crate::descriptor::source::check_model_outputs(&model, &raw, crate::descriptor::Distance::L2).map_err(
+    crate::descriptor_source::check_model_outputs(&model, &raw, crate::descriptor::Distance::L2).map_err(
         |(k, reason)| Error::BadModelOutput {
             path: cfg.recording.clone(),
             index: k,

@@ -19,7 +19,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::format::{
-    run_keys, SceneAttributes, Time, LABELS_METADATA, RUN_METADATA, SCENE_ATTRIBUTES_SCHEMA, TOPIC_PREFIX,
+    run_keys, DescriptorProto, SceneAttributes, Time, DESCRIPTOR_SCHEMA, LABELS_METADATA, RUN_METADATA,
+    SCENE_ATTRIBUTES_SCHEMA, TOPIC_PREFIX,
 };
 use crate::input::image::{self, ImageSchema};
 use crate::input::survey::{self, ChannelRecord, SummaryFacts, Survey};
@@ -52,6 +53,10 @@ pub struct RecordingInfo {
     pub images: Vec<ImageInfo>,
     /// The channels semseq reads as scene attributes (schema `semseq.SceneAttributes`).
     pub attributes: Vec<AttributeInfo>,
+    /// The channels semseq reads as descriptors (schema `semseq.Descriptor`, `--descriptor
+    /// DESC.mcap`); left out of `--json` when there is none.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub descriptors: Vec<AttributeInfo>,
     /// Topics under `/semseq/`: the derived channels of `semseq run`, the ground truth of `semseq import`.
     pub semseq_channels: Vec<String>,
     /// The metadata record `semseq.run` of a semseq output, `parameters` parsed as JSON.
@@ -268,6 +273,7 @@ struct Lists {
     channels: Vec<ChannelInfo>,
     images: Vec<ImageInfo>,
     attributes: Vec<AttributeInfo>,
+    descriptors: Vec<AttributeInfo>,
     semseq_channels: Vec<String>,
 }
 
@@ -294,6 +300,8 @@ impl Lists {
             self.images.push(image_info(ch, name, kind, messages, first));
         } else if name == SCENE_ATTRIBUTES_SCHEMA {
             self.attributes.push(attribute_info(ch, messages, first, warnings));
+        } else if name == DESCRIPTOR_SCHEMA {
+            self.descriptors.push(descriptor_info(ch, messages, first, warnings));
         }
     }
 }
@@ -341,6 +349,25 @@ fn attribute_info(ch: &ChannelRecord, vectors: u64, first: Option<&[u8]>, warnin
     AttributeInfo { topic: ch.topic.clone(), vectors, dims, labels, model }
 }
 
+/// A descriptor channel: D from its first message (a warning when that is no
+/// `semseq.Descriptor` message), the model from its metadata.
+fn descriptor_info(
+    ch: &ChannelRecord,
+    vectors: u64,
+    first: Option<&[u8]>,
+    warnings: &mut Vec<String>,
+) -> AttributeInfo {
+    let dims = first.and_then(|data| match <DescriptorProto as prost::Message>::decode(data) {
+        Ok(m) => Some(m.values.len()),
+        Err(e) => {
+            warnings.push(format!("{}: the first message is not a semseq.Descriptor message: {e}", ch.topic));
+            None
+        }
+    });
+    let model = AttributeModelInfo::from_metadata(&ch.metadata);
+    AttributeInfo { topic: ch.topic.clone(), vectors, dims, labels: None, model }
+}
+
 /// The metadata record `semseq.run`, `parameters` parsed as JSON (a string when it is not).
 fn run_record(metadata: &[mcap::records::Metadata]) -> Option<BTreeMap<String, serde_json::Value>> {
     let run = metadata.iter().find(|m| m.name == RUN_METADATA)?;
@@ -383,6 +410,7 @@ impl RecordingInfo {
             channels: lists.channels,
             images: lists.images,
             attributes: lists.attributes,
+            descriptors: lists.descriptors,
             semseq_channels: lists.semseq_channels,
             run,
             metadata,
@@ -586,12 +614,20 @@ impl RecordingInfo {
         Ok(())
     }
 
-    /// The attribute channels, with the model that made them.
+    /// The attribute channels, then the descriptor channels, with the model that made them.
     fn write_attributes(&self, f: &mut fmt::Formatter<'_>, tw: usize) -> fmt::Result {
-        if !self.attributes.is_empty() {
-            writeln!(f, "attributes:")?;
+        for (title, list) in [("attributes", &self.attributes), ("descriptors", &self.descriptors)] {
+            if !list.is_empty() {
+                writeln!(f, "{title}:")?;
+            }
+            Self::write_vector_channels(f, tw, list)?;
         }
-        for a in &self.attributes {
+        Ok(())
+    }
+
+    /// One attribute or descriptor channel per line, the model's lines under it.
+    fn write_vector_channels(f: &mut fmt::Formatter<'_>, tw: usize, list: &[AttributeInfo]) -> fmt::Result {
+        for a in list {
             let d = a.dims.map_or("D unknown".to_string(), |d| format!("D = {d}"));
             let labels =
                 a.labels.as_ref().map_or(String::new(), |l| format!(", labels {}", shorten(&l.join(", "), 70)));

@@ -6,8 +6,8 @@
 use std::path::PathBuf;
 
 use crate::attributes::SourceKind;
-use crate::descriptor::source::DescriptorSource;
 use crate::descriptor::{Descriptors, Distance};
+use crate::descriptor_source::DescriptorSource;
 use crate::display::file_name;
 use crate::error::{Error, Result};
 use crate::input::ground_truth::GroundTruthSource;

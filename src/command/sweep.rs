@@ -169,6 +169,14 @@ fn normalise(images: &[GreyImage], p: usize, cfg: &RunConfig) -> Vec<Vec<u8>> {
 pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let run = &cfg.run;
     run.params.validate()?;
+    if run.descriptors.is_some() {
+        // The sweep varies SeqSLAM's patch side P, which descriptors do not have.
+        return Err(Error::InvalidSetting(crate::msg![
+            "semseq sweep computes SeqSLAM's pixel differences: ",
+            Setting::Descriptor,
+            " is for semseq run"
+        ]));
+    }
     let source = run.ground_truth.as_ref().ok_or_else(|| {
         Error::InvalidSetting(crate::msg![
             "semseq sweep needs ",

@@ -13,7 +13,6 @@
 //! bit-identical values to the whole matrix, so the streaming mode works on descriptors too.
 
 pub mod gemm;
-pub mod source;
 
 use serde::Serialize;
 

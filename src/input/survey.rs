@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use super::image::ImageSchema;
 use super::recording::{summary_lists_channels, Recording, MCAP_MAGIC};
 use crate::error::{Error, Result};
-use crate::format::SCENE_ATTRIBUTES_SCHEMA;
+use crate::format::{DESCRIPTOR_SCHEMA, SCENE_ATTRIBUTES_SCHEMA};
 
 /// What [`survey`] found in a recording.
 #[derive(Debug, Clone)]
@@ -155,10 +155,13 @@ pub struct ChannelRecord {
 }
 
 impl ChannelRecord {
-    /// Whether semseq reads it as images or attributes (then its first message is kept).
+    /// Whether semseq reads it as images, attributes or descriptors (then its first message is
+    /// kept).
     pub fn wanted(&self) -> bool {
         self.schema.as_ref().is_some_and(|(name, enc)| {
-            name == SCENE_ATTRIBUTES_SCHEMA || ImageSchema::detect(name, enc, &self.message_encoding).is_some()
+            name == SCENE_ATTRIBUTES_SCHEMA
+                || name == DESCRIPTOR_SCHEMA
+                || ImageSchema::detect(name, enc, &self.message_encoding).is_some()
         })
     }
 }

@@ -428,7 +428,8 @@ fn bad_models_and_manifests_are_clear_errors() {
 fn an_output_length_that_changes_between_frames_is_an_error() {
     let Some(mut python) = common::python_with("onnx") else { return };
     let dir = common::temp_dir("attrs-variable");
-    // NonZero of (x > 0.5): as many outputs as bright samples, so frames differ.
+    // NonZero of (x > 0.5): as many outputs as bright samples, so frames differ (one vector per
+    // frame, [1, k]).
     let model = dir.join("variable.onnx");
     let script = format!(
         r#"
@@ -440,8 +441,13 @@ t = helper.make_node('Constant', [], ['t'], value=helper.make_tensor('tv', Tenso
 g = helper.make_node('Greater', ['image', 't'], ['g'])
 nz = helper.make_node('NonZero', ['g'], ['nz'])
 c = helper.make_node('Cast', ['nz'], ['c'], to=TensorProto.FLOAT)
-s = helper.make_node('Sigmoid', ['c'], ['attributes'])
-graph = helper.make_graph([t, g, nz, c, s], 'variable', [x], [y])
+# Row 3 of NonZero's [4, k] (the column indices), as one vector per frame: [1, k].
+i = helper.make_node('Constant', [], ['i'], value=helper.make_tensor('iv', TensorProto.INT64, [], [3]))
+r = helper.make_node('Gather', ['c', 'i'], ['r'], axis=0)
+a = helper.make_node('Constant', [], ['a'], value=helper.make_tensor('av', TensorProto.INT64, [1], [0]))
+u = helper.make_node('Unsqueeze', ['r', 'a'], ['u'])
+s = helper.make_node('Sigmoid', ['u'], ['attributes'])
+graph = helper.make_graph([t, g, nz, c, i, r, a, u, s], 'variable', [x], [y])
 m = helper.make_model(graph, opset_imports=[helper.make_opsetid('', 13)])
 m.ir_version = 8
 onnx.save(m, {:?})

@@ -8,6 +8,7 @@ mod attribute_models;
 mod auto_states;
 mod bad_inputs;
 mod cli;
+mod descriptors;
 mod doc_links;
 mod eval_sweep;
 mod fast_vs_naive;

@@ -1,11 +1,11 @@
 //! Where a traversal's descriptors come from (`--descriptor SOURCE`, `--query-descriptor
 //! SOURCE`): an ONNX image model run on its colour frames, the `semseq.Descriptor` channel of
 //! another recording, or a `.npy` array in frame order. Every source gives one checked vector
-//! per kept frame ([`super::check_vectors`]).
+//! per kept frame ([`crate::descriptor::check_vectors`]).
 
 use std::path::{Path, PathBuf};
 
-use super::{check_vectors, Descriptors, Distance};
+use crate::descriptor::{check_vectors, Descriptors, Distance};
 use crate::error::{Error, Result};
 use crate::input::{RawMessage, Traversal};
 use crate::model::ImageModel;
