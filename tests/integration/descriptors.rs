@@ -336,3 +336,71 @@ fn bad_descriptors_are_clear_errors_and_nothing_is_written() {
     assert!(e.contains("descriptors.reference is for semseq run"), "{e}");
     assert!(!dir.join("sweep").exists());
 }
+
+#[test]
+fn the_descriptor_recording_decodes_in_python_mcap_as_the_npy_holds_it() {
+    let Some(mut python) = common::python_with("mcap, mcap_protobuf, numpy") else { return };
+    let dir = common::temp_dir("descriptors-python");
+    let (mcap, npy) = (dir.join("d.mcap"), dir.join("d.npy"));
+    for out in [&mcap, &npy] {
+        semseq_ok(&["descriptors", arg(&fixture("reference.mcap")), "--model", arg(&model()), "-o", arg(out)]);
+    }
+    // Python's mcap reader (CRCs checked) with the protobuf decoder of the schema's descriptor
+    // set, against numpy's reading of the .npy.
+    let script = r#"
+import sys, json, numpy as np
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+with open(sys.argv[1], "rb") as f:
+    r = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+    rows, stamps = [], []
+    for schema, channel, message, d in r.iter_decoded_messages():
+        assert schema.name == "semseq.Descriptor" and channel.message_encoding == "protobuf", schema.name
+        rows.append(list(d.values))
+        stamps.append(d.timestamp.seconds * 10**9 + d.timestamp.nanos == message.log_time)
+a = np.load(sys.argv[2])
+assert a.dtype == np.float32 and a.shape == (len(rows), 16), (a.dtype, a.shape)
+assert np.array_equal(a, np.array(rows, dtype=np.float32))
+print(json.dumps({"rows": len(rows), "stamps_are_log_times": all(stamps)}))
+"#;
+    let o = python.args(["-c", script, arg(&mcap), arg(&npy)]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["rows"], 280);
+    // The fixture's frames carry their log time as header stamp.
+    assert_eq!(j["stamps_are_log_times"], true);
+}
+
+/// The README's descriptor table: Corridor imported as in docs/import.md, vanilla, max F1 with
+/// pixel differences, with the tiny descriptor model (cosine) and with `--distance l2`; the rows
+/// are read from README.md.
+#[test]
+fn the_readme_descriptor_table_is_what_corridor_gives() {
+    let Some(corridor) = common::shared("data/corridor") else { return };
+    let dir = common::temp_dir("descriptors-readme");
+    let (reference, query, gt) = (dir.join("ref.mcap"), dir.join("query.mcap"), corridor.join("ground_truth.csv"));
+    semseq_ok(&["import", arg(&corridor.join("ref")), "-o", arg(&reference), "--rate", "10"]);
+    semseq_ok(&["import", arg(&corridor.join("query")), "-o", arg(&query), "--rate", "10", "--ground-truth", arg(&gt)]);
+    let m = format!("model:{}", model().display());
+    let max_f1 = |name: &str, extra: &[&str]| -> String {
+        let out = dir.join(name);
+        let args = ["run", "--reference", arg(&reference), "--query", arg(&query), "--out", arg(&out)];
+        let text =
+            semseq_ok(&[&args[..], &["--method", "vanilla", "--no-rrd", "--ground-truth", arg(&gt)], extra].concat());
+        let line = text.lines().find(|l| l.starts_with("vanilla:") && l.contains("max F1")).unwrap().to_string();
+        line.split("max F1 ").nth(1).unwrap()[..5].to_string()
+    };
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let rows = [
+        ("SeqSLAM's pixel differences (no `--descriptor`)", max_f1("sad", &[])),
+        (
+            "`--descriptor model:fixtures/models/tiny_descriptor.onnx` (or the two `.npy`)",
+            max_f1("cosine", &["--descriptor", &m]),
+        ),
+        ("the same with `--distance l2`", max_f1("l2", &["--descriptor", &m, "--distance", "l2"])),
+    ];
+    for (what, f1) in rows {
+        let row = format!("| {what} | {f1} |");
+        assert!(readme.contains(&row), "README.md has no row {row:?}");
+    }
+}
