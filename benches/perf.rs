@@ -1,6 +1,7 @@
 //! `cargo bench --bench perf`: semseq against the hardware (issue #6).
 //!
-//! Sections (all by default; choose with `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames`):
+//! Sections (all by default; choose with
+//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors`):
 //!
 //! - `kernel`: the difference matrix on random 8-bit 2048-byte images (64x32), ours against a
 //!   *limit kernel* written here: a tiled `vpsadbw` loop (AVX-512BW where the CPU has it, else
@@ -24,6 +25,18 @@
 //!   query of 20 grey PNG frames of 4000x4000 each (`SEMSEQ_BENCH_FRAME_SIDE`), packed with
 //!   `semseq import`, at 1 and 2 threads, against the 20 decoded frames (16 MB each) that were
 //!   held until preprocessing before frames were decoded one at a time.
+//! - `descriptors`: the learned-descriptor difference matrix (issue 16) on random f32
+//!   descriptors, 3576 references x 3576 queries, D = 512 and D = 4096:
+//!   `semseq::descriptor::gemm::dot_block` (the product alone) and `distance_matrix` (cosine:
+//!   normalisation, product, 1 - dot), best of 3 after a warm-up, at rayon's default thread count
+//!   and in a pool of 1 thread, with GFLOP/s (2 n m D / s), against numpy's `a @ b.T` on float32
+//!   in the same run (`tools/bench_numpy_matmul.py`; its BLAS at its default threads, and with
+//!   `OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1` for the 1-thread rows); the issue's target is
+//!   numpy / ours >= 0.5 (printed, not asserted). Then the frames/s `semseq descriptors` prints
+//!   (decoding, preprocessing and inference) for `fixtures/models/tiny_descriptor.onnx` on
+//!   `fixtures/reference.mcap` and for the `models` section's ResNet-18-shaped network (its 102
+//!   outputs as a D = 102 descriptor) on its frames. numpy is needed for the numpy column, onnx
+//!   and numpy for the ResNet-18 model.
 //!
 //! Each whole run is a subprocess (`semseq -v run`), so its peak RSS is its own.
 
@@ -473,19 +486,15 @@ fn field(line: &str, key: &str) -> Option<f64> {
     line.split_whitespace().find_map(|w| w.strip_prefix(key)?.strip_prefix('=')?.parse().ok())
 }
 
-/// `semseq attributes` with tract against onnxruntime on the same frames and thread counts.
-fn models_section() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let python_ok = Command::new("python3")
-        .args(["-c", "import onnx, onnxruntime, numpy, PIL"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !python_ok {
-        println!("== models: skipped (python3 needs onnx, onnxruntime, numpy and pillow)");
-        return;
-    }
-    let frames: usize = std::env::var("SEMSEQ_BENCH_MODEL_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(96);
-    let dir = temp_dir("models");
+/// `SEMSEQ_BENCH_MODEL_FRAMES` (default 96): the frames the ResNet-18-shaped network sees.
+fn model_frame_count() -> usize {
+    std::env::var("SEMSEQ_BENCH_MODEL_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(96)
+}
+
+/// `dir/resnet18.onnx`: the ResNet-18-shaped network at 224x224 with random weights and 102
+/// sigmoid outputs (`tools/make_test_models.py --resnet18`, python3 with onnx and numpy).
+fn resnet18_model(dir: &Path) -> PathBuf {
+    let root = repo_root();
     let model = dir.join("resnet18.onnx");
     let labels = root.join("../shared/data/places365/labels_sunattribute.txt");
     let mut gen = Command::new("python3");
@@ -495,9 +504,15 @@ fn models_section() {
     }
     let o = gen.output().expect("python3");
     assert!(o.status.success(), "make_test_models.py: {}", String::from_utf8_lossy(&o.stderr));
-    // The frames: PNG files for onnxruntime, the same bytes in a recording for semseq.
-    let images = dir.join("frames");
-    std::fs::create_dir_all(&images).unwrap();
+    model
+}
+
+/// `dir/frames.mcap`: `frames` synthetic 320x240 PNG scenes (compressed images), and the same
+/// PNG bytes as files in `pngs` when given (what onnxruntime reads).
+fn model_frames(dir: &Path, frames: usize, pngs: Option<&Path>) -> PathBuf {
+    if let Some(folder) = pngs {
+        std::fs::create_dir_all(folder).unwrap();
+    }
     let rec = dir.join("frames.mcap");
     let mut w = semseq::output::recording::TraversalWriter::create(
         &rec,
@@ -515,10 +530,32 @@ fn models_section() {
         });
         let mut png = Vec::new();
         img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
-        std::fs::write(images.join(format!("frame{k:04}.png")), &png).unwrap();
+        if let Some(folder) = pngs {
+            std::fs::write(folder.join(format!("frame{k:04}.png")), &png).unwrap();
+        }
         w.compressed_image(k as u64 * 100_000_000, &png, "png").unwrap();
     }
     w.finish().unwrap();
+    rec
+}
+
+/// `semseq attributes` with tract against onnxruntime on the same frames and thread counts.
+fn models_section() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let python_ok = Command::new("python3")
+        .args(["-c", "import onnx, onnxruntime, numpy, PIL"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !python_ok {
+        println!("== models: skipped (python3 needs onnx, onnxruntime, numpy and pillow)");
+        return;
+    }
+    let frames = model_frame_count();
+    let dir = temp_dir("models");
+    let model = resnet18_model(&dir);
+    // The frames: PNG files for onnxruntime, the same bytes in a recording for semseq.
+    let images = dir.join("frames");
+    let rec = model_frames(&dir, frames, Some(&images));
     println!("== scene-attribute model: ResNet-18 shape, 224x224, 102 outputs, {frames} frames of 320x240 PNG");
     // The library pip's onnxruntime ships, for semseq's second backend.
     let lib = Command::new("python3")
@@ -588,7 +625,8 @@ fn models_section() {
 
 fn main() {
     // `cargo bench` passes `--bench`; a filter argument is ignored.
-    let sections = std::env::var("SEMSEQ_BENCH").unwrap_or_else(|_| "kernel,nordland,scaling,jpeg,models".into());
+    let sections =
+        std::env::var("SEMSEQ_BENCH").unwrap_or_else(|_| "kernel,nordland,scaling,jpeg,models,descriptors".into());
     let on = |s: &str| sections.split(',').any(|x| x.trim() == s);
     let mut limit = None;
     if on("kernel") {
@@ -610,6 +648,9 @@ fn main() {
     }
     if on("frames") {
         frames_section();
+    }
+    if on("descriptors") {
+        descriptors_section();
     }
 }
 
@@ -667,6 +708,154 @@ fn frames_section() {
             .and_then(|v| v.parse::<f64>().ok())
             .unwrap_or(f64::NAN);
         println!("| {threads} | {:.2} | {peak:.1} | {held_mb:.0} |", wall.as_secs_f64());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `len` deterministic random values in [-1, 1).
+fn random_f32(len: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed;
+    (0..len).map(|_| (lcg(&mut s) as f64 / (1u64 << 31) as f64) as f32 * 2.0 - 1.0).collect()
+}
+
+/// numpy's best time of `a @ b.T` (float32, m x d times (n x d)^T; `tools/bench_numpy_matmul.py`)
+/// with its BLAS threads at their default, or at one thread.
+fn numpy_matmul(n: usize, m: usize, d: usize, one_thread: bool) -> Option<f64> {
+    let mut c = Command::new("python3");
+    c.arg(repo_root().join("tools/bench_numpy_matmul.py")).args([n, m, d, 3].map(|v| v.to_string()));
+    if one_thread {
+        c.envs([("OPENBLAS_NUM_THREADS", "1"), ("OMP_NUM_THREADS", "1"), ("MKL_NUM_THREADS", "1")]);
+    }
+    let o = c.output().ok().filter(|o| o.status.success())?;
+    let line = String::from_utf8_lossy(&o.stdout).to_string();
+    // The value of "best_s" in the JSON line.
+    line.split_once("\"best_s\":")?.1.split([',', '}']).next()?.trim().parse().ok()
+}
+
+/// The frames/s of `semseq descriptors REC --model MODEL` (best of 3, the figure it prints:
+/// decoding, preprocessing and inference), at `threads` threads or rayon's default.
+fn descriptor_inference(rec: &Path, model: &Path, out: &Path, threads: Option<usize>) -> f64 {
+    let mut best = f64::NAN;
+    for _ in 0..3 {
+        // Removed first: `--force` does not replace a `.npy` (it looks for semseq's MCAP header).
+        let _ = std::fs::remove_file(out);
+        let mut c = Command::new(semseq_bin());
+        c.arg("descriptors").arg(rec).arg("--model").arg(model).arg("-o").arg(out);
+        if let Some(t) = threads {
+            c.env("RAYON_NUM_THREADS", t.to_string());
+        }
+        let o = c.output().expect("semseq");
+        assert!(o.status.success(), "semseq descriptors: {}", String::from_utf8_lossy(&o.stderr));
+        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+        let fps = stdout
+            .lines()
+            .find_map(|l| l.strip_prefix("inference:")?.split_once('(')?.1.split_whitespace().next()?.parse().ok())
+            .unwrap_or(f64::NAN);
+        best = best.max(fps);
+    }
+    best
+}
+
+/// Learned descriptors (issue 16): the product `Q R^T` of `dot_block` and the cosine
+/// `distance_matrix` against numpy's `@`, and the frames/s of `semseq descriptors`.
+fn descriptors_section() {
+    let (n, m) = (3576usize, 3576usize);
+    let numpy_ok = Command::new("python3").args(["-c", "import numpy"]).output().is_ok_and(|o| o.status.success());
+    let default_threads = rayon::current_num_threads();
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a pool of 1 thread");
+    println!("== descriptor distance matrix, {n} references x {m} queries, random f32 descriptors");
+    println!(
+        "ours: semseq::descriptor::gemm::dot_block (matrixmultiply sgemm, tiles {} x {}) and distance_matrix \
+         (cosine: normalisation, dot_block, 1 - dot); best of 3 after a warm-up",
+        semseq::descriptor::gemm::TILE_QUERIES,
+        semseq::descriptor::gemm::TILE_REFERENCES
+    );
+    if numpy_ok {
+        println!("numpy: a @ b.T on float32 (tools/bench_numpy_matmul.py), best of 3 after a warm-up");
+    } else {
+        println!("numpy: skipped (python3 needs numpy)");
+    }
+    println!("| D | threads | kernel | ours s | GFLOP/s | numpy s | numpy / ours | target >= 0.5 |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for dims in [512usize, 4096] {
+        let reference = random_f32(n * dims, 16);
+        let query = random_f32(m * dims, 17);
+        let descriptors = |values: &[f32]| semseq::descriptor::Descriptors {
+            dims,
+            values: values.to_vec(),
+            source: "bench".into(),
+            model: None,
+        };
+        let (dr, dq) = (descriptors(&reference), descriptors(&query));
+        let flop = 2.0 * n as f64 * m as f64 * dims as f64;
+        for threads in [default_threads, 1] {
+            let time = |f: &(dyn Fn() + Sync)| {
+                let run = || {
+                    f();
+                    best_of(3, f).0.as_secs_f64()
+                };
+                if threads == 1 {
+                    one.install(run)
+                } else {
+                    run()
+                }
+            };
+            let dot = time(&|| {
+                std::hint::black_box(semseq::descriptor::gemm::dot_block(&reference, &query, dims, 0, m));
+            });
+            let dist = time(&|| {
+                std::hint::black_box(semseq::descriptor::distance_matrix(
+                    &dr,
+                    &dq,
+                    semseq::descriptor::Distance::Cosine,
+                ));
+            });
+            let numpy = if numpy_ok { numpy_matmul(n, m, dims, threads == 1) } else { None };
+            let numpy_threads = if threads == 1 { "1" } else { "default" };
+            for (kernel, ours) in [("dot_block", dot), ("distance_matrix cosine", dist)] {
+                let (np, ratio, target) = match numpy {
+                    Some(t) => (
+                        format!("{t:.3} ({numpy_threads})"),
+                        format!("{:.2}", t / ours),
+                        if t / ours >= 0.5 { "met" } else { "NOT met" }.to_string(),
+                    ),
+                    None => ("skipped".into(), "-".into(), "-".into()),
+                };
+                println!(
+                    "| {dims} | {threads} | {kernel} | {ours:.3} | {:.1} | {np} | {ratio} | {target} |",
+                    flop / ours / 1e9
+                );
+            }
+        }
+    }
+    // Inference: what `semseq descriptors` prints (decoding and preprocessing included).
+    let dir = temp_dir("descriptors");
+    let root = repo_root();
+    let mut cases = vec![(
+        "tiny_descriptor.onnx (24x32, D = 16), fixtures/reference.mcap".to_string(),
+        root.join("fixtures/reference.mcap"),
+        root.join("fixtures/models/tiny_descriptor.onnx"),
+        280usize,
+    )];
+    let python_ok =
+        Command::new("python3").args(["-c", "import onnx, numpy"]).output().is_ok_and(|o| o.status.success());
+    if python_ok {
+        let frames = model_frame_count();
+        let model = resnet18_model(&dir);
+        let rec = model_frames(&dir, frames, None);
+        cases.push((format!("ResNet-18 shape (224x224, D = 102), {frames} 320x240 PNG"), rec, model, frames));
+    } else {
+        println!("descriptor inference, ResNet-18 shape: skipped (python3 needs onnx and numpy)");
+    }
+    println!("== semseq descriptors: inference frames/s (decoding and preprocessing included, best of 3)");
+    println!("| model, frames | frames | threads | frames/s |");
+    println!("|---|---|---|---|");
+    for (label, rec, model, frames) in &cases {
+        for threads in [None, Some(1)] {
+            let fps = descriptor_inference(rec, model, &dir.join("desc.npy"), threads);
+            let t = threads.map_or(format!("{default_threads} (default)"), |t| t.to_string());
+            println!("| {label} | {frames} | {t} | {fps:.1} |");
+        }
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
