@@ -337,6 +337,16 @@ pub fn is_semseq_mcap(path: &Path) -> bool {
     crate::input::header_library(path).is_some_and(|l| l == crate::format::LIBRARY)
 }
 
+/// Whether the file `file` at the output path `out` is a `.npy` array (`semseq descriptors -o
+/// DESC.npy`): `out` named `.npy` and `file` starting with numpy's magic. The format names no
+/// writer, so `--force` replaces any such file at a `.npy` output path (and nothing else there).
+pub fn is_npy_output(out: &Path, file: &Path) -> bool {
+    use std::io::Read;
+    let named = out.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy"));
+    let mut magic = [0u8; 6];
+    named && File::open(file).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && &magic == b"\x93NUMPY"
+}
+
 impl Target {
     /// Check an output directory ([`Setting::OutDir`] of `run` and `sweep`) and create its
     /// staging directory. The parent of `out` must exist.
@@ -459,6 +469,12 @@ impl Target {
         let owned = match self.kind {
             Kind::Dir => not_owned_dir(&self.path),
             Kind::File if is_semseq_mcap(&self.path) => None,
+            Kind::File if is_npy_output(&self.path, &self.path) => None,
+            Kind::File if self.path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy")) => Some(msg![
+                "it is not a .npy array (it does not start with numpy's magic); ",
+                Setting::Force,
+                " replaces only .npy files there"
+            ]),
             Kind::File => Some(msg![
                 format!(
                     "it is not a file semseq wrote (its MCAP header does not name {:?} as the writing library); ",
@@ -839,7 +855,7 @@ pub fn recover_leftovers(out: &Path, kind: Kind) {
         let semseq = is_kind
             && match kind {
                 Kind::Dir => only_semseq_files(&path),
-                Kind::File => tag == "partial" || is_semseq_mcap(&path),
+                Kind::File => tag == "partial" || is_semseq_mcap(&path) || is_npy_output(out, &path),
             };
         if !semseq {
             log::warn!(

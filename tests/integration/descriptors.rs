@@ -311,6 +311,26 @@ fn bad_descriptors_are_clear_errors_and_nothing_is_written() {
     let (code, e) =
         fails(&["descriptors", arg(&fixture("reference.mcap")), "--model", arg(&fm_path), "-o", arg(&npy)], Some(&npy));
     assert!(code == 2 && e.contains("one vector per frame"), "{e}");
+    // An existing .npy is replaced with --force only, and only when it is a .npy.
+    let (again, reference, model_path) = (dir.join("again.npy"), fixture("reference.mcap"), model());
+    let export = |force: bool| {
+        let mut a = vec!["descriptors", arg(&reference), "--model", arg(&model_path), "-o", arg(&again)];
+        if force {
+            a.push("--force");
+        }
+        semseq(&a)
+    };
+    assert!(export(false).status.success());
+    let first = std::fs::read(&again).unwrap();
+    let o = export(false);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(export(true).status.success());
+    assert_eq!(std::fs::read(&again).unwrap(), first, "the same descriptors again");
+    std::fs::write(&again, "my notes").unwrap();
+    let o = export(true);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(2) && e.contains("not a .npy array"), "{e}");
+    assert_eq!(std::fs::read(&again).unwrap(), b"my notes");
     // The same rule for scene-attribute models.
     let attrs = dir.join("fm-attributes.mcap");
     let (code, e) = fails(
