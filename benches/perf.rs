@@ -28,7 +28,8 @@
 //! - `descriptors`: the learned-descriptor difference matrix (issue 16) on random f32
 //!   descriptors, 3576 references x 3576 queries, D = 512 and D = 4096:
 //!   `semseq::descriptor::gemm::dot_block` (the product alone) and `distance_matrix` (cosine:
-//!   normalisation, product, 1 - dot), best of 3 after a warm-up, at rayon's default thread count
+//!   normalisation, product, 1 - dot) and numpy in turn, `SEMSEQ_BENCH_REPEATS` (5) rounds (the
+//!   ratio is the median of the rounds': both see the same load), at rayon's default thread count
 //!   and in a pool of 1 thread, with GFLOP/s (2 n m D / s), against numpy's `a @ b.T` on float32
 //!   in the same run (`tools/bench_numpy_matmul.py`; its BLAS at its default threads, and with
 //!   `OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1` for the 1-thread rows); the issue's target is
@@ -722,7 +723,7 @@ fn random_f32(len: usize, seed: u64) -> Vec<f32> {
 /// with its BLAS threads at their default, or at one thread.
 fn numpy_matmul(n: usize, m: usize, d: usize, one_thread: bool) -> Option<f64> {
     let mut c = Command::new("python3");
-    c.arg(repo_root().join("tools/bench_numpy_matmul.py")).args([n, m, d, 3].map(|v| v.to_string()));
+    c.arg(repo_root().join("tools/bench_numpy_matmul.py")).args([n, m, d, 2].map(|v| v.to_string()));
     if one_thread {
         c.envs([("OPENBLAS_NUM_THREADS", "1"), ("OMP_NUM_THREADS", "1"), ("MKL_NUM_THREADS", "1")]);
     }
@@ -737,7 +738,6 @@ fn numpy_matmul(n: usize, m: usize, d: usize, one_thread: bool) -> Option<f64> {
 fn descriptor_inference(rec: &Path, model: &Path, out: &Path, threads: Option<usize>) -> f64 {
     let mut best = f64::NAN;
     for _ in 0..3 {
-        // Removed first: `--force` does not replace a `.npy` (it looks for semseq's MCAP header).
         let _ = std::fs::remove_file(out);
         let mut c = Command::new(semseq_bin());
         c.arg("descriptors").arg(rec).arg("--model").arg(model).arg("-o").arg(out);
@@ -756,6 +756,12 @@ fn descriptor_inference(rec: &Path, model: &Path, out: &Path, threads: Option<us
     best
 }
 
+/// Rounds of the products, ours and numpy's in turn (`SEMSEQ_BENCH_REPEATS`, default 5): on a
+/// shared machine a single run can take twice as long, for either.
+fn product_repeats() -> usize {
+    std::env::var("SEMSEQ_BENCH_REPEATS").ok().and_then(|v| v.parse().ok()).filter(|&r| r > 0).unwrap_or(5)
+}
+
 /// Learned descriptors (issue 16): the product `Q R^T` of `dot_block` and the cosine
 /// `distance_matrix` against numpy's `@`, and the frames/s of `semseq descriptors`.
 fn descriptors_section() {
@@ -766,16 +772,19 @@ fn descriptors_section() {
     println!("== descriptor distance matrix, {n} references x {m} queries, random f32 descriptors");
     println!(
         "ours: semseq::descriptor::gemm::dot_block (matrixmultiply sgemm, tiles {} x {}) and distance_matrix \
-         (cosine: normalisation, dot_block, 1 - dot); best of 3 after a warm-up",
+         (cosine: normalisation, dot_block, 1 - dot); {} rounds of ours (best of 2) and numpy's in turn",
         semseq::descriptor::gemm::TILE_QUERIES,
-        semseq::descriptor::gemm::TILE_REFERENCES
+        semseq::descriptor::gemm::TILE_REFERENCES,
+        product_repeats()
     );
     if numpy_ok {
-        println!("numpy: a @ b.T on float32 (tools/bench_numpy_matmul.py), best of 3 after a warm-up");
+        println!("numpy: a @ b.T on float32 (tools/bench_numpy_matmul.py), per round the best of 2 after a warm-up");
     } else {
         println!("numpy: skipped (python3 needs numpy)");
     }
-    println!("| D | threads | kernel | ours s | GFLOP/s | numpy s | numpy / ours | target >= 0.5 |");
+    println!(
+        "| D | threads | kernel | ours s (best) | GFLOP/s | numpy s (best) | numpy / ours: median of the rounds (range) | target >= 0.5 |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for dims in [512usize, 4096] {
         let reference = random_f32(n * dims, 16);
@@ -789,41 +798,57 @@ fn descriptors_section() {
         let (dr, dq) = (descriptors(&reference), descriptors(&query));
         let flop = 2.0 * n as f64 * m as f64 * dims as f64;
         for threads in [default_threads, 1] {
-            let time = |f: &(dyn Fn() + Sync)| {
-                let run = || {
+            let run = |f: &(dyn Fn() + Sync)| {
+                let go = || {
+                    let clock = Instant::now();
                     f();
-                    best_of(3, f).0.as_secs_f64()
+                    clock.elapsed().as_secs_f64()
                 };
                 if threads == 1 {
-                    one.install(run)
+                    one.install(go)
                 } else {
-                    run()
+                    go()
                 }
             };
-            let dot = time(&|| {
+            let dot = || {
                 std::hint::black_box(semseq::descriptor::gemm::dot_block(&reference, &query, dims, 0, m));
-            });
-            let dist = time(&|| {
+            };
+            let dist = || {
                 std::hint::black_box(semseq::descriptor::distance_matrix(
                     &dr,
                     &dq,
                     semseq::descriptor::Distance::Cosine,
                 ));
-            });
-            let numpy = if numpy_ok { numpy_matmul(n, m, dims, threads == 1) } else { None };
+            };
+            // Rounds of ours and numpy's in turn, so that both see the same load; per round the
+            // best of 2 (after a warm-up, once), and the ratio of the round.
+            run(&dot);
+            let mut rounds: Vec<[f64; 3]> = Vec::new();
+            for _ in 0..product_repeats() {
+                let ours = |f: &(dyn Fn() + Sync)| run(f).min(run(f));
+                let (d, c) = (ours(&dot), ours(&dist));
+                let np = if numpy_ok { numpy_matmul(n, m, dims, threads == 1).unwrap_or(f64::NAN) } else { f64::NAN };
+                rounds.push([d, c, np]);
+            }
             let numpy_threads = if threads == 1 { "1" } else { "default" };
-            for (kernel, ours) in [("dot_block", dot), ("distance_matrix cosine", dist)] {
-                let (np, ratio, target) = match numpy {
-                    Some(t) => (
-                        format!("{t:.3} ({numpy_threads})"),
-                        format!("{:.2}", t / ours),
-                        if t / ours >= 0.5 { "met" } else { "NOT met" }.to_string(),
-                    ),
-                    None => ("skipped".into(), "-".into(), "-".into()),
+            for (k, kernel) in ["dot_block", "distance_matrix cosine"].into_iter().enumerate() {
+                let best = rounds.iter().map(|r| r[k]).fold(f64::INFINITY, f64::min);
+                let np_best = rounds.iter().map(|r| r[2]).fold(f64::INFINITY, f64::min);
+                let mut ratios: Vec<f64> = rounds.iter().map(|r| r[2] / r[k]).collect();
+                ratios.sort_by(f64::total_cmp);
+                let (np, ratio, target) = if numpy_ok && np_best.is_finite() {
+                    let median = ratios[ratios.len() / 2];
+                    (
+                        format!("{np_best:.3} ({numpy_threads})"),
+                        format!("{median:.2} ({:.2}..{:.2})", ratios[0], ratios[ratios.len() - 1]),
+                        if median >= 0.5 { "met" } else { "NOT met" }.to_string(),
+                    )
+                } else {
+                    ("skipped".into(), "-".into(), "-".into())
                 };
                 println!(
-                    "| {dims} | {threads} | {kernel} | {ours:.3} | {:.1} | {np} | {ratio} | {target} |",
-                    flop / ours / 1e9
+                    "| {dims} | {threads} | {kernel} | {best:.3} | {:.1} | {np} | {ratio} | {target} |",
+                    flop / best / 1e9
                 );
             }
         }
