@@ -276,3 +276,25 @@ fn a_model_run_plots_its_attributes_and_names_the_model() {
     let data = print_data(&rrd);
     assert_eq!(documents_starting_with(&data, "attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)"), segments + 1);
 }
+
+#[test]
+fn a_descriptor_run_titles_the_difference_matrix_with_its_source() {
+    let Some(mut rerun) = common::rerun_cli() else { return };
+    let out = out_dir("descriptor");
+    let model = format!("model:{FIXTURES}/models/tiny_descriptor.onnx");
+    let report = run(&out, &["--descriptor", &model]);
+    let title = "D = 1 - cos of model:tiny_descriptor.onnx descriptors (16 values)";
+    assert!(report.contains(&format!("difference: {title}")), "{report}");
+    let rrd = out.join("semseq.rrd");
+    let verify = rerun.args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(verify.status.success(), "{}", String::from_utf8_lossy(&verify.stderr));
+    // The blueprint's view of /matrix/difference carries the title (the plain run's is
+    // "difference matrix D").
+    let data = print_data(&rrd);
+    let line =
+        data.lines().find(|l| l.contains(&format!("[{title}]"))).unwrap_or_else(|| panic!("no view titled {title:?}"));
+    assert!(line.contains("[/matrix/difference]"), "{line}");
+    assert!(!data.contains("[difference matrix D]"));
+    let (entities, _) = read_back(&rrd);
+    assert!(entities.contains_key("/matrix/difference"), "the matrix is logged as before");
+}
