@@ -103,27 +103,7 @@ pub(super) fn read_attributes(
     truncated_file: bool,
 ) -> Result<Paired> {
     let vectors = parse_vectors(path, ch, messages, transform)?;
-    let by_log_time = all_unique(vectors.log_times.iter().copied()) && all_unique(log_times.iter().copied());
-    let note =
-        if by_log_time { None } else { Some(stamp_pairing(path, ch, &vectors, log_times, header_times, "attribute")?) };
-    let (values, mut missing) = pair_rows(&vectors, log_times, header_times, by_log_time);
-    // Only the frames after the last one with a vector, and never all of them.
-    let trailing = missing.last().is_some_and(|&(i, _)| i + 1 == log_times.len())
-        && missing.windows(2).all(|w| w[1].0 == w[0].0 + 1)
-        && missing.len() < log_times.len();
-    let dropped = if truncated_file && trailing { missing.len() } else { 0 };
-    if dropped > 0 {
-        missing.clear();
-    }
-    if !missing.is_empty() {
-        return Err(Error::MissingAttributes {
-            path: path.to_path_buf(),
-            what: "attribute",
-            missing: missing.len(),
-            total: log_times.len(),
-            examples: missing.iter().take(5).map(|m| m.1).collect(),
-        });
-    }
+    let (values, dropped, note) = pair_all(path, ch, &vectors, log_times, header_times, "attribute", truncated_file)?;
     let dims = vectors.rows.first().map_or(0, |v| v.len());
     let attributes = channel_attributes(ch, dims, values);
     Ok(Paired { attributes, dropped, note })
@@ -158,6 +138,9 @@ impl Vectors {
 
 /// Each frame's vector, frames x D row-major: paired by log time when the log times tell the
 /// messages apart, else by header stamp (with the note that says so); every frame must have one.
+/// With `truncated_file`, frames at the end without a vector (their vectors were lost with the
+/// cut-off chunk) are left out: how many is the second value; a missing vector before them is
+/// an error.
 pub(super) fn pair_all(
     path: &Path,
     ch: &mcap::Channel,
@@ -165,10 +148,19 @@ pub(super) fn pair_all(
     log_times: &[u64],
     header_times: &[Option<u64>],
     what: &'static str,
-) -> Result<(Vec<f64>, Option<String>)> {
+    truncated_file: bool,
+) -> Result<(Vec<f64>, usize, Option<String>)> {
     let by_log_time = all_unique(vectors.log_times.iter().copied()) && all_unique(log_times.iter().copied());
     let note = if by_log_time { None } else { Some(stamp_pairing(path, ch, vectors, log_times, header_times, what)?) };
-    let (values, missing) = pair_rows(vectors, log_times, header_times, by_log_time);
+    let (values, mut missing) = pair_rows(vectors, log_times, header_times, by_log_time);
+    // Only the frames after the last one with a vector, and never all of them.
+    let trailing = missing.last().is_some_and(|&(i, _)| i + 1 == log_times.len())
+        && missing.windows(2).all(|w| w[1].0 == w[0].0 + 1)
+        && missing.len() < log_times.len();
+    let dropped = if truncated_file && trailing { missing.len() } else { 0 };
+    if dropped > 0 {
+        missing.clear();
+    }
     if !missing.is_empty() {
         return Err(Error::MissingAttributes {
             path: path.to_path_buf(),
@@ -178,7 +170,7 @@ pub(super) fn pair_all(
             examples: missing.iter().take(5).map(|m| m.1).collect(),
         });
     }
-    Ok((values, note))
+    Ok((values, dropped, note))
 }
 
 /// Parse and check the `semseq.SceneAttributes` messages of `ch`: JSON, finite, all of one

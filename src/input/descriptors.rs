@@ -68,19 +68,20 @@ pub fn read_descriptor_file(
     }
     let vectors = parse_messages(path, &ch.topic, &messages)?;
     let dims = vectors.rows.first().map_or(0, Vec::len);
-    let (values, note) = pair_all(path, &ch, &vectors, log_times, header_times, "descriptor").map_err(|e| match e {
-        Error::MissingAttributes { missing, total, examples, .. } => bad(
-            path,
-            format!(
-                "{} descriptors on {:?}, and {missing} of the {total} frames of {} have none (neither the same \
+    let (values, _, note) =
+        pair_all(path, &ch, &vectors, log_times, header_times, "descriptor", false).map_err(|e| match e {
+            Error::MissingAttributes { missing, total, examples, .. } => bad(
+                path,
+                format!(
+                    "{} descriptors on {:?}, and {missing} of the {total} frames of {} have none (neither the same \
                      log time nor the same header time), e.g. log times {examples:?} ns",
-                vectors.rows.len(),
-                ch.topic,
-                crate::display::display_path(recording)
+                    vectors.rows.len(),
+                    ch.topic,
+                    crate::display::display_path(recording)
+                ),
             ),
-        ),
-        other => other,
-    })?;
+            other => other,
+        })?;
     if let Some(n) = note {
         log::warn!("{n}");
     }
