@@ -205,7 +205,7 @@ impl Setting {
             Setting::OnnxruntimeLib => "Backend::Onnxruntime(Some(path))",
             Setting::Descriptor => "descriptors.reference",
             Setting::QueryDescriptor => "descriptors.query",
-            Setting::DescriptorDistance => "descriptor_distance",
+            Setting::DescriptorDistance => "descriptors.distance",
         }
     }
 

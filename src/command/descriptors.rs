@@ -88,7 +88,12 @@ pub fn compute_descriptors(cfg: &DescriptorsConfig) -> Result<DescriptorsReport>
         Input::new(Setting::Model, &cfg.model),
         Input::manifest(Setting::Model, &cfg.model.with_extension("json")),
     ];
-    let target = Target::prepare_file(&cfg.out, Setting::OutFile, "descriptors", cfg.force, inputs)?;
+    let target = match format {
+        DescriptorFormat::Npy => {
+            Target::prepare_npy_file(&cfg.out, Setting::OutFile, "descriptors", cfg.force, inputs)?
+        }
+        DescriptorFormat::Mcap => Target::prepare_file(&cfg.out, Setting::OutFile, "descriptors", cfg.force, inputs)?,
+    };
     let clock = std::time::Instant::now();
     let model = ImageModel::load_with(&cfg.model, None, &cfg.backend)?;
     let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };

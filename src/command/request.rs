@@ -362,11 +362,6 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
     }
     log::info!("reading {}", crate::display::display_path(&cfg.query));
     let mut query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
-    if let Some(d) = &cfg.descriptors {
-        let (r, q) = read_descriptors(d, &cfg.model_backend, &reference, &query)?;
-        reference.descriptors = Some(r);
-        query.descriptors = Some(q);
-    }
     // A sequence of ds frames must fit in both traversals (OpenSeqSLAM's search has no
     // trajectory otherwise: every match would be undefined).
     let ds = crate::search::effective_ds(cfg.params.search.ds);
@@ -374,6 +369,12 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         if t.log_times.len() < ds {
             return Err(Error::TooFewFrames { path: t.path.clone(), frames: t.log_times.len(), ds });
         }
+    }
+    // After the cheap checks: a model runs over every frame of both.
+    if let Some(d) = &cfg.descriptors {
+        let (r, q) = read_descriptors(d, &cfg.model_backend, &reference, &query)?;
+        reference.descriptors = Some(r);
+        query.descriptors = Some(q);
     }
     Ok((reference, query))
 }

@@ -18,7 +18,7 @@ use serde::Serialize;
 
 use crate::types::Matrix;
 
-/// How two descriptors are compared (the setting `descriptor_distance`).
+/// How two descriptors are compared (the setting `descriptors.distance`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Distance {
@@ -71,8 +71,12 @@ impl Descriptors {
     }
 }
 
-/// The checks every descriptor passes before D: at least one value, all finite, and (for the
-/// cosine) not all zero. An error names the frame (its index among `values`' rows).
+/// The largest squared norm of a descriptor: products of two such vectors stay finite in f32
+/// (whose largest value is 3.4e38).
+pub const MAX_SQUARED_NORM: f64 = 1e36;
+
+/// The checks every descriptor passes before D: at least one value, all finite, a squared norm
+/// of at most [`MAX_SQUARED_NORM`], and (for the cosine) not all zero. An error names the frame (its index among `values`' rows).
 pub fn check_vectors(values: &[f32], dims: usize, distance: Distance) -> Result<(), (usize, String)> {
     if dims == 0 {
         return Err((0, "descriptors of 0 values".into()));
@@ -80,6 +84,10 @@ pub fn check_vectors(values: &[f32], dims: usize, distance: Distance) -> Result<
     for (k, v) in values.chunks_exact(dims).enumerate() {
         if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
             return Err((k, format!("value {i} is {x}, not a finite number")));
+        }
+        let squared: f64 = v.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
+        if squared > MAX_SQUARED_NORM {
+            return Err((k, format!("its squared norm {squared:e} is too large for float32 products (at most 1e36)")));
         }
         if distance == Distance::Cosine && v.iter().all(|&x| x == 0.0) {
             let hint = crate::msg![" (", crate::setting::Setting::DescriptorDistance, " l2 compares them as they are)"];
@@ -127,6 +135,16 @@ impl Prepared {
     }
 }
 
+/// With l2, a pair whose expanded squared distance `|r|^2 + |q|^2 - 2 <r, q>` is below this
+/// fraction of `|r|^2 + |q|^2` has it summed directly, `sum (r_i - q_i)^2` in f64: for such
+/// near-equal pairs the expansion loses most of its digits to cancellation.
+pub const L2_DIRECT_BELOW: f64 = 1e-2;
+
+/// `sum (a_i - b_i)^2` in f64, in index order.
+fn squared_distance(a: &[f32], b: &[f32]) -> f64 {
+    a.iter().zip(b).map(|(&x, &y)| (f64::from(x) - f64::from(y)).powi(2)).sum()
+}
+
 /// The columns `q0 .. q0 + count` of D (one per query, n reference values each).
 pub fn distance_block(reference: &Prepared, query: &Prepared, distance: Distance, q0: usize, count: usize) -> Matrix {
     assert_eq!(reference.dims, query.dims, "descriptor lengths differ");
@@ -134,15 +152,27 @@ pub fn distance_block(reference: &Prepared, query: &Prepared, distance: Distance
     let dots = gemm::dot_block(&reference.rows, &query.rows, reference.dims, q0, count);
     let data = match distance {
         Distance::Cosine => dots.into_iter().map(|p| (1.0 - p).max(0.0)).collect(),
-        Distance::L2 => dots
-            .chunks_exact(n.max(1))
-            .zip(&query.squared_norms[q0..q0 + count])
-            .flat_map(|(row, &qn)| {
-                row.iter()
-                    .zip(&reference.squared_norms)
-                    .map(move |(&p, &rn)| (rn + qn - 2.0 * f64::from(p)).max(0.0).sqrt() as f32)
-            })
-            .collect(),
+        Distance::L2 => {
+            let d = reference.dims;
+            let (r, q) = (&reference.rows, &query.rows);
+            dots.chunks_exact(n.max(1))
+                .zip(q0..q0 + count)
+                .flat_map(|(row, qi)| {
+                    let qn = query.squared_norms[qi];
+                    row.iter().zip(&reference.squared_norms).enumerate().map(move |(ri, (&p, &rn))| {
+                        let expanded = rn + qn - 2.0 * f64::from(p);
+                        // Near-equal pairs: the expansion cancels (the f32 product's rounding is
+                        // of the order of |r| |q| 1e-7), so the distance is summed directly.
+                        let squared = if expanded < L2_DIRECT_BELOW * (rn + qn) {
+                            squared_distance(&r[ri * d..(ri + 1) * d], &q[qi * d..(qi + 1) * d])
+                        } else {
+                            expanded
+                        };
+                        squared.max(0.0).sqrt() as f32
+                    })
+                })
+                .collect()
+        }
     };
     Matrix { n_ref: n, n_query: count, data }
 }
@@ -214,6 +244,29 @@ mod tests {
     }
 
     #[test]
+    fn l2_of_equal_and_near_equal_vectors_is_exact() {
+        let r = descriptors(50, 512, 5);
+        // The same vectors, and each nudged by 1e-3 in one value (true distance 1e-3).
+        let mut q = r.clone();
+        for k in 0..25 {
+            q.values[k * 512 + k] += 1e-3;
+        }
+        let fast = distance_matrix(&r, &q, Distance::L2);
+        let naive = distance_matrix_naive(&r, &q, Distance::L2);
+        for k in 0..50 {
+            let (f, g) = (f64::from(fast.data[k * 50 + k]), naive[k * 50 + k]);
+            if k >= 25 {
+                assert_eq!(f, 0.0, "a vector against itself");
+            } else {
+                assert!((f - g).abs() <= 1e-6 * g, "near-equal {k}: {f} vs {g}");
+            }
+        }
+        for (k, (&f, &g)) in fast.data.iter().zip(&naive).enumerate() {
+            assert!((f64::from(f) - g).abs() <= 1e-6 * g.max(1e-3), "{k}: {f} vs {g}");
+        }
+    }
+
+    #[test]
     fn blocks_give_the_columns_of_the_whole_matrix() {
         let (r, q) = (descriptors(300, 100, 3), descriptors(200, 100, 4));
         for distance in [Distance::Cosine, Distance::L2] {
@@ -230,10 +283,12 @@ mod tests {
     fn undefined_vectors_are_named() {
         let e = check_vectors(&[1.0, 0.0, 0.0, 0.0], 2, Distance::Cosine).unwrap_err();
         assert_eq!(e.0, 1);
-        assert!(e.1.contains("all 2 values are zero") && e.1.contains("descriptor_distance l2"), "{}", e.1);
+        assert!(e.1.contains("all 2 values are zero") && e.1.contains("descriptors.distance l2"), "{}", e.1);
         assert!(check_vectors(&[1.0, 0.0, 0.0, 0.0], 2, Distance::L2).is_ok());
         let e = check_vectors(&[1.0, f32::NAN], 2, Distance::L2).unwrap_err();
         assert!(e.1.contains("value 1 is NaN"), "{}", e.1);
         assert!(check_vectors(&[], 0, Distance::L2).is_err());
+        let e = check_vectors(&[1e19, 1.0], 2, Distance::L2).unwrap_err();
+        assert!(e.1.contains("too large for float32 products"), "{}", e.1);
     }
 }

@@ -30,9 +30,9 @@ pub const PLACE_MATCH: (&str, &str) = (
 }"##,
 );
 
-/// `semseq.DifferenceRow`, a protobuf message type semseq defines (with [`descriptor_descriptor`]): one query frame's row
-/// of the raw or contrast-enhanced difference matrix, as packed 32-bit floats (written once per
-/// query, at its log time). Its `.proto` source, which this describes:
+/// `semseq.DifferenceRow`, a protobuf message type semseq defines (with
+/// [`descriptor_descriptor`]): one query frame's row of the raw or contrast-enhanced difference
+/// matrix, as packed 32-bit floats (written once per query, at its log time). Its `.proto` source, which this describes:
 ///
 /// ```proto
 /// syntax = "proto3";

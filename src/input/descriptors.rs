@@ -112,13 +112,20 @@ fn parse_messages(path: &Path, topic: &str, messages: &[RawMessage]) -> Result<V
                 ));
             }
         }
-        let stamp = msg.timestamp.map(|t| t.seconds.max(0) as u64 * 1_000_000_000 + t.nanos.max(0) as u64);
+        let stamp = msg.timestamp.and_then(|t| stamp_nanos(t.seconds, t.nanos));
         out.push(m.log_time, stamp, msg.values.iter().map(|&v| f64::from(v)).collect());
     }
     if out.rows.is_empty() {
         return Err(bad(path, format!("channel {topic:?} has no messages")));
     }
     Ok(out)
+}
+
+/// A protobuf `Timestamp` in nanoseconds since the epoch: `None` for a negative or out-of-range
+/// one (such a vector then pairs by log time only, and stamp pairing refuses the file).
+fn stamp_nanos(seconds: i64, nanos: i32) -> Option<u64> {
+    let nanos = u64::try_from(nanos).ok().filter(|&n| n < 1_000_000_000)?;
+    u64::try_from(seconds).ok()?.checked_mul(1_000_000_000)?.checked_add(nanos)
 }
 
 /// An N x D array read from a `.npy` file, as float32 (float64 arrays are rounded to float32).
@@ -250,6 +257,14 @@ mod tests {
             f.extend_from_slice(&x.to_le_bytes());
         }
         assert_eq!(parse_npy(&f).unwrap().values, v.to_vec());
+        // Big-endian float32.
+        let mut be = header(">f4", "False", "(2, 3)");
+        be.extend(v.iter().flat_map(|x| x.to_be_bytes()));
+        assert_eq!(parse_npy(&be).unwrap().values, v.to_vec());
+        assert_eq!(stamp_nanos(-1, 0), None);
+        assert_eq!(stamp_nanos(i64::MAX, 0), None);
+        assert_eq!(stamp_nanos(1, -5), None);
+        assert_eq!(stamp_nanos(2, 5), Some(2_000_000_005));
         let e = parse_npy(&header("<i8", "False", "(2, 3)")).unwrap_err();
         assert!(e.contains("dtype \"<i8\""), "{e}");
         let mut one = header("<f4", "False", "(6,)");

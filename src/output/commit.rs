@@ -187,6 +187,8 @@ pub struct Target {
     /// The setting that names it ([`Setting::OutDir`], [`Setting::OutFile`]).
     setting: Setting,
     command: &'static str,
+    /// A `.npy` output ([`Target::prepare_npy_file`]): `--force` replaces a `.npy` array there.
+    npy: bool,
     /// The identity of the existing output that `--force` may replace (checked to be semseq's).
     existing: Option<Option<FileId>>,
     inputs: Vec<Input>,
@@ -339,7 +341,8 @@ pub fn is_semseq_mcap(path: &Path) -> bool {
 
 /// Whether the file `file` at the output path `out` is a `.npy` array (`semseq descriptors -o
 /// DESC.npy`): `out` named `.npy` and `file` starting with numpy's magic. The format names no
-/// writer, so `--force` replaces any such file at a `.npy` output path (and nothing else there).
+/// writer, so `--force` replaces any such file at a `.npy` output of `semseq descriptors` (and
+/// nothing else there; other commands' outputs are MCAP files).
 pub fn is_npy_output(out: &Path, file: &Path) -> bool {
     use std::io::Read;
     let named = out.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy"));
@@ -357,7 +360,7 @@ impl Target {
         force: bool,
         inputs: Vec<Input>,
     ) -> Result<Target> {
-        let t = Target::check(out, setting, command, Kind::Dir, force, inputs)?;
+        let t = Target::check(out, setting, command, Kind::Dir, force, inputs, false)?;
         // A staging directory of this PID is a leftover of an earlier process with the same PID.
         let _ = std::fs::remove_dir_all(t.staging());
         std::fs::create_dir(t.staging()).map_err(|source| Error::Write { path: t.out.clone(), source })?;
@@ -373,9 +376,23 @@ impl Target {
         force: bool,
         inputs: Vec<Input>,
     ) -> Result<Target> {
-        Target::check(out, setting, command, Kind::File, force, inputs)
+        Target::check(out, setting, command, Kind::File, force, inputs, false)
     }
 
+    /// [`Target::prepare_file`] for a `.npy` array (`semseq descriptors -o DESC.npy`): the format
+    /// names no writer, so `--force` replaces an existing file there when it is a `.npy` array
+    /// ([`is_npy_output`]), and nothing else.
+    pub fn prepare_npy_file(
+        out: &Path,
+        setting: Setting,
+        command: &'static str,
+        force: bool,
+        inputs: Vec<Input>,
+    ) -> Result<Target> {
+        Target::check(out, setting, command, Kind::File, force, inputs, true)
+    }
+
+    #[allow(clippy::too_many_arguments)]
     fn check(
         out: &Path,
         setting: Setting,
@@ -383,6 +400,7 @@ impl Target {
         kind: Kind,
         force: bool,
         inputs: Vec<Input>,
+        npy: bool,
     ) -> Result<Target> {
         // Every command writes below directories it may have to make.
         if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -394,7 +412,7 @@ impl Target {
             Ok(_) => return Err(refused(out, format!("{} is not a directory", crate::display::display_path(&parent)))),
             Err(source) => return Err(Error::Write { path: parent.clone(), source }),
         }
-        recover_leftovers(&path, kind);
+        recover_leftovers(&path, kind, npy);
         let mut t = Target {
             out: out.to_path_buf(),
             staging: Staging::next_to(&path),
@@ -403,6 +421,7 @@ impl Target {
             kind,
             setting,
             command,
+            npy,
             existing: None,
             inputs,
         };
@@ -469,8 +488,8 @@ impl Target {
         let owned = match self.kind {
             Kind::Dir => not_owned_dir(&self.path),
             Kind::File if is_semseq_mcap(&self.path) => None,
-            Kind::File if is_npy_output(&self.path, &self.path) => None,
-            Kind::File if self.path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy")) => Some(msg![
+            Kind::File if self.npy && is_npy_output(&self.path, &self.path) => None,
+            Kind::File if self.npy => Some(msg![
                 "it is not a .npy array (it does not start with numpy's magic); ",
                 Setting::Force,
                 " replaces only .npy files there"
@@ -823,7 +842,8 @@ fn only_semseq_files(dir: &Path) -> bool {
 /// moved aside during a `--force` swap) is moved back to `out` when `out` is missing, or removed
 /// when `out` is there. Only for PIDs of processes that no longer run, and only what holds
 /// nothing but semseq's files; everything done is said as a warning.
-pub fn recover_leftovers(out: &Path, kind: Kind) {
+/// `npy`: `out` is a `.npy` output ([`Target::prepare_npy_file`]).
+pub fn recover_leftovers(out: &Path, kind: Kind, npy: bool) {
     let name = file_name(out);
     let parent = match out.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -855,7 +875,7 @@ pub fn recover_leftovers(out: &Path, kind: Kind) {
         let semseq = is_kind
             && match kind {
                 Kind::Dir => only_semseq_files(&path),
-                Kind::File => tag == "partial" || is_semseq_mcap(&path) || is_npy_output(out, &path),
+                Kind::File => tag == "partial" || is_semseq_mcap(&path) || (npy && is_npy_output(out, &path)),
             };
         if !semseq {
             log::warn!(
@@ -1044,7 +1064,7 @@ mod tests {
         std::fs::write(foreign.join("mine.txt"), "user").unwrap();
         let alive_one = d.join(format!(".out.partial-{}", std::process::id()));
         std::fs::create_dir(&alive_one).unwrap();
-        recover_leftovers(&out, Kind::Dir);
+        recover_leftovers(&out, Kind::Dir, false);
         assert_eq!(std::fs::read_to_string(out.join(crate::format::QUERY_SIDECAR)).unwrap(), "old");
         assert!(!old.exists() && !partial.exists());
         assert!(foreign.join("mine.txt").exists() && alive_one.exists());

@@ -331,6 +331,15 @@ fn bad_descriptors_are_clear_errors_and_nothing_is_written() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.code() == Some(2) && e.contains("not a .npy array"), "{e}");
     assert_eq!(std::fs::read(&again).unwrap(), b"my notes");
+    // Only `semseq descriptors` replaces a .npy: another command's --force leaves a user's array.
+    let users = dir.join("users.npy");
+    write_npy(&users, 2, 2, &[1.0, 2.0, 3.0, 4.0]);
+    let before = std::fs::read(&users).unwrap();
+    let tiny = root().join("fixtures/models/tiny.onnx");
+    let o = semseq(&["attributes", arg(&reference), "--model", arg(&tiny), "-o", arg(&users), "--force"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(2) && e.contains("not a file semseq wrote"), "{e}");
+    assert_eq!(std::fs::read(&users).unwrap(), before);
     // The same rule for scene-attribute models.
     let attrs = dir.join("fm-attributes.mcap");
     let (code, e) = fails(
@@ -410,6 +419,12 @@ fn the_readme_descriptor_table_is_what_corridor_gives() {
         let line = text.lines().find(|l| l.starts_with("vanilla:") && l.contains("max F1")).unwrap().to_string();
         line.split("max F1 ").nth(1).unwrap()[..5].to_string()
     };
+    // The same through the two exported .npy files.
+    let (rn, qn) = (dir.join("ref.npy"), dir.join("query.npy"));
+    for (rec, npy) in [(&reference, &rn), (&query, &qn)] {
+        semseq_ok(&["descriptors", arg(rec), "--model", arg(&model()), "-o", arg(npy)]);
+    }
+    let via_npy = max_f1("npy", &["--descriptor", arg(&rn), "--query-descriptor", arg(&qn)]);
     let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
     let rows = [
         ("SeqSLAM's pixel differences (no `--descriptor`)", max_f1("sad", &[])),
@@ -419,8 +434,93 @@ fn the_readme_descriptor_table_is_what_corridor_gives() {
         ),
         ("the same with `--distance l2`", max_f1("l2", &["--descriptor", &m, "--distance", "l2"])),
     ];
+    assert_eq!(via_npy, rows[1].1, "the .npy pair gives what the model gives");
     for (what, f1) in rows {
         let row = format!("| {what} | {f1} |");
         assert!(readme.contains(&row), "README.md has no row {row:?}");
     }
+}
+
+/// With `--every 3` (and so rows of the `.npy` skipped): the three sources still agree.
+#[test]
+fn every_nth_frame_takes_the_matching_rows_of_each_source() {
+    let dir = common::temp_dir("descriptors-every");
+    let m = format!("model:{}", model().display());
+    let (rn, qn, rm, qm) = (dir.join("r.npy"), dir.join("q.npy"), dir.join("r.mcap"), dir.join("q.mcap"));
+    for (side, out) in [("reference", &rn), ("query", &qn), ("reference", &rm), ("query", &qm)] {
+        semseq_ok(&["descriptors", arg(&fixture(&format!("{side}.mcap"))), "--model", arg(&model()), "-o", arg(out)]);
+    }
+    let every = ["--every", "3", "--ds", "8", "--method", "vanilla"];
+    let outs = [dir.join("model"), dir.join("npy"), dir.join("mcap")];
+    run(&outs[0], &[&every[..], &["--descriptor", &m]].concat());
+    run(&outs[1], &[&every[..], &["--descriptor", arg(&rn), "--query-descriptor", arg(&qn)]].concat());
+    run(&outs[2], &[&every[..], &["--descriptor", arg(&rm), "--query-descriptor", arg(&qm)]].concat());
+    let read = |o: &Path| read_output(&o.join("query.semseq.mcap")).unwrap();
+    let base = read(&outs[0]);
+    let d = &base.matrices["difference"];
+    assert_eq!((d.width, d.height), (94, 92), "every third of 280 and 276 frames");
+    for o in &outs[1..] {
+        let other = read(o);
+        assert_eq!(
+            d.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            other.matrices["difference"].data.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            "{}",
+            o.display()
+        );
+        assert_eq!(base.matches, other.matches);
+    }
+}
+
+/// A descriptor recording that misses a frame, and a model whose descriptors are all zero.
+#[test]
+fn a_short_descriptor_recording_and_zero_model_outputs_are_refused() {
+    let dir = common::temp_dir("descriptors-short");
+    let reference = semseq::read_traversal(
+        &fixture("reference.mcap"),
+        &semseq::ReadOptions::default(),
+        &semseq::Params::preset(semseq::Preset::Paper).preprocess,
+    )
+    .unwrap();
+    let rows: Vec<(u64, u64, Vec<f32>)> = reference
+        .log_times
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| *k != 10)
+        .map(|(_, &t)| (t, t, vec![1.0, 2.0]))
+        .collect();
+    let rows: Vec<(u64, u64, &[f32])> = rows.iter().map(|(a, b, v)| (*a, *b, v.as_slice())).collect();
+    let short = dir.join("short.mcap");
+    semseq::output::recording::write_descriptor_file(&short, "/d", &Default::default(), &rows).unwrap();
+    let q = dir.join("q.npy");
+    write_npy(&q, 276, 2, &vec![1.0; 276 * 2]);
+    let e = run_fails(&dir, &["--descriptor", arg(&short), "--query-descriptor", arg(&q)]);
+    assert!(
+        e.contains("short.mcap")
+            && e.contains("279 descriptors on \"/d\", and 1 of the 280 frames of")
+            && e.contains("reference.mcap"),
+        "{e}"
+    );
+    let Some(mut python) = common::python_with("onnx") else { return };
+    let zero = dir.join("zero.onnx");
+    let script = format!(
+        r#"
+import onnx
+from onnx import helper, TensorProto
+x = helper.make_tensor_value_info('image', TensorProto.FLOAT, ['N', 3, 24, 32])
+y = helper.make_tensor_value_info('descriptor', TensorProto.FLOAT, ['N', 3])
+s = helper.make_node('ReduceSum', ['image', 'axes'], ['s'], keepdims=0)
+axes = helper.make_tensor('axes', TensorProto.INT64, [2], [2, 3])
+z = helper.make_tensor('z', TensorProto.FLOAT, [], [0.0])
+m = helper.make_node('Mul', ['s', 'z'], ['descriptor'])
+graph = helper.make_graph([s, m], 'zero', [x], [y], initializer=[axes, z])
+model = helper.make_model(graph, opset_imports=[helper.make_opsetid('', 13)])
+model.ir_version = 8
+onnx.save(model, {:?})
+"#,
+        zero.display().to_string()
+    );
+    let o = python.args(["-c", &script]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e = run_fails(&dir, &["--descriptor", &format!("model:{}", zero.display())]);
+    assert!(e.contains("zero.onnx") && e.contains("frame 0") && e.contains("all 3 values are zero"), "{e}");
 }
