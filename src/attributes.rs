@@ -183,12 +183,23 @@ pub fn run_model(
     max_frame_pixels: u64,
 ) -> Result<Vec<Vec<f64>>> {
     let raw = run_model_raw(model, path, topic, schema, frames, max_frame_pixels, "attributes")?;
-    crate::model::finish_outputs(raw, model.transform, model.dims).map_err(|(k, reason)| Error::BadModelOutput {
+    crate::model::finish_outputs(raw, model.transform, model.dims).map_err(bad_model_output(model, path, frames))
+}
+
+/// The error of a check of `model`'s outputs on `frames` of the recording `path` (`(frame,
+/// reason)`, as [`crate::model::finish_outputs`] gives it): names the file, the frame, its log
+/// time and the model.
+pub fn bad_model_output<'a>(
+    model: &'a ImageModel,
+    path: &'a Path,
+    frames: &'a [&RawMessage],
+) -> impl Fn((usize, String)) -> Error + 'a {
+    move |(k, reason)| Error::BadModelOutput {
         path: path.to_path_buf(),
         index: k,
         log_time: frames[k].log_time,
         reason: format!("model {}: {reason}", model.file_name()),
-    })
+    }
 }
 
 /// Decode `frames` to colour and run `model` on them (batches in parallel, a progress bar

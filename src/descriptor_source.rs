@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::descriptor::{check_vectors, Descriptors, Distance};
 use crate::error::{Error, Result};
-use crate::input::{RawMessage, Traversal};
+use crate::input::{ImageMessages, RawMessage, Traversal};
 use crate::model::ImageModel;
 
 /// A descriptor source, as `--descriptor` names it.
@@ -122,27 +122,34 @@ fn npy_descriptors(path: &Path, traversal: &Traversal, source: String) -> Result
     Ok(Descriptors { dims: a.cols, values, source, model: None })
 }
 
-/// `model` run on the traversal's kept frames, in colour: one checked vector per frame (of one
-/// length, finite, and not all zero for the cosine). Errors name the frame and its log time.
+/// `model` run on the traversal's kept frames, in colour: one checked vector per frame.
 fn model_descriptors(model: &ImageModel, traversal: &Traversal, distance: Distance) -> Result<Vec<Vec<f32>>> {
     let images = crate::input::traversal::reread_kept_frames(traversal)?;
     let frames: Vec<&RawMessage> = images.messages.iter().collect();
-    let path = &traversal.path;
+    describe_frames(model, &traversal.path, &images, &frames, traversal.max_frame_pixels, distance)
+}
+
+/// `model` run on `frames` (messages of `images`, from the recording `path`), in colour: one
+/// vector per frame, checked by [`check_model_outputs`] (of one length, finite, and not all
+/// zero for the cosine). Errors name the frame and its log time.
+pub fn describe_frames(
+    model: &ImageModel,
+    path: &Path,
+    images: &ImageMessages,
+    frames: &[&RawMessage],
+    max_frame_pixels: u64,
+    distance: Distance,
+) -> Result<Vec<Vec<f32>>> {
     let raw = crate::attributes::run_model_raw(
         model,
         path,
         &images.topic,
         images.schema,
-        &frames,
-        traversal.max_frame_pixels,
+        frames,
+        max_frame_pixels,
         "descriptors",
     )?;
-    check_model_outputs(model, &raw, distance).map_err(|(k, reason)| Error::BadModelOutput {
-        path: path.to_path_buf(),
-        index: k,
-        log_time: frames[k].log_time,
-        reason: format!("model {}: {reason}", model.file_name()),
-    })?;
+    check_model_outputs(model, &raw, distance).map_err(crate::attributes::bad_model_output(model, path, frames))?;
     Ok(raw)
 }
 
@@ -152,9 +159,11 @@ pub fn check_model_outputs(
     raw: &[Vec<f32>],
     distance: Distance,
 ) -> std::result::Result<(), (usize, String)> {
-    let dims = if model.dims == 0 { raw.first().map_or(0, Vec::len) } else { model.dims };
-    if let Some(k) = raw.iter().position(|r| r.len() != dims) {
-        return Err((k, format!("the model gave {} values for this frame and {dims} for the first", raw[k].len())));
+    let dims = crate::model::output_dims(raw, model.dims);
+    if let Some((k, e)) =
+        raw.iter().enumerate().find_map(|(k, r)| crate::model::check_length(r, dims).err().map(|e| (k, e)))
+    {
+        return Err((k, e));
     }
     for (k, r) in raw.iter().enumerate() {
         check_vectors(r, dims, distance).map_err(|(_, reason)| (k, reason))?;

@@ -72,15 +72,12 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     let images = crate::input::read_image_messages(&cfg.recording, &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
     let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
-    // Header times: the decoder's reading of each message (cheap next to the network).
-    let header_times: Vec<Option<u64>> = frames.iter().map(|m| image::header_time(images.schema, &m.data)).collect();
     let metadata = model.metadata(&cfg.recording, &images.topic, true);
     let labels = model.labels.clone().unwrap_or_default();
-    let rows: Vec<(u64, u64, &[f64])> = frames
-        .iter()
-        .zip(&header_times)
+    let rows: Vec<(u64, u64, &[f64])> = image::frame_stamps(images.schema, &frames)
+        .into_iter()
         .zip(&values)
-        .map(|((m, h), v)| (m.log_time, h.unwrap_or(m.log_time), v.as_slice()))
+        .map(|((log_time, stamp), v)| (log_time, stamp, v.as_slice()))
         .collect();
     crate::output::recording::write_attribute_file(target.staging(), &cfg.topic, &labels, &metadata, &rows)?;
     target.commit(&[])?;

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use crate::attributes::run_model_raw;
+use crate::descriptor_source::describe_frames;
 use crate::error::{Error, Result};
 use crate::input::image;
 use crate::input::{RawMessage, ReadOptions};
@@ -100,25 +100,10 @@ pub fn compute_descriptors(cfg: &DescriptorsConfig) -> Result<DescriptorsReport>
     let images = crate::input::read_image_messages(&cfg.recording, &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().collect();
     let inference = std::time::Instant::now();
-    let raw = run_model_raw(
-        &model,
-        &cfg.recording,
-        &images.topic,
-        images.schema,
-        &frames,
-        cfg.max_frame_pixels,
-        "descriptors",
-    )?;
-    let inference_seconds = inference.elapsed().as_secs_f64();
     // Finite values of one length; zero vectors are kept (an l2 run can use them).
-    crate::descriptor_source::check_model_outputs(&model, &raw, crate::descriptor::Distance::L2).map_err(
-        |(k, reason)| Error::BadModelOutput {
-            path: cfg.recording.clone(),
-            index: k,
-            log_time: frames[k].log_time,
-            reason: format!("model {}: {reason}", model.file_name()),
-        },
-    )?;
+    let l2 = crate::descriptor::Distance::L2;
+    let raw = describe_frames(&model, &cfg.recording, &images, &frames, cfg.max_frame_pixels, l2)?;
+    let inference_seconds = inference.elapsed().as_secs_f64();
     let dims = raw.first().map_or(0, Vec::len);
     match format {
         DescriptorFormat::Npy => {
@@ -127,13 +112,10 @@ pub fn compute_descriptors(cfg: &DescriptorsConfig) -> Result<DescriptorsReport>
                 .map_err(|source| Error::Write { path: target.staging().to_path_buf(), source })?;
         }
         DescriptorFormat::Mcap => {
-            let header_times: Vec<Option<u64>> =
-                frames.iter().map(|m| image::header_time(images.schema, &m.data)).collect();
-            let rows: Vec<(u64, u64, &[f32])> = frames
-                .iter()
-                .zip(&header_times)
+            let rows: Vec<(u64, u64, &[f32])> = image::frame_stamps(images.schema, &frames)
+                .into_iter()
                 .zip(&raw)
-                .map(|((m, h), v)| (m.log_time, h.unwrap_or(m.log_time), v.as_slice()))
+                .map(|((log_time, stamp), v)| (log_time, stamp, v.as_slice()))
                 .collect();
             let metadata = model.metadata(&cfg.recording, &images.topic, false);
             crate::output::recording::write_descriptor_file(target.staging(), &cfg.topic, &metadata, &rows)?;

@@ -549,20 +549,19 @@ impl ImageModel {
         image_topic: &str,
         transform: bool,
     ) -> std::collections::BTreeMap<String, String> {
-        let model = self;
         let mut m = std::collections::BTreeMap::new();
-        m.insert("model".to_string(), model.file_name());
-        m.insert("model_sha256".to_string(), model.sha256.clone());
-        let (h, w) = model.input_size;
+        m.insert("model".to_string(), self.file_name());
+        m.insert("model_sha256".to_string(), self.sha256.clone());
+        let (h, w) = self.input_size;
         let mut pre = serde_json::json!({
-        "decode": "RGB, 8 bits",
-        "resize": "bilinear, antialiased (Pillow Image.resize BILINEAR, as torchvision Resize((H, W)) on PIL images); none at the input size",
-        "input_size": [h, w],
-        "scale": "1/255",
-        "mean": model.mean,
-        "std": model.std,
-        "layout": "NCHW float32",
-        "transform": model.transform.name(),
+            "decode": "RGB, 8 bits",
+            "resize": "bilinear, antialiased (Pillow Image.resize BILINEAR, as torchvision Resize((H, W)) on PIL images); none at the input size",
+            "input_size": [h, w],
+            "scale": "1/255",
+            "mean": self.mean,
+            "std": self.std,
+            "layout": "NCHW float32",
+            "transform": self.transform.name(),
         });
         if !transform {
             pre.as_object_mut().expect("an object").remove("transform");
@@ -570,7 +569,7 @@ impl ImageModel {
         m.insert("preprocessing".to_string(), pre.to_string());
         m.insert("source_recording".to_string(), crate::display::file_name(recording));
         m.insert("image_topic".to_string(), image_topic.to_string());
-        m.insert("backend".to_string(), model.backend.to_string());
+        m.insert("backend".to_string(), self.backend.to_string());
         m.insert("semseq_version".to_string(), env!("CARGO_PKG_VERSION").to_string());
         m
     }
@@ -684,18 +683,34 @@ pub fn finish_outputs(
     transform: Transform,
     dims: usize,
 ) -> std::result::Result<Vec<Vec<f64>>, (usize, String)> {
-    let dims = if dims == 0 { raw.first().map_or(0, |r| r.len()) } else { dims };
+    let dims = output_dims(&raw, dims);
     raw.into_iter()
         .enumerate()
         .map(|(k, r)| {
-            if r.len() != dims {
-                return Err((k, format!("the model gave {} values for this frame and {dims} for the first", r.len())));
-            }
+            check_length(&r, dims).map_err(|e| (k, e))?;
             let v = transform.apply(&r.iter().map(|&x| f64::from(x)).collect::<Vec<_>>());
             check_probabilities(&v, transform).map_err(|e| (k, e))?;
             Ok(v)
         })
         .collect()
+}
+
+/// D of a model's outputs: `dims` as the model fixes it, else (0) the first frame's count.
+pub fn output_dims(raw: &[Vec<f32>], dims: usize) -> usize {
+    if dims == 0 {
+        raw.first().map_or(0, Vec::len)
+    } else {
+        dims
+    }
+}
+
+/// A frame's output has the `dims` values of the others ([`output_dims`]).
+pub fn check_length(frame: &[f32], dims: usize) -> std::result::Result<(), String> {
+    if frame.len() == dims {
+        Ok(())
+    } else {
+        Err(format!("the model gave {} values for this frame and {dims} for the first", frame.len()))
+    }
 }
 
 /// The checks every attribute vector passes before the HMM: finite, in [0, 1], not all zero.

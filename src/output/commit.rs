@@ -339,15 +339,13 @@ pub fn is_semseq_mcap(path: &Path) -> bool {
     crate::input::header_library(path).is_some_and(|l| l == crate::format::LIBRARY)
 }
 
-/// Whether the file `file` at the output path `out` is a `.npy` array (`semseq descriptors -o
-/// DESC.npy`): `out` named `.npy` and `file` starting with numpy's magic. The format names no
-/// writer, so `--force` replaces any such file at a `.npy` output of `semseq descriptors` (and
-/// nothing else there; other commands' outputs are MCAP files).
-pub fn is_npy_output(out: &Path, file: &Path) -> bool {
+/// Whether `file` is a `.npy` array: it starts with numpy's magic. The format names no writer,
+/// so at a `.npy` output of `semseq descriptors` ([`Target::prepare_npy_file`]) `--force`
+/// replaces any such file (and nothing else there; other commands' outputs are MCAP files).
+pub fn is_npy_file(file: &Path) -> bool {
     use std::io::Read;
-    let named = out.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy"));
     let mut magic = [0u8; 6];
-    named && File::open(file).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && &magic == b"\x93NUMPY"
+    File::open(file).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && &magic == b"\x93NUMPY"
 }
 
 impl Target {
@@ -381,7 +379,7 @@ impl Target {
 
     /// [`Target::prepare_file`] for a `.npy` array (`semseq descriptors -o DESC.npy`): the format
     /// names no writer, so `--force` replaces an existing file there when it is a `.npy` array
-    /// ([`is_npy_output`]), and nothing else.
+    /// ([`is_npy_file`]), and nothing else.
     pub fn prepare_npy_file(
         out: &Path,
         setting: Setting,
@@ -488,7 +486,7 @@ impl Target {
         let owned = match self.kind {
             Kind::Dir => not_owned_dir(&self.path),
             Kind::File if is_semseq_mcap(&self.path) => None,
-            Kind::File if self.npy && is_npy_output(&self.path, &self.path) => None,
+            Kind::File if self.npy && is_npy_file(&self.path) => None,
             Kind::File if self.npy => Some(msg![
                 "it is not a .npy array (it does not start with numpy's magic); ",
                 Setting::Force,
@@ -875,7 +873,7 @@ pub fn recover_leftovers(out: &Path, kind: Kind, npy: bool) {
         let semseq = is_kind
             && match kind {
                 Kind::Dir => only_semseq_files(&path),
-                Kind::File => tag == "partial" || is_semseq_mcap(&path) || (npy && is_npy_output(out, &path)),
+                Kind::File => tag == "partial" || is_semseq_mcap(&path) || (npy && is_npy_file(&path)),
             };
         if !semseq {
             log::warn!(

@@ -70,23 +70,6 @@ fn vectors(path: &Path) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// onnxruntime's vectors for the frames of `frames` (tools/onnx_oracle.py).
-fn oracle(python: Command, model: &Path, frames: &Path, out: &Path, tensor: Option<&Path>) -> Vec<Vec<f64>> {
-    let mut cmd = python;
-    cmd.arg(root().join("tools/onnx_oracle.py")).arg(model).arg(frames).arg("--out").arg(out);
-    if let Some(t) = tensor {
-        cmd.arg("--tensor-out").arg(t);
-    }
-    run_ok(&mut cmd);
-    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(out).unwrap()).unwrap();
-    j["frames"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|f| f["values"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
-        .collect()
-}
-
 fn max_abs_diff(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     assert_eq!(a.len(), b.len());
     a.iter()
@@ -151,7 +134,7 @@ fn attributes_equal_onnxruntime_on_the_same_frames() {
             let out = case.join(format!("{model}.mcap"));
             run_ok(bin().arg("attributes").arg(&rec).arg("--model").arg(&onnx).arg("-o").arg(&out));
             let tensor = case.join(format!("{model}.npy"));
-            let expected = oracle(
+            let expected = common::onnx_oracle(
                 common::python_with("onnxruntime").unwrap(),
                 &onnx,
                 &frames,
@@ -213,7 +196,7 @@ fn the_onnxruntime_backend_matches_the_oracle_and_is_deterministic() {
             outs.push(out);
         }
         assert_eq!(std::fs::read(&outs[0]).unwrap(), std::fs::read(&outs[1]).unwrap(), "{model}: 1 vs 2 threads");
-        let expected = oracle(
+        let expected = common::onnx_oracle(
             common::python_with("onnxruntime").unwrap(),
             &onnx,
             &frames,
@@ -263,7 +246,13 @@ fn a_dynamic_model_takes_its_size_from_the_manifest_and_still_matches_onnxruntim
     std::fs::copy(models().join("tiny_dynamic_sized.json"), dir.join("dyn.json")).unwrap();
     let out = dir.join("dyn.mcap");
     run_ok(bin().arg("attributes").arg(&rec).arg("--model").arg(&bare).arg("-o").arg(&out));
-    let expected = oracle(common::python_with("onnxruntime").unwrap(), &bare, &frames, &dir.join("dyn.json.out"), None);
+    let expected = common::onnx_oracle(
+        common::python_with("onnxruntime").unwrap(),
+        &bare,
+        &frames,
+        &dir.join("dyn.json.out"),
+        None,
+    );
     let err = max_abs_diff(&vectors(&out), &expected);
     assert!(err <= 1e-4, "max |semseq - onnxruntime| = {err:e}");
 }

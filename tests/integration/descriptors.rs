@@ -61,26 +61,6 @@ fn read_npy(path: &Path) -> (usize, usize, Vec<f32>) {
     (a.rows, a.cols, a.values)
 }
 
-/// onnxruntime's raw outputs for the PNG frames of `dir` (tools/onnx_oracle.py), in file order.
-fn oracle(mut python: std::process::Command, frames: &Path, out: &Path) -> Vec<Vec<f64>> {
-    let o = python
-        .arg(root().join("tools/onnx_oracle.py"))
-        .arg(model())
-        .arg(frames)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "onnx_oracle.py: {}", String::from_utf8_lossy(&o.stderr));
-    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(out).unwrap()).unwrap();
-    j["frames"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|f| f["values"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
-        .collect()
-}
-
 /// The corridor frames of `side` as PNG files in `dir/side` (the same pixels for semseq and
 /// Pillow: no JPEG decoder in between), packed into `dir/side.mcap`.
 fn corridor_pngs(corridor: &Path, side: &str, dir: &Path) -> (PathBuf, PathBuf) {
@@ -113,8 +93,14 @@ fn difference_rows_are_one_minus_cos_of_onnxruntime_descriptors() {
     let m = format!("model:{}", model().display());
     let args = ["run", "--reference", arg(&ref_rec), "--query", arg(&query_rec), "--out", arg(&out)];
     semseq_ok(&[&args[..], &["--no-rrd", "--method", "vanilla", "--ds", "10", "--descriptor", &m]].concat());
-    let r = oracle(python, &ref_frames, &dir.join("ref.json"));
-    let q = oracle(common::python_with("onnxruntime").unwrap(), &query_frames, &dir.join("query.json"));
+    let r = common::onnx_oracle(python, &model(), &ref_frames, &dir.join("ref.json"), None);
+    let q = common::onnx_oracle(
+        common::python_with("onnxruntime").unwrap(),
+        &model(),
+        &query_frames,
+        &dir.join("query.json"),
+        None,
+    );
     assert_eq!((r.len(), q.len(), r[0].len()), (111, 111, 16));
     let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
     let d = &read_output(&out.join("query.semseq.mcap")).unwrap().matrices["difference"];

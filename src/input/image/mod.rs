@@ -163,6 +163,14 @@ pub fn header_time(schema: ImageSchema, data: &[u8]) -> Option<u64> {
     payload(schema, data).ok().and_then(|p| p.header_time)
 }
 
+/// `(log time, header stamp)` of each frame, the stamp its log time where the message has none:
+/// what the vectors a model computes from the frames are written at (`semseq attributes`,
+/// `semseq descriptors`). The header is read without decoding the pixels (cheap next to the
+/// network).
+pub fn frame_stamps(schema: ImageSchema, frames: &[&crate::input::RawMessage]) -> Vec<(u64, u64)> {
+    frames.iter().map(|m| (m.log_time, header_time(schema, &m.data).unwrap_or(m.log_time))).collect()
+}
+
 /// Parse one message of a recognised schema with its [`wire`] reader: its header time and its
 /// pixels. A message that is not of its schema is `not a <schema> message: <why>`.
 fn payload(schema: ImageSchema, data: &[u8]) -> Result<Parsed<'_>, String> {

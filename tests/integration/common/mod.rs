@@ -84,6 +84,31 @@ pub fn python_with(modules: &str) -> Option<std::process::Command> {
     None
 }
 
+/// onnxruntime's vectors for the frames of `frames` (`tools/onnx_oracle.py` run by `python`, its
+/// JSON written to `out`; with `tensor`, the input tensors too), in file order.
+pub fn onnx_oracle(
+    mut python: std::process::Command,
+    model: &Path,
+    frames: &Path,
+    out: &Path,
+    tensor: Option<&Path>,
+) -> Vec<Vec<f64>> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    python.arg(root.join("tools/onnx_oracle.py")).arg(model).arg(frames).arg("--out").arg(out);
+    if let Some(t) = tensor {
+        python.arg("--tensor-out").arg(t);
+    }
+    let o = python.output().unwrap();
+    assert!(o.status.success(), "{python:?}: {}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(out).unwrap()).unwrap();
+    j["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["values"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
+        .collect()
+}
+
 /// Run the `semseq` binary with `args`.
 pub fn semseq(args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_semseq")).args(args).output().expect("run semseq")
