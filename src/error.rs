@@ -225,6 +225,16 @@ pub enum Error {
         /// The file or directory the error is about.
         path: PathBuf,
     },
+    /// A ROS bag or a folder of recordings that cannot be read as one: a bag directory without
+    /// `metadata.yaml` or with a listed split file missing, a damaged sqlite3 file, a ROS 1 bag
+    /// with a malformed record (see docs/inputs.md). The message names the file.
+    #[error("{path}: {reason}", path = display_path(.path))]
+    Bag {
+        /// The file or directory the error is about.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
     /// An invalid parameter or request whose message names no setting (e.g. the semantic method
     /// without the reference attributes, images of two sizes).
     #[error("invalid parameter: {0}")]

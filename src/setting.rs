@@ -112,6 +112,12 @@ pub enum Setting {
     Reference,
     /// [`RunConfig::query`](crate::command::run::RunConfig::query), the query recording.
     Query,
+    /// The reference's time window (`InputSpec::window` of `RunConfig::reference`).
+    ReferenceRange,
+    /// The query's time window (`InputSpec::window` of `RunConfig::query`).
+    QueryRange,
+    /// Copying the input recordings into the sidecars (`RunConfig::embed`).
+    Embed,
     /// [`RunConfig::attributes`](crate::command::run::RunConfig::attributes) when it names a file.
     Attributes,
     /// [`RunConfig::attributes`](crate::command::run::RunConfig::attributes) when it names an
@@ -194,6 +200,9 @@ impl Setting {
             Setting::SkipBadFrames => "skip_bad_frames",
             Setting::Reference => "reference",
             Setting::Query => "query",
+            Setting::ReferenceRange => "reference.window",
+            Setting::QueryRange => "query.window",
+            Setting::Embed => "embed",
             Setting::Attributes => "attributes",
             Setting::AttributeModel => "attributes (model)",
             Setting::Recording => "recording",

@@ -69,7 +69,7 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     let clock = std::time::Instant::now();
     let model = ImageModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
     let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
-    let images = crate::input::read_image_messages(&cfg.recording, &opts)?;
+    let images = crate::input::read_image_messages(&crate::input::InputSpec::file(&cfg.recording), &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
     let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
     let metadata = model.metadata(&cfg.recording, &images.topic, true);

@@ -97,7 +97,7 @@ pub fn compute_descriptors(cfg: &DescriptorsConfig) -> Result<DescriptorsReport>
     let clock = std::time::Instant::now();
     let model = ImageModel::load_with(&cfg.model, None, &cfg.backend)?;
     let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
-    let images = crate::input::read_image_messages(&cfg.recording, &opts)?;
+    let images = crate::input::read_image_messages(&crate::input::InputSpec::file(&cfg.recording), &opts)?;
     let frames: Vec<&RawMessage> = images.messages.iter().collect();
     let inference = std::time::Instant::now();
     // Finite values of one length; zero vectors are kept (an l2 run can use them).

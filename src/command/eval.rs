@@ -141,8 +141,8 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     // side by arithmetic on the skipped list, so that nothing is sized by the metadata's counts.
     let query_kept: Vec<usize> = (0..n_query).filter(|i| q_skip.binary_search(i).is_err()).collect();
     let reference_kept = |r: usize| r_skip.binary_search(&r).is_err().then(|| r - r_skip.partition_point(|&s| s < r));
-    let truth =
-        ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept);
+    let truth = ground_truth::load(&cfg.ground_truth, &crate::input::InputSpec::file(query), n_query, n_reference)?
+        .remap_with(&query_kept, reference_kept);
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
     let methods = run
         .methods

@@ -31,6 +31,11 @@ use crate::input::Recording;
 pub struct RecordingInfo {
     /// The file as the user named it.
     pub file: String,
+    /// What the input is when it is not one MCAP file (a ROS 2 bag directory, a ROS 1 bag, a
+    /// directory of MCAP files): it was read as one in-memory MCAP, whose size, library and
+    /// summary the other fields describe. Left out of `--json` for an MCAP file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub container: Option<String>,
     /// The file's length in bytes.
     pub size_bytes: u64,
     /// Header `profile` (e.g. `ros2`; empty for none) and `library` (the writer).
@@ -247,12 +252,14 @@ fn recorded_format(schema: &str, message_encoding: &str, data: &[u8]) -> Option<
 /// Describe a recording. Errors only when the file cannot be opened or is not MCAP; damage
 /// further in is reported in [`RecordingInfo::warnings`].
 pub fn describe(path: &Path) -> Result<RecordingInfo> {
-    Ok(RecordingInfo::from_survey(survey::survey(path)?))
+    describe_recording(&crate::input::container::open_path(path)?)
 }
 
 /// [`describe`] of a recording already open (or held in memory: [`Recording::from_bytes`]).
 pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
-    Ok(RecordingInfo::from_survey(survey::survey_recording(rec)?))
+    let mut info = RecordingInfo::from_survey(survey::survey_recording(rec)?);
+    info.container = rec.container().map(str::to_string);
+    Ok(info)
 }
 
 impl From<SummaryFacts> for SummaryInfo {
@@ -396,6 +403,7 @@ impl RecordingInfo {
             .collect();
         RecordingInfo {
             file: survey.path.display().to_string(),
+            container: None,
             size_bytes: survey.size_bytes,
             profile: survey.profile,
             library: survey.library,
@@ -521,6 +529,13 @@ impl RecordingInfo {
             format_size(self.size_bytes),
             self.library
         )?;
+        if let Some(c) = &self.container {
+            writeln!(
+                f,
+                "container:   {}, read as one in-memory MCAP (the size, library and summary above and below are that copy's)",
+                crate::display::display_name(c)
+            )?;
+        }
         let s = &self.summary;
         if s.present {
             let comp: Vec<&str> =

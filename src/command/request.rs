@@ -11,7 +11,7 @@ use crate::descriptor_source::DescriptorSource;
 use crate::display::file_name;
 use crate::error::{Error, Result};
 use crate::input::ground_truth::GroundTruthSource;
-use crate::input::{read_traversal, ReadOptions, SourceCrop, Traversal};
+use crate::input::{read_traversal, InputSpec, ReadOptions, SourceCrop, Traversal};
 use crate::output::commit::Input;
 use crate::output::sidecar::ChunkCompression;
 use crate::params::Params;
@@ -25,10 +25,10 @@ pub use crate::output::DEFAULT_RRD_MAX_SIDE;
 /// A validated `semseq run` request.
 #[derive(Debug, Clone)]
 pub struct RunConfig {
-    /// The reference (database) recording.
-    pub reference: PathBuf,
-    /// The query recording.
-    pub query: PathBuf,
+    /// The reference (database) recording: one or more files and an optional time window.
+    pub reference: InputSpec,
+    /// The query recording: one or more files and an optional time window.
+    pub query: InputSpec,
     /// The output directory (created; replaced only with `force`).
     pub out: PathBuf,
     /// The methods run, in order (vanilla before semantic for both).
@@ -120,7 +120,7 @@ impl RunConfig {
     /// default: topics found automatically, recorded attributes, no ground truth, no
     /// `--skip-bad-frames` or `--jpeg-scaled-decode`, sidecars only (no `--embed`, no `.rrd`),
     /// no `--force`, the whole matrix at once. Set fields with struct update syntax.
-    pub fn new(reference: PathBuf, query: PathBuf, out: PathBuf, methods: Vec<Method>, params: Params) -> Self {
+    pub fn new(reference: InputSpec, query: InputSpec, out: PathBuf, methods: Vec<Method>, params: Params) -> Self {
         RunConfig {
             reference,
             query,
@@ -154,7 +154,10 @@ impl RunConfig {
 impl RunConfig {
     /// The files this run reads, which its outputs may never replace or remove.
     pub fn inputs(&self) -> Vec<Input> {
-        let mut v = vec![Input::new(Setting::Reference, &self.reference), Input::new(Setting::Query, &self.query)];
+        let mut v = Vec::new();
+        for (setting, spec) in [(Setting::Reference, &self.reference), (Setting::Query, &self.query)] {
+            v.extend(spec.paths.iter().map(|p| Input::new(setting, p)));
+        }
         if let Some(p) = &self.segments {
             v.push(Input::new(Setting::Segments, p));
         }
@@ -208,6 +211,21 @@ impl RunConfig {
                     Setting::SourceCrop,
                     format!(" {x0},{y0},{x1},{y1}: expected x0 <= x1 and y0 <= y1 (inclusive corners)")
                 ]));
+            }
+        }
+        if self.embed {
+            for (setting, spec) in [(Setting::Reference, &self.reference), (Setting::Query, &self.query)] {
+                if !spec.is_plain_mcap() {
+                    return Err(Error::InvalidSetting(crate::msg![
+                        Setting::Embed,
+                        " copies one MCAP file into each sidecar: it does not apply to ",
+                        setting,
+                        format!(
+                            " {} (a bag, several files or a time window); convert it to one MCAP file first",
+                            crate::display::display_path(&spec.display_name())
+                        )
+                    ]));
+                }
             }
         }
         if self.block_queries.is_some() && self.params.difference.offset > 0 {
@@ -351,7 +369,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         max_frame_pixels: cfg.max_frame_pixels,
         source_crop: cfg.source_crop,
     };
-    log::info!("reading {}", crate::display::display_path(&cfg.reference));
+    log::info!("reading {}", crate::display::display_path(&cfg.reference.display_name()));
     let mut reference = read_traversal(&cfg.reference, &ref_opts, &cfg.params.preprocess)?;
     if semantic && !cfg.attributes.needs_channel() {
         let source =
@@ -360,7 +378,7 @@ pub fn read_inputs(cfg: &RunConfig) -> Result<(Traversal, Traversal)> {
         reference.attributes = Some(source.compute(&reference)?);
         log::info!("attributes from {}: {:.2?}", source.name(), clock.elapsed());
     }
-    log::info!("reading {}", crate::display::display_path(&cfg.query));
+    log::info!("reading {}", crate::display::display_path(&cfg.query.display_name()));
     let mut query = read_traversal(&cfg.query, &query_opts, &cfg.params.preprocess)?;
     // A sequence of ds frames must fit in both traversals (OpenSeqSLAM's search has no
     // trajectory otherwise: every match would be undefined).

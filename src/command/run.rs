@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth};
 use crate::format::{run_keys, QUERY_SIDECAR, REFERENCE_SIDECAR, RRD_FILE};
 use crate::input::ground_truth;
-use crate::input::Traversal;
+use crate::input::{InputSpec, Traversal};
 use crate::output::commit::Target;
 use crate::output::sidecar::{self, ChunkCompression};
 use crate::params::Params;
@@ -85,8 +85,18 @@ fn run_metadata(
     put("preset", cfg.params.preset.name().into());
     put(run_keys::METHODS, cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(","));
     put(run_keys::PARAMETERS, serde_json::to_string(&cfg.params).expect("params serialise"));
-    put("reference_file", file_name(&cfg.reference));
-    put("query_file", file_name(&cfg.query));
+    put("reference_file", file_name(cfg.reference.first()));
+    put("query_file", file_name(cfg.query.first()));
+    // Only when set, so that runs on one recording keep their metadata (and the goldens) as before.
+    for (side, spec) in [("reference", &cfg.reference), ("query", &cfg.query)] {
+        if spec.paths.len() > 1 {
+            let names: Vec<String> = spec.paths.iter().map(|p| file_name(p)).collect();
+            put(&format!("{side}_files"), serde_json::to_string(&names).expect("names serialise"));
+        }
+        if let Some(w) = &spec.window {
+            put(&format!("{side}_range"), w.text.clone());
+        }
+    }
     put("reference_image_topic", reference.image_topic.clone());
     put("query_image_topic", query.image_topic.clone());
     put(run_keys::REFERENCE_FRAMES, reference.log_times.len().to_string());
@@ -255,8 +265,8 @@ struct Sides<'a> {
 
 impl Sides<'_> {
     /// The input recording to copy into a sidecar (`embed`), if any.
-    fn embed<'p>(&self, p: &'p Path) -> Option<&'p Path> {
-        self.cfg.embed.then_some(p)
+    fn embed<'p>(&self, input: &'p InputSpec) -> Option<&'p Path> {
+        self.cfg.embed.then_some(input.first())
     }
 
     fn compression(&self) -> ChunkCompression {
@@ -429,7 +439,11 @@ fn write_rrd(
     use crate::output::rrd;
     use crate::pipeline::TraversalView;
     let params = serde_json::to_string(&cfg.params).expect("params serialise");
-    let id = fnv1a(&[file_name(&cfg.reference).as_bytes(), file_name(&cfg.query).as_bytes(), params.as_bytes()]);
+    let id = fnv1a(&[
+        file_name(cfg.reference.first()).as_bytes(),
+        file_name(cfg.query.first()).as_bytes(),
+        params.as_bytes(),
+    ]);
     let recording_id = format!("semseq-{id:016x}");
     let difference_label = descriptor_label(cfg, reference, query);
     let input = rrd::RrdInput {

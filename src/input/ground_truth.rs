@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use super::container::{open_input, InputSpec};
 use super::{Recording, Traversal};
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
@@ -152,7 +153,12 @@ impl GroundTruthRows {
     /// The `semseq.GroundTruth` channel of an MCAP recording (found by schema name, else by topic
     /// `/semseq/ground_truth` or `/ground_truth`).
     pub fn read_channel(path: &Path) -> Result<Self> {
-        let rec = Recording::open(path)?;
+        Self::read_recording_channel(&Recording::open(path)?)
+    }
+
+    /// [`GroundTruthRows::read_channel`] of a recording already open.
+    pub fn read_recording_channel(rec: &Recording) -> Result<Self> {
+        let path = rec.path();
         let channels = rec.channels()?;
         let ch = channels
             .values()
@@ -219,17 +225,17 @@ impl GroundTruthRows {
 
 /// The rows `source` names, not yet checked against the frame counts (`None` for
 /// `identity`, which has none): `query` is the query recording.
-pub fn rows(source: &GroundTruthSource, query: &Path) -> Result<Option<GroundTruthRows>> {
+pub fn rows(source: &GroundTruthSource, query: &InputSpec) -> Result<Option<GroundTruthRows>> {
     match source {
         GroundTruthSource::Identity => Ok(None),
-        GroundTruthSource::QueryChannel => GroundTruthRows::read_channel(query).map(Some),
+        GroundTruthSource::QueryChannel => GroundTruthRows::read_recording_channel(&open_input(query)?).map(Some),
         GroundTruthSource::File(p) => GroundTruthRows::read_file(p).map(Some),
     }
 }
 
 /// Load the ground truth `source` names; `query` is the query recording and `n_*` the
 /// recorded frame counts (for `identity`, and every index is checked against them).
-pub fn load(source: &GroundTruthSource, query: &Path, n_query: usize, n_reference: usize) -> Result<GroundTruth> {
+pub fn load(source: &GroundTruthSource, query: &InputSpec, n_query: usize, n_reference: usize) -> Result<GroundTruth> {
     match rows(source, query)? {
         None => Ok(GroundTruth::identity(n_query, n_reference)),
         Some(rows) => rows.within(n_query, Some(n_reference)),
@@ -239,8 +245,8 @@ pub fn load(source: &GroundTruthSource, query: &Path, n_query: usize, n_referenc
 /// The ground truth an import wrote (channel `/semseq/ground_truth` with schema
 /// `semseq.GroundTruth`), if the recording has it. Its rows are checked against the frame counts
 /// by the caller ([`GroundTruthRows::within`]).
-pub fn query_channel(path: &Path) -> Result<Option<GroundTruthRows>> {
-    let rec = Recording::open(path)?;
+pub fn query_channel(query: &InputSpec) -> Result<Option<GroundTruthRows>> {
+    let rec = open_input(query)?;
     let has_channel = rec
         .channels()?
         .values()
@@ -248,7 +254,7 @@ pub fn query_channel(path: &Path) -> Result<Option<GroundTruthRows>> {
     if !has_channel {
         return Ok(None);
     }
-    GroundTruthRows::read_channel(path).map(Some)
+    GroundTruthRows::read_recording_channel(&rec).map(Some)
 }
 
 /// The rows of a ground-truth file, read (and its syntax checked) before the heavy work of a
@@ -274,11 +280,11 @@ pub fn resolve(
     let (n_query, n_reference) = (recorded(query), recorded(reference));
     let truth = match (source, early) {
         (_, Some(rows)) => Some(rows.within(n_query, Some(n_reference))?),
-        (None, None) => match query_channel(&query.path)? {
+        (None, None) => match query_channel(&query.input)? {
             Some(rows) => Some(rows.within(n_query, Some(n_reference))?),
             None => None,
         },
-        (Some(src), None) => Some(load(src, &query.path, n_query, n_reference)?),
+        (Some(src), None) => Some(load(src, &query.input, n_query, n_reference)?),
     };
     Ok(truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index)))
 }

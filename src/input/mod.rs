@@ -5,6 +5,8 @@
 //! preprocesses the frames in parallel, and pairs every attribute vector with the image of the
 //! same log time (else of the same header time). Only this module knows MCAP on the way in:
 //!
+//! - [`container`]: what the user named (MCAP files, ROS 2 bag directories, ROS 1 bags, a time
+//!   window) and the one opener of a user's recording ([`open_input`]);
 //! - [`recording`]: the container ([`Recording`]: mmap, chunk-size guard, summary, streaming,
 //!   metadata), a whole-recording copy ([`recording::for_each_part`]) and the header's writing
 //!   library ([`header_library`]);
@@ -18,6 +20,7 @@
 //!   segmentation file.
 
 pub mod attributes;
+pub mod container;
 pub mod descriptors;
 pub mod ground_truth;
 pub mod image;
@@ -28,6 +31,7 @@ pub mod survey;
 pub mod traversal;
 
 pub use attributes::{read_attribute_file, Attributes};
+pub use container::{open_input, InputSpec, TimeWindow};
 pub use recording::{check_regular_file, header_library, RawMessage, Recording, MCAP_MAGIC};
 pub use traversal::{
     image_messages, read_image_messages, read_recording, read_traversal, ImageMessages, ReadOptions, SkippedFrame,

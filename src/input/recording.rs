@@ -41,6 +41,9 @@ pub struct Recording {
     summary_unused: Option<String>,
     /// The longest record the reader accepts (see [`check_chunk_sizes`]).
     record_limit: usize,
+    /// What the user named, when it is not one MCAP file read as it is (a bag, several files,
+    /// a time window: transcoded by [`crate::input::container::open_input`]).
+    container: Option<String>,
 }
 
 /// Largest chunk the reader decompresses: above both 1 GiB and 1000 times its compressed size,
@@ -166,12 +169,30 @@ impl Recording {
                 Err(source) => return Err(Error::Mcap { path: path.to_path_buf(), source }),
             }
         };
-        Ok(Recording { path: path.to_path_buf(), mmap, summary, truncated, summary_unused, record_limit })
+        Ok(Recording {
+            path: path.to_path_buf(),
+            mmap,
+            summary,
+            truncated,
+            summary_unused,
+            record_limit,
+            container: None,
+        })
     }
 
     /// The file as the user named it (or the name given to [`Recording::from_bytes`]).
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// What the recording was transcoded from (e.g. `ROS 1 bag`), when it was.
+    pub fn container(&self) -> Option<&str> {
+        self.container.as_deref()
+    }
+
+    /// Record what the recording was transcoded from ([`Recording::container`]).
+    pub fn set_container(&mut self, what: String) {
+        self.container = Some(what);
     }
 
     /// The summary section, when the file has one.

@@ -70,7 +70,7 @@ pub struct SummaryFacts {
 /// [`survey_recording`] of the file at `path`. Errors only when the file cannot be opened or is
 /// not MCAP (or its header cannot be read); damage further in is in [`Survey::warnings`].
 pub fn survey(path: &Path) -> Result<Survey> {
-    survey_recording(&Recording::open(path)?)
+    survey_recording(&crate::input::container::open_path(path)?)
 }
 
 /// Survey a recording already open (or held in memory: [`Recording::from_bytes`]).

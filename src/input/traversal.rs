@@ -12,6 +12,7 @@ use super::attributes::{attribute_channel, read_attributes, Attributes};
 use super::image::{self, ImageSchema};
 use super::recording::{describe_channel, RawMessage, Recording};
 use crate::error::{Error, Result};
+use crate::input::container::{open_input, InputSpec};
 use crate::params::PreprocessParams;
 use crate::preprocess::preprocess_owned;
 use crate::types::GreyImage;
@@ -19,8 +20,10 @@ use crate::types::GreyImage;
 /// One traversal, ready for the numeric stages.
 #[derive(Debug, Clone)]
 pub struct Traversal {
-    /// The file as the user named it.
+    /// The file as the user named it (for several files, their names joined by ` + `).
     pub path: PathBuf,
+    /// What the user named ([`InputSpec`]): what stages that read the recording again open.
+    pub input: InputSpec,
     /// The image channel read.
     pub image_topic: String,
     /// Log time of each kept frame (ns).
@@ -186,8 +189,10 @@ fn pick_image_channel(
 }
 
 /// Read and preprocess one traversal.
-pub fn read_traversal(path: &Path, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
-    read_recording(&Recording::open(path)?, opts, pre)
+pub fn read_traversal(input: &InputSpec, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
+    let mut t = read_recording(&open_input(input)?, opts, pre)?;
+    t.input = input.clone();
+    Ok(t)
 }
 
 /// [`read_traversal`] of a recording already open (or held in memory: [`Recording::from_bytes`]).
@@ -240,6 +245,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     let (images, normalised) = kept.processed.into_iter().unzip();
     Ok(Traversal {
         path: path.to_path_buf(),
+        input: InputSpec::file(path),
         image_topic,
         log_times: kept.log_times,
         header_times: kept.header_times,
@@ -572,7 +578,7 @@ pub struct ImageMessages {
 /// recording changed since the traversal was read.
 pub fn reread_kept_frames(traversal: &Traversal) -> Result<ImageMessages> {
     let opts = ReadOptions { image_topic: Some(traversal.image_topic.clone()), ..ReadOptions::default() };
-    let all = read_image_messages(&traversal.path, &opts)?;
+    let all = read_image_messages(&traversal.input, &opts)?;
     // Frame k of the traversal is message recorded_index[k] * every of the channel.
     let wanted: Vec<usize> = traversal.recorded_index.iter().map(|&i| i * traversal.every).collect();
     let mut messages = Vec::with_capacity(wanted.len());
@@ -597,8 +603,8 @@ pub fn reread_kept_frames(traversal: &Traversal) -> Result<ImageMessages> {
 
 /// [`image_messages`] of the recording at `path`: what re-reads a traversal's frames in colour
 /// (an attribute model's input, [`crate::attributes::ModelSource`], `semseq attributes`).
-pub fn read_image_messages(path: &Path, opts: &ReadOptions) -> Result<ImageMessages> {
-    image_messages(&Recording::open(path)?, opts)
+pub fn read_image_messages(input: &InputSpec, opts: &ReadOptions) -> Result<ImageMessages> {
+    image_messages(&open_input(input)?, opts)
 }
 
 /// The image channel of `rec` that `opts` names (or the only one) and its messages.

@@ -21,12 +21,13 @@ use semseq::descriptor::Distance;
 use semseq::descriptor_source::DescriptorSource;
 use semseq::error::{Error, Result};
 use semseq::input::ground_truth::GroundTruthSource;
-use semseq::input::SourceCrop;
+use semseq::input::{InputSpec, SourceCrop, TimeWindow};
 use semseq::model::{Backend, Transform};
 use semseq::output::sidecar::ChunkCompression;
 use semseq::params::{
     Arithmetic, Decoding, DifferenceScale, NormMode, Params, Preset, ReportedIndex, VarianceRule, ZeroVariance,
 };
+use semseq::setting::Setting;
 use semseq::types::Method;
 
 /// A value parser for one of the library's named choices: the names are listed in `--help` and
@@ -314,12 +315,22 @@ pub enum MethodArg {
 #[derive(Debug, Args)]
 /// The inputs and options `semseq run` and `semseq sweep` share.
 pub struct CommonArgs {
-    /// The reference (database) traversal: an MCAP recording with images and scene attributes.
-    #[arg(long, value_name = "REF.mcap")]
-    pub reference: PathBuf,
-    /// The query traversal: an MCAP recording with images.
-    #[arg(long, value_name = "QUERY.mcap")]
-    pub query: PathBuf,
+    /// The reference (database) traversal: an MCAP file, a ROS 2 bag directory (mcap or sqlite3
+    /// storage), a directory of .mcap files or a ROS 1 .bag; repeat the flag to read several as
+    /// one traversal, merged by log time (docs/inputs.md).
+    #[arg(long, value_name = "REF", required = true)]
+    pub reference: Vec<PathBuf>,
+    /// The query traversal: the same forms as --reference.
+    #[arg(long, value_name = "QUERY", required = true)]
+    pub query: Vec<PathBuf>,
+    /// Read only the reference's messages with START <= log time < END: seconds from its first
+    /// message (either end may be omitted, e.g. 10..25.5, 10.., ..60), or absolute Unix seconds
+    /// with the suffix u (1700000000.5u..).
+    #[arg(long, value_name = "START..END", allow_hyphen_values = true)]
+    pub reference_range: Option<String>,
+    /// The query's time window, as --reference-range.
+    #[arg(long, value_name = "START..END", allow_hyphen_values = true)]
+    pub query_range: Option<String>,
     /// Which contrast enhancement: the HMM segment (semantic), the fixed window R (vanilla), or both.
     #[arg(long, value_enum, default_value = "both")]
     pub method: MethodArg,
@@ -729,7 +740,13 @@ impl CommonArgs {
             ));
         }
         // The library's defaults, and what the flags set.
-        let mut cfg = RunConfig::new(self.reference, self.query, out, methods, p);
+        let spec = |paths: Vec<PathBuf>, range: Option<String>, setting: Setting| -> Result<InputSpec> {
+            let window = range.map(|r| TimeWindow::parse(&r, setting)).transpose()?;
+            Ok(InputSpec { paths, window })
+        };
+        let reference = spec(self.reference, self.reference_range, Setting::ReferenceRange)?;
+        let query = spec(self.query, self.query_range, Setting::QueryRange)?;
+        let mut cfg = RunConfig::new(reference, query, out, methods, p);
         cfg.reference_image_topic = self.reference_image_topic.or(self.image_topic.clone());
         cfg.query_image_topic = self.query_image_topic.or(self.image_topic);
         cfg.attribute_topic = self.attribute_topic;
