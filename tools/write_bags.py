@@ -3,6 +3,7 @@
 semseq's bag readers (tests/integration/bags.rs).
 
     python3 tools/write_bags.py KIND FOLDER OUT [--glob '*.jpg'] [--rate HZ] [--start SEC]
+                                [--chunk-threshold BYTES]
 
 KIND:
   sqlite3     a ROS 2 bag directory OUT/ with sqlite3 storage (one .db3 file)
@@ -12,6 +13,8 @@ KIND:
               rosbag2 does for a bag split with --max-bag-size
   ros1-bz2    a ROS 1 bag OUT (chunks compressed with bz2)
   ros1-lz4    a ROS 1 bag OUT (chunks compressed with lz4)
+
+ROS 1 chunks close after --chunk-threshold bytes (default 100000: about 10 chunks for Corridor).
 
 Every bag carries the images as sensor_msgs CompressedImage on /camera/image_raw/compressed
 (the file bytes as they are, log time = header stamp = START + i / RATE seconds, as
@@ -134,11 +137,14 @@ def write_split(out, msgs):
         yaml.dump(metas[0], f)
 
 
-def write_ros1(out, msgs, compression):
+def write_ros1(out, msgs, compression, chunk_threshold):
     from rosbags.rosbag1 import Writer
 
     ts = get_typestore(Stores.ROS1_NOETIC)
     w = Writer(out)
+    # rosbags' default is 1 MiB (one chunk for Corridor); smaller chunks give a bag of several,
+    # so that a cut-off bag keeps complete ones (rosbag's own default is 768 KiB).
+    w.chunk_threshold = chunk_threshold
     w.set_compression(Writer.CompressionFormat.BZ2 if compression == "bz2" else Writer.CompressionFormat.LZ4)
     with w:
         conns = {}
@@ -157,6 +163,7 @@ def main():
     ap.add_argument("--glob", default="*")
     ap.add_argument("--rate", type=float, default=1.0)
     ap.add_argument("--start", type=int, default=1_650_000_000)
+    ap.add_argument("--chunk-threshold", type=int, default=100_000, help="ROS 1 chunk size in bytes")
     a = ap.parse_args()
     files = sorted((p for p in Path(a.folder).glob(a.glob) if p.is_file()), key=natural_key)
     msgs = messages(files, a.start, a.rate)
@@ -166,7 +173,7 @@ def main():
     elif a.kind == "mcap-split":
         write_split(out, msgs)
     else:
-        write_ros1(out, msgs, a.kind.split("-")[1])
+        write_ros1(out, msgs, a.kind.split("-")[1], a.chunk_threshold)
     print(f"wrote {len(files)} frames and {len(msgs) - len(files)} fixes to {out}")
 
 

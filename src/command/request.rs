@@ -120,10 +120,16 @@ impl RunConfig {
     /// default: topics found automatically, recorded attributes, no ground truth, no
     /// `--skip-bad-frames` or `--jpeg-scaled-decode`, sidecars only (no `--embed`, no `.rrd`),
     /// no `--force`, the whole matrix at once. Set fields with struct update syntax.
-    pub fn new(reference: InputSpec, query: InputSpec, out: PathBuf, methods: Vec<Method>, params: Params) -> Self {
+    pub fn new(
+        reference: impl Into<InputSpec>,
+        query: impl Into<InputSpec>,
+        out: PathBuf,
+        methods: Vec<Method>,
+        params: Params,
+    ) -> Self {
         RunConfig {
-            reference,
-            query,
+            reference: reference.into(),
+            query: query.into(),
             out,
             methods,
             params,

@@ -245,8 +245,8 @@ pub fn load(source: &GroundTruthSource, query: &InputSpec, n_query: usize, n_ref
 /// The ground truth an import wrote (channel `/semseq/ground_truth` with schema
 /// `semseq.GroundTruth`), if the recording has it. Its rows are checked against the frame counts
 /// by the caller ([`GroundTruthRows::within`]).
-pub fn query_channel(query: &InputSpec) -> Result<Option<GroundTruthRows>> {
-    let rec = open_input(query)?;
+pub fn query_channel(query: impl Into<InputSpec>) -> Result<Option<GroundTruthRows>> {
+    let rec = open_input(&query.into())?;
     let has_channel = rec
         .channels()?
         .values()

@@ -189,9 +189,10 @@ fn pick_image_channel(
 }
 
 /// Read and preprocess one traversal.
-pub fn read_traversal(input: &InputSpec, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
-    let mut t = read_recording(&open_input(input)?, opts, pre)?;
-    t.input = input.clone();
+pub fn read_traversal(input: impl Into<InputSpec>, opts: &ReadOptions, pre: &PreprocessParams) -> Result<Traversal> {
+    let input = input.into();
+    let mut t = read_recording(&open_input(&input)?, opts, pre)?;
+    t.input = input;
     Ok(t)
 }
 

@@ -7,6 +7,7 @@ mod common;
 mod attribute_models;
 mod auto_states;
 mod bad_inputs;
+mod bags;
 mod cli;
 mod descriptors;
 mod doc_links;

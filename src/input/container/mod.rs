@@ -69,6 +69,30 @@ impl InputSpec {
     }
 }
 
+impl From<PathBuf> for InputSpec {
+    fn from(p: PathBuf) -> Self {
+        InputSpec::file(p)
+    }
+}
+
+impl From<&Path> for InputSpec {
+    fn from(p: &Path) -> Self {
+        InputSpec::file(p)
+    }
+}
+
+impl From<&PathBuf> for InputSpec {
+    fn from(p: &PathBuf) -> Self {
+        InputSpec::file(p)
+    }
+}
+
+impl From<&InputSpec> for InputSpec {
+    fn from(s: &InputSpec) -> Self {
+        s.clone()
+    }
+}
+
 /// One file to read, after the paths are expanded.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Source {
