@@ -71,6 +71,23 @@ fn fnv1a(parts: &[&[u8]]) -> u64 {
     h
 }
 
+/// `reference_files` / `query_files` (a JSON list of file names, with several files) and
+/// `reference_range` / `query_range` (the window as given): only when set, so that runs on one
+/// recording keep their metadata (and the goldens) as before.
+fn input_entries(cfg: &RunConfig) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for (side, spec) in [("reference", &cfg.reference), ("query", &cfg.query)] {
+        if spec.paths.len() > 1 {
+            let names: Vec<String> = spec.paths.iter().map(|p| file_name(p)).collect();
+            out.push((format!("{side}_files"), serde_json::to_string(&names).expect("names serialise")));
+        }
+        if let Some(w) = &spec.window {
+            out.push((format!("{side}_range"), w.text.clone()));
+        }
+    }
+    out
+}
+
 fn run_metadata(
     cfg: &RunConfig,
     reference: &Traversal,
@@ -87,16 +104,6 @@ fn run_metadata(
     put(run_keys::PARAMETERS, serde_json::to_string(&cfg.params).expect("params serialise"));
     put("reference_file", file_name(cfg.reference.first()));
     put("query_file", file_name(cfg.query.first()));
-    // Only when set, so that runs on one recording keep their metadata (and the goldens) as before.
-    for (side, spec) in [("reference", &cfg.reference), ("query", &cfg.query)] {
-        if spec.paths.len() > 1 {
-            let names: Vec<String> = spec.paths.iter().map(|p| file_name(p)).collect();
-            put(&format!("{side}_files"), serde_json::to_string(&names).expect("names serialise"));
-        }
-        if let Some(w) = &spec.window {
-            put(&format!("{side}_range"), w.text.clone());
-        }
-    }
     put("reference_image_topic", reference.image_topic.clone());
     put("query_image_topic", query.image_topic.clone());
     put(run_keys::REFERENCE_FRAMES, reference.log_times.len().to_string());
@@ -169,7 +176,7 @@ fn run_metadata(
             put("hmm_log_likelihood", format!("{:.6}", s.log_likelihood));
         }
     }
-    m
+    m.into_iter().chain(input_entries(cfg)).collect()
 }
 
 /// Run everything. Fails before any heavy work when OUT_DIR exists without `force`, or may not

@@ -462,7 +462,7 @@ fn every_nth_frame_takes_the_matching_rows_of_each_source() {
 fn a_short_descriptor_recording_and_zero_model_outputs_are_refused() {
     let dir = common::temp_dir("descriptors-short");
     let reference = semseq::read_traversal(
-        &fixture("reference.mcap"),
+        fixture("reference.mcap"),
         &semseq::ReadOptions::default(),
         &semseq::Params::preset(semseq::Preset::Paper).preprocess,
     )

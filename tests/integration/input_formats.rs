@@ -80,7 +80,7 @@ fn every_schema_gives_the_same_preprocessed_frames() {
     }
     // --every 2 keeps frames 0, 2, 4.
     let opts = ReadOptions { every: 2, ..ReadOptions::default() };
-    let t = read_traversal(&dir.join("rp.mcap"), &opts, &pre).unwrap();
+    let t = read_traversal(dir.join("rp.mcap"), &opts, &pre).unwrap();
     assert_eq!(t.log_times, vec![T0, T0 + 200_000_000, T0 + 400_000_000]);
     let _ = std::fs::remove_dir_all(&dir);
 }

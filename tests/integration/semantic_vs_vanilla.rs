@@ -16,9 +16,9 @@ fn semantic_beats_vanilla_at_large_r_on_the_fixture() {
     let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
     let params = Params::preset(Preset::Paper);
     let need = ReadOptions { need_attributes: true, every: 1, ..ReadOptions::default() };
-    let reference = read_traversal(&fx.join("reference.mcap"), &need, &params.preprocess).unwrap();
+    let reference = read_traversal(fx.join("reference.mcap"), &need, &params.preprocess).unwrap();
     let query =
-        read_traversal(&fx.join("query.mcap"), &ReadOptions { every: 1, ..ReadOptions::default() }, &params.preprocess)
+        read_traversal(fx.join("query.mcap"), &ReadOptions { every: 1, ..ReadOptions::default() }, &params.preprocess)
             .unwrap();
     let truth = GroundTruthRows::read(&fx.join("ground_truth.csv"))
         .unwrap()
@@ -69,7 +69,7 @@ fn a_traversal_matched_against_itself_gives_the_diagonal() {
     let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
     let params = Params::preset(Preset::Paper);
     let opts = ReadOptions { need_attributes: true, every: 1, ..ReadOptions::default() };
-    let r = read_traversal(&fx.join("reference.mcap"), &opts, &params.preprocess).unwrap();
+    let r = read_traversal(fx.join("reference.mcap"), &opts, &params.preprocess).unwrap();
     let a = r.attributes.as_ref().unwrap();
     let attrs = AttributeMatrix { values: &a.values, dims: a.dims };
     let methods = [semseq::types::Method::Vanilla, semseq::types::Method::Semantic];

@@ -312,6 +312,12 @@ pub enum MethodArg {
     Both,
 }
 
+/// One side's paths and its `--*-range` window.
+fn input_spec(paths: Vec<PathBuf>, range: Option<String>, setting: Setting) -> Result<InputSpec> {
+    let window = range.map(|r| TimeWindow::parse(&r, setting)).transpose()?;
+    Ok(InputSpec { paths, window })
+}
+
 #[derive(Debug, Args)]
 /// The inputs and options `semseq run` and `semseq sweep` share.
 pub struct CommonArgs {
@@ -740,13 +746,9 @@ impl CommonArgs {
             ));
         }
         // The library's defaults, and what the flags set.
-        let spec = |paths: Vec<PathBuf>, range: Option<String>, setting: Setting| -> Result<InputSpec> {
-            let window = range.map(|r| TimeWindow::parse(&r, setting)).transpose()?;
-            Ok(InputSpec { paths, window })
-        };
-        let reference = spec(self.reference, self.reference_range, Setting::ReferenceRange)?;
-        let query = spec(self.query, self.query_range, Setting::QueryRange)?;
-        let mut cfg = RunConfig::new(reference, query, out, methods, p);
+        let reference = input_spec(self.reference, self.reference_range, Setting::ReferenceRange)?;
+        let mut cfg =
+            RunConfig::new(reference, input_spec(self.query, self.query_range, Setting::QueryRange)?, out, methods, p);
         cfg.reference_image_topic = self.reference_image_topic.or(self.image_topic.clone());
         cfg.query_image_topic = self.query_image_topic.or(self.image_topic);
         cfg.attribute_topic = self.attribute_topic;

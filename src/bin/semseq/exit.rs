@@ -138,8 +138,13 @@ mod tests {
         use semseq::params::{Params, Preset};
         let run = |edit: &dyn Fn(&mut RunConfig)| {
             let params = Params::preset(Preset::Paper);
-            let mut cfg =
-                RunConfig::new("r".into(), "q".into(), "o".into(), vec![semseq::types::Method::Vanilla], params);
+            let mut cfg = RunConfig::new(
+                std::path::PathBuf::from("r"),
+                std::path::PathBuf::from("q"),
+                "o".into(),
+                vec![semseq::types::Method::Vanilla],
+                params,
+            );
             edit(&mut cfg);
             let e = anyhow::Error::from(execute(&cfg).unwrap_err());
             (message(&e), code(&e))
@@ -214,7 +219,13 @@ mod tests {
         use semseq::command::sweep::{execute, resolve_r, RValue, SweepConfig};
         use semseq::input::ground_truth::GroundTruthSource;
         let params = semseq::params::Params::preset(semseq::params::Preset::Paper);
-        let run = RunConfig::new("r".into(), "q".into(), "o".into(), vec![semseq::types::Method::Vanilla], params);
+        let run = RunConfig::new(
+            std::path::PathBuf::from("r"),
+            std::path::PathBuf::from("q"),
+            "o".into(),
+            vec![semseq::types::Method::Vanilla],
+            params,
+        );
         let word = |e: semseq::Error| message(&anyhow::Error::from(e));
         let cfg = SweepConfig { run: run.clone(), r_values: None, p_values: vec![4] };
         assert_eq!(
@@ -237,7 +248,13 @@ mod tests {
         use semseq::params::{Decoding, Params, Preset, VarianceRule};
         let mut params = Params::preset(Preset::Paper);
         params.segment.covars_prior = -1.0;
-        let cfg = RunConfig::new("r".into(), "q".into(), "o".into(), vec![semseq::types::Method::Semantic], params);
+        let cfg = RunConfig::new(
+            std::path::PathBuf::from("r"),
+            std::path::PathBuf::from("q"),
+            "o".into(),
+            vec![semseq::types::Method::Semantic],
+            params,
+        );
         let m = message(&anyhow::Error::from(execute(&cfg).unwrap_err()));
         assert_eq!(m, "invalid parameter: --hmm-covars-prior must be finite and >= 0, not -1");
         assert_eq!("viterbi".parse::<Decoding>(), Ok(Decoding::Viterbi));
@@ -251,8 +268,8 @@ mod tests {
         use semseq::params::{Params, Preset};
         let run = |edit: &dyn Fn(&mut RunConfig)| {
             let mut cfg = RunConfig::new(
-                "r".into(),
-                "q".into(),
+                std::path::PathBuf::from("r"),
+                std::path::PathBuf::from("q"),
                 "o".into(),
                 vec![semseq::types::Method::Vanilla],
                 Params::preset(Preset::Paper),
