@@ -303,11 +303,18 @@ fn fifos_and_directories_are_refused_up_front() {
         }
         let p = s(path);
         let needle = format!("{p} is {kind}, not a file");
-        cases.push((format!("info {kind}"), args(&["info", p]), needle.clone()));
+        // A directory is a recording too (a ROS 2 bag, a folder of .mcap files): an empty one
+        // is neither.
+        let recording = if kind == "a directory" {
+            format!("{p}: a directory without metadata.yaml holds no .mcap file")
+        } else {
+            needle.clone()
+        };
+        cases.push((format!("info {kind}"), args(&["info", p]), recording.clone()));
         cases.push((
             format!("run --query {kind}"),
             args(&["run", "--reference", s(&rec), "--query", p, "--out", s(&out), "--no-rrd", "--method", "vanilla"]),
-            needle.clone(),
+            recording,
         ));
         cases.push((
             format!("run --ground-truth {kind}"),

@@ -119,8 +119,10 @@ const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
 pub const ROSBAG_MAGIC: &[u8] = b"#ROSBAG V2.0\n";
 
 /// The files one path stands for: a directory with `metadata.yaml` is a ROS 2 bag (its files in
-/// the listed order), another directory its `.mcap` files in name order; a file by its first
-/// bytes (a ROS 1 bag, an sqlite3 file) or its `.bag` extension, else MCAP.
+/// the listed order), another directory its `.mcap` files in name order; a regular file by its
+/// first bytes (MCAP, a ROS 1 bag, an sqlite3 file) or its `.bag` extension, else MCAP (whose
+/// reader names what is wrong); anything else (a FIFO, a device) is left to the MCAP reader,
+/// which refuses it without opening it.
 pub fn expand(path: &Path) -> Result<Vec<Source>> {
     let meta = std::fs::metadata(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
     if meta.is_dir() {
@@ -129,7 +131,14 @@ pub fn expand(path: &Path) -> Result<Vec<Source>> {
         }
         return mcap_directory(path);
     }
+    if !meta.is_file() {
+        // A FIFO, socket or device: never opened here; the MCAP reader refuses it by its kind.
+        return Ok(vec![Source::Mcap(path.to_path_buf())]);
+    }
     let head = read_head(path);
+    if head.starts_with(crate::input::MCAP_MAGIC) {
+        return Ok(vec![Source::Mcap(path.to_path_buf())]);
+    }
     if head.starts_with(ROSBAG_MAGIC) || path.extension().is_some_and(|e| e == "bag") {
         return Ok(vec![Source::Ros1(path.to_path_buf())]);
     }
