@@ -286,6 +286,17 @@ pub fn resolve(
         },
         (Some(src), None) => Some(load(src, &query.input, n_query, n_reference)?),
     };
+    if truth.is_some() && !matches!(source, Some(GroundTruthSource::Identity)) {
+        for t in [query, reference] {
+            if let Some(w) = &t.input.window {
+                log::warn!(
+                    "{}: with {} the ground-truth indices count the frames inside the window, not those of the whole recording",
+                    crate::display::display_path(&t.path),
+                    crate::msg![w.setting, format!(" {}", crate::display::display_name(&w.text))]
+                );
+            }
+        }
+    }
     Ok(truth.map(|t| t.remap(&query.recorded_index, &reference.recorded_index)))
 }
 

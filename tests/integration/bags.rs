@@ -242,6 +242,18 @@ fn bad_bags_and_windows_are_clear_errors() {
     refused(&p("ref_lz4.bag"), &q, &["--query-range", "5"], &["--query-range", "no `..`"]);
     refused(&p("ref_lz4.bag"), &q, &["--query-range", "-3..5"], &["--query-range", "not a number of seconds"]);
     refused(&p("ref_lz4.bag"), &q, &["--query-range", "9..2"], &["--query-range", "not after the start"]);
+    // One file twice for one side.
+    let r = p("ref.mcap");
+    let out = p("out-twice");
+    let o = semseq(
+        &["run", "--no-rrd", "--out", common::arg(&out), "--reference", common::arg(&r), "--reference"]
+            .into_iter()
+            .chain([common::arg(&r), "--query", common::arg(&q)])
+            .collect::<Vec<_>>(),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(2) && err.contains("ref.mcap: given twice for one side"), "{err}");
+    assert!(!out.exists());
     // --embed copies one MCAP file.
     refused(&p("ref_lz4.bag"), &q, &["--embed"], &["--embed", "--reference", "ref_lz4.bag"]);
 }

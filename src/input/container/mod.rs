@@ -193,6 +193,17 @@ pub fn open_input(spec: &InputSpec) -> Result<Recording> {
     if spec.paths.is_empty() {
         return Err(Error::InvalidSetting(crate::msg!["no input file given (", Setting::Reference, ")"]));
     }
+    for (i, p) in spec.paths.iter().enumerate() {
+        let same = |q: &PathBuf| {
+            q == p || std::fs::canonicalize(q).ok().is_some_and(|c| Some(c) == std::fs::canonicalize(p).ok())
+        };
+        if spec.paths[..i].iter().any(same) {
+            return Err(Error::Bag {
+                path: p.clone(),
+                reason: "given twice for one side: each file of a traversal is read once".into(),
+            });
+        }
+    }
     let mut sources = Vec::new();
     let mut kinds = Vec::new();
     for p in &spec.paths {
