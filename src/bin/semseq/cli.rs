@@ -177,7 +177,7 @@ impl ImportArgs {
 
 #[derive(Debug, Args)]
 pub struct AttributesArgs {
-    /// The recording whose frames are labelled.
+    /// The recording whose frames are labelled (an MCAP file or a ROS bag, as --reference).
     #[arg(value_name = "REC.mcap")]
     pub recording: PathBuf,
     /// The ONNX model: one float32 input [N, 3, H, W], D outputs per frame; MODEL.json beside
@@ -210,7 +210,8 @@ pub struct AttributesArgs {
 
 #[derive(Debug, Args)]
 pub struct DescriptorsArgs {
-    /// The recording whose frames are described (every frame of its image channel).
+    /// The recording whose frames are described (every frame of its image channel; an MCAP
+    /// file or a ROS bag, as --reference).
     #[arg(value_name = "REC.mcap")]
     pub recording: PathBuf,
     /// The ONNX model: one float32 input [N, 3, H, W], one vector [N, D] out; MODEL.json beside
@@ -297,8 +298,9 @@ impl AttributesArgs {
 
 #[derive(Debug, Args)]
 pub struct InfoArgs {
-    /// The recording to describe.
-    #[arg(value_name = "FILE.mcap")]
+    /// The recording to describe: an MCAP file, a ROS 2 bag directory, a directory of .mcap
+    /// files or a ROS 1 .bag.
+    #[arg(value_name = "FILE.mcap|BAG")]
     pub file: PathBuf,
     /// Print JSON (keys in a fixed order) instead of text.
     #[arg(long)]
