@@ -74,9 +74,58 @@ fn definitions(db: &Connection) -> rusqlite::Result<HashMap<String, (String, Vec
     let rows = st.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, String>(2)?)))?;
     for row in rows {
         let (ty, encoding, text) = row?;
-        if !encoding.is_empty() && !text.is_empty() {
+        // rosbag2 writes encoding "unknown" (and no text) for a type whose definition it lacked.
+        if !encoding.is_empty() && encoding != "unknown" && !text.is_empty() {
             out.insert(ty, (encoding, text.into_bytes()));
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::input::container::{open_path, Source};
+
+    /// A file with the tables rosbag2 Humble creates (`sqlite_storage.cpp`: no
+    /// `message_definitions` table): the channels take their schema names from `topics.type`,
+    /// the schema text is empty, the messages keep their bytes and timestamps. A regression
+    /// check of the reader on the Humble layout (the Jazzy one is in tests/integration/bags.rs).
+    #[test]
+    fn a_humble_layout_file() {
+        let dir = std::env::temp_dir().join(format!("semseq-sqlite-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("humble_0.db3");
+        let _ = std::fs::remove_file(&path);
+        {
+            let db = Connection::open(&path).unwrap();
+            db.execute_batch(
+                "CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL, \
+                 serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL);
+                 CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL, \
+                 timestamp INTEGER NOT NULL, data BLOB NOT NULL);
+                 INSERT INTO topics VALUES (1, '/fix', 'sensor_msgs/msg/NavSatFix', 'cdr', '');
+                 INSERT INTO topics VALUES (2, '/unused', 'std_msgs/msg/String', 'cdr', '');
+                 INSERT INTO messages VALUES (1, 1, 2000, x'0102');
+                 INSERT INTO messages VALUES (2, 1, 1000, x'03');",
+            )
+            .unwrap();
+        }
+        assert_eq!(crate::input::container::expand(&path).unwrap(), vec![Source::Sqlite(path.clone())]);
+        let rec = open_path(&path).unwrap();
+        let channels = rec.channels().unwrap();
+        let by_topic = |t: &str| channels.values().find(|c| c.topic == t).cloned().unwrap();
+        let fix = by_topic("/fix");
+        let schema = fix.schema.as_ref().unwrap();
+        assert_eq!(
+            (schema.name.as_str(), schema.encoding.as_str(), schema.data.len()),
+            ("sensor_msgs/msg/NavSatFix", "ros2msg", 0)
+        );
+        assert_eq!(fix.message_encoding, "cdr");
+        assert_eq!(by_topic("/unused").schema.as_ref().unwrap().name, "std_msgs/msg/String");
+        let (messages, _) = rec.messages(&[fix.id]).unwrap();
+        let got: Vec<(u64, Vec<u8>)> = messages.into_iter().map(|m| (m.log_time, m.data)).collect();
+        assert_eq!(got, vec![(1000, vec![3]), (2000, vec![1, 2])]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
