@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth};
 use crate::format::{run_keys, QUERY_SIDECAR, REFERENCE_SIDECAR, RRD_FILE};
 use crate::input::ground_truth;
-use crate::input::Traversal;
+use crate::input::{InputSpec, Traversal};
 use crate::output::commit::Target;
 use crate::output::sidecar::{self, ChunkCompression};
 use crate::params::Params;
@@ -71,6 +71,23 @@ fn fnv1a(parts: &[&[u8]]) -> u64 {
     h
 }
 
+/// `reference_files` / `query_files` (a JSON list of file names, with several files) and
+/// `reference_range` / `query_range` (the window as given): only when set, so that runs on one
+/// recording keep their metadata (and the goldens) as before.
+fn input_entries(cfg: &RunConfig) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for (side, spec) in [("reference", &cfg.reference), ("query", &cfg.query)] {
+        if spec.paths.len() > 1 {
+            let names: Vec<String> = spec.paths.iter().map(|p| file_name(p)).collect();
+            out.push((format!("{side}_files"), serde_json::to_string(&names).expect("names serialise")));
+        }
+        if let Some(w) = &spec.window {
+            out.push((format!("{side}_range"), w.text.clone()));
+        }
+    }
+    out
+}
+
 fn run_metadata(
     cfg: &RunConfig,
     reference: &Traversal,
@@ -85,8 +102,8 @@ fn run_metadata(
     put("preset", cfg.params.preset.name().into());
     put(run_keys::METHODS, cfg.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(","));
     put(run_keys::PARAMETERS, serde_json::to_string(&cfg.params).expect("params serialise"));
-    put("reference_file", file_name(&cfg.reference));
-    put("query_file", file_name(&cfg.query));
+    put("reference_file", file_name(cfg.reference.first()));
+    put("query_file", file_name(cfg.query.first()));
     put("reference_image_topic", reference.image_topic.clone());
     put("query_image_topic", query.image_topic.clone());
     put(run_keys::REFERENCE_FRAMES, reference.log_times.len().to_string());
@@ -159,7 +176,7 @@ fn run_metadata(
             put("hmm_log_likelihood", format!("{:.6}", s.log_likelihood));
         }
     }
-    m
+    m.into_iter().chain(input_entries(cfg)).collect()
 }
 
 /// Run everything. Fails before any heavy work when OUT_DIR exists without `force`, or may not
@@ -255,8 +272,8 @@ struct Sides<'a> {
 
 impl Sides<'_> {
     /// The input recording to copy into a sidecar (`embed`), if any.
-    fn embed<'p>(&self, p: &'p Path) -> Option<&'p Path> {
-        self.cfg.embed.then_some(p)
+    fn embed<'p>(&self, input: &'p InputSpec) -> Option<&'p Path> {
+        self.cfg.embed.then_some(input.first())
     }
 
     fn compression(&self) -> ChunkCompression {
@@ -429,7 +446,11 @@ fn write_rrd(
     use crate::output::rrd;
     use crate::pipeline::TraversalView;
     let params = serde_json::to_string(&cfg.params).expect("params serialise");
-    let id = fnv1a(&[file_name(&cfg.reference).as_bytes(), file_name(&cfg.query).as_bytes(), params.as_bytes()]);
+    let id = fnv1a(&[
+        file_name(cfg.reference.first()).as_bytes(),
+        file_name(cfg.query.first()).as_bytes(),
+        params.as_bytes(),
+    ]);
     let recording_id = format!("semseq-{id:016x}");
     let difference_label = descriptor_label(cfg, reference, query);
     let input = rrd::RrdInput {

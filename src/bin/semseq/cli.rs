@@ -21,12 +21,13 @@ use semseq::descriptor::Distance;
 use semseq::descriptor_source::DescriptorSource;
 use semseq::error::{Error, Result};
 use semseq::input::ground_truth::GroundTruthSource;
-use semseq::input::SourceCrop;
+use semseq::input::{InputSpec, SourceCrop, TimeWindow};
 use semseq::model::{Backend, Transform};
 use semseq::output::sidecar::ChunkCompression;
 use semseq::params::{
     Arithmetic, Decoding, DifferenceScale, NormMode, Params, Preset, ReportedIndex, VarianceRule, ZeroVariance,
 };
+use semseq::setting::Setting;
 use semseq::types::Method;
 
 /// A value parser for one of the library's named choices: the names are listed in `--help` and
@@ -176,7 +177,7 @@ impl ImportArgs {
 
 #[derive(Debug, Args)]
 pub struct AttributesArgs {
-    /// The recording whose frames are labelled.
+    /// The recording whose frames are labelled (an MCAP file or a ROS bag, as --reference).
     #[arg(value_name = "REC.mcap")]
     pub recording: PathBuf,
     /// The ONNX model: one float32 input [N, 3, H, W], D outputs per frame; MODEL.json beside
@@ -209,7 +210,8 @@ pub struct AttributesArgs {
 
 #[derive(Debug, Args)]
 pub struct DescriptorsArgs {
-    /// The recording whose frames are described (every frame of its image channel).
+    /// The recording whose frames are described (every frame of its image channel; an MCAP
+    /// file or a ROS bag, as --reference).
     #[arg(value_name = "REC.mcap")]
     pub recording: PathBuf,
     /// The ONNX model: one float32 input [N, 3, H, W], one vector [N, D] out; MODEL.json beside
@@ -296,8 +298,9 @@ impl AttributesArgs {
 
 #[derive(Debug, Args)]
 pub struct InfoArgs {
-    /// The recording to describe.
-    #[arg(value_name = "FILE.mcap")]
+    /// The recording to describe: an MCAP file, a ROS 2 bag directory, a directory of .mcap
+    /// files or a ROS 1 .bag.
+    #[arg(value_name = "FILE.mcap|BAG")]
     pub file: PathBuf,
     /// Print JSON (keys in a fixed order) instead of text.
     #[arg(long)]
@@ -311,15 +314,31 @@ pub enum MethodArg {
     Both,
 }
 
+/// One side's paths and its `--*-range` window.
+fn input_spec(paths: Vec<PathBuf>, range: Option<String>, setting: Setting) -> Result<InputSpec> {
+    let window = range.map(|r| TimeWindow::parse(&r, setting)).transpose()?;
+    Ok(InputSpec { paths, window })
+}
+
 #[derive(Debug, Args)]
 /// The inputs and options `semseq run` and `semseq sweep` share.
 pub struct CommonArgs {
-    /// The reference (database) traversal: an MCAP recording with images and scene attributes.
-    #[arg(long, value_name = "REF.mcap")]
-    pub reference: PathBuf,
-    /// The query traversal: an MCAP recording with images.
-    #[arg(long, value_name = "QUERY.mcap")]
-    pub query: PathBuf,
+    /// The reference (database) traversal: an MCAP file, a ROS 2 bag directory (mcap or sqlite3
+    /// storage), a directory of .mcap files or a ROS 1 .bag; repeat the flag to read several as
+    /// one traversal, merged by log time (docs/inputs.md).
+    #[arg(long, value_name = "REF", required = true)]
+    pub reference: Vec<PathBuf>,
+    /// The query traversal: the same forms as --reference.
+    #[arg(long, value_name = "QUERY", required = true)]
+    pub query: Vec<PathBuf>,
+    /// Read only the reference's messages with START <= log time < END: seconds from its first
+    /// message (either end may be omitted, e.g. 10..25.5, 10.., ..60), or absolute Unix seconds
+    /// with the suffix u (1700000000.5u..).
+    #[arg(long, value_name = "START..END", allow_hyphen_values = true)]
+    pub reference_range: Option<String>,
+    /// The query's time window, as --reference-range.
+    #[arg(long, value_name = "START..END", allow_hyphen_values = true)]
+    pub query_range: Option<String>,
     /// Which contrast enhancement: the HMM segment (semantic), the fixed window R (vanilla), or both.
     #[arg(long, value_enum, default_value = "both")]
     pub method: MethodArg,
@@ -729,7 +748,9 @@ impl CommonArgs {
             ));
         }
         // The library's defaults, and what the flags set.
-        let mut cfg = RunConfig::new(self.reference, self.query, out, methods, p);
+        let reference = input_spec(self.reference, self.reference_range, Setting::ReferenceRange)?;
+        let mut cfg =
+            RunConfig::new(reference, input_spec(self.query, self.query_range, Setting::QueryRange)?, out, methods, p);
         cfg.reference_image_topic = self.reference_image_topic.or(self.image_topic.clone());
         cfg.query_image_topic = self.query_image_topic.or(self.image_topic);
         cfg.attribute_topic = self.attribute_topic;
