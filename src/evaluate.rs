@@ -9,7 +9,70 @@
 
 use serde::Serialize;
 
-use crate::types::Match;
+use crate::types::{Candidate, Match};
+
+/// The K of `semseq eval`'s Recall@K (`eval.json` `recall_at_k`).
+pub const RECALL_KS: [usize; 4] = [1, 5, 10, 20];
+
+/// Recall@K for several K, in the order asked; serialised as a JSON object keyed by K in that
+/// order (`{"1": .., "5": .., "10": .., "20": ..}`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RecallAtK(pub Vec<(usize, f64)>);
+
+impl RecallAtK {
+    /// Recall@`k`, if it was computed.
+    pub fn get(&self, k: usize) -> Option<f64> {
+        self.0.iter().find(|(kk, _)| *kk == k).map(|&(_, r)| r)
+    }
+}
+
+impl Serialize for RecallAtK {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(self.0.len()))?;
+        for (k, r) in &self.0 {
+            map.serialize_entry(&k.to_string(), r)?;
+        }
+        map.end()
+    }
+}
+
+/// Recall@K of a run's candidates: for each K of `ks`, the fraction of the queries that have
+/// ground truth whose first K candidates hold a correct one (within `tolerance`, as
+/// [`GroundTruth::is_correct`] for the matches). `candidates[q]` are query q's, best first
+/// ([`crate::search::Searched::candidates`]).
+///
+/// The standard place-recognition definition (Arandjelovic et al., NetVLAD, CVPR 2016, Sec. 5:
+/// "the query is deemed correctly localized if at least one of the top N retrieved database
+/// images is within" the tolerance; VPR-Bench, Zaffar et al., IJCV 2021, RecallRate@N): no
+/// acceptance threshold, so rejected matches count as they are, and a query with no candidate
+/// (no defined match) counts as a miss. Queries without ground truth are left out. A query with
+/// fewer than K candidates (no further place lies outside the windows of the better ones) is
+/// judged on those it has. `ks` beyond `kept` (the run's `search.candidates`) are left out: the
+/// run did not keep enough to say.
+pub fn recall_at_k(
+    candidates: &[Vec<Candidate>],
+    truth: &GroundTruth,
+    tolerance: usize,
+    ks: &[usize],
+    kept: usize,
+) -> RecallAtK {
+    let with_truth: Vec<usize> = (0..candidates.len()).filter(|&q| !truth.truth(q).is_empty()).collect();
+    // Per query with ground truth, the rank (0-based) of its first correct candidate.
+    let first_correct: Vec<Option<usize>> = with_truth
+        .iter()
+        .map(|&q| candidates[q].iter().position(|c| truth.is_correct(q, c.reference_index, tolerance)))
+        .collect();
+    RecallAtK(
+        ks.iter()
+            .filter(|&&k| k <= kept)
+            .map(|&k| {
+                let hits = first_correct.iter().filter(|r| r.is_some_and(|r| r < k)).count();
+                (k, ratio(hits, with_truth.len()))
+            })
+            .collect(),
+    )
+}
 
 /// Per query index, the reference indices that count as correct (empty: no ground truth).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -122,6 +185,10 @@ pub struct Evaluation {
     pub recall_at_full_precision: f64,
     /// The highest `recall_lab` among thresholds with precision exactly 1 (0 if there is none).
     pub recall_lab_at_full_precision: f64,
+    /// Recall@K of the candidates ([`recall_at_k`]; `None`, left out of the report, when the
+    /// run kept no candidates). Set by the caller: [`evaluate`] sees only the matches.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recall_at_k: Option<RecallAtK>,
     /// One point per distinct score, ascending threshold (empty in the sweep report).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub curve: Vec<PrPoint>,
@@ -236,6 +303,7 @@ pub fn evaluate(matches: &[Match], truth: &GroundTruth, tolerance: usize, thresh
         auc_lab: area(|p| p.recall_lab),
         recall_at_full_precision: at_full(|p| p.recall),
         recall_lab_at_full_precision: at_full(|p| p.recall_lab),
+        recall_at_k: None,
         curve,
     }
 }
@@ -355,5 +423,60 @@ mod tests {
         close(e.max_f1, 2.0 / 3.0);
         // lab max F1: .2 -> F1(1, 1/3) = .5, .3 -> .8, .5 -> 6/7
         close(e.max_f1_lab, 6.0 / 7.0);
+    }
+
+    fn cands(refs: &[usize]) -> Vec<Candidate> {
+        refs.iter().enumerate().map(|(k, &r)| Candidate { reference_index: r, score: k as f64 }).collect()
+    }
+
+    #[test]
+    fn recall_at_k_by_hand() {
+        // Truth q -> 10 q; tolerance 2. q0: right at rank 0; q1: right at rank 2 (off by 2);
+        // q2: right only at rank 5; q3: no candidate (no defined match); q4: no ground truth (a
+        // right-looking candidate that must not count); q5: two candidates, both wrong (fewer
+        // than every K: judged on those two).
+        let gt = GroundTruth { correct: vec![vec![0], vec![10], vec![20], vec![30], vec![], vec![50]] };
+        let c = vec![
+            cands(&[1, 90, 70]),
+            cands(&[90, 70, 12, 40]),
+            cands(&[90, 70, 60, 80, 99, 20]),
+            Vec::new(),
+            cands(&[0]),
+            cands(&[80, 53]),
+        ];
+        let r = recall_at_k(&c, &gt, 2, &RECALL_KS, 20);
+        // 5 queries with truth; hits at K = 1: q0; K = 5: q0, q1; K = 10, 20: q0, q1, q2.
+        assert_eq!(r, RecallAtK(vec![(1, 0.2), (5, 0.4), (10, 0.6), (20, 0.6)]));
+        assert_eq!(r.get(5), Some(0.4));
+        assert_eq!(
+            serde_json::to_string(&r).unwrap(),
+            r#"{"1":0.2,"5":0.4,"10":0.6,"20":0.6}"#,
+            "keys in K order, not as strings sort"
+        );
+        // A run that kept 5 candidates cannot tell R@10 or R@20.
+        let r5 = recall_at_k(&c, &gt, 2, &RECALL_KS, 5);
+        assert_eq!(r5, RecallAtK(vec![(1, 0.2), (5, 0.4)]));
+        assert_eq!(r5.get(10), None);
+        // The tolerance is the evaluation's: at 1, q1's rank-2 candidate (12) is wrong.
+        assert_eq!(recall_at_k(&c, &gt, 1, &[5], 20), RecallAtK(vec![(5, 0.2)]));
+        // No query with ground truth: 0, as the other recalls.
+        let none = GroundTruth { correct: vec![Vec::new(); 6] };
+        assert_eq!(recall_at_k(&c, &none, 2, &[1], 20), RecallAtK(vec![(1, 0.0)]));
+    }
+
+    #[test]
+    fn recall_at_1_is_the_fraction_of_correct_matches_whatever_the_threshold() {
+        // R@1 counts the first candidate (the match) correct or not, accepted or not.
+        let gt = GroundTruth { correct: (0..4).map(|q| vec![q * 10]).collect() };
+        let ms = [
+            m(0, Some(0), Some(0.5), 0.1),
+            m(1, Some(10), Some(0.99), 0.1),
+            m(2, Some(50), Some(0.2), 0.1),
+            m(3, None, None, 0.1),
+        ];
+        let c: Vec<Vec<Candidate>> = ms.iter().map(|m| cands(m.reference_index.as_slice())).collect();
+        let e = evaluate(&ms, &gt, 5, 0.1);
+        assert_eq!((e.accepted, e.correct_matches, e.queries_with_truth), (0, 2, 4));
+        assert_eq!(recall_at_k(&c, &gt, 5, &[1], 1), RecallAtK(vec![(1, 0.5)]));
     }
 }

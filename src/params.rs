@@ -16,6 +16,13 @@ use crate::setting::{Message, Setting};
 /// Default `--min-segment`: runs of 1-3 frames are flicker.
 pub const DEFAULT_MIN_SEGMENT: usize = 4;
 
+/// Default `--candidates`: the sequence candidates kept per query, enough for `semseq eval`'s
+/// Recall@K up to K = 20 ([`crate::evaluate::RECALL_KS`]).
+pub const DEFAULT_CANDIDATES: usize = 20;
+
+/// The most `--candidates` accepted (a bound on the output size, 20 KiB of JSON per query).
+pub const MAX_CANDIDATES: usize = 1000;
+
 /// Named parameter sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -203,6 +210,16 @@ pub struct SearchParams {
     pub threshold: f64,
     /// Which reference index a match reports (OpenSeqSLAM's or the trajectory's).
     pub reported_index: ReportedIndex,
+    /// How many sequence candidates are kept per query (`--candidates`, the
+    /// `/semseq/<method>/candidates` channel; 0: none, no channel): distinct places, best first
+    /// ([`crate::search`]). Not in OpenSeqSLAM; default [`DEFAULT_CANDIDATES`] in both presets,
+    /// recorded in the run's parameters only when not the default.
+    #[serde(skip_serializing_if = "is_default_candidates")]
+    pub candidates: usize,
+}
+
+fn is_default_candidates(v: &usize) -> bool {
+    *v == DEFAULT_CANDIDATES
 }
 
 /// Stage 4: HMM segmentation of the reference attribute vectors.
@@ -310,6 +327,7 @@ impl Params {
                     exclusion_radius: 10,
                     threshold: 0.9,
                     reported_index: ReportedIndex::TrajectoryCentre,
+                    candidates: DEFAULT_CANDIDATES,
                 },
                 segment: SegmentParams::default(),
                 every: 1,
@@ -333,6 +351,7 @@ impl Params {
                     exclusion_radius: 5,
                     threshold: 0.9,
                     reported_index: ReportedIndex::OpenSeqSlam,
+                    candidates: DEFAULT_CANDIDATES,
                 },
                 segment: SegmentParams::default(),
                 every: 1,
@@ -381,6 +400,9 @@ impl Params {
         }
         if !s.threshold.is_finite() || s.threshold < 0.0 {
             return bad(msg![Setting::Threshold, format!(" {} must be >= 0", s.threshold)]);
+        }
+        if s.candidates > MAX_CANDIDATES {
+            return bad(msg![Setting::Candidates, format!(" {} must be at most {MAX_CANDIDATES}", s.candidates)]);
         }
         if self.segment.n_states == 0 {
             return bad(msg![Setting::States, " must be at least 1"]);

@@ -6,10 +6,10 @@ use crate::difference::{difference_block, difference_matrix, Kernel, Packed};
 use crate::enhance::{enhance, enhance_shifted, z_minimum, Window};
 use crate::error::{Error, Result};
 use crate::params::{DifferenceScale, EnhanceParams, Params, SearchParams};
-use crate::search::{effective_ds, search, search_columns};
+use crate::search::{effective_ds, search_columns, search_full, Searched};
 use crate::segment::{hmm, merge_short_runs, segments_from_labels, select};
 use crate::timing::StageTimes;
-use crate::types::{GreyImage, Match, Matrix, Method, Segment};
+use crate::types::{Candidate, GreyImage, Match, Matrix, Method, Segment};
 
 /// Where a segmentation came from.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -115,6 +115,9 @@ pub struct MethodResult {
     pub enhanced: Matrix,
     /// One entry per query frame, in query order.
     pub matches: Vec<Match>,
+    /// Per query frame, in query order, its best sequence candidates (`search.candidates`;
+    /// [`crate::search::Searched::candidates`]).
+    pub candidates: Vec<Vec<Candidate>>,
 }
 
 /// Everything a run computes.
@@ -310,10 +313,10 @@ pub fn enhance_and_search(
         times.enhance += clock.elapsed();
         log::info!("{}: contrast enhancement {:.2?}", method.name(), clock.elapsed());
         let clock = std::time::Instant::now();
-        let matches = search(&enhanced, &params.search);
+        let Searched { matches, candidates } = search_full(&enhanced, &params.search);
         times.search += clock.elapsed();
         log::info!("{}: sequence search {:.2?}", method.name(), clock.elapsed());
-        results.push(MethodResult { method, enhanced, matches });
+        results.push(MethodResult { method, enhanced, matches, candidates });
     }
     PipelineResult { difference, segmentation, methods: results }
 }
@@ -332,6 +335,8 @@ pub struct StreamRows<'a> {
     pub enhanced: Vec<&'a Matrix>,
     /// Per method, the matches of `queries`, in order.
     pub matches: Vec<&'a [Match]>,
+    /// Per method, the candidates of `queries`, in order.
+    pub candidates: Vec<&'a [Vec<Candidate>]>,
 }
 
 impl StreamRows<'_> {
@@ -395,11 +400,16 @@ pub fn run_streaming(
     let source = BlockSource::new(inputs, params.difference.scale)?;
     let blocks = source.blocks(block);
     let shifts = z_shifts(&source, &blocks, &windows, &params.enhance, times);
-    let all_matches = enhance_and_search_blocks(&source, &blocks, &windows, &shifts, params, times, &mut sink)?;
+    let all = enhance_and_search_blocks(&source, &blocks, &windows, &shifts, params, times, &mut sink)?;
     let methods = methods
         .iter()
-        .zip(all_matches)
-        .map(|(&method, matches)| MethodResult { method, enhanced: Matrix::zeros(0, 0), matches })
+        .zip(all)
+        .map(|(&method, Searched { matches, candidates })| MethodResult {
+            method,
+            enhanced: Matrix::zeros(0, 0),
+            matches,
+            candidates,
+        })
         .collect();
     Ok(PipelineResult { difference: Matrix::zeros(0, 0), segmentation, methods })
 }
@@ -520,7 +530,7 @@ fn z_shifts(
 
 /// Pass 2 of [`run_streaming`]: recomputes each block of D, enhances it with the method's
 /// `shifts`, keeps the last ds columns, searches the queries whose sequence is complete and
-/// hands them to `sink`, in query order. Returns every method's matches.
+/// hands them to `sink`, in query order. Returns every method's matches and candidates.
 fn enhance_and_search_blocks(
     source: &BlockSource,
     blocks: &[(usize, usize)],
@@ -529,12 +539,12 @@ fn enhance_and_search_blocks(
     params: &Params,
     times: &mut StageTimes,
     sink: &mut impl FnMut(StreamRows) -> Result<()>,
-) -> Result<Vec<Vec<Match>>> {
+) -> Result<Vec<Searched>> {
     let ((n, m), e) = (source.counts(), &params.enhance);
     let h = effective_ds(params.search.ds) / 2;
     let mut dcols = Columns::new(n);
     let mut ecols: Vec<Columns> = windows.iter().map(|_| Columns::new(n)).collect();
-    let mut all_matches: Vec<Vec<Match>> = windows.iter().map(|_| Vec::with_capacity(m)).collect();
+    let mut all: Vec<Searched> = windows.iter().map(|_| Searched::default()).collect();
     let mut done = 0;
     for &(q0, count) in blocks {
         let d = source.block(q0, count, times);
@@ -550,15 +560,16 @@ fn enhance_and_search_blocks(
         if ready <= done {
             continue;
         }
-        let start = all_matches[0].len();
-        search_ready(&ecols, m, done..ready, &params.search, &mut all_matches, times);
+        let start = all[0].matches.len();
+        search_ready(&ecols, m, done..ready, &params.search, &mut all, times);
         let clock = std::time::Instant::now();
         sink(StreamRows {
             queries: done..ready,
             col0: dcols.col0,
             difference: &dcols.m,
             enhanced: ecols.iter().map(|c| &c.m).collect(),
-            matches: all_matches.iter().map(|v| &v[start..]).collect(),
+            matches: all.iter().map(|v| &v.matches[start..]).collect(),
+            candidates: all.iter().map(|v| &v.candidates[start..]).collect(),
         })?;
         times.write += clock.elapsed();
         done = ready;
@@ -568,22 +579,24 @@ fn enhance_and_search_blocks(
             c.trim(done.saturating_sub(h));
         }
     }
-    Ok(all_matches)
+    Ok(all)
 }
 
 /// The sequence search of the queries `ready` on each method's enhanced columns, appended to
-/// that method's matches; its time added to `times.search`.
+/// that method's matches and candidates; its time added to `times.search`.
 fn search_ready(
     ecols: &[Columns],
     m: usize,
     ready: std::ops::Range<usize>,
     params: &SearchParams,
-    all_matches: &mut [Vec<Match>],
+    all: &mut [Searched],
     times: &mut StageTimes,
 ) {
     let clock = std::time::Instant::now();
-    for (cols, matches) in ecols.iter().zip(all_matches.iter_mut()) {
-        matches.extend(search_columns(&cols.m, cols.col0, m, ready.clone(), params));
+    for (cols, found) in ecols.iter().zip(all.iter_mut()) {
+        let Searched { matches, candidates } = search_columns(&cols.m, cols.col0, m, ready.clone(), params);
+        found.matches.extend(matches);
+        found.candidates.extend(candidates);
     }
     times.search += clock.elapsed();
 }

@@ -11,6 +11,14 @@
 //! the best score over the best score outside the rows `best - Rwindow/2 ..= best + Rwindow/2`;
 //! lower is more distinctive, and a match is accepted when the ratio is at most the threshold.
 //!
+//! The K best sequence candidates (`search.candidates`, default
+//! [`crate::params::DEFAULT_CANDIDATES`]) are distinct places taken greedily: the best start
+//! (the match), then the best start outside its uniqueness window `best - Rwindow/2 ..= best +
+//! Rwindow/2` (the rows OpenSeqSLAM's uniqueness test excludes around it), then the best
+//! outside both windows, and so on (non-maximum suppression with the exclusion radius); only
+//! finite scores after the first. This is semseq's addition, not OpenSeqSLAM's, for Recall@K
+//! ([`crate::evaluate::recall_at_k`]).
+//!
 //! [`search`] computes exactly what [`search_naive`] does, bit for bit, faster: the velocities
 //! share the partial sums of their common first offsets (a trie over the offset sequences), and
 //! blocks of 16 consecutive starts keep every sum in registers (AVX2 where the CPU has it, see
@@ -19,7 +27,25 @@
 use rayon::prelude::*;
 
 use crate::params::{ReportedIndex, SearchParams};
-use crate::types::{Match, Matrix};
+use crate::types::{Candidate, Match, Matrix};
+
+/// The matches of a search and, per query, its best sequence candidates.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Searched {
+    /// One match per query, in query order.
+    pub matches: Vec<Match>,
+    /// Per query (in the order of `matches`), at most `search.candidates` candidates, best first:
+    /// the first is the match's start (same reference index) whenever the match has a
+    /// reference index; empty where it has none.
+    pub candidates: Vec<Vec<Candidate>>,
+}
+
+impl FromIterator<(Match, Vec<Candidate>)> for Searched {
+    fn from_iter<I: IntoIterator<Item = (Match, Vec<Candidate>)>>(iter: I) -> Self {
+        let (matches, candidates) = iter.into_iter().unzip();
+        Searched { matches, candidates }
+    }
+}
 
 /// The sequence length OpenSeqSLAM actually uses: ds rounded up to even.
 pub fn effective_ds(ds: usize) -> usize {
@@ -479,6 +505,7 @@ fn best_velocity(dd: &Matrix, first: usize, s: usize, offsets: &[Vec<usize>]) ->
 }
 
 /// The match of query q from its scores; `velocity(s)` gives the best velocity at start s.
+/// Also the best start and its score (`None` when every score is NaN).
 fn match_from_scores(
     q: usize,
     scores: &[f64],
@@ -486,10 +513,10 @@ fn match_from_scores(
     offsets: &[Vec<usize>],
     n: usize,
     params: &SearchParams,
-) -> Match {
+) -> (Match, Option<(usize, f64)>) {
     let none = Match { query_index: q, reference_index: None, score: None, accepted: false };
     let Some((s, min)) = first_argmin(&[scores]) else {
-        return none;
+        return (none, None);
     };
     let lo = s.saturating_sub(params.exclusion_radius);
     let hi = (s + params.exclusion_radius).min(scores.len() - 1);
@@ -500,7 +527,8 @@ fn match_from_scores(
         ReportedIndex::OpenSeqSlam => Some(s + ds / 2),
         ReportedIndex::TrajectoryCentre => Some(s + offsets[velocity(s)][ds / 2]).filter(|&r| r < n),
     };
-    Match { query_index: q, reference_index, score: ratio, accepted: ratio.is_some_and(|r| r <= params.threshold) }
+    let m = Match { query_index: q, reference_index, score: ratio, accepted: ratio.is_some_and(|r| r <= params.threshold) };
+    (m, Some((s, min)))
 }
 
 /// [`match_from_scores`] the plain way, for [`search_naive`].
@@ -528,6 +556,106 @@ fn match_from_scores_naive(
     Match { query_index: q, reference_index, score: ratio, accepted: ratio.is_some_and(|r| r <= params.threshold) }
 }
 
+/// `(score, start)` in the order the candidates are taken: lower score first, the first start on
+/// ties (as [`argmin`]; -0.0 and 0.0 are equal).
+fn by_score(a: &(f64, usize), b: &(f64, usize)) -> std::cmp::Ordering {
+    a.0.partial_cmp(&b.0).expect("finite scores").then(a.1.cmp(&b.1))
+}
+
+/// The candidates of one query from its start scores, fast: `best` is the match's start and
+/// score, `index(s)` the reference index start s reports (`None`: past the end).
+///
+/// The k-th candidate is the best start outside the windows of the k - 1 before, which cover at
+/// most `(k - 1)(2 radius + 1)` starts: so every candidate is among the `k (2 radius + 1)`
+/// lowest `(score, start)` pairs, which are selected (`select_nth_unstable_by`, O(n)) and sorted
+/// instead of all n + 1. A start reporting no index is suppressed without counting; if that
+/// leaves fewer than k from the selection, the whole pool is sorted. Equal to
+/// [`candidates_naive`] (tested).
+fn candidates_from_scores(
+    scores: &[f64],
+    best: (usize, f64),
+    k: usize,
+    radius: usize,
+    pool: &mut Vec<(f64, usize)>,
+    index: impl Fn(usize) -> Option<usize>,
+) -> Vec<Candidate> {
+    let Some(first) = (k > 0).then(|| index(best.0)).flatten() else {
+        return Vec::new();
+    };
+    let mut out = vec![Candidate { reference_index: first, score: best.1 }];
+    if k == 1 || !best.1.is_finite() {
+        return out;
+    }
+    pool.clear();
+    pool.extend(scores.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(i, &v)| (v, i)));
+    let mut take = k.saturating_mul(2 * radius + 1).min(pool.len());
+    loop {
+        if take < pool.len() {
+            pool.select_nth_unstable_by(take, by_score);
+        }
+        pool[..take].sort_unstable_by(by_score);
+        let mut taken = vec![best.0];
+        out.truncate(1);
+        for &(v, s) in &pool[..take] {
+            if out.len() == k {
+                break;
+            }
+            if taken.iter().any(|&t| t.abs_diff(s) <= radius) {
+                continue;
+            }
+            taken.push(s);
+            if let Some(r) = index(s) {
+                out.push(Candidate { reference_index: r, score: v });
+            }
+        }
+        if out.len() == k || take == pool.len() {
+            return out;
+        }
+        take = pool.len();
+    }
+}
+
+/// The naive twin of [`candidates_from_scores`], for [`search_naive`]: the literal loop of the
+/// definition, one suppressed window and one [`argmin`] over all starts at a time.
+fn candidates_naive(
+    scores: &[f64],
+    k: usize,
+    radius: usize,
+    index: impl Fn(usize) -> Option<usize>,
+) -> Vec<Candidate> {
+    let mut suppressed = vec![false; scores.len()];
+    let mut out = Vec::new();
+    let mut only_finite = false;
+    while out.len() < k {
+        let open = scores.iter().cloned().enumerate().filter(|&(i, v)| !suppressed[i] && (!only_finite || v.is_finite()));
+        let Some((s, v)) = argmin(open) else { break };
+        let r = index(s);
+        if out.is_empty() && r.is_none() {
+            break;
+        }
+        for x in &mut suppressed[s.saturating_sub(radius)..=(s + radius).min(scores.len() - 1)] {
+            *x = true;
+        }
+        if let Some(r) = r {
+            out.push(Candidate { reference_index: r, score: v });
+        }
+        if !v.is_finite() {
+            break;
+        }
+        only_finite = true;
+    }
+    out
+}
+
+/// The reference index start s reports (`search.reported_index`), `velocity(s)` its best velocity.
+fn reported(s: usize, velocity: impl Fn(usize) -> usize, offsets: &[Vec<usize>], n: usize, p: &SearchParams) -> Option<usize> {
+    let ds = offsets[0].len() - 1;
+    match p.reported_index {
+        ReportedIndex::OpenSeqSlam => Some(s + ds / 2),
+        ReportedIndex::TrajectoryCentre => Some(s + offsets[velocity(s)][ds / 2]).filter(|&r| r < n),
+    }
+}
+
 /// The query frames that have a full sequence around them.
 fn searchable(m: usize, ds: usize) -> std::ops::Range<usize> {
     let h = ds / 2;
@@ -542,29 +670,36 @@ fn searchable(m: usize, ds: usize) -> std::ops::Range<usize> {
 /// per query), with the fastest kernel of this CPU; the result does not depend on the number
 /// of threads.
 pub fn search(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
-    search_with(SearchKernel::detect(), dd, params)
+    search_full(dd, params).matches
+}
+
+/// [`search`] with the best sequence candidates of every query (`params.candidates` of them at
+/// most; see the module documentation): what a run writes.
+pub fn search_full(dd: &Matrix, params: &SearchParams) -> Searched {
+    search_columns_full(SearchKernel::detect(), dd, 0, dd.n_query, 0..dd.n_query, params)
 }
 
 /// [`search`] with the given kernel. Panics if the kernel is not available on this CPU.
 pub fn search_with(kernel: SearchKernel, dd: &Matrix, params: &SearchParams) -> Vec<Match> {
-    search_columns_with(kernel, dd, 0, dd.n_query, 0..dd.n_query, params)
+    search_columns_full(kernel, dd, 0, dd.n_query, 0..dd.n_query, params).matches
 }
 
-/// Matches of the queries `queries` of a matrix of `m` query columns of which `dd` holds the
+/// Matches and candidates of the queries `queries` of a matrix of `m` query columns of which `dd` holds the
 /// columns `col0 .. col0 + dd.n_query` (the streaming mode's window); `dd` must hold every
 /// column the searchable ones among `queries` read (`q - ds/2 ..= q + ds/2`). Exactly what
-/// [`search`] gives for those queries on the whole matrix.
+/// [`search_full`] gives for those queries on the whole matrix.
 pub fn search_columns(
     dd: &Matrix,
     col0: usize,
     m: usize,
     queries: std::ops::Range<usize>,
     params: &SearchParams,
-) -> Vec<Match> {
-    search_columns_with(SearchKernel::detect(), dd, col0, m, queries, params)
+) -> Searched {
+    search_columns_full(SearchKernel::detect(), dd, col0, m, queries, params)
 }
 
-/// [`search_columns`] with the given kernel. Panics if the kernel is not available on this CPU.
+/// [`search_columns`] with the given kernel, the matches only. Panics if the kernel is not
+/// available on this CPU.
 pub fn search_columns_with(
     kernel: SearchKernel,
     dd: &Matrix,
@@ -573,28 +708,57 @@ pub fn search_columns_with(
     queries: std::ops::Range<usize>,
     params: &SearchParams,
 ) -> Vec<Match> {
+    search_columns_full(kernel, dd, col0, m, queries, params).matches
+}
+
+/// [`search_columns`] with the given kernel: matches and candidates. Panics if the kernel is not
+/// available on this CPU.
+pub fn search_columns_full(
+    kernel: SearchKernel,
+    dd: &Matrix,
+    col0: usize,
+    m: usize,
+    queries: std::ops::Range<usize>,
+    params: &SearchParams,
+) -> Searched {
     assert!(kernel.supported(), "{} is not available on this CPU", kernel.name());
     let offsets = trajectory_offsets(params);
     let ds = effective_ds(params.ds);
     let n = dd.n_ref;
     let range = searchable(m, ds);
     let plan = Plan::new(&offsets, ds, n);
-    queries
+    let (matches, candidates) = queries
         .into_par_iter()
-        .map_init(Scratch::default, |b, q| {
-            if !range.contains(&q) || n == 0 {
-                return Match { query_index: q, reference_index: None, score: None, accepted: false };
-            }
-            start_scores(kernel, dd, col0, q, &plan, b);
-            let first = q - ds / 2 - col0;
-            match_from_scores(q, &b.scores, |s| best_velocity(dd, first, s, &offsets), &offsets, n, params)
-        })
-        .collect()
+        .map_init(
+            || (Scratch::default(), Vec::new()),
+            |(b, pool), q| {
+                if !range.contains(&q) || n == 0 {
+                    return (Match { query_index: q, reference_index: None, score: None, accepted: false }, Vec::new());
+                }
+                start_scores(kernel, dd, col0, q, &plan, b);
+                let first = q - ds / 2 - col0;
+                let velocity = |s| best_velocity(dd, first, s, &offsets);
+                let (m, best) = match_from_scores(q, &b.scores, velocity, &offsets, n, params);
+                let candidates = best.map_or_else(Vec::new, |best| {
+                    let index = |s| reported(s, velocity, &offsets, n, params);
+                    candidates_from_scores(&b.scores, best, params.candidates, params.exclusion_radius, pool, index)
+                });
+                (m, candidates)
+            },
+        )
+        .unzip();
+    Searched { matches, candidates }
 }
 
 /// The naive twin of [`search`]: builds OpenSeqSLAM's `[DD; inf]` explicitly and evaluates
 /// every trajectory literally, one query at a time.
 pub fn search_naive(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
+    search_naive_full(dd, params).matches
+}
+
+/// The naive twin of [`search_full`]: [`search_naive`]'s matches, and the candidates by the
+/// literal loop of their definition.
+pub fn search_naive_full(dd: &Matrix, params: &SearchParams) -> Searched {
     let ds = effective_ds(params.ds);
     let n = dd.n_ref;
     let vs = velocities(params);
@@ -603,7 +767,7 @@ pub fn search_naive(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
     (0..dd.n_query)
         .map(|q| {
             if !searchable(dd.n_query, ds).contains(&q) || n == 0 {
-                return Match { query_index: q, reference_index: None, score: None, accepted: false };
+                return (Match { query_index: q, reference_index: None, score: None, accepted: false }, Vec::new());
             }
             let mut scores = vec![f64::NAN; n + 1];
             let mut best_v = vec![0; n + 1];
@@ -623,7 +787,9 @@ pub fn search_naive(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
                     best_v[s] = k;
                 }
             }
-            match_from_scores_naive(q, &scores, &best_v, &offsets, n, params)
+            let m = match_from_scores_naive(q, &scores, &best_v, &offsets, n, params);
+            let index = |s: usize| reported(s, |s| best_v[s], &offsets, n, params);
+            (m, candidates_naive(&scores, params.candidates, params.exclusion_radius, index))
         })
         .collect()
 }
@@ -723,5 +889,50 @@ mod tests {
         assert_eq!(search(&dd, &p), search_naive(&dd, &p));
         let short = diagonal(8);
         assert!(search(&short, &p).iter().all(|m| m.reference_index.is_none()));
+    }
+
+    /// Candidates worked by hand. ds 2, one velocity (1): score(s) = D(s, 0) + D(s + 1, 1) +
+    /// D(s + 2, 2). Columns 0 and 2 are zero and column 1 is g, so score(s) = g[s + 1] for
+    /// s <= 9 and inf for s = 10, 11, 12 (their trajectories reach the row of inf).
+    #[test]
+    fn candidates_by_hand() {
+        let g = [9.0, 3.0, 8.0, 2.0, 2.5, 7.0, 1.0, 6.0, 4.0, 4.0, 9.0, 9.0];
+        let mut dd = Matrix::zeros(12, 3);
+        dd.data[12..24].copy_from_slice(&g);
+        let p = SearchParams {
+            ds: 2,
+            vmin: 1.0,
+            vmax: 1.0,
+            exclusion_radius: 1,
+            candidates: 10,
+            ..Params::preset(Preset::Openseqslam).search
+        };
+        // Scores of starts 0..=9: 3 8 2 2.5 7 1 6 4 4 9. Best: start 5 (1), suppressing 4..=6;
+        // then start 2 (2; start 3's 2.5 is inside its window: not a distinct place), suppressing
+        // 1..=3; then start 0 (3); then the tie of starts 7 and 8 (4): the first, 7, which
+        // suppresses 8; then 9 (9). Left: only the infinite starts, which are not candidates.
+        // Reported index (OpenSeqSLAM): start + ds/2 = start + 1.
+        let want = [(6, 1.0), (3, 2.0), (1, 3.0), (8, 4.0), (10, 9.0)];
+        for found in [search_full(&dd, &p), search_naive_full(&dd, &p)] {
+            assert_eq!(found.candidates[0], [] as [Candidate; 0]);
+            assert_eq!(found.candidates[2], [] as [Candidate; 0]);
+            let got: Vec<_> = found.candidates[1].iter().map(|c| (c.reference_index, c.score)).collect();
+            assert_eq!(got, want);
+            // Candidate 0 is the match; its ratio is 1 over the best outside 4..=6 (2).
+            assert_eq!(found.matches[1].reference_index, Some(6));
+            assert_eq!(found.matches[1].score, Some(0.5));
+        }
+        for k in [0, 1, 3] {
+            let p = SearchParams { candidates: k, ..p };
+            let got: Vec<_> = search_full(&dd, &p).candidates[1].iter().map(|c| c.reference_index).collect();
+            assert_eq!(got, want[..k].iter().map(|w| w.0).collect::<Vec<_>>(), "K = {k}");
+        }
+        // Radius 0: every start its own place, in score order (2.5 now a candidate).
+        let p0 = SearchParams { exclusion_radius: 0, candidates: 4, ..p };
+        let got: Vec<_> = search_full(&dd, &p0).candidates[1].iter().map(|c| c.reference_index).collect();
+        assert_eq!(got, [6, 3, 4, 1]);
+        // The trajectory-centre reading reports start + floor(1 * 1) = start + 1 too.
+        let pc = SearchParams { reported_index: ReportedIndex::TrajectoryCentre, ..p };
+        assert_eq!(search_full(&dd, &pc).candidates[1].len(), want.len());
     }
 }

@@ -44,6 +44,8 @@ pub enum Setting {
     Vmax,
     /// `search.threshold`.
     Threshold,
+    /// `search.candidates`, the sequence candidates kept per query.
+    Candidates,
     /// `segment.n_states`.
     States,
     /// `segment.max_states`.
@@ -160,6 +162,7 @@ impl Setting {
             Setting::Vmin => "search.vmin",
             Setting::Vmax => "search.vmax",
             Setting::Threshold => "search.threshold",
+            Setting::Candidates => "search.candidates",
             Setting::States => "segment.n_states",
             Setting::MaxStates => "segment.max_states",
             Setting::HmmMaxIter => "segment.max_iter",

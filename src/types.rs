@@ -112,3 +112,17 @@ pub struct Match {
     /// Whether the score passed the threshold (`search.threshold`).
     pub accepted: bool,
 }
+
+/// One of the best sequence candidates of a query frame (`search.candidates`): a start of the
+/// sequence search that no better candidate's uniqueness window covers (see
+/// [`crate::search::search_full`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Candidate {
+    /// The reference index this start reports, read as the match's ([`Match::reference_index`],
+    /// `search.reported_index`).
+    pub reference_index: usize,
+    /// The sequence score of the start: the smallest sum over the velocities of the enhanced
+    /// differences along the trajectory (OpenSeqSLAM `doFindMatches.m`'s `score`; lower is
+    /// better). Infinite only for a first candidate whose every trajectory runs off the end.
+    pub score: f64,
+}

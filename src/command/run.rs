@@ -278,7 +278,11 @@ impl Sides<'_> {
             &query.log_times,
             &reference.log_times,
             &result,
-            sidecar::QueryOptions { matrix_images: cfg.matrix_images, compression: self.compression() },
+            sidecar::QueryOptions {
+                matrix_images: cfg.matrix_images,
+                compression: self.compression(),
+                candidates: cfg.params.search.candidates > 0,
+            },
             &meta,
         )?;
         stages.write += clock.elapsed();
@@ -297,8 +301,10 @@ impl Sides<'_> {
         let meta = run_metadata(cfg, reference, query, segmentation.as_ref());
         let clock = std::time::Instant::now();
         let path = self.staging.join(QUERY_SIDECAR);
+        let with_candidates = cfg.params.search.candidates > 0;
+        let embed = self.embed(&cfg.query);
         let mut w =
-            sidecar::QueryWriter::start(&path, self.embed(&cfg.query), &cfg.methods, false, self.compression(), &meta)?;
+            sidecar::QueryWriter::start(&path, embed, &cfg.methods, with_candidates, false, self.compression(), &meta)?;
         stages.write += clock.elapsed();
         let result = run_streaming(
             difference_inputs(cfg, reference, query),

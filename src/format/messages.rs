@@ -65,6 +65,32 @@ pub struct PlaceMatch {
     pub accepted: bool,
 }
 
+/// `semseq.PlaceCandidates` (`/semseq/<method>/candidates`): the best sequence candidates of one
+/// query frame, distinct places best first ([`crate::search::Searched::candidates`]); written
+/// at the query frame's log time, after its match.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlaceCandidates {
+    /// Log time of the query frame.
+    pub timestamp: Time,
+    /// 0-based index of the query frame.
+    pub query_index: usize,
+    /// At most `search.candidates`, best first; the first is the match (its reference index)
+    /// whenever the match has one; empty where it has none.
+    pub candidates: Vec<PlaceCandidate>,
+}
+
+/// One entry of [`PlaceCandidates`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlaceCandidate {
+    /// The candidate's reference frame ([`crate::types::Candidate::reference_index`]).
+    pub reference_index: usize,
+    /// Log time of that reference frame (`null` past the last one, as OpenSeqSLAM's index may be).
+    pub reference_timestamp: Option<Time>,
+    /// The sequence score ([`crate::types::Candidate::score`], lower is better; `null` when not
+    /// finite).
+    pub score: Option<f64>,
+}
+
 /// `semseq.SegmentLabel` (`/semseq/segment`): the place category of one reference frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SegmentLabel {

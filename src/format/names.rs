@@ -83,6 +83,11 @@ pub fn match_topic(method: &str) -> String {
     format!("/semseq/{method}/match")
 }
 
+/// `/semseq/<method>/candidates`.
+pub fn candidates_topic(method: &str) -> String {
+    format!("/semseq/{method}/candidates")
+}
+
 /// `/semseq/<method>/enhanced_row`.
 pub fn enhanced_row_topic(method: &str) -> String {
     format!("/semseq/{method}/enhanced_row")
@@ -102,6 +107,8 @@ pub fn method_of_match_topic(topic: &str) -> Option<&str> {
 
 /// Schema of the match messages ([`super::PlaceMatch`]).
 pub const PLACE_MATCH_SCHEMA: &str = "semseq.PlaceMatch";
+/// Schema of the candidate messages ([`super::PlaceCandidates`]).
+pub const PLACE_CANDIDATES_SCHEMA: &str = "semseq.PlaceCandidates";
 /// Schema of the segment label messages ([`super::SegmentLabel`]).
 pub const SEGMENT_LABEL_SCHEMA: &str = "semseq.SegmentLabel";
 /// Schema of the segment boundary messages ([`super::SegmentBoundary`]).
@@ -126,6 +133,8 @@ mod tests {
         assert_eq!(match_topic("vanilla"), "/semseq/vanilla/match");
         assert_eq!(method_of_match_topic(&match_topic("semantic")), Some("semantic"));
         assert_eq!(method_of_match_topic(DIFFERENCE_ROW_TOPIC), None);
+        assert_eq!(candidates_topic("semantic"), "/semseq/semantic/candidates");
+        assert_eq!(method_of_match_topic(&candidates_topic("semantic")), None);
         assert_eq!(enhanced_row_topic("vanilla"), "/semseq/vanilla/enhanced_row");
         assert_eq!(enhanced_matrix_topic("vanilla"), "/semseq/vanilla/enhanced_matrix");
         assert!([

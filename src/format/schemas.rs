@@ -30,6 +30,36 @@ pub const PLACE_MATCH: (&str, &str) = (
 }"##,
 );
 
+/// `semseq.PlaceCandidates`, the best sequence candidates of one query frame.
+pub const PLACE_CANDIDATES: (&str, &str) = (
+    PLACE_CANDIDATES_SCHEMA,
+    r##"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "semseq.PlaceCandidates",
+  "description": "The best sequence candidates of one query frame, distinct places best first: each start of the sequence search lies outside the uniqueness windows of the better ones.",
+  "type": "object",
+  "$defs": {"time": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}, "required": ["sec", "nsec"]}},
+  "properties": {
+    "timestamp": {"$ref": "#/$defs/time", "description": "Log time of the query frame."},
+    "query_index": {"type": "integer", "minimum": 0, "description": "0-based index of the query frame."},
+    "candidates": {
+      "type": "array",
+      "description": "At most search.candidates entries, best first; the first is the match whenever the match has a reference index; empty where it has none.",
+      "items": {
+        "type": "object",
+        "properties": {
+          "reference_index": {"type": "integer", "minimum": 0, "description": "0-based reference index the candidate reports (as the match's reference_index)."},
+          "reference_timestamp": {"oneOf": [{"$ref": "#/$defs/time"}, {"type": "null"}], "description": "Log time of that reference frame."},
+          "score": {"type": ["number", "null"], "description": "Sequence score: the smallest sum of enhanced differences over the velocities (lower is better); null when not finite."}
+        },
+        "required": ["reference_index", "reference_timestamp", "score"]
+      }
+    }
+  },
+  "required": ["timestamp", "query_index", "candidates"]
+}"##,
+);
+
 /// `semseq.DifferenceRow`, a protobuf message type semseq defines (with
 /// [`descriptor_descriptor`]): one query frame's row of the raw or contrast-enhanced difference
 /// matrix, as packed 32-bit floats (written once per query, at its log time). Its `.proto` source, which this describes:

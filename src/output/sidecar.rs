@@ -16,9 +16,9 @@ use foxglove::Encode;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::format::{self, schemas, PlaceMatch, SegmentBoundary, SegmentLabel, Time};
+use crate::format::{self, schemas, PlaceCandidate, PlaceCandidates, PlaceMatch, SegmentBoundary, SegmentLabel, Time};
 use crate::pipeline::{PipelineResult, SegmentationResult, StreamRows};
-use crate::types::Matrix;
+use crate::types::{Candidate, Matrix};
 
 /// How the chunks of an output file are compressed (`--compression`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -242,12 +242,16 @@ pub fn difference_row_message(t: u64, q: usize, values: &[f32]) -> Vec<u8> {
 }
 
 /// The messages of one query frame, serialised, in the order they are written: the match
-/// of each method, the difference row, the enhanced row of each method.
+/// of each method, the candidates of each method (when kept), the difference row, the enhanced
+/// row of each method.
 pub struct QueryMessages {
     /// The query frame's MCAP log time, the log time of every message.
     pub log_time: u64,
     /// The `semseq.Match` of each method, in the order of the methods.
     pub matches: Vec<Vec<u8>>,
+    /// The `semseq.PlaceCandidates` of each method, in the order of `matches` (empty when no
+    /// candidates are kept, `search.candidates` = 0).
+    pub candidates: Vec<Vec<u8>>,
     /// The frame's row of the difference matrix D.
     pub difference_row: Vec<u8>,
     /// The frame's row of each method's enhanced matrix (paper Eq. 11 for `semantic`), in the
@@ -256,12 +260,14 @@ pub struct QueryMessages {
 }
 
 /// Serialise the messages of query `q` (log time `t`): its matches (one per method), its
-/// difference row and its enhanced rows (one per method, in the order of `matches`).
+/// candidates (one list per method, or none when `candidates` is `None`), its difference row and
+/// its enhanced rows (one per method, in the order of `matches`).
 pub fn query_messages(
     q: usize,
     t: u64,
     reference_times: &[u64],
     matches: &[&crate::types::Match],
+    candidates: Option<&[&[Candidate]]>,
     difference_row: &[f32],
     enhanced_rows: &[&[f32]],
 ) -> QueryMessages {
@@ -287,6 +293,24 @@ pub fn query_messages(
                 })
             })
             .collect(),
+        candidates: candidates
+            .unwrap_or_default()
+            .iter()
+            .map(|list| {
+                json(&PlaceCandidates {
+                    timestamp,
+                    query_index: q,
+                    candidates: list
+                        .iter()
+                        .map(|c| PlaceCandidate {
+                            reference_index: c.reference_index,
+                            reference_timestamp: reference_times.get(c.reference_index).map(|&t| Time::from_nanos(t)),
+                            score: Some(c.score).filter(|s| s.is_finite()),
+                        })
+                        .collect(),
+                })
+            })
+            .collect(),
         difference_row: difference_row_message(t, q, difference_row),
         enhanced_rows: enhanced_rows.iter().map(|row| difference_row_message(t, q, row)).collect(),
     }
@@ -297,6 +321,7 @@ pub fn query_messages(
 pub struct QueryWriter {
     out: Out,
     match_ch: Vec<u16>,
+    cand_ch: Vec<u16>,
     diff_row: u16,
     enh_row: Vec<u16>,
     diff_mat: Option<u16>,
@@ -304,11 +329,13 @@ pub struct QueryWriter {
 }
 
 impl QueryWriter {
-    /// Registers the channels of `methods`; the matrix channels only `with_matrices`.
+    /// Registers the channels of `methods`; the candidate channels only `with_candidates`, the
+    /// matrix channels only `with_matrices`.
     pub fn start(
         path: &Path,
         embed_from: Option<&Path>,
         methods: &[crate::types::Method],
+        with_candidates: bool,
         with_matrices: bool,
         compression: ChunkCompression,
         meta: &BTreeMap<String, String>,
@@ -317,6 +344,12 @@ impl QueryWriter {
         let mut match_ch = Vec::new();
         for m in methods {
             match_ch.push(out.json_channel(&format::match_topic(m.name()), schemas::PLACE_MATCH)?);
+        }
+        let mut cand_ch = Vec::new();
+        if with_candidates {
+            for m in methods {
+                cand_ch.push(out.json_channel(&format::candidates_topic(m.name()), schemas::PLACE_CANDIDATES)?);
+            }
         }
         let row_schema = schemas::difference_row_descriptor();
         let diff_row =
@@ -333,7 +366,7 @@ impl QueryWriter {
                 enh_mat.push(out.raw_image_channel(&format::enhanced_matrix_topic(m.name()))?);
             }
         }
-        Ok(QueryWriter { out, match_ch, diff_row, enh_row, diff_mat, enh_mat })
+        Ok(QueryWriter { out, match_ch, cand_ch, diff_row, enh_row, diff_mat, enh_mat })
     }
 
     /// The difference matrix and the enhanced matrix of every method, at log time `t0`.
@@ -353,6 +386,9 @@ impl QueryWriter {
         for (k, m) in msgs.matches.iter().enumerate() {
             self.out.write(self.match_ch[k], t, m)?;
         }
+        for (k, m) in msgs.candidates.iter().enumerate() {
+            self.out.write(self.cand_ch[k], t, m)?;
+        }
         self.out.write(self.diff_row, t, &msgs.difference_row)?;
         for (k, m) in msgs.enhanced_rows.iter().enumerate() {
             self.out.write(self.enh_row[k], t, m)?;
@@ -365,17 +401,26 @@ impl QueryWriter {
     /// ([`crate::pipeline::run_streaming`]).
     pub fn streamed(&mut self, rows: &StreamRows, query_times: &[u64], reference_times: &[u64]) -> Result<()> {
         use rayon::prelude::*;
+        let with_candidates = self.with_candidates();
         let msgs: Vec<QueryMessages> = rows
             .queries
             .clone()
             .into_par_iter()
             .map(|q| {
-                let matches: Vec<_> = rows.matches.iter().map(|m| &m[q - rows.queries.start]).collect();
+                let i = q - rows.queries.start;
+                let matches: Vec<_> = rows.matches.iter().map(|m| &m[i]).collect();
+                let candidates: Vec<&[Candidate]> = rows.candidates.iter().map(|c| c[i].as_slice()).collect();
+                let candidates = with_candidates.then_some(candidates.as_slice());
                 let enhanced: Vec<&[f32]> = (0..rows.enhanced.len()).map(|k| rows.enhanced_row(k, q)).collect();
-                query_messages(q, query_times[q], reference_times, &matches, rows.difference_row(q), &enhanced)
+                query_messages(q, query_times[q], reference_times, &matches, candidates, rows.difference_row(q), &enhanced)
             })
             .collect();
         msgs.iter().try_for_each(|m| self.query(m))
+    }
+
+    /// Whether the candidate channels were registered.
+    fn with_candidates(&self) -> bool {
+        !self.cand_ch.is_empty()
     }
 
     /// Write the summary and footer: the sidecar is complete once this returns.
@@ -391,6 +436,8 @@ pub struct QueryOptions {
     pub matrix_images: bool,
     /// How the sidecar's chunks are compressed (`--compression`).
     pub compression: ChunkCompression,
+    /// The candidate channels (`search.candidates` > 0).
+    pub candidates: bool,
 }
 
 /// Queries serialised per parallel batch while the previous batch is compressed and written.
@@ -413,14 +460,17 @@ pub fn write_query(
 ) -> Result<()> {
     use rayon::prelude::*;
     let methods: Vec<_> = run.methods.iter().map(|r| r.method).collect();
-    let mut w = QueryWriter::start(path, embed_from, &methods, opts.matrix_images, opts.compression, meta)?;
+    let mut w =
+        QueryWriter::start(path, embed_from, &methods, opts.candidates, opts.matrix_images, opts.compression, meta)?;
     let t0 = query_times.first().copied().unwrap_or(0);
     let enhanced: Vec<&Matrix> = run.methods.iter().map(|r| &r.enhanced).collect();
     w.matrices(t0, &run.difference, &enhanced)?;
     let serialise = |q: usize| {
         let matches: Vec<_> = run.methods.iter().map(|r| &r.matches[q]).collect();
+        let candidates: Vec<&[Candidate]> = run.methods.iter().map(|r| r.candidates[q].as_slice()).collect();
+        let candidates = opts.candidates.then_some(candidates.as_slice());
         let rows: Vec<&[f32]> = run.methods.iter().map(|r| r.enhanced.column(q)).collect();
-        query_messages(q, query_times[q], reference_times, &matches, run.difference.column(q), &rows)
+        query_messages(q, query_times[q], reference_times, &matches, candidates, run.difference.column(q), &rows)
     };
     std::thread::scope(|scope| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<QueryMessages>>(1);

@@ -16,7 +16,9 @@
 //!   search's matches exactly (indices, acceptance, the bits of the f64 ratios), on matrices
 //!   with NaN, +-inf, -0.0 and ties, for n around the block size of 16 starts, odd and even ds,
 //!   one or many velocities, both presets and both reported indices; the streaming window
-//!   (`search_columns`) and the thread count change nothing.
+//!   (`search_columns`) and the thread count change nothing. The same for the best sequence
+//!   candidates of every query (`search_full` against `search_naive_full`, the literal
+//!   suppress-and-take-the-next loop), for K from 0 to more than the places there are.
 
 use semseq::difference::{difference_matrix, difference_matrix_naive, difference_matrix_with, Kernel};
 use semseq::enhance::{enhance, enhance_naive, Window};
@@ -25,9 +27,11 @@ use semseq::params::{
     Arithmetic, DifferenceScale, NormMode, Params, Preset, ReportedIndex, SearchParams, ZeroVariance,
 };
 use semseq::preprocess::{patch_normalise, patch_normalise_naive, rgb_to_grey, rgb_to_grey_naive};
-use semseq::search::{search, search_columns_with, search_naive, search_with, SearchKernel};
+use semseq::search::{
+    search, search_columns_full, search_full, search_naive, search_naive_full, search_with, SearchKernel, Searched,
+};
 use semseq::segment::segments_from_labels;
-use semseq::types::{GreyImage, Match, Matrix, Segment};
+use semseq::types::{Candidate, GreyImage, Match, Matrix, Segment};
 
 struct Rng(u64);
 
@@ -196,9 +200,10 @@ fn search_equals_naive_on_random_matrices() {
                 dd.data[k] = f32::NAN;
             }
         }
-        let fast = search(&dd, &p);
-        assert_same_matches(&fast, &search_naive(&dd, &p), &format!("case {case}: n {n} m {m} {p:?}"));
-        assert_same_matches(&fast, &with_threads(1, || search(&dd, &p)), &format!("case {case}: one thread"));
+        let fast = search_full(&dd, &p);
+        assert_same_search(&fast, &search_naive_full(&dd, &p), &format!("case {case}: n {n} m {m} {p:?}"));
+        assert_same_search(&fast, &with_threads(1, || search_full(&dd, &p)), &format!("case {case}: one thread"));
+        assert_same_matches(&search(&dd, &p), &fast.matches, &format!("case {case}: search"));
     }
 }
 
@@ -211,6 +216,25 @@ fn assert_same_matches(got: &[Match], want: &[Match], what: &str) {
     assert_eq!(got.len(), want.len(), "{what}: number of matches");
     for (g, w) in got.iter().zip(want) {
         assert_eq!(match_bits(g), match_bits(w), "{what}: query {}: {g:?} vs {w:?}", w.query_index);
+    }
+}
+
+/// A candidate with its score as bits.
+fn candidate_bits(c: &Candidate) -> (usize, u64) {
+    (c.reference_index, c.score.to_bits())
+}
+
+/// Matches and candidates equal, bit for bit; candidate 0 is the match.
+fn assert_same_search(got: &Searched, want: &Searched, what: &str) {
+    assert_same_matches(&got.matches, &want.matches, what);
+    assert_eq!(got.candidates.len(), want.candidates.len(), "{what}: number of candidate lists");
+    for (q, (g, w)) in got.candidates.iter().zip(&want.candidates).enumerate() {
+        let (g, w): (Vec<_>, Vec<_>) = (g.iter().map(candidate_bits).collect(), w.iter().map(candidate_bits).collect());
+        assert_eq!(g, w, "{what}: query {q}: candidates");
+    }
+    for (m, c) in want.matches.iter().zip(&want.candidates) {
+        assert_eq!(c.first().map(|c| c.reference_index), m.reference_index.filter(|_| !c.is_empty()), "{what}");
+        assert!(c.windows(2).all(|p| p[0].score <= p[1].score), "{what}: query {}: scores ascend", m.query_index);
     }
 }
 
@@ -249,6 +273,7 @@ fn random_search_params(rng: &mut Rng, case: usize) -> SearchParams {
     if rng.below(2) == 0 {
         p.reported_index = [ReportedIndex::OpenSeqSlam, ReportedIndex::TrajectoryCentre][rng.below(2)];
     }
+    p.candidates = [0, 1, 2, 5, 20, 20, 1000][rng.below(7)];
     p
 }
 
@@ -265,10 +290,10 @@ fn every_search_kernel_equals_naive_on_awkward_matrices() {
         let coarse = rng.below(2) == 0;
         let special = [0, 3, 10, 50][rng.below(4)];
         let dd = awkward_matrix(&mut rng, n, m, coarse, special);
-        let want = search_naive(&dd, &p);
+        let want = search_naive_full(&dd, &p);
         for &k in &kernels {
             let what = format!("case {case}: {} n {n} m {m} coarse {coarse} special {special} {p:?}", k.name());
-            assert_same_matches(&search_with(k, &dd, &p), &want, &what);
+            assert_same_search(&search_columns_full(k, &dd, 0, m, 0..m, &p), &want, &what);
         }
     }
 }
@@ -280,9 +305,10 @@ fn search_kernels_on_all_nan_all_inf_and_negative_zero() {
         for n in [1, 15, 16, 17, 40] {
             let mut dd = Matrix::zeros(n, 14);
             dd.data.fill(value);
-            let want = search_naive(&dd, &p);
+            let want = search_naive_full(&dd, &p);
             for k in SearchKernel::available() {
-                assert_same_matches(&search_with(k, &dd, &p), &want, &format!("{value} n {n} {}", k.name()));
+                let got = search_columns_full(k, &dd, 0, 14, 0..14, &p);
+                assert_same_search(&got, &want, &format!("{value} n {n} {}", k.name()));
             }
         }
     }
@@ -307,20 +333,24 @@ fn search_is_thread_and_window_independent() {
         let p = random_search_params(&mut rng, case);
         let (n, m) = (300 + rng.below(400), 120 + rng.below(80));
         let dd = awkward_matrix(&mut rng, n, m, case.is_multiple_of(2), 200);
-        let want = search_naive(&dd, &p);
+        let want = search_naive_full(&dd, &p);
         for k in SearchKernel::available() {
             let what = format!("case {case}: {} n {n} m {m} {p:?}", k.name());
             for threads in [1, 2, 3] {
-                let got = with_threads(threads, || search_with(k, &dd, &p));
-                assert_same_matches(&got, &want, &format!("{what}, {threads} threads"));
+                let got = with_threads(threads, || search_columns_full(k, &dd, 0, m, 0..m, &p));
+                assert_same_search(&got, &want, &format!("{what}, {threads} threads"));
             }
             // The streaming mode's window: columns col0 .. col0 + w of the whole matrix.
             let h = semseq::search::effective_ds(p.ds) / 2;
             let (col0, w) = (rng.below(m / 2), m / 2);
             let window = Matrix { n_ref: n, n_query: w, data: dd.data[col0 * n..(col0 + w) * n].to_vec() };
             let queries = col0 + h..(col0 + w).saturating_sub(h).max(col0 + h);
-            let got = search_columns_with(k, &window, col0, m, queries.clone(), &p);
-            assert_same_matches(&got, &want[queries], &format!("{what}, window from {col0}"));
+            let got = search_columns_full(k, &window, col0, m, queries.clone(), &p);
+            let want = Searched {
+                matches: want.matches[queries.clone()].to_vec(),
+                candidates: want.candidates[queries].to_vec(),
+            };
+            assert_same_search(&got, &want, &format!("{what}, window from {col0}"));
         }
     }
 }

@@ -461,6 +461,10 @@ pub struct CommonArgs {
     /// Which reference index a match reports.
     #[arg(long, value_parser = named(ReportedIndex::ALL, ReportedIndex::name, &[]))]
     pub reported_index: Option<ReportedIndex>,
+    /// Sequence candidates kept per query, distinct places best first, written on
+    /// /semseq/<method>/candidates for Recall@K (default 20; 0: no candidates channel).
+    #[arg(long, value_name = "K")]
+    pub candidates: Option<usize>,
     /// Ground truth: a CSV (query_index,reference_index, or query_index then a space-separated
     /// list), an MCAP file with a semseq.GroundTruth channel, `query` (that channel in the query
     /// recording) or `identity` (frame-aligned traversals).
@@ -717,6 +721,7 @@ impl CommonArgs {
         set!(self.difference_scale, p.difference.scale);
         set!(self.offset_search, p.difference.offset);
         set!(self.reported_index, p.search.reported_index);
+        set!(self.candidates, p.search.candidates);
         p.validate()?;
         let methods = match self.method {
             MethodArg::Semantic => vec![Method::Semantic],

@@ -19,6 +19,7 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::Vmin => "--vmin",
         Setting::Vmax => "--vmax",
         Setting::Threshold => "--threshold",
+        Setting::Candidates => "--candidates",
         Setting::States => "--states",
         Setting::MaxStates => "--max-states",
         Setting::HmmMaxIter => "--hmm-max-iter",
