@@ -527,7 +527,8 @@ fn match_from_scores(
         ReportedIndex::OpenSeqSlam => Some(s + ds / 2),
         ReportedIndex::TrajectoryCentre => Some(s + offsets[velocity(s)][ds / 2]).filter(|&r| r < n),
     };
-    let m = Match { query_index: q, reference_index, score: ratio, accepted: ratio.is_some_and(|r| r <= params.threshold) };
+    let m =
+        Match { query_index: q, reference_index, score: ratio, accepted: ratio.is_some_and(|r| r <= params.threshold) };
     (m, Some((s, min)))
 }
 
@@ -617,17 +618,13 @@ fn candidates_from_scores(
 
 /// The naive twin of [`candidates_from_scores`], for [`search_naive`]: the literal loop of the
 /// definition, one suppressed window and one [`argmin`] over all starts at a time.
-fn candidates_naive(
-    scores: &[f64],
-    k: usize,
-    radius: usize,
-    index: impl Fn(usize) -> Option<usize>,
-) -> Vec<Candidate> {
+fn candidates_naive(scores: &[f64], k: usize, radius: usize, index: impl Fn(usize) -> Option<usize>) -> Vec<Candidate> {
     let mut suppressed = vec![false; scores.len()];
     let mut out = Vec::new();
     let mut only_finite = false;
     while out.len() < k {
-        let open = scores.iter().cloned().enumerate().filter(|&(i, v)| !suppressed[i] && (!only_finite || v.is_finite()));
+        let open =
+            scores.iter().cloned().enumerate().filter(|&(i, v)| !suppressed[i] && (!only_finite || v.is_finite()));
         let Some((s, v)) = argmin(open) else { break };
         let r = index(s);
         if out.is_empty() && r.is_none() {
@@ -648,7 +645,13 @@ fn candidates_naive(
 }
 
 /// The reference index start s reports (`search.reported_index`), `velocity(s)` its best velocity.
-fn reported(s: usize, velocity: impl Fn(usize) -> usize, offsets: &[Vec<usize>], n: usize, p: &SearchParams) -> Option<usize> {
+fn reported(
+    s: usize,
+    velocity: impl Fn(usize) -> usize,
+    offsets: &[Vec<usize>],
+    n: usize,
+    p: &SearchParams,
+) -> Option<usize> {
     let ds = offsets[0].len() - 1;
     match p.reported_index {
         ReportedIndex::OpenSeqSlam => Some(s + ds / 2),

@@ -1,9 +1,11 @@
 //! `semseq eval`: precision-recall of a finished OUT_DIR, without rerunning the pipeline.
 //!
-//! Reads the `/semseq/<method>/match` messages of `OUT_DIR/query.semseq.mcap` and the `semseq.run`
-//! metadata record (threshold, tolerance, frame counts), evaluates every method against the ground
-//! truth, and writes `eval.json`, `pr.png` (precision against recall over all queries with ground
-//! truth) and `pr_lab.png` (against the lab's recall TP / (TP + FN)).
+//! Reads the `/semseq/<method>/match` and `/semseq/<method>/candidates` messages of
+//! `OUT_DIR/query.semseq.mcap` and the `semseq.run` metadata record (threshold, tolerance, frame
+//! counts), evaluates every method against the ground truth, and writes `eval.json`, `pr.png`
+//! (precision against recall over all queries with ground truth, and Recall@K beside it) and
+//! `pr_lab.png` (against the lab's recall TP / (TP + FN)). A run without the candidates channel
+//! (made with `search.candidates` 0, or by a semseq before it) is evaluated without Recall@K.
 
 use std::fmt;
 use std::path::PathBuf;
@@ -11,8 +13,9 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::evaluate::{evaluate, Evaluation};
-use crate::format::{run_keys, EVAL_JSON, PR_LAB_PNG, PR_PNG, QUERY_SIDECAR};
+use crate::evaluate::RecallAtK;
+use crate::evaluate::{evaluate, recall_at_k, Evaluation, RECALL_KS};
+use crate::format::{run_keys, EVAL_JSON, PR_LAB_PNG, PR_PNG, QUERY_SIDECAR, RECALL_AT_K_PNG};
 use crate::input::ground_truth::{self, GroundTruthSource};
 use crate::input::outdir::read_run;
 use crate::output::json::write_json;
@@ -62,6 +65,9 @@ pub struct EvalReport {
     pub reference_frames: usize,
     /// One evaluation per method, in the run's order.
     pub methods: Vec<MethodEvaluation>,
+    /// What the report leaves out and why (e.g. Recall@K of a run without candidates).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 /// What `semseq eval` did.
@@ -113,6 +119,45 @@ pub fn pr_figures(methods: &[MethodEvaluation]) -> [Figure; 2] {
     [fig(false), fig(true)]
 }
 
+/// Why a method's `recall_at_k` is missing: its run wrote no candidates channel.
+fn no_candidates_note(method: &str) -> String {
+    crate::msg![
+        format!(
+            "{method}: no recall_at_k: the run has no {} channel (made with ",
+            crate::format::candidates_topic(method)
+        ),
+        crate::setting::Setting::Candidates,
+        " 0, or by an older semseq); rerun it to get Recall@K"
+    ]
+    .worded()
+}
+
+/// The largest K `recall_at_k.png` draws.
+const PLOT_MAX_K: usize = 20;
+
+/// Recall@K against K = 1..=20 (or as many as the run kept) of the methods with candidates
+/// (`recall_at_k.png`, the figure beside the PR curve).
+pub fn recall_at_k_figure(curves: &[(String, RecallAtK)]) -> Figure {
+    Figure {
+        title: "Recall@K (a correct place among the K best sequence candidates)".into(),
+        x_label: "K (sequence candidates)".into(),
+        y_label: "Recall@K (over queries with ground truth)".into(),
+        x_range: 0.5..PLOT_MAX_K as f64 + 0.5,
+        y_range: 0.0..1.02,
+        x_format: |x| format!("{x:.0}"),
+        series: curves
+            .iter()
+            .enumerate()
+            .map(|(k, (method, rk))| Series {
+                label: format!("{method} (R@1 {})", rk.get(1).map_or("-".to_string(), |v| format!("{v:.3}"))),
+                points: rk.0.iter().map(|&(k, r)| (k as f64, r)).collect(),
+                colour: k,
+                dashed: false,
+            })
+            .collect(),
+    }
+}
+
 /// Run `semseq eval`.
 pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let run = read_run(&cfg.out_dir)?;
@@ -144,12 +189,35 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let truth =
         ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept);
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
+    let mut notes = Vec::new();
+    let every_k: Vec<usize> = (1..=PLOT_MAX_K).collect();
+    let curves: Vec<(String, RecallAtK)> = run
+        .methods
+        .iter()
+        .zip(&run.candidates)
+        .filter_map(|((name, _), c)| {
+            Some((name.clone(), recall_at_k(c.as_ref()?, &truth, tolerance, &every_k, run.kept_candidates)))
+        })
+        .collect();
     let methods = run
         .methods
         .iter()
-        .map(|(name, matches)| MethodEvaluation {
-            method: name.clone(),
-            evaluation: evaluate(matches, &truth, tolerance, run.threshold),
+        .zip(&run.candidates)
+        .map(|((name, matches), candidates)| {
+            let mut evaluation = evaluate(matches, &truth, tolerance, run.threshold);
+            match candidates {
+                Some(c) => {
+                    evaluation.recall_at_k = Some(recall_at_k(c, &truth, tolerance, &RECALL_KS, run.kept_candidates))
+                }
+                None => notes.push(no_candidates_note(name)),
+            }
+            if candidates.is_some() && run.kept_candidates < RECALL_KS[RECALL_KS.len() - 1] {
+                notes.push(format!(
+                    "{name}: the run kept {} candidates per query: Recall@K only for K up to that",
+                    run.kept_candidates
+                ));
+            }
+            MethodEvaluation { method: name.clone(), evaluation }
         })
         .collect();
     let report = EvalReport {
@@ -160,6 +228,7 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
         query_frames: run.query_frames,
         reference_frames: run.reference_frames,
         methods,
+        notes,
     };
     let dir = cfg.report.clone().unwrap_or_else(|| cfg.out_dir.clone());
     let created = std::fs::symlink_metadata(&dir).is_err();
@@ -168,7 +237,11 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let [all, lab] = pr_figures(&report.methods);
     let text = plot::write_png(&dir.join(PR_PNG), &all)?;
     plot::write_png(&dir.join(PR_LAB_PNG), &lab)?;
-    let files = vec![EVAL_JSON.to_string(), PR_PNG.to_string(), PR_LAB_PNG.to_string()];
+    let mut files = vec![EVAL_JSON.to_string(), PR_PNG.to_string(), PR_LAB_PNG.to_string()];
+    if !curves.is_empty() {
+        plot::write_png(&dir.join(RECALL_AT_K_PNG), &recall_at_k_figure(&curves))?;
+        files.push(RECALL_AT_K_PNG.to_string());
+    }
     // The report files are semseq's: a later `run --force` may replace a directory holding them.
     crate::output::commit::mark_written(&dir, "eval", &files, created)?;
     Ok(EvalOutcome { report, dir, files, text })
@@ -209,6 +282,29 @@ impl fmt::Display for EvalOutcome {
             "recall: over the {} queries with ground truth; lab: TP / (TP + FN), FN = rejected but correct",
             r.methods.first().map_or(0, |m| m.evaluation.queries_with_truth)
         )?;
+        let with_k: Vec<_> =
+            r.methods.iter().filter_map(|m| m.evaluation.recall_at_k.as_ref().map(|k| (&m.method, k))).collect();
+        if !with_k.is_empty() {
+            write!(f, "{:<9}", "method")?;
+            for k in RECALL_KS {
+                write!(f, " {:>7}", format!("R@{k}"))?;
+            }
+            writeln!(f)?;
+            for (method, rk) in &with_k {
+                write!(f, "{method:<9}")?;
+                for k in RECALL_KS {
+                    write!(f, " {:>7}", rk.get(k).map_or("-".into(), |v| format!("{v:.3}")))?;
+                }
+                writeln!(f)?;
+            }
+            writeln!(
+                f,
+                "R@K: a correct place among the K best sequence candidates, whatever the threshold, over the queries with ground truth"
+            )?;
+        }
+        for note in &r.notes {
+            writeln!(f, "note: {note}")?;
+        }
         if !self.text {
             writeln!(f, "(no TrueType font found: the plots have no text; set SEMSEQ_FONT)")?;
         }

@@ -11,7 +11,7 @@ pub use super::request::{RunConfig, DEFAULT_RRD_MAX_SIDE};
 use crate::attributes::SourceKind;
 use crate::display::file_name;
 use crate::error::{Error, Result};
-use crate::evaluate::{evaluate, Evaluation, GroundTruth};
+use crate::evaluate::{evaluate, recall_at_k, Evaluation, GroundTruth, RECALL_KS};
 use crate::format::{run_keys, QUERY_SIDECAR, REFERENCE_SIDECAR, RRD_FILE};
 use crate::input::ground_truth;
 use crate::input::Traversal;
@@ -220,7 +220,14 @@ fn evaluate_methods(
     result
         .methods
         .iter()
-        .map(|r| (r.method, evaluate(&r.matches, t, params.tolerance, params.search.threshold)))
+        .map(|r| {
+            let mut e = evaluate(&r.matches, t, params.tolerance, params.search.threshold);
+            let kept = params.search.candidates;
+            if kept > 0 {
+                e.recall_at_k = Some(recall_at_k(&r.candidates, t, params.tolerance, &RECALL_KS, kept));
+            }
+            (r.method, e)
+        })
         .collect()
 }
 
@@ -559,6 +566,17 @@ impl fmt::Display for RunReport {
                 e.recall_lab,
                 e.max_f1_lab
             )?;
+        }
+        for (m, e) in &self.evaluations {
+            if let Some(rk) = e.recall_at_k.as_ref().filter(|rk| !rk.0.is_empty()) {
+                let figures: Vec<String> = rk.0.iter().map(|(k, r)| format!("R@{k} {r:.3}")).collect();
+                writeln!(
+                    f,
+                    "{:<9} {}  (the K best sequence candidates, any score)",
+                    format!("{}:", m.name()),
+                    figures.join("  ")
+                )?;
+            }
         }
         write!(f, "wrote {}: {}", crate::display::display_path(&self.out), self.files.join(", "))
     }

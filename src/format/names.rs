@@ -19,6 +19,8 @@ pub const EVAL_JSON: &str = "eval.json";
 pub const PR_PNG: &str = "pr.png";
 /// `semseq eval`'s precision-recall plot against the lab's recall TP / (TP + FN).
 pub const PR_LAB_PNG: &str = "pr_lab.png";
+/// `semseq eval`'s Recall@K against K (beside the PR plots; only for a run with candidates).
+pub const RECALL_AT_K_PNG: &str = "recall_at_k.png";
 /// `semseq sweep`'s report and plot.
 pub const SWEEP_JSON: &str = "sweep.json";
 /// `semseq sweep`'s plot (Fig. 6 of the paper).

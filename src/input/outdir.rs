@@ -12,11 +12,11 @@ use foxglove::Decode;
 use super::Recording;
 use crate::error::{Error, Result};
 use crate::format::{
-    match_topic, run_keys, DifferenceRowProto, LegacyDifferenceRow, PlaceMatch, SegmentBoundary, SegmentLabel,
-    DIFFERENCE_MATRIX_TOPIC, DIFFERENCE_ROW_TOPIC, GROUND_TRUTH_TOPIC, QUERY_SIDECAR, REFERENCE_SIDECAR, RUN_METADATA,
-    SEGMENT_BOUNDARY_TOPIC, SEGMENT_TOPIC, TOPIC_PREFIX,
+    candidates_topic, match_topic, run_keys, DifferenceRowProto, LegacyDifferenceRow, PlaceCandidates, PlaceMatch,
+    SegmentBoundary, SegmentLabel, DIFFERENCE_MATRIX_TOPIC, DIFFERENCE_ROW_TOPIC, GROUND_TRUTH_TOPIC, QUERY_SIDECAR,
+    REFERENCE_SIDECAR, RUN_METADATA, SEGMENT_BOUNDARY_TOPIC, SEGMENT_TOPIC, TOPIC_PREFIX,
 };
-use crate::types::Match;
+use crate::types::{Candidate, Match};
 
 /// What `semseq run` left in OUT_DIR, as `semseq eval` reads it.
 #[derive(Debug, Clone)]
@@ -25,6 +25,13 @@ pub struct FinishedRun {
     pub metadata: BTreeMap<String, String>,
     /// Per method (in the run's order), the match of every query frame.
     pub methods: Vec<(String, Vec<Match>)>,
+    /// Per method (in the order of `methods`), the candidates of every query frame, in query
+    /// order; `None` when the run has no `/semseq/<method>/candidates` channel (a run with
+    /// `search.candidates` 0, or made before semseq wrote it).
+    pub candidates: Vec<Option<Vec<Vec<Candidate>>>>,
+    /// How many candidates the run kept per query at most (`search.candidates`; the default when
+    /// its parameters do not name it).
+    pub kept_candidates: usize,
     /// Frames of the query traversal used (run metadata `query_frames`).
     pub query_frames: usize,
     /// Frames of the reference traversal used (run metadata `reference_frames`).
@@ -67,8 +74,13 @@ pub fn read_run_recording(rec: &Recording, out_dir: &Path) -> Result<FinishedRun
     let names: Vec<String> =
         metadata.get(run_keys::METHODS).map(|m| m.split(',').map(str::to_string).collect()).unwrap_or_default();
     let channels = rec.channels()?;
+    let kept_candidates = params["search"]["candidates"]
+        .as_u64()
+        .map_or(crate::params::DEFAULT_CANDIDATES, |k| usize::try_from(k).unwrap_or(usize::MAX));
     let mut methods = Vec::new();
+    let mut candidates = Vec::new();
     for name in names {
+        candidates.push(read_candidates(rec, &channels, &name, query_frames, out_dir)?);
         let topic = match_topic(&name);
         let Some(ch) = channels.values().find(|c| c.topic == topic) else {
             return Err(not_run(format!("no {topic} channel")));
@@ -100,7 +112,54 @@ pub fn read_run_recording(rec: &Recording, out_dir: &Path) -> Result<FinishedRun
     if methods.is_empty() {
         return Err(not_run("the run metadata names no method".into()));
     }
-    Ok(FinishedRun { metadata, methods, query_frames, reference_frames, threshold, tolerance })
+    Ok(FinishedRun {
+        metadata,
+        methods,
+        candidates,
+        kept_candidates,
+        query_frames,
+        reference_frames,
+        threshold,
+        tolerance,
+    })
+}
+
+/// The `/semseq/<method>/candidates` messages of a run, in query order (`None` without the
+/// channel): one per kept query frame, query indices `0 .. query_frames`.
+fn read_candidates(
+    rec: &Recording,
+    channels: &BTreeMap<u16, std::sync::Arc<mcap::Channel<'_>>>,
+    method: &str,
+    query_frames: usize,
+    out_dir: &Path,
+) -> Result<Option<Vec<Vec<Candidate>>>> {
+    let not_run = |reason: String| Error::NotARun { path: out_dir.to_path_buf(), reason };
+    let topic = candidates_topic(method);
+    let Some(ch) = channels.values().find(|c| c.topic == topic) else {
+        return Ok(None);
+    };
+    let (messages, _) = rec.messages(&[ch.id])?;
+    let mut lists = messages
+        .iter()
+        .map(|m| {
+            let msg: PlaceCandidates = serde_json::from_slice(&m.data)
+                .map_err(|e| not_run(format!("{topic}: not a semseq.PlaceCandidates message: {e}")))?;
+            let list = msg
+                .candidates
+                .iter()
+                .map(|c| Candidate { reference_index: c.reference_index, score: c.score.unwrap_or(f64::INFINITY) })
+                .collect();
+            Ok((msg.query_index, list))
+        })
+        .collect::<Result<Vec<(usize, Vec<Candidate>)>>>()?;
+    lists.sort_by_key(|(q, _)| *q);
+    if lists.len() != query_frames || lists.iter().enumerate().any(|(k, (q, _))| *q != k) {
+        return Err(not_run(format!(
+            "{topic} does not hold one message for each of the {query_frames} query frames (query indices 0 to {})",
+            query_frames.saturating_sub(1)
+        )));
+    }
+    Ok(Some(lists.into_iter().map(|(_, l)| l).collect()))
 }
 
 /// A matrix read back: `height` query rows of `width` reference values.

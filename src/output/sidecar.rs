@@ -412,7 +412,15 @@ impl QueryWriter {
                 let candidates: Vec<&[Candidate]> = rows.candidates.iter().map(|c| c[i].as_slice()).collect();
                 let candidates = with_candidates.then_some(candidates.as_slice());
                 let enhanced: Vec<&[f32]> = (0..rows.enhanced.len()).map(|k| rows.enhanced_row(k, q)).collect();
-                query_messages(q, query_times[q], reference_times, &matches, candidates, rows.difference_row(q), &enhanced)
+                query_messages(
+                    q,
+                    query_times[q],
+                    reference_times,
+                    &matches,
+                    candidates,
+                    rows.difference_row(q),
+                    &enhanced,
+                )
             })
             .collect();
         msgs.iter().try_for_each(|m| self.query(m))
