@@ -1,15 +1,21 @@
 #!/usr/bin/env python3
 """Independent check of a semseq OUT_DIR with the Python `mcap` reader (CRCs validated).
 
-    python3 tools/check_outputs.py OUT_DIR [--ground-truth CSV]
+    python3 tools/check_outputs.py OUT_DIR [--recall-at-k GROUND_TRUTH.csv]
 
 Checks that both sidecars read cleanly; that every message decodes against its channel's
 schema (JSON messages validated with `jsonschema` against the JSON Schema document the file
 carries, protobuf messages decoded with `mcap-protobuf-support` from the file's own descriptor
 set); that every derived channel has the expected message counts; that the matrix rows are
 semseq.DifferenceRow messages of n_ref values in query order, and the whole-matrix images
-(--matrix-images) 32FC1 foxglove.RawImage holding exactly those rows; and that the run metadata
-names no absolute path. Exits 1 on the first problem.
+(--matrix-images) 32FC1 foxglove.RawImage holding exactly those rows; that each
+/semseq/<method>/candidates message (search.candidates > 0) holds at most K candidates, the
+first being the match's reference index, scores non-decreasing, distinct places (reference
+indices pairwise further apart than the exclusion radius with OpenSeqSLAM's reported index);
+and that the run metadata names no absolute path. With --recall-at-k, Recall@K (K = 1, 5, 10,
+20) is computed here from the candidates and a ground-truth CSV (query_index,reference_index;
+the reference side a space-separated list or one index) at the run's tolerance and compared
+with OUT_DIR/eval.json. Exits 1 on the first problem.
 """
 import json
 import struct
@@ -180,6 +186,11 @@ def main():
         want = struct.pack(f"<{n_ref * n_query}f", *(v for r in matrix_rows for v in r))
         if img.data != want:
             fail(f"{topic} differs from its row messages")
+    params = json.loads(run["parameters"])
+    candidates = check_candidates(q, methods, params["search"], n_query)
+    if "--recall-at-k" in sys.argv[2:]:
+        gt_path = sys.argv[sys.argv.index("--recall-at-k") + 1]
+        check_recall_at_k(out, gt_path, candidates, params)
     if "semantic" in methods:
         seg = r.get("/semseq/segment") or fail("missing /semseq/segment")
         if len(seg) != n_ref:
@@ -198,6 +209,81 @@ def main():
         f"{sum(j for j, _ in decoded)} JSON validated against their JSON Schema, "
         f"{sum(p for _, p in decoded)} protobuf decoded from the file's descriptors"
     )
+
+
+def check_candidates(q, methods, search, n_query):
+    """The candidates channels; returns {method: [[reference_index, ...] per query]}."""
+    k_max = search.get("candidates", 20)  # serialised only when not the default, 20
+    radius = search["exclusion_radius"]
+    out = {}
+    for method in methods:
+        topic = f"/semseq/{method}/candidates"
+        items = q.get(topic)
+        if k_max == 0:
+            if items:
+                fail(f"{topic} written with search.candidates 0")
+            continue
+        items or fail(f"missing {topic}")
+        if len(items) != n_query:
+            fail(f"{topic}: {len(items)} messages, expected {n_query}")
+        matches = [json.loads(m.data) for _, _, m in q[f"/semseq/{method}/match"]]
+        lists = []
+        for k, (schema, channel, message) in enumerate(items):
+            if schema.name != "semseq.PlaceCandidates" or schema.encoding != "jsonschema":
+                fail(f"{topic}: schema {schema.name}/{schema.encoding}")
+            c = json.loads(message.data)
+            if c["query_index"] != k:
+                fail(f"{topic}: query_index {c['query_index']} at position {k}")
+            ts = c["timestamp"]
+            if ts["sec"] * 10**9 + ts["nsec"] != message.log_time:
+                fail(f"{topic}: timestamp differs from log time")
+            refs = [e["reference_index"] for e in c["candidates"]]
+            scores = [e["score"] for e in c["candidates"]]
+            if len(refs) > k_max:
+                fail(f"{topic}: query {k}: {len(refs)} candidates, at most {k_max}")
+            m = matches[k]
+            if (refs[0] if refs else None) != m["reference_index"]:
+                fail(f"{topic}: query {k}: first candidate {refs[:1]} is not the match {m['reference_index']}")
+            if any(s is None for s in scores[1:]):
+                fail(f"{topic}: query {k}: a candidate after the first without a finite score")
+            finite = [s for s in scores if s is not None]
+            if any(a > b for a, b in zip(finite, finite[1:])):
+                fail(f"{topic}: query {k}: scores not non-decreasing: {scores}")
+            if len(set(refs)) != len(refs):
+                fail(f"{topic}: query {k}: a place twice: {refs}")
+            if search["reported_index"] == "openseqslam":
+                # start + ds/2: the starts are the indices shifted, outside each other's windows
+                if any(abs(a - b) <= radius for i, a in enumerate(refs) for b in refs[i + 1 :]):
+                    fail(f"{topic}: query {k}: candidates within the exclusion radius {radius}: {refs}")
+            lists.append(refs)
+        out[method] = lists
+    return out
+
+
+def check_recall_at_k(out, gt_path, candidates, params):
+    """Recall@K from the candidates and the ground truth, against eval.json's recall_at_k."""
+    import csv
+
+    truth = {}
+    with open(gt_path) as f:
+        for row in csv.reader(f):
+            if not row or not row[0].strip().isdigit():
+                continue  # the header
+            truth[int(row[0])] = [int(x) for x in row[1].split()]
+    tol = params["tolerance"]
+    report = json.loads((out / "eval.json").read_text())
+    for entry in report["methods"]:
+        lists = candidates.get(entry["method"]) or fail(f"no candidates of {entry['method']}")
+        with_truth = [q for q in range(len(lists)) if truth.get(q)]
+        got = {}
+        for k in (1, 5, 10, 20):
+            hits = sum(any(abs(r - t) <= tol for r in lists[q][:k] for t in truth[q]) for q in with_truth)
+            got[str(k)] = hits / len(with_truth) if with_truth else 0.0
+        want = entry.get("recall_at_k") or fail(f"eval.json: no recall_at_k for {entry['method']}")
+        for k, v in got.items():
+            if k not in want or abs(want[k] - v) > 1e-12:
+                fail(f"eval.json {entry['method']} recall_at_k[{k}] = {want.get(k)}, computed here {v}")
+    print(f"check_outputs: recall_at_k of eval.json equals the candidates against {Path(gt_path).name}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,11 @@
 //!   changes nothing else is what a regression test wants to pass);
 //! - per method, the match of every query: reference index and acceptance exactly, the score
 //!   within `score_tolerance` (absolute), the log times exactly;
+//! - per method, the sequence candidates of every query (`/semseq/<method>/candidates`): their
+//!   number and reference indices exactly, each sequence score within `score_tolerance`
+//!   (absolute), the log times exactly. A channel only in ACTUAL, where GOLDEN has no candidates
+//!   channel at all (goldens written before semseq kept candidates), is reported and not
+//!   counted; one only in GOLDEN is a difference;
 //! - the segment label of every reference frame and the segment boundaries exactly (the
 //!   posterior within `score_tolerance`);
 //! - the difference matrix and every enhanced matrix: shape exactly, values within
@@ -27,7 +32,7 @@ use serde::Serialize;
 
 use crate::display::Escaped;
 use crate::error::{Error, Result};
-use crate::format::{run_keys, PlaceMatch, SegmentBoundary, SegmentLabel};
+use crate::format::{run_keys, PlaceCandidates, PlaceMatch, SegmentBoundary, SegmentLabel};
 use crate::input::outdir::{read_output, MatrixRecord, Output, Role};
 
 /// A `semseq diff` request.
@@ -211,6 +216,11 @@ pub fn compare(golden: &Output, actual: &Output, cfg: &DiffConfig) -> DiffReport
     for m in methods {
         sections.push(compare_matches(m, golden.matches.get(m), actual.matches.get(m), cfg));
     }
+    let with_candidates: BTreeSet<&String> = golden.candidates.keys().chain(actual.candidates.keys()).collect();
+    for m in with_candidates {
+        let older_golden = golden.candidates.is_empty();
+        sections.push(compare_candidates(m, golden.candidates.get(m), actual.candidates.get(m), older_golden, cfg));
+    }
     if golden.segments.is_some() || actual.segments.is_some() {
         sections.push(compare_segments(golden.segments.as_deref(), actual.segments.as_deref(), cfg));
     }
@@ -343,6 +353,83 @@ fn compare_matches(
     let mut s = Section::new(name, stats.differing == 0, summary, examples);
     s.matches = Some(stats);
     s
+}
+
+/// The candidates of one method: per query the reference indices exactly, the scores within
+/// `score_tolerance`, the log times exactly. `older_golden`: GOLDEN has no candidates channel at
+/// all, so one only in ACTUAL is not counted.
+fn compare_candidates(
+    method: &str,
+    golden: Option<&Vec<PlaceCandidates>>,
+    actual: Option<&Vec<PlaceCandidates>>,
+    older_golden: bool,
+    cfg: &DiffConfig,
+) -> Section {
+    let name = format!("{method} candidates");
+    let (g, a) = match (golden, actual) {
+        (Some(g), Some(a)) => (g, a),
+        (None, Some(a)) if older_golden => {
+            let summary = format!(
+                "only in ACTUAL ({} queries; not counted: GOLDEN has no candidates channel, written before semseq kept them)",
+                a.len()
+            );
+            return Section::new(name, true, summary, Vec::new());
+        }
+        (g, _) => return missing_section(name, g.is_none()),
+    };
+    let ga: BTreeMap<usize, &PlaceCandidates> = g.iter().map(|m| (m.query_index, m)).collect();
+    let aa: BTreeMap<usize, &PlaceCandidates> = a.iter().map(|m| (m.query_index, m)).collect();
+    let queries: BTreeSet<usize> = ga.keys().chain(aa.keys()).copied().collect();
+    let (mut differing, mut max_error, mut examples) = (0, 0.0f64, Vec::new());
+    for &q in &queries {
+        let what = match (ga.get(&q), aa.get(&q)) {
+            (Some(x), Some(y)) => {
+                let refs = |c: &PlaceCandidates| c.candidates.iter().map(|e| e.reference_index).collect::<Vec<_>>();
+                let mut what = Vec::new();
+                if refs(x) != refs(y) {
+                    what.push(format!("reference indices {:?} -> {:?}", refs(x), refs(y)));
+                }
+                let scores_ok = x.candidates.iter().zip(&y.candidates).all(|(u, v)| match (u.score, v.score) {
+                    (Some(s), Some(t)) => {
+                        let e = (s - t).abs();
+                        if e.is_finite() {
+                            max_error = max_error.max(e);
+                        }
+                        e <= cfg.score_tolerance
+                    }
+                    (s, t) => s.is_none() && t.is_none(),
+                });
+                if !scores_ok {
+                    what.push("scores".to_string());
+                }
+                if x.timestamp != y.timestamp {
+                    what.push("log time".to_string());
+                }
+                what.join(", ")
+            }
+            (x, _) => format!("only in {}", if x.is_some() { "GOLDEN" } else { "ACTUAL" }),
+        };
+        if !what.is_empty() {
+            differing += 1;
+            if examples.len() < cfg.examples {
+                examples.push(format!("query {q}: {what}"));
+            }
+        }
+    }
+    let summary = if differing == 0 {
+        format!(
+            "{} queries equal (max score difference {max_error:.3e}, tolerance {:.1e})",
+            queries.len(),
+            cfg.score_tolerance
+        )
+    } else {
+        format!(
+            "{differing} of {} queries differ (beyond {:.1e}; max score difference {max_error:.3e})",
+            queries.len(),
+            cfg.score_tolerance
+        )
+    };
+    Section::new(name, differing == 0, summary, examples)
 }
 
 /// The one-line summary of a method's match comparison.

@@ -180,6 +180,9 @@ pub struct Output {
     pub metadata: Option<BTreeMap<String, String>>,
     /// Per method name, sorted by query index.
     pub matches: BTreeMap<String, Vec<PlaceMatch>>,
+    /// Per method name, the `/semseq/<method>/candidates` messages sorted by query index (no
+    /// entry for a method without the channel).
+    pub candidates: BTreeMap<String, Vec<PlaceCandidates>>,
     /// The segment label of every reference frame, when segmented.
     pub segments: Option<Vec<SegmentLabel>>,
     /// The segment boundaries, when segmented.
@@ -317,6 +320,9 @@ fn read_recording_into(rec: &Recording, out: &mut Output) -> Result<Role> {
     for v in out.matches.values_mut() {
         v.sort_by_key(|m| m.query_index);
     }
+    for v in out.candidates.values_mut() {
+        v.sort_by_key(|m| m.query_index);
+    }
     for (key, rs) in rows {
         merge_rows(path, key, rs, out)?;
     }
@@ -343,6 +349,9 @@ fn read_message(
     if let Some(method) = name.strip_suffix("/match") {
         let r: PlaceMatch = serde_json::from_slice(data).map_err(json_err)?;
         out.matches.entry(method.to_string()).or_default().push(r);
+    } else if let Some(method) = name.strip_suffix("/candidates") {
+        let r: PlaceCandidates = serde_json::from_slice(data).map_err(json_err)?;
+        out.candidates.entry(method.to_string()).or_default().push(r);
     } else if name == SEGMENT_TOPIC.trim_start_matches(TOPIC_PREFIX) {
         out.segments.get_or_insert_with(Vec::new).push(serde_json::from_slice(data).map_err(json_err)?);
     } else if name == SEGMENT_BOUNDARY_TOPIC.trim_start_matches(TOPIC_PREFIX) {
