@@ -19,14 +19,14 @@ use crate::difference::difference_matrix_offset;
 use crate::enhance::{enhance, Window};
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
-use crate::evaluate::{evaluate, Evaluation};
+use crate::evaluate::{evaluate, recall_at_k, Evaluation, RECALL_KS};
 use crate::format::{SWEEP_JSON, SWEEP_PNG};
 use crate::output::commit::Target;
 use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
 use crate::pipeline::SegmentationResult;
 use crate::preprocess::patch_normalise;
-use crate::search::search;
+use crate::search::{search_full, Searched};
 use crate::setting::Setting;
 use crate::types::{GreyImage, Method};
 
@@ -288,12 +288,18 @@ impl Grid<'_> {
         points
     }
 
-    /// Enhance D over `window`, search, and evaluate the matches (without the PR curve).
+    /// Enhance D over `window`, search, and evaluate the matches (without the PR curve) and,
+    /// when candidates are kept, their Recall@K (as `semseq run` does).
     fn evaluate(&self, d: &crate::types::Matrix, window: Window) -> Evaluation {
         let params = &self.run.params;
         let enhanced = enhance(d, window, params.enhance.zero_variance, params.enhance.arithmetic);
-        let matches = search(&enhanced, &params.search);
-        evaluate(&matches, self.truth, params.tolerance, params.search.threshold).without_curve()
+        let Searched { matches, candidates } = search_full(&enhanced, &params.search);
+        let mut e = evaluate(&matches, self.truth, params.tolerance, params.search.threshold).without_curve();
+        let kept = params.search.candidates;
+        if kept > 0 {
+            e.recall_at_k = Some(recall_at_k(&candidates, self.truth, params.tolerance, &RECALL_KS, kept));
+        }
+        e
     }
 }
 
@@ -348,24 +354,36 @@ impl fmt::Display for SweepOutcome {
             crate::display::display_name(&r.ground_truth),
             r.tolerance
         )?;
-        write!(f, "{:<16}", "method")?;
-        for &x in &r.r_values {
-            let label = if x == r.reference_frames { format!("R={x}(n)") } else { format!("R={x}") };
-            write!(f, " {label:>9}")?;
-        }
-        writeln!(f)?;
-        for &p in &r.p_values {
-            for method in &r.methods {
-                write!(f, "{:<16}", format!("{method} P={p}"))?;
-                for &x in &r.r_values {
-                    let m = if method == "semantic" { Method::Semantic } else { Method::Vanilla };
-                    match r.point(m, p, x) {
-                        Some(pt) => write!(f, " {:>9.3}", pt.evaluation.max_f1)?,
-                        None => write!(f, " {:>9}", "-")?,
-                    }
-                }
-                writeln!(f)?;
+        let table = |f: &mut fmt::Formatter<'_>, value: &dyn Fn(&Evaluation) -> Option<f64>| -> fmt::Result {
+            write!(f, "{:<16}", "method")?;
+            for &x in &r.r_values {
+                let label = if x == r.reference_frames { format!("R={x}(n)") } else { format!("R={x}") };
+                write!(f, " {label:>9}")?;
             }
+            writeln!(f)?;
+            for &p in &r.p_values {
+                for method in &r.methods {
+                    write!(f, "{:<16}", format!("{method} P={p}"))?;
+                    for &x in &r.r_values {
+                        let m = if method == "semantic" { Method::Semantic } else { Method::Vanilla };
+                        match r.point(m, p, x).and_then(|pt| value(&pt.evaluation)) {
+                            Some(v) => write!(f, " {v:>9.3}")?,
+                            None => write!(f, " {:>9}", "-")?,
+                        }
+                    }
+                    writeln!(f)?;
+                }
+            }
+            Ok(())
+        };
+        table(f, &|e| Some(e.max_f1))?;
+        let r_at_1 = |e: &Evaluation| e.recall_at_k.as_ref().and_then(|k| k.get(1));
+        if r.points.iter().any(|pt| r_at_1(&pt.evaluation).is_some()) {
+            writeln!(
+                f,
+                "R@1 (the best sequence candidate correct, whatever its score; over queries with ground truth)"
+            )?;
+            table(f, &r_at_1)?;
         }
         if let Some(s) = r.segments {
             writeln!(f, "semantic: {s} segments ({}; computed once; its value does not depend on R)", r.segmentation)?;
