@@ -158,6 +158,35 @@ pub fn recall_at_k_figure(curves: &[(String, RecallAtK)]) -> Figure {
     }
 }
 
+/// Every method of `run`: its evaluation (with Recall@K where the run has candidates), its
+/// Recall@K curve for the plot, and the notes of what is left out.
+fn evaluate_methods(
+    run: &crate::input::outdir::FinishedRun,
+    truth: &crate::evaluate::GroundTruth,
+    tolerance: usize,
+) -> (Vec<MethodEvaluation>, Vec<(String, RecallAtK)>, Vec<String>) {
+    let (mut methods, mut curves, mut notes) = (Vec::new(), Vec::new(), Vec::new());
+    let every_k: Vec<usize> = (1..=PLOT_MAX_K).collect();
+    for ((name, matches), candidates) in run.methods.iter().zip(&run.candidates) {
+        let mut evaluation = evaluate(matches, truth, tolerance, run.threshold);
+        match candidates {
+            Some(c) => {
+                evaluation.recall_at_k = Some(recall_at_k(c, truth, tolerance, &RECALL_KS, run.kept_candidates));
+                curves.push((name.clone(), recall_at_k(c, truth, tolerance, &every_k, run.kept_candidates)));
+                if run.kept_candidates < RECALL_KS[RECALL_KS.len() - 1] {
+                    notes.push(format!(
+                        "{name}: the run kept {} candidates per query: Recall@K only for K up to that",
+                        run.kept_candidates
+                    ));
+                }
+            }
+            None => notes.push(no_candidates_note(name)),
+        }
+        methods.push(MethodEvaluation { method: name.clone(), evaluation });
+    }
+    (methods, curves, notes)
+}
+
 /// Run `semseq eval`.
 pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let run = read_run(&cfg.out_dir)?;
@@ -189,37 +218,7 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let truth =
         ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept);
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
-    let mut notes = Vec::new();
-    let every_k: Vec<usize> = (1..=PLOT_MAX_K).collect();
-    let curves: Vec<(String, RecallAtK)> = run
-        .methods
-        .iter()
-        .zip(&run.candidates)
-        .filter_map(|((name, _), c)| {
-            Some((name.clone(), recall_at_k(c.as_ref()?, &truth, tolerance, &every_k, run.kept_candidates)))
-        })
-        .collect();
-    let methods = run
-        .methods
-        .iter()
-        .zip(&run.candidates)
-        .map(|((name, matches), candidates)| {
-            let mut evaluation = evaluate(matches, &truth, tolerance, run.threshold);
-            match candidates {
-                Some(c) => {
-                    evaluation.recall_at_k = Some(recall_at_k(c, &truth, tolerance, &RECALL_KS, run.kept_candidates))
-                }
-                None => notes.push(no_candidates_note(name)),
-            }
-            if candidates.is_some() && run.kept_candidates < RECALL_KS[RECALL_KS.len() - 1] {
-                notes.push(format!(
-                    "{name}: the run kept {} candidates per query: Recall@K only for K up to that",
-                    run.kept_candidates
-                ));
-            }
-            MethodEvaluation { method: name.clone(), evaluation }
-        })
-        .collect();
+    let (methods, curves, notes) = evaluate_methods(&run, &truth, tolerance);
     let report = EvalReport {
         semseq_version: env!("CARGO_PKG_VERSION").into(),
         ground_truth: cfg.ground_truth.to_string(),

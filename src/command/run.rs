@@ -567,17 +567,19 @@ impl fmt::Display for RunReport {
                 e.max_f1_lab
             )?;
         }
-        for (m, e) in &self.evaluations {
-            if let Some(rk) = e.recall_at_k.as_ref().filter(|rk| !rk.0.is_empty()) {
-                let figures: Vec<String> = rk.0.iter().map(|(k, r)| format!("R@{k} {r:.3}")).collect();
-                writeln!(
-                    f,
-                    "{:<9} {}  (the K best sequence candidates, any score)",
-                    format!("{}:", m.name()),
-                    figures.join("  ")
-                )?;
-            }
-        }
+        write_recall_at_k(f, &self.evaluations)?;
         write!(f, "wrote {}: {}", crate::display::display_path(&self.out), self.files.join(", "))
     }
+}
+
+/// The run summary's Recall@K line of each method (with ground truth and candidates).
+fn write_recall_at_k(f: &mut fmt::Formatter<'_>, evaluations: &[(Method, Evaluation)]) -> fmt::Result {
+    for (m, e) in evaluations {
+        if let Some(rk) = e.recall_at_k.as_ref().filter(|rk| !rk.0.is_empty()) {
+            let figures: Vec<String> = rk.0.iter().map(|(k, r)| format!("R@{k} {r:.3}")).collect();
+            let name = format!("{}:", m.name());
+            writeln!(f, "{name:<9} {}  (the K best sequence candidates, any score)", figures.join("  "))?;
+        }
+    }
+    Ok(())
 }
