@@ -206,9 +206,17 @@ fn sweep_cli_prints_the_table() {
         "--p-values",
         "4",
     ]);
-    for needle in ["R=20", "R=280(n)", "vanilla P=4", "semantic P=4", "sweep.json"] {
+    for needle in ["R=20", "R=280(n)", "vanilla P=4", "semantic P=4", "sweep.json", "R@1 (the best sequence candidate"]
+    {
         assert!(stdout.contains(needle), "{needle:?} missing:\n{stdout}");
     }
+    // The R@1 table: a value per point, the semantic one the same at every R.
+    let r1 = stdout.split("R@1 (").nth(1).unwrap();
+    let semantic: Vec<&str> = r1.lines().find(|l| l.starts_with("semantic P=4")).unwrap().split_whitespace().collect();
+    assert_eq!(semantic.len(), 4, "{r1}");
+    assert_eq!(semantic[2], semantic[3]);
+    let v: f64 = semantic[2].parse().unwrap();
+    assert!(v > 0.5 && v <= 1.0, "{r1}");
     assert_png(&out.join("sweep.png"));
     // a sweep without ground truth is a usage error
     let o = Command::new(env!("CARGO_BIN_EXE_semseq"))

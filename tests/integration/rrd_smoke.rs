@@ -69,11 +69,13 @@ fn run() -> PipelineResult {
                 method: Method::Vanilla,
                 enhanced: matrix(|r, q| difference.get(r, q) * 0.5),
                 matches: matches(0),
+                candidates: vec![Vec::new(); N_QUERY],
             },
             MethodResult {
                 method: Method::Semantic,
                 enhanced: matrix(|r, q| difference.get(r, q) * 2.0 - 1.0),
                 matches: matches(1),
+                candidates: vec![Vec::new(); N_QUERY],
             },
         ],
         difference,
