@@ -3,9 +3,10 @@
 //! Reads the `/semseq/<method>/match` and `/semseq/<method>/candidates` messages of
 //! `OUT_DIR/query.semseq.mcap` and the `semseq.run` metadata record (threshold, tolerance, frame
 //! counts), evaluates every method against the ground truth, and writes `eval.json`, `pr.png`
-//! (precision against recall over all queries with ground truth, and Recall@K beside it) and
-//! `pr_lab.png` (against the lab's recall TP / (TP + FN)). A run without the candidates channel
-//! (made with `search.candidates` 0, or by a semseq before it) is evaluated without Recall@K.
+//! (precision against recall over all queries with ground truth), `pr_lab.png` (against the
+//! lab's recall TP / (TP + FN)) and, beside them, `recall_at_k.png` (Recall@K against K). A run
+//! without the candidates channel (made with `search.candidates` 0, or by a semseq before it) is
+//! evaluated without Recall@K, with a note.
 
 use std::fmt;
 use std::path::PathBuf;
@@ -13,8 +14,7 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::evaluate::RecallAtK;
-use crate::evaluate::{evaluate, recall_at_k, Evaluation, RECALL_KS};
+use crate::evaluate::{evaluate, recall_at_k, Evaluation, RecallAtK, RECALL_KS};
 use crate::format::{run_keys, EVAL_JSON, PR_LAB_PNG, PR_PNG, QUERY_SIDECAR, RECALL_AT_K_PNG};
 use crate::input::ground_truth::{self, GroundTruthSource};
 use crate::input::outdir::read_run;
