@@ -11,7 +11,7 @@ pub use super::request::{RunConfig, DEFAULT_RRD_MAX_SIDE};
 use crate::attributes::SourceKind;
 use crate::display::file_name;
 use crate::error::{Error, Result};
-use crate::evaluate::{evaluate, Evaluation, GroundTruth};
+use crate::evaluate::{evaluate, recall_at_k, Evaluation, GroundTruth, RECALL_KS};
 use crate::format::{run_keys, QUERY_SIDECAR, REFERENCE_SIDECAR, RRD_FILE};
 use crate::input::ground_truth;
 use crate::input::{InputSpec, Traversal};
@@ -237,7 +237,14 @@ fn evaluate_methods(
     result
         .methods
         .iter()
-        .map(|r| (r.method, evaluate(&r.matches, t, params.tolerance, params.search.threshold)))
+        .map(|r| {
+            let mut e = evaluate(&r.matches, t, params.tolerance, params.search.threshold);
+            let kept = params.search.candidates;
+            if kept > 0 {
+                e.recall_at_k = Some(recall_at_k(&r.candidates, t, params.tolerance, &RECALL_KS, kept));
+            }
+            (r.method, e)
+        })
         .collect()
 }
 
@@ -295,7 +302,11 @@ impl Sides<'_> {
             &query.log_times,
             &reference.log_times,
             &result,
-            sidecar::QueryOptions { matrix_images: cfg.matrix_images, compression: self.compression() },
+            sidecar::QueryOptions {
+                matrix_images: cfg.matrix_images,
+                compression: self.compression(),
+                candidates: cfg.params.search.candidates > 0,
+            },
             &meta,
         )?;
         stages.write += clock.elapsed();
@@ -314,8 +325,10 @@ impl Sides<'_> {
         let meta = run_metadata(cfg, reference, query, segmentation.as_ref());
         let clock = std::time::Instant::now();
         let path = self.staging.join(QUERY_SIDECAR);
+        let with_candidates = cfg.params.search.candidates > 0;
+        let embed = self.embed(&cfg.query);
         let mut w =
-            sidecar::QueryWriter::start(&path, self.embed(&cfg.query), &cfg.methods, false, self.compression(), &meta)?;
+            sidecar::QueryWriter::start(&path, embed, &cfg.methods, with_candidates, false, self.compression(), &meta)?;
         stages.write += clock.elapsed();
         let result = run_streaming(
             difference_inputs(cfg, reference, query),
@@ -575,6 +588,19 @@ impl fmt::Display for RunReport {
                 e.max_f1_lab
             )?;
         }
+        write_recall_at_k(f, &self.evaluations)?;
         write!(f, "wrote {}: {}", crate::display::display_path(&self.out), self.files.join(", "))
     }
+}
+
+/// The run summary's Recall@K line of each method (with ground truth and candidates).
+fn write_recall_at_k(f: &mut fmt::Formatter<'_>, evaluations: &[(Method, Evaluation)]) -> fmt::Result {
+    for (m, e) in evaluations {
+        if let Some(rk) = e.recall_at_k.as_ref().filter(|rk| !rk.0.is_empty()) {
+            let figures: Vec<String> = rk.0.iter().map(|(k, r)| format!("R@{k} {r:.3}")).collect();
+            let name = format!("{}:", m.name());
+            writeln!(f, "{name:<9} {}  (the K best sequence candidates, any score)", figures.join("  "))?;
+        }
+    }
+    Ok(())
 }

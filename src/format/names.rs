@@ -19,6 +19,8 @@ pub const EVAL_JSON: &str = "eval.json";
 pub const PR_PNG: &str = "pr.png";
 /// `semseq eval`'s precision-recall plot against the lab's recall TP / (TP + FN).
 pub const PR_LAB_PNG: &str = "pr_lab.png";
+/// `semseq eval`'s Recall@K against K (beside the PR plots; only for a run with candidates).
+pub const RECALL_AT_K_PNG: &str = "recall_at_k.png";
 /// `semseq sweep`'s report and plot.
 pub const SWEEP_JSON: &str = "sweep.json";
 /// `semseq sweep`'s plot (Fig. 6 of the paper).
@@ -83,6 +85,11 @@ pub fn match_topic(method: &str) -> String {
     format!("/semseq/{method}/match")
 }
 
+/// `/semseq/<method>/candidates`.
+pub fn candidates_topic(method: &str) -> String {
+    format!("/semseq/{method}/candidates")
+}
+
 /// `/semseq/<method>/enhanced_row`.
 pub fn enhanced_row_topic(method: &str) -> String {
     format!("/semseq/{method}/enhanced_row")
@@ -102,6 +109,8 @@ pub fn method_of_match_topic(topic: &str) -> Option<&str> {
 
 /// Schema of the match messages ([`super::PlaceMatch`]).
 pub const PLACE_MATCH_SCHEMA: &str = "semseq.PlaceMatch";
+/// Schema of the candidate messages ([`super::PlaceCandidates`]).
+pub const PLACE_CANDIDATES_SCHEMA: &str = "semseq.PlaceCandidates";
 /// Schema of the segment label messages ([`super::SegmentLabel`]).
 pub const SEGMENT_LABEL_SCHEMA: &str = "semseq.SegmentLabel";
 /// Schema of the segment boundary messages ([`super::SegmentBoundary`]).
@@ -126,6 +135,8 @@ mod tests {
         assert_eq!(match_topic("vanilla"), "/semseq/vanilla/match");
         assert_eq!(method_of_match_topic(&match_topic("semantic")), Some("semantic"));
         assert_eq!(method_of_match_topic(DIFFERENCE_ROW_TOPIC), None);
+        assert_eq!(candidates_topic("semantic"), "/semseq/semantic/candidates");
+        assert_eq!(method_of_match_topic(&candidates_topic("semantic")), None);
         assert_eq!(enhanced_row_topic("vanilla"), "/semseq/vanilla/enhanced_row");
         assert_eq!(enhanced_matrix_topic("vanilla"), "/semseq/vanilla/enhanced_matrix");
         assert!([
