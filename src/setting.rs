@@ -78,6 +78,12 @@ pub enum Setting {
     BlockQueries,
     /// [`RunConfig::matrix_images`](crate::command::run::RunConfig::matrix_images).
     MatrixImages,
+    /// [`RunConfig::matched_images`](crate::command::run::RunConfig::matched_images).
+    MatchedImages,
+    /// `matched_images.max_side`: the largest side of a thumbnail.
+    MatchedImageMaxSide,
+    /// `matched_images.quality`: the JPEG quality of the thumbnails.
+    MatchedImageQuality,
     /// [`RunConfig::segments`](crate::command::run::RunConfig::segments), a given segmentation file.
     Segments,
     /// The file-name pattern of an import (`ImportOptions::glob`).
@@ -177,6 +183,9 @@ impl Setting {
             Setting::NoRrd => "rrd = false",
             Setting::BlockQueries => "block_queries",
             Setting::MatrixImages => "matrix_images",
+            Setting::MatchedImages => "matched_images",
+            Setting::MatchedImageMaxSide => "matched_images.max_side",
+            Setting::MatchedImageQuality => "matched_images.quality",
             Setting::Segments => "segments",
             Setting::Glob => "glob",
             Setting::Times => "times",

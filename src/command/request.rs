@@ -76,6 +76,10 @@ pub struct RunConfig {
     /// `--matrix-images`: also write D and the enhanced matrices whole, as one `32FC1`
     /// `foxglove.RawImage` each (the rows hold the same values); not with streaming.
     pub matrix_images: bool,
+    /// `--matched-images`: the query frames and the reference frames they matched as small JPEGs
+    /// (`/semseq/query_image`, `/semseq/<method>/matched_image`, `foxglove.CompressedImage`) in
+    /// the query sidecar; `None`: not written (the default).
+    pub matched_images: Option<crate::output::thumbnail::ThumbnailOptions>,
     /// `--compression`: how the output files' chunks are compressed. `None` is `auto`,
     /// resolved when the run starts: [`ChunkCompression::auto`] of `embed`.
     pub compression: Option<ChunkCompression>,
@@ -145,6 +149,7 @@ impl RunConfig {
             force: false,
             block_queries: None,
             matrix_images: false,
+            matched_images: None,
             compression: None,
             descriptors: None,
         }
@@ -220,6 +225,20 @@ impl RunConfig {
                     Setting::OffsetSearch,
                     " shifts images: it does not apply to ",
                     Setting::Descriptor
+                ]));
+            }
+        }
+        if let Some(t) = &self.matched_images {
+            if t.max_side == 0 {
+                return Err(Error::InvalidSetting(crate::msg![
+                    Setting::MatchedImageMaxSide,
+                    " must be at least 1 pixel"
+                ]));
+            }
+            if !(1..=100).contains(&t.quality) {
+                return Err(Error::InvalidSetting(crate::msg![
+                    Setting::MatchedImageQuality,
+                    format!(" {}: expected a JPEG quality in 1..=100", t.quality)
                 ]));
             }
         }

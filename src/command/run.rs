@@ -14,16 +14,18 @@ use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation, GroundTruth};
 use crate::format::{run_keys, QUERY_SIDECAR, REFERENCE_SIDECAR, RRD_FILE};
 use crate::input::ground_truth;
+use crate::input::traversal::ImageMessages;
 use crate::input::Traversal;
 use crate::output::commit::Target;
 use crate::output::sidecar::{self, ChunkCompression};
+use crate::output::thumbnail::Thumbnails;
 use crate::params::Params;
 use crate::pipeline::{
     difference_of, enhance_and_search, run_streaming, DifferenceInputs, PipelineResult, SegmentationResult,
     SegmentationSource,
 };
 use crate::timing::{peak_rss_bytes, StageTimes};
-use crate::types::Method;
+use crate::types::{Match, Method};
 
 /// What a run found, for the summary on stdout.
 #[derive(Debug, Clone)]
@@ -138,6 +140,9 @@ fn run_metadata(
     }
     if cfg.matrix_images {
         put("matrix_images", "true".into());
+    }
+    if let Some(t) = &cfg.matched_images {
+        put("matched_images", t.describe());
     }
     if let Some(s) = segmentation {
         put("segmentation", s.source.describe());
@@ -272,13 +277,25 @@ impl Sides<'_> {
         let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, stages);
         let clock = std::time::Instant::now();
         let meta = run_metadata(cfg, reference, query, result.segmentation.as_ref());
+        let frames = self.reread_for_images()?;
+        let mut thumbs = frames.as_ref().map(|f| f.thumbnails(cfg, reference, query));
+        if let Some((r, q)) = &mut thumbs {
+            q.ensure(0..query.log_times.len())?;
+            r.ensure(matched_frames(result.methods.iter().flat_map(|m| &m.matches)))?;
+            log::info!("thumbnails: {} query and {} matched reference frames", q.len(), r.len());
+        }
+        let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
         sidecar::write_query(
             &self.staging.join(QUERY_SIDECAR),
             self.embed(&cfg.query),
             &query.log_times,
             &reference.log_times,
             &result,
-            sidecar::QueryOptions { matrix_images: cfg.matrix_images, compression: self.compression() },
+            sidecar::QueryOptions {
+                matrix_images: cfg.matrix_images,
+                images: images.as_ref(),
+                compression: self.compression(),
+            },
             &meta,
         )?;
         stages.write += clock.elapsed();
@@ -297,8 +314,18 @@ impl Sides<'_> {
         let meta = run_metadata(cfg, reference, query, segmentation.as_ref());
         let clock = std::time::Instant::now();
         let path = self.staging.join(QUERY_SIDECAR);
-        let mut w =
-            sidecar::QueryWriter::start(&path, self.embed(&cfg.query), &cfg.methods, false, self.compression(), &meta)?;
+        let frames = self.reread_for_images()?;
+        let mut thumbs = frames.as_ref().map(|f| f.thumbnails(cfg, reference, query));
+        let with_images = thumbs.is_some();
+        let mut w = sidecar::QueryWriter::start(
+            &path,
+            self.embed(&cfg.query),
+            &cfg.methods,
+            false,
+            with_images,
+            self.compression(),
+            &meta,
+        )?;
         stages.write += clock.elapsed();
         let result = run_streaming(
             difference_inputs(cfg, reference, query),
@@ -307,12 +334,32 @@ impl Sides<'_> {
             &cfg.params,
             block,
             stages,
-            |rows| w.streamed(&rows, &query.log_times, &reference.log_times),
+            |rows| {
+                // Each block's thumbnails are made before its messages: the same JPEGs as a
+                // whole-matrix run's (each frame's depends on that frame alone).
+                if let Some((r, q)) = &mut thumbs {
+                    q.ensure(rows.queries.clone())?;
+                    r.ensure(matched_frames(rows.matches.iter().flat_map(|m| m.iter())))?;
+                }
+                let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
+                w.streamed(&rows, &query.log_times, &reference.log_times, images.as_ref())
+            },
         )?;
         let clock = std::time::Instant::now();
         w.finish()?;
         stages.write += clock.elapsed();
         Ok((result, meta))
+    }
+
+    /// Both traversals' kept frames read again from their recordings, for `--matched-images`
+    /// (the traversals hold only the small grey images SeqSLAM compares); `None` without it.
+    fn reread_for_images(&self) -> Result<Option<Reread>> {
+        if self.cfg.matched_images.is_none() {
+            return Ok(None);
+        }
+        let reference = crate::input::traversal::reread_kept_frames(self.reference)?;
+        let query = crate::input::traversal::reread_kept_frames(self.query)?;
+        Ok(Some(Reread { reference, query }))
     }
 
     /// The reference sidecar: the segmentation at the reference log times.
@@ -334,6 +381,34 @@ impl Sides<'_> {
         stages.write += clock.elapsed();
         Ok(())
     }
+}
+
+/// Both traversals' kept frames, undecoded, as read again for `--matched-images`.
+struct Reread {
+    reference: ImageMessages,
+    query: ImageMessages,
+}
+
+impl Reread {
+    /// The (reference, query) thumbnail makers, none made yet.
+    fn thumbnails<'a>(
+        &'a self,
+        cfg: &RunConfig,
+        reference: &'a Traversal,
+        query: &'a Traversal,
+    ) -> (Thumbnails<'a>, Thumbnails<'a>) {
+        let opts = cfg.matched_images.unwrap_or_default();
+        let make = |t: &'a Traversal, m: &'a ImageMessages| {
+            Thumbnails::new(&t.path, &m.topic, m.schema, &m.messages, t.max_frame_pixels, opts)
+        };
+        (make(reference, &self.reference), make(query, &self.query))
+    }
+}
+
+/// The reference frames that `matches` name (accepted or not: the viewer shows the best
+/// candidate, and the match message says whether it was accepted).
+fn matched_frames<'m>(matches: impl Iterator<Item = &'m Match> + 'm) -> impl Iterator<Item = usize> + 'm {
+    matches.filter_map(|m| m.reference_index)
 }
 
 impl RunReport {

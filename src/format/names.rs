@@ -78,6 +78,16 @@ pub const SCENE_ATTRIBUTES_TOPIC: &str = "/scene_attributes";
 /// The descriptor channel `semseq descriptors` writes (`semseq.Descriptor`).
 pub const DESCRIPTOR_TOPIC: &str = "/semseq/descriptor";
 
+/// The query frame itself, downscaled to JPEG (`foxglove.CompressedImage`, `--matched-images`),
+/// so that the query sidecar alone shows query | match | score.
+pub const QUERY_IMAGE_TOPIC: &str = "/semseq/query_image";
+
+/// `/semseq/<method>/matched_image`: the reference frame a query matched, downscaled to JPEG
+/// (`foxglove.CompressedImage`, `--matched-images`), at the query frame's log time.
+pub fn matched_image_topic(method: &str) -> String {
+    format!("/semseq/{method}/matched_image")
+}
+
 /// `/semseq/<method>/match`.
 pub fn match_topic(method: &str) -> String {
     format!("/semseq/{method}/match")
@@ -128,12 +138,15 @@ mod tests {
         assert_eq!(method_of_match_topic(DIFFERENCE_ROW_TOPIC), None);
         assert_eq!(enhanced_row_topic("vanilla"), "/semseq/vanilla/enhanced_row");
         assert_eq!(enhanced_matrix_topic("vanilla"), "/semseq/vanilla/enhanced_matrix");
+        assert_eq!(matched_image_topic("semantic"), "/semseq/semantic/matched_image");
+        assert_eq!(method_of_match_topic(&matched_image_topic("vanilla")), None);
         assert!([
             DIFFERENCE_ROW_TOPIC,
             DIFFERENCE_MATRIX_TOPIC,
             SEGMENT_TOPIC,
             SEGMENT_BOUNDARY_TOPIC,
-            GROUND_TRUTH_TOPIC
+            GROUND_TRUTH_TOPIC,
+            QUERY_IMAGE_TOPIC
         ]
         .iter()
         .all(|t| t.starts_with(TOPIC_PREFIX)));

@@ -9,6 +9,7 @@ pub mod recording;
 pub mod rrd;
 pub mod sidecar;
 pub mod staging;
+pub mod thumbnail;
 
 /// Default largest width or height of a matrix or image in the Rerun recording
 /// (`RunConfig::rrd_max_side`); larger ones are block-averaged down.

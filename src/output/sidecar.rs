@@ -90,6 +90,11 @@ impl Out {
         self.protobuf_channel(topic, &schema.name, &schema.data)
     }
 
+    fn compressed_image_channel(&mut self, topic: &str) -> Result<u16> {
+        let schema = foxglove::messages::CompressedImage::get_schema().expect("foxglove types carry their schema");
+        self.protobuf_channel(topic, &schema.name, &schema.data)
+    }
+
     fn protobuf_channel(&mut self, topic: &str, name: &str, descriptor: &[u8]) -> Result<u16> {
         let path = self.path.clone();
         let e = |source| Error::McapWrite { path: path.clone(), source };
@@ -242,7 +247,8 @@ pub fn difference_row_message(t: u64, q: usize, values: &[f32]) -> Vec<u8> {
 }
 
 /// The messages of one query frame, serialised, in the order they are written: the match
-/// of each method, the difference row, the enhanced row of each method.
+/// of each method, the difference row, the enhanced row of each method and, with
+/// `--matched-images`, the query's thumbnail and the matched reference frame's of each method.
 pub struct QueryMessages {
     /// The query frame's MCAP log time, the log time of every message.
     pub log_time: u64,
@@ -253,7 +259,29 @@ pub struct QueryMessages {
     /// The frame's row of each method's enhanced matrix (paper Eq. 11 for `semantic`), in the
     /// order of `matches`.
     pub enhanced_rows: Vec<Vec<u8>>,
+    /// With `--matched-images`: the query frame's `foxglove.CompressedImage`.
+    pub query_image: Option<Vec<u8>>,
+    /// With `--matched-images`: per method (in the order of `matches`) the matched reference
+    /// frame's `foxglove.CompressedImage`, `None` where the match is undefined (no message).
+    pub matched_images: Vec<Option<Vec<u8>>>,
 }
+
+/// The thumbnails of one query frame ([`crate::output::thumbnail`]): its own JPEG and, per
+/// method, the JPEG of the reference frame it matched (accepted or not; `None` where the match
+/// is undefined).
+#[derive(Debug, Clone, Copy)]
+pub struct QueryImages<'a> {
+    /// The query frame's thumbnail.
+    pub query: &'a [u8],
+    /// Per method, the matched reference frame's thumbnail.
+    pub matched: &'a [Option<&'a [u8]>],
+}
+
+/// `frame_id` of the query thumbnails (`/semseq/query_image`). Not a coordinate frame: semseq has
+/// no poses; it names the traversal the image comes from.
+pub const QUERY_FRAME_ID: &str = "query";
+/// `frame_id` of the matched reference thumbnails (`/semseq/<method>/matched_image`).
+pub const REFERENCE_FRAME_ID: &str = "reference";
 
 /// Serialise the messages of query `q` (log time `t`): its matches (one per method), its
 /// difference row and its enhanced rows (one per method, in the order of `matches`).
@@ -264,6 +292,7 @@ pub fn query_messages(
     matches: &[&crate::types::Match],
     difference_row: &[f32],
     enhanced_rows: &[&[f32]],
+    images: Option<QueryImages>,
 ) -> QueryMessages {
     let timestamp = Time::from_nanos(t);
     fn json<T: Serialize>(msg: &T) -> Vec<u8> {
@@ -289,6 +318,13 @@ pub fn query_messages(
             .collect(),
         difference_row: difference_row_message(t, q, difference_row),
         enhanced_rows: enhanced_rows.iter().map(|row| difference_row_message(t, q, row)).collect(),
+        query_image: images.map(|i| crate::output::thumbnail::compressed_image_message(t, QUERY_FRAME_ID, i.query)),
+        matched_images: images.map_or(Vec::new(), |i| {
+            i.matched
+                .iter()
+                .map(|m| m.map(|jpeg| crate::output::thumbnail::compressed_image_message(t, REFERENCE_FRAME_ID, jpeg)))
+                .collect()
+        }),
     }
 }
 
@@ -301,15 +337,21 @@ pub struct QueryWriter {
     enh_row: Vec<u16>,
     diff_mat: Option<u16>,
     enh_mat: Vec<u16>,
+    query_img: Option<u16>,
+    matched_img: Vec<u16>,
 }
 
 impl QueryWriter {
-    /// Registers the channels of `methods`; the matrix channels only `with_matrices`.
+    /// Registers the channels of `methods`; the matrix channels only `with_matrices`, the
+    /// thumbnail channels (`/semseq/query_image`, `/semseq/<method>/matched_image`) only
+    /// `with_images`, after all the others (so that a run without them writes what it always did).
+    #[allow(clippy::too_many_arguments)]
     pub fn start(
         path: &Path,
         embed_from: Option<&Path>,
         methods: &[crate::types::Method],
         with_matrices: bool,
+        with_images: bool,
         compression: ChunkCompression,
         meta: &BTreeMap<String, String>,
     ) -> Result<Self> {
@@ -333,7 +375,14 @@ impl QueryWriter {
                 enh_mat.push(out.raw_image_channel(&format::enhanced_matrix_topic(m.name()))?);
             }
         }
-        Ok(QueryWriter { out, match_ch, diff_row, enh_row, diff_mat, enh_mat })
+        let (mut query_img, mut matched_img) = (None, Vec::new());
+        if with_images {
+            query_img = Some(out.compressed_image_channel(format::QUERY_IMAGE_TOPIC)?);
+            for m in methods {
+                matched_img.push(out.compressed_image_channel(&format::matched_image_topic(m.name()))?);
+            }
+        }
+        Ok(QueryWriter { out, match_ch, diff_row, enh_row, diff_mat, enh_mat, query_img, matched_img })
     }
 
     /// The difference matrix and the enhanced matrix of every method, at log time `t0`.
@@ -357,13 +406,27 @@ impl QueryWriter {
         for (k, m) in msgs.enhanced_rows.iter().enumerate() {
             self.out.write(self.enh_row[k], t, m)?;
         }
+        if let (Some(ch), Some(m)) = (self.query_img, &msgs.query_image) {
+            self.out.write(ch, t, m)?;
+        }
+        for (k, m) in msgs.matched_images.iter().enumerate() {
+            if let (Some(&ch), Some(m)) = (self.matched_img.get(k), m) {
+                self.out.write(ch, t, m)?;
+            }
+        }
         Ok(())
     }
 
     /// The messages of a block of streamed queries, serialised in parallel and written in query
     /// order: per query what [`write_query`] writes, for the streaming mode
     /// ([`crate::pipeline::run_streaming`]).
-    pub fn streamed(&mut self, rows: &StreamRows, query_times: &[u64], reference_times: &[u64]) -> Result<()> {
+    pub fn streamed(
+        &mut self,
+        rows: &StreamRows,
+        query_times: &[u64],
+        reference_times: &[u64],
+        images: Option<&ImageSource>,
+    ) -> Result<()> {
         use rayon::prelude::*;
         let msgs: Vec<QueryMessages> = rows
             .queries
@@ -372,7 +435,9 @@ impl QueryWriter {
             .map(|q| {
                 let matches: Vec<_> = rows.matches.iter().map(|m| &m[q - rows.queries.start]).collect();
                 let enhanced: Vec<&[f32]> = (0..rows.enhanced.len()).map(|k| rows.enhanced_row(k, q)).collect();
-                query_messages(q, query_times[q], reference_times, &matches, rows.difference_row(q), &enhanced)
+                let thumbs = images.map(|i| i.of(q, &matches));
+                let images = thumbs.as_ref().map(|(query, matched)| QueryImages { query, matched });
+                query_messages(q, query_times[q], reference_times, &matches, rows.difference_row(q), &enhanced, images)
             })
             .collect();
         msgs.iter().try_for_each(|m| self.query(m))
@@ -384,11 +449,39 @@ impl QueryWriter {
     }
 }
 
+/// The thumbnails a query sidecar's image channels are written from (`--matched-images`): both
+/// traversals' JPEGs, made beforehand for every frame a message will show.
+pub struct ImageSource<'a> {
+    /// The query frames' thumbnails.
+    pub query: &'a crate::output::thumbnail::Thumbnails<'a>,
+    /// The reference frames' thumbnails (those the matches name).
+    pub reference: &'a crate::output::thumbnail::Thumbnails<'a>,
+}
+
+impl ImageSource<'_> {
+    /// Query `q`'s thumbnail and, per match, the matched reference frame's.
+    ///
+    /// Panics when one was not made: the caller ensures every frame of the queries it writes.
+    fn of(&self, q: usize, matches: &[&crate::types::Match]) -> (&[u8], Vec<Option<&[u8]>>) {
+        let query = self.query.get(q).expect("query thumbnails are made before they are written");
+        let matched = matches
+            .iter()
+            .map(|m| {
+                m.reference_index
+                    .map(|r| self.reference.get(r).expect("matched thumbnails are made before they are written"))
+            })
+            .collect();
+        (query, matched)
+    }
+}
+
 /// What [`write_query`] writes besides the rows and matches.
-#[derive(Debug, Clone, Copy)]
-pub struct QueryOptions {
+#[derive(Clone, Copy)]
+pub struct QueryOptions<'a> {
     /// The whole matrices as `32FC1` images too (`--matrix-images`).
     pub matrix_images: bool,
+    /// The query and matched reference thumbnails (`--matched-images`).
+    pub images: Option<&'a ImageSource<'a>>,
     /// How the sidecar's chunks are compressed (`--compression`).
     pub compression: ChunkCompression,
 }
@@ -413,14 +506,18 @@ pub fn write_query(
 ) -> Result<()> {
     use rayon::prelude::*;
     let methods: Vec<_> = run.methods.iter().map(|r| r.method).collect();
-    let mut w = QueryWriter::start(path, embed_from, &methods, opts.matrix_images, opts.compression, meta)?;
+    let with_images = opts.images.is_some();
+    let mut w =
+        QueryWriter::start(path, embed_from, &methods, opts.matrix_images, with_images, opts.compression, meta)?;
     let t0 = query_times.first().copied().unwrap_or(0);
     let enhanced: Vec<&Matrix> = run.methods.iter().map(|r| &r.enhanced).collect();
     w.matrices(t0, &run.difference, &enhanced)?;
     let serialise = |q: usize| {
         let matches: Vec<_> = run.methods.iter().map(|r| &r.matches[q]).collect();
         let rows: Vec<&[f32]> = run.methods.iter().map(|r| r.enhanced.column(q)).collect();
-        query_messages(q, query_times[q], reference_times, &matches, run.difference.column(q), &rows)
+        let thumbs = opts.images.map(|i| i.of(q, &matches));
+        let images = thumbs.as_ref().map(|(query, matched)| QueryImages { query, matched });
+        query_messages(q, query_times[q], reference_times, &matches, run.difference.column(q), &rows, images)
     };
     std::thread::scope(|scope| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<QueryMessages>>(1);

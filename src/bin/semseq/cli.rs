@@ -501,6 +501,19 @@ pub struct RunArgs {
     /// Not with --block-queries, which never holds the whole matrix.
     #[arg(long)]
     pub matrix_images: bool,
+    /// Also write the query frames and the reference frame each one matched (its best candidate,
+    /// accepted or not) as small JPEGs in the query sidecar: /semseq/query_image and
+    /// /semseq/<method>/matched_image (foxglove.CompressedImage at the query's log time), so
+    /// Foxglove shows query | match | score from that file alone (docs/foxglove.md).
+    #[arg(long)]
+    pub matched_images: bool,
+    /// Largest width or height of a --matched-images thumbnail, in pixels; smaller frames keep
+    /// their size.
+    #[arg(long, value_name = "PIXELS", default_value_t = semseq::output::thumbnail::DEFAULT_MAX_SIDE, value_parser = parse_max_side, requires = "matched_images")]
+    pub matched_image_max_side: usize,
+    /// JPEG quality of the --matched-images thumbnails, 1..=100.
+    #[arg(long, value_name = "Q", default_value_t = semseq::output::thumbnail::DEFAULT_QUALITY, value_parser = clap::value_parser!(u8).range(1..=100), requires = "matched_images")]
+    pub matched_image_quality: u8,
     /// Chunk compression of the outputs: auto (none for sidecars, whose matrix rows are
     /// floats that zstd shrinks by only ~15%; zstd with --embed), zstd (level 1, two workers;
     /// for archiving), lz4, or none.
@@ -652,6 +665,10 @@ impl RunArgs {
         cfg.block_queries = self.block_queries.map(|b| b as usize);
         cfg.rrd_max_side = self.rrd_max_side;
         cfg.matrix_images = self.matrix_images;
+        cfg.matched_images = self.matched_images.then_some(semseq::output::thumbnail::ThumbnailOptions {
+            max_side: self.matched_image_max_side,
+            quality: self.matched_image_quality,
+        });
         cfg.descriptors = self.descriptor.map(|reference| DescriptorConfig {
             reference,
             query: self.query_descriptor,
