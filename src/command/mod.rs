@@ -9,6 +9,7 @@
 //! - [`import`]: `semseq import`, an image folder packed into a traversal recording.
 //! - [`attributes`]: `semseq attributes`, a scene-attribute model run over a recording.
 //! - [`descriptors`]: `semseq descriptors`, a descriptor model run over a recording.
+//! - [`layout`]: `semseq layout`, the Foxglove layout of a run's sidecars.
 //!
 //! [`request`] is what `run` and `sweep` share: the request ([`RunConfig`](request::RunConfig)),
 //! reading both traversals and segmenting the reference.
@@ -19,6 +20,7 @@ pub mod diff;
 pub mod eval;
 pub mod import;
 pub mod info;
+pub mod layout;
 pub mod request;
 pub mod run;
 pub mod sweep;

@@ -3,6 +3,7 @@
 
 pub mod commit;
 pub mod json;
+pub mod layout;
 pub mod plot;
 pub mod recording;
 #[cfg(feature = "rerun")]

@@ -84,6 +84,40 @@ pub enum Command {
     /// Compare two semseq outputs (OUT_DIRs or sidecars) for regression tests: exit 0 equal
     /// within tolerance, 1 they differ, 2 error.
     Diff(DiffArgs),
+    /// Write a Foxglove (or Lichtblick) layout for a run's sidecars: the query image beside each
+    /// method's matched image (run with --matched-images), score, matched reference index,
+    /// acceptance and the reference's segments (docs/foxglove.md).
+    Layout(LayoutArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct LayoutArgs {
+    /// The layout file to write (refused if it exists, unless --force).
+    #[arg(short = 'o', long = "out", value_name = "FILE.json")]
+    pub out: PathBuf,
+    /// The methods of the run the layout is for: semantic, vanilla or both (as `semseq run --method`).
+    #[arg(long, value_enum, default_value = "both")]
+    pub method: MethodArg,
+    /// Replace FILE if it is a layout semseq wrote (unchanged); anything else is refused.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl LayoutArgs {
+    pub fn into_config(self) -> semseq::command::layout::LayoutConfig {
+        semseq::command::layout::LayoutConfig { out: self.out, methods: self.method.methods(), force: self.force }
+    }
+}
+
+impl MethodArg {
+    /// The methods, in the order `semseq run` runs them.
+    pub fn methods(self) -> Vec<Method> {
+        match self {
+            MethodArg::Semantic => vec![Method::Semantic],
+            MethodArg::Vanilla => vec![Method::Vanilla],
+            MethodArg::Both => vec![Method::Vanilla, Method::Semantic],
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -735,11 +769,7 @@ impl CommonArgs {
         set!(self.offset_search, p.difference.offset);
         set!(self.reported_index, p.search.reported_index);
         p.validate()?;
-        let methods = match self.method {
-            MethodArg::Semantic => vec![Method::Semantic],
-            MethodArg::Vanilla => vec![Method::Vanilla],
-            MethodArg::Both => vec![Method::Vanilla, Method::Semantic],
-        };
+        let methods = self.method.methods();
         if self.image_topic.is_some() && (self.reference_image_topic.is_some() || self.query_image_topic.is_some()) {
             return Err(Error::InvalidParameter(
                 "give either --image-topic or the per-side --reference-image-topic / --query-image-topic".into(),

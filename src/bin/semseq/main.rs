@@ -101,6 +101,11 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             let outcome = semseq::command::sweep::execute(&args.into_config()?)?;
             print_out(&format!("{outcome}\n"))?;
         }
+        Command::Layout(args) => {
+            let cfg = args.into_config();
+            semseq::command::layout::write_layout(&cfg)?;
+            print_out(&format!("wrote {}\n", semseq::display::display_path(&cfg.out)))?;
+        }
         Command::Diff(args) => {
             let json = args.json;
             let report = semseq::command::diff::execute(&args.into_config())?;
