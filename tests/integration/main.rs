@@ -12,6 +12,7 @@ mod descriptors;
 mod doc_links;
 mod eval_sweep;
 mod fast_vs_naive;
+mod foxglove;
 mod golden;
 mod hmm_reference;
 mod hostile_inputs;
