@@ -135,15 +135,10 @@ fn run_metadata(
             }
         }
     }
-    if let Some(b) = cfg.block_queries {
-        put("block_queries", b.to_string());
-    }
-    if cfg.matrix_images {
-        put("matrix_images", "true".into());
-    }
-    if let Some(t) = &cfg.matched_images {
-        put("matched_images", t.describe());
-    }
+    m.extend(output_options(cfg));
+    let mut put = |k: &str, v: String| {
+        m.insert(k.to_string(), v);
+    };
     if let Some(s) = segmentation {
         put("segmentation", s.source.describe());
         put("segments", s.segments.len().to_string());
@@ -165,6 +160,22 @@ fn run_metadata(
         }
     }
     m
+}
+
+/// The metadata of the options that shape the outputs but not the matches, each only when given
+/// (a run without them keeps the metadata it always had).
+fn output_options(cfg: &RunConfig) -> Vec<(String, String)> {
+    let mut v = Vec::new();
+    if let Some(b) = cfg.block_queries {
+        v.push(("block_queries".to_string(), b.to_string()));
+    }
+    if cfg.matrix_images {
+        v.push(("matrix_images".to_string(), "true".to_string()));
+    }
+    if let Some(t) = &cfg.matched_images {
+        v.push(("matched_images".to_string(), t.describe()));
+    }
+    v
 }
 
 /// Run everything. Fails before any heavy work when OUT_DIR exists without `force`, or may not

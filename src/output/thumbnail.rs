@@ -21,13 +21,13 @@ use crate::input::image::{decode_colour, ImageSchema};
 use crate::input::RawMessage;
 
 /// Default [`ThumbnailOptions::max_side`]: two thumbnails side by side in half a laptop screen,
-/// sharp enough to tell places apart, about 10-25 KB a JPEG at the default quality (a 3576-frame
-/// traversal adds some 50-100 MB to the sidecar; pass a smaller side for long runs).
+/// sharp enough to tell places apart (a 160x120 Corridor frame, kept at its size, is about 6 KB
+/// at the default quality; docs/foxglove.md has the figures and what long runs add).
 pub const DEFAULT_MAX_SIDE: usize = 320;
 
-/// Default [`ThumbnailOptions::quality`]: 85, where the `image` crate's baseline JPEG shows no
-/// blocking on small thumbnails (mean error about 1-2 levels of 255 on the fixture, measured in
-/// docs/foxglove.md), a little above the libjpeg and Pillow default of 75.
+/// Default [`ThumbnailOptions::quality`]: 85. Measured on the fixtures and Corridor
+/// (docs/foxglove.md): a mean error of at most 2.5 levels of 255 against the resized source, where
+/// the libjpeg and Pillow default of 75 gives 3.3 for 23% fewer bytes and 95 gives 0.75 for 68% more.
 pub const DEFAULT_QUALITY: u8 = 85;
 
 /// How frames are made into thumbnails (`--matched-image-max-side`, `--matched-image-quality`).
