@@ -18,7 +18,7 @@ use crate::input::traversal::ImageMessages;
 use crate::input::Traversal;
 use crate::output::commit::Target;
 use crate::output::sidecar::{self, ChunkCompression};
-use crate::output::thumbnail::Thumbnails;
+use crate::output::thumbnail::{FrameSource, Thumbnails};
 use crate::params::Params;
 use crate::pipeline::{
     difference_of, enhance_and_search, run_streaming, DifferenceInputs, PipelineResult, SegmentationResult,
@@ -288,13 +288,7 @@ impl Sides<'_> {
         let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, stages);
         let clock = std::time::Instant::now();
         let meta = run_metadata(cfg, reference, query, result.segmentation.as_ref());
-        let frames = self.reread_for_images()?;
-        let mut thumbs = frames.as_ref().map(|f| f.thumbnails(cfg, reference, query));
-        if let Some((r, q)) = &mut thumbs {
-            q.ensure(0..query.log_times.len())?;
-            r.ensure(matched_frames(result.methods.iter().flat_map(|m| &m.matches)))?;
-            log::info!("thumbnails: {} query and {} matched reference frames", q.len(), r.len());
-        }
+        let thumbs = self.whole_thumbnails(&result)?;
         let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
         sidecar::write_query(
             &self.staging.join(QUERY_SIDECAR),
@@ -325,8 +319,15 @@ impl Sides<'_> {
         let meta = run_metadata(cfg, reference, query, segmentation.as_ref());
         let clock = std::time::Instant::now();
         let path = self.staging.join(QUERY_SIDECAR);
-        let frames = self.reread_for_images()?;
-        let mut thumbs = frames.as_ref().map(|f| f.thumbnails(cfg, reference, query));
+        // Streaming: both traversals' frames are held (as recorded) until the last block.
+        let frames = match cfg.matched_images {
+            Some(_) => Some(Reread {
+                reference: crate::input::traversal::reread_kept_frames(reference)?,
+                query: crate::input::traversal::reread_kept_frames(query)?,
+            }),
+            None => None,
+        };
+        let mut thumbs = cfg.matched_images.map(|o| (Thumbnails::new(o), Thumbnails::new(o)));
         let with_images = thumbs.is_some();
         let mut w = sidecar::QueryWriter::start(
             &path,
@@ -348,9 +349,12 @@ impl Sides<'_> {
             |rows| {
                 // Each block's thumbnails are made before its messages: the same JPEGs as a
                 // whole-matrix run's (each frame's depends on that frame alone).
-                if let Some((r, q)) = &mut thumbs {
-                    q.ensure(rows.queries.clone())?;
-                    r.ensure(matched_frames(rows.matches.iter().flat_map(|m| m.iter())))?;
+                if let (Some((r, q)), Some(f)) = (&mut thumbs, &frames) {
+                    q.ensure(&source(query, &f.query), rows.queries.clone())?;
+                    r.ensure(
+                        &source(reference, &f.reference),
+                        matched_frames(rows.matches.iter().flat_map(|m| m.iter())),
+                    )?;
                 }
                 let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
                 w.streamed(&rows, &query.log_times, &reference.log_times, images.as_ref())
@@ -362,15 +366,20 @@ impl Sides<'_> {
         Ok((result, meta))
     }
 
-    /// Both traversals' kept frames read again from their recordings, for `--matched-images`
-    /// (the traversals hold only the small grey images SeqSLAM compares); `None` without it.
-    fn reread_for_images(&self) -> Result<Option<Reread>> {
-        if self.cfg.matched_images.is_none() {
-            return Ok(None);
-        }
-        let reference = crate::input::traversal::reread_kept_frames(self.reference)?;
-        let query = crate::input::traversal::reread_kept_frames(self.query)?;
-        Ok(Some(Reread { reference, query }))
+    /// The thumbnails of `--matched-images` for a finished run (`None` without it): every query
+    /// frame and every reference frame a match names. Each traversal's frames are read again from
+    /// its recording (the traversals hold only the small grey images SeqSLAM compares), made into
+    /// JPEGs and dropped before the other's are read.
+    fn whole_thumbnails(&self, result: &PipelineResult) -> Result<Option<(Thumbnails, Thumbnails)>> {
+        let Some(opts) = self.cfg.matched_images else { return Ok(None) };
+        let (mut r, mut q) = (Thumbnails::new(opts), Thumbnails::new(opts));
+        let frames = crate::input::traversal::reread_kept_frames(self.reference)?;
+        r.ensure(&source(self.reference, &frames), matched_frames(result.methods.iter().flat_map(|m| &m.matches)))?;
+        drop(frames);
+        let frames = crate::input::traversal::reread_kept_frames(self.query)?;
+        q.ensure(&source(self.query, &frames), 0..self.query.log_times.len())?;
+        log::info!("thumbnails: {} query and {} matched reference frames", q.len(), r.len());
+        Ok(Some((r, q)))
     }
 
     /// The reference sidecar: the segmentation at the reference log times.
@@ -400,19 +409,14 @@ struct Reread {
     query: ImageMessages,
 }
 
-impl Reread {
-    /// The (reference, query) thumbnail makers, none made yet.
-    fn thumbnails<'a>(
-        &'a self,
-        cfg: &RunConfig,
-        reference: &'a Traversal,
-        query: &'a Traversal,
-    ) -> (Thumbnails<'a>, Thumbnails<'a>) {
-        let opts = cfg.matched_images.unwrap_or_default();
-        let make = |t: &'a Traversal, m: &'a ImageMessages| {
-            Thumbnails::new(&t.path, &m.topic, m.schema, &m.messages, t.max_frame_pixels, opts)
-        };
-        (make(reference, &self.reference), make(query, &self.query))
+/// Thumbnails of `traversal`'s kept frames `frames` (as read again).
+fn source<'a>(traversal: &'a Traversal, frames: &'a ImageMessages) -> FrameSource<'a> {
+    FrameSource {
+        path: &traversal.path,
+        topic: &frames.topic,
+        schema: frames.schema,
+        frames: &frames.messages,
+        max_frame_pixels: traversal.max_frame_pixels,
     }
 }
 

@@ -453,9 +453,9 @@ impl QueryWriter {
 /// traversals' JPEGs, made beforehand for every frame a message will show.
 pub struct ImageSource<'a> {
     /// The query frames' thumbnails.
-    pub query: &'a crate::output::thumbnail::Thumbnails<'a>,
+    pub query: &'a crate::output::thumbnail::Thumbnails,
     /// The reference frames' thumbnails (those the matches name).
-    pub reference: &'a crate::output::thumbnail::Thumbnails<'a>,
+    pub reference: &'a crate::output::thumbnail::Thumbnails,
 }
 
 impl ImageSource<'_> {

@@ -92,8 +92,9 @@ pub fn compressed_image_message(t: u64, frame_id: &str, jpeg: &[u8]) -> Vec<u8> 
     buf
 }
 
-/// The thumbnails of one traversal's frames, made on demand and kept as JPEG bytes.
-pub struct Thumbnails<'a> {
+/// Where thumbnails are made from: one traversal's kept frames as recorded.
+#[derive(Clone, Copy)]
+pub struct FrameSource<'a> {
     /// The recording, for error messages.
     pub path: &'a Path,
     /// The image channel's topic, for error messages.
@@ -104,41 +105,38 @@ pub struct Thumbnails<'a> {
     pub frames: &'a [RawMessage],
     /// The largest frame decoded (`--max-frame-pixels`).
     pub max_frame_pixels: u64,
-    /// Size and quality.
-    pub opts: ThumbnailOptions,
+}
+
+/// The thumbnails of one traversal's frames, made on demand and kept as JPEG bytes only.
+pub struct Thumbnails {
+    opts: ThumbnailOptions,
     jpegs: BTreeMap<usize, Vec<u8>>,
 }
 
-impl<'a> Thumbnails<'a> {
+impl Thumbnails {
     /// No thumbnail made yet.
-    pub fn new(
-        path: &'a Path,
-        topic: &'a str,
-        schema: ImageSchema,
-        frames: &'a [RawMessage],
-        max_frame_pixels: u64,
-        opts: ThumbnailOptions,
-    ) -> Self {
-        Thumbnails { path, topic, schema, frames, max_frame_pixels, opts, jpegs: BTreeMap::new() }
+    pub fn new(opts: ThumbnailOptions) -> Self {
+        Thumbnails { opts, jpegs: BTreeMap::new() }
     }
 
-    /// Make the thumbnails of `frames` (indices into [`Self::frames`]) not made yet, in parallel.
+    /// Make the thumbnails of `frames` (indices into `source.frames`) not made yet, in parallel.
     /// A frame that does not decode fails with [`Error::BadFrame`] naming the file and the frame.
-    pub fn ensure(&mut self, frames: impl IntoIterator<Item = usize>) -> Result<()> {
+    pub fn ensure(&mut self, source: &FrameSource, frames: impl IntoIterator<Item = usize>) -> Result<()> {
         use rayon::prelude::*;
         let mut todo: Vec<usize> = frames.into_iter().filter(|k| !self.jpegs.contains_key(k)).collect();
         todo.sort_unstable();
         todo.dedup();
+        let opts = self.opts;
         let made: Vec<(usize, Vec<u8>)> = todo
             .par_iter()
             .map(|&k| {
-                let m = &self.frames[k];
-                decode_colour(self.schema, &m.data, self.max_frame_pixels)
-                    .and_then(|c| jpeg_thumbnail(&c.rgb, c.width, c.height, self.opts))
+                let m = &source.frames[k];
+                decode_colour(source.schema, &m.data, source.max_frame_pixels)
+                    .and_then(|c| jpeg_thumbnail(&c.rgb, c.width, c.height, opts))
                     .map(|jpeg| (k, jpeg))
                     .map_err(|reason| Error::BadFrame {
-                        path: self.path.to_path_buf(),
-                        topic: self.topic.to_string(),
+                        path: source.path.to_path_buf(),
+                        topic: source.topic.to_string(),
                         index: k,
                         log_time: m.log_time,
                         reason,
