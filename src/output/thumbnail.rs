@@ -197,6 +197,39 @@ mod tests {
     }
 
     #[test]
+    fn thumbnails_are_made_once_and_a_bad_frame_is_named() {
+        let (w, h) = (8usize, 4usize);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|k| (k * 7 % 256) as u8).collect();
+        let png = {
+            let mut buf = std::io::Cursor::new(Vec::new());
+            image::RgbImage::from_raw(w as u32, h as u32, rgb.clone())
+                .unwrap()
+                .write_to(&mut buf, image::ImageFormat::Png)
+                .unwrap();
+            buf.into_inner()
+        };
+        let frame =
+            |t: u64, bytes: &[u8]| RawMessage { channel: 1, log_time: t, data: compressed_image_message(t, "", bytes) };
+        let frames = [frame(10, &png), frame(20, b"not an image"), frame(30, &png)];
+        let source = FrameSource {
+            path: Path::new("rec.mcap"),
+            topic: "/camera",
+            schema: ImageSchema::FoxgloveCompressedProtobuf,
+            frames: &frames,
+            max_frame_pixels: 1 << 20,
+        };
+        let opts = ThumbnailOptions { max_side: 4, quality: 85 };
+        let mut t = Thumbnails::new(opts);
+        t.ensure(&source, [2, 0, 2]).unwrap();
+        assert_eq!((t.len(), t.get(1)), (2, None));
+        assert_eq!(t.get(0), Some(jpeg_thumbnail(&rgb, w, h, opts).unwrap().as_slice()));
+        match t.ensure(&source, [0, 1]) {
+            Err(Error::BadFrame { index: 1, log_time: 20, topic, .. }) => assert_eq!(topic, "/camera"),
+            other => panic!("{:?}", other.err()),
+        }
+    }
+
+    #[test]
     fn compressed_image_message_decodes_back() {
         use foxglove::Decode;
         let bytes = compressed_image_message(1_700_000_123_456_789_012, "query", b"\xff\xd8jpeg");
