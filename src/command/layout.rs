@@ -67,7 +67,10 @@ pub fn write_layout(cfg: &LayoutConfig) -> Result<()> {
         let path = path.to_path_buf();
         move |source| Error::Write { path, source }
     };
-    std::fs::write(&staging, layout_json(&cfg.methods)).map_err(werr(&staging))?;
+    if let Err(e) = std::fs::write(&staging, layout_json(&cfg.methods)) {
+        let _ = std::fs::remove_file(&staging);
+        return Err(werr(&staging)(e));
+    }
     std::fs::rename(&staging, out).map_err(|e| {
         let _ = std::fs::remove_file(&staging);
         Error::Write { path: out.clone(), source: e }
