@@ -14,16 +14,18 @@ use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, recall_at_k, Evaluation, GroundTruth, RECALL_KS};
 use crate::format::{run_keys, QUERY_SIDECAR, REFERENCE_SIDECAR, RRD_FILE};
 use crate::input::ground_truth;
+use crate::input::traversal::ImageMessages;
 use crate::input::{InputSpec, Traversal};
 use crate::output::commit::Target;
 use crate::output::sidecar::{self, ChunkCompression};
+use crate::output::thumbnail::{FrameSource, Thumbnails};
 use crate::params::Params;
 use crate::pipeline::{
     difference_of, enhance_and_search, run_streaming, DifferenceInputs, PipelineResult, SegmentationResult,
     SegmentationSource,
 };
 use crate::timing::{peak_rss_bytes, StageTimes};
-use crate::types::Method;
+use crate::types::{Match, Method};
 
 /// What a run found, for the summary on stdout.
 #[derive(Debug, Clone)]
@@ -150,12 +152,10 @@ fn run_metadata(
             }
         }
     }
-    if let Some(b) = cfg.block_queries {
-        put("block_queries", b.to_string());
-    }
-    if cfg.matrix_images {
-        put("matrix_images", "true".into());
-    }
+    m.extend(output_options(cfg));
+    let mut put = |k: &str, v: String| {
+        m.insert(k.to_string(), v);
+    };
     if let Some(s) = segmentation {
         put("segmentation", s.source.describe());
         put("segments", s.segments.len().to_string());
@@ -177,6 +177,22 @@ fn run_metadata(
         }
     }
     m.into_iter().chain(input_entries(cfg)).collect()
+}
+
+/// The metadata of the options that shape the outputs but not the matches, each only when given
+/// (a run without them keeps the metadata it always had).
+fn output_options(cfg: &RunConfig) -> Vec<(String, String)> {
+    let mut v = Vec::new();
+    if let Some(b) = cfg.block_queries {
+        v.push(("block_queries".to_string(), b.to_string()));
+    }
+    if cfg.matrix_images {
+        v.push(("matrix_images".to_string(), "true".to_string()));
+    }
+    if let Some(t) = &cfg.matched_images {
+        v.push(("matched_images".to_string(), t.describe()));
+    }
+    v
 }
 
 /// Run everything. Fails before any heavy work when OUT_DIR exists without `force`, or may not
@@ -296,6 +312,8 @@ impl Sides<'_> {
         let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, stages);
         let clock = std::time::Instant::now();
         let meta = run_metadata(cfg, reference, query, result.segmentation.as_ref());
+        let thumbs = self.whole_thumbnails(&result)?;
+        let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
         sidecar::write_query(
             &self.staging.join(QUERY_SIDECAR),
             self.embed(&cfg.query),
@@ -304,6 +322,8 @@ impl Sides<'_> {
             &result,
             sidecar::QueryOptions {
                 matrix_images: cfg.matrix_images,
+                matrix_images: cfg.matrix_images,
+                images: images.as_ref(),
                 compression: self.compression(),
                 candidates: cfg.params.search.candidates > 0,
             },
@@ -325,10 +345,26 @@ impl Sides<'_> {
         let meta = run_metadata(cfg, reference, query, segmentation.as_ref());
         let clock = std::time::Instant::now();
         let path = self.staging.join(QUERY_SIDECAR);
-        let with_candidates = cfg.params.search.candidates > 0;
-        let embed = self.embed(&cfg.query);
-        let mut w =
-            sidecar::QueryWriter::start(&path, embed, &cfg.methods, with_candidates, false, self.compression(), &meta)?;
+        // Streaming: both traversals' frames are held (as recorded) until the last block.
+        let frames = match cfg.matched_images {
+            Some(_) => Some(Reread {
+                reference: crate::input::traversal::reread_kept_frames(reference)?,
+                query: crate::input::traversal::reread_kept_frames(query)?,
+            }),
+            None => None,
+        };
+        let mut thumbs = cfg.matched_images.map(|o| (Thumbnails::new(o), Thumbnails::new(o)));
+        let with_images = thumbs.is_some();
+        let mut w = sidecar::QueryWriter::start(
+            &path,
+            self.embed(&cfg.query),
+            &cfg.methods,
+            cfg.params.search.candidates > 0,
+            false,
+            with_images,
+            self.compression(),
+            &meta,
+        )?;
         stages.write += clock.elapsed();
         let result = run_streaming(
             difference_inputs(cfg, reference, query),
@@ -337,12 +373,40 @@ impl Sides<'_> {
             &cfg.params,
             block,
             stages,
-            |rows| w.streamed(&rows, &query.log_times, &reference.log_times),
+            |rows| {
+                // Each block's thumbnails are made before its messages: the same JPEGs as a
+                // whole-matrix run's (each frame's depends on that frame alone).
+                if let (Some((r, q)), Some(f)) = (&mut thumbs, &frames) {
+                    q.ensure(&source(query, &f.query), rows.queries.clone())?;
+                    r.ensure(
+                        &source(reference, &f.reference),
+                        matched_frames(rows.matches.iter().flat_map(|m| m.iter())),
+                    )?;
+                }
+                let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
+                w.streamed(&rows, &query.log_times, &reference.log_times, images.as_ref())
+            },
         )?;
         let clock = std::time::Instant::now();
         w.finish()?;
         stages.write += clock.elapsed();
         Ok((result, meta))
+    }
+
+    /// The thumbnails of `--matched-images` for a finished run (`None` without it): every query
+    /// frame and every reference frame a match names. Each traversal's frames are read again from
+    /// its recording (the traversals hold only the small grey images SeqSLAM compares), made into
+    /// JPEGs and dropped before the other's are read.
+    fn whole_thumbnails(&self, result: &PipelineResult) -> Result<Option<(Thumbnails, Thumbnails)>> {
+        let Some(opts) = self.cfg.matched_images else { return Ok(None) };
+        let (mut r, mut q) = (Thumbnails::new(opts), Thumbnails::new(opts));
+        let frames = crate::input::traversal::reread_kept_frames(self.reference)?;
+        r.ensure(&source(self.reference, &frames), matched_frames(result.methods.iter().flat_map(|m| &m.matches)))?;
+        drop(frames);
+        let frames = crate::input::traversal::reread_kept_frames(self.query)?;
+        q.ensure(&source(self.query, &frames), 0..self.query.log_times.len())?;
+        log::info!("thumbnails: {} query and {} matched reference frames", q.len(), r.len());
+        Ok(Some((r, q)))
     }
 
     /// The reference sidecar: the segmentation at the reference log times.
@@ -364,6 +428,29 @@ impl Sides<'_> {
         stages.write += clock.elapsed();
         Ok(())
     }
+}
+
+/// Both traversals' kept frames, undecoded, as read again for `--matched-images`.
+struct Reread {
+    reference: ImageMessages,
+    query: ImageMessages,
+}
+
+/// Thumbnails of `traversal`'s kept frames `frames` (as read again).
+fn source<'a>(traversal: &'a Traversal, frames: &'a ImageMessages) -> FrameSource<'a> {
+    FrameSource {
+        path: &traversal.path,
+        topic: &frames.topic,
+        schema: frames.schema,
+        frames: &frames.messages,
+        max_frame_pixels: traversal.max_frame_pixels,
+    }
+}
+
+/// The reference frames that `matches` name (accepted or not: the viewer shows the best
+/// candidate, and the match message says whether it was accepted).
+fn matched_frames<'m>(matches: impl Iterator<Item = &'m Match> + 'm) -> impl Iterator<Item = usize> + 'm {
+    matches.filter_map(|m| m.reference_index)
 }
 
 impl RunReport {

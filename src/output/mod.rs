@@ -3,12 +3,14 @@
 
 pub mod commit;
 pub mod json;
+pub mod layout;
 pub mod plot;
 pub mod recording;
 #[cfg(feature = "rerun")]
 pub mod rrd;
 pub mod sidecar;
 pub mod staging;
+pub mod thumbnail;
 
 /// Default largest width or height of a matrix or image in the Rerun recording
 /// (`RunConfig::rrd_max_side`); larger ones are block-averaged down.

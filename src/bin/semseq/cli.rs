@@ -85,6 +85,40 @@ pub enum Command {
     /// Compare two semseq outputs (OUT_DIRs or sidecars) for regression tests: exit 0 equal
     /// within tolerance, 1 they differ, 2 error.
     Diff(DiffArgs),
+    /// Write a Foxglove (or Lichtblick) layout for a run's sidecars: the query image beside each
+    /// method's matched image (run with --matched-images), score, matched reference index,
+    /// acceptance and the reference's segments (docs/foxglove.md).
+    Layout(LayoutArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct LayoutArgs {
+    /// The layout file to write (refused if it exists, unless --force).
+    #[arg(short = 'o', long = "out", value_name = "FILE.json")]
+    pub out: PathBuf,
+    /// The methods of the run the layout is for: semantic, vanilla or both (as `semseq run --method`).
+    #[arg(long, value_enum, default_value = "both")]
+    pub method: MethodArg,
+    /// Replace FILE if it is a layout semseq wrote (unchanged); anything else is refused.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl LayoutArgs {
+    pub fn into_config(self) -> semseq::command::layout::LayoutConfig {
+        semseq::command::layout::LayoutConfig { out: self.out, methods: self.method.methods(), force: self.force }
+    }
+}
+
+impl MethodArg {
+    /// The methods, in the order `semseq run` runs them.
+    pub fn methods(self) -> Vec<Method> {
+        match self {
+            MethodArg::Semantic => vec![Method::Semantic],
+            MethodArg::Vanilla => vec![Method::Vanilla],
+            MethodArg::Both => vec![Method::Vanilla, Method::Semantic],
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -524,6 +558,19 @@ pub struct RunArgs {
     /// Not with --block-queries, which never holds the whole matrix.
     #[arg(long)]
     pub matrix_images: bool,
+    /// Also write the query frames and the reference frame each one matched (its best candidate,
+    /// accepted or not) as small JPEGs in the query sidecar: /semseq/query_image and
+    /// /semseq/<method>/matched_image (foxglove.CompressedImage at the query's log time), so
+    /// Foxglove shows query | match | score from that file alone (docs/foxglove.md).
+    #[arg(long)]
+    pub matched_images: bool,
+    /// Largest width or height of a --matched-images thumbnail, in pixels; smaller frames keep
+    /// their size.
+    #[arg(long, value_name = "PIXELS", default_value_t = semseq::output::thumbnail::DEFAULT_MAX_SIDE, value_parser = parse_max_side, requires = "matched_images")]
+    pub matched_image_max_side: usize,
+    /// JPEG quality of the --matched-images thumbnails, 1..=100.
+    #[arg(long, value_name = "Q", default_value_t = semseq::output::thumbnail::DEFAULT_QUALITY, value_parser = clap::value_parser!(u8).range(1..=100), requires = "matched_images")]
+    pub matched_image_quality: u8,
     /// Chunk compression of the outputs: auto (none for sidecars, whose matrix rows are
     /// floats that zstd shrinks by only ~15%; zstd with --embed), zstd (level 1, two workers;
     /// for archiving), lz4, or none.
@@ -675,6 +722,10 @@ impl RunArgs {
         cfg.block_queries = self.block_queries.map(|b| b as usize);
         cfg.rrd_max_side = self.rrd_max_side;
         cfg.matrix_images = self.matrix_images;
+        cfg.matched_images = self.matched_images.then_some(semseq::output::thumbnail::ThumbnailOptions {
+            max_side: self.matched_image_max_side,
+            quality: self.matched_image_quality,
+        });
         cfg.descriptors = self.descriptor.map(|reference| DescriptorConfig {
             reference,
             query: self.query_descriptor,
@@ -742,11 +793,7 @@ impl CommonArgs {
         set!(self.reported_index, p.search.reported_index);
         set!(self.candidates, p.search.candidates);
         p.validate()?;
-        let methods = match self.method {
-            MethodArg::Semantic => vec![Method::Semantic],
-            MethodArg::Vanilla => vec![Method::Vanilla],
-            MethodArg::Both => vec![Method::Vanilla, Method::Semantic],
-        };
+        let methods = self.method.methods();
         if self.image_topic.is_some() && (self.reference_image_topic.is_some() || self.query_image_topic.is_some()) {
             return Err(Error::InvalidParameter(
                 "give either --image-topic or the per-side --reference-image-topic / --query-image-topic".into(),
