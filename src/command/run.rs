@@ -322,7 +322,6 @@ impl Sides<'_> {
             &result,
             sidecar::QueryOptions {
                 matrix_images: cfg.matrix_images,
-                matrix_images: cfg.matrix_images,
                 images: images.as_ref(),
                 compression: self.compression(),
                 candidates: cfg.params.search.candidates > 0,
