@@ -76,6 +76,7 @@ pub mod model;
 pub mod output;
 pub mod params;
 pub mod pipeline;
+pub mod position;
 pub mod preprocess;
 pub mod progress;
 pub mod rng;
