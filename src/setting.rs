@@ -96,6 +96,9 @@ pub enum Setting {
     ImportCrop,
     /// [`RunConfig::ground_truth`](crate::command::run::RunConfig::ground_truth).
     GroundTruth,
+    /// [`RunConfig::position_topic`](crate::command::run::RunConfig::position_topic): the
+    /// position channel of `--ground-truth gps:` / `pose:`.
+    PositionTopic,
     /// `enhance.zero_variance`: the enhanced row of a one-frame segment.
     ZeroVariance,
     /// The windows R a sweep runs (`SweepConfig::r_values`).
@@ -186,6 +189,7 @@ impl Setting {
             Setting::ImportTopic => "topic",
             Setting::ImportCrop => "crop",
             Setting::GroundTruth => "ground_truth",
+            Setting::PositionTopic => "position_topic",
             Setting::ZeroVariance => "enhance.zero_variance",
             Setting::SweepWindows => "r_values",
             Setting::SweepPatchSizes => "p_values",

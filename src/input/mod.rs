@@ -14,6 +14,7 @@
 //! - [`descriptors`]: per-frame descriptors from a `semseq.Descriptor` channel or a `.npy` file;
 //! - [`survey`]: what `semseq info` reports of a recording's records ([`survey::Survey`]);
 //! - [`image`]: decoding one image message; [`ground_truth`]: the ground-truth files;
+//!   [`positions`]: position channels (GNSS fixes, poses) for position ground truth;
 //!   [`outdir`]: reading a finished run's output directory back; [`segments`]: a given
 //!   segmentation file.
 
@@ -22,6 +23,7 @@ pub mod descriptors;
 pub mod ground_truth;
 pub mod image;
 pub mod outdir;
+pub mod positions;
 pub mod recording;
 pub mod segments;
 pub mod survey;

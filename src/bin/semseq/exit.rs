@@ -45,6 +45,7 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::ImportTopic => "--topic",
         Setting::ImportCrop => "--crop",
         Setting::GroundTruth => "--ground-truth",
+        Setting::PositionTopic => "--position-topic",
         Setting::ZeroVariance => "--zero-variance",
         Setting::SweepWindows => "--r-values",
         Setting::SweepPatchSizes => "--p-values",
