@@ -12,8 +12,8 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::evaluate::{evaluate, Evaluation};
-use crate::format::{run_keys, EVAL_JSON, PR_LAB_PNG, PR_PNG, QUERY_SIDECAR};
-use crate::input::ground_truth::{self, GroundTruthSource};
+use crate::format::{run_keys, EVAL_JSON, PR_LAB_PNG, PR_PNG, QUERY_SIDECAR, REFERENCE_SIDECAR};
+use crate::input::ground_truth::{self, FrameStamps, GroundTruthSource};
 use crate::input::outdir::read_run;
 use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
@@ -25,9 +25,16 @@ pub struct EvalConfig {
     pub out_dir: PathBuf,
     /// The ground truth the run's matches are evaluated against.
     pub ground_truth: GroundTruthSource,
-    /// The query recording, for [`GroundTruthSource::QueryChannel`] (default: the query sidecar,
-    /// which holds the query's channels when the run used `--embed`).
+    /// The query recording, for [`GroundTruthSource::QueryChannel`] and
+    /// [`GroundTruthSource::Positions`] (default: the query sidecar, which holds the query's
+    /// channels when the run used `--embed`).
     pub query: Option<PathBuf>,
+    /// The reference recording, for [`GroundTruthSource::Positions`] (default: the reference
+    /// sidecar, which holds the reference's channels when the run used `--embed`).
+    pub reference: Option<PathBuf>,
+    /// The position channel of [`GroundTruthSource::Positions`] in both recordings (default:
+    /// the only one of its kind).
+    pub position_topic: Option<String>,
     /// How many frames a match may be off its true reference and count as correct (default:
     /// the run's tolerance).
     pub tolerance: Option<usize>,
@@ -141,8 +148,35 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     // side by arithmetic on the skipped list, so that nothing is sized by the metadata's counts.
     let query_kept: Vec<usize> = (0..n_query).filter(|i| q_skip.binary_search(i).is_err()).collect();
     let reference_kept = |r: usize| r_skip.binary_search(&r).is_err().then(|| r - r_skip.partition_point(|&s| s < r));
-    let truth =
-        ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept);
+    let truth = match cfg.ground_truth {
+        GroundTruthSource::Positions { kind, radius } => {
+            // The kept frames' stamps, read again from the recordings' image channels as the run read them.
+            let reference = cfg.reference.clone().unwrap_or_else(|| cfg.out_dir.join(REFERENCE_SIDECAR));
+            let every = run
+                .metadata
+                .get(run_keys::PARAMETERS)
+                .and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok())
+                .and_then(|p| p.get("every").and_then(|e| e.as_u64()))
+                .map_or(1, |e| e as usize);
+            let topic = |side: &str| {
+                run.metadata.get(&format!("{side}_image_topic")).cloned().ok_or_else(|| Error::NotARun {
+                    path: cfg.out_dir.clone(),
+                    reason: format!("the run metadata has no {side}_image_topic"),
+                })
+            };
+            let (q_topic, r_topic) = (topic("query")?, topic("reference")?);
+            let frames = |topic, skipped, kept| FrameStamps::Channel { topic, every, skipped, kept };
+            ground_truth::positions_truth(
+                kind,
+                radius,
+                cfg.position_topic.as_deref(),
+                (&query, frames(&q_topic, &q_skip, run.query_frames)),
+                (&reference, frames(&r_topic, &r_skip, run.reference_frames)),
+            )?
+        }
+        _ => ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?
+            .remap_with(&query_kept, reference_kept),
+    };
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
     let methods = run
         .methods

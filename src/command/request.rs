@@ -53,6 +53,9 @@ pub struct RunConfig {
     pub segments: Option<PathBuf>,
     /// Ground truth to evaluate the matches against; `None`: no evaluation.
     pub ground_truth: Option<GroundTruthSource>,
+    /// The position channel of `gps:` / `pose:` ground truth, in both recordings; `None`: the
+    /// only one of its kind.
+    pub position_topic: Option<String>,
     /// `--skip-bad-frames`: drop undecodable frames instead of failing.
     pub skip_bad_frames: bool,
     /// `--jpeg-scaled-decode`: JPEG frames decoded at reduced DCT scale.
@@ -135,6 +138,7 @@ impl RunConfig {
             model_backend: Default::default(),
             segments: None,
             ground_truth: None,
+            position_topic: None,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
             max_frame_pixels: crate::input::image::DEFAULT_MAX_FRAME_PIXELS,

@@ -92,6 +92,14 @@ fn run_metadata(
     put(run_keys::REFERENCE_FRAMES, reference.log_times.len().to_string());
     put(run_keys::QUERY_FRAMES, query.log_times.len().to_string());
     put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
+    // Recorded only when used, so that runs with other ground truth keep their metadata.
+    if let Some(crate::input::ground_truth::GroundTruthSource::Positions { kind, radius }) = &cfg.ground_truth {
+        put("ground_truth_positions", kind.name().into());
+        put("ground_truth_radius_m", radius.metres().to_string());
+        if let Some(t) = &cfg.position_topic {
+            put("position_topic", t.clone());
+        }
+    }
     // Recorded only where it applied: a source crop decodes at full scale.
     if cfg.jpeg_scaled_decode && (reference.source_crop.is_none() || query.source_crop.is_none()) {
         put("jpeg_scaled_decode", "true".into());
@@ -174,7 +182,13 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     // checked against the frame counts once they are known, before anything is sized by them.
     let early_truth = ground_truth::read_early(cfg.ground_truth.as_ref())?;
     let (reference, query) = read_inputs(cfg)?;
-    let truth = ground_truth::resolve(cfg.ground_truth.as_ref(), early_truth, &query, &reference)?;
+    let truth = ground_truth::resolve(
+        cfg.ground_truth.as_ref(),
+        early_truth,
+        cfg.position_topic.as_deref(),
+        &query,
+        &reference,
+    )?;
     log::info!(
         "matching {} query frames against {} reference frames",
         query.log_times.len(),

@@ -181,7 +181,7 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
         Error::InvalidSetting(crate::msg![
             "semseq sweep needs ",
             Setting::GroundTruth,
-            " (CSV, MCAP, query or identity)"
+            " (CSV, MCAP, query, identity, gps:RADIUS or pose:RADIUS)"
         ])
     })?;
     let ps = patch_sizes(cfg)?;
@@ -189,7 +189,7 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let target = prepare_out(run)?;
     let (reference, query) = read_inputs(run)?;
     // Ground truth indexes the recorded frames (checked against their counts); the sweep sees the kept ones.
-    let truth = crate::input::ground_truth::resolve(Some(source), None, &query, &reference)?
+    let truth = crate::input::ground_truth::resolve(Some(source), None, run.position_topic.as_deref(), &query, &reference)?
         .expect("a ground-truth source always gives ground truth");
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;

@@ -1,14 +1,35 @@
 //! Every source of ground truth: a CSV file, an MCAP file with a `semseq.GroundTruth` channel,
-//! the query recording's own channel (what `semseq import --ground-truth` carried into it) and
-//! the identity. `run`, `sweep`, `eval` and `import` read ground truth only through here; the
+//! the query recording's own channel (what `semseq import --ground-truth` carried into it), the
+//! identity, and the recordings' positions (`gps:RADIUS`, `pose:RADIUS`: [`super::positions`]). `run`, `sweep`, `eval` and `import` read ground truth only through here; the
 //! result is the plain [`GroundTruth`] the numeric evaluation ([`crate::evaluate`]) takes.
 
 use std::path::{Path, PathBuf};
 
+use super::positions::{self, PositionKind};
 use super::{Recording, Traversal};
 use crate::error::{Error, Result};
+use crate::setting::Setting;
 use crate::evaluate::GroundTruth;
 use crate::format::{GroundTruthMessage, GROUND_TRUTH_SCHEMA, GROUND_TRUTH_TOPIC, PLAIN_GROUND_TRUTH_TOPIC};
+
+/// A radius in metres, positive and finite (checked when it is made).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Radius(f64);
+
+// A checked radius is finite, so equality is reflexive.
+impl Eq for Radius {}
+
+impl Radius {
+    /// `metres` if it is positive and finite, else what is wrong with it.
+    pub fn new(metres: f64) -> std::result::Result<Self, String> {
+        positions::check_radius(metres).map(Radius)
+    }
+
+    /// The radius in metres.
+    pub fn metres(self) -> f64 {
+        self.0
+    }
+}
 
 /// Where `--ground-truth` takes the correct matches from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -19,11 +40,41 @@ pub enum GroundTruthSource {
     QueryChannel,
     /// A CSV file, or an MCAP file with a `semseq.GroundTruth` channel.
     File(PathBuf),
+    /// The recordings' positions (`gps:RADIUS`, `pose:RADIUS`): the reference frames within
+    /// the radius of a query frame are its correct matches ([`positions`]).
+    Positions {
+        /// GNSS fixes or poses.
+        kind: PositionKind,
+        /// In metres.
+        radius: Radius,
+    },
 }
 
 impl std::str::FromStr for GroundTruthSource {
-    type Err = std::convert::Infallible;
+    type Err = String;
+    /// `identity`, `query`, `gps:RADIUS`, `pose:RADIUS` (metres), else a file (a file called
+    /// `gps:...`, `gps` or `pose` is named `./gps:...`).
     fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        for kind in [PositionKind::Gps, PositionKind::Pose] {
+            let name = kind.name();
+            let radius = match s.strip_prefix(name) {
+                Some("") => "",
+                Some(rest) => match rest.strip_prefix(':') {
+                    Some(r) => r,
+                    None => continue,
+                },
+                None => continue,
+            };
+            if radius.trim().is_empty() {
+                return Err(format!("{name}: the radius is missing: {name}:RADIUS, in metres (e.g. {name}:10)"));
+            }
+            let metres: f64 = radius
+                .trim()
+                .parse()
+                .map_err(|_| format!("{name}:{radius}: the radius {radius:?} is not a number of metres"))?;
+            let radius = Radius::new(metres).map_err(|e| format!("{name}:{radius}: {e}"))?;
+            return Ok(GroundTruthSource::Positions { kind, radius });
+        }
         Ok(match s {
             "identity" => GroundTruthSource::Identity,
             "query" => GroundTruthSource::QueryChannel,
@@ -37,6 +88,7 @@ impl std::fmt::Display for GroundTruthSource {
         match self {
             GroundTruthSource::Identity => write!(f, "identity"),
             GroundTruthSource::QueryChannel => write!(f, "query"),
+            GroundTruthSource::Positions { kind, radius } => write!(f, "{}:{}", kind.name(), radius.metres()),
             GroundTruthSource::File(p) => {
                 write!(f, "{}", p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into()))
             }
@@ -218,18 +270,25 @@ impl GroundTruthRows {
 }
 
 /// The rows `source` names, not yet checked against the frame counts (`None` for
-/// `identity`, which has none): `query` is the query recording.
+/// `identity` and the positions, which have none): `query` is the query recording.
 pub fn rows(source: &GroundTruthSource, query: &Path) -> Result<Option<GroundTruthRows>> {
     match source {
-        GroundTruthSource::Identity => Ok(None),
+        GroundTruthSource::Identity | GroundTruthSource::Positions { .. } => Ok(None),
         GroundTruthSource::QueryChannel => GroundTruthRows::read_channel(query).map(Some),
         GroundTruthSource::File(p) => GroundTruthRows::read_file(p).map(Some),
     }
 }
 
 /// Load the ground truth `source` names; `query` is the query recording and `n_*` the
-/// recorded frame counts (for `identity`, and every index is checked against them).
+/// recorded frame counts (for `identity`, and every index is checked against them). Not for
+/// the positions, which need the frames' stamps ([`positions_truth`]).
 pub fn load(source: &GroundTruthSource, query: &Path, n_query: usize, n_reference: usize) -> Result<GroundTruth> {
+    if let GroundTruthSource::Positions { .. } = source {
+        return Err(Error::InvalidSetting(crate::msg![
+            Setting::GroundTruth,
+            format!(" {source}: positions need the frames' stamps (use positions_truth)")
+        ]));
+    }
     match rows(source, query)? {
         None => Ok(GroundTruth::identity(n_query, n_reference)),
         Some(rows) => rows.within(n_query, Some(n_reference)),
@@ -260,16 +319,92 @@ pub fn read_early(source: Option<&GroundTruthSource>) -> Result<Option<GroundTru
     }
 }
 
+/// The frames of one side of a position ground truth: their stamps, or where to read them.
+#[derive(Debug, Clone, Copy)]
+pub enum FrameStamps<'a> {
+    /// The stamp (ns) of each kept frame (a traversal already read).
+    Given(&'a [u64]),
+    /// The image channel `topic` of the recording, read again (`semseq eval`): frame k is
+    /// image message `k * every`, the recorded frames `skipped` (sorted) were dropped, and
+    /// `kept` frames must remain.
+    Channel {
+        /// The run's image topic.
+        topic: &'a str,
+        /// The run's `every`.
+        every: usize,
+        /// The recorded indices the run dropped (`--skip-bad-frames`), sorted.
+        skipped: &'a [usize],
+        /// How many frames the run kept.
+        kept: usize,
+    },
+}
+
+/// The stamps of the kept frames of `rec` (its image's header stamp, else its log time).
+fn stamps_of(rec: &Recording, frames: FrameStamps<'_>) -> Result<Vec<u64>> {
+    let (topic, every, skipped, kept) = match frames {
+        FrameStamps::Given(s) => return Ok(s.to_vec()),
+        FrameStamps::Channel { topic, every, skipped, kept } => (topic, every, skipped, kept),
+    };
+    let opts = super::ReadOptions { image_topic: Some(topic.to_string()), ..Default::default() };
+    let images = super::image_messages(rec, &opts)?;
+    let every = every.max(1);
+    let picked: Vec<&super::RawMessage> = images
+        .messages
+        .iter()
+        .step_by(every)
+        .enumerate()
+        .filter(|(i, _)| skipped.binary_search(i).is_err())
+        .map(|(_, m)| m)
+        .collect();
+    if picked.len() != kept {
+        return Err(Error::GroundTruth {
+            path: rec.path().to_path_buf(),
+            reason: format!(
+                "{topic:?} gives {} frames (every {every}, {} skipped) but the run kept {kept}: is this the recording of the run?",
+                picked.len(),
+                skipped.len()
+            ),
+        });
+    }
+    Ok(super::image::frame_stamps(images.schema, &picked).into_iter().map(|(_, stamp)| stamp).collect())
+}
+
+/// The ground truth of the positions of `kind` (channel `position_topic`, else the only one in
+/// each recording) over the kept frames of the query and the reference recordings: the one
+/// place the recordings are opened for it.
+pub fn positions_truth(
+    kind: PositionKind,
+    radius: Radius,
+    position_topic: Option<&str>,
+    query: (&Path, FrameStamps<'_>),
+    reference: (&Path, FrameStamps<'_>),
+) -> Result<GroundTruth> {
+    let locate = |(path, frames): (&Path, FrameStamps<'_>)| {
+        let rec = Recording::open(path)?;
+        let stamps = stamps_of(&rec, frames)?;
+        positions::locate(&rec, kind, position_topic, &stamps)
+    };
+    let (q, r) = (locate(query)?, locate(reference)?);
+    positions::ground_truth(kind, radius.metres(), &q, &r, [query.0, reference.0])
+}
+
 /// A run's ground truth over the kept frames of `query` and `reference`: the rows read early
 /// ([`read_early`]), else the given source, else (no source) the `semseq.GroundTruth` channel
 /// `semseq import` carried into the query, if any. The indices count the recorded frames and
-/// are checked against them before they are mapped to the kept ones.
+/// are checked against them before they are mapped to the kept ones; positions are taken at
+/// the kept frames' stamps (`position_topic`: the channel, else the only one).
 pub fn resolve(
     source: Option<&GroundTruthSource>,
     early: Option<GroundTruthRows>,
+    position_topic: Option<&str>,
     query: &Traversal,
     reference: &Traversal,
 ) -> Result<Option<GroundTruth>> {
+    if let Some(&GroundTruthSource::Positions { kind, radius }) = source {
+        let (qs, rs) = (positions::frame_stamps(query), positions::frame_stamps(reference));
+        let (q, r) = ((&*query.path, FrameStamps::Given(&qs)), (&*reference.path, FrameStamps::Given(&rs)));
+        return positions_truth(kind, radius, position_topic, q, r).map(Some);
+    }
     let recorded = |t: &Traversal| t.log_times.len() + t.skipped.len();
     let (n_query, n_reference) = (recorded(query), recorded(reference));
     let truth = match (source, early) {
@@ -334,5 +469,28 @@ mod tests {
         assert_eq!("identity".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::Identity);
         assert_eq!("query".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::QueryChannel);
         assert_eq!("gt.csv".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::File("gt.csv".into()));
+    }
+
+    #[test]
+    fn position_sources_and_their_radius() {
+        let gps = "gps:12.5".parse::<GroundTruthSource>().unwrap();
+        assert_eq!(gps, GroundTruthSource::Positions { kind: PositionKind::Gps, radius: Radius::new(12.5).unwrap() });
+        assert_eq!(gps.to_string(), "gps:12.5");
+        assert_eq!("pose:3".parse::<GroundTruthSource>().unwrap().to_string(), "pose:3");
+        for (bad, says) in [
+            ("gps:0", "positive"),
+            ("gps:-2", "positive"),
+            ("pose:NaN", "positive"),
+            ("gps:inf", "positive"),
+            ("gps:", "missing"),
+            ("pose", "missing"),
+            ("gps:ten", "not a number"),
+        ] {
+            let e = bad.parse::<GroundTruthSource>().unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+        // Other names are files.
+        assert_eq!("gpsx.csv".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::File("gpsx.csv".into()));
+        assert_eq!("./gps:1".parse::<GroundTruthSource>().unwrap(), GroundTruthSource::File("./gps:1".into()));
     }
 }

@@ -463,9 +463,15 @@ pub struct CommonArgs {
     pub reported_index: Option<ReportedIndex>,
     /// Ground truth: a CSV (query_index,reference_index, or query_index then a space-separated
     /// list), an MCAP file with a semseq.GroundTruth channel, `query` (that channel in the query
-    /// recording) or `identity` (frame-aligned traversals).
-    #[arg(long, value_name = "CSV|MCAP|query|identity")]
+    /// recording), `identity` (frame-aligned traversals), or gps:RADIUS / pose:RADIUS (the
+    /// reference frames within RADIUS metres of the query frame, from the recordings' GNSS fixes
+    /// or poses).
+    #[arg(long, value_name = "CSV|MCAP|query|identity|gps:RADIUS|pose:RADIUS")]
     pub ground_truth: Option<GroundTruthSource>,
+    /// The position channel of --ground-truth gps:/pose: in both recordings (default: the only
+    /// one of its kind).
+    #[arg(long, value_name = "TOPIC")]
+    pub position_topic: Option<String>,
     /// A match is correct within this many reference frames.
     #[arg(long)]
     pub tolerance: Option<usize>,
@@ -534,12 +540,20 @@ pub struct EvalArgs {
     /// A directory written by `semseq run`.
     #[arg(value_name = "OUT_DIR")]
     pub out_dir: PathBuf,
-    /// Ground truth: CSV, an MCAP file with a semseq.GroundTruth channel, `query` or `identity`.
-    #[arg(long, value_name = "CSV|MCAP|query|identity")]
+    /// Ground truth: CSV, an MCAP file with a semseq.GroundTruth channel, `query`, `identity`,
+    /// gps:RADIUS or pose:RADIUS (metres; the recordings' positions, --reference and --query).
+    #[arg(long, value_name = "CSV|MCAP|query|identity|gps:RADIUS|pose:RADIUS")]
     pub ground_truth: GroundTruthSource,
-    /// The query recording, for `--ground-truth query` when OUT_DIR holds sidecars (not --embed).
+    /// The query recording, for `--ground-truth query`, gps: or pose: when OUT_DIR holds
+    /// sidecars (not --embed).
     #[arg(long, value_name = "QUERY.mcap")]
     pub query: Option<PathBuf>,
+    /// The reference recording, for `--ground-truth gps:` or pose: when OUT_DIR holds sidecars.
+    #[arg(long, value_name = "REFERENCE.mcap")]
+    pub reference: Option<PathBuf>,
+    /// The position channel of gps:/pose: in both recordings (default: the only one of its kind).
+    #[arg(long, value_name = "TOPIC")]
+    pub position_topic: Option<String>,
     /// A match is correct within this many reference frames (default: the run's).
     #[arg(long)]
     pub tolerance: Option<usize>,
@@ -738,6 +752,7 @@ impl CommonArgs {
         cfg.model_backend = self.engine.backend();
         cfg.segments = self.segments;
         cfg.ground_truth = self.ground_truth;
+        cfg.position_topic = self.position_topic;
         cfg.skip_bad_frames = self.skip_bad_frames;
         cfg.jpeg_scaled_decode = self.jpeg_scaled_decode;
         cfg.source_crop = self.source_crop.unwrap_or_default();
@@ -755,6 +770,8 @@ impl EvalArgs {
             out_dir: self.out_dir,
             ground_truth: self.ground_truth,
             query: self.query,
+            reference: self.reference,
+            position_topic: self.position_topic,
             tolerance: self.tolerance,
             report: self.report,
         }
