@@ -17,6 +17,7 @@ use crate::input::ground_truth::{self, FrameStamps, GroundTruthSource};
 use crate::input::outdir::read_run;
 use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
+use crate::setting::Setting;
 
 /// A `semseq eval` request.
 #[derive(Debug, Clone)]
@@ -165,6 +166,22 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
                 })
             };
             let (q_topic, r_topic) = (topic("query")?, topic("reference")?);
+            // A sidecar holds the image channel only when the run used --embed.
+            for (given, path, topic, setting) in [
+                (&cfg.query, &query, &q_topic, Setting::Query),
+                (&cfg.reference, &reference, &r_topic, Setting::Reference),
+            ] {
+                if given.is_none() && !crate::input::Recording::open(path)?.channels()?.values().any(|c| &c.topic == topic) {
+                    return Err(Error::GroundTruth {
+                        path: path.clone(),
+                        reason: crate::msg![
+                            format!("{} needs the recordings' image channel {topic:?}, which this sidecar does not hold (the run did not embed its inputs): give the recording with ", cfg.ground_truth),
+                            setting
+                        ]
+                        .worded(),
+                    });
+                }
+            }
             let frames = |topic, skipped, kept| FrameStamps::Channel { topic, every, skipped, kept };
             ground_truth::positions_truth(
                 kind,

@@ -26,6 +26,7 @@ mod offset_search;
 mod openseqslam_fidelity;
 mod openseqslam_stationary;
 mod output_safety;
+mod position_truth;
 mod rrd_smoke;
 mod rrd_view;
 mod segments_file;
