@@ -68,10 +68,7 @@ pub fn interpolate(space: Space, fixes: &[Fix], times: &[u64], max_gap: u64) -> 
                 return None;
             }
             let w = (t - a.time) as f64 / gap as f64;
-            let mut delta = [0.0; 3];
-            for k in 0..3 {
-                delta[k] = b.position[k] - a.position[k];
-            }
+            let mut delta: [f64; 3] = std::array::from_fn(|k| b.position[k] - a.position[k]);
             if space == Space::Geodetic {
                 // The short way round: a longitude difference in (-180, 180].
                 if delta[1] > 180.0 {
@@ -80,10 +77,7 @@ pub fn interpolate(space: Space, fixes: &[Fix], times: &[u64], max_gap: u64) -> 
                     delta[1] += 360.0;
                 }
             }
-            let mut p = [0.0; 3];
-            for k in 0..3 {
-                p[k] = a.position[k] + w * delta[k];
-            }
+            let mut p: [f64; 3] = std::array::from_fn(|k| a.position[k] + w * delta[k]);
             if space == Space::Geodetic {
                 if p[1] > 180.0 {
                     p[1] -= 360.0;
@@ -181,7 +175,8 @@ mod tests {
 
     #[test]
     fn interpolation_by_hand() {
-        let fixes = [fix(10, 0.0, 0.0), fix(20, 10.0, -4.0), fix(20, 12.0, -4.0), fix(40, 16.0, 0.0), fix(100, 0.0, 0.0)];
+        let fixes =
+            [fix(10, 0.0, 0.0), fix(20, 10.0, -4.0), fix(20, 12.0, -4.0), fix(40, 16.0, 0.0), fix(100, 0.0, 0.0)];
         let got = interpolate(Space::Cartesian, &fixes, &[5, 10, 15, 20, 30, 40, 41, 100, 101], 50);
         assert_eq!(
             got,
@@ -192,7 +187,7 @@ mod tests {
                 Some([12.0, -4.0, 0.0]), // equal times: the last
                 Some([14.0, -2.0, 0.0]), // halfway from (12, -4) to (16, 0)
                 Some([16.0, 0.0, 0.0]),
-                None, // a gap of 60 > 50
+                None,                  // a gap of 60 > 50
                 Some([0.0, 0.0, 0.0]), // at the last fix
                 None,                  // after the last
             ]
@@ -244,5 +239,31 @@ mod tests {
         let on = [Some([3.0, 4.0, 0.0])];
         assert_eq!(within_radius(Space::Cartesian, &[Some([0.0; 3])], &on, 5.0), vec![vec![0]]);
         assert_eq!(within_radius(Space::Cartesian, &[Some([0.0; 3])], &on, 4.999), vec![Vec::<usize>::new()]);
+    }
+
+    /// A Nordland-size case: 3576 x 3576 frames along a 730 km line north with GNSS noise,
+    /// radius 25 m; the band search against every pair, and both timed.
+    #[test]
+    fn a_nordland_size_case() {
+        let mut s = crate::rng::SplitMix64::new(3);
+        let n = 3576;
+        let pts = |s: &mut crate::rng::SplitMix64| -> Vec<Option<[f64; 3]>> {
+            (0..n)
+                .map(|k| {
+                    let along = k as f64 * 204.0 + 3.0 * s.next_f64();
+                    Some([63.4 + (along / EARTH_RADIUS_M).to_degrees(), 10.4 + 1e-5 * s.next_f64(), 0.0])
+                })
+                .collect()
+        };
+        let (q, r) = (pts(&mut s), pts(&mut s));
+        let clock = std::time::Instant::now();
+        let fast = within_radius(Space::Geodetic, &q, &r, 25.0);
+        let t_fast = clock.elapsed();
+        let clock = std::time::Instant::now();
+        let naive = within_radius_naive(Space::Geodetic, &q, &r, 25.0);
+        let t_naive = clock.elapsed();
+        assert_eq!(fast, naive);
+        assert!(fast.iter().all(|c| c.len() <= 2) && fast.iter().filter(|c| !c.is_empty()).count() > n / 2);
+        eprintln!("3576 x 3576 radius search: band {t_fast:.2?}, every pair {t_naive:.2?}");
     }
 }

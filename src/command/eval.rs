@@ -121,6 +121,56 @@ pub fn pr_figures(methods: &[MethodEvaluation]) -> [Figure; 2] {
     [fig(false), fig(true)]
 }
 
+/// The position ground truth of a finished run: the kept frames' stamps read again from the
+/// recordings' image channels as the run read them (its topics, `every` and skipped frames).
+fn positions_truth(
+    cfg: &EvalConfig,
+    run: &crate::input::outdir::FinishedRun,
+    kind: crate::input::positions::PositionKind,
+    radius: ground_truth::Radius,
+    query: &std::path::Path,
+    (q_skip, r_skip): (&[usize], &[usize]),
+) -> Result<crate::evaluate::GroundTruth> {
+    // The kept frames' stamps, read again from the recordings' image channels as the run read them.
+    let reference = cfg.reference.clone().unwrap_or_else(|| cfg.out_dir.join(REFERENCE_SIDECAR));
+    let every = run
+        .metadata
+        .get(run_keys::PARAMETERS)
+        .and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok())
+        .and_then(|p| p.get("every").and_then(|e| e.as_u64()))
+        .map_or(1, |e| e as usize);
+    let topic = |side: &str| {
+        run.metadata.get(&format!("{side}_image_topic")).cloned().ok_or_else(|| Error::NotARun {
+            path: cfg.out_dir.clone(),
+            reason: format!("the run metadata has no {side}_image_topic"),
+        })
+    };
+    let (q_topic, r_topic) = (topic("query")?, topic("reference")?);
+    // A sidecar holds the image channel only when the run used --embed.
+    for (given, path, topic, setting) in
+        [(&cfg.query, query, &q_topic, Setting::Query), (&cfg.reference, &reference, &r_topic, Setting::Reference)]
+    {
+        if given.is_none() && !crate::input::Recording::open(path)?.channels()?.values().any(|c| &c.topic == topic) {
+            return Err(Error::GroundTruth {
+                        path: path.to_path_buf(),
+                        reason: crate::msg![
+                            format!("{} needs the recordings' image channel {topic:?}, which this sidecar does not hold (the run did not embed its inputs): give the recording with ", cfg.ground_truth),
+                            setting
+                        ]
+                        .worded(),
+                    });
+        }
+    }
+    let frames = |topic, skipped, kept| FrameStamps::Channel { topic, every, skipped, kept };
+    ground_truth::positions_truth(
+        kind,
+        radius,
+        cfg.position_topic.as_deref(),
+        (query, frames(&q_topic, q_skip, run.query_frames)),
+        (&reference, frames(&r_topic, r_skip, run.reference_frames)),
+    )
+}
+
 /// Run `semseq eval`.
 pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let run = read_run(&cfg.out_dir)?;
@@ -151,48 +201,11 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
     let reference_kept = |r: usize| r_skip.binary_search(&r).is_err().then(|| r - r_skip.partition_point(|&s| s < r));
     let truth = match cfg.ground_truth {
         GroundTruthSource::Positions { kind, radius } => {
-            // The kept frames' stamps, read again from the recordings' image channels as the run read them.
-            let reference = cfg.reference.clone().unwrap_or_else(|| cfg.out_dir.join(REFERENCE_SIDECAR));
-            let every = run
-                .metadata
-                .get(run_keys::PARAMETERS)
-                .and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok())
-                .and_then(|p| p.get("every").and_then(|e| e.as_u64()))
-                .map_or(1, |e| e as usize);
-            let topic = |side: &str| {
-                run.metadata.get(&format!("{side}_image_topic")).cloned().ok_or_else(|| Error::NotARun {
-                    path: cfg.out_dir.clone(),
-                    reason: format!("the run metadata has no {side}_image_topic"),
-                })
-            };
-            let (q_topic, r_topic) = (topic("query")?, topic("reference")?);
-            // A sidecar holds the image channel only when the run used --embed.
-            for (given, path, topic, setting) in [
-                (&cfg.query, &query, &q_topic, Setting::Query),
-                (&cfg.reference, &reference, &r_topic, Setting::Reference),
-            ] {
-                if given.is_none() && !crate::input::Recording::open(path)?.channels()?.values().any(|c| &c.topic == topic) {
-                    return Err(Error::GroundTruth {
-                        path: path.clone(),
-                        reason: crate::msg![
-                            format!("{} needs the recordings' image channel {topic:?}, which this sidecar does not hold (the run did not embed its inputs): give the recording with ", cfg.ground_truth),
-                            setting
-                        ]
-                        .worded(),
-                    });
-                }
-            }
-            let frames = |topic, skipped, kept| FrameStamps::Channel { topic, every, skipped, kept };
-            ground_truth::positions_truth(
-                kind,
-                radius,
-                cfg.position_topic.as_deref(),
-                (&query, frames(&q_topic, &q_skip, run.query_frames)),
-                (&reference, frames(&r_topic, &r_skip, run.reference_frames)),
-            )?
+            positions_truth(cfg, &run, kind, radius, &query, (&q_skip, &r_skip))?
         }
-        _ => ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?
-            .remap_with(&query_kept, reference_kept),
+        _ => {
+            ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept)
+        }
     };
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
     let methods = run

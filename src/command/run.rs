@@ -71,6 +71,19 @@ fn fnv1a(parts: &[&[u8]]) -> u64 {
     h
 }
 
+/// A position ground truth's kind, radius and topic (`--ground-truth gps:` / `pose:`), recorded
+/// only when used, so that runs with other ground truth keep their metadata byte for byte.
+fn position_truth_metadata(cfg: &RunConfig, mut m: BTreeMap<String, String>) -> BTreeMap<String, String> {
+    if let Some(crate::input::ground_truth::GroundTruthSource::Positions { kind, radius }) = &cfg.ground_truth {
+        m.insert("ground_truth_positions".into(), kind.name().into());
+        m.insert("ground_truth_radius_m".into(), radius.metres().to_string());
+        if let Some(t) = &cfg.position_topic {
+            m.insert("position_topic".into(), t.clone());
+        }
+    }
+    m
+}
+
 fn run_metadata(
     cfg: &RunConfig,
     reference: &Traversal,
@@ -92,14 +105,6 @@ fn run_metadata(
     put(run_keys::REFERENCE_FRAMES, reference.log_times.len().to_string());
     put(run_keys::QUERY_FRAMES, query.log_times.len().to_string());
     put("effective_ds", crate::search::effective_ds(cfg.params.search.ds).to_string());
-    // Recorded only when used, so that runs with other ground truth keep their metadata.
-    if let Some(crate::input::ground_truth::GroundTruthSource::Positions { kind, radius }) = &cfg.ground_truth {
-        put("ground_truth_positions", kind.name().into());
-        put("ground_truth_radius_m", radius.metres().to_string());
-        if let Some(t) = &cfg.position_topic {
-            put("position_topic", t.clone());
-        }
-    }
     // Recorded only where it applied: a source crop decodes at full scale.
     if cfg.jpeg_scaled_decode && (reference.source_crop.is_none() || query.source_crop.is_none()) {
         put("jpeg_scaled_decode", "true".into());
@@ -285,7 +290,7 @@ impl Sides<'_> {
         let segmentation = reference_segmentation(cfg, reference, stages)?;
         let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, stages);
         let clock = std::time::Instant::now();
-        let meta = run_metadata(cfg, reference, query, result.segmentation.as_ref());
+        let meta = position_truth_metadata(cfg, run_metadata(cfg, reference, query, result.segmentation.as_ref()));
         sidecar::write_query(
             &self.staging.join(QUERY_SIDECAR),
             self.embed(&cfg.query),
@@ -308,7 +313,7 @@ impl Sides<'_> {
     ) -> Result<(PipelineResult, BTreeMap<String, String>)> {
         let (cfg, reference, query) = (self.cfg, self.reference, self.query);
         let segmentation = reference_segmentation(cfg, reference, stages)?;
-        let meta = run_metadata(cfg, reference, query, segmentation.as_ref());
+        let meta = position_truth_metadata(cfg, run_metadata(cfg, reference, query, segmentation.as_ref()));
         let clock = std::time::Instant::now();
         let path = self.staging.join(QUERY_SIDECAR);
         let mut w =

@@ -189,8 +189,9 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
     let target = prepare_out(run)?;
     let (reference, query) = read_inputs(run)?;
     // Ground truth indexes the recorded frames (checked against their counts); the sweep sees the kept ones.
-    let truth = crate::input::ground_truth::resolve(Some(source), None, run.position_topic.as_deref(), &query, &reference)?
-        .expect("a ground-truth source always gives ground truth");
+    let truth =
+        crate::input::ground_truth::resolve(Some(source), None, run.position_topic.as_deref(), &query, &reference)?
+            .expect("a ground-truth source always gives ground truth");
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;
     let segmentation = reference_segmentation(run, &reference, &mut Default::default())?;

@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use super::positions::{self, PositionKind};
 use super::{Recording, Traversal};
 use crate::error::{Error, Result};
-use crate::setting::Setting;
 use crate::evaluate::GroundTruth;
 use crate::format::{GroundTruthMessage, GROUND_TRUTH_SCHEMA, GROUND_TRUTH_TOPIC, PLAIN_GROUND_TRUTH_TOPIC};
+use crate::setting::Setting;
 
 /// A radius in metres, positive and finite (checked when it is made).
 #[derive(Debug, Clone, Copy, PartialEq)]

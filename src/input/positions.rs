@@ -74,7 +74,9 @@ impl PositionKind {
     /// The schemas it reads, for messages.
     fn schemas(self) -> &'static str {
         match self {
-            PositionKind::Gps => "sensor_msgs/msg/NavSatFix (ROS 2), sensor_msgs/NavSatFix (ROS 1) or foxglove.LocationFix",
+            PositionKind::Gps => {
+                "sensor_msgs/msg/NavSatFix (ROS 2), sensor_msgs/NavSatFix (ROS 1) or foxglove.LocationFix"
+            }
             PositionKind::Pose => {
                 "nav_msgs/Odometry or geometry_msgs/PoseStamped (ROS 2 or ROS 1), or foxglove.PoseInFrame"
             }
@@ -268,11 +270,7 @@ impl<'a> Reader<'a> {
 
     /// `geometry_msgs/Point` (the first field of a `Pose`).
     fn point(&mut self, prefix: &str) -> std::result::Result<[f64; 3], String> {
-        Ok([
-            self.f64(&format!("{prefix}.x"))?,
-            self.f64(&format!("{prefix}.y"))?,
-            self.f64(&format!("{prefix}.z"))?,
-        ])
+        Ok([self.f64(&format!("{prefix}.x"))?, self.f64(&format!("{prefix}.y"))?, self.f64(&format!("{prefix}.z"))?])
     }
 }
 
@@ -435,9 +433,10 @@ fn pick_channel(rec: &Recording, kind: PositionKind, topic: Option<&str>) -> Res
         PositionSchema::detect(&s.name, &s.encoding, &c.message_encoding).filter(|s| s.kind() == kind)
     };
     if let Some(t) = topic {
-        let c = channels.values().find(|c| c.topic == t).ok_or_else(|| {
-            err(crate::msg![format!("no channel {t:?} ("), Setting::PositionTopic, ")"].worded())
-        })?;
+        let c = channels
+            .values()
+            .find(|c| c.topic == t)
+            .ok_or_else(|| err(crate::msg![format!("no channel {t:?} ("), Setting::PositionTopic, ")"].worded()))?;
         let schema = schema_of(c).ok_or_else(|| {
             let got = c.schema.as_ref().map_or_else(|| "no schema".to_string(), |s| s.name.clone());
             err(format!(
@@ -478,8 +477,14 @@ pub fn read_track(rec: &Recording, kind: PositionKind, topic: Option<&str>) -> R
     for n in &notes {
         log::warn!("{n}");
     }
-    let mut track =
-        PositionTrack { topic: topic.clone(), schema, fixes: Vec::new(), frame_ids: BTreeSet::new(), no_fix: 0, not_finite: 0 };
+    let mut track = PositionTrack {
+        topic: topic.clone(),
+        schema,
+        fixes: Vec::new(),
+        frame_ids: BTreeSet::new(),
+        no_fix: 0,
+        not_finite: 0,
+    };
     for (k, m) in messages.iter().enumerate() {
         let s = decode(schema, &m.data)
             .map_err(|e| err(format!("{topic:?} message {k}: not a {} message: {e}", schema.describe())))?;
@@ -564,7 +569,10 @@ pub fn ground_truth(
                 let list: Vec<String> = ids.iter().map(|s| format!("{s:?}")).collect();
                 return Err(Error::GroundTruth {
                     path: path.to_path_buf(),
-                    reason: format!("{topic:?} has poses in several frames ({}): they must share one map frame", list.join(", ")),
+                    reason: format!(
+                        "{topic:?} has poses in several frames ({}): they must share one map frame",
+                        list.join(", ")
+                    ),
                 });
             }
         }
@@ -618,7 +626,7 @@ mod tests {
     }
 
     fn pad(out: &mut Vec<u8>, to: usize) {
-        while (out.len() - 4) % to != 0 {
+        while !(out.len() - 4).is_multiple_of(to) {
             out.push(0);
         }
     }
@@ -635,7 +643,10 @@ mod tests {
             m.extend_from_slice(&v.to_le_bytes());
         }
         let s = decode(PositionSchema::Ros2NavSatFix, &m).unwrap();
-        assert_eq!(s, Sample { stamp: Some(12_000_000_500), position: [63.5, 10.25, 40.0], frame_id: "gps".into(), no_fix: true });
+        assert_eq!(
+            s,
+            Sample { stamp: Some(12_000_000_500), position: [63.5, 10.25, 40.0], frame_id: "gps".into(), no_fix: true }
+        );
         // Every truncation is an error naming the field.
         for cut in 0..m.len() {
             let e = decode(PositionSchema::Ros2NavSatFix, &m[..cut]).unwrap_err();
@@ -666,7 +677,7 @@ mod tests {
         b.extend_from_slice(b"map\0");
         b.extend_from_slice(&10u32.to_be_bytes());
         b.extend_from_slice(b"base_link\0");
-        while (b.len() - 4) % 8 != 0 {
+        while !(b.len() - 4).is_multiple_of(8) {
             b.push(0);
         }
         for v in [4.0f64, 5.0, 6.0] {

@@ -120,7 +120,8 @@ fn run(reference: &Path, query: &Path, out: &Path, args: &[&str]) -> (String, St
     all.extend([common::arg(reference), "--query", common::arg(query), "--out", common::arg(out)]);
     all.extend(args);
     let o = common::semseq(&all);
-    let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned());
+    let (stdout, stderr) =
+        (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned());
     assert!(o.status.success(), "semseq {all:?}:\n{stdout}\n{stderr}");
     (stdout, stderr)
 }
@@ -193,7 +194,10 @@ fn pose_ground_truth_equals_the_index_ground_truth() {
     assert_eq!(figures(&a), figures(&b));
     let sweep = |gt: &str, out: &Path| {
         let args = ["sweep", "--reference", common::arg(&r), "--query", common::arg(&q), "--out", common::arg(out)];
-        common::semseq_ok(&[&args[..], &["--method", "vanilla", "--ground-truth", gt, "--r-values", "10", "--p-values", "8"]].concat());
+        common::semseq_ok(
+            &[&args[..], &["--method", "vanilla", "--ground-truth", gt, "--r-values", "10", "--p-values", "8"]]
+                .concat(),
+        );
         let j: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("sweep.json")).unwrap()).unwrap();
         j["points"].clone()
     };
@@ -207,10 +211,13 @@ fn frames_beyond_the_fixes_gaps_nan_and_no_fix() {
     // Query fixes: none after frame 100 (the last fix is at 100.5 s: frames 101..=110 are past it),
     // none between 40.5 and 47.5 (a 7 s gap: frames 41..=47 have no position); NaN fixes and
     // no-fix fixes (status -1, at a wrong place) elsewhere are skipped: the line stays the line.
-    let mut q: Vec<Fix> = line("gps").into_iter().filter(|f| {
-        let j = (f.0 / 1_000_000_000) as i64 - START as i64;
-        j <= 100 && !(41..=46).contains(&j)
-    }).collect();
+    let mut q: Vec<Fix> = line("gps")
+        .into_iter()
+        .filter(|f| {
+            let j = (f.0 / 1_000_000_000) as i64 - START as i64;
+            j <= 100 && !(41..=46).contains(&j)
+        })
+        .collect();
     q[10].1 = f64::NAN;
     q[20].2 = f64::NAN;
     for k in [30, 31, 60] {
@@ -228,13 +235,12 @@ fn frames_beyond_the_fixes_gaps_nan_and_no_fix() {
         let want: Vec<usize> = if placed { e.iter().copied().filter(|&r| r >= 3).collect() } else { Vec::new() };
         assert_eq!(g, &want, "query frame {k}");
     }
-    let (_, stderr) = run(&rp, &qp, &w.out("run"), &["--ground-truth", "gps:5"]);
+    let (stdout, stderr) = run(&rp, &qp, &w.out("run"), &["--ground-truth", "gps:5"]);
     let says = |s: &str| assert!(stderr.contains(s), "{s:?} not in:\n{stderr}");
     says("query: 17 of 111 frames have no position");
     says("reference: 3 of 111 frames have no position");
     says("skipped 3 messages without a fix (STATUS_NO_FIX) and 2 with a NaN or infinite coordinate");
     // 111 - 17 queries have a position; query 0's references 0..=2 have none: 93 have ground truth.
-    let (stdout, _) = run(&rp, &qp, &w.out("run"), &["--ground-truth", "gps:5"]);
     assert!(stdout.contains("recall over 93 queries with ground truth"), "{stdout}");
     // The run metadata records the source and the radius.
     let meta = semseq::input::Recording::open(&w.out("run").join("query.semseq.mcap")).unwrap();
@@ -265,7 +271,10 @@ fn bad_position_ground_truth_is_refused() {
     // Two channels: refused without --position-topic, either chosen with it.
     let q2 = w.write("query2", "query", "gps", "protobuf", &gps, &["--topic2", "/gps/other"]);
     let e = refused(&r, &q2, &out, &["--ground-truth", "gps:5"]);
-    assert!(e.contains(r#"several gps position channels ("/gps/fix", "/gps/other"): choose one with --position-topic"#), "{e}");
+    assert!(
+        e.contains(r#"several gps position channels ("/gps/fix", "/gps/other"): choose one with --position-topic"#),
+        "{e}"
+    );
     let e = refused(&r, &q2, &out, &["--ground-truth", "gps:5", "--position-topic", "/gps/other"]);
     assert!(e.contains(r#"ref.mcap: no channel "/gps/other" (--position-topic)"#), "{e}");
     let expected = csv_correct(&w);
@@ -273,12 +282,26 @@ fn bad_position_ground_truth_is_refused() {
     // Poses in different map frames.
     let pose = line("pose");
     let rp = w.write("ref-pose", "ref", "pose", "ros2", &pose, &[]);
-    let other: Vec<Fix> = pose.iter().cloned().map(|mut f| { f.5 = "odom".into(); f }).collect();
+    let other: Vec<Fix> = pose
+        .iter()
+        .cloned()
+        .map(|mut f| {
+            f.5 = "odom".into();
+            f
+        })
+        .collect();
     let qp = w.write("query-pose", "query", "pose", "json", &other, &[]);
     let e = refused(&rp, &qp, &out, &["--ground-truth", "pose:5"]);
     assert!(e.contains(r#"the query's poses are in frame "odom" but the reference's in "map""#), "{e}");
     // Only NaN fixes: nothing usable.
-    let nan: Vec<Fix> = gps.iter().cloned().map(|mut f| { f.1 = f64::NAN; f }).collect();
+    let nan: Vec<Fix> = gps
+        .iter()
+        .cloned()
+        .map(|mut f| {
+            f.1 = f64::NAN;
+            f
+        })
+        .collect();
     let qn = w.write("query-nan", "query", "gps", "ros1", &nan, &[]);
     let e = refused(&r, &qn, &out, &["--ground-truth", "gps:5"]);
     assert!(e.contains("has no usable position: 113 messages, 0 without a fix, 113 with a NaN"), "{e}");
