@@ -173,6 +173,9 @@ fn positions_truth(
 
 /// Run `semseq eval`.
 pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
+    if cfg.position_topic.is_some() && !matches!(cfg.ground_truth, GroundTruthSource::Positions { .. }) {
+        return Err(crate::command::request::position_topic_without_positions());
+    }
     let run = read_run(&cfg.out_dir)?;
     let query = cfg.query.clone().unwrap_or_else(|| cfg.out_dir.join(QUERY_SIDECAR));
     // Frames the run dropped (--skip-bad-frames): ground truth indexes the recorded frames.

@@ -214,6 +214,9 @@ impl RunConfig {
                 ]));
             }
         }
+        if self.position_topic.is_some() && !matches!(self.ground_truth, Some(GroundTruthSource::Positions { .. })) {
+            return Err(position_topic_without_positions());
+        }
         if self.block_queries.is_some() && self.params.difference.offset > 0 {
             return Err(crate::pipeline::streaming_with_offset());
         }
@@ -266,6 +269,16 @@ pub fn reference_segmentation(
         warn_one_frame_segments(s, cfg.params.enhance.zero_variance);
     }
     Ok(s)
+}
+
+/// `position_topic` given without `gps:` / `pose:` ground truth, which alone reads it.
+pub fn position_topic_without_positions() -> Error {
+    Error::InvalidSetting(crate::msg![
+        Setting::PositionTopic,
+        " names the position channel of ",
+        Setting::GroundTruth,
+        " gps:RADIUS or pose:RADIUS, which is not given"
+    ])
 }
 
 /// A one-frame segment has no variance (paper Eq. 11 over one row): say what its enhanced row

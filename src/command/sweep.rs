@@ -21,6 +21,7 @@ use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
 use crate::evaluate::{evaluate, Evaluation};
 use crate::format::{SWEEP_JSON, SWEEP_PNG};
+use crate::input::ground_truth::GroundTruthSource;
 use crate::output::commit::Target;
 use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
@@ -184,6 +185,9 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
             " (CSV, MCAP, query, identity, gps:RADIUS or pose:RADIUS)"
         ])
     })?;
+    if run.position_topic.is_some() && !matches!(source, GroundTruthSource::Positions { .. }) {
+        return Err(crate::command::request::position_topic_without_positions());
+    }
     let ps = patch_sizes(cfg)?;
     // The report directory is checked (and its staging directory made) before the heavy work.
     let target = prepare_out(run)?;

@@ -265,6 +265,9 @@ fn bad_position_ground_truth_is_refused() {
         let e = refused(&r, &q, &out, &["--ground-truth", bad]);
         assert!(e.contains(says), "{bad}: {e}");
     }
+    // --position-topic without positions.
+    let e = refused(&r, &q, &out, &["--ground-truth", "identity", "--position-topic", "/gps/fix"]);
+    assert!(e.contains("--position-topic names the position channel of --ground-truth gps:RADIUS"), "{e}");
     // No position channel of the kind: poses asked of GNSS recordings.
     let e = refused(&r, &q, &out, &["--ground-truth", "pose:5"]);
     assert!(e.contains("ground truth") && e.contains("query.mcap: no position channel for pose:RADIUS"), "{e}");
