@@ -173,6 +173,17 @@ fn gps_ground_truth_equals_the_index_ground_truth() {
         let gps = eval_methods(&out);
         common::semseq_ok(&["eval", common::arg(&out), "--ground-truth", common::arg(&w.truth_csv())]);
         assert_eq!(gps, eval_methods(&out));
+        // With --every 2, eval finds the run's frames again (every second image) and agrees with the run.
+        let out = w.out("run-every");
+        let (summary, _) = run(&r, &q, &out, &["--ground-truth", "gps:5", "--every", "2"]);
+        common::semseq_ok(&["eval", common::arg(&out), "--ground-truth", "gps:5", "--reference", ra, "--query", qa]);
+        let e = &eval_methods(&out)[0];
+        let (f1, n) = (e["max_f1"].as_f64().unwrap(), e["queries_with_truth"].as_u64().unwrap());
+        assert_eq!(n, 56, "{e}");
+        assert!(
+            summary.contains(&format!("max F1 {f1:.3}")) && summary.contains("recall over 56 queries"),
+            "{summary}"
+        );
     }
 }
 

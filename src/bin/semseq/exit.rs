@@ -217,7 +217,7 @@ mod tests {
         let cfg = SweepConfig { run: run.clone(), r_values: None, p_values: vec![4] };
         assert_eq!(
             word(execute(&cfg).unwrap_err()),
-            "invalid parameter: semseq sweep needs --ground-truth (CSV, MCAP, query or identity)"
+            "invalid parameter: semseq sweep needs --ground-truth (CSV, MCAP, query, identity, gps:RADIUS or pose:RADIUS)"
         );
         let run = RunConfig { ground_truth: Some(GroundTruthSource::Identity), ..run };
         let cfg = SweepConfig { run, r_values: None, p_values: vec![] };
