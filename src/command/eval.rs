@@ -151,14 +151,13 @@ fn positions_truth(
         [(&cfg.query, query, &q_topic, Setting::Query), (&cfg.reference, &reference, &r_topic, Setting::Reference)]
     {
         if given.is_none() && !crate::input::Recording::open(path)?.channels()?.values().any(|c| &c.topic == topic) {
-            return Err(Error::GroundTruth {
-                        path: path.to_path_buf(),
-                        reason: crate::msg![
-                            format!("{} needs the recordings' image channel {topic:?}, which this sidecar does not hold (the run did not embed its inputs): give the recording with ", cfg.ground_truth),
-                            setting
-                        ]
-                        .worded(),
-                    });
+            let why = format!(
+                "{} needs the recordings' image channel {topic:?}, which this sidecar does not hold \
+                 (the run did not embed its inputs): give the recording with ",
+                cfg.ground_truth
+            );
+            let reason = crate::msg![why, setting].worded();
+            return Err(Error::GroundTruth { path: path.to_path_buf(), reason });
         }
     }
     let frames = |topic, skipped, kept| FrameStamps::Channel { topic, every, skipped, kept };

@@ -1,6 +1,7 @@
 //! Every source of ground truth: a CSV file, an MCAP file with a `semseq.GroundTruth` channel,
 //! the query recording's own channel (what `semseq import --ground-truth` carried into it), the
-//! identity, and the recordings' positions (`gps:RADIUS`, `pose:RADIUS`: [`super::positions`]). `run`, `sweep`, `eval` and `import` read ground truth only through here; the
+//! identity, and the recordings' positions (`gps:RADIUS`, `pose:RADIUS`: [`super::positions`]).
+//! `run`, `sweep`, `eval` and `import` read ground truth only through here; the
 //! result is the plain [`GroundTruth`] the numeric evaluation ([`crate::evaluate`]) takes.
 
 use std::path::{Path, PathBuf};
