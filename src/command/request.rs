@@ -53,6 +53,9 @@ pub struct RunConfig {
     pub segments: Option<PathBuf>,
     /// Ground truth to evaluate the matches against; `None`: no evaluation.
     pub ground_truth: Option<GroundTruthSource>,
+    /// The position channel of `gps:` / `pose:` ground truth, in both recordings; `None`: the
+    /// only one of its kind.
+    pub position_topic: Option<String>,
     /// `--skip-bad-frames`: drop undecodable frames instead of failing.
     pub skip_bad_frames: bool,
     /// `--jpeg-scaled-decode`: JPEG frames decoded at reduced DCT scale.
@@ -145,6 +148,7 @@ impl RunConfig {
             model_backend: Default::default(),
             segments: None,
             ground_truth: None,
+            position_topic: None,
             skip_bad_frames: false,
             jpeg_scaled_decode: false,
             max_frame_pixels: crate::input::image::DEFAULT_MAX_FRAME_PIXELS,
@@ -239,6 +243,9 @@ impl RunConfig {
                 }
             }
         }
+        if self.position_topic.is_some() && !matches!(self.ground_truth, Some(GroundTruthSource::Positions { .. })) {
+            return Err(position_topic_without_positions());
+        }
         if self.block_queries.is_some() && self.params.difference.offset > 0 {
             return Err(crate::pipeline::streaming_with_offset());
         }
@@ -305,6 +312,16 @@ pub fn reference_segmentation(
         warn_one_frame_segments(s, cfg.params.enhance.zero_variance);
     }
     Ok(s)
+}
+
+/// `position_topic` given without `gps:` / `pose:` ground truth, which alone reads it.
+pub fn position_topic_without_positions() -> Error {
+    Error::InvalidSetting(crate::msg![
+        Setting::PositionTopic,
+        " names the position channel of ",
+        Setting::GroundTruth,
+        " gps:RADIUS or pose:RADIUS, which is not given"
+    ])
 }
 
 /// A one-frame segment has no variance (paper Eq. 11 over one row): say what its enhanced row

@@ -90,6 +90,19 @@ fn input_entries(cfg: &RunConfig) -> Vec<(String, String)> {
     out
 }
 
+/// A position ground truth's kind, radius and topic (`--ground-truth gps:` / `pose:`), recorded
+/// only when used, so that runs with other ground truth keep their metadata byte for byte.
+fn position_truth_metadata(cfg: &RunConfig, mut m: BTreeMap<String, String>) -> BTreeMap<String, String> {
+    if let Some(crate::input::ground_truth::GroundTruthSource::Positions { kind, radius }) = &cfg.ground_truth {
+        m.insert("ground_truth_positions".into(), kind.name().into());
+        m.insert("ground_truth_radius_m".into(), radius.metres().to_string());
+        if let Some(t) = &cfg.position_topic {
+            m.insert("position_topic".into(), t.clone());
+        }
+    }
+    m
+}
+
 fn run_metadata(
     cfg: &RunConfig,
     reference: &Traversal,
@@ -207,7 +220,13 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     // checked against the frame counts once they are known, before anything is sized by them.
     let early_truth = ground_truth::read_early(cfg.ground_truth.as_ref())?;
     let (reference, query) = read_inputs(cfg)?;
-    let truth = ground_truth::resolve(cfg.ground_truth.as_ref(), early_truth, &query, &reference)?;
+    let truth = ground_truth::resolve(
+        cfg.ground_truth.as_ref(),
+        early_truth,
+        cfg.position_topic.as_deref(),
+        &query,
+        &reference,
+    )?;
     log::info!(
         "matching {} query frames against {} reference frames",
         query.log_times.len(),
@@ -311,7 +330,7 @@ impl Sides<'_> {
         let segmentation = reference_segmentation(cfg, reference, stages)?;
         let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, stages);
         let clock = std::time::Instant::now();
-        let meta = run_metadata(cfg, reference, query, result.segmentation.as_ref());
+        let meta = position_truth_metadata(cfg, run_metadata(cfg, reference, query, result.segmentation.as_ref()));
         let thumbs = self.whole_thumbnails(&result)?;
         let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
         sidecar::write_query(
@@ -341,7 +360,7 @@ impl Sides<'_> {
     ) -> Result<(PipelineResult, BTreeMap<String, String>)> {
         let (cfg, reference, query) = (self.cfg, self.reference, self.query);
         let segmentation = reference_segmentation(cfg, reference, stages)?;
-        let meta = run_metadata(cfg, reference, query, segmentation.as_ref());
+        let meta = position_truth_metadata(cfg, run_metadata(cfg, reference, query, segmentation.as_ref()));
         let clock = std::time::Instant::now();
         let path = self.staging.join(QUERY_SIDECAR);
         // Streaming: both traversals' frames are held (as recorded) until the last block.

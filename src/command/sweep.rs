@@ -21,6 +21,7 @@ use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
 use crate::evaluate::{evaluate, recall_at_k, Evaluation, RECALL_KS};
 use crate::format::{SWEEP_JSON, SWEEP_PNG};
+use crate::input::ground_truth::GroundTruthSource;
 use crate::output::commit::Target;
 use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
@@ -181,16 +182,20 @@ pub fn execute(cfg: &SweepConfig) -> Result<SweepOutcome> {
         Error::InvalidSetting(crate::msg![
             "semseq sweep needs ",
             Setting::GroundTruth,
-            " (CSV, MCAP, query or identity)"
+            " (CSV, MCAP, query, identity, gps:RADIUS or pose:RADIUS)"
         ])
     })?;
+    if run.position_topic.is_some() && !matches!(source, GroundTruthSource::Positions { .. }) {
+        return Err(crate::command::request::position_topic_without_positions());
+    }
     let ps = patch_sizes(cfg)?;
     // The report directory is checked (and its staging directory made) before the heavy work.
     let target = prepare_out(run)?;
     let (reference, query) = read_inputs(run)?;
     // Ground truth indexes the recorded frames (checked against their counts); the sweep sees the kept ones.
-    let truth = crate::input::ground_truth::resolve(Some(source), None, &query, &reference)?
-        .expect("a ground-truth source always gives ground truth");
+    let truth =
+        crate::input::ground_truth::resolve(Some(source), None, run.position_topic.as_deref(), &query, &reference)?
+            .expect("a ground-truth source always gives ground truth");
     let n = reference.log_times.len();
     let rs = resolve_r(cfg.r_values.as_deref(), n)?;
     let segmentation = reference_segmentation(run, &reference, &mut Default::default())?;

@@ -49,6 +49,7 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::ImportTopic => "--topic",
         Setting::ImportCrop => "--crop",
         Setting::GroundTruth => "--ground-truth",
+        Setting::PositionTopic => "--position-topic",
         Setting::ZeroVariance => "--zero-variance",
         Setting::SweepWindows => "--r-values",
         Setting::SweepPatchSizes => "--p-values",
@@ -234,7 +235,7 @@ mod tests {
         let cfg = SweepConfig { run: run.clone(), r_values: None, p_values: vec![4] };
         assert_eq!(
             word(execute(&cfg).unwrap_err()),
-            "invalid parameter: semseq sweep needs --ground-truth (CSV, MCAP, query or identity)"
+            "invalid parameter: semseq sweep needs --ground-truth (CSV, MCAP, query, identity, gps:RADIUS or pose:RADIUS)"
         );
         let run = RunConfig { ground_truth: Some(GroundTruthSource::Identity), ..run };
         let cfg = SweepConfig { run, r_values: None, p_values: vec![] };
