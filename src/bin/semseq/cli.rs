@@ -809,6 +809,20 @@ mod tests {
     }
 
     #[test]
+    fn repeated_inputs_and_time_windows() {
+        let base = ["semseq", "run", "--reference", "a.mcap", "--reference", "bag/", "--query", "q.bag", "--out", "o"];
+        let c = parse(&base).unwrap();
+        assert_eq!(c.reference.paths, vec![PathBuf::from("a.mcap"), PathBuf::from("bag/")]);
+        assert_eq!((c.reference.window.as_ref(), c.query.paths.len()), (None, 1));
+        let c =
+            parse(&[&base[..], &["--query-range", "1700000000.5u..", "--reference-range", "..60"]].concat()).unwrap();
+        assert_eq!(c.query.window.as_ref().unwrap().resolve(0), (1_700_000_000_500_000_000, None));
+        assert_eq!(c.reference.window.as_ref().unwrap().resolve(5), (0, Some(60_000_000_005)));
+        let e: anyhow::Error = parse(&[&base[..], &["--query-range", "ten..20"]].concat()).unwrap_err().into();
+        assert!(crate::exit::message(&e).contains("--query-range \"ten..20\""), "{}", crate::exit::message(&e));
+    }
+
+    #[test]
     fn defaults_and_overrides() {
         let c = parse(&["semseq", "run", "--reference", "a.mcap", "--query", "b.mcap", "--out", "o"]).unwrap();
         assert_eq!(c.params, Params::preset(Preset::Paper));
