@@ -97,6 +97,12 @@ pub fn transcode(sources: &[Source], window: Option<&TimeWindow>, name: &Path) -
     write(&c, name)
 }
 
+/// The MCAP bytes of what `c` collected, in collection order (for tests of one reader).
+#[cfg(test)]
+pub(crate) fn write_collected(c: Collector, name: &Path) -> Result<Vec<u8>> {
+    write(&c, name)
+}
+
 fn apply_window(messages: &mut Vec<Message>, w: &TimeWindow, name: &Path) -> Result<()> {
     let (first, last) = (messages[0].log_time, messages[messages.len() - 1].log_time);
     let (start, end) = w.resolve(first);

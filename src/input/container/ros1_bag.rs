@@ -87,13 +87,19 @@ pub fn read(c: &mut Collector, path: &Path) -> Result<()> {
     let bad = |reason: String| Error::Bag { path: path.to_path_buf(), reason };
     crate::files::check_regular_file(path)?;
     let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    parse(c, path, &bytes)
+}
+
+/// [`read`] of the bag's bytes; `path` names it in errors.
+fn parse(c: &mut Collector, path: &Path, bytes: &[u8]) -> Result<()> {
+    let bad = |reason: String| Error::Bag { path: path.to_path_buf(), reason };
     if !bytes.starts_with(ROSBAG_MAGIC) {
         return Err(bad("not a ROS 1 bag of format 2.0 (it does not start with `#ROSBAG V2.0`)".into()));
     }
     let mut reader = Reader { c, path, conns: HashMap::new(), messages: 0 };
     let (mut at, mut chunks, mut index_pos, mut cut) = (ROSBAG_MAGIC.len(), 0usize, None, false);
     while at < bytes.len() {
-        let Some((rec, next)) = record(&bytes, at).map_err(&bad)? else {
+        let Some((rec, next)) = record(bytes, at).map_err(&bad)? else {
             cut = true;
             break;
         };
@@ -201,12 +207,15 @@ fn decompress(rec: &Record<'_>) -> std::result::Result<Vec<u8>, String> {
     if size > MAX_CHUNK_BYTES.max((rec.data.len() as u64).saturating_mul(MAX_CHUNK_RATIO)) {
         return Err(format!("declares {size} uncompressed bytes for {} compressed bytes", rec.data.len()));
     }
-    let mut out = Vec::with_capacity(size as usize);
-    let read = match compression.as_str() {
-        "none" => {
-            out.extend_from_slice(rec.data);
-            Ok(out.len())
+    if compression == "none" {
+        if rec.data.len() as u64 != size {
+            return Err(format!("an uncompressed chunk of {} bytes declares {size}", rec.data.len()));
         }
+        return Ok(rec.data.to_vec());
+    }
+    // Grown as the data decompresses: a declared size is not trusted for an allocation.
+    let mut out = Vec::with_capacity(rec.data.len().saturating_mul(4).min(size as usize));
+    let read = match compression.as_str() {
         "bz2" => bzip2::read::BzDecoder::new(rec.data).take(size + 1).read_to_end(&mut out),
         "lz4" => lz4::Decoder::new(rec.data).and_then(|d| d.take(size + 1).read_to_end(&mut out)),
         other => return Err(format!("compression {other:?} (expected none, bz2 or lz4)")),
@@ -216,4 +225,86 @@ fn decompress(rec: &Record<'_>) -> std::result::Result<Vec<u8>, String> {
         return Err(format!("{compression} data holds {} bytes, the chunk declares {size}", out.len()));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field(name: &str, value: &[u8]) -> Vec<u8> {
+        let mut f = ((name.len() + 1 + value.len()) as u32).to_le_bytes().to_vec();
+        f.extend_from_slice(name.as_bytes());
+        f.push(b'=');
+        f.extend_from_slice(value);
+        f
+    }
+
+    fn rec(fields: &[Vec<u8>], data: &[u8]) -> Vec<u8> {
+        let header: Vec<u8> = fields.concat();
+        let mut r = (header.len() as u32).to_le_bytes().to_vec();
+        r.extend(header);
+        r.extend((data.len() as u32).to_le_bytes());
+        r.extend_from_slice(data);
+        r
+    }
+
+    /// A small bag laid out by the format page: bag header, one uncompressed chunk holding a
+    /// connection and two messages, the connection again in the index section.
+    fn small_bag() -> Vec<u8> {
+        let conn = [field("op", &[7]), field("conn", &0u32.to_le_bytes()), field("topic", b"/chatter")];
+        let conn_data = [
+            field("topic", b"/chatter"),
+            field("type", b"std_msgs/String"),
+            field("md5sum", b"992ce8a1687cec8c8bd883ec73ca41d1"),
+            field("message_definition", b"string data\n"),
+        ]
+        .concat();
+        let msg = |sec: u32, body: &[u8]| {
+            let time = [sec.to_le_bytes(), 7u32.to_le_bytes()].concat();
+            rec(&[field("op", &[2]), field("conn", &0u32.to_le_bytes()), field("time", &time)], body)
+        };
+        let inner = [rec(&conn, &conn_data), msg(5, b"\x02\0\0\0hi"), msg(3, b"\x01\0\0\0x")].concat();
+        let chunk = rec(
+            &[field("op", &[5]), field("compression", b"none"), field("size", &(inner.len() as u32).to_le_bytes())],
+            &inner,
+        );
+        let mut bag = ROSBAG_MAGIC.to_vec();
+        let header_len = rec(&[field("op", &[3]), field("index_pos", &0u64.to_le_bytes())], &[]).len();
+        let index_pos = (bag.len() + header_len + chunk.len()) as u64;
+        bag.extend(rec(&[field("op", &[3]), field("index_pos", &index_pos.to_le_bytes())], &[]));
+        bag.extend(chunk);
+        bag.extend(rec(&conn, &conn_data));
+        bag
+    }
+
+    #[test]
+    fn a_small_bag_and_every_mutation_of_it() {
+        let bag = small_bag();
+        let path = Path::new("small.bag");
+        let mut c = Collector::default();
+        parse(&mut c, path, &bag).unwrap();
+        let bytes = super::super::merge::write_collected(c, path).unwrap();
+        let rec = crate::input::Recording::from_bytes(path, bytes).unwrap();
+        let ch = rec.channels().unwrap().into_values().next().unwrap();
+        assert_eq!((ch.topic.as_str(), ch.message_encoding.as_str()), ("/chatter", "ros1"));
+        let schema = ch.schema.as_ref().unwrap();
+        assert_eq!(
+            (schema.name.as_str(), schema.encoding.as_str(), &schema.data[..]),
+            ("std_msgs/String", "ros1msg", &b"string data\n"[..])
+        );
+        let (msgs, _) = rec.messages(&[ch.id]).unwrap();
+        let got: Vec<(u64, Vec<u8>)> = msgs.into_iter().map(|m| (m.log_time, m.data)).collect();
+        assert_eq!(got, vec![(3_000_000_007, b"\x01\0\0\0x".to_vec()), (5_000_000_007, b"\x02\0\0\0hi".to_vec())]);
+        // Cut anywhere, or any byte changed: an error or a result, never a panic.
+        for n in 0..bag.len() {
+            let _ = parse(&mut Collector::default(), path, &bag[..n]);
+        }
+        for i in 0..bag.len() {
+            for v in [0u8, 0xff, bag[i] ^ 1, bag[i].wrapping_add(0x80)] {
+                let mut m = bag.clone();
+                m[i] = v;
+                let _ = parse(&mut Collector::default(), path, &m);
+            }
+        }
+    }
 }
