@@ -84,7 +84,6 @@ fn field_str(f: &Fields<'_>, name: &str) -> std::result::Result<String, String> 
 
 /// Add the connections and messages of the ROS 1 bag at `path`.
 pub fn read(c: &mut Collector, path: &Path) -> Result<()> {
-    let bad = |reason: String| Error::Bag { path: path.to_path_buf(), reason };
     crate::files::check_regular_file(path)?;
     let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
     parse(c, path, &bytes)
