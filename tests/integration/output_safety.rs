@@ -363,7 +363,14 @@ fn eval_reports_count_as_semseqs_outputs() {
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join(MARKER)).unwrap()).unwrap();
     assert_eq!(
         m["files"],
-        serde_json::json!(["eval.json", "pr.png", "pr_lab.png", "query.semseq.mcap", "reference.semseq.mcap"])
+        serde_json::json!([
+            "eval.json",
+            "pr.png",
+            "pr_lab.png",
+            "query.semseq.mcap",
+            "recall_at_k.png",
+            "reference.semseq.mcap"
+        ])
     );
     let o = run(&out, &["--force"]);
     assert!(o.status.success(), "{}", text(&o));
