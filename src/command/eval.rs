@@ -279,9 +279,8 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
         GroundTruthSource::Positions { kind, radius } => {
             positions_truth(cfg, &run, kind, radius, &query, (&q_skip, &r_skip))?
         }
-        _ => {
-            ground_truth::load(&cfg.ground_truth, &crate::input::InputSpec::file(&query), n_query, n_reference)?.remap_with(&query_kept, reference_kept)
-        }
+        _ => ground_truth::load(&cfg.ground_truth, &crate::input::InputSpec::file(&query), n_query, n_reference)?
+            .remap_with(&query_kept, reference_kept),
     };
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
     let (methods, curves, notes) = evaluate_methods(&run, &truth, tolerance);

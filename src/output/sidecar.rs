@@ -583,7 +583,16 @@ pub fn write_query(
         let rows: Vec<&[f32]> = run.methods.iter().map(|r| r.enhanced.column(q)).collect();
         let thumbs = opts.images.map(|i| i.of(q, &matches));
         let images = thumbs.as_ref().map(|(query, matched)| QueryImages { query, matched });
-        query_messages(q, query_times[q], reference_times, &matches, candidates, run.difference.column(q), &rows, images)
+        query_messages(
+            q,
+            query_times[q],
+            reference_times,
+            &matches,
+            candidates,
+            run.difference.column(q),
+            &rows,
+            images,
+        )
     };
     std::thread::scope(|scope| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<QueryMessages>>(1);

@@ -284,3 +284,44 @@ fn a_cut_off_ros1_bag_keeps_its_complete_chunks() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("early.bag") && err.contains("before its first complete chunk"), "{err}");
 }
+
+/// The parts of issue 17 together on every bag kind: ground truth from the bags' own NavSatFix
+/// channel (`gps:RADIUS`), Recall@K from the candidates, matched images. The fixes lie on one
+/// straight path for both traversals (tools/write_bags.py), about 1.32 m per frame, so a radius
+/// of 3.3 m holds q-2..=q+2 as Corridor's CSV does; the first frame of each side comes before the
+/// first fix and has no position. Every kind gives the same figures.
+#[test]
+fn gps_ground_truth_recall_and_matched_images_on_every_bag_kind() {
+    let Some(b) = bags() else { return };
+    let p = |n: &str| b.dir.join(n);
+    let extra = ["--ground-truth", "gps:3.3", "--matched-images"];
+    let figures = |t: &str| t.lines().filter(|l| l.starts_with("vanilla:")).map(str::to_string).collect::<Vec<_>>();
+    let mut first: Option<Vec<String>> = None;
+    for kind in ["sqlite3", "split", "bz2.bag", "lz4.bag"] {
+        let (r, q) = (p(&format!("ref_{kind}")), p(&format!("query_{kind}")));
+        let out = p(&format!("out-gps-{kind}"));
+        let text = run(&[&r], &[&q], &extra, &out);
+        assert!(text.contains("recall over 110 queries with ground truth"), "{kind}: {text}");
+        assert!(text.contains("R@1 "), "{kind}: {text}");
+        let info = semseq(&["info", common::arg(&out.join("query.semseq.mcap"))]);
+        let info = String::from_utf8_lossy(&info.stdout);
+        assert!(
+            info.contains("/semseq/vanilla/matched_image") && info.contains("/semseq/vanilla/candidates"),
+            "{info}"
+        );
+        match &first {
+            None => first = Some(figures(&text)),
+            Some(f) => assert_eq!(&figures(&text), f, "{kind}"),
+        }
+    }
+    // The CSV's ground truth on the same bag: the same accepted matches; its recall counts the
+    // one query without a position too.
+    let csv = run(
+        &[&p("ref_sqlite3")],
+        &[&p("query_sqlite3")],
+        &["--ground-truth", common::arg(&b.truth)],
+        &p("out-gps-csv"),
+    );
+    assert!(csv.contains("recall over 111 queries with ground truth"), "{csv}");
+    assert_eq!(figures(&csv)[0], first.unwrap()[0]);
+}
