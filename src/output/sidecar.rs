@@ -290,6 +290,7 @@ pub const REFERENCE_FRAME_ID: &str = "reference";
 /// Serialise the messages of query `q` (log time `t`): its matches (one per method), its
 /// candidates (one list per method, or none when `candidates` is `None`), its difference row and
 /// its enhanced rows (one per method, in the order of `matches`).
+#[allow(clippy::too_many_arguments)]
 pub fn query_messages(
     q: usize,
     t: u64,
