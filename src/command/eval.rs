@@ -18,6 +18,7 @@ use crate::evaluate::{evaluate, recall_at_k, Evaluation, RecallAtK, RECALL_KS};
 use crate::format::{run_keys, EVAL_JSON, PR_LAB_PNG, PR_PNG, QUERY_SIDECAR, RECALL_AT_K_PNG, REFERENCE_SIDECAR};
 use crate::input::ground_truth::{self, FrameStamps, GroundTruthSource};
 use crate::input::outdir::read_run;
+use crate::input::{InputSpec, TimeWindow};
 use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
 use crate::setting::Setting;
@@ -29,15 +30,17 @@ pub struct EvalConfig {
     pub out_dir: PathBuf,
     /// The ground truth the run's matches are evaluated against.
     pub ground_truth: GroundTruthSource,
-    /// The query recording, for [`GroundTruthSource::QueryChannel`] and
-    /// [`GroundTruthSource::Positions`] (default: the query sidecar, which holds the query's
-    /// channels when the run used `--embed`).
-    pub query: Option<PathBuf>,
-    /// The reference recording, for [`GroundTruthSource::Positions`] (default: the reference
-    /// sidecar, which holds the reference's channels when the run used `--embed`).
-    pub reference: Option<PathBuf>,
+    /// The query recording (its files, as the run was given them), for
+    /// [`GroundTruthSource::QueryChannel`] and [`GroundTruthSource::Positions`] (empty: the query
+    /// sidecar, which holds the query's channels when the run used `--embed`). The run's time
+    /// window (`query_range` in its metadata) applies to it.
+    pub query: Vec<PathBuf>,
+    /// The reference recording (its files), for [`GroundTruthSource::Positions`] (empty: the
+    /// reference sidecar, which holds the reference's channels when the run used `--embed`); the
+    /// run's `reference_range` applies.
+    pub reference: Vec<PathBuf>,
     /// The position channel of [`GroundTruthSource::Positions`] in both recordings (default:
-    /// the only one of its kind).
+    /// the run's `position_topic`, else the only one of its kind).
     pub position_topic: Option<String>,
     /// How many frames a match may be off its true reference and count as correct (default:
     /// the run's tolerance).
@@ -202,11 +205,11 @@ fn positions_truth(
     run: &crate::input::outdir::FinishedRun,
     kind: crate::input::positions::PositionKind,
     radius: ground_truth::Radius,
-    query: &std::path::Path,
+    query: &InputSpec,
     (q_skip, r_skip): (&[usize], &[usize]),
 ) -> Result<crate::evaluate::GroundTruth> {
     // The kept frames' stamps, read again from the recordings' image channels as the run read them.
-    let reference = cfg.reference.clone().unwrap_or_else(|| cfg.out_dir.join(REFERENCE_SIDECAR));
+    let reference = side_input(cfg, run, "reference", &cfg.reference, REFERENCE_SIDECAR)?;
     let every = run
         .metadata
         .get(run_keys::PARAMETERS)
@@ -221,10 +224,11 @@ fn positions_truth(
     };
     let (q_topic, r_topic) = (topic("query")?, topic("reference")?);
     // A sidecar holds the image channel only when the run used --embed.
-    for (given, path, topic, setting) in
+    for (given, input, topic, setting) in
         [(&cfg.query, query, &q_topic, Setting::Query), (&cfg.reference, &reference, &r_topic, Setting::Reference)]
     {
-        if given.is_none() && !crate::input::Recording::open(path)?.channels()?.values().any(|c| &c.topic == topic) {
+        let path = input.first();
+        if given.is_empty() && !crate::input::Recording::open(path)?.channels()?.values().any(|c| &c.topic == topic) {
             let why = format!(
                 "{} needs the recordings' image channel {topic:?}, which this sidecar does not hold \
                  (the run did not embed its inputs): give the recording with ",
@@ -235,13 +239,32 @@ fn positions_truth(
         }
     }
     let frames = |topic, skipped, kept| FrameStamps::Channel { topic, every, skipped, kept };
+    let position_topic = cfg.position_topic.as_deref().or(run.metadata.get("position_topic").map(String::as_str));
     ground_truth::positions_truth(
         kind,
         radius,
-        cfg.position_topic.as_deref(),
-        (&crate::input::InputSpec::file(query), frames(&q_topic, q_skip, run.query_frames)),
-        (&crate::input::InputSpec::file(&reference), frames(&r_topic, r_skip, run.reference_frames)),
+        position_topic,
+        (query, frames(&q_topic, q_skip, run.query_frames)),
+        (&reference, frames(&r_topic, r_skip, run.reference_frames)),
     )
+}
+
+/// One side's recording as the run read it: the files given (`given`) with the run's time
+/// window (`<side>_range` in its metadata), or, none given, the run's own sidecar `sidecar`
+/// (which holds the side's channels when the run used `--embed`, allowed only without a window).
+fn side_input(
+    cfg: &EvalConfig,
+    run: &crate::input::outdir::FinishedRun,
+    side: &str,
+    given: &[PathBuf],
+    sidecar: &str,
+) -> Result<InputSpec> {
+    if given.is_empty() {
+        return Ok(InputSpec::file(cfg.out_dir.join(sidecar)));
+    }
+    let setting = if side == "query" { Setting::QueryRange } else { Setting::ReferenceRange };
+    let window = run.metadata.get(&format!("{side}_range")).map(|t| TimeWindow::parse(t, setting)).transpose()?;
+    Ok(InputSpec { paths: given.to_vec(), window })
 }
 
 /// Run `semseq eval`.
@@ -250,7 +273,7 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
         return Err(crate::command::request::position_topic_without_positions());
     }
     let run = read_run(&cfg.out_dir)?;
-    let query = cfg.query.clone().unwrap_or_else(|| cfg.out_dir.join(QUERY_SIDECAR));
+    let query = side_input(cfg, &run, "query", &cfg.query, QUERY_SIDECAR)?;
     // Frames the run dropped (--skip-bad-frames): ground truth indexes the recorded frames.
     let skipped = |side: &str| -> Vec<usize> {
         run.metadata
@@ -279,8 +302,9 @@ pub fn execute(cfg: &EvalConfig) -> Result<EvalOutcome> {
         GroundTruthSource::Positions { kind, radius } => {
             positions_truth(cfg, &run, kind, radius, &query, (&q_skip, &r_skip))?
         }
-        _ => ground_truth::load(&cfg.ground_truth, &crate::input::InputSpec::file(&query), n_query, n_reference)?
-            .remap_with(&query_kept, reference_kept),
+        _ => {
+            ground_truth::load(&cfg.ground_truth, &query, n_query, n_reference)?.remap_with(&query_kept, reference_kept)
+        }
     };
     let tolerance = cfg.tolerance.unwrap_or(run.tolerance);
     let (methods, curves, notes) = evaluate_methods(&run, &truth, tolerance);

@@ -398,7 +398,7 @@ impl Sides<'_> {
                     q.ensure(&source(query, &f.query), rows.queries.clone())?;
                     r.ensure(
                         &source(reference, &f.reference),
-                        matched_frames(rows.matches.iter().flat_map(|m| m.iter())),
+                        matched_frames(rows.matches.iter().flat_map(|m| m.iter()), reference.log_times.len()),
                     )?;
                 }
                 let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
@@ -419,7 +419,8 @@ impl Sides<'_> {
         let Some(opts) = self.cfg.matched_images else { return Ok(None) };
         let (mut r, mut q) = (Thumbnails::new(opts), Thumbnails::new(opts));
         let frames = crate::input::traversal::reread_kept_frames(self.reference)?;
-        r.ensure(&source(self.reference, &frames), matched_frames(result.methods.iter().flat_map(|m| &m.matches)))?;
+        let n = self.reference.log_times.len();
+        r.ensure(&source(self.reference, &frames), matched_frames(result.methods.iter().flat_map(|m| &m.matches), n))?;
         drop(frames);
         let frames = crate::input::traversal::reread_kept_frames(self.query)?;
         q.ensure(&source(self.query, &frames), 0..self.query.log_times.len())?;
@@ -466,9 +467,12 @@ fn source<'a>(traversal: &'a Traversal, frames: &'a ImageMessages) -> FrameSourc
 }
 
 /// The reference frames that `matches` name (accepted or not: the viewer shows the best
-/// candidate, and the match message says whether it was accepted).
-fn matched_frames<'m>(matches: impl Iterator<Item = &'m Match> + 'm) -> impl Iterator<Item = usize> + 'm {
-    matches.filter_map(|m| m.reference_index)
+/// candidate, and the match message says whether it was accepted), among the `n` frames of the
+/// reference: OpenSeqSLAM's reported index `start + ds/2` may lie past its last frame (with
+/// `vmin < 0.5` a trajectory can start within ds/2 of the end), and such a match has no frame to
+/// show (its message has no reference timestamp either).
+fn matched_frames<'m>(matches: impl Iterator<Item = &'m Match> + 'm, n: usize) -> impl Iterator<Item = usize> + 'm {
+    matches.filter_map(|m| m.reference_index).filter(move |&r| r < n)
 }
 
 impl RunReport {
@@ -708,4 +712,16 @@ fn write_recall_at_k(f: &mut fmt::Formatter<'_>, evaluations: &[(Method, Evaluat
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matched_frames_leave_out_an_index_past_the_reference() {
+        let m = |r| Match { query_index: 0, reference_index: r, score: Some(0.5), accepted: true };
+        let matches = [m(Some(3)), m(None), m(Some(10)), m(Some(9)), m(Some(12))];
+        assert_eq!(matched_frames(matches.iter(), 10).collect::<Vec<_>>(), vec![3, 9]);
+    }
 }

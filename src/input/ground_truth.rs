@@ -373,7 +373,10 @@ fn stamps_of(rec: &Recording, frames: FrameStamps<'_>) -> Result<Vec<u64>> {
             ),
         });
     }
-    Ok(super::image::frame_stamps(images.schema, &picked).into_iter().map(|(_, stamp)| stamp).collect())
+    Ok(super::image::frame_stamps(images.schema, &picked)
+        .into_iter()
+        .map(|(log, stamp)| positions::stamp_or_log(Some(stamp), log))
+        .collect())
 }
 
 /// The ground truth of the positions of `kind` (channel `position_topic`, else the only one in
@@ -389,7 +392,18 @@ pub fn positions_truth(
     let locate = |(input, frames): (&InputSpec, FrameStamps<'_>)| {
         let rec = open_input(input)?;
         let stamps = stamps_of(&rec, frames)?;
-        positions::locate(&rec, kind, position_topic, &stamps)
+        // Through a time window, the fixes are read from the window widened by the longest gap
+        // interpolation bridges, so that a frame at its edge still has a fix on either side
+        // (the frames are the window's: `stamps`).
+        match &input.window {
+            None => positions::locate(&rec, kind, position_topic, &stamps),
+            Some(w) => {
+                drop(rec);
+                let wide =
+                    InputSpec { paths: input.paths.clone(), window: Some(w.widened(crate::position::MAX_GAP_NS)) };
+                positions::locate(&open_input(&wide)?, kind, position_topic, &stamps)
+            }
+        }
     };
     let (q, r) = (locate(query)?, locate(reference)?);
     positions::ground_truth(kind, radius.metres(), &q, &r, [&query.0.display_name(), &reference.0.display_name()])

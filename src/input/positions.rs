@@ -497,7 +497,7 @@ pub fn read_track(rec: &Recording, kind: PositionKind, topic: Option<&str>) -> R
             continue;
         }
         track.frame_ids.insert(s.frame_id);
-        track.fixes.push(Fix { time: s.stamp.unwrap_or(m.log_time), position: s.position });
+        track.fixes.push(Fix { time: stamp_or_log(s.stamp, m.log_time), position: s.position });
     }
     if track.fixes.is_empty() {
         return Err(err(format!(
@@ -538,7 +538,14 @@ pub fn locate(rec: &Recording, kind: PositionKind, topic: Option<&str>, stamps: 
 
 /// The stamp of each kept frame of a traversal: its image's header stamp, else its log time.
 pub fn frame_stamps(traversal: &super::Traversal) -> Vec<u64> {
-    traversal.log_times.iter().zip(&traversal.header_times).map(|(&log, header)| header.unwrap_or(log)).collect()
+    traversal.log_times.iter().zip(&traversal.header_times).map(|(&log, &header)| stamp_or_log(header, log)).collect()
+}
+
+/// The time a frame or a fix is placed at: its header stamp, else its log time. A stamp of zero
+/// counts as none: drivers that do not stamp leave the header zeroed (every fix at t = 0 would
+/// leave every frame without a position).
+pub fn stamp_or_log(stamp: Option<u64>, log_time: u64) -> u64 {
+    stamp.filter(|&t| t != 0).unwrap_or(log_time)
 }
 
 /// A checked radius: positive and finite (metres).

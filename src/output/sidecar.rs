@@ -516,16 +516,12 @@ pub struct ImageSource<'a> {
 impl ImageSource<'_> {
     /// Query `q`'s thumbnail and, per match, the matched reference frame's.
     ///
-    /// Panics when one was not made: the caller ensures every frame of the queries it writes.
+    /// Panics when the query's was not made: the caller ensures every frame of the queries it
+    /// writes, and every reference frame they match. A match whose reference index lies past the
+    /// reference's last frame (OpenSeqSLAM's `start + ds/2` can) has no thumbnail: no message.
     fn of(&self, q: usize, matches: &[&crate::types::Match]) -> (&[u8], Vec<Option<&[u8]>>) {
         let query = self.query.get(q).expect("query thumbnails are made before they are written");
-        let matched = matches
-            .iter()
-            .map(|m| {
-                m.reference_index
-                    .map(|r| self.reference.get(r).expect("matched thumbnails are made before they are written"))
-            })
-            .collect();
+        let matched = matches.iter().map(|m| m.reference_index.and_then(|r| self.reference.get(r))).collect();
         (query, matched)
     }
 }

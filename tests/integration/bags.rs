@@ -325,3 +325,39 @@ fn gps_ground_truth_recall_and_matched_images_on_every_bag_kind() {
     assert!(csv.contains("recall over 111 queries with ground truth"), "{csv}");
     assert_eq!(figures(&csv)[0], first.unwrap()[0]);
 }
+
+/// Position ground truth through a time window, in `run` and in `eval`: every frame of the
+/// window has a position (the fixes are read from the window widened by the interpolation's
+/// longest gap: the window's first frame at 20 s comes just before the first fix inside it), and
+/// `eval` with the same bag files applies the run's window and finds the run's figures.
+#[test]
+fn gps_ground_truth_through_a_time_window_in_run_and_eval() {
+    let Some(b) = bags() else { return };
+    let p = |n: &str| b.dir.join(n);
+    let (r, q, out) = (p("ref_lz4.bag"), p("query_lz4.bag"), p("out-gps-window"));
+    let text = run(&[&r], &[&q], &["--ground-truth", "gps:3.3", "--query-range", "20..80"], &out);
+    assert!(text.contains("query:     60 frames"), "{text}");
+    assert!(text.contains("recall over 60 queries with ground truth"), "{text}");
+    let figure = |t: &str, key: &str| {
+        let line = t.lines().find(|l| l.starts_with("vanilla:") && l.contains(key)).unwrap_or_else(|| panic!("{t}"));
+        line[line.find(key).unwrap() + key.len()..].split_whitespace().next().unwrap().to_string()
+    };
+    let o = semseq(&[
+        "eval",
+        common::arg(&out),
+        "--ground-truth",
+        "gps:3.3",
+        "--reference",
+        common::arg(&r),
+        "--query",
+        common::arg(&q),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    let m = &json["methods"][0];
+    assert_eq!(format!("{:.3}", m["max_f1"].as_f64().unwrap()), figure(&text, "max F1 "));
+    assert_eq!(format!("{:.3}", m["recall_at_k"]["1"].as_f64().unwrap()), figure(&text, "R@1 "));
+    // Without the run's files eval cannot place the frames: a clear error, not a wrong figure.
+    let o = semseq(&["eval", common::arg(&out), "--ground-truth", "gps:3.3"]);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -615,12 +615,14 @@ pub struct EvalArgs {
     #[arg(long, value_name = "CSV|MCAP|query|identity|gps:RADIUS|pose:RADIUS")]
     pub ground_truth: GroundTruthSource,
     /// The query recording, for `--ground-truth query`, gps: or pose: when OUT_DIR holds
-    /// sidecars (not --embed).
-    #[arg(long, value_name = "QUERY.mcap")]
-    pub query: Option<PathBuf>,
-    /// The reference recording, for `--ground-truth gps:` or pose: when OUT_DIR holds sidecars.
-    #[arg(long, value_name = "REFERENCE.mcap")]
-    pub reference: Option<PathBuf>,
+    /// sidecars (not --embed); repeat it for a query of several files, as given to the run (the
+    /// run's --query-range applies).
+    #[arg(long, value_name = "QUERY")]
+    pub query: Vec<PathBuf>,
+    /// The reference recording, for `--ground-truth gps:` or pose: when OUT_DIR holds sidecars;
+    /// repeatable like --query.
+    #[arg(long, value_name = "REFERENCE")]
+    pub reference: Vec<PathBuf>,
     /// The position channel of gps:/pose: in both recordings (default: the only one of its kind).
     #[arg(long, value_name = "TOPIC")]
     pub position_topic: Option<String>,

@@ -54,6 +54,11 @@ pub struct Collector {
 }
 
 impl Collector {
+    /// The messages collected so far.
+    pub fn message_count(&self) -> usize {
+        self.messages.len()
+    }
+
     /// The id of `def`'s channel, added when new; `path` names the file in errors.
     pub fn channel(&mut self, def: ChannelDef, path: &Path) -> Result<u16> {
         let key =

@@ -109,6 +109,16 @@ fn parse(c: &mut Collector, path: &Path, bytes: &[u8]) -> Result<()> {
                 index_pos =
                     Some(u64::from_le_bytes(v.ok_or_else(|| bad("the bag header has no 8-byte index_pos".into()))?));
             }
+            // The chunk rosbag was writing when it stopped: its header is written first with size 0
+            // and no data (`Bag::startWritingChunk`, rosbag_storage's bag.cpp) and completed only
+            // when the chunk closes, so the chunk's bytes follow the empty record. Uncompressed,
+            // they are plain records and are read on; compressed, nothing after it can be read.
+            Some(0x05) if rec.data.is_empty() && field_u32(&rec.fields, "size").is_ok_and(|s| s == 0) => {
+                if field_str(&rec.fields, "compression").is_ok_and(|c| c != "none") {
+                    cut = true;
+                    break;
+                }
+            }
             Some(0x05) => {
                 let inner = decompress(&rec).map_err(|e| bad(format!("chunk at byte {at}: {e}")))?;
                 let mut i = 0;
@@ -305,5 +315,35 @@ mod tests {
                 let _ = parse(&mut Collector::default(), path, &m);
             }
         }
+    }
+
+    /// What a crashed `rosbag record` leaves: the bag header's index_pos still 0, a complete
+    /// chunk, then the open chunk's record with size 0 and no data followed by its bytes. An
+    /// uncompressed open chunk's records are read on; a compressed one ends the bag (cut off).
+    #[test]
+    fn a_bag_whose_recorder_crashed_keeps_its_messages() {
+        let conn = [field("op", &[7]), field("conn", &0u32.to_le_bytes()), field("topic", b"/chatter")];
+        let conn_data = [field("topic", b"/chatter"), field("type", b"std_msgs/String")].concat();
+        let msg = |sec: u32| {
+            let time = [sec.to_le_bytes(), 0u32.to_le_bytes()].concat();
+            rec(&[field("op", &[2]), field("conn", &0u32.to_le_bytes()), field("time", &time)], b"\x01\0\0\0x")
+        };
+        let inner = [rec(&conn, &conn_data), msg(1)].concat();
+        let closed = rec(
+            &[field("op", &[5]), field("compression", b"none"), field("size", &(inner.len() as u32).to_le_bytes())],
+            &inner,
+        );
+        let open = |compression: &[u8]| {
+            rec(&[field("op", &[5]), field("compression", compression), field("size", &0u32.to_le_bytes())], &[])
+        };
+        let count = |bag: &[u8]| {
+            let mut c = Collector::default();
+            parse(&mut c, Path::new("crashed.bag"), bag).map(|_| c.message_count())
+        };
+        let head = [ROSBAG_MAGIC.to_vec(), rec(&[field("op", &[3]), field("index_pos", &0u64.to_le_bytes())], &[])];
+        let plain = [head[0].clone(), head[1].clone(), closed.clone(), open(b"none"), msg(2), msg(3)].concat();
+        assert_eq!(count(&plain).unwrap(), 3);
+        let bz2 = [head[0].clone(), head[1].clone(), closed, open(b"bz2"), b"BZh91AY&SY garbage".to_vec()].concat();
+        assert_eq!(count(&bz2).unwrap(), 1);
     }
 }

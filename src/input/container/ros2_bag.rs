@@ -1,5 +1,7 @@
 //! A ROS 2 bag directory: its `metadata.yaml` (rosbag2's `BagMetadata`, written by
-//! `rosbag2_storage/src/rosbag2_storage/yaml.cpp`; versions 4..=9, Humble writes 5, Jazzy 9),
+//! `rosbag2_storage/src/rosbag2_storage/yaml.cpp`; Humble writes version 5, Jazzy 9; before
+//! version 4 the listed paths started with the bag directory's own name, so they are looked up
+//! beside the directory too),
 //! of which semseq reads `storage_identifier` (`mcap` or `sqlite3`), `relative_file_paths`
 //! (the split files, in recording order) and the compression fields (bag-level compression is
 //! refused). Topic types come from the files themselves (the MCAP schemas, the sqlite3 `topics`
@@ -22,6 +24,8 @@ struct Document {
 
 #[derive(Debug, Deserialize)]
 struct Information {
+    #[serde(default)]
+    version: u32,
     storage_identifier: String,
     #[serde(default)]
     relative_file_paths: Vec<String>,
@@ -39,6 +43,8 @@ pub struct BagMetadata {
     pub storage: String,
     /// The split files, relative to the directory.
     pub files: Vec<String>,
+    /// The metadata version (0 when absent).
+    pub version: u32,
 }
 
 /// Parse the text of a `metadata.yaml`; `path` names it in errors.
@@ -63,7 +69,7 @@ pub fn parse_metadata(path: &Path, text: &str) -> Result<BagMetadata> {
     if info.relative_file_paths.is_empty() {
         return Err(bad("relative_file_paths lists no file".into()));
     }
-    Ok(BagMetadata { storage: info.storage_identifier, files: info.relative_file_paths })
+    Ok(BagMetadata { storage: info.storage_identifier, files: info.relative_file_paths, version: info.version })
 }
 
 /// The files of the bag directory `dir`, in the order `metadata.yaml` lists them; a listed file
@@ -74,7 +80,13 @@ pub fn sources(dir: &Path) -> Result<Vec<Source>> {
     let meta = parse_metadata(&path, &text)?;
     let mut out = Vec::new();
     for f in &meta.files {
-        let file: PathBuf = dir.join(f);
+        let mut file: PathBuf = dir.join(f);
+        // Versions before 4 list `BAG_DIR/BAG_DIR_0.db3`: relative to the directory's parent.
+        if meta.version < 4 && !file.is_file() {
+            if let Some(beside) = dir.parent().map(|p| p.join(f)).filter(|p| p.is_file()) {
+                file = beside;
+            }
+        }
         if !file.is_file() {
             return Err(Error::Bag {
                 path: file.clone(),
@@ -169,12 +181,29 @@ rosbag2_bagfile_information:
         let p = Path::new("metadata.yaml");
         assert_eq!(
             parse_metadata(p, HUMBLE).unwrap(),
-            BagMetadata { storage: "sqlite3".into(), files: vec!["bag_0.db3".into()] }
+            BagMetadata { storage: "sqlite3".into(), files: vec!["bag_0.db3".into()], version: 5 }
         );
         assert_eq!(
             parse_metadata(p, JAZZY).unwrap(),
-            BagMetadata { storage: "mcap".into(), files: vec!["bag_0.mcap".into(), "bag_1.mcap".into()] }
+            BagMetadata { storage: "mcap".into(), files: vec!["bag_0.mcap".into(), "bag_1.mcap".into()], version: 9 }
         );
+    }
+
+    /// Before version 4 the paths start with the bag directory's name (rosbag2 Foxy-era bags).
+    #[test]
+    fn old_versions_list_paths_beside_the_directory() {
+        let root = std::env::temp_dir().join(format!("semseq-oldbag-{}", std::process::id()));
+        let dir = root.join("drive");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("drive_0.db3"), b"").unwrap();
+        let meta = HUMBLE.replace("version: 5", "version: 3").replace("- bag_0.db3", "- drive/drive_0.db3");
+        std::fs::write(dir.join(METADATA), meta).unwrap();
+        let found = sources(&dir).unwrap();
+        assert!(matches!(&found[..], [Source::Sqlite(p)] if p == &root.join("drive/drive_0.db3")), "{found:?}");
+        // Version 5 with the same list: relative to the directory only, so missing.
+        std::fs::write(dir.join(METADATA), HUMBLE.replace("- bag_0.db3", "- drive/drive_0.db3")).unwrap();
+        assert!(sources(&dir).unwrap_err().to_string().contains("missing"));
+        std::fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]

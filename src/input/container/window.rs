@@ -54,6 +54,15 @@ impl TimeWindow {
         Ok(TimeWindow { text: text.to_string(), start, end, setting })
     }
 
+    /// The window widened by `ns` at each end (kept within the recording's start and the
+    /// representable times): what positions are read through, so that a frame at the window's
+    /// edge still finds a fix before and after it ([`crate::input::ground_truth::positions_truth`]).
+    pub fn widened(&self, ns: u64) -> TimeWindow {
+        let earlier = |b: Bound| Bound { ns: b.ns.saturating_sub(ns), ..b };
+        let later = |b: Bound| Bound { ns: b.ns.saturating_add(ns), ..b };
+        TimeWindow { start: self.start.map(earlier), end: self.end.map(later), ..self.clone() }
+    }
+
     /// The window in log-time nanoseconds for a side whose first message is at `first`:
     /// `(start, end)`, `start <= t < end` (`None`: no end).
     pub fn resolve(&self, first: u64) -> (u64, Option<u64>) {
@@ -99,6 +108,10 @@ mod tests {
         let w = TimeWindow::parse("1700000000.25u..", Setting::QueryRange).unwrap();
         assert_eq!(w.resolve(5), (1_700_000_000_250_000_000, None));
         assert_eq!(TimeWindow::parse("..", Setting::QueryRange).unwrap().resolve(7), (0, None));
+        let w = TimeWindow::parse("1.5..3", Setting::ReferenceRange).unwrap().widened(2_000_000_000);
+        assert_eq!(w.resolve(10_000_000_000), (10_000_000_000, Some(15_000_000_000)));
+        let w = TimeWindow::parse("1700000000.25u..", Setting::QueryRange).unwrap().widened(250_000_000);
+        assert_eq!(w.resolve(5), (1_700_000_000_000_000_000, None));
         for bad in ["", "5", "a..b", "-1..2", "3..2", "2..2", "1.0000000001..", "1...2", "1e3..", ".5..", "1u..2u3"] {
             assert!(TimeWindow::parse(bad, Setting::QueryRange).is_err(), "{bad:?}");
         }
