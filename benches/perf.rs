@@ -12,8 +12,9 @@
 //!   breakdown, the wall time against 3x the limit kernel on the same matrix, and the peak RSS.
 //!   Data: `SEMSEQ_NORDLAND` or `../shared/data/nordland-64x32` next to the repository.
 //! - `scaling`: whole runs on synthetic drives of n = m frames (`SEMSEQ_BENCH_SIZES`, default
-//!   1000,3576,10000,20000); sizes above `SEMSEQ_BENCH_STREAM_FROM` (default 10000) run in
-//!   streaming mode (`--block-queries 256`).
+//!   1000,3576,10000,20000,30000,50000) at the default settings (`--method vanilla --no-rrd`;
+//!   streaming where the whole matrices exceed `--memory-budget`), each against the limit
+//!   kernel on the same n x n in the same bench run; with the peak RSS and the sidecar size.
 //! - `jpeg`: decoding 640x480 JPEGs to 64x32, full decode + resize against DCT-scaled decode.
 //! - `models`: `semseq attributes` (tract; decode, resize, inference and write) against
 //!   onnxruntime (Python, `tools/bench_onnxruntime.py`, inference alone and with Pillow's
@@ -244,12 +245,22 @@ struct RunFigures {
     wall: Duration,
     stages: String,
     peak_rss_mb: f64,
+    /// `whole matrix`, or `streaming, N-query blocks` as the run's log says.
+    mode: String,
 }
 
 fn whole_run(reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> RunFigures {
+    run_with(&["--preset", "openseqslam"], reference, query, out, extra)
+}
+
+/// `semseq -v run --method vanilla --no-rrd --force` with `preset` (e.g. `--preset openseqslam`,
+/// or nothing for the default) and `extra`.
+fn run_with(preset: &[&str], reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> RunFigures {
     let clock = Instant::now();
     let output = Command::new(semseq_bin())
-        .args(["-v", "run", "--preset", "openseqslam", "--method", "vanilla", "--no-rrd", "--force"])
+        .args(["-v", "run"])
+        .args(preset)
+        .args(["--method", "vanilla", "--no-rrd", "--force"])
         .arg("--reference")
         .arg(reference)
         .arg("--query")
@@ -266,7 +277,12 @@ fn whole_run(reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> RunF
     let after = |key: &str| stderr.lines().find_map(|l| l.split_once(key).map(|(_, v)| v.trim().to_string()));
     let stages = after("stages:").unwrap_or_default();
     let peak_rss_mb = after("peak RSS:").and_then(|v| v.trim_end_matches(" MB").parse().ok()).unwrap_or(f64::NAN);
-    RunFigures { wall, stages, peak_rss_mb }
+    let mode = match after("streaming in blocks of ") {
+        Some(v) => format!("streaming, {}-query blocks", v.split_whitespace().next().unwrap_or("?")),
+        None if extra.contains(&"--block-queries") => "streaming (--block-queries)".to_string(),
+        None => "whole matrix".to_string(),
+    };
+    RunFigures { wall, stages, peak_rss_mb, mode }
 }
 
 fn nordland_section(limit: f64) {
@@ -359,17 +375,42 @@ fn import(folder: &Path, out: &Path) {
     assert!(status.success());
 }
 
-fn scaling_section(limit: f64) {
+/// The limit kernel's time for all pairs of `n` x `m` random images, in tiles of 48 queries
+/// whose sums are only checksummed (no n x m output held): the time of the very D a run of
+/// that size computes, on this machine, in this bench run.
+fn limit_time(n: usize, m: usize) -> Duration {
+    let (n, m) = (n / 4 * 4, m / 48 * 48);
+    let refs = random_images(n, 1);
+    let queries = random_images(m, 2);
+    let clock = Instant::now();
+    let check: u64 = (0..m / 48)
+        .into_par_iter()
+        .map(|t| {
+            let sums = limit_kernel(&refs, &queries[t * 48 * PIXELS..(t + 1) * 48 * PIXELS], n, 48);
+            sums.iter().map(|&v| v as u64).sum::<u64>()
+        })
+        .sum();
+    let t = clock.elapsed();
+    assert!(check > 0);
+    t
+}
+
+/// Whole runs at the default settings (paper preset, no --block-queries: the whole matrix up to
+/// `--memory-budget`, 2 GiB, then streaming; pooled rows), `--method vanilla` (the synthetic
+/// drives have no scene attributes) and `--no-rrd`, against the limit kernel on the same n x m
+/// in the same bench run.
+fn scaling_section() {
     let sizes: Vec<usize> = std::env::var("SEMSEQ_BENCH_SIZES")
-        .unwrap_or_else(|_| "1000,3576,10000,20000".into())
+        .unwrap_or_else(|_| "1000,3576,10000,20000,30000,50000".into())
         .split(',')
         .map(|v| v.trim().parse().expect("SEMSEQ_BENCH_SIZES: numbers"))
         .collect();
-    let stream_from: usize =
-        std::env::var("SEMSEQ_BENCH_STREAM_FROM").ok().and_then(|v| v.parse().ok()).unwrap_or(10_001);
-    println!("== scaling: synthetic drives, n = m, openseqslam, vanilla, sidecars, no .rrd");
-    println!("| n = m | mode | wall s | D s | enhancement s | search s | write s | peak RSS MB | limit kernel s | wall / limit |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("== scaling: synthetic drives, n = m, default settings (paper, vanilla), sidecars, no .rrd");
+    println!(
+        "| n = m | mode | wall s | D s | enhancement s | search s | write s | peak RSS MB | query sidecar MB | \
+         limit kernel s | wall / limit |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for n in sizes {
         let dir = temp_dir(&format!("scaling-{n}"));
         synthetic_drive(&dir, n);
@@ -377,25 +418,25 @@ fn scaling_section(limit: f64) {
         import(&dir.join("query"), &dir.join("query.mcap"));
         let _ = std::fs::remove_dir_all(dir.join("reference"));
         let _ = std::fs::remove_dir_all(dir.join("query"));
-        let streaming = n >= stream_from;
-        let extra: &[&str] = if streaming { &["--block-queries", "256"] } else { &[] };
-        let f = whole_run(&dir.join("reference.mcap"), &dir.join("query.mcap"), &dir.join("out"), extra);
+        let t_limit = limit_time(n, n).as_secs_f64();
+        let f = run_with(&[], &dir.join("reference.mcap"), &dir.join("query.mcap"), &dir.join("out"), &[]);
         let stage = |name: &str| {
             f.stages
                 .split(", ")
                 .find_map(|p| p.strip_prefix(name).map(|v| v.trim().trim_end_matches(" s").to_string()))
                 .unwrap_or_default()
         };
-        let t_limit = (n * n) as f64 / limit;
+        let sidecar = std::fs::metadata(dir.join("out/query.semseq.mcap")).map(|m| m.len()).unwrap_or(0);
         println!(
-            "| {n} | {} | {:.2} | {} | {} | {} | {} | {:.0} | {:.3} | {:.1} |",
-            if streaming { "streaming, 256-query blocks" } else { "whole matrix" },
+            "| {n} | {} | {:.2} | {} | {} | {} | {} | {:.0} | {:.0} | {:.2} | {:.2} |",
+            f.mode,
             f.wall.as_secs_f64(),
             stage("D "),
             stage("enhancement "),
             stage("search "),
             stage("write "),
             f.peak_rss_mb,
+            sidecar as f64 / 1e6,
             t_limit,
             f.wall.as_secs_f64() / t_limit
         );
@@ -638,8 +679,7 @@ fn main() {
         nordland_section(l);
     }
     if on("scaling") {
-        let l = *limit.get_or_insert_with(|| limit_rate(3576));
-        scaling_section(l);
+        scaling_section();
     }
     if on("jpeg") {
         jpeg_section();

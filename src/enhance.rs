@@ -26,8 +26,12 @@
 //! arithmetic (one mean and deviation per segment and column); a fixed window in single precision
 //! is O(n m R), like OpenSeqSLAM, because only OpenSeqSLAM's own sequential single-precision sums
 //! reproduce its results; they run eight rows at a time with the same operations per row, so they
-//! stay bit-identical. [`enhance_naive`] is the direct two-pass twin. [`z_minimum`] and
-//! [`enhance_shifted`] split [`enhance`] into its two passes for the streaming mode.
+//! stay bit-identical. [`enhance_naive`] is the direct two-pass twin.
+//!
+//! [`enhance`] is [`z_scores`] then [`apply_shift`]. The search sums the z-scores before the
+//! shift and subtracts it from the sums afterwards ([`crate::search::Unshifted::shifted`]), so
+//! that the streaming mode and sharded runs, which know the global minimum only at the end,
+//! need a single pass over D.
 
 use rayon::prelude::*;
 
@@ -213,122 +217,79 @@ fn nan_min(values: impl Iterator<Item = f64>) -> f64 {
     values.filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min)
 }
 
-/// Contrast-enhanced matrix, parallel over query columns; results do not depend on the number
-/// of threads (each column is computed alone, and the global minimum is exact). O(n m) for
+/// The z-scores of every column of `d` (stage 3 before OpenSeqSLAM's global shift), in f32,
+/// and their smallest value (NaN ignored; `f64::INFINITY` if none): `DD` and `min(DD(:))` of
+/// `doContrastEnhancement.m`. Parallel over query columns; the result does not depend on the
+/// number of threads (each column is computed alone, and the minimum is exact). O(n m) for
 /// [`Arithmetic::Double`] and for segments; O(n m R) for a fixed window in single precision
 /// (OpenSeqSLAM's own sums, vectorised over rows).
-pub fn enhance(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> Matrix {
+///
+/// In [`Arithmetic::Single`] the z-scores are exact f32 (MATLAB's `single`); in
+/// [`Arithmetic::Double`] they are computed in f64 and stored rounded to f32, the precision the
+/// enhanced matrix has always been stored in. The global minimum of a matrix is the minimum of
+/// its blocks' minima, exactly, so the streaming mode and the shards take it block by block.
+pub fn z_scores(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> (Matrix, f64) {
     let n = d.n_ref;
-    let bounds = window_bounds(window, n);
     let mut out = Matrix::zeros(n, d.n_query);
     if n == 0 {
-        return out;
-    }
-    let half = match window {
-        Window::Fixed(r) => Some(r / 2),
-        Window::Segments(_) => None,
-    };
-    match arithmetic {
-        Arithmetic::Single => {
-            // z is exact in f32: keep it in `out`, then shift in place.
-            let min = out
-                .data
-                .par_chunks_mut(n)
-                .enumerate()
-                .map(|(q, dst)| {
-                    column_z_single(d.column(q), &bounds, half, zero, dst);
-                    nan_min(dst.iter().map(|&v| v as f64))
-                })
-                .reduce(|| f64::INFINITY, f64::min);
-            let shift = if min.is_finite() { min } else { 0.0 };
-            out.data.par_iter_mut().for_each(|v| *v = (*v as f64 - shift) as f32);
-        }
-        Arithmetic::Double => {
-            let min = (0..d.n_query)
-                .into_par_iter()
-                .map_init(
-                    || (Prefix::default(), vec![0f64; n]),
-                    |(p, z), q| {
-                        column_z(d.column(q), &bounds, zero, p, z);
-                        nan_min(z.iter().cloned())
-                    },
-                )
-                .reduce(|| f64::INFINITY, f64::min);
-            let shift = if min.is_finite() { min } else { 0.0 };
-            out.data.par_chunks_mut(n).enumerate().for_each_init(
-                || (Prefix::default(), vec![0f64; n]),
-                |(p, z), (q, dst)| {
-                    column_z(d.column(q), &bounds, zero, p, z);
-                    for (o, v) in dst.iter_mut().zip(z.iter()) {
-                        *o = (v - shift) as f32;
-                    }
-                },
-            );
-        }
-    }
-    out
-}
-
-/// The z-scores of every column of `d`, through `f(column, z)`: the first pass of [`enhance`]
-/// and of the streaming mode, which sees D one block of queries at a time.
-fn for_each_z(
-    d: &Matrix,
-    window: Window,
-    zero: ZeroVariance,
-    arithmetic: Arithmetic,
-    out: &mut Matrix,
-    f: impl Fn(&[f64], &mut [f32]) -> f64 + Sync,
-) -> f64 {
-    let n = d.n_ref;
-    if n == 0 {
-        return f64::INFINITY;
+        return (out, f64::INFINITY);
     }
     let bounds = window_bounds(window, n);
     let half = match window {
         Window::Fixed(r) => Some(r / 2),
         Window::Segments(_) => None,
     };
-    out.data
+    let min = out
+        .data
         .par_chunks_mut(n)
         .enumerate()
         .map_init(
-            || (Prefix::default(), vec![0f64; n], vec![0f32; n]),
-            |(p, z, zs), (q, dst)| {
+            || (Prefix::default(), vec![0f64; n]),
+            |(p, z), (q, dst)| {
                 match arithmetic {
-                    Arithmetic::Double => column_z(d.column(q), &bounds, zero, p, z),
-                    Arithmetic::Single => {
-                        column_z_single(d.column(q), &bounds, half, zero, zs);
-                        for (a, &b) in z.iter_mut().zip(zs.iter()) {
-                            *a = b as f64;
+                    Arithmetic::Single => column_z_single(d.column(q), &bounds, half, zero, dst),
+                    Arithmetic::Double => {
+                        column_z(d.column(q), &bounds, zero, p, z);
+                        for (o, &v) in dst.iter_mut().zip(z.iter()) {
+                            *o = v as f32;
                         }
                     }
                 }
-                f(z, dst)
+                nan_min(dst.iter().map(|&v| v as f64))
             },
         )
-        .reduce(|| f64::INFINITY, f64::min)
+        .reduce(|| f64::INFINITY, f64::min);
+    (out, min)
 }
 
-/// The smallest z-score (NaN ignored; infinity if none) over the columns of `d`: OpenSeqSLAM's
-/// `min(DD(:))` restricted to these columns. The global minimum of a matrix is the minimum of
-/// its blocks' minima, exactly.
-pub fn z_minimum(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> f64 {
-    let mut none = Matrix { n_ref: d.n_ref, n_query: d.n_query, data: vec![0.0; d.data.len()] };
-    for_each_z(d, window, zero, arithmetic, &mut none, |z, _| nan_min(z.iter().cloned()))
-}
-
-/// The enhanced columns of `d` after subtracting `shift` (the global minimum of
-/// [`z_minimum`], or 0 where that is not finite): bit for bit the columns [`enhance`] gives for
-/// the whole matrix.
-pub fn enhance_shifted(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic, shift: f64) -> Matrix {
-    let mut out = Matrix::zeros(d.n_ref, d.n_query);
-    for_each_z(d, window, zero, arithmetic, &mut out, |z, dst| {
-        for (o, v) in dst.iter_mut().zip(z) {
-            *o = (v - shift) as f32;
-        }
+/// OpenSeqSLAM's shift `min(DD(:))` from the minimum [`z_scores`] found: 0 where no z-score is
+/// finite (the matrix is then left as it is).
+pub fn shift_of(min: f64) -> f64 {
+    if min.is_finite() {
+        min
+    } else {
         0.0
-    });
-    out
+    }
+}
+
+/// One enhanced value from its z-score: `DD - min(DD(:))` rounded to f32 (exact before the
+/// rounding for single-precision z-scores, as MATLAB's `single` subtraction).
+#[inline]
+pub fn shifted(z: f32, shift: f64) -> f32 {
+    (z as f64 - shift) as f32
+}
+
+/// [`shifted`] on every value of `values`, in place, in parallel.
+pub fn apply_shift(values: &mut [f32], shift: f64) {
+    values.par_iter_mut().for_each(|v| *v = shifted(*v, shift));
+}
+
+/// Contrast-enhanced matrix: [`z_scores`], then OpenSeqSLAM's global shift ([`shift_of`],
+/// [`apply_shift`]).
+pub fn enhance(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> Matrix {
+    let (mut z, min) = z_scores(d, window, zero, arithmetic);
+    apply_shift(&mut z.data, shift_of(min));
+    z
 }
 
 /// The naive twin of [`enhance`]: the window's mean and standard deviation recomputed for every
@@ -365,9 +326,11 @@ pub fn enhance_naive(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic:
             };
         }
     }
-    let min = z.iter().cloned().filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min);
+    // The z-scores are stored in f32 ([`z_scores`]); the minimum and the shift are taken on them.
+    let z: Vec<f32> = z.iter().map(|&v| v as f32).collect();
+    let min = z.iter().map(|&v| v as f64).filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min);
     let shift = if min.is_finite() { min } else { 0.0 };
-    Matrix { n_ref: n, n_query: d.n_query, data: z.iter().map(|v| (v - shift) as f32).collect() }
+    Matrix { n_ref: n, n_query: d.n_query, data: z.iter().map(|&v| (v as f64 - shift) as f32).collect() }
 }
 
 #[cfg(test)]

@@ -410,6 +410,15 @@ pub enum Error {
         /// What is wrong, in words.
         reason: String,
     },
+    /// A partial output of a sharded run (`semseq run --query-shard K/N`) that `semseq merge`
+    /// cannot use: not a part, cut off, from another run, a shard missing or given twice.
+    #[error("shard part {path}: {reason}", path = display_path(.path))]
+    Part {
+        /// The part's directory.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
     /// Two runs given to `semseq diff` cannot be compared (e.g. different traversals or methods).
     #[error("{golden} and {actual} are not comparable: {reason}", golden = display_path(.golden), actual = display_path(.actual))]
     NotComparable {

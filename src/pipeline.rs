@@ -3,10 +3,10 @@
 
 use crate::descriptor::{distance_block, Descriptors, Distance, Prepared};
 use crate::difference::{difference_block, difference_matrix, Kernel, Packed};
-use crate::enhance::{enhance, enhance_shifted, z_minimum, Window};
+use crate::enhance::{apply_shift, shift_of, z_scores, Window};
 use crate::error::{Error, Result};
-use crate::params::{DifferenceScale, EnhanceParams, Params, SearchParams};
-use crate::search::{effective_ds, search_columns, search_full, Searched};
+use crate::params::{DifferenceScale, Params, SearchParams};
+use crate::search::{effective_ds, search_columns, search_raw, RawMatch, Searched, Unshifted};
 use crate::segment::{hmm, merge_short_runs, segments_from_labels, select};
 use crate::timing::StageTimes;
 use crate::types::{Candidate, GreyImage, Match, Matrix, Method, Segment};
@@ -111,8 +111,12 @@ pub fn choose_states(
 pub struct MethodResult {
     /// The method these results are for.
     pub method: Method,
-    /// The contrast-enhanced difference matrix (after OpenSeqSLAM's global-minimum shift).
+    /// The contrast-enhanced difference matrix (after OpenSeqSLAM's global-minimum shift; empty
+    /// in streaming mode).
     pub enhanced: Matrix,
+    /// OpenSeqSLAM's global shift `min(DD(:))` subtracted from the z-scores (0 when none is
+    /// finite).
+    pub shift: f64,
     /// One entry per query frame, in query order.
     pub matches: Vec<Match>,
     /// Per query frame, in query order, its best sequence candidates (`search.candidates`;
@@ -308,35 +312,55 @@ pub fn enhance_and_search(
     let mut results = Vec::with_capacity(methods.len());
     for &method in methods {
         let window = method_window(method, segmentation.as_ref(), params.enhance.window);
-        let clock = std::time::Instant::now();
-        let enhanced = enhance(&difference, window, params.enhance.zero_variance, params.enhance.arithmetic);
-        times.enhance += clock.elapsed();
-        log::info!("{}: contrast enhancement {:.2?}", method.name(), clock.elapsed());
-        let clock = std::time::Instant::now();
-        let Searched { matches, candidates } = search_full(&enhanced, &params.search);
-        times.search += clock.elapsed();
-        log::info!("{}: sequence search {:.2?}", method.name(), clock.elapsed());
-        results.push(MethodResult { method, enhanced, matches, candidates });
+        let (enhanced, shift, Searched { matches, candidates }) =
+            enhance_and_search_one(&difference, window, params, times);
+        log::info!("{}: contrast enhancement and sequence search done", method.name());
+        results.push(MethodResult { method, enhanced, shift, matches, candidates });
     }
     PipelineResult { difference, segmentation, methods: results }
 }
 
-/// The rows the streaming mode hands to its sink: for the queries `queries` (global indices),
-/// their difference rows, enhanced rows (one per method) and matches. `difference` and
-/// `enhanced` hold the columns `col0 ..` of the whole matrices.
+/// Stages 3 and 5 of one method on the whole matrix: the z-scores and their minimum
+/// ([`z_scores`]), the search on the z-scores ([`search_raw`]), then OpenSeqSLAM's global shift
+/// applied to the sums ([`Unshifted::shifted`]) and to the matrix ([`apply_shift`]): the same
+/// arithmetic as the streaming mode and the shards, which know the minimum only at the end.
+/// Returns the enhanced matrix, the shift and the matches; the times are added to `times`.
+pub fn enhance_and_search_one(
+    difference: &Matrix,
+    window: Window,
+    params: &Params,
+    times: &mut StageTimes,
+) -> (Matrix, f64, Searched) {
+    let e = &params.enhance;
+    let clock = std::time::Instant::now();
+    let (mut z, min) = z_scores(difference, window, e.zero_variance, e.arithmetic);
+    times.enhance += clock.elapsed();
+    let clock = std::time::Instant::now();
+    let raw = search_raw(&z, &params.search);
+    let shift = shift_of(min);
+    let searched = raw.shifted(shift, &params.search);
+    times.search += clock.elapsed();
+    let clock = std::time::Instant::now();
+    apply_shift(&mut z.data, shift);
+    times.enhance += clock.elapsed();
+    (z, shift, searched)
+}
+
+/// What the streaming mode hands to its sink for a block: for the queries `queries` (global
+/// indices), their difference rows, their z-scores before the global shift (one matrix per
+/// method; [`crate::enhance::z_scores`]) and their matches before the shift
+/// ([`Unshifted`]). `difference` and `z` hold the columns `col0 ..` of the whole matrices.
 pub struct StreamRows<'a> {
     /// The queries of this block (global indices).
     pub queries: std::ops::Range<usize>,
-    /// The global index of the first column held by `difference` and `enhanced`.
+    /// The global index of the first column held by `difference` and `z`.
     pub col0: usize,
     /// Difference columns `col0 ..`.
     pub difference: &'a Matrix,
-    /// Per method, enhanced columns `col0 ..`.
-    pub enhanced: Vec<&'a Matrix>,
-    /// Per method, the matches of `queries`, in order.
-    pub matches: Vec<&'a [Match]>,
-    /// Per method, the candidates of `queries`, in order.
-    pub candidates: Vec<&'a [Vec<Candidate>]>,
+    /// Per method, the z-score columns `col0 ..` (before OpenSeqSLAM's shift).
+    pub z: Vec<&'a Matrix>,
+    /// Per method, the matches of `queries` before the shift, in order.
+    pub matches: Vec<&'a [RawMatch]>,
 }
 
 impl StreamRows<'_> {
@@ -344,22 +368,22 @@ impl StreamRows<'_> {
     pub fn difference_row(&self, q: usize) -> &[f32] {
         self.difference.column(q - self.col0)
     }
-    /// The enhanced row of global query `q` for the `method`-th method.
-    pub fn enhanced_row(&self, method: usize, q: usize) -> &[f32] {
-        self.enhanced[method].column(q - self.col0)
+    /// The z-score row (before the shift) of global query `q` for the `method`-th method.
+    pub fn z_row(&self, method: usize, q: usize) -> &[f32] {
+        self.z[method].column(q - self.col0)
     }
 }
 
 /// Columns `col0 .. col0 + n_query` of a query-major matrix, growing at the right and trimmed
-/// at the left: the streaming mode's window over D or an enhanced matrix.
+/// at the left: the streaming mode's window over D or a z-score matrix.
 struct Columns {
     col0: usize,
     m: Matrix,
 }
 
 impl Columns {
-    fn new(n: usize) -> Self {
-        Columns { col0: 0, m: Matrix::zeros(n, 0) }
+    fn new(n: usize, col0: usize) -> Self {
+        Columns { col0, m: Matrix::zeros(n, 0) }
     }
     fn push(&mut self, block: &Matrix) {
         self.m.data.extend_from_slice(&block.data);
@@ -374,16 +398,64 @@ impl Columns {
     }
 }
 
-/// Stages 2-5 in streaming mode: D is computed in blocks of `block` queries and never held
-/// whole, so memory grows with n x (ds + block) rather than n x m.
+/// One method of a streamed run, before the global shift: its matches and candidates on the
+/// z-scores, and the smallest z-score of the columns it saw (NaN ignored; infinity if none).
+#[derive(Debug, Clone)]
+pub struct StreamedMethod {
+    /// The method.
+    pub method: Method,
+    /// Its matches and candidates before the shift.
+    pub raw: Unshifted,
+    /// The smallest z-score over the columns computed.
+    pub min: f64,
+}
+
+/// What [`run_streaming`] computed: the segmentation and, per method, the search before the
+/// global shift. [`Streamed::finish`] applies the shift.
+#[derive(Debug, Clone)]
+pub struct Streamed {
+    /// Present when a method needed it (semantic).
+    pub segmentation: Option<SegmentationResult>,
+    /// One per method, in the order asked.
+    pub methods: Vec<StreamedMethod>,
+}
+
+impl Streamed {
+    /// The matches after OpenSeqSLAM's global shift, the minimum of `min` over every part of the
+    /// run (the reduce step of a sharded run: each part's minimum, then the smallest): a
+    /// [`PipelineResult`] with empty matrices.
+    pub fn finish(self, min: &[f64], params: &Params) -> PipelineResult {
+        let methods = self
+            .methods
+            .into_iter()
+            .zip(min)
+            .map(|(m, &min)| {
+                let shift = shift_of(min);
+                let Searched { matches, candidates } = m.raw.shifted(shift, &params.search);
+                MethodResult { method: m.method, enhanced: Matrix::zeros(0, 0), shift, matches, candidates }
+            })
+            .collect();
+        PipelineResult { difference: Matrix::zeros(0, 0), segmentation: self.segmentation, methods }
+    }
+
+    /// Per method, the smallest z-score it saw.
+    pub fn minima(&self) -> Vec<f64> {
+        self.methods.iter().map(|m| m.min).collect()
+    }
+}
+
+/// Stages 2-5 in streaming mode, one pass over D: D is computed in blocks of `block` queries and
+/// never held whole, so memory grows with n x (ds + block) rather than n x m.
 ///
-/// Two passes over D: the first computes each block's enhanced z-scores only for OpenSeqSLAM's
-/// global minimum (`DD - min(DD(:))`, which every match depends on); the second recomputes the
-/// block, enhances it with that shift, keeps the last ds columns for the sequence search and
-/// hands every query whose sequence is complete to `sink`, in query order. Rows and matches are
-/// bit-identical to [`run_pipeline`]'s. The returned [`PipelineResult`] has the matches and the
-/// segmentation but empty matrices. `segmentation` ([`segment_reference`]) is needed only by
-/// [`Method::Semantic`].
+/// Each block's z-scores are computed ([`z_scores`]) and the last ds columns kept for the
+/// sequence search, which runs on the z-scores before OpenSeqSLAM's global shift
+/// ([`Unshifted`]); every query whose sequence is complete is handed to `sink`, in query
+/// order, with its rows before the shift. Only the queries `queries` are searched and handed
+/// over (a shard of a run, with the ds/2 columns of context it needs on each side; `0..m` for
+/// the whole run). The shift, the minimum of the blocks' minima, is applied by
+/// [`Streamed::finish`]: matches, candidates and (shifted) rows are bit-identical to
+/// [`run_pipeline`]'s, which does the same arithmetic. `segmentation`
+/// ([`segment_reference`]) is needed only by [`Method::Semantic`].
 #[allow(clippy::too_many_arguments)]
 pub fn run_streaming(
     inputs: DifferenceInputs,
@@ -391,31 +463,20 @@ pub fn run_streaming(
     methods: &[Method],
     params: &Params,
     block: usize,
+    queries: std::ops::Range<usize>,
     times: &mut StageTimes,
     mut sink: impl FnMut(StreamRows) -> Result<()>,
-) -> Result<PipelineResult> {
+) -> Result<Streamed> {
     check_streaming(methods, segmentation.as_ref(), block, params)?;
     let windows: Vec<Window> =
         methods.iter().map(|&method| method_window(method, segmentation.as_ref(), params.enhance.window)).collect();
     let source = BlockSource::new(inputs, params.difference.scale)?;
-    let blocks = source.blocks(block);
-    let shifts = z_shifts(&source, &blocks, &windows, &params.enhance, times);
-    let all = enhance_and_search_blocks(&source, &blocks, &windows, &shifts, params, times, &mut sink)?;
-    let methods = methods
-        .iter()
-        .zip(all)
-        .map(|(&method, Searched { matches, candidates })| MethodResult {
-            method,
-            enhanced: Matrix::zeros(0, 0),
-            matches,
-            candidates,
-        })
-        .collect();
-    Ok(PipelineResult { difference: Matrix::zeros(0, 0), segmentation, methods })
+    let (raw, minima) = stream_blocks(&source, &windows, block, queries, params, times, &mut sink)?;
+    let methods =
+        methods.iter().zip(raw).zip(minima).map(|((&method, raw), min)| StreamedMethod { method, raw, min }).collect();
+    Ok(Streamed { segmentation, methods })
 }
 
-/// The requests [`run_streaming`] refuses: a block of no query, the semantic method without the
-/// reference segmentation.
 /// The refusal of streaming with image-offset matching (streaming computes D with the plain
 /// kernel, block by block).
 pub fn streaming_with_offset() -> Error {
@@ -427,6 +488,8 @@ pub fn streaming_with_offset() -> Error {
     ])
 }
 
+/// The requests [`run_streaming`] refuses: a block of no query, image-offset matching, the
+/// semantic method without the reference segmentation.
 fn check_streaming(
     methods: &[Method],
     segmentation: Option<&SegmentationResult>,
@@ -485,12 +548,6 @@ impl BlockSource {
         }
     }
 
-    /// The blocks of at most `block` queries, `(first query, count)`, in query order.
-    fn blocks(&self, block: usize) -> Vec<(usize, usize)> {
-        let m = self.counts().1;
-        (0..m).step_by(block).map(|q0| (q0, block.min(m - q0))).collect()
-    }
-
     /// The columns `q0 .. q0 + count` of D, their time added to `times.difference`.
     fn block(&self, q0: usize, count: usize, times: &mut StageTimes) -> Matrix {
         let clock = std::time::Instant::now();
@@ -507,96 +564,83 @@ impl BlockSource {
     }
 }
 
-/// Pass 1 of [`run_streaming`]: per method, OpenSeqSLAM's global minimum of the enhanced
-/// z-scores over all blocks (the shift of `DD - min(DD(:))`, 0 when no z-score is finite).
-fn z_shifts(
+/// The one pass of [`run_streaming`] over the queries `queries` and their context: each block of
+/// D, its z-scores per method (their minimum kept), the last ds columns kept, the search of the
+/// queries whose sequence is complete, handed to `sink` in query order. Returns every method's
+/// search before the shift and its minimum z-score.
+fn stream_blocks(
     source: &BlockSource,
-    blocks: &[(usize, usize)],
     windows: &[Window],
-    e: &EnhanceParams,
-    times: &mut StageTimes,
-) -> Vec<f64> {
-    let mut minima = vec![f64::INFINITY; windows.len()];
-    for &(q0, count) in blocks {
-        let d = source.block(q0, count, times);
-        let clock = std::time::Instant::now();
-        for (min, &w) in minima.iter_mut().zip(windows) {
-            *min = min.min(z_minimum(&d, w, e.zero_variance, e.arithmetic));
-        }
-        times.enhance += clock.elapsed();
-    }
-    minima.iter().map(|&v| if v.is_finite() { v } else { 0.0 }).collect()
-}
-
-/// Pass 2 of [`run_streaming`]: recomputes each block of D, enhances it with the method's
-/// `shifts`, keeps the last ds columns, searches the queries whose sequence is complete and
-/// hands them to `sink`, in query order. Returns every method's matches and candidates.
-fn enhance_and_search_blocks(
-    source: &BlockSource,
-    blocks: &[(usize, usize)],
-    windows: &[Window],
-    shifts: &[f64],
+    block: usize,
+    queries: std::ops::Range<usize>,
     params: &Params,
     times: &mut StageTimes,
     sink: &mut impl FnMut(StreamRows) -> Result<()>,
-) -> Result<Vec<Searched>> {
+) -> Result<(Vec<Unshifted>, Vec<f64>)> {
     let ((n, m), e) = (source.counts(), &params.enhance);
     let h = effective_ds(params.search.ds) / 2;
-    let mut dcols = Columns::new(n);
-    let mut ecols: Vec<Columns> = windows.iter().map(|_| Columns::new(n)).collect();
-    let mut all: Vec<Searched> = windows.iter().map(|_| Searched::default()).collect();
-    let mut done = 0;
-    for &(q0, count) in blocks {
+    let (first, last) = (queries.start.min(m), queries.end.min(m));
+    // The columns the searches of `queries` read: h on each side.
+    let (lo, hi) = (first.saturating_sub(h), (last + h).min(m));
+    let mut dcols = Columns::new(n, lo);
+    let mut zcols: Vec<Columns> = windows.iter().map(|_| Columns::new(n, lo)).collect();
+    let mut all: Vec<Unshifted> = windows.iter().map(|_| Unshifted::default()).collect();
+    let mut minima = vec![f64::INFINITY; windows.len()];
+    let mut done = first;
+    if first == last {
+        return Ok((all, minima));
+    }
+    for q0 in (lo..hi).step_by(block) {
+        let count = block.min(hi - q0);
         let d = source.block(q0, count, times);
         let clock = std::time::Instant::now();
-        for ((cols, &w), &shift) in ecols.iter_mut().zip(windows).zip(shifts) {
-            cols.push(&enhance_shifted(&d, w, e.zero_variance, e.arithmetic, shift));
+        for ((cols, &w), min) in zcols.iter_mut().zip(windows).zip(minima.iter_mut()) {
+            let (z, block_min) = z_scores(&d, w, e.zero_variance, e.arithmetic);
+            *min = min.min(block_min);
+            cols.push(&z);
         }
         times.enhance += clock.elapsed();
         dcols.push(&d);
         let end = q0 + count;
         // Queries whose columns q - h ..= q + h are all in (or past the end of the traversal).
-        let ready = if end == m { m } else { end.saturating_sub(h) };
+        let ready = if end == hi { last } else { end.saturating_sub(h).min(last) };
         if ready <= done {
             continue;
         }
         let start = all[0].matches.len();
-        search_ready(&ecols, m, done..ready, &params.search, &mut all, times);
+        search_ready(&zcols, m, done..ready, &params.search, &mut all, times);
         let clock = std::time::Instant::now();
         sink(StreamRows {
             queries: done..ready,
             col0: dcols.col0,
             difference: &dcols.m,
-            enhanced: ecols.iter().map(|c| &c.m).collect(),
+            z: zcols.iter().map(|c| &c.m).collect(),
             matches: all.iter().map(|v| &v.matches[start..]).collect(),
-            candidates: all.iter().map(|v| &v.candidates[start..]).collect(),
         })?;
         times.write += clock.elapsed();
         done = ready;
         // Keep the columns the next searches read: from done - h on.
         dcols.trim(done.saturating_sub(h));
-        for c in &mut ecols {
+        for c in &mut zcols {
             c.trim(done.saturating_sub(h));
         }
     }
-    Ok(all)
+    Ok((all, minima))
 }
 
-/// The sequence search of the queries `ready` on each method's enhanced columns, appended to
-/// that method's matches and candidates; its time added to `times.search`.
+/// The sequence search of the queries `ready` on each method's z-score columns (before the
+/// shift), appended to that method's search; its time added to `times.search`.
 fn search_ready(
-    ecols: &[Columns],
+    zcols: &[Columns],
     m: usize,
     ready: std::ops::Range<usize>,
     params: &SearchParams,
-    all: &mut [Searched],
+    all: &mut [Unshifted],
     times: &mut StageTimes,
 ) {
     let clock = std::time::Instant::now();
-    for (cols, found) in ecols.iter().zip(all.iter_mut()) {
-        let Searched { matches, candidates } = search_columns(&cols.m, cols.col0, m, ready.clone(), params);
-        found.matches.extend(matches);
-        found.candidates.extend(candidates);
+    for (cols, found) in zcols.iter().zip(all.iter_mut()) {
+        found.extend(search_columns(&cols.m, cols.col0, m, ready.clone(), params));
     }
     times.search += clock.elapsed();
 }

@@ -47,6 +47,80 @@ impl FromIterator<(Match, Vec<Candidate>)> for Searched {
     }
 }
 
+/// A query's match before OpenSeqSLAM's global shift: the best start's sum and the best sum
+/// outside its uniqueness window, both of unshifted terms (see [`Unshifted`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawMatch {
+    /// 0-based index of the query frame.
+    pub query_index: usize,
+    /// The reference index the best start reports ([`Match::reference_index`]).
+    pub reference_index: Option<usize>,
+    /// `(best, second)`: the best start's sum and the best outside its window (`None` if every
+    /// start is in the window or NaN); `None` where the search is undefined.
+    pub sums: Option<(f64, Option<f64>)>,
+}
+
+/// A search on the z-scores before OpenSeqSLAM's global shift `DD - min(DD(:))`
+/// (`doContrastEnhancement.m`), as the streaming mode and sharded runs compute it, knowing the
+/// minimum only once every query column has been seen.
+///
+/// Every trajectory sums `ds + 1` terms (one per query column, `doFindMatches.m`; a term of
+/// the infinite row makes the sum infinite whatever the shift), so a sum of shifted terms is
+/// the sum of the unshifted ones minus `(ds + 1) x min`: [`Unshifted::shifted`] subtracts it
+/// from the best sum, the second best and every candidate's, and only then takes the ratio and
+/// the threshold. The starts are ranked on the unshifted sums (the same order in exact
+/// arithmetic). A whole-matrix run does the same, so both give the same bits.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Unshifted {
+    /// One per query, in query order.
+    pub matches: Vec<RawMatch>,
+    /// Per query, its candidates with unshifted sums as scores.
+    pub candidates: Vec<Vec<Candidate>>,
+}
+
+impl Unshifted {
+    /// The matches and candidates after the global shift `shift` (the minimum z-score, or 0:
+    /// [`crate::enhance::shift_of`]): ratio `(best - k shift) / (second - k shift)` with k =
+    /// ds + 1 terms per trajectory, accepted at most `params.threshold`; every candidate's
+    /// score `sum - k shift`. With `shift` 0 the sums are the scores unchanged.
+    pub fn shifted(self, shift: f64, params: &SearchParams) -> Searched {
+        let k = (effective_ds(params.ds) + 1) as f64;
+        let total = k * shift;
+        let matches = self
+            .matches
+            .iter()
+            .map(|m| {
+                let score = m
+                    .sums
+                    .and_then(|(best, second)| second.map(|s2| (best - total) / (s2 - total)))
+                    .filter(|r| !r.is_nan());
+                Match {
+                    query_index: m.query_index,
+                    reference_index: m.sums.and(m.reference_index),
+                    score,
+                    accepted: score.is_some_and(|r| r <= params.threshold),
+                }
+            })
+            .collect();
+        let candidates = self
+            .candidates
+            .into_iter()
+            .map(|list| {
+                list.into_iter()
+                    .map(|c| Candidate { reference_index: c.reference_index, score: c.score - total })
+                    .collect()
+            })
+            .collect();
+        Searched { matches, candidates }
+    }
+
+    /// Append another block of queries (the next in query order).
+    pub fn extend(&mut self, other: Unshifted) {
+        self.matches.extend(other.matches);
+        self.candidates.extend(other.candidates);
+    }
+}
+
 /// The sequence length OpenSeqSLAM actually uses: ds rounded up to even.
 pub fn effective_ds(ds: usize) -> usize {
     ds + ds % 2
@@ -504,8 +578,9 @@ fn best_velocity(dd: &Matrix, first: usize, s: usize, offsets: &[Vec<usize>]) ->
     argmin(sums.enumerate()).map_or(0, |(k, _)| k)
 }
 
-/// The match of query q from its scores; `velocity(s)` gives the best velocity at start s.
-/// Also the best start and its score (`None` when every score is NaN).
+/// The match of query q from its scores (sums of unshifted terms, see [`Unshifted`]);
+/// `velocity(s)` gives the best velocity at start s. Also the best start and its score (`None`
+/// when every score is NaN).
 fn match_from_scores(
     q: usize,
     scores: &[f64],
@@ -513,23 +588,20 @@ fn match_from_scores(
     offsets: &[Vec<usize>],
     n: usize,
     params: &SearchParams,
-) -> (Match, Option<(usize, f64)>) {
-    let none = Match { query_index: q, reference_index: None, score: None, accepted: false };
+) -> (RawMatch, Option<(usize, f64)>) {
+    let none = RawMatch { query_index: q, reference_index: None, sums: None };
     let Some((s, min)) = first_argmin(&[scores]) else {
         return (none, None);
     };
     let lo = s.saturating_sub(params.exclusion_radius);
     let hi = (s + params.exclusion_radius).min(scores.len() - 1);
-    let outside = first_argmin(&[&scores[..lo], &scores[hi + 1..]]);
-    let ratio = outside.map(|(_, min2)| min / min2).filter(|r| !r.is_nan());
+    let outside = first_argmin(&[&scores[..lo], &scores[hi + 1..]]).map(|(_, v)| v);
     let ds = offsets[0].len() - 1;
     let reference_index = match params.reported_index {
         ReportedIndex::OpenSeqSlam => Some(s + ds / 2),
         ReportedIndex::TrajectoryCentre => Some(s + offsets[velocity(s)][ds / 2]).filter(|&r| r < n),
     };
-    let m =
-        Match { query_index: q, reference_index, score: ratio, accepted: ratio.is_some_and(|r| r <= params.threshold) };
-    (m, Some((s, min)))
+    (RawMatch { query_index: q, reference_index, sums: Some((min, outside)) }, Some((s, min)))
 }
 
 /// [`match_from_scores`] the plain way, for [`search_naive`].
@@ -679,7 +751,12 @@ pub fn search(dd: &Matrix, params: &SearchParams) -> Vec<Match> {
 /// [`search`] with the best sequence candidates of every query (`params.candidates` of them at
 /// most; see the module documentation): what a run writes.
 pub fn search_full(dd: &Matrix, params: &SearchParams) -> Searched {
-    search_columns_full(SearchKernel::detect(), dd, 0, dd.n_query, 0..dd.n_query, params)
+    search_raw(dd, params).shifted(0.0, params)
+}
+
+/// [`search_full`] on z-scores before the global shift, which [`Unshifted::shifted`] applies.
+pub fn search_raw(dd: &Matrix, params: &SearchParams) -> Unshifted {
+    search_columns_raw(SearchKernel::detect(), dd, 0, dd.n_query, 0..dd.n_query, params)
 }
 
 /// [`search`] with the given kernel. Panics if the kernel is not available on this CPU.
@@ -697,8 +774,8 @@ pub fn search_columns(
     m: usize,
     queries: std::ops::Range<usize>,
     params: &SearchParams,
-) -> Searched {
-    search_columns_full(SearchKernel::detect(), dd, col0, m, queries, params)
+) -> Unshifted {
+    search_columns_raw(SearchKernel::detect(), dd, col0, m, queries, params)
 }
 
 /// [`search_columns`] with the given kernel, the matches only. Panics if the kernel is not
@@ -724,6 +801,19 @@ pub fn search_columns_full(
     queries: std::ops::Range<usize>,
     params: &SearchParams,
 ) -> Searched {
+    search_columns_raw(kernel, dd, col0, m, queries, params).shifted(0.0, params)
+}
+
+/// [`search_columns_full`] before the global shift ([`Unshifted`]): what the streaming mode
+/// and the shards of a run compute. Panics if the kernel is not available on this CPU.
+pub fn search_columns_raw(
+    kernel: SearchKernel,
+    dd: &Matrix,
+    col0: usize,
+    m: usize,
+    queries: std::ops::Range<usize>,
+    params: &SearchParams,
+) -> Unshifted {
     assert!(kernel.supported(), "{} is not available on this CPU", kernel.name());
     let offsets = trajectory_offsets(params);
     let ds = effective_ds(params.ds);
@@ -736,7 +826,7 @@ pub fn search_columns_full(
             || (Scratch::default(), Vec::new()),
             |(b, pool), q| {
                 if !range.contains(&q) || n == 0 {
-                    return (Match { query_index: q, reference_index: None, score: None, accepted: false }, Vec::new());
+                    return (RawMatch { query_index: q, reference_index: None, sums: None }, Vec::new());
                 }
                 start_scores(kernel, dd, col0, q, &plan, b);
                 let first = q - ds / 2 - col0;
@@ -750,7 +840,7 @@ pub fn search_columns_full(
             },
         )
         .unzip();
-    Searched { matches, candidates }
+    Unshifted { matches, candidates }
 }
 
 /// The naive twin of [`search`]: builds OpenSeqSLAM's `[DD; inf]` explicitly and evaluates

@@ -78,6 +78,14 @@ pub enum Setting {
     NoRrd,
     /// [`RunConfig::block_queries`](crate::command::run::RunConfig::block_queries), the streaming mode.
     BlockQueries,
+    /// `--difference-rows`.
+    DifferenceRows,
+    /// `--memory-budget`.
+    MemoryBudget,
+    /// `--query-shard`.
+    QueryShard,
+    /// The part directories of `semseq merge`.
+    Parts,
     /// [`RunConfig::matrix_images`](crate::command::run::RunConfig::matrix_images).
     MatrixImages,
     /// [`RunConfig::matched_images`](crate::command::run::RunConfig::matched_images).
@@ -194,6 +202,10 @@ impl Setting {
             Setting::Force => "force",
             Setting::NoRrd => "rrd = false",
             Setting::BlockQueries => "block_queries",
+            Setting::DifferenceRows => "difference_rows",
+            Setting::MemoryBudget => "memory_budget",
+            Setting::QueryShard => "query_shard",
+            Setting::Parts => "parts",
             Setting::MatrixImages => "matrix_images",
             Setting::MatchedImages => "matched_images",
             Setting::MatchedImageMaxSide => "matched_images.max_side",

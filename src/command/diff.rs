@@ -14,7 +14,10 @@
 //!   counted; one only in GOLDEN is a difference;
 //! - the segment label of every reference frame and the segment boundaries exactly (the
 //!   posterior within `score_tolerance`);
-//! - the difference matrix and every enhanced matrix: shape exactly, values within
+//! - the difference matrix and every enhanced matrix (what both sides have: full rows against
+//!   full rows, pooled against pooled by the same factor, or full rows pooled to compare with the
+//!   other side's pooled ones, [`crate::output::rows`]; a side that wrote no rows,
+//!   `--difference-rows none`, is reported and not counted): shape exactly, values within
 //!   `matrix_tolerance`, relative: `|a - b| <= tol * max(1, |a|, |b|)`; NaN equals NaN. The
 //!   matrices are rebuilt from the per-query row channels (protobuf `semseq.DifferenceRow`,
 //!   or JSON as semseq 0.1 wrote them, so goldens of either version compare); a
@@ -34,6 +37,7 @@ use crate::display::Escaped;
 use crate::error::{Error, Result};
 use crate::format::{run_keys, PlaceCandidates, PlaceMatch, SegmentBoundary, SegmentLabel};
 use crate::input::outdir::{read_output, MatrixRecord, Output, Role};
+use crate::output::rows::RowShape;
 
 /// A `semseq diff` request.
 #[derive(Debug, Clone)]
@@ -227,9 +231,10 @@ pub fn compare(golden: &Output, actual: &Output, cfg: &DiffConfig) -> DiffReport
     if golden.boundaries.is_some() || actual.boundaries.is_some() {
         sections.push(compare_boundaries(golden.boundaries.as_deref(), actual.boundaries.as_deref(), cfg));
     }
+    let (gs, as_) = (row_shape(golden), row_shape(actual));
     let names: BTreeSet<&String> = golden.matrices.keys().chain(actual.matrices.keys()).collect();
     for n in names {
-        sections.push(compare_matrix(n, golden.matrices.get(n), actual.matrices.get(n), cfg));
+        sections.push(compare_rows(n, (golden.matrices.get(n), gs), (actual.matrices.get(n), as_), cfg));
     }
     let differences = sections.iter().filter(|s| !s.equal).count();
     DiffReport {
@@ -279,21 +284,25 @@ fn compare_metadata(golden: &Output, actual: &Output, cfg: &DiffConfig) -> Secti
     let (g, a) = (metadata_entries(golden, &cfg.ignore_metadata), metadata_entries(actual, &cfg.ignore_metadata));
     let keys: BTreeSet<&String> = g.keys().chain(a.keys()).collect();
     let absent = "(absent)".to_string();
-    let differing: Vec<String> = keys
+    let show = |k: &String| format!("{k}: {} -> {}", g.get(k).unwrap_or(&absent), a.get(k).unwrap_or(&absent));
+    let differing: Vec<String> =
+        keys.iter().filter(|k| g.get(**k) != a.get(**k) && !ROW_KEYS.contains(&k.as_str())).map(|k| show(k)).collect();
+    let shaping: Vec<String> = keys
         .iter()
-        .filter(|k| g.get(**k) != a.get(**k))
-        .map(|k| format!("{k}: {} -> {}", g.get(*k).unwrap_or(&absent), a.get(*k).unwrap_or(&absent)))
+        .filter(|k| g.get(**k) != a.get(**k) && ROW_KEYS.contains(&k.as_str()))
+        .map(|k| format!("{} (how rows are written: not counted)", show(k)))
         .collect();
     let summary = if differing.is_empty() {
         format!("{} entries equal (parameters field by field)", keys.len())
     } else {
         format!("{} of {} entries differ", differing.len(), keys.len())
     };
+    let equal = differing.is_empty();
     Section::new(
         "metadata",
-        differing.is_empty(),
+        equal,
         summary,
-        differing.into_iter().take(cfg.examples.max(1) * 4).collect(),
+        differing.into_iter().take(cfg.examples.max(1) * 4).chain(shaping).collect(),
     )
 }
 
@@ -595,6 +604,58 @@ pub fn element_equal(a: f32, b: f32, tol: f64) -> bool {
     (a - b).abs() <= tol * 1f64.max(a.abs()).max(b.abs())
 }
 
+/// The rows a side wrote, from its metadata (full rows when it says nothing).
+fn row_shape(o: &Output) -> RowShape {
+    o.metadata.as_ref().and_then(RowShape::from_metadata).unwrap_or(RowShape::Full)
+}
+
+/// The metadata entries that shape the rows, not the results: reported, not counted.
+const ROW_KEYS: [&str; 4] = ["difference_rows", "difference_row_pool", "block_queries", "streaming"];
+
+/// [`compare_matrix`] on what both sides have (see the module docs).
+fn compare_rows(
+    name: &str,
+    (golden, gs): (Option<&MatrixRecord>, RowShape),
+    (actual, as_): (Option<&MatrixRecord>, RowShape),
+    cfg: &DiffConfig,
+) -> Section {
+    let title = format!("{name} matrix");
+    let pooled = |m: &MatrixRecord, factor: usize| {
+        let data: Vec<f32> =
+            m.data.chunks(m.width.max(1)).flat_map(|row| crate::output::rows::min_pool(row, factor)).collect();
+        MatrixRecord { width: m.width.div_ceil(factor), height: m.height, data }
+    };
+    match (gs, as_) {
+        (RowShape::None, _) | (_, RowShape::None) => {
+            let side = if gs == RowShape::None { "GOLDEN" } else { "ACTUAL" };
+            Section::new(title, true, format!("not compared: {side} wrote no rows (not counted)"), Vec::new())
+        }
+        (RowShape::Full, RowShape::Pooled { factor }) => match golden {
+            Some(g) => {
+                let mut s = compare_matrix(name, Some(&pooled(g, factor)), actual, cfg);
+                s.summary = format!("{} (GOLDEN's full rows pooled by {factor})", s.summary);
+                s
+            }
+            None => compare_matrix(name, None, actual, cfg),
+        },
+        (RowShape::Pooled { factor }, RowShape::Full) => match actual {
+            Some(a) => {
+                let mut s = compare_matrix(name, golden, Some(&pooled(a, factor)), cfg);
+                s.summary = format!("{} (ACTUAL's full rows pooled by {factor})", s.summary);
+                s
+            }
+            None => compare_matrix(name, golden, None, cfg),
+        },
+        (RowShape::Pooled { factor: f }, RowShape::Pooled { factor: g }) if f != g => Section::new(
+            title,
+            true,
+            format!("not compared: rows pooled by {f} in GOLDEN, by {g} in ACTUAL (not counted)"),
+            Vec::new(),
+        ),
+        _ => compare_matrix(name, golden, actual, cfg),
+    }
+}
+
 fn compare_matrix(
     name: &str,
     golden: Option<&MatrixRecord>,
@@ -797,5 +858,33 @@ mod tests {
         let r = compare(&output(), &a, &cfg());
         let names: Vec<&str> = r.sections.iter().filter(|s| !s.equal).map(|s| s.name.as_str()).collect();
         assert_eq!(names, vec!["semantic matches", "difference matrix"]);
+    }
+
+    #[test]
+    fn full_rows_are_pooled_to_compare_with_pooled_ones() {
+        let golden = output();
+        let mut actual = output();
+        let meta = actual.metadata.as_mut().unwrap();
+        meta.insert("difference_rows".into(), "pooled".into());
+        meta.insert("difference_row_pool".into(), "2".into());
+        // Rows of 3 values pooled by 2: the smallest of (0, 1), then 2 alone.
+        let data = (0..4).flat_map(|q| [(3 * q) as f32 * 10.0, (3 * q + 2) as f32 * 10.0]).collect();
+        actual.matrices.insert("difference".into(), MatrixRecord { width: 2, height: 4, data });
+        let r = compare(&golden, &actual, &cfg());
+        assert!(r.equal, "{r}");
+        let m = r.sections.iter().find(|s| s.name == "difference matrix").unwrap();
+        assert!(m.summary.contains("GOLDEN's full rows pooled by 2"), "{}", m.summary);
+        let meta = r.sections.iter().find(|s| s.name == "metadata").unwrap();
+        assert!(meta.examples.iter().any(|e| e.contains("difference_rows") && e.contains("not counted")));
+        // A pooled value that differs is found.
+        actual.matrices.get_mut("difference").unwrap().data[3] = 1.0;
+        assert!(!compare(&golden, &actual, &cfg()).equal);
+        // No rows on one side: not compared, not counted.
+        let mut none = output();
+        none.metadata.as_mut().unwrap().insert("difference_rows".into(), "none".into());
+        none.matrices.clear();
+        let r = compare(&golden, &none, &cfg());
+        assert!(r.equal, "{r}");
+        assert!(r.sections.iter().any(|s| s.summary.contains("ACTUAL wrote no rows")), "{r}");
     }
 }

@@ -10,6 +10,7 @@
 //! - [`attributes`]: `semseq attributes`, a scene-attribute model run over a recording.
 //! - [`descriptors`]: `semseq descriptors`, a descriptor model run over a recording.
 //! - [`layout`]: `semseq layout`, the Foxglove layout of a run's sidecars.
+//! - [`merge`]: `semseq merge`, the parts of a sharded run (`run --query-shard`) assembled.
 //!
 //! [`request`] is what `run` and `sweep` share: the request ([`RunConfig`](request::RunConfig)),
 //! reading both traversals and segmenting the reference.
@@ -21,6 +22,7 @@ pub mod eval;
 pub mod import;
 pub mod info;
 pub mod layout;
+pub mod merge;
 pub mod request;
 pub mod run;
 pub mod sweep;

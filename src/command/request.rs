@@ -76,6 +76,16 @@ pub struct RunConfig {
     /// Streaming mode (`--block-queries N`): D in blocks of N queries, never held whole; no
     /// .rrd is written.
     pub block_queries: Option<usize>,
+    /// `--difference-rows`: the D and enhanced rows of the query sidecar, full, pooled for
+    /// display (the default; [`crate::output::rows`]) or none.
+    pub difference_rows: crate::output::rows::RowsMode,
+    /// `--query-shard K/N`: compute only the queries of shard K of N (with the ds/2 columns of
+    /// context each side) and write a partial OUT_DIR for `semseq merge`
+    /// ([`crate::output::part`]); `None`: the whole run.
+    pub query_shard: Option<(usize, usize)>,
+    /// `--memory-budget`: the whole-matrix mode's estimated memory (bytes) above which a run
+    /// without `--block-queries` streams ([`whole_matrix_bytes`]).
+    pub memory_budget: u64,
     /// `--matrix-images`: also write D and the enhanced matrices whole, as one `32FC1`
     /// `foxglove.RawImage` each (the rows hold the same values); not with streaming.
     pub matrix_images: bool,
@@ -89,6 +99,18 @@ pub struct RunConfig {
     /// `--descriptor`: D from learned per-frame descriptors instead of SeqSLAM's pixel
     /// differences; `None`: the pixel differences (both presets).
     pub descriptors: Option<DescriptorConfig>,
+}
+
+/// Default `--memory-budget`: 2 GiB, a laptop's share for one run.
+pub const DEFAULT_MEMORY_BUDGET: u64 = 2 << 30;
+
+/// The block size of streaming chosen by `--memory-budget` (the `--block-queries` default).
+pub const AUTO_BLOCK_QUERIES: usize = 256;
+
+/// The memory the whole-matrix mode holds for n reference x m query frames and `methods`
+/// methods: D and one enhanced matrix per method, f32 each (the inputs and outputs come on top).
+pub fn whole_matrix_bytes(n: usize, m: usize, methods: usize) -> u64 {
+    4 * n as u64 * m as u64 * (1 + methods as u64)
 }
 
 /// Where a run's descriptors come from and how they are compared (`--descriptor`,
@@ -158,6 +180,9 @@ impl RunConfig {
             rrd_max_side: DEFAULT_RRD_MAX_SIDE,
             force: false,
             block_queries: None,
+            difference_rows: crate::output::rows::RowsMode::default(),
+            memory_budget: DEFAULT_MEMORY_BUDGET,
+            query_shard: None,
             matrix_images: false,
             matched_images: None,
             compression: None,
@@ -219,6 +244,9 @@ impl RunConfig {
                 " (streaming) holds no whole matrix and writes no .rrd: add ",
                 Setting::NoRrd
             ]));
+        }
+        if let Some((k, n)) = self.query_shard {
+            self.validate_shard(k, n)?;
         }
         if let SourceCrop::Rect([x0, y0, x1, y1]) = self.source_crop {
             if x1 < x0 || y1 < y0 {
@@ -283,6 +311,45 @@ impl RunConfig {
         }
         Ok(())
     }
+}
+
+impl RunConfig {
+    /// `--query-shard K/N`: K below N, and nothing a part cannot hold (the .rrd and the matrix
+    /// images need the whole matrix; thumbnails and embedded copies are not carried by parts).
+    fn validate_shard(&self, k: usize, n: usize) -> Result<()> {
+        if n == 0 || k >= n {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::QueryShard,
+                format!(" {k}/{n}: expected K/N with 0 <= K < N (the shards of N are 0 .. N-1)")
+            ]));
+        }
+        let refuse = |what: Setting, why: &str| {
+            Err(Error::InvalidSetting(crate::msg![Setting::QueryShard, " writes a partial output ", why, what]))
+        };
+        if self.rrd {
+            return refuse(Setting::NoRrd, "and no .rrd (it needs the whole matrix): add ");
+        }
+        if self.matrix_images {
+            return refuse(Setting::MatrixImages, "and never holds the whole matrix: it cannot write ");
+        }
+        if self.matched_images.is_some() {
+            return refuse(Setting::MatchedImages, "without thumbnails: it cannot write ");
+        }
+        if self.embed {
+            return refuse(Setting::Embed, "of sidecars: it does not apply to ");
+        }
+        if self.params.difference.offset > 0 {
+            return Err(crate::pipeline::streaming_with_offset());
+        }
+        Ok(())
+    }
+}
+
+/// The query range of shard `k` of `n` over `m` queries: `k m / n .. (k + 1) m / n`, so that the
+/// shards are contiguous, cover every query once, and differ in size by one at most.
+pub fn shard_queries(k: usize, n: usize, m: usize) -> std::ops::Range<usize> {
+    let at = |k: usize| (k as u128 * m as u128 / n.max(1) as u128) as usize;
+    at(k)..at(k + 1)
 }
 
 /// The reference segmentation `cfg` asks for, `None` without the semantic method: the

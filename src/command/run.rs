@@ -17,12 +17,13 @@ use crate::input::ground_truth;
 use crate::input::traversal::ImageMessages;
 use crate::input::{InputSpec, Traversal};
 use crate::output::commit::Target;
+use crate::output::rows::RowShape;
 use crate::output::sidecar::{self, ChunkCompression};
 use crate::output::thumbnail::{FrameSource, Thumbnails};
 use crate::params::Params;
 use crate::pipeline::{
     difference_of, enhance_and_search, run_streaming, DifferenceInputs, PipelineResult, SegmentationResult,
-    SegmentationSource,
+    SegmentationSource, StreamRows,
 };
 use crate::timing::{peak_rss_bytes, StageTimes};
 use crate::types::{Match, Method};
@@ -57,6 +58,9 @@ pub struct RunReport {
     pub attributes: Option<String>,
     /// What D was computed from, with descriptors (`--descriptor`).
     pub difference_source: Option<String>,
+    /// `--query-shard K/N`: (K, N, the shard's queries); the result then holds no matches (they
+    /// are final only once `semseq merge` has every part).
+    pub shard: Option<(usize, usize, std::ops::Range<usize>)>,
 }
 
 /// FNV-1a, for a recording id that depends on the inputs only.
@@ -105,6 +109,7 @@ fn position_truth_metadata(cfg: &RunConfig, mut m: BTreeMap<String, String>) -> 
 
 fn run_metadata(
     cfg: &RunConfig,
+    plan: &RunPlan,
     reference: &Traversal,
     query: &Traversal,
     segmentation: Option<&SegmentationResult>,
@@ -165,7 +170,7 @@ fn run_metadata(
             }
         }
     }
-    m.extend(output_options(cfg));
+    m.extend(output_options(cfg, plan));
     let mut put = |k: &str, v: String| {
         m.insert(k.to_string(), v);
     };
@@ -194,11 +199,18 @@ fn run_metadata(
 
 /// The metadata of the options that shape the outputs but not the matches, each only when given
 /// (a run without them keeps the metadata it always had).
-fn output_options(cfg: &RunConfig) -> Vec<(String, String)> {
+fn output_options(cfg: &RunConfig, plan: &RunPlan) -> Vec<(String, String)> {
     let mut v = Vec::new();
+    // As asked (a shard streams whatever it was asked, and records what the one-process run
+    // of the same request would).
     if let Some(b) = cfg.block_queries {
         v.push(("block_queries".to_string(), b.to_string()));
     }
+    if plan.auto_streaming {
+        v.push(("block_queries".to_string(), super::request::AUTO_BLOCK_QUERIES.to_string()));
+        v.push(("streaming".to_string(), "memory-budget".to_string()));
+    }
+    v.extend(plan.rows.metadata());
     if cfg.matrix_images {
         v.push(("matrix_images".to_string(), "true".to_string()));
     }
@@ -237,8 +249,20 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
         preprocess: reference.preprocess_time + query.preprocess_time,
         ..StageTimes::default()
     };
-    let sides = Sides { cfg, reference: &reference, query: &query, staging: target.staging() };
-    let (result, meta) = match cfg.block_queries {
+    let plan = RunPlan::new(cfg, reference.log_times.len(), query.log_times.len())?;
+    let sides = Sides { cfg, plan: &plan, reference: &reference, query: &query, staging: target.staging() };
+    if let Some((k, count)) = cfg.query_shard {
+        let block = plan.block.unwrap_or(super::request::AUTO_BLOCK_QUERIES);
+        let (result, queries) = sides.write_shard(k, count, block, &mut stages)?;
+        log::info!("stages: {stages}");
+        let files = crate::output::part::part_files();
+        target.commit(&files)?;
+        created.keep();
+        let mut report = RunReport::new(cfg, reference, query, result, Vec::new(), files, stages);
+        report.shard = Some((k, count, queries));
+        return Ok(report);
+    }
+    let (result, meta) = match plan.block {
         None => sides.match_whole(&mut stages)?,
         Some(block) => sides.match_streaming(block, &mut stages)?,
     };
@@ -246,7 +270,7 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     let evaluations = evaluate_methods(&result, truth.as_ref(), &cfg.params);
     let mut files = vec![REFERENCE_SIDECAR.to_string(), QUERY_SIDECAR.to_string()];
     log::info!("MCAP outputs written: {:.2?}", stages.write);
-    if cfg.rrd {
+    if plan.rrd {
         let clock = std::time::Instant::now();
         write_rrd(cfg, &sides.staging.join(RRD_FILE), &reference, &query, &result, truth.as_ref(), &evaluations)?;
         log::info!("Rerun recording written: {:.2?}", clock.elapsed());
@@ -304,9 +328,80 @@ fn difference_inputs<'a>(cfg: &RunConfig, reference: &'a Traversal, query: &'a T
     }
 }
 
+/// How a run goes, once the frame counts are known: whole matrix or streaming, which rows it
+/// writes, whether it writes the .rrd.
+#[derive(Debug, Clone)]
+pub struct RunPlan {
+    /// Streaming with blocks of this many queries (`--block-queries`, or chosen by
+    /// `--memory-budget`); `None`: the whole matrix.
+    pub block: Option<usize>,
+    /// Streaming was chosen because the whole matrices would exceed `--memory-budget`.
+    pub auto_streaming: bool,
+    /// The rows of the query sidecar.
+    pub rows: crate::output::rows::RowShape,
+    /// Whether the Rerun recording is written.
+    pub rrd: bool,
+}
+
+impl RunPlan {
+    /// The plan of `cfg` for n reference and m query frames. A run without `--block-queries`
+    /// whose whole matrices ([`super::request::whole_matrix_bytes`]) exceed `--memory-budget`
+    /// streams, without the .rrd (it shows the whole matrices; a warning says so); it refuses
+    /// what needs the whole matrices (`--matrix-images`, `--offset-search`).
+    pub fn new(cfg: &RunConfig, n: usize, m: usize) -> Result<RunPlan> {
+        use crate::setting::Setting;
+        let rows = crate::output::rows::RowShape::new(cfg.difference_rows, n);
+        let need = super::request::whole_matrix_bytes(n, m, cfg.methods.len());
+        if cfg.block_queries.is_some() || need <= cfg.memory_budget {
+            return Ok(RunPlan { block: cfg.block_queries, auto_streaming: false, rows, rrd: cfg.rrd });
+        }
+        let over = format!(
+            " (the whole matrices of {n} x {m} frames take {}, over {} bytes)",
+            human_bytes(need),
+            cfg.memory_budget
+        );
+        if cfg.matrix_images {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::MatrixImages,
+                " needs the whole matrices",
+                over,
+                ": raise ",
+                Setting::MemoryBudget
+            ]));
+        }
+        if cfg.params.difference.offset > 0 {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::OffsetSearch,
+                " needs the whole matrix",
+                over,
+                ": raise ",
+                Setting::MemoryBudget
+            ]));
+        }
+        if cfg.rrd {
+            log::warn!(
+                "streaming{over}: no Rerun recording is written (it shows the whole matrices); raise \
+                 --memory-budget to write it, or pass --no-rrd to silence this"
+            );
+        }
+        log::info!("streaming in blocks of {} queries{over}", super::request::AUTO_BLOCK_QUERIES);
+        Ok(RunPlan { block: Some(super::request::AUTO_BLOCK_QUERIES), auto_streaming: true, rows, rrd: false })
+    }
+}
+
+/// `bytes` for people: `7.2 GB`, `400 MB`.
+fn human_bytes(bytes: u64) -> String {
+    if bytes >= 1_000_000_000 {
+        format!("{:.1} GB", bytes as f64 / 1e9)
+    } else {
+        format!("{:.0} MB", bytes as f64 / 1e6)
+    }
+}
+
 /// Both traversals of a run, and the staging directory its outputs go to.
 struct Sides<'a> {
     cfg: &'a RunConfig,
+    plan: &'a RunPlan,
     reference: &'a Traversal,
     query: &'a Traversal,
     staging: &'a Path,
@@ -330,7 +425,8 @@ impl Sides<'_> {
         let segmentation = reference_segmentation(cfg, reference, stages)?;
         let result = enhance_and_search(difference, segmentation, &cfg.methods, &cfg.params, stages);
         let clock = std::time::Instant::now();
-        let meta = position_truth_metadata(cfg, run_metadata(cfg, reference, query, result.segmentation.as_ref()));
+        let meta =
+            position_truth_metadata(cfg, run_metadata(cfg, self.plan, reference, query, result.segmentation.as_ref()));
         let thumbs = self.whole_thumbnails(&result)?;
         let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
         sidecar::write_query(
@@ -344,6 +440,7 @@ impl Sides<'_> {
                 images: images.as_ref(),
                 compression: self.compression(),
                 candidates: cfg.params.search.candidates > 0,
+                rows: self.plan.rows,
             },
             &meta,
         )?;
@@ -351,8 +448,11 @@ impl Sides<'_> {
         Ok((result, meta))
     }
 
-    /// Streaming: D in blocks of `block` queries, each block's rows written as soon as its
-    /// matches are known; no whole matrix is held.
+    /// Streaming: one pass over D in blocks of `block` queries, no whole matrix held. Each
+    /// query's rows (as written, before OpenSeqSLAM's shift) wait in a spill file in the staging
+    /// directory ([`crate::output::spill`]) until the pass has seen every column; then the
+    /// shift is applied ([`crate::pipeline::Streamed::finish`]) and the query sidecar written in
+    /// query order, the same bytes as [`Sides::match_whole`]'s.
     fn match_streaming(
         &self,
         block: usize,
@@ -360,55 +460,146 @@ impl Sides<'_> {
     ) -> Result<(PipelineResult, BTreeMap<String, String>)> {
         let (cfg, reference, query) = (self.cfg, self.reference, self.query);
         let segmentation = reference_segmentation(cfg, reference, stages)?;
-        let meta = position_truth_metadata(cfg, run_metadata(cfg, reference, query, segmentation.as_ref()));
-        let clock = std::time::Instant::now();
-        let path = self.staging.join(QUERY_SIDECAR);
-        // Streaming: both traversals' frames are held (as recorded) until the last block.
-        let frames = match cfg.matched_images {
-            Some(_) => Some(Reread {
-                reference: crate::input::traversal::reread_kept_frames(reference)?,
-                query: crate::input::traversal::reread_kept_frames(query)?,
-            }),
-            None => None,
-        };
-        let mut thumbs = cfg.matched_images.map(|o| (Thumbnails::new(o), Thumbnails::new(o)));
-        let with_images = thumbs.is_some();
-        let mut w = sidecar::QueryWriter::start(
-            &path,
-            self.embed(&cfg.query),
-            &cfg.methods,
-            cfg.params.search.candidates > 0,
-            false,
-            with_images,
-            self.compression(),
-            &meta,
-        )?;
-        stages.write += clock.elapsed();
-        let result = run_streaming(
+        let meta = position_truth_metadata(cfg, run_metadata(cfg, self.plan, reference, query, segmentation.as_ref()));
+        let shape = self.plan.rows;
+        let n = reference.log_times.len();
+        let spill_path = self.staging.join(SPILL_FILE);
+        let mut spill = crate::output::spill::RowSpill::create(&spill_path, 1 + cfg.methods.len(), shape.len(n))?;
+        let m = query.log_times.len();
+        let progress = crate::progress::bar(m as u64, "matching (streaming)");
+        let streamed = run_streaming(
             difference_inputs(cfg, reference, query),
             segmentation,
             &cfg.methods,
             &cfg.params,
             block,
+            0..m,
             stages,
             |rows| {
-                // Each block's thumbnails are made before its messages: the same JPEGs as a
-                // whole-matrix run's (each frame's depends on that frame alone).
-                if let (Some((r, q)), Some(f)) = (&mut thumbs, &frames) {
-                    q.ensure(&source(query, &f.query), rows.queries.clone())?;
-                    r.ensure(
-                        &source(reference, &f.reference),
-                        matched_frames(rows.matches.iter().flat_map(|m| m.iter()), reference.log_times.len()),
-                    )?;
+                if shape.written() {
+                    spill_rows(&mut spill, &rows, shape)?;
                 }
-                let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
-                w.streamed(&rows, &query.log_times, &reference.log_times, images.as_ref())
+                progress.inc(rows.queries.len() as u64);
+                Ok(())
             },
         )?;
+        progress.finish_and_clear();
+        let minima = streamed.minima();
+        let result = streamed.finish(&minima, &cfg.params);
         let clock = std::time::Instant::now();
-        w.finish()?;
+        let spilled = spill.into_reader()?;
+        self.write_streamed_query(&result, spilled, &meta)?;
         stages.write += clock.elapsed();
         Ok((result, meta))
+    }
+
+    /// One shard of the run (`--query-shard k/count`): one streaming pass over the shard's
+    /// queries and their context, written as a part directory ([`crate::output::part`]): the
+    /// reference sidecar, the search before the shift, the rows before the shift and
+    /// `part.json`. Returns the segmentation (no matches) and the shard's queries.
+    fn write_shard(
+        &self,
+        k: usize,
+        count: usize,
+        block: usize,
+        stages: &mut StageTimes,
+    ) -> Result<(PipelineResult, std::ops::Range<usize>)> {
+        use crate::output::part;
+        let (cfg, reference, query) = (self.cfg, self.reference, self.query);
+        let m = query.log_times.len();
+        let queries = super::request::shard_queries(k, count, m);
+        let segmentation = reference_segmentation(cfg, reference, stages)?;
+        let meta = position_truth_metadata(cfg, run_metadata(cfg, self.plan, reference, query, segmentation.as_ref()));
+        let shape = self.plan.rows;
+        let mut spill = crate::output::spill::RowSpill::create(
+            &self.staging.join(part::PART_ROWS),
+            1 + cfg.methods.len(),
+            shape.len(reference.log_times.len()),
+        )?;
+        log::info!("shard {k}/{count}: queries {}..{} of {m}", queries.start, queries.end);
+        let progress = crate::progress::bar(queries.len() as u64, &format!("matching (shard {k}/{count})"));
+        let streamed = run_streaming(
+            difference_inputs(cfg, reference, query),
+            segmentation,
+            &cfg.methods,
+            &cfg.params,
+            block,
+            queries.clone(),
+            stages,
+            |rows| {
+                if shape.written() {
+                    spill_rows(&mut spill, &rows, shape)?;
+                }
+                progress.inc(rows.queries.len() as u64);
+                Ok(())
+            },
+        )?;
+        progress.finish_and_clear();
+        let clock = std::time::Instant::now();
+        spill.finish()?;
+        let result = PipelineResult {
+            difference: crate::types::Matrix::zeros(0, 0),
+            segmentation: streamed.segmentation.clone(),
+            methods: Vec::new(),
+        };
+        self.write_reference(&result, &meta, stages)?;
+        let written = |name: &str| self.staging.join(name);
+        let reference_bytes = std::fs::read(written(REFERENCE_SIDECAR))
+            .map_err(|source| Error::Io { path: written(REFERENCE_SIDECAR), source })?;
+        let raws: Vec<&crate::search::Unshifted> = streamed.methods.iter().map(|m| &m.raw).collect();
+        let matches = part::encode_matches(&reference.log_times, &query.log_times[queries.clone()], &raws);
+        std::fs::write(written(part::PART_MATCHES), matches)
+            .map_err(|source| Error::Io { path: written(part::PART_MATCHES), source })?;
+        let header = part::PartHeader {
+            format: part::PART_FORMAT.into(),
+            version: part::PART_VERSION,
+            semseq_version: env!("CARGO_PKG_VERSION").into(),
+            shard: k,
+            shards: count,
+            queries: [queries.start, queries.end],
+            reference_frames: reference.log_times.len(),
+            query_frames: m,
+            methods: cfg.methods.iter().map(|m| m.name().to_string()).collect(),
+            minima: streamed.minima().iter().map(|v| format!("{v:?}")).collect(),
+            fingerprint: part::fingerprint(&meta, &reference.log_times, &query.log_times),
+            metadata: meta,
+            reference_sha256: part::sha256_hex(&reference_bytes),
+            compression: self.compression().name().into(),
+            candidates: cfg.params.search.candidates > 0,
+            row_len: shape.len(reference.log_times.len()),
+        };
+        let json = serde_json::to_vec_pretty(&header).expect("the header serialises");
+        std::fs::write(written(part::PART_FILE), json)
+            .map_err(|source| Error::Io { path: written(part::PART_FILE), source })?;
+        stages.write += clock.elapsed();
+        Ok((result, queries))
+    }
+
+    /// The query sidecar of a streamed run: matches and candidates from `result`, the rows from
+    /// the spill ([`sidecar::write_query_streamed`]).
+    fn write_streamed_query(
+        &self,
+        result: &PipelineResult,
+        mut spilled: crate::output::spill::SpillReader,
+        meta: &BTreeMap<String, String>,
+    ) -> Result<()> {
+        let thumbs = self.whole_thumbnails(result)?;
+        let images = thumbs.as_ref().map(|(r, q)| sidecar::ImageSource { query: q, reference: r });
+        sidecar::write_query_streamed(
+            &self.staging.join(QUERY_SIDECAR),
+            sidecar::StreamedQuery {
+                embed_from: self.embed(&self.cfg.query),
+                compression: self.compression(),
+                meta,
+                result,
+                reference_times: &self.reference.log_times,
+                query_times: &self.query.log_times,
+                candidates: self.cfg.params.search.candidates > 0,
+                rows: self.plan.rows,
+                images: images.as_ref(),
+            },
+            |count| spilled.next_records(count),
+        )
     }
 
     /// The thumbnails of `--matched-images` for a finished run (`None` without it): every query
@@ -449,10 +640,28 @@ impl Sides<'_> {
     }
 }
 
-/// Both traversals' kept frames, undecoded, as read again for `--matched-images`.
-struct Reread {
-    reference: ImageMessages,
-    query: ImageMessages,
+/// The spill file of a streamed run in the staging directory (removed before the commit).
+const SPILL_FILE: &str = "rows.spill";
+
+/// Each query of `rows`: its difference row and its z-score rows, as written (`shape`), into the
+/// spill.
+fn spill_rows(spill: &mut crate::output::spill::RowSpill, rows: &StreamRows, shape: RowShape) -> Result<()> {
+    use rayon::prelude::*;
+    let shaped: Vec<Vec<Vec<f32>>> = rows
+        .queries
+        .clone()
+        .into_par_iter()
+        .map(|q| {
+            let mut rec = vec![shape.apply(rows.difference_row(q)).into_owned()];
+            rec.extend((0..rows.z.len()).map(|k| shape.apply(rows.z_row(k, q)).into_owned()));
+            rec
+        })
+        .collect();
+    for rec in &shaped {
+        let refs: Vec<&[f32]> = rec.iter().map(Vec::as_slice).collect();
+        spill.push(&refs)?;
+    }
+    Ok(())
 }
 
 /// Thumbnails of `traversal`'s kept frames `frames` (as read again).
@@ -507,6 +716,7 @@ impl RunReport {
             stages,
             attributes,
             difference_source,
+            shard: None,
         }
     }
 }
@@ -617,6 +827,42 @@ fn write_rrd(
     })
 }
 
+/// The summary's lines on the segmentation: how it was made and its segments.
+fn write_segmentation(f: &mut fmt::Formatter<'_>, segmentation: Option<&SegmentationResult>) -> fmt::Result {
+    if let Some(s) = segmentation.filter(|s| s.source != SegmentationSource::Hmm) {
+        writeln!(f, "segments:  {} (given: {})", s.segments.len(), crate::display::display_name(&s.source.describe()))?;
+    } else if let Some(s) = segmentation {
+        writeln!(
+            f,
+            "segments:  {} (HMM, {} states, log-likelihood {:.1}{}{})",
+            s.segments.len(),
+            s.n_states,
+            s.log_likelihood,
+            match s.model_selection.last() {
+                Some(c) => format!(", chosen by held-out likelihood over N = 1..={}", c.n_states),
+                None => String::new(),
+            },
+            if s.merged_frames > 0 {
+                format!("; {} frames of short runs merged", s.merged_frames)
+            } else {
+                String::new()
+            }
+        )?;
+        for seg in &s.segments {
+            writeln!(
+                f,
+                "  segment {:>3}  label {}  frames {:>5}..={:<5} ({} frames)",
+                seg.id,
+                seg.label,
+                seg.start,
+                seg.end,
+                seg.len()
+            )?;
+        }
+    }
+    Ok(())
+}
+
 impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let skipped = |n: usize| if n > 0 { format!("; {n} bad frames skipped") } else { String::new() };
@@ -634,41 +880,13 @@ impl fmt::Display for RunReport {
         if let Some(d) = &self.difference_source {
             writeln!(f, "difference: {}", crate::display::display_name(d))?;
         }
-        if let Some(s) = self.result.segmentation.as_ref().filter(|s| s.source != SegmentationSource::Hmm) {
+        write_segmentation(f, self.result.segmentation.as_ref())?;
+        if let Some((k, count, queries)) = &self.shard {
             writeln!(
                 f,
-                "segments:  {} (given: {})",
-                s.segments.len(),
-                crate::display::display_name(&s.source.describe())
+                "shard {k}/{count}: queries {}..{} of {} (a partial output: merge the parts with semseq merge)",
+                queries.start, queries.end, self.query_frames
             )?;
-        } else if let Some(s) = &self.result.segmentation {
-            writeln!(
-                f,
-                "segments:  {} (HMM, {} states, log-likelihood {:.1}{}{})",
-                s.segments.len(),
-                s.n_states,
-                s.log_likelihood,
-                match s.model_selection.last() {
-                    Some(c) => format!(", chosen by held-out likelihood over N = 1..={}", c.n_states),
-                    None => String::new(),
-                },
-                if s.merged_frames > 0 {
-                    format!("; {} frames of short runs merged", s.merged_frames)
-                } else {
-                    String::new()
-                }
-            )?;
-            for seg in &s.segments {
-                writeln!(
-                    f,
-                    "  segment {:>3}  label {}  frames {:>5}..={:<5} ({} frames)",
-                    seg.id,
-                    seg.label,
-                    seg.start,
-                    seg.end,
-                    seg.len()
-                )?;
-            }
         }
         for r in &self.result.methods {
             let defined = r.matches.iter().filter(|m| m.score.is_some()).count();

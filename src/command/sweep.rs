@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use super::request::{read_inputs, reference_segmentation, RunConfig};
 use crate::difference::difference_matrix_offset;
-use crate::enhance::{enhance, Window};
+use crate::enhance::Window;
 use crate::error::{Error, Result};
 use crate::evaluate::GroundTruth;
 use crate::evaluate::{evaluate, recall_at_k, Evaluation, RECALL_KS};
@@ -27,7 +27,7 @@ use crate::output::json::write_json;
 use crate::output::plot::{self, Figure, Series};
 use crate::pipeline::SegmentationResult;
 use crate::preprocess::patch_normalise;
-use crate::search::{search_full, Searched};
+use crate::search::Searched;
 use crate::setting::Setting;
 use crate::types::{GreyImage, Method};
 
@@ -297,8 +297,9 @@ impl Grid<'_> {
     /// when candidates are kept, their Recall@K (as `semseq run` does).
     fn evaluate(&self, d: &crate::types::Matrix, window: Window) -> Evaluation {
         let params = &self.run.params;
-        let enhanced = enhance(d, window, params.enhance.zero_variance, params.enhance.arithmetic);
-        let Searched { matches, candidates } = search_full(&enhanced, &params.search);
+        // As `semseq run` computes them ([`crate::pipeline::enhance_and_search_one`]).
+        let (_, _, Searched { matches, candidates }) =
+            crate::pipeline::enhance_and_search_one(d, window, params, &mut crate::timing::StageTimes::default());
         let mut e = evaluate(&matches, self.truth, params.tolerance, params.search.threshold).without_curve();
         let kept = params.search.candidates;
         if kept > 0 {

@@ -4,11 +4,14 @@
 pub mod commit;
 pub mod json;
 pub mod layout;
+pub mod part;
 pub mod plot;
 pub mod recording;
+pub mod rows;
 #[cfg(feature = "rerun")]
 pub mod rrd;
 pub mod sidecar;
+pub mod spill;
 pub mod staging;
 pub mod thumbnail;
 

@@ -17,7 +17,8 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::format::{self, schemas, PlaceCandidate, PlaceCandidates, PlaceMatch, SegmentBoundary, SegmentLabel, Time};
-use crate::pipeline::{PipelineResult, SegmentationResult, StreamRows};
+use crate::output::rows::RowShape;
+use crate::pipeline::{PipelineResult, SegmentationResult};
 use crate::types::{Candidate, Matrix};
 
 /// How the chunks of an output file are compressed (`--compression`).
@@ -42,6 +43,20 @@ impl ChunkCompression {
         } else {
             ChunkCompression::None
         }
+    }
+
+    /// Its name on the command line (`zstd`, `lz4`, `none`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ChunkCompression::Zstd => "zstd",
+            ChunkCompression::Lz4 => "lz4",
+            ChunkCompression::None => "none",
+        }
+    }
+
+    /// From its name.
+    pub fn parse(s: &str) -> Option<ChunkCompression> {
+        [ChunkCompression::Zstd, ChunkCompression::Lz4, ChunkCompression::None].into_iter().find(|c| c.name() == s)
     }
 
     fn mcap(self) -> Option<mcap::Compression> {
@@ -258,10 +273,10 @@ pub struct QueryMessages {
     /// The `semseq.PlaceCandidates` of each method, in the order of `matches` (empty when no
     /// candidates are kept, `search.candidates` = 0).
     pub candidates: Vec<Vec<u8>>,
-    /// The frame's row of the difference matrix D.
-    pub difference_row: Vec<u8>,
+    /// The frame's row of the difference matrix D (`None` with `--difference-rows none`).
+    pub difference_row: Option<Vec<u8>>,
     /// The frame's row of each method's enhanced matrix (paper Eq. 11 for `semantic`), in the
-    /// order of `matches`.
+    /// order of `matches` (none with `--difference-rows none`).
     pub enhanced_rows: Vec<Vec<u8>>,
     /// With `--matched-images`: the query frame's `foxglove.CompressedImage`.
     pub query_image: Option<Vec<u8>>,
@@ -289,7 +304,8 @@ pub const REFERENCE_FRAME_ID: &str = "reference";
 
 /// Serialise the messages of query `q` (log time `t`): its matches (one per method), its
 /// candidates (one list per method, or none when `candidates` is `None`), its difference row and
-/// its enhanced rows (one per method, in the order of `matches`).
+/// its enhanced rows (one per method, in the order of `matches`), as written (full or pooled,
+/// [`crate::output::rows`]; none when `difference_row` is `None`).
 #[allow(clippy::too_many_arguments)]
 pub fn query_messages(
     q: usize,
@@ -297,7 +313,7 @@ pub fn query_messages(
     reference_times: &[u64],
     matches: &[&crate::types::Match],
     candidates: Option<&[&[Candidate]]>,
-    difference_row: &[f32],
+    difference_row: Option<&[f32]>,
     enhanced_rows: &[&[f32]],
     images: Option<QueryImages>,
 ) -> QueryMessages {
@@ -341,8 +357,11 @@ pub fn query_messages(
                 })
             })
             .collect(),
-        difference_row: difference_row_message(t, q, difference_row),
-        enhanced_rows: enhanced_rows.iter().map(|row| difference_row_message(t, q, row)).collect(),
+        difference_row: difference_row.map(|row| difference_row_message(t, q, row)),
+        enhanced_rows: match difference_row {
+            Some(_) => enhanced_rows.iter().map(|row| difference_row_message(t, q, row)).collect(),
+            None => Vec::new(),
+        },
         query_image: images.map(|i| crate::output::thumbnail::compressed_image_message(t, QUERY_FRAME_ID, i.query)),
         matched_images: images.map_or(Vec::new(), |i| {
             i.matched
@@ -359,7 +378,7 @@ pub struct QueryWriter {
     out: Out,
     match_ch: Vec<u16>,
     cand_ch: Vec<u16>,
-    diff_row: u16,
+    diff_row: Option<u16>,
     enh_row: Vec<u16>,
     diff_mat: Option<u16>,
     enh_mat: Vec<u16>,
@@ -369,7 +388,7 @@ pub struct QueryWriter {
 
 impl QueryWriter {
     /// Registers the channels of `methods`; the candidate channels only `with_candidates`, the
-    /// matrix channels only `with_matrices`, the thumbnail channels (`/semseq/query_image`,
+    /// row channels only `with_rows`, the matrix channels only `with_matrices`, the thumbnail channels (`/semseq/query_image`,
     /// `/semseq/<method>/matched_image`) only `with_images`, after all the others (so that a run
     /// without them writes what it always did).
     #[allow(clippy::too_many_arguments)]
@@ -378,6 +397,7 @@ impl QueryWriter {
         embed_from: Option<&Path>,
         methods: &[crate::types::Method],
         with_candidates: bool,
+        with_rows: bool,
         with_matrices: bool,
         with_images: bool,
         compression: ChunkCompression,
@@ -395,12 +415,14 @@ impl QueryWriter {
             }
         }
         let row_schema = schemas::difference_row_descriptor();
-        let diff_row =
-            out.protobuf_channel(format::DIFFERENCE_ROW_TOPIC, format::DIFFERENCE_ROW_SCHEMA, &row_schema)?;
-        let mut enh_row = Vec::new();
-        for m in methods {
-            let topic = format::enhanced_row_topic(m.name());
-            enh_row.push(out.protobuf_channel(&topic, format::DIFFERENCE_ROW_SCHEMA, &row_schema)?);
+        let (mut diff_row, mut enh_row) = (None, Vec::new());
+        if with_rows {
+            diff_row =
+                Some(out.protobuf_channel(format::DIFFERENCE_ROW_TOPIC, format::DIFFERENCE_ROW_SCHEMA, &row_schema)?);
+            for m in methods {
+                let topic = format::enhanced_row_topic(m.name());
+                enh_row.push(out.protobuf_channel(&topic, format::DIFFERENCE_ROW_SCHEMA, &row_schema)?);
+            }
         }
         let (mut diff_mat, mut enh_mat) = (None, Vec::new());
         if with_matrices {
@@ -439,7 +461,9 @@ impl QueryWriter {
         for (k, m) in msgs.candidates.iter().enumerate() {
             self.out.write(self.cand_ch[k], t, m)?;
         }
-        self.out.write(self.diff_row, t, &msgs.difference_row)?;
+        if let (Some(ch), Some(m)) = (self.diff_row, &msgs.difference_row) {
+            self.out.write(ch, t, m)?;
+        }
         for (k, m) in msgs.enhanced_rows.iter().enumerate() {
             self.out.write(self.enh_row[k], t, m)?;
         }
@@ -452,50 +476,6 @@ impl QueryWriter {
             }
         }
         Ok(())
-    }
-
-    /// The messages of a block of streamed queries, serialised in parallel and written in query
-    /// order: per query what [`write_query`] writes, for the streaming mode
-    /// ([`crate::pipeline::run_streaming`]).
-    pub fn streamed(
-        &mut self,
-        rows: &StreamRows,
-        query_times: &[u64],
-        reference_times: &[u64],
-        images: Option<&ImageSource>,
-    ) -> Result<()> {
-        use rayon::prelude::*;
-        let with_candidates = self.with_candidates();
-        let msgs: Vec<QueryMessages> = rows
-            .queries
-            .clone()
-            .into_par_iter()
-            .map(|q| {
-                let i = q - rows.queries.start;
-                let matches: Vec<_> = rows.matches.iter().map(|m| &m[i]).collect();
-                let candidates: Vec<&[Candidate]> = rows.candidates.iter().map(|c| c[i].as_slice()).collect();
-                let candidates = with_candidates.then_some(candidates.as_slice());
-                let enhanced: Vec<&[f32]> = (0..rows.enhanced.len()).map(|k| rows.enhanced_row(k, q)).collect();
-                let thumbs = images.map(|i| i.of(q, &matches));
-                let images = thumbs.as_ref().map(|(query, matched)| QueryImages { query, matched });
-                query_messages(
-                    q,
-                    query_times[q],
-                    reference_times,
-                    &matches,
-                    candidates,
-                    rows.difference_row(q),
-                    &enhanced,
-                    images,
-                )
-            })
-            .collect();
-        msgs.iter().try_for_each(|m| self.query(m))
-    }
-
-    /// Whether the candidate channels were registered.
-    fn with_candidates(&self) -> bool {
-        !self.cand_ch.is_empty()
     }
 
     /// Write the summary and footer: the sidecar is complete once this returns.
@@ -519,7 +499,7 @@ impl ImageSource<'_> {
     /// Panics when the query's was not made: the caller ensures every frame of the queries it
     /// writes, and every reference frame they match. A match whose reference index lies past the
     /// reference's last frame (OpenSeqSLAM's `start + ds/2` can) has no thumbnail: no message.
-    fn of(&self, q: usize, matches: &[&crate::types::Match]) -> (&[u8], Vec<Option<&[u8]>>) {
+    pub fn of(&self, q: usize, matches: &[&crate::types::Match]) -> (&[u8], Vec<Option<&[u8]>>) {
         let query = self.query.get(q).expect("query thumbnails are made before they are written");
         let matched = matches.iter().map(|m| m.reference_index.and_then(|r| self.reference.get(r))).collect();
         (query, matched)
@@ -537,17 +517,15 @@ pub struct QueryOptions<'a> {
     pub compression: ChunkCompression,
     /// The candidate channels (`search.candidates` > 0).
     pub candidates: bool,
+    /// The rows as written (`--difference-rows`, [`RowShape::new`] for the reference length).
+    pub rows: RowShape,
 }
 
 /// Queries serialised per parallel batch while the previous batch is compressed and written.
-const BATCH: usize = 128;
+pub const BATCH: usize = 128;
 
 /// The query-side output: matches and difference rows at the query log times, and with
 /// `matrix_images` the whole matrices as images (at the first query's log time, before the rows).
-///
-/// The messages are serialised in parallel, a batch of queries at a time, on a producer
-/// thread while this thread writes (and compresses) the batch before; the bytes and their order
-/// are those of a sequential write, whatever the thread count.
 pub fn write_query(
     path: &Path,
     embed_from: Option<&Path>,
@@ -559,14 +537,14 @@ pub fn write_query(
 ) -> Result<()> {
     use rayon::prelude::*;
     let methods: Vec<_> = run.methods.iter().map(|r| r.method).collect();
-    let with_images = opts.images.is_some();
     let mut w = QueryWriter::start(
         path,
         embed_from,
         &methods,
         opts.candidates,
+        opts.rows.written(),
         opts.matrix_images,
-        with_images,
+        opts.images.is_some(),
         opts.compression,
         meta,
     )?;
@@ -577,7 +555,9 @@ pub fn write_query(
         let matches: Vec<_> = run.methods.iter().map(|r| &r.matches[q]).collect();
         let candidates: Vec<&[Candidate]> = run.methods.iter().map(|r| r.candidates[q].as_slice()).collect();
         let candidates = opts.candidates.then_some(candidates.as_slice());
-        let rows: Vec<&[f32]> = run.methods.iter().map(|r| r.enhanced.column(q)).collect();
+        let difference = opts.rows.apply(run.difference.column(q));
+        let rows: Vec<_> = run.methods.iter().map(|r| opts.rows.apply(r.enhanced.column(q))).collect();
+        let rows: Vec<&[f32]> = rows.iter().map(|r| r.as_ref()).collect();
         let thumbs = opts.images.map(|i| i.of(q, &matches));
         let images = thumbs.as_ref().map(|(query, matched)| QueryImages { query, matched });
         query_messages(
@@ -586,28 +566,132 @@ pub fn write_query(
             reference_times,
             &matches,
             candidates,
-            run.difference.column(q),
+            opts.rows.written().then_some(difference.as_ref()),
             &rows,
             images,
         )
     };
-    std::thread::scope(|scope| {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<QueryMessages>>(1);
-        scope.spawn(move || {
-            for start in (0..query_times.len()).step_by(BATCH) {
-                let end = (start + BATCH).min(query_times.len());
-                let batch: Vec<_> = (start..end).into_par_iter().map(serialise).collect();
-                if tx.send(batch).is_err() {
-                    return; // the writer failed and stopped listening
+    w.write_batches(query_times.len(), |range| Ok(range.into_par_iter().map(serialise).collect()))?;
+    w.finish()
+}
+
+impl QueryWriter {
+    /// The messages of queries `0..count`, made a batch of [`BATCH`] queries at a time by
+    /// `batch` (called in order on a producer thread, which may serialise in parallel) while
+    /// this thread writes and compresses the batch before. The bytes and their order are those
+    /// of a sequential write, whatever the thread count.
+    pub fn write_batches(
+        &mut self,
+        count: usize,
+        mut batch: impl FnMut(std::ops::Range<usize>) -> Result<Vec<QueryMessages>> + Send,
+    ) -> Result<()> {
+        std::thread::scope(|scope| {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Vec<QueryMessages>>>(1);
+            scope.spawn(move || {
+                for start in (0..count).step_by(BATCH) {
+                    let made = batch(start..(start + BATCH).min(count));
+                    let failed = made.is_err();
+                    if tx.send(made).is_err() || failed {
+                        return; // the writer failed and stopped listening, or the batch failed
+                    }
+                }
+            });
+            for made in rx {
+                for msgs in &made? {
+                    self.query(msgs)?;
                 }
             }
-        });
-        for batch in rx {
-            for msgs in &batch {
-                w.query(msgs)?;
-            }
+            Ok::<(), Error>(())
+        })
+    }
+}
+
+/// What [`write_query_streamed`] writes besides the rows.
+#[derive(Clone, Copy)]
+pub struct StreamedQuery<'a> {
+    /// The input recording to copy in (`--embed`), if any.
+    pub embed_from: Option<&'a Path>,
+    /// How the chunks are compressed.
+    pub compression: ChunkCompression,
+    /// The run metadata.
+    pub meta: &'a BTreeMap<String, String>,
+    /// The matches and candidates (after the shift) and each method's shift.
+    pub result: &'a PipelineResult,
+    /// Every reference frame's log time.
+    pub reference_times: &'a [u64],
+    /// Every query frame's log time.
+    pub query_times: &'a [u64],
+    /// The candidate channels (`search.candidates` > 0).
+    pub candidates: bool,
+    /// The rows as written.
+    pub rows: RowShape,
+    /// The thumbnails of `--matched-images`.
+    pub images: Option<&'a ImageSource<'a>>,
+}
+
+/// The query sidecar of a streamed run or of merged shards, the bytes [`write_query`] writes for
+/// the same run: matches and candidates from `q.result`, each query's rows from `records` (the
+/// next `count` queries' rows as written, before the shift: the difference row, then one
+/// z-score row per method; [`crate::output::spill`]), the z-scores shifted by each method's
+/// shift ([`crate::enhance::shifted`]).
+pub fn write_query_streamed(
+    path: &Path,
+    q: StreamedQuery,
+    mut records: impl FnMut(usize) -> Result<Vec<Vec<Vec<f32>>>> + Send,
+) -> Result<()> {
+    use rayon::prelude::*;
+    let result = q.result;
+    let methods: Vec<_> = result.methods.iter().map(|r| r.method).collect();
+    let mut w = QueryWriter::start(
+        path,
+        q.embed_from,
+        &methods,
+        q.candidates,
+        q.rows.written(),
+        false,
+        q.images.is_some(),
+        q.compression,
+        q.meta,
+    )?;
+    w.write_batches(q.query_times.len(), |range| {
+        let rows = if q.rows.written() { records(range.len())? } else { Vec::new() };
+        if q.rows.written() && rows.len() != range.len() {
+            return Err(Error::InvalidParameter(format!(
+                "rows of {} queries for {} queries (a part of the run is cut off)",
+                rows.len(),
+                range.len()
+            )));
         }
-        Ok::<(), Error>(())
+        let first = range.start;
+        Ok(range
+            .into_par_iter()
+            .map(|k| {
+                let i = k - first;
+                let matches: Vec<_> = result.methods.iter().map(|r| &r.matches[k]).collect();
+                let candidates: Vec<&[Candidate]> = result.methods.iter().map(|r| r.candidates[k].as_slice()).collect();
+                let enhanced: Vec<Vec<f32>> = match rows.get(i) {
+                    Some(rec) => rec[1..]
+                        .iter()
+                        .zip(&result.methods)
+                        .map(|(z, r)| z.iter().map(|&v| crate::enhance::shifted(v, r.shift)).collect())
+                        .collect(),
+                    None => Vec::new(),
+                };
+                let enhanced: Vec<&[f32]> = enhanced.iter().map(Vec::as_slice).collect();
+                let thumbs = q.images.map(|i| i.of(k, &matches));
+                let images = thumbs.as_ref().map(|(query, matched)| QueryImages { query, matched });
+                query_messages(
+                    k,
+                    q.query_times[k],
+                    q.reference_times,
+                    &matches,
+                    q.candidates.then_some(candidates.as_slice()),
+                    rows.get(i).map(|rec| rec[0].as_slice()),
+                    &enhanced,
+                    images,
+                )
+            })
+            .collect())
     })?;
     w.finish()
 }

@@ -89,6 +89,28 @@ pub enum Command {
     /// method's matched image (run with --matched-images), score, matched reference index,
     /// acceptance and the reference's segments (docs/foxglove.md).
     Layout(LayoutArgs),
+    /// Assemble the parts of a sharded run (`semseq run --query-shard K/N`, one OUT_DIR per shard)
+    /// into the OUT_DIR of the one-process run, byte for byte (docs/scaling.md).
+    Merge(MergeArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// The part directories, one per shard, in any order.
+    #[arg(value_name = "PART", required = true)]
+    pub parts: Vec<PathBuf>,
+    /// The output directory (refused if it exists, unless --force).
+    #[arg(long, value_name = "OUT_DIR")]
+    pub out: PathBuf,
+    /// Replace OUT_DIR if semseq wrote it (only once the new one is complete).
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl MergeArgs {
+    pub fn into_config(self) -> semseq::command::merge::MergeConfig {
+        semseq::command::merge::MergeConfig { parts: self.parts, out: self.out, force: self.force }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -559,6 +581,22 @@ pub struct RunArgs {
     /// memory grows with n x (ds + N) instead of n x m. Same matches and rows; needs --no-rrd.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub block_queries: Option<u64>,
+    /// The rows of D and of each enhanced matrix in the query sidecar: `pooled` (default: at most
+    /// 2048 values per row, the smallest of each group, for display; a reference of at most 2048
+    /// frames keeps its full rows), `full` (every value: 3.6 GB per matrix at 30 000 x 30 000) or
+    /// `none`. Matches, candidates and segments are always complete
+    #[arg(long, value_name = "full|pooled|none", value_parser = parse_rows_mode, default_value = "pooled")]
+    pub difference_rows: semseq::output::rows::RowsMode,
+    /// Compute only shard K of N of the queries (0 <= K < N; contiguous, as even as possible), with
+    /// the ds/2 query frames of context each side, and write a partial OUT_DIR that `semseq merge`
+    /// assembles with the others into the sidecars of the one-process run. Streams; needs --no-rrd
+    #[arg(long, value_name = "K/N", value_parser = parse_shard)]
+    pub query_shard: Option<(usize, usize)>,
+    /// Stream (as --block-queries 256) when the whole matrices would take more than this much
+    /// memory: 4 bytes x reference x query frames x (1 + methods). Then no .rrd is written.
+    /// Bytes, or with a suffix: 512M, 2G, 1.5GiB
+    #[arg(long, value_name = "SIZE", value_parser = parse_size, default_value = "2G")]
+    pub memory_budget: u64,
     /// Also write D and each enhanced matrix whole, as one 32FC1 foxglove.RawImage each (for
     /// Foxglove's Image panel); the rows already hold every value, so this doubles the sidecar.
     /// Not with --block-queries, which never holds the whole matrix.
@@ -731,11 +769,49 @@ fn parse_max_side(s: &str) -> std::result::Result<usize, String> {
     }
 }
 
+/// `--query-shard K/N`.
+fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
+    let (k, n) = s.split_once('/').ok_or_else(|| format!("{s:?}: expected K/N, e.g. 0/4"))?;
+    let num =
+        |v: &str| v.trim().parse::<usize>().map_err(|_| format!("{s:?}: expected K/N with whole numbers, e.g. 0/4"));
+    Ok((num(k)?, num(n)?))
+}
+
+/// `--difference-rows`.
+fn parse_rows_mode(s: &str) -> std::result::Result<semseq::output::rows::RowsMode, String> {
+    semseq::output::rows::RowsMode::parse(s).ok_or_else(|| format!("{s:?}: expected full, pooled or none"))
+}
+
+/// A size in bytes: a number with an optional suffix K, M, G, T (powers of 1024; `KiB`, `MB`
+/// and the like read the same), e.g. `512M`, `2G`, `1.5GiB`.
+pub fn parse_size(s: &str) -> std::result::Result<u64, String> {
+    let t = s.trim();
+    let digits = t.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(t.len());
+    let (num, unit) = t.split_at(digits);
+    let value: f64 = num.parse().map_err(|_| format!("{s:?}: expected a size such as 512M or 2G"))?;
+    let scale = match unit.trim().to_ascii_lowercase().trim_end_matches("ib").trim_end_matches('b') {
+        "" => 1u64,
+        "k" => 1 << 10,
+        "m" => 1 << 20,
+        "g" => 1 << 30,
+        "t" => 1 << 40,
+        _ => return Err(format!("{s:?}: unknown unit {unit:?} (K, M, G or T)")),
+    };
+    let bytes = value * scale as f64;
+    if !(bytes >= 1.0 && bytes < u64::MAX as f64) {
+        return Err(format!("{s:?}: expected a size of at least 1 byte"));
+    }
+    Ok(bytes as u64)
+}
+
 impl RunArgs {
     /// The checked configuration these arguments stand for.
     pub fn into_config(self) -> Result<RunConfig> {
         let mut cfg = self.common.into_config(self.out, self.embed, !self.no_rrd, self.force)?;
         cfg.block_queries = self.block_queries.map(|b| b as usize);
+        cfg.difference_rows = self.difference_rows;
+        cfg.memory_budget = self.memory_budget;
+        cfg.query_shard = self.query_shard;
         cfg.rrd_max_side = self.rrd_max_side;
         cfg.matrix_images = self.matrix_images;
         cfg.matched_images = self.matched_images.then_some(semseq::output::thumbnail::ThumbnailOptions {

@@ -106,6 +106,10 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             semseq::command::layout::write_layout(&cfg)?;
             print_out(&format!("wrote {}\n", semseq::display::display_path(&cfg.out)))?;
         }
+        Command::Merge(args) => {
+            let report = semseq::command::merge::execute(&args.into_config())?;
+            print_out(&format!("{report}\n"))?;
+        }
         Command::Diff(args) => {
             let json = args.json;
             let report = semseq::command::diff::execute(&args.into_config())?;
