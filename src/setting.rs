@@ -86,6 +86,10 @@ pub enum Setting {
     QueryShard,
     /// The part directories of `semseq merge`.
     Parts,
+    /// `--segment-only`.
+    SegmentOnly,
+    /// `--segmentation-from`.
+    SegmentationFrom,
     /// [`RunConfig::matrix_images`](crate::command::run::RunConfig::matrix_images).
     MatrixImages,
     /// [`RunConfig::matched_images`](crate::command::run::RunConfig::matched_images).
@@ -206,6 +210,8 @@ impl Setting {
             Setting::MemoryBudget => "memory_budget",
             Setting::QueryShard => "query_shard",
             Setting::Parts => "parts",
+            Setting::SegmentOnly => "segment_only",
+            Setting::SegmentationFrom => "segmentation_from",
             Setting::MatrixImages => "matrix_images",
             Setting::MatchedImages => "matched_images",
             Setting::MatchedImageMaxSide => "matched_images.max_side",

@@ -83,6 +83,12 @@ pub struct RunConfig {
     /// context each side) and write a partial OUT_DIR for `semseq merge`
     /// ([`crate::output::part`]); `None`: the whole run.
     pub query_shard: Option<(usize, usize)>,
+    /// `--segment-only`: the first phase of a sharded run: read both traversals, segment the
+    /// reference and write the segmentation (and the reference sidecar) for the shards; no D.
+    pub segment_only: bool,
+    /// `--segmentation-from DIR`: a shard takes the segmentation a `--segment-only` run of the
+    /// same request wrote into DIR instead of fitting the HMM again.
+    pub segmentation_from: Option<PathBuf>,
     /// `--memory-budget`: the whole-matrix mode's estimated memory (bytes) above which a run
     /// without `--block-queries` streams ([`whole_matrix_bytes`]).
     pub memory_budget: u64,
@@ -183,6 +189,8 @@ impl RunConfig {
             difference_rows: crate::output::rows::RowsMode::default(),
             memory_budget: DEFAULT_MEMORY_BUDGET,
             query_shard: None,
+            segment_only: false,
+            segmentation_from: None,
             matrix_images: false,
             matched_images: None,
             compression: None,
@@ -200,6 +208,11 @@ impl RunConfig {
         }
         if let Some(p) = &self.segments {
             v.push(Input::new(Setting::Segments, p));
+        }
+        if let Some(d) = &self.segmentation_from {
+            for f in [crate::output::part::SEGMENTATION_FILE, crate::output::part::SEGMENTATION_HEADER] {
+                v.push(Input::new(Setting::SegmentationFrom, &d.join(f)));
+            }
         }
         if let Some(GroundTruthSource::File(p)) = &self.ground_truth {
             v.push(Input::new(Setting::GroundTruth, p));
@@ -245,9 +258,7 @@ impl RunConfig {
                 Setting::NoRrd
             ]));
         }
-        if let Some((k, n)) = self.query_shard {
-            self.validate_shard(k, n)?;
-        }
+        self.validate_shards()?;
         if let SourceCrop::Rect([x0, y0, x1, y1]) = self.source_crop {
             if x1 < x0 || y1 < y0 {
                 return Err(Error::InvalidSetting(crate::msg![
@@ -314,8 +325,38 @@ impl RunConfig {
 }
 
 impl RunConfig {
-    /// `--query-shard K/N`: K below N, and nothing a part cannot hold (the .rrd and the matrix
+    /// `--segment-only` and `--segmentation-from` where they apply; `--query-shard K/N`: K below
+    /// N, and nothing a part cannot hold (the .rrd and the matrix
     /// images need the whole matrix; thumbnails and embedded copies are not carried by parts).
+    fn validate_shards(&self) -> Result<()> {
+        if self.segment_only && self.query_shard.is_some() {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::SegmentOnly,
+                " is the phase before the shards: not with ",
+                Setting::QueryShard
+            ]));
+        }
+        if self.segment_only && self.rrd {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::SegmentOnly,
+                " writes the segmentation of a sharded run and no .rrd: add ",
+                Setting::NoRrd
+            ]));
+        }
+        if self.segmentation_from.is_some() && self.query_shard.is_none() {
+            return Err(Error::InvalidSetting(crate::msg![
+                Setting::SegmentationFrom,
+                " is for the shards of a run: it needs ",
+                Setting::QueryShard
+            ]));
+        }
+        match self.query_shard {
+            Some((k, n)) => self.validate_shard(k, n),
+            None => Ok(()),
+        }
+    }
+
+    /// `--query-shard k/n` (see [`RunConfig::validate_shards`]).
     fn validate_shard(&self, k: usize, n: usize) -> Result<()> {
         if n == 0 || k >= n {
             return Err(Error::InvalidSetting(crate::msg![

@@ -251,6 +251,17 @@ pub fn execute(cfg: &RunConfig) -> Result<RunReport> {
     };
     let plan = RunPlan::new(cfg, reference.log_times.len(), query.log_times.len())?;
     let sides = Sides { cfg, plan: &plan, reference: &reference, query: &query, staging: target.staging() };
+    if cfg.segment_only {
+        let result = sides.write_segmentation_only(&mut stages)?;
+        let files = vec![
+            REFERENCE_SIDECAR.to_string(),
+            crate::output::part::SEGMENTATION_FILE.to_string(),
+            crate::output::part::SEGMENTATION_HEADER.to_string(),
+        ];
+        target.commit(&files)?;
+        created.keep();
+        return Ok(RunReport::new(cfg, reference, query, result, Vec::new(), files, stages));
+    }
     if let Some((k, count)) = cfg.query_shard {
         let block = plan.block.unwrap_or(super::request::AUTO_BLOCK_QUERIES);
         let (result, queries) = sides.write_shard(k, count, block, &mut stages)?;
@@ -508,8 +519,14 @@ impl Sides<'_> {
         let (cfg, reference, query) = (self.cfg, self.reference, self.query);
         let m = query.log_times.len();
         let queries = super::request::shard_queries(k, count, m);
-        let segmentation = reference_segmentation(cfg, reference, stages)?;
-        let meta = position_truth_metadata(cfg, run_metadata(cfg, self.plan, reference, query, segmentation.as_ref()));
+        let (segmentation, meta) = match &cfg.segmentation_from {
+            Some(dir) => self.given_segmentation(dir)?,
+            None => {
+                let s = reference_segmentation(cfg, reference, stages)?;
+                let meta = self.metadata(s.as_ref());
+                (s, meta)
+            }
+        };
         let shape = self.plan.rows;
         let mut spill = crate::output::spill::RowSpill::create(
             &self.staging.join(part::PART_ROWS),
@@ -573,6 +590,76 @@ impl Sides<'_> {
             .map_err(|source| Error::Io { path: written(part::PART_FILE), source })?;
         stages.write += clock.elapsed();
         Ok((result, queries))
+    }
+
+    /// The run metadata for `segmentation`.
+    fn metadata(&self, segmentation: Option<&SegmentationResult>) -> BTreeMap<String, String> {
+        position_truth_metadata(self.cfg, run_metadata(self.cfg, self.plan, self.reference, self.query, segmentation))
+    }
+
+    /// `--segment-only`: the reference segmentation (the HMM's, or `--segments`), written with
+    /// the reference sidecar and the run metadata for the shards of the run
+    /// (`--segmentation-from`).
+    fn write_segmentation_only(&self, stages: &mut StageTimes) -> Result<PipelineResult> {
+        use crate::output::part;
+        let segmentation = reference_segmentation(self.cfg, self.reference, stages)?;
+        let meta = self.metadata(segmentation.as_ref());
+        let result =
+            PipelineResult { difference: crate::types::Matrix::zeros(0, 0), segmentation, methods: Vec::new() };
+        self.write_reference(&result, &meta, stages)?;
+        let written = |name: &str| self.staging.join(name);
+        let bytes = result.segmentation.as_ref().map(part::encode_segmentation).unwrap_or_default();
+        std::fs::write(written(part::SEGMENTATION_FILE), bytes)
+            .map_err(|source| Error::Write { path: written(part::SEGMENTATION_FILE), source })?;
+        let header = serde_json::json!({
+            "format": "semseq-segmentation",
+            "version": part::PART_VERSION,
+            "fingerprint": part::fingerprint(&meta, &self.reference.log_times, &self.query.log_times),
+            "metadata": meta,
+        });
+        std::fs::write(written(part::SEGMENTATION_HEADER), serde_json::to_vec_pretty(&header).expect("JSON"))
+            .map_err(|source| Error::Write { path: written(part::SEGMENTATION_HEADER), source })?;
+        Ok(result)
+    }
+
+    /// `--segmentation-from DIR`: the segmentation a `--segment-only` run wrote, and the run
+    /// metadata; refused when DIR was written for another request (the first metadata entry that
+    /// differs is named) or other traversals.
+    fn given_segmentation(&self, dir: &Path) -> Result<(Option<SegmentationResult>, BTreeMap<String, String>)> {
+        use crate::output::part;
+        let bad = |reason: String| Error::Part { path: dir.to_path_buf(), reason };
+        let read = |name: &str| {
+            std::fs::read(dir.join(name)).map_err(|e| match e.kind() {
+                std::io::ErrorKind::NotFound => {
+                    bad(format!("no {name}: not the output of semseq run --segment-only (or not finished)"))
+                }
+                _ => Error::Io { path: dir.join(name), source: e },
+            })
+        };
+        let header: serde_json::Value = serde_json::from_slice(&read(part::SEGMENTATION_HEADER)?)
+            .map_err(|e| bad(format!("{}: {e}", part::SEGMENTATION_HEADER)))?;
+        let bytes = read(part::SEGMENTATION_FILE)?;
+        let segmentation = match bytes.is_empty() {
+            true => None,
+            false => Some(part::decode_segmentation(&bytes, &dir.join(part::SEGMENTATION_FILE))?),
+        };
+        let meta = self.metadata(segmentation.as_ref());
+        let theirs: BTreeMap<String, String> = serde_json::from_value(header["metadata"].clone())
+            .map_err(|e| bad(format!("{}: {e}", part::SEGMENTATION_HEADER)))?;
+        if let Some(k) = meta.keys().chain(theirs.keys()).find(|k| meta.get(*k) != theirs.get(*k)) {
+            let show = |v: Option<&String>| v.map_or("(absent)".to_string(), |v| crate::display::display_name(v));
+            return Err(bad(format!(
+                "made for another request: metadata {k} is {} there, {} here",
+                show(theirs.get(k)),
+                show(meta.get(k))
+            )));
+        }
+        let fingerprint = part::fingerprint(&meta, &self.reference.log_times, &self.query.log_times);
+        if header["fingerprint"].as_str() != Some(fingerprint.as_str()) {
+            return Err(bad("made for other traversals (the frame times differ)".into()));
+        }
+        log::info!("segmentation from {}", crate::display::display_path(dir));
+        Ok((segmentation, meta))
     }
 
     /// The query sidecar of a streamed run: matches and candidates from `result`, the rows from

@@ -217,6 +217,115 @@ impl<'a> Cursor<'a> {
     }
 }
 
+/// `segmentation.bin` of a `semseq run --segment-only` directory: the reference segmentation,
+/// exactly (f64 as their bits), for the shards of the run (`--segmentation-from`).
+pub const SEGMENTATION_FILE: &str = "segmentation.bin";
+/// `segmentation.json` beside it: the run metadata the segmentation was made for.
+pub const SEGMENTATION_HEADER: &str = "segmentation.json";
+const SEG_MAGIC: &[u8; 8] = b"SEMSEQSG";
+
+/// `segmentation.bin` of `s` (see [`SEGMENTATION_FILE`]).
+pub fn encode_segmentation(s: &crate::pipeline::SegmentationResult) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend_from_slice(SEG_MAGIC);
+    b.extend_from_slice(&PART_VERSION.to_le_bytes());
+    let u = |b: &mut Vec<u8>, v: usize| b.extend_from_slice(&(v as u64).to_le_bytes());
+    let f = |b: &mut Vec<u8>, v: f64| b.extend_from_slice(&v.to_bits().to_le_bytes());
+    for v in [s.n_states, s.n_attributes, s.merged_frames] {
+        u(&mut b, v);
+    }
+    f(&mut b, s.log_likelihood);
+    u(&mut b, s.labels.len());
+    s.labels.iter().for_each(|&v| u(&mut b, v));
+    u(&mut b, s.posterior.len());
+    s.posterior.iter().for_each(|&v| f(&mut b, v));
+    u(&mut b, s.means.len());
+    s.means.iter().for_each(|&v| f(&mut b, v));
+    u(&mut b, s.segments.len());
+    for g in &s.segments {
+        [g.id, g.label, g.start, g.end].into_iter().for_each(|v| u(&mut b, v));
+    }
+    u(&mut b, s.model_selection.len());
+    for c in &s.model_selection {
+        u(&mut b, c.n_states);
+        [c.log_likelihood, c.bic, c.icl, c.heldout.unwrap_or(f64::NAN)].into_iter().for_each(|v| f(&mut b, v));
+        b.push(c.heldout.is_some() as u8);
+        u(&mut b, c.runs);
+        u(&mut b, c.shortest_run);
+    }
+    match &s.source {
+        crate::pipeline::SegmentationSource::Hmm => u(&mut b, usize::MAX),
+        crate::pipeline::SegmentationSource::File(name) => {
+            u(&mut b, name.len());
+            b.extend_from_slice(name.as_bytes());
+        }
+    }
+    b
+}
+
+/// Reads [`encode_segmentation`]'s bytes (`path` for messages).
+pub fn decode_segmentation(bytes: &[u8], path: &Path) -> Result<crate::pipeline::SegmentationResult> {
+    use crate::pipeline::{SegmentationResult, SegmentationSource, StateCandidate};
+    let bad = |why: &str| Error::Part { path: path.to_path_buf(), reason: format!("{SEGMENTATION_FILE}: {why}") };
+    let mut r = Cursor { b: bytes, at: 0 };
+    if r.take(8) != Some(SEG_MAGIC.as_slice()) || r.take(4) != Some(PART_VERSION.to_le_bytes().as_slice()) {
+        return Err(bad("not a semseq segmentation of this version"));
+    }
+    let cut = || bad("cut off");
+    let limit = bytes.len() as u64 / 8;
+    let len = |r: &mut Cursor| r.u64().filter(|&v| v <= limit).map(|v| v as usize).ok_or_else(cut);
+    let (n_states, n_attributes, merged_frames) = (len(&mut r)?, len(&mut r)?, len(&mut r)?);
+    let log_likelihood = r.f64().ok_or_else(cut)?;
+    let k = len(&mut r)?;
+    let labels = (0..k).map(|_| r.u64().map(|v| v as usize).ok_or_else(cut)).collect::<Result<Vec<_>>>()?;
+    let k = len(&mut r)?;
+    let posterior = (0..k).map(|_| r.f64().ok_or_else(cut)).collect::<Result<Vec<_>>>()?;
+    let k = len(&mut r)?;
+    let means = (0..k).map(|_| r.f64().ok_or_else(cut)).collect::<Result<Vec<_>>>()?;
+    let k = len(&mut r)?;
+    let mut segments = Vec::with_capacity(k);
+    for _ in 0..k {
+        let mut v = [0usize; 4];
+        for x in &mut v {
+            *x = r.u64().ok_or_else(cut)? as usize;
+        }
+        segments.push(crate::types::Segment { id: v[0], label: v[1], start: v[2], end: v[3] });
+    }
+    let k = len(&mut r)?;
+    let mut model_selection = Vec::with_capacity(k);
+    for _ in 0..k {
+        let n_states = r.u64().ok_or_else(cut)? as usize;
+        let (log_likelihood, bic, icl, heldout) =
+            (r.f64().ok_or_else(cut)?, r.f64().ok_or_else(cut)?, r.f64().ok_or_else(cut)?, r.f64().ok_or_else(cut)?);
+        let has = r.take(1).ok_or_else(cut)?[0] == 1;
+        let (runs, shortest_run) = (r.u64().ok_or_else(cut)? as usize, r.u64().ok_or_else(cut)? as usize);
+        let heldout = has.then_some(heldout);
+        model_selection.push(StateCandidate { n_states, log_likelihood, bic, icl, heldout, runs, shortest_run });
+    }
+    let source = match r.u64().ok_or_else(cut)? {
+        u64::MAX => SegmentationSource::Hmm,
+        k => {
+            let name = r.take(usize::try_from(k).map_err(|_| cut())?).ok_or_else(cut)?;
+            SegmentationSource::File(String::from_utf8(name.to_vec()).map_err(|_| bad("damaged"))?)
+        }
+    };
+    if r.at != bytes.len() {
+        return Err(bad("has bytes past its end"));
+    }
+    Ok(SegmentationResult {
+        n_states,
+        labels,
+        posterior,
+        segments,
+        log_likelihood,
+        means,
+        n_attributes,
+        model_selection,
+        merged_frames,
+        source,
+    })
+}
+
 /// The files of a part directory, in the order they are committed.
 pub fn part_files() -> Vec<String> {
     vec![crate::format::REFERENCE_SIDECAR.into(), PART_FILE.into(), PART_MATCHES.into(), PART_ROWS.into()]

@@ -34,6 +34,7 @@ mod rrd_smoke;
 mod rrd_view;
 mod segments_file;
 mod semantic_vs_vanilla;
+mod shards;
 mod source_crop;
 mod streaming;
 mod valid_inputs;

@@ -90,7 +90,7 @@ pub enum Command {
     /// acceptance and the reference's segments (docs/foxglove.md).
     Layout(LayoutArgs),
     /// Assemble the parts of a sharded run (`semseq run --query-shard K/N`, one OUT_DIR per shard)
-    /// into the OUT_DIR of the one-process run, byte for byte (docs/scaling.md).
+    /// into the OUT_DIR of the one-process run, byte for byte (docs/distributed.md).
     Merge(MergeArgs),
 }
 
@@ -592,6 +592,15 @@ pub struct RunArgs {
     /// assembles with the others into the sidecars of the one-process run. Streams; needs --no-rrd
     #[arg(long, value_name = "K/N", value_parser = parse_shard)]
     pub query_shard: Option<(usize, usize)>,
+    /// The phase before the shards of a sharded run: segment the reference once and write the
+    /// segmentation (and the reference sidecar) into OUT_DIR for --segmentation-from; no D. Needs
+    /// --no-rrd
+    #[arg(long)]
+    pub segment_only: bool,
+    /// With --query-shard: take the segmentation a --segment-only run of the same request wrote
+    /// into DIR instead of fitting the HMM in every shard (the same bytes either way)
+    #[arg(long, value_name = "DIR")]
+    pub segmentation_from: Option<PathBuf>,
     /// Stream (as --block-queries 256) when the whole matrices would take more than this much
     /// memory: 4 bytes x reference x query frames x (1 + methods). Then no .rrd is written.
     /// Bytes, or with a suffix: 512M, 2G, 1.5GiB
@@ -812,6 +821,8 @@ impl RunArgs {
         cfg.difference_rows = self.difference_rows;
         cfg.memory_budget = self.memory_budget;
         cfg.query_shard = self.query_shard;
+        cfg.segment_only = self.segment_only;
+        cfg.segmentation_from = self.segmentation_from;
         cfg.rrd_max_side = self.rrd_max_side;
         cfg.matrix_images = self.matrix_images;
         cfg.matched_images = self.matched_images.then_some(semseq::output::thumbnail::ThumbnailOptions {

@@ -40,6 +40,8 @@ pub fn flag(s: Setting) -> &'static str {
         Setting::MemoryBudget => "--memory-budget",
         Setting::QueryShard => "--query-shard",
         Setting::Parts => "PART",
+        Setting::SegmentOnly => "--segment-only",
+        Setting::SegmentationFrom => "--segmentation-from",
         Setting::MatrixImages => "--matrix-images",
         Setting::MatchedImages => "--matched-images",
         Setting::MatchedImageMaxSide => "--matched-image-max-side",
