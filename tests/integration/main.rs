@@ -29,6 +29,7 @@ mod openseqslam_fidelity;
 mod openseqslam_stationary;
 mod output_safety;
 mod position_truth;
+mod ray_shards;
 mod recall_at_k;
 mod rrd_smoke;
 mod rrd_view;
