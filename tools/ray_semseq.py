@@ -121,12 +121,16 @@ def start_ray(a):
     return ray, time.monotonic() - t
 
 
-def run_command(cmd, cwd):
-    """Run `cmd` in `cwd` (when the worker has it); (exit code, stdout, stderr, seconds)."""
+def run_command(cmd, cwd, threads=None):
+    """Run `cmd` in `cwd` (when the worker has it), with RAYON_NUM_THREADS=`threads` unless the
+    environment sets it; (exit code, stdout, stderr, seconds)."""
     t = time.monotonic()
     where = cwd if cwd and os.path.isdir(cwd) else None
+    env = dict(os.environ)
+    if threads is not None:
+        env.setdefault("RAYON_NUM_THREADS", str(threads))
     try:
-        o = subprocess.run(cmd, cwd=where, capture_output=True, text=True)
+        o = subprocess.run(cmd, cwd=where, env=env, capture_output=True, text=True)
         rc, out, err = o.returncode, o.stdout, o.stderr
     except OSError as e:
         rc, out, err = -1, "", f"{cmd[0]}: {e}"
@@ -142,13 +146,18 @@ def last_line(text):
 # --shards
 
 
-def shard_task(binary, run_args, k, n, part, force, cwd):
+def task_threads(cpus_per_task):
+    """semseq's threads in a task: the CPUs Ray reserved for it (semseq would take every core)."""
+    return max(1, int(cpus_per_task))
+
+
+def shard_task(binary, run_args, k, n, part, force, cwd, threads):
     cmd = [binary, "run", *run_args, "--query-shard", f"{k}/{n}", "--out", part]
     if "--no-rrd" not in run_args:
         cmd.append("--no-rrd")
     if force:
         cmd.append("--force")
-    rc, out, err, secs = run_command(cmd, cwd)
+    rc, out, err, secs = run_command(cmd, cwd, threads)
     queries = None
     if rc == 0:
         try:
@@ -180,12 +189,18 @@ def shards_mode(a, run_args):
     ray, startup = start_ray(a)
     log(f"ray: started in {startup:.1f} s; {n} shards")
     task = ray.remote(num_cpus=a.cpus_per_task, max_retries=0)(shard_task)
-    pending = [task.remote(binary, run_args, k, n, str(parts / str(k)), a.force, cwd) for k in range(n)]
-    results = {}
+    threads = task_threads(a.cpus_per_task)
+    refs = {task.remote(binary, run_args, k, n, str(parts / str(k)), a.force, cwd, threads): k for k in range(n)}
+    pending, results = list(refs), {}
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
-        r = ray.get(done[0])
-        results[r["k"]] = r
+        k = refs[done[0]]
+        try:
+            r = ray.get(done[0])
+        except Exception as e:  # the task itself failed (a worker lost, ...): a failed shard
+            r = {"k": k, "rc": -1, "stdout": "", "stderr": f"ray: {e}", "seconds": 0.0, "queries": None,
+                 "cmd": [binary, "run", "...", "--query-shard", f"{k}/{n}"]}
+        results[k] = r
         if r["rc"] == 0:
             log(f"shard {r['k']}/{n}: {r['seconds']:.1f} s, {r['queries']} queries")
         else:
@@ -305,7 +320,7 @@ def read_manifest(path):
     return pairs
 
 
-def pair_task(binary, pair, run_args, out_dir, force, cwd):
+def pair_task(binary, pair, run_args, out_dir, force, cwd, threads):
     t = time.monotonic()
     name = pair["name"]
     result = {"name": name, "status": "ok", "error": "", "eval": None}
@@ -318,7 +333,7 @@ def pair_task(binary, pair, run_args, out_dir, force, cwd):
     if truth == "query" or truth.startswith(TRUTH_PREFIXES):
         evaluate += ["--reference", pair["reference"], "--query", pair["query"]]
     for what, cmd in (("run", run), ("eval", evaluate)):
-        rc, _, err, _ = run_command(cmd, cwd)
+        rc, _, err, _ = run_command(cmd, cwd, threads)
         if rc != 0:
             result.update(status="failed", error=f"semseq {what} exit {rc}: {last_line(err)}", stderr=err)
             break
@@ -416,12 +431,21 @@ def pairs_mode(a, run_args):
     ray, startup = start_ray(a)
     log(f"ray: started in {startup:.1f} s; {len(pairs)} pairs")
     task = ray.remote(num_cpus=a.cpus_per_task, max_retries=0)(pair_task)
-    refs = {task.remote(binary, p, run_args, str(out / p["name"]), a.force, cwd): i for i, p in enumerate(pairs)}
+    threads = task_threads(a.cpus_per_task)
+    refs = {
+        task.remote(binary, p, run_args, str(out / p["name"]), a.force, cwd, threads): i
+        for i, p in enumerate(pairs)
+    }
     pending, results = list(refs), [None] * len(pairs)
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
-        r = ray.get(done[0])
-        results[refs[done[0]]] = r
+        i = refs[done[0]]
+        try:
+            r = ray.get(done[0])
+        except Exception as e:  # the task itself failed (a worker lost, ...): a failed pair
+            r = {"name": pairs[i]["name"], "status": "failed", "error": f"ray: {last_line(str(e))}",
+                 "eval": None, "seconds": 0.0, "stderr": str(e)}
+        results[i] = r
         if r["status"] == "ok":
             log(f"pair {r['name']}: {r['seconds']:.1f} s")
         else:
