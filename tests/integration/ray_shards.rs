@@ -77,7 +77,8 @@ fn number(s: &str) -> Option<f64> {
 
 /// Three pairs (the fixtures, Corridor, every 10th frame of Nordland's first 1000) from a
 /// manifest with relative paths and per-pair args: summary.csv has one row per pair and method,
-/// with the figures of each pair's eval.json.
+/// with the figures of each pair's eval.json. A fourth pair, whose reference does not exist, is a
+/// `failed` row with its error, and the script exits 1.
 #[test]
 fn ray_pairs_collect_each_eval_into_the_summary() {
     let Some(python) = common::python_with("ray") else { return };
@@ -107,7 +108,8 @@ fn ray_pairs_collect_each_eval_into_the_summary() {
             "name,reference,query,ground_truth,args\n\
              fixtures,{0}/reference.mcap,{0}/query.mcap,{0}/ground_truth.csv,\n\
              corridor,corridor-ref.mcap,corridor-query.mcap,corridor-gt.csv,--attributes image-statistics\n\
-             nordland,nordland-summer.mcap,nordland-winter.mcap,nordland-gt.csv,\"--method vanilla --ds 10\"\n",
+             nordland,nordland-summer.mcap,nordland-winter.mcap,nordland-gt.csv,\"--method vanilla --ds 10\"\n\
+             missing,no-such-reference.mcap,nordland-winter.mcap,nordland-gt.csv,\n",
             fx.display()
         ),
     )
@@ -117,17 +119,26 @@ fn ray_pairs_collect_each_eval_into_the_summary() {
     let args = ["--pairs", common::arg(&manifest), "--num-cpus", "2", "--out", common::arg(&out)];
     let o = ray_semseq(python, &args);
     let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    assert!(o.status.success(), "ray_semseq.py {args:?} ({:?}):\n{stdout}\n{stderr}", o.status.code());
+    // The failed pair: exit 1 once both tables are written.
+    assert_eq!(o.status.code(), Some(1), "ray_semseq.py {args:?}:\n{stdout}\n{stderr}");
     eprintln!("{stdout}");
     assert!(out.join("summary.md").exists());
 
     let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    // `error`, the last column, is the only one here that may hold a comma (then quoted).
+    assert_eq!(header.last(), Some(&"error"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.splitn(header.len(), ',').collect()).collect();
     let col = |row: &[&str], name: &str| -> String {
         row[header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"))].to_string()
     };
+    let (failed, rows): (Vec<_>, Vec<_>) = rows.into_iter().partition(|r| col(r, "name") == "missing");
+    assert_eq!(failed.len(), 1, "{text}");
+    assert_eq!((col(&failed[0], "status"), col(&failed[0], "method")), ("failed".into(), String::new()));
+    let error = col(&failed[0], "error");
+    assert!(error.starts_with("semseq run exit 2: ") && error.contains("no-such-reference.mcap"), "{error}");
+    assert!(!out.join("missing").exists());
     let keys: Vec<(String, String)> = rows.iter().map(|r| (col(r, "name"), col(r, "method"))).collect();
     let want = [("fixtures", "semantic"), ("fixtures", "vanilla"), ("corridor", "semantic"), ("corridor", "vanilla")];
     let mut want: Vec<(String, String)> = want.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect();
@@ -216,4 +227,38 @@ fn ray_script_usage_errors_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-semseq"));
     assert!(!out.exists());
+}
+
+/// What docs/distributed.md says of the merge without Ray: the fixtures in two shards merge in
+/// either order to the one-process sidecars; a missing shard or a shard given twice is refused
+/// (exit 2) and nothing is written.
+#[test]
+fn merge_of_two_fixture_shards_and_its_refusals() {
+    let dir = common::temp_dir("ray-merge-fixtures");
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["run", "--reference", common::arg(&r), "--query", common::arg(&q), "--no-rrd"];
+        args.extend(["--out", common::arg(out)]);
+        args.extend(extra);
+        common::semseq_ok(&args);
+    };
+    let (one, p0, p1) = (dir.join("one"), dir.join("p0"), dir.join("p1"));
+    run(&one, &[]);
+    run(&p0, &["--query-shard", "0/2"]);
+    run(&p1, &["--query-shard", "1/2"]);
+    let merged = dir.join("merged");
+    common::semseq_ok(&["merge", common::arg(&p1), common::arg(&p0), "--out", common::arg(&merged)]);
+    for file in ["query.semseq.mcap", "reference.semseq.mcap"] {
+        assert!(std::fs::read(one.join(file)).unwrap() == std::fs::read(merged.join(file)).unwrap(), "{file}");
+    }
+    let refused = dir.join("refused");
+    for parts in [vec![&p0], vec![&p0, &p0]] {
+        let mut args = vec!["merge"];
+        args.extend(parts.iter().map(|p| common::arg(p)));
+        args.extend(["--out", common::arg(&refused)]);
+        let o = common::semseq(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(!refused.exists(), "{args:?} wrote OUT");
+    }
 }
