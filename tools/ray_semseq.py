@@ -6,6 +6,9 @@ Two modes:
   --shards N --out OUT [-- RUN_ARGS...]
       N Ray tasks, task K running `semseq run RUN_ARGS --query-shard K/N --out PARTS/K --no-rrd`,
       then `semseq merge PARTS/0 .. PARTS/N-1 --out OUT`: the sidecars of the one-process run.
+      When the run segments the reference (the semantic method without --segments), one task
+      first runs `semseq run RUN_ARGS --segment-only --out PARTS/segmentation` and every shard
+      gets `--segmentation-from PARTS/segmentation`: the HMM is fitted once.
 
   --pairs MANIFEST --out OUT [-- RUN_ARGS...]
       one Ray task per reference/query pair of MANIFEST (CSV: name,reference,query,ground_truth
@@ -151,8 +154,35 @@ def task_threads(cpus_per_task):
     return max(1, int(cpus_per_task))
 
 
-def shard_task(binary, run_args, k, n, part, force, cwd, threads):
+def needs_segmentation(run_args):
+    """Whether the run segments the reference with the HMM: the semantic method (the default
+    `--method both` includes it) without a given `--segments` file."""
+    if "--segments" in run_args or any(a.startswith("--segments=") for a in run_args):
+        return False
+    for i, arg in enumerate(run_args):
+        value = run_args[i + 1] if arg == "--method" and i + 1 < len(run_args) else None
+        if arg.startswith("--method="):
+            value = arg.split("=", 1)[1]
+        if value is not None:
+            return value != "vanilla"
+    return True
+
+
+def segment_task(binary, run_args, out_dir, force, cwd, threads):
+    """The phase before the shards: `semseq run RUN_ARGS --segment-only`, the HMM fitted once."""
+    cmd = [binary, "run", *run_args, "--segment-only", "--out", out_dir]
+    if "--no-rrd" not in run_args:
+        cmd.append("--no-rrd")
+    if force:
+        cmd.append("--force")
+    rc, out, err, secs = run_command(cmd, cwd, threads)
+    return {"k": "segmentation", "rc": rc, "stdout": out, "stderr": err, "seconds": secs, "cmd": cmd}
+
+
+def shard_task(binary, run_args, k, n, part, force, cwd, threads, segmentation=None):
     cmd = [binary, "run", *run_args, "--query-shard", f"{k}/{n}", "--out", part]
+    if segmentation:
+        cmd += ["--segmentation-from", segmentation]
     if "--no-rrd" not in run_args:
         cmd.append("--no-rrd")
     if force:
@@ -188,9 +218,28 @@ def shards_mode(a, run_args):
     t0 = time.monotonic()
     ray, startup = start_ray(a)
     log(f"ray: started in {startup:.1f} s; {n} shards")
-    task = ray.remote(num_cpus=a.cpus_per_task, max_retries=0)(shard_task)
     threads = task_threads(a.cpus_per_task)
-    refs = {task.remote(binary, run_args, k, n, str(parts / str(k)), a.force, cwd, threads): k for k in range(n)}
+    segmentation = None
+    if needs_segmentation(run_args):
+        # The reference segmentation once, handed to every shard (semseq run --segmentation-from).
+        seg_dir = str(parts / "segmentation")
+        seg = ray.remote(num_cpus=a.cpus_per_task, max_retries=0)(segment_task)
+        r = ray.get(seg.remote(binary, run_args, seg_dir, a.force, cwd, threads))
+        if r["rc"] != 0:
+            log(f"--- segmentation failed (exit {r['rc']}): {shlex.join(r['cmd'])}")
+            log(r["stderr"].rstrip())
+            ray.shutdown()
+            if not a.keep_parts:
+                remove_parts(parts, n)
+            log(f"nothing merged, {out} not written")
+            return FAILED
+        log(f"segmentation: {r['seconds']:.1f} s (once, for every shard)")
+        segmentation = seg_dir
+    task = ray.remote(num_cpus=a.cpus_per_task, max_retries=0)(shard_task)
+    refs = {
+        task.remote(binary, run_args, k, n, str(parts / str(k)), a.force, cwd, threads, segmentation): k
+        for k in range(n)
+    }
     pending, results = list(refs), {}
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
@@ -239,8 +288,8 @@ def shards_mode(a, run_args):
 
 
 def remove_parts(parts, n):
-    for k in range(n):
-        shutil.rmtree(parts / str(k), ignore_errors=True)
+    for k in [*map(str, range(n)), "segmentation"]:
+        shutil.rmtree(parts / k, ignore_errors=True)
     try:
         parts.rmdir()  # only when empty: anything else in it is not ours
     except OSError:

@@ -68,6 +68,51 @@ fn four_ray_shards_equal_the_one_process_run_on_nordland() {
     assert!(!dir.join("ray.parts").exists(), "the parts should be removed after the merge");
 }
 
+/// The fixtures with both methods (the default): the script fits the segmentation once
+/// (`--segment-only`) and hands it to the three shards (`--segmentation-from`); the merge equals
+/// the one-process run byte for byte.
+#[test]
+fn ray_shards_of_a_semantic_run_share_one_segmentation() {
+    let Some(python) = common::python_with("ray") else { return };
+    let dir = common::temp_dir("ray-shards-semantic");
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let (r, q) = (fx.join("reference.mcap"), fx.join("query.mcap"));
+    let one = dir.join("one");
+    common::semseq_ok(&[
+        "run",
+        "--reference",
+        common::arg(&r),
+        "--query",
+        common::arg(&q),
+        "--no-rrd",
+        "--out",
+        common::arg(&one),
+    ]);
+    let out = dir.join("ray");
+    let args = [
+        "--shards",
+        "3",
+        "--num-cpus",
+        "2",
+        "--out",
+        common::arg(&out),
+        "--",
+        "--reference",
+        common::arg(&r),
+        "--query",
+        common::arg(&q),
+    ];
+    let o = ray_semseq(python, &args);
+    let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "ray_semseq.py {args:?} ({:?}):\n{stdout}\n{stderr}", o.status.code());
+    assert!(stderr.contains("(once, for every shard)"), "no segmentation phase:\n{stderr}");
+    for file in ["query.semseq.mcap", "reference.semseq.mcap"] {
+        let (a, b) = (std::fs::read(one.join(file)).unwrap(), std::fs::read(out.join(file)).unwrap());
+        assert!(a == b, "{file}: the Ray shards' merge differs from the one-process run");
+    }
+    assert!(!dir.join("ray.parts").exists(), "the parts (and the segmentation) are removed after the merge");
+}
+
 /// A number of summary.csv, or None for an empty field; parsed as serde_json parses eval.json
 /// (its default float parser can differ from `str::parse` in the last bit), so the same digits
 /// give the same value.

@@ -68,12 +68,14 @@ fn run() -> PipelineResult {
             MethodResult {
                 method: Method::Vanilla,
                 enhanced: matrix(|r, q| difference.get(r, q) * 0.5),
+                shift: 0.0,
                 matches: matches(0),
                 candidates: vec![Vec::new(); N_QUERY],
             },
             MethodResult {
                 method: Method::Semantic,
                 enhanced: matrix(|r, q| difference.get(r, q) * 2.0 - 1.0),
+                shift: 0.0,
                 matches: matches(1),
                 candidates: vec![Vec::new(); N_QUERY],
             },

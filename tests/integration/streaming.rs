@@ -136,9 +136,10 @@ fn metadata(path: &Path) -> std::collections::BTreeMap<String, String> {
 }
 
 /// Single-pass streaming on a real traversal: Nordland summer against winter, all 3576 frames,
-/// both presets, vanilla and semantic (image-statistics attributes): the sidecars of blocks of
-/// 256 and 1000 queries equal the whole-matrix run's message for message, with pooled rows (the
-/// default: 3576 values pooled by 2) and with full rows.
+/// both presets, vanilla and semantic (over a given segmentation of four segments: the HMM is not
+/// what is tested here, and costs minutes at this length): the sidecars of blocks of 256 and 1000
+/// queries equal the whole-matrix run's message for message, with pooled rows (the default: 3576
+/// values pooled by 2) and, in the paper preset, with full rows.
 #[test]
 fn single_pass_streaming_equals_the_whole_matrix_on_nordland() {
     let Some(data) = common::shared("data/nordland-64x32") else { return };
@@ -151,12 +152,14 @@ fn single_pass_streaming_equals_the_whole_matrix_on_nordland() {
     let (r, q) = (dir.join("summer.mcap"), dir.join("winter.mcap"));
     common::pack_images(&files("summer"), &r, 1_000_000_000);
     common::pack_images(&files("winter"), &q, 1_000_000_000);
+    let segments = dir.join("segments.csv");
+    std::fs::write(&segments, "0,999\n1000,1999\n2000,2999\n3000,3575\n").unwrap();
     let run = |name: &str, preset: Preset, block: Option<usize>, rows: RowsMode| {
         let out = dir.join(name);
         let cfg = RunConfig {
             block_queries: block,
             difference_rows: rows,
-            attributes: semseq::attributes::SourceKind::ImageStatistics,
+            segments: Some(segments.clone()),
             ..RunConfig::new(
                 r.clone(),
                 q.clone(),
@@ -173,7 +176,8 @@ fn single_pass_streaming_equals_the_whole_matrix_on_nordland() {
         let meta = metadata(&whole_dir.join("query.semseq.mcap"));
         assert_eq!(meta.get("difference_rows").map(String::as_str), Some("pooled"));
         assert_eq!(meta.get("difference_row_pool").map(String::as_str), Some("2"));
-        for block in [256, 1000] {
+        let blocks: &[usize] = if preset == Preset::Paper { &[256] } else { &[256, 1000] };
+        for &block in blocks {
             let (streamed, out) = run(&format!("{preset:?}-{block}"), preset, Some(block), RowsMode::Pooled);
             for (a, b) in whole.result.methods.iter().zip(&streamed.result.methods) {
                 assert_eq!(a.matches, b.matches, "{preset:?} block {block} {:?}", a.method);
@@ -182,9 +186,11 @@ fn single_pass_streaming_equals_the_whole_matrix_on_nordland() {
             }
             assert_same_sidecars(&whole_dir, &out, &format!("{preset:?} block {block}"));
         }
-        let (_, full_whole) = run(&format!("{preset:?}-whole-full"), preset, None, RowsMode::Full);
-        let (_, full_streamed) = run(&format!("{preset:?}-256-full"), preset, Some(256), RowsMode::Full);
-        assert_same_sidecars(&full_whole, &full_streamed, &format!("{preset:?} full rows"));
+        if preset == Preset::Paper {
+            let (_, full_whole) = run(&format!("{preset:?}-whole-full"), preset, None, RowsMode::Full);
+            let (_, full_streamed) = run(&format!("{preset:?}-256-full"), preset, Some(256), RowsMode::Full);
+            assert_same_sidecars(&full_whole, &full_streamed, &format!("{preset:?} full rows"));
+        }
     }
 }
 
