@@ -37,8 +37,8 @@ USAGE_ERROR = 2
 FAILED = 1
 
 # Flags of `semseq run` that this script sets itself.
-SHARD_OWNED = ("--query-shard", "--out")
-PAIR_OWNED = ("--query-shard", "--out", "--reference", "--query")
+SHARD_OWNED = ("--query-shard", "--out", "--segment-only", "--segmentation-from", "--force")
+PAIR_OWNED = ("--query-shard", "--out", "--reference", "--query", "--segment-only", "--segmentation-from", "--force")
 # Ground-truth values of `semseq run/eval` that are not files.
 TRUTH_KEYWORDS = ("identity", "query")
 TRUTH_PREFIXES = ("gps:", "pose:")
@@ -209,9 +209,14 @@ def shards_mode(a, run_args):
     parts = Path(a.parts) if a.parts else out.with_name(out.name + ".parts")
     if out.exists() and not a.force:
         raise UsageError(f"{out} exists (add --force to replace it)")
-    existing = [parts / str(k) for k in range(n) if (parts / str(k)).exists()]
+    ours = [parts / str(k) for k in range(n)] + [parts / "segmentation"]
+    existing = [d for d in ours if d.exists()]
     if existing and not a.force:
         raise UsageError(f"{existing[0]} exists (add --force to replace it, or --parts DIR)")
+    # Removed on failure or after the merge: only what this run creates, never a directory that
+    # was there before (semseq refuses to replace what it did not write; so does this script).
+    global CREATED
+    CREATED = {d for d in ours if not d.exists()}
     parts.mkdir(parents=True, exist_ok=True)
     cwd = os.getcwd()
 
@@ -224,7 +229,10 @@ def shards_mode(a, run_args):
         # The reference segmentation once, handed to every shard (semseq run --segmentation-from).
         seg_dir = str(parts / "segmentation")
         seg = ray.remote(num_cpus=a.cpus_per_task, max_retries=0)(segment_task)
-        r = ray.get(seg.remote(binary, run_args, seg_dir, a.force, cwd, threads))
+        try:
+            r = ray.get(seg.remote(binary, run_args, seg_dir, a.force, cwd, threads))
+        except Exception as e:  # the task itself failed (a worker lost, ...): a failed segmentation
+            r = {"rc": -1, "stderr": f"ray: {e}", "cmd": [binary, "run", "...", "--segment-only"]}
         if r["rc"] != 0:
             log(f"--- segmentation failed (exit {r['rc']}): {shlex.join(r['cmd'])}")
             log(r["stderr"].rstrip())
@@ -287,9 +295,14 @@ def shards_mode(a, run_args):
     return 0
 
 
+# The part directories this run created (shards_mode): the only ones it removes.
+CREATED = set()
+
+
 def remove_parts(parts, n):
     for k in [*map(str, range(n)), "segmentation"]:
-        shutil.rmtree(parts / k, ignore_errors=True)
+        if parts / k in CREATED:
+            shutil.rmtree(parts / k, ignore_errors=True)
     try:
         parts.rmdir()  # only when empty: anything else in it is not ours
     except OSError:

@@ -604,9 +604,13 @@ pub fn element_equal(a: f32, b: f32, tol: f64) -> bool {
     (a - b).abs() <= tol * 1f64.max(a.abs()).max(b.abs())
 }
 
-/// The rows a side wrote, from its metadata (full rows when it says nothing).
-fn row_shape(o: &Output) -> RowShape {
-    o.metadata.as_ref().and_then(RowShape::from_metadata).unwrap_or(RowShape::Full)
+/// The rows a side wrote, from its metadata (full rows when it says nothing); `None` when its
+/// metadata names a shape semseq does not know.
+fn row_shape(o: &Output) -> Option<RowShape> {
+    match &o.metadata {
+        Some(m) => RowShape::from_metadata(m),
+        None => Some(RowShape::Full),
+    }
 }
 
 /// The metadata entries that shape the rows, not the results: reported, not counted.
@@ -615,11 +619,20 @@ const ROW_KEYS: [&str; 4] = ["difference_rows", "difference_row_pool", "block_qu
 /// [`compare_matrix`] on what both sides have (see the module docs).
 fn compare_rows(
     name: &str,
-    (golden, gs): (Option<&MatrixRecord>, RowShape),
-    (actual, as_): (Option<&MatrixRecord>, RowShape),
+    (golden, gs): (Option<&MatrixRecord>, Option<RowShape>),
+    (actual, as_): (Option<&MatrixRecord>, Option<RowShape>),
     cfg: &DiffConfig,
 ) -> Section {
     let title = format!("{name} matrix");
+    let (Some(gs), Some(as_)) = (gs, as_) else {
+        let side = if gs.is_none() { "GOLDEN" } else { "ACTUAL" };
+        return Section::new(
+            title,
+            false,
+            format!("not comparable: {side}'s metadata names rows semseq does not know (difference_rows)"),
+            Vec::new(),
+        );
+    };
     let pooled = |m: &MatrixRecord, factor: usize| {
         let data: Vec<f32> =
             m.data.chunks(m.width.max(1)).flat_map(|row| crate::output::rows::min_pool(row, factor)).collect();
@@ -867,7 +880,8 @@ mod tests {
         let meta = actual.metadata.as_mut().unwrap();
         meta.insert("difference_rows".into(), "pooled".into());
         meta.insert("difference_row_pool".into(), "2".into());
-        // Rows of 3 values pooled by 2: the smallest of (0, 1), then 2 alone.
+        // Rows of 3 values pooled by 2 (a factor RowShape::new gives only past 2048 values: this
+        // tests compare_rows alone): the smallest of (0, 1), then 2 alone.
         let data = (0..4).flat_map(|q| [(3 * q) as f32 * 10.0, (3 * q + 2) as f32 * 10.0]).collect();
         actual.matrices.insert("difference".into(), MatrixRecord { width: 2, height: 4, data });
         let r = compare(&golden, &actual, &cfg());

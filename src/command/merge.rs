@@ -110,7 +110,9 @@ fn check_parts(dirs: &[PathBuf]) -> Result<Vec<(PathBuf, PartHeader)>> {
     for dir in dirs {
         let h = part::read_header(dir)?;
         if let Some((first_dir, first)) = parts.first() {
-            if h.fingerprint != first.fingerprint || h.shards != first.shards || h.methods != first.methods {
+            let same = (&h.compression, h.candidates, h.reference_frames, h.query_frames, h.row_len)
+                == (&first.compression, first.candidates, first.reference_frames, first.query_frames, first.row_len);
+            if h.fingerprint != first.fingerprint || h.shards != first.shards || h.methods != first.methods || !same {
                 return Err(bad(
                     dir,
                     format!(
@@ -221,11 +223,18 @@ fn merged_matches(
     for (dir, h) in parts {
         let path = dir.join(part::PART_MATCHES);
         let bytes = std::fs::read(&path).map_err(|source| Error::Io { path: path.clone(), source })?;
+        if part::sha256_hex(&bytes) != h.matches_sha256 {
+            return Err(bad(dir, format!("{} changed since the shard wrote it", part::PART_MATCHES)));
+        }
         let got = part::decode_matches(&bytes, dir)?;
         if got.methods.len() != methods.len()
             || got.reference_times.len() != h.reference_frames
             || got.query_times.len() != h.queries[1] - h.queries[0]
-            || got.methods.iter().any(|m| m.matches.len() != got.query_times.len())
+            || got.methods.iter().any(|m| {
+                m.matches.len() != got.query_times.len()
+                    || m.matches.iter().enumerate().any(|(i, x)| x.query_index != h.queries[0] + i)
+            })
+            || (!reference_times.is_empty() && got.reference_times != reference_times)
         {
             return Err(bad(dir, format!("{} does not hold what {} says", part::PART_MATCHES, part::PART_FILE)));
         }
@@ -251,6 +260,10 @@ fn merged_matches(
         })
         .collect();
     let result = PipelineResult { difference: Matrix::zeros(0, 0), segmentation: None, methods };
+    let (first_dir, first) = (&parts[0].0, &parts[0].1);
+    if part::fingerprint(&first.metadata, &reference_times, &query_times) != first.fingerprint {
+        return Err(bad(first_dir, "the parts' frame times are not the run's (a part of another run?)".into()));
+    }
     Ok((result, reference_times, query_times))
 }
 

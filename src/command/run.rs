@@ -477,24 +477,7 @@ impl Sides<'_> {
         let spill_path = self.staging.join(SPILL_FILE);
         let mut spill = crate::output::spill::RowSpill::create(&spill_path, 1 + cfg.methods.len(), shape.len(n))?;
         let m = query.log_times.len();
-        let progress = crate::progress::bar(m as u64, "matching (streaming)");
-        let streamed = run_streaming(
-            difference_inputs(cfg, reference, query),
-            segmentation,
-            &cfg.methods,
-            &cfg.params,
-            block,
-            0..m,
-            stages,
-            |rows| {
-                if shape.written() {
-                    spill_rows(&mut spill, &rows, shape)?;
-                }
-                progress.inc(rows.queries.len() as u64);
-                Ok(())
-            },
-        )?;
-        progress.finish_and_clear();
+        let streamed = self.stream_into(segmentation, block, 0..m, &mut spill, "matching (streaming)", stages)?;
         let minima = streamed.minima();
         let result = streamed.finish(&minima, &cfg.params);
         let clock = std::time::Instant::now();
@@ -534,24 +517,8 @@ impl Sides<'_> {
             shape.len(reference.log_times.len()),
         )?;
         log::info!("shard {k}/{count}: queries {}..{} of {m}", queries.start, queries.end);
-        let progress = crate::progress::bar(queries.len() as u64, &format!("matching (shard {k}/{count})"));
-        let streamed = run_streaming(
-            difference_inputs(cfg, reference, query),
-            segmentation,
-            &cfg.methods,
-            &cfg.params,
-            block,
-            queries.clone(),
-            stages,
-            |rows| {
-                if shape.written() {
-                    spill_rows(&mut spill, &rows, shape)?;
-                }
-                progress.inc(rows.queries.len() as u64);
-                Ok(())
-            },
-        )?;
-        progress.finish_and_clear();
+        let label = format!("matching (shard {k}/{count})");
+        let streamed = self.stream_into(segmentation, block, queries.clone(), &mut spill, &label, stages)?;
         let clock = std::time::Instant::now();
         spill.finish()?;
         let result = PipelineResult {
@@ -565,6 +532,7 @@ impl Sides<'_> {
             .map_err(|source| Error::Io { path: written(REFERENCE_SIDECAR), source })?;
         let raws: Vec<&crate::search::Unshifted> = streamed.methods.iter().map(|m| &m.raw).collect();
         let matches = part::encode_matches(&reference.log_times, &query.log_times[queries.clone()], &raws);
+        let matches_sha256 = part::sha256_hex(&matches);
         std::fs::write(written(part::PART_MATCHES), matches)
             .map_err(|source| Error::Io { path: written(part::PART_MATCHES), source })?;
         let header = part::PartHeader {
@@ -581,6 +549,7 @@ impl Sides<'_> {
             fingerprint: part::fingerprint(&meta, &reference.log_times, &query.log_times),
             metadata: meta,
             reference_sha256: part::sha256_hex(&reference_bytes),
+            matches_sha256,
             compression: self.compression().name().into(),
             candidates: cfg.params.search.candidates > 0,
             row_len: shape.len(reference.log_times.len()),
@@ -590,6 +559,39 @@ impl Sides<'_> {
             .map_err(|source| Error::Io { path: written(part::PART_FILE), source })?;
         stages.write += clock.elapsed();
         Ok((result, queries))
+    }
+
+    /// The one pass over D of the queries `queries` ([`run_streaming`]), each query's rows (as
+    /// written, before the shift) into `spill`, with a progress bar labelled `label`.
+    fn stream_into(
+        &self,
+        segmentation: Option<SegmentationResult>,
+        block: usize,
+        queries: std::ops::Range<usize>,
+        spill: &mut crate::output::spill::RowSpill,
+        label: &str,
+        stages: &mut StageTimes,
+    ) -> Result<crate::pipeline::Streamed> {
+        let (cfg, shape) = (self.cfg, self.plan.rows);
+        let progress = crate::progress::bar(queries.len() as u64, label);
+        let streamed = run_streaming(
+            difference_inputs(cfg, self.reference, self.query),
+            segmentation,
+            &cfg.methods,
+            &cfg.params,
+            block,
+            queries,
+            stages,
+            |rows| {
+                if shape.written() {
+                    spill_rows(spill, &rows, shape)?;
+                }
+                progress.inc(rows.queries.len() as u64);
+                Ok(())
+            },
+        )?;
+        progress.finish_and_clear();
+        Ok(streamed)
     }
 
     /// The run metadata for `segmentation`.
@@ -611,9 +613,14 @@ impl Sides<'_> {
         let bytes = result.segmentation.as_ref().map(part::encode_segmentation).unwrap_or_default();
         std::fs::write(written(part::SEGMENTATION_FILE), bytes)
             .map_err(|source| Error::Write { path: written(part::SEGMENTATION_FILE), source })?;
+        let sha256 = part::sha256_hex(
+            &std::fs::read(written(part::SEGMENTATION_FILE))
+                .map_err(|source| Error::Io { path: written(part::SEGMENTATION_FILE), source })?,
+        );
         let header = serde_json::json!({
             "format": "semseq-segmentation",
             "version": part::PART_VERSION,
+            "sha256": sha256,
             "fingerprint": part::fingerprint(&meta, &self.reference.log_times, &self.query.log_times),
             "metadata": meta,
         });
@@ -639,10 +646,17 @@ impl Sides<'_> {
         let header: serde_json::Value = serde_json::from_slice(&read(part::SEGMENTATION_HEADER)?)
             .map_err(|e| bad(format!("{}: {e}", part::SEGMENTATION_HEADER)))?;
         let bytes = read(part::SEGMENTATION_FILE)?;
+        if header["sha256"].as_str() != Some(part::sha256_hex(&bytes).as_str()) {
+            return Err(bad(format!("{} changed since semseq run --segment-only wrote it", part::SEGMENTATION_FILE)));
+        }
         let segmentation = match bytes.is_empty() {
             true => None,
             false => Some(part::decode_segmentation(&bytes, &dir.join(part::SEGMENTATION_FILE))?),
         };
+        if let Some(s) = &segmentation {
+            part::check_segmentation(s, self.reference.log_times.len())
+                .map_err(|why| bad(format!("{}: {why}", part::SEGMENTATION_FILE)))?;
+        }
         let meta = self.metadata(segmentation.as_ref());
         let theirs: BTreeMap<String, String> = serde_json::from_value(header["metadata"].clone())
             .map_err(|e| bad(format!("{}: {e}", part::SEGMENTATION_HEADER)))?;

@@ -65,6 +65,8 @@ pub struct PartHeader {
     pub fingerprint: String,
     /// The sha256 of `reference.semseq.mcap`.
     pub reference_sha256: String,
+    /// The sha256 of `matches.bin`.
+    pub matches_sha256: String,
     /// How the query sidecar's chunks are compressed (`--compression`, resolved).
     pub compression: String,
     /// Whether the query sidecar has candidate channels.
@@ -324,6 +326,32 @@ pub fn decode_segmentation(bytes: &[u8], path: &Path) -> Result<crate::pipeline:
         merged_frames,
         source,
     })
+}
+
+/// Whether `s` is a segmentation of `n` reference frames: segments numbered in order, contiguous
+/// from frame 0 to n - 1, a label and a posterior per frame, each frame's label its segment's and
+/// below the state count, the means N x D.
+pub fn check_segmentation(s: &crate::pipeline::SegmentationResult, n: usize) -> std::result::Result<(), String> {
+    if s.labels.len() != n || s.posterior.len() != n {
+        return Err(format!("{} labels and {} posteriors for {n} reference frames", s.labels.len(), s.posterior.len()));
+    }
+    if s.means.len() != s.n_states.saturating_mul(s.n_attributes) {
+        return Err("means of another shape than states x attributes".into());
+    }
+    let mut next = 0;
+    for (k, g) in s.segments.iter().enumerate() {
+        if g.id != k || g.start != next || g.end < g.start || g.end >= n || g.label >= s.n_states.max(1) {
+            return Err(format!("segment {k} is not the next of a covering, in-range run"));
+        }
+        if s.labels[g.start..=g.end].iter().any(|&l| l != g.label) {
+            return Err(format!("segment {k}'s frames carry other labels"));
+        }
+        next = g.end + 1;
+    }
+    if next != n {
+        return Err(format!("the segments cover frames 0..{next}, not the {n} reference frames"));
+    }
+    Ok(())
 }
 
 /// The files of a part directory, in the order they are committed.

@@ -87,7 +87,8 @@ impl SpillReader {
     pub fn open(path: &Path, rows: usize, len: usize, records: usize, remove: bool) -> Result<SpillReader> {
         let file = File::open(path).map_err(|e| io(path, e))?;
         let size = file.metadata().map_err(|e| io(path, e))?.len();
-        let want = (records * rows * len * 4) as u64;
+        let want = records.checked_mul(rows).and_then(|v| v.checked_mul(len)).and_then(|v| v.checked_mul(4));
+        let want = want.map_or(u64::MAX, |v| v as u64);
         if size != want {
             return Err(Error::Part {
                 path: path.to_path_buf(),

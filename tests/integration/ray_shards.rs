@@ -226,12 +226,35 @@ fn a_failing_ray_shard_writes_no_out() {
     let Some(python) = common::python_with("ray") else { return };
     let dir = common::temp_dir("ray-shards-fail");
     let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-    let (missing, query, out) = (dir.join("missing.mcap"), fx.join("query.mcap"), dir.join("out"));
+    let (missing, query) = (dir.join("missing.mcap"), fx.join("query.mcap"));
+    // `--method vanilla`: the shards themselves fail; the default (both methods): the
+    // segmentation phase before them does.
+    for (what, extra, line) in [
+        ("shards", &["--method", "vanilla"][..], "--- shard 0/2: "),
+        ("segmentation", &[][..], "--- segmentation failed"),
+    ] {
+        let out = dir.join(format!("out-{what}"));
+        let mut args = vec!["--shards", "2", "--num-cpus", "2", "--out", common::arg(&out), "--"];
+        args.extend(["--reference", common::arg(&missing), "--query", common::arg(&query)]);
+        args.extend(extra);
+        let o = ray_semseq(python_again(&python), &args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{what}: {stderr}");
+        assert!(stderr.contains("missing.mcap") && stderr.contains("nothing merged"), "{what}: {stderr}");
+        assert!(stderr.contains(line), "{what}: no {line:?} line:\n{stderr}");
+        assert!(!out.exists(), "{what}: OUT written after a failure");
+        assert!(!dir.join(format!("out-{what}.parts")).exists(), "{what}: parts left after a failure");
+    }
+    // A directory in the parts' place that this run did not create is refused and kept.
+    let parts = dir.join("mine");
+    std::fs::create_dir_all(parts.join("segmentation")).unwrap();
+    std::fs::write(parts.join("segmentation/keep.txt"), "mine").unwrap();
+    let out = dir.join("out-mine");
     let args = [
         "--shards",
         "2",
-        "--num-cpus",
-        "2",
+        "--parts",
+        common::arg(&parts),
         "--out",
         common::arg(&out),
         "--",
@@ -241,11 +264,13 @@ fn a_failing_ray_shard_writes_no_out() {
         common::arg(&query),
     ];
     let o = ray_semseq(python, &args);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("missing.mcap") && stderr.contains("nothing merged"), "{stderr}");
-    assert!(!out.exists(), "OUT written after a failed shard");
-    assert!(!dir.join("out.parts").exists(), "parts left after a failed shard");
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(parts.join("segmentation/keep.txt").is_file(), "a directory the run did not create was removed");
+}
+
+/// Another `python3` like `python` (a `Command` runs once per use).
+fn python_again(python: &Command) -> Command {
+    Command::new(python.get_program())
 }
 
 /// Usage errors exit 2 before Ray starts: RUN_ARGS that set --query-shard or --out, a missing

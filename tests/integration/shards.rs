@@ -113,7 +113,7 @@ fn bad_merges_are_refused_and_write_nothing() {
     refused(parts.clone(), "bytes of rows, expected");
     // And the error of a different run names the entry that differs.
     let err = merge(&MergeConfig { parts: vec![parts[0].clone(), other], out: out.clone(), force: false }).unwrap_err();
-    assert!(err.to_string().contains("effective_ds") || err.to_string().contains("parameters"), "{err}");
+    assert!(err.to_string().contains("(metadata effective_ds: 12 here, 16 there)"), "{err}");
 }
 
 /// Through the binary: `--query-shard` needs `--no-rrd`, the flags are worded, exit 2.
