@@ -366,11 +366,12 @@ impl RunPlan {
         if cfg.block_queries.is_some() || need <= cfg.memory_budget {
             return Ok(RunPlan { block: cfg.block_queries, auto_streaming: false, rows, rrd: cfg.rrd });
         }
-        let over = format!(
-            " (the whole matrices of {n} x {m} frames take {}, over {} bytes)",
+        let size = format!(
+            "take {} for {n} x {m} frames, over the budget of {}",
             human_bytes(need),
-            cfg.memory_budget
+            human_bytes(cfg.memory_budget)
         );
+        let over = format!(", which {size}");
         if cfg.matrix_images {
             return Err(Error::InvalidSetting(crate::msg![
                 Setting::MatrixImages,
@@ -383,7 +384,7 @@ impl RunPlan {
         if cfg.params.difference.offset > 0 {
             return Err(Error::InvalidSetting(crate::msg![
                 Setting::OffsetSearch,
-                " needs the whole matrix",
+                " needs the whole matrices",
                 over,
                 ": raise ",
                 Setting::MemoryBudget
@@ -391,21 +392,26 @@ impl RunPlan {
         }
         if cfg.rrd {
             log::warn!(
-                "streaming{over}: no Rerun recording is written (it shows the whole matrices); raise \
-                 --memory-budget to write it, or pass --no-rrd to silence this"
+                "streaming: the whole matrices would {size}; no Rerun recording is written (it shows the \
+                 whole matrices): raise --memory-budget to write it, or pass --no-rrd to silence this"
             );
         }
-        log::info!("streaming in blocks of {} queries{over}", super::request::AUTO_BLOCK_QUERIES);
+        log::info!(
+            "streaming in blocks of {} queries: the whole matrices would {size}",
+            super::request::AUTO_BLOCK_QUERIES
+        );
         Ok(RunPlan { block: Some(super::request::AUTO_BLOCK_QUERIES), auto_streaming: true, rows, rrd: false })
     }
 }
 
-/// `bytes` for people: `7.2 GB`, `400 MB`.
+/// `bytes` for people: `7.2 GB`, `400 MB`, `927 KB`.
 fn human_bytes(bytes: u64) -> String {
     if bytes >= 1_000_000_000 {
         format!("{:.1} GB", bytes as f64 / 1e9)
-    } else {
+    } else if bytes >= 1_000_000 {
         format!("{:.0} MB", bytes as f64 / 1e6)
+    } else {
+        format!("{:.0} KB", bytes as f64 / 1e3)
     }
 }
 
