@@ -764,10 +764,10 @@ pub fn search_with(kernel: SearchKernel, dd: &Matrix, params: &SearchParams) -> 
     search_columns_full(kernel, dd, 0, dd.n_query, 0..dd.n_query, params).matches
 }
 
-/// Matches and candidates of the queries `queries` of a matrix of `m` query columns of which `dd` holds the
-/// columns `col0 .. col0 + dd.n_query` (the streaming mode's window); `dd` must hold every
-/// column the searchable ones among `queries` read (`q - ds/2 ..= q + ds/2`). Exactly what
-/// [`search_full`] gives for those queries on the whole matrix.
+/// The search before the global shift ([`Unshifted`]) of the queries `queries` of a matrix of
+/// `m` query columns of which `dd` holds the columns `col0 .. col0 + dd.n_query` (the streaming
+/// mode's window); `dd` must hold every column the searchable ones among `queries` read (`q -
+/// ds/2 ..= q + ds/2`). Exactly what [`search_raw`] gives for those queries on the whole matrix.
 pub fn search_columns(
     dd: &Matrix,
     col0: usize,
