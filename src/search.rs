@@ -659,6 +659,17 @@ fn candidates_from_scores(
     if k == 1 || !best.1.is_finite() {
         return out;
     }
+    // First the starts at or under the bound of [`pool_bound`], all sorted; if they give fewer
+    // than k (starts that report no index were taken without counting), every finite start.
+    if let Some(bound) = pool_bound(scores, k, radius) {
+        pool.clear();
+        pool.extend(scores.iter().enumerate().filter(|(_, &v)| v <= bound).map(|(i, &v)| (v, i)));
+        pool.sort_unstable_by(by_score);
+        take_candidates(pool, best.0, k, radius, &index, &mut out);
+        if out.len() == k {
+            return out;
+        }
+    }
     pool.clear();
     pool.extend(scores.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(i, &v)| (v, i)));
     let mut take = k.saturating_mul(2 * radius + 1).min(pool.len());
@@ -667,25 +678,61 @@ fn candidates_from_scores(
             pool.select_nth_unstable_by(take, by_score);
         }
         pool[..take].sort_unstable_by(by_score);
-        let mut taken = vec![best.0];
-        out.truncate(1);
-        for &(v, s) in &pool[..take] {
-            if out.len() == k {
-                break;
-            }
-            if taken.iter().any(|&t| t.abs_diff(s) <= radius) {
-                continue;
-            }
-            taken.push(s);
-            if let Some(r) = index(s) {
-                out.push(Candidate { reference_index: r, score: v });
-            }
-        }
+        take_candidates(&pool[..take], best.0, k, radius, &index, &mut out);
         if out.len() == k || take == pool.len() {
             return out;
         }
         take = pool.len();
     }
+}
+
+/// The candidates after the first (`out[0]`, at start `best`) from `sorted` (`(score, start)`
+/// pairs in [`by_score`] order): each start not within `radius` of one taken before, until `out`
+/// holds k.
+fn take_candidates(
+    sorted: &[(f64, usize)],
+    best: usize,
+    k: usize,
+    radius: usize,
+    index: &impl Fn(usize) -> Option<usize>,
+    out: &mut Vec<Candidate>,
+) {
+    let mut taken = vec![best];
+    out.truncate(1);
+    for &(v, s) in sorted {
+        if out.len() == k {
+            break;
+        }
+        if taken.iter().any(|&t| t.abs_diff(s) <= radius) {
+            continue;
+        }
+        taken.push(s);
+        if let Some(r) = index(s) {
+            out.push(Candidate { reference_index: r, score: v });
+        }
+    }
+}
+
+/// A bound the scores of the first k candidates do not exceed, so that only the starts at or
+/// under it need sorting: cut the starts into blocks of `2 radius + 1`. A taken start suppresses
+/// `2 radius + 1` starts, which meet at most two blocks; so when the k-th candidate is taken,
+/// at most `2 (k - 1)` blocks have been touched, one of the `2 k - 1` blocks of lowest minimum
+/// is whole, and its minimum, at most the (2k - 1)-th lowest block minimum, is still open: the
+/// k-th candidate (and each before it) scores at most that. `None` when fewer blocks have a
+/// finite score.
+fn pool_bound(scores: &[f64], k: usize, radius: usize) -> Option<f64> {
+    let need = (2 * k).checked_sub(1)?;
+    // `v < low` is false for NaN and for +inf: neither enters a block's minimum.
+    let mut minima: Vec<f64> = scores
+        .chunks(2 * radius + 1)
+        .map(|b| b.iter().fold(f64::INFINITY, |low, &v| if v < low { v } else { low }))
+        .filter(|&low| low < f64::INFINITY)
+        .collect();
+    if minima.len() < need {
+        return None;
+    }
+    let (_, bound, _) = minima.select_nth_unstable_by(need - 1, |a, b| a.total_cmp(b));
+    Some(*bound)
 }
 
 /// The naive twin of [`candidates_from_scores`], for [`search_naive`]: the literal loop of the
@@ -1027,5 +1074,53 @@ mod tests {
         // The trajectory-centre reading reports start + floor(1 * 1) = start + 1 too.
         let pc = SearchParams { reported_index: ReportedIndex::TrajectoryCentre, ..p };
         assert_eq!(search_full(&dd, &pc).candidates[1].len(), want.len());
+    }
+
+    /// [`candidates_from_scores`] (the pool bounded by [`pool_bound`], or whole where it gives no
+    /// bound) against
+    /// [`candidates_naive`] on scores that stress the bound: ties everywhere, monotone runs (the
+    /// best starts all in one block), blocks without a finite score, NaN and inf scattered.
+    #[test]
+    fn bounded_pool_candidates_equal_naive() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let n = 997;
+        let mut cases: Vec<Vec<f64>> = vec![
+            (0..n).map(|i| i as f64).collect(),
+            (0..n).map(|i| (n - i) as f64).collect(),
+            vec![1.0; n],
+            (0..n).map(|i| (i % 7) as f64).collect(),
+            (0..n).map(|i| if i < 600 { f64::NAN } else { i as f64 }).collect(),
+            (0..n).map(|i| if i % 50 < 45 { f64::INFINITY } else { (i % 13) as f64 }).collect(),
+        ];
+        for _ in 0..20 {
+            cases.push(
+                (0..n)
+                    .map(|_| match next() % 20 {
+                        0 => f64::NAN,
+                        1 => f64::INFINITY,
+                        v => (v % 9) as f64 + (next() % 1000) as f64 * 1e-3,
+                    })
+                    .collect(),
+            );
+        }
+        let index = |s: usize| (s % 11 != 3).then_some(s + 1);
+        let mut pool = Vec::new();
+        for (c, scores) in cases.iter().enumerate() {
+            for (k, radius) in [(1, 0), (2, 0), (5, 0), (3, 2), (8, 5), (20, 10), (50, 10), (200, 3), (20, 40)] {
+                let want = candidates_naive(scores, k, radius, index);
+                let best = first_argmin(&[scores]);
+                let got = match best {
+                    Some(b) => candidates_from_scores(scores, b, k, radius, &mut pool, index),
+                    None => Vec::new(),
+                };
+                assert_eq!(got, want, "case {c}, k {k}, radius {radius}");
+            }
+        }
     }
 }
