@@ -77,38 +77,143 @@ struct Prefix {
     changes: Vec<u32>,
 }
 
-/// z-scores of one column: `out[i] = (col[i] - mean(window)) / std(window)`.
-fn column_z(col: &[f32], bounds: &[(usize, usize)], zero: ZeroVariance, p: &mut Prefix, out: &mut [f64]) {
-    let n = col.len();
-    let c = col.iter().map(|&v| v as f64).sum::<f64>() / n.max(1) as f64;
-    p.s1.clear();
-    p.s2.clear();
-    p.changes.clear();
-    p.s1.push(0.0);
-    p.s2.push(0.0);
-    // changes[k] = number of j in 1..=k with col[j] != col[j-1]: exact detection of constant windows.
-    let (mut s1, mut s2, mut ch) = (0.0f64, 0.0f64, 0u32);
-    for (k, &v) in col.iter().enumerate() {
-        let x = v as f64 - c;
-        s1 += x;
-        s2 += x * x;
-        if k > 0 && v != col[k - 1] {
-            ch += 1;
+impl Prefix {
+    /// The column's mean `c` and the prefix sums of `col - c` and `(col - c)^2` (centred on the
+    /// column mean so that the f64 sums do not cancel): `s1[k]`, `s2[k]` sum rows `0..k`.
+    /// `changes[k]` counts the j in 1..=k with `col[j] != col[j - 1]`: the exact detection of
+    /// constant windows.
+    fn build(&mut self, col: &[f32]) -> f64 {
+        let n = col.len();
+        let c = col.iter().map(|&v| v as f64).sum::<f64>() / n.max(1) as f64;
+        self.s1.resize(n + 1, 0.0);
+        self.s2.resize(n + 1, 0.0);
+        self.changes.resize(n, 0);
+        let (mut s1, mut s2, mut ch) = (0.0f64, 0.0f64, 0u32);
+        for (k, &v) in col.iter().enumerate() {
+            let x = v as f64 - c;
+            s1 += x;
+            s2 += x * x;
+            ch += u32::from(k > 0 && v != col[k - 1]);
+            self.s1[k + 1] = s1;
+            self.s2[k + 1] = s2;
+            self.changes[k] = ch;
         }
-        p.s1.push(s1);
-        p.s2.push(s2);
-        p.changes.push(ch);
+        c
     }
-    for (i, &(a, b)) in bounds.iter().enumerate() {
-        let len = (b + 1 - a) as f64;
-        if b == a || p.changes[b] == p.changes[a] {
-            out[i] = degenerate(zero);
+}
+
+/// The z-score of `x` in a window of `len` values whose centred sums are `sum` and `sq`, or
+/// `None` where the window has no spread: `(x - mean) / std` with the N-1 standard deviation.
+#[inline(always)]
+fn window_z(x: f32, c: f64, sum: f64, sq: f64, len: f64) -> Option<f64> {
+    let var = ((sq - sum * sum / len) / (len - 1.0)).max(0.0);
+    (var > 0.0).then(|| (x as f64 - (c + sum / len)) / var.sqrt())
+}
+
+/// z-scores of one column in f64, stored rounded to f32:
+/// `out[i] = (col[i] - mean(window)) / std(window)`. With a fixed window (`half = Some(R / 2)`)
+/// the rows whose window is not truncated go through [`fixed_double_rows`], the others (and
+/// every row of a segment window) one run of rows with the same window at a time. Either way
+/// every row gets the operations of [`window_z`] on the same prefix sums, so the two paths give
+/// the same bits (tested against the row-by-row twin).
+fn column_z(
+    col: &[f32],
+    bounds: &[(usize, usize)],
+    half: Option<usize>,
+    zero: ZeroVariance,
+    p: &mut Prefix,
+    out: &mut [f32],
+) {
+    let n = col.len();
+    let c = p.build(col);
+    let interior = match half {
+        Some(h) if h > 0 && n > 2 * h => h..n - h,
+        _ => 0..0,
+    };
+    if !interior.is_empty() {
+        fixed_double_rows(col, c, half.unwrap_or(0), interior.clone(), zero, p, out);
+    }
+    let mut i = 0;
+    while i < n {
+        if interior.contains(&i) {
+            i = interior.end;
             continue;
         }
-        let sum = p.s1[b + 1] - p.s1[a];
-        let sq = p.s2[b + 1] - p.s2[a];
+        let (a, b) = bounds[i];
+        let mut end = i + 1;
+        while end < n && bounds[end] == (a, b) && !interior.contains(&end) {
+            end += 1;
+        }
+        let flat = b == a || p.changes[b] == p.changes[a];
+        let (sum, sq, len) = (p.s1[b + 1] - p.s1[a], p.s2[b + 1] - p.s2[a], (b + 1 - a) as f64);
+        for (o, &x) in out[i..end].iter_mut().zip(&col[i..end]) {
+            let z = if flat { None } else { window_z(x, c, sum, sq, len) };
+            *o = z.unwrap_or_else(|| degenerate(zero)) as f32;
+        }
+        i = end;
+    }
+}
+
+/// The rows `rows` of a column whose fixed window `i - half ..= i + half` lies inside it
+/// ([`column_z`]), written so that the compiler vectorises them (no branch, contiguous loads);
+/// with AVX2 where the CPU has it (runtime detection: the f64 operations are the same in every
+/// lane width, so the bits do not depend on it).
+fn fixed_double_rows(
+    col: &[f32],
+    c: f64,
+    half: usize,
+    rows: std::ops::Range<usize>,
+    zero: ZeroVariance,
+    p: &Prefix,
+    out: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 was detected on this CPU.
+            unsafe { fixed_double_rows_avx2(col, c, half, rows, degenerate(zero), p, out) };
+            return;
+        }
+    }
+    fixed_double_rows_body(col, c, half, rows, degenerate(zero), p, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fixed_double_rows_avx2(
+    col: &[f32],
+    c: f64,
+    half: usize,
+    rows: std::ops::Range<usize>,
+    degenerate: f64,
+    p: &Prefix,
+    out: &mut [f32],
+) {
+    fixed_double_rows_body(col, c, half, rows, degenerate, p, out);
+}
+
+#[inline(always)]
+fn fixed_double_rows_body(
+    col: &[f32],
+    c: f64,
+    half: usize,
+    rows: std::ops::Range<usize>,
+    degenerate: f64,
+    p: &Prefix,
+    out: &mut [f32],
+) {
+    let (lo, hi, w) = (rows.start, rows.end, 2 * half + 1);
+    let len = w as f64;
+    // Row i reads s[i + half + 1] - s[i - half] and changes[i + half], changes[i - half].
+    let (x, o) = (&col[lo..hi], &mut out[lo..hi]);
+    let (s1a, s1b) = (&p.s1[lo - half..hi - half], &p.s1[lo + half + 1..hi + half + 1]);
+    let (s2a, s2b) = (&p.s2[lo - half..hi - half], &p.s2[lo + half + 1..hi + half + 1]);
+    let (cha, chb) = (&p.changes[lo - half..hi - half], &p.changes[lo + half..hi + half]);
+    for k in 0..hi - lo {
+        let (sum, sq) = (s1b[k] - s1a[k], s2b[k] - s2a[k]);
         let var = ((sq - sum * sum / len) / (len - 1.0)).max(0.0);
-        out[i] = if var > 0.0 { (col[i] as f64 - (c + sum / len)) / var.sqrt() } else { degenerate(zero) };
+        let z = (x[k] as f64 - (c + sum / len)) / var.sqrt();
+        o[k] = if var > 0.0 && cha[k] != chb[k] { z } else { degenerate } as f32;
     }
 }
 
@@ -243,21 +348,13 @@ pub fn z_scores(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arit
         .data
         .par_chunks_mut(n)
         .enumerate()
-        .map_init(
-            || (Prefix::default(), vec![0f64; n]),
-            |(p, z), (q, dst)| {
-                match arithmetic {
-                    Arithmetic::Single => column_z_single(d.column(q), &bounds, half, zero, dst),
-                    Arithmetic::Double => {
-                        column_z(d.column(q), &bounds, zero, p, z);
-                        for (o, &v) in dst.iter_mut().zip(z.iter()) {
-                            *o = v as f32;
-                        }
-                    }
-                }
-                nan_min(dst.iter().map(|&v| v as f64))
-            },
-        )
+        .map_init(Prefix::default, |p, (q, dst)| {
+            match arithmetic {
+                Arithmetic::Single => column_z_single(d.column(q), &bounds, half, zero, dst),
+                Arithmetic::Double => column_z(d.column(q), &bounds, half, zero, p, dst),
+            }
+            nan_min(dst.iter().map(|&v| v as f64))
+        })
         .reduce(|| f64::INFINITY, f64::min);
     (out, min)
 }
@@ -351,6 +448,57 @@ mod tests {
         assert_eq!((a.n_ref, a.n_query), (b.n_ref, b.n_query));
         for (x, y) in a.data.iter().zip(&b.data) {
             assert!((x.is_nan() && y.is_nan()) || (x - y).abs() <= 1e-5 * (1.0 + y.abs()), "{x} vs {y}");
+        }
+    }
+
+    /// The row-by-row computation the vectorised [`column_z`] replaced (prefix sums, then each
+    /// row's window from its bounds): its bit-for-bit twin.
+    fn column_z_rowwise(col: &[f32], bounds: &[(usize, usize)], zero: ZeroVariance) -> Vec<f32> {
+        let mut p = Prefix::default();
+        let c = p.build(col);
+        let row = |i: usize, (a, b): (usize, usize)| {
+            if b == a || p.changes[b] == p.changes[a] {
+                return degenerate(zero);
+            }
+            let (sum, sq, len) = (p.s1[b + 1] - p.s1[a], p.s2[b + 1] - p.s2[a], (b + 1 - a) as f64);
+            let var = ((sq - sum * sum / len) / (len - 1.0)).max(0.0);
+            if var > 0.0 {
+                (col[i] as f64 - (c + sum / len)) / var.sqrt()
+            } else {
+                degenerate(zero)
+            }
+        };
+        bounds.iter().enumerate().map(|(i, &w)| row(i, w) as f32).collect()
+    }
+
+    /// [`z_scores`] in double arithmetic equals the row-by-row twin bit for bit: fixed windows
+    /// (even and odd R, R = 0, windows longer than the column) and segments, on columns with runs
+    /// of equal values (constant windows) and a NaN.
+    #[test]
+    fn vectorised_double_rows_equal_the_rowwise_twin() {
+        let mut d = random_matrix(203, 6, 7);
+        for q in 0..6 {
+            for i in 40..40 + 10 * q {
+                d.data[q * 203 + i] = 3.5;
+            }
+        }
+        d.data[5 * 203 + 150] = f32::NAN;
+        let segs = crate::segment::segments_from_labels(
+            &(0..203).map(|i| usize::from(i >= 17) + usize::from(i >= 18) + usize::from(i >= 120)).collect::<Vec<_>>(),
+        );
+        let windows = [0, 1, 2, 10, 11, 64, 500].map(Window::Fixed);
+        for w in windows.iter().copied().chain([Window::Segments(&segs)]) {
+            for zero in [ZeroVariance::Nan, ZeroVariance::Zero] {
+                let (z, _) = z_scores(&d, w, zero, Arithmetic::Double);
+                let bounds = window_bounds(w, 203);
+                for q in 0..6 {
+                    let want = column_z_rowwise(d.column(q), &bounds, zero);
+                    let got = &z.data[q * 203..(q + 1) * 203];
+                    for (i, (g, e)) in got.iter().zip(&want).enumerate() {
+                        assert_eq!(g.to_bits(), e.to_bits(), "{w:?} {zero:?} column {q} row {i}: {g} vs {e}");
+                    }
+                }
+            }
         }
     }
 
