@@ -373,16 +373,29 @@ pub fn difference_block(
     count: usize,
     scale: DifferenceScale,
 ) -> Matrix {
+    let mut m = Matrix::zeros(reference.count, count);
+    difference_block_into(kernel, reference, query, q0, scale, &mut m.data);
+    m
+}
+
+/// [`difference_block`] into `out`, `count x n` values (`count = out.len() / n`): the streaming
+/// mode reuses one buffer for every block instead of fresh pages.
+pub fn difference_block_into(
+    kernel: Kernel,
+    reference: &Packed,
+    query: &Packed,
+    q0: usize,
+    scale: DifferenceScale,
+    out: &mut [f32],
+) {
     let n = reference.count;
-    let div = divisor(scale, n, reference.len);
-    let mut m = Matrix::zeros(n, count);
     if n == 0 {
-        return m;
+        return;
     }
-    m.data.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
+    let div = divisor(scale, n, reference.len);
+    out.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
         kernel.tile(reference, query, q0 + t * QUERY_TILE, out, div);
     });
-    m
 }
 
 /// D over all pairs, in parallel over query tiles, with the fastest kernel of this CPU.

@@ -334,19 +334,25 @@ fn nan_min(values: impl Iterator<Item = f64>) -> f64 {
 /// enhanced matrix has always been stored in. The global minimum of a matrix is the minimum of
 /// its blocks' minima, exactly, so the streaming mode and the shards take it block by block.
 pub fn z_scores(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> (Matrix, f64) {
+    let mut out = Matrix::zeros(d.n_ref, d.n_query);
+    let min = z_scores_into(d, window, zero, arithmetic, &mut out.data);
+    (out, min)
+}
+
+/// [`z_scores`] into `out` (as long as `d.data`), returning the minimum: the streaming mode
+/// reuses one buffer for every block.
+pub fn z_scores_into(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic, out: &mut [f32]) -> f64 {
     let n = d.n_ref;
-    let mut out = Matrix::zeros(n, d.n_query);
+    assert_eq!(out.len(), d.data.len(), "z-scores: output of another size");
     if n == 0 {
-        return (out, f64::INFINITY);
+        return f64::INFINITY;
     }
     let bounds = window_bounds(window, n);
     let half = match window {
         Window::Fixed(r) => Some(r / 2),
         Window::Segments(_) => None,
     };
-    let min = out
-        .data
-        .par_chunks_mut(n)
+    out.par_chunks_mut(n)
         .enumerate()
         .map_init(Prefix::default, |p, (q, dst)| {
             match arithmetic {
@@ -355,8 +361,7 @@ pub fn z_scores(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arit
             }
             nan_min(dst.iter().map(|&v| v as f64))
         })
-        .reduce(|| f64::INFINITY, f64::min);
-    (out, min)
+        .reduce(|| f64::INFINITY, f64::min)
 }
 
 /// OpenSeqSLAM's shift `min(DD(:))` from the minimum [`z_scores`] found: 0 where no z-score is

@@ -2,8 +2,8 @@
 //! contrast enhancement -> sequence search. No MCAP or Rerun in here.
 
 use crate::descriptor::{distance_block, Descriptors, Distance, Prepared};
-use crate::difference::{difference_block, difference_matrix, Kernel, Packed};
-use crate::enhance::{apply_shift, shift_of, z_scores, Window};
+use crate::difference::{difference_block_into, difference_matrix, Kernel, Packed};
+use crate::enhance::{apply_shift, shift_of, z_scores, z_scores_into, Window};
 use crate::error::{Error, Result};
 use crate::params::{DifferenceScale, Params, SearchParams};
 use crate::search::{effective_ds, search_columns, search_raw, RawMatch, Searched, Unshifted};
@@ -389,6 +389,13 @@ impl Columns {
         self.m.data.extend_from_slice(&block.data);
         self.m.n_query += block.n_query;
     }
+    /// `count` more columns (zeros, in the buffer the trimmed columns left), to be written.
+    fn grow(&mut self, count: usize) -> &mut [f32] {
+        let start = self.m.data.len();
+        self.m.data.resize(start + count * self.m.n_ref, 0.0);
+        self.m.n_query += count;
+        &mut self.m.data[start..]
+    }
     /// Drop the columns before `keep_from`.
     fn trim(&mut self, keep_from: usize) {
         let k = keep_from.saturating_sub(self.col0).min(self.m.n_query);
@@ -548,19 +555,22 @@ impl BlockSource {
         }
     }
 
-    /// The columns `q0 .. q0 + count` of D, their time added to `times.difference`.
-    fn block(&self, q0: usize, count: usize, times: &mut StageTimes) -> Matrix {
+    /// The columns `q0 .. q0 + count` of D into `d` (its buffer reused from block to block), their
+    /// time added to `times.difference`.
+    fn block_into(&self, q0: usize, count: usize, d: &mut Matrix, times: &mut StageTimes) {
         let clock = std::time::Instant::now();
-        let d = match self {
+        match self {
             BlockSource::Images { kernel, reference, query, scale } => {
-                difference_block(*kernel, reference, query, q0, count, *scale)
+                d.n_ref = reference.count;
+                d.n_query = count;
+                d.data.resize(reference.count * count, 0.0);
+                difference_block_into(*kernel, reference, query, q0, *scale, &mut d.data);
             }
             BlockSource::Descriptors { reference, query, distance } => {
-                distance_block(reference, query, *distance, q0, count)
+                *d = distance_block(reference, query, *distance, q0, count);
             }
-        };
+        }
         times.difference += clock.elapsed();
-        d
     }
 }
 
@@ -590,14 +600,14 @@ fn stream_blocks(
     if first == last {
         return Ok((all, minima));
     }
+    let mut d = Matrix::zeros(n, 0);
     for q0 in (lo..hi).step_by(block) {
         let count = block.min(hi - q0);
-        let d = source.block(q0, count, times);
+        source.block_into(q0, count, &mut d, times);
         let clock = std::time::Instant::now();
         for ((cols, &w), min) in zcols.iter_mut().zip(windows).zip(minima.iter_mut()) {
-            let (z, block_min) = z_scores(&d, w, e.zero_variance, e.arithmetic);
-            *min = min.min(block_min);
-            cols.push(&z);
+            let z = cols.grow(count);
+            *min = min.min(z_scores_into(&d, w, e.zero_variance, e.arithmetic, z));
         }
         times.enhance += clock.elapsed();
         dcols.push(&d);

@@ -110,8 +110,10 @@ pub struct RunConfig {
 /// Default `--memory-budget`: 2 GiB, a laptop's share for one run.
 pub const DEFAULT_MEMORY_BUDGET: u64 = 2 << 30;
 
-/// The block size of streaming chosen by `--memory-budget` (the `--block-queries` default).
-pub const AUTO_BLOCK_QUERIES: usize = 256;
+/// The block size of streaming chosen by `--memory-budget` (the `--block-queries` default): eight
+/// tiles of [`crate::difference::QUERY_TILE`] queries, so that 1, 2, 4 or 8 threads share a
+/// block of D evenly (256 left one thread a third of a tile on 2 cores).
+pub const AUTO_BLOCK_QUERIES: usize = 384;
 
 /// The memory the whole-matrix mode holds for n reference x m query frames and `methods`
 /// methods: D and one enhanced matrix per method, f32 each (the inputs and outputs come on top).

@@ -211,7 +211,7 @@ fn a_run_over_the_memory_budget_streams_by_itself() {
     assert_same_sidecars(&whole_dir, &auto_dir, "auto streaming");
     let meta = metadata(&auto_dir.join("query.semseq.mcap"));
     assert_eq!(meta.get("streaming").map(String::as_str), Some("memory-budget"));
-    assert_eq!(meta.get("block_queries").map(String::as_str), Some("256"));
+    assert_eq!(meta.get("block_queries").map(String::as_str), Some("384"));
     // At the budget exactly: the whole matrix.
     let at = dir.join("at");
     execute(&RunConfig { memory_budget: 927_360, ..config(at.clone(), Preset::Paper, None) }).unwrap();
