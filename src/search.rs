@@ -362,11 +362,12 @@ impl SearchKernel {
 struct Scratch {
     scores: Vec<f64>,
     /// `ds + 1` slots of [`Plan::padded_len`] values: slot `c % (ds + 1)` holds query column
-    /// `c = tags[slot]` in f64, followed by OpenSeqSLAM's row of inf (`[DD; inf(1, m)]`)
+    /// `c = tags[slot]` as stored (f32: half the cache of f64; the kernels widen each term to f64,
+    /// exactly, before adding it), followed by OpenSeqSLAM's row of inf (`[DD; inf(1, m)]`)
     /// repeated, so that `cols[slot][s + off]` is the term `DD(min(s + off, n), c)` for every
     /// start s of every block, the last one included. Consecutive queries share ds of their
     /// ds + 1 columns, which stay where they are.
-    cols: Vec<f64>,
+    cols: Vec<f32>,
     tags: Vec<usize>,
     /// Per step of the plan, where its terms for start 0 are in `cols`.
     bases: Vec<usize>,
@@ -378,17 +379,15 @@ impl Scratch {
     fn load_columns(&mut self, dd: &Matrix, first: usize, plan: &Plan) {
         let (n, len, width) = (dd.n_ref, plan.padded_len(dd.n_ref), plan.ds + 1);
         if self.tags.len() != width || self.cols.len() != width * len {
-            self.cols = vec![f64::INFINITY; width * len];
+            self.cols = vec![f32::INFINITY; width * len];
             self.tags = vec![NONE; width];
         }
         for c in first..first + width {
             let slot = c % width;
             if self.tags[slot] != c {
                 let col = &mut self.cols[slot * len..(slot + 1) * len];
-                for (x, &v) in col.iter_mut().zip(dd.column(c)) {
-                    *x = v as f64;
-                }
-                col[n..].fill(f64::INFINITY);
+                col[..n].copy_from_slice(dd.column(c));
+                col[n..].fill(f32::INFINITY);
                 self.tags[slot] = c;
             }
         }
@@ -428,7 +427,7 @@ fn start_scores(kernel: SearchKernel, dd: &Matrix, col0: usize, q: usize, plan: 
 /// What the kernels read: the plan, the padded columns and each step's place in them.
 struct Blocks<'a> {
     plan: &'a Plan,
-    cols: &'a [f64],
+    cols: &'a [f32],
     bases: &'a [usize],
 }
 
@@ -439,9 +438,9 @@ impl Blocks<'_> {
         let mut acc = if chain.from == NONE { [0.0; BLOCK] } else { saved[chain.from] };
         for run in &self.plan.runs[chain.runs.0..chain.runs.1] {
             for &base in &self.bases[run.steps.0..run.steps.1] {
-                let x: &[f64; BLOCK] = self.cols[base + s0..][..BLOCK].try_into().unwrap();
+                let x: &[f32; BLOCK] = self.cols[base + s0..][..BLOCK].try_into().unwrap();
                 for l in 0..BLOCK {
-                    acc[l] += x[l];
+                    acc[l] += x[l] as f64;
                 }
             }
             if run.save != NONE {
@@ -529,7 +528,8 @@ mod x86 {
                         // SAFETY: the block lies within cols (asserted above).
                         let p = unsafe { cols.add(base + s0) };
                         for (j, a) in acc.iter_mut().enumerate() {
-                            *a = _mm256_add_pd(*a, unsafe { _mm256_loadu_pd(p.add(4 * j)) });
+                            let x = _mm256_cvtps_pd(unsafe { _mm_loadu_ps(p.add(4 * j)) });
+                            *a = _mm256_add_pd(*a, x);
                         }
                     }
                     if run.save != NONE {
