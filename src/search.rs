@@ -638,11 +638,12 @@ fn by_score(a: &(f64, usize), b: &(f64, usize)) -> std::cmp::Ordering {
 /// The candidates of one query from its start scores, fast: `best` is the match's start and
 /// score, `index(s)` the reference index start s reports (`None`: past the end).
 ///
-/// The k-th candidate is the best start outside the windows of the k - 1 before, which cover at
-/// most `(k - 1)(2 radius + 1)` starts: so every candidate is among the `k (2 radius + 1)`
+/// First only the starts at or under [`pool_bound`] are sorted and taken greedily; if that gives
+/// fewer than k (a start reporting no index is suppressed without counting), all finite starts:
+/// the k-th candidate is the best start outside the windows of the k - 1 before, which cover at
+/// most `(k - 1)(2 radius + 1)` starts, so every candidate is among the `k (2 radius + 1)`
 /// lowest `(score, start)` pairs, which are selected (`select_nth_unstable_by`, O(n)) and sorted
-/// instead of all n + 1. A start reporting no index is suppressed without counting; if that
-/// leaves fewer than k from the selection, the whole pool is sorted. Equal to
+/// instead of all n + 1; if that too leaves fewer than k, the whole pool is sorted. Equal to
 /// [`candidates_naive`] (tested).
 fn candidates_from_scores(
     scores: &[f64],
@@ -713,8 +714,11 @@ fn take_candidates(
     }
 }
 
-/// A bound the scores of the first k candidates do not exceed, so that only the starts at or
-/// under it need sorting: cut the starts into blocks of `2 radius + 1`. A taken start suppresses
+/// A bound the scores of the first k candidates do not exceed when every start taken reports an
+/// index, so that only the starts at or under it need sorting. Whatever the bound, the starts
+/// under it are a prefix of all finite starts in [`by_score`] order, so the greedy pass over them
+/// gives a prefix of the candidates; [`candidates_from_scores`] keeps it only when it holds k.
+/// Why it suffices: cut the starts into blocks of `2 radius + 1`. A taken start suppresses
 /// `2 radius + 1` starts, which meet at most two blocks; so when the k-th candidate is taken,
 /// at most `2 (k - 1)` blocks have been touched, one of the `2 k - 1` blocks of lowest minimum
 /// is whole, and its minimum, at most the (2k - 1)-th lowest block minimum, is still open: the
@@ -1097,6 +1101,7 @@ mod tests {
             (0..n).map(|i| (i % 7) as f64).collect(),
             (0..n).map(|i| if i < 600 { f64::NAN } else { i as f64 }).collect(),
             (0..n).map(|i| if i % 50 < 45 { f64::INFINITY } else { (i % 13) as f64 }).collect(),
+            (0..n).map(|i| if i % 3 == 0 { -0.0 } else { (i % 5) as f64 * 0.0 + (i % 2) as f64 }).collect(),
         ];
         for _ in 0..20 {
             cases.push(

@@ -202,7 +202,8 @@ fn a_run_over_the_memory_budget_streams_by_itself() {
     let dir = common::temp_dir("streaming-budget");
     let whole_dir = dir.join("whole");
     execute(&config(whole_dir.clone(), Preset::Paper, None)).unwrap();
-    // 280 x 276 frames, two methods: 3 x 4 x 280 x 276 = 927 360 bytes.
+    // 280 x 276 frames, two methods: 3 x 4 x 280 x 276 = 927 360 bytes. The 276 queries are one
+    // automatic block of 384; block to block is covered by the explicit block sizes of the other tests here.
     let auto_dir = dir.join("auto");
     let cfg = RunConfig { memory_budget: 900_000, rrd: true, ..config(auto_dir.clone(), Preset::Paper, None) };
     let report = execute(&cfg).unwrap();

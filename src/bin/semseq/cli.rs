@@ -601,7 +601,7 @@ pub struct RunArgs {
     /// into DIR instead of fitting the HMM in every shard (the same bytes either way)
     #[arg(long, value_name = "DIR")]
     pub segmentation_from: Option<PathBuf>,
-    /// Stream (as --block-queries 256) when the whole matrices would take more than this much
+    /// Stream (as --block-queries 384) when the whole matrices would take more than this much
     /// memory: 4 bytes x reference x query frames x (1 + methods). Then no .rrd is written.
     /// Bytes, or with a suffix: 512M, 2G, 1.5GiB
     #[arg(long, value_name = "SIZE", value_parser = parse_size, default_value = "2G")]
