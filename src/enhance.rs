@@ -102,12 +102,13 @@ impl Prefix {
     }
 }
 
-/// The z-score of `x` in a window of `len` values whose centred sums are `sum` and `sq`, or
-/// `None` where the window has no spread: `(x - mean) / std` with the N-1 standard deviation.
+/// The N-1 variance of a window of `len` values whose centred sums are `sum` and `sq`, and the
+/// z-score `(x - mean) / std` of `x` in it (meaningful only where the variance is > 0). No branch,
+/// so that [`fixed_double_rows_body`] vectorises.
 #[inline(always)]
-fn window_z(x: f32, c: f64, sum: f64, sq: f64, len: f64) -> Option<f64> {
+fn window_z(x: f32, c: f64, sum: f64, sq: f64, len: f64) -> (f64, f64) {
     let var = ((sq - sum * sum / len) / (len - 1.0)).max(0.0);
-    (var > 0.0).then(|| (x as f64 - (c + sum / len)) / var.sqrt())
+    (var, (x as f64 - (c + sum / len)) / var.sqrt())
 }
 
 /// z-scores of one column in f64, stored rounded to f32:
@@ -147,8 +148,8 @@ fn column_z(
         let flat = b == a || p.changes[b] == p.changes[a];
         let (sum, sq, len) = (p.s1[b + 1] - p.s1[a], p.s2[b + 1] - p.s2[a], (b + 1 - a) as f64);
         for (o, &x) in out[i..end].iter_mut().zip(&col[i..end]) {
-            let z = if flat { None } else { window_z(x, c, sum, sq, len) };
-            *o = z.unwrap_or_else(|| degenerate(zero)) as f32;
+            let (var, z) = window_z(x, c, sum, sq, len);
+            *o = if !flat && var > 0.0 { z } else { degenerate(zero) } as f32;
         }
         i = end;
     }
@@ -210,9 +211,7 @@ fn fixed_double_rows_body(
     let (s2a, s2b) = (&p.s2[lo - half..hi - half], &p.s2[lo + half + 1..hi + half + 1]);
     let (cha, chb) = (&p.changes[lo - half..hi - half], &p.changes[lo + half..hi + half]);
     for k in 0..hi - lo {
-        let (sum, sq) = (s1b[k] - s1a[k], s2b[k] - s2a[k]);
-        let var = ((sq - sum * sum / len) / (len - 1.0)).max(0.0);
-        let z = (x[k] as f64 - (c + sum / len)) / var.sqrt();
+        let (var, z) = window_z(x[k], c, s1b[k] - s1a[k], s2b[k] - s2a[k], len);
         o[k] = if var > 0.0 && cha[k] != chb[k] { z } else { degenerate } as f32;
     }
 }
