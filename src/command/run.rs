@@ -617,12 +617,9 @@ impl Sides<'_> {
         self.write_reference(&result, &meta, stages)?;
         let written = |name: &str| self.staging.join(name);
         let bytes = result.segmentation.as_ref().map(part::encode_segmentation).unwrap_or_default();
+        let sha256 = part::sha256_hex(&bytes);
         std::fs::write(written(part::SEGMENTATION_FILE), bytes)
             .map_err(|source| Error::Write { path: written(part::SEGMENTATION_FILE), source })?;
-        let sha256 = part::sha256_hex(
-            &std::fs::read(written(part::SEGMENTATION_FILE))
-                .map_err(|source| Error::Io { path: written(part::SEGMENTATION_FILE), source })?,
-        );
         let header = serde_json::json!({
             "format": "semseq-segmentation",
             "version": part::PART_VERSION,
