@@ -46,12 +46,12 @@ done
 
 url="http://127.0.0.1:$web_port/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A$grpc_port%2Fproxy&renderer=webgl"
 if [ $# -eq 0 ]; then
-  # Matches tab at the last query, then near the middle of the query timeline; the segments tab
-  # after switching the time panel to reference_frame, near its middle; the evaluation tab.
-  set -- "wait:$wait_s" shot:1-matches-end \
-    click:${TIMELINE_MIDDLE:-800,916} wait:3 shot:2-matches-middle \
-    click:${TAB_SEGMENTS:-345,40} wait:3 click:${TIMELINE_MENU:-150,865} wait:2 \
-    click:${TIMELINE_REFERENCE:-176,940} wait:3 click:${TIMELINE_MIDDLE:-800,916} wait:3 shot:3-segments \
-    click:${TAB_EVAL:-507,40} wait:3 shot:4-evaluation
+  # Every tab as a user sees it on opening (the time panel untouched: it plays the query
+  # timeline), then the segments tab after switching the time panel to reference_frame.
+  set -- "wait:$wait_s" shot:1-matches \
+    click:${TAB_SEGMENTS:-265,40} wait:3 shot:2-segments \
+    click:${TAB_EVAL:-360,40} wait:3 shot:3-evaluation \
+    click:${TAB_SEGMENTS:-265,40} wait:2 click:${TIMELINE_MENU:-150,865} wait:2 \
+    click:${TIMELINE_REFERENCE:-176,940} wait:4 shot:4-segments-reference_frame
 fi
 node "$cache/rrd_screenshots.mjs" "$url" "$out" "$@"

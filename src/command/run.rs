@@ -889,6 +889,12 @@ fn write_rrd(
     ]);
     let recording_id = format!("semseq-{id:016x}");
     let difference_label = descriptor_label(cfg, reference, query);
+    // The figure `semseq eval` writes as pr.png, shown in the evaluation tab.
+    let methods: Vec<crate::command::eval::MethodEvaluation> = evaluations
+        .iter()
+        .map(|(m, e)| crate::command::eval::MethodEvaluation { method: m.name().to_string(), evaluation: e.clone() })
+        .collect();
+    let [pr_figure, _] = crate::command::eval::pr_figures(&methods);
     let input = rrd::RrdInput {
         reference: TraversalView { log_times: &reference.log_times, images: &reference.images },
         query: TraversalView { log_times: &query.log_times, images: &query.images },
@@ -907,6 +913,7 @@ fn write_rrd(
         difference_source: difference_label.as_deref(),
         ground_truth: truth,
         evaluations,
+        pr_figure: (!evaluations.is_empty()).then_some(&pr_figure),
         max_side: cfg.rrd_max_side,
         recording_id: &recording_id,
     };

@@ -115,6 +115,7 @@ fn writes_a_non_empty_rrd() {
         window: 4,
         ground_truth: None,
         evaluations: &[],
+        pr_figure: None,
         max_side: 2048,
         recording_id: "semseq-smoke-0001",
     };
@@ -155,6 +156,7 @@ fn inconsistent_input_is_an_error() {
         window: 4,
         ground_truth: None,
         evaluations: &[],
+        pr_figure: None,
         max_side: 2048,
         recording_id: "semseq-smoke-bad",
     };

@@ -13,19 +13,45 @@ use std::process::Command;
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures");
 const TIMELINES: [&str; 3] = ["query_frame", "reference_frame", "message_log_time"];
 
-/// Rows and timelines of one entity, summed over its chunks.
+/// One temporal chunk: its timelines, data columns (e.g. `Image:buffer Image:format`) and rows.
+#[derive(Debug)]
+struct Chunk {
+    timelines: BTreeSet<String>,
+    columns: String,
+    rows: usize,
+}
+
+/// Rows and timelines of one entity, over its chunks.
 #[derive(Debug, Default)]
 struct Entity {
     /// Rows of chunks without a timeline (static data).
     static_rows: usize,
-    /// Rows of chunks with timelines, per data column set (e.g. `Image:buffer Image:format`).
-    temporal: BTreeMap<String, usize>,
+    /// Chunks with timelines.
+    chunks: Vec<Chunk>,
     timelines: BTreeSet<String>,
 }
 
 impl Entity {
+    /// Rows with `column`, on any timeline.
     fn rows(&self, column: &str) -> usize {
-        self.temporal.iter().filter(|(k, _)| k.contains(column)).map(|(_, &n)| n).sum()
+        self.chunks.iter().filter(|c| c.columns.contains(column)).map(|c| c.rows).sum()
+    }
+
+    /// Rows with `column` on `timeline`.
+    fn rows_on(&self, timeline: &str, column: &str) -> usize {
+        self.chunks
+            .iter()
+            .filter(|c| c.timelines.contains(timeline) && c.columns.contains(column))
+            .map(|c| c.rows)
+            .sum()
+    }
+
+    /// The timelines of the chunks on `timeline`, which must all be the same.
+    fn timelines_with(&self, timeline: &str) -> BTreeSet<String> {
+        let mut sets = self.chunks.iter().filter(|c| c.timelines.contains(timeline)).map(|c| c.timelines.clone());
+        let first = sets.next().unwrap_or_default();
+        assert!(sets.all(|s| s == first), "{:?}", self.chunks);
+        first
     }
 }
 
@@ -51,7 +77,7 @@ fn read_back(rrd: &Path) -> (BTreeMap<String, Entity>, BTreeSet<String>) {
             if timelines.is_empty() {
                 e.static_rows += rows;
             } else {
-                *e.temporal.entry(columns.join(" ")).or_default() += rows;
+                e.chunks.push(Chunk { timelines: timelines.clone(), columns: columns.join(" "), rows });
             }
             all.extend(timelines.iter().cloned());
             e.timelines.extend(timelines);
@@ -95,7 +121,7 @@ fn print_data(rrd: &Path) -> String {
 fn attribute_series(entities: &BTreeMap<String, Entity>, n_ref: usize) -> BTreeSet<String> {
     let mut names = BTreeSet::new();
     for (path, e) in entities.iter().filter(|(p, _)| p.starts_with("/reference/attributes/")) {
-        assert_eq!(e.rows("Scalars:scalars"), n_ref, "{path}");
+        assert_eq!(e.rows_on("reference_frame", "Scalars:scalars"), n_ref, "{path}");
         assert_eq!(e.static_rows, 0, "{path}: series styles are blueprint overrides");
         assert!(e.timelines.contains("reference_frame") && e.timelines.contains("message_log_time"), "{path}");
         names.insert(path["/reference/attributes/".len()..].replace('\\', ""));
@@ -179,33 +205,51 @@ fn the_fixture_recording_holds_every_documented_entity() {
         "/matrix/difference/boundaries",
         "/reference/segments",
         "/reference/segment",
+        "/reference/attribute_map",
+        "/reference/attribute_map/names",
+        "/reference/attribute_map/boundaries",
+        "/query/true_segment",
         "/eval/summary",
-        "/eval/pr/axes",
+        "/eval/pr",
     ];
     for path in statics {
         assert_eq!(get(path).static_rows, 1, "{path}");
     }
+    let data = print_data(&rrd);
+    // The PR figure of `semseq eval` (precision on y), as a PNG.
+    assert!(data.contains("image/png"), "eval/pr is a PNG");
+    assert!(!entities.keys().any(|p| p.starts_with("/eval/pr/")), "no hand-drawn PR box any more");
 
-    // Reference traversal (Fig. 1, Fig. 2).
-    assert_eq!(on("/reference/image", "reference_frame").rows("Image:buffer"), n_ref);
-    assert_eq!(on("/reference/segment", "reference_frame").rows("StateChange:state"), segments);
-    assert_eq!(on("/reference/segment/top_attributes", "reference_frame").rows("TextDocument:text"), segments);
-    assert_eq!(on("/reference/transitions", "reference_frame").rows("TextLog:text"), segments - 1);
-    assert_eq!(on("/reference/transition/before", "reference_frame").rows("Image:buffer"), segments - 1);
-    assert_eq!(on("/reference/transition/after", "reference_frame").rows("Image:buffer"), segments - 1);
+    // Reference traversal (Fig. 1, Fig. 2): every frame with its document, the segment starts
+    // and transitions, the cursor on the attribute map.
+    let on_ref = |path: &str, column: &str| on(path, "reference_frame").rows_on("reference_frame", column);
+    assert_eq!(on_ref("/reference/image", "Image:buffer"), n_ref);
+    assert_eq!(on_ref("/reference/segment", "StateChange:state"), segments);
+    assert_eq!(on_ref("/reference/segment/top_attributes", "TextDocument:text"), n_ref);
+    assert_eq!(on_ref("/reference/transitions", "TextLog:text"), segments - 1);
+    assert_eq!(on_ref("/reference/transition/before", "Image:buffer"), segments - 1);
+    assert_eq!(on_ref("/reference/transition/after", "Image:buffer"), segments - 1);
+    assert_eq!(on_ref("/reference/attribute_map/cursor", "LineStrips2D:strips"), n_ref);
 
     // Query timeline (Fig. 7) and the window on the matrices (Fig. 5).
     assert_eq!(on("/query/image", "query_frame").rows("Image:buffer"), n_query);
     assert_eq!(on("/query/true_reference_image", "query_frame").rows("Image:buffer"), with_truth);
     assert_eq!(on("/matrix/difference/query", "query_frame").rows("LineStrips2D:strips"), n_query);
+    let mut defined_by = BTreeMap::new();
     for method in ["vanilla", "semantic"] {
         let defined = number_after(&report[report.find(&format!("{method}:")).unwrap()..], "accepted (");
+        defined_by.insert(method, defined);
         let m = |leaf: &str| format!("/matches/{method}/{leaf}");
         let images = on(&m("reference_image"), "query_frame");
-        assert_eq!(images.rows("Image:buffer") + images.rows("Clear:is_recursive"), n_query, "{method}");
-        assert!(images.rows("Image:buffer") <= defined);
+        // The fixture's matches are all inside the reference: an image each, cleared between.
+        assert_eq!(images.rows("Image:buffer"), defined, "{method}");
+        // No match at the first and last ds/2 queries: a label there, cleared where a match is.
+        let label = get(&m("reference_image/no_match"));
+        assert_eq!(label.rows("Points2D:positions"), 2, "{method}");
+        assert_eq!(label.rows("Clear:is_recursive"), 1, "{method}");
+        assert_eq!(images.rows("Clear:is_recursive"), 2, "{method}");
         assert_eq!(on(&m("decision"), "query_frame").rows("StateChange:state"), n_query, "{method}");
-        assert_eq!(on(&m("segment"), "query_frame").rows("StateChange:state"), images.rows("Image:buffer"));
+        assert_eq!(on(&m("segment"), "query_frame").rows("StateChange:state"), defined);
         assert_eq!(on(&m("score"), "query_frame").rows("Scalars:scalars"), defined, "{method}");
         assert_eq!(on(&m("accepted"), "query_frame").rows("Scalars:scalars"), n_query, "{method}");
         assert_eq!(on(&m("reference_index"), "query_frame").rows("Scalars:scalars"), defined, "{method}");
@@ -222,17 +266,83 @@ fn the_fixture_recording_holds_every_documented_entity() {
             assert_eq!(get(&path).static_rows, 1, "{path}");
         }
         assert_eq!(on(&format!("{matrix}/window"), "query_frame").rows("LineStrips2D:strips"), n_query);
-        assert_eq!(get(&format!("/eval/pr/{method}")).static_rows, 1);
-        assert_eq!(get(&format!("/eval/pr/{method}/legend")).static_rows, 1);
     }
 
+    // The segments tab on the query timeline (the time panel opens there): the same reference
+    // entities for the frame the semantic match points at, on query_frame alone.
+    let matched = defined_by["semantic"];
+    let q_only: BTreeSet<String> = ["query_frame".to_string()].into();
+    let on_query = |path: &str, column: &str| {
+        let e = get(path);
+        assert_eq!(e.timelines_with("query_frame"), q_only, "{path}: query_frame only, no message_log_time");
+        e.rows_on("query_frame", column)
+    };
+    assert_eq!(on_query("/reference/image", "Image:buffer"), matched);
+    assert_eq!(on_query("/reference/image/no_match", "Points2D:positions"), 2);
+    assert_eq!(on_query("/reference/segment/top_attributes", "TextDocument:text"), n_query);
+    assert_eq!(on_query("/reference/attribute_map/cursor", "LineStrips2D:strips"), matched);
+    assert_eq!(on_query("/reference/attribute_map/cursor", "Clear:is_recursive"), n_query - matched);
+    // Logged where they change: the matched segment (and `no match` at both ends), the frames
+    // around the nearest transition, a log line where the match moves to another segment, and
+    // the true reference's segment.
+    let changes = on_query("/reference/segment", "StateChange:state");
+    assert!((3..=matched + 1).contains(&changes), "{changes}");
+    for path in ["/reference/transition/before", "/reference/transition/after"] {
+        assert!((1..=matched).contains(&on_query(path, "Image:buffer")), "{path}");
+    }
+    assert!((1..matched).contains(&on_query("/reference/transitions", "TextLog:text")));
+    assert!(on_query("/query/true_segment", "StateChange:state") >= segments - 1);
+    for (path, e) in entities.iter().filter(|(p, _)| p.starts_with("/reference/attributes/")) {
+        assert_eq!(e.rows_on("query_frame", "Scalars:scalars"), matched, "{path}");
+    }
+    // `rrd print` shows a document's first three lines: the source line, a blank, the heading.
+    let headings = |start: &str| data.lines().filter(|l| l.contains(&format!("┆ ### {start}"))).count();
+    assert_eq!(headings("Query "), n_query, "a document per query");
+    assert_eq!(headings("Reference frame "), n_ref, "a document per reference frame");
+
+    // What every tab shows when the viewer opens (time panel on query_frame): each of its
+    // entities is static or has rows on query_frame.
+    let shown = [
+        "/query/image",
+        "/matches/vanilla/reference_image",
+        "/matches/semantic/reference_image",
+        "/query/true_reference_image",
+        "/matrix/difference/query",
+        "/matches/vanilla/score",
+        "/matches/semantic/error",
+        "/matches/semantic/decision",
+        "/reference/image",
+        "/reference/transition/before",
+        "/reference/transition/after",
+        "/reference/segment/top_attributes",
+        "/reference/attribute_map",
+        "/reference/attribute_map/cursor",
+        "/reference/segment",
+        "/query/true_segment",
+        "/reference/transitions",
+        "/reference/segments",
+        "/eval/pr",
+        "/eval/summary",
+    ];
+    for path in shown {
+        let e = get(path);
+        assert!(e.static_rows > 0 || e.rows_on("query_frame", "") > 0, "{path} is empty on query_frame");
+    }
+    // The time panel: query_frame, playing in a loop over everything ([3] = LoopMode::All,
+    // [2] = PlayState::Playing) at 8 frames per second.
+    let panel = data
+        .lines()
+        .find(|l| l.contains("[query_frame]") && l.contains("[8.0]"))
+        .unwrap_or_else(|| panic!("no time panel row on query_frame at 8 fps"));
+    let cells: Vec<&str> = panel.split('┆').map(str::trim).collect();
+    assert!(cells.contains(&"[3]") && cells.contains(&"[2]"), "{panel}");
+
     // The attributes that vary most (6 of the fixture's 12) along the reference, and where they
-    // came from on top of the segment table and of every segment's document.
+    // came from on top of the segment table and of every frame's document.
     let names = attribute_series(&entities, n_ref);
     assert_eq!(names.len(), 6, "{names:?}");
     assert!(names.contains("indoor lighting") && names.contains("sky"), "{names:?}");
-    let data = print_data(&rrd);
-    assert_eq!(documents_starting_with(&data, "attributes: recorded (/scene_attributes, D = 12)"), segments + 1);
+    assert_eq!(documents_starting_with(&data, "attributes: recorded (/scene_attributes, D = 12)"), 1 + n_ref + n_query);
 
     // Reproducible: the same inputs give the same content, whatever the thread count.
     let again = out_dir("b");
@@ -266,7 +376,7 @@ fn a_model_run_plots_its_attributes_and_names_the_model() {
     let model = format!("model:{FIXTURES}/models/tiny.onnx");
     let report = run(&out, &["--attributes", &model, "--states", "4"]);
     let rrd = out.join("semseq.rrd");
-    let (n_ref, segments) = (number_after(&report, "reference: "), number_after(&report, "segments:  "));
+    let n_ref = number_after(&report, "reference: ");
     let (entities, timelines) = read_back(&rrd);
     assert_eq!(timelines, TIMELINES.iter().map(|t| t.to_string()).collect(), "timelines");
     // D = 6: every attribute of the model's manifest is plotted, by its name.
@@ -274,7 +384,11 @@ fn a_model_run_plots_its_attributes_and_names_the_model() {
     let labels = ["buildings", "indoor lighting", "road", "sky", "trees", "water"];
     assert_eq!(names, labels.iter().map(|l| l.to_string()).collect(), "attribute series");
     let data = print_data(&rrd);
-    assert_eq!(documents_starting_with(&data, "attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)"), segments + 1);
+    let n_query = number_after(&report, "query:     ");
+    assert_eq!(
+        documents_starting_with(&data, "attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)"),
+        1 + n_ref + n_query
+    );
 }
 
 #[test]

@@ -2,12 +2,75 @@
 //! documents), which ones are plotted along the reference, and each segment's top attributes
 //! (the table of paper Fig. 2).
 
-use rerun::{EntityPath, EntityPathPart};
+use rerun::components::Radius;
+use rerun::{EntityPath, EntityPathPart, LineStrips2D, Rgba32};
 
+use super::render::{matrix_image, MatrixImage, Stretch};
 use super::style::{attribute_name, top_k, StateName};
-use super::{AttributeOrigin, RrdInput, PLOTTED_ATTRIBUTES, TOP_SEGMENT_ATTRIBUTES};
+use super::{AttributeOrigin, RrdInput, MAP_ATTRIBUTES, PLOTTED_ATTRIBUTES, TOP_SEGMENT_ATTRIBUTES};
 use crate::attributes::SourceKind;
 use crate::pipeline::{AttributeMatrix, SegmentationResult};
+use crate::types::Matrix;
+
+/// The static image of the attributes along the reference.
+pub(super) const MAP: &str = "reference/attribute_map";
+/// The reference frame shown, as a line on [`MAP`] (on both frame timelines).
+pub(super) const MAP_CURSOR: &str = "reference/attribute_map/cursor";
+
+/// The attributes that vary most along the reference as an image: a band per attribute (most
+/// varying on top), a column per reference frame (block-averaged down to the side limit), each
+/// band scaled from its own minimum (black) to its maximum (white).
+pub(super) struct AttributeMap {
+    /// The pixels and their frame axis.
+    pub(super) image: MatrixImage,
+    /// The name of each band, top to bottom.
+    pub(super) names: Vec<String>,
+    /// Pixel rows per band.
+    pub(super) band: usize,
+}
+
+impl AttributeMap {
+    /// The map of `input`'s attributes (None without attributes or without one that varies).
+    pub(super) fn new(input: &RrdInput, max_side: usize) -> Option<AttributeMap> {
+        let a = input.attributes?;
+        let frames = a.values.len() / a.dims.max(1);
+        let rows = attribute_entities(&varying_attributes(a, MAP_ATTRIBUTES), input.attribute_labels);
+        if rows.is_empty() || frames == 0 {
+            return None;
+        }
+        // Bands tall enough that the map is about three times wider than tall.
+        let width = frames.min(max_side.max(1));
+        let band = (width / (3 * rows.len())).clamp(1, (max_side.max(1) / rows.len()).max(1));
+        let mut data = Vec::with_capacity(rows.len() * band * frames);
+        for &(i, _, _) in &rows {
+            let column: Vec<f64> = (0..frames).map(|r| a.values[r * a.dims + i]).collect();
+            let finite = column.iter().copied().filter(|v| v.is_finite());
+            let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+            let scaled: Vec<f32> = column.iter().map(|&v| ((v - lo) / (hi - lo)) as f32).collect();
+            for _ in 0..band {
+                data.extend_from_slice(&scaled);
+            }
+        }
+        // A matrix with a "query" row per pixel row of a band and a column per frame.
+        let m = Matrix { n_ref: frames, n_query: rows.len() * band, data };
+        let image = matrix_image(&m, max_side, Stretch::Global);
+        Some(AttributeMap { image, names: rows.into_iter().map(|(_, name, _)| name).collect(), band })
+    }
+
+    /// The vertical line at reference frame `r` (its pixel column's centre).
+    pub(super) fn cursor(&self, r: usize) -> LineStrips2D {
+        let img = &self.image;
+        let x = img.x(r) + 0.5 / img.step_ref as f32;
+        LineStrips2D::new([[[x, 0.0], [x, img.height as f32]]])
+            .with_colors([Rgba32::from_rgb(255, 60, 60)])
+            .with_radii([Radius::new_ui_points(1.0)])
+    }
+
+    /// The pixel y of the middle of band `k`.
+    pub(super) fn band_middle(&self, k: usize) -> f32 {
+        ((k * self.band) as f32 + self.band as f32 / 2.0) / self.image.step_query as f32
+    }
+}
 
 /// The first line of the segment documents: where the attributes came from and their D, e.g.
 /// `attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)`, `attributes: recorded

@@ -1,17 +1,17 @@
-//! The viewer layout sent with the recording: three tabs, matches (query timeline), segments or
-//! reference (reference timeline) and, with ground truth, evaluation; the panels collapsed and
-//! the time panel on [`QUERY_FRAME`].
+//! The viewer layout sent with the recording: three tabs, matches, segments (or reference, without
+//! a segmentation) and, with ground truth, evaluation; the panels collapsed; the time panel on
+//! [`QUERY_FRAME`], playing the whole query traversal in a loop.
 
-use rerun::blueprint::components::PanelState;
+use rerun::blueprint::components::{LoopMode, PanelState, PlayState};
 use rerun::blueprint::{
     Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial2DView, StateTimelineView, Tabs,
     TextDocumentView, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 use rerun::{SeriesLines, SeriesPoints};
 
-use super::attributes::plotted_attributes;
+use super::attributes::{plotted_attributes, MAP};
 use super::style::{method_color, series_color};
-use super::{enhanced_path, method_path, RrdInput, QUERY_FRAME};
+use super::{enhanced_path, method_path, RrdInput, PLAYBACK_FPS, QUERY_FRAME};
 use crate::pipeline::MethodResult;
 
 /// The blueprint of the recording of `input`.
@@ -26,7 +26,23 @@ pub(super) fn blueprint(input: &RrdInput) -> Blueprint {
         // The views need the room; both panels stay one click away.
         .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
         .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-        .with_time_panel(TimePanel::new().with_timeline(QUERY_FRAME))
+        .with_time_panel(time_panel())
+}
+
+/// The time panel: on [`QUERY_FRAME`], playing from the first query at [`PLAYBACK_FPS`] and looping
+/// over all of them, so that every view shows a query with a match a second after opening.
+///
+/// What Rerun 0.36.3 leaves: no blueprint setting for the time cursor; a live viewer (the web
+/// viewer served by `rerun --serve-web`) otherwise follows the last query, which has no match; and
+/// a blueprint time selection to loop over is dropped on the frame the timeline's first data
+/// arrives (the viewer finds no selection yet, selects everything and turns looping off; its gRPC
+/// proxy sends blueprints before any data), so the loop is over the whole traversal.
+fn time_panel() -> TimePanel {
+    TimePanel::new()
+        .with_timeline(QUERY_FRAME)
+        .with_fps(PLAYBACK_FPS)
+        .with_play_state(PlayState::Playing)
+        .with_loop_mode(LoopMode::All)
 }
 
 /// `/matches/<method>/<leaf>` of every method.
@@ -108,18 +124,20 @@ fn styled(methods: &[MethodResult], view: TimeSeriesView, leaf: &str, points: bo
     })
 }
 
-/// The plot of the attributes that vary most along the reference (None without attributes).
+/// The plot of the attributes that vary most (None without attributes): along the reference on
+/// `reference_frame`, the matched frame's along the query on `query_frame`.
 fn attribute_plot(input: &RrdInput) -> Option<TimeSeriesView> {
     let plotted = plotted_attributes(input);
     let dims = input.attributes.map_or(0, |a| a.dims);
     (!plotted.is_empty()).then(|| {
-        let title = if plotted.len() == dims {
-            format!("attributes along the reference (all {dims})")
+        let which = if plotted.len() == dims {
+            format!("all {dims}")
         } else {
-            format!("attributes along the reference (the {} of {dims} that vary most)", plotted.len())
+            format!("the {} of {dims} that vary most", plotted.len())
         };
         plotted.iter().enumerate().fold(
-            TimeSeriesView::new(title).with_contents(["/reference/attributes/**"]),
+            TimeSeriesView::new(format!("attributes of the reference frame shown ({which})"))
+                .with_contents(["/reference/attributes/**"]),
             |view, (k, (_, name, path))| {
                 view.with_override(
                     path.clone(),
@@ -130,60 +148,91 @@ fn attribute_plot(input: &RrdInput) -> Option<TimeSeriesView> {
     })
 }
 
-/// Tab 2, reference timeline: the traversal, its segments and transitions (Fig. 1, Fig. 2), and
-/// the attributes that vary most along it.
+/// The attribute map along the reference with the frame shown as a line (None without
+/// attributes).
+fn attribute_map(input: &RrdInput) -> Option<Spatial2DView> {
+    input.attributes.map(|_| Spatial2DView::new("attributes along the reference (frame shown in red)").with_origin(MAP))
+}
+
+/// Title of the reference image on both timelines.
+const REFERENCE_TITLE: &str = "reference frame";
+
+/// Tab 2: the reference frame of the current query's match (on `query_frame`) or of the cursor
+/// (on `reference_frame`), its segment and transitions (Fig. 1, Fig. 2), and its attributes.
 fn reference_tab(input: &RrdInput) -> ContainerLike {
-    let plot = attribute_plot(input);
     if input.run.segmentation.is_some() {
-        return segments_tab(plot).into();
+        return segments_tab(input).into();
     }
-    let image = Spatial2DView::new("reference (timeline reference_frame)").with_origin("reference/image");
-    match plot {
-        Some(plot) => Vertical::new([image.into(), plot.into()])
-            .with_row_shares([3.0, 2.0])
-            .with_name("reference (timeline reference_frame)")
-            .into(),
-        None => image.into(),
+    let mut rows: Vec<ContainerLike> = vec![Spatial2DView::new(REFERENCE_TITLE).with_origin("reference/image").into()];
+    let mut shares = vec![3.0];
+    if let Some(map) = attribute_map(input) {
+        rows.push(map.into());
+        shares.push(1.5);
+    }
+    if let Some(plot) = attribute_plot(input) {
+        rows.push(plot.into());
+        shares.push(2.0);
+    }
+    match rows.len() {
+        1 => rows.remove(0),
+        _ => Vertical::new(rows).with_row_shares(shares).with_name("reference").into(),
     }
 }
 
-/// Tab 2 with a segmentation: the images around the last transition and the current segment,
-/// the attribute plot above the segment states next to the transitions, the segment table.
-fn segments_tab(attribute_plot: Option<TimeSeriesView>) -> Vertical {
-    let top = Horizontal::new([
-        Spatial2DView::new("reference").with_origin("reference/image").into(),
-        Spatial2DView::new("before the last transition").with_origin("reference/transition/before").into(),
-        Spatial2DView::new("after the last transition").with_origin("reference/transition/after").into(),
-        TextDocumentView::new("current segment").with_origin("reference/segment/top_attributes").into(),
-    ])
+/// Tab 2 with a segmentation: the reference frame shown (and the true reference), the frames
+/// around the nearest transition and the frame's document; the attribute map and plot above the
+/// segment states, next to the transitions; the segment table.
+fn segments_tab(input: &RrdInput) -> Vertical {
+    let mut top: Vec<ContainerLike> = vec![Spatial2DView::new(REFERENCE_TITLE).with_origin("reference/image").into()];
+    let mut columns = vec![1.0];
+    if input.ground_truth.is_some() {
+        top.push(Spatial2DView::new("true reference").with_origin("query/true_reference_image").into());
+        columns.push(1.0);
+    }
+    top.push(Spatial2DView::new("before the nearest transition").with_origin("reference/transition/before").into());
+    top.push(Spatial2DView::new("after the nearest transition").with_origin("reference/transition/after").into());
+    top.push(TextDocumentView::new("the frame and its segment").with_origin("reference/segment/top_attributes").into());
     // The images keep their size (they are wider than tall); the document needs the width.
-    .with_column_shares([1.0, 1.0, 1.0, 1.5]);
+    columns.extend([1.0, 1.0, 1.6]);
     let mut timelines: Vec<ContainerLike> = Vec::new();
     let mut shares = Vec::new();
-    if let Some(plot) = attribute_plot {
-        timelines.push(plot.into());
-        shares.push(3.0);
+    if let Some(map) = attribute_map(input) {
+        timelines.push(map.into());
+        shares.push(2.0);
     }
-    timelines.push(StateTimelineView::new("segments").with_contents(["/reference/segment"]).into());
-    shares.push(1.2);
+    if let Some(plot) = attribute_plot(input) {
+        timelines.push(plot.into());
+        shares.push(2.2);
+    }
+    let mut states = vec!["/reference/segment".to_string()];
+    if input.ground_truth.is_some() {
+        states.push("/query/true_segment".into());
+    }
+    let title = if input.ground_truth.is_some() {
+        "segment of the frame (and of the true reference)"
+    } else {
+        "segment of the frame"
+    };
+    timelines.insert(timelines.len().min(1), StateTimelineView::new(title).with_contents(states).into());
+    shares.insert(shares.len().min(1), 1.8);
     let middle = Horizontal::new([
         Vertical::new(timelines).with_row_shares(shares).into(),
         TextLogView::new("transitions").with_origin("reference/transitions").into(),
     ])
-    .with_column_shares([2.0, 1.0]);
+    .with_column_shares([2.2, 1.0]);
     Vertical::new([
-        top.into(),
+        Horizontal::new(top).with_column_shares(columns).into(),
         middle.into(),
         TextDocumentView::new("all segments").with_origin("reference/segments").into(),
     ])
-    .with_row_shares([2.7, 3.3, 2.3])
-    .with_name("segments (timeline reference_frame)")
+    .with_row_shares([2.4, 4.6, 1.6])
+    .with_name("segments")
 }
 
-/// Tab 3: precision-recall.
+/// Tab 3: precision-recall, the figure `semseq eval` draws, beside the table.
 fn evaluation_tab() -> Horizontal {
     Horizontal::new([
-        Spatial2DView::new("PR curves (x = recall, y = 1 - precision)").with_origin("eval/pr").into(),
+        Spatial2DView::new("precision-recall").with_origin("eval/pr").into(),
         TextDocumentView::new("evaluation").with_origin("eval/summary").into(),
     ])
     .with_column_shares([3.0, 2.0])

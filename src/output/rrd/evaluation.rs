@@ -1,72 +1,39 @@
-//! The evaluation entities (static; only with ground truth): each method's precision-recall
-//! curve in a 100 x 100 box (x = recall, y = 1 - precision), the box and its corner labels, a
-//! legend, and the summary table (max F1, AUC, ... per method).
+//! The evaluation entities (static; only with ground truth): `eval/pr`, the precision-recall
+//! figure `semseq eval` draws (`pr.png`: precision on y, recall on x, ticks, grid, a legend with
+//! max F1 and AUC) as a PNG image, and `eval/summary`, the table (max F1, AUC, ... per method).
 
-use rerun::components::Radius;
-use rerun::{LineStrips2D, Points2D, Rgba32, TextDocument};
+use image::ImageEncoder;
+use rerun::components::MediaType;
+use rerun::{EncodedImage, TextDocument};
 
-use super::style::method_color;
 use super::writer::Writer;
 use super::{RrdError, RrdInput};
 use crate::evaluate::Evaluation;
+use crate::output::plot;
 use crate::types::Method;
 
 impl Writer<'_> {
-    /// PR curves and the summary (static; only with ground truth).
+    /// The PR figure and the summary (static; only with ground truth).
     pub(super) fn evaluation(&self, input: &RrdInput) -> Result<(), RrdError> {
         if input.evaluations.is_empty() {
             return Ok(());
         }
-        self.pr_axes()?;
-        for (i, (method, e)) in input.evaluations.iter().enumerate() {
-            let index = input.run.methods.iter().position(|m| m.method == *method).unwrap_or(i);
-            self.pr_curve(*method, e, i, method_color(index))?;
+        if let Some(fig) = input.pr_figure {
+            let png = png_of(fig).map_err(|reason| RrdError::Input(format!("the PR figure: {reason}")))?;
+            self.log_static("eval/pr", &EncodedImage::new(png).with_media_type(MediaType::png()))?;
         }
         self.log_static("eval/summary", &TextDocument::from_markdown(summary(input.evaluations)))
     }
+}
 
-    /// `eval/pr/axes`: the box, and its corners labelled.
-    fn pr_axes(&self) -> Result<(), RrdError> {
-        let grey = Rgba32::from_rgb(150, 150, 150);
-        self.log_static(
-            "eval/pr/axes",
-            &LineStrips2D::new([[[0.0f32, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0], [0.0, 0.0]]])
-                .with_colors([grey])
-                .with_radii([Radius::new_ui_points(0.5)]),
-        )?;
-        self.log_static(
-            "eval/pr/axes/labels",
-            &Points2D::new([[0.0f32, 0.0], [100.0, 0.0], [0.0, 100.0], [100.0, 100.0]])
-                .with_labels([
-                    "recall 0, precision 1",
-                    "recall 1, precision 1",
-                    "recall 0, precision 0",
-                    "recall 1, precision 0",
-                ])
-                .with_colors([grey])
-                .with_radii([Radius::new_ui_points(2.0)]),
-        )
-    }
-
-    /// `eval/pr/<method>` and its legend entry, the `i`-th line of the legend.
-    fn pr_curve(&self, method: Method, e: &Evaluation, i: usize, colour: Rgba32) -> Result<(), RrdError> {
-        let points: Vec<[f32; 2]> =
-            e.curve.iter().map(|p| [(p.recall * 100.0) as f32, ((1.0 - p.precision) * 100.0) as f32]).collect();
-        if !points.is_empty() {
-            self.log_static(
-                &format!("eval/pr/{}", method.name()),
-                &LineStrips2D::new([points]).with_colors([colour]).with_radii([Radius::new_ui_points(1.5)]),
-            )?;
-        }
-        // A legend inside the box (labels on the curves overlap where they share a start).
-        self.log_static(
-            &format!("eval/pr/{}/legend", method.name()),
-            &Points2D::new([[6.0f32, 80.0 + 7.0 * i as f32]])
-                .with_colors([colour])
-                .with_labels([format!("{} (max F1 {:.3}, AUC {:.3})", method.name(), e.max_f1, e.auc)])
-                .with_radii([Radius::new_ui_points(4.0)]),
-        )
-    }
+/// `fig` drawn as `semseq eval` draws it (with text where a font is found) and encoded as PNG.
+fn png_of(fig: &plot::Figure) -> Result<Vec<u8>, String> {
+    let rgb = plot::render(fig, true)?;
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(&rgb, plot::WIDTH, plot::HEIGHT, image::ExtendedColorType::Rgb8)
+        .map_err(|e| e.to_string())?;
+    Ok(png)
 }
 
 /// The markdown of `eval/summary`: a row per method, then the tolerance and the queries counted.

@@ -8,26 +8,29 @@
 //!   (width = reference frames, height = query frames, block-averaged down to at most
 //!   [`RrdInput::max_side`] pixels a side, dark = small, non-finite = 0; D graded per query row by
 //!   rank, the enhanced matrices stretched from their 1st to 99th percentile, see `Stretch`);
-//!   under each, `<matrix>/boundaries` (one
-//!   vertical line per segment start, in its label's colour; Fig. 5) and, for a method,
-//!   `<matrix>/matches` (green = accepted, red = rejected); `reference/segments` (a table of every
-//!   segment with its top-5 attributes, Fig. 2, after a line naming the attribute source, e.g.
-//!   `attributes: model tiny.onnx (sha256 4ed2718b…, D = 6)`, see `origin_line`); with ground
-//!   truth, `eval/pr/<method>` (the PR
-//!   curve as a line in a 100 x 100 box: x = recall, y = 1 - precision, so "up" is precise),
-//!   `eval/pr/axes` and `eval/summary` (max F1, AUC, ... per method).
+//!   under each, `<matrix>/boundaries` (one vertical line per segment start, in its label's
+//!   colour; Fig. 5) and, for a method, `<matrix>/matches` (green = accepted, red = rejected);
+//!   `reference/segments` (a table of every segment with its top-5 attributes, Fig. 2, after a
+//!   line naming the attribute source, e.g. `attributes: model tiny.onnx (sha256 4ed2718b…, D =
+//!   6)`, see `origin_line`); with attributes, `reference/attribute_map` (the
+//!   [`MAP_ATTRIBUTES`] that vary most as bands along the reference) with its `names` and
+//!   `boundaries`; with ground truth, `eval/pr` (the PR figure `semseq eval` draws, as a PNG) and
+//!   `eval/summary` (max F1, AUC, ... per method).
 //! * On [`REFERENCE_FRAME`] plus [`MESSAGE_LOG_TIME`] (the reference frame's log time):
-//!   `reference/image`; at each segment start a `reference/segment` state change (value = HMM label,
-//!   styled by a static `StateConfiguration`) and `reference/segment/top_attributes` (the segment's
-//!   top-5 attributes, a markdown document starting with the attribute source line); with
-//!   attributes, `reference/attributes/<name>` (scalars, one column chunk each) for the
+//!   `reference/image`; `reference/segment/top_attributes` (a markdown document: the attribute
+//!   source, the frame's segment and nearest transition, the top-5 attributes of the frame and of
+//!   its segment); `reference/attribute_map/cursor`; at each segment start a `reference/segment`
+//!   state change (value = HMM label, styled by a static `StateConfiguration`); with attributes,
+//!   `reference/attributes/<name>` (scalars, one column chunk each) for the
 //!   [`PLOTTED_ATTRIBUTES`] attributes that vary most over the traversal (largest standard
-//!   deviation; named and coloured by blueprint overrides); at each transition (segment start after the first)
-//!   `reference/transitions` (a text log line: a marker in the time panel) and the images just
-//!   before and after it, `reference/transition/before` and `reference/transition/after` (Fig. 1).
+//!   deviation; named and coloured by blueprint overrides); at each transition (segment start
+//!   after the first) `reference/transitions` (a text log line: a marker in the time panel) and
+//!   the images just before and after it, `reference/transition/before` and
+//!   `reference/transition/after` (Fig. 1).
 //! * On [`QUERY_FRAME`] plus [`MESSAGE_LOG_TIME`] (the query frame's log time): `query/image`,
 //!   with ground truth `query/true_reference_image` (the first correct reference frame, Fig. 7);
-//!   per method `matches/<method>/reference_image` (cleared where there is no valid match),
+//!   per method `matches/<method>/reference_image` (cleared where there is no valid match, with a
+//!   "no match" label in `matches/<method>/reference_image/no_match`),
 //!   `matches/<method>/decision` (state: accepted / rejected / no match), `matches/<method>/score`
 //!   (uniqueness ratio, where defined), `matches/<method>/accepted` (0 or 1),
 //!   `matches/<method>/reference_index` (where defined; may exceed the last reference frame with
@@ -37,9 +40,12 @@
 //!   `matrix/<method>/enhanced/window`: the current query row and, on the enhanced matrices, the
 //!   normalisation window of the matched reference frame (R frames for vanilla, its segment for
 //!   semantic; Eq. 11, Fig. 5).
-//! * A blueprint with three tabs: matches (query timeline), segments (reference timeline: the
-//!   images, the attribute plot above the segment state timeline, the transitions, the segment
-//!   table) and, with ground truth, evaluation; the time panel starts on [`QUERY_FRAME`].
+//! * On [`QUERY_FRAME`] alone: the reference entities above again, for the frame each query
+//!   matched (`follow`), and with ground truth `query/true_segment`, so that the segments tab
+//!   shows them on the timeline the viewer opens on.
+//! * A blueprint with three tabs: matches, segments (reference without a segmentation: the
+//!   reference around the current match, or around the cursor on [`REFERENCE_FRAME`]) and, with
+//!   ground truth, evaluation; the time panel on [`QUERY_FRAME`], playing in a loop.
 //!
 //! Reproducibility: the recording id comes from the caller, no `log_time` (wall-clock) timeline is
 //! written and no recording properties (which would carry a start time) are sent. Rerun still
@@ -49,8 +55,9 @@
 //! The files: `validate` checks the input, `render` turns matrices and images into grey pixels,
 //! `style` names and colours the HMM states and decisions, `attributes` picks and describes the
 //! attributes and segments, `blueprint` lays out the viewer, `writer` logs to the stream,
-//! `statics` writes the timeless entities, `evaluation` the PR curves and their summary,
-//! `reference` the reference timeline and `query` the query timeline.
+//! `statics` writes the timeless entities, `evaluation` the PR figure and its summary,
+//! `reference` the reference timeline, `query` the query timeline and `follow` the reference
+//! entities on the query timeline.
 
 use std::path::{Path, PathBuf};
 
@@ -64,6 +71,7 @@ use crate::types::Method;
 mod attributes;
 mod blueprint;
 mod evaluation;
+mod follow;
 mod query;
 mod reference;
 mod render;
@@ -82,6 +90,12 @@ pub const TOP_ATTRIBUTES: usize = 3;
 pub const TOP_SEGMENT_ATTRIBUTES: usize = 5;
 /// Number of attributes plotted along the reference timeline: those that vary most over it.
 pub const PLOTTED_ATTRIBUTES: usize = 6;
+/// Number of attributes drawn as bands of the attribute map along the reference: those that vary
+/// most (the plotted ones; more bands leave no room for their names in the view).
+pub const MAP_ATTRIBUTES: usize = PLOTTED_ATTRIBUTES;
+/// Frames per second of the time panel's playback (Rerun's default, 30, shows a query for too
+/// short a time to read the match).
+pub const PLAYBACK_FPS: f64 = 8.0;
 /// The Rerun application id of every recording this module writes.
 pub const APPLICATION_ID: &str = "semseq";
 /// Sequence timeline of the query traversal (0-based query index).
@@ -119,6 +133,9 @@ pub struct RrdInput<'a> {
     pub ground_truth: Option<&'a GroundTruth>,
     /// Evaluation of each method against [`Self::ground_truth`] (empty without it).
     pub evaluations: &'a [(Method, Evaluation)],
+    /// The precision-recall figure `semseq eval` draws (`pr.png`) of [`Self::evaluations`],
+    /// shown as an image in the evaluation tab.
+    pub pr_figure: Option<&'a crate::output::plot::Figure>,
     /// Largest width or height of a matrix or image; larger ones are block-averaged down.
     pub max_side: usize,
     /// Deterministic recording id derived from the inputs (no randomness or wall clock).
@@ -188,12 +205,17 @@ pub fn write_rrd(path: &Path, input: &RrdInput) -> Result<(), RrdError> {
     let names = input.run.segmentation.as_ref().map(|seg| style::state_names(seg, input.attribute_labels));
     let rec = open(path, input)?;
     let w = Writer::new(&rec, input.max_side);
-    w.statics(input, names.as_deref())?;
+    let map = attributes::AttributeMap::new(input, input.max_side);
+    w.statics(input, names.as_deref(), map.as_ref())?;
     w.evaluation(input)?;
-    w.reference(input, names.as_deref())?;
+    w.reference(input, names.as_deref(), map.as_ref())?;
     rec.reset_time();
     w.query(input)?;
     rec.reset_time();
+    // The reference entities again, on the query timeline only, for the frame each query matched.
+    w.follow(input, names.as_deref(), map.as_ref())?;
+    rec.reset_time();
+
     rec.flush_blocking().map_err(|e| RrdError::Flush { path: path.to_path_buf(), source: e })?;
     // Dropping the last handle joins the writer threads, which writes the footer.
     drop(rec);

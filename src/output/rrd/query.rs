@@ -4,11 +4,11 @@
 //! Fig. 5); then each method's score, acceptance, matched index and error as scalar columns.
 
 use rerun::components::Radius;
-use rerun::{Clear, LineStrips2D, Rgba32, StateChange};
+use rerun::{LineStrips2D, Rgba32, StateChange};
 
 use super::render::{matrix_image, MatrixImage, Stretch};
 use super::style::{decision, label_color};
-use super::writer::{nanos, seq, Writer};
+use super::writer::{image_size, nanos, seq, Writer};
 use super::{enhanced_path, method_path, RrdError, RrdInput, MESSAGE_LOG_TIME, QUERY_FRAME};
 use crate::enhance::window_bounds;
 use crate::pipeline::{method_window, MethodResult};
@@ -26,6 +26,8 @@ struct Frames<'a> {
     /// The segment label of every reference frame, with a segmentation.
     labels: Option<&'a [usize]>,
     n_ref: usize,
+    /// The size of the reference images in the recording.
+    image_size: (usize, usize),
 }
 
 /// Colour of the current query row on the matrices.
@@ -39,7 +41,7 @@ fn window_colour() -> Rgba32 {
 }
 
 /// The correct reference frames of query `q` (none without ground truth).
-fn truth<'a>(input: &RrdInput<'a>, q: usize) -> &'a [usize] {
+pub(super) fn truth<'a>(input: &RrdInput<'a>, q: usize) -> &'a [usize] {
     input.ground_truth.and_then(|g| g.correct.get(q)).map_or(&[][..], |c| &c[..])
 }
 
@@ -79,6 +81,7 @@ impl Writer<'_> {
             d_img: matrix_image(&run.difference, self.max_side, Stretch::RowRank),
             labels: seg.map(|s| &s.labels[..]),
             n_ref,
+            image_size: image_size(input.reference.images, self.max_side),
         }
     }
 
@@ -102,27 +105,40 @@ impl Writer<'_> {
         }
         for (k, m) in input.run.methods.iter().enumerate() {
             if let Some(x) = cx.by_query[k][q] {
-                self.method_frame(cx, m, x, &cx.bounds[k])?;
+                let before = q.checked_sub(1).map(|p| cx.by_query[k][p].and_then(|x| valid(x, cx.n_ref)).is_some());
+                self.method_frame(cx, m, x, before, &cx.bounds[k])?;
             }
         }
         Ok(())
     }
 
-    /// One method's match `x` at its query frame: the matched image (cleared without a valid
-    /// match), the decision, the matched segment, and the row and window on its enhanced matrix.
+    /// One method's match `x` at its query frame: the matched image (without a valid match:
+    /// cleared, and a "no match" label), the decision, the matched segment, and the row and window
+    /// on its enhanced matrix. `before`: whether the previous query had a valid match (None for
+    /// the first query).
     fn method_frame(
         &self,
         cx: &Frames,
         m: &MethodResult,
         x: &Match,
+        before: Option<bool>,
         bounds: &[(usize, usize)],
     ) -> Result<(), RrdError> {
-        let valid = x.reference_index.filter(|&r| r < cx.n_ref);
+        let valid = valid(x, cx.n_ref);
         let entity = method_path(m, "reference_image");
-        match valid.and_then(|r| cx.input.reference.images.get(r)) {
-            Some(img) => self.image(&entity, img)?,
+        let images = cx.input.reference.images;
+        match valid.and_then(|r| images.get(r)) {
+            Some(img) => {
+                self.image(&entity, img)?;
+                if before == Some(false) {
+                    self.no_match(&entity, None, cx.image_size)?;
+                }
+            }
             // Do not leave the previous match on screen.
-            None => self.log(&entity, &Clear::flat())?,
+            None if !images.is_empty() && before != Some(false) => {
+                self.no_match(&entity, Some(&format!("no {} match", m.method.name())), cx.image_size)?;
+            }
+            None => {}
         }
         self.log(&method_path(m, "decision"), &StateChange::single(decision(x)))?;
         if let (Some(r), Some(labels)) = (valid, cx.labels) {
@@ -139,13 +155,13 @@ impl Writer<'_> {
         let q_times = input.query.log_times;
         for m in &input.run.methods {
             let score: Vec<(usize, f64)> = m.matches.iter().filter_map(|x| Some((x.query_index, x.score?))).collect();
-            self.scalar_columns(method_path(m, "score"), QUERY_FRAME, q_times, &score)?;
+            self.scalar_columns(method_path(m, "score"), QUERY_FRAME, Some(q_times), &score)?;
             let accepted: Vec<(usize, f64)> =
                 m.matches.iter().map(|x| (x.query_index, if x.accepted { 1.0 } else { 0.0 })).collect();
-            self.scalar_columns(method_path(m, "accepted"), QUERY_FRAME, q_times, &accepted)?;
+            self.scalar_columns(method_path(m, "accepted"), QUERY_FRAME, Some(q_times), &accepted)?;
             let index: Vec<(usize, f64)> =
                 m.matches.iter().filter_map(|x| Some((x.query_index, x.reference_index? as f64))).collect();
-            self.scalar_columns(method_path(m, "reference_index"), QUERY_FRAME, q_times, &index)?;
+            self.scalar_columns(method_path(m, "reference_index"), QUERY_FRAME, Some(q_times), &index)?;
             if input.ground_truth.is_some() {
                 let error: Vec<(usize, f64)> = m
                     .matches
@@ -154,7 +170,7 @@ impl Writer<'_> {
                         Some((x.query_index, match_error(x.reference_index?, truth(input, x.query_index))? as f64))
                     })
                     .collect();
-                self.scalar_columns(method_path(m, "error"), QUERY_FRAME, q_times, &error)?;
+                self.scalar_columns(method_path(m, "error"), QUERY_FRAME, Some(q_times), &error)?;
             }
         }
         Ok(())
@@ -187,6 +203,11 @@ fn window_strips(
         radii.push(Radius::new_ui_points(2.0));
     }
     LineStrips2D::new(strips).with_colors(colours).with_radii(radii)
+}
+
+/// The reference frame of match `x` where it is one of the `n_ref` frames.
+pub(super) fn valid(x: &Match, n_ref: usize) -> Option<usize> {
+    x.reference_index.filter(|&r| r < n_ref)
 }
 
 /// Signed distance in frames from `r` to the nearest of `truth` (None without truth).

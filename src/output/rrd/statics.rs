@@ -5,7 +5,7 @@
 use rerun::components::Radius;
 use rerun::{AnnotationContext, ClassDescription, LineStrips2D, Points2D, Rgba32, StateConfiguration, TextDocument};
 
-use super::attributes::{origin_paragraph, segments_table};
+use super::attributes::{origin_paragraph, segments_table, AttributeMap, MAP};
 use super::render::{matrix_image, MatrixImage, Stretch};
 use super::style::{label_color, StateName, ACCEPTED, NO_MATCH, REJECTED};
 use super::writer::{grey, Writer};
@@ -16,11 +16,19 @@ use crate::types::Matrix;
 impl Writer<'_> {
     /// Everything static but the evaluation: the states (with a segmentation), the matrices and
     /// the decision states.
-    pub(super) fn statics(&self, input: &RrdInput, names: Option<&[StateName]>) -> Result<(), RrdError> {
+    pub(super) fn statics(
+        &self,
+        input: &RrdInput,
+        names: Option<&[StateName]>,
+        map: Option<&AttributeMap>,
+    ) -> Result<(), RrdError> {
         let run = input.run;
         let segmentation = run.segmentation.as_ref();
         if let (Some(seg), Some(names)) = (segmentation, names) {
             self.states(input, seg, names)?;
+        }
+        if let Some(map) = map {
+            self.attribute_map(map, segmentation)?;
         }
         self.matrix("matrix/difference", &run.difference, segmentation, None)?;
         for m in &run.methods {
@@ -49,16 +57,38 @@ impl Writer<'_> {
             .collect();
         // On the root, so that every view (matrices, PR plot, ...) shares the segment colours.
         self.log_static("/", &AnnotationContext::new(classes))?;
+        // On the query timeline, `reference/segment` is the matched frame's segment, or none.
         let configuration = StateConfiguration::new()
-            .with_values((0..seg.n_states).map(|s| s.to_string()))
-            .with_labels(names.iter().map(|n| n.short.clone()))
-            .with_colors((0..seg.n_states).map(label_color));
+            .with_values((0..seg.n_states).map(|s| s.to_string()).chain([NO_MATCH.to_string()]))
+            .with_labels(names.iter().map(|n| n.short.clone()).chain([NO_MATCH.to_string()]))
+            .with_colors((0..seg.n_states).map(label_color).chain([Rgba32::from_rgb(110, 110, 110)]));
         self.log_static("reference/segment", &configuration)?;
+        if input.ground_truth.is_some() {
+            self.log_static("query/true_segment", &configuration)?;
+        }
         for m in &input.run.methods {
             self.log_static(&method_path(m, "segment"), &configuration)?;
         }
         let table = segments_table(seg, names, input.attributes, input.attribute_labels);
         self.log_static("reference/segments", &TextDocument::from_markdown(origin_paragraph(input) + &table))
+    }
+
+    /// [`MAP`]: the attribute bands, their names on the left, and the segment boundaries.
+    fn attribute_map(&self, map: &AttributeMap, seg: Option<&SegmentationResult>) -> Result<(), RrdError> {
+        let img = &map.image;
+        self.log_static(MAP, &grey(&img.pixels, img.width, img.height))?;
+        self.log_static(
+            &format!("{MAP}/names"),
+            // Left of the map: a label is centred on its point.
+            &Points2D::new((0..map.names.len()).map(|k| [-0.12 * img.width as f32, map.band_middle(k)]))
+                .with_labels(map.names.iter().map(String::as_str))
+                .with_colors([Rgba32::from_rgb(50, 50, 50)])
+                .with_radii([Radius::new_ui_points(1.0)]),
+        )?;
+        if let Some(seg) = seg.filter(|s| !s.segments.is_empty()) {
+            self.boundaries(MAP, img, seg)?;
+        }
+        Ok(())
     }
 
     /// One matrix image plus its segment boundaries and (for a method) its matches.

@@ -1,7 +1,10 @@
 //! Logging to the recording stream: entities at the current time or static, images downsampled
 //! to the side limit, scalar series as columns; every failure becomes an [`RrdError`].
 
-use rerun::{ColorModel, EntityPath, Image, RecordingStream, RecordingStreamError, Scalars, TimeColumn};
+use rerun::components::Radius;
+use rerun::{
+    Clear, ColorModel, EntityPath, Image, Points2D, RecordingStream, RecordingStreamError, Rgba32, Scalars, TimeColumn,
+};
 
 use super::render::downsample;
 use super::{RrdError, MESSAGE_LOG_TIME};
@@ -39,27 +42,60 @@ impl Writer<'_> {
         self.log(entity, &grey(&img.pixels, img.width, img.height))
     }
 
+    /// Where a matched image is missing: `<entity>` cleared and `<entity>/no_match` a "no match"
+    /// label in the middle of a `size` image; where it is back (`label` None), the label cleared.
+    pub(super) fn no_match(&self, entity: &str, label: Option<&str>, size: (usize, usize)) -> Result<(), RrdError> {
+        let child = format!("{entity}/no_match");
+        match label {
+            Some(text) => {
+                self.log(entity, &Clear::flat())?;
+                self.log(
+                    &child,
+                    &Points2D::new([[size.0 as f32 / 2.0, size.1 as f32 / 2.0]])
+                        .with_labels([text])
+                        .with_colors([Rgba32::from_rgb(150, 150, 150)])
+                        .with_radii([Radius::new_ui_points(2.0)]),
+                )
+            }
+            None => self.log(&child, &Clear::flat()),
+        }
+    }
+
     /// `rows` = (frame index on `timeline`, value); the indices were validated against `times`
-    /// (the log times of that traversal).
+    /// (the log times of that traversal), which go on [`MESSAGE_LOG_TIME`] (None: only
+    /// `timeline`).
     pub(super) fn scalar_columns(
         &self,
         entity: impl Into<EntityPath>,
         timeline: &'static str,
-        times: &[u64],
+        times: Option<&[u64]>,
         rows: &[(usize, f64)],
     ) -> Result<(), RrdError> {
         let entity = entity.into();
         if rows.is_empty() {
             return Ok(());
         }
-        let frames = TimeColumn::new_sequence(timeline, rows.iter().map(|&(i, _)| seq(i)));
-        let log_times =
-            TimeColumn::new_timestamp_nanos_since_epoch(MESSAGE_LOG_TIME, rows.iter().map(|&(i, _)| nanos(times[i])));
+        let mut indexes = vec![TimeColumn::new_sequence(timeline, rows.iter().map(|&(i, _)| seq(i)))];
+        if let Some(times) = times {
+            indexes.push(TimeColumn::new_timestamp_nanos_since_epoch(
+                MESSAGE_LOG_TIME,
+                rows.iter().map(|&(i, _)| nanos(times[i])),
+            ));
+        }
         let columns = Scalars::new(rows.iter().map(|&(_, v)| v))
             .columns_of_unit_batches()
             .map_err(|e| RrdError::Serialize { entity: entity.to_string(), source: Box::new(e) })?;
-        self.rec.send_columns(entity.clone(), [frames, log_times], columns).map_err(|e| log_err(&entity.to_string(), e))
+        self.rec.send_columns(entity.clone(), indexes, columns).map_err(|e| log_err(&entity.to_string(), e))
     }
+}
+
+/// The size of the reference images in the recording (the first one's, downsampled): where a
+/// "no match" label goes.
+pub(super) fn image_size(images: &[GreyImage], max_side: usize) -> (usize, usize) {
+    images.first().map_or((64, 32), |img| {
+        let small = downsample(img, max_side);
+        (small.width, small.height)
+    })
 }
 
 /// A grey (luminance) Rerun image of `width` x `height` pixels.
