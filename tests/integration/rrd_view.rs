@@ -293,6 +293,7 @@ fn the_fixture_recording_holds_every_documented_entity() {
     assert!((1..matched).contains(&on_query("/reference/transitions", "TextLog:text")));
     assert!(on_query("/query/true_segment", "StateChange:state") >= segments - 1);
     for (path, e) in entities.iter().filter(|(p, _)| p.starts_with("/reference/attributes/")) {
+        assert_eq!(e.timelines_with("query_frame"), q_only, "{path}");
         assert_eq!(e.rows_on("query_frame", "Scalars:scalars"), matched, "{path}");
     }
     // `rrd print` shows a document's first three lines: the source line, a blank, the heading.
@@ -330,12 +331,24 @@ fn the_fixture_recording_holds_every_documented_entity() {
     }
     // The time panel: query_frame, playing in a loop over everything ([3] = LoopMode::All,
     // [2] = PlayState::Playing) at 8 frames per second.
-    let panel = data
-        .lines()
-        .find(|l| l.contains("[query_frame]") && l.contains("[8.0]"))
-        .unwrap_or_else(|| panic!("no time panel row on query_frame at 8 fps"));
-    let cells: Vec<&str> = panel.split('┆').map(str::trim).collect();
-    assert!(cells.contains(&"[3]") && cells.contains(&"[2]"), "{panel}");
+    let lines: Vec<&str> = data.lines().collect();
+    let header = lines
+        .iter()
+        .position(|l| l.contains("component: TimePanelBlueprint:fps"))
+        .unwrap_or_else(|| panic!("no time panel in the blueprint"));
+    let cells = |l: &str| {
+        l.split('┆').map(|c| c.trim_matches(|ch: char| ch == '│' || ch.is_whitespace()).to_string()).collect::<Vec<_>>()
+    };
+    let names = cells(lines[header]);
+    let row = lines[header..].iter().find(|l| l.contains("row_")).map(|l| cells(l)).expect("a time panel row");
+    let value = |field: &str| {
+        let at = names.iter().position(|n| n.ends_with(&format!("TimePanelBlueprint:{field}"))).expect(field);
+        row[at].clone()
+    };
+    assert_eq!(value("timeline"), "[query_frame]");
+    assert_eq!(value("play_state"), "[2]", "PlayState::Playing");
+    assert_eq!(value("loop_mode"), "[3]", "LoopMode::All");
+    assert_eq!(value("fps"), "[8.0]");
 
     // The attributes that vary most (6 of the fixture's 12) along the reference, and where they
     // came from on top of the segment table and of every frame's document.

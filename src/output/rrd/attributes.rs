@@ -19,7 +19,8 @@ pub(super) const MAP_CURSOR: &str = "reference/attribute_map/cursor";
 
 /// The attributes that vary most along the reference as an image: a band per attribute (most
 /// varying on top), a column per reference frame (block-averaged down to the side limit), each
-/// band scaled from its own minimum (black) to its maximum (white).
+/// band scaled from its own minimum to its maximum, then the map stretched from its 1st to 99th
+/// percentile as the matrices are (`Stretch::Global`; non-finite values black).
 pub(super) struct AttributeMap {
     /// The pixels and their frame axis.
     pub(super) image: MatrixImage,
@@ -46,7 +47,9 @@ impl AttributeMap {
             let column: Vec<f64> = (0..frames).map(|r| a.values[r * a.dims + i]).collect();
             let finite = column.iter().copied().filter(|v| v.is_finite());
             let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
-            let scaled: Vec<f32> = column.iter().map(|&v| ((v - lo) / (hi - lo)) as f32).collect();
+            // A band whose values are all equal (in f64) is mid-grey.
+            let scaled: Vec<f32> =
+                column.iter().map(|&v| if hi > lo { ((v - lo) / (hi - lo)) as f32 } else { 0.5 }).collect();
             for _ in 0..band {
                 data.extend_from_slice(&scaled);
             }
@@ -57,7 +60,7 @@ impl AttributeMap {
         Some(AttributeMap { image, names: rows.into_iter().map(|(_, name, _)| name).collect(), band })
     }
 
-    /// The vertical line at reference frame `r` (its pixel column's centre).
+    /// The vertical line at the centre of reference frame `r` (in the map's pixels).
     pub(super) fn cursor(&self, r: usize) -> LineStrips2D {
         let img = &self.image;
         let x = img.x(r) + 0.5 / img.step_ref as f32;
@@ -100,10 +103,12 @@ fn varying_attributes(a: AttributeMatrix, k: usize) -> Vec<usize> {
     let frames = a.values.len() / a.dims.max(1);
     let mut spread: Vec<(usize, f64)> = (0..a.dims)
         .map(|i| {
-            let column = (0..frames).map(|r| a.values[r * a.dims + i]).filter(|v| v.is_finite());
-            let (n, sum, sq) = column.fold((0usize, 0.0, 0.0), |(n, s, q), v| (n + 1, s + v, q + v * v));
+            let column = || (0..frames).map(|r| a.values[r * a.dims + i]).filter(|v| v.is_finite());
+            let (n, sum) = column().fold((0usize, 0.0), |(n, s), v| (n + 1, s + v));
             let mean = sum / n.max(1) as f64;
-            (i, (sq / n.max(1) as f64 - mean * mean).max(0.0).sqrt())
+            // Two passes: a constant column has exactly zero spread.
+            let sq: f64 = column().map(|v| (v - mean) * (v - mean)).sum();
+            (i, (sq / n.max(1) as f64).sqrt())
         })
         .filter(|&(_, sd)| sd > 1e-12)
         .collect();

@@ -151,7 +151,9 @@ fn attribute_plot(input: &RrdInput) -> Option<TimeSeriesView> {
 /// The attribute map along the reference with the frame shown as a line (None without
 /// attributes).
 fn attribute_map(input: &RrdInput) -> Option<Spatial2DView> {
-    input.attributes.map(|_| Spatial2DView::new("attributes along the reference (frame shown in red)").with_origin(MAP))
+    // The map has the plotted attributes' bands: none when no attribute varies.
+    (!plotted_attributes(input).is_empty())
+        .then(|| Spatial2DView::new("attributes along the reference (frame shown in red)").with_origin(MAP))
 }
 
 /// Title of the reference image on both timelines.
@@ -163,7 +165,15 @@ fn reference_tab(input: &RrdInput) -> ContainerLike {
     if input.run.segmentation.is_some() {
         return segments_tab(input).into();
     }
-    let mut rows: Vec<ContainerLike> = vec![Spatial2DView::new(REFERENCE_TITLE).with_origin("reference/image").into()];
+    let image = Spatial2DView::new(REFERENCE_TITLE).with_origin("reference/image");
+    let first: ContainerLike = if input.attributes.is_some() {
+        // The frame's document (its top attributes) beside its image.
+        let document = TextDocumentView::new("the frame").with_origin("reference/segment/top_attributes");
+        Horizontal::new([image.into(), document.into()]).with_column_shares([1.0, 1.0]).into()
+    } else {
+        image.into()
+    };
+    let mut rows: Vec<ContainerLike> = vec![first];
     let mut shares = vec![3.0];
     if let Some(map) = attribute_map(input) {
         rows.push(map.into());
@@ -180,8 +190,8 @@ fn reference_tab(input: &RrdInput) -> ContainerLike {
 }
 
 /// Tab 2 with a segmentation: the reference frame shown (and the true reference), the frames
-/// around the nearest transition and the frame's document; the attribute map and plot above the
-/// segment states, next to the transitions; the segment table.
+/// around the nearest transition and the frame's document; the attribute map, the segment states
+/// and the attribute plot, next to the transitions; the segment table.
 fn segments_tab(input: &RrdInput) -> Vertical {
     let mut top: Vec<ContainerLike> = vec![Spatial2DView::new(REFERENCE_TITLE).with_origin("reference/image").into()];
     let mut columns = vec![1.0];

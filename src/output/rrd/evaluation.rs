@@ -6,6 +6,7 @@ use image::ImageEncoder;
 use rerun::components::MediaType;
 use rerun::{EncodedImage, TextDocument};
 
+use super::style::METHOD_PLOT_COLOURS;
 use super::writer::Writer;
 use super::{RrdError, RrdInput};
 use crate::evaluate::Evaluation;
@@ -26,9 +27,14 @@ impl Writer<'_> {
     }
 }
 
-/// `fig` drawn as `semseq eval` draws it (with text where a font is found) and encoded as PNG.
+/// `fig` drawn as `semseq eval` draws it (with text where a font is found), in the recording's
+/// method colours, and encoded as PNG.
 fn png_of(fig: &plot::Figure) -> Result<Vec<u8>, String> {
-    let rgb = plot::render(fig, true)?;
+    let mut fig = fig.clone();
+    for (k, s) in fig.series.iter_mut().enumerate() {
+        s.colour = METHOD_PLOT_COLOURS[k % METHOD_PLOT_COLOURS.len()];
+    }
+    let rgb = plot::render(&fig, true)?;
     let mut png = Vec::new();
     image::codecs::png::PngEncoder::new(&mut png)
         .write_image(&rgb, plot::WIDTH, plot::HEIGHT, image::ExtendedColorType::Rgb8)

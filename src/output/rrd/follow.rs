@@ -22,7 +22,7 @@ use rerun::{Clear, StateChange, TextDocument, TextLog};
 use super::attributes::{plotted_attributes, AttributeMap, MAP_CURSOR};
 use super::query::truth;
 use super::reference::Segments;
-use super::style::{decision, label_color, StateName, NO_MATCH};
+use super::style::{decision, label_color, StateName, NO_MATCH, NO_TRUTH};
 use super::writer::{image_size, seq, Writer};
 use super::{RrdError, RrdInput, QUERY_FRAME};
 use crate::pipeline::MethodResult;
@@ -52,7 +52,7 @@ fn by_query(m: &MethodResult, n_query: usize, n_ref: usize) -> Vec<Option<(&Matc
 struct Last {
     /// Whether the previous query had a valid match.
     matched: Option<bool>,
-    /// The size of the reference images in the recording (for the "no match" label).
+    /// The size of the reference images in the recording, for the "no match" label (set once).
     image_size: (usize, usize),
     segment: Option<Option<usize>>,
     transition: Option<Option<usize>>,
@@ -156,7 +156,7 @@ impl Writer<'_> {
         if input.ground_truth.is_some() {
             let t = truth(input, q).first().and_then(|&t| cx.segment_of(t));
             if last.truth != Some(t) {
-                let state = t.map_or("none".to_string(), |t| cx.segments[t].label.to_string());
+                let state = t.map_or(NO_TRUTH.to_string(), |t| cx.segments[t].label.to_string());
                 self.log("query/true_segment", &StateChange::single(state))?;
                 last.truth = Some(t);
             }
@@ -178,11 +178,21 @@ impl Writer<'_> {
 /// ([`Segments::frame_document`]), then the true reference's segment.
 fn query_document(cx: &Segments, m: &MethodResult, q: usize, x: Option<(&Match, Option<usize>)>) -> String {
     let name = m.method.name();
+    let ratio = |x: &Match| x.score.map_or("undefined".into(), |s| format!("{s:.3}"));
     let mut md = match x {
-        Some((x, Some(r))) => {
-            let ratio = x.score.map_or("undefined".into(), |s| format!("{s:.3}"));
-            cx.frame_document(r, &format!("Query {q} → reference frame {r} ({name}: {}, ratio {ratio})", decision(x)))
-        }
+        Some((x, Some(r))) => cx.frame_document(
+            r,
+            &format!("Query {q} → reference frame {r} ({name}: {}, ratio {})", decision(x), ratio(x)),
+        ),
+        // The `openseqslam` preset reports start + ds/2, which can pass the last frame.
+        Some((x, None)) if x.reference_index.is_some() => format!(
+            "{}### Query {q} → reference index {} ({name}: {}, ratio {})\n\nPast the last reference frame: no \
+             frame to show.\n\n",
+            cx.origin(),
+            x.reference_index.unwrap_or_default(),
+            decision(x),
+            ratio(x)
+        ),
         _ => format!(
             "{}### Query {q}: no match ({name})\n\nThe sequence search has no match here (the first and last ds/2 \
              queries have none, nor does a trajectory off the reference's end).\n\n",

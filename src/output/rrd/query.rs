@@ -49,10 +49,12 @@ impl Writer<'_> {
     /// The query timeline: every frame, then the scalar columns.
     pub(super) fn query(&self, input: &RrdInput) -> Result<(), RrdError> {
         let cx = self.frames(input);
+        // Per method, whether its "no match" label is shown (None: nothing logged yet).
+        let mut labelled = vec![None; input.run.methods.len()];
         for (q, &time) in input.query.log_times.iter().enumerate() {
             self.rec.set_time_sequence(QUERY_FRAME, seq(q));
             self.rec.set_timestamp_nanos_since_epoch(MESSAGE_LOG_TIME, nanos(time));
-            self.query_frame(&cx, q)?;
+            self.query_frame(&cx, q, &mut labelled)?;
         }
         self.query_columns(input)
     }
@@ -86,7 +88,7 @@ impl Writer<'_> {
     }
 
     /// Query frame `q` (the time is set): its images, the row on D, each method's match.
-    fn query_frame(&self, cx: &Frames, q: usize) -> Result<(), RrdError> {
+    fn query_frame(&self, cx: &Frames, q: usize, labelled: &mut [Option<bool>]) -> Result<(), RrdError> {
         let input = &cx.input;
         if let Some(img) = input.query.images.get(q) {
             self.image("query/image", img)?;
@@ -105,8 +107,7 @@ impl Writer<'_> {
         }
         for (k, m) in input.run.methods.iter().enumerate() {
             if let Some(x) = cx.by_query[k][q] {
-                let before = q.checked_sub(1).map(|p| cx.by_query[k][p].and_then(|x| valid(x, cx.n_ref)).is_some());
-                self.method_frame(cx, m, x, before, &cx.bounds[k])?;
+                self.method_frame(cx, m, x, &mut labelled[k], &cx.bounds[k])?;
             }
         }
         Ok(())
@@ -114,14 +115,13 @@ impl Writer<'_> {
 
     /// One method's match `x` at its query frame: the matched image (without a valid match:
     /// cleared, and a "no match" label), the decision, the matched segment, and the row and window
-    /// on its enhanced matrix. `before`: whether the previous query had a valid match (None for
-    /// the first query).
+    /// on its enhanced matrix. `labelled`: whether the label is shown (updated).
     fn method_frame(
         &self,
         cx: &Frames,
         m: &MethodResult,
         x: &Match,
-        before: Option<bool>,
+        labelled: &mut Option<bool>,
         bounds: &[(usize, usize)],
     ) -> Result<(), RrdError> {
         let valid = valid(x, cx.n_ref);
@@ -130,13 +130,15 @@ impl Writer<'_> {
         match valid.and_then(|r| images.get(r)) {
             Some(img) => {
                 self.image(&entity, img)?;
-                if before == Some(false) {
+                if *labelled == Some(true) {
                     self.no_match(&entity, None, cx.image_size)?;
                 }
+                *labelled = Some(false);
             }
             // Do not leave the previous match on screen.
-            None if !images.is_empty() && before != Some(false) => {
+            None if !images.is_empty() && *labelled != Some(true) => {
                 self.no_match(&entity, Some(&format!("no {} match", m.method.name())), cx.image_size)?;
+                *labelled = Some(true);
             }
             None => {}
         }

@@ -7,7 +7,7 @@ use rerun::{AnnotationContext, ClassDescription, LineStrips2D, Points2D, Rgba32,
 
 use super::attributes::{origin_paragraph, segments_table, AttributeMap, MAP};
 use super::render::{matrix_image, MatrixImage, Stretch};
-use super::style::{label_color, StateName, ACCEPTED, NO_MATCH, REJECTED};
+use super::style::{label_color, StateName, ACCEPTED, NO_MATCH, NO_TRUTH, REJECTED};
 use super::writer::{grey, Writer};
 use super::{enhanced_path, method_path, RrdError, RrdInput};
 use crate::pipeline::{MethodResult, SegmentationResult};
@@ -58,10 +58,12 @@ impl Writer<'_> {
         // On the root, so that every view (matrices, PR plot, ...) shares the segment colours.
         self.log_static("/", &AnnotationContext::new(classes))?;
         // On the query timeline, `reference/segment` is the matched frame's segment, or none.
+        // and on `query/true_segment`, `none` where the query has no true reference.
+        let grey = Rgba32::from_rgb(110, 110, 110);
         let configuration = StateConfiguration::new()
-            .with_values((0..seg.n_states).map(|s| s.to_string()).chain([NO_MATCH.to_string()]))
-            .with_labels(names.iter().map(|n| n.short.clone()).chain([NO_MATCH.to_string()]))
-            .with_colors((0..seg.n_states).map(label_color).chain([Rgba32::from_rgb(110, 110, 110)]));
+            .with_values((0..seg.n_states).map(|s| s.to_string()).chain([NO_MATCH.into(), NO_TRUTH.into()]))
+            .with_labels(names.iter().map(|n| n.short.clone()).chain([NO_MATCH.into(), "no true reference".into()]))
+            .with_colors((0..seg.n_states).map(label_color).chain([grey, grey]));
         self.log_static("reference/segment", &configuration)?;
         if input.ground_truth.is_some() {
             self.log_static("query/true_segment", &configuration)?;

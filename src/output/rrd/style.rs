@@ -91,6 +91,9 @@ pub(super) fn label_color(label: usize) -> Rgba32 {
     Rgba32::from_rgb(to8(r), to8(g), to8(b))
 }
 
+/// The colours of [`method_color`] in `crate::output::plot`'s palette, for the PR figure.
+pub(super) const METHOD_PLOT_COLOURS: [usize; 4] = [0, 4, 2, 3];
+
 /// The colour of the `index`-th method in plots and PR curves.
 pub(super) fn method_color(index: usize) -> Rgba32 {
     const COLORS: [(u8, u8, u8); 4] = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189)];
@@ -104,6 +107,9 @@ pub(super) const ACCEPTED: &str = "accepted";
 pub(super) const REJECTED: &str = "rejected";
 /// Decision state of a query frame without a match.
 pub(super) const NO_MATCH: &str = "no match";
+
+/// State of `query/true_segment` where a query has no true reference.
+pub(super) const NO_TRUTH: &str = "none";
 
 /// The decision state of a match: [`ACCEPTED`], [`REJECTED`] or [`NO_MATCH`].
 pub(super) fn decision(x: &Match) -> &'static str {
