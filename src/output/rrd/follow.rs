@@ -210,7 +210,11 @@ fn query_document(cx: &Segments, m: &MethodResult, q: usize, x: Option<(&Match, 
             let s = &cx.segments[k];
             format!(" is in segment {} — {}{same}", s.id, cx.state_name(s.label))
         });
-        md.push_str(&format!("\nTrue reference: frame {t}{segment}.\n"));
+        let near = cx.nearest_transition(t).map_or(String::new(), |k| {
+            let at = cx.segments[k].start;
+            format!(" Its nearest transition: frame {at}, {} frames away.", at.abs_diff(t))
+        });
+        md.push_str(&format!("\nTrue reference: frame {t}{segment}.{near}\n"));
     } else if input.ground_truth.is_some() {
         md.push_str("\nNo true reference for this query.\n");
     }
