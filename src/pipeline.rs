@@ -472,7 +472,7 @@ pub fn run_streaming(
     block: usize,
     queries: std::ops::Range<usize>,
     times: &mut StageTimes,
-    mut sink: impl FnMut(StreamRows) -> Result<()>,
+    mut sink: impl FnMut(StreamRows) -> Result<()> + Send,
 ) -> Result<Streamed> {
     check_streaming(methods, segmentation.as_ref(), block, params)?;
     let windows: Vec<Window> =
@@ -576,7 +576,8 @@ impl BlockSource {
 
 /// The one pass of [`run_streaming`] over the queries `queries` and their context: each block of
 /// D, its z-scores per method (their minimum kept), the last ds columns kept, the search of the
-/// queries whose sequence is complete, handed to `sink` in query order. Returns every method's
+/// queries whose sequence is complete, handed to `sink` in query order (on a thread of its own,
+/// while the next block's D is computed: the same calls with the same rows, in the same order). Returns every method's
 /// search before the shift and its minimum z-score.
 fn stream_blocks(
     source: &BlockSource,
@@ -585,7 +586,7 @@ fn stream_blocks(
     queries: std::ops::Range<usize>,
     params: &Params,
     times: &mut StageTimes,
-    sink: &mut impl FnMut(StreamRows) -> Result<()>,
+    sink: &mut (impl FnMut(StreamRows) -> Result<()> + Send),
 ) -> Result<(Vec<Unshifted>, Vec<f64>)> {
     let ((n, m), e) = (source.counts(), &params.enhance);
     let h = effective_ds(params.search.ds) / 2;
@@ -601,9 +602,32 @@ fn stream_blocks(
         return Ok((all, minima));
     }
     let mut d = Matrix::zeros(n, 0);
+    // The queries searched last (and where their matches start in `all`), handed to `sink` while
+    // the next block's D is computed: the sink reads the kept columns, D goes to `d`.
+    let mut pending: Option<(std::ops::Range<usize>, usize)> = None;
     for q0 in (lo..hi).step_by(block) {
         let count = block.min(hi - q0);
-        source.block_into(q0, count, &mut d, times);
+        let rows = pending.take().map(|(queries, start)| stream_rows(queries, start, &dcols, &zcols, &all));
+        let written = std::thread::scope(|scope| {
+            let handle = rows.map(|rows| {
+                let sink = &mut *sink;
+                scope.spawn(move || {
+                    let clock = std::time::Instant::now();
+                    (sink(rows), clock.elapsed())
+                })
+            });
+            source.block_into(q0, count, &mut d, times);
+            handle.map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+        });
+        if let Some((result, elapsed)) = written {
+            result?;
+            times.write += elapsed;
+            // Keep the columns the next searches read: from done - h on.
+            dcols.trim(done.saturating_sub(h));
+            for c in &mut zcols {
+                c.trim(done.saturating_sub(h));
+            }
+        }
         let clock = std::time::Instant::now();
         for ((cols, &w), min) in zcols.iter_mut().zip(windows).zip(minima.iter_mut()) {
             let z = cols.grow(count);
@@ -619,23 +643,32 @@ fn stream_blocks(
         }
         let start = all[0].matches.len();
         search_ready(&zcols, m, done..ready, &params.search, &mut all, times);
-        let clock = std::time::Instant::now();
-        sink(StreamRows {
-            queries: done..ready,
-            col0: dcols.col0,
-            difference: &dcols.m,
-            z: zcols.iter().map(|c| &c.m).collect(),
-            matches: all.iter().map(|v| &v.matches[start..]).collect(),
-        })?;
-        times.write += clock.elapsed();
+        pending = Some((done..ready, start));
         done = ready;
-        // Keep the columns the next searches read: from done - h on.
-        dcols.trim(done.saturating_sub(h));
-        for c in &mut zcols {
-            c.trim(done.saturating_sub(h));
-        }
+    }
+    if let Some((queries, start)) = pending {
+        let clock = std::time::Instant::now();
+        sink(stream_rows(queries, start, &dcols, &zcols, &all))?;
+        times.write += clock.elapsed();
     }
     Ok((all, minima))
+}
+
+/// What `sink` gets for the searched queries `queries`, whose matches start at `start` in `all`.
+fn stream_rows<'a>(
+    queries: std::ops::Range<usize>,
+    start: usize,
+    dcols: &'a Columns,
+    zcols: &'a [Columns],
+    all: &'a [Unshifted],
+) -> StreamRows<'a> {
+    StreamRows {
+        queries,
+        col0: dcols.col0,
+        difference: &dcols.m,
+        z: zcols.iter().map(|c| &c.m).collect(),
+        matches: all.iter().map(|v| &v.matches[start..]).collect(),
+    }
 }
 
 /// The sequence search of the queries `ready` on each method's z-score columns (before the

@@ -18,12 +18,13 @@ pub struct StageTimes {
     pub enhance: Duration,
     /// Sequence search, every method.
     pub search: Duration,
-    /// Writing the MCAP sidecars.
+    /// Writing the MCAP sidecars. When streaming, each block's rows are written while the next
+    /// block's D is computed, so this time overlaps [`Self::difference`].
     pub write: Duration,
 }
 
 impl StageTimes {
-    /// The sum of all stage times.
+    /// The sum of all stage times (more than the wall time where the writing overlaps D).
     pub fn total(&self) -> Duration {
         self.decode + self.preprocess + self.difference + self.hmm + self.enhance + self.search + self.write
     }
