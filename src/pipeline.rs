@@ -577,8 +577,8 @@ impl BlockSource {
 /// The one pass of [`run_streaming`] over the queries `queries` and their context: each block of
 /// D, its z-scores per method (their minimum kept), the last ds columns kept, the search of the
 /// queries whose sequence is complete, handed to `sink` in query order (on a thread of its own,
-/// while the next block's D is computed: the same calls with the same rows, in the same order). Returns every method's
-/// search before the shift and its minimum z-score.
+/// while the next block's D is computed: the same calls with the same rows, in the same order).
+/// Returns every method's search before the shift and its minimum z-score.
 fn stream_blocks(
     source: &BlockSource,
     windows: &[Window],

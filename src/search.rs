@@ -1101,7 +1101,7 @@ mod tests {
             (0..n).map(|i| (i % 7) as f64).collect(),
             (0..n).map(|i| if i < 600 { f64::NAN } else { i as f64 }).collect(),
             (0..n).map(|i| if i % 50 < 45 { f64::INFINITY } else { (i % 13) as f64 }).collect(),
-            (0..n).map(|i| if i % 3 == 0 { -0.0 } else { (i % 5) as f64 * 0.0 + (i % 2) as f64 }).collect(),
+            (0..n).map(|i| if i % 3 == 0 { -0.0 } else { (i % 2) as f64 }).collect(),
         ];
         for _ in 0..20 {
             cases.push(

@@ -14,10 +14,10 @@ use super::style::{method_color, series_color};
 use super::{enhanced_path, method_path, RrdInput, PLAYBACK_FPS, QUERY_FRAME};
 use crate::pipeline::MethodResult;
 
-/// The blueprint of the recording of `input`.
-pub(super) fn blueprint(input: &RrdInput) -> Blueprint {
+/// The blueprint of the recording of `input` (`map`: it has the attribute map).
+pub(super) fn blueprint(input: &RrdInput, map: bool) -> Blueprint {
     let mut tabs: Vec<ContainerLike> = vec![matches_tab(input).into()];
-    tabs.push(reference_tab(input));
+    tabs.push(reference_tab(input, map));
     if !input.evaluations.is_empty() {
         tabs.push(evaluation_tab().into());
     }
@@ -148,12 +148,10 @@ fn attribute_plot(input: &RrdInput) -> Option<TimeSeriesView> {
     })
 }
 
-/// The attribute map along the reference with the frame shown as a line (None without
-/// attributes).
-fn attribute_map(input: &RrdInput) -> Option<Spatial2DView> {
-    // The map has the plotted attributes' bands: none when no attribute varies.
-    (!plotted_attributes(input).is_empty())
-        .then(|| Spatial2DView::new("attributes along the reference (frame shown in red)").with_origin(MAP))
+/// The view of the attribute map along the reference with the frame shown as a line, where the
+/// recording has the map (`map`).
+fn attribute_map(map: bool) -> Option<Spatial2DView> {
+    map.then(|| Spatial2DView::new("attributes along the reference (frame shown in red)").with_origin(MAP))
 }
 
 /// Title of the reference image on both timelines.
@@ -161,9 +159,9 @@ const REFERENCE_TITLE: &str = "reference frame";
 
 /// Tab 2: the reference frame of the current query's match (on `query_frame`) or of the cursor
 /// (on `reference_frame`), its segment and transitions (Fig. 1, Fig. 2), and its attributes.
-fn reference_tab(input: &RrdInput) -> ContainerLike {
+fn reference_tab(input: &RrdInput, map: bool) -> ContainerLike {
     if input.run.segmentation.is_some() {
-        return segments_tab(input).into();
+        return segments_tab(input, map).into();
     }
     let image = Spatial2DView::new(REFERENCE_TITLE).with_origin("reference/image");
     let first: ContainerLike = if input.attributes.is_some() {
@@ -175,7 +173,7 @@ fn reference_tab(input: &RrdInput) -> ContainerLike {
     };
     let mut rows: Vec<ContainerLike> = vec![first];
     let mut shares = vec![3.0];
-    if let Some(map) = attribute_map(input) {
+    if let Some(map) = attribute_map(map) {
         rows.push(map.into());
         shares.push(1.5);
     }
@@ -192,7 +190,7 @@ fn reference_tab(input: &RrdInput) -> ContainerLike {
 /// Tab 2 with a segmentation: the reference frame shown (and the true reference), the frames
 /// around the nearest transition and the frame's document; the attribute map, the segment states
 /// and the attribute plot, next to the transitions; the segment table.
-fn segments_tab(input: &RrdInput) -> Vertical {
+fn segments_tab(input: &RrdInput, map: bool) -> Vertical {
     let mut top: Vec<ContainerLike> = vec![Spatial2DView::new(REFERENCE_TITLE).with_origin("reference/image").into()];
     let mut columns = vec![1.0];
     if input.ground_truth.is_some() {
@@ -206,7 +204,7 @@ fn segments_tab(input: &RrdInput) -> Vertical {
     columns.extend([1.0, 1.0, 1.6]);
     let mut timelines: Vec<ContainerLike> = Vec::new();
     let mut shares = Vec::new();
-    if let Some(map) = attribute_map(input) {
+    if let Some(map) = attribute_map(map) {
         timelines.push(map.into());
         shares.push(2.0);
     }

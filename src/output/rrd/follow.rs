@@ -20,9 +20,9 @@
 use rerun::{Clear, StateChange, TextDocument, TextLog};
 
 use super::attributes::{plotted_attributes, AttributeMap, MAP_CURSOR};
-use super::query::truth;
+use super::query::{truth, valid};
 use super::reference::Segments;
-use super::style::{decision, label_color, StateName, NO_MATCH, NO_TRUTH};
+use super::style::{decision, label_color, NO_MATCH, NO_TRUTH};
 use super::writer::{image_size, seq, Writer};
 use super::{RrdError, RrdInput, QUERY_FRAME};
 use crate::pipeline::MethodResult;
@@ -40,7 +40,7 @@ fn by_query(m: &MethodResult, n_query: usize, n_ref: usize) -> Vec<Option<(&Matc
     let mut v = vec![None; n_query];
     for x in &m.matches {
         if let Some(slot) = v.get_mut(x.query_index) {
-            *slot = Some((x, x.reference_index.filter(|&r| r < n_ref)));
+            *slot = Some((x, valid(x, n_ref)));
         }
     }
     v
@@ -50,10 +50,8 @@ fn by_query(m: &MethodResult, n_query: usize, n_ref: usize) -> Vec<Option<(&Matc
 /// they change (`None`: not logged yet).
 #[derive(Default)]
 struct Last {
-    /// Whether the previous query had a valid match.
-    matched: Option<bool>,
-    /// The size of the reference images in the recording, for the "no match" label (set once).
-    image_size: (usize, usize),
+    /// Whether the "no match" label is shown ([`Writer::image_or_label`]).
+    labelled: Option<bool>,
     segment: Option<Option<usize>>,
     transition: Option<Option<usize>>,
     truth: Option<Option<usize>>,
@@ -63,20 +61,16 @@ struct Last {
 
 impl Writer<'_> {
     /// The segments tab's entities on the query timeline (see the module documentation).
-    pub(super) fn follow(
-        &self,
-        input: &RrdInput,
-        names: Option<&[StateName]>,
-        map: Option<&AttributeMap>,
-    ) -> Result<(), RrdError> {
+    pub(super) fn follow(&self, cx: &Segments, map: Option<&AttributeMap>) -> Result<(), RrdError> {
+        let input = &cx.input;
         let Some(m) = focus(input) else { return Ok(()) };
         let (n_query, n_ref) = (input.query.log_times.len(), input.run.difference.n_ref);
         let matches = by_query(m, n_query, n_ref);
-        let cx = Segments::new(input, names);
-        let mut last = Last { image_size: image_size(input.reference.images, self.max_side), ..Last::default() };
+        let size = image_size(input.reference.images, self.max_side);
+        let mut last = Last::default();
         for (q, x) in matches.iter().enumerate() {
             self.rec.set_time_sequence(QUERY_FRAME, seq(q));
-            self.follow_frame(&cx, m, q, *x, map, &mut last)?;
+            self.follow_frame(cx, m, q, *x, (map, size), &mut last)?;
         }
         let Some(a) = input.attributes else { return Ok(()) };
         for (i, _, path) in plotted_attributes(input) {
@@ -91,33 +85,28 @@ impl Writer<'_> {
         Ok(())
     }
 
-    /// Query `q` (the time is set) with its match `x` and the match's valid reference frame.
+    /// Query `q` (the time is set) with its match `x` and the match's valid reference frame;
+    /// `(map, size)`: the attribute map and the size of the reference images.
     fn follow_frame(
         &self,
         cx: &Segments,
         m: &MethodResult,
         q: usize,
         x: Option<(&Match, Option<usize>)>,
-        map: Option<&AttributeMap>,
+        (map, size): (Option<&AttributeMap>, (usize, usize)),
         last: &mut Last,
     ) -> Result<(), RrdError> {
         let input = &cx.input;
         let r = x.and_then(|(_, r)| r);
         let images = input.reference.images;
         if !images.is_empty() {
-            match r.and_then(|r| images.get(r)) {
-                Some(img) => {
-                    self.image("reference/image", img)?;
-                    if last.matched == Some(false) {
-                        self.no_match("reference/image", None, last.image_size)?;
-                    }
-                }
-                None if last.matched != Some(false) => {
-                    self.no_match("reference/image", Some("no match"), last.image_size)?;
-                }
-                None => {}
-            }
-            last.matched = Some(r.is_some());
+            self.image_or_label(
+                "reference/image",
+                r.and_then(|r| images.get(r)),
+                "no match",
+                size,
+                &mut last.labelled,
+            )?;
         }
         if !cx.segments.is_empty() || input.attributes.is_some() {
             self.log("reference/segment/top_attributes", &TextDocument::from_markdown(query_document(cx, m, q, x)))?;
@@ -166,7 +155,7 @@ impl Writer<'_> {
 
     /// The frames either side of transition `t` (the start of segment `t`), when it changed.
     fn follow_transition(&self, cx: &Segments, t: Option<usize>, last: &mut Last) -> Result<(), RrdError> {
-        if last.transition == Some(t) || cx.input.reference.images.is_empty() {
+        if last.transition == Some(t) {
             return Ok(());
         }
         last.transition = Some(t);

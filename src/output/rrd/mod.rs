@@ -203,17 +203,18 @@ pub enum RrdError {
 pub fn write_rrd(path: &Path, input: &RrdInput) -> Result<(), RrdError> {
     validate::validate(input)?;
     let names = input.run.segmentation.as_ref().map(|seg| style::state_names(seg, input.attribute_labels));
-    let rec = open(path, input)?;
-    let w = Writer::new(&rec, input.max_side);
     let map = attributes::AttributeMap::new(input, input.max_side);
+    let rec = open(path, input, map.is_some())?;
+    let w = Writer::new(&rec, input.max_side);
     w.statics(input, names.as_deref(), map.as_ref())?;
     w.evaluation(input)?;
-    w.reference(input, names.as_deref(), map.as_ref())?;
+    let segments = reference::Segments::new(input, names.as_deref());
+    w.reference(&segments, map.as_ref())?;
     rec.reset_time();
     w.query(input)?;
     rec.reset_time();
     // The reference entities again, on the query timeline only, for the frame each query matched.
-    w.follow(input, names.as_deref(), map.as_ref())?;
+    w.follow(&segments, map.as_ref())?;
     rec.reset_time();
 
     rec.flush_blocking().map_err(|e| RrdError::Flush { path: path.to_path_buf(), source: e })?;
@@ -222,9 +223,9 @@ pub fn write_rrd(path: &Path, input: &RrdInput) -> Result<(), RrdError> {
     Ok(())
 }
 
-/// The recording stream saving to `path`, with its id, its blueprint and no wall-clock
-/// timeline.
-fn open(path: &Path, input: &RrdInput) -> Result<RecordingStream, RrdError> {
+/// The recording stream saving to `path`, with its id, its blueprint (with an attribute map view
+/// where `map`) and no wall-clock timeline.
+fn open(path: &Path, input: &RrdInput, map: bool) -> Result<RecordingStream, RrdError> {
     // Chunks are cut by row and byte counts only, never by the batcher's clock tick, so the same
     // run gives the same chunks (the default 200 ms tick split them differently run to run).
     let batching = rerun::log::ChunkBatcherConfig {
@@ -235,7 +236,7 @@ fn open(path: &Path, input: &RrdInput) -> Result<RecordingStream, RrdError> {
         .recording_id(input.recording_id)
         .enabled(true)
         .batcher_config(batching)
-        .with_blueprint(blueprint::blueprint(input))
+        .with_blueprint(blueprint::blueprint(input, map))
         .save(path)
         .map_err(|e| RrdError::Create { path: path.to_path_buf(), source: Box::new(e) })?;
     // No wall-clock timeline (log_tick is off by default; keep it off explicitly).

@@ -127,20 +127,9 @@ impl Writer<'_> {
         let valid = valid(x, cx.n_ref);
         let entity = method_path(m, "reference_image");
         let images = cx.input.reference.images;
-        match valid.and_then(|r| images.get(r)) {
-            Some(img) => {
-                self.image(&entity, img)?;
-                if *labelled == Some(true) {
-                    self.no_match(&entity, None, cx.image_size)?;
-                }
-                *labelled = Some(false);
-            }
-            // Do not leave the previous match on screen.
-            None if !images.is_empty() && *labelled != Some(true) => {
-                self.no_match(&entity, Some(&format!("no {} match", m.method.name())), cx.image_size)?;
-                *labelled = Some(true);
-            }
-            None => {}
+        if !images.is_empty() {
+            let label = format!("no {} match", m.method.name());
+            self.image_or_label(&entity, valid.and_then(|r| images.get(r)), &label, cx.image_size, labelled)?;
         }
         self.log(&method_path(m, "decision"), &StateChange::single(decision(x)))?;
         if let (Some(r), Some(labels)) = (valid, cx.labels) {

@@ -2,12 +2,12 @@
 //! reference frame its image, a document naming its segment and its top attributes (Fig. 2), and
 //! the cursor on the attribute map; at each segment start the segment state, at each transition a
 //! text log line, and from halfway to each transition the images either side of it (Fig. 1); then
-//! the most varying attributes as scalar columns. [`Segments`] also serves `follow`, which logs the same entities on
-//! the query timeline for the frame each query matched.
+//! the most varying attributes as scalar columns. [`Segments`] also serves `follow`, which logs
+//! the same entities on the query timeline for the frame each query matched.
 
 use rerun::{Clear, StateChange, TextDocument, TextLog};
 
-use super::attributes::{origin_paragraph, plotted_attributes, segment_attributes, AttributeMap};
+use super::attributes::{origin_paragraph, plotted_attributes, segment_attributes, AttributeMap, MAP_CURSOR};
 use super::style::{attribute_name, label_color, top_k, StateName};
 use super::writer::{nanos, seq, Writer};
 use super::{RrdError, RrdInput, MESSAGE_LOG_TIME, REFERENCE_FRAME, TOP_SEGMENT_ATTRIBUTES};
@@ -141,14 +141,9 @@ fn frames(n: usize) -> String {
 
 impl Writer<'_> {
     /// The reference timeline: every frame, then the plotted attributes as columns.
-    pub(super) fn reference(
-        &self,
-        input: &RrdInput,
-        names: Option<&[StateName]>,
-        map: Option<&AttributeMap>,
-    ) -> Result<(), RrdError> {
+    pub(super) fn reference(&self, cx: &Segments, map: Option<&AttributeMap>) -> Result<(), RrdError> {
+        let input = &cx.input;
         let t = &input.reference;
-        let cx = Segments::new(input, names);
         let documents = !cx.segments.is_empty() || input.attributes.is_some();
         let mut next_segment = cx.segments.iter().enumerate().peekable();
         let mut shown_transition = None;
@@ -160,13 +155,13 @@ impl Writer<'_> {
             }
             // Segments are in traversal order; log every one that starts here.
             while let Some((k, _)) = next_segment.next_if(|(_, s)| s.start <= r) {
-                self.segment_start(&cx, k)?;
+                self.segment_start(cx, k)?;
             }
             // The frames around the nearest transition, from the frame where it becomes the
             // nearest (halfway from the previous one).
             let nearest = cx.nearest_transition(r);
             if nearest.is_some() && nearest != shown_transition {
-                self.transition_images(&cx, nearest)?;
+                self.transition_images(cx, nearest)?;
                 shown_transition = nearest;
             }
             if documents {
@@ -174,7 +169,7 @@ impl Writer<'_> {
                 self.log("reference/segment/top_attributes", &TextDocument::from_markdown(md))?;
             }
             if let Some(map) = map {
-                self.log(super::attributes::MAP_CURSOR, &map.cursor(r))?;
+                self.log(MAP_CURSOR, &map.cursor(r))?;
             }
         }
         self.attribute_columns(input)
@@ -195,9 +190,12 @@ impl Writer<'_> {
     }
 
     /// `reference/transition/{before,after}`: the frames either side of transition `t` (the
-    /// start of segment `t`), cleared for None.
+    /// start of segment `t`), cleared for None; nothing without reference images.
     pub(super) fn transition_images(&self, cx: &Segments, t: Option<usize>) -> Result<(), RrdError> {
         let images = cx.input.reference.images;
+        if images.is_empty() {
+            return Ok(());
+        }
         let start = t.map(|t| cx.segments[t].start);
         match start.and_then(|s| Some((images.get(s.checked_sub(1)?)?, images.get(s)?))) {
             Some((a, b)) => {

@@ -42,23 +42,41 @@ impl Writer<'_> {
         self.log(entity, &grey(&img.pixels, img.width, img.height))
     }
 
-    /// Where a matched image is missing: `<entity>` cleared and `<entity>/no_match` a "no match"
-    /// label in the middle of a `size` image; where it is back (`label` None), the label cleared.
-    pub(super) fn no_match(&self, entity: &str, label: Option<&str>, size: (usize, usize)) -> Result<(), RrdError> {
+    /// `entity` shows `img`; without one it is cleared and `<entity>/no_match` shows `label` in
+    /// the middle of a `size` image, so that the previous match is not left on screen.
+    /// `labelled` says whether the label is shown (None before the first frame) and is updated:
+    /// the label is logged, and cleared, only where that changes.
+    pub(super) fn image_or_label(
+        &self,
+        entity: &str,
+        img: Option<&GreyImage>,
+        label: &str,
+        size: (usize, usize),
+        labelled: &mut Option<bool>,
+    ) -> Result<(), RrdError> {
         let child = format!("{entity}/no_match");
-        match label {
-            Some(text) => {
+        match img {
+            Some(img) => {
+                self.image(entity, img)?;
+                if *labelled == Some(true) {
+                    self.log(&child, &Clear::flat())?;
+                }
+                *labelled = Some(false);
+            }
+            None if *labelled != Some(true) => {
                 self.log(entity, &Clear::flat())?;
                 self.log(
                     &child,
                     &Points2D::new([[size.0 as f32 / 2.0, size.1 as f32 / 2.0]])
-                        .with_labels([text])
+                        .with_labels([label])
                         .with_colors([Rgba32::from_rgb(150, 150, 150)])
                         .with_radii([Radius::new_ui_points(2.0)]),
-                )
+                )?;
+                *labelled = Some(true);
             }
-            None => self.log(&child, &Clear::flat()),
+            None => {}
         }
+        Ok(())
     }
 
     /// `rows` = (frame index on `timeline`, value); the indices were validated against `times`
