@@ -96,7 +96,14 @@ pub struct EvalOutcome {
 
 /// The two PR figures (recall over queries with ground truth; the lab's recall) of `methods`.
 pub fn pr_figures(methods: &[MethodEvaluation]) -> [Figure; 2] {
-    let fig = |lab: bool| Figure {
+    let named = || methods.iter().map(|m| (m.method.as_str(), &m.evaluation));
+    [pr_figure(named(), false), pr_figure(named(), true)]
+}
+
+/// The PR figure of `methods` (name, evaluation): recall over the queries with ground truth, or
+/// with `lab` the lab's recall (`pr.png`, `pr_lab.png`; the `.rrd` shows the first).
+pub fn pr_figure<'a>(methods: impl Iterator<Item = (&'a str, &'a Evaluation)>, lab: bool) -> Figure {
+    Figure {
         title: if lab {
             "Precision-recall (recall = TP / (TP + FN), FN = rejected but correct)".into()
         } else {
@@ -112,22 +119,14 @@ pub fn pr_figures(methods: &[MethodEvaluation]) -> [Figure; 2] {
         y_range: 0.0..1.02,
         x_format: |x| format!("{x:.1}"),
         series: methods
-            .iter()
             .enumerate()
-            .map(|(k, m)| {
-                let e = &m.evaluation;
+            .map(|(k, (name, e))| {
                 let pts = e.curve.iter().map(|p| (if lab { p.recall_lab } else { p.recall }, p.precision)).collect();
                 let (f, auc) = if lab { (e.max_f1_lab, e.auc_lab) } else { (e.max_f1, e.auc) };
-                Series {
-                    label: format!("{} (max F1 {f:.3}, AUC {auc:.3})", m.method),
-                    points: pts,
-                    colour: k,
-                    dashed: false,
-                }
+                Series { label: format!("{name} (max F1 {f:.3}, AUC {auc:.3})"), points: pts, colour: k, dashed: false }
             })
             .collect(),
-    };
-    [fig(false), fig(true)]
+    }
 }
 
 /// Why a method's `recall_at_k` is missing: its run wrote no candidates channel.

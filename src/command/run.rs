@@ -890,11 +890,7 @@ fn write_rrd(
     let recording_id = format!("semseq-{id:016x}");
     let difference_label = descriptor_label(cfg, reference, query);
     // The figure `semseq eval` writes as pr.png, shown in the evaluation tab.
-    let methods: Vec<crate::command::eval::MethodEvaluation> = evaluations
-        .iter()
-        .map(|(m, e)| crate::command::eval::MethodEvaluation { method: m.name().to_string(), evaluation: e.clone() })
-        .collect();
-    let [pr_figure, _] = crate::command::eval::pr_figures(&methods);
+    let pr_figure = crate::command::eval::pr_figure(evaluations.iter().map(|(m, e)| (m.name(), e)), false);
     let input = rrd::RrdInput {
         reference: TraversalView { log_times: &reference.log_times, images: &reference.images },
         query: TraversalView { log_times: &query.log_times, images: &query.images },
