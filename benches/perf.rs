@@ -440,7 +440,11 @@ fn scaling_section() {
             t_limit,
             f.wall.as_secs_f64() / t_limit
         );
-        let _ = std::fs::remove_dir_all(&dir);
+        if std::env::var_os("SEMSEQ_BENCH_KEEP").is_some() {
+            println!("   kept {} (SEMSEQ_BENCH_KEEP)", dir.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
     }
 }
 

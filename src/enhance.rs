@@ -83,20 +83,43 @@ impl Prefix {
     /// `changes[k]` counts the j in 1..=k with `col[j] != col[j - 1]`: the exact detection of
     /// constant windows.
     fn build(&mut self, col: &[f32]) -> f64 {
-        let n = col.len();
-        let c = col.iter().map(|&v| v as f64).sum::<f64>() / n.max(1) as f64;
-        self.s1.resize(n + 1, 0.0);
-        self.s2.resize(n + 1, 0.0);
-        self.changes.resize(n, 0);
-        let (mut s1, mut s2, mut ch) = (0.0f64, 0.0f64, 0u32);
-        for (k, &v) in col.iter().enumerate() {
-            let x = v as f64 - c;
-            s1 += x;
-            s2 += x * x;
-            ch += u32::from(k > 0 && v != col[k - 1]);
-            self.s1[k + 1] = s1;
-            self.s2[k + 1] = s2;
-            self.changes[k] = ch;
+        let [c] = Prefix::build_group([self], [col]);
+        c
+    }
+
+    /// [`Prefix::build`] of `K` columns of one length at once: every column gets the same f64
+    /// operations in the same order as alone (so the same bits), interleaved so that the `K`
+    /// dependency chains of the sums overlap instead of each addition waiting for the one before.
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // the row index outside, the columns inside: the interleaving
+    fn build_group<const K: usize>(mut ps: [&mut Prefix; K], cols: [&[f32]; K]) -> [f64; K] {
+        let n = cols[0].len();
+        assert!(cols.iter().all(|c| c.len() == n));
+        // The column sums as `Iterator::sum` forms them: from -0.0, in order.
+        let mut total = [-0.0f64; K];
+        for k in 0..n {
+            for j in 0..K {
+                total[j] += cols[j][k] as f64;
+            }
+        }
+        let c = total.map(|t| t / n.max(1) as f64);
+        for p in ps.iter_mut() {
+            p.s1.resize(n + 1, 0.0);
+            p.s2.resize(n + 1, 0.0);
+            p.changes.resize(n, 0);
+        }
+        let (mut s1, mut s2, mut ch) = ([0.0f64; K], [0.0f64; K], [0u32; K]);
+        for k in 0..n {
+            for j in 0..K {
+                let v = cols[j][k];
+                let x = v as f64 - c[j];
+                s1[j] += x;
+                s2[j] += x * x;
+                ch[j] += u32::from(k > 0 && v != cols[j][k - 1]);
+                ps[j].s1[k + 1] = s1[j];
+                ps[j].s2[k + 1] = s2[j];
+                ps[j].changes[k] = ch[j];
+            }
         }
         c
     }
@@ -119,14 +142,14 @@ fn window_z(x: f32, c: f64, sum: f64, sq: f64, len: f64) -> (f64, f64) {
 /// the same bits (tested against the row-by-row twin).
 fn column_z(
     col: &[f32],
+    c: f64,
     bounds: &[(usize, usize)],
     half: Option<usize>,
     zero: ZeroVariance,
-    p: &mut Prefix,
+    p: &Prefix,
     out: &mut [f32],
 ) {
     let n = col.len();
-    let c = p.build(col);
     let interior = match half {
         Some(h) if h > 0 && n > 2 * h => h..n - h,
         _ => 0..0,
@@ -316,6 +339,21 @@ fn column_z_single(col: &[f32], bounds: &[(usize, usize)], half: Option<usize>, 
     }
 }
 
+/// [`nan_min`] of f32 values, widened: the same value (widening is exact and monotone), in
+/// independent lanes so that the compiler vectorises it (`v < lane` never takes a NaN).
+fn nan_min_f32(values: &[f32]) -> f64 {
+    const L: usize = 16;
+    let mut lanes = [f32::INFINITY; L];
+    let chunks = values.chunks_exact(L);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for l in 0..L {
+            lanes[l] = if c[l] < lanes[l] { c[l] } else { lanes[l] };
+        }
+    }
+    nan_min(lanes.iter().chain(tail).map(|&v| v as f64))
+}
+
 /// The smallest non-NaN value (`f64::INFINITY` if none), like MATLAB's `min`.
 fn nan_min(values: impl Iterator<Item = f64>) -> f64 {
     values.filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min)
@@ -334,15 +372,22 @@ fn nan_min(values: impl Iterator<Item = f64>) -> f64 {
 /// its blocks' minima, exactly, so the streaming mode and the shards take it block by block.
 pub fn z_scores(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic) -> (Matrix, f64) {
     let mut out = Matrix::zeros(d.n_ref, d.n_query);
-    let min = z_scores_into(d, window, zero, arithmetic, &mut out.data);
+    let min = z_scores_into(&d.data, d.n_ref, window, zero, arithmetic, &mut out.data);
     (out, min)
 }
 
-/// [`z_scores`] into `out` (as long as `d.data`), returning the minimum: the streaming mode
-/// reuses one buffer for every block.
-pub fn z_scores_into(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic: Arithmetic, out: &mut [f32]) -> f64 {
-    let n = d.n_ref;
-    assert_eq!(out.len(), d.data.len(), "z-scores: output of another size");
+/// [`z_scores`] of the columns `d` (each `n` values, one after the other, as in
+/// [`Matrix::data`]) into `out` (as long as `d`; every value written), returning the minimum:
+/// the streaming mode reuses its buffers from block to block.
+pub fn z_scores_into(
+    d: &[f32],
+    n: usize,
+    window: Window,
+    zero: ZeroVariance,
+    arithmetic: Arithmetic,
+    out: &mut [f32],
+) -> f64 {
+    assert_eq!(out.len(), d.len(), "z-scores: output of another size");
     if n == 0 {
         return f64::INFINITY;
     }
@@ -351,15 +396,34 @@ pub fn z_scores_into(d: &Matrix, window: Window, zero: ZeroVariance, arithmetic:
         Window::Fixed(r) => Some(r / 2),
         Window::Segments(_) => None,
     };
-    out.par_chunks_mut(n)
+    // Groups of GROUP columns, whose prefix sums are built together (`Prefix::build_group`).
+    const GROUP: usize = 4;
+    out.par_chunks_mut(GROUP * n)
         .enumerate()
-        .map_init(Prefix::default, |p, (q, dst)| {
-            match arithmetic {
-                Arithmetic::Single => column_z_single(d.column(q), &bounds, half, zero, dst),
-                Arithmetic::Double => column_z(d.column(q), &bounds, half, zero, p, dst),
-            }
-            nan_min(dst.iter().map(|&v| v as f64))
-        })
+        .map_init(
+            || std::array::from_fn::<Prefix, GROUP, _>(|_| Prefix::default()),
+            |ps, (g, dst)| {
+                let cols: Vec<&[f32]> =
+                    (g * GROUP..g * GROUP + dst.len() / n).map(|q| &d[q * n..(q + 1) * n]).collect();
+                match arithmetic {
+                    Arithmetic::Single => {
+                        for (col, o) in cols.iter().zip(dst.chunks_mut(n)) {
+                            column_z_single(col, &bounds, half, zero, o);
+                        }
+                    }
+                    Arithmetic::Double => {
+                        let c = match <[&[f32]; GROUP]>::try_from(cols.as_slice()) {
+                            Ok(group) => Prefix::build_group(ps.each_mut(), group).to_vec(),
+                            Err(_) => cols.iter().zip(ps.iter_mut()).map(|(col, p)| p.build(col)).collect(),
+                        };
+                        for (((col, o), p), c) in cols.iter().zip(dst.chunks_mut(n)).zip(ps.iter()).zip(c) {
+                            column_z(col, c, &bounds, half, zero, p, o);
+                        }
+                    }
+                }
+                nan_min_f32(dst)
+            },
+        )
         .reduce(|| f64::INFINITY, f64::min)
 }
 
@@ -473,6 +537,37 @@ mod tests {
             }
         };
         bounds.iter().enumerate().map(|(i, &w)| row(i, w) as f32).collect()
+    }
+
+    /// Prefix sums built four columns at a time are those of each column alone, bit for bit
+    /// (runs of equal values, a NaN, a negative zero), and the lane minimum is [`nan_min`]'s.
+    #[test]
+    fn grouped_prefix_sums_and_lane_minimum_equal_the_plain_ones() {
+        let mut d = random_matrix(37, 4, 11);
+        d.data[3] = f32::NAN;
+        d.data[40..50].fill(2.0);
+        d.data[80] = -0.0;
+        d.data[2 * 37..3 * 37].fill(-0.0);
+        let cols: [&[f32]; 4] = std::array::from_fn(|q| d.column(q));
+        let mut group: [Prefix; 4] = Default::default();
+        let c = Prefix::build_group(group.each_mut(), cols);
+        for (q, col) in cols.iter().enumerate() {
+            let mut alone = Prefix::default();
+            let want = alone.build(col);
+            let plain = col.iter().map(|&v| v as f64).sum::<f64>() / col.len() as f64;
+            assert_eq!(want.to_bits(), plain.to_bits(), "column {q}: mean");
+            assert_eq!(c[q].to_bits(), want.to_bits(), "column {q}: mean");
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&group[q].s1), bits(&alone.s1), "column {q}: s1");
+            assert_eq!(bits(&group[q].s2), bits(&alone.s2), "column {q}: s2");
+            assert_eq!(group[q].changes, alone.changes, "column {q}: changes");
+        }
+        for len in [0, 1, 15, 16, 17, 148] {
+            let v = &d.data[..len];
+            let want = nan_min(v.iter().map(|&x| x as f64));
+            assert_eq!(nan_min_f32(v).to_bits(), want.to_bits(), "length {len}");
+        }
+        assert_eq!(nan_min_f32(&[f32::NAN; 20]), f64::INFINITY);
     }
 
     /// [`z_scores`] in double arithmetic equals the row-by-row twin bit for bit: fixed windows

@@ -375,7 +375,8 @@ impl StreamRows<'_> {
 }
 
 /// Columns `col0 .. col0 + n_query` of a query-major matrix, growing at the right and trimmed
-/// at the left: the streaming mode's window over D or a z-score matrix.
+/// at the left: the streaming mode's window over D or a z-score matrix. Its buffer is reused
+/// from block to block: a block of the usual size neither allocates nor zero-fills.
 struct Columns {
     col0: usize,
     m: Matrix,
@@ -385,23 +386,52 @@ impl Columns {
     fn new(n: usize, col0: usize) -> Self {
         Columns { col0, m: Matrix::zeros(n, 0) }
     }
-    fn push(&mut self, block: &Matrix) {
-        self.m.data.extend_from_slice(&block.data);
-        self.m.n_query += block.n_query;
+
+    /// Drop the columns before `keep_from` and make room for `count` more at the right: that
+    /// room, whose values are stale, for the caller to overwrite.
+    fn advance(&mut self, keep_from: usize, count: usize) -> &mut [f32] {
+        let n = self.m.n_ref;
+        let k = keep_from.saturating_sub(self.col0).min(self.m.n_query);
+        let kept = self.m.n_query - k;
+        self.m.data.copy_within(k * n.., 0);
+        set_len(&mut self.m.data, (kept + count) * n);
+        self.m.n_query = kept + count;
+        self.col0 += k;
+        &mut self.m.data[kept * n..]
     }
-    /// `count` more columns (zeros, in the buffer the trimmed columns left), to be written.
-    fn grow(&mut self, count: usize) -> &mut [f32] {
-        let start = self.m.data.len();
-        self.m.data.resize(start + count * self.m.n_ref, 0.0);
-        self.m.n_query += count;
+
+    /// The columns of `self` from `keep_from` on, then room for `count` more (stale values, to
+    /// be overwritten: [`Columns::last_mut`]), in `buffer`: the next window over D, filled
+    /// while `self` is still read.
+    fn successor(&self, keep_from: usize, count: usize, mut buffer: Vec<f32>) -> Columns {
+        let n = self.m.n_ref;
+        let k = keep_from.saturating_sub(self.col0).min(self.m.n_query);
+        let kept = &self.m.data[k * n..];
+        set_len(&mut buffer, kept.len() + count * n);
+        buffer[..kept.len()].copy_from_slice(kept);
+        let m = Matrix { n_ref: n, n_query: self.m.n_query - k + count, data: buffer };
+        Columns { col0: self.col0 + k, m }
+    }
+
+    /// The last `count` columns.
+    fn last(&self, count: usize) -> &[f32] {
+        &self.m.data[(self.m.n_query - count) * self.m.n_ref..]
+    }
+
+    /// The last `count` columns, to write.
+    fn last_mut(&mut self, count: usize) -> &mut [f32] {
+        let start = (self.m.n_query - count) * self.m.n_ref;
         &mut self.m.data[start..]
     }
-    /// Drop the columns before `keep_from`.
-    fn trim(&mut self, keep_from: usize) {
-        let k = keep_from.saturating_sub(self.col0).min(self.m.n_query);
-        self.m.data.drain(..k * self.m.n_ref);
-        self.m.n_query -= k;
-        self.col0 += k;
+}
+
+/// `v` at length `len`: truncated, or grown with zeros (only the values past its old length
+/// are written).
+fn set_len(v: &mut Vec<f32>, len: usize) {
+    if v.len() > len {
+        v.truncate(len);
+    } else {
+        v.resize(len, 0.0);
     }
 }
 
@@ -555,19 +585,17 @@ impl BlockSource {
         }
     }
 
-    /// The columns `q0 .. q0 + count` of D into `d` (its buffer reused from block to block), their
-    /// time added to `times.difference`.
-    fn block_into(&self, q0: usize, count: usize, d: &mut Matrix, times: &mut StageTimes) {
+    /// The columns `q0 .. q0 + count` of D into `out` (`count` columns, every value written),
+    /// their time added to `times.difference`.
+    fn block_into(&self, q0: usize, count: usize, out: &mut [f32], times: &mut StageTimes) {
         let clock = std::time::Instant::now();
         match self {
             BlockSource::Images { kernel, reference, query, scale } => {
-                d.n_ref = reference.count;
-                d.n_query = count;
-                d.data.resize(reference.count * count, 0.0);
-                difference_block_into(*kernel, reference, query, q0, *scale, &mut d.data);
+                assert_eq!(out.len(), reference.count * count);
+                difference_block_into(*kernel, reference, query, q0, *scale, out);
             }
             BlockSource::Descriptors { reference, query, distance } => {
-                *d = distance_block(reference, query, *distance, q0, count);
+                out.copy_from_slice(&distance_block(reference, query, *distance, q0, count).data);
             }
         }
         times.difference += clock.elapsed();
@@ -601,12 +629,17 @@ fn stream_blocks(
     if first == last {
         return Ok((all, minima));
     }
-    let mut d = Matrix::zeros(n, 0);
+    // The columns D is written into while the sink reads `dcols`: the buffer of the window
+    // before, reused.
+    let mut spare = Vec::new();
     // The queries searched last (and where their matches start in `all`), handed to `sink` while
-    // the next block's D is computed: the sink reads the kept columns, D goes to `d`.
+    // the next block's D is computed: the sink reads the kept columns, D goes to the next window.
     let mut pending: Option<(std::ops::Range<usize>, usize)> = None;
     for q0 in (lo..hi).step_by(block) {
         let count = block.min(hi - q0);
+        // Once the searched queries are written, the next searches read the columns from done - h.
+        let keep = if pending.is_some() { done.saturating_sub(h) } else { dcols.col0 };
+        let mut next = dcols.successor(keep, count, std::mem::take(&mut spare));
         let rows = pending.take().map(|(queries, start)| stream_rows(queries, start, &dcols, &zcols, &all));
         let written = std::thread::scope(|scope| {
             let handle = rows.map(|rows| {
@@ -616,25 +649,20 @@ fn stream_blocks(
                     (sink(rows), clock.elapsed())
                 })
             });
-            source.block_into(q0, count, &mut d, times);
+            source.block_into(q0, count, next.last_mut(count), times);
             handle.map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
         });
         if let Some((result, elapsed)) = written {
             result?;
             times.write += elapsed;
-            // Keep the columns the next searches read: from done - h on.
-            dcols.trim(done.saturating_sub(h));
-            for c in &mut zcols {
-                c.trim(done.saturating_sub(h));
-            }
         }
+        spare = std::mem::replace(&mut dcols, next).m.data;
         let clock = std::time::Instant::now();
         for ((cols, &w), min) in zcols.iter_mut().zip(windows).zip(minima.iter_mut()) {
-            let z = cols.grow(count);
-            *min = min.min(z_scores_into(&d, w, e.zero_variance, e.arithmetic, z));
+            let z = cols.advance(keep, count);
+            *min = min.min(z_scores_into(dcols.last(count), n, w, e.zero_variance, e.arithmetic, z));
         }
         times.enhance += clock.elapsed();
-        dcols.push(&d);
         let end = q0 + count;
         // Queries whose columns q - h ..= q + h are all in (or past the end of the traversal).
         let ready = if end == hi { last } else { end.saturating_sub(h).min(last) };

@@ -489,6 +489,7 @@ impl Sides<'_> {
         let clock = std::time::Instant::now();
         let spilled = spill.into_reader()?;
         self.write_streamed_query(&result, spilled, &meta)?;
+        log::info!("query sidecar written from the spill in {:.2?}", clock.elapsed());
         stages.write += clock.elapsed();
         Ok((result, meta))
     }
