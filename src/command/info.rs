@@ -317,7 +317,14 @@ impl Lists {
 /// encoding.
 fn image_info(ch: &ChannelRecord, name: &str, kind: ImageSchema, frames: u64, first: Option<&[u8]>) -> ImageInfo {
     let (mut first_frame, mut first_frame_error) = (None, None);
-    if let Some(data) = first {
+    if let Some(data) = first.filter(|_| kind.is_video()) {
+        match crate::input::video::first_frame(kind, data) {
+            Ok((width, height, codec)) => {
+                first_frame = Some(FrameInfo { width, height, encoding: Some(codec.clone()), format: Some(codec) })
+            }
+            Err(reason) => first_frame_error = Some(reason),
+        }
+    } else if let Some(data) = first {
         match image::decode(kind, data) {
             Ok(d) => {
                 let format = recorded_format(name, &ch.message_encoding, data);

@@ -41,10 +41,11 @@ pub struct RunReport {
     pub reference_topic: String,
     /// The query's image topic.
     pub query_topic: String,
-    /// Frames dropped by `--skip-bad-frames`, per side.
-    pub reference_skipped: usize,
-    /// Query frames dropped by `skip_bad_frames`.
-    pub query_skipped: usize,
+    /// Reference frames skipped: (dropped by `--skip-bad-frames`, video frames before the
+    /// stream's first keyframe).
+    pub reference_skipped: (usize, usize),
+    /// Query frames skipped, as `reference_skipped`.
+    pub query_skipped: (usize, usize),
     /// Everything the pipeline computed.
     pub result: PipelineResult,
     /// Precision and recall per method, when ground truth was given.
@@ -811,10 +812,10 @@ impl RunReport {
             out: cfg.out.clone(),
             reference_frames: reference.log_times.len(),
             query_frames: query.log_times.len(),
+            reference_skipped: skipped_counts(&reference),
+            query_skipped: skipped_counts(&query),
             reference_topic: reference.image_topic,
             query_topic: query.image_topic,
-            reference_skipped: reference.skipped.len(),
-            query_skipped: query.skipped.len(),
             result,
             evaluations,
             files,
@@ -971,9 +972,20 @@ fn write_segmentation(f: &mut fmt::Formatter<'_>, segmentation: Option<&Segmenta
     Ok(())
 }
 
+/// A traversal's skipped frames: (bad frames, video frames before the first keyframe).
+fn skipped_counts(t: &Traversal) -> (usize, usize) {
+    let lead = t.skipped.iter().filter(|s| s.before_keyframe()).count();
+    (t.skipped.len() - lead, lead)
+}
+
 impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let skipped = |n: usize| if n > 0 { format!("; {n} bad frames skipped") } else { String::new() };
+        let skipped = |(bad, lead): (usize, usize)| {
+            let lead =
+                if lead > 0 { format!("; {lead} frames before the first keyframe skipped") } else { String::new() };
+            let bad = if bad > 0 { format!("; {bad} bad frames skipped") } else { String::new() };
+            lead + &bad
+        };
         writeln!(
             f,
             "reference: {} frames ({}){}",

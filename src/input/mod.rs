@@ -31,6 +31,7 @@ pub mod recording;
 pub mod segments;
 pub mod survey;
 pub mod traversal;
+pub mod video;
 
 pub use attributes::{read_attribute_file, Attributes};
 pub use container::{open_input, InputSpec, TimeWindow};

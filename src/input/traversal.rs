@@ -77,6 +77,14 @@ pub struct SkippedFrame {
     pub reason: String,
 }
 
+impl SkippedFrame {
+    /// A video frame before the stream's first keyframe (not a bad frame: nothing to decode it
+    /// from).
+    pub fn before_keyframe(&self) -> bool {
+        self.reason == BEFORE_KEYFRAME
+    }
+}
+
 /// What to read from a recording.
 #[derive(Debug, Clone)]
 pub struct ReadOptions {
@@ -229,7 +237,13 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
             crate::display::display_path(path)
         );
     }
-    let results = decode_in_parallel(path, schema, &images, opts, source_crop, pre);
+    let results = if schema.is_video() {
+        let units: Vec<(u64, &[u8])> =
+            messages.iter().filter(|m| m.channel == image_id).map(|m| (m.log_time, m.data.as_slice())).collect();
+        decode_video(path, &image_topic, schema, &units, opts.every, source_crop, pre)?
+    } else {
+        decode_in_parallel(path, schema, &images, opts, source_crop, pre)
+    };
     let results = crop_fits(path, &image_topic, opts.source_crop, results)?;
     let decoded = keep_decoded(path, &image_topic, &images, results, opts.skip_bad_frames)?;
     if let Some(note) = skipped_note(path, &decoded.skipped, images.len()) {
@@ -337,23 +351,9 @@ fn decode_in_parallel(
         .map(|&(_, data)| {
             let start = std::time::Instant::now();
             let decoded = image::decode_with(schema, data, jpeg_min_size, opts.max_frame_pixels);
-            let r = decoded.map_err(FrameError::Decode).and_then(|d| {
-                let decoded = std::time::Instant::now();
-                let size = (d.image.width, d.image.height);
-                let frame = match source_crop {
-                    Some(rect) => crate::preprocess::crop_source(d.image, rect).map_err(FrameError::Crop)?,
-                    None => d.image,
-                };
-                let (image, normalised) = preprocess_owned(frame, pre);
-                Ok(Frame {
-                    header_time: d.header_time,
-                    size,
-                    image,
-                    normalised,
-                    decode: decoded - start,
-                    preprocess: decoded.elapsed(),
-                })
-            });
+            let r = decoded
+                .map_err(FrameError::Decode)
+                .and_then(|d| processed(d.header_time, d.image, start.elapsed(), source_crop, pre));
             progress.inc(1);
             r
         })
@@ -362,13 +362,164 @@ fn decode_in_parallel(
     results
 }
 
+/// A decoded frame cropped (`source_crop`) and preprocessed: the [`Frame`] a traversal keeps;
+/// `decode` is the time its decoding took.
+fn processed(
+    header_time: Option<u64>,
+    decoded: GreyImage,
+    decode: std::time::Duration,
+    source_crop: Option<[usize; 4]>,
+    pre: &PreprocessParams,
+) -> std::result::Result<Frame, FrameError> {
+    let start = std::time::Instant::now();
+    let size = (decoded.width, decoded.height);
+    let frame = match source_crop {
+        Some(rect) => crate::preprocess::crop_source(decoded, rect).map_err(FrameError::Crop)?,
+        None => decoded,
+    };
+    let (image, normalised) = preprocess_owned(frame, pre);
+    Ok(Frame { header_time, size, image, normalised, decode, preprocess: start.elapsed() })
+}
+
+/// Decode a video channel's access units `units` (every message, in log-time order) in sequence
+/// on one thread ([`crate::input::video`]) and preprocess every `every`-th frame on the others:
+/// one result per kept frame (message `k * every`), in order. Only the kept frames' small
+/// results stay; a full frame lives until its preprocessing is done. Frames before the first
+/// keyframe are [`FrameError::BeforeKeyframe`]; after an access unit that cannot be decoded the
+/// decoder starts again at the next keyframe, and the frames in between are lost (errors).
+/// Refused: a codec other than H.264 (the first access unit's `format`), and what
+/// [`crate::input::video::DecodeError::Unsupported`] names.
+fn decode_video(
+    path: &Path,
+    topic: &str,
+    schema: ImageSchema,
+    units: &[(u64, &[u8])],
+    every: usize,
+    source_crop: Option<[usize; 4]>,
+    pre: &PreprocessParams,
+) -> Result<Vec<std::result::Result<Frame, FrameError>>> {
+    let every = every.max(1);
+    let bad = |index: usize, reason: String| Error::BadFrame {
+        path: path.to_path_buf(),
+        topic: topic.to_string(),
+        index,
+        log_time: units[index].0,
+        reason,
+    };
+    check_codec(schema, units, &bad)?;
+    let bar = crate::progress::bar(units.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
+    let (tx, rx) = std::sync::mpsc::sync_channel::<KeptLuma>(8);
+    let (frames, errors) = std::thread::scope(|scope| {
+        let decoder = scope.spawn(|| decode_units(schema, units, every, tx, &bar, &bad));
+        let frames: Vec<(usize, std::result::Result<Frame, FrameError>)> = rx
+            .into_iter()
+            .par_bridge()
+            .map(|(k, header, grey, decode)| (k, processed(header, grey, decode, source_crop, pre)))
+            .collect();
+        (frames, decoder.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+    });
+    bar.finish_and_clear();
+    let mut results: Vec<Option<std::result::Result<Frame, FrameError>>> =
+        (0..units.len().div_ceil(every)).map(|_| None).collect();
+    for (k, r) in frames.into_iter().chain(errors?.into_iter().map(|(k, e)| (k, Err(e)))) {
+        results[k] = Some(r);
+    }
+    Ok(results.into_iter().map(|r| r.unwrap_or(Err(FrameError::BeforeKeyframe))).collect())
+}
+
+/// A kept video frame on its way to preprocessing: (kept index, header time, grey image, time
+/// its decoding took).
+type KeptLuma = (usize, Option<u64>, GreyImage, std::time::Duration);
+
+/// The refusal of a video channel whose first access unit names another codec than H.264.
+fn check_codec(schema: ImageSchema, units: &[(u64, &[u8])], bad: &dyn Fn(usize, String) -> Error) -> Result<()> {
+    use crate::input::video::Codec;
+    let Some(Ok(first)) = units.first().and_then(|u| schema.access_unit(u.1)) else { return Ok(()) };
+    match Codec::parse(&first.format) {
+        Some(Codec::H264) => Ok(()),
+        other => {
+            let name = other.map_or_else(|| format!("{:?}", first.format), |c| c.name().to_string());
+            Err(bad(
+                0,
+                format!(
+                    "the video codec is {name}: semseq decodes h264 (no maintained Rust crate decodes the others \
+                     without a system library)"
+                ),
+            ))
+        }
+    }
+}
+
+/// The decoding loop of [`decode_video`]: every access unit in order, the kept frames sent to
+/// `frames`; returns the kept frames that gave none, with why.
+fn decode_units(
+    schema: ImageSchema,
+    units: &[(u64, &[u8])],
+    every: usize,
+    frames: std::sync::mpsc::SyncSender<KeptLuma>,
+    progress: &indicatif::ProgressBar,
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<Vec<(usize, FrameError)>> {
+    use crate::input::video::{grey_of_luma, DecodeError, Decoded, H264Decoder};
+    let mut d = H264Decoder::new().map_err(|e| bad(0, e))?;
+    let (mut lost, mut errors): (Option<usize>, Vec<(usize, FrameError)>) = (None, Vec::new());
+    for (i, &(_, data)) in units.iter().enumerate() {
+        progress.inc(1);
+        let start = std::time::Instant::now();
+        let out = match schema.access_unit(data).expect("a video schema") {
+            Ok(au) => d.decode(&au.data).map(|f| (f, au.header_time)),
+            Err(reason) => Err(DecodeError::Bad(reason)),
+        };
+        let keep = i % every == 0;
+        let error = match out {
+            Ok((Decoded::Frame(luma), header)) => {
+                lost = None;
+                if keep && frames.send((i / every, header, grey_of_luma(luma), start.elapsed())).is_err() {
+                    break;
+                }
+                continue;
+            }
+            Ok((Decoded::BeforeKeyframe, _)) => match lost {
+                Some(at) => FrameError::Decode(format!(
+                    "lost: the stream decodes again from the keyframe after frame {at}, which could not be decoded"
+                )),
+                None => FrameError::BeforeKeyframe,
+            },
+            Err(DecodeError::Unsupported(reason)) => return Err(bad(i, reason)),
+            Err(DecodeError::Bad(reason)) => {
+                // Start again at the next keyframe.
+                d = H264Decoder::new().map_err(|e| bad(i, e))?;
+                lost = Some(i);
+                FrameError::Decode(reason)
+            }
+        };
+        if keep {
+            errors.push((i / every, error));
+        }
+    }
+    Ok(errors)
+}
+
 /// Why a frame gave no [`Frame`].
 enum FrameError {
     /// It could not be decoded: a bad frame (`skip_bad_frames` may drop it).
     Decode(String),
     /// The source crop does not fit it: a setting (or the channel's metadata) to correct.
     Crop(String),
+    /// A video frame before the stream's first keyframe: skipped, and reported.
+    BeforeKeyframe,
 }
+
+/// Why a frame is not kept, once a source crop that does not fit has been reported.
+enum Unkept {
+    /// It could not be decoded (`skip_bad_frames` may drop it).
+    Bad(String),
+    /// A video frame before the stream's first keyframe: always skipped, and reported.
+    BeforeKeyframe,
+}
+
+/// The reason [`SkippedFrame`] gives for a frame before the first keyframe.
+const BEFORE_KEYFRAME: &str = "before the video stream's first keyframe";
 
 /// The decode results with a crop that does not fit the frames turned into the error it is:
 /// not a bad frame but a rectangle to correct, named with where it came from.
@@ -377,7 +528,7 @@ fn crop_fits(
     topic: &str,
     setting: SourceCrop,
     results: Vec<std::result::Result<Frame, FrameError>>,
-) -> Result<Vec<std::result::Result<Frame, String>>> {
+) -> Result<Vec<std::result::Result<Frame, Unkept>>> {
     use crate::setting::Setting;
     if let Some(reason) = results.iter().find_map(|r| match r {
         Err(FrameError::Crop(reason)) => Some(reason.clone()),
@@ -400,7 +551,8 @@ fn crop_fits(
         .into_iter()
         .map(|r| {
             r.map_err(|e| match e {
-                FrameError::Decode(reason) | FrameError::Crop(reason) => reason,
+                FrameError::Decode(reason) | FrameError::Crop(reason) => Unkept::Bad(reason),
+                FrameError::BeforeKeyframe => Unkept::BeforeKeyframe,
             })
         })
         .collect())
@@ -412,6 +564,8 @@ struct Decoded {
     /// For each frame, its index among the channel's frames after `--every`.
     recorded_index: Vec<usize>,
     skipped: Vec<SkippedFrame>,
+    /// How many of `skipped` are video frames before the first keyframe (the first ones).
+    before_keyframe: usize,
 }
 
 /// Keep the frames that decoded; a frame that did not is dropped with `skip_bad_frames`, else
@@ -420,13 +574,14 @@ fn keep_decoded(
     path: &Path,
     topic: &str,
     images: &[(u64, &[u8])],
-    results: Vec<std::result::Result<Frame, String>>,
+    results: Vec<std::result::Result<Frame, Unkept>>,
     skip_bad_frames: bool,
 ) -> Result<Decoded> {
     let mut decoded = Decoded {
         frames: Vec::with_capacity(images.len()),
         recorded_index: Vec::with_capacity(images.len()),
         skipped: Vec::new(),
+        before_keyframe: 0,
     };
     for (index, (r, &(log_time, _))) in results.into_iter().zip(images).enumerate() {
         match r {
@@ -434,8 +589,14 @@ fn keep_decoded(
                 decoded.frames.push(d);
                 decoded.recorded_index.push(index);
             }
-            Err(reason) if skip_bad_frames => decoded.skipped.push(SkippedFrame { index, log_time, reason }),
-            Err(reason) => {
+            Err(Unkept::BeforeKeyframe) => {
+                decoded.before_keyframe += 1;
+                decoded.skipped.push(SkippedFrame { index, log_time, reason: BEFORE_KEYFRAME.into() })
+            }
+            Err(Unkept::Bad(reason)) if skip_bad_frames => {
+                decoded.skipped.push(SkippedFrame { index, log_time, reason })
+            }
+            Err(Unkept::Bad(reason)) => {
                 return Err(Error::BadFrame {
                     path: path.to_path_buf(),
                     topic: topic.to_string(),
@@ -454,22 +615,36 @@ fn keep_decoded(
 
 /// The warning for the frames `--skip-bad-frames` dropped (none when none were).
 fn skipped_note(path: &Path, skipped: &[SkippedFrame], frames: usize) -> Option<String> {
+    let lead = skipped.iter().take_while(|s| s.before_keyframe()).count();
+    let keyframe = (lead > 0).then(|| {
+        format!(
+            "{}: skipped the first {lead} of {frames} frames, {BEFORE_KEYFRAME} (log times {} to {} ns)",
+            crate::display::display_path(path),
+            skipped[0].log_time,
+            skipped[lead - 1].log_time
+        )
+    });
+    let skipped = &skipped[lead..];
     if skipped.is_empty() {
-        return None;
+        return keyframe;
     }
     let first: Vec<String> = skipped
         .iter()
         .take(3)
         .map(|s| format!("frame {} at log time {} ns: {}", s.index, s.log_time, s.reason))
         .collect();
-    Some(format!(
+    let bad = format!(
         "{}: skipped {} of {} frames that could not be decoded ({}), e.g. {}",
         crate::display::display_path(path),
         skipped.len(),
         frames,
         crate::msg![crate::setting::Setting::SkipBadFrames].worded(),
         first.join("; ")
-    ))
+    );
+    Some(match keyframe {
+        Some(k) => format!("{k}; {bad}"),
+        None => bad,
+    })
 }
 
 /// The recorded frame size (width, height): at least one frame decoded, all of one size.

@@ -39,3 +39,4 @@ mod shards;
 mod source_crop;
 mod streaming;
 mod valid_inputs;
+mod video;

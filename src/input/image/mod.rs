@@ -47,6 +47,11 @@ pub enum ImageSchema {
     Ros1Image,
     /// ROS 1 `sensor_msgs/CompressedImage`.
     Ros1CompressedImage,
+    /// `foxglove.CompressedVideo`, protobuf: access units decoded in sequence
+    /// ([`crate::input::video`]), not one message at a time.
+    FoxgloveVideoProtobuf,
+    /// `foxglove.CompressedVideo`, JSON.
+    FoxgloveVideoJson,
 }
 
 impl ImageSchema {
@@ -65,6 +70,8 @@ impl ImageSchema {
             "sensor_msgs/msg/CompressedImage" if ros2 => Self::Ros2CompressedImage,
             "sensor_msgs/Image" if ros1 => Self::Ros1Image,
             "sensor_msgs/CompressedImage" if ros1 => Self::Ros1CompressedImage,
+            "foxglove.CompressedVideo" if proto => Self::FoxgloveVideoProtobuf,
+            "foxglove.CompressedVideo" if json => Self::FoxgloveVideoJson,
             _ => return None,
         })
     }
@@ -80,6 +87,22 @@ impl ImageSchema {
             Self::Ros2CompressedImage => "sensor_msgs/msg/CompressedImage (ROS 2, CDR)",
             Self::Ros1Image => "sensor_msgs/Image (ROS 1)",
             Self::Ros1CompressedImage => "sensor_msgs/CompressedImage (ROS 1)",
+            Self::FoxgloveVideoProtobuf => "foxglove.CompressedVideo (protobuf)",
+            Self::FoxgloveVideoJson => "foxglove.CompressedVideo (JSON)",
+        }
+    }
+
+    /// A video stream: its messages are access units that depend on the ones before.
+    pub fn is_video(self) -> bool {
+        matches!(self, Self::FoxgloveVideoProtobuf | Self::FoxgloveVideoJson)
+    }
+
+    /// A video stream's access unit ([`crate::input::video`]); `None` for image schemas.
+    pub fn access_unit(self, data: &[u8]) -> Option<Result<crate::input::video::AccessUnit<'static>, String>> {
+        match self {
+            Self::FoxgloveVideoProtobuf => Some(crate::input::video::compressed_video_protobuf(data)),
+            Self::FoxgloveVideoJson => Some(crate::input::video::compressed_video_json(data)),
+            _ => None,
         }
     }
 }
@@ -183,6 +206,13 @@ fn payload(schema: ImageSchema, data: &[u8]) -> Result<Parsed<'_>, String> {
         ImageSchema::Ros2CompressedImage => wire::ros2_compressed_image(data),
         ImageSchema::Ros1Image => wire::ros1_image(data),
         ImageSchema::Ros1CompressedImage => wire::ros1_compressed_image(data),
+        ImageSchema::FoxgloveVideoProtobuf | ImageSchema::FoxgloveVideoJson => {
+            return Err(format!(
+                "{} frames are decoded in sequence from the stream's first keyframe, not one message at a \
+                 time: semseq run reads them, but models, --matched-images and descriptors do not yet",
+                schema.describe()
+            ))
+        }
     };
     parsed.map_err(|e| match e {
         WireError::NotTheSchema(e) => format!("not a {} message: {e}", schema.describe()),

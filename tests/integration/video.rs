@@ -1,0 +1,251 @@
+//! H.264 streams in `foxglove.CompressedVideo` (issue 20, the decoding stage): streams encoded
+//! by FFmpeg through PyAV from the Corridor frames and written by the Python `mcap` library
+//! (`tools/write_video.py`), decoded by [`semseq::input::video`], checked against FFmpeg's own
+//! decoding of the same stream (H.264 decoding is bit-exact: every conforming decoder gives the
+//! same luma) and against the source frames.
+
+use std::path::{Path, PathBuf};
+
+use semseq::input::video::{compressed_video_protobuf, grey_of_luma, Codec, DecodeError, Decoded, H264Decoder};
+use semseq::types::GreyImage;
+
+use crate::common::{arg, python_with, shared, temp_dir};
+
+/// The stream `tools/write_video.py` writes of `frames` with `extra` arguments, and FFmpeg's
+/// luma planes of it; `None` (skipped) without the shared data or PyAV outside CI.
+fn stream(name: &str, frames: &Path, extra: &[&str]) -> Option<(PathBuf, Vec<u8>)> {
+    let mut python = python_with("av, mcap_protobuf, foxglove_schemas_protobuf, PIL")?;
+    let dir = temp_dir(name);
+    let (out, luma) = (dir.join("video.mcap"), dir.join("luma.bin"));
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/write_video.py");
+    let status = python
+        .arg(script)
+        .args([arg(frames), arg(&out), "--luma", arg(&luma)])
+        .args(extra)
+        .status()
+        .expect("python3 tools/write_video.py");
+    assert!(status.success(), "tools/write_video.py failed");
+    let planes = std::fs::read(&luma).unwrap();
+    Some((out, planes))
+}
+
+/// The stream's messages in log-time order: (log time, access unit's header time, format, data).
+fn units(path: &Path) -> Vec<(u64, Option<u64>, String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut out: Vec<_> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            assert_eq!(m.channel.schema.as_ref().unwrap().name, "foxglove.CompressedVideo");
+            let au = compressed_video_protobuf(&m.data).unwrap();
+            (m.log_time, au.header_time, au.format, au.data.into_owned())
+        })
+        .collect();
+    out.sort_by_key(|u| u.0);
+    out
+}
+
+/// Every access unit through one decoder: the frames, and how many came before the first
+/// keyframe.
+fn decode_all(units: &[(u64, Option<u64>, String, Vec<u8>)]) -> (Vec<GreyImage>, usize) {
+    let mut d = H264Decoder::new().unwrap();
+    let (mut frames, mut before) = (Vec::new(), 0);
+    for (k, (_, _, _, data)) in units.iter().enumerate() {
+        match d.decode(data).unwrap_or_else(|e| panic!("access unit {k}: {e}")) {
+            Decoded::Frame(f) => frames.push(f),
+            Decoded::BeforeKeyframe => before += 1,
+        }
+    }
+    (frames, before)
+}
+
+fn corridor_frames() -> Option<(PathBuf, Vec<PathBuf>)> {
+    let dir = shared("data/corridor/ref")?;
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    Some((dir, files))
+}
+
+#[test]
+fn an_ffmpeg_h264_stream_decodes_to_ffmpegs_own_luma_and_close_to_the_frames() {
+    let Some((dir, files)) = corridor_frames() else { return };
+    let Some((path, ffmpeg)) = stream("video-h264", &dir, &[]) else { return };
+    let units = units(&path);
+    assert_eq!(units.len(), files.len());
+    assert!(units.iter().all(|u| Codec::parse(&u.2) == Some(Codec::H264)));
+    // Log times 0.1 s apart from 1 s; header stamps are the presentation times, equal here.
+    for (k, u) in units.iter().enumerate() {
+        assert_eq!(u.0, 1_000_000_000 + k as u64 * 100_000_000);
+        assert_eq!(u.1, Some(u.0));
+    }
+    let (frames, before) = decode_all(&units);
+    assert_eq!((frames.len(), before), (files.len(), 0));
+    let (w, h) = (frames[0].width, frames[0].height);
+    assert_eq!((w, h), (160, 120));
+    let ours: Vec<u8> = frames.iter().flat_map(|f| f.pixels.iter().copied()).collect();
+    assert_eq!(ours.len(), ffmpeg.len());
+    assert!(ours == ffmpeg, "the luma differs from FFmpeg's decoding of the same stream");
+    // Lossy, but close: the grey of each decoded frame against semseq's grey of the JPEG it was
+    // encoded from.
+    let mut worst = 0f64;
+    for (f, file) in frames.into_iter().zip(&files) {
+        let source = semseq::input::image::decode_compressed(&std::fs::read(file).unwrap()).unwrap();
+        let grey = grey_of_luma(f);
+        let mean = grey.pixels.iter().zip(&source.pixels).map(|(&a, &b)| (a as f64 - b as f64).abs()).sum::<f64>()
+            / grey.pixels.len() as f64;
+        worst = worst.max(mean);
+    }
+    println!("mean |grey - source grey| per frame: at most {worst:.2} of 255");
+    assert!(worst < 4.0, "decoded frames far from their sources: {worst}");
+}
+
+#[test]
+fn a_stream_that_starts_between_keyframes_decodes_from_the_next_one() {
+    let Some((dir, files)) = corridor_frames() else { return };
+    let Some((full, _)) = stream("video-full", &dir, &[]) else { return };
+    let Some((cut, ffmpeg)) = stream("video-cut", &dir, &["--first", "5"]) else { return };
+    let (all, _) = decode_all(&units(&full));
+    let (frames, before) = decode_all(&units(&cut));
+    // Keyframes every 30 frames: frames 5..30 cannot be decoded, 30.. can.
+    assert_eq!((before, frames.len()), (25, files.len() - 30));
+    assert_eq!(frames, all[30..], "decoding from the keyframe at 30 gives the full stream's frames");
+    let ours: Vec<u8> = frames.iter().flat_map(|f| f.pixels.iter().copied()).collect();
+    assert!(ours == ffmpeg, "the luma differs from FFmpeg's decoding of the same stream");
+}
+
+#[test]
+fn b_frames_and_a_keyframe_without_parameter_sets_are_refused() {
+    let Some((dir, _)) = corridor_frames() else { return };
+    let Some((path, _)) = stream("video-b", &dir, &["--bframes", "2"]) else { return };
+    let units = units(&path);
+    let mut d = H264Decoder::new().unwrap();
+    let refusal = units.iter().find_map(|u| d.decode(&u.3).err()).expect("a B-frame stream refused");
+    assert!(matches!(&refusal, DecodeError::Unsupported(r) if r.contains("B-frames")), "{refusal}");
+
+    let Some((path, _)) = stream("video-nosps", &dir, &[]) else { return };
+    let first = &units_of(&path)[0];
+    // The first access unit without its SPS (type 7) and PPS (type 8) NAL units.
+    let mut stripped = Vec::new();
+    for nal in semseq::input::video::nal_units(first) {
+        if !matches!(nal[0] & 0x1f, 7 | 8) {
+            stripped.extend_from_slice(&[0, 0, 0, 1]);
+            stripped.extend_from_slice(nal);
+        }
+    }
+    let err = H264Decoder::new().unwrap().decode(&stripped).unwrap_err();
+    assert!(matches!(&err, DecodeError::Bad(r) if r.contains("parameter sets")), "{err}");
+}
+
+fn units_of(path: &Path) -> Vec<Vec<u8>> {
+    units(path).into_iter().map(|u| u.3).collect()
+}
+
+/// `semseq run` on Corridor as H.264 streams (reference and query, x264 at `--crf 12`) against
+/// the same run on the JPEG frames they were encoded from, with the JPEG run's segmentation
+/// (`--segments`: the comparison is of the images, not of an HMM refitted on stand-in attributes
+/// that moved): the lossy encoding moves pixels a little, the matches stay within one frame on
+/// at least 90% of the queries. (Measured on this data: vanilla 0.955 at crf 12, 0.784 at 18,
+/// 0.757 at x264's default 23; the small 160x120 frames suffer most.)
+#[test]
+fn a_run_on_h264_streams_matches_the_run_on_their_frames() {
+    let Some(corridor) = shared("data/corridor") else { return };
+    let dir = temp_dir("video-run");
+    let mut recordings = Vec::new();
+    for side in ["ref", "query"] {
+        let Some((video, _)) = stream(&format!("video-run-{side}"), &corridor.join(side), &["--crf", "12"]) else {
+            return;
+        };
+        let jpeg = dir.join(format!("{side}.mcap"));
+        crate::common::semseq_ok(&["import", arg(&corridor.join(side)), "-o", arg(&jpeg), "--rate", "10"]);
+        recordings.push((video, jpeg));
+    }
+    let run = |reference: &Path, query: &Path, out: &Path, extra: &[&str]| {
+        let mut args = vec!["run", "--reference", arg(reference), "--query", arg(query), "--out", arg(out)];
+        args.extend(["--attributes", "image-statistics", "--no-rrd"]);
+        args.extend(extra);
+        let stdout = crate::common::semseq_ok(&args);
+        assert!(stdout.contains("111 frames"), "{stdout}");
+        semseq::input::outdir::read_run(out).unwrap()
+    };
+    let jpeg = run(&recordings[0].1, &recordings[1].1, &dir.join("out-jpeg"), &[]);
+    let segments = dir.join("out-jpeg/reference.semseq.mcap");
+    let video = run(&recordings[0].0, &recordings[1].0, &dir.join("out-video"), &["--segments", arg(&segments)]);
+    assert_eq!(video.methods.len(), 2);
+    for ((name, v), (_, j)) in video.methods.iter().zip(&jpeg.methods) {
+        assert_eq!(v.len(), 111);
+        let close = v
+            .iter()
+            .zip(j)
+            .filter(|(a, b)| match (a.reference_index, b.reference_index) {
+                (Some(x), Some(y)) => x.abs_diff(y) <= 1,
+                (None, None) => true,
+                _ => false,
+            })
+            .count();
+        let share = close as f64 / v.len() as f64;
+        println!("{name}: {close} of {} queries match within one frame of the JPEG run ({share:.3})", v.len());
+        assert!(share >= 0.9, "{name}: only {share:.3} of the matches within one frame");
+    }
+}
+
+/// `semseq run` with the reference `reference` against the full Corridor query stream: its
+/// output (exit code, stdout, stderr) and whether OUT_DIR exists after it.
+fn run_on(reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> (Option<i32>, String, String, bool) {
+    let mut args = vec!["run", "--reference", arg(reference), "--query", arg(query), "--out", arg(out)];
+    args.extend(["--method", "vanilla", "--no-rrd"]);
+    args.extend(extra);
+    let o = crate::common::semseq(&args);
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (o.status.code(), text(&o.stdout), text(&o.stderr), out.exists())
+}
+
+/// The stream `path` with access unit `k` cut to its first half, written to `out`.
+fn with_truncated_unit(path: &Path, k: usize, out: &Path) {
+    use prost::Message as _;
+    let mut msgs = crate::common::repack::messages(&std::fs::read(path).unwrap());
+    let mut m = foxglove::messages::CompressedVideo::decode(msgs[k].data.as_slice()).unwrap();
+    let half = m.data.len() / 2;
+    m.data = m.data.slice(..half);
+    msgs[k].data = m.encode_to_vec();
+    let file = std::io::BufWriter::new(std::fs::File::create(out).unwrap());
+    crate::common::repack::write(&msgs, file, mcap::WriteOptions::new(), |m| m.log_time);
+}
+
+#[test]
+fn bad_streams_at_the_command_line() {
+    let Some((dir, _)) = corridor_frames() else { return };
+    let Some((query, _)) = stream("video-cli-query", &dir, &[]) else { return };
+    let work = temp_dir("video-cli");
+    // H.265: refused with exit 2, naming the codec and the channel; nothing written.
+    let Some((h265, _)) = stream("video-cli-h265", &dir, &["--codec", "h265"]) else { return };
+    let (code, _, err, wrote) = run_on(&h265, &query, &work.join("out-h265"), &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("h265") && err.contains("/camera/video"), "{err}");
+    assert!(!wrote);
+    // B-frames: refused, even with --skip-bad-frames.
+    let Some((bframes, _)) = stream("video-cli-b", &dir, &["--bframes", "2"]) else { return };
+    let (code, _, err, wrote) = run_on(&bframes, &query, &work.join("out-b"), &["--skip-bad-frames"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("B-frames"), "{err}");
+    assert!(!wrote);
+    // Starting between keyframes: the frames before the first are skipped and reported.
+    let Some((cut, _)) = stream("video-cli-cut", &dir, &["--first", "5"]) else { return };
+    let (code, out, err, _) = run_on(&cut, &query, &work.join("out-cut"), &[]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains("reference: 81 frames (/camera/video); 25 frames before the first keyframe skipped"), "{out}");
+    assert!(err.contains("skipped the first 25 of 106 frames, before the video stream's first keyframe"), "{err}");
+    // A corrupt access unit: an error naming the frame; with --skip-bad-frames the frames up to
+    // the next keyframe are lost, and reported.
+    let Some((full, _)) = stream("video-cli-full", &dir, &[]) else { return };
+    let corrupt = work.join("corrupt.mcap");
+    with_truncated_unit(&full, 40, &corrupt);
+    let (code, _, err, wrote) = run_on(&corrupt, &query, &work.join("out-corrupt"), &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("frame 40 on \"/camera/video\""), "{err}");
+    assert!(!wrote);
+    let (code, out, err, _) = run_on(&corrupt, &query, &work.join("out-skip"), &["--skip-bad-frames"]);
+    assert_eq!(code, Some(0), "{err}");
+    // Frames 40..60 are lost (the next keyframe is frame 60).
+    assert!(out.contains("reference: 91 frames (/camera/video); 20 bad frames skipped"), "{out}\n{err}");
+    assert!(err.contains("lost: the stream decodes again from the keyframe after frame 40"), "{err}");
+}

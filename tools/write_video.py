@@ -1,0 +1,111 @@
+#!/usr/bin/env python3
+"""Encode a folder of frames as a video stream in an MCAP, for the tests of semseq's video reader.
+
+The encoder is FFmpeg (libx264 / libx265) through PyAV (pip `av`); the MCAP writer is the
+Python `mcap` library with `mcap-protobuf-support`, the schema `foxglove.CompressedVideo` from
+`foxglove-schemas-protobuf`: nothing of semseq's own. Each message is one access unit in
+Annex B (start codes), as Foxglove documents the schema; with libx264 every keyframe carries
+its parameter sets (SPS and PPS).
+
+    write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265] [--gop 30] [--bframes 0]
+                   [--first K] [--topic /camera/video] [--rate 10] [--crf 23] [--luma OUT.bin]
+
+`--first K` drops the access units before frame K (a stream that starts between keyframes);
+`--bframes N` lets the encoder use N consecutive B-frames (out-of-order presentation).
+`--luma OUT.bin` also decodes the written stream with FFmpeg (one thread) and writes the luma
+planes of its frames, one after the other (width x height bytes each, in presentation order):
+the reference decoder's output, which every conforming H.264 decoder reproduces bit for bit.
+"""
+
+import argparse
+import fractions
+import pathlib
+import sys
+
+import av
+from PIL import Image
+from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
+from mcap_protobuf.writer import Writer
+
+CODECS = {"h264": "libx264", "h265": "libx265"}
+
+
+def encode(frames, codec, gop, bframes, rate, crf):
+    """The access units (bytes, presentation index, keyframe) of `frames` (PIL images of one size)."""
+    ctx = av.CodecContext.create(CODECS[codec], "w")
+    ctx.width, ctx.height = frames[0].size
+    ctx.pix_fmt = "yuv420p"
+    ctx.framerate = fractions.Fraction(rate, 1)
+    ctx.time_base = fractions.Fraction(1, rate)
+    ctx.gop_size = gop
+    ctx.max_b_frames = bframes
+    ctx.thread_count = 1
+    if codec == "h264":
+        ctx.options = {"bf": str(bframes), "sc_threshold": "0", "keyint_min": str(gop), "crf": str(crf)}
+    else:
+        ctx.options = {
+            "crf": str(crf),
+            "x265-params": f"bframes={bframes}:keyint={gop}:min-keyint={gop}:scenecut=0:log-level=error",
+        }
+    units = []
+    for i, img in enumerate(frames):
+        frame = av.VideoFrame.from_image(img.convert("RGB"))
+        frame.pts = i
+        units.extend((bytes(p), p.pts, p.is_keyframe) for p in ctx.encode(frame))
+    units.extend((bytes(p), p.pts, p.is_keyframe) for p in ctx.encode(None))
+    return units
+
+
+def write_luma(codec, units, out):
+    """FFmpeg's decoding of `units` from the first keyframe: the luma planes of the frames it
+    outputs, concatenated."""
+    units = units[next(i for i, (_, _, key) in enumerate(units) if key) :]
+    ctx = av.CodecContext.create({"h264": "h264", "h265": "hevc"}[codec], "r")
+    ctx.thread_type = "NONE"
+    ctx.thread_count = 1
+    planes = []
+    for data in [d for d, _, _ in units] + [None]:
+        for frame in ctx.decode(av.Packet(data) if data is not None else None):
+            y = frame.planes[0]
+            raw = bytes(y)
+            planes.append(b"".join(raw[r * y.line_size : r * y.line_size + frame.width] for r in range(frame.height)))
+    out.write_bytes(b"".join(planes))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("images", type=pathlib.Path)
+    ap.add_argument("out", type=pathlib.Path)
+    ap.add_argument("--codec", choices=sorted(CODECS), default="h264")
+    ap.add_argument("--gop", type=int, default=30)
+    ap.add_argument("--bframes", type=int, default=0)
+    ap.add_argument("--first", type=int, default=0)
+    ap.add_argument("--topic", default="/camera/video")
+    ap.add_argument("--rate", type=int, default=10)
+    ap.add_argument("--crf", type=int, default=23, help="quality (lower is better; 23: x264's default)")
+    ap.add_argument("--luma", type=pathlib.Path)
+    a = ap.parse_args()
+    paths = sorted(p for p in a.images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+    if not paths:
+        sys.exit(f"{a.images}: no frames")
+    frames = [Image.open(p) for p in paths]
+    units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf)
+    step = 1_000_000_000 // a.rate
+    with open(a.out, "wb") as f:
+        w = Writer(f)
+        # Decode order is the order of the messages; the log time is the decode slot, the header
+        # stamp the presentation time (they differ only with B-frames).
+        for k, (data, pts, _) in enumerate(units[a.first:], start=a.first):
+            t = 1_000_000_000 + k * step
+            msg = CompressedVideo(frame_id="camera", data=data, format=a.codec)
+            stamp = 1_000_000_000 + pts * step
+            msg.timestamp.seconds, msg.timestamp.nanos = divmod(stamp, 1_000_000_000)
+            w.write_message(topic=a.topic, message=msg, log_time=t, publish_time=t)
+        w.finish()
+    if a.luma:
+        write_luma(a.codec, units[a.first:], a.luma)
+    print(f"{a.out}: {len(units) - a.first} access units ({a.codec}, gop {a.gop}, {a.bframes} B-frames)")
+
+
+if __name__ == "__main__":
+    main()
