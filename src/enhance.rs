@@ -539,8 +539,8 @@ mod tests {
         bounds.iter().enumerate().map(|(i, &w)| row(i, w) as f32).collect()
     }
 
-    /// Prefix sums built four columns at a time are those of each column alone, bit for bit
-    /// (runs of equal values, a NaN, a negative zero), and the lane minimum is [`nan_min`]'s.
+    /// Prefix sums built four columns at a time are those of the plain one-column loop, bit for
+    /// bit (runs of equal values, a NaN, a negative zero), and the lane minimum is [`nan_min`]'s.
     #[test]
     fn grouped_prefix_sums_and_lane_minimum_equal_the_plain_ones() {
         let mut d = random_matrix(37, 4, 11);
@@ -552,15 +552,23 @@ mod tests {
         let mut group: [Prefix; 4] = Default::default();
         let c = Prefix::build_group(group.each_mut(), cols);
         for (q, col) in cols.iter().enumerate() {
-            let mut alone = Prefix::default();
-            let want = alone.build(col);
-            let plain = col.iter().map(|&v| v as f64).sum::<f64>() / col.len() as f64;
-            assert_eq!(want.to_bits(), plain.to_bits(), "column {q}: mean");
-            assert_eq!(c[q].to_bits(), want.to_bits(), "column {q}: mean");
+            // The one-column loop the grouped build replaced, written out.
+            let c_alone = col.iter().map(|&v| v as f64).sum::<f64>() / col.len() as f64;
+            let (mut s1, mut s2, mut ch) = (vec![0.0f64], vec![0.0f64], Vec::new());
+            for (k, &v) in col.iter().enumerate() {
+                let x = v as f64 - c_alone;
+                s1.push(s1[k] + x);
+                s2.push(s2[k] + x * x);
+                ch.push(ch.last().copied().unwrap_or(0) + u32::from(k > 0 && v != col[k - 1]));
+            }
+            assert_eq!(c[q].to_bits(), c_alone.to_bits(), "column {q}: mean");
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&group[q].s1), bits(&alone.s1), "column {q}: s1");
-            assert_eq!(bits(&group[q].s2), bits(&alone.s2), "column {q}: s2");
-            assert_eq!(group[q].changes, alone.changes, "column {q}: changes");
+            assert_eq!(bits(&group[q].s1), bits(&s1), "column {q}: s1");
+            assert_eq!(bits(&group[q].s2), bits(&s2), "column {q}: s2");
+            assert_eq!(group[q].changes, ch, "column {q}: changes");
+            let mut alone = Prefix::default();
+            assert_eq!(alone.build(col).to_bits(), c_alone.to_bits(), "column {q}: one-column build");
+            assert_eq!(bits(&alone.s1), bits(&s1), "column {q}: one-column build");
         }
         for len in [0, 1, 15, 16, 17, 148] {
             let v = &d.data[..len];

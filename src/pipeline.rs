@@ -376,7 +376,7 @@ impl StreamRows<'_> {
 
 /// Columns `col0 .. col0 + n_query` of a query-major matrix, growing at the right and trimmed
 /// at the left: the streaming mode's window over D or a z-score matrix. Its buffer is reused
-/// from block to block: a block of the usual size neither allocates nor zero-fills.
+/// from block to block: values are zero-filled only where a window is longer than any before.
 struct Columns {
     col0: usize,
     m: Matrix,

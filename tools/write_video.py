@@ -9,22 +9,27 @@ its parameter sets (SPS and PPS).
 
     write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265] [--gop 30] [--bframes 0]
                    [--first K] [--topic /camera/video] [--rate 10] [--crf 23] [--luma OUT.bin]
+                   [--json] [--size WxH]
 
 `--first K` drops the access units before frame K (a stream that starts between keyframes);
 `--bframes N` lets the encoder use N consecutive B-frames (out-of-order presentation).
-`--luma OUT.bin` also decodes the written stream with FFmpeg (one thread) and writes the luma
+`--json` writes the JSON form of the schema (`jsonschema` / `json`, `data` base64) instead of
+protobuf. `--luma OUT.bin` also decodes the written stream with FFmpeg (one thread) and writes the luma
 planes of its frames, one after the other (width x height bytes each, in presentation order):
 the reference decoder's output, which every conforming H.264 decoder reproduces bit for bit.
 """
 
 import argparse
+import base64
 import fractions
+import json
 import pathlib
 import sys
 
 import av
 from PIL import Image
 from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
+from mcap.writer import Writer as JsonWriter
 from mcap_protobuf.writer import Writer
 
 CODECS = {"h264": "libx264", "h265": "libx265"}
@@ -56,6 +61,39 @@ def encode(frames, codec, gop, bframes, rate, crf):
     return units
 
 
+# The JSON form of foxglove.CompressedVideo (https://docs.foxglove.dev/docs/sdk/schemas/compressed-video).
+JSON_SCHEMA = {
+    "title": "foxglove.CompressedVideo",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+        },
+        "frame_id": {"type": "string"},
+        "data": {"type": "string", "contentEncoding": "base64"},
+        "format": {"type": "string"},
+    },
+}
+
+
+def write_json(f, topic, codec, timed):
+    """The access units `timed` ((log time, (sec, nsec), data)) as JSON messages."""
+    w = JsonWriter(f)
+    w.start()
+    schema = w.register_schema("foxglove.CompressedVideo", "jsonschema", json.dumps(JSON_SCHEMA).encode())
+    channel = w.register_channel(topic, "json", schema)
+    for t, (sec, nsec), data in timed:
+        msg = {
+            "timestamp": {"sec": sec, "nsec": nsec},
+            "frame_id": "camera",
+            "data": base64.b64encode(data).decode(),
+            "format": codec,
+        }
+        w.add_message(channel, log_time=t, data=json.dumps(msg).encode(), publish_time=t)
+    w.finish()
+
+
 def write_luma(codec, units, out):
     """FFmpeg's decoding of `units` from the first keyframe: the luma planes of the frames it
     outputs, concatenated."""
@@ -84,24 +122,34 @@ def main():
     ap.add_argument("--rate", type=int, default=10)
     ap.add_argument("--crf", type=int, default=23, help="quality (lower is better; 23: x264's default)")
     ap.add_argument("--luma", type=pathlib.Path)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--size", help="resize the frames to WxH first (even numbers)")
     a = ap.parse_args()
     paths = sorted(p for p in a.images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
     if not paths:
         sys.exit(f"{a.images}: no frames")
     frames = [Image.open(p) for p in paths]
+    if a.size:
+        w, h = (int(v) for v in a.size.split("x"))
+        frames = [f.convert("RGB").resize((w, h)) for f in frames]
     units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf)
     step = 1_000_000_000 // a.rate
+    # Decode order is the order of the messages; the log time is the decode slot, the header
+    # stamp the presentation time (they differ only with B-frames).
+    timed = [
+        (1_000_000_000 + k * step, divmod(1_000_000_000 + pts * step, 1_000_000_000), data)
+        for k, (data, pts, _) in enumerate(units[a.first :], start=a.first)
+    ]
     with open(a.out, "wb") as f:
-        w = Writer(f)
-        # Decode order is the order of the messages; the log time is the decode slot, the header
-        # stamp the presentation time (they differ only with B-frames).
-        for k, (data, pts, _) in enumerate(units[a.first:], start=a.first):
-            t = 1_000_000_000 + k * step
-            msg = CompressedVideo(frame_id="camera", data=data, format=a.codec)
-            stamp = 1_000_000_000 + pts * step
-            msg.timestamp.seconds, msg.timestamp.nanos = divmod(stamp, 1_000_000_000)
-            w.write_message(topic=a.topic, message=msg, log_time=t, publish_time=t)
-        w.finish()
+        if a.json:
+            write_json(f, a.topic, a.codec, timed)
+        else:
+            w = Writer(f)
+            for t, (sec, nsec), data in timed:
+                msg = CompressedVideo(frame_id="camera", data=data, format=a.codec)
+                msg.timestamp.seconds, msg.timestamp.nanos = sec, nsec
+                w.write_message(topic=a.topic, message=msg, log_time=t, publish_time=t)
+            w.finish()
     if a.luma:
         write_luma(a.codec, units[a.first:], a.luma)
     print(f"{a.out}: {len(units) - a.first} access units ({a.codec}, gop {a.gop}, {a.bframes} B-frames)")

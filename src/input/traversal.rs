@@ -75,13 +75,16 @@ pub struct SkippedFrame {
     pub log_time: u64,
     /// Why it could not be decoded.
     pub reason: String,
+    /// A video frame before the stream's first keyframe (not a bad frame: nothing to decode it
+    /// from), or a video message without a picture.
+    pub not_bad: bool,
 }
 
 impl SkippedFrame {
-    /// A video frame before the stream's first keyframe (not a bad frame: nothing to decode it
-    /// from).
+    /// A video frame before the stream's first keyframe, or a message without a picture: not a
+    /// bad frame.
     pub fn before_keyframe(&self) -> bool {
-        self.reason == BEFORE_KEYFRAME
+        self.not_bad
     }
 }
 
@@ -240,7 +243,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     let results = if schema.is_video() {
         let units: Vec<(u64, &[u8])> =
             messages.iter().filter(|m| m.channel == image_id).map(|m| (m.log_time, m.data.as_slice())).collect();
-        decode_video(path, &image_topic, schema, &units, opts.every, source_crop, pre)?
+        decode_video(path, &image_topic, schema, &units, opts, source_crop, pre)?
     } else {
         decode_in_parallel(path, schema, &images, opts, source_crop, pre)
     };
@@ -394,23 +397,31 @@ fn decode_video(
     topic: &str,
     schema: ImageSchema,
     units: &[(u64, &[u8])],
-    every: usize,
+    opts: &ReadOptions,
     source_crop: Option<[usize; 4]>,
     pre: &PreprocessParams,
 ) -> Result<Vec<std::result::Result<Frame, FrameError>>> {
-    let every = every.max(1);
-    let bad = |index: usize, reason: String| Error::BadFrame {
+    let every = opts.every.max(1);
+    // An error about access unit i: frame i / every when --every keeps it, else named by its
+    // place among the messages.
+    let bad = |i: usize, reason: String| Error::BadFrame {
         path: path.to_path_buf(),
         topic: topic.to_string(),
-        index,
-        log_time: units[index].0,
-        reason,
+        index: i / every,
+        log_time: units[i].0,
+        reason: if i.is_multiple_of(every) {
+            reason
+        } else {
+            format!("access unit {i} (between the frames --every {every} keeps): {reason}")
+        },
     };
     check_codec(schema, units, &bad)?;
     let bar = crate::progress::bar(units.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
     let (tx, rx) = std::sync::mpsc::sync_channel::<KeptLuma>(8);
+    let stream =
+        VideoStream { schema, units, every, max_pixels: opts.max_frame_pixels, stop_at_bad: !opts.skip_bad_frames };
     let (frames, errors) = std::thread::scope(|scope| {
-        let decoder = scope.spawn(|| decode_units(schema, units, every, tx, &bar, &bad));
+        let decoder = scope.spawn(|| stream.decode(tx, &bar, &bad));
         let frames: Vec<(usize, std::result::Result<Frame, FrameError>)> = rx
             .into_iter()
             .par_bridge()
@@ -424,80 +435,109 @@ fn decode_video(
     for (k, r) in frames.into_iter().chain(errors?.into_iter().map(|(k, e)| (k, Err(e)))) {
         results[k] = Some(r);
     }
-    Ok(results.into_iter().map(|r| r.unwrap_or(Err(FrameError::BeforeKeyframe))).collect())
+    // Kept frames after a bad one that stopped the decoding (without --skip-bad-frames, where
+    // that bad frame is the error) have no result.
+    Ok(results.into_iter().map(|r| r.unwrap_or(Err(FrameError::Decode("not decoded".into())))).collect())
 }
 
 /// A kept video frame on its way to preprocessing: (kept index, header time, grey image, time
 /// its decoding took).
 type KeptLuma = (usize, Option<u64>, GreyImage, std::time::Duration);
 
-/// The refusal of a video channel whose first access unit names another codec than H.264.
+/// The refusal of a video channel whose first readable access unit names another codec than
+/// H.264 (or none).
 fn check_codec(schema: ImageSchema, units: &[(u64, &[u8])], bad: &dyn Fn(usize, String) -> Error) -> Result<()> {
     use crate::input::video::Codec;
-    let Some(Ok(first)) = units.first().and_then(|u| schema.access_unit(u.1)) else { return Ok(()) };
-    match Codec::parse(&first.format) {
-        Some(Codec::H264) => Ok(()),
-        other => {
-            let name = other.map_or_else(|| format!("{:?}", first.format), |c| c.name().to_string());
-            Err(bad(
-                0,
-                format!(
-                    "the video codec is {name}: semseq decodes h264 (no maintained Rust crate decodes the others \
-                     without a system library)"
-                ),
-            ))
-        }
-    }
+    let Some((i, first)) = units.iter().enumerate().find_map(|(i, u)| schema.access_unit(u.1)?.ok().map(|a| (i, a)))
+    else {
+        return Ok(());
+    };
+    let name = match Codec::parse(&first.format) {
+        Some(Codec::H264) => return Ok(()),
+        Some(other) => format!("the video codec is {}", other.name()),
+        None if first.format.is_empty() => "the video messages name no codec (an empty format field)".into(),
+        None => format!("the video format is {:?}, no codec semseq knows", first.format),
+    };
+    Err(bad(
+        i,
+        format!("{name}: semseq decodes h264 (no maintained Rust crate decodes the others without a system library)"),
+    ))
 }
 
-/// The decoding loop of [`decode_video`]: every access unit in order, the kept frames sent to
-/// `frames`; returns the kept frames that gave none, with why.
-fn decode_units(
+/// A video channel's access units as [`decode_video`] decodes them.
+struct VideoStream<'a> {
     schema: ImageSchema,
-    units: &[(u64, &[u8])],
+    units: &'a [(u64, &'a [u8])],
     every: usize,
-    frames: std::sync::mpsc::SyncSender<KeptLuma>,
-    progress: &indicatif::ProgressBar,
-    bad: &dyn Fn(usize, String) -> Error,
-) -> Result<Vec<(usize, FrameError)>> {
-    use crate::input::video::{grey_of_luma, DecodeError, Decoded, H264Decoder};
-    let mut d = H264Decoder::new().map_err(|e| bad(0, e))?;
-    let (mut lost, mut errors): (Option<usize>, Vec<(usize, FrameError)>) = (None, Vec::new());
-    for (i, &(_, data)) in units.iter().enumerate() {
-        progress.inc(1);
-        let start = std::time::Instant::now();
-        let out = match schema.access_unit(data).expect("a video schema") {
-            Ok(au) => d.decode(&au.data).map(|f| (f, au.header_time)),
-            Err(reason) => Err(DecodeError::Bad(reason)),
-        };
-        let keep = i % every == 0;
-        let error = match out {
-            Ok((Decoded::Frame(luma), header)) => {
-                lost = None;
-                if keep && frames.send((i / every, header, grey_of_luma(luma), start.elapsed())).is_err() {
-                    break;
+    max_pixels: u64,
+    /// Stop at the first bad access unit of a kept frame (it is the run's error).
+    stop_at_bad: bool,
+}
+
+impl VideoStream<'_> {
+    /// Every access unit in order, the kept frames sent to `frames`; returns the kept frames
+    /// that gave none, with why.
+    fn decode(
+        &self,
+        frames: std::sync::mpsc::SyncSender<KeptLuma>,
+        progress: &indicatif::ProgressBar,
+        bad: &dyn Fn(usize, String) -> Error,
+    ) -> Result<Vec<(usize, FrameError)>> {
+        use crate::input::video::{grey_of_luma, DecodeError, Decoded, H264Decoder};
+        let mut d = H264Decoder::new().map_err(|e| bad(0, e))?;
+        // The access unit the decoder last failed on, and why, until it decodes again.
+        let mut lost: Option<(usize, String)> = None;
+        let mut errors: Vec<(usize, FrameError)> = Vec::new();
+        for (i, &(_, data)) in self.units.iter().enumerate() {
+            progress.inc(1);
+            let start = std::time::Instant::now();
+            let out = match self.schema.access_unit(data).expect("a video schema") {
+                Ok(au) => d.decode(&au.data).map(|f| (f, au.header_time)),
+                Err(reason) => Err(DecodeError::Bad(reason)),
+            };
+            let keep = i.is_multiple_of(self.every);
+            let error = match out {
+                Ok((Decoded::Frame(luma), header)) => {
+                    if let Some(e) =
+                        crate::input::image::over_budget(luma.width as u64, luma.height as u64, self.max_pixels)
+                    {
+                        return Err(bad(i, e));
+                    }
+                    lost = None;
+                    if keep && frames.send((i / self.every, header, grey_of_luma(luma), start.elapsed())).is_err() {
+                        break;
+                    }
+                    continue;
                 }
-                continue;
+                Ok((Decoded::NoPicture, _)) => FrameError::NoPicture,
+                Ok((Decoded::BeforeKeyframe, _)) => match &lost {
+                    Some((at, why)) => FrameError::Decode(format!(
+                        "lost: the stream decodes again from the keyframe after access unit {at}, which could not be \
+                         decoded ({why})"
+                    )),
+                    None => FrameError::BeforeKeyframe,
+                },
+                Err(DecodeError::Unsupported(reason)) => return Err(bad(i, reason)),
+                Err(DecodeError::Bad(reason)) => {
+                    // Start again at the next keyframe.
+                    d = H264Decoder::new().map_err(|e| bad(i, e))?;
+                    lost = Some((i, reason.clone()));
+                    if !keep {
+                        continue;
+                    }
+                    if self.stop_at_bad {
+                        errors.push((i / self.every, FrameError::Decode(reason)));
+                        break;
+                    }
+                    FrameError::Decode(reason)
+                }
+            };
+            if keep {
+                errors.push((i / self.every, error));
             }
-            Ok((Decoded::BeforeKeyframe, _)) => match lost {
-                Some(at) => FrameError::Decode(format!(
-                    "lost: the stream decodes again from the keyframe after frame {at}, which could not be decoded"
-                )),
-                None => FrameError::BeforeKeyframe,
-            },
-            Err(DecodeError::Unsupported(reason)) => return Err(bad(i, reason)),
-            Err(DecodeError::Bad(reason)) => {
-                // Start again at the next keyframe.
-                d = H264Decoder::new().map_err(|e| bad(i, e))?;
-                lost = Some(i);
-                FrameError::Decode(reason)
-            }
-        };
-        if keep {
-            errors.push((i / every, error));
         }
+        Ok(errors)
     }
-    Ok(errors)
 }
 
 /// Why a frame gave no [`Frame`].
@@ -508,14 +548,17 @@ enum FrameError {
     Crop(String),
     /// A video frame before the stream's first keyframe: skipped, and reported.
     BeforeKeyframe,
+    /// A video message without a picture (parameter sets on their own): skipped, and reported.
+    NoPicture,
 }
 
 /// Why a frame is not kept, once a source crop that does not fit has been reported.
 enum Unkept {
     /// It could not be decoded (`skip_bad_frames` may drop it).
     Bad(String),
-    /// A video frame before the stream's first keyframe: always skipped, and reported.
-    BeforeKeyframe,
+    /// A video frame before the stream's first keyframe, or a message without a picture:
+    /// always skipped, and reported (the reason).
+    BeforeKeyframe(String),
 }
 
 /// The reason [`SkippedFrame`] gives for a frame before the first keyframe.
@@ -552,7 +595,10 @@ fn crop_fits(
         .map(|r| {
             r.map_err(|e| match e {
                 FrameError::Decode(reason) | FrameError::Crop(reason) => Unkept::Bad(reason),
-                FrameError::BeforeKeyframe => Unkept::BeforeKeyframe,
+                FrameError::BeforeKeyframe => Unkept::BeforeKeyframe(BEFORE_KEYFRAME.into()),
+                FrameError::NoPicture => {
+                    Unkept::BeforeKeyframe("a video message without a picture (parameter sets only)".into())
+                }
             })
         })
         .collect())
@@ -564,8 +610,6 @@ struct Decoded {
     /// For each frame, its index among the channel's frames after `--every`.
     recorded_index: Vec<usize>,
     skipped: Vec<SkippedFrame>,
-    /// How many of `skipped` are video frames before the first keyframe (the first ones).
-    before_keyframe: usize,
 }
 
 /// Keep the frames that decoded; a frame that did not is dropped with `skip_bad_frames`, else
@@ -581,7 +625,6 @@ fn keep_decoded(
         frames: Vec::with_capacity(images.len()),
         recorded_index: Vec::with_capacity(images.len()),
         skipped: Vec::new(),
-        before_keyframe: 0,
     };
     for (index, (r, &(log_time, _))) in results.into_iter().zip(images).enumerate() {
         match r {
@@ -589,12 +632,11 @@ fn keep_decoded(
                 decoded.frames.push(d);
                 decoded.recorded_index.push(index);
             }
-            Err(Unkept::BeforeKeyframe) => {
-                decoded.before_keyframe += 1;
-                decoded.skipped.push(SkippedFrame { index, log_time, reason: BEFORE_KEYFRAME.into() })
+            Err(Unkept::BeforeKeyframe(reason)) => {
+                decoded.skipped.push(SkippedFrame { index, log_time, reason, not_bad: true })
             }
             Err(Unkept::Bad(reason)) if skip_bad_frames => {
-                decoded.skipped.push(SkippedFrame { index, log_time, reason })
+                decoded.skipped.push(SkippedFrame { index, log_time, reason, not_bad: false })
             }
             Err(Unkept::Bad(reason)) => {
                 return Err(Error::BadFrame {
@@ -613,38 +655,39 @@ fn keep_decoded(
     Ok(decoded)
 }
 
-/// The warning for the frames `--skip-bad-frames` dropped (none when none were).
+/// The warning for the frames skipped (none when none were): video frames before the first
+/// keyframe, video messages without a picture, and the bad frames `--skip-bad-frames` dropped.
 fn skipped_note(path: &Path, skipped: &[SkippedFrame], frames: usize) -> Option<String> {
-    let lead = skipped.iter().take_while(|s| s.before_keyframe()).count();
-    let keyframe = (lead > 0).then(|| {
-        format!(
-            "{}: skipped the first {lead} of {frames} frames, {BEFORE_KEYFRAME} (log times {} to {} ns)",
-            crate::display::display_path(path),
+    let at = crate::display::display_path(path);
+    let lead = skipped.iter().take_while(|s| s.reason == BEFORE_KEYFRAME).count();
+    let mut notes = Vec::new();
+    if lead > 0 {
+        notes.push(format!(
+            "{at}: skipped the first {lead} of {frames} frames, {BEFORE_KEYFRAME} (log times {} to {} ns)",
             skipped[0].log_time,
             skipped[lead - 1].log_time
-        )
-    });
-    let skipped = &skipped[lead..];
-    if skipped.is_empty() {
-        return keyframe;
+        ));
     }
-    let first: Vec<String> = skipped
-        .iter()
-        .take(3)
-        .map(|s| format!("frame {} at log time {} ns: {}", s.index, s.log_time, s.reason))
-        .collect();
-    let bad = format!(
-        "{}: skipped {} of {} frames that could not be decoded ({}), e.g. {}",
-        crate::display::display_path(path),
-        skipped.len(),
-        frames,
-        crate::msg![crate::setting::Setting::SkipBadFrames].worded(),
-        first.join("; ")
-    );
-    Some(match keyframe {
-        Some(k) => format!("{k}; {bad}"),
-        None => bad,
-    })
+    let pictureless = skipped[lead..].iter().filter(|s| s.not_bad).count();
+    if pictureless > 0 {
+        notes.push(format!("{at}: skipped {pictureless} video messages without a picture (parameter sets only)"));
+    }
+    let bad: Vec<&SkippedFrame> = skipped[lead..].iter().filter(|s| !s.not_bad).collect();
+    if !bad.is_empty() {
+        let first: Vec<String> = bad
+            .iter()
+            .take(3)
+            .map(|s| format!("frame {} at log time {} ns: {}", s.index, s.log_time, s.reason))
+            .collect();
+        notes.push(format!(
+            "{at}: skipped {} of {} frames that could not be decoded ({}), e.g. {}",
+            bad.len(),
+            frames,
+            crate::msg![crate::setting::Setting::SkipBadFrames].worded(),
+            first.join("; ")
+        ));
+    }
+    (!notes.is_empty()).then(|| notes.join("; "))
 }
 
 /// The recorded frame size (width, height): at least one frame decoded, all of one size.

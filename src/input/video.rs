@@ -226,6 +226,9 @@ pub enum Decoded {
     Frame(GreyImage),
     /// Before the stream's first keyframe: nothing to decode it from.
     BeforeKeyframe,
+    /// A message without a picture (parameter sets or SEI on their own): handed to the decoder,
+    /// no frame.
+    NoPicture,
 }
 
 /// Why [`H264Decoder::decode`] gave no frame.
@@ -251,6 +254,9 @@ impl std::fmt::Display for DecodeError {
 pub struct H264Decoder {
     decoder: openh264::decoder::Decoder,
     started: bool,
+    /// Parameter sets seen in messages of their own before the first keyframe.
+    sps: bool,
+    pps: bool,
     size: Option<(usize, usize)>,
 }
 
@@ -258,7 +264,7 @@ impl H264Decoder {
     /// A decoder at the start of a stream.
     pub fn new() -> Result<H264Decoder, String> {
         let decoder = openh264::decoder::Decoder::new().map_err(|e| format!("the H.264 decoder did not start: {e}"))?;
-        Ok(H264Decoder { decoder, started: false, size: None })
+        Ok(H264Decoder { decoder, started: false, sps: false, pps: false, size: None })
     }
 
     /// The next access unit. Refused: an access unit with B slices (presented out of order),
@@ -274,17 +280,23 @@ impl H264Decoder {
                     .into(),
             ));
         }
+        if !unit.slice {
+            // Parameter sets (or SEI) on their own: the decoder keeps them for what follows.
+            self.decoder.decode(access_unit).map_err(|e| DecodeError::Bad(format!("H.264 bitstream error: {e}")))?;
+            self.sps |= unit.sps;
+            self.pps |= unit.pps;
+            return Ok(Decoded::NoPicture);
+        }
         if !self.started {
             if !unit.keyframe {
                 return Ok(Decoded::BeforeKeyframe);
             }
-            if !(unit.sps && unit.pps) {
-                return Err(DecodeError::Bad("the first keyframe carries no parameter sets (SPS and PPS)".into()));
+            if !((unit.sps || self.sps) && (unit.pps || self.pps)) {
+                return Err(DecodeError::Bad(
+                    "the first keyframe has no parameter sets (SPS and PPS) before it".into(),
+                ));
             }
             self.started = true;
-        }
-        if !unit.slice {
-            return Err(DecodeError::Bad("an access unit without a picture (no slice)".into()));
         }
         let picture =
             self.decoder.decode(access_unit).map_err(|e| DecodeError::Bad(format!("H.264 bitstream error: {e}")))?;
@@ -322,7 +334,7 @@ pub fn first_frame(schema: crate::input::image::ImageSchema, data: &[u8]) -> Res
     }
     match H264Decoder::new()?.decode(&au.data).map_err(|e| e.to_string())? {
         Decoded::Frame(f) => Ok((f.width, f.height, "h264".into())),
-        Decoded::BeforeKeyframe => {
+        Decoded::BeforeKeyframe | Decoded::NoPicture => {
             Err("h264, the first access unit is no keyframe (semseq run skips the frames before the first one)".into())
         }
     }

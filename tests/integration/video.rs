@@ -54,6 +54,7 @@ fn decode_all(units: &[(u64, Option<u64>, String, Vec<u8>)]) -> (Vec<GreyImage>,
         match d.decode(data).unwrap_or_else(|e| panic!("access unit {k}: {e}")) {
             Decoded::Frame(f) => frames.push(f),
             Decoded::BeforeKeyframe => before += 1,
+            Decoded::NoPicture => panic!("access unit {k}: libx264 writes a picture in every one"),
         }
     }
     (frames, before)
@@ -134,6 +135,20 @@ fn b_frames_and_a_keyframe_without_parameter_sets_are_refused() {
     }
     let err = H264Decoder::new().unwrap().decode(&stripped).unwrap_err();
     assert!(matches!(&err, DecodeError::Bad(r) if r.contains("parameter sets")), "{err}");
+    // The parameter sets in a message of their own before the keyframe: no picture, then the
+    // keyframe decodes to the frame the whole access unit gives.
+    let mut sets = Vec::new();
+    for nal in semseq::input::video::nal_units(first) {
+        if matches!(nal[0] & 0x1f, 7 | 8) {
+            sets.extend_from_slice(&[0, 0, 0, 1]);
+            sets.extend_from_slice(nal);
+        }
+    }
+    let mut d = H264Decoder::new().unwrap();
+    assert_eq!(d.decode(&sets).unwrap(), Decoded::NoPicture);
+    let Decoded::Frame(split) = d.decode(&stripped).unwrap() else { panic!("no frame") };
+    let Decoded::Frame(whole) = H264Decoder::new().unwrap().decode(first).unwrap() else { panic!("no frame") };
+    assert_eq!(split, whole);
 }
 
 fn units_of(path: &Path) -> Vec<Vec<u8>> {
@@ -247,5 +262,64 @@ fn bad_streams_at_the_command_line() {
     assert_eq!(code, Some(0), "{err}");
     // Frames 40..60 are lost (the next keyframe is frame 60).
     assert!(out.contains("reference: 91 frames (/camera/video); 20 bad frames skipped"), "{out}\n{err}");
-    assert!(err.contains("lost: the stream decodes again from the keyframe after frame 40"), "{err}");
+    assert!(err.contains("lost: the stream decodes again from the keyframe after access unit 40"), "{err}");
+    // With --every 2 a bad access unit between two kept frames (41) still costs the kept frames
+    // up to the next keyframe (42..=58: 9 of the 56), each naming it.
+    let corrupt = work.join("corrupt41.mcap");
+    with_truncated_unit(&full, 41, &corrupt);
+    let (code, out, err, _) = run_on(&corrupt, &query, &work.join("out-every"), &["--skip-bad-frames", "--every", "2"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains("reference: 47 frames (/camera/video); 9 bad frames skipped"), "{out}\n{err}");
+    assert!(
+        err.contains(
+            "frame 21 at log time 5200000000 ns: lost: the stream decodes again from the keyframe after access unit 41"
+        ),
+        "{err}"
+    );
+    let (code, _, err, wrote) = run_on(&corrupt, &query, &work.join("out-every-stop"), &["--every", "2"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("frame 21 on \"/camera/video\"") && err.contains("access unit 41"), "{err}");
+    assert!(!wrote);
+}
+
+/// A stream whose resolution changes at a keyframe (160x120, then 80x60 from frame 30): refused
+/// with exit 2, even with --skip-bad-frames.
+#[test]
+fn a_resolution_change_is_refused() {
+    let Some((dir, _)) = corridor_frames() else { return };
+    let Some((big, _)) = stream("video-size-big", &dir, &[]) else { return };
+    let Some((small, _)) = stream("video-size-small", &dir, &["--size", "80x60"]) else { return };
+    let Some((query, _)) = stream("video-size-query", &dir, &[]) else { return };
+    let mut msgs = crate::common::repack::messages(&std::fs::read(&big).unwrap());
+    let tail = crate::common::repack::messages(&std::fs::read(&small).unwrap());
+    msgs.truncate(30);
+    msgs.extend(tail.into_iter().skip(30));
+    let work = temp_dir("video-size");
+    let mixed = work.join("mixed.mcap");
+    let file = std::io::BufWriter::new(std::fs::File::create(&mixed).unwrap());
+    crate::common::repack::write(&msgs, file, mcap::WriteOptions::new(), |m| m.log_time);
+    let (code, _, err, wrote) = run_on(&mixed, &query, &work.join("out"), &["--skip-bad-frames"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("frame 30 on") && err.contains("resolution changes from 160x120 to 80x60"), "{err}");
+    assert!(!wrote);
+}
+
+/// The JSON form of the schema (`tools/write_video.py --json`, `data` base64) reads as the
+/// protobuf form: the same traversal, frame for frame.
+#[test]
+fn the_json_form_reads_as_the_protobuf_form() {
+    let Some((dir, files)) = corridor_frames() else { return };
+    let Some((proto, _)) = stream("video-proto", &dir, &[]) else { return };
+    let Some((json, _)) = stream("video-json", &dir, &["--json"]) else { return };
+    let read = |p: &Path| {
+        let opts = semseq::input::ReadOptions::default();
+        let pre = semseq::params::Params::preset(semseq::params::Preset::Paper).preprocess;
+        semseq::input::read_traversal(p, &opts, &pre).unwrap()
+    };
+    let (a, b) = (read(&proto), read(&json));
+    assert_eq!(a.log_times.len(), files.len());
+    assert_eq!((a.log_times.clone(), a.header_times.clone()), (b.log_times.clone(), b.header_times.clone()));
+    assert_eq!(a.header_times[3], Some(1_300_000_000));
+    assert_eq!(a.source_size, (160, 120));
+    assert!(a.images == b.images && a.normalised == b.normalised);
 }
