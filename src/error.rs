@@ -340,6 +340,15 @@ pub enum Error {
         /// What is wrong, in words.
         reason: String,
     },
+    /// The video file of an import cannot be used (not an MP4, no H.264 track, B-frames, a
+    /// damaged sample).
+    #[error("{path}: {reason}", path = display_path(.path))]
+    VideoFile {
+        /// The video file.
+        path: PathBuf,
+        /// What is wrong, in words.
+        reason: String,
+    },
     /// A CSV of an import (log times, scene attributes) cannot be used.
     #[error("{}", self.render(&Setting::field_words))]
     ImportCsv {

@@ -9,7 +9,7 @@ its parameter sets (SPS and PPS).
 
     write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265] [--gop 30] [--bframes 0]
                    [--first K] [--topic /camera/video] [--rate 10] [--crf 23] [--luma OUT.bin]
-                   [--json] [--size WxH]
+                   [--json] [--size WxH] [--mp4 OUT.mp4]
 
 `--first K` drops the access units before frame K (a stream that starts between keyframes);
 `--bframes N` lets the encoder use N consecutive B-frames (out-of-order presentation).
@@ -17,6 +17,10 @@ its parameter sets (SPS and PPS).
 protobuf. `--luma OUT.bin` also decodes the written stream with FFmpeg (one thread) and writes the luma
 planes of its frames, one after the other (width x height bytes each, in presentation order):
 the reference decoder's output, which every conforming H.264 decoder reproduces bit for bit.
+`--mp4 OUT.mp4` encodes into an MP4 file with FFmpeg's muxer instead, and the MCAP holds
+the same stream as FFmpeg demuxes it from that file through its `h264_mp4toannexb` filter:
+the pair `semseq import OUT.mp4 --start 1` is checked against. Its log times are the MP4's
+presentation times from 1 s.
 """
 
 import argparse
@@ -27,6 +31,7 @@ import pathlib
 import sys
 
 import av
+from av.bitstream import BitStreamFilterContext
 from PIL import Image
 from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
 from mcap.writer import Writer as JsonWriter
@@ -35,10 +40,9 @@ from mcap_protobuf.writer import Writer
 CODECS = {"h264": "libx264", "h265": "libx265"}
 
 
-def encode(frames, codec, gop, bframes, rate, crf):
-    """The access units (bytes, presentation index, keyframe) of `frames` (PIL images of one size)."""
-    ctx = av.CodecContext.create(CODECS[codec], "w")
-    ctx.width, ctx.height = frames[0].size
+def configure(ctx, size, codec, gop, bframes, rate, crf):
+    """The encoder settings of every stream this tool writes."""
+    ctx.width, ctx.height = size
     ctx.pix_fmt = "yuv420p"
     ctx.framerate = fractions.Fraction(rate, 1)
     ctx.time_base = fractions.Fraction(1, rate)
@@ -52,12 +56,43 @@ def encode(frames, codec, gop, bframes, rate, crf):
             "crf": str(crf),
             "x265-params": f"bframes={bframes}:keyint={gop}:min-keyint={gop}:scenecut=0:log-level=error",
         }
+
+
+def encode(frames, codec, gop, bframes, rate, crf):
+    """The access units (bytes, presentation index, keyframe) of `frames` (PIL images of one size)."""
+    ctx = av.CodecContext.create(CODECS[codec], "w")
+    configure(ctx, frames[0].size, codec, gop, bframes, rate, crf)
     units = []
     for i, img in enumerate(frames):
         frame = av.VideoFrame.from_image(img.convert("RGB"))
         frame.pts = i
         units.extend((bytes(p), p.pts, p.is_keyframe) for p in ctx.encode(frame))
     units.extend((bytes(p), p.pts, p.is_keyframe) for p in ctx.encode(None))
+    return units
+
+
+def encode_mp4(frames, path, codec, gop, bframes, rate, crf):
+    """Encode `frames` with libx264 (libx265) into the MP4 file `path` (FFmpeg's muxer: avcC
+    parameter sets, length-prefixed samples), then read it back: the access units (bytes,
+    presentation time in ns from 0, keyframe) in Annex B, as FFmpeg's h264_mp4toannexb
+    (hevc_mp4toannexb) filter gives them."""
+    with av.open(str(path), "w", format="mp4") as out:
+        stream = out.add_stream(CODECS[codec], rate=rate)
+        configure(stream.codec_context, frames[0].size, codec, gop, bframes, rate, crf)
+        for i, img in enumerate(frames):
+            frame = av.VideoFrame.from_image(img.convert("RGB"))
+            frame.pts = i
+            out.mux(stream.encode(frame))
+        out.mux(stream.encode(None))
+    units = []
+    with av.open(str(path)) as inp:
+        stream = inp.streams.video[0]
+        bsf = BitStreamFilterContext({"h264": "h264_mp4toannexb", "h265": "hevc_mp4toannexb"}[codec], stream)
+        packets = [p for p in inp.demux(stream) if p.size]
+        for p in [q for p in packets for q in bsf.filter(p)] + list(bsf.filter(None)):
+            ns = p.pts * stream.time_base * 1_000_000_000
+            assert ns.denominator == 1, "presentation time not a whole number of ns"
+            units.append((bytes(p), int(ns), p.is_keyframe))
     return units
 
 
@@ -124,6 +159,7 @@ def main():
     ap.add_argument("--luma", type=pathlib.Path)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--size", help="resize the frames to WxH first (even numbers)")
+    ap.add_argument("--mp4", type=pathlib.Path, help="encode into this MP4 and take the MCAP's stream from it")
     a = ap.parse_args()
     paths = sorted(p for p in a.images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
     if not paths:
@@ -132,14 +168,21 @@ def main():
     if a.size:
         w, h = (int(v) for v in a.size.split("x"))
         frames = [f.convert("RGB").resize((w, h)) for f in frames]
-    units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf)
     step = 1_000_000_000 // a.rate
-    # Decode order is the order of the messages; the log time is the decode slot, the header
-    # stamp the presentation time (they differ only with B-frames).
-    timed = [
-        (1_000_000_000 + k * step, divmod(1_000_000_000 + pts * step, 1_000_000_000), data)
-        for k, (data, pts, _) in enumerate(units[a.first :], start=a.first)
-    ]
+    if a.mp4:
+        units = encode_mp4(frames, a.mp4, a.codec, a.gop, a.bframes, a.rate, a.crf)
+        # Log time and header stamp: the MP4's presentation time, from 1 s.
+        timed = [
+            (1_000_000_000 + ns, divmod(1_000_000_000 + ns, 1_000_000_000), data) for data, ns, _ in units[a.first :]
+        ]
+    else:
+        units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf)
+        # Decode order is the order of the messages; the log time is the decode slot, the header
+        # stamp the presentation time (they differ only with B-frames).
+        timed = [
+            (1_000_000_000 + k * step, divmod(1_000_000_000 + pts * step, 1_000_000_000), data)
+            for k, (data, pts, _) in enumerate(units[a.first :], start=a.first)
+        ]
     with open(a.out, "wb") as f:
         if a.json:
             write_json(f, a.topic, a.codec, timed)

@@ -123,6 +123,9 @@ pub struct ImageInfo {
     pub first_frame: Option<FrameInfo>,
     /// Why the first frame does not decode (then `semseq run` cannot read this channel either).
     pub first_frame_error: Option<String>,
+    /// A video channel of H.264: how many access units hold an IDR slice (where decoding can
+    /// start), from their NAL unit headers.
+    pub keyframes: Option<u64>,
 }
 
 /// The first frame of an image channel, decoded.
@@ -259,7 +262,41 @@ pub fn describe(path: &Path) -> Result<RecordingInfo> {
 pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
     let mut info = RecordingInfo::from_survey(survey::survey_recording(rec)?);
     info.container = rec.container().map(str::to_string);
+    count_keyframes(rec, &mut info)?;
     Ok(info)
+}
+
+/// [`ImageInfo::keyframes`] of the H.264 video channels: every access unit's NAL headers read
+/// (nothing decoded).
+fn count_keyframes(rec: &Recording, info: &mut RecordingInfo) -> Result<()> {
+    use crate::input::video::{inspect_h264, Codec};
+    let mut videos: BTreeMap<u16, (usize, ImageSchema)> = BTreeMap::new();
+    for (k, img) in info.images.iter().enumerate() {
+        let h264 = img.first_frame.as_ref().and_then(|f| f.encoding.as_deref()) == Some(Codec::H264.name());
+        let ch = info.channels.iter().find(|c| c.topic == img.topic && c.schema.as_deref() == Some(&img.schema));
+        let kind = ch.and_then(|c| {
+            ImageSchema::detect(c.schema.as_deref()?, c.schema_encoding.as_deref()?, &c.message_encoding)
+        });
+        if let (true, Some(c), Some(kind)) = (h264, ch, kind.filter(|k| k.is_video())) {
+            videos.insert(c.id, (k, kind));
+        }
+    }
+    if videos.is_empty() {
+        return Ok(());
+    }
+    let mut counts = vec![0u64; info.images.len()];
+    rec.for_each_message(|m| {
+        if let Some(&(k, kind)) = videos.get(&m.channel.id) {
+            let unit = kind.access_unit(&m.data).and_then(|u| u.ok());
+            if unit.is_some_and(|u| Codec::parse(&u.format) == Some(Codec::H264) && inspect_h264(&u.data).keyframe) {
+                counts[k] += 1;
+            }
+        }
+    })?;
+    for (k, _) in videos.values() {
+        info.images[*k].keyframes = Some(counts[*k]);
+    }
+    Ok(())
 }
 
 impl From<SummaryFacts> for SummaryInfo {
@@ -345,6 +382,7 @@ fn image_info(ch: &ChannelRecord, name: &str, kind: ImageSchema, frames: u64, fi
         frames,
         first_frame,
         first_frame_error,
+        keyframes: None,
     }
 }
 
@@ -631,7 +669,12 @@ impl RecordingInfo {
                     None => "no frames".to_string(),
                 },
             };
-            writeln!(f, "  {:<tw$}  {} frames, {} ({}), {first}", i.topic, i.frames, i.schema, i.message_encoding)?;
+            let keyframes = i.keyframes.map_or(String::new(), |n| format!(" ({n} keyframes)"));
+            writeln!(
+                f,
+                "  {:<tw$}  {} frames{keyframes}, {} ({}), {first}",
+                i.topic, i.frames, i.schema, i.message_encoding
+            )?;
         }
         Ok(())
     }

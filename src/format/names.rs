@@ -35,6 +35,11 @@ pub const IMPORT_METADATA: &str = "semseq.import";
 /// Image-channel metadata key holding the crop `semseq import --crop` recorded (`x0,y0,x1,y1`,
 /// inclusive source pixels), which `semseq run` applies to each decoded frame before the resize.
 pub const CROP_METADATA: &str = "semseq.crop";
+/// Image-channel metadata key holding the `--every N` of `semseq import VIDEO.mp4` (a decimal
+/// N >= 1): a video's access units cannot be dropped without re-encoding (inter frames depend on
+/// earlier ones), so all are stored and `semseq run` keeps every N-th decoded frame (on top of
+/// its own `--every M`: every (N x M)-th).
+pub const EVERY_METADATA: &str = "semseq.every";
 
 /// Keys of the run metadata record that semseq reads back.
 pub mod run_keys {

@@ -217,6 +217,8 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     }
     let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
     let source_crop = source_crop(path, &channels[&image_id], opts.source_crop)?;
+    // `semseq import VIDEO.mp4 --every N` stores every access unit and records N.
+    let every = opts.every.max(1) * recorded_every(path, &channels[&image_id])?;
     let attr_channel = needed_attribute_channel(path, &channels, opts)?;
     let mut ids = vec![image_id];
     ids.extend(attr_channel.as_ref().map(|c| c.id));
@@ -229,7 +231,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         .iter()
         .filter(|m| m.channel == image_id)
         .map(|m| (m.log_time, m.data.as_slice()))
-        .step_by(opts.every.max(1))
+        .step_by(every)
         .collect();
     if images.is_empty() {
         return Err(Error::NoFrames { path: path.to_path_buf(), topic: image_topic });
@@ -243,7 +245,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     let results = if schema.is_video() {
         let units: Vec<(u64, &[u8])> =
             messages.iter().filter(|m| m.channel == image_id).map(|m| (m.log_time, m.data.as_slice())).collect();
-        decode_video(path, &image_topic, schema, &units, opts, source_crop, pre)?
+        decode_video(path, &image_topic, schema, &units, (opts, every), source_crop, pre)?
     } else {
         decode_in_parallel(path, schema, &images, opts, source_crop, pre)
     };
@@ -278,7 +280,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
         preprocess_time,
         recorded_index: kept.recorded_index,
         skipped,
-        every: opts.every.max(1),
+        every,
         max_frame_pixels: opts.max_frame_pixels,
         source_crop,
     })
@@ -397,11 +399,10 @@ fn decode_video(
     topic: &str,
     schema: ImageSchema,
     units: &[(u64, &[u8])],
-    opts: &ReadOptions,
+    (opts, every): (&ReadOptions, usize),
     source_crop: Option<[usize; 4]>,
     pre: &PreprocessParams,
 ) -> Result<Vec<std::result::Result<Frame, FrameError>>> {
-    let every = opts.every.max(1);
     // An error about access unit i: frame i / every when --every keeps it, else named by its
     // place among the messages.
     let bad = |i: usize, reason: String| Error::BadFrame {
@@ -412,7 +413,7 @@ fn decode_video(
         reason: if i.is_multiple_of(every) {
             reason
         } else {
-            format!("access unit {i} (between the frames --every {every} keeps): {reason}")
+            format!("access unit {i} (between kept frames: 1 in {every} is kept): {reason}")
         },
     };
     check_codec(schema, units, &bad)?;
@@ -745,6 +746,21 @@ impl Kept {
         self.recorded_index.truncate(keep);
         self.processed.truncate(keep);
     }
+}
+
+/// The `--every N` that `semseq import VIDEO.mp4` recorded on the image channel
+/// ([`crate::format::EVERY_METADATA`]), 1 when there is none; an error naming the channel when it
+/// is not a whole number of at least 1.
+fn recorded_every(path: &Path, channel: &mcap::Channel) -> Result<usize> {
+    let Some(text) = channel.metadata.get(crate::format::EVERY_METADATA) else { return Ok(1) };
+    text.trim().parse::<usize>().ok().filter(|&n| n >= 1).ok_or_else(|| Error::Damaged {
+        path: path.to_path_buf(),
+        reason: format!(
+            "channel {}: metadata {} = {text:?} is not a whole number of at least 1",
+            channel.topic,
+            crate::format::EVERY_METADATA
+        ),
+    })
 }
 
 /// Pair the attribute vectors of `ch` with the kept frames; in a cut-off file, the last frames

@@ -28,6 +28,9 @@ pub enum ImageEncoding {
     RawProtobuf,
     /// `foxglove.RawImage` mono8, JSON.
     RawJson,
+    /// `foxglove.CompressedVideo`, protobuf: one access unit per message (`semseq import
+    /// VIDEO.mp4`).
+    VideoProtobuf,
 }
 
 /// A new MCAP file at `path` as semseq writes recordings: its library string, zstd chunks
@@ -82,6 +85,7 @@ impl TraversalWriter {
         let (schema, msg_enc) = match encoding {
             ImageEncoding::CompressedProtobuf => (foxglove::messages::CompressedImage::get_schema(), "protobuf"),
             ImageEncoding::RawProtobuf => (foxglove::messages::RawImage::get_schema(), "protobuf"),
+            ImageEncoding::VideoProtobuf => (foxglove::messages::CompressedVideo::get_schema(), "protobuf"),
             ImageEncoding::CompressedJson | ImageEncoding::RawJson => (None, "json"),
         };
         let sid = match (schema, encoding) {
@@ -188,6 +192,24 @@ impl TraversalWriter {
             _ => return Err(Error::InvalidParameter("compressed_image on a raw-image writer".into())),
         };
         self.put(self.image_channel, t, &data)
+    }
+
+    /// One access unit of a video (`format` `h264`: Annex B, parameter sets with each keyframe,
+    /// as Foxglove documents `foxglove.CompressedVideo`) at log time `t` (ns), its `timestamp`
+    /// `t` too. Only for [`ImageEncoding::VideoProtobuf`].
+    pub fn compressed_video(&mut self, t: u64, access_unit: &[u8], format: &str) -> Result<()> {
+        if self.encoding != ImageEncoding::VideoProtobuf {
+            return Err(Error::InvalidParameter("compressed_video on an image writer".into()));
+        }
+        let m = foxglove::messages::CompressedVideo {
+            timestamp: Some(foxglove_time(t)),
+            frame_id: "camera".into(),
+            data: access_unit.to_vec().into(),
+            format: format.into(),
+        };
+        let mut buf = Vec::new();
+        m.encode(&mut buf).expect("encoding into a Vec cannot fail");
+        self.put(self.image_channel, t, &buf)
     }
 
     /// A raw 8-bit grey image (`mono8`) at log time `t`. Only for the raw encodings.

@@ -42,6 +42,7 @@ fn write(path: &Path, enc: ImageEncoding, fr: &[Vec<u8>], attrs: bool) {
         match enc {
             ImageEncoding::CompressedProtobuf | ImageEncoding::CompressedJson => w.compressed_image(t, &png(px), "png"),
             ImageEncoding::RawProtobuf | ImageEncoding::RawJson => w.raw_mono8(t, 48, 24, px),
+            ImageEncoding::VideoProtobuf => panic!("frames of a video are not encoded one by one here"),
         }
         .unwrap();
         if attrs {

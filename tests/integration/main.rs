@@ -40,3 +40,4 @@ mod source_crop;
 mod streaming;
 mod valid_inputs;
 mod video;
+mod video_import;

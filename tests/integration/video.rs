@@ -13,7 +13,7 @@ use crate::common::{arg, python_with, shared, temp_dir};
 
 /// The stream `tools/write_video.py` writes of `frames` with `extra` arguments, and FFmpeg's
 /// luma planes of it; `None` (skipped) without the shared data or PyAV outside CI.
-fn stream(name: &str, frames: &Path, extra: &[&str]) -> Option<(PathBuf, Vec<u8>)> {
+pub(crate) fn stream(name: &str, frames: &Path, extra: &[&str]) -> Option<(PathBuf, Vec<u8>)> {
     let mut python = python_with("av, mcap_protobuf, foxglove_schemas_protobuf, PIL")?;
     let dir = temp_dir(name);
     let (out, luma) = (dir.join("video.mcap"), dir.join("luma.bin"));
@@ -29,14 +29,14 @@ fn stream(name: &str, frames: &Path, extra: &[&str]) -> Option<(PathBuf, Vec<u8>
     Some((out, planes))
 }
 
-/// The stream's messages in log-time order: (log time, access unit's header time, format, data).
-fn units(path: &Path) -> Vec<(u64, Option<u64>, String, Vec<u8>)> {
+/// The video messages in log-time order: (log time, access unit's header time, format, data).
+pub(crate) fn units(path: &Path) -> Vec<(u64, Option<u64>, String, Vec<u8>)> {
     let bytes = std::fs::read(path).unwrap();
     let mut out: Vec<_> = mcap::MessageStream::new(&bytes)
         .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.schema.as_ref().unwrap().name == "foxglove.CompressedVideo")
         .map(|m| {
-            let m = m.unwrap();
-            assert_eq!(m.channel.schema.as_ref().unwrap().name, "foxglove.CompressedVideo");
             let au = compressed_video_protobuf(&m.data).unwrap();
             (m.log_time, au.header_time, au.format, au.data.into_owned())
         })
@@ -60,7 +60,7 @@ fn decode_all(units: &[(u64, Option<u64>, String, Vec<u8>)]) -> (Vec<GreyImage>,
     (frames, before)
 }
 
-fn corridor_frames() -> Option<(PathBuf, Vec<PathBuf>)> {
+pub(crate) fn corridor_frames() -> Option<(PathBuf, Vec<PathBuf>)> {
     let dir = shared("data/corridor/ref")?;
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
     files.sort();

@@ -13,7 +13,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use semseq::attributes::SourceKind;
 use semseq::command::eval::EvalConfig;
-use semseq::command::import::{ImportOptions, Timing, DEFAULT_TOPIC};
+use semseq::command::import::{ImportOptions, Timing, DEFAULT_TOPIC, DEFAULT_VIDEO_TOPIC};
 use semseq::command::request::DescriptorConfig;
 use semseq::command::run::RunConfig;
 use semseq::command::sweep::{RValue, SweepConfig};
@@ -146,8 +146,10 @@ impl MethodArg {
 #[derive(Debug, Args)]
 pub struct ImportArgs {
     /// The image folder (not searched recursively); files are taken in natural order
-    /// (Image2.jpg before Image10.jpg). Files that are not JPEG, PNG or WebP are skipped.
-    #[arg(value_name = "FOLDER")]
+    /// (Image2.jpg before Image10.jpg). Files that are not JPEG, PNG or WebP are skipped. Or an
+    /// MP4 file with H.264 video: its access units become foxglove.CompressedVideo messages,
+    /// copied (not re-encoded), logged at the MP4's own times from --start.
+    #[arg(value_name = "FOLDER|VIDEO.mp4")]
     pub folder: PathBuf,
     /// The recording to write (refused if it exists, unless --force).
     #[arg(short = 'o', long = "out", value_name = "OUT.mcap")]
@@ -157,22 +159,26 @@ pub struct ImportArgs {
     #[arg(long, value_name = "PATTERN")]
     pub glob: Option<String>,
     /// Frame rate of the folder in Hz: image k is logged at START + k / HZ (with --every the kept
-    /// frames are N / HZ apart). Default 1.
+    /// frames are N / HZ apart). Default 1. Not for a video (it has its own times).
     #[arg(long, value_name = "HZ", conflicts_with = "times")]
     pub rate: Option<f64>,
-    /// Log time of the first image, in seconds since the Unix epoch (decimal allowed). Default 0.
+    /// Log time of the first image (of a video: its first frame), in seconds since the Unix
+    /// epoch (decimal allowed). Default 0.
     #[arg(long, value_name = "SECONDS", value_parser = parse_seconds_arg, conflicts_with = "times")]
     pub start: Option<u64>,
     /// CSV of log times instead of --rate: one time in seconds per image (first column), in
-    /// natural file order, before --every; a header line is allowed.
+    /// natural file order (a video: per frame, in decoding order), before --every; a header line
+    /// is allowed.
     #[arg(long, value_name = "CSV")]
     pub times: Option<PathBuf>,
-    /// Keep every N-th image.
+    /// Keep every N-th image. A video keeps all its access units (inter frames depend on
+    /// earlier ones) and records N as channel metadata semseq.every: semseq run keeps every
+    /// N-th decoded frame.
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub every: usize,
-    /// Image topic.
-    #[arg(long, default_value = DEFAULT_TOPIC)]
-    pub topic: String,
+    /// Image topic. Default /camera/image/compressed, for a video /camera/video.
+    #[arg(long)]
+    pub topic: Option<String>,
     /// Scene attributes: one row of D numbers in [0, 1] per image (natural order, before
     /// --every), optionally a header line of D names; written as semseq.SceneAttributes.
     #[arg(long, value_name = "CSV")]
@@ -209,19 +215,25 @@ fn parse_seconds_arg(s: &str) -> std::result::Result<u64, String> {
 }
 
 impl ImportArgs {
-    /// The import request these arguments stand for (checked by [`semseq::command::import::import_folder`]).
+    /// The import request these arguments stand for (checked by [`semseq::command::import::import`]):
+    /// a file is a video, whose times are its own unless --rate (refused there) or --times.
     pub fn into_options(self) -> ImportOptions {
-        let timing = match self.times {
-            Some(p) => Timing::Times(p),
-            None => Timing::Rate { hz: self.rate.unwrap_or(1.0), start_ns: self.start.unwrap_or(0) },
+        let video = self.folder.is_file();
+        let start_ns = self.start.unwrap_or(0);
+        let timing = match (self.times, self.rate) {
+            (Some(p), _) => Timing::Times(p),
+            (None, Some(hz)) => Timing::Rate { hz, start_ns },
+            (None, None) if video => Timing::Stamps { start_ns },
+            (None, None) => Timing::Rate { hz: 1.0, start_ns },
         };
+        let default_topic = if video { DEFAULT_VIDEO_TOPIC } else { DEFAULT_TOPIC };
         ImportOptions {
             folder: self.folder,
             out: self.out,
             glob: self.glob,
             timing,
             every: self.every,
-            topic: self.topic,
+            topic: self.topic.unwrap_or_else(|| default_topic.to_string()),
             attributes: self.attributes,
             ground_truth: self.ground_truth,
             crop: self.crop,

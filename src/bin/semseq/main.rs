@@ -50,7 +50,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             print_out(&format!("{report}\n"))?;
         }
         Command::Import(args) => {
-            let report = semseq::command::import::import_folder(&args.into_options())?;
+            let report = semseq::command::import::import(&args.into_options())?;
             print_out(&format!("{report}\n"))?;
         }
         Command::Info(args) => {

@@ -1,4 +1,7 @@
-//! `semseq import`: an image folder -> a traversal recording.
+//! `semseq import`: an image folder or an MP4 video -> a traversal recording.
+//!
+//! A video file (H.264 in MP4) is imported by [`import_video`] (module `video`): its access units
+//! are copied into `foxglove.CompressedVideo` messages; what follows is about folders.
 //!
 //! OpenSeqSLAM, OpenSeqSLAM2 and the public place-recognition data sets ship a traversal as a
 //! folder of numbered image files. [`import_folder`] packs such a folder into the MCAP recording
@@ -29,6 +32,8 @@
 mod csv;
 mod folder;
 mod glob;
+mod mp4;
+mod video;
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -47,9 +52,12 @@ pub use csv::parse_seconds;
 use csv::AttributeTable;
 use folder::ImageFile;
 pub use glob::{natural_cmp, Glob};
+pub use video::{import_video, VideoImportReport};
 
 /// Default image topic (the one `tools/pack_images.py` writes too).
 pub const DEFAULT_TOPIC: &str = "/camera/image/compressed";
+/// Default topic of an imported video.
+pub const DEFAULT_VIDEO_TOPIC: &str = "/camera/video";
 
 /// Where the log times come from.
 #[derive(Debug, Clone, PartialEq)]
@@ -62,14 +70,20 @@ pub enum Timing {
         /// Log time of the first selected image, ns since the Unix epoch.
         start_ns: u64,
     },
-    /// A CSV with one time in seconds (decimal, to the nanosecond) per selected image.
+    /// A CSV with one time in seconds (decimal, to the nanosecond) per selected image (per
+    /// frame of a video).
     Times(PathBuf),
+    /// A video's own presentation times, frame 0 at `start_ns` (ns since the Unix epoch).
+    Stamps {
+        /// Log time of the first frame.
+        start_ns: u64,
+    },
 }
 
 /// A `semseq import` request.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImportOptions {
-    /// The image folder.
+    /// The image folder, or the video file ([`import_video`]).
     pub folder: PathBuf,
     /// The recording to write.
     pub out: PathBuf,
@@ -111,6 +125,51 @@ impl ImportOptions {
             max_frame_pixels: crate::input::image::DEFAULT_MAX_FRAME_PIXELS,
         }
     }
+}
+
+impl ImportOptions {
+    /// The whole video `video`, its own times from log time 0, on [`DEFAULT_VIDEO_TOPIC`]
+    /// ([`import_video`]).
+    pub fn video(video: impl Into<PathBuf>, out: impl Into<PathBuf>) -> Self {
+        ImportOptions {
+            timing: Timing::Stamps { start_ns: 0 },
+            topic: DEFAULT_VIDEO_TOPIC.to_string(),
+            ..ImportOptions::new(video, out)
+        }
+    }
+}
+
+/// What [`import`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Imported {
+    /// An image folder.
+    Folder(ImportReport),
+    /// A video file.
+    Video(VideoImportReport),
+}
+
+impl fmt::Display for Imported {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Imported::Folder(r) => r.fmt(f),
+            Imported::Video(r) => r.fmt(f),
+        }
+    }
+}
+
+/// Import `opts.folder`: an MP4 video file ([`import_video`]) when it is a file, else an image
+/// folder ([`import_folder`]). A file that is not an MP4 is refused.
+pub fn import(opts: &ImportOptions) -> Result<Imported> {
+    if !opts.folder.is_file() {
+        return import_folder(opts).map(Imported::Folder);
+    }
+    if !mp4::looks_like_mp4(&opts.folder)? {
+        return Err(Error::VideoFile {
+            path: opts.folder.clone(),
+            reason: "is neither a folder of images nor an MP4 video (it does not start with an ftyp box)".into(),
+        });
+    }
+    import_video(opts).map(Imported::Video)
 }
 
 /// A file that matched `--glob` but was not imported.
@@ -258,6 +317,12 @@ fn log_times(timing: &Timing, n: usize) -> Result<Vec<u64>> {
                 ])
             }),
         Timing::Times(path) => csv::read_times(path, n),
+        Timing::Stamps { .. } => Err(Error::InvalidSetting(crate::msg![
+            "a folder's images have no times of their own: give ",
+            Setting::ImportRate,
+            " or ",
+            Setting::Times
+        ])),
     }
 }
 
@@ -413,6 +478,7 @@ fn import_metadata(opts: &ImportOptions, glob: &Glob, images: usize, frames: usi
             put("start", crate::display::format_time(*start_ns));
         }
         Timing::Times(p) => put("times_file", file_name(p)),
+        Timing::Stamps { .. } => {}
     }
     if let Some(p) = &opts.attributes {
         put("attributes_file", file_name(p));
@@ -453,26 +519,7 @@ impl fmt::Display for ImportReport {
             crate::display::format_time(self.first_time),
             crate::display::format_time(self.last_time)
         )?;
-        if let Some(d) = self.attribute_dims {
-            let labels = self.attribute_labels.as_ref().map_or("no names".to_string(), |l| {
-                let mut s = l.iter().take(6).cloned().collect::<Vec<_>>().join(", ");
-                if l.len() > 6 {
-                    s.push_str(", ...");
-                }
-                format!("names {s}")
-            });
-            writeln!(f, "attributes:  D = {d} on /scene_attributes ({labels})")?;
-        }
-        if let Some(n) = self.ground_truth_rows {
-            writeln!(f, "ground truth: {n} query frames on {GROUND_TRUTH_TOPIC}")?;
-        }
-        if let Some([x0, y0, x1, y1]) = self.crop {
-            writeln!(
-                f,
-                "crop:        {x0},{y0},{x1},{y1} recorded as channel metadata {CROP_METADATA} (the bytes are copied \
-                 whole; semseq run crops each decoded frame to it before the resize)"
-            )?;
-        }
+        extras(f, self.attribute_dims, self.attribute_labels.as_deref(), self.ground_truth_rows, self.crop)?;
         if !self.skipped.is_empty() {
             let names: Vec<String> = self.skipped.iter().take(5).map(|s| display_name(&s.name)).collect();
             let more = if self.skipped.len() > 5 { ", ..." } else { "" };
@@ -486,4 +533,35 @@ impl fmt::Display for ImportReport {
         }
         write!(f, "wrote {}", display_path(&self.out))
     }
+}
+
+/// The report lines of an import's attributes, ground truth and crop (folder or video).
+fn extras(
+    f: &mut fmt::Formatter<'_>,
+    attribute_dims: Option<usize>,
+    attribute_labels: Option<&[String]>,
+    ground_truth_rows: Option<usize>,
+    crop: Option<[usize; 4]>,
+) -> fmt::Result {
+    if let Some(d) = attribute_dims {
+        let labels = attribute_labels.map_or("no names".to_string(), |l| {
+            let mut s = l.iter().take(6).cloned().collect::<Vec<_>>().join(", ");
+            if l.len() > 6 {
+                s.push_str(", ...");
+            }
+            format!("names {s}")
+        });
+        writeln!(f, "attributes:  D = {d} on /scene_attributes ({labels})")?;
+    }
+    if let Some(n) = ground_truth_rows {
+        writeln!(f, "ground truth: {n} query frames on {GROUND_TRUTH_TOPIC}")?;
+    }
+    if let Some([x0, y0, x1, y1]) = crop {
+        writeln!(
+            f,
+            "crop:        {x0},{y0},{x1},{y1} recorded as channel metadata {CROP_METADATA} (the bytes are copied \
+             whole; semseq run crops each decoded frame to it before the resize)"
+        )?;
+    }
+    Ok(())
 }

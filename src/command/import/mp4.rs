@@ -1,0 +1,276 @@
+//! The H.264 track of an MP4 file, as the access units `foxglove.CompressedVideo` carries.
+//!
+//! An MP4 sample holds one access unit as length-prefixed NAL units (ISO/IEC 14496-15 5.3.2),
+//! and the track's parameter sets (SPS, PPS) sit once in its `avcC` box (5.3.3.1). Foxglove's
+//! schema wants Annex B (ITU-T H.264 B.1: each NAL unit after a `00 00 00 01` start code) with
+//! the parameter sets in every keyframe, so [`annex_b`] rewrites the prefixes and puts the
+//! `avcC` parameter sets before each keyframe that does not carry its own. The slice data is
+//! copied as it is: nothing is decoded or re-encoded.
+//!
+//! The boxes are parsed by `re_mp4` (the MP4 demuxer Rerun maintains; it reads plain and
+//! fragmented files). Only the boxes are held in memory; [`Mp4Video::sample`] reads one sample
+//! at a time from the file.
+
+use std::fs::File;
+use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// The start code before each NAL unit of an Annex B access unit.
+const START_CODE: [u8; 4] = [0, 0, 0, 1];
+
+/// The H.264 video track of an MP4 file, open for reading its samples.
+pub(super) struct Mp4Video {
+    path: PathBuf,
+    file: File,
+    /// The track's ID in the file.
+    pub(super) track_id: u32,
+    /// Coded size (width, height) from the sample entry.
+    pub(super) size: (u32, u32),
+    /// Samples in decoding order.
+    samples: Vec<re_mp4::Sample>,
+    /// Bytes of each NAL unit's length prefix (1, 2 or 4).
+    length_size: usize,
+    /// The SPS and PPS NAL units of `avcC`, in that order.
+    parameter_sets: Vec<Vec<u8>>,
+}
+
+fn refuse<T>(path: &Path, reason: impl Into<String>) -> Result<T> {
+    Err(Error::VideoFile { path: path.to_path_buf(), reason: reason.into() })
+}
+
+/// Does `path` start like an MP4 (ISO base media) file: a box of type `ftyp` first?
+pub(super) fn looks_like_mp4(path: &Path) -> Result<bool> {
+    let mut head = [0u8; 8];
+    let mut f = File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    let mut n = 0;
+    while n < head.len() {
+        match f.read(&mut head[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(source) => return Err(Error::Io { path: path.to_path_buf(), source }),
+        }
+    }
+    Ok(n == 8 && &head[4..8] == b"ftyp")
+}
+
+impl Mp4Video {
+    /// The first video track of the MP4 at `path` (others are named in a warning), refused when
+    /// it is not H.264, has no samples, or presents frames out of decoding order (B-frames).
+    pub(super) fn open(path: &Path) -> Result<Mp4Video> {
+        let file = File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let len = file.metadata().map_err(|source| Error::Io { path: path.to_path_buf(), source })?.len();
+        // A damaged file must be an error, not a panic in the parser.
+        let parsed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            re_mp4::Mp4::read(BufReader::new(&file), len).map_err(|e| e.to_string())
+        }))
+        .unwrap_or_else(|_| Err("the MP4 parser failed on it".to_string()));
+        let mp4 = match parsed {
+            Ok(m) => m,
+            Err(e) => return refuse(path, format!("not a readable MP4 file (damaged or cut off?): {e}")),
+        };
+        let videos: Vec<&re_mp4::Track> =
+            mp4.tracks().values().filter(|t| t.kind == Some(re_mp4::TrackKind::Video)).collect();
+        let Some(track) = videos.first() else {
+            return refuse(path, "has no video track");
+        };
+        if videos.len() > 1 {
+            let others: Vec<String> = videos[1..].iter().map(|t| t.track_id.to_string()).collect();
+            log::warn!(
+                "{}: {} video tracks; importing track {}, not {}",
+                crate::display::display_path(path),
+                videos.len(),
+                track.track_id,
+                others.join(", ")
+            );
+        }
+        let (size, length_size, parameter_sets) = avc_config(path, &mp4, track)?;
+        if track.samples.is_empty() {
+            return refuse(path, format!("video track {} has no frames", track.track_id));
+        }
+        // Presentation (composition) order must be decoding order: semseq decodes H.264
+        // without B-frames, as Foxglove's schema does.
+        if let Some(i) = track.samples.windows(2).position(|w| w[1].composition_timestamp <= w[0].composition_timestamp)
+        {
+            return refuse(
+                path,
+                format!(
+                    "video track {}: frame {} is presented before frame {} of the decoding order (B-frames); semseq \
+                     reads H.264 without B-frames, as foxglove.CompressedVideo carries it: re-encode without them, \
+                     e.g. ffmpeg -i IN.mp4 -c:v libx264 -bf 0 OUT.mp4",
+                    track.track_id,
+                    i + 1,
+                    i
+                ),
+            );
+        }
+        Ok(Mp4Video {
+            path: path.to_path_buf(),
+            file,
+            track_id: track.track_id,
+            size,
+            samples: track.samples.clone(),
+            length_size,
+            parameter_sets,
+        })
+    }
+
+    /// How many frames (samples) the track has.
+    pub(super) fn frames(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// How many of them are keyframes (sync samples).
+    pub(super) fn keyframes(&self) -> usize {
+        self.samples.iter().filter(|s| s.is_sync).count()
+    }
+
+    /// The presentation time of each frame, ns after the first one's (the MP4's timestamps:
+    /// composition time over the track's timescale, rounded to the nanosecond).
+    pub(super) fn times_ns(&self) -> Vec<u64> {
+        self.samples
+            .iter()
+            .map(|s| {
+                let ticks = s.composition_timestamp.max(0) as u128;
+                let scale = s.timescale.max(1) as u128;
+                ((ticks * 1_000_000_000 + scale / 2) / scale) as u64
+            })
+            .collect()
+    }
+
+    /// Frame `i` as an Annex B access unit (see the module documentation).
+    pub(super) fn sample(&mut self, i: usize) -> Result<Vec<u8>> {
+        let s = self.samples[i];
+        let io = |source| Error::Io { path: self.path.clone(), source };
+        let len = self.file.metadata().map_err(io)?.len();
+        if s.offset.checked_add(s.size).is_none_or(|end| end > len) {
+            return refuse(
+                &self.path,
+                format!(
+                    "frame {i} lies beyond the end of the file (bytes {}..{} of {len}): is it cut off?",
+                    s.offset,
+                    s.offset.saturating_add(s.size)
+                ),
+            );
+        }
+        let mut data = vec![0u8; s.size as usize];
+        self.file.seek(SeekFrom::Start(s.offset)).map_err(io)?;
+        self.file.read_exact(&mut data).map_err(io)?;
+        let params = if s.is_sync { self.parameter_sets.as_slice() } else { &[] };
+        annex_b(&data, self.length_size, params)
+            .or_else(|reason| refuse(&self.path, format!("video track {}, frame {i}: {reason}", self.track_id)))
+    }
+}
+
+/// The coded size, NAL length size and parameter sets of an H.264 track (its `avc1`/`avc3`
+/// sample entry and `avcC` box); other codecs are refused, named.
+type AvcConfig = ((u32, u32), usize, Vec<Vec<u8>>);
+
+fn avc_config(path: &Path, mp4: &re_mp4::Mp4, track: &re_mp4::Track) -> Result<AvcConfig> {
+    use re_mp4::StsdBoxContent as C;
+    let id = track.track_id;
+    let other = |codec: &str| {
+        refuse(
+            path,
+            format!(
+                "video track {id} is {codec}; semseq imports H.264 video (avc1) only: re-encode it, e.g. ffmpeg -i IN.mp4 \
+                 -c:v libx264 -bf 0 OUT.mp4"
+            ),
+        )
+    };
+    match &track.trak(mp4).mdia.minf.stbl.stsd.contents {
+        C::Avc1(avc1) => {
+            let c = &avc1.avcc.contents;
+            let length_size = usize::from(c.length_size_minus_one & 3) + 1;
+            if length_size == 3 {
+                return refuse(
+                    path,
+                    format!("video track {id}: avcC gives NAL lengths of 3 bytes, which H.264 does not allow"),
+                );
+            }
+            let sets = c.sequence_parameter_sets.iter().chain(&c.picture_parameter_sets);
+            let parameter_sets: Vec<Vec<u8>> = sets.map(|n| n.bytes.clone()).filter(|b| !b.is_empty()).collect();
+            Ok(((avc1.width.into(), avc1.height.into()), length_size, parameter_sets))
+        }
+        C::Hvc1(_) | C::Hev1(_) => other("H.265 (HEVC)"),
+        C::Av01(_) => other("AV1"),
+        C::Vp08(_) => other("VP8"),
+        C::Vp09(_) => other("VP9"),
+        _ => other(&format!("not a video codec semseq knows ({})", track.codec_string(mp4).unwrap_or_default())),
+    }
+}
+
+/// The Annex B form of one MP4 sample: each of its NAL units (after a `length_size`-byte
+/// big-endian length) after a start code, and `parameter_sets` first when given and the sample
+/// carries no SPS of its own.
+pub(super) fn annex_b(
+    sample: &[u8],
+    length_size: usize,
+    parameter_sets: &[Vec<u8>],
+) -> std::result::Result<Vec<u8>, String> {
+    let mut nals: Vec<&[u8]> = Vec::new();
+    let mut at = 0;
+    while at < sample.len() {
+        let Some(prefix) = sample.get(at..at + length_size) else {
+            return Err(format!("{} stray bytes after its last NAL unit", sample.len() - at));
+        };
+        let n = prefix.iter().fold(0usize, |acc, &b| (acc << 8) | usize::from(b));
+        at += length_size;
+        let Some(nal) = sample.get(at..at + n) else {
+            return Err(format!(
+                "a NAL unit of {n} bytes at byte {} runs past the end of the sample ({} bytes): damaged",
+                at - length_size,
+                sample.len()
+            ));
+        };
+        if !nal.is_empty() {
+            nals.push(nal);
+        }
+        at += n;
+    }
+    if nals.is_empty() {
+        return Err("holds no NAL unit".to_string());
+    }
+    let has_sps = nals.iter().any(|n| n[0] & 0x1f == 7);
+    let mut out = Vec::with_capacity(sample.len() + 64);
+    let lead: &[Vec<u8>] = if has_sps { &[] } else { parameter_sets };
+    for nal in lead.iter().map(Vec::as_slice).chain(nals) {
+        out.extend_from_slice(&START_CODE);
+        out.extend_from_slice(nal);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn length_prefixes_become_start_codes_and_keyframes_get_the_parameter_sets() {
+        // An IDR slice (type 5) of 3 bytes and an SEI (type 6) of 2, 4-byte lengths.
+        let sample = [0, 0, 0, 2, 0x06, 0xaa, 0, 0, 0, 3, 0x65, 0x88, 0x80];
+        let params = vec![vec![0x67, 1, 2], vec![0x68, 3]];
+        let out = annex_b(&sample, 4, &params).unwrap();
+        assert_eq!(
+            out,
+            [0, 0, 0, 1, 0x67, 1, 2, 0, 0, 0, 1, 0x68, 3, 0, 0, 0, 1, 0x06, 0xaa, 0, 0, 0, 1, 0x65, 0x88, 0x80]
+        );
+        // A sample that carries its own SPS gets none added; 2-byte lengths.
+        let own = [0, 2, 0x67, 9, 0, 1, 0x41];
+        assert_eq!(annex_b(&own, 2, &params).unwrap(), [0, 0, 0, 1, 0x67, 9, 0, 0, 0, 1, 0x41]);
+        // Without parameter sets (an inter frame) only the prefixes change.
+        assert_eq!(annex_b(&[0, 0, 0, 1, 0x41], 4, &[]).unwrap(), [0, 0, 0, 1, 0x41]);
+    }
+
+    #[test]
+    fn a_damaged_sample_is_an_error() {
+        let long = annex_b(&[0, 0, 0, 9, 0x41, 1], 4, &[]).unwrap_err();
+        assert!(long.contains("runs past the end"), "{long}");
+        let stray = annex_b(&[0, 0, 0, 1, 0x41, 0, 0], 4, &[]).unwrap_err();
+        assert!(stray.contains("2 stray bytes"), "{stray}");
+        assert!(annex_b(&[], 4, &[]).unwrap_err().contains("no NAL unit"));
+        assert!(annex_b(&[0, 0, 0, 0], 4, &[]).unwrap_err().contains("no NAL unit"));
+    }
+}
