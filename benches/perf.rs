@@ -1,7 +1,7 @@
 //! `cargo bench --bench perf`: semseq against the hardware (issue #6).
 //!
 //! Sections (all by default; choose with
-//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors`):
+//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors,video`):
 //!
 //! - `kernel`: the difference matrix on random 8-bit 2048-byte images (64x32), ours against a
 //!   *limit kernel* written here: a tiled `vpsadbw` loop (AVX-512BW where the CPU has it, else
@@ -39,6 +39,15 @@
 //!   `fixtures/reference.mcap` and for the `models` section's ResNet-18-shaped network (its 102
 //!   outputs as a D = 102 descriptor) on its frames. numpy is needed for the numpy column, onnx
 //!   and numpy for the ResNet-18 model.
+//! - `video`: H.264 decoding (issue 20): the Corridor reference frames scaled to 640x480 and
+//!   encoded by FFmpeg (libx264, keyframe every 30, no B-frames, crf 23; `tools/write_video.py`),
+//!   decoded by semseq's `H264Decoder` (OpenH264; frames to their luma plane) and by FFmpeg through
+//!   PyAV (`tools/bench_pyav_decode.py`), one thread each, `SEMSEQ_BENCH_REPEATS` (5) rounds in
+//!   turn; frames/s of the best round, and the ratio semseq / FFmpeg (the issue's target >= 0.5;
+//!   printed, not asserted). Then the decoding and preprocessing of the stream as `semseq run`
+//!   does it (`read_traversal`: one decoder thread, preprocessing on the others). Needs the
+//!   shared data and python3 with av, mcap, mcap-protobuf-support, foxglove-schemas-protobuf
+//!   and pillow.
 //!
 //! Each whole run is a subprocess (`semseq -v run`), so its peak RSS is its own.
 
@@ -697,6 +706,109 @@ fn main() {
     if on("descriptors") {
         descriptors_section();
     }
+    if on("video") {
+        video_section();
+    }
+}
+
+/// The access units of the video channel of `path`, in log-time order.
+fn video_units(path: &Path) -> Vec<Vec<u8>> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut units: Vec<(u64, Vec<u8>)> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.schema.as_ref().is_some_and(|s| s.name == "foxglove.CompressedVideo"))
+        .map(|m| (m.log_time, semseq::input::video::compressed_video_protobuf(&m.data).unwrap().data.into_owned()))
+        .collect();
+    units.sort_by_key(|u| u.0);
+    units.into_iter().map(|u| u.1).collect()
+}
+
+/// FFmpeg's best time over `repeats` decodings of the stream at `path` (PyAV, one thread).
+fn pyav_decode(path: &Path, repeats: usize) -> Option<(f64, String)> {
+    let o = Command::new("python3")
+        .arg(repo_root().join("tools/bench_pyav_decode.py"))
+        .arg(path)
+        .arg(repeats.to_string())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())?;
+    let line = String::from_utf8_lossy(&o.stdout).to_string();
+    let best = line.split_once("\"best_s\":")?.1.split([',', '}']).next()?.trim().parse().ok()?;
+    let version = line.split_once("\"ffmpeg\":")?.1.trim().trim_end_matches('}').trim().trim_matches('"').to_string();
+    Some((best, version))
+}
+
+/// H.264 decoding against FFmpeg on the same 640x480 streams (see the module documentation).
+fn video_section() {
+    let Some(corridor) = Some(repo_root().join("../shared/data/corridor/ref")).filter(|p| p.is_dir()) else {
+        println!("== video: skipped (no ../shared/data/corridor next to the repository)");
+        return;
+    };
+    let dir = temp_dir("video");
+    for (profile, label) in
+        [("high", "High profile (x264's default: CABAC, 8x8 transform)"), ("baseline", "Constrained Baseline (CAVLC)")]
+    {
+        let stream = dir.join(format!("corridor-640x480-{profile}.mcap"));
+        let made = Command::new("python3")
+            .arg(repo_root().join("tools/write_video.py"))
+            .args([corridor.as_os_str(), stream.as_os_str()])
+            .args(["--size", "640x480", "--profile", profile])
+            .output();
+        if !made.as_ref().is_ok_and(|o| o.status.success()) {
+            println!(
+                "== video: skipped (tools/write_video.py failed: python3 with av, mcap-protobuf-support, pillow?)"
+            );
+            return;
+        }
+        video_stream(&stream, label);
+    }
+}
+
+/// [`video_section`] on one stream.
+fn video_stream(stream: &Path, label: &str) {
+    use semseq::input::video::{Decoded, H264Decoder};
+    let units = video_units(stream);
+    let bytes: usize = units.iter().map(Vec::len).sum();
+    let decode = || {
+        let mut d = H264Decoder::new().unwrap();
+        units.iter().filter(|u| matches!(d.decode(u).unwrap(), Decoded::Frame(_))).count()
+    };
+    let frames = decode();
+    assert_eq!(frames, units.len(), "every access unit is a frame");
+    let repeats = product_repeats();
+    let (mut ours, mut theirs, mut version) = (f64::INFINITY, f64::INFINITY, String::new());
+    for _ in 0..repeats {
+        let t = Instant::now();
+        decode();
+        ours = ours.min(t.elapsed().as_secs_f64());
+        if let Some((best, v)) = pyav_decode(stream, 1) {
+            theirs = theirs.min(best);
+            version = v;
+        }
+    }
+    println!(
+        "== video: H.264 {label}, {frames} frames of 640x480 (mean {} KB per access unit), one thread, best of {repeats}",
+        bytes / units.len() / 1024
+    );
+    let rate = |t: f64| frames as f64 / t;
+    println!("semseq (OpenH264, to luma):  {ours:.3} s, {:.0} frames/s", rate(ours));
+    if theirs.is_finite() {
+        println!("FFmpeg {version} (PyAV):      {theirs:.3} s, {:.0} frames/s", rate(theirs));
+        println!("semseq / FFmpeg: {:.2} (target >= 0.5)", theirs / ours);
+    } else {
+        println!("FFmpeg (PyAV): not measured (tools/bench_pyav_decode.py failed)");
+    }
+    let pre = semseq::params::Params::preset(semseq::params::Preset::Paper).preprocess;
+    let (t, traversal) =
+        best_of(3, || semseq::input::read_traversal(stream, &semseq::input::ReadOptions::default(), &pre).unwrap());
+    println!(
+        "semseq run's reading (decode on one thread, preprocess to {}x{} on the others): {:.3} s, {:.0} frames/s",
+        pre.width,
+        pre.height,
+        t.as_secs_f64(),
+        traversal.images.len() as f64 / t.as_secs_f64()
+    );
 }
 
 /// Peak memory of a run on large frames: decoded and preprocessed one at a time, so the peak is

@@ -9,7 +9,7 @@ its parameter sets (SPS and PPS).
 
     write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265] [--gop 30] [--bframes 0]
                    [--first K] [--topic /camera/video] [--rate 10] [--crf 23] [--luma OUT.bin]
-                   [--json] [--size WxH] [--mp4 OUT.mp4]
+                   [--json] [--size WxH] [--profile baseline|main|high] [--mp4 OUT.mp4]
 
 `--first K` drops the access units before frame K (a stream that starts between keyframes);
 `--bframes N` lets the encoder use N consecutive B-frames (out-of-order presentation).
@@ -40,7 +40,7 @@ from mcap_protobuf.writer import Writer
 CODECS = {"h264": "libx264", "h265": "libx265"}
 
 
-def configure(ctx, size, codec, gop, bframes, rate, crf):
+def configure(ctx, size, codec, gop, bframes, rate, crf, profile=None):
     """The encoder settings of every stream this tool writes."""
     ctx.width, ctx.height = size
     ctx.pix_fmt = "yuv420p"
@@ -51,6 +51,8 @@ def configure(ctx, size, codec, gop, bframes, rate, crf):
     ctx.thread_count = 1
     if codec == "h264":
         ctx.options = {"bf": str(bframes), "sc_threshold": "0", "keyint_min": str(gop), "crf": str(crf)}
+        if profile:
+            ctx.options = {**ctx.options, "profile": profile}
     else:
         ctx.options = {
             "crf": str(crf),
@@ -58,10 +60,10 @@ def configure(ctx, size, codec, gop, bframes, rate, crf):
         }
 
 
-def encode(frames, codec, gop, bframes, rate, crf):
+def encode(frames, codec, gop, bframes, rate, crf, profile=None):
     """The access units (bytes, presentation index, keyframe) of `frames` (PIL images of one size)."""
     ctx = av.CodecContext.create(CODECS[codec], "w")
-    configure(ctx, frames[0].size, codec, gop, bframes, rate, crf)
+    configure(ctx, frames[0].size, codec, gop, bframes, rate, crf, profile)
     units = []
     for i, img in enumerate(frames):
         frame = av.VideoFrame.from_image(img.convert("RGB"))
@@ -159,6 +161,7 @@ def main():
     ap.add_argument("--luma", type=pathlib.Path)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--size", help="resize the frames to WxH first (even numbers)")
+    ap.add_argument("--profile", help="H.264 profile (libx264's: baseline, main, high; default high)")
     ap.add_argument("--mp4", type=pathlib.Path, help="encode into this MP4 and take the MCAP's stream from it")
     a = ap.parse_args()
     paths = sorted(p for p in a.images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
@@ -176,7 +179,7 @@ def main():
             (1_000_000_000 + ns, divmod(1_000_000_000 + ns, 1_000_000_000), data) for data, ns, _ in units[a.first :]
         ]
     else:
-        units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf)
+        units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf, a.profile)
         # Decode order is the order of the messages; the log time is the decode slot, the header
         # stamp the presentation time (they differ only with B-frames).
         timed = [
