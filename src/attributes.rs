@@ -158,10 +158,16 @@ impl AttributeSource for ModelSource {
         self.model.labels.clone()
     }
     fn compute(&self, traversal: &Traversal) -> Result<Attributes> {
-        let images = crate::input::traversal::reread_kept_frames(traversal)?;
-        let frames: Vec<&RawMessage> = images.messages.iter().collect();
-        let values =
-            run_model(&self.model, &traversal.path, &images.topic, images.schema, &frames, traversal.max_frame_pixels)?;
+        let (images, wanted) = crate::input::traversal::reread_frames(traversal)?;
+        let m = &self.model;
+        let outputs = model_outputs(m, &traversal.path, &images, &wanted, traversal.max_frame_pixels, "attributes")?;
+        let raw = every_frame(outputs, &wanted, &images, &traversal.path)?;
+        let frames: Vec<&RawMessage> = wanted.iter().map(|&i| &images.messages[i]).collect();
+        let values = crate::model::finish_outputs(raw, m.transform, m.dims).map_err(bad_model_output(
+            m,
+            &traversal.path,
+            &frames,
+        ))?;
         Ok(Attributes {
             topic: format!("({})", self.name()),
             dims: values.first().map_or(0, |v| v.len()),
@@ -232,6 +238,132 @@ pub fn run_model_raw(
     let raw = crate::model::infer_frames(model, frames.len(), decode, &progress)?;
     progress.finish_and_clear();
     Ok(raw)
+}
+
+/// `model`'s raw outputs on the messages `wanted` (indices into `images.messages`, every message
+/// of the channel, in order): `(index, outputs)` per frame. Image messages are decoded one at a
+/// time ([`run_model_raw`]), each wanted one giving outputs. A video stream is decoded in order
+/// from its first keyframe ([`run_model_video`]); a wanted message that gives no picture (before
+/// the first keyframe, parameter sets alone) has no outputs.
+pub fn model_outputs(
+    model: &ImageModel,
+    path: &Path,
+    images: &crate::input::ImageMessages,
+    wanted: &[usize],
+    max_frame_pixels: u64,
+    what: &str,
+) -> Result<Vec<(usize, Vec<f32>)>> {
+    if images.schema.is_video() {
+        return run_model_video(model, path, images, wanted, max_frame_pixels, what);
+    }
+    let frames: Vec<&RawMessage> = wanted.iter().map(|&i| &images.messages[i]).collect();
+    let raw = run_model_raw(model, path, &images.topic, images.schema, &frames, max_frame_pixels, what)?;
+    Ok(wanted.iter().copied().zip(raw).collect())
+}
+
+/// The outputs of [`model_outputs`] when each of the `wanted` frames must have them (a
+/// traversal's kept frames, which all decoded when it was read): in frame order, or an error
+/// naming the first frame without.
+pub fn every_frame(
+    outputs: Vec<(usize, Vec<f32>)>,
+    wanted: &[usize],
+    images: &crate::input::ImageMessages,
+    path: &Path,
+) -> Result<Vec<Vec<f32>>> {
+    if let Some(k) = (0..wanted.len()).find(|&k| outputs.get(k).is_none_or(|o| o.0 != wanted[k])) {
+        return Err(Error::BadFrame {
+            path: path.to_path_buf(),
+            topic: images.topic.clone(),
+            index: k,
+            log_time: images.messages[wanted[k]].log_time,
+            reason: "gave no picture when read again for the model (the recording changed?)".into(),
+        });
+    }
+    Ok(outputs.into_iter().map(|o| o.1).collect())
+}
+
+/// A decoded colour frame on its way to the model: (message index, RGB, width, height).
+type ColourFrame = (usize, Vec<u8>, usize, usize);
+
+/// A model's outputs on some frames: (message index, outputs) each.
+type Outputs = Vec<(usize, Vec<f32>)>;
+
+/// [`model_outputs`] of a video stream: one thread decodes the access units up to the last
+/// wanted one in order (as the traversal reader does: after one that cannot be decoded, from the
+/// next keyframe), the wanted frames go in batches to the model on the others. Only the
+/// frames in flight are held. An access unit that cannot be decoded is an error when it is
+/// wanted.
+pub fn run_model_video(
+    model: &ImageModel,
+    path: &Path,
+    images: &crate::input::ImageMessages,
+    wanted: &[usize],
+    max_frame_pixels: u64,
+    what: &str,
+) -> Result<Vec<(usize, Vec<f32>)>> {
+    use crate::input::video::{DecodeError, H264Decoder, Picture};
+    use rayon::iter::{ParallelBridge, ParallelIterator};
+    let Some(&last) = wanted.last() else { return Ok(Vec::new()) };
+    let units = &images.messages[..=last];
+    let bad = |i: usize, reason: String| Error::BadFrame {
+        path: path.to_path_buf(),
+        topic: images.topic.clone(),
+        index: i,
+        log_time: units[i].log_time,
+        reason,
+    };
+    let progress = crate::progress::bar(
+        wanted.len() as u64,
+        &format!("{what} {} on {}", model.file_name(), crate::display::file_name(path)),
+    );
+    let (tx, rx) = std::sync::mpsc::sync_channel::<ColourFrame>(2 * model.batch);
+    let decode = move || -> Result<()> {
+        let mut d = H264Decoder::new().map_err(|e| bad(0, e))?;
+        let mut next = wanted.iter().peekable();
+        for (i, m) in units.iter().enumerate() {
+            let want = next.next_if_eq(&&i).is_some();
+            let au = images.schema.access_unit(&m.data).expect("a video schema").map_err(|e| bad(i, e))?;
+            match d.decode_rgb(&au.data) {
+                Ok(Picture::Frame((rgb, w, h))) => {
+                    if let Some(e) = image::over_budget(w as u64, h as u64, max_frame_pixels) {
+                        return Err(bad(i, e));
+                    }
+                    if want && tx.send((i, rgb, w, h)).is_err() {
+                        break;
+                    }
+                }
+                Ok(Picture::BeforeKeyframe | Picture::NoPicture) => {}
+                Err(DecodeError::Bad(reason)) if !want => {
+                    log::debug!("access unit {i} does not decode ({reason}): from the next keyframe");
+                    d = H264Decoder::new().map_err(|e| bad(i, e))?;
+                }
+                Err(e) => return Err(bad(i, e.to_string())),
+            }
+        }
+        Ok(())
+    };
+    let batch = model.batch;
+    let batches = std::iter::from_fn(move || {
+        let b: Vec<ColourFrame> = rx.iter().take(batch).collect();
+        (!b.is_empty()).then_some(b)
+    });
+    let infer = |b: Vec<ColourFrame>| -> Result<Outputs> {
+        let index: Vec<usize> = b.iter().map(|f| f.0).collect();
+        let inputs: Vec<Vec<f32>> = b.into_iter().map(|(_, rgb, w, h)| model.input_tensor(&rgb, w, h)).collect();
+        let out = model.run_batch(&inputs)?;
+        progress.inc(index.len() as u64);
+        Ok(index.into_iter().zip(out).collect())
+    };
+    let (decoded, inferred) = std::thread::scope(|scope| {
+        let decoder = scope.spawn(decode);
+        let inferred: Result<Vec<Outputs>> = batches.par_bridge().map(infer).collect();
+        (decoder.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)), inferred)
+    });
+    progress.finish_and_clear();
+    decoded?;
+    let mut out: Outputs = inferred?.into_iter().flatten().collect();
+    out.sort_by_key(|o| o.0);
+    Ok(out)
 }
 
 /// Scene attributes read from the attribute channel of another recording (`--attributes

@@ -124,33 +124,33 @@ fn npy_descriptors(path: &Path, traversal: &Traversal, source: String) -> Result
 
 /// `model` run on the traversal's kept frames, in colour: one checked vector per frame.
 fn model_descriptors(model: &ImageModel, traversal: &Traversal, distance: Distance) -> Result<Vec<Vec<f32>>> {
-    let images = crate::input::traversal::reread_kept_frames(traversal)?;
-    let frames: Vec<&RawMessage> = images.messages.iter().collect();
-    describe_frames(model, &traversal.path, &images, &frames, traversal.max_frame_pixels, distance)
+    let (images, wanted) = crate::input::traversal::reread_frames(traversal)?;
+    let path = &traversal.path;
+    let outputs =
+        crate::attributes::model_outputs(model, path, &images, &wanted, traversal.max_frame_pixels, "descriptors")?;
+    let raw = crate::attributes::every_frame(outputs, &wanted, &images, path)?;
+    let frames: Vec<&RawMessage> = wanted.iter().map(|&i| &images.messages[i]).collect();
+    check_model_outputs(model, &raw, distance).map_err(crate::attributes::bad_model_output(model, path, &frames))?;
+    Ok(raw)
 }
 
-/// `model` run on `frames` (messages of `images`, from the recording `path`), in colour: one
-/// vector per frame, checked by [`check_model_outputs`] (of one length, finite, and not all
-/// zero for the cosine). Errors name the frame and its log time.
+/// `model` run on the messages `wanted` of `images` (every message of the channel, from the
+/// recording `path`), in colour: `(index, vector)` per frame that gives a picture (all of them
+/// but the frames of a video before its first keyframe), checked by [`check_model_outputs`] (of
+/// one length, finite, and not all zero for the cosine). Errors name the frame and its log time.
 pub fn describe_frames(
     model: &ImageModel,
     path: &Path,
     images: &ImageMessages,
-    frames: &[&RawMessage],
+    wanted: &[usize],
     max_frame_pixels: u64,
     distance: Distance,
-) -> Result<Vec<Vec<f32>>> {
-    let raw = crate::attributes::run_model_raw(
-        model,
-        path,
-        &images.topic,
-        images.schema,
-        frames,
-        max_frame_pixels,
-        "descriptors",
-    )?;
-    check_model_outputs(model, &raw, distance).map_err(crate::attributes::bad_model_output(model, path, frames))?;
-    Ok(raw)
+) -> Result<Vec<(usize, Vec<f32>)>> {
+    let outputs = crate::attributes::model_outputs(model, path, images, wanted, max_frame_pixels, "descriptors")?;
+    let (index, raw): (Vec<usize>, Vec<Vec<f32>>) = outputs.into_iter().unzip();
+    let frames: Vec<&RawMessage> = index.iter().map(|&i| &images.messages[i]).collect();
+    check_model_outputs(model, &raw, distance).map_err(crate::attributes::bad_model_output(model, path, &frames))?;
+    Ok(index.into_iter().zip(raw).collect())
 }
 
 /// The checks of a model's descriptors: one length for all, then [`check_vectors`].

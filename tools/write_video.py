@@ -14,7 +14,8 @@ its parameter sets (SPS and PPS).
 `--first K` drops the access units before frame K (a stream that starts between keyframes);
 `--bframes N` lets the encoder use N consecutive B-frames (out-of-order presentation).
 `--json` writes the JSON form of the schema (`jsonschema` / `json`, `data` base64) instead of
-protobuf. `--luma OUT.bin` also decodes the written stream with FFmpeg (one thread) and writes the luma
+protobuf. `--rgb DIR` writes FFmpeg's decoded frames as RGB PNGs into DIR (a model's input, to
+compare against). `--luma OUT.bin` also decodes the written stream with FFmpeg (one thread) and writes the luma
 planes of its frames, one after the other (width x height bytes each, in presentation order):
 the reference decoder's output, which every conforming H.264 decoder reproduces bit for bit.
 `--mp4 OUT.mp4` encodes into an MP4 file with FFmpeg's muxer instead, and the MCAP holds
@@ -131,20 +132,33 @@ def write_json(f, topic, codec, timed):
     w.finish()
 
 
-def write_luma(codec, units, out):
-    """FFmpeg's decoding of `units` from the first keyframe: the luma planes of the frames it
-    outputs, concatenated."""
+def ffmpeg_frames(codec, units):
+    """FFmpeg's decoding of `units` from the first keyframe, one thread: its frames in output
+    order."""
     units = units[next(i for i, (_, _, key) in enumerate(units) if key) :]
     ctx = av.CodecContext.create({"h264": "h264", "h265": "hevc"}[codec], "r")
     ctx.thread_type = "NONE"
     ctx.thread_count = 1
-    planes = []
     for data in [d for d, _, _ in units] + [None]:
-        for frame in ctx.decode(av.Packet(data) if data is not None else None):
-            y = frame.planes[0]
-            raw = bytes(y)
-            planes.append(b"".join(raw[r * y.line_size : r * y.line_size + frame.width] for r in range(frame.height)))
+        yield from ctx.decode(av.Packet(data) if data is not None else None)
+
+
+def write_luma(codec, units, out):
+    """The luma planes of FFmpeg's frames, concatenated."""
+    planes = []
+    for frame in ffmpeg_frames(codec, units):
+        y = frame.planes[0]
+        raw = bytes(y)
+        planes.append(b"".join(raw[r * y.line_size : r * y.line_size + frame.width] for r in range(frame.height)))
     out.write_bytes(b"".join(planes))
+
+
+def write_rgb(codec, units, out):
+    """FFmpeg's frames in RGB (its swscale conversion, BT.601 video range) as lossless PNGs
+    `frame-00000.png`, ... in `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    for k, frame in enumerate(ffmpeg_frames(codec, units)):
+        frame.to_image().save(out / f"frame-{k:05d}.png")
 
 
 def main():
@@ -159,6 +173,7 @@ def main():
     ap.add_argument("--rate", type=int, default=10)
     ap.add_argument("--crf", type=int, default=23, help="quality (lower is better; 23: x264's default)")
     ap.add_argument("--luma", type=pathlib.Path)
+    ap.add_argument("--rgb", type=pathlib.Path, help="also write FFmpeg's decoded frames as PNGs into this folder")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--size", help="resize the frames to WxH first (even numbers)")
     ap.add_argument("--profile", help="H.264 profile (libx264's: baseline, main, high; default high)")
@@ -198,6 +213,8 @@ def main():
             w.finish()
     if a.luma:
         write_luma(a.codec, units[a.first:], a.luma)
+    if a.rgb:
+        write_rgb(a.codec, units[a.first:], a.rgb)
     print(f"{a.out}: {len(units) - a.first} access units ({a.codec}, gop {a.gop}, {a.bframes} B-frames)")
 
 

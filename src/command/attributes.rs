@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use crate::attributes::run_model;
+use crate::attributes::{bad_model_output, model_outputs};
 use crate::error::Result;
 use crate::input::image;
 use crate::input::{RawMessage, ReadOptions};
@@ -70,8 +70,16 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
     let model = ImageModel::load_with(&cfg.model, cfg.transform, &cfg.backend)?;
     let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
     let images = crate::input::read_image_messages(&crate::input::InputSpec::file(&cfg.recording), &opts)?;
-    let frames: Vec<&RawMessage> = images.messages.iter().step_by(cfg.every.max(1)).collect();
-    let values = run_model(&model, &cfg.recording, &images.topic, images.schema, &frames, cfg.max_frame_pixels)?;
+    let wanted: Vec<usize> = (0..images.messages.len()).step_by(cfg.every.max(1)).collect();
+    let outputs = model_outputs(&model, &cfg.recording, &images, &wanted, cfg.max_frame_pixels, "attributes")?;
+    let frames: Vec<&RawMessage> = outputs.iter().map(|o| &images.messages[o.0]).collect();
+    no_picture_note(&cfg.recording, &images.topic, wanted.len(), frames.len());
+    let raw = outputs.into_iter().map(|o| o.1).collect();
+    let values = crate::model::finish_outputs(raw, model.transform, model.dims).map_err(bad_model_output(
+        &model,
+        &cfg.recording,
+        &frames,
+    ))?;
     let metadata = model.metadata(&cfg.recording, &images.topic, true);
     let labels = model.labels.clone().unwrap_or_default();
     let rows: Vec<(u64, u64, &[f64])> = image::frame_stamps(images.schema, &frames)
@@ -89,4 +97,17 @@ pub fn compute_recording(cfg: &AttributesConfig) -> Result<AttributesReport> {
         transform: model.transform,
         seconds: clock.elapsed().as_secs_f64(),
     })
+}
+
+/// The warning when some of the `wanted` frames of a video stream gave no picture (before its
+/// first keyframe, or parameter sets alone): they have no vector, and `semseq run` skips them too.
+pub fn no_picture_note(path: &std::path::Path, topic: &str, wanted: usize, got: usize) {
+    if got < wanted {
+        log::warn!(
+            "{}: {} of the {wanted} frames on {topic} have no vector: before the video's first keyframe (or \
+             parameter sets alone), they cannot be decoded (semseq run skips them too)",
+            crate::display::display_path(path),
+            wanted - got
+        );
+    }
 }

@@ -98,11 +98,28 @@ pub fn compute_descriptors(cfg: &DescriptorsConfig) -> Result<DescriptorsReport>
     let model = ImageModel::load_with(&cfg.model, None, &cfg.backend)?;
     let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
     let images = crate::input::read_image_messages(&crate::input::InputSpec::file(&cfg.recording), &opts)?;
-    let frames: Vec<&RawMessage> = images.messages.iter().collect();
+    let wanted: Vec<usize> = (0..images.messages.len()).collect();
     let inference = std::time::Instant::now();
     // Finite values of one length; zero vectors are kept (an l2 run can use them).
     let l2 = crate::descriptor::Distance::L2;
-    let raw = describe_frames(&model, &cfg.recording, &images, &frames, cfg.max_frame_pixels, l2)?;
+    let described = describe_frames(&model, &cfg.recording, &images, &wanted, cfg.max_frame_pixels, l2)?;
+    let frames: Vec<&RawMessage> = described.iter().map(|d| &images.messages[d.0]).collect();
+    if format == DescriptorFormat::Npy && frames.len() < wanted.len() {
+        // An .npy row is a message of the channel (docs/descriptors.md): no gaps.
+        return Err(Error::Descriptors {
+            path: cfg.out.clone(),
+            reason: format!(
+                "{} of the {} messages on {} give no picture (a video's frames before its first keyframe), and an \
+                 .npy has one row per message: write a .mcap instead (its vectors are paired with the frames by log \
+                 time)",
+                wanted.len() - frames.len(),
+                wanted.len(),
+                images.topic
+            ),
+        });
+    }
+    crate::command::attributes::no_picture_note(&cfg.recording, &images.topic, wanted.len(), frames.len());
+    let raw: Vec<Vec<f32>> = described.into_iter().map(|d| d.1).collect();
     let inference_seconds = inference.elapsed().as_secs_f64();
     let dims = raw.first().map_or(0, Vec::len);
     match format {

@@ -715,11 +715,11 @@ impl Sides<'_> {
     fn whole_thumbnails(&self, result: &PipelineResult) -> Result<Option<(Thumbnails, Thumbnails)>> {
         let Some(opts) = self.cfg.matched_images else { return Ok(None) };
         let (mut r, mut q) = (Thumbnails::new(opts), Thumbnails::new(opts));
-        let frames = crate::input::traversal::reread_kept_frames(self.reference)?;
+        let frames = crate::input::traversal::reread_frames(self.reference)?;
         let n = self.reference.log_times.len();
         r.ensure(&source(self.reference, &frames), matched_frames(result.methods.iter().flat_map(|m| &m.matches), n))?;
         drop(frames);
-        let frames = crate::input::traversal::reread_kept_frames(self.query)?;
+        let frames = crate::input::traversal::reread_frames(self.query)?;
         q.ensure(&source(self.query, &frames), 0..self.query.log_times.len())?;
         log::info!("thumbnails: {} query and {} matched reference frames", q.len(), r.len());
         Ok(Some((r, q)))
@@ -770,13 +770,15 @@ fn spill_rows(spill: &mut crate::output::spill::RowSpill, rows: &StreamRows, sha
     Ok(())
 }
 
-/// Thumbnails of `traversal`'s kept frames `frames` (as read again).
-fn source<'a>(traversal: &'a Traversal, frames: &'a ImageMessages) -> FrameSource<'a> {
+/// Thumbnails of `traversal`'s kept frames (its channel's messages as read again, and the
+/// message of each kept frame).
+fn source<'a>(traversal: &'a Traversal, (all, frames): &'a (ImageMessages, Vec<usize>)) -> FrameSource<'a> {
     FrameSource {
         path: &traversal.path,
-        topic: &frames.topic,
-        schema: frames.schema,
-        frames: &frames.messages,
+        topic: &all.topic,
+        schema: all.schema,
+        messages: &all.messages,
+        frames,
         max_frame_pixels: traversal.max_frame_pixels,
     }
 }

@@ -812,10 +812,7 @@ pub struct ImageMessages {
 /// colour input: an attribute or a descriptor model), in frame order; an error when the
 /// recording changed since the traversal was read.
 pub fn reread_kept_frames(traversal: &Traversal) -> Result<ImageMessages> {
-    let opts = ReadOptions { image_topic: Some(traversal.image_topic.clone()), ..ReadOptions::default() };
-    let all = read_image_messages(&traversal.input, &opts)?;
-    // Frame k of the traversal is message recorded_index[k] * every of the channel.
-    let wanted: Vec<usize> = traversal.recorded_index.iter().map(|&i| i * traversal.every).collect();
+    let (all, wanted) = reread_frames(traversal)?;
     let mut messages = Vec::with_capacity(wanted.len());
     let mut next = wanted.iter().peekable();
     for (i, m) in all.messages.into_iter().enumerate() {
@@ -824,16 +821,28 @@ pub fn reread_kept_frames(traversal: &Traversal) -> Result<ImageMessages> {
             messages.push(m);
         }
     }
-    if messages.len() != traversal.log_times.len()
-        || messages.iter().zip(&traversal.log_times).any(|(m, &t)| m.log_time != t)
-    {
+    Ok(ImageMessages { topic: all.topic, schema: all.schema, messages })
+}
+
+/// Every message of the traversal's image channel, read again from its recording, and the
+/// index among them of each kept frame (in frame order): what a video stream is decoded from
+/// (every access unit, [`crate::attributes::model_outputs`]). An error when the recording changed
+/// since the traversal was read.
+pub fn reread_frames(traversal: &Traversal) -> Result<(ImageMessages, Vec<usize>)> {
+    let opts = ReadOptions { image_topic: Some(traversal.image_topic.clone()), ..ReadOptions::default() };
+    let all = read_image_messages(&traversal.input, &opts)?;
+    // Frame k of the traversal is message recorded_index[k] * every of the channel.
+    let wanted: Vec<usize> = traversal.recorded_index.iter().map(|&i| i * traversal.every).collect();
+    let same = wanted.len() == traversal.log_times.len()
+        && wanted.iter().zip(&traversal.log_times).all(|(&i, &t)| all.messages.get(i).is_some_and(|m| m.log_time == t));
+    if !same {
         return Err(Error::InvalidParameter(format!(
             "{}: the frames of {} changed while it was read",
             crate::display::display_path(&traversal.path),
             traversal.image_topic
         )));
     }
-    Ok(ImageMessages { topic: all.topic, schema: all.schema, messages })
+    Ok((all, wanted))
 }
 
 /// [`image_messages`] of the recording at `path`: what re-reads a traversal's frames in colour

@@ -271,6 +271,31 @@ impl H264Decoder {
     /// a first keyframe without its parameter sets, a bitstream error, a picture of another
     /// size than the stream's first.
     pub fn decode(&mut self, access_unit: &[u8]) -> Result<Decoded, DecodeError> {
+        Ok(match self.step(access_unit, luma_of)? {
+            Picture::Frame(luma) => Decoded::Frame(luma),
+            Picture::BeforeKeyframe => Decoded::BeforeKeyframe,
+            Picture::NoPicture => Decoded::NoPicture,
+        })
+    }
+
+    /// [`decode`](Self::decode) to colour: the frame as interleaved 8-bit RGB (OpenH264's
+    /// conversion of its YUV 4:2:0, `write_rgb8`), with its width and height. What a model sees.
+    pub fn decode_rgb(&mut self, access_unit: &[u8]) -> Result<Picture<(Vec<u8>, usize, usize)>, DecodeError> {
+        self.step(access_unit, |yuv| {
+            use openh264::formats::YUVSource as _;
+            let (w, h) = yuv.dimensions();
+            let mut rgb = vec![0u8; w * h * 3];
+            yuv.write_rgb8(&mut rgb);
+            (rgb, w, h)
+        })
+    }
+
+    /// The next access unit through the decoder, its picture (if any) taken by `take`.
+    fn step<T>(
+        &mut self,
+        access_unit: &[u8],
+        take: impl FnOnce(&openh264::decoder::DecodedYUV<'_>) -> T,
+    ) -> Result<Picture<T>, DecodeError> {
         use openh264::formats::YUVSource as _;
         let unit = inspect_h264(access_unit);
         if unit.b_slice {
@@ -285,11 +310,11 @@ impl H264Decoder {
             self.decoder.decode(access_unit).map_err(|e| DecodeError::Bad(format!("H.264 bitstream error: {e}")))?;
             self.sps |= unit.sps;
             self.pps |= unit.pps;
-            return Ok(Decoded::NoPicture);
+            return Ok(Picture::NoPicture);
         }
         if !self.started {
             if !unit.keyframe {
-                return Ok(Decoded::BeforeKeyframe);
+                return Ok(Picture::BeforeKeyframe);
             }
             if !((unit.sps || self.sps) && (unit.pps || self.pps)) {
                 return Err(DecodeError::Bad(
@@ -312,14 +337,32 @@ impl H264Decoder {
             )));
         }
         self.size = Some((width, height));
-        let stride = yuv.strides().0;
-        let y = yuv.y();
-        let mut pixels = Vec::with_capacity(width * height);
-        for row in 0..height {
-            pixels.extend_from_slice(&y[row * stride..row * stride + width]);
-        }
-        Ok(Decoded::Frame(GreyImage { width, height, pixels }))
+        Ok(Picture::Frame(take(&yuv)))
     }
+}
+
+/// What [`H264Decoder::decode_rgb`] made of one access unit (as [`Decoded`], any picture type).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Picture<T> {
+    /// The decoded frame.
+    Frame(T),
+    /// Before the stream's first keyframe.
+    BeforeKeyframe,
+    /// A message without a picture.
+    NoPicture,
+}
+
+/// The luma plane of a decoded picture, rows without their stride padding.
+fn luma_of(yuv: &openh264::decoder::DecodedYUV<'_>) -> GreyImage {
+    use openh264::formats::YUVSource as _;
+    let (width, height) = yuv.dimensions();
+    let stride = yuv.strides().0;
+    let y = yuv.y();
+    let mut pixels = Vec::with_capacity(width * height);
+    for row in 0..height {
+        pixels.extend_from_slice(&y[row * stride..row * stride + width]);
+    }
+    GreyImage { width, height, pixels }
 }
 
 /// The size and codec of a video channel's first access unit (`schema` one of the video

@@ -101,8 +101,11 @@ pub struct FrameSource<'a> {
     pub topic: &'a str,
     /// How its messages are decoded.
     pub schema: ImageSchema,
-    /// The traversal's kept frames, in frame order ([`crate::input::traversal::reread_kept_frames`]).
-    pub frames: &'a [RawMessage],
+    /// Every message of the traversal's image channel, in log-time order
+    /// ([`crate::input::traversal::reread_frames`]).
+    pub messages: &'a [RawMessage],
+    /// The message of each kept frame, in frame order.
+    pub frames: &'a [usize],
     /// The largest frame decoded (`--max-frame-pixels`).
     pub max_frame_pixels: u64,
 }
@@ -119,28 +122,35 @@ impl Thumbnails {
         Thumbnails { opts, jpegs: BTreeMap::new() }
     }
 
-    /// Make the thumbnails of `frames` (indices into `source.frames`) not made yet, in parallel.
-    /// A frame that does not decode fails with [`Error::BadFrame`] naming the file and the frame.
+    /// Make the thumbnails of `frames` (indices into `source.frames`) not made yet, in parallel
+    /// (a video: decoded in order on one thread, [`video_thumbnails`]). A frame that does not
+    /// decode fails with [`Error::BadFrame`] naming the file and the frame.
     pub fn ensure(&mut self, source: &FrameSource, frames: impl IntoIterator<Item = usize>) -> Result<()> {
         use rayon::prelude::*;
         let mut todo: Vec<usize> = frames.into_iter().filter(|k| !self.jpegs.contains_key(k)).collect();
         todo.sort_unstable();
         todo.dedup();
         let opts = self.opts;
+        let bad = |k: usize, reason: String| Error::BadFrame {
+            path: source.path.to_path_buf(),
+            topic: source.topic.to_string(),
+            index: k,
+            log_time: source.messages[source.frames[k]].log_time,
+            reason,
+        };
+        if source.schema.is_video() {
+            let made = video_thumbnails(source, &todo, opts, &bad)?;
+            self.jpegs.extend(made);
+            return Ok(());
+        }
         let made: Vec<(usize, Vec<u8>)> = todo
             .par_iter()
             .map(|&k| {
-                let m = &source.frames[k];
+                let m = &source.messages[source.frames[k]];
                 decode_colour(source.schema, &m.data, source.max_frame_pixels)
                     .and_then(|c| jpeg_thumbnail(&c.rgb, c.width, c.height, opts))
                     .map(|jpeg| (k, jpeg))
-                    .map_err(|reason| Error::BadFrame {
-                        path: source.path.to_path_buf(),
-                        topic: source.topic.to_string(),
-                        index: k,
-                        log_time: m.log_time,
-                        reason,
-                    })
+                    .map_err(|reason| bad(k, reason))
             })
             .collect::<Result<_>>()?;
         self.jpegs.extend(made);
@@ -161,6 +171,43 @@ impl Thumbnails {
     pub fn is_empty(&self) -> bool {
         self.jpegs.is_empty()
     }
+}
+
+/// The thumbnails of the kept frames `todo` (sorted) of a video stream: its access units
+/// decoded in order up to the last one needed (after one that cannot be decoded, from the next
+/// keyframe, as the traversal reader does), each needed frame made into a JPEG as it comes.
+fn video_thumbnails(
+    source: &FrameSource,
+    todo: &[usize],
+    opts: ThumbnailOptions,
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<Vec<(usize, Vec<u8>)>> {
+    use crate::input::video::{DecodeError, H264Decoder, Picture};
+    let Some(&last) = todo.last() else { return Ok(Vec::new()) };
+    let mut d = H264Decoder::new().map_err(|e| bad(todo[0], e))?;
+    let mut next = todo.iter().peekable();
+    let mut made = Vec::with_capacity(todo.len());
+    for (i, m) in source.messages[..=source.frames[last]].iter().enumerate() {
+        let Some(&&k) = next.peek() else { break };
+        let want = source.frames[k] == i;
+        let au = source.schema.access_unit(&m.data).expect("a video schema");
+        let picture = au.map_err(DecodeError::Bad).and_then(|au| d.decode_rgb(&au.data));
+        match picture {
+            Ok(Picture::Frame((rgb, w, h))) if want => {
+                if let Some(e) = crate::input::image::over_budget(w as u64, h as u64, source.max_frame_pixels) {
+                    return Err(bad(k, e));
+                }
+                made.push((k, jpeg_thumbnail(&rgb, w, h, opts).map_err(|e| bad(k, e))?));
+                next.next();
+            }
+            Ok(Picture::Frame(_)) => {}
+            Ok(_) if want => return Err(bad(k, "gave no picture when read again (the recording changed?)".into())),
+            Ok(_) => {}
+            Err(DecodeError::Bad(_)) if !want => d = H264Decoder::new().map_err(|e| bad(k, e))?,
+            Err(e) => return Err(bad(k, e.to_string())),
+        }
+    }
+    Ok(made)
 }
 
 #[cfg(test)]
@@ -210,12 +257,14 @@ mod tests {
         };
         let frame =
             |t: u64, bytes: &[u8]| RawMessage { channel: 1, log_time: t, data: compressed_image_message(t, "", bytes) };
-        let frames = [frame(10, &png), frame(20, b"not an image"), frame(30, &png)];
+        // Four messages, the traversal's three frames the last three.
+        let messages = [frame(5, &png), frame(10, &png), frame(20, b"not an image"), frame(30, &png)];
         let source = FrameSource {
             path: Path::new("rec.mcap"),
             topic: "/camera",
             schema: ImageSchema::FoxgloveCompressedProtobuf,
-            frames: &frames,
+            messages: &messages,
+            frames: &[1, 2, 3],
             max_frame_pixels: 1 << 20,
         };
         let opts = ThumbnailOptions { max_side: 4, quality: 85 };

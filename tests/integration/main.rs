@@ -41,3 +41,4 @@ mod streaming;
 mod valid_inputs;
 mod video;
 mod video_import;
+mod video_models;

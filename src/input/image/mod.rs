@@ -208,8 +208,8 @@ fn payload(schema: ImageSchema, data: &[u8]) -> Result<Parsed<'_>, String> {
         ImageSchema::Ros1CompressedImage => wire::ros1_compressed_image(data),
         ImageSchema::FoxgloveVideoProtobuf | ImageSchema::FoxgloveVideoJson => {
             return Err(format!(
-                "{} frames are decoded in sequence from the stream's first keyframe, not one message at a \
-                 time: semseq run reads them, but models, --matched-images and descriptors do not yet",
+                "{} frames are decoded in sequence from the stream's first keyframe (crate::input::video), \
+                 not one message at a time",
                 schema.describe()
             ))
         }
