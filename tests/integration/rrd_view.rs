@@ -425,3 +425,72 @@ fn a_descriptor_run_titles_the_difference_matrix_with_its_source() {
     let (entities, _) = read_back(&rrd);
     assert!(entities.contains_key("/matrix/difference"), "the matrix is logged as before");
 }
+
+/// A run on H.264 streams (`tools/write_video.py`) has the view of the run on the JPEG frames
+/// they were encoded from (with its segments): the same entities, each with the same rows on the
+/// same timelines (the frames are the decoded ones), and `rerun rrd verify` accepts it.
+#[test]
+fn a_run_on_video_streams_has_the_view_of_a_run_on_images() {
+    if common::rerun_cli().is_none() {
+        return;
+    }
+    let Some(corridor) = common::shared("data/corridor") else { return };
+    let dir = out_dir("video");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut sides = Vec::new();
+    for side in ["ref", "query"] {
+        let Some((video, _)) = crate::video::stream(&format!("rrd-{side}"), &corridor.join(side), &["--crf", "12"])
+        else {
+            return;
+        };
+        let jpeg = dir.join(format!("{side}.mcap"));
+        common::semseq_ok(&["import", common::arg(&corridor.join(side)), "-o", common::arg(&jpeg), "--rate", "10"]);
+        sides.push((video, jpeg));
+    }
+    let view = |reference: &Path, query: &Path, out: &Path, extra: &[&str]| {
+        let args = ["run", "--reference", common::arg(reference), "--query", common::arg(query), "--out"];
+        common::semseq_ok(&[&args[..], &[common::arg(out), "--attributes", "image-statistics"], extra].concat());
+        let rrd = out.join("semseq.rrd");
+        if !rrd.exists() {
+            return Default::default();
+        }
+        let verify = Command::new("rerun").args(["rrd", "verify"]).arg(&rrd).output().expect("rerun rrd verify");
+        assert!(verify.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
+        read_back(&rrd)
+    };
+    // Both with the segments of a JPEG run (stand-in attributes from slightly different pixels
+    // would move them).
+    view(&sides[0].1, &sides[1].1, &dir.join("out-segments"), &["--no-rrd"]);
+    let segments = dir.join("out-segments/reference.semseq.mcap");
+    let given = ["--segments", common::arg(&segments)];
+    let (jpeg, jpeg_timelines) = view(&sides[0].1, &sides[1].1, &dir.join("out-jpeg"), &given);
+    let (video, video_timelines) = view(&sides[0].0, &sides[1].0, &dir.join("out-video"), &given);
+    assert_eq!(video_timelines, jpeg_timelines);
+    assert_eq!(video.keys().collect::<Vec<_>>(), jpeg.keys().collect::<Vec<_>>(), "entities");
+    // Rows per (timelines, column), however the SDK cut them into chunks.
+    let shape = |e: &Entity| -> BTreeMap<(BTreeSet<String>, String), usize> {
+        let mut rows = BTreeMap::new();
+        for c in &e.chunks {
+            for column in c.columns.split(' ') {
+                *rows.entry((c.timelines.clone(), column.to_string())).or_insert(0) += c.rows;
+            }
+        }
+        rows
+    };
+    // What follows the frames is the same; what follows the matches (on query_frame) may
+    // differ where a query matched another frame.
+    let by_frames = |e: &Entity| {
+        let mut rows = shape(e);
+        rows.retain(|(timelines, _), _| !timelines.contains("query_frame"));
+        (e.static_rows, rows)
+    };
+    for (path, v) in &video {
+        assert_eq!(by_frames(v), by_frames(&jpeg[path]), "{path}");
+    }
+    for path in ["/reference/image", "/query/image"] {
+        assert_eq!(shape(&video[path]), shape(&jpeg[path]), "{path}");
+    }
+    assert_eq!(video["/reference/image"].rows_on("reference_frame", "Image:buffer"), 111);
+    assert_eq!(video["/query/image"].rows_on("query_frame", "Image:buffer"), 111);
+}
