@@ -288,7 +288,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
 }
 
 /// The output file checked and staged: a new file, or (with `force`) one semseq wrote, and
-/// never one of the import's inputs.
+/// never one of the import's inputs (the folder or video, the CSVs).
 fn prepare_output(opts: &ImportOptions) -> Result<Target> {
     let mut inputs = vec![Input::new(Setting::Folder, &opts.folder)];
     if let Timing::Times(p) = &opts.timing {
@@ -480,16 +480,21 @@ fn import_metadata(opts: &ImportOptions, glob: &Glob, images: usize, frames: usi
         Timing::Times(p) => put("times_file", file_name(p)),
         Timing::Stamps { .. } => {}
     }
+    input_metadata(opts, &mut meta);
+    meta
+}
+
+/// The `semseq.import` entries of the attribute and ground-truth files and the crop.
+fn input_metadata(opts: &ImportOptions, meta: &mut BTreeMap<String, String>) {
     if let Some(p) = &opts.attributes {
-        put("attributes_file", file_name(p));
+        meta.insert("attributes_file".into(), file_name(p));
     }
     if let Some(p) = &opts.ground_truth {
-        put("ground_truth_file", file_name(p));
+        meta.insert("ground_truth_file".into(), file_name(p));
     }
     if let Some([x0, y0, x1, y1]) = opts.crop {
-        put("crop", format!("{x0},{y0},{x1},{y1}"));
+        meta.insert("crop".into(), format!("{x0},{y0},{x1},{y1}"));
     }
-    meta
 }
 
 impl fmt::Display for ImportReport {

@@ -20,7 +20,6 @@ use super::{check_crop, csv, extras, read_ground_truth, ImportOptions, Timing};
 use crate::display::{display_path, file_name};
 use crate::error::{Error, Result};
 use crate::format::{CROP_METADATA, EVERY_METADATA, IMPORT_METADATA};
-use crate::output::commit::{Input, Target};
 use crate::output::recording::{ImageEncoding, TraversalWriter};
 use crate::setting::Setting;
 
@@ -60,7 +59,7 @@ pub struct VideoImportReport {
 /// Import the H.264 track of the MP4 file `opts.folder`; see the module documentation.
 pub fn import_video(opts: &ImportOptions) -> Result<VideoImportReport> {
     validate(opts)?;
-    let target = prepare_output(opts)?;
+    let target = super::prepare_output(opts)?;
     let mut video = Mp4Video::open(&opts.folder)?;
     let n = video.frames();
     if let Some(reason) =
@@ -157,20 +156,6 @@ fn channel_metadata(opts: &ImportOptions) -> BTreeMap<String, String> {
     meta
 }
 
-/// The output checked and staged, as for a folder: never one of the import's inputs.
-fn prepare_output(opts: &ImportOptions) -> Result<Target> {
-    let mut inputs = vec![Input::new(Setting::Folder, &opts.folder)];
-    if let Timing::Times(p) = &opts.timing {
-        inputs.push(Input::new(Setting::Times, p));
-    }
-    for (setting, p) in [(Setting::ImportAttributes, &opts.attributes), (Setting::GroundTruth, &opts.ground_truth)] {
-        if let Some(p) = p {
-            inputs.push(Input::new(setting, p));
-        }
-    }
-    Target::prepare_file(&opts.out, Setting::OutFile, "import", opts.force, inputs)
-}
-
 /// The video's times (ns after its first frame) from `start_ns`.
 fn shifted(times: Vec<u64>, start_ns: u64) -> Result<Vec<u64>> {
     times.into_iter().map(|t| start_ns.checked_add(t)).collect::<Option<_>>().ok_or_else(|| {
@@ -195,15 +180,7 @@ fn import_metadata(opts: &ImportOptions, video: &Mp4Video, kept: usize) -> BTree
         Timing::Times(p) => put("times_file", file_name(p)),
         Timing::Rate { .. } => {}
     }
-    if let Some(p) = &opts.attributes {
-        put("attributes_file", file_name(p));
-    }
-    if let Some(p) = &opts.ground_truth {
-        put("ground_truth_file", file_name(p));
-    }
-    if let Some([x0, y0, x1, y1]) = opts.crop {
-        put("crop", format!("{x0},{y0},{x1},{y1}"));
-    }
+    super::input_metadata(opts, &mut meta);
     meta
 }
 
