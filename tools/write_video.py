@@ -9,7 +9,7 @@ its parameter sets (SPS and PPS).
 
     write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265] [--gop 30] [--bframes 0]
                    [--first K] [--topic /camera/video] [--rate 10] [--crf 23] [--luma OUT.bin]
-                   [--json] [--size WxH] [--profile baseline|main|high] [--mp4 OUT.mp4]
+                   [--json] [--size WxH] [--profile baseline|main|high] [--full-range] [--mp4 OUT.mp4]
 
 `--first K` drops the access units before frame K (a stream that starts between keyframes);
 `--bframes N` lets the encoder use N consecutive B-frames (out-of-order presentation).
@@ -33,6 +33,7 @@ import sys
 
 import av
 from av.bitstream import BitStreamFilterContext
+from av.video.reformatter import ColorRange
 from PIL import Image
 from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
 from mcap.writer import Writer as JsonWriter
@@ -41,9 +42,11 @@ from mcap_protobuf.writer import Writer
 CODECS = {"h264": "libx264", "h265": "libx265"}
 
 
-def configure(ctx, size, codec, gop, bframes, rate, crf, profile=None):
+def configure(ctx, size, codec, gop, bframes, rate, crf, profile=None, full_range=False):
     """The encoder settings of every stream this tool writes."""
     ctx.width, ctx.height = size
+    if full_range:
+        ctx.color_range = ColorRange.JPEG
     ctx.pix_fmt = "yuv420p"
     ctx.framerate = fractions.Fraction(rate, 1)
     ctx.time_base = fractions.Fraction(1, rate)
@@ -61,13 +64,22 @@ def configure(ctx, size, codec, gop, bframes, rate, crf, profile=None):
         }
 
 
-def encode(frames, codec, gop, bframes, rate, crf, profile=None):
+def video_frame(img, full_range):
+    """A PIL image as an FFmpeg frame (YUV 4:2:0 in full range when asked; else the encoder
+    converts it to video range)."""
+    frame = av.VideoFrame.from_image(img.convert("RGB"))
+    if full_range:
+        frame = frame.reformat(format="yuv420p", dst_color_range=ColorRange.JPEG)
+    return frame
+
+
+def encode(frames, codec, gop, bframes, rate, crf, profile=None, full_range=False):
     """The access units (bytes, presentation index, keyframe) of `frames` (PIL images of one size)."""
     ctx = av.CodecContext.create(CODECS[codec], "w")
-    configure(ctx, frames[0].size, codec, gop, bframes, rate, crf, profile)
+    configure(ctx, frames[0].size, codec, gop, bframes, rate, crf, profile, full_range)
     units = []
     for i, img in enumerate(frames):
-        frame = av.VideoFrame.from_image(img.convert("RGB"))
+        frame = video_frame(img, full_range)
         frame.pts = i
         units.extend((bytes(p), p.pts, p.is_keyframe) for p in ctx.encode(frame))
     units.extend((bytes(p), p.pts, p.is_keyframe) for p in ctx.encode(None))
@@ -176,6 +188,7 @@ def main():
     ap.add_argument("--rgb", type=pathlib.Path, help="also write FFmpeg's decoded frames as PNGs into this folder")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--size", help="resize the frames to WxH first (even numbers)")
+    ap.add_argument("--full-range", action="store_true", help="encode in full range (luma 0..255, signalled in the SPS)")
     ap.add_argument("--profile", help="H.264 profile (libx264's: baseline, main, high; default high)")
     ap.add_argument("--mp4", type=pathlib.Path, help="encode into this MP4 and take the MCAP's stream from it")
     a = ap.parse_args()
@@ -194,7 +207,7 @@ def main():
             (1_000_000_000 + ns, divmod(1_000_000_000 + ns, 1_000_000_000), data) for data, ns, _ in units[a.first :]
         ]
     else:
-        units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf, a.profile)
+        units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf, a.profile, a.full_range)
         # Decode order is the order of the messages; the log time is the decode slot, the header
         # stamp the presentation time (they differ only with B-frames).
         timed = [

@@ -484,7 +484,7 @@ impl VideoStream<'_> {
         progress: &indicatif::ProgressBar,
         bad: &dyn Fn(usize, String) -> Error,
     ) -> Result<Vec<(usize, FrameError)>> {
-        use crate::input::video::{grey_of_luma, DecodeError, Decoded, H264Decoder};
+        use crate::input::video::{grey_of, DecodeError, Decoded, H264Decoder};
         let mut d = H264Decoder::new().map_err(|e| bad(0, e))?;
         // The access unit the decoder last failed on, and why, until it decodes again.
         let mut lost: Option<(usize, String)> = None;
@@ -505,7 +505,8 @@ impl VideoStream<'_> {
                         return Err(bad(i, e));
                     }
                     lost = None;
-                    if keep && frames.send((i / self.every, header, grey_of_luma(luma), start.elapsed())).is_err() {
+                    let grey = grey_of(luma, d.full_range());
+                    if keep && frames.send((i / self.every, header, grey, start.elapsed())).is_err() {
                         break;
                     }
                     continue;

@@ -258,20 +258,22 @@ pub struct H264Decoder {
     sps: bool,
     pps: bool,
     size: Option<(usize, usize)>,
+    /// The `video_full_range_flag` of the last SPS seen (ITU-T H.264 E.2.1; absent: video range).
+    full_range: bool,
 }
 
 impl H264Decoder {
     /// A decoder at the start of a stream.
     pub fn new() -> Result<H264Decoder, String> {
         let decoder = openh264::decoder::Decoder::new().map_err(|e| format!("the H.264 decoder did not start: {e}"))?;
-        Ok(H264Decoder { decoder, started: false, sps: false, pps: false, size: None })
+        Ok(H264Decoder { decoder, started: false, sps: false, pps: false, size: None, full_range: false })
     }
 
     /// The next access unit. Refused: an access unit with B slices (presented out of order),
     /// a first keyframe without its parameter sets, a bitstream error, a picture of another
     /// size than the stream's first.
     pub fn decode(&mut self, access_unit: &[u8]) -> Result<Decoded, DecodeError> {
-        Ok(match self.step(access_unit, luma_of)? {
+        Ok(match self.step(access_unit, |yuv, _| luma_of(yuv))? {
             Picture::Frame(luma) => Decoded::Frame(luma),
             Picture::BeforeKeyframe => Decoded::BeforeKeyframe,
             Picture::NoPicture => Decoded::NoPicture,
@@ -281,23 +283,36 @@ impl H264Decoder {
     /// [`decode`](Self::decode) to colour: the frame as interleaved 8-bit RGB (OpenH264's
     /// conversion of its YUV 4:2:0, `write_rgb8`), with its width and height. What a model sees.
     pub fn decode_rgb(&mut self, access_unit: &[u8]) -> Result<Picture<(Vec<u8>, usize, usize)>, DecodeError> {
-        self.step(access_unit, |yuv| {
+        self.step(access_unit, |yuv, full_range| {
             use openh264::formats::YUVSource as _;
             let (w, h) = yuv.dimensions();
             let mut rgb = vec![0u8; w * h * 3];
-            yuv.write_rgb8(&mut rgb);
+            if full_range {
+                rgb_full_range(yuv, &mut rgb);
+            } else {
+                yuv.write_rgb8(&mut rgb);
+            }
             (rgb, w, h)
         })
+    }
+
+    /// Whether the stream's parameter sets (the last SPS seen) say full range (luma 0..=255,
+    /// `video_full_range_flag`); its frames' luma is then their grey as it is ([`grey_of`]).
+    pub fn full_range(&self) -> bool {
+        self.full_range
     }
 
     /// The next access unit through the decoder, its picture (if any) taken by `take`.
     fn step<T>(
         &mut self,
         access_unit: &[u8],
-        take: impl FnOnce(&openh264::decoder::DecodedYUV<'_>) -> T,
+        take: impl FnOnce(&openh264::decoder::DecodedYUV<'_>, bool) -> T,
     ) -> Result<Picture<T>, DecodeError> {
         use openh264::formats::YUVSource as _;
         let unit = inspect_h264(access_unit);
+        if unit.sps {
+            self.full_range = sps_full_range(access_unit);
+        }
         if unit.b_slice {
             return Err(DecodeError::Unsupported(
                 "B-frames (frames presented out of decoding order) are not supported: encode the stream without \
@@ -337,7 +352,7 @@ impl H264Decoder {
             )));
         }
         self.size = Some((width, height));
-        Ok(Picture::Frame(take(&yuv)))
+        Ok(Picture::Frame(take(&yuv, self.full_range)))
     }
 }
 
@@ -350,6 +365,52 @@ pub enum Picture<T> {
     BeforeKeyframe,
     /// A message without a picture.
     NoPicture,
+}
+
+/// The `video_full_range_flag` of the last SPS in `access_unit` (ITU-T H.264 E.1.1, E.2.1),
+/// read with `h264-reader`; false when it has none or it does not parse (video range, the
+/// default when the VUI says nothing).
+fn sps_full_range(access_unit: &[u8]) -> bool {
+    use h264_reader::nal::sps::SeqParameterSet;
+    let sps = nal_units(access_unit).into_iter().rev().find(|n| n[0] & 0x1f == 7);
+    sps.and_then(|nal| {
+        let rbsp = h264_reader::rbsp::decode_nal(nal).ok()?;
+        let sps = SeqParameterSet::from_bits(h264_reader::rbsp::BitReader::new(&*rbsp)).ok()?;
+        Some(sps.vui_parameters?.video_signal_type?.video_full_range_flag)
+    })
+    .unwrap_or(false)
+}
+
+/// A full-range YUV 4:2:0 picture as interleaved RGB: BT.601 with the full-range (JFIF) matrix,
+/// R = Y + 1.402 (Cr - 128), G = Y - 0.344136 (Cb - 128) - 0.714136 (Cr - 128),
+/// B = Y + 1.772 (Cb - 128), each chroma sample for its 2x2 pixels (as OpenH264's own
+/// video-range conversion places it).
+fn rgb_full_range(yuv: &openh264::decoder::DecodedYUV<'_>, rgb: &mut [u8]) {
+    use openh264::formats::YUVSource as _;
+    let (w, h) = yuv.dimensions();
+    let (sy, su, sv) = yuv.strides();
+    let (y, u, v) = (yuv.y(), yuv.u(), yuv.v());
+    for row in 0..h {
+        for col in 0..w {
+            let luma = f32::from(y[row * sy + col]);
+            let cb = f32::from(u[(row / 2) * su + col / 2]) - 128.0;
+            let cr = f32::from(v[(row / 2) * sv + col / 2]) - 128.0;
+            let px = &mut rgb[(row * w + col) * 3..][..3];
+            px[0] = (luma + 1.402 * cr).round().clamp(0.0, 255.0) as u8;
+            px[1] = (luma - 0.344_136 * cb - 0.714_136 * cr).round().clamp(0.0, 255.0) as u8;
+            px[2] = (luma + 1.772 * cb).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+/// The grey image of a decoded luma plane: [`grey_of_luma`] for video range, the plane as it is
+/// for full range ([`H264Decoder::full_range`]).
+pub fn grey_of(luma: GreyImage, full_range: bool) -> GreyImage {
+    if full_range {
+        luma
+    } else {
+        grey_of_luma(luma)
+    }
 }
 
 /// The luma plane of a decoded picture, rows without their stride padding.

@@ -6,7 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
-use semseq::input::video::{compressed_video_protobuf, grey_of_luma, Codec, DecodeError, Decoded, H264Decoder};
+use semseq::input::video::{
+    compressed_video_protobuf, grey_of, grey_of_luma, Codec, DecodeError, Decoded, H264Decoder, Picture,
+};
 use semseq::types::GreyImage;
 
 use crate::common::{arg, python_with, shared, temp_dir};
@@ -81,6 +83,9 @@ fn an_ffmpeg_h264_stream_decodes_to_ffmpegs_own_luma_and_close_to_the_frames() {
     }
     let (frames, before) = decode_all(&units);
     assert_eq!((frames.len(), before), (files.len(), 0));
+    let mut d = H264Decoder::new().unwrap();
+    d.decode(&units[0].3).unwrap();
+    assert!(!d.full_range(), "x264's default: video range");
     let (w, h) = (frames[0].width, frames[0].height);
     assert_eq!((w, h), (160, 120));
     let ours: Vec<u8> = frames.iter().flat_map(|f| f.pixels.iter().copied()).collect();
@@ -322,4 +327,62 @@ fn the_json_form_reads_as_the_protobuf_form() {
     assert_eq!(a.header_times[3], Some(1_300_000_000));
     assert_eq!(a.source_size, (160, 120));
     assert!(a.images == b.images && a.normalised == b.normalised);
+}
+
+/// Mean |a - b| over two images' bytes.
+fn mean_difference(a: &[u8], b: &[u8]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(&x, &y)| x.abs_diff(y) as f64).sum::<f64>() / a.len() as f64
+}
+
+/// A stream encoded in full range (luma 0..=255, `video_full_range_flag` in its SPS) is read as
+/// such: its luma is the grey as it is, and its colour uses the full-range matrix; the
+/// video-range reading would stretch it past its sources.
+#[test]
+fn a_full_range_stream_is_read_as_full_range() {
+    let Some((dir, files)) = corridor_frames() else { return };
+    let Some((path, ffmpeg)) = stream("video-full-range", &dir, &["--full-range"]) else { return };
+    let units = units(&path);
+    let mut d = H264Decoder::new().unwrap();
+    let (mut luma, mut rgb) = (Vec::new(), Vec::new());
+    let mut colour = H264Decoder::new().unwrap();
+    for (_, _, _, data) in &units {
+        match d.decode(data).unwrap() {
+            Decoded::Frame(f) => luma.push(f),
+            other => panic!("{other:?}"),
+        }
+        if let Picture::Frame(f) = colour.decode_rgb(data).unwrap() {
+            rgb.push(f);
+        }
+    }
+    assert!(d.full_range(), "the SPS says full range");
+    let all: Vec<u8> = luma.iter().flat_map(|f| f.pixels.iter().copied()).collect();
+    assert!(all == ffmpeg, "the luma differs from FFmpeg's decoding of the same stream");
+    let (mut as_full, mut as_video, mut colour_full) = (0f64, 0f64, 0f64);
+    for ((f, (px, _, _)), file) in luma.into_iter().zip(&rgb).zip(&files) {
+        let bytes = std::fs::read(file).unwrap();
+        let source = semseq::input::image::decode_compressed(&bytes).unwrap();
+        as_video = as_video.max(mean_difference(&grey_of_luma(f.clone()).pixels, &source.pixels));
+        as_full = as_full.max(mean_difference(&grey_of(f, true).pixels, &source.pixels));
+        let source_rgb = image::load_from_memory(&bytes).unwrap().to_rgb8();
+        colour_full = colour_full.max(mean_difference(px, source_rgb.as_raw()));
+    }
+    println!(
+        "full range, worst frame: grey {as_full:.2} of 255 from its source (read as video range: {as_video:.2}), \
+         colour {colour_full:.2}"
+    );
+    assert!(as_full < 4.0, "{as_full}");
+    assert!(as_video > as_full + 4.0, "the video-range reading is not worse: {as_video} against {as_full}");
+    assert!(colour_full < 6.0, "{colour_full}");
+    // The traversal reader reads it so: its 64x32 frames as those of the JPEG frames.
+    let pre = semseq::params::Params::preset(semseq::params::Preset::Paper).preprocess;
+    let opts = semseq::input::ReadOptions::default();
+    let video = semseq::input::read_traversal(path.as_path(), &opts, &pre).unwrap();
+    let jpeg_rec = temp_dir("video-full-range-jpeg").join("ref.mcap");
+    crate::common::semseq_ok(&["import", arg(&dir), "-o", arg(&jpeg_rec), "--rate", "10"]);
+    let jpeg = semseq::input::read_traversal(jpeg_rec.as_path(), &opts, &pre).unwrap();
+    let worst =
+        video.images.iter().zip(&jpeg.images).map(|(a, b)| mean_difference(&a.pixels, &b.pixels)).fold(0f64, f64::max);
+    println!("full range, 64x32 frames: at most {worst:.2} of 255 from the JPEG run's");
+    assert!(worst < 3.0, "{worst}");
 }
