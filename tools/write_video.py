@@ -9,7 +9,8 @@ its parameter sets (SPS and PPS).
 
     write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265] [--gop 30] [--bframes 0]
                    [--first K] [--topic /camera/video] [--rate 10] [--crf 23] [--luma OUT.bin]
-                   [--json] [--size WxH] [--profile baseline|main|high] [--full-range] [--mp4 OUT.mp4]
+                   [--json] [--size WxH] [--profile baseline|main|high] [--full-range]
+                   [--mp4 OUT.mp4 [--fragmented]]
 
 `--first K` drops the access units before frame K (a stream that starts between keyframes);
 `--bframes N` lets the encoder use N consecutive B-frames (out-of-order presentation).
@@ -86,12 +87,13 @@ def encode(frames, codec, gop, bframes, rate, crf, profile=None, full_range=Fals
     return units
 
 
-def encode_mp4(frames, path, codec, gop, bframes, rate, crf):
+def encode_mp4(frames, path, codec, gop, bframes, rate, crf, fragmented=False):
     """Encode `frames` with libx264 (libx265) into the MP4 file `path` (FFmpeg's muxer: avcC
     parameter sets, length-prefixed samples), then read it back: the access units (bytes,
     presentation time in ns from 0, keyframe) in Annex B, as FFmpeg's h264_mp4toannexb
     (hevc_mp4toannexb) filter gives them."""
-    with av.open(str(path), "w", format="mp4") as out:
+    options = {"movflags": "frag_keyframe+empty_moov"} if fragmented else {}
+    with av.open(str(path), "w", format="mp4", options=options) as out:
         stream = out.add_stream(CODECS[codec], rate=rate)
         configure(stream.codec_context, frames[0].size, codec, gop, bframes, rate, crf)
         for i, img in enumerate(frames):
@@ -190,6 +192,7 @@ def main():
     ap.add_argument("--size", help="resize the frames to WxH first (even numbers)")
     ap.add_argument("--full-range", action="store_true", help="encode in full range (luma 0..255, signalled in the SPS)")
     ap.add_argument("--profile", help="H.264 profile (libx264's: baseline, main, high; default high)")
+    ap.add_argument("--fragmented", action="store_true", help="--mp4: a fragmented MP4 (moof boxes, empty moov)")
     ap.add_argument("--mp4", type=pathlib.Path, help="encode into this MP4 and take the MCAP's stream from it")
     a = ap.parse_args()
     paths = sorted(p for p in a.images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
@@ -201,7 +204,7 @@ def main():
         frames = [f.convert("RGB").resize((w, h)) for f in frames]
     step = 1_000_000_000 // a.rate
     if a.mp4:
-        units = encode_mp4(frames, a.mp4, a.codec, a.gop, a.bframes, a.rate, a.crf)
+        units = encode_mp4(frames, a.mp4, a.codec, a.gop, a.bframes, a.rate, a.crf, a.fragmented)
         # Log time and header stamp: the MP4's presentation time, from 1 s.
         timed = [
             (1_000_000_000 + ns, divmod(1_000_000_000 + ns, 1_000_000_000), data) for data, ns, _ in units[a.first :]

@@ -204,3 +204,21 @@ fn bad_videos_are_refused() {
     refused(&mp4, &["--crop", "0,0,160,10"], &["--crop", "does not fit"]);
     refused(&mp4, &["--max-frame-pixels", "1000"], &["--max-frame-pixels"]);
 }
+
+#[test]
+fn a_fragmented_mp4_imports_as_the_plain_one() {
+    let dir = temp_dir("mp4-fragmented");
+    let (plain_dir, frag_dir) = (dir.join("plain"), dir.join("fragmented"));
+    for d in [&plain_dir, &frag_dir] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    let Some((plain, _)) = mp4_and_stream(&plain_dir, "plain", "ref", &[]) else { return };
+    let Some((fragmented, _)) = mp4_and_stream(&frag_dir, "fragmented", "ref", &["--fragmented"]) else { return };
+    let bytes = std::fs::read(&fragmented).unwrap();
+    assert!(bytes.windows(4).any(|w| w == b"moof"), "tools/write_video.py --fragmented writes moof boxes");
+    let (a, b) = (dir.join("plain.mcap"), dir.join("fragmented.mcap"));
+    semseq_ok(&["import", arg(&plain), "-o", arg(&a)]);
+    let report = semseq_ok(&["import", arg(&fragmented), "-o", arg(&b)]);
+    assert!(report.contains("111 frames (4 keyframes)"), "{report}");
+    assert_eq!(units(&a), units(&b), "the same access units at the same times");
+}
