@@ -71,7 +71,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Vanilla and semantic over a grid of window R and patch side P: max F1 against R (Fig. 6).
     Sweep(SweepArgs),
-    /// Pack an image folder into a traversal recording (foxglove.CompressedImage, bytes copied).
+    /// Pack an image folder (foxglove.CompressedImage, bytes copied) or an MP4 video (foxglove.CompressedVideo, not
+    /// re-encoded) into a traversal recording.
     Import(ImportArgs),
     /// Describe a recording: channels, counts, duration, images, attributes, semseq outputs.
     Info(InfoArgs),
