@@ -312,6 +312,8 @@ pub fn run_model_video(
         log_time: units[i].log_time,
         reason,
     };
+    let timed: Vec<(u64, &[u8])> = units.iter().map(|m| (m.log_time, m.data.as_slice())).collect();
+    crate::input::traversal::check_codec(images.schema, &timed, &bad)?;
     let progress = crate::progress::bar(
         wanted.len() as u64,
         &format!("{what} {} on {}", model.file_name(), crate::display::file_name(path)),
@@ -322,8 +324,9 @@ pub fn run_model_video(
         let mut next = wanted.iter().peekable();
         for (i, m) in units.iter().enumerate() {
             let want = next.next_if_eq(&&i).is_some();
-            let au = images.schema.access_unit(&m.data).expect("a video schema").map_err(|e| bad(i, e))?;
-            match d.decode_rgb(&au.data) {
+            // An unreadable message is a bad unit, as the traversal reader takes it.
+            let au = images.schema.access_unit(&m.data).expect("a video schema");
+            match au.map_err(DecodeError::Bad).and_then(|au| d.decode_rgb(&au.data)) {
                 Ok(Picture::Frame((rgb, w, h))) => {
                     if let Some(e) = image::over_budget(w as u64, h as u64, max_frame_pixels) {
                         return Err(bad(i, e));

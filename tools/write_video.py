@@ -9,7 +9,7 @@ its parameter sets (SPS and PPS).
 
     write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265] [--gop 30] [--bframes 0]
                    [--first K] [--topic /camera/video] [--rate 10] [--crf 23] [--luma OUT.bin]
-                   [--json] [--size WxH] [--profile baseline|main|high] [--full-range]
+                   [--json] [--size WxH] [--profile baseline|main|high] [--full-range] [--rgb DIR]
                    [--mp4 OUT.mp4 [--fragmented]]
 
 `--first K` drops the access units before frame K (a stream that starts between keyframes);
@@ -87,7 +87,7 @@ def encode(frames, codec, gop, bframes, rate, crf, profile=None, full_range=Fals
     return units
 
 
-def encode_mp4(frames, path, codec, gop, bframes, rate, crf, fragmented=False):
+def encode_mp4(frames, path, codec, gop, bframes, rate, crf, fragmented=False, profile=None, full_range=False):
     """Encode `frames` with libx264 (libx265) into the MP4 file `path` (FFmpeg's muxer: avcC
     parameter sets, length-prefixed samples), then read it back: the access units (bytes,
     presentation time in ns from 0, keyframe) in Annex B, as FFmpeg's h264_mp4toannexb
@@ -95,9 +95,9 @@ def encode_mp4(frames, path, codec, gop, bframes, rate, crf, fragmented=False):
     options = {"movflags": "frag_keyframe+empty_moov"} if fragmented else {}
     with av.open(str(path), "w", format="mp4", options=options) as out:
         stream = out.add_stream(CODECS[codec], rate=rate)
-        configure(stream.codec_context, frames[0].size, codec, gop, bframes, rate, crf)
+        configure(stream.codec_context, frames[0].size, codec, gop, bframes, rate, crf, profile, full_range)
         for i, img in enumerate(frames):
-            frame = av.VideoFrame.from_image(img.convert("RGB"))
+            frame = video_frame(img, full_range)
             frame.pts = i
             out.mux(stream.encode(frame))
         out.mux(stream.encode(None))
@@ -204,7 +204,9 @@ def main():
         frames = [f.convert("RGB").resize((w, h)) for f in frames]
     step = 1_000_000_000 // a.rate
     if a.mp4:
-        units = encode_mp4(frames, a.mp4, a.codec, a.gop, a.bframes, a.rate, a.crf, a.fragmented)
+        units = encode_mp4(
+            frames, a.mp4, a.codec, a.gop, a.bframes, a.rate, a.crf, a.fragmented, a.profile, a.full_range
+        )
         # Log time and header stamp: the MP4's presentation time, from 1 s.
         timed = [
             (1_000_000_000 + ns, divmod(1_000_000_000 + ns, 1_000_000_000), data) for data, ns, _ in units[a.first :]

@@ -99,6 +99,22 @@ pub fn compute_descriptors(cfg: &DescriptorsConfig) -> Result<DescriptorsReport>
     let opts = ReadOptions { image_topic: cfg.image_topic.clone(), ..ReadOptions::default() };
     let images = crate::input::read_image_messages(&crate::input::InputSpec::file(&cfg.recording), &opts)?;
     let wanted: Vec<usize> = (0..images.messages.len()).collect();
+    if format == DescriptorFormat::Npy && images.schema.is_video() {
+        // Checked again after the model; here before it runs: a stream that does not start
+        // with a keyframe leaves the first rows without a picture.
+        let first = images.schema.access_unit(&images.messages[0].data).and_then(|u| u.ok());
+        if !first.is_some_and(|u| crate::input::video::inspect_h264(&u.data).keyframe) {
+            return Err(Error::Descriptors {
+                path: cfg.out.clone(),
+                reason: format!(
+                    "the video on {} does not start with a keyframe: its first messages give no picture, and an \
+                     .npy has one row per message: write a .mcap instead (its vectors are paired with the frames \
+                     by log time)",
+                    images.topic
+                ),
+            });
+        }
+    }
     let inference = std::time::Instant::now();
     // Finite values of one length; zero vectors are kept (an l2 run can use them).
     let l2 = crate::descriptor::Distance::L2;

@@ -267,7 +267,7 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
 }
 
 /// [`ImageInfo::keyframes`] of the H.264 video channels: every access unit's NAL headers read
-/// (nothing decoded).
+/// (nothing decoded). A recording whose messages cannot all be read gets no counts (a warning).
 fn count_keyframes(rec: &Recording, info: &mut RecordingInfo) -> Result<()> {
     use crate::input::video::{inspect_h264, Codec};
     let mut videos: BTreeMap<u16, (usize, ImageSchema)> = BTreeMap::new();
@@ -285,14 +285,26 @@ fn count_keyframes(rec: &Recording, info: &mut RecordingInfo) -> Result<()> {
         return Ok(());
     }
     let mut counts = vec![0u64; info.images.len()];
-    rec.for_each_message(|m| {
+    let read = rec.for_each_message(|m| {
         if let Some(&(k, kind)) = videos.get(&m.channel.id) {
             let unit = kind.access_unit(&m.data).and_then(|u| u.ok());
             if unit.is_some_and(|u| Codec::parse(&u.format) == Some(Codec::H264) && inspect_h264(&u.data).keyframe) {
                 counts[k] += 1;
             }
         }
-    })?;
+    });
+    // The rest of the description stands without the counts (a damaged chunk, a cut-off file).
+    match read {
+        Ok((_, None)) => {}
+        Ok((_, Some(stopped))) => {
+            log::warn!("keyframes not counted: {stopped}");
+            return Ok(());
+        }
+        Err(e) => {
+            log::warn!("keyframes not counted: {e}");
+            return Ok(());
+        }
+    }
     for (k, _) in videos.values() {
         info.images[*k].keyframes = Some(counts[*k]);
     }

@@ -354,7 +354,13 @@ fn stamps_of(rec: &Recording, frames: FrameStamps<'_>) -> Result<Vec<u64>> {
     };
     let opts = super::ReadOptions { image_topic: Some(topic.to_string()), ..Default::default() };
     let images = super::image_messages(rec, &opts)?;
-    let every = every.max(1);
+    // The run's --every times the step the image channel records (`semseq.every`), as the run
+    // read it.
+    let channels = rec.channels()?;
+    let every = match channels.values().find(|c| c.topic == topic) {
+        Some(ch) => super::traversal::effective_every(rec.path(), ch, every)?,
+        None => every.max(1),
+    };
     let picked: Vec<&super::RawMessage> = images
         .messages
         .iter()

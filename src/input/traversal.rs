@@ -218,7 +218,7 @@ pub fn read_recording(rec: &Recording, opts: &ReadOptions, pre: &PreprocessParam
     let (image_id, image_topic, schema) = pick_image_channel(path, &channels, opts)?;
     let source_crop = source_crop(path, &channels[&image_id], opts.source_crop)?;
     // `semseq import VIDEO.mp4 --every N` stores every access unit and records N.
-    let every = opts.every.max(1) * recorded_every(path, &channels[&image_id])?;
+    let every = effective_every(path, &channels[&image_id], opts.every)?;
     let attr_channel = needed_attribute_channel(path, &channels, opts)?;
     let mut ids = vec![image_id];
     ids.extend(attr_channel.as_ref().map(|c| c.id));
@@ -447,7 +447,11 @@ type KeptLuma = (usize, Option<u64>, GreyImage, std::time::Duration);
 
 /// The refusal of a video channel whose first readable access unit names another codec than
 /// H.264 (or none).
-fn check_codec(schema: ImageSchema, units: &[(u64, &[u8])], bad: &dyn Fn(usize, String) -> Error) -> Result<()> {
+pub(crate) fn check_codec(
+    schema: ImageSchema,
+    units: &[(u64, &[u8])],
+    bad: &dyn Fn(usize, String) -> Error,
+) -> Result<()> {
     use crate::input::video::Codec;
     let Some((i, first)) = units.iter().enumerate().find_map(|(i, u)| schema.access_unit(u.1)?.ok().map(|a| (i, a)))
     else {
@@ -461,7 +465,10 @@ fn check_codec(schema: ImageSchema, units: &[(u64, &[u8])], bad: &dyn Fn(usize, 
     };
     Err(bad(
         i,
-        format!("{name}: semseq decodes h264 (no maintained Rust crate decodes the others without a system library)"),
+        format!(
+            "{name}: semseq decodes h264 only (no maintained Rust crate decodes h265 or vp9 without a system \
+             library; av1 is not supported yet)"
+        ),
     ))
 }
 
@@ -747,6 +754,20 @@ impl Kept {
         self.recorded_index.truncate(keep);
         self.processed.truncate(keep);
     }
+}
+
+/// The step between kept messages of the image channel `channel`: `--every` (`every`, at
+/// least 1) times the N that `semseq import VIDEO.mp4 --every N` recorded on it
+/// ([`recorded_every`]); an error when the product overflows.
+pub(crate) fn effective_every(path: &Path, channel: &mcap::Channel, every: usize) -> Result<usize> {
+    every.max(1).checked_mul(recorded_every(path, channel)?).ok_or_else(|| Error::Damaged {
+        path: path.to_path_buf(),
+        reason: format!(
+            "channel {}: metadata {} times --every {every} is too large",
+            channel.topic,
+            crate::format::EVERY_METADATA
+        ),
+    })
 }
 
 /// The `--every N` that `semseq import VIDEO.mp4` recorded on the image channel

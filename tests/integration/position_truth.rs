@@ -184,6 +184,25 @@ fn gps_ground_truth_equals_the_index_ground_truth() {
             summary.contains(&format!("max F1 {f1:.3}")) && summary.contains("recall over 56 queries"),
             "{summary}"
         );
+        // The same step recorded on the image channels (`semseq.every`, what `semseq import
+        // VIDEO.mp4 --every 2` writes) instead of given: the run and eval agree as with --every 2.
+        let recorded = |path: &Path| {
+            let mut msgs = common::repack::messages(&std::fs::read(path).unwrap());
+            for m in msgs.iter_mut().filter(|m| m.topic == "/camera/image") {
+                m.metadata.insert(semseq::format::EVERY_METADATA.into(), "2".into());
+            }
+            let out = path.with_extension("every2.mcap");
+            let file = std::io::BufWriter::new(std::fs::File::create(&out).unwrap());
+            common::repack::write(&msgs, file, mcap::WriteOptions::new(), |m| m.log_time);
+            out
+        };
+        let (r2, q2) = (recorded(&r), recorded(&q));
+        let out = w.out("run-recorded-every");
+        let (recorded_summary, _) = run(&r2, &q2, &out, &["--ground-truth", "gps:5"]);
+        let (ra, qa) = (common::arg(&r2), common::arg(&q2));
+        common::semseq_ok(&["eval", common::arg(&out), "--ground-truth", "gps:5", "--reference", ra, "--query", qa]);
+        assert_eq!(&eval_methods(&out)[0], e, "eval with the step recorded");
+        assert_eq!(figures(&recorded_summary), figures(&summary));
     }
 }
 

@@ -195,6 +195,14 @@ fn bad_videos_are_refused() {
     let bad = dir.join("damaged.mp4");
     std::fs::write(&bad, &damaged).unwrap();
     refused(&bad, &[], &["frame 0", "runs past the end of the sample"]);
+    // A crafted sample table: one size for all of 2^32 - 1 samples (the parser would list them
+    // all, hundreds of GB) is refused before parsing.
+    let stsz = bytes.windows(4).position(|w| w == b"stsz").unwrap();
+    let mut crafted = bytes.clone();
+    crafted[stsz + 8..stsz + 16].copy_from_slice(&[0, 0, 0, 1, 0xff, 0xff, 0xff, 0xff]);
+    let huge = dir.join("crafted.mp4");
+    std::fs::write(&huge, &crafted).unwrap();
+    refused(&huge, &[], &["declares 4294967295 samples"]);
     // Not an MP4; settings of folders.
     let text = dir.join("notes.txt");
     std::fs::write(&text, "not a video\n").unwrap();

@@ -131,12 +131,13 @@ fn models_on_a_stream_see_what_ffmpeg_decodes() {
     let diff = max_difference(&a, &b);
     println!("descriptors (tiny_descriptor.onnx): max |video - FFmpeg frames| {diff:.4} (largest value {scale:.3})");
     assert!(diff < 0.05 * scale, "{diff} of {scale}");
-    // An .npy has a row per message: the frames before the keyframe leave gaps, refused.
+    // An .npy has a row per message: the frames before the keyframe would leave gaps, refused
+    // (before the model runs).
     let npy = dir.join("desc.npy");
     let o = crate::common::semseq(&["descriptors", arg(&video), "--model", arg(&desc), "-o", arg(&npy)]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("25 of the 106 messages") && err.contains("write a .mcap"), "{err}");
+    assert!(err.contains("does not start with a keyframe") && err.contains("write a .mcap"), "{err}");
     assert!(!npy.exists());
 }
 

@@ -62,17 +62,30 @@ impl Mp4Video {
     pub(super) fn open(path: &Path) -> Result<Mp4Video> {
         let file = File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let len = file.metadata().map_err(|source| Error::Io { path: path.to_path_buf(), source })?.len();
-        // A damaged file must be an error, not a panic in the parser.
+        if let Some(reason) = implausible_sample_count(path, &file, len)? {
+            return refuse(path, format!("not a readable MP4 file (damaged?): {reason}"));
+        }
+        (&file).seek(SeekFrom::Start(0)).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        // A damaged file must be an error, not a panic in the parser (nor its message).
+        let hook = std::panic::take_hook();
+        std::panic::set_hook(Box::new(|_| {}));
         let parsed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             re_mp4::Mp4::read(BufReader::new(&file), len).map_err(|e| e.to_string())
         }))
         .unwrap_or_else(|_| Err("the MP4 parser failed on it".to_string()));
+        std::panic::set_hook(hook);
         let mp4 = match parsed {
             Ok(m) => m,
             Err(e) => return refuse(path, format!("not a readable MP4 file (damaged or cut off?): {e}")),
         };
-        let videos: Vec<&re_mp4::Track> =
+        let mut videos: Vec<&re_mp4::Track> =
             mp4.tracks().values().filter(|t| t.kind == Some(re_mp4::TrackKind::Video)).collect();
+        // The first H.264 track, else the first video track (refused below, its codec named).
+        let is_avc =
+            |t: &&re_mp4::Track| matches!(t.trak(&mp4).mdia.minf.stbl.stsd.contents, re_mp4::StsdBoxContent::Avc1(_));
+        if let Some(k) = videos.iter().position(is_avc) {
+            videos.swap(0, k);
+        }
         let Some(track) = videos.first() else {
             return refuse(path, "has no video track");
         };
@@ -87,25 +100,16 @@ impl Mp4Video {
             );
         }
         let (size, length_size, parameter_sets) = avc_config(path, &mp4, track)?;
+        if size.0 == 0 || size.1 == 0 {
+            return refuse(
+                path,
+                format!("video track {}: its sample entry gives a frame size of {}x{}", track.track_id, size.0, size.1),
+            );
+        }
         if track.samples.is_empty() {
             return refuse(path, format!("video track {} has no frames", track.track_id));
         }
-        // Presentation (composition) order must be decoding order: semseq decodes H.264
-        // without B-frames, as Foxglove's schema does.
-        if let Some(i) = track.samples.windows(2).position(|w| w[1].composition_timestamp <= w[0].composition_timestamp)
-        {
-            return refuse(
-                path,
-                format!(
-                    "video track {}: frame {} is presented before frame {} of the decoding order (B-frames); semseq \
-                     reads H.264 without B-frames, as foxglove.CompressedVideo carries it: re-encode without them, \
-                     e.g. ffmpeg -i IN.mp4 -c:v libx264 -bf 0 OUT.mp4",
-                    track.track_id,
-                    i + 1,
-                    i
-                ),
-            );
-        }
+        presentation_order(path, track)?;
         Ok(Mp4Video {
             path: path.to_path_buf(),
             file,
@@ -120,11 +124,6 @@ impl Mp4Video {
     /// How many frames (samples) the track has.
     pub(super) fn frames(&self) -> usize {
         self.samples.len()
-    }
-
-    /// How many of them are keyframes (sync samples).
-    pub(super) fn keyframes(&self) -> usize {
-        self.samples.iter().filter(|s| s.is_sync).count()
     }
 
     /// The presentation time of each frame, ns after the first one's (the MP4's timestamps:
@@ -162,6 +161,80 @@ impl Mp4Video {
         annex_b(&data, self.length_size, params)
             .or_else(|reason| refuse(&self.path, format!("video track {}, frame {i}: {reason}", self.track_id)))
     }
+}
+
+/// Presentation (composition) order must be decoding order, without repeated times: semseq
+/// decodes H.264 without B-frames, as Foxglove's schema does.
+fn presentation_order(path: &Path, track: &re_mp4::Track) -> Result<()> {
+    if let Some(i) = track.samples.windows(2).position(|w| w[1].composition_timestamp == w[0].composition_timestamp) {
+        return refuse(
+            path,
+            format!(
+                "video track {}: frames {i} and {} have the same presentation time (a damaged timing table?): \
+                 semseq needs one time per frame",
+                track.track_id,
+                i + 1
+            ),
+        );
+    }
+    if let Some(i) = track.samples.windows(2).position(|w| w[1].composition_timestamp < w[0].composition_timestamp) {
+        return refuse(
+            path,
+            format!(
+                "video track {}: frame {} is presented before frame {} of the decoding order (B-frames); semseq \
+                 reads H.264 without B-frames, as foxglove.CompressedVideo carries it: re-encode without them, \
+                 e.g. ffmpeg -i IN.mp4 -c:v libx264 -bf 0 OUT.mp4",
+                track.track_id,
+                i + 1,
+                i
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// A reason to refuse the file before parsing it: a sample-size box (`stsz`, ISO/IEC 14496-12
+/// 8.7.3) that declares more samples than the file has bytes (the parser would make a list of
+/// them all, gigabytes for a crafted file of a few bytes). Found by scanning the `moov` box's
+/// bytes for the box type (a match inside other data only makes the check stricter on a file
+/// that is damaged anyway).
+fn implausible_sample_count(path: &Path, file: &File, len: u64) -> Result<Option<String>> {
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    let mut f = file;
+    let mut at = 0u64;
+    // The top-level boxes: size (u32, 1: a u64 follows, 0: to the end), type.
+    while at + 8 <= len {
+        let mut head = [0u8; 16];
+        f.seek(SeekFrom::Start(at)).map_err(io)?;
+        let n = f.read(&mut head).map_err(io)?;
+        if n < 8 {
+            break;
+        }
+        let size32 = u64::from(u32::from_be_bytes([head[0], head[1], head[2], head[3]]));
+        let size = match size32 {
+            0 => len - at,
+            1 if n >= 16 => u64::from_be_bytes(head[8..16].try_into().expect("8 bytes")),
+            _ => size32,
+        };
+        if size < 8 {
+            break;
+        }
+        if &head[4..8] == b"moov" && size <= len - at && size <= 1 << 30 {
+            let mut moov = vec![0u8; size as usize];
+            f.seek(SeekFrom::Start(at)).map_err(io)?;
+            f.read_exact(&mut moov).map_err(io)?;
+            for p in moov.windows(4).enumerate().filter(|(_, w)| *w == b"stsz").map(|(p, _)| p) {
+                // type, version and flags (4), sample_size (4), sample_count (4).
+                let Some(b) = moov.get(p + 8..p + 16) else { continue };
+                let count = u64::from(u32::from_be_bytes([b[4], b[5], b[6], b[7]]));
+                if count > len {
+                    return Ok(Some(format!("it declares {count} samples in a file of {len} bytes")));
+                }
+            }
+        }
+        at = at.saturating_add(size);
+    }
+    Ok(None)
 }
 
 /// The coded size, NAL length size and parameter sets of an H.264 track (its `avc1`/`avc3`
@@ -234,9 +307,11 @@ pub(super) fn annex_b(
         return Err("holds no NAL unit".to_string());
     }
     let has_sps = nals.iter().any(|n| n[0] & 0x1f == 7);
-    let mut out = Vec::with_capacity(sample.len() + 64);
     let lead: &[Vec<u8>] = if has_sps { &[] } else { parameter_sets };
-    for nal in lead.iter().map(Vec::as_slice).chain(nals) {
+    // An access unit delimiter (type 9) stays first (ITU-T H.264 7.4.1.2.3).
+    let aud = usize::from(nals[0][0] & 0x1f == 9);
+    let mut out = Vec::with_capacity(sample.len() + 64);
+    for nal in nals[..aud].iter().copied().chain(lead.iter().map(Vec::as_slice)).chain(nals[aud..].iter().copied()) {
         out.extend_from_slice(&START_CODE);
         out.extend_from_slice(nal);
     }
@@ -262,6 +337,13 @@ mod tests {
         assert_eq!(annex_b(&own, 2, &params).unwrap(), [0, 0, 0, 1, 0x67, 9, 0, 0, 0, 1, 0x41]);
         // Without parameter sets (an inter frame) only the prefixes change.
         assert_eq!(annex_b(&[0, 0, 0, 1, 0x41], 4, &[]).unwrap(), [0, 0, 0, 1, 0x41]);
+    }
+
+    #[test]
+    fn an_access_unit_delimiter_stays_first() {
+        let sample = [0, 0, 0, 2, 0x09, 0xf0, 0, 0, 0, 2, 0x65, 0x88];
+        let out = annex_b(&sample, 4, &[vec![0x67, 1], vec![0x68, 2]]).unwrap();
+        assert_eq!(out, [0, 0, 0, 1, 0x09, 0xf0, 0, 0, 0, 1, 0x67, 1, 0, 0, 0, 1, 0x68, 2, 0, 0, 0, 1, 0x65, 0x88]);
     }
 
     #[test]

@@ -36,7 +36,7 @@ pub struct VideoImportReport {
     pub topic: String,
     /// Frames (access units) written: all of the track's.
     pub frames: usize,
-    /// How many of them are keyframes.
+    /// How many of them are keyframes (access units with an IDR slice, where decoding can start).
     pub keyframes: usize,
     /// The `--every` recorded: `semseq run` keeps `frames.div_ceil(every)` of them.
     pub every: usize,
@@ -89,9 +89,19 @@ pub fn import_video(opts: &ImportOptions) -> Result<VideoImportReport> {
         w.add_ground_truth_channel()?;
     }
     let progress = crate::progress::bar(n as u64, &format!("importing {}", display_path(&opts.folder)));
-    let mut truth_rows = 0;
+    let (mut truth_rows, mut keyframes) = (0, 0);
     for (i, &t) in times.iter().enumerate() {
-        w.compressed_video(t, &video.sample(i)?, "h264")?;
+        let unit = video.sample(i)?;
+        // Keyframes as the decoder sees them: IDR slices (not the MP4's sync-sample marks).
+        let idr = crate::input::video::inspect_h264(&unit).keyframe;
+        keyframes += usize::from(idr);
+        if i == 0 && !idr {
+            log::warn!(
+                "{}: frame 0 is not an IDR keyframe: semseq run skips the frames before the first one",
+                display_path(&opts.folder)
+            );
+        }
+        w.compressed_video(t, &unit, "h264")?;
         if i % opts.every == 0 {
             let j = i / opts.every;
             if let Some(a) = &attributes {
@@ -114,7 +124,7 @@ pub fn import_video(opts: &ImportOptions) -> Result<VideoImportReport> {
         track_id: video.track_id,
         topic: opts.topic.clone(),
         frames: n,
-        keyframes: video.keyframes(),
+        keyframes,
         every: opts.every,
         frame_size: video.size,
         first_time: times[0],
