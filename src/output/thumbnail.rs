@@ -123,7 +123,7 @@ impl Thumbnails {
     }
 
     /// Make the thumbnails of `frames` (indices into `source.frames`) not made yet, in parallel
-    /// (a video: decoded in order on one thread, [`video_thumbnails`]). A frame that does not
+    /// (a video: decoded in order on one thread, up to the last one needed). A frame that does not
     /// decode fails with [`Error::BadFrame`] naming the file and the frame.
     pub fn ensure(&mut self, source: &FrameSource, frames: impl IntoIterator<Item = usize>) -> Result<()> {
         use rayon::prelude::*;
