@@ -178,20 +178,6 @@ impl AttributeSource for ModelSource {
     }
 }
 
-/// Decode `frames` to colour and run `model` on them (batches in parallel, a progress bar):
-/// one checked vector in [0, 1] per frame. Errors name the file, the frame and its log time.
-pub fn run_model(
-    model: &ImageModel,
-    path: &Path,
-    topic: &str,
-    schema: ImageSchema,
-    frames: &[&RawMessage],
-    max_frame_pixels: u64,
-) -> Result<Vec<Vec<f64>>> {
-    let raw = run_model_raw(model, path, topic, schema, frames, max_frame_pixels, "attributes")?;
-    crate::model::finish_outputs(raw, model.transform, model.dims).map_err(bad_model_output(model, path, frames))
-}
-
 /// The error of a check of `model`'s outputs on `frames` of the recording `path` (`(frame,
 /// reason)`, as [`crate::model::finish_outputs`] gives it): names the file, the frame, its log
 /// time and the model.
@@ -301,7 +287,6 @@ pub fn run_model_video(
     max_frame_pixels: u64,
     what: &str,
 ) -> Result<Vec<(usize, Vec<f32>)>> {
-    use crate::input::video::{DecodeError, H264Decoder, Picture};
     use rayon::iter::{ParallelBridge, ParallelIterator};
     let Some(&last) = wanted.last() else { return Ok(Vec::new()) };
     let units = &images.messages[..=last];
@@ -320,30 +305,10 @@ pub fn run_model_video(
     );
     let (tx, rx) = std::sync::mpsc::sync_channel::<ColourFrame>(2 * model.batch);
     let decode = move || -> Result<()> {
-        let mut d = H264Decoder::new().map_err(|e| bad(0, e))?;
-        let mut next = wanted.iter().peekable();
-        for (i, m) in units.iter().enumerate() {
-            let want = next.next_if_eq(&&i).is_some();
-            // An unreadable message is a bad unit, as the traversal reader takes it.
-            let au = images.schema.access_unit(&m.data).expect("a video schema");
-            match au.map_err(DecodeError::Bad).and_then(|au| d.decode_rgb(&au.data)) {
-                Ok(Picture::Frame((rgb, w, h))) => {
-                    if let Some(e) = image::over_budget(w as u64, h as u64, max_frame_pixels) {
-                        return Err(bad(i, e));
-                    }
-                    if want && tx.send((i, rgb, w, h)).is_err() {
-                        break;
-                    }
-                }
-                Ok(Picture::BeforeKeyframe | Picture::NoPicture) => {}
-                Err(DecodeError::Bad(reason)) if !want => {
-                    log::debug!("access unit {i} does not decode ({reason}): from the next keyframe");
-                    d = H264Decoder::new().map_err(|e| bad(i, e))?;
-                }
-                Err(e) => return Err(bad(i, e.to_string())),
-            }
-        }
-        Ok(())
+        // A send fails once the model has stopped (an error there): stop decoding too.
+        let send = |i, rgb, w, h| Ok(tx.send((i, rgb, w, h)).is_ok());
+        crate::input::video::for_each_colour_frame(images.schema, units, wanted, max_frame_pixels, send)
+            .map_err(|(i, reason)| bad(i, reason))
     };
     let batch = model.batch;
     let batches = std::iter::from_fn(move || {

@@ -830,22 +830,6 @@ pub struct ImageMessages {
     pub messages: Vec<RawMessage>,
 }
 
-/// The image messages of the traversal's kept frames, read again from its recording (a model's
-/// colour input: an attribute or a descriptor model), in frame order; an error when the
-/// recording changed since the traversal was read.
-pub fn reread_kept_frames(traversal: &Traversal) -> Result<ImageMessages> {
-    let (all, wanted) = reread_frames(traversal)?;
-    let mut messages = Vec::with_capacity(wanted.len());
-    let mut next = wanted.iter().peekable();
-    for (i, m) in all.messages.into_iter().enumerate() {
-        if next.peek() == Some(&&i) {
-            next.next();
-            messages.push(m);
-        }
-    }
-    Ok(ImageMessages { topic: all.topic, schema: all.schema, messages })
-}
-
 /// Every message of the traversal's image channel, read again from its recording, and the
 /// index among them of each kept frame (in frame order): what a video stream is decoded from
 /// (every access unit, [`crate::attributes::model_outputs`]). An error when the recording changed

@@ -426,6 +426,48 @@ fn luma_of(yuv: &openh264::decoder::DecodedYUV<'_>) -> GreyImage {
     GreyImage { width, height, pixels }
 }
 
+/// Decode the video stream `messages` (every message of its channel, in log-time order, as
+/// `schema`) in colour up to the last of the `wanted` message indices (sorted), as the traversal
+/// reader decodes it: from the first keyframe, and after an access unit that cannot be decoded
+/// (or a message that cannot be read) from the next keyframe. `on_frame(i, rgb, width, height)`
+/// takes each wanted message that gives a picture, and stops the decoding by returning
+/// `Ok(false)`; wanted messages without a picture (before the first keyframe, parameter sets
+/// alone) are passed over. Errors name the message: `(index, reason)` for a wanted access unit
+/// that cannot be decoded, a frame over `max_pixels`, what `on_frame` refuses, and what
+/// [`DecodeError::Unsupported`] names. What models and thumbnails read a stream with.
+pub fn for_each_colour_frame(
+    schema: crate::input::image::ImageSchema,
+    messages: &[crate::input::RawMessage],
+    wanted: &[usize],
+    max_pixels: u64,
+    mut on_frame: impl FnMut(usize, Vec<u8>, usize, usize) -> Result<bool, String>,
+) -> Result<(), (usize, String)> {
+    let Some(&last) = wanted.last() else { return Ok(()) };
+    let mut d = H264Decoder::new().map_err(|e| (wanted[0], e))?;
+    let mut next = wanted.iter().peekable();
+    for (i, m) in messages[..=last].iter().enumerate() {
+        let want = next.next_if_eq(&&i).is_some();
+        let unit = schema.access_unit(&m.data).expect("a video schema");
+        match unit.map_err(DecodeError::Bad).and_then(|au| d.decode_rgb(&au.data)) {
+            Ok(Picture::Frame((rgb, w, h))) => {
+                if let Some(e) = crate::input::image::over_budget(w as u64, h as u64, max_pixels) {
+                    return Err((i, e));
+                }
+                if want && !on_frame(i, rgb, w, h).map_err(|e| (i, e))? {
+                    break;
+                }
+            }
+            Ok(Picture::BeforeKeyframe | Picture::NoPicture) => {}
+            Err(DecodeError::Bad(reason)) if !want => {
+                log::debug!("access unit {i} does not decode ({reason}): from the next keyframe");
+                d = H264Decoder::new().map_err(|e| (i, e))?;
+            }
+            Err(e) => return Err((i, e.to_string())),
+        }
+    }
+    Ok(())
+}
+
 /// The size and codec of a video channel's first access unit (`schema` one of the video
 /// schemas), decoded on its own: what `semseq info` shows. An error when it is not an H.264
 /// keyframe with its parameter sets.

@@ -173,39 +173,32 @@ impl Thumbnails {
     }
 }
 
-/// The thumbnails of the kept frames `todo` (sorted) of a video stream: its access units
-/// decoded in order up to the last one needed (after one that cannot be decoded, from the next
-/// keyframe, as the traversal reader does), each needed frame made into a JPEG as it comes.
+/// The thumbnails of the kept frames `todo` (sorted) of a video stream, each made into a JPEG as
+/// the stream is decoded ([`crate::input::video::for_each_colour_frame`]); a kept frame without a
+/// picture is an error (the traversal decoded it).
 fn video_thumbnails(
     source: &FrameSource,
     todo: &[usize],
     opts: ThumbnailOptions,
     bad: &dyn Fn(usize, String) -> Error,
 ) -> Result<Vec<(usize, Vec<u8>)>> {
-    use crate::input::video::{DecodeError, H264Decoder, Picture};
-    let Some(&last) = todo.last() else { return Ok(Vec::new()) };
-    let mut d = H264Decoder::new().map_err(|e| bad(todo[0], e))?;
-    let mut next = todo.iter().peekable();
+    let wanted: Vec<usize> = todo.iter().map(|&k| source.frames[k]).collect();
+    // The kept frame of message i (`wanted` is sorted as `todo` is).
+    let frame = |i: usize| todo[wanted.partition_point(|&w| w < i).min(todo.len() - 1)];
     let mut made = Vec::with_capacity(todo.len());
-    for (i, m) in source.messages[..=source.frames[last]].iter().enumerate() {
-        let Some(&&k) = next.peek() else { break };
-        let want = source.frames[k] == i;
-        let au = source.schema.access_unit(&m.data).expect("a video schema");
-        let picture = au.map_err(DecodeError::Bad).and_then(|au| d.decode_rgb(&au.data));
-        match picture {
-            Ok(Picture::Frame((rgb, w, h))) if want => {
-                if let Some(e) = crate::input::image::over_budget(w as u64, h as u64, source.max_frame_pixels) {
-                    return Err(bad(k, e));
-                }
-                made.push((k, jpeg_thumbnail(&rgb, w, h, opts).map_err(|e| bad(k, e))?));
-                next.next();
-            }
-            Ok(Picture::Frame(_)) => {}
-            Ok(_) if want => return Err(bad(k, "gave no picture when read again (the recording changed?)".into())),
-            Ok(_) => {}
-            Err(DecodeError::Bad(_)) if !want => d = H264Decoder::new().map_err(|e| bad(k, e))?,
-            Err(e) => return Err(bad(k, e.to_string())),
-        }
+    crate::input::video::for_each_colour_frame(
+        source.schema,
+        source.messages,
+        &wanted,
+        source.max_frame_pixels,
+        |i, rgb, w, h| {
+            made.push((frame(i), jpeg_thumbnail(&rgb, w, h, opts)?));
+            Ok(true)
+        },
+    )
+    .map_err(|(i, reason)| bad(frame(i), reason))?;
+    if let Some(j) = (0..todo.len()).find(|&j| made.get(j).is_none_or(|m| m.0 != todo[j])) {
+        return Err(bad(todo[j], "gave no picture when read again (the recording changed?)".into()));
     }
     Ok(made)
 }
