@@ -209,14 +209,8 @@ pub struct ImportReport {
     pub first_time: u64,
     /// Log time of the last frame (ns).
     pub last_time: u64,
-    /// D, when an attribute CSV was given.
-    pub attribute_dims: Option<usize>,
-    /// The attribute names of the CSV's header, when it has one.
-    pub attribute_labels: Option<Vec<String>>,
-    /// Query frames with ground truth, when `--ground-truth` was given.
-    pub ground_truth_rows: Option<usize>,
-    /// The crop recorded as channel metadata, if any.
-    pub crop: Option<[usize; 4]>,
+    /// The attributes, ground truth and crop written with the frames.
+    pub extras: Extras,
 }
 
 fn validate(opts: &ImportOptions) -> Result<()> {
@@ -280,10 +274,7 @@ pub fn import_folder(opts: &ImportOptions) -> Result<ImportReport> {
         frame_size: written.frame_size,
         first_time: times[first],
         last_time: times[last],
-        attribute_dims: attributes.as_ref().map(|a| a.rows[0].len()),
-        attribute_labels: attributes.and_then(|a| a.labels),
-        ground_truth_rows: truth.map(|_| written.truth_rows),
-        crop: opts.crop,
+        extras: Extras::new(attributes, truth.map(|_| written.truth_rows), opts.crop),
     })
 }
 
@@ -524,7 +515,7 @@ impl fmt::Display for ImportReport {
             crate::display::format_time(self.first_time),
             crate::display::format_time(self.last_time)
         )?;
-        extras(f, self.attribute_dims, self.attribute_labels.as_deref(), self.ground_truth_rows, self.crop)?;
+        self.extras.fmt(f)?;
         if !self.skipped.is_empty() {
             let names: Vec<String> = self.skipped.iter().take(5).map(|s| display_name(&s.name)).collect();
             let more = if self.skipped.len() > 5 { ", ..." } else { "" };
@@ -540,33 +531,53 @@ impl fmt::Display for ImportReport {
     }
 }
 
-/// The report lines of an import's attributes, ground truth and crop (folder or video).
-fn extras(
-    f: &mut fmt::Formatter<'_>,
-    attribute_dims: Option<usize>,
-    attribute_labels: Option<&[String]>,
-    ground_truth_rows: Option<usize>,
-    crop: Option<[usize; 4]>,
-) -> fmt::Result {
-    if let Some(d) = attribute_dims {
-        let labels = attribute_labels.map_or("no names".to_string(), |l| {
-            let mut s = l.iter().take(6).cloned().collect::<Vec<_>>().join(", ");
-            if l.len() > 6 {
-                s.push_str(", ...");
-            }
-            format!("names {s}")
-        });
-        writeln!(f, "attributes:  D = {d} on /scene_attributes ({labels})")?;
+/// What an import (folder or video) wrote besides the frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Extras {
+    /// D, when an attribute CSV was given.
+    pub attribute_dims: Option<usize>,
+    /// The attribute names of the CSV's header, when it has one.
+    pub attribute_labels: Option<Vec<String>>,
+    /// Query frames with ground truth, when `--ground-truth` was given.
+    pub ground_truth_rows: Option<usize>,
+    /// The crop recorded as channel metadata, if any.
+    pub crop: Option<[usize; 4]>,
+}
+
+impl Extras {
+    fn new(attributes: Option<AttributeTable>, ground_truth_rows: Option<usize>, crop: Option<[usize; 4]>) -> Self {
+        Extras {
+            attribute_dims: attributes.as_ref().map(|a| a.rows[0].len()),
+            attribute_labels: attributes.and_then(|a| a.labels),
+            ground_truth_rows,
+            crop,
+        }
     }
-    if let Some(n) = ground_truth_rows {
-        writeln!(f, "ground truth: {n} query frames on {GROUND_TRUTH_TOPIC}")?;
+}
+
+/// The report lines of the attributes, ground truth and crop.
+impl fmt::Display for Extras {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if let Some(d) = self.attribute_dims {
+            let labels = self.attribute_labels.as_ref().map_or("no names".to_string(), |l| {
+                let mut s = l.iter().take(6).cloned().collect::<Vec<_>>().join(", ");
+                if l.len() > 6 {
+                    s.push_str(", ...");
+                }
+                format!("names {s}")
+            });
+            writeln!(f, "attributes:  D = {d} on /scene_attributes ({labels})")?;
+        }
+        if let Some(n) = self.ground_truth_rows {
+            writeln!(f, "ground truth: {n} query frames on {GROUND_TRUTH_TOPIC}")?;
+        }
+        if let Some([x0, y0, x1, y1]) = self.crop {
+            writeln!(
+                f,
+                "crop:        {x0},{y0},{x1},{y1} recorded as channel metadata {CROP_METADATA} (the bytes are copied \
+                 whole; semseq run crops each decoded frame to it before the resize)"
+            )?;
+        }
+        Ok(())
     }
-    if let Some([x0, y0, x1, y1]) = crop {
-        writeln!(
-            f,
-            "crop:        {x0},{y0},{x1},{y1} recorded as channel metadata {CROP_METADATA} (the bytes are copied \
-             whole; semseq run crops each decoded frame to it before the resize)"
-        )?;
-    }
-    Ok(())
 }

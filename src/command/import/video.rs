@@ -16,7 +16,7 @@ use std::fmt;
 use std::path::PathBuf;
 
 use super::mp4::Mp4Video;
-use super::{check_crop, csv, extras, read_ground_truth, ImportOptions, Timing};
+use super::{check_crop, csv, read_ground_truth, Extras, ImportOptions, Timing};
 use crate::display::{display_path, file_name};
 use crate::error::{Error, Result};
 use crate::format::{CROP_METADATA, EVERY_METADATA, IMPORT_METADATA};
@@ -46,14 +46,8 @@ pub struct VideoImportReport {
     pub first_time: u64,
     /// Log time of the last frame (ns).
     pub last_time: u64,
-    /// D, when an attribute CSV was given.
-    pub attribute_dims: Option<usize>,
-    /// The attribute names of the CSV's header, when it has one.
-    pub attribute_labels: Option<Vec<String>>,
-    /// Query frames with ground truth, when `--ground-truth` was given.
-    pub ground_truth_rows: Option<usize>,
-    /// The crop recorded as channel metadata, if any.
-    pub crop: Option<[usize; 4]>,
+    /// The attributes, ground truth and crop written with the frames.
+    pub extras: Extras,
 }
 
 /// Import the H.264 track of the MP4 file `opts.folder`; see the module documentation.
@@ -129,10 +123,7 @@ pub fn import_video(opts: &ImportOptions) -> Result<VideoImportReport> {
         frame_size: video.size,
         first_time: times[0],
         last_time: times[n - 1],
-        attribute_dims: attributes.as_ref().map(|a| a.rows[0].len()),
-        attribute_labels: attributes.and_then(|a| a.labels),
-        ground_truth_rows: truth.map(|_| truth_rows),
-        crop: opts.crop,
+        extras: Extras::new(attributes, truth.map(|_| truth_rows), opts.crop),
     })
 }
 
@@ -226,7 +217,7 @@ impl fmt::Display for VideoImportReport {
             crate::display::format_time(self.first_time),
             crate::display::format_time(self.last_time)
         )?;
-        extras(f, self.attribute_dims, self.attribute_labels.as_deref(), self.ground_truth_rows, self.crop)?;
+        self.extras.fmt(f)?;
         write!(f, "wrote {}", display_path(&self.out))
     }
 }
