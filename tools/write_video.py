@@ -1,15 +1,16 @@
 #!/usr/bin/env python3
 """Encode a folder of frames as a video stream in an MCAP, for the tests of semseq's video reader.
 
-The encoder is FFmpeg (libx264 / libx265) through PyAV (pip `av`); the MCAP writer is the
+The encoder is FFmpeg (libx264 / libx265 / libsvtav1) through PyAV (pip `av`); the MCAP writer is the
 Python `mcap` library with `mcap-protobuf-support`, the schema `foxglove.CompressedVideo` from
 `foxglove-schemas-protobuf`: nothing of semseq's own. Each message is one access unit in
 Annex B (start codes), as Foxglove documents the schema; with libx264 every keyframe carries
-its parameter sets (SPS and PPS).
+its parameter sets (SPS and PPS). For AV1 (`--codec av1`) each message is one temporal unit in
+the low-overhead format, as FFmpeg's packets carry it.
 
-    write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265] [--gop 30] [--bframes 0]
+    write_video.py IMAGES_DIR OUT.mcap [--codec h264|h265|av1] [--gop 30] [--bframes 0]
                    [--first K] [--topic /camera/video] [--rate 10] [--crf 23] [--luma OUT.bin]
-                   [--json] [--size WxH] [--profile baseline|main|high] [--full-range] [--rgb DIR]
+                   [--json] [--size WxH] [--profile baseline|main|high] [--full-range] [--ten-bit] [--rgb DIR]
                    [--mp4 OUT.mp4 [--fragmented]]
 
 `--first K` drops the access units before frame K (a stream that starts between keyframes);
@@ -29,8 +30,12 @@ import argparse
 import base64
 import fractions
 import json
+import os
 import pathlib
 import sys
+
+# SVT-AV1 logs its configuration to stderr at every encoder start: errors only.
+os.environ.setdefault("SVT_LOG", "1")
 
 import av
 from av.bitstream import BitStreamFilterContext
@@ -40,15 +45,17 @@ from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
 from mcap.writer import Writer as JsonWriter
 from mcap_protobuf.writer import Writer
 
-CODECS = {"h264": "libx264", "h265": "libx265"}
+CODECS = {"h264": "libx264", "h265": "libx265", "av1": "libsvtav1"}
+# FFmpeg's decoders of the codecs, for --luma and --rgb (libdav1d: VideoLAN's dav1d, in C).
+DECODERS = {"h264": "h264", "h265": "hevc", "av1": "libdav1d"}
 
 
-def configure(ctx, size, codec, gop, bframes, rate, crf, profile=None, full_range=False):
+def configure(ctx, size, codec, gop, bframes, rate, crf, profile=None, full_range=False, ten_bit=False):
     """The encoder settings of every stream this tool writes."""
     ctx.width, ctx.height = size
     if full_range:
         ctx.color_range = ColorRange.JPEG
-    ctx.pix_fmt = "yuv420p"
+    ctx.pix_fmt = "yuv420p10le" if ten_bit else "yuv420p"
     ctx.framerate = fractions.Fraction(rate, 1)
     ctx.time_base = fractions.Fraction(1, rate)
     ctx.gop_size = gop
@@ -58,6 +65,10 @@ def configure(ctx, size, codec, gop, bframes, rate, crf, profile=None, full_rang
         ctx.options = {"bf": str(bframes), "sc_threshold": "0", "keyint_min": str(gop), "crf": str(crf)}
         if profile:
             ctx.options = {**ctx.options, "profile": profile}
+    elif codec == "av1":
+        # SVT-AV1: a key frame every `gop` frames (no scene-change key frames); its default
+        # prediction structure reorders frames as hidden frames within temporal units.
+        ctx.options = {"crf": str(crf), "preset": "10", "svtav1-params": f"keyint={gop}:scd=0:lp=1"}
     else:
         ctx.options = {
             "crf": str(crf),
@@ -65,22 +76,24 @@ def configure(ctx, size, codec, gop, bframes, rate, crf, profile=None, full_rang
         }
 
 
-def video_frame(img, full_range):
+def video_frame(img, full_range, ten_bit=False):
     """A PIL image as an FFmpeg frame (YUV 4:2:0 in full range when asked; else the encoder
-    converts it to video range)."""
+    converts it to video range; 10 bits a sample when asked)."""
     frame = av.VideoFrame.from_image(img.convert("RGB"))
     if full_range:
         frame = frame.reformat(format="yuv420p", dst_color_range=ColorRange.JPEG)
+    if ten_bit:
+        frame = frame.reformat(format="yuv420p10le")
     return frame
 
 
-def encode(frames, codec, gop, bframes, rate, crf, profile=None, full_range=False):
+def encode(frames, codec, gop, bframes, rate, crf, profile=None, full_range=False, ten_bit=False):
     """The access units (bytes, presentation index, keyframe) of `frames` (PIL images of one size)."""
     ctx = av.CodecContext.create(CODECS[codec], "w")
-    configure(ctx, frames[0].size, codec, gop, bframes, rate, crf, profile, full_range)
+    configure(ctx, frames[0].size, codec, gop, bframes, rate, crf, profile, full_range, ten_bit)
     units = []
     for i, img in enumerate(frames):
-        frame = video_frame(img, full_range)
+        frame = video_frame(img, full_range, ten_bit)
         frame.pts = i
         units.extend((bytes(p), p.pts, p.is_keyframe) for p in ctx.encode(frame))
     units.extend((bytes(p), p.pts, p.is_keyframe) for p in ctx.encode(None))
@@ -150,7 +163,7 @@ def ffmpeg_frames(codec, units):
     """FFmpeg's decoding of `units` from the first keyframe, one thread: its frames in output
     order."""
     units = units[next(i for i, (_, _, key) in enumerate(units) if key) :]
-    ctx = av.CodecContext.create({"h264": "h264", "h265": "hevc"}[codec], "r")
+    ctx = av.CodecContext.create(DECODERS[codec], "r")
     ctx.thread_type = "NONE"
     ctx.thread_count = 1
     for data in [d for d, _, _ in units] + [None]:
@@ -191,6 +204,7 @@ def main():
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--size", help="resize the frames to WxH first (even numbers)")
     ap.add_argument("--full-range", action="store_true", help="encode in full range (luma 0..255, signalled in the SPS)")
+    ap.add_argument("--ten-bit", action="store_true", help="encode 10 bits a sample (yuv420p10le)")
     ap.add_argument("--profile", help="H.264 profile (libx264's: baseline, main, high; default high)")
     ap.add_argument("--fragmented", action="store_true", help="--mp4: a fragmented MP4 (moof boxes, empty moov)")
     ap.add_argument("--mp4", type=pathlib.Path, help="encode into this MP4 and take the MCAP's stream from it")
@@ -212,7 +226,7 @@ def main():
             (1_000_000_000 + ns, divmod(1_000_000_000 + ns, 1_000_000_000), data) for data, ns, _ in units[a.first :]
         ]
     else:
-        units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf, a.profile, a.full_range)
+        units = encode(frames, a.codec, a.gop, a.bframes, a.rate, a.crf, a.profile, a.full_range, a.ten_bit)
         # Decode order is the order of the messages; the log time is the decode slot, the header
         # stamp the presentation time (they differ only with B-frames).
         timed = [

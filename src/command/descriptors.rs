@@ -103,7 +103,8 @@ pub fn compute_descriptors(cfg: &DescriptorsConfig) -> Result<DescriptorsReport>
         // Checked again after the model; here before it runs: a stream that does not start
         // with a keyframe leaves the first rows without a picture.
         let first = images.schema.access_unit(&images.messages[0].data).and_then(|u| u.ok());
-        if !first.is_some_and(|u| crate::input::video::inspect_h264(&u.data).keyframe) {
+        let codec = |u: &crate::input::video::AccessUnit<'_>| crate::input::video::Codec::parse(&u.format);
+        if !first.is_some_and(|u| codec(&u).is_some_and(|c| crate::input::video::is_keyframe(c, &u.data))) {
             return Err(Error::Descriptors {
                 path: cfg.out.clone(),
                 reason: format!(

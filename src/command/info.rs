@@ -266,19 +266,19 @@ pub fn describe_recording(rec: &Recording) -> Result<RecordingInfo> {
     Ok(info)
 }
 
-/// [`ImageInfo::keyframes`] of the H.264 video channels: every access unit's NAL headers read
+/// [`ImageInfo::keyframes`] of the video channels semseq decodes: every access unit's headers read
 /// (nothing decoded). A recording whose messages cannot all be read gets no counts (a warning).
 fn count_keyframes(rec: &Recording, info: &mut RecordingInfo) -> Result<()> {
-    use crate::input::video::{inspect_h264, Codec};
-    let mut videos: BTreeMap<u16, (usize, ImageSchema)> = BTreeMap::new();
+    use crate::input::video::{is_keyframe, Codec};
+    let mut videos: BTreeMap<u16, (usize, ImageSchema, Codec)> = BTreeMap::new();
     for (k, img) in info.images.iter().enumerate() {
-        let h264 = img.first_frame.as_ref().and_then(|f| f.encoding.as_deref()) == Some(Codec::H264.name());
+        let codec = img.first_frame.as_ref().and_then(|f| Codec::parse(f.encoding.as_deref()?));
         let ch = info.channels.iter().find(|c| c.topic == img.topic && c.schema.as_deref() == Some(&img.schema));
         let kind = ch.and_then(|c| {
             ImageSchema::detect(c.schema.as_deref()?, c.schema_encoding.as_deref()?, &c.message_encoding)
         });
-        if let (true, Some(c), Some(kind)) = (h264, ch, kind.filter(|k| k.is_video())) {
-            videos.insert(c.id, (k, kind));
+        if let (Some(codec), Some(c), Some(kind)) = (codec, ch, kind.filter(|k| k.is_video())) {
+            videos.insert(c.id, (k, kind, codec));
         }
     }
     if videos.is_empty() {
@@ -286,9 +286,9 @@ fn count_keyframes(rec: &Recording, info: &mut RecordingInfo) -> Result<()> {
     }
     let mut counts = vec![0u64; info.images.len()];
     let read = rec.for_each_message(|m| {
-        if let Some(&(k, kind)) = videos.get(&m.channel.id) {
+        if let Some(&(k, kind, codec)) = videos.get(&m.channel.id) {
             let unit = kind.access_unit(&m.data).and_then(|u| u.ok());
-            if unit.is_some_and(|u| Codec::parse(&u.format) == Some(Codec::H264) && inspect_h264(&u.data).keyframe) {
+            if unit.is_some_and(|u| Codec::parse(&u.format) == Some(codec) && is_keyframe(codec, &u.data)) {
                 counts[k] += 1;
             }
         }
@@ -305,7 +305,7 @@ fn count_keyframes(rec: &Recording, info: &mut RecordingInfo) -> Result<()> {
             return Ok(());
         }
     }
-    for (k, _) in videos.values() {
+    for (k, _, _) in videos.values() {
         info.images[*k].keyframes = Some(counts[*k]);
     }
     Ok(())

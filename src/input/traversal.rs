@@ -392,7 +392,7 @@ fn processed(
 /// results stay; a full frame lives until its preprocessing is done. Frames before the first
 /// keyframe are [`FrameError::BeforeKeyframe`]; after an access unit that cannot be decoded the
 /// decoder starts again at the next keyframe, and the frames in between are lost (errors).
-/// Refused: a codec other than H.264 (the first access unit's `format`), and what
+/// Refused: a codec other than H.264 and AV1 (the first access unit's `format`), and what
 /// [`crate::input::video::DecodeError::Unsupported`] names.
 fn decode_video(
     path: &Path,
@@ -416,11 +416,17 @@ fn decode_video(
             format!("access unit {i} (between kept frames: 1 in {every} is kept): {reason}")
         },
     };
-    check_codec(schema, units, &bad)?;
+    let codec = check_codec(schema, units, &bad)?;
     let bar = crate::progress::bar(units.len() as u64, &format!("decoding {}", crate::display::display_path(path)));
     let (tx, rx) = std::sync::mpsc::sync_channel::<KeptLuma>(8);
-    let stream =
-        VideoStream { schema, units, every, max_pixels: opts.max_frame_pixels, stop_at_bad: !opts.skip_bad_frames };
+    let stream = VideoStream {
+        schema,
+        codec,
+        units,
+        every,
+        max_pixels: opts.max_frame_pixels,
+        stop_at_bad: !opts.skip_bad_frames,
+    };
     let (frames, errors) = std::thread::scope(|scope| {
         let decoder = scope.spawn(|| stream.decode(tx, &bar, &bad));
         let frames: Vec<(usize, std::result::Result<Frame, FrameError>)> = rx
@@ -445,36 +451,24 @@ fn decode_video(
 /// its decoding took).
 type KeptLuma = (usize, Option<u64>, GreyImage, std::time::Duration);
 
-/// The refusal of a video channel whose first readable access unit names another codec than
-/// H.264 (or none).
+/// The codec of a video channel: that of its first readable access unit
+/// ([`crate::input::video::stream_codec`]); refused when semseq does not decode it (or it names
+/// none). H.264 for a channel none of whose messages can be read (each is then a bad frame).
 pub(crate) fn check_codec(
     schema: ImageSchema,
     units: &[(u64, &[u8])],
     bad: &dyn Fn(usize, String) -> Error,
-) -> Result<()> {
-    use crate::input::video::Codec;
-    let Some((i, first)) = units.iter().enumerate().find_map(|(i, u)| schema.access_unit(u.1)?.ok().map(|a| (i, a)))
-    else {
-        return Ok(());
-    };
-    let name = match Codec::parse(&first.format) {
-        Some(Codec::H264) => return Ok(()),
-        Some(other) => format!("the video codec is {}", other.name()),
-        None if first.format.is_empty() => "the video messages name no codec (an empty format field)".into(),
-        None => format!("the video format is {:?}, no codec semseq knows", first.format),
-    };
-    Err(bad(
-        i,
-        format!(
-            "{name}: semseq decodes h264 only (no maintained Rust crate decodes h265 or vp9 without a system \
-             library; av1 is not supported yet)"
-        ),
-    ))
+) -> Result<crate::input::video::Codec> {
+    match crate::input::video::stream_codec(schema, units.iter().map(|u| u.1)) {
+        Ok(codec) => Ok(codec.map_or(crate::input::video::Codec::H264, |(_, c)| c)),
+        Err((i, reason)) => Err(bad(i, reason)),
+    }
 }
 
 /// A video channel's access units as [`decode_video`] decodes them.
 struct VideoStream<'a> {
     schema: ImageSchema,
+    codec: crate::input::video::Codec,
     units: &'a [(u64, &'a [u8])],
     every: usize,
     max_pixels: u64,
@@ -491,8 +485,8 @@ impl VideoStream<'_> {
         progress: &indicatif::ProgressBar,
         bad: &dyn Fn(usize, String) -> Error,
     ) -> Result<Vec<(usize, FrameError)>> {
-        use crate::input::video::{grey_of, DecodeError, Decoded, H264Decoder};
-        let mut d = H264Decoder::new().map_err(|e| bad(0, e))?;
+        use crate::input::video::{grey_of, DecodeError, Decoded, VideoDecoder};
+        let mut d = VideoDecoder::new(self.codec).map_err(|e| bad(0, e))?;
         // The access unit the decoder last failed on, and why, until it decodes again.
         let mut lost: Option<(usize, String)> = None;
         let mut errors: Vec<(usize, FrameError)> = Vec::new();
@@ -529,7 +523,7 @@ impl VideoStream<'_> {
                 Err(DecodeError::Unsupported(reason)) => return Err(bad(i, reason)),
                 Err(DecodeError::Bad(reason)) => {
                     // Start again at the next keyframe.
-                    d = H264Decoder::new().map_err(|e| bad(i, e))?;
+                    d = VideoDecoder::new(self.codec).map_err(|e| bad(i, e))?;
                     lost = Some((i, reason.clone()));
                     if !keep {
                         continue;

@@ -40,5 +40,6 @@ mod source_crop;
 mod streaming;
 mod valid_inputs;
 mod video;
+mod video_av1;
 mod video_import;
 mod video_models;

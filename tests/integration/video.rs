@@ -47,16 +47,22 @@ pub(crate) fn units(path: &Path) -> Vec<(u64, Option<u64>, String, Vec<u8>)> {
     out
 }
 
-/// Every access unit through one decoder: the frames, and how many came before the first
-/// keyframe.
+/// Every access unit of an H.264 stream through one decoder: the frames, and how many came
+/// before the first keyframe.
 fn decode_all(units: &[(u64, Option<u64>, String, Vec<u8>)]) -> (Vec<GreyImage>, usize) {
-    let mut d = H264Decoder::new().unwrap();
+    decode_all_of(Codec::H264, units)
+}
+
+/// [`decode_all`] for a stream of `codec`: every access unit gives a picture from the first
+/// keyframe on.
+pub(crate) fn decode_all_of(codec: Codec, units: &[(u64, Option<u64>, String, Vec<u8>)]) -> (Vec<GreyImage>, usize) {
+    let mut d = semseq::input::video::VideoDecoder::new(codec).unwrap();
     let (mut frames, mut before) = (Vec::new(), 0);
     for (k, (_, _, _, data)) in units.iter().enumerate() {
         match d.decode(data).unwrap_or_else(|e| panic!("access unit {k}: {e}")) {
             Decoded::Frame(f) => frames.push(f),
             Decoded::BeforeKeyframe => before += 1,
-            Decoded::NoPicture => panic!("access unit {k}: libx264 writes a picture in every one"),
+            Decoded::NoPicture => panic!("access unit {k}: the encoder writes a picture in every one"),
         }
     }
     (frames, before)
@@ -168,11 +174,18 @@ fn units_of(path: &Path) -> Vec<Vec<u8>> {
 /// 0.757 at x264's default 23; the small 160x120 frames suffer most.)
 #[test]
 fn a_run_on_h264_streams_matches_the_run_on_their_frames() {
+    runs_on_streams_match_the_runs_on_their_frames("h264", &["--crf", "12"]);
+}
+
+/// `semseq run` on the Corridor streams `tools/write_video.py` writes with `stream_args`, with
+/// the segmentation of the run on their JPEG frames, against that run: at least 90% of the
+/// matches within one frame, per method.
+pub(crate) fn runs_on_streams_match_the_runs_on_their_frames(tag: &str, stream_args: &[&str]) {
     let Some(corridor) = shared("data/corridor") else { return };
-    let dir = temp_dir("video-run");
+    let dir = temp_dir(&format!("video-run-{tag}"));
     let mut recordings = Vec::new();
     for side in ["ref", "query"] {
-        let Some((video, _)) = stream(&format!("video-run-{side}"), &corridor.join(side), &["--crf", "12"]) else {
+        let Some((video, _)) = stream(&format!("video-run-{tag}-{side}"), &corridor.join(side), stream_args) else {
             return;
         };
         let jpeg = dir.join(format!("{side}.mcap"));
@@ -210,7 +223,12 @@ fn a_run_on_h264_streams_matches_the_run_on_their_frames() {
 
 /// `semseq run` with the reference `reference` against the full Corridor query stream: its
 /// output (exit code, stdout, stderr) and whether OUT_DIR exists after it.
-fn run_on(reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> (Option<i32>, String, String, bool) {
+pub(crate) fn run_on(
+    reference: &Path,
+    query: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> (Option<i32>, String, String, bool) {
     let mut args = vec!["run", "--reference", arg(reference), "--query", arg(query), "--out", arg(out)];
     args.extend(["--method", "vanilla", "--no-rrd"]);
     args.extend(extra);
@@ -220,7 +238,7 @@ fn run_on(reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> (Option
 }
 
 /// The stream `path` with access unit `k` cut to its first half, written to `out`.
-fn with_truncated_unit(path: &Path, k: usize, out: &Path) {
+pub(crate) fn with_truncated_unit(path: &Path, k: usize, out: &Path) {
     use prost::Message as _;
     let mut msgs = crate::common::repack::messages(&std::fs::read(path).unwrap());
     let mut m = foxglove::messages::CompressedVideo::decode(msgs[k].data.as_slice()).unwrap();

@@ -13,7 +13,12 @@ use crate::video::{stream, units};
 /// The stream of the Corridor `side` with `extra` arguments and FFmpeg's frames of it as PNGs
 /// (`dir/rgb`), and those PNGs imported with the stream's log times of the frames they are:
 /// `(stream, png recording, png folder)`.
-fn stream_and_frames(dir: &Path, tag: &str, side: &str, extra: &[&str]) -> Option<(PathBuf, PathBuf, PathBuf)> {
+pub(crate) fn stream_and_frames(
+    dir: &Path,
+    tag: &str,
+    side: &str,
+    extra: &[&str],
+) -> Option<(PathBuf, PathBuf, PathBuf)> {
     let frames = shared("data/corridor")?.join(side);
     let rgb = dir.join(format!("{side}-rgb"));
     let (video, _) = stream(&format!("models-{tag}-{side}"), &frames, &[&["--rgb", arg(&rgb)][..], extra].concat())?;
@@ -33,7 +38,7 @@ fn stream_and_frames(dir: &Path, tag: &str, side: &str, extra: &[&str]) -> Optio
 
 /// (log time, values) of each message of the vector recording `path`: `semseq attributes`'
 /// JSON (`probabilities`) or `semseq descriptors`' protobuf.
-fn vectors(path: &Path) -> Vec<(u64, Vec<f64>)> {
+pub(crate) fn vectors(path: &Path) -> Vec<(u64, Vec<f64>)> {
     use prost::Message as _;
     let bytes = std::fs::read(path).unwrap();
     mcap::MessageStream::new(&bytes)
@@ -53,7 +58,7 @@ fn vectors(path: &Path) -> Vec<(u64, Vec<f64>)> {
 }
 
 /// The largest difference between two lists of vectors at the same log times.
-fn max_difference(a: &[(u64, Vec<f64>)], b: &[(u64, Vec<f64>)]) -> f64 {
+pub(crate) fn max_difference(a: &[(u64, Vec<f64>)], b: &[(u64, Vec<f64>)]) -> f64 {
     assert_eq!(a.len(), b.len());
     let mut max = 0f64;
     for ((ta, va), (tb, vb)) in a.iter().zip(b) {
@@ -64,7 +69,7 @@ fn max_difference(a: &[(u64, Vec<f64>)], b: &[(u64, Vec<f64>)]) -> f64 {
     max
 }
 
-fn model(name: &str) -> PathBuf {
+pub(crate) fn model(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/models").join(name)
 }
 
@@ -142,7 +147,7 @@ fn models_on_a_stream_see_what_ffmpeg_decodes() {
 }
 
 /// The `/semseq/query_image` thumbnails of a run, decoded.
-fn query_thumbnails(out: &Path) -> Vec<image::RgbImage> {
+pub(crate) fn query_thumbnails(out: &Path) -> Vec<image::RgbImage> {
     let bytes = std::fs::read(out.join("query.semseq.mcap")).unwrap();
     mcap::MessageStream::new(&bytes)
         .unwrap()
