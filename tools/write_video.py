@@ -101,10 +101,10 @@ def encode(frames, codec, gop, bframes, rate, crf, profile=None, full_range=Fals
 
 
 def encode_mp4(frames, path, codec, gop, bframes, rate, crf, fragmented=False, profile=None, full_range=False):
-    """Encode `frames` with libx264 (libx265) into the MP4 file `path` (FFmpeg's muxer: avcC
-    parameter sets, length-prefixed samples), then read it back: the access units (bytes,
-    presentation time in ns from 0, keyframe) in Annex B, as FFmpeg's h264_mp4toannexb
-    (hevc_mp4toannexb) filter gives them."""
+    """Encode `frames` with libx264 (libx265, libsvtav1) into the MP4 file `path` (FFmpeg's
+    muxer: avcC parameter sets, length-prefixed samples; av1C for AV1), then read it back: the
+    access units (bytes, presentation time in ns from 0, keyframe) in Annex B, as FFmpeg's
+    h264_mp4toannexb (hevc_mp4toannexb) filter gives them; AV1 samples as they are."""
     options = {"movflags": "frag_keyframe+empty_moov"} if fragmented else {}
     with av.open(str(path), "w", format="mp4", options=options) as out:
         stream = out.add_stream(CODECS[codec], rate=rate)
@@ -117,9 +117,12 @@ def encode_mp4(frames, path, codec, gop, bframes, rate, crf, fragmented=False, p
     units = []
     with av.open(str(path)) as inp:
         stream = inp.streams.video[0]
-        bsf = BitStreamFilterContext({"h264": "h264_mp4toannexb", "h265": "hevc_mp4toannexb"}[codec], stream)
         packets = [p for p in inp.demux(stream) if p.size]
-        for p in [q for p in packets for q in bsf.filter(p)] + list(bsf.filter(None)):
+        if codec != "av1":
+            # AV1 samples are already temporal units, as the schema carries them.
+            bsf = BitStreamFilterContext({"h264": "h264_mp4toannexb", "h265": "hevc_mp4toannexb"}[codec], stream)
+            packets = [q for p in packets for q in bsf.filter(p)] + list(bsf.filter(None))
+        for p in packets:
             ns = p.pts * stream.time_base * 1_000_000_000
             assert ns.denominator == 1, "presentation time not a whole number of ns"
             units.append((bytes(p), int(ns), p.is_keyframe))

@@ -230,3 +230,32 @@ fn a_fragmented_mp4_imports_as_the_plain_one() {
     assert!(report.contains("111 frames (4 keyframes)"), "{report}");
     assert_eq!(units(&a), units(&b), "the same access units at the same times");
 }
+
+/// An AV1 MP4 (SVT-AV1 through FFmpeg's muxer): imported, its temporal units are FFmpeg's
+/// demuxing of the file byte for byte (the samples are already what the schema carries), and
+/// the runs on the two give identical outputs.
+#[test]
+fn an_imported_av1_mp4_is_ffmpegs_demuxing_of_it() {
+    let dir = temp_dir("mp4-import-av1");
+    let (mcap_dir, mp4_dir) = (dir.join("mcap"), dir.join("mp4"));
+    for d in [&mcap_dir, &mp4_dir] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    for side in ["ref", "query"] {
+        let Some((mp4, mcap)) = mp4_and_stream(&dir, "av1", side, &["--codec", "av1"]) else { return };
+        std::fs::copy(&mcap, mcap_dir.join(format!("{side}.mcap"))).unwrap();
+        let imported = mp4_dir.join(format!("{side}.mcap"));
+        let report = semseq_ok(&["import", arg(&mp4), "-o", arg(&imported), "--start", "1"]);
+        assert!(report.contains("AV1 track 1, 160x120, 111 frames (4 keyframes)"), "{report}");
+        let (ffmpeg, ours) = (units(&mcap), units(&imported));
+        assert_eq!(ffmpeg.len(), 111);
+        assert!(ours.iter().all(|u| u.2 == "av1"));
+        assert!(ffmpeg == ours, "the imported temporal units or their times differ from FFmpeg's demuxing");
+    }
+    let (a, b) = (dir.join("out-mcap"), dir.join("out-mp4"));
+    for (d, out) in [(&mcap_dir, &a), (&mp4_dir, &b)] {
+        run(&d.join("ref.mcap"), &d.join("query.mcap"), out, &[]);
+    }
+    let o = semseq(&["diff", arg(&a), arg(&b)]);
+    assert_eq!(o.status.code(), Some(0), "semseq diff:\n{}", String::from_utf8_lossy(&o.stdout));
+}

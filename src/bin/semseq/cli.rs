@@ -148,7 +148,7 @@ impl MethodArg {
 pub struct ImportArgs {
     /// The image folder (not searched recursively); files are taken in natural order
     /// (Image2.jpg before Image10.jpg). Files that are not JPEG, PNG or WebP are skipped. Or an
-    /// MP4 file with H.264 video: its access units become foxglove.CompressedVideo messages,
+    /// MP4 file with H.264 or AV1 video: its access units become foxglove.CompressedVideo messages,
     /// copied (not re-encoded), logged at the MP4's own times from --start.
     #[arg(value_name = "FOLDER|VIDEO.mp4")]
     pub folder: PathBuf,

@@ -1,6 +1,6 @@
 //! `semseq import`: an image folder or an MP4 video -> a traversal recording.
 //!
-//! A video file (H.264 in MP4) is imported by [`import_video`] (module `video`): its access units
+//! A video file (H.264 or AV1 in MP4) is imported by [`import_video`] (module `video`): its access units
 //! are copied into `foxglove.CompressedVideo` messages; what follows is about folders.
 //!
 //! OpenSeqSLAM, OpenSeqSLAM2 and the public place-recognition data sets ship a traversal as a

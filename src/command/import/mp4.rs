@@ -1,4 +1,5 @@
-//! The H.264 track of an MP4 file, as the access units `foxglove.CompressedVideo` carries.
+//! The H.264 or AV1 track of an MP4 file, as the access units `foxglove.CompressedVideo`
+//! carries.
 //!
 //! An MP4 sample holds one access unit as length-prefixed NAL units (ISO/IEC 14496-15 5.3.2),
 //! and the track's parameter sets (SPS, PPS) sit once in its `avcC` box (5.3.3.1). Foxglove's
@@ -6,6 +7,11 @@
 //! the parameter sets in every keyframe, so [`annex_b`] rewrites the prefixes and puts the
 //! `avcC` parameter sets before each keyframe that does not carry its own. The slice data is
 //! copied as it is: nothing is decoded or re-encoded.
+//!
+//! An AV1 sample is already a temporal unit of OBUs with their size fields (AV1-ISOBMFF 2.4),
+//! as Foxglove's schema wants it; the track's sequence header sits in its `av1C` box
+//! (`configOBUs`, 2.3), and [`with_sequence_header`] puts it before each key frame that does
+//! not carry its own.
 //!
 //! The boxes are parsed by `re_mp4` (the MP4 demuxer Rerun maintains; it reads plain and
 //! fragmented files). Only the boxes are held in memory; [`Mp4Video::sample`] reads one sample
@@ -20,7 +26,15 @@ use crate::error::{Error, Result};
 /// The start code before each NAL unit of an Annex B access unit.
 const START_CODE: [u8; 4] = [0, 0, 0, 1];
 
-/// The H.264 video track of an MP4 file, open for reading its samples.
+/// How a track's samples become access units.
+enum TrackConfig {
+    /// H.264: NAL units behind `length_size`-byte lengths; the `avcC` SPS and PPS.
+    Avc { length_size: usize, parameter_sets: Vec<Vec<u8>> },
+    /// AV1: the `av1C` configuration OBUs (its sequence header).
+    Av1 { config_obus: Vec<u8> },
+}
+
+/// The H.264 or AV1 video track of an MP4 file, open for reading its samples.
 pub(super) struct Mp4Video {
     path: PathBuf,
     file: File,
@@ -30,10 +44,7 @@ pub(super) struct Mp4Video {
     pub(super) size: (u32, u32),
     /// Samples in decoding order.
     samples: Vec<re_mp4::Sample>,
-    /// Bytes of each NAL unit's length prefix (1, 2 or 4).
-    length_size: usize,
-    /// The SPS and PPS NAL units of `avcC`, in that order.
-    parameter_sets: Vec<Vec<u8>>,
+    config: TrackConfig,
 }
 
 fn refuse<T>(path: &Path, reason: impl Into<String>) -> Result<T> {
@@ -58,7 +69,7 @@ pub(super) fn looks_like_mp4(path: &Path) -> Result<bool> {
 
 impl Mp4Video {
     /// The first video track of the MP4 at `path` (others are named in a warning), refused when
-    /// it is not H.264, has no samples, or presents frames out of decoding order (B-frames).
+    /// it is neither H.264 nor AV1, has no samples, or presents frames out of decoding order (B-frames).
     pub(super) fn open(path: &Path) -> Result<Mp4Video> {
         let file = File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let len = file.metadata().map_err(|source| Error::Io { path: path.to_path_buf(), source })?.len();
@@ -80,10 +91,12 @@ impl Mp4Video {
         };
         let mut videos: Vec<&re_mp4::Track> =
             mp4.tracks().values().filter(|t| t.kind == Some(re_mp4::TrackKind::Video)).collect();
-        // The first H.264 track, else the first video track (refused below, its codec named).
-        let is_avc =
-            |t: &&re_mp4::Track| matches!(t.trak(&mp4).mdia.minf.stbl.stsd.contents, re_mp4::StsdBoxContent::Avc1(_));
-        if let Some(k) = videos.iter().position(is_avc) {
+        // The first H.264 or AV1 track, else the first video track (refused below, its codec named).
+        let readable = |t: &&re_mp4::Track| {
+            use re_mp4::StsdBoxContent as C;
+            matches!(t.trak(&mp4).mdia.minf.stbl.stsd.contents, C::Avc1(_) | C::Av01(_))
+        };
+        if let Some(k) = videos.iter().position(readable) {
             videos.swap(0, k);
         }
         let Some(track) = videos.first() else {
@@ -99,7 +112,7 @@ impl Mp4Video {
                 others.join(", ")
             );
         }
-        let (size, length_size, parameter_sets) = avc_config(path, &mp4, track)?;
+        let (size, config) = track_config(path, &mp4, track)?;
         if size.0 == 0 || size.1 == 0 {
             return refuse(
                 path,
@@ -116,9 +129,16 @@ impl Mp4Video {
             track_id: track.track_id,
             size,
             samples: track.samples.clone(),
-            length_size,
-            parameter_sets,
+            config,
         })
+    }
+
+    /// The track's codec.
+    pub(super) fn codec(&self) -> crate::input::video::Codec {
+        match self.config {
+            TrackConfig::Avc { .. } => crate::input::video::Codec::H264,
+            TrackConfig::Av1 { .. } => crate::input::video::Codec::Av1,
+        }
     }
 
     /// How many frames (samples) the track has.
@@ -139,7 +159,8 @@ impl Mp4Video {
             .collect()
     }
 
-    /// Frame `i` as an Annex B access unit (see the module documentation).
+    /// Frame `i` as an access unit: Annex B for H.264, a temporal unit for AV1 (see the module
+    /// documentation).
     pub(super) fn sample(&mut self, i: usize) -> Result<Vec<u8>> {
         let s = self.samples[i];
         let io = |source| Error::Io { path: self.path.clone(), source };
@@ -157,9 +178,13 @@ impl Mp4Video {
         let mut data = vec![0u8; s.size as usize];
         self.file.seek(SeekFrom::Start(s.offset)).map_err(io)?;
         self.file.read_exact(&mut data).map_err(io)?;
-        let params = if s.is_sync { self.parameter_sets.as_slice() } else { &[] };
-        annex_b(&data, self.length_size, params)
-            .or_else(|reason| refuse(&self.path, format!("video track {}, frame {i}: {reason}", self.track_id)))
+        let unit = match &self.config {
+            TrackConfig::Avc { length_size, parameter_sets } => {
+                annex_b(&data, *length_size, if s.is_sync { parameter_sets } else { &[] })
+            }
+            TrackConfig::Av1 { config_obus } => with_sequence_header(data, if s.is_sync { config_obus } else { &[] }),
+        };
+        unit.or_else(|reason| refuse(&self.path, format!("video track {}, frame {i}: {reason}", self.track_id)))
     }
 }
 
@@ -237,19 +262,17 @@ fn implausible_sample_count(path: &Path, file: &File, len: u64) -> Result<Option
     Ok(None)
 }
 
-/// The coded size, NAL length size and parameter sets of an H.264 track (its `avc1`/`avc3`
-/// sample entry and `avcC` box); other codecs are refused, named.
-type AvcConfig = ((u32, u32), usize, Vec<Vec<u8>>);
-
-fn avc_config(path: &Path, mp4: &re_mp4::Mp4, track: &re_mp4::Track) -> Result<AvcConfig> {
+/// The coded size and [`TrackConfig`] of an H.264 track (its `avc1`/`avc3` sample entry and
+/// `avcC` box) or an AV1 track (`av01`, `av1C`); other codecs are refused, named.
+fn track_config(path: &Path, mp4: &re_mp4::Mp4, track: &re_mp4::Track) -> Result<((u32, u32), TrackConfig)> {
     use re_mp4::StsdBoxContent as C;
     let id = track.track_id;
     let other = |codec: &str| {
         refuse(
             path,
             format!(
-                "video track {id} is {codec}; semseq imports H.264 video (avc1) only: re-encode it, e.g. ffmpeg -i IN.mp4 \
-                 -c:v libx264 -bf 0 OUT.mp4"
+                "video track {id} is {codec}; semseq imports H.264 (avc1) and AV1 (av01) video: re-encode it, e.g. \
+                 ffmpeg -i IN.mp4 -c:v libx264 -bf 0 OUT.mp4"
             ),
         )
     };
@@ -265,14 +288,41 @@ fn avc_config(path: &Path, mp4: &re_mp4::Mp4, track: &re_mp4::Track) -> Result<A
             }
             let sets = c.sequence_parameter_sets.iter().chain(&c.picture_parameter_sets);
             let parameter_sets: Vec<Vec<u8>> = sets.map(|n| n.bytes.clone()).filter(|b| !b.is_empty()).collect();
-            Ok(((avc1.width.into(), avc1.height.into()), length_size, parameter_sets))
+            Ok(((avc1.width.into(), avc1.height.into()), TrackConfig::Avc { length_size, parameter_sets }))
+        }
+        C::Av01(av01) => {
+            let config_obus = av01.av1c.contents.config_obus.clone();
+            if let Err(e) = crate::input::video::av1::obus(&config_obus) {
+                return refuse(path, format!("video track {id}: the av1C configuration OBUs do not parse: {e}"));
+            }
+            Ok(((av01.width.into(), av01.height.into()), TrackConfig::Av1 { config_obus }))
         }
         C::Hvc1(_) | C::Hev1(_) => other("H.265 (HEVC)"),
-        C::Av01(_) => other("AV1"),
         C::Vp08(_) => other("VP8"),
         C::Vp09(_) => other("VP9"),
         _ => other(&format!("not a video codec semseq knows ({})", track.codec_string(mp4).unwrap_or_default())),
     }
+}
+
+/// An AV1 sample as it is, checked to be OBUs, with `config_obus` (the `av1C` sequence header)
+/// in front when given and the sample has no sequence header of its own (after a temporal
+/// delimiter, if it starts with one: AV1 7.5).
+pub(super) fn with_sequence_header(sample: Vec<u8>, config_obus: &[u8]) -> std::result::Result<Vec<u8>, String> {
+    const SEQUENCE_HEADER: u8 = 1;
+    const TEMPORAL_DELIMITER: u8 = 2;
+    let obus = crate::input::video::av1::obus(&sample)?;
+    if obus.is_empty() {
+        return Err("holds no OBU".to_string());
+    }
+    if config_obus.is_empty() || obus.iter().any(|o| o.kind == SEQUENCE_HEADER) {
+        return Ok(sample);
+    }
+    let lead = if obus[0].kind == TEMPORAL_DELIMITER { obus[0].end } else { 0 };
+    let mut out = Vec::with_capacity(sample.len() + config_obus.len());
+    out.extend_from_slice(&sample[..lead]);
+    out.extend_from_slice(config_obus);
+    out.extend_from_slice(&sample[lead..]);
+    Ok(out)
 }
 
 /// The Annex B form of one MP4 sample: each of its NAL units (after a `length_size`-byte
@@ -344,6 +394,23 @@ mod tests {
         let sample = [0, 0, 0, 2, 0x09, 0xf0, 0, 0, 0, 2, 0x65, 0x88];
         let out = annex_b(&sample, 4, &[vec![0x67, 1], vec![0x68, 2]]).unwrap();
         assert_eq!(out, [0, 0, 0, 1, 0x09, 0xf0, 0, 0, 0, 1, 0x67, 1, 0, 0, 0, 1, 0x68, 2, 0, 0, 0, 1, 0x65, 0x88]);
+    }
+
+    #[test]
+    fn av1_key_frames_get_the_sequence_header() {
+        // A frame OBU (type 6, 2 bytes); the configuration: a sequence header (type 1, 1 byte).
+        let frame = vec![0x32, 0x02, 0x10, 0x00];
+        let config = [0x0a, 0x01, 0x00];
+        assert_eq!(with_sequence_header(frame.clone(), &config).unwrap(), [0x0a, 0x01, 0x00, 0x32, 0x02, 0x10, 0x00]);
+        assert_eq!(with_sequence_header(frame.clone(), &[]).unwrap(), frame);
+        // After a temporal delimiter (type 2, size 0).
+        let td = vec![0x12, 0x00, 0x32, 0x02, 0x10, 0x00];
+        assert_eq!(with_sequence_header(td, &config).unwrap(), [0x12, 0x00, 0x0a, 0x01, 0x00, 0x32, 0x02, 0x10, 0x00]);
+        // A sample with its own sequence header gets none added.
+        let own = vec![0x0a, 0x01, 0x08, 0x32, 0x02, 0x10, 0x00];
+        assert_eq!(with_sequence_header(own.clone(), &config).unwrap(), own);
+        assert!(with_sequence_header(vec![0x32, 0x09, 0x00], &config).unwrap_err().contains("declared"));
+        assert!(with_sequence_header(Vec::new(), &config).unwrap_err().contains("no OBU"));
     }
 
     #[test]

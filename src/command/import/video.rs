@@ -1,4 +1,4 @@
-//! `semseq import VIDEO.mp4`: an MP4 with H.264 video -> a traversal recording of
+//! `semseq import VIDEO.mp4`: an MP4 with H.264 or AV1 video -> a traversal recording of
 //! `foxglove.CompressedVideo` messages, one access unit per frame, never re-encoded
 //! ([`super::mp4`]).
 //!
@@ -32,11 +32,14 @@ pub struct VideoImportReport {
     pub video: PathBuf,
     /// Its track that was imported.
     pub track_id: u32,
+    /// The track's codec.
+    pub codec: crate::input::video::Codec,
     /// The image topic written.
     pub topic: String,
     /// Frames (access units) written: all of the track's.
     pub frames: usize,
-    /// How many of them are keyframes (access units with an IDR slice, where decoding can start).
+    /// How many of them are keyframes (access units with an IDR slice, AV1 key frames: where
+    /// decoding can start).
     pub keyframes: usize,
     /// The `--every` recorded: `semseq run` keeps `frames.div_ceil(every)` of them.
     pub every: usize,
@@ -50,7 +53,7 @@ pub struct VideoImportReport {
     pub extras: Extras,
 }
 
-/// Import the H.264 track of the MP4 file `opts.folder`; see the module documentation.
+/// Import the H.264 or AV1 track of the MP4 file `opts.folder`; see the module documentation.
 pub fn import_video(opts: &ImportOptions) -> Result<VideoImportReport> {
     validate(opts)?;
     let target = super::prepare_output(opts)?;
@@ -86,16 +89,17 @@ pub fn import_video(opts: &ImportOptions) -> Result<VideoImportReport> {
     let (mut truth_rows, mut keyframes) = (0, 0);
     for (i, &t) in times.iter().enumerate() {
         let unit = video.sample(i)?;
-        // Keyframes as the decoder sees them: IDR slices (not the MP4's sync-sample marks).
-        let idr = crate::input::video::inspect_h264(&unit).keyframe;
-        keyframes += usize::from(idr);
-        if i == 0 && !idr {
+        // Keyframes as the decoder sees them: IDR slices, AV1 key frames (not the MP4's
+        // sync-sample marks).
+        let key = crate::input::video::is_keyframe(video.codec(), &unit);
+        keyframes += usize::from(key);
+        if i == 0 && !key {
             log::warn!(
-                "{}: frame 0 is not an IDR keyframe: semseq run skips the frames before the first one",
+                "{}: frame 0 is not a keyframe: semseq run skips the frames before the first one",
                 display_path(&opts.folder)
             );
         }
-        w.compressed_video(t, &unit, "h264")?;
+        w.compressed_video(t, &unit, video.codec().name())?;
         if i % opts.every == 0 {
             let j = i / opts.every;
             if let Some(a) = &attributes {
@@ -116,6 +120,7 @@ pub fn import_video(opts: &ImportOptions) -> Result<VideoImportReport> {
         out: opts.out.clone(),
         video: opts.folder.clone(),
         track_id: video.track_id,
+        codec: video.codec(),
         topic: opts.topic.clone(),
         frames: n,
         keyframes,
@@ -189,8 +194,12 @@ impl fmt::Display for VideoImportReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "video:       {}: H.264 track {}, {}x{}, {} frames ({} keyframes)",
+            "video:       {}: {} track {}, {}x{}, {} frames ({} keyframes)",
             display_path(&self.video),
+            match self.codec {
+                crate::input::video::Codec::Av1 => "AV1",
+                _ => "H.264",
+            },
             self.track_id,
             self.frame_size.0,
             self.frame_size.1,

@@ -23,6 +23,8 @@ pub struct Obu<'a> {
     pub kind: u8,
     /// The bytes after the header and the size field.
     pub payload: &'a [u8],
+    /// Where in the unit the OBU ends (the next one starts).
+    pub end: usize,
 }
 
 /// The OBUs of a temporal unit; an error when a header is malformed or a size runs past the
@@ -52,7 +54,7 @@ pub fn obus(unit: &[u8]) -> Result<Vec<Obu<'_>>, String> {
         let end = at.checked_add(size).filter(|&e| e <= unit.len()).ok_or_else(|| {
             format!("OBU at byte {i}: {size} bytes declared, {} left in the access unit", unit.len() - at)
         })?;
-        out.push(Obu { kind, payload: &unit[at..end] });
+        out.push(Obu { kind, payload: &unit[at..end], end });
         i = end;
     }
     Ok(out)
@@ -275,7 +277,7 @@ mod tests {
         // A temporal delimiter (type 2, size 0), then a frame OBU (type 6) of 2 bytes.
         let tu = [0x12, 0x00, 0x32, 0x02, 0x10, 0x00];
         let o = obus(&tu).unwrap();
-        assert_eq!(o, vec![Obu { kind: 2, payload: &[] }, Obu { kind: 6, payload: &[0x10, 0x00] }]);
+        assert_eq!(o, vec![Obu { kind: 2, payload: &[], end: 2 }, Obu { kind: 6, payload: &[0x10, 0x00], end: 6 }]);
         // A size past the end, the forbidden bit, a header cut off after its extension flag.
         assert!(obus(&[0x32, 0x05, 0x00]).unwrap_err().contains("5 bytes declared"));
         assert!(obus(&[0x80]).unwrap_err().contains("forbidden"));
