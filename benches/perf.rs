@@ -44,8 +44,10 @@
 //!   decoded by semseq's `H264Decoder` (OpenH264; frames to their luma plane) and by FFmpeg through
 //!   PyAV (`tools/bench_pyav_decode.py`), one thread each, `SEMSEQ_BENCH_REPEATS` (5) rounds in
 //!   turn; frames/s of the best round, and the ratio semseq / FFmpeg (the target >= 0.5;
-//!   printed, not asserted). Then the decoding and preprocessing of the stream as `semseq run`
-//!   does it (`read_traversal`: one decoder thread, preprocessing on the others). Needs the
+//!   printed, not asserted); and an SVT-AV1 stream of the same frames, decoded by semseq's
+//!   `Av1Decoder` (rav1d) and FFmpeg's libdav1d (no target). Then the decoding and
+//!   preprocessing of each stream as `semseq run` does it (`read_traversal`: one decoder
+//!   thread, preprocessing on the others). Needs the
 //!   shared data and python3 with av, mcap, mcap-protobuf-support, foxglove-schemas-protobuf
 //!   and pillow.
 //!
@@ -724,12 +726,14 @@ fn video_units(path: &Path) -> Vec<Vec<u8>> {
     units.into_iter().map(|u| u.1).collect()
 }
 
-/// FFmpeg's best time over `repeats` decodings of the stream at `path` (PyAV, one thread).
-fn pyav_decode(path: &Path, repeats: usize) -> Option<(f64, String)> {
+/// FFmpeg's best time over `repeats` decodings of the `codec` stream at `path` (PyAV, one
+/// thread).
+fn pyav_decode(path: &Path, repeats: usize, codec: semseq::input::video::Codec) -> Option<(f64, String)> {
     let o = Command::new("python3")
         .arg(repo_root().join("tools/bench_pyav_decode.py"))
         .arg(path)
         .arg(repeats.to_string())
+        .arg(codec.name())
         .output()
         .ok()
         .filter(|o| o.status.success())?;
@@ -739,21 +743,29 @@ fn pyav_decode(path: &Path, repeats: usize) -> Option<(f64, String)> {
     Some((best, version))
 }
 
-/// H.264 decoding against FFmpeg on the same 640x480 streams (see the module documentation).
+/// H.264 (and AV1) decoding against FFmpeg on the same 640x480 streams (see the module
+/// documentation).
 fn video_section() {
+    use semseq::input::video::Codec;
     let Some(corridor) = Some(repo_root().join("../shared/data/corridor/ref")).filter(|p| p.is_dir()) else {
         println!("== video: skipped (no ../shared/data/corridor next to the repository)");
         return;
     };
     let dir = temp_dir("video");
-    for (profile, label) in
-        [("high", "High profile (x264's default: CABAC, 8x8 transform)"), ("baseline", "Constrained Baseline (CAVLC)")]
-    {
-        let stream = dir.join(format!("corridor-640x480-{profile}.mcap"));
+    for (codec, profile, label) in [
+        (Codec::H264, "high", "High profile (x264's default: CABAC, 8x8 transform)"),
+        (Codec::H264, "baseline", "Constrained Baseline (CAVLC)"),
+        (Codec::Av1, "", "SVT-AV1 (its default prediction structure, hidden frames)"),
+    ] {
+        let stream = dir.join(format!("corridor-640x480-{}{profile}.mcap", codec.name()));
+        let mut args = vec!["--size", "640x480", "--codec", codec.name()];
+        if !profile.is_empty() {
+            args.extend(["--profile", profile]);
+        }
         let made = Command::new("python3")
             .arg(repo_root().join("tools/write_video.py"))
             .args([corridor.as_os_str(), stream.as_os_str()])
-            .args(["--size", "640x480", "--profile", profile])
+            .args(args)
             .output();
         if !made.as_ref().is_ok_and(|o| o.status.success()) {
             println!(
@@ -761,17 +773,17 @@ fn video_section() {
             );
             return;
         }
-        video_stream(&stream, label);
+        video_stream(&stream, codec, label);
     }
 }
 
 /// [`video_section`] on one stream.
-fn video_stream(stream: &Path, label: &str) {
-    use semseq::input::video::{Decoded, H264Decoder};
+fn video_stream(stream: &Path, codec: semseq::input::video::Codec, label: &str) {
+    use semseq::input::video::{Codec, Decoded, VideoDecoder};
     let units = video_units(stream);
     let bytes: usize = units.iter().map(Vec::len).sum();
     let decode = || {
-        let mut d = H264Decoder::new().unwrap();
+        let mut d = VideoDecoder::new(codec).unwrap();
         units.iter().filter(|u| matches!(d.decode(u).unwrap(), Decoded::Frame(_))).count()
     };
     let frames = decode();
@@ -782,20 +794,24 @@ fn video_stream(stream: &Path, label: &str) {
         let t = Instant::now();
         decode();
         ours = ours.min(t.elapsed().as_secs_f64());
-        if let Some((best, v)) = pyav_decode(stream, 1) {
+        if let Some((best, v)) = pyav_decode(stream, 1, codec) {
             theirs = theirs.min(best);
             version = v;
         }
     }
+    let (name, ours_name, theirs_name, target) = match codec {
+        Codec::Av1 => ("AV1", "rav1d", "libdav1d", "no target: the issue's is for H.264"),
+        _ => ("H.264", "OpenH264", "h264", "target >= 0.5"),
+    };
     println!(
-        "== video: H.264 {label}, {frames} frames of 640x480 (mean {} KB per access unit), one thread, best of {repeats}",
+        "== video: {name} {label}, {frames} frames of 640x480 (mean {} KB per access unit), one thread, best of {repeats}",
         bytes / units.len() / 1024
     );
     let rate = |t: f64| frames as f64 / t;
-    println!("semseq (OpenH264, to luma):  {ours:.3} s, {:.0} frames/s", rate(ours));
+    println!("semseq ({ours_name}, to luma):  {ours:.3} s, {:.0} frames/s", rate(ours));
     if theirs.is_finite() {
-        println!("FFmpeg {version} (PyAV):      {theirs:.3} s, {:.0} frames/s", rate(theirs));
-        println!("semseq / FFmpeg: {:.2} (target >= 0.5)", theirs / ours);
+        println!("FFmpeg {version} ({theirs_name}, PyAV):      {theirs:.3} s, {:.0} frames/s", rate(theirs));
+        println!("semseq / FFmpeg: {:.2} ({target})", theirs / ours);
     } else {
         println!("FFmpeg (PyAV): not measured (tools/bench_pyav_decode.py failed)");
     }

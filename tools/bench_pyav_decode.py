@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
-"""Times FFmpeg's H.264 decoder (through PyAV) on the access units of an MCAP video channel: the
-reference point of semseq's decoder (`semseq::input::video::H264Decoder`, OpenH264) in
+"""Times FFmpeg's H.264 decoder (or its AV1 decoder, libdav1d) through PyAV on the access units
+of an MCAP video channel: the reference point of semseq's decoders
+(`semseq::input::video::H264Decoder`, OpenH264; `Av1Decoder`, rav1d) in
 `cargo bench --bench perf` (section `video`).
 
-    python3 tools/bench_pyav_decode.py REC.mcap REPEATS
+    python3 tools/bench_pyav_decode.py REC.mcap REPEATS [h264|av1]
 
 Reads the `foxglove.CompressedVideo` (protobuf) messages of REC.mcap with the Python `mcap`
 library, then decodes all of them REPEATS times, each time with a new decoder on one thread
@@ -31,8 +32,11 @@ def access_units(path):
     return units
 
 
-def decode_all(units):
-    ctx = av.CodecContext.create("h264", "r")
+DECODERS = {"h264": "h264", "av1": "libdav1d"}
+
+
+def decode_all(units, codec="h264"):
+    ctx = av.CodecContext.create(DECODERS[codec], "r")
     ctx.thread_type = "NONE"
     ctx.thread_count = 1
     frames = 0
@@ -43,12 +47,13 @@ def decode_all(units):
 
 def main():
     path, repeats = sys.argv[1], int(sys.argv[2])
+    codec = sys.argv[3] if len(sys.argv) > 3 else "h264"
     units = access_units(path)
-    frames = decode_all(units)  # warm-up
+    frames = decode_all(units, codec)  # warm-up
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
-        n = decode_all(units)
+        n = decode_all(units, codec)
         times.append(time.perf_counter() - t)
         assert n == frames
     print(json.dumps({"frames": frames, "repeats": repeats, "best_s": min(times), "times_s": times,

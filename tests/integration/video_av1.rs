@@ -195,3 +195,47 @@ fn bad_av1_streams_at_the_command_line() {
     assert!(err.contains("frame 30 on") && err.contains("resolution changes from 160x120 to 80x60"), "{err}");
     assert!(!wrote);
 }
+
+/// Damaged temporal units (bytes overwritten at places a fixed generator picks, units cut short)
+/// through the decoder, in colour and to luma: errors, never a panic; the decoder resumes at the
+/// next key frame after each error, as the traversal reader drives it.
+#[test]
+fn damaged_units_are_errors_not_panics() {
+    let Some((dir, _)) = corridor_frames() else { return };
+    let Some((path, _)) = stream("video-av1-damaged", &dir, &["--codec", "av1"]) else { return };
+    let units = units(&path);
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let (mut errors, mut frames) = (0, 0);
+    for round in 0..4 {
+        let mut d = semseq::input::video::VideoDecoder::new(Codec::Av1).unwrap();
+        for (k, (_, _, _, data)) in units.iter().enumerate() {
+            let mut unit = data.clone();
+            if next() % 4 == 0 && !unit.is_empty() {
+                for _ in 0..1 + next() % 8 {
+                    let at = (next() % unit.len() as u64) as usize;
+                    unit[at] = next() as u8;
+                }
+            }
+            if next() % 16 == 0 {
+                unit.truncate((next() % (unit.len() as u64 + 1)) as usize);
+            }
+            let out = if round % 2 == 0 { d.decode(&unit).map(|_| ()) } else { d.decode_rgb(&unit).map(|_| ()) };
+            match out {
+                Ok(()) => frames += 1,
+                Err(e) => {
+                    errors += 1;
+                    assert!(!e.to_string().is_empty(), "unit {k}: an error without a reason");
+                    d = semseq::input::video::VideoDecoder::new(Codec::Av1).unwrap();
+                }
+            }
+        }
+    }
+    println!("damaged AV1 units: {errors} errors, {frames} decoded (or before a key frame)");
+    assert!(errors > 0, "no damage was detected: the test lost its point");
+}
