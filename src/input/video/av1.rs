@@ -285,6 +285,18 @@ mod tests {
     }
 
     #[test]
+    fn the_decoder_starts_and_refuses_what_is_no_stream() {
+        let mut d = Av1Decoder::new().unwrap();
+        // An inter frame before any key frame: nothing to decode it from.
+        assert_eq!(d.decode(&[0x32, 0x01, 0x30]).unwrap(), Decoded::BeforeKeyframe);
+        // A key frame without a sequence header, bytes that are no OBUs: bad frames.
+        assert!(matches!(d.decode(&[0x32, 0x01, 0x10]), Err(DecodeError::Bad(r)) if r.contains("sequence header")));
+        assert!(matches!(d.decode(&[0xff]), Err(DecodeError::Bad(r)) if r.contains("forbidden")));
+        // A sequence header that does not parse, on its own: the decoder's error, not a panic.
+        assert!(matches!(d.decode_rgb(&[0x0a, 0x01, 0x00]), Err(DecodeError::Bad(_))));
+    }
+
+    #[test]
     fn key_frames_from_frame_headers() {
         // Sequence header (type 1) with reduced_still_picture_header 0, then a frame OBU whose
         // header starts show_existing_frame 0, frame_type 0 (KEY_FRAME).
