@@ -1,7 +1,7 @@
 //! `cargo bench --bench perf`: semseq against the hardware (issue #6).
 //!
 //! Sections (all by default; choose with
-//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors,video`):
+//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors,video,search`):
 //!
 //! - `kernel`: the difference matrix on random 8-bit 2048-byte images (64x32), ours against a
 //!   *limit kernel* written here: a tiled `vpsadbw` loop (AVX-512BW where the CPU has it, else
@@ -50,6 +50,9 @@
 //!   thread, preprocessing on the others). Needs the
 //!   shared data and python3 with av, mcap, mcap-protobuf-support, foxglove-schemas-protobuf
 //!   and pillow.
+//! - `search`: the sequence search alone (`search_raw`, `paper` preset) on random z-scores,
+//!   3576 x 3576 and one streaming block of 30 000 references (400 columns), best of
+//!   `SEMSEQ_BENCH_REPEATS`, in ns per start and query.
 //!
 //! Each whole run is a subprocess (`semseq -v run`), so its peak RSS is its own.
 
@@ -710,6 +713,34 @@ fn main() {
     }
     if on("video") {
         video_section();
+    }
+    if on("search") {
+        search_section();
+    }
+}
+
+/// The sequence search alone (`semseq::search::search_raw`, the `paper` preset: ds 15, seven
+/// velocities, 5 candidates) on random z-scores: the whole 3576 x 3576 matrix and one streaming
+/// block of 30 000 references (384 queries and the ds columns around them); best of
+/// `SEMSEQ_BENCH_REPEATS` (5), with the nanoseconds per start and query.
+fn search_section() {
+    let params = semseq::params::Params::preset(semseq::params::Preset::Paper).search;
+    println!(
+        "== search: `paper` preset (ds {}, v {}..{}), kernel {}",
+        params.ds,
+        params.vmin,
+        params.vmax,
+        semseq::search::SearchKernel::detect().name()
+    );
+    for (n, m) in [(3576usize, 3576usize), (30_000, 384 + 16)] {
+        let dd = semseq::types::Matrix { n_ref: n, n_query: m, data: random_f32(n * m, 17) };
+        let (t, u) = best_of(product_repeats(), || semseq::search::search_raw(&dd, &params));
+        let found = u.matches.iter().filter(|m| m.sums.is_some()).count();
+        println!(
+            "{n} x {m}: {:.3} s, {:.2} ns per start and query ({found} queries searched)",
+            t.as_secs_f64(),
+            t.as_secs_f64() * 1e9 / (n as f64 * found as f64)
+        );
     }
 }
 
