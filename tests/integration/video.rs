@@ -313,15 +313,21 @@ fn a_resolution_change_is_refused() {
     let Some((big, _)) = stream("video-size-big", &dir, &[]) else { return };
     let Some((small, _)) = stream("video-size-small", &dir, &["--size", "80x60"]) else { return };
     let Some((query, _)) = stream("video-size-query", &dir, &[]) else { return };
-    let mut msgs = crate::common::repack::messages(&std::fs::read(&big).unwrap());
-    let tail = crate::common::repack::messages(&std::fs::read(&small).unwrap());
+    resolution_change_is_refused(&big, &small, &query, &temp_dir("video-size"));
+}
+
+/// The first 30 frames of `big` (160x120) then the rest of `small` (80x60), spliced into
+/// `work/mixed.mcap`: `semseq run` on it (into `work/out`, even with `--skip-bad-frames`)
+/// exits 2 naming frame 30 and both sizes, and writes nothing.
+pub(crate) fn resolution_change_is_refused(big: &Path, small: &Path, query: &Path, work: &Path) {
+    let mut msgs = crate::common::repack::messages(&std::fs::read(big).unwrap());
+    let tail = crate::common::repack::messages(&std::fs::read(small).unwrap());
     msgs.truncate(30);
     msgs.extend(tail.into_iter().skip(30));
-    let work = temp_dir("video-size");
     let mixed = work.join("mixed.mcap");
     let file = std::io::BufWriter::new(std::fs::File::create(&mixed).unwrap());
     crate::common::repack::write(&msgs, file, mcap::WriteOptions::new(), |m| m.log_time);
-    let (code, _, err, wrote) = run_on(&mixed, &query, &work.join("out"), &["--skip-bad-frames"]);
+    let (code, _, err, wrote) = run_on(&mixed, query, &work.join("out"), &["--skip-bad-frames"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("frame 30 on") && err.contains("resolution changes from 160x120 to 80x60"), "{err}");
     assert!(!wrote);

@@ -184,16 +184,7 @@ fn bad_av1_streams_at_the_command_line() {
     assert!(!wrote);
 
     let Some((small, _)) = stream("video-av1-cli-small", &dir, &["--codec", "av1", "--size", "80x60"]) else { return };
-    let mut msgs = crate::common::repack::messages(&std::fs::read(&query).unwrap());
-    msgs.truncate(30);
-    msgs.extend(crate::common::repack::messages(&std::fs::read(&small).unwrap()).into_iter().skip(30));
-    let mixed = work.join("mixed.mcap");
-    let file = std::io::BufWriter::new(std::fs::File::create(&mixed).unwrap());
-    crate::common::repack::write(&msgs, file, mcap::WriteOptions::new(), |m| m.log_time);
-    let (code, _, err, wrote) = run_on(&mixed, &query, &work.join("out-size"), &["--skip-bad-frames"]);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("frame 30 on") && err.contains("resolution changes from 160x120 to 80x60"), "{err}");
-    assert!(!wrote);
+    crate::video::resolution_change_is_refused(&query, &small, &query, &work);
 }
 
 /// Damaged temporal units (bytes overwritten at places a fixed generator picks, units cut short)

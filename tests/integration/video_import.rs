@@ -36,13 +36,34 @@ fn run(reference: &Path, query: &Path, out: &Path, extra: &[&str]) -> String {
     semseq_ok(&args)
 }
 
-#[test]
-fn an_imported_mp4_gives_the_outputs_of_the_same_stream_in_mcap() {
-    let dir = temp_dir("mp4-import");
+/// `DIR/mcap` and `DIR/mp4`, created: the reference and query recordings of each kind, named
+/// alike, so that `semseq diff` compares their outputs.
+fn side_dirs(dir: &Path) -> (PathBuf, PathBuf) {
     let (mcap_dir, mp4_dir) = (dir.join("mcap"), dir.join("mp4"));
     for d in [&mcap_dir, &mp4_dir] {
         std::fs::create_dir_all(d).unwrap();
     }
+    (mcap_dir, mp4_dir)
+}
+
+/// The runs on the recordings of `mcap_dir` and of `mp4_dir` (with `extra` arguments, into
+/// `DIR/out-mcap{tag}` and `DIR/out-mp4{tag}`) give identical outputs (`semseq diff`: matches,
+/// segments, matrices and metadata).
+fn runs_are_identical(dir: &Path, mcap_dir: &Path, mp4_dir: &Path, extra: &[&str], tag: &str) {
+    let (a, b) = (dir.join(format!("out-mcap{tag}")), dir.join(format!("out-mp4{tag}")));
+    for (d, out) in [(mcap_dir, &a), (mp4_dir, &b)] {
+        let stdout = run(&d.join("ref.mcap"), &d.join("query.mcap"), out, extra);
+        assert!(stdout.contains("queries accepted"), "{stdout}");
+    }
+    let o = semseq(&["diff", arg(&a), arg(&b)]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "semseq diff {tag}:\n{text}");
+}
+
+#[test]
+fn an_imported_mp4_gives_the_outputs_of_the_same_stream_in_mcap() {
+    let dir = temp_dir("mp4-import");
+    let (mcap_dir, mp4_dir) = side_dirs(&dir);
     for side in ["ref", "query"] {
         let Some((mp4, mcap)) = mp4_and_stream(&dir, "same", side, &[]) else { return };
         std::fs::copy(&mcap, mcap_dir.join(format!("{side}.mcap"))).unwrap();
@@ -65,16 +86,7 @@ fn an_imported_mp4_gives_the_outputs_of_the_same_stream_in_mcap() {
     }
     // Identical outputs (`semseq diff`: matches, segments, matrices and metadata; the files are
     // named alike).
-    let runs = |extra: &[&str], tag: &str| {
-        let (a, b) = (dir.join(format!("out-mcap{tag}")), dir.join(format!("out-mp4{tag}")));
-        for (d, out) in [(&mcap_dir, &a), (&mp4_dir, &b)] {
-            let stdout = run(&d.join("ref.mcap"), &d.join("query.mcap"), out, extra);
-            assert!(stdout.contains("queries accepted"), "{stdout}");
-        }
-        let o = semseq(&["diff", arg(&a), arg(&b)]);
-        let text = String::from_utf8_lossy(&o.stdout);
-        assert_eq!(o.status.code(), Some(0), "semseq diff {tag}:\n{text}");
-    };
+    let runs = |extra: &[&str], tag: &str| runs_are_identical(&dir, &mcap_dir, &mp4_dir, extra, tag);
     runs(&[], "");
     // `import --every 2` records 2; the run keeps the frames `run --every 2` keeps.
     for side in ["ref", "query"] {
@@ -237,10 +249,7 @@ fn a_fragmented_mp4_imports_as_the_plain_one() {
 #[test]
 fn an_imported_av1_mp4_is_ffmpegs_demuxing_of_it() {
     let dir = temp_dir("mp4-import-av1");
-    let (mcap_dir, mp4_dir) = (dir.join("mcap"), dir.join("mp4"));
-    for d in [&mcap_dir, &mp4_dir] {
-        std::fs::create_dir_all(d).unwrap();
-    }
+    let (mcap_dir, mp4_dir) = side_dirs(&dir);
     for side in ["ref", "query"] {
         let Some((mp4, mcap)) = mp4_and_stream(&dir, "av1", side, &["--codec", "av1"]) else { return };
         std::fs::copy(&mcap, mcap_dir.join(format!("{side}.mcap"))).unwrap();
@@ -252,10 +261,5 @@ fn an_imported_av1_mp4_is_ffmpegs_demuxing_of_it() {
         assert!(ours.iter().all(|u| u.2 == "av1"));
         assert!(ffmpeg == ours, "the imported temporal units or their times differ from FFmpeg's demuxing");
     }
-    let (a, b) = (dir.join("out-mcap"), dir.join("out-mp4"));
-    for (d, out) in [(&mcap_dir, &a), (&mp4_dir, &b)] {
-        run(&d.join("ref.mcap"), &d.join("query.mcap"), out, &[]);
-    }
-    let o = semseq(&["diff", arg(&a), arg(&b)]);
-    assert_eq!(o.status.code(), Some(0), "semseq diff:\n{}", String::from_utf8_lossy(&o.stdout));
+    runs_are_identical(&dir, &mcap_dir, &mp4_dir, &[], "");
 }
