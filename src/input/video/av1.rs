@@ -144,11 +144,7 @@ impl Av1Decoder {
     /// The next temporal unit. Refused: a first key frame without a sequence header, a
     /// bitstream error, a picture of another size than the stream's first, a bit depth over 8.
     pub fn decode(&mut self, unit: &[u8]) -> Result<Decoded, DecodeError> {
-        Ok(match self.step(unit, |planes, _| planes.luma())? {
-            Picture::Frame(luma) => Decoded::Frame(luma),
-            Picture::BeforeKeyframe => Decoded::BeforeKeyframe,
-            Picture::NoPicture => Decoded::NoPicture,
-        })
+        Ok(self.step(unit, |planes, _| planes.luma())?.into())
     }
 
     /// [`decode`](Self::decode) to colour: interleaved 8-bit RGB (BT.601, [`super::rgb_bt601`]),

@@ -142,11 +142,7 @@ impl H264Decoder {
     /// a first keyframe without its parameter sets, a bitstream error, a picture of another
     /// size than the stream's first.
     pub fn decode(&mut self, access_unit: &[u8]) -> Result<Decoded, DecodeError> {
-        Ok(match self.step(access_unit, |yuv, _| planes_of(yuv).luma())? {
-            Picture::Frame(luma) => Decoded::Frame(luma),
-            Picture::BeforeKeyframe => Decoded::BeforeKeyframe,
-            Picture::NoPicture => Decoded::NoPicture,
-        })
+        Ok(self.step(access_unit, |yuv, _| planes_of(yuv).luma())?.into())
     }
 
     /// [`decode`](Self::decode) to colour: the frame as interleaved 8-bit RGB (OpenH264's

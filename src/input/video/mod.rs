@@ -152,6 +152,17 @@ pub enum Picture<T> {
     NoPicture,
 }
 
+impl From<Picture<GreyImage>> for Decoded {
+    /// A decoder's luma picture as what [`VideoDecoder::decode`] gives.
+    fn from(p: Picture<GreyImage>) -> Decoded {
+        match p {
+            Picture::Frame(luma) => Decoded::Frame(luma),
+            Picture::BeforeKeyframe => Decoded::BeforeKeyframe,
+            Picture::NoPicture => Decoded::NoPicture,
+        }
+    }
+}
+
 /// A video stream's decoder, for the codecs semseq decodes.
 pub enum VideoDecoder {
     /// H.264.
