@@ -191,6 +191,74 @@ fn first_argmin(parts: &[&[f64]]) -> Option<(usize, f64)> {
     unreachable!("the minimum is one of the values")
 }
 
+/// The scores of one query with the minimum of every group of [`Grouped::size`] consecutive
+/// starts, from one vectorised pass: the best start, the best outside its uniqueness window and
+/// the candidates' bound ([`pool_bound`]) then read the group minima and only the few groups
+/// they need, instead of passing over all n + 1 scores once each.
+struct Grouped<'a> {
+    scores: &'a [f64],
+    /// A multiple of 8 (the lanes of the pass) and at least `2 radius + 1` (see [`pool_bound`]).
+    size: usize,
+    /// Per group, its smallest score by `v < low` from +inf: NaN and +inf never enter, so a
+    /// group without a finite score has +inf.
+    minima: &'a [f64],
+}
+
+/// The group size of [`Grouped`] for the exclusion radius `radius`.
+fn group_size(radius: usize) -> usize {
+    (2 * radius + 1).next_multiple_of(8)
+}
+
+/// The group minima of [`Grouped`] into `minima`, in eight independent lanes per group.
+fn group_minima(scores: &[f64], size: usize, minima: &mut Vec<f64>) {
+    const L: usize = 8;
+    debug_assert!(size.is_multiple_of(L));
+    minima.clear();
+    minima.extend(scores.chunks(size).map(|g| {
+        let mut m = [f64::INFINITY; L];
+        let mut lanes = g.chunks_exact(L);
+        for c in &mut lanes {
+            for l in 0..L {
+                // `v < m` is false for NaN and for +inf (`minpd`).
+                m[l] = if c[l] < m[l] { c[l] } else { m[l] };
+            }
+        }
+        lanes.remainder().iter().chain(&m).fold(f64::INFINITY, |a, &v| if v < a { v } else { a })
+    }));
+}
+
+impl Grouped<'_> {
+    /// [`first_argmin`] of all scores: the first group whose minimum is the smallest, then the
+    /// first score in it equal to that minimum (the first such score overall: every earlier
+    /// group's minimum is larger). Where no score is finite (every minimum +inf), the plain
+    /// [`first_argmin`], which tells inf from NaN.
+    fn best(&self) -> Option<(usize, f64)> {
+        let min = self.minima.iter().fold(f64::INFINITY, |a, &v| if v < a { v } else { a });
+        if min == f64::INFINITY {
+            return first_argmin(&[self.scores]);
+        }
+        let g = self.minima.iter().position(|&v| v == min).expect("the minimum is a group's");
+        let group = &self.scores[g * self.size..((g + 1) * self.size).min(self.scores.len())];
+        let i = group.iter().position(|&v| v == min).expect("the group holds its minimum");
+        Some((g * self.size + i, group[i]))
+    }
+
+    /// The value [`first_argmin`] gives for the scores outside `lo ..= hi`: the minima of the
+    /// groups wholly outside, and the scores outside the window of the groups it meets. When
+    /// that is 0 (the sign of the first zero matters) or +inf (inf or NaN), the plain
+    /// [`first_argmin`]; any other value equal to the minimum has the minimum's bits.
+    fn best_outside(&self, lo: usize, hi: usize) -> Option<f64> {
+        let (glo, ghi) = (lo / self.size, hi / self.size);
+        let whole = self.minima[..glo].iter().chain(&self.minima[ghi + 1..]);
+        let edges = (glo * self.size..lo).chain(hi + 1..((ghi + 1) * self.size).min(self.scores.len()));
+        let min = whole.chain(edges.map(|i| &self.scores[i])).fold(f64::INFINITY, |a, &v| if v < a { v } else { a });
+        if min == 0.0 || min == f64::INFINITY {
+            return first_argmin(&[&self.scores[..lo], &self.scores[hi + 1..]]).map(|(_, v)| v);
+        }
+        Some(min)
+    }
+}
+
 /// Starts per register block of the fast search: 16 f64 lanes, four AVX2 registers.
 const BLOCK: usize = 16;
 
@@ -578,24 +646,25 @@ fn best_velocity(dd: &Matrix, first: usize, s: usize, offsets: &[Vec<usize>]) ->
     argmin(sums.enumerate()).map_or(0, |(k, _)| k)
 }
 
-/// The match of query q from its scores (sums of unshifted terms, see [`Unshifted`]);
+/// The match of query q from its scores (sums of unshifted terms, see [`Unshifted`]) and their
+/// group minima;
 /// `velocity(s)` gives the best velocity at start s. Also the best start and its score (`None`
 /// when every score is NaN).
 fn match_from_scores(
     q: usize,
-    scores: &[f64],
+    scores: &Grouped,
     velocity: impl FnOnce(usize) -> usize,
     offsets: &[Vec<usize>],
     n: usize,
     params: &SearchParams,
 ) -> (RawMatch, Option<(usize, f64)>) {
     let none = RawMatch { query_index: q, reference_index: None, sums: None };
-    let Some((s, min)) = first_argmin(&[scores]) else {
+    let Some((s, min)) = scores.best() else {
         return (none, None);
     };
     let lo = s.saturating_sub(params.exclusion_radius);
-    let hi = (s + params.exclusion_radius).min(scores.len() - 1);
-    let outside = first_argmin(&[&scores[..lo], &scores[hi + 1..]]).map(|(_, v)| v);
+    let hi = (s + params.exclusion_radius).min(scores.scores.len() - 1);
+    let outside = scores.best_outside(lo, hi);
     let ds = offsets[0].len() - 1;
     let reference_index = match params.reported_index {
         ReportedIndex::OpenSeqSlam => Some(s + ds / 2),
@@ -646,7 +715,7 @@ fn by_score(a: &(f64, usize), b: &(f64, usize)) -> std::cmp::Ordering {
 /// instead of all n + 1; if that too leaves fewer than k, the whole pool is sorted. Equal to
 /// [`candidates_naive`] (tested).
 fn candidates_from_scores(
-    scores: &[f64],
+    grouped: &Grouped,
     best: (usize, f64),
     k: usize,
     radius: usize,
@@ -662,9 +731,16 @@ fn candidates_from_scores(
     }
     // First the starts at or under the bound of [`pool_bound`], all sorted; if they give fewer
     // than k (starts that report no index were taken without counting), every finite start.
-    if let Some(bound) = pool_bound(scores, k, radius) {
+    debug_assert!(grouped.size > 2 * radius);
+    let scores = grouped.scores;
+    if let Some(bound) = pool_bound(grouped.minima, k) {
+        // Only a group whose minimum is at most the bound holds a start at or under it.
         pool.clear();
-        pool.extend(scores.iter().enumerate().filter(|(_, &v)| v <= bound).map(|(i, &v)| (v, i)));
+        for (g, _) in grouped.minima.iter().enumerate().filter(|(_, &low)| low <= bound) {
+            let first = g * grouped.size;
+            let group = &scores[first..(first + grouped.size).min(scores.len())];
+            pool.extend(group.iter().enumerate().filter(|(_, &v)| v <= bound).map(|(i, &v)| (v, first + i)));
+        }
         pool.sort_unstable_by(by_score);
         take_candidates(pool, best.0, k, radius, &index, &mut out);
         if out.len() == k {
@@ -718,20 +794,16 @@ fn take_candidates(
 /// index, so that only the starts at or under it need sorting. Whatever the bound, the starts
 /// under it are a prefix of all finite starts in [`by_score`] order, so the greedy pass over them
 /// gives a prefix of the candidates; [`candidates_from_scores`] keeps it only when it holds k.
-/// Why it suffices: cut the starts into blocks of `2 radius + 1`. A taken start suppresses
-/// `2 radius + 1` starts, which meet at most two blocks; so when the k-th candidate is taken,
-/// at most `2 (k - 1)` blocks have been touched, one of the `2 k - 1` blocks of lowest minimum
-/// is whole, and its minimum, at most the (2k - 1)-th lowest block minimum, is still open: the
-/// k-th candidate (and each before it) scores at most that. `None` when fewer blocks have a
-/// finite score.
-fn pool_bound(scores: &[f64], k: usize, radius: usize) -> Option<f64> {
+/// Why it suffices: the starts are cut into the blocks of [`Grouped`], each of at least
+/// `2 radius + 1` starts (`minima` are their minima). A taken start suppresses `2 radius + 1`
+/// starts, which meet at most two blocks; so when the k-th candidate is taken, at most
+/// `2 (k - 1)` blocks have been touched, one of the `2 k - 1` blocks of lowest minimum is whole,
+/// and its minimum, at most the (2k - 1)-th lowest block minimum, is still open: the k-th
+/// candidate (and each before it) scores at most that. `None` when fewer blocks have a finite
+/// score.
+fn pool_bound(minima: &[f64], k: usize) -> Option<f64> {
     let need = (2 * k).checked_sub(1)?;
-    // `v < low` is false for NaN and for +inf: neither enters a block's minimum.
-    let mut minima: Vec<f64> = scores
-        .chunks(2 * radius + 1)
-        .map(|b| b.iter().fold(f64::INFINITY, |low, &v| if v < low { v } else { low }))
-        .filter(|&low| low < f64::INFINITY)
-        .collect();
+    let mut minima: Vec<f64> = minima.iter().copied().filter(|&low| low < f64::INFINITY).collect();
     if minima.len() < need {
         return None;
     }
@@ -871,21 +943,24 @@ pub fn search_columns_raw(
     let n = dd.n_ref;
     let range = searchable(m, ds);
     let plan = Plan::new(&offsets, ds, n);
+    let size = group_size(params.exclusion_radius);
     let (matches, candidates) = queries
         .into_par_iter()
         .map_init(
-            || (Scratch::default(), Vec::new()),
-            |(b, pool), q| {
+            || (Scratch::default(), Vec::new(), Vec::new()),
+            |(b, pool, minima), q| {
                 if !range.contains(&q) || n == 0 {
                     return (RawMatch { query_index: q, reference_index: None, sums: None }, Vec::new());
                 }
                 start_scores(kernel, dd, col0, q, &plan, b);
                 let first = q - ds / 2 - col0;
                 let velocity = |s| best_velocity(dd, first, s, &offsets);
-                let (m, best) = match_from_scores(q, &b.scores, velocity, &offsets, n, params);
+                group_minima(&b.scores, size, minima);
+                let grouped = Grouped { scores: &b.scores, size, minima };
+                let (m, best) = match_from_scores(q, &grouped, velocity, &offsets, n, params);
                 let candidates = best.map_or_else(Vec::new, |best| {
                     let index = |s| reported(s, velocity, &offsets, n, params);
-                    candidates_from_scores(&b.scores, best, params.candidates, params.exclusion_radius, pool, index)
+                    candidates_from_scores(&grouped, best, params.candidates, params.exclusion_radius, pool, index)
                 });
                 (m, candidates)
             },
@@ -1081,11 +1156,59 @@ mod tests {
     }
 
     /// [`candidates_from_scores`] (the pool bounded by [`pool_bound`], or whole where it gives no
-    /// bound) against
-    /// [`candidates_naive`] on scores that stress the bound: ties everywhere, monotone runs (the
-    /// best starts all in one block), blocks without a finite score, NaN and inf scattered.
+    /// bound) against [`candidates_naive`] on the [`score_cases`] that stress the bound.
     #[test]
     fn bounded_pool_candidates_equal_naive() {
+        let index = |s: usize| (s % 11 != 3).then_some(s + 1);
+        let mut pool = Vec::new();
+        for (c, scores) in score_cases().iter().enumerate() {
+            for (k, radius) in [(1, 0), (2, 0), (5, 0), (3, 2), (8, 5), (20, 10), (50, 10), (200, 3), (20, 40)] {
+                let want = candidates_naive(scores, k, radius, index);
+                let mut minima = Vec::new();
+                group_minima(scores, group_size(radius), &mut minima);
+                let grouped = Grouped { scores, size: group_size(radius), minima: &minima };
+                let best = grouped.best();
+                assert_eq!(best.map(|(s, v)| (s, v.to_bits())), first_argmin(&[scores]).map(|(s, v)| (s, v.to_bits())));
+                let got = match best {
+                    Some(b) => candidates_from_scores(&grouped, b, k, radius, &mut pool, index),
+                    None => Vec::new(),
+                };
+                assert_eq!(got, want, "case {c}, k {k}, radius {radius}");
+            }
+        }
+    }
+
+    /// [`Grouped::best`] and [`Grouped::best_outside`] give [`first_argmin`]'s start and bits
+    /// (the sign of a zero included) for every window of every radius, on [`score_cases`] and on
+    /// scores short of one group or of every lane.
+    #[test]
+    fn group_minima_give_first_argmin() {
+        let mut cases = score_cases();
+        cases.push(vec![3.0, -0.0, 0.0, 2.0, -0.0]);
+        cases.push(vec![f64::NAN, f64::INFINITY, 5.0]);
+        cases.push(vec![f64::NAN; 9]);
+        cases.push(vec![f64::INFINITY, f64::NAN, f64::INFINITY]);
+        cases.push((0..40).map(|i| if i % 2 == 0 { 0.0 } else { -0.0 }).collect());
+        let bits = |v: Option<f64>| v.map(f64::to_bits);
+        for (c, scores) in cases.iter().enumerate() {
+            for radius in [0, 1, 2, 5, 10, 40] {
+                let mut minima = Vec::new();
+                group_minima(scores, group_size(radius), &mut minima);
+                let grouped = Grouped { scores, size: group_size(radius), minima: &minima };
+                let want = first_argmin(&[scores]);
+                assert_eq!(grouped.best().map(|(s, v)| (s, v.to_bits())), want.map(|(s, v)| (s, v.to_bits())));
+                for s in (0..scores.len()).step_by(3).chain([scores.len() - 1]) {
+                    let (lo, hi) = (s.saturating_sub(radius), (s + radius).min(scores.len() - 1));
+                    let want = first_argmin(&[&scores[..lo], &scores[hi + 1..]]).map(|(_, v)| v);
+                    assert_eq!(bits(grouped.best_outside(lo, hi)), bits(want), "case {c}, radius {radius}, start {s}");
+                }
+            }
+        }
+    }
+
+    /// Scores that stress the search's passes over them: ties everywhere, monotone runs (the best
+    /// starts all in one block), blocks without a finite score, NaN, inf and zeros of both signs.
+    fn score_cases() -> Vec<Vec<f64>> {
         let mut state = 0x2545_f491_4f6c_dd1du64;
         let mut next = || {
             state ^= state << 13;
@@ -1102,6 +1225,7 @@ mod tests {
             (0..n).map(|i| if i < 600 { f64::NAN } else { i as f64 }).collect(),
             (0..n).map(|i| if i % 50 < 45 { f64::INFINITY } else { (i % 13) as f64 }).collect(),
             (0..n).map(|i| if i % 3 == 0 { -0.0 } else { (i % 2) as f64 }).collect(),
+            (0..n).map(|i| [0.0, -0.0, -2.5, 1.0, -2.5][i * 7 % 5]).collect(),
         ];
         for _ in 0..20 {
             cases.push(
@@ -1114,18 +1238,6 @@ mod tests {
                     .collect(),
             );
         }
-        let index = |s: usize| (s % 11 != 3).then_some(s + 1);
-        let mut pool = Vec::new();
-        for (c, scores) in cases.iter().enumerate() {
-            for (k, radius) in [(1, 0), (2, 0), (5, 0), (3, 2), (8, 5), (20, 10), (50, 10), (200, 3), (20, 40)] {
-                let want = candidates_naive(scores, k, radius, index);
-                let best = first_argmin(&[scores]);
-                let got = match best {
-                    Some(b) => candidates_from_scores(scores, b, k, radius, &mut pool, index),
-                    None => Vec::new(),
-                };
-                assert_eq!(got, want, "case {c}, k {k}, radius {radius}");
-            }
-        }
+        cases
     }
 }
