@@ -431,16 +431,29 @@ fn a_descriptor_run_titles_the_difference_matrix_with_its_source() {
 /// same timelines (the frames are the decoded ones), and `rerun rrd verify` accepts it.
 #[test]
 fn a_run_on_video_streams_has_the_view_of_a_run_on_images() {
+    video_view_is_the_image_view("video", &["--crf", "12"]);
+}
+
+/// [`a_run_on_video_streams_has_the_view_of_a_run_on_images`] with AV1 streams (SVT-AV1, decoded
+/// by rav1d).
+#[test]
+fn a_run_on_av1_streams_has_the_view_of_a_run_on_images() {
+    video_view_is_the_image_view("video-av1", &["--codec", "av1", "--crf", "14"]);
+}
+
+/// The view of a run on the Corridor frames encoded by `tools/write_video.py` with `encode`
+/// against the view of the run on the frames themselves, in the output directory `name`.
+fn video_view_is_the_image_view(name: &str, encode: &[&str]) {
     if common::rerun_cli().is_none() {
         return;
     }
     let Some(corridor) = common::shared("data/corridor") else { return };
-    let dir = out_dir("video");
+    let dir = out_dir(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let mut sides = Vec::new();
     for side in ["ref", "query"] {
-        let Some((video, _)) = crate::video::stream(&format!("rrd-{side}"), &corridor.join(side), &["--crf", "12"])
+        let Some((video, _)) = crate::video::stream(&format!("rrd-{name}-{side}"), &corridor.join(side), encode)
         else {
             return;
         };
