@@ -9,7 +9,7 @@ use super::render::{matrix_image, MatrixImage, Stretch};
 use super::style::{attribute_name, top_k, StateName};
 use super::{AttributeOrigin, RrdInput, MAP_ATTRIBUTES, PLOTTED_ATTRIBUTES, TOP_SEGMENT_ATTRIBUTES};
 use crate::attributes::SourceKind;
-use crate::pipeline::{AttributeMatrix, SegmentationResult};
+use crate::pipeline::{AttributeMatrix, SegmentationResult, SegmentationSource};
 use crate::types::Matrix;
 
 /// The static image of the attributes along the reference.
@@ -185,12 +185,19 @@ pub(super) fn segments_table(
     attributes: Option<AttributeMatrix>,
     labels: Option<&[String]>,
 ) -> String {
+    let source = match (&seg.source, attributes.is_some()) {
+        (_, true) => format!("Top {TOP_SEGMENT_ATTRIBUTES} attributes: mean over the segment's frames."),
+        (SegmentationSource::Hmm, false) => format!("Top {TOP_SEGMENT_ATTRIBUTES} attributes: HMM state means."),
+        // A segmentation read from a file has neither: say so instead of an empty column.
+        (SegmentationSource::File(name), false) => {
+            format!("Segments from {name}: no attribute values in this run, so no top attributes.")
+        }
+    };
     let mut md = format!(
-        "{} segments, {} HMM states. Top {TOP_SEGMENT_ATTRIBUTES} attributes: {}.\n\n\
+        "{} segments, {} HMM states. {source}\n\n\
          | segment | state | frames | top attributes |\n|---|---|---|---|\n",
         seg.segments.len(),
         seg.n_states,
-        if attributes.is_some() { "mean over the segment's frames" } else { "HMM state means" }
     );
     for (s, top) in seg.segments.iter().zip(segment_attributes(seg, attributes)) {
         let top: Vec<String> = top.iter().map(|&(i, v)| format!("{} {:.2}", attribute_name(labels, i), v)).collect();
@@ -230,6 +237,21 @@ mod tests {
         assert_eq!(tops[1][0], (0, 0.9));
         // Without per-frame attributes: the state means.
         assert_eq!(segment_attributes(&seg, None)[1][0], (0, 1.0));
+        let table = |seg: &SegmentationResult, a| segments_table(seg, &[], a, None);
+        assert!(table(&seg, None).contains("Top 5 attributes: HMM state means."));
+        assert!(
+            table(&seg, Some(AttributeMatrix { values: &values, dims: 2 })).contains("mean over the segment's frames")
+        );
+        // Segments from a file without attribute values: no state means to show, and the table says so.
+        let given = SegmentationResult {
+            means: Vec::new(),
+            n_attributes: 0,
+            source: SegmentationSource::File("segments.csv".into()),
+            ..seg
+        };
+        let md = table(&given, None);
+        assert!(md.contains("Segments from segments.csv: no attribute values in this run"), "{md}");
+        assert!(!md.contains("HMM state means"), "{md}");
     }
 
     #[test]

@@ -102,8 +102,12 @@ impl<'a> Segments<'a> {
             }
             md.push('\n');
         }
-        if let Some(k) = self.segment_of(r) {
-            md.push_str("Top attributes of the segment (mean over its frames):\n\n");
+        if let Some(k) = self.segment_of(r).filter(|&k| !self.tops[k].is_empty()) {
+            md.push_str(if self.input.attributes.is_some() {
+                "Top attributes of the segment (mean over its frames):\n\n"
+            } else {
+                "Top attributes of the segment (its HMM state's means):\n\n"
+            });
             for &(i, v) in &self.tops[k] {
                 md.push_str(&format!("* {} — {v:.3}\n", attribute_name(labels, i)));
             }
