@@ -453,8 +453,7 @@ fn video_view_is_the_image_view(name: &str, encode: &[&str]) {
     std::fs::create_dir_all(&dir).unwrap();
     let mut sides = Vec::new();
     for side in ["ref", "query"] {
-        let Some((video, _)) = crate::video::stream(&format!("rrd-{name}-{side}"), &corridor.join(side), encode)
-        else {
+        let Some((video, _)) = crate::video::stream(&format!("rrd-{name}-{side}"), &corridor.join(side), encode) else {
             return;
         };
         let jpeg = dir.join(format!("{side}.mcap"));
