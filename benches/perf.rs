@@ -1,7 +1,7 @@
 //! `cargo bench --bench perf`: semseq against the hardware (issue #6).
 //!
 //! Sections (all by default; choose with
-//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors,video,search`):
+//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors,video,search,pool`):
 //!
 //! - `kernel`: the difference matrix on random 8-bit 2048-byte images (64x32), ours against a
 //!   *limit kernel* written here: a tiled `vpsadbw` loop (AVX-512BW where the CPU has it, else
@@ -53,6 +53,9 @@
 //! - `search`: the sequence search alone (`search_raw`, `paper` preset) on random z-scores,
 //!   3576 x 3576 and one streaming block of 30 000 references (400 columns), best of
 //!   `SEMSEQ_BENCH_REPEATS`, in ns per start and query.
+//! - `pool`: the min-pooling of the rows a streamed 30 000 x 30 000 run writes (2 x 30 000 rows
+//!   of 30 000 values, pooled by 15; `semseq::output::rows::min_pool`) against its naive twin, on
+//!   2000 random rows, best of `SEMSEQ_BENCH_REPEATS`, in ns per value.
 //!
 //! Each whole run is a subprocess (`semseq -v run`), so its peak RSS is its own.
 
@@ -717,6 +720,27 @@ fn main() {
     if on("search") {
         search_section();
     }
+    if on("pool") {
+        pool_section();
+    }
+}
+
+/// `min_pool` against `min_pool_naive` on 2000 random rows of 30 000 values (a 30 000-frame
+/// reference), pooled by 15 as a streamed run pools them to at most 2048 values.
+fn pool_section() {
+    use semseq::output::rows::{min_pool, min_pool_naive};
+    let (n, rows, factor) = (30_000usize, 2000usize, 15usize);
+    let data = random_f32(n * rows, 23);
+    println!("== pool: {rows} rows of {n} values, pooled by {factor}");
+    let mut times = Vec::new();
+    for (name, pool) in [("min_pool", min_pool as fn(&[f32], usize) -> Vec<f32>), ("min_pool_naive", min_pool_naive)] {
+        let (t, out) = best_of(product_repeats(), || data.chunks(n).map(|row| pool(row, factor)).collect::<Vec<_>>());
+        println!("{name}: {:.3} s, {:.3} ns per value", t.as_secs_f64(), t.as_secs_f64() * 1e9 / (n * rows) as f64);
+        times.push((t, out));
+    }
+    let bits = |rows: &[Vec<f32>]| rows.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&times[0].1), bits(&times[1].1), "min_pool and its naive twin disagree");
+    println!("naive / fast: {:.2}", times[1].0.as_secs_f64() / times[0].0.as_secs_f64());
 }
 
 /// The sequence search alone (`semseq::search::search_raw`, the `paper` preset: ds 15, seven

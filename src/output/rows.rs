@@ -133,10 +133,53 @@ impl RowShape {
 
 /// The smallest of every `factor` consecutive values of `row` (NaN ignored; NaN when all are;
 /// the first of equal values), the last group shorter when `factor` does not divide the length.
+///
+/// Exactly [`min_pool_naive`], faster: a group of at least 8 values is covered by 8-value
+/// windows (the last one overlapping the one before: a minimum does not mind a value seen
+/// twice), folded lane by lane with `v < m` from +inf (`minps`; NaN and +inf never enter), then
+/// across the lanes, instead of one chain of dependent comparisons per group. A nonzero finite
+/// minimum has the bits of the first value equal to it, which the naive fold returns; a group
+/// whose minimum comes out as a zero (the sign of its first zero matters), +inf or none (every
+/// value inf or NaN) is folded the naive way.
 pub fn min_pool(row: &[f32], factor: usize) -> Vec<f32> {
+    const L: usize = 8;
+    let lower = |a: f32, v: f32| if v < a { v } else { a };
     row.chunks(factor.max(1))
-        .map(|c| c.iter().copied().fold(f32::NAN, |a, v| if a.is_nan() || v < a { v } else { a }))
+        .map(|c| {
+            let low = if c.len() >= L {
+                let mut m = [f32::INFINITY; L];
+                let mut at = 0;
+                loop {
+                    let x: &[f32; L] = c[at..at + L].try_into().expect("a window of L values");
+                    for l in 0..L {
+                        m[l] = lower(m[l], x[l]);
+                    }
+                    if at + L == c.len() {
+                        break;
+                    }
+                    at = (at + L).min(c.len() - L);
+                }
+                m.into_iter().fold(f32::INFINITY, lower)
+            } else {
+                c.iter().copied().fold(f32::INFINITY, lower)
+            };
+            if low != 0.0 && low < f32::INFINITY {
+                low
+            } else {
+                min_of(c)
+            }
+        })
         .collect()
+}
+
+/// The naive twin of [`min_pool`]: one fold per group.
+pub fn min_pool_naive(row: &[f32], factor: usize) -> Vec<f32> {
+    row.chunks(factor.max(1)).map(min_of).collect()
+}
+
+/// The first smallest non-NaN value of `values`; NaN when all are (or when there are none).
+fn min_of(values: &[f32]) -> f32 {
+    values.iter().copied().fold(f32::NAN, |a, v| if a.is_nan() || v < a { v } else { a })
 }
 
 #[cfg(test)]
@@ -151,6 +194,40 @@ mod tests {
         assert_eq!((p[0], p[1]), (1.0, 2.0));
         assert!(p[2].is_nan());
         assert_eq!(p[3], 5.0);
+    }
+
+    /// [`min_pool`] against [`min_pool_naive`], bit for bit, on rows with NaN runs, inf of both
+    /// signs and zeros of both signs, for factors below, at and above the 8 lanes and lengths
+    /// that leave a short last group.
+    #[test]
+    fn fast_pooling_equals_the_naive_fold() {
+        let mut s = 11u64;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s >> 33
+        };
+        let special = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0, -0.0, 1.5, -1.5];
+        let mut rows: Vec<Vec<f32>> = vec![Vec::new(), vec![f32::NAN; 40], vec![f32::INFINITY; 40], vec![-0.0; 40]];
+        for _ in 0..40 {
+            let len = (next() % 300) as usize + 1;
+            let nan_run = (next() % 3 == 0).then(|| (next() % len as u64) as usize);
+            rows.push(
+                (0..len)
+                    .map(|i| match (nan_run.is_some_and(|r| i >= r && i < r + 20), next() % 6) {
+                        (true, _) => f32::NAN,
+                        (_, 0) => special[(next() % 7) as usize],
+                        (_, 1) => ((next() % 5) as f32 - 2.0) * 0.5,
+                        _ => (next() % 10_000) as f32 / 997.0 - 5.0,
+                    })
+                    .collect(),
+            );
+        }
+        let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
+        for (r, row) in rows.iter().enumerate() {
+            for factor in [0, 1, 2, 3, 7, 8, 9, 15, 16, 17, 24, 33, 250] {
+                assert_eq!(bits(min_pool(row, factor)), bits(min_pool_naive(row, factor)), "row {r}, factor {factor}");
+            }
+        }
     }
 
     #[test]
