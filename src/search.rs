@@ -425,7 +425,8 @@ impl SearchKernel {
     }
 }
 
-/// Per-thread scratch of [`search`]: allocated once per worker, never per query.
+/// Scratch of [`search`]: allocated once per rayon job (`map_init`: a few per call and worker),
+/// never per query.
 #[derive(Default)]
 struct Scratch {
     scores: Vec<f64>,
@@ -647,9 +648,8 @@ fn best_velocity(dd: &Matrix, first: usize, s: usize, offsets: &[Vec<usize>]) ->
 }
 
 /// The match of query q from its scores (sums of unshifted terms, see [`Unshifted`]) and their
-/// group minima;
-/// `velocity(s)` gives the best velocity at start s. Also the best start and its score (`None`
-/// when every score is NaN).
+/// group minima; `velocity(s)` gives the best velocity at start s. Also the best start and its
+/// score (`None` when every score is NaN).
 fn match_from_scores(
     q: usize,
     scores: &Grouped,
