@@ -160,25 +160,39 @@ fn argmin(values: impl Iterator<Item = (usize, f64)>) -> Option<(usize, f64)> {
 /// (vectorised): the value [`argmin`] finds, up to the sign of a zero, which [`first_argmin`]
 /// settles by looking the value up.
 fn min_ignoring_nan(values: &[f64]) -> Option<f64> {
+    let min = lane_min(values);
+    // Still +inf: every value is inf or NaN; the minimum is inf if any is not NaN.
+    (min < f64::INFINITY || values.iter().any(|v| !v.is_nan())).then_some(min)
+}
+
+/// `v < a ? v : a`: NaN and +inf never replace `a` (`minpd`).
+fn lower(a: f64, v: f64) -> f64 {
+    if v < a {
+        v
+    } else {
+        a
+    }
+}
+
+/// The smallest value of `values` by [`lower`] from +inf, in eight independent lanes
+/// (vectorised): +inf when no value is finite or -inf.
+fn lane_min(values: &[f64]) -> f64 {
     const L: usize = 8;
     let mut m = [f64::INFINITY; L];
     let mut chunks = values.chunks_exact(L);
     for c in &mut chunks {
         for l in 0..L {
-            // `v < m` is false for a NaN v: NaN never enters (`minpd`).
-            m[l] = if c[l] < m[l] { c[l] } else { m[l] };
+            m[l] = lower(m[l], c[l]);
         }
     }
-    let min = chunks.remainder().iter().chain(&m).fold(f64::INFINITY, |a, &v| if v < a { v } else { a });
-    // Still +inf: every value is inf or NaN; the minimum is inf if any is not NaN.
-    (min < f64::INFINITY || values.iter().any(|v| !v.is_nan())).then_some(min)
+    chunks.remainder().iter().chain(&m).fold(f64::INFINITY, |a, &v| lower(a, v))
 }
 
 /// [`argmin`] over the concatenation of `parts`, fast: the minimum value first, then the first
 /// element equal to it (the first index on ties, as [`argmin`]; the value returned is that
 /// element, so even a -0.0 among equal zeros comes out as [`argmin`] gives it).
 fn first_argmin(parts: &[&[f64]]) -> Option<(usize, f64)> {
-    let min = parts.iter().filter_map(|p| min_ignoring_nan(p)).reduce(|a, v| if v < a { v } else { a })?;
+    let min = parts.iter().filter_map(|p| min_ignoring_nan(p)).reduce(lower)?;
     let mut base = 0;
     for p in parts {
         for (i, &v) in p.iter().enumerate() {
@@ -209,22 +223,11 @@ fn group_size(radius: usize) -> usize {
     (2 * radius + 1).next_multiple_of(8)
 }
 
-/// The group minima of [`Grouped`] into `minima`, in eight independent lanes per group.
+/// The group minima of [`Grouped`] into `minima` ([`lane_min`] of each group).
 fn group_minima(scores: &[f64], size: usize, minima: &mut Vec<f64>) {
-    const L: usize = 8;
-    debug_assert!(size.is_multiple_of(L));
+    debug_assert!(size.is_multiple_of(8));
     minima.clear();
-    minima.extend(scores.chunks(size).map(|g| {
-        let mut m = [f64::INFINITY; L];
-        let mut lanes = g.chunks_exact(L);
-        for c in &mut lanes {
-            for l in 0..L {
-                // `v < m` is false for NaN and for +inf (`minpd`).
-                m[l] = if c[l] < m[l] { c[l] } else { m[l] };
-            }
-        }
-        lanes.remainder().iter().chain(&m).fold(f64::INFINITY, |a, &v| if v < a { v } else { a })
-    }));
+    minima.extend(scores.chunks(size).map(lane_min));
 }
 
 impl Grouped<'_> {
@@ -233,14 +236,18 @@ impl Grouped<'_> {
     /// group's minimum is larger). Where no score is finite (every minimum +inf), the plain
     /// [`first_argmin`], which tells inf from NaN.
     fn best(&self) -> Option<(usize, f64)> {
-        let min = self.minima.iter().fold(f64::INFINITY, |a, &v| if v < a { v } else { a });
+        let min = lane_min(self.minima);
         if min == f64::INFINITY {
             return first_argmin(&[self.scores]);
         }
         let g = self.minima.iter().position(|&v| v == min).expect("the minimum is a group's");
-        let group = &self.scores[g * self.size..((g + 1) * self.size).min(self.scores.len())];
-        let i = group.iter().position(|&v| v == min).expect("the group holds its minimum");
-        Some((g * self.size + i, group[i]))
+        let i = self.group(g).iter().position(|&v| v == min).expect("the group holds its minimum");
+        Some((g * self.size + i, self.group(g)[i]))
+    }
+
+    /// The scores of group `g` (the last group may be short).
+    fn group(&self, g: usize) -> &[f64] {
+        &self.scores[g * self.size..((g + 1) * self.size).min(self.scores.len())]
     }
 
     /// The value [`first_argmin`] gives for the scores outside `lo ..= hi`: the minima of the
@@ -251,7 +258,7 @@ impl Grouped<'_> {
         let (glo, ghi) = (lo / self.size, hi / self.size);
         let whole = self.minima[..glo].iter().chain(&self.minima[ghi + 1..]);
         let edges = (glo * self.size..lo).chain(hi + 1..((ghi + 1) * self.size).min(self.scores.len()));
-        let min = whole.chain(edges.map(|i| &self.scores[i])).fold(f64::INFINITY, |a, &v| if v < a { v } else { a });
+        let min = whole.chain(edges.map(|i| &self.scores[i])).fold(f64::INFINITY, |a, &v| lower(a, v));
         if min == 0.0 || min == f64::INFINITY {
             return first_argmin(&[&self.scores[..lo], &self.scores[hi + 1..]]).map(|(_, v)| v);
         }
@@ -738,8 +745,7 @@ fn candidates_from_scores(
         pool.clear();
         for (g, _) in grouped.minima.iter().enumerate().filter(|(_, &low)| low <= bound) {
             let first = g * grouped.size;
-            let group = &scores[first..(first + grouped.size).min(scores.len())];
-            pool.extend(group.iter().enumerate().filter(|(_, &v)| v <= bound).map(|(i, &v)| (v, first + i)));
+            pool.extend(grouped.group(g).iter().enumerate().filter(|(_, &v)| v <= bound).map(|(i, &v)| (v, first + i)));
         }
         pool.sort_unstable_by(by_score);
         take_candidates(pool, best.0, k, radius, &index, &mut out);
