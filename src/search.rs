@@ -241,8 +241,9 @@ impl Grouped<'_> {
             return first_argmin(&[self.scores]);
         }
         let g = self.minima.iter().position(|&v| v == min).expect("the minimum is a group's");
-        let i = self.group(g).iter().position(|&v| v == min).expect("the group holds its minimum");
-        Some((g * self.size + i, self.group(g)[i]))
+        let group = self.group(g);
+        let i = group.iter().position(|&v| v == min).expect("the group holds its minimum");
+        Some((g * self.size + i, group[i]))
     }
 
     /// The scores of group `g` (the last group may be short).
