@@ -12,8 +12,18 @@
 //! The fast path packs the images contiguously and works in tiles: a task takes [`QUERY_TILE`]
 //! queries, and walks the references four at a time against three queries at a time, so that
 //! twelve SAD accumulators stay in registers and the four reference images in L1. The kernel is
-//! chosen at run time ([`Kernel::detect`]): AVX-512BW (`_mm512_sad_epu8`), AVX2
-//! (`_mm256_sad_epu8`), or portable code the compiler vectorises.
+//! chosen at run time ([`Kernel::detect`]): AVX-512 VNNI (sums of minima, below), AVX-512BW
+//! (`_mm512_sad_epu8`), AVX2 (`_mm256_sad_epu8`), or portable code the compiler vectorises. For
+//! 64x32 images (2048 bytes) the AVX-512 kernels take four references against six queries:
+//! 24 accumulators in the 32 zmm registers.
+//!
+//! The VNNI kernel uses `|a - b| = a + b - 2 min(a, b)`: `SAD(a, b) = sum(a) + sum(b) - 2
+//! sum(min(a, b))`, with each image's pixel sum computed once ([`Packed::sums`]) and the minima
+//! summed by `vpminub` and `vpdpbusd` (multiply by 1 and add, into 32-bit lanes). Every term is an
+//! integer under 2^21, so the result is the same integer as the plain SAD; on the development
+//! machine (AMD EPYC, Zen 4) this pair of instructions runs faster than `vpsadbw` and `vpaddq`.
+
+use std::ops::Range;
 
 use rayon::prelude::*;
 
@@ -54,6 +64,10 @@ pub enum Kernel {
     Avx2,
     /// `_mm512_sad_epu8` (`vpsadbw` on 64 bytes), x86-64 with AVX-512BW.
     Avx512,
+    /// For 2048-byte images, `sum(a) + sum(b) - 2 sum(min(a, b))` with `_mm512_min_epu8` and
+    /// `_mm512_dpbusd_epi32` (x86-64 with AVX-512BW and AVX-512 VNNI); for other lengths the
+    /// [`Kernel::Avx512`] kernel.
+    Avx512Vnni,
 }
 
 impl Kernel {
@@ -62,6 +76,9 @@ impl Kernel {
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx512bw") {
+                if std::is_x86_feature_detected!("avx512vnni") {
+                    return Kernel::Avx512Vnni;
+                }
                 return Kernel::Avx512;
             }
             if std::is_x86_feature_detected!("avx2") {
@@ -81,6 +98,9 @@ impl Kernel {
             }
             if std::is_x86_feature_detected!("avx512bw") {
                 k.push(Kernel::Avx512);
+                if std::is_x86_feature_detected!("avx512vnni") {
+                    k.push(Kernel::Avx512Vnni);
+                }
             }
         }
         k
@@ -92,6 +112,7 @@ impl Kernel {
             Kernel::Portable => "portable",
             Kernel::Avx2 => "avx2 (vpsadbw ymm)",
             Kernel::Avx512 => "avx512bw (vpsadbw zmm)",
+            Kernel::Avx512Vnni => "avx512vnni (vpminub + vpdpbusd zmm)",
         }
     }
 
@@ -105,22 +126,25 @@ impl Kernel {
         assert!(self.supported(), "{} is not available on this CPU", self.name());
         let (r, q) = (Packed::new(&[a.to_vec()]), Packed::new(&[b.to_vec()]));
         let mut out = [0f32];
-        self.tile(&r, &q, 0, &mut out, 1.0);
+        self.tile(&r, &q, 0, 0..1, &mut out, 1.0);
         out[0] as u32
     }
 
     /// One task of the tiled kernel: `out[j * n + i] = SAD(query[q0 + j], reference[i]) / div`
     /// for the `out.len() / n` queries from `q0`.
-    fn tile(self, reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+    fn tile(self, reference: &Packed, query: &Packed, q0: usize, refs: Range<usize>, out: &mut [f32], div: f32) {
         match self {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: a `Kernel` other than `Portable` is only used where its CPU feature was
             // detected (`difference_matrix_with` asserts `supported`).
-            Kernel::Avx2 => unsafe { x86::tile_avx2(reference, query, q0, out, div) },
+            Kernel::Avx2 => unsafe { x86::tile_avx2(reference, query, q0, refs, out, div) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
-            Kernel::Avx512 => unsafe { x86::tile_avx512(reference, query, q0, out, div) },
-            _ => tile_loop!(block_portable, reference, query, q0, out, div),
+            Kernel::Avx512 => unsafe { x86::tile_avx512(reference, query, q0, refs, out, div) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            Kernel::Avx512Vnni => unsafe { x86::tile_avx512_vnni(reference, query, q0, refs, out, div) },
+            _ => tile_loop!(block_portable, reference, query, q0, refs, out, div),
         }
     }
 }
@@ -134,18 +158,19 @@ const QB: usize = 3;
 /// image and stores only the real pairs. A macro, so that each SIMD block function inlines into
 /// a loop compiled with its target feature.
 macro_rules! tile_loop {
-    ($block:path, $reference:expr, $query:expr, $q0:expr, $out:expr, $div:expr) => {{
-        let (reference, query, q0, out, div): (&Packed, &Packed, usize, &mut [f32], f32) =
-            ($reference, $query, $q0, $out, $div);
+    ($block:path, $reference:expr, $query:expr, $q0:expr, $refs:expr, $out:expr, $div:expr) => {{
+        let (reference, query, q0, refs, out, div): (&Packed, &Packed, usize, Range<usize>, &mut [f32], f32) =
+            ($reference, $query, $q0, $refs, $out, $div);
         let n = reference.count;
         let nq = if n == 0 { 0 } else { out.len() / n };
-        for i in (0..n).step_by(RB) {
-            let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(n - 1)));
+        let hi = refs.end;
+        for i in refs.step_by(RB) {
+            let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(hi - 1)));
             for j in (0..nq).step_by(QB) {
                 let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j + k).min(nq - 1)));
                 let b = $block(r, q);
                 for (jj, row) in b.iter().enumerate().take(nq - j) {
-                    for (ii, &v) in row.iter().enumerate().take(n - i) {
+                    for (ii, &v) in row.iter().enumerate().take(hi - i) {
                         out[(j + jj) * n + i + ii] = v as f32 / div;
                     }
                 }
@@ -165,7 +190,7 @@ fn block_portable(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
 mod x86 {
     use std::arch::x86_64::*;
 
-    use super::{sad_naive, Packed, QB, RB};
+    use super::{sad_naive, Packed, Range, QB, RB};
 
     /// `out[j][i] = SAD(q[j], r[i])` with `vpsadbw` on 32 bytes (AVX2); the tail (len % 32) in
     /// scalar. 12 accumulators and 4 reference vectors: 16 ymm registers.
@@ -203,8 +228,8 @@ mod x86 {
         out
     }
 
-    /// As [`block_avx2`] with `vpsadbw` on 64 bytes (AVX-512BW). Not run on the development
-    /// machine (no AVX-512); the tests exercise it wherever the CPU has it.
+    /// As [`block_avx2`] with `vpsadbw` on 64 bytes (AVX-512BW).
+    /// The tests exercise it wherever the CPU has it.
     #[inline]
     #[target_feature(enable = "avx512bw")]
     fn block_avx512(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
@@ -270,14 +295,15 @@ mod x86 {
     /// The tile loop for 2048-byte images: full blocks through [`block_avx2_packed_2048`],
     /// the partial ones at the edges through [`block_avx2`].
     #[target_feature(enable = "avx2")]
-    fn tile_avx2_2048(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+    fn tile_avx2_2048(reference: &Packed, query: &Packed, q0: usize, refs: Range<usize>, out: &mut [f32], div: f32) {
         const LEN: usize = 2048;
         let n = reference.count;
         let nq = out.len().checked_div(n).unwrap_or(0);
         assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
-        for i in (0..n).step_by(RB) {
+        let hi = refs.end;
+        for i in refs.step_by(RB) {
             for j in (0..nq).step_by(QB) {
-                let b = if i + RB <= n && j + QB <= nq {
+                let b = if i + RB <= hi && j + QB <= nq {
                     // SAFETY: images i..i+4 and q0+j..q0+j+3 exist (asserted sizes), AVX2 is
                     // enabled for this function.
                     unsafe {
@@ -287,12 +313,12 @@ mod x86 {
                         )
                     }
                 } else {
-                    let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(n - 1)));
+                    let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(hi - 1)));
                     let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j + k).min(nq - 1)));
                     block_avx2::<LEN>(r, q)
                 };
                 for (jj, row) in b.iter().enumerate().take(nq - j) {
-                    for (ii, &v) in row.iter().enumerate().take(n - i) {
+                    for (ii, &v) in row.iter().enumerate().take(hi - i) {
                         out[(j + jj) * n + i + ii] = v as f32 / div;
                     }
                 }
@@ -301,17 +327,184 @@ mod x86 {
     }
 
     #[target_feature(enable = "avx2")]
-    pub(super) fn tile_avx2(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
+    pub(super) fn tile_avx2(
+        reference: &Packed,
+        query: &Packed,
+        q0: usize,
+        refs: Range<usize>,
+        out: &mut [f32],
+        div: f32,
+    ) {
         if reference.len == 2048 {
-            tile_avx2_2048(reference, query, q0, out, div)
+            tile_avx2_2048(reference, query, q0, refs, out, div)
         } else {
-            tile_loop!(block_avx2::<0>, reference, query, q0, out, div)
+            tile_loop!(block_avx2::<0>, reference, query, q0, refs, out, div)
         }
     }
 
+    /// Queries of the wide AVX-512 block for 64x32 images: 4 references x 6 queries, 24
+    /// accumulators, 4 reference vectors and the query vector in 29 of the 32 zmm registers
+    /// (10 loads per 24 pairs where the 4 x 3 block makes 7 per 12).
+    const QB_WIDE: usize = 6;
+
+    /// The 4 x 6 block of [`block_avx512`] for 2048-byte images: the four references and the
+    /// six queries are consecutive images in their [`Packed`] buffers, at constant offsets
+    /// from two base pointers (`i` and `j`: the first reference and query, for the sums the
+    /// VNNI block needs).
+    ///
+    /// # Safety
+    /// `r` must point at 4 x 2048 readable bytes and `q` at 6 x 2048; the CPU must have
+    /// AVX-512BW.
+    #[inline]
     #[target_feature(enable = "avx512bw")]
-    pub(super) fn tile_avx512(reference: &Packed, query: &Packed, q0: usize, out: &mut [f32], div: f32) {
-        tile_loop!(block_avx512, reference, query, q0, out, div)
+    unsafe fn block_avx512_packed_2048(
+        r: *const u8,
+        q: *const u8,
+        _: &Packed,
+        _: &Packed,
+        _: usize,
+        _: usize,
+    ) -> [[u32; RB]; QB_WIDE] {
+        const LEN: usize = 2048;
+        let mut acc = [[_mm512_setzero_si512(); RB]; QB_WIDE];
+        let mut k = 0;
+        while k < LEN {
+            // SAFETY: k + 64 <= LEN, inside the images the caller guarantees.
+            let rv: [__m512i; RB] =
+                std::array::from_fn(|i| unsafe { _mm512_loadu_si512(r.add(i * LEN + k) as *const __m512i) });
+            for (j, a) in acc.iter_mut().enumerate() {
+                let qv = unsafe { _mm512_loadu_si512(q.add(j * LEN + k) as *const __m512i) };
+                for i in 0..RB {
+                    a[i] = _mm512_add_epi64(a[i], _mm512_sad_epu8(qv, rv[i]));
+                }
+            }
+            k += 64;
+        }
+        acc.map(|row| row.map(|a| _mm512_reduce_add_epi64(a) as u32))
+    }
+
+    /// [`block_avx512_packed_2048`] as `sum(r) + sum(q) - 2 sum(min(r, q))`: per 64 bytes,
+    /// `vpminub` and `vpdpbusd` (each group of four minima times 1, added to a 32-bit lane: at
+    /// most 32 x 4 x 255 per lane) in place of `vpsadbw` and `vpaddq`. The same integers: every
+    /// byte contributes `r + q - 2 min(r, q) = |r - q|`.
+    ///
+    /// # Safety
+    /// As [`block_avx512_packed_2048`], with images `i .. i + 4` of `reference` at `r` and
+    /// `j .. j + 6` of `query` at `q`; the CPU must also have AVX-512 VNNI.
+    #[inline]
+    #[target_feature(enable = "avx512bw,avx512vnni")]
+    unsafe fn block_vnni_packed_2048(
+        r: *const u8,
+        q: *const u8,
+        reference: &Packed,
+        query: &Packed,
+        i: usize,
+        j: usize,
+    ) -> [[u32; RB]; QB_WIDE] {
+        const LEN: usize = 2048;
+        let ones = _mm512_set1_epi8(1);
+        let mut acc = [[_mm512_setzero_si512(); RB]; QB_WIDE];
+        let mut k = 0;
+        while k < LEN {
+            // SAFETY: k + 64 <= LEN, inside the images the caller guarantees.
+            let rv: [__m512i; RB] =
+                std::array::from_fn(|i| unsafe { _mm512_loadu_si512(r.add(i * LEN + k) as *const __m512i) });
+            for (j, a) in acc.iter_mut().enumerate() {
+                let qv = unsafe { _mm512_loadu_si512(q.add(j * LEN + k) as *const __m512i) };
+                for i in 0..RB {
+                    a[i] = _mm512_dpbusd_epi32(a[i], _mm512_min_epu8(qv, rv[i]), ones);
+                }
+            }
+            k += 64;
+        }
+        let (rs, qs) = (&reference.sums[i..i + RB], &query.sums[j..j + QB_WIDE]);
+        let mut out = [[0u32; RB]; QB_WIDE];
+        for (jj, row) in out.iter_mut().enumerate() {
+            for (ii, v) in row.iter_mut().enumerate() {
+                *v = rs[ii] + qs[jj] - 2 * _mm512_reduce_add_epi32(acc[jj][ii]) as u32;
+            }
+        }
+        out
+    }
+
+    /// The tile loop for 2048-byte images: full 4 x 6 blocks through `$full`, the partial
+    /// ones at the edges through [`block_avx512`] (3 queries at a time, as [`tile_loop`]).
+    macro_rules! tile_2048 {
+        ($full:path, $reference:expr, $query:expr, $q0:expr, $refs:expr, $out:expr, $div:expr) => {{
+            let (reference, query, q0, refs, out, div): (&Packed, &Packed, usize, Range<usize>, &mut [f32], f32) =
+                ($reference, $query, $q0, $refs, $out, $div);
+            const LEN: usize = 2048;
+            let n = reference.count;
+            let nq = out.len().checked_div(n).unwrap_or(0);
+            assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
+            let hi = refs.end;
+            for i in refs.step_by(RB) {
+                for j in (0..nq).step_by(QB_WIDE) {
+                    if i + RB <= hi && j + QB_WIDE <= nq {
+                        // SAFETY: images i..i+4 and q0+j..q0+j+6 exist (asserted sizes), the
+                        // block's features are enabled for the function this expands in.
+                        let b = unsafe {
+                            $full(
+                                reference.data.as_ptr().add(i * LEN),
+                                query.data.as_ptr().add((q0 + j) * LEN),
+                                reference,
+                                query,
+                                i,
+                                q0 + j,
+                            )
+                        };
+                        for (jj, row) in b.iter().enumerate() {
+                            for (ii, &v) in row.iter().enumerate() {
+                                out[(j + jj) * n + i + ii] = v as f32 / div;
+                            }
+                        }
+                    } else {
+                        let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(hi - 1)));
+                        for j3 in (j..(j + QB_WIDE).min(nq)).step_by(QB) {
+                            let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j3 + k).min(nq - 1)));
+                            let b = block_avx512(r, q);
+                            for (jj, row) in b.iter().enumerate().take(nq - j3) {
+                                for (ii, &v) in row.iter().enumerate().take(hi - i) {
+                                    out[(j3 + jj) * n + i + ii] = v as f32 / div;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }};
+    }
+
+    #[target_feature(enable = "avx512bw")]
+    pub(super) fn tile_avx512(
+        reference: &Packed,
+        query: &Packed,
+        q0: usize,
+        refs: Range<usize>,
+        out: &mut [f32],
+        div: f32,
+    ) {
+        if reference.len == 2048 {
+            tile_2048!(block_avx512_packed_2048, reference, query, q0, refs, out, div)
+        } else {
+            tile_loop!(block_avx512, reference, query, q0, refs, out, div)
+        }
+    }
+
+    #[target_feature(enable = "avx512bw,avx512vnni")]
+    pub(super) fn tile_avx512_vnni(
+        reference: &Packed,
+        query: &Packed,
+        q0: usize,
+        refs: Range<usize>,
+        out: &mut [f32],
+        div: f32,
+    ) {
+        if reference.len == 2048 {
+            tile_2048!(block_vnni_packed_2048, reference, query, q0, refs, out, div)
+        } else {
+            tile_loop!(block_avx512, reference, query, q0, refs, out, div)
+        }
     }
 }
 
@@ -334,6 +527,9 @@ pub struct Packed {
     pub count: usize,
     /// The images one after the other, `count * len` bytes.
     pub data: Vec<u8>,
+    /// Each image's pixel sum (at most 255 x `len`), for the VNNI kernel's
+    /// `sum(a) + sum(b) - 2 sum(min(a, b))`.
+    pub sums: Vec<u32>,
 }
 
 impl Packed {
@@ -341,7 +537,8 @@ impl Packed {
     pub fn new(images: &[Vec<u8>]) -> Self {
         let len = images.first().map_or(0, |i| i.len());
         assert!(images.iter().all(|i| i.len() == len), "difference matrix: images of different sizes");
-        Packed { len, count: images.len(), data: images.concat() }
+        let sums = images.iter().map(|i| i.iter().map(|&p| p as u32).sum()).collect();
+        Packed { len, count: images.len(), data: images.concat(), sums }
     }
     /// Image `i` (0-based).
     pub fn get(&self, i: usize) -> &[u8] {
@@ -392,10 +589,36 @@ pub fn difference_block_into(
     if n == 0 {
         return;
     }
+    difference_block_into_chunked(kernel, reference, query, q0, scale, REFERENCE_CHUNK, out)
+}
+
+/// References per pass of [`difference_block_into`]: 4 MiB of 64x32 images, which stay in the
+/// last-level cache while every query tile of the block reads them (read from memory once per
+/// block, not once per tile).
+pub const REFERENCE_CHUNK: usize = 2048;
+
+/// [`difference_block_into`] with the references taken `chunk` at a time (at least 1): for each
+/// chunk, every query tile in parallel. The same values whatever the chunk (each is one SAD).
+pub fn difference_block_into_chunked(
+    kernel: Kernel,
+    reference: &Packed,
+    query: &Packed,
+    q0: usize,
+    scale: DifferenceScale,
+    chunk: usize,
+    out: &mut [f32],
+) {
+    let n = reference.count;
+    if n == 0 {
+        return;
+    }
     let div = divisor(scale, n, reference.len);
-    out.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
-        kernel.tile(reference, query, q0 + t * QUERY_TILE, out, div);
-    });
+    for r0 in (0..n).step_by(chunk.max(1)) {
+        let refs = r0..(r0 + chunk.max(1)).min(n);
+        out.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
+            kernel.tile(reference, query, q0 + t * QUERY_TILE, refs.clone(), out, div);
+        });
+    }
 }
 
 /// D over all pairs, in parallel over query tiles, with the fastest kernel of this CPU.
@@ -445,7 +668,7 @@ pub fn difference_matrix_offset(
         let mut sads = Matrix::zeros(n, query.len());
         if n > 0 {
             sads.data.par_chunks_mut(QUERY_TILE * n).enumerate().for_each(|(t, out)| {
-                kernel.tile(&r, &q, t * QUERY_TILE, out, 1.0);
+                kernel.tile(&r, &q, t * QUERY_TILE, 0..r.count, out, 1.0);
             });
         }
         // The twin's expression exactly: SAD * width / cover, in f64.

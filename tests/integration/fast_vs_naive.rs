@@ -20,7 +20,9 @@
 //!   candidates of every query (`search_full` against `search_naive_full`, the literal
 //!   suppress-and-take-the-next loop), for K from 0 to more than the places there are.
 
-use semseq::difference::{difference_matrix, difference_matrix_naive, difference_matrix_with, Kernel};
+use semseq::difference::{
+    difference_block_into_chunked, difference_matrix, difference_matrix_naive, difference_matrix_with, Kernel, Packed,
+};
 use semseq::enhance::{enhance, enhance_naive, Window};
 use semseq::input::image::decode_compressed;
 use semseq::params::{
@@ -92,6 +94,47 @@ fn every_sad_kernel_equals_naive() {
             let got = difference_matrix_with(k, &r, &q, scale);
             assert_eq!(bits(&got), bits(&want), "case {case}: {} on {n} x {m} of {len} bytes", k.name());
         }
+    }
+}
+
+/// The references in chunks (`difference_block_into_chunked`, the streaming mode's passes) give
+/// the naive values with every kernel: chunks of 1, 3, 4 and 5 references put partial register
+/// blocks at every chunk's end; 64x32 images, several query tiles, a query block from q0 > 0.
+#[test]
+fn every_sad_kernel_equals_naive_over_reference_chunks() {
+    let mut rng = Rng(3);
+    let (r, q) = (rng.images(23, 2048), rng.images(110, 2048));
+    let scale = DifferenceScale::PixelCount;
+    let want = difference_matrix_naive(&r, &q[7..], scale);
+    let (pr, pq) = (Packed::new(&r), Packed::new(&q));
+    for &k in &Kernel::available() {
+        for chunk in [1, 3, 4, 5, 8, 12, 23, 1000] {
+            let mut out = vec![f32::NAN; r.len() * (q.len() - 7)];
+            difference_block_into_chunked(k, &pr, &pq, 7, scale, chunk, &mut out);
+            let got: Vec<u32> = out.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(got, bits(&want), "{} with chunks of {chunk} references", k.name());
+        }
+    }
+}
+
+/// The extremes of `sum(a) + sum(b) - 2 sum(min(a, b))` (the VNNI kernel) and of `vpsadbw`:
+/// black against white (the largest SAD of 64x32 images, 522 240), equal images (0), and
+/// pixels at 0, 1, 254 and 255 mixed, in full 4 x 6 blocks and partial ones.
+#[test]
+fn every_sad_kernel_equals_naive_on_extreme_images() {
+    let mut rng = Rng(4);
+    let levels = [0u8, 1, 254, 255];
+    let mut images: Vec<Vec<u8>> = vec![vec![0; 2048], vec![255; 2048]];
+    for _ in 0..12 {
+        images.push((0..2048).map(|_| levels[rng.below(4)]).collect());
+    }
+    let (r, q) = (images[..9].to_vec(), [images[1..].to_vec(), images[..3].to_vec()].concat());
+    let want = difference_matrix_naive(&r, &q, DifferenceScale::PixelCount);
+    assert_eq!(want.get(0, 0), 255.0, "black against white: 522 240 / 2048");
+    assert_eq!(want.get(1, 0), 0.0, "white against white");
+    for &k in &Kernel::available() {
+        let got = difference_matrix_with(k, &r, &q, DifferenceScale::PixelCount);
+        assert_eq!(bits(&got), bits(&want), "{}", k.name());
     }
 }
 
