@@ -1,7 +1,7 @@
 //! `cargo bench --bench perf`: semseq against the hardware (issue #6).
 //!
 //! Sections (all by default; choose with
-//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors,video,search,pool`):
+//! `SEMSEQ_BENCH=kernel,nordland,scaling,jpeg,models,frames,descriptors,video,search,pool,dblock`):
 //!
 //! - `kernel`: the difference matrix on random 8-bit 2048-byte images (64x32), ours against a
 //!   *limit kernel* written here: a tiled `vpsadbw` loop (AVX-512BW where the CPU has it, else
@@ -722,6 +722,63 @@ fn main() {
     }
     if on("pool") {
         pool_section();
+    }
+    if on("dblock") {
+        dblock_section();
+    }
+}
+
+/// One streamed block of D at 30 000 references (`SEMSEQ_BENCH_REFS`): 384 random 64x32
+/// queries against random references, every SAD kernel of this CPU, with the references in
+/// chunks of `REFERENCE_CHUNK` (the default) and in one pass (`n`, as before the chunks), best
+/// of `SEMSEQ_BENCH_REPEATS` (5) blocks, the kernels in turn; against the limit kernel on the
+/// same 30 000 x 384 in the same run. The estimate for n x n is the block's time times n / 384.
+fn dblock_section() {
+    use semseq::difference::{difference_block_into_chunked, Kernel, Packed, REFERENCE_CHUNK};
+    let n: usize = std::env::var("SEMSEQ_BENCH_REFS").ok().and_then(|v| v.parse().ok()).unwrap_or(30_000) / 4 * 4;
+    let reps: usize = std::env::var("SEMSEQ_BENCH_REPEATS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
+    let m = 384;
+    println!("== one streamed block of D: {n} references x {m} queries, {} threads", rayon::current_num_threads());
+    let split = |b: &[u8]| b.chunks_exact(PIXELS).map(|c| c.to_vec()).collect::<Vec<_>>();
+    let (refs, queries) = (random_images(n, 11), random_images(m, 12));
+    let (r, q) = (Packed::new(&split(&refs)), Packed::new(&split(&queries)));
+    let scale = semseq::params::DifferenceScale::PixelCount;
+    let want = limit_kernel(&refs, &queries, n, m);
+    let mut runs: Vec<(Kernel, usize, Duration)> = Vec::new();
+    for &k in &Kernel::available() {
+        for chunk in [REFERENCE_CHUNK, n] {
+            runs.push((k, chunk, Duration::MAX));
+        }
+    }
+    let mut out = vec![0f32; n * m];
+    let mut t_limit = Duration::MAX;
+    for _ in 0..reps {
+        let clock = Instant::now();
+        std::hint::black_box(limit_kernel(&refs, &queries, n, m));
+        t_limit = t_limit.min(clock.elapsed());
+        for (k, chunk, best) in runs.iter_mut() {
+            let clock = Instant::now();
+            difference_block_into_chunked(*k, &r, &q, 0, scale, *chunk, &mut out);
+            *best = (*best).min(clock.elapsed());
+            // Each kernel's block equals the limit kernel's sums (a spot check; the tests
+            // compare every kernel with the naive one).
+            for i in [0, n * m / 2 + 5, n * m - 1] {
+                assert_eq!(out[i], want[i] as f32 / PIXELS as f32);
+            }
+        }
+    }
+    let per_nn = |t: Duration| t.as_secs_f64() * n as f64 / m as f64;
+    println!("| kernel | references per pass | block s | estimate {n} x {n} s | / limit kernel |");
+    println!("|---|---|---|---|---|");
+    println!("| limit kernel ({}) | {n} | {:.4} | {:.2} | 1.00 |", limit_isa(), t_limit.as_secs_f64(), per_nn(t_limit));
+    for (k, chunk, t) in runs {
+        println!(
+            "| {} | {chunk} | {:.4} | {:.2} | {:.2} |",
+            k.name(),
+            t.as_secs_f64(),
+            per_nn(t),
+            t.as_secs_f64() / t_limit.as_secs_f64()
+        );
     }
 }
 

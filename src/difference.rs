@@ -12,16 +12,11 @@
 //! The fast path packs the images contiguously and works in tiles: a task takes [`QUERY_TILE`]
 //! queries, and walks the references four at a time against three queries at a time, so that
 //! twelve SAD accumulators stay in registers and the four reference images in L1. The kernel is
-//! chosen at run time ([`Kernel::detect`]): AVX-512 VNNI (sums of minima, below), AVX-512BW
-//! (`_mm512_sad_epu8`), AVX2 (`_mm256_sad_epu8`), or portable code the compiler vectorises. For
-//! 64x32 images (2048 bytes) the AVX-512 kernels take four references against six queries:
-//! 24 accumulators in the 32 zmm registers.
-//!
-//! The VNNI kernel uses `|a - b| = a + b - 2 min(a, b)`: `SAD(a, b) = sum(a) + sum(b) - 2
-//! sum(min(a, b))`, with each image's pixel sum computed once ([`Packed::sums`]) and the minima
-//! summed by `vpminub` and `vpdpbusd` (multiply by 1 and add, into 32-bit lanes). Every term is an
-//! integer under 2^21, so the result is the same integer as the plain SAD; on the development
-//! machine (AMD EPYC, Zen 4) this pair of instructions runs faster than `vpsadbw` and `vpaddq`.
+//! chosen at run time ([`Kernel::detect`]): AVX-512BW (`_mm512_sad_epu8`), AVX2
+//! (`_mm256_sad_epu8`), or portable code the compiler vectorises. For 64x32 images (2048 bytes)
+//! the AVX-512 kernel takes four references against six queries: 24 accumulators in the 32 zmm
+//! registers. A block of queries takes the references [`REFERENCE_CHUNK`] at a time, so that
+//! they are read from memory once per block rather than once per tile.
 
 use std::ops::Range;
 
@@ -64,10 +59,6 @@ pub enum Kernel {
     Avx2,
     /// `_mm512_sad_epu8` (`vpsadbw` on 64 bytes), x86-64 with AVX-512BW.
     Avx512,
-    /// For 2048-byte images, `sum(a) + sum(b) - 2 sum(min(a, b))` with `_mm512_min_epu8` and
-    /// `_mm512_dpbusd_epi32` (x86-64 with AVX-512BW and AVX-512 VNNI); for other lengths the
-    /// [`Kernel::Avx512`] kernel.
-    Avx512Vnni,
 }
 
 impl Kernel {
@@ -76,9 +67,6 @@ impl Kernel {
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx512bw") {
-                if std::is_x86_feature_detected!("avx512vnni") {
-                    return Kernel::Avx512Vnni;
-                }
                 return Kernel::Avx512;
             }
             if std::is_x86_feature_detected!("avx2") {
@@ -98,9 +86,6 @@ impl Kernel {
             }
             if std::is_x86_feature_detected!("avx512bw") {
                 k.push(Kernel::Avx512);
-                if std::is_x86_feature_detected!("avx512vnni") {
-                    k.push(Kernel::Avx512Vnni);
-                }
             }
         }
         k
@@ -112,7 +97,6 @@ impl Kernel {
             Kernel::Portable => "portable",
             Kernel::Avx2 => "avx2 (vpsadbw ymm)",
             Kernel::Avx512 => "avx512bw (vpsadbw zmm)",
-            Kernel::Avx512Vnni => "avx512vnni (vpminub + vpdpbusd zmm)",
         }
     }
 
@@ -141,9 +125,6 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
             Kernel::Avx512 => unsafe { x86::tile_avx512(reference, query, q0, refs, out, div) },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: as above.
-            Kernel::Avx512Vnni => unsafe { x86::tile_avx512_vnni(reference, query, q0, refs, out, div) },
             _ => tile_loop!(block_portable, reference, query, q0, refs, out, div),
         }
     }
@@ -349,22 +330,14 @@ mod x86 {
 
     /// The 4 x 6 block of [`block_avx512`] for 2048-byte images: the four references and the
     /// six queries are consecutive images in their [`Packed`] buffers, at constant offsets
-    /// from two base pointers (`i` and `j`: the first reference and query, for the sums the
-    /// VNNI block needs).
+    /// from two base pointers.
     ///
     /// # Safety
     /// `r` must point at 4 x 2048 readable bytes and `q` at 6 x 2048; the CPU must have
     /// AVX-512BW.
     #[inline]
     #[target_feature(enable = "avx512bw")]
-    unsafe fn block_avx512_packed_2048(
-        r: *const u8,
-        q: *const u8,
-        _: &Packed,
-        _: &Packed,
-        _: usize,
-        _: usize,
-    ) -> [[u32; RB]; QB_WIDE] {
+    unsafe fn block_avx512_packed_2048(r: *const u8, q: *const u8) -> [[u32; RB]; QB_WIDE] {
         const LEN: usize = 2048;
         let mut acc = [[_mm512_setzero_si512(); RB]; QB_WIDE];
         let mut k = 0;
@@ -383,96 +356,46 @@ mod x86 {
         acc.map(|row| row.map(|a| _mm512_reduce_add_epi64(a) as u32))
     }
 
-    /// [`block_avx512_packed_2048`] as `sum(r) + sum(q) - 2 sum(min(r, q))`: per 64 bytes,
-    /// `vpminub` and `vpdpbusd` (each group of four minima times 1, added to a 32-bit lane: at
-    /// most 32 x 4 x 255 per lane) in place of `vpsadbw` and `vpaddq`. The same integers: every
-    /// byte contributes `r + q - 2 min(r, q) = |r - q|`.
-    ///
-    /// # Safety
-    /// As [`block_avx512_packed_2048`], with images `i .. i + 4` of `reference` at `r` and
-    /// `j .. j + 6` of `query` at `q`; the CPU must also have AVX-512 VNNI.
-    #[inline]
-    #[target_feature(enable = "avx512bw,avx512vnni")]
-    unsafe fn block_vnni_packed_2048(
-        r: *const u8,
-        q: *const u8,
-        reference: &Packed,
-        query: &Packed,
-        i: usize,
-        j: usize,
-    ) -> [[u32; RB]; QB_WIDE] {
+    /// The tile loop for 2048-byte images: full 4 x 6 blocks through
+    /// [`block_avx512_packed_2048`], the partial ones at the edges through [`block_avx512`] (3
+    /// queries at a time, as [`tile_loop`]).
+    #[target_feature(enable = "avx512bw")]
+    fn tile_avx512_2048(reference: &Packed, query: &Packed, q0: usize, refs: Range<usize>, out: &mut [f32], div: f32) {
         const LEN: usize = 2048;
-        let ones = _mm512_set1_epi8(1);
-        let mut acc = [[_mm512_setzero_si512(); RB]; QB_WIDE];
-        let mut k = 0;
-        while k < LEN {
-            // SAFETY: k + 64 <= LEN, inside the images the caller guarantees.
-            let rv: [__m512i; RB] =
-                std::array::from_fn(|i| unsafe { _mm512_loadu_si512(r.add(i * LEN + k) as *const __m512i) });
-            for (j, a) in acc.iter_mut().enumerate() {
-                let qv = unsafe { _mm512_loadu_si512(q.add(j * LEN + k) as *const __m512i) };
-                for i in 0..RB {
-                    a[i] = _mm512_dpbusd_epi32(a[i], _mm512_min_epu8(qv, rv[i]), ones);
-                }
-            }
-            k += 64;
-        }
-        let (rs, qs) = (&reference.sums[i..i + RB], &query.sums[j..j + QB_WIDE]);
-        let mut out = [[0u32; RB]; QB_WIDE];
-        for (jj, row) in out.iter_mut().enumerate() {
-            for (ii, v) in row.iter_mut().enumerate() {
-                *v = rs[ii] + qs[jj] - 2 * _mm512_reduce_add_epi32(acc[jj][ii]) as u32;
-            }
-        }
-        out
-    }
-
-    /// The tile loop for 2048-byte images: full 4 x 6 blocks through `$full`, the partial
-    /// ones at the edges through [`block_avx512`] (3 queries at a time, as [`tile_loop`]).
-    macro_rules! tile_2048 {
-        ($full:path, $reference:expr, $query:expr, $q0:expr, $refs:expr, $out:expr, $div:expr) => {{
-            let (reference, query, q0, refs, out, div): (&Packed, &Packed, usize, Range<usize>, &mut [f32], f32) =
-                ($reference, $query, $q0, $refs, $out, $div);
-            const LEN: usize = 2048;
-            let n = reference.count;
-            let nq = out.len().checked_div(n).unwrap_or(0);
-            assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
-            let hi = refs.end;
-            for i in refs.step_by(RB) {
-                for j in (0..nq).step_by(QB_WIDE) {
-                    if i + RB <= hi && j + QB_WIDE <= nq {
-                        // SAFETY: images i..i+4 and q0+j..q0+j+6 exist (asserted sizes), the
-                        // block's features are enabled for the function this expands in.
-                        let b = unsafe {
-                            $full(
-                                reference.data.as_ptr().add(i * LEN),
-                                query.data.as_ptr().add((q0 + j) * LEN),
-                                reference,
-                                query,
-                                i,
-                                q0 + j,
-                            )
-                        };
-                        for (jj, row) in b.iter().enumerate() {
-                            for (ii, &v) in row.iter().enumerate() {
-                                out[(j + jj) * n + i + ii] = v as f32 / div;
-                            }
+        let n = reference.count;
+        let nq = out.len().checked_div(n).unwrap_or(0);
+        assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
+        let hi = refs.end;
+        for i in refs.step_by(RB) {
+            for j in (0..nq).step_by(QB_WIDE) {
+                if i + RB <= hi && j + QB_WIDE <= nq {
+                    // SAFETY: images i..i+4 and q0+j..q0+j+6 exist (asserted sizes), AVX-512BW
+                    // is enabled for this function.
+                    let b = unsafe {
+                        block_avx512_packed_2048(
+                            reference.data.as_ptr().add(i * LEN),
+                            query.data.as_ptr().add((q0 + j) * LEN),
+                        )
+                    };
+                    for (jj, row) in b.iter().enumerate() {
+                        for (ii, &v) in row.iter().enumerate() {
+                            out[(j + jj) * n + i + ii] = v as f32 / div;
                         }
-                    } else {
-                        let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(hi - 1)));
-                        for j3 in (j..(j + QB_WIDE).min(nq)).step_by(QB) {
-                            let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j3 + k).min(nq - 1)));
-                            let b = block_avx512(r, q);
-                            for (jj, row) in b.iter().enumerate().take(nq - j3) {
-                                for (ii, &v) in row.iter().enumerate().take(hi - i) {
-                                    out[(j3 + jj) * n + i + ii] = v as f32 / div;
-                                }
+                    }
+                } else {
+                    let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(hi - 1)));
+                    for j3 in (j..(j + QB_WIDE).min(nq)).step_by(QB) {
+                        let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j3 + k).min(nq - 1)));
+                        let b = block_avx512(r, q);
+                        for (jj, row) in b.iter().enumerate().take(nq - j3) {
+                            for (ii, &v) in row.iter().enumerate().take(hi - i) {
+                                out[(j3 + jj) * n + i + ii] = v as f32 / div;
                             }
                         }
                     }
                 }
             }
-        }};
+        }
     }
 
     #[target_feature(enable = "avx512bw")]
@@ -485,23 +408,7 @@ mod x86 {
         div: f32,
     ) {
         if reference.len == 2048 {
-            tile_2048!(block_avx512_packed_2048, reference, query, q0, refs, out, div)
-        } else {
-            tile_loop!(block_avx512, reference, query, q0, refs, out, div)
-        }
-    }
-
-    #[target_feature(enable = "avx512bw,avx512vnni")]
-    pub(super) fn tile_avx512_vnni(
-        reference: &Packed,
-        query: &Packed,
-        q0: usize,
-        refs: Range<usize>,
-        out: &mut [f32],
-        div: f32,
-    ) {
-        if reference.len == 2048 {
-            tile_2048!(block_vnni_packed_2048, reference, query, q0, refs, out, div)
+            tile_avx512_2048(reference, query, q0, refs, out, div)
         } else {
             tile_loop!(block_avx512, reference, query, q0, refs, out, div)
         }
@@ -527,9 +434,6 @@ pub struct Packed {
     pub count: usize,
     /// The images one after the other, `count * len` bytes.
     pub data: Vec<u8>,
-    /// Each image's pixel sum (at most 255 x `len`), for the VNNI kernel's
-    /// `sum(a) + sum(b) - 2 sum(min(a, b))`.
-    pub sums: Vec<u32>,
 }
 
 impl Packed {
@@ -537,8 +441,7 @@ impl Packed {
     pub fn new(images: &[Vec<u8>]) -> Self {
         let len = images.first().map_or(0, |i| i.len());
         assert!(images.iter().all(|i| i.len() == len), "difference matrix: images of different sizes");
-        let sums = images.iter().map(|i| i.iter().map(|&p| p as u32).sum()).collect();
-        Packed { len, count: images.len(), data: images.concat(), sums }
+        Packed { len, count: images.len(), data: images.concat() }
     }
     /// Image `i` (0-based).
     pub fn get(&self, i: usize) -> &[u8] {

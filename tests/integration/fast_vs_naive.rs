@@ -117,8 +117,7 @@ fn every_sad_kernel_equals_naive_over_reference_chunks() {
     }
 }
 
-/// The extremes of `sum(a) + sum(b) - 2 sum(min(a, b))` (the VNNI kernel) and of `vpsadbw`:
-/// black against white (the largest SAD of 64x32 images, 522 240), equal images (0), and
+/// The extremes of `vpsadbw` and its sums: black against white (the largest SAD of 64x32 images, 522 240), equal images (0), and
 /// pixels at 0, 1, 254 and 255 mixed, in full 4 x 6 blocks and partial ones.
 #[test]
 fn every_sad_kernel_equals_naive_on_extreme_images() {
