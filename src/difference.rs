@@ -186,11 +186,16 @@ mod x86 {
         let mut acc = [[_mm256_setzero_si256(); RB]; QB];
         let mut k = 0;
         while k < body {
-            // SAFETY: k + 32 <= body <= len for every slice (asserted above).
-            let ld = |s: &[u8]| unsafe { _mm256_loadu_si256(s.as_ptr().add(k) as *const __m256i) };
-            let rv = r.map(ld);
+            // Plain loops, no closures: a closure would not inherit the target feature and the
+            // loads would become calls (seen in a profile of the 4 x 6 block).
+            let mut rv = [_mm256_setzero_si256(); RB];
+            for i in 0..RB {
+                // SAFETY: k + 32 <= body <= len for every slice (asserted above).
+                rv[i] = unsafe { _mm256_loadu_si256(r[i].as_ptr().add(k) as *const __m256i) };
+            }
             for j in 0..QB {
-                let qv = ld(q[j]);
+                // SAFETY: as above.
+                let qv = unsafe { _mm256_loadu_si256(q[j].as_ptr().add(k) as *const __m256i) };
                 for i in 0..RB {
                     acc[j][i] = _mm256_add_epi64(acc[j][i], _mm256_sad_epu8(qv, rv[i]));
                 }
@@ -220,11 +225,14 @@ mod x86 {
         let mut acc = [[_mm512_setzero_si512(); RB]; QB];
         let mut k = 0;
         while k < body {
-            // SAFETY: k + 64 <= body <= len for every slice (asserted above).
-            let ld = |s: &[u8]| unsafe { _mm512_loadu_si512(s.as_ptr().add(k) as *const __m512i) };
-            let rv = r.map(ld);
+            let mut rv = [_mm512_setzero_si512(); RB];
+            for i in 0..RB {
+                // SAFETY: k + 64 <= body <= len for every slice (asserted above).
+                rv[i] = unsafe { _mm512_loadu_si512(r[i].as_ptr().add(k) as *const __m512i) };
+            }
             for j in 0..QB {
-                let qv = ld(q[j]);
+                // SAFETY: as above.
+                let qv = unsafe { _mm512_loadu_si512(q[j].as_ptr().add(k) as *const __m512i) };
                 for i in 0..RB {
                     acc[j][i] = _mm512_add_epi64(acc[j][i], _mm512_sad_epu8(qv, rv[i]));
                 }
@@ -254,8 +262,11 @@ mod x86 {
         let mut k = 0;
         while k < LEN {
             // SAFETY: k + 32 <= LEN, inside the images the caller guarantees.
-            let rv: [__m256i; RB] =
-                std::array::from_fn(|i| unsafe { _mm256_loadu_si256(r.add(i * LEN + k) as *const __m256i) });
+            let mut rv = [_mm256_setzero_si256(); RB];
+            for (i, v) in rv.iter_mut().enumerate() {
+                // SAFETY: k + 32 <= LEN, inside the images the caller guarantees.
+                *v = unsafe { _mm256_loadu_si256(r.add(i * LEN + k) as *const __m256i) };
+            }
             for (j, a) in acc.iter_mut().enumerate() {
                 let qv = unsafe { _mm256_loadu_si256(q.add(j * LEN + k) as *const __m256i) };
                 for i in 0..RB {
@@ -264,13 +275,13 @@ mod x86 {
             }
             k += 32;
         }
-        acc.map(|row| {
-            row.map(|a| {
-                let s = _mm_add_epi64(_mm256_castsi256_si128(a), _mm256_extracti128_si256::<1>(a));
-                let s = _mm_add_epi64(s, _mm_unpackhi_epi64(s, s));
-                _mm_cvtsi128_si64(s) as u32
-            })
-        })
+        let mut out = [[0u32; RB]; QB];
+        for (o, a) in out.iter_mut().flatten().zip(acc.iter().flatten()) {
+            let s = _mm_add_epi64(_mm256_castsi256_si128(*a), _mm256_extracti128_si256::<1>(*a));
+            let s = _mm_add_epi64(s, _mm_unpackhi_epi64(s, s));
+            *o = _mm_cvtsi128_si64(s) as u32;
+        }
+        out
     }
 
     /// The tile loop for 2048-byte images: full blocks through [`block_avx2_packed_2048`],
@@ -343,8 +354,11 @@ mod x86 {
         let mut k = 0;
         while k < LEN {
             // SAFETY: k + 64 <= LEN, inside the images the caller guarantees.
-            let rv: [__m512i; RB] =
-                std::array::from_fn(|i| unsafe { _mm512_loadu_si512(r.add(i * LEN + k) as *const __m512i) });
+            let mut rv = [_mm512_setzero_si512(); RB];
+            for (i, v) in rv.iter_mut().enumerate() {
+                // SAFETY: k + 64 <= LEN, inside the images the caller guarantees.
+                *v = unsafe { _mm512_loadu_si512(r.add(i * LEN + k) as *const __m512i) };
+            }
             for (j, a) in acc.iter_mut().enumerate() {
                 let qv = unsafe { _mm512_loadu_si512(q.add(j * LEN + k) as *const __m512i) };
                 for i in 0..RB {
@@ -353,7 +367,11 @@ mod x86 {
             }
             k += 64;
         }
-        acc.map(|row| row.map(|a| _mm512_reduce_add_epi64(a) as u32))
+        let mut out = [[0u32; RB]; QB_WIDE];
+        for (o, a) in out.iter_mut().flatten().zip(acc.iter().flatten()) {
+            *o = _mm512_reduce_add_epi64(*a) as u32;
+        }
+        out
     }
 
     /// The tile loop for 2048-byte images: full 4 x 6 blocks through
