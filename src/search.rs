@@ -379,10 +379,17 @@ impl Plan {
         Plan { ds, steps, runs, chains, slots, max_off }
     }
 
-    /// Length of a padded column: every start of the last (partial) block plus the largest
-    /// offset.
+    /// Length of a padded column of `n` values: every start of the last (partial) block plus
+    /// the largest offset.
     fn padded_len(&self, n: usize) -> usize {
         (n + 1).next_multiple_of(BLOCK) + self.max_off
+    }
+
+    /// The starts whose blocks read only rows below n, `0 .. split` (a multiple of
+    /// [`BLOCK`]): the kernels read their terms straight from D'; the blocks from `split` on
+    /// read OpenSeqSLAM's row of inf too, from padded copies of the columns' tails.
+    fn split(&self, n: usize) -> usize {
+        n.saturating_sub(self.max_off) / BLOCK * BLOCK
     }
 }
 
@@ -438,38 +445,33 @@ impl SearchKernel {
 #[derive(Default)]
 struct Scratch {
     scores: Vec<f64>,
-    /// `ds + 1` slots of [`Plan::padded_len`] values: slot `c % (ds + 1)` holds query column
-    /// `c = tags[slot]` as stored (f32: half the cache of f64; the kernels widen each term to f64,
-    /// exactly, before adding it), followed by OpenSeqSLAM's row of inf (`[DD; inf(1, m)]`)
-    /// repeated, so that `cols[slot][s + off]` is the term `DD(min(s + off, n), c)` for every
-    /// start s of every block, the last one included. Consecutive queries share ds of their
-    /// ds + 1 columns, which stay where they are.
-    cols: Vec<f32>,
-    tags: Vec<usize>,
-    /// Per step of the plan, where its terms for start 0 are in `cols`.
+    /// Per step of the plan, where its terms for start 0 are in D' (`Matrix::data`): the
+    /// starts before [`Plan::split`] read the query columns where they are (f32, as stored; the
+    /// kernels widen each term to f64, exactly, before adding it).
     bases: Vec<usize>,
+    /// The tails of the `ds + 1` columns from [`Plan::split`] on, each followed by OpenSeqSLAM's
+    /// row of inf (`[DD; inf(1, m)]`) repeated, so that `tail[t][s + off]` is the term
+    /// `DD(min(split + s + off, n), c)` for every start of the last blocks.
+    tail: Vec<f32>,
+    /// Per step, where its terms for start `split` are in `tail`.
+    tail_bases: Vec<usize>,
     saved: Vec<[f64; BLOCK]>,
 }
 
 impl Scratch {
-    /// Load the columns `first ..= first + ds` of query q and point the steps at them.
+    /// Point the steps at the columns `first ..= first + ds` of query q, and copy their tails.
     fn load_columns(&mut self, dd: &Matrix, first: usize, plan: &Plan) {
-        let (n, len, width) = (dd.n_ref, plan.padded_len(dd.n_ref), plan.ds + 1);
-        if self.tags.len() != width || self.cols.len() != width * len {
-            self.cols = vec![f32::INFINITY; width * len];
-            self.tags = vec![NONE; width];
-        }
+        let (n, width, split) = (dd.n_ref, plan.ds + 1, plan.split(dd.n_ref));
+        let len = plan.padded_len(n - split);
+        self.tail.clear();
         for c in first..first + width {
-            let slot = c % width;
-            if self.tags[slot] != c {
-                let col = &mut self.cols[slot * len..(slot + 1) * len];
-                col[..n].copy_from_slice(dd.column(c));
-                col[n..].fill(f32::INFINITY);
-                self.tags[slot] = c;
-            }
+            self.tail.extend_from_slice(&dd.column(c)[split..]);
+            self.tail.resize((c - first + 1) * len, f32::INFINITY);
         }
         self.bases.clear();
-        self.bases.extend(plan.steps.iter().map(|s| (first + s.t) % width * len + s.off));
+        self.bases.extend(plan.steps.iter().map(|s| (first + s.t) * n + s.off));
+        self.tail_bases.clear();
+        self.tail_bases.extend(plan.steps.iter().map(|s| s.t * len + s.off));
     }
 }
 
@@ -490,14 +492,23 @@ fn start_scores(kernel: SearchKernel, dd: &Matrix, col0: usize, q: usize, plan: 
     b.load_columns(dd, first, plan);
     b.scores.resize(n + 1, f64::NAN);
     b.saved.resize(plan.slots, [0.0; BLOCK]);
-    let k = Blocks { plan, cols: &b.cols, bases: &b.bases };
-    let scores = &mut b.scores[..n + 1];
-    match kernel {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Avx2` is only used where AVX2 was detected (`search_columns_with` asserts
-        // `supported`).
-        SearchKernel::Avx2 => unsafe { x86::scores_avx2(&k, &mut b.saved, scores) },
-        _ => scores_portable(&k, &mut b.saved, scores),
+    let split = plan.split(n);
+    let (head, tail) = b.scores[..n + 1].split_at_mut(split);
+    // The column the next query adds, fetched into L2 block by block while this one is
+    // scored (the others are still there from the queries before, when they fit).
+    let next = first + plan.ds + 1;
+    let ahead = if next < dd.n_query { next * n } else { NONE };
+    for (k, scores) in [
+        (Blocks { plan, cols: &dd.data, bases: &b.bases, ahead }, head),
+        (Blocks { plan, cols: &b.tail, bases: &b.tail_bases, ahead: NONE }, tail),
+    ] {
+        match kernel {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Avx2` is only used where AVX2 was detected (`search_columns_with`
+            // asserts `supported`).
+            SearchKernel::Avx2 => unsafe { x86::scores_avx2(&k, &mut b.saved, scores) },
+            _ => scores_portable(&k, &mut b.saved, scores),
+        }
     }
 }
 
@@ -506,6 +517,8 @@ struct Blocks<'a> {
     plan: &'a Plan,
     cols: &'a [f32],
     bases: &'a [usize],
+    /// Where in `cols` a column to prefetch starts (the AVX2 kernel), or [`NONE`].
+    ahead: usize,
 }
 
 impl Blocks<'_> {
@@ -587,7 +600,12 @@ mod x86 {
         assert!(plan.chains.iter().all(|c| c.from == NONE || c.from < saved.len()));
         assert!(plan.chains.iter().all(|c| c.runs.0 <= c.runs.1 && c.runs.1 <= plan.runs.len()));
         let cols = k.cols.as_ptr();
+        let ahead = k.ahead != NONE && k.ahead + blocks_end <= k.cols.len();
         for s0 in (0..scores.len()).step_by(BLOCK) {
+            if ahead {
+                // SAFETY: within cols (checked above); a prefetch does not fault anyway.
+                unsafe { _mm_prefetch::<_MM_HINT_T1>(cols.add(k.ahead + s0) as *const i8) };
+            }
             let mut best = [_mm256_set1_pd(f64::INFINITY); V];
             for chain in &plan.chains {
                 let mut acc = [_mm256_setzero_pd(); V];
