@@ -15,6 +15,8 @@
 //!   1000,3576,10000,20000,30000,50000) at the default settings (`--method vanilla --no-rrd`;
 //!   streaming where the whole matrices exceed `--memory-budget`), each against the limit
 //!   kernel on the same n x n in the same bench run; with the peak RSS and the sidecar size.
+//!   `SEMSEQ_BENCH_PAIRS=K` times the limit kernel and the run in turn K times and tables the
+//!   best of each (this machine's speed drifts), printing each pair.
 //! - `jpeg`: decoding 640x480 JPEGs to 64x32, full decode + resize against DCT-scaled decode.
 //! - `models`: `semseq attributes` (tract; decode, resize, inference and write) against
 //!   onnxruntime (Python, `tools/bench_onnxruntime.py`, inference alone and with Pillow's
@@ -435,8 +437,24 @@ fn scaling_section() {
         import(&dir.join("query"), &dir.join("query.mcap"));
         let _ = std::fs::remove_dir_all(dir.join("reference"));
         let _ = std::fs::remove_dir_all(dir.join("query"));
-        let t_limit = limit_time(n, n).as_secs_f64();
-        let f = run_with(&[], &dir.join("reference.mcap"), &dir.join("query.mcap"), &dir.join("out"), &[]);
+        // The limit kernel and the run in turn, `SEMSEQ_BENCH_PAIRS` times (default 1): this
+        // machine's speed drifts over tens of seconds, so the table takes the best of each.
+        let pairs: usize =
+            std::env::var("SEMSEQ_BENCH_PAIRS").ok().and_then(|v| v.parse().ok()).filter(|&p| p > 0).unwrap_or(1);
+        let (mut t_limit, mut f) = (f64::INFINITY, None::<RunFigures>);
+        for pair in 0..pairs {
+            let limit = limit_time(n, n).as_secs_f64();
+            let run = run_with(&[], &dir.join("reference.mcap"), &dir.join("query.mcap"), &dir.join("out"), &[]);
+            if pairs > 1 {
+                let wall = run.wall.as_secs_f64();
+                println!("   pair {}: limit kernel {limit:.2} s, run {wall:.2} s, ratio {:.2}", pair + 1, wall / limit);
+            }
+            t_limit = t_limit.min(limit);
+            if f.as_ref().is_none_or(|b| run.wall < b.wall) {
+                f = Some(run);
+            }
+        }
+        let f = f.expect("pairs >= 1");
         let stage = |name: &str| {
             f.stages
                 .split(", ")
