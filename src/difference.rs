@@ -261,7 +261,6 @@ mod x86 {
         let mut acc = [[_mm256_setzero_si256(); RB]; QB];
         let mut k = 0;
         while k < LEN {
-            // SAFETY: k + 32 <= LEN, inside the images the caller guarantees.
             let mut rv = [_mm256_setzero_si256(); RB];
             for (i, v) in rv.iter_mut().enumerate() {
                 // SAFETY: k + 32 <= LEN, inside the images the caller guarantees.
@@ -284,38 +283,48 @@ mod x86 {
         out
     }
 
-    /// The tile loop for 2048-byte images: full blocks through [`block_avx2_packed_2048`],
-    /// the partial ones at the edges through [`block_avx2`].
-    #[target_feature(enable = "avx2")]
-    fn tile_avx2_2048(reference: &Packed, query: &Packed, q0: usize, refs: Range<usize>, out: &mut [f32], div: f32) {
-        const LEN: usize = 2048;
-        let n = reference.count;
-        let nq = out.len().checked_div(n).unwrap_or(0);
-        assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
-        let hi = refs.end;
-        for i in refs.step_by(RB) {
-            for j in (0..nq).step_by(QB) {
-                let b = if i + RB <= hi && j + QB <= nq {
-                    // SAFETY: images i..i+4 and q0+j..q0+j+3 exist (asserted sizes), AVX2 is
-                    // enabled for this function.
-                    unsafe {
-                        block_avx2_packed_2048(
-                            reference.data.as_ptr().add(i * LEN),
-                            query.data.as_ptr().add((q0 + j) * LEN),
-                        )
-                    }
-                } else {
-                    let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(hi - 1)));
-                    let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j + k).min(nq - 1)));
-                    block_avx2::<LEN>(r, q)
-                };
-                for (jj, row) in b.iter().enumerate().take(nq - j) {
-                    for (ii, &v) in row.iter().enumerate().take(hi - i) {
-                        out[(j + jj) * n + i + ii] = v as f32 / div;
+    /// The tile loop for 2048-byte images: full blocks of `RB` references x `$wide` queries
+    /// through `$full` (images at constant offsets from two base pointers), the partial ones at
+    /// the edges through `$partial`, `QB` queries at a time with the last image repeated (as
+    /// [`tile_loop`]). A macro, so that the blocks inline into a function compiled with their
+    /// target feature.
+    macro_rules! tile_2048 {
+        ($full:path, $wide:expr, $partial:path, $reference:expr, $query:expr, $q0:expr, $refs:expr, $out:expr, $div:expr) => {{
+            let (reference, query, q0, refs, out, div): (&Packed, &Packed, usize, Range<usize>, &mut [f32], f32) =
+                ($reference, $query, $q0, $refs, $out, $div);
+            const LEN: usize = 2048;
+            let n = reference.count;
+            let nq = out.len().checked_div(n).unwrap_or(0);
+            assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
+            let hi = refs.end;
+            for i in refs.step_by(RB) {
+                for j in (0..nq).step_by($wide) {
+                    if i + RB <= hi && j + $wide <= nq {
+                        // SAFETY: images i..i+RB and q0+j..q0+j+$wide exist (asserted sizes),
+                        // the block's feature is enabled for the function this expands in.
+                        let b = unsafe {
+                            $full(reference.data.as_ptr().add(i * LEN), query.data.as_ptr().add((q0 + j) * LEN))
+                        };
+                        for (jj, row) in b.iter().enumerate() {
+                            for (ii, &v) in row.iter().enumerate() {
+                                out[(j + jj) * n + i + ii] = v as f32 / div;
+                            }
+                        }
+                    } else {
+                        let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(hi - 1)));
+                        for j3 in (j..(j + $wide).min(nq)).step_by(QB) {
+                            let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j3 + k).min(nq - 1)));
+                            let b = $partial(r, q);
+                            for (jj, row) in b.iter().enumerate().take(nq - j3) {
+                                for (ii, &v) in row.iter().enumerate().take(hi - i) {
+                                    out[(j3 + jj) * n + i + ii] = v as f32 / div;
+                                }
+                            }
+                        }
                     }
                 }
             }
-        }
+        }};
     }
 
     #[target_feature(enable = "avx2")]
@@ -328,7 +337,7 @@ mod x86 {
         div: f32,
     ) {
         if reference.len == 2048 {
-            tile_avx2_2048(reference, query, q0, refs, out, div)
+            tile_2048!(block_avx2_packed_2048, QB, block_avx2::<2048>, reference, query, q0, refs, out, div)
         } else {
             tile_loop!(block_avx2::<0>, reference, query, q0, refs, out, div)
         }
@@ -353,7 +362,6 @@ mod x86 {
         let mut acc = [[_mm512_setzero_si512(); RB]; QB_WIDE];
         let mut k = 0;
         while k < LEN {
-            // SAFETY: k + 64 <= LEN, inside the images the caller guarantees.
             let mut rv = [_mm512_setzero_si512(); RB];
             for (i, v) in rv.iter_mut().enumerate() {
                 // SAFETY: k + 64 <= LEN, inside the images the caller guarantees.
@@ -374,48 +382,6 @@ mod x86 {
         out
     }
 
-    /// The tile loop for 2048-byte images: full 4 x 6 blocks through
-    /// [`block_avx512_packed_2048`], the partial ones at the edges through [`block_avx512`] (3
-    /// queries at a time, as [`tile_loop`]).
-    #[target_feature(enable = "avx512bw")]
-    fn tile_avx512_2048(reference: &Packed, query: &Packed, q0: usize, refs: Range<usize>, out: &mut [f32], div: f32) {
-        const LEN: usize = 2048;
-        let n = reference.count;
-        let nq = out.len().checked_div(n).unwrap_or(0);
-        assert!(reference.data.len() == n * LEN && query.data.len() >= (q0 + nq) * LEN);
-        let hi = refs.end;
-        for i in refs.step_by(RB) {
-            for j in (0..nq).step_by(QB_WIDE) {
-                if i + RB <= hi && j + QB_WIDE <= nq {
-                    // SAFETY: images i..i+4 and q0+j..q0+j+6 exist (asserted sizes), AVX-512BW
-                    // is enabled for this function.
-                    let b = unsafe {
-                        block_avx512_packed_2048(
-                            reference.data.as_ptr().add(i * LEN),
-                            query.data.as_ptr().add((q0 + j) * LEN),
-                        )
-                    };
-                    for (jj, row) in b.iter().enumerate() {
-                        for (ii, &v) in row.iter().enumerate() {
-                            out[(j + jj) * n + i + ii] = v as f32 / div;
-                        }
-                    }
-                } else {
-                    let r: [&[u8]; RB] = std::array::from_fn(|k| reference.get((i + k).min(hi - 1)));
-                    for j3 in (j..(j + QB_WIDE).min(nq)).step_by(QB) {
-                        let q: [&[u8]; QB] = std::array::from_fn(|k| query.get(q0 + (j3 + k).min(nq - 1)));
-                        let b = block_avx512(r, q);
-                        for (jj, row) in b.iter().enumerate().take(nq - j3) {
-                            for (ii, &v) in row.iter().enumerate().take(hi - i) {
-                                out[(j3 + jj) * n + i + ii] = v as f32 / div;
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-
     #[target_feature(enable = "avx512bw")]
     pub(super) fn tile_avx512(
         reference: &Packed,
@@ -426,7 +392,7 @@ mod x86 {
         div: f32,
     ) {
         if reference.len == 2048 {
-            tile_avx512_2048(reference, query, q0, refs, out, div)
+            tile_2048!(block_avx512_packed_2048, QB_WIDE, block_avx512, reference, query, q0, refs, out, div)
         } else {
             tile_loop!(block_avx512, reference, query, q0, refs, out, div)
         }
