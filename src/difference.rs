@@ -115,7 +115,8 @@ impl Kernel {
     }
 
     /// One task of the tiled kernel: `out[j * n + i] = SAD(query[q0 + j], reference[i]) / div`
-    /// for the `out.len() / n` queries from `q0`.
+    /// for the `out.len() / n` queries from `q0` and the references `refs` (the other values of
+    /// `out` are left as they are).
     fn tile(self, reference: &Packed, query: &Packed, q0: usize, refs: Range<usize>, out: &mut [f32], div: f32) {
         match self {
             #[cfg(target_arch = "x86_64")]
@@ -215,7 +216,6 @@ mod x86 {
     }
 
     /// As [`block_avx2`] with `vpsadbw` on 64 bytes (AVX-512BW).
-    /// The tests exercise it wherever the CPU has it.
     #[inline]
     #[target_feature(enable = "avx512bw")]
     fn block_avx512(r: [&[u8]; RB], q: [&[u8]; QB]) -> [[u32; RB]; QB] {
